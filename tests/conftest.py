@@ -70,7 +70,7 @@ def run_observer(obs, data) -> tuple[np.ndarray, np.ndarray]:
     vel = [first.velocity]
     for k in range(len(tau)):
         r = (
-            obs.step(q[k + 1], qd[k + 1], tau[k])
+            obs.step(q[k + 1], tau[k], dq=qd[k + 1])
             if obs.needs_velocity
             else obs.step(q[k + 1], tau[k])
         )

@@ -145,11 +145,11 @@ def test_modified_observers_exclude_friction(scara, scara_tuning):
 def test_tau_ext_convention(scara, scara_tuning):
     obs = MohammadiNDOB(scara, scara_tuning.y, 1e-3)
     obs.reset([0.1, 0.2], [0.5, -0.3])
-    r = obs.step([0.1005, 0.1997], [0.5, -0.3], [0.2, 0.1])
+    r = obs.step([0.1005, 0.1997], [0.2, 0.1], dq=[0.5, -0.3])
     np.testing.assert_allclose(r.tau_ext, -r.tau_d - scara.friction(r.velocity))
     m = MohammadiNDOB(scara, scara_tuning.y, 1e-3, modified=True)
     m.reset([0.1, 0.2], [0.5, -0.3])
-    r = m.step([0.1005, 0.1997], [0.5, -0.3], [0.2, 0.1])
+    r = m.step([0.1005, 0.1997], [0.2, 0.1], dq=[0.5, -0.3])
     np.testing.assert_allclose(r.tau_ext, -r.tau_d)
     assert m.name == "mohammadi_modified"
 
@@ -173,8 +173,8 @@ def test_irregular_dt_override(arm, arm_tuning):
     for o in (a, b):
         o.reset(Q0, np.zeros(3))
     for k in range(len(data["tau"])):
-        ra = a.step(data["q"][k + 1], data["qd"][k + 1], data["tau"][k])
-        rb = b.step(data["q"][k + 1], data["qd"][k + 1], data["tau"][k], dt=2e-3)
+        ra = a.step(data["q"][k + 1], data["tau"][k], dq=data["qd"][k + 1])
+        rb = b.step(data["q"][k + 1], data["tau"][k], dq=data["qd"][k + 1], dt=2e-3)
     np.testing.assert_allclose(ra.tau_d, rb.tau_d, rtol=1e-13)
     assert rb.t == pytest.approx(0.05)
 
@@ -202,7 +202,7 @@ def test_bad_input_is_reported_clearly(arm, arm_tuning):
     g = GMOB(arm, 28.0, 1e-3)
     g.reset(Q0, np.zeros(3))
     with pytest.raises(NonFiniteError, match="dq"):
-        g.step(Q0, [float("nan"), 0, 0], np.zeros(3))
+        g.step(Q0, np.zeros(3), dq=[float("nan"), 0, 0])
 
 
 def test_non_positive_definite_model_is_rejected_at_step(arm_tuning):
@@ -212,7 +212,7 @@ def test_non_positive_definite_model_is_rejected_at_step(arm_tuning):
     obs = MohammadiNDOB(bad, arm_tuning.y, 1e-3)
     obs.reset(Q0, np.zeros(3))
     with pytest.raises(ModelError, match="positive definite"):
-        obs.step(Q0, np.zeros(3), np.zeros(3))
+        obs.step(Q0, np.zeros(3), dq=np.zeros(3))
 
 
 def test_contact_force_solve_and_singularity(arm):
@@ -290,22 +290,24 @@ def test_out_of_range_inputs_raise_instead_of_returning_nan(scara, scara_tuning)
     naming the inputs, no NumPy warning, and the observer must be reset before stepping on."""
     import warnings
 
-    for obs, args in (
-        (ProposedNDOB(scara, scara_tuning.y, scara_tuning.a_v, 1e-3), ([1e300, 0.0], [0.0, 0.0])),
-        (MohammadiNDOB(scara, scara_tuning.y, 1e-3), ([0.0, 0.0], [1e160, 1e160], [0.0, 0.0])),
-        (GMOB(scara, 20.0, 1e-3), ([0.0, 0.0], [1e160, 1e160], [0.0, 0.0])),
+    zero = np.zeros(2)
+    for obs, args, kw in (
+        (ProposedNDOB(scara, scara_tuning.y, scara_tuning.a_v, 1e-3), ([1e300, 0.0], zero), {}),
+        (MohammadiNDOB(scara, scara_tuning.y, 1e-3), (zero, zero), {"dq": [1e160, 1e160]}),
+        (GMOB(scara, 20.0, 1e-3), (zero, zero), {"dq": [1e160, 1e160]}),
     ):
         with pytest.raises(InputError, match=r"call reset\(q0, \.\.\.\) before step"):
-            obs.step(*args)
+            obs.step(*args, **kw)
         obs.reset([0.0, 0.0])
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             with pytest.raises(NonFiniteError, match=r"non-finite estimate.*largest \|q\|"):
-                obs.step(*args)
+                obs.step(*args, **kw)
         with pytest.raises(InputError, match="before step"):
-            obs.step(*args)
+            obs.step(*args, **kw)
         obs.reset([0.0, 0.0])
-        assert np.isfinite(obs.step(*[np.zeros(2)] * len(args)).tau_d).all()
+        kw0 = {"dq": zero} if kw else {}
+        assert np.isfinite(obs.step(zero, zero, **kw0).tau_d).all()
 
 
 def test_flags_and_models_are_checked_at_construction(scara, scara_tuning):
@@ -408,7 +410,7 @@ def test_original_and_modified_differ_by_the_high_pass_of_nominal_friction(scara
         worst, scale = 0.0, 0.0
         for k in range(len(tau)):
             if pair[0].needs_velocity:
-                r_o, r_m = (o.step(q[k + 1], qd[k + 1], tau[k]) for o in pair)
+                r_o, r_m = (o.step(q[k + 1], tau[k], dq=qd[k + 1]) for o in pair)
             else:
                 r_o, r_m = (o.step(q[k + 1], tau[k]) for o in pair)
             np.testing.assert_array_equal(r_o.velocity, r_m.velocity)

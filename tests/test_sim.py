@@ -339,7 +339,7 @@ def test_replay_equals_stepping_the_observer_classes(arm, controller, plane, arm
         res = [obs.reset(tr.q[0]) if not obs.needs_velocity else obs.reset(tr.q[0], tr.qd[0])]
         for k in range(len(tau)):
             if obs.needs_velocity:
-                res.append(obs.step(tr.q[k + 1], tr.qd[k + 1], tau[k]))
+                res.append(obs.step(tr.q[k + 1], tau[k], dq=tr.qd[k + 1]))
             else:
                 res.append(obs.step(tr.q[k + 1], tau[k]))
         b = batch[name]

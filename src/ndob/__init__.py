@@ -22,8 +22,18 @@ from .errors import (
     UnknownNameError,
 )
 from .models import RobotModel, load_model, paper_arm3, paper_scara2
-from .observers import GMOB, DisturbanceObserver, MohammadiNDOB, ProposedNDOB, StepResult
+from .observers import (
+    GMOB,
+    DisturbanceObserver,
+    MohammadiNDOB,
+    ProposedNDOB,
+    StepResult,
+    make_observer,
+    observer_names,
+    register_observer,
+)
 from .replay import LogGapWarning, ReplayResult, replay
+from .results import ObserverRun
 from .tuning import TuningResult, check_gains, model_bounds, tune
 
 __version__ = "0.1.0"
@@ -32,6 +42,10 @@ __all__ = [
     "GMOB",
     "ContactForce",
     "LogGapWarning",
+    "ObserverRun",
+    "make_observer",
+    "observer_names",
+    "register_observer",
     "ReplayResult",
     "replay",
     "DisturbanceObserver",

@@ -24,6 +24,9 @@ class ShapeError(InputError):
 class NonFiniteError(InputError):
     """An array argument contains NaN or inf."""
 
+    #: the first row (of a log or trajectory) whose estimate is not finite, where known
+    row: int | None = None
+
 
 class TimeStepError(InputError):
     """A time step is not a finite positive number."""

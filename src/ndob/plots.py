@@ -166,11 +166,28 @@ def _atomic_target(path: str | os.PathLike[str]) -> Iterator[tuple[Path, Path]]:
         yield p, tmp
 
 
+#: figure formats save_figure writes (from the file name's extension)
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+def check_figure_path(path: str | os.PathLike[str], *, probe: bool = True) -> Path:
+    """A figure file name ending in .png, .pdf or .svg whose directory exists and is
+    writable (checked before any work), or a clear :class:`InputError`."""
+    p = Path(path)
+    if p.suffix.lower() not in FIGURE_SUFFIXES:
+        raise InputError(
+            f"{os.fspath(path)!r}: expected a figure file name ending in .png, .pdf or .svg"
+        )
+    return check_output_file(p, probe=probe)
+
+
 def save_figure(fig, path: str | os.PathLike[str], dpi: int = 130) -> Path:
-    """Write ``fig`` as PNG atomically: to a temporary file in the same directory, then
-    ``os.replace`` onto ``path`` (readers never see a half-written image)."""
+    """Write ``fig`` atomically (format from the extension: .png, .pdf or .svg): to a
+    temporary file in the same directory, then ``os.replace`` onto ``path`` (readers never
+    see a half-written image). The directory is created if needed."""
+    check_figure_path(path, probe=False)
     with _atomic_target(path) as (p, tmp):
-        fig.savefig(tmp, format="png", dpi=dpi)
+        fig.savefig(tmp, format=p.suffix.lower().lstrip("."), dpi=dpi)
     return p
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..errors import UnknownNameError
+from ..errors import InputError, UnknownNameError
 from ..models import available_models
 
 
@@ -58,3 +58,19 @@ def load_cli_model(spec: str, **kwargs: object):
 
 def model_names() -> list[str]:
     return available_models()
+
+
+def named_gains(items: list[str] | None) -> dict[str, object] | None:
+    """``["t1=20", "s1=1,2,3"]`` -> ``{"t1": 20.0, "s1": [1.0, 2.0, 3.0]}`` (None for None)."""
+    if items is None:
+        return None
+    out: dict[str, object] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name.strip():
+            raise InputError(
+                f"--gains: expected NAME=VALUES (e.g. y=41 or y=40,40,30), got {item!r}"
+            )
+        values = floats(text)
+        out[name.strip()] = values[0] if len(values) == 1 else values
+    return out

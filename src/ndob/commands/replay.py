@@ -9,7 +9,8 @@ import sys
 import warnings
 
 from ..errors import InputError
-from ._common import floats, load_cli_model
+from ..observers import observer_names
+from ._common import floats, load_cli_model, named_gains
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,7 +26,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("log", metavar="LOG", help="the log, .csv or .parquet")
     p.add_argument("--model", required=True, help="built-in model name or path to a URDF file")
     p.add_argument(
-        "--observer", required=True, choices=("proposed", "mohammadi", "gmob"), help="observer"
+        "--observer",
+        required=True,
+        choices=observer_names(),
+        help="observer (the registry's names)",
     )
     p.add_argument(
         "--modified", action="store_true", help="put the model's friction into the known dynamics"
@@ -44,6 +48,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--y", type=floats, help="Y = diag(y), kg m^2/s (proposed, mohammadi)")
     g.add_argument("--a-v", type=floats, help="A_v = diag(a_v), 1/s (proposed)")
     g.add_argument("--gain", type=floats, help="GMOB gain L = diag(gain), 1/s")
+    g.add_argument(
+        "--gains",
+        nargs="+",
+        metavar="NAME=VALUES",
+        help="any observer's constructor gains by name, values comma-separated per joint "
+        "(e.g. --gains t1=20 s1=100 t2=10 s2=50 for sliding-mode)",
+    )
     m = p.add_argument_group("model options")
     m.add_argument("--ee-frame", help="end-effector frame of a URDF model (force point)")
     m.add_argument(
@@ -73,13 +84,14 @@ def run(args: argparse.Namespace) -> int:
     from ..contact import DEFAULT_COND_MAX
     from ..errors import InputError
     from ..io.logs import check_log_path, read_log
-    from ..replay import LogGapWarning, _check_plot_path, replay
+    from ..plots import check_figure_path
+    from ..replay import LogGapWarning, replay
 
     # check every path before any work, so that a bad argument writes nothing
     check_log_path(args.log, for_writing=False)
     check_log_path(args.out, for_writing=True)
     if args.plot:
-        _check_plot_path(args.plot)
+        check_figure_path(args.plot)
     _check_distinct(args.log, args.out, args.plot)
 
     kwargs: dict[str, object] = {}
@@ -106,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
             frame,
             model,
             args.observer,
+            gains=named_gains(args.gains),
             modified=args.modified,
             y=_scalar(args.y),
             a_v=_scalar(args.a_v),

@@ -1,4 +1,7 @@
-"""Disturbance observers: the proposed velocity-free NDOB, Mohammadi's NDOB and the GMOB."""
+"""Disturbance observers behind one contract (:class:`DisturbanceObserver`), and their registry.
+
+A new observer is one module here and one ``register_observer`` line below.
+"""
 
 from __future__ import annotations
 
@@ -6,5 +9,27 @@ from .base import DisturbanceObserver, StepResult
 from .gmob import GMOB
 from .mohammadi import MohammadiNDOB
 from .proposed import ProposedNDOB
+from .registry import (
+    make_observer,
+    observer_class,
+    observer_names,
+    parse_observer_name,
+    register_observer,
+)
 
-__all__ = ["GMOB", "DisturbanceObserver", "MohammadiNDOB", "ProposedNDOB", "StepResult"]
+register_observer("proposed", ProposedNDOB)
+register_observer("mohammadi", MohammadiNDOB)
+register_observer("gmob", GMOB)
+
+__all__ = [
+    "GMOB",
+    "DisturbanceObserver",
+    "MohammadiNDOB",
+    "ProposedNDOB",
+    "StepResult",
+    "make_observer",
+    "observer_class",
+    "observer_names",
+    "parse_observer_name",
+    "register_observer",
+]

@@ -23,13 +23,13 @@ from __future__ import annotations
 
 import functools
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from .._validation import positive, vector
-from ..errors import InputError, NonFiniteError
+from ..errors import InputError, NonFiniteError, ShapeError, TimeStepError
 from ..models.base import RobotModel, check_symmetric, is_robot_model, raise_not_pd
 
 
@@ -64,18 +64,31 @@ def quiet_step(step: Callable) -> Callable:
 
 
 class DisturbanceObserver(ABC):
-    """Minimal base: holds the state, steps once per control period, ``reset()``s.
+    """The one contract every observer follows (subclass it to add an observer).
 
-    Use ``reset(q0, ...)`` at the first sample, then ``step(...)`` once per later sample.
-    ``step`` takes the measurement at the END of the step and the torque applied DURING it
-    (held constant, zero-order hold): in a control loop at tick k, call
-    ``step(q_k, tau_{k-1})``, then compute and apply ``tau_k``.
+    Use ``reset(q0, dq0=None)`` at the first sample, then ``step(q, tau, dq=..., dt=...)``
+    once per later sample. ``step`` takes the measurement at the END of the step and the
+    torque applied DURING it (held constant, zero-order hold): in a control loop at tick k,
+    call ``step(q_k, tau_{k-1})``, then compute and apply ``tau_k``. Observers that need a
+    measured velocity (``needs_velocity``) take it as ``dq=``; the others ignore it.
+
+    ``run(t, q, tau, dq=None)`` evaluates a whole log or trajectory at once and returns an
+    :class:`ndob.ObserverRun`; by default it steps, and observers with a faster exact batch
+    form override :meth:`_run_batch` (the tests check that both give the same numbers).
+
+    A subclass sets ``kind`` (its registry name), ``needs_velocity``, ``gain_names`` (the
+    constructor's gain parameters, which :attr:`gains` and :meth:`from_gains` use) and
+    implements ``_reset(tau_d0)`` and ``_update(q, dq, tau, dt) -> velocity``: the state
+    kept by the base is ``_q``, ``_v`` (the velocity used), ``_x`` (the estimate of tau_d)
+    and ``_t``.
     """
 
-    #: short name used in tables and files
+    #: registry name, used in tables and files
     kind: str = "observer"
-    #: whether ``step`` needs a measured joint velocity
+    #: whether ``step`` needs a measured joint velocity (``dq=``)
     needs_velocity: bool = True
+    #: the constructor's gain parameters, in order
+    gain_names: tuple[str, ...] = ()
 
     def __init__(self, model: RobotModel, dt: float, modified: bool = False) -> None:
         if not is_robot_model(model):
@@ -88,9 +101,38 @@ class DisturbanceObserver(ABC):
         self.modified = bool(modified)
         self._started = False
         self._t = 0.0
+        self._q = np.zeros(self.n)
+        self._v = np.zeros(self.n)
         self._x = np.zeros(self.n)
         self._last: StepResult | None = None
         self.internals: dict[str, np.ndarray] = {}
+
+    # -- gains ---------------------------------------------------------------------------
+    @property
+    def gains(self) -> dict[str, np.ndarray]:
+        """The constructor's gain parameters, ``{name: value}`` (copies)."""
+        return {k: np.array(getattr(self, k), dtype=float) for k in self.gain_names}
+
+    @classmethod
+    def from_gains(
+        cls, model: RobotModel, gains: Mapping[str, object], dt: float, modified: bool = False
+    ) -> DisturbanceObserver:
+        """Build from a mapping of the constructor's gain parameters (``cls.gain_names``)."""
+        if not isinstance(gains, Mapping):
+            raise InputError(
+                f"gains: expected a mapping {{name: value}} with {list(cls.gain_names)}, got "
+                f"{type(gains).__name__}"
+            )
+        unknown = sorted(set(gains) - set(cls.gain_names))
+        missing = [k for k in cls.gain_names if k not in gains]
+        if unknown or missing:
+            parts = [f"unknown {unknown}"] if unknown else []
+            parts += [f"missing {missing}"] if missing else []
+            raise InputError(
+                f"{cls.kind} observer gains: expected {list(cls.gain_names)}, got "
+                f"{sorted(gains)} ({'; '.join(parts)})"
+            )
+        return cls(model, *(gains[k] for k in cls.gain_names), dt=dt, modified=modified)
 
     # -- state -------------------------------------------------------------------------
     @property
@@ -102,13 +144,27 @@ class DisturbanceObserver(ABC):
         return self._x.copy()
 
     @property
+    def velocity(self) -> np.ndarray:
+        """The joint velocity the observer used at the last sample (rad/s)."""
+        return self._v.copy()
+
+    @property
     def last(self) -> StepResult:
         if self._last is None:
             raise InputError(f"{self.name}: call reset(q0, ...) before reading results")
         return self._last
 
+    def tau_ext_of(self, tau_d: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """External torque from the disturbance estimate: -tau_d for the modified observers,
+        -tau_d - f(velocity) for the original ones (Sec. 4.4); rows of arrays or vectors."""
+        if self.modified:
+            return -tau_d
+        if tau_d.ndim == 1:
+            return -tau_d - self.model.friction(velocity)
+        return -tau_d - friction_rows(self.model, velocity)
+
     def _result(self, velocity: np.ndarray, **inputs: np.ndarray) -> StepResult:
-        tau_ext = -self._x if self.modified else -self._x - self.model.friction(velocity)
+        tau_ext = self.tau_ext_of(self._x, velocity)
         if not (np.isfinite(self._x).all() and np.isfinite(tau_ext).all()):
             self._started = False
             largest = ", ".join(f"|{k}| {abs(a).max():.3g}" for k, a in inputs.items())
@@ -120,28 +176,210 @@ class DisturbanceObserver(ABC):
         self._last = StepResult(self._t, self._x.copy(), tau_ext, velocity.copy())
         return self._last
 
-    def _start(self, q0: object, v0: object, tau_d0: object, v_name: str) -> None:
-        """Common part of ``reset``: validated initial position, velocity and estimate."""
+    # -- the contract ------------------------------------------------------------------
+    def reset(
+        self, q0: object, dq0: object | None = None, tau_d0: object | None = None
+    ) -> StepResult:
+        """Start at the first sample q0 (rad). ``dq0`` (rad/s): the measured velocity there
+        (observers that need one), or where a velocity estimate starts (default 0);
+        ``tau_d0`` (N m): the initial disturbance estimate (default 0)."""
         self._q = as_vector(q0, self.n, "q0")
-        self._v = np.zeros(self.n) if v0 is None else as_vector(v0, self.n, v_name)
+        self._v = np.zeros(self.n) if dq0 is None else as_vector(dq0, self.n, "dq0")
         self._x = np.zeros(self.n) if tau_d0 is None else as_vector(tau_d0, self.n, "tau_d0")
         self._t = 0.0
         self._started = True
+        self._reset()
+        return self._result(self._v)
 
-    def _dt(self, dt: float | None) -> float:
-        return self.dt if dt is None else positive(dt, "dt")
-
-    def _inputs(self, dt: float | None, **arrays: object) -> tuple:
-        """Validated step inputs: (dt, *arrays) with each array a length-n vector named by its key."""
+    @quiet_step
+    def step(
+        self,
+        q: object,
+        tau: object,
+        *args: object,
+        dq: object | None = None,
+        dt: float | None = None,
+    ) -> StepResult:
+        """Advance by dt (default: the constructor's): ``q`` (rad) measured at the end of the
+        step, ``tau`` (N m) applied during it, ``dq`` (rad/s) the measured velocity at the
+        end of the step (required by observers with ``needs_velocity``)."""
+        if args:
+            raise InputError(
+                f"{self.name}.step: expected step(q, tau, dq=..., dt=...) with dq and dt by "
+                f"keyword, got {2 + len(args)} positional arguments (the old order was "
+                "step(q, dq, tau))"
+            )
         if not self._started:
             raise InputError(f"{self.name}: call reset(q0, ...) before step()")
-        return (self._dt(dt), *(as_vector(a, self.n, k) for k, a in arrays.items()))
+        dt = self.dt if dt is None else positive(dt, "dt")
+        q = as_vector(q, self.n, "q")
+        if self.needs_velocity:
+            if dq is None:
+                raise InputError(
+                    f"{self.name}: this observer needs the measured joint velocity; call "
+                    "step(q, tau, dq=...)"
+                )
+            dq = as_vector(dq, self.n, "dq")
+        else:
+            dq = None
+        tau = as_vector(tau, self.n, "tau")
+        v = self._update(q, dq, tau, dt)
+        self._q, self._v = q, v
+        self._t += dt
+        inputs = {"q": q, "tau": tau} if dq is None else {"q": q, "dq": dq, "tau": tau}
+        return self._result(v, **inputs)
+
+    def run(
+        self,
+        t: object,
+        q: object,
+        tau: object,
+        dq: object | None = None,
+        *,
+        method: str = "auto",
+        chunk: int = 2048,
+    ):
+        """Evaluate a whole log: reset at row 0, then step row k with ``tau[k - 1]`` and
+        ``dt = t[k] - t[k - 1]``.
+
+        ``t`` (N,) s, strictly increasing; ``q`` (N, n) rad; ``tau`` (N, n) N m, row k the
+        torque applied from t_k to t_{k+1} (the last row is not used); ``dq`` (N, n) rad/s,
+        required by observers with ``needs_velocity``. ``method``: ``"step"`` steps the
+        class, ``"batch"`` uses its batch form (an error if it has none), ``"auto"`` the
+        batch form where there is one. ``chunk``: samples per batch segment (memory).
+        Afterwards the observer's state is the one at the last row, as after stepping.
+        Returns an :class:`ndob.ObserverRun`.
+        """
+        from ..results import ObserverRun
+
+        t, q, tau, dq = run_inputs(self, t, q, tau, dq)
+        if method not in ("auto", "batch", "step"):
+            raise InputError(f"method: expected 'auto', 'batch' or 'step', got {method!r}")
+        if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 2:
+            raise InputError(f"chunk: expected an integer >= 2, got {chunk!r}")
+        has_batch = type(self)._run_batch is not DisturbanceObserver._run_batch
+        if method == "batch" and not has_batch:
+            raise InputError(f"{self.name}: this observer has no batch form; use method='step'")
+        self.reset(q[0], None if dq is None else dq[0])
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            if has_batch and method != "step":
+                tau_d, vel = self._run_batch(t, q, tau, dq, int(chunk))
+                used = "batch"
+            else:
+                tau_d, vel = self._run_steps(t, q, tau, dq)
+                used = "step"
+            tau_ext = self.tau_ext_of(tau_d, vel)
+        check_finite_rows(self.name, t, tau_d, tau_ext)
+        self._set_final(t, q, tau_d, vel, dq)
+        return ObserverRun(
+            observer=self.name, model=str(self.model.name), t=t, tau_d=tau_d,
+            tau_ext=tau_ext, velocity=vel, gains=self.gains, method=used,
+        )  # fmt: skip
+
+    def _run_steps(self, t, q, tau, dq) -> tuple[np.ndarray, np.ndarray]:
+        """The default ``run``: step row by row (the specification of every batch form)."""
+        nrow = len(t)
+        tau_d = np.empty((nrow, self.n))
+        vel = np.empty((nrow, self.n))
+        tau_d[0], vel[0] = self._x, self._v
+        for k in range(1, nrow):
+            dtk = float(t[k] - t[k - 1])
+            try:
+                res = self.step(q[k], tau[k - 1], dq=None if dq is None else dq[k], dt=dtk)
+            except NonFiniteError as exc:
+                exc.row = k
+                raise
+            tau_d[k], vel[k] = res.tau_d, res.velocity
+        return tau_d, vel
+
+    def _run_batch(self, t, q, tau, dq, chunk: int) -> tuple[np.ndarray, np.ndarray]:
+        """Batch form of ``run`` returning (tau_d (N, n), velocity (N, n)); observers that
+        have one override this (it must equal :meth:`_run_steps` to rounding)."""
+        raise NotImplementedError
+
+    def _set_final(self, t, q, tau_d, vel, dq) -> None:
+        """Leave the state of the last row, as stepping would (subclasses add theirs)."""
+        self._q, self._v, self._x = q[-1].copy(), vel[-1].copy(), tau_d[-1].copy()
+        self._t = float(t[-1] - t[0])
+        self._last = StepResult(self._t, self._x.copy(), self.tau_ext_of(self._x, self._v),
+                                self._v.copy())  # fmt: skip
+        self._finish_batch(q, tau_d, vel, dq)
+
+    def _finish_batch(self, q, tau_d, vel, dq) -> None:
+        """Extra state of a subclass after a batch run; by default the per-step internals
+        are cleared (a batch run does not form them)."""
+        self.internals = {}
 
     @abstractmethod
-    def reset(self, q0: np.ndarray, *args: object, **kwargs: object) -> StepResult: ...
+    def _reset(self) -> None:
+        """Initialise the subclass's own state after the base set _q, _v, _x, _t."""
 
     @abstractmethod
-    def step(self, *args: object, **kwargs: object) -> StepResult: ...
+    def _update(
+        self, q: np.ndarray, dq: np.ndarray | None, tau: np.ndarray, dt: float
+    ) -> np.ndarray:
+        """One step from the state at the last sample: set ``self._x`` (and the subclass's
+        own state and ``internals``) and return the velocity used at the new sample."""
+
+
+def friction_rows(model: RobotModel, v: np.ndarray) -> np.ndarray:
+    """f(v_k) for each row of v (K, n)."""
+    from .batch import BatchDynamics
+
+    return BatchDynamics(model).friction(v)
+
+
+def run_inputs(obs: DisturbanceObserver, t: object, q: object, tau: object, dq: object):
+    """Validated (t, q, tau, dq) for :meth:`DisturbanceObserver.run`."""
+    from .._validation import series
+
+    n = obs.n
+    try:
+        t = np.asarray(t, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(
+            f"t: expected an array of sample times in s, got {type(t).__name__}"
+        ) from None
+    if t.ndim != 1 or len(t) < 2:
+        raise InputError(f"t: expected at least 2 sample times, got shape {np.shape(t)}")
+    if not np.isfinite(t).all():
+        row = int(np.argmax(~np.isfinite(t)))
+        raise NonFiniteError(f"t: expected finite times, got {t[row]} at row {row}")
+    dts = np.diff(t)
+    if not (dts > 0).all():
+        k = int(np.argmax(~(dts > 0))) + 1
+        raise TimeStepError(
+            f"t: expected strictly increasing times, got t[{k}] = {t[k]:.9g} after "
+            f"t[{k - 1}] = {t[k - 1]:.9g}"
+        )
+    q = series(q, n, "q")
+    tau = series(tau, n, "tau")
+    arrays = {"q": q, "tau": tau}
+    if obs.needs_velocity:
+        if dq is None:
+            raise InputError(f"{obs.name}: this observer needs the measured joint velocity dq")
+        arrays["dq"] = dq = series(dq, n, "dq")
+    else:
+        dq = None
+    for k, a in arrays.items():
+        if len(a) != len(t):
+            raise ShapeError(f"{k}: expected {len(t)} rows (one per sample time), got {len(a)}")
+    return t, q, tau, dq
+
+
+def check_finite_rows(name: str, t: np.ndarray, *outputs: np.ndarray) -> None:
+    """Raise NonFiniteError at the first row where an estimate is not finite."""
+    bad = np.zeros(len(t), dtype=bool)
+    for out in outputs:
+        bad |= ~np.isfinite(out.reshape(len(out), -1)).all(axis=1)
+    if bad.any():
+        row = int(np.argmax(bad))
+        err = NonFiniteError(
+            f"{name}: the estimate is not finite from row {row} (t = {t[row]:.9g} s): the "
+            "inputs are far outside the robot's range, or not in SI units and radians?"
+        )
+        err.row = row
+        raise err
 
 
 def ndob_transition(
@@ -196,3 +434,41 @@ def ndob_update(
     r = m @ ((v1 - v0) / dt) + h - tau
     phi = ndob_transition(m, y, dt, qm, model.name)
     return r + phi @ (x - r), r, phi
+
+
+def ndob_batch(
+    dyn,
+    q: np.ndarray,
+    vel: np.ndarray,
+    tau: np.ndarray,
+    dt: np.ndarray,
+    y: np.ndarray,
+    modified: bool,
+    x0: np.ndarray,
+) -> np.ndarray:
+    """Batch form of :func:`ndob_update` over one segment: the estimates x_1..x_K.
+
+    ``q``, ``vel``: (K + 1, n) samples (the segment's first row is the state carried in);
+    ``tau``: (K, n) the torque held over each step; ``dt``: (K,). The residuals at the step
+    midpoints come from ``dyn`` (:class:`ndob.observers.batch.BatchDynamics`), the
+    transition matrices from :func:`ndob.observers.batch.ndob_transitions`, and the
+    recursion x_k = Phi_k x_{k-1} + (I - Phi_k) r_k from
+    :func:`ndob.observers.batch.affine_scan`.
+    """
+    from .batch import affine_scan, ndob_transitions
+
+    v0, v1 = vel[:-1], vel[1:]
+    qm = 0.5 * (q[:-1] + q[1:])
+    vm = 0.5 * (v0 + v1)
+    m, h = dyn.ndob_terms(qm, vm, (v1 - v0) / dt[:, None], modified)
+    r = h - tau
+    phi = ndob_transitions(m, y, dt, qm, str(dyn.model.name), symmetric=dyn.pinocchio)
+    c = r - np.einsum("kij,kj->ki", phi, r)
+    return affine_scan(phi, c, x0)
+
+
+def segments(nrow: int, chunk: int):
+    """(start, end) of the batch segments covering rows 1..nrow-1: each segment steps from
+    row start - 1 to rows start..end-1."""
+    for s in range(1, nrow, chunk):
+        yield s, min(nrow, s + chunk)

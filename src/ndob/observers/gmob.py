@@ -6,7 +6,7 @@ import numpy as np
 
 from .._validation import gain_vector
 from ..models.base import RobotModel, check_mass_matrix
-from .base import DisturbanceObserver, StepResult, quiet_step
+from .base import DisturbanceObserver, segments
 
 
 class GMOB(DisturbanceObserver):
@@ -26,21 +26,23 @@ class GMOB(DisturbanceObserver):
 
     Discretization: exact zero-order hold of the estimate's dynamics, Phi = exp(-L dt) per
     joint, with the residual r = (p_{k+1} - p_k)/dt - (tau + C^T qd - g [- f])(midpoint):
-    stable for every dt > 0 and exact for a disturbance constant over the step.
+    stable for every dt > 0 and exact for a disturbance constant over the step. ``run``
+    evaluates a whole log in batch (a per-joint linear recursion) with the numbers of
+    stepping.
     """
 
     kind = "gmob"
     needs_velocity = True
+    gain_names = ("gain",)
 
     def __init__(
         self, model: RobotModel, gain: float | np.ndarray, dt: float, modified: bool = False
     ) -> None:
         super().__init__(model, dt, modified)
         self.gain = gain_vector(gain, self.n, "gain")
-        self._q = np.zeros(self.n)
-        self._v = np.zeros(self.n)
         self._p = np.zeros(self.n)
         self._p0 = np.zeros(self.n)
+        self._p_last = self._p
 
     def _mass(self, q: np.ndarray) -> np.ndarray:
         """M(q), checked symmetric positive definite (p = M qd is only a momentum then)."""
@@ -48,21 +50,12 @@ class GMOB(DisturbanceObserver):
         check_mass_matrix(m, q, self.model.name)
         return m
 
-    def reset(
-        self, q0: np.ndarray, dq0: np.ndarray | None = None, tau_d0: np.ndarray | None = None
-    ) -> StepResult:
-        self._start(q0, dq0, tau_d0, "dq0")
+    def _reset(self) -> None:
         self._p = self._mass(self._q) @ self._v
         self._p0 = self._p.copy()
         self.internals = {"p": self._p.copy(), "Gamma": self._p - self._p0 - self._x / self.gain}
-        return self._result(self._v)
 
-    @quiet_step
-    def step(
-        self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, dt: float | None = None
-    ) -> StepResult:
-        """Advance by dt: q, dq measured at the end of the step, tau applied during it."""
-        dt, q, dq, tau = self._inputs(dt, q=q, dq=dq, tau=tau)
+    def _update(self, q, dq, tau, dt) -> np.ndarray:
         model = self.model
         p = self._mass(q) @ dq
         qm, vm = 0.5 * (self._q + q), 0.5 * (self._v + dq)
@@ -72,12 +65,34 @@ class GMOB(DisturbanceObserver):
         r = (p - self._p) / dt - known
         phi = np.exp(-self.gain * dt)
         self._x = r + phi * (self._x - r)
-        self._q, self._v, self._p = q, dq, p
-        self._t += dt
+        self._p = p
         self.internals = {
-            "p": p.copy(),
-            "Gamma": p - self._p0 - self._x / self.gain,
-            "residual": r,
+            "p": p.copy(), "Gamma": p - self._p0 - self._x / self.gain, "residual": r,
             "phi": phi,
-        }
-        return self._result(dq, q=q, dq=dq, tau=tau)
+        }  # fmt: skip
+        return dq
+
+    def _run_batch(self, t, q, tau, dq, chunk):
+        from .batch import BatchDynamics, linear_scan
+
+        dyn = BatchDynamics(self.model)
+        x = np.zeros((len(t), self.n))
+        x[0] = self._x
+        p_prev = self._p
+        for s, e in segments(len(t), chunk):
+            dtk = (t[s:e] - t[s - 1 : e - 1])[:, None]
+            v0, v1 = dq[s - 1 : e - 1], dq[s:e]
+            qm = 0.5 * (q[s - 1 : e - 1] + q[s:e])
+            p = np.einsum("kij,kj->ki", dyn.mass(q[s:e]), v1)
+            p_before = np.concatenate([p_prev[None, :], p[:-1]])
+            known = tau[s - 1 : e - 1] + dyn.momentum_terms(qm, 0.5 * (v0 + v1), self.modified)
+            r = (p - p_before) / dtk - known
+            phi = np.exp(-self.gain * dtk)
+            x[s:e] = linear_scan(phi, (1.0 - phi) * r, x[s - 1])
+            p_prev = p[-1]
+        self._p_last = p_prev
+        return x, np.array(dq)
+
+    def _finish_batch(self, q, tau_d, vel, dq) -> None:
+        self._p = self._p_last
+        self.internals = {"p": self._p.copy(), "Gamma": self._p - self._p0 - tau_d[-1] / self.gain}

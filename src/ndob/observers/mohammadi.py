@@ -6,7 +6,7 @@ import numpy as np
 
 from .._validation import gain_vector
 from ..models.base import RobotModel
-from .base import DisturbanceObserver, StepResult, ndob_update, quiet_step
+from .base import DisturbanceObserver, ndob_batch, ndob_update, segments
 
 
 class MohammadiNDOB(DisturbanceObserver):
@@ -27,17 +27,17 @@ class MohammadiNDOB(DisturbanceObserver):
 
     Discretization: exact zero-order hold of the estimate's error dynamics with L frozen
     at the step midpoint (see :mod:`ndob.observers.base`); stable for every dt > 0.
+    ``run`` evaluates a whole log in batch (:func:`ndob.observers.base.ndob_batch`) with
+    the numbers of stepping.
     """
 
     kind = "mohammadi"
     needs_velocity = True
+    gain_names = ("y",)
 
     def __init__(self, model: RobotModel, y: float | np.ndarray, dt: float, modified: bool = False):
         super().__init__(model, dt, modified)
         self.y = gain_vector(y, self.n, "y")
-        self._q = np.zeros(self.n)
-        self._v = np.zeros(self.n)
-        self._tau_d0 = np.zeros(self.n)
 
     @classmethod
     def from_tuning(
@@ -50,25 +50,30 @@ class MohammadiNDOB(DisturbanceObserver):
         check_gains(tuning)
         return cls(model, tuning.y, dt, modified=modified)
 
-    def reset(
-        self, q0: np.ndarray, dq0: np.ndarray | None = None, tau_d0: np.ndarray | None = None
-    ) -> StepResult:
-        """Start at the first sample (q0, dq0); tau_d0 is the initial estimate (default 0)."""
-        self._start(q0, dq0, tau_d0, "dq0")
+    def _reset(self) -> None:
         self.internals = {}
-        return self._result(self._v)
 
-    @quiet_step
-    def step(
-        self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, dt: float | None = None
-    ) -> StepResult:
-        """Advance by dt: q, dq measured at the end of the step, tau applied during it."""
-        dt, q, dq, tau = self._inputs(dt, q=q, dq=dq, tau=tau)
+    def _update(self, q, dq, tau, dt) -> np.ndarray:
         self._x, r, phi = ndob_update(
             self.model, self._x, self._q, q, self._v, dq, tau, dt, self.y, self.modified
         )
-        self._q, self._v = q, dq
-        self._t += dt
         # z of (13)-(14), the step residual and the transition matrix, for inspection
         self.internals = {"z": self._x - self.y * dq, "residual": r, "phi": phi}
-        return self._result(dq, q=q, dq=dq, tau=tau)
+        return dq
+
+    def _run_batch(self, t, q, tau, dq, chunk):
+        from .batch import BatchDynamics
+
+        dyn = BatchDynamics(self.model)
+        x = np.zeros((len(t), self.n))
+        x[0] = self._x
+        for s, e in segments(len(t), chunk):
+            dtk = t[s:e] - t[s - 1 : e - 1]
+            x[s:e] = ndob_batch(
+                dyn, q[s - 1 : e], dq[s - 1 : e], tau[s - 1 : e - 1], dtk, self.y,
+                self.modified, x[s - 1],
+            )  # fmt: skip
+        return x, np.array(dq)
+
+    def _finish_batch(self, q, tau_d, vel, dq) -> None:
+        self.internals = {"z": tau_d[-1] - self.y * vel[-1]}

@@ -6,7 +6,7 @@ import numpy as np
 
 from .._validation import gain_vector
 from ..models.base import RobotModel
-from .base import DisturbanceObserver, StepResult, ndob_update, quiet_step
+from .base import DisturbanceObserver, ndob_batch, ndob_update, segments
 
 
 class ProposedNDOB(DisturbanceObserver):
@@ -34,11 +34,17 @@ class ProposedNDOB(DisturbanceObserver):
     (q_{k+1} - q_k)/dt, so it is stable and has unit DC gain for any a dt (at a dt >> 1 it
     becomes the backward difference). The NDOB part uses the exact zero-order-hold update
     of :func:`ndob.observers.base.ndob_update`. Forward Euler would diverge for a dt > 2,
-    which the paper's own gains reach at 2 ms (a_v dt = 2.7).
+    which the paper's own gains reach at 2 ms (a_v dt = 2.7). ``run`` evaluates a whole
+    log in batch: the filter as a linear recursion, the NDOB by
+    :func:`ndob.observers.base.ndob_batch`.
+
+    ``step`` ignores a ``dq`` it is given; ``reset(q0, dq0)`` starts the velocity estimate
+    at dq0 (default 0, i.e. v_c(0) = -A_v q(0), Sec. 4.3).
     """
 
     kind = "proposed"
     needs_velocity = False
+    gain_names = ("y", "a_v")
 
     def __init__(
         self,
@@ -51,8 +57,6 @@ class ProposedNDOB(DisturbanceObserver):
         super().__init__(model, dt, modified)
         self.y = gain_vector(y, self.n, "y")
         self.a_v = gain_vector(a_v, self.n, "a_v")
-        self._q = np.zeros(self.n)
-        self._v = np.zeros(self.n)
 
     @classmethod
     def from_tuning(
@@ -66,36 +70,42 @@ class ProposedNDOB(DisturbanceObserver):
         return cls(model, tuning.y, tuning.a_v, dt, modified=modified)
 
     @property
-    def velocity(self) -> np.ndarray:
-        """Current joint-velocity estimate v (rad/s)."""
-        return self._v.copy()
-
-    @property
     def v_c(self) -> np.ndarray:
         """The auxiliary state v_c = v - A_v q of (20)."""
         return self._v - self.a_v * self._q
 
-    def reset(
-        self, q0: np.ndarray, dq0: np.ndarray | None = None, tau_d0: np.ndarray | None = None
-    ) -> StepResult:
-        """Start at the first sample q0 (rad). ``dq0`` (rad/s) is where the velocity estimate
-        starts, if the initial velocity is known (the same argument as the other observers'
-        ``reset``, which use it as the measured velocity); default 0, i.e.
-        v_c(0) = -A_v q(0) (Sec. 4.3). ``tau_d0`` (N m): the initial disturbance estimate."""
-        self._start(q0, dq0, tau_d0, "dq0")
+    def _reset(self) -> None:
         self.internals = {"v_c": self.v_c}
-        return self._result(self._v)
 
-    @quiet_step
-    def step(self, q: np.ndarray, tau: np.ndarray, dt: float | None = None) -> StepResult:
-        """Advance by dt: q measured at the end of the step, tau applied during it."""
-        dt, q, tau = self._inputs(dt, q=q, tau=tau)
+    def _update(self, q, dq, tau, dt) -> np.ndarray:
         e = np.exp(-self.a_v * dt)
         v = e * self._v + (1.0 - e) * (q - self._q) / dt
         self._x, r, phi = ndob_update(
             self.model, self._x, self._q, q, self._v, v, tau, dt, self.y, self.modified
         )
-        self._q, self._v = q, v
-        self._t += dt
-        self.internals = {"v_c": self.v_c, "z": self._x - self.y * v, "residual": r, "phi": phi}
-        return self._result(v, q=q, tau=tau)
+        self.internals = {
+            "v_c": v - self.a_v * q, "z": self._x - self.y * v, "residual": r, "phi": phi,
+        }  # fmt: skip
+        return v
+
+    def _run_batch(self, t, q, tau, dq, chunk):
+        from .batch import BatchDynamics, linear_scan
+
+        dyn = BatchDynamics(self.model)
+        nrow = len(t)
+        x = np.zeros((nrow, self.n))
+        vel = np.zeros((nrow, self.n))
+        x[0], vel[0] = self._x, self._v
+        for s, e in segments(nrow, chunk):
+            dtk = t[s:e] - t[s - 1 : e - 1]
+            ek = np.exp(-self.a_v * dtk[:, None])
+            b = (1.0 - ek) * (q[s:e] - q[s - 1 : e - 1]) / dtk[:, None]
+            vel[s:e] = linear_scan(ek, b, vel[s - 1])
+            x[s:e] = ndob_batch(
+                dyn, q[s - 1 : e], vel[s - 1 : e], tau[s - 1 : e - 1], dtk, self.y,
+                self.modified, x[s - 1],
+            )  # fmt: skip
+        return x, vel
+
+    def _finish_batch(self, q, tau_d, vel, dq) -> None:
+        self.internals = {"v_c": self.v_c, "z": tau_d[-1] - self.y * vel[-1]}

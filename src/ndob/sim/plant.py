@@ -42,10 +42,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import get_lapack_funcs
 
-from .._validation import gain_vector, positive, vector
+from .._validation import positive, vector
 from ..errors import InputError, NdobError, SimulationError
 from ..models.base import RobotModel, unchecked
-from ..observers.batch import affine_scan, linear_scan, ndob_transitions
+from ..observers import make_observer
+from ..results import ObserverRun
 from .environment import Environment, FreeSpace
 
 SCHEMES = ("bdf2", "euler")
@@ -298,64 +299,8 @@ def simulate(
 
 
 # --------------------------------------------------------------------------------------
-# Observers replayed over a run (batch form of ndob.observers)
+# Observers replayed over a run (their batch forms, through the registry)
 # --------------------------------------------------------------------------------------
-
-
-@dataclass
-class ObserverRun:
-    """One observer's output over a run: arrays with one row per sample.
-
-    tau_d : estimate of the lumped disturbance, N m;  tau_ext : estimated external torque
-    (-tau_d - f(velocity) original, -tau_d modified), N m;  velocity : the velocity the
-    observer used (its estimate v for the proposed observer), rad/s.
-    """
-
-    name: str
-    kind: str
-    modified: bool
-    tau_d: np.ndarray
-    tau_ext: np.ndarray
-    velocity: np.ndarray
-
-
-def _batch(fn: Callable, *args: np.ndarray) -> np.ndarray:
-    """fn applied row by row (models are evaluated one configuration at a time)."""
-    return np.array([fn(*row) for row in zip(*args, strict=True)])
-
-
-def _batch_friction(fric: Callable, v: np.ndarray) -> np.ndarray:
-    """f(v) row by row; a single call if the model's friction broadcasts over rows."""
-    try:
-        out = np.asarray(fric(v), dtype=float)
-        if out.shape == v.shape:
-            probe = np.asarray(fric(v[0]), dtype=float)
-            if np.allclose(out[0], probe, rtol=1e-13, atol=0.0):
-                return out
-    except (ValueError, TypeError, IndexError):
-        pass
-    return _batch(fric, v)
-
-
-def _blend_recursion(phi: np.ndarray, r: np.ndarray, x0: np.ndarray) -> np.ndarray:
-    """x_{k+1} = r_k + Phi_k (x_k - r_k) for each of s observers sharing Phi.
-
-    phi : (K, n, n); r : (K, n, s); x0 : (n, s). Returns (K + 1, n, s).
-    """
-    out = np.empty((len(r) + 1, *x0.shape))
-    out[0] = x0
-    for i in range(r.shape[2]):
-        ri = r[:, :, i]
-        out[1:, :, i] = affine_scan(phi, ri - np.einsum("kij,kj->ki", phi, ri), x0[:, i])
-    return out
-
-
-def _first_order(a: np.ndarray, b: np.ndarray, x0: np.ndarray) -> np.ndarray:
-    """x_{k+1} = a x_k + b_k element-wise (a constant per column), x_0 = x0: (K + 1, n)."""
-    out = np.empty((len(b) + 1, b.shape[1]))
-    out[0] = x0
-    out[1:] = linear_scan(np.broadcast_to(a, b.shape), b, x0)
-    return out
 
 
 def replay_observers(
@@ -372,79 +317,21 @@ def replay_observers(
     Initial conditions as in Sec. 4.3: every estimate starts at 0; the proposed
     observer's velocity estimate starts at 0 (v_c(0) = -A_v q(0)); the GMOB's momentum
     integral starts at p(0). The torque of each step is :meth:`Trajectory.tau_mean`.
-    Returns ``{name: ObserverRun}`` with names like "mohammadi" and "mohammadi_modified".
-    Identical (to rounding) to stepping :class:`ndob.MohammadiNDOB`, :class:`ndob.ProposedNDOB`
-    and :class:`ndob.GMOB` sample by sample with the same inputs.
+    Returns ``{name: ObserverRun}`` with names like "mohammadi" and "mohammadi_modified";
+    each is the observer's own :meth:`~ndob.DisturbanceObserver.run`.
     """
     n = traj.n
     if int(model.n) != n:
         raise InputError(f"model: expected {n} joints (the trajectory's), got {model.n}")
-    unknown = set(kinds) - {"mohammadi", "proposed", "gmob"}
+    gains = {"mohammadi": {"y": y}, "proposed": {"y": y, "a_v": a_v}, "gmob": {"gain": gmob_gain}}
+    unknown = set(kinds) - set(gains)
     if unknown:
         raise InputError(f"kinds: unknown observer kinds {sorted(unknown)}")
-    y = gain_vector(y, n, "y")
-    a_v = gain_vector(a_v, n, "a_v")
-    lg = gain_vector(gmob_gain, n, "gmob_gain")
-    dt = traj.dt
-    mass = unchecked(model, "mass")
-    cor = unchecked(model, "coriolis")
-    grav = unchecked(model, "gravity")
-    fric = unchecked(model, "friction")
-
-    q, qd = traj.q, traj.qd
-    tau = traj.tau_mean()
-    qm = 0.5 * (q[1:] + q[:-1])
-    vm = 0.5 * (qd[1:] + qd[:-1])
-    mm = _batch(mass, qm)
-    gm = _batch(grav, qm)
+    tau_mean = traj.tau_mean()
+    tau = np.concatenate([tau_mean, tau_mean[-1:]])  # row k: the torque over [t_k, t_k+1]
     out: dict[str, ObserverRun] = {}
-    zeros = np.zeros(n)
-
-    need_measured = "mohammadi" in kinds or "gmob" in kinds
-    if need_measured:
-        cm = _batch(cor, qm, vm)  # C(qm, vm), (K, n, n)
-        fvm = _batch_friction(fric, vm)
-        f_qd = _batch_friction(fric, qd)
-
-    def store(name: str, kind: str, modified: bool, x: np.ndarray, vel: np.ndarray, fv):
-        tau_ext = -x if modified else -x - fv
-        out[name] = ObserverRun(name, kind, modified, x, tau_ext, vel)
-
-    phi = None
-    if "mohammadi" in kinds or "proposed" in kinds:
-        phi = ndob_transitions(mm, y, np.full(len(mm), dt), qm, model.name)
-
-    cols: list[tuple[str, str, bool, np.ndarray, np.ndarray]] = []
-    if "mohammadi" in kinds:
-        h = np.einsum("kij,kj->ki", cm, vm) + gm
-        base = np.einsum("kij,kj->ki", mm, (qd[1:] - qd[:-1]) / dt) + h - tau
-        cols.append(("mohammadi", "mohammadi", False, base, qd))
-        cols.append(("mohammadi_modified", "mohammadi", True, base + fvm, qd))
-    if "proposed" in kinds:
-        e = np.exp(-a_v * dt)
-        vhat = _first_order(e, (1.0 - e) * np.diff(q, axis=0) / dt, zeros)
-        vhm = 0.5 * (vhat[1:] + vhat[:-1])
-        cv = _batch(cor, qm, vhm)
-        hv = np.einsum("kij,kj->ki", cv, vhm) + gm
-        base = np.einsum("kij,kj->ki", mm, np.diff(vhat, axis=0) / dt) + hv - tau
-        cols.append(("proposed", "proposed", False, base, vhat))
-        cols.append(
-            ("proposed_modified", "proposed", True, base + _batch_friction(fric, vhm), vhat)
-        )
-    if cols:
-        r = np.stack([c[3] for c in cols], axis=2)  # (K, n, s)
-        xs = _blend_recursion(phi, r, np.zeros((n, len(cols))))
-        for i, (name, kind, modified, _, vel) in enumerate(cols):
-            fv = f_qd if vel is qd else _batch_friction(fric, vel)
-            store(name, kind, modified, xs[:, :, i], vel, fv)
-    if "gmob" in kinds:
-        p = np.einsum("kij,kj->ki", _batch(mass, q), qd)
-        known = tau + np.einsum("kji,kj->ki", cm, vm) - gm  # C^T(qm, vm) vm
-        r0 = np.diff(p, axis=0) / dt - known
-        ph = np.exp(-lg * dt)
+    for kind in kinds:
         for modified in (False, True):
-            r = r0 + fvm if modified else r0
-            x = _first_order(ph, (1.0 - ph) * r, zeros)
-            name = "gmob_modified" if modified else "gmob"
-            store(name, "gmob", modified, x, qd, f_qd)
+            obs = make_observer(kind, model, gains[kind], traj.dt, modified=modified)
+            out[obs.name] = obs.run(traj.t, traj.q, tau, traj.qd)
     return out

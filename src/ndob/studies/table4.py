@@ -568,9 +568,9 @@ def simulate(config: Table4Config | None = None) -> Table4Run:
     jac = np.array([nominal._jacobian(q) for q in loop.q_meas])  # the same for every observer
     for name in OBSERVERS:
         o = loop.observers[name]
-        f, _, _ = contact_forces_batch(jac, o["tau_ext"], DEFAULT_COND_MAX)
+        f, _, _ = contact_forces_batch(jac, o.tau_ext, DEFAULT_COND_MAX)
         f_hat[name] = f
-        tau_d[name] = o["tau_d"]
+        tau_d[name] = o.tau_d
         rms_true[name] = _rms(f - loop.f_e)
         rms_meas[name] = _rms(f - f_meas)
         rms_axes[name] = np.sqrt(np.mean((f - loop.f_e) ** 2, axis=0)).tolist()

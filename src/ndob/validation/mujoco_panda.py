@@ -598,7 +598,7 @@ class ValidationResult:
             f"peak {self.peak_force:.1f} N, shaded = contact phase"
         )
         if path is not None:
-            from ..replay import save_figure
+            from ..plots import save_figure
 
             save_figure(fig, path)
         return fig

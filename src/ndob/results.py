@@ -1,0 +1,196 @@
+"""The one result type for an observer's output over time: :class:`ObserverRun`."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+from .io.logs import log_columns, write_log
+from .plots import check_figure_path, save_figure
+
+__all__ = ["ObserverRun"]
+
+
+@dataclass
+class ObserverRun:
+    """One observer's output over time (a log, a trajectory, a closed-loop run): one row
+    per sample. The one result type for observer output: :meth:`DisturbanceObserver.run`,
+    :func:`ndob.replay`, the studies and the simulations return it.
+
+    Attributes
+    ----------
+    t : (N,) s
+    tau_d : (N, n) N m, estimate of the lumped disturbance in M qdd + h = tau + tau_d
+    tau_ext : (N, n) N m, estimated external torque tau_e = J^T f_e (-tau_d - f(velocity)
+        for the original observers, -tau_d for the modified ones)
+    velocity : (N, n) rad/s, the velocity the observer used (its own estimate for the
+        proposed observer, the log's dq otherwise)
+    force : (N, m) N or None, contact force f_e at the end-effector frame, base axes
+        (from J(q)^T f_e = tau_e, damped near singularities); None without contact output
+    cond : (N,) or None, condition number of J(q) at each row
+    damped : (N,) bool or None, rows where the force solve was damped (cond > cond_max)
+    observer, model : names; gains : the gains used; gaps : steps > gap_factor x median dt
+    method : "batch" or "step"; elapsed_s : wall time of the evaluation
+    notes : what was done to the input on the way (repeated rows dropped, units, ...)
+    """
+
+    observer: str
+    model: str
+    t: np.ndarray
+    tau_d: np.ndarray
+    tau_ext: np.ndarray
+    velocity: np.ndarray
+    force: np.ndarray | None = None
+    cond: np.ndarray | None = None
+    damped: np.ndarray | None = None
+    gains: dict[str, Any] = field(default_factory=dict)
+    gaps: list = field(default_factory=list)
+    dt_median: float = float("nan")
+    method: str = "batch"
+    elapsed_s: float = float("nan")
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def n(self) -> int:
+        return int(self.tau_d.shape[1])
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.t)
+
+    @property
+    def kind(self) -> str:
+        return self.observer.removesuffix("_modified")
+
+    @property
+    def modified(self) -> bool:
+        return self.observer.endswith("_modified")
+
+    @property
+    def name(self) -> str:
+        return self.observer
+
+    @property
+    def samples_per_s(self) -> float:
+        return self.n_samples / self.elapsed_s if self.elapsed_s > 0 else float("inf")
+
+    def to_frame(self, *, tau_ext: bool = True, velocity: bool | None = None):
+        """A DataFrame: ``t``, ``tau_d1..n``, ``v1..n`` (proposed observer, or ``velocity=True``),
+        ``tau_ext1..n``, and with contact output ``fx, fy, fz`` (base frame) and ``cond``."""
+        import pandas as pd
+
+        n = self.n
+        cols: dict[str, np.ndarray] = {"t": self.t}
+        cols.update({c: self.tau_d[:, i] for i, c in enumerate(log_columns(n, "tau_d"))})
+        if velocity if velocity is not None else self.kind == "proposed":
+            cols.update({c: self.velocity[:, i] for i, c in enumerate(log_columns(n, "v"))})
+        if tau_ext:
+            cols.update({c: self.tau_ext[:, i] for i, c in enumerate(log_columns(n, "tau_ext"))})
+        if self.force is not None:
+            for i, c in enumerate(_force_columns(self.force.shape[1])):
+                cols[c] = self.force[:, i]
+            cols["cond"] = self.cond
+        return pd.DataFrame(cols)
+
+    def write(self, path: str | os.PathLike[str]) -> Path:
+        """Write :meth:`to_frame` as CSV or Parquet (by extension), atomically."""
+        return write_log(self.to_frame(), path)
+
+    def summary(self) -> dict[str, Any]:
+        """Plain numbers for printing or JSON."""
+        out: dict[str, Any] = {
+            "observer": self.observer,
+            "model": self.model,
+            "samples": self.n_samples,
+            "duration_s": float(self.t[-1] - self.t[0]),
+            "dt_median_s": self.dt_median,
+            "gaps": [dict(g.__dict__) for g in self.gaps],
+            "notes": list(self.notes),
+            "gains": {k: _plain(v) for k, v in self.gains.items()},
+            "method": self.method,
+            "elapsed_s": self.elapsed_s,
+            "samples_per_s": self.samples_per_s,
+            "max_abs_tau_d": np.abs(self.tau_d).max(axis=0).tolist(),
+        }
+        if self.force is not None:
+            norm = np.linalg.norm(self.force, axis=1)
+            out["max_force_N"] = float(norm.max())
+            out["max_cond"] = float(np.max(self.cond))
+            out["damped_rows"] = int(np.count_nonzero(self.damped))
+        return out
+
+    def plot(
+        self,
+        path: str | os.PathLike[str] | None = None,
+        *,
+        force_true: np.ndarray | None = None,
+        title: str | None = None,
+    ):
+        """Figure of tau_d, the velocity (proposed) and the contact force against t.
+
+        ``force_true`` (N, m) adds a reference force (e.g. a sensor) to the force panel.
+        With ``path`` (.png, .pdf or .svg) the figure is also written, atomically.
+        Returns the matplotlib Figure.
+        """
+        from matplotlib.figure import Figure
+
+        if path is not None:
+            check_figure_path(path)
+        if force_true is not None and self.force is None:
+            raise InputError(
+                "force_true: this replay has no contact force to compare it with (replay "
+                "with contact=True on a model that has an end-effector Jacobian)"
+            )
+        if force_true is not None:
+            force_true = np.asarray(force_true, dtype=float)
+            if force_true.shape != self.force.shape:
+                raise InputError(
+                    f"force_true: expected shape {self.force.shape} (one row per sample, one "
+                    f"column per force component), got shape {force_true.shape}"
+                )
+        panels = ["tau_d"]
+        if self.kind == "proposed":
+            panels.append("v")
+        if self.force is not None:
+            panels.append("f")
+        fig = Figure(figsize=(9, 2.6 * len(panels) + 0.6), layout="constrained")
+        axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
+        for ax, what in zip(axes, panels, strict=True):
+            if what == "tau_d":
+                for i in range(self.n):
+                    ax.plot(self.t, self.tau_d[:, i], lw=0.9, label=f"$\\hat\\tau_{{d{i + 1}}}$")
+                ax.set_ylabel("tau_d (N m)")
+            elif what == "v":
+                for i in range(self.n):
+                    ax.plot(self.t, self.velocity[:, i], lw=0.9, label=f"$v_{i + 1}$")
+                ax.set_ylabel("v (rad/s)")
+            else:
+                names = _force_columns(self.force.shape[1])
+                for i, c in enumerate(names):
+                    (line,) = ax.plot(self.t, self.force[:, i], lw=1.0, label=f"{c} estimated")
+                    if force_true is not None:
+                        ax.plot(self.t, force_true[:, i], lw=1.6, ls="--", color=line.get_color(),
+                                alpha=0.7, label=f"{c} true")  # fmt: skip
+                ax.set_ylabel("contact force (N)")
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="upper right", fontsize=7, ncols=min(self.n, 7))
+        axes[-1].set_xlabel("t (s)")
+        fig.suptitle(title or f"ndob replay: {self.observer} observer, model {self.model}")
+        if path is not None:
+            save_figure(fig, path)
+        return fig
+
+
+def _force_columns(m: int) -> list[str]:
+    return ["fx", "fy", "fz"][:m] if m <= 3 else [f"f{i + 1}" for i in range(m)]
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, np.ndarray):
+        return v.tolist() if v.size > 1 else float(v.reshape(-1)[0])
+    return v
