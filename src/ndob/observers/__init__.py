@@ -7,8 +7,10 @@ from __future__ import annotations
 
 from .base import DisturbanceObserver, StepResult
 from .gmob import GMOB
+from .kalman import KalmanObserver
 from .mohammadi import MohammadiNDOB
 from .proposed import ProposedNDOB
+from .sliding_mode import SlidingModeObserver
 from .registry import (
     make_observer,
     observer_class,
@@ -20,12 +22,16 @@ from .registry import (
 register_observer("proposed", ProposedNDOB)
 register_observer("mohammadi", MohammadiNDOB)
 register_observer("gmob", GMOB)
+register_observer("sliding-mode", SlidingModeObserver)
+register_observer("kalman", KalmanObserver)
 
 __all__ = [
     "GMOB",
     "DisturbanceObserver",
+    "KalmanObserver",
     "MohammadiNDOB",
     "ProposedNDOB",
+    "SlidingModeObserver",
     "StepResult",
     "make_observer",
     "observer_class",

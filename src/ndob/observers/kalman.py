@@ -1,0 +1,105 @@
+"""Kalman filter on the momentum with a constant-disturbance model (a disturbance Kalman filter)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validation import gain_vector
+from ..models.base import RobotModel, check_mass_matrix
+from .base import DisturbanceObserver
+
+
+class KalmanObserver(DisturbanceObserver):
+    """Momentum and a constant disturbance as the augmented Kalman state; needs measured velocity.
+
+    Per joint i, the state (p_i, d_i) evolves as p' = u + d, d' = 0 (+ white noise), with the
+    known input u = tau + C^T(q, qd) qd - g(q) [- f(qd) if modified] and the momentum
+    p = M(q) qd as the measurement (Property 3). This is ext_observer's ``DKalmanObserver``
+    with disturbance dynamics S = 0, observation H = I, Q = diag(q_momentum, q_disturbance),
+    R = r I. The estimate of tau_d is d.
+
+    Parameters
+    ----------
+    q_momentum : float or (n,) array, (kg m^2/s)^2: process noise variance of the momentum
+        per step of the constructor's dt
+    q_disturbance : float or (n,) array, (N m)^2: process noise variance of the
+        disturbance per step of the constructor's dt (larger: faster, noisier)
+    r : float or (n,) array, (kg m^2/s)^2: variance of the momentum measurement
+    dt : float, s
+
+    Discretization: exact. The transition F = [[1, dt], [0, 1]] is the exact exponential of
+    the nilpotent state matrix and the input enters exactly as dt u (u held over the step,
+    evaluated at the step's midpoint). The noise variances are given per step of the
+    constructor's dt, as in ext_observer; they are converted to intensities
+    (q / dt_0) and discretized exactly for the actual step (Van Loan):
+    Q_d = [[q_p dt + q_d dt^3 / 3, q_d dt^2 / 2], [q_d dt^2 / 2, q_d dt]] / dt_0, so a
+    jittered log sees consistent noise and the filter is the same at dt = dt_0 up to the
+    off-diagonal O(dt^2) terms. The filter decouples per joint (all matrices diagonal per
+    joint), so each step updates n 2x2 covariances; P(0) = 0, p_hat(0) = p(0). A Kalman
+    filter of a detectable system is stable for every dt.
+    """
+
+    kind = "kalman"
+    needs_velocity = True
+    gain_names = ("q_momentum", "q_disturbance", "r")
+
+    def __init__(
+        self,
+        model: RobotModel,
+        q_momentum: float | np.ndarray,
+        q_disturbance: float | np.ndarray,
+        r: float | np.ndarray,
+        dt: float,
+        modified: bool = False,
+    ) -> None:
+        super().__init__(model, dt, modified)
+        self.q_momentum = gain_vector(q_momentum, self.n, "q_momentum")
+        self.q_disturbance = gain_vector(q_disturbance, self.n, "q_disturbance")
+        self.r = gain_vector(r, self.n, "r")
+        self._p_hat = np.zeros(self.n)
+        self._cov = np.zeros((3, self.n))  # P11, P12, P22 per joint
+
+    def _momentum(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        m = np.asarray(self.model.mass(q), dtype=float)
+        check_mass_matrix(m, q, self.model.name)
+        return m @ dq
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """The state covariance per joint, shape (n, 2, 2), order (momentum, disturbance)."""
+        p11, p12, p22 = self._cov
+        return np.stack([np.stack([p11, p12], -1), np.stack([p12, p22], -1)], -2)
+
+    def _reset(self) -> None:
+        self._p_hat = self._momentum(self._q, self._v)
+        self._cov = np.zeros((3, self.n))
+        self.internals = {"p_hat": self._p_hat.copy()}
+
+    def _update(self, q, dq, tau, dt) -> np.ndarray:
+        model = self.model
+        qm, vm = 0.5 * (self._q + q), 0.5 * (self._v + dq)
+        u = tau + model.coriolis(qm, vm).T @ vm - model.gravity(qm)
+        if self.modified:
+            u = u - model.friction(vm)
+        # predict
+        scale = dt / self.dt
+        qp, qd = self.q_momentum * scale, self.q_disturbance * scale
+        p11, p12, p22 = self._cov
+        p_pred = self._p_hat + dt * (u + self._x)
+        m11 = p11 + 2.0 * dt * p12 + dt * dt * p22 + qp + qd * dt * dt / 3.0
+        m12 = p12 + dt * p22 + qd * dt / 2.0
+        m22 = p22 + qd
+        # update with the measured momentum
+        p = self._momentum(q, dq)
+        s = m11 + self.r
+        k1, k2 = m11 / s, m12 / s
+        innov = p - p_pred
+        self._p_hat = p_pred + k1 * innov
+        self._x = self._x + k2 * innov
+        self._cov = np.array([(1.0 - k1) * m11, (1.0 - k1) * m12, m22 - k2 * m12])
+        self.internals = {
+            "p_hat": self._p_hat.copy(),
+            "gain": np.array([k1, k2]),
+            "innovation": innov,
+        }
+        return dq

@@ -1,0 +1,98 @@
+"""Second-order (super-twisting) sliding-mode momentum observer (Garofalo et al. 2019)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validation import gain_vector
+from ..models.base import RobotModel, check_mass_matrix
+from .base import DisturbanceObserver
+
+
+class SlidingModeObserver(DisturbanceObserver):
+    """Super-twisting momentum observer; needs measured velocity.
+
+    G. Garofalo, N. Mansfeld, J. Jankowski, C. Ott, "Sliding mode momentum observers for
+    estimation of external torques and joint acceleration", ICRA 2019. With the momentum
+    p = M(q) qd, pdot = tau + C^T(q, qd) qd - g(q) + tau_d (Property 3; ``modified`` moves
+    f(qd) into the known part as for the other observers), the observer is
+
+        p_hat' = tau + C^T qd - g [- f] + sigma - T2 e - T1 |e|^(1/2) sgn(e),
+        sigma' = -S1 sgn(e) - S2 e,                      e = p_hat - p,
+
+    per joint. On the sliding surface e = 0 the integral state sigma equals tau_d: it is the
+    estimate. T1, S1 are the super-twisting gains (S1 must exceed the rate at which tau_d
+    changes, N m/s, for finite-time convergence), T2, S2 the linear ones that set the
+    reaching speed far from the surface.
+
+    Parameters
+    ----------
+    t1 : float or (n,) array, (N m)^(1/2) (kg m^2/s)^(-1/2) / s-ish: the |e|^(1/2) gain
+    s1 : float or (n,) array, N m / s: the sign gain of sigma
+    t2 : float or (n,) array, 1/s: the linear momentum gain
+    s2 : float or (n,) array, 1/s^2: the linear gain of sigma
+    dt : float, s
+
+    Discretization: implicit Euler in (e, sigma), solved in closed form per joint. Writing
+    w = p_hat_k - p_{k+1} + dt (known + sigma_k), the step is
+    e (1 + dt T2 + dt^2 S2) + (dt T1 |e|^(1/2) + dt^2 S1) sgn(e) = w, whose left side is
+    strictly increasing in e: if |w| <= dt^2 S1 the step lands on the surface (e = 0, and
+    sgn(e) is the set-valued w / (dt^2 S1)); otherwise |e|^(1/2) is the positive root of a
+    quadratic. This is the implicit discretization of super-twisting algorithms (Acary,
+    Brogliato and coworkers): no chattering from the discontinuous sign, no smoothing
+    constant, and stable for every dt, where the explicit Euler of ext_observer
+    (``sliding_mode_observer.h``, with tanh(50 e) in place of sgn) chatters or diverges
+    once dt T2 or dt^2 S2 grows. For small dt both approximate the same continuous
+    observer (a test compares them).
+    """
+
+    kind = "sliding-mode"
+    needs_velocity = True
+    gain_names = ("t1", "s1", "t2", "s2")
+
+    def __init__(
+        self,
+        model: RobotModel,
+        t1: float | np.ndarray,
+        s1: float | np.ndarray,
+        t2: float | np.ndarray,
+        s2: float | np.ndarray,
+        dt: float,
+        modified: bool = False,
+    ) -> None:
+        super().__init__(model, dt, modified)
+        self.t1 = gain_vector(t1, self.n, "t1")
+        self.s1 = gain_vector(s1, self.n, "s1")
+        self.t2 = gain_vector(t2, self.n, "t2")
+        self.s2 = gain_vector(s2, self.n, "s2")
+        self._p_hat = np.zeros(self.n)
+
+    def _momentum(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        m = np.asarray(self.model.mass(q), dtype=float)
+        check_mass_matrix(m, q, self.model.name)
+        return m @ dq
+
+    def _reset(self) -> None:
+        self._p_hat = self._momentum(self._q, self._v)
+        self.internals = {"p_hat": self._p_hat.copy(), "e": np.zeros(self.n)}
+
+    def _update(self, q, dq, tau, dt) -> np.ndarray:
+        model = self.model
+        p = self._momentum(q, dq)
+        qm, vm = 0.5 * (self._q + q), 0.5 * (self._v + dq)
+        known = tau + model.coriolis(qm, vm).T @ vm - model.gravity(qm)
+        if self.modified:
+            known = known - model.friction(vm)
+        w = self._p_hat - p + dt * (known + self._x)
+        a = 1.0 + dt * self.t2 + dt * dt * self.s2
+        b = dt * self.t1
+        c0 = dt * dt * self.s1
+        excess = np.abs(w) - c0
+        sliding = excess <= 0.0
+        root = (-b + np.sqrt(b * b + 4.0 * a * np.maximum(excess, 0.0))) / (2.0 * a)
+        e = np.where(sliding, 0.0, np.sign(w) * root * root)
+        sgn = np.where(sliding, w / c0, np.sign(w))
+        self._x = self._x - dt * (self.s1 * sgn + self.s2 * e)
+        self._p_hat = p + e
+        self.internals = {"p_hat": self._p_hat.copy(), "e": e, "sliding": sliding}
+        return dq
