@@ -10,7 +10,6 @@ from .gmob import GMOB
 from .kalman import KalmanObserver
 from .mohammadi import MohammadiNDOB
 from .proposed import ProposedNDOB
-from .sliding_mode import SlidingModeObserver
 from .registry import (
     make_observer,
     observer_class,
@@ -18,6 +17,7 @@ from .registry import (
     parse_observer_name,
     register_observer,
 )
+from .sliding_mode import SlidingModeObserver
 
 register_observer("proposed", ProposedNDOB)
 register_observer("mohammadi", MohammadiNDOB)
