@@ -67,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
     )
     print(
         f"  contact phase {res.contact_window[0]:.3f} - {res.contact_window[1]:.3f} s, "
-        f"peak contact force {res.peak_force:.2f} N; dq for mohammadi/gmob: {cfg.velocity}"
+        f"peak contact force {res.peak_force:.2f} N; dq for the observers that need it: "
+        f"{cfg.velocity}"
     )
     print(f"  {'observer':<20s} {'RMS force error':>16s} {'% of peak':>10s}")
     pct = res.rms_percent_of_peak

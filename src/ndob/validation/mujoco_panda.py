@@ -67,7 +67,7 @@ __all__ = [
 #: contact phase below this fraction of the peak contact force
 TARGET_FRACTION = 0.05
 
-#: (observer, modified) pairs evaluated, in report order
+#: (observer, modified) pairs evaluated, in report order (names from the observer registry)
 OBSERVER_RUNS = (
     ("proposed", False),
     ("proposed", True),
@@ -75,6 +75,10 @@ OBSERVER_RUNS = (
     ("mohammadi", True),
     ("gmob", False),
     ("gmob", True),
+    ("sliding-mode", False),
+    ("sliding-mode", True),
+    ("kalman", False),
+    ("kalman", True),
 )
 
 TIP_FRAME = "ndob_fingertip"
@@ -121,6 +125,12 @@ class ValidationConfig:
     y: float = 138.86
     a_v: float = 223.0
     gmob_gain: float = 28.0
+    # sliding-mode: linear part a critically damped 2nd-order filter at 40 rad/s
+    # (t2 = 2 x 40, s2 = 40^2), super-twisting terms t1, s1 on top
+    sliding_mode: tuple[float, float, float, float] = (10.0, 20.0, 80.0, 1600.0)
+    # kalman: per-step variances at 1 kHz (momentum, disturbance, measurement); steady-state
+    # bandwidth (q_d / (r dt^2))^(1/4) = 40 rad/s
+    kalman: tuple[float, float, float] = (1.0e-6, 2.56e-4, 1.0e-4)
     velocity: str = "true"  # dq for mohammadi/gmob: "true" (MuJoCo qvel) or "difference"
 
     def replace(self, **changes: Any) -> ValidationConfig:
@@ -546,6 +556,7 @@ class ValidationResult:
             "contact_window_s": list(self.contact_window),
             "duration_s": self.config.duration,
             "velocity_for_mohammadi_gmob": self.config.velocity,
+            "gains": observer_gains(self.config),
             "inertia_check": self.info.get("inertia_check"),
         }
 
@@ -555,7 +566,10 @@ class ValidationResult:
 
         fig = Figure(figsize=(12, 8.5), layout="constrained")
         axes = fig.subplots(3, 2, sharex=True, squeeze=False)
-        colors = {"proposed": "tab:red", "mohammadi": "tab:blue", "gmob": "tab:green"}
+        colors = {
+            "proposed": "tab:red", "mohammadi": "tab:blue", "gmob": "tab:green",
+            "sliding-mode": "tab:purple", "kalman": "tab:orange",
+        }  # fmt: skip
         for col, mod in enumerate((False, True)):
             for row, axis in enumerate("xyz"):
                 ax = axes[row, col]
@@ -576,7 +590,7 @@ class ValidationResult:
                     ax.plot(
                         self.t,
                         est[:, row],
-                        color=colors[kind],
+                        color=colors.get(kind, "tab:gray"),
                         lw=0.5 if noisy else 1.0,
                         alpha=0.75 if noisy else 1.0,
                         zorder=1 if noisy else 3,
@@ -604,6 +618,17 @@ class ValidationResult:
         return fig
 
 
+def observer_gains(cfg: ValidationConfig) -> dict[str, dict[str, object]]:
+    """The constructor gains of every evaluated observer, by registry name."""
+    return {
+        "proposed": {"y": cfg.y, "a_v": cfg.a_v},
+        "mohammadi": {"y": cfg.y},
+        "gmob": {"gain": cfg.gmob_gain},
+        "sliding-mode": dict(zip(("t1", "s1", "t2", "s2"), cfg.sliding_mode, strict=True)),
+        "kalman": dict(zip(("q_momentum", "q_disturbance", "r"), cfg.kalman, strict=True)),
+    }
+
+
 def evaluate(log: SimulationLog, cfg: ValidationConfig, model=None) -> ValidationResult:
     """Replay the log through the six observers and compare the forces with the truth."""
     from ..replay import replay
@@ -611,13 +636,9 @@ def evaluate(log: SimulationLog, cfg: ValidationConfig, model=None) -> Validatio
     model = model or build_observer_model(cfg)
     frame = log.frame(cfg.velocity)
     estimates: dict[str, np.ndarray] = {}
-    gains = {
-        "proposed": {"y": cfg.y, "a_v": cfg.a_v},
-        "mohammadi": {"y": cfg.y},
-        "gmob": {"gain": cfg.gmob_gain},
-    }
+    gains = observer_gains(cfg)
     for kind, mod in OBSERVER_RUNS:
-        res = replay(frame, model, kind, modified=mod, **gains[kind])
+        res = replay(frame, model, kind, gains=gains[kind], modified=mod)
         estimates[res.observer] = res.force
     norm = np.linalg.norm(log.f_true, axis=1)
     peak = float(norm.max())
