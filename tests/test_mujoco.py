@@ -11,15 +11,14 @@ pytest.importorskip("mujoco")
 
 from ndob.cli import main  # noqa: E402
 from ndob.validation.mujoco_panda import (  # noqa: E402
-    OBSERVER_RUNS,
     TipTarget,
     ValidationConfig,
     build_mujoco_model,
     build_observer_model,
     check_inertia,
-    evaluate,
     simulate,
 )
+from ndob.validation.mujoco_report import OBSERVER_RUNS, evaluate  # noqa: E402
 
 SHORT = ValidationConfig(duration=1.5)
 
@@ -83,7 +82,7 @@ def test_cli_validate_json(tmp_path, capsys):
 
 def test_bad_config_fails_before_simulating(tmp_path):
     from ndob.errors import InputError
-    from ndob.validation.mujoco_panda import run_validation
+    from ndob.validation.mujoco_report import run_validation
 
     with pytest.raises(InputError, match="velocity: expected 'true' or 'difference', got 'x'"):
         run_validation(SHORT.replace(velocity="x"))

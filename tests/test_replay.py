@@ -200,7 +200,7 @@ def test_gap_is_reported(arm, arm_log):
 def test_errors(arm, arm_log):
     log, _ = arm_log
     with pytest.raises(UnknownNameError, match="observer: expected one of"):
-        replay(log, arm, "kalman", y=1.0)
+        replay(log, arm, "luenberger", y=1.0)
     no_dq = log.drop(columns=["dq1", "dq2", "dq3"])
     with pytest.raises(
         LogFormatError, match="gmob observer needs the measured joint velocity.*proposed"
@@ -347,7 +347,7 @@ def test_cli_errors_write_nothing(tmp_path, capsys, arm_log):
                 "--model",
                 "paper-arm3",
                 "--observer",
-                "kalman",
+                "luenberger",
                 "--out",
                 "x.csv",
             ]

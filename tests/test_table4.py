@@ -14,13 +14,8 @@ from ndob.cli import main
 from ndob.errors import InputError, ShapeError
 from ndob.models import Scara2Params
 from ndob.sim.controller import StiffnessController
-from ndob.sim.sampled import (
-    Actuators,
-    SampledPlant,
-    StickSlipFriction,
-    run_closed_loop,
-    saturate,
-)
+from ndob.sim.loop import run_closed_loop
+from ndob.sim.sampled import Actuators, SampledPlant, StickSlipFriction, saturate
 from ndob.sim.sensors import Encoder
 from ndob.sim.wall import Wall
 from ndob.studies import table4

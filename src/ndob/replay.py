@@ -289,12 +289,7 @@ def replay(
     else:
         kind, _ = parse_observer_name(observer, modified)
         needs_velocity, label = observer_class(kind).needs_velocity, kind
-    if method not in ("auto", "batch", "step"):
-        raise InputError(f"method: expected 'auto', 'batch' or 'step', got {method!r}")
-    if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or int(chunk) < 2:
-        raise InputError(f"chunk: expected an integer >= 2, got {chunk!r}")
-    cond_max = check_cond_max(cond_max)
-    gap_factor = positive(gap_factor, "gap_factor")
+    cond_max, gap_factor = _check_options(method, chunk, cond_max, gap_factor)
 
     if isinstance(log, (str, os.PathLike)):
         log = read_log(log)
@@ -319,14 +314,25 @@ def replay(
         if not np.isfinite(force).all():
             _raise_non_finite(data, int(np.argmax(~np.isfinite(force).all(axis=1))))
     elapsed = time.perf_counter() - start
-    used = {k: v for k, v in record.items()}
-    for key, value in obs.gains.items():
-        arr = np.asarray(value, dtype=float)
-        used[key] = float(arr[0]) if np.all(arr == arr[0]) else arr.tolist()
+    used = dict(record) | {k: _compact(v) for k, v in obs.gains.items()}
     return dataclasses.replace(
         run, force=force, cond=cond, damped=damped, gains=used, gaps=gaps,
         dt_median=dt_median, elapsed_s=elapsed,
     )  # fmt: skip
+
+
+def _compact(value: np.ndarray) -> float | list[float]:
+    """A per-joint gain as one number when every joint has the same."""
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    return float(arr[0]) if np.all(arr == arr[0]) else arr.tolist()
+
+
+def _check_options(method: object, chunk: object, cond_max: object, gap_factor: object):
+    if method not in ("auto", "batch", "step"):
+        raise InputError(f"method: expected 'auto', 'batch' or 'step', got {method!r}")
+    if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or int(chunk) < 2:
+        raise InputError(f"chunk: expected an integer >= 2, got {chunk!r}")
+    return check_cond_max(cond_max), positive(gap_factor, "gap_factor")
 
 
 def _forces(model: RobotModel, q: np.ndarray, tau_ext: np.ndarray, cond_max: float, chunk: int):

@@ -42,7 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import InputError
-    from ..validation.mujoco_panda import TARGET_FRACTION, ValidationConfig, run_validation
+    from ..validation.mujoco_panda import ValidationConfig
+    from ..validation.mujoco_report import TARGET_FRACTION, run_validation
 
     if not args.duration > 0.5:
         raise InputError(

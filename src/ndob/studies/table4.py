@@ -65,13 +65,8 @@ from ..plots import (
     save_figure,
 )
 from ..sim.controller import StiffnessController
-from ..sim.sampled import (
-    Actuators,
-    LoopResult,
-    SampledPlant,
-    StickSlipFriction,
-    run_closed_loop,
-)
+from ..sim.loop import LoopResult, run_closed_loop
+from ..sim.sampled import Actuators, SampledPlant, StickSlipFriction
 from ..sim.sensors import Encoder, FTNoise, FTSensor, resonance_noise
 from ..sim.wall import Wall
 from ..tuning import tune

@@ -33,17 +33,17 @@ The observers
     model of the URDF, whose friction model is the MuJoCo one in smooth form (viscous =
     damping, Coulomb = frictionloss, tanh(sharpness v)); the contact force is solved at the
     fingertip point. Mohammadi's NDOB and the GMOB get ``dq`` = MuJoCo's joint velocity at
-    the tick (an ideal velocity sensor) unless ``velocity="difference"``.
+    the tick (an ideal velocity sensor) unless ``velocity="difference"``. The evaluation
+    (every registered observer named in :data:`ndob.validation.mujoco_report.OBSERVER_RUNS`
+    against the truth) is in :mod:`ndob.validation.mujoco_report`.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import time
 import xml.etree.ElementTree as ET
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -53,33 +53,13 @@ from ..errors import InputError, MissingDependencyError, ModelError, SimulationE
 from ..models.urdf import PANDA_FINGERS
 
 __all__ = [
-    "OBSERVER_RUNS",
+    "SimulationLog",
     "ValidationConfig",
-    "ValidationResult",
     "build_mujoco_model",
     "build_observer_model",
     "check_inertia",
-    "run_validation",
     "simulate",
 ]
-
-#: the issue's acceptance target: RMS force error of the modified proposed observer over the
-#: contact phase below this fraction of the peak contact force
-TARGET_FRACTION = 0.05
-
-#: (observer, modified) pairs evaluated, in report order (names from the observer registry)
-OBSERVER_RUNS = (
-    ("proposed", False),
-    ("proposed", True),
-    ("mohammadi", False),
-    ("mohammadi", True),
-    ("gmob", False),
-    ("gmob", True),
-    ("sliding-mode", False),
-    ("sliding-mode", True),
-    ("kalman", False),
-    ("kalman", True),
-)
 
 TIP_FRAME = "ndob_fingertip"
 
@@ -411,7 +391,7 @@ class SimulationLog:
         """The log as :func:`ndob.replay` reads it (plus fx_true.. columns)."""
         from ..io.logs import make_log
 
-        _check_velocity(velocity)
+        check_velocity(velocity)
         if velocity == "true":
             dq = self.dq
         else:
@@ -422,7 +402,7 @@ class SimulationLog:
         return make_log(self.t, self.q, self.tau, dq=dq, extra=extra)
 
 
-def _check_velocity(velocity: str) -> None:
+def check_velocity(velocity: str) -> None:
     if velocity not in ("true", "difference"):
         raise InputError(f"velocity: expected 'true' or 'difference', got {velocity!r}")
 
@@ -524,178 +504,3 @@ def simulate(cfg: ValidationConfig, progress: bool = False) -> SimulationLog:
         "inertia_check": check_inertia(mj_model, obs_model),
     }
     return SimulationLog(t, q_log, dq_log, tau_log, f_avg, f_inst, xd_log, q_true, info)
-
-
-# --------------------------------------------------------------------------------------
-# Evaluation
-# --------------------------------------------------------------------------------------
-
-
-@dataclass
-class ValidationResult:
-    """Errors of the six observers against MuJoCo's contact force."""
-
-    config: ValidationConfig
-    t: np.ndarray
-    f_true: np.ndarray
-    estimates: dict[str, np.ndarray]
-    peak_force: float
-    rms_force_error: dict[str, float]
-    contact_window: tuple[float, float]
-    info: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def rms_percent_of_peak(self) -> dict[str, float]:
-        return {k: 100.0 * v / self.peak_force for k, v in self.rms_force_error.items()}
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "peak_force": self.peak_force,
-            "rms_force_error": dict(self.rms_force_error),
-            "rms_percent_of_peak": self.rms_percent_of_peak,
-            "contact_window_s": list(self.contact_window),
-            "duration_s": self.config.duration,
-            "velocity_for_mohammadi_gmob": self.config.velocity,
-            "gains": observer_gains(self.config),
-            "inertia_check": self.info.get("inertia_check"),
-        }
-
-    def plot(self, path: str | os.PathLike[str] | None = None):
-        """True vs estimated force (fx, fy, fz): original observers left, modified right."""
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=(12, 8.5), layout="constrained")
-        axes = fig.subplots(3, 2, sharex=True, squeeze=False)
-        colors = {
-            "proposed": "tab:red", "mohammadi": "tab:blue", "gmob": "tab:green",
-            "sliding-mode": "tab:purple", "kalman": "tab:orange",
-        }  # fmt: skip
-        for col, mod in enumerate((False, True)):
-            for row, axis in enumerate("xyz"):
-                ax = axes[row, col]
-                ax.plot(
-                    self.t,
-                    self.f_true[:, row],
-                    color="black",
-                    lw=2.4,
-                    alpha=0.45,
-                    label="MuJoCo (true)",
-                )
-                for name, est in self.estimates.items():
-                    kind = name.removesuffix("_modified")
-                    if name.endswith("_modified") != mod:
-                        continue
-                    rms = self.rms_force_error[name]
-                    noisy = kind == "proposed"  # quantization noise: drawn thin, underneath
-                    ax.plot(
-                        self.t,
-                        est[:, row],
-                        color=colors.get(kind, "tab:gray"),
-                        lw=0.5 if noisy else 1.0,
-                        alpha=0.75 if noisy else 1.0,
-                        zorder=1 if noisy else 3,
-                        label=f"{name} (RMS {rms:.2f} N)",
-                    )
-                ax.axvspan(*self.contact_window, color="0.9", zorder=-1)
-                ax.set_ylabel(f"f{axis} (N)")
-                ax.grid(True, alpha=0.3)
-                if row == 0:
-                    ax.set_title(
-                        "modified observers (friction in the model)"
-                        if mod
-                        else "original observers"
-                    )
-                    ax.legend(fontsize=7, loc="best")
-            axes[2, col].set_xlabel("t (s)")
-        fig.suptitle(
-            f"MuJoCo validation, Panda on a table: force the fingertip exerts on the table (base frame); "
-            f"peak {self.peak_force:.1f} N, shaded = contact phase"
-        )
-        if path is not None:
-            from ..plots import save_figure
-
-            save_figure(fig, path)
-        return fig
-
-
-def observer_gains(cfg: ValidationConfig) -> dict[str, dict[str, object]]:
-    """The constructor gains of every evaluated observer, by registry name."""
-    return {
-        "proposed": {"y": cfg.y, "a_v": cfg.a_v},
-        "mohammadi": {"y": cfg.y},
-        "gmob": {"gain": cfg.gmob_gain},
-        "sliding-mode": dict(zip(("t1", "s1", "t2", "s2"), cfg.sliding_mode, strict=True)),
-        "kalman": dict(zip(("q_momentum", "q_disturbance", "r"), cfg.kalman, strict=True)),
-    }
-
-
-def evaluate(log: SimulationLog, cfg: ValidationConfig, model=None) -> ValidationResult:
-    """Replay the log through the six observers and compare the forces with the truth."""
-    from ..replay import replay
-
-    model = model or build_observer_model(cfg)
-    frame = log.frame(cfg.velocity)
-    estimates: dict[str, np.ndarray] = {}
-    gains = observer_gains(cfg)
-    for kind, mod in OBSERVER_RUNS:
-        res = replay(frame, model, kind, gains=gains[kind], modified=mod)
-        estimates[res.observer] = res.force
-    norm = np.linalg.norm(log.f_true, axis=1)
-    peak = float(norm.max())
-    if peak <= 0.0:
-        raise SimulationError("the fingertip never touched the table: no contact force")
-    touching = np.flatnonzero(norm > max(0.5, 0.02 * peak))
-    i0, i1 = int(touching[0]), int(touching[-1])
-    window = slice(i0, i1 + 1)
-    rms = {
-        name: float(np.sqrt(np.mean(np.sum((est[window] - log.f_true[window]) ** 2, axis=1))))
-        for name, est in estimates.items()
-    }
-    return ValidationResult(
-        config=cfg,
-        t=log.t,
-        f_true=log.f_true,
-        estimates=estimates,
-        peak_force=peak,
-        rms_force_error=rms,
-        contact_window=(float(log.t[i0]), float(log.t[i1])),
-        info=dict(log.info),
-    )
-
-
-def run_validation(
-    cfg: ValidationConfig | None = None, out_dir: str | os.PathLike[str] | None = None
-) -> ValidationResult:
-    """Simulate, evaluate and (with ``out_dir``) write log.parquet, estimates.parquet,
-    summary.json and force.png there (each atomically)."""
-    cfg = cfg or ValidationConfig()
-    _check_velocity(cfg.velocity)  # before the simulation, not after it
-    out = None
-    if out_dir is not None:
-        out = Path(out_dir)
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:  # e.g. a file of that name
-            raise InputError(
-                f"out_dir: expected a directory (created if missing), got {os.fspath(out)!r}: {exc}"
-            ) from exc
-    log = simulate(cfg)
-    result = evaluate(log, cfg)
-    if out is not None:
-        import pandas as pd
-
-        from ..io.logs import atomic_path, write_log
-
-        write_log(log.frame(cfg.velocity), out / "log.parquet")
-        cols: dict[str, np.ndarray] = {"t": log.t}
-        for i, a in enumerate("xyz"):
-            cols[f"f{a}_true"] = log.f_true[:, i]
-        for name, est in result.estimates.items():
-            for i, a in enumerate("xyz"):
-                cols[f"f{a}_{name}"] = est[:, i]
-        write_log(pd.DataFrame(cols), out / "estimates.parquet")
-        summary = result.to_json() | {"config": asdict(cfg)}
-        with atomic_path(out / "summary.json") as tmp:
-            tmp.write_text(json.dumps(summary, indent=2) + "\n")
-        result.plot(out / "force.png")
-    return result
