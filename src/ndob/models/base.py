@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from .._validation import vector
-from ..errors import InputError, ModelError
+from ..errors import InputError, ModelError, ShapeError
 
 
 @runtime_checkable
@@ -68,6 +70,25 @@ class RobotModel(Protocol):
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """Analytic Jacobian dx/dq, shape (m, n)."""
         ...
+
+
+@dataclass(frozen=True)
+class FastPath:
+    """A model's terms without input validation, for hot loops whose inputs are already
+    float arrays of the right shape (a simulator's state, a validated log).
+
+    Each field is a callable with the signature of the :class:`RobotModel` method of the
+    same name; ``friction_slope`` (df/dv per joint), ``fk`` and ``jacobian`` are ``None``
+    for a model that lacks them. Get one with :func:`fast_path`.
+    """
+
+    mass: Callable[[np.ndarray], np.ndarray]
+    coriolis: Callable[[np.ndarray, np.ndarray], np.ndarray]
+    gravity: Callable[[np.ndarray], np.ndarray]
+    friction: Callable[[np.ndarray], np.ndarray]
+    friction_slope: Callable[[np.ndarray], np.ndarray] | None = None
+    fk: Callable[[np.ndarray], np.ndarray] | None = None
+    jacobian: Callable[[np.ndarray], np.ndarray] | None = None
 
 
 class AnalyticModel:
@@ -157,6 +178,19 @@ class AnalyticModel:
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         return self._jacobian(vector(q, self.n, "q"))
 
+    @property
+    def fast(self) -> FastPath:
+        """The unvalidated terms (the subclass's ``_mass``, ``_coriolis``, ...) for hot loops."""
+        return FastPath(
+            mass=self._mass,
+            coriolis=self._coriolis,
+            gravity=self._gravity,
+            friction=self._friction,
+            friction_slope=self._friction_slope,
+            fk=self._fk,
+            jacobian=self._jacobian,
+        )
+
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.name!r} n={self.n}>"
 
@@ -170,10 +204,177 @@ def is_robot_model(obj: object, also: tuple[str, ...] = ()) -> bool:
     return all(hasattr(obj, a) for a in (*_MODEL_ATTRS, *also))
 
 
-def unchecked(model: object, name: str):
-    """The unvalidated ``_name`` method of an :class:`AnalyticModel` (for hot loops whose
-    inputs are already valid), else the model's public ``name`` method."""
-    return getattr(model, "_" + name, None) or getattr(model, name)
+def fast_path(model: RobotModel) -> FastPath:
+    """The model's own :class:`FastPath` (its ``fast`` attribute, e.g. an
+    :class:`AnalyticModel`'s), else one made of its public (validated) methods."""
+    own = getattr(model, "fast", None)
+    if isinstance(own, FastPath):
+        return own
+    return FastPath(
+        mass=model.mass,
+        coriolis=model.coriolis,
+        gravity=model.gravity,
+        friction=model.friction,
+        friction_slope=getattr(model, "friction_slope", None),
+        fk=getattr(model, "fk", None),
+        jacobian=getattr(model, "jacobian", None),
+    )
+
+
+def unchecked(model: RobotModel, name: str) -> Callable[..., np.ndarray]:
+    """The term ``name`` (``"mass"``, ``"coriolis"``, ..., ``"jacobian"``) of
+    :func:`fast_path`; :class:`ModelError` if the model has no such term."""
+    fn = getattr(fast_path(model), name, None)
+    if fn is None:
+        raise ModelError(
+            f"model: {getattr(model, 'name', type(model).__name__)!r} has no {name} "
+            f"(got a {type(model).__name__})"
+        )
+    return fn
+
+
+# --------------------------------------------------------------------------------------
+# Many samples at once
+# --------------------------------------------------------------------------------------
+
+
+@runtime_checkable
+class BatchModel(Protocol):
+    """Optional interface: a :class:`RobotModel` that evaluates its terms for K samples at
+    once (e.g. :class:`ndob.models.urdf.UrdfModel`, which calls Pinocchio without a Python
+    loop body). Inputs are float arrays with one row per sample, shape (K, n); the results
+    must equal the per-sample methods' to rounding.
+
+    Use the module functions :func:`mass_batch`, :func:`rnea_batch`, ... instead of the
+    methods: they check the inputs and fall back to a loop over the per-sample methods for
+    any model. A model whose ``mass_batch`` is symmetric by construction may say so with a
+    ``mass_batch_symmetric = True`` attribute (callers then skip the symmetry check).
+    """
+
+    def mass_batch(self, q: np.ndarray) -> np.ndarray:
+        """M(q_k), shape (K, n, n)."""
+        ...
+
+    def rnea_batch(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """M(q_k) a_k + C(q_k, v_k) v_k + g(q_k) (no friction), shape (K, n)."""
+        ...
+
+    def coriolis_batch(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """C(q_k, v_k), shape (K, n, n)."""
+        ...
+
+    def gravity_batch(self, q: np.ndarray) -> np.ndarray:
+        """g(q_k), shape (K, n)."""
+        ...
+
+    def friction_batch(self, v: np.ndarray) -> np.ndarray:
+        """f(v_k), shape (K, n)."""
+        ...
+
+    def jacobian_batch(self, q: np.ndarray) -> np.ndarray:
+        """J(q_k), shape (K, m, n)."""
+        ...
+
+
+def samples(a: object, n: int, name: str) -> np.ndarray:
+    """``a`` as a finite float array of shape (K, n); :class:`ShapeError` or
+    :class:`InputError` naming ``name`` otherwise."""
+    try:
+        out = np.asarray(a, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: expected numbers, shape (K, {n}), got {a!r:.80}") from exc
+    if out.ndim != 2 or out.shape[1] != n:
+        raise ShapeError(f"{name}: expected shape (K, {n}), got {out.shape}")
+    if not np.all(np.isfinite(out)):
+        raise InputError(f"{name}: expected finite values, got NaN or inf")
+    return out
+
+
+def _own(model: object, method: str) -> Callable[..., np.ndarray] | None:
+    fn = getattr(model, method, None)
+    return fn if callable(fn) else None
+
+
+def _rows(fn: Callable[..., np.ndarray], k: int, shape: tuple[int, ...], *args: np.ndarray):
+    """fn applied to the rows of ``args``, stacked to (k, *shape)."""
+    out = np.empty((k, *shape))
+    for i in range(k):
+        out[i] = fn(*(a[i] for a in args))
+    return out
+
+
+def mass_batch(model: RobotModel, q: object) -> np.ndarray:
+    """M(q_k) for every row of q, shape (K, n, n): the model's ``mass_batch`` if it has
+    one, else a loop over ``mass``."""
+    n = int(model.n)
+    q = samples(q, n, "q")
+    own = _own(model, "mass_batch")
+    return own(q) if own else _rows(model.mass, len(q), (n, n), q)
+
+
+def rnea_batch(
+    model: RobotModel, q: object, v: object, a: object, mass: np.ndarray | None = None
+) -> np.ndarray:
+    """M(q_k) a_k + C(q_k, v_k) v_k + g(q_k) per row, shape (K, n) (friction not included).
+
+    The model's ``rnea_batch`` if it has one, else a loop over ``mass``, ``coriolis`` and
+    ``gravity``; ``mass``: M(q_k) of :func:`mass_batch` if already evaluated (the loop
+    then does not evaluate it again).
+    """
+    n = int(model.n)
+    q, v, a = samples(q, n, "q"), samples(v, n, "v"), samples(a, n, "a")
+    _same_length(q, v, a)
+    own = _own(model, "rnea_batch")
+    if own:
+        return own(q, v, a)
+    m = mass_batch(model, q) if mass is None else mass
+    out = np.empty((len(q), n))
+    cor, grav = model.coriolis, model.gravity
+    for i in range(len(q)):
+        out[i] = m[i] @ a[i] + (cor(q[i], v[i]) @ v[i] + grav(q[i]))
+    return out
+
+
+def coriolis_batch(model: RobotModel, q: object, v: object) -> np.ndarray:
+    """C(q_k, v_k) per row, shape (K, n, n)."""
+    n = int(model.n)
+    q, v = samples(q, n, "q"), samples(v, n, "v")
+    _same_length(q, v)
+    own = _own(model, "coriolis_batch")
+    return own(q, v) if own else _rows(model.coriolis, len(q), (n, n), q, v)
+
+
+def gravity_batch(model: RobotModel, q: object) -> np.ndarray:
+    """g(q_k) per row, shape (K, n)."""
+    n = int(model.n)
+    q = samples(q, n, "q")
+    own = _own(model, "gravity_batch")
+    return own(q) if own else _rows(model.gravity, len(q), (n,), q)
+
+
+def friction_batch(model: RobotModel, v: object) -> np.ndarray:
+    """f(v_k) per row, shape (K, n)."""
+    n = int(model.n)
+    v = samples(v, n, "v")
+    own = _own(model, "friction_batch")
+    return own(v) if own else _rows(model.friction, len(v), (n,), v)
+
+
+def jacobian_batch(model: RobotModel, q: object) -> np.ndarray:
+    """The end-effector Jacobian J(q_k) per row, shape (K, m, n)."""
+    n = int(model.n)
+    q = samples(q, n, "q")
+    own = _own(model, "jacobian_batch")
+    if own:
+        return own(q)
+    out = [np.asarray(model.jacobian(qk), dtype=float) for qk in q]
+    return np.array(out) if out else np.zeros((0, 0, n))
+
+
+def _same_length(*arrays: np.ndarray) -> None:
+    lengths = [len(a) for a in arrays]
+    if len(set(lengths)) > 1:
+        raise ShapeError(f"expected the same number of samples (rows) in each input, got {lengths}")
 
 
 def check_mass_matrix(m: np.ndarray, q: np.ndarray, model_name: str = "model") -> np.ndarray:

@@ -22,7 +22,9 @@ and the built-in robots (``panda``, ``ur5``, re-exported here) in :mod:`ndob.mod
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
+from functools import partial
+from itertools import repeat
 from pathlib import Path
 from typing import Any
 
@@ -308,6 +310,69 @@ class UrdfModel:
         """Diagonal of df/dv, shape (n,)."""
         return self.friction_params.slope(vector(v, self.n, "v"))
 
+    # --- many samples at once (ndob.models.base.BatchModel) -----------------------------
+    # One Pinocchio call per sample through ``map`` (no Python loop body). Inputs are float
+    # arrays of shape (K, n); use the checked ndob.models.base.mass_batch(model, q), ... A
+    # subclass that overrides a per-sample method gets that method looped instead.
+    def _overridden(self, *names: str) -> bool:
+        return any(getattr(type(self), m) is not getattr(UrdfModel, m) for m in names)
+
+    @property
+    def mass_batch_symmetric(self) -> bool:
+        """True: :meth:`mass_batch` returns exactly symmetric matrices (by construction)."""
+        return not self._overridden("mass")
+
+    def mass_batch(self, q: np.ndarray) -> np.ndarray:
+        """M(q_k), shape (K, n, n) (CRBA, symmetric)."""
+        if self._overridden("mass"):
+            return _per_sample(self.mass, q).reshape(len(q), self.n, self.n)
+        m = np.array(list(map(partial(self._pin.crba, self._model, self._data), list(q))))
+        m = m.reshape(len(q), self.n, self.n)
+        if not self._crba_full:  # this Pinocchio's CRBA fills the upper triangle only
+            rows, cols = self._tril  # below the diagonal
+            m[:, rows, cols] = m[:, cols, rows]
+        return m
+
+    def rnea_batch(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """M(q_k) a_k + C(q_k, v_k) v_k + g(q_k) by RNEA, shape (K, n); no friction."""
+        if self._overridden("mass", "coriolis", "gravity"):
+            return _per_sample(
+                lambda qk, vk, ak: self.mass(qk) @ ak + self.coriolis(qk, vk) @ vk
+                + self.gravity(qk), q, v, a
+            ).reshape(len(q), self.n)  # fmt: skip
+        rnea = partial(self._pin.rnea, self._model, self._data)
+        return np.array(list(map(rnea, list(q), list(v), list(a)))).reshape(len(q), self.n)
+
+    def coriolis_batch(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """C(q_k, v_k), shape (K, n, n)."""
+        if self._overridden("coriolis"):
+            return _per_sample(self.coriolis, q, v).reshape(len(q), self.n, self.n)
+        cor = partial(self._pin.computeCoriolisMatrix, self._model, self._data)
+        return np.array(list(map(cor, list(q), list(v)))).reshape(len(q), self.n, self.n)
+
+    def gravity_batch(self, q: np.ndarray) -> np.ndarray:
+        """g(q_k), shape (K, n)."""
+        if self._overridden("gravity"):
+            return _per_sample(self.gravity, q).reshape(len(q), self.n)
+        grav = partial(self._pin.computeGeneralizedGravity, self._model, self._data)
+        return np.array(list(map(grav, list(q)))).reshape(len(q), self.n)
+
+    def friction_batch(self, v: np.ndarray) -> np.ndarray:
+        """f(v_k), shape (K, n) (:meth:`JointFriction.torque` on the whole array)."""
+        if self._overridden("friction"):
+            return _per_sample(self.friction, v).reshape(len(v), self.n)
+        return self.friction_params.torque(v)
+
+    def jacobian_batch(self, q: np.ndarray) -> np.ndarray:
+        """d fk/dq at each sample, shape (K, 3, n)."""
+        if self._overridden("jacobian", "jacobian6"):
+            return _per_sample(self.jacobian, q).reshape(len(q), -1, self.n)
+        pin = self._pin
+        jac = partial(pin.computeFrameJacobian, self._model, self._data)
+        frame, axes = repeat(self._fid), repeat(pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        j = np.array(list(map(jac, list(q), frame, axes))).reshape(len(q), 6, self.n)
+        return j[:, :3, :]
+
     # --- kinematics ----------------------------------------------------------------------
     def _placement(self, q: np.ndarray) -> Any:
         q = vector(q, self.n, "q")
@@ -412,3 +477,8 @@ def from_urdf(
         tau_max=tau_max,
         urdf_path=p,
     )
+
+
+def _per_sample(fn: Callable[..., np.ndarray], *rows: np.ndarray) -> np.ndarray:
+    """fn applied to the rows of ``rows`` (the loop of an overridden per-sample method)."""
+    return np.array([fn(*r) for r in zip(*rows, strict=True)], dtype=float)

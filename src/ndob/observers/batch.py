@@ -5,9 +5,10 @@ overhead. For a recorded log every input is known in advance, so the work splits
 
 1. the velocity the observer uses (the proposed observer's filter (20) is a per-joint linear
    recursion, evaluated by :func:`linear_scan`);
-2. the dynamics at every step midpoint: M(q_m) and M(q_m) a + C(q_m, v_m) v_m + g(q_m)
-   (for Pinocchio models one CRBA and one RNEA call per sample through ``map``, no Python
-   loop body; for other models the model's own methods, exactly as the observers call them);
+2. the dynamics at every step midpoint: M(q_m) and M(q_m) a + C(q_m, v_m) v_m + g(q_m),
+   by the model's batch evaluation (:class:`ndob.models.base.BatchModel`: for Pinocchio
+   models one CRBA and one RNEA call per sample through ``map``, no Python loop body; for
+   other models a loop over the model's own methods);
 3. the transition matrices Phi_k = expm(-Y M^{-1}(q_m) dt_k) for all k at once
    (:func:`ndob_transitions`: one batched inverse, a Taylor polynomial and squarings);
 4. the recursion x_k = Phi_k x_{k-1} + (I - Phi_k) r_k (:func:`affine_scan`, a blocked
@@ -22,12 +23,20 @@ agree with stepping the observer classes to rounding (tests check < 1e-9 relativ
 from __future__ import annotations
 
 import math
-from functools import partial
-from itertools import repeat
 
 import numpy as np
 
-from ..models.base import RobotModel, check_symmetric, raise_not_pd
+from ..models.base import (
+    RobotModel,
+    check_symmetric,
+    coriolis_batch,
+    friction_batch,
+    gravity_batch,
+    jacobian_batch,
+    mass_batch,
+    raise_not_pd,
+    rnea_batch,
+)
 
 __all__ = [
     "BatchDynamics",
@@ -43,119 +52,55 @@ __all__ = [
 # --------------------------------------------------------------------------------------
 
 
-def _pinocchio_model(model: RobotModel) -> bool:
-    """True for an :class:`ndob.models.urdf.UrdfModel` whose dynamics are not overridden."""
-    try:
-        from ..models.urdf import UrdfModel
-    except ImportError:  # pragma: no cover - the module has no hard imports
-        return False
-    if not isinstance(model, UrdfModel):
-        return False
-    names = ("mass", "coriolis", "gravity", "friction", "jacobian", "jacobian6")
-    return all(getattr(type(model), m) is getattr(UrdfModel, m) for m in names)
-
-
 class BatchDynamics:
     """The model terms an observer needs, evaluated for arrays of samples.
 
-    For Pinocchio-backed URDF models the per-sample calls go straight to Pinocchio through
-    ``map`` (each call returns a fresh array); for any other :class:`RobotModel` the
-    model's own methods are called per sample, in the same order of operations as the
-    observer classes use, so the results are identical to stepping.
+    A thin user of the model's batch evaluation (:func:`ndob.models.base.mass_batch`,
+    :func:`~ndob.models.base.rnea_batch`, ...): a model with its own batch methods (a
+    Pinocchio-backed :class:`ndob.models.urdf.UrdfModel`) evaluates all samples in one
+    call, any other :class:`RobotModel` is looped over its per-sample methods, with the
+    results of stepping the observer classes (to rounding).
+
+    ``symmetric`` (also ``pinocchio``): whether M(q) comes out symmetric by construction
+    (the model declares it with ``mass_batch_symmetric``), so its symmetry need not be
+    checked again.
     """
 
     def __init__(self, model: RobotModel) -> None:
         self.model = model
         self.n = int(model.n)
-        self.pinocchio = _pinocchio_model(model)
-        if self.pinocchio:
-            import pinocchio as pin
+        self.symmetric = bool(getattr(model, "mass_batch_symmetric", False))
+        self.pinocchio = self.symmetric
 
-            pm, pd = model.pin_model, model.pin_data  # type: ignore[attr-defined]
-            self._crba = partial(pin.crba, pm, pd)
-            self._rnea = partial(pin.rnea, pm, pd)
-            self._cor = partial(pin.computeCoriolisMatrix, pm, pd)
-            self._grav = partial(pin.computeGeneralizedGravity, pm, pd)
-            self._jac = partial(pin.computeFrameJacobian, pm, pd)
-            self._fid = model._fid  # type: ignore[attr-defined]
-            self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-            # the model's own friction coefficients and CRBA check (see UrdfModel.__init__)
-            self._fv, self._fc, self._k = model._fv, model._fc, model._k  # type: ignore[attr-defined]
-            self._has_friction = model._has_friction  # type: ignore[attr-defined]
-            self._crba_full = model._crba_full  # type: ignore[attr-defined]
-
-    # -- inertia ---------------------------------------------------------------------------
     def mass(self, q: np.ndarray) -> np.ndarray:
         """M(q_k), shape (K, n, n)."""
-        if self.pinocchio:
-            m = np.array(list(map(self._crba, list(q))))
-            if not self._crba_full:  # this Pinocchio's CRBA fills the upper triangle only
-                iu = np.triu_indices(self.n, 1)
-                m[:, iu[1], iu[0]] = m[:, iu[0], iu[1]]
-            return m
-        mass = self.model.mass
-        return np.array([mass(qk) for qk in q]).reshape(len(q), self.n, self.n)
+        return mass_batch(self.model, q)
 
     def ndob_terms(
         self, qm: np.ndarray, vm: np.ndarray, acc: np.ndarray, friction: bool
     ) -> tuple[np.ndarray, np.ndarray]:
         """(M(q_m), M(q_m) acc + C(q_m, v_m) v_m + g(q_m) [+ f(v_m)]) per sample."""
-        model = self.model
-        if self.pinocchio:
-            m = self.mass(qm)
-            r = np.array(list(map(self._rnea, list(qm), list(vm), list(acc))))
-            if friction:
-                r += self.friction(vm)
-            return m, r.reshape(len(qm), self.n)
-        k = len(qm)
-        m = np.empty((k, self.n, self.n))
-        r = np.empty((k, self.n))
-        for i in range(k):
-            mi = model.mass(qm[i])
-            h = model.coriolis(qm[i], vm[i]) @ vm[i] + model.gravity(qm[i])
-            if friction:
-                h = h + model.friction(vm[i])
-            m[i] = mi
-            r[i] = mi @ acc[i] + h
+        m = mass_batch(self.model, qm)
+        r = rnea_batch(self.model, qm, vm, acc, mass=m)
+        if friction:
+            r += friction_batch(self.model, vm)
         return m, r
 
     def momentum_terms(self, qm: np.ndarray, vm: np.ndarray, friction: bool) -> np.ndarray:
         """C(q_m, v_m)^T v_m - g(q_m) [- f(v_m)] per sample (the GMOB's known part)."""
-        model = self.model
-        if self.pinocchio:
-            c = np.array(list(map(self._cor, list(qm), list(vm))))
-            g = np.array(list(map(self._grav, list(qm))))
-            out = np.einsum("kji,kj->ki", c, vm) - g
-            if friction:
-                out -= self.friction(vm)
-            return out.reshape(len(qm), self.n)
-        out = np.empty((len(qm), self.n))
-        for i in range(len(qm)):
-            known = model.coriolis(qm[i], vm[i]).T @ vm[i] - model.gravity(qm[i])
-            if friction:
-                known = known - model.friction(vm[i])
-            out[i] = known
+        c = coriolis_batch(self.model, qm, vm)
+        out = np.einsum("kji,kj->ki", c, vm) - gravity_batch(self.model, qm)
+        if friction:
+            out -= friction_batch(self.model, vm)
         return out
 
     def friction(self, v: np.ndarray) -> np.ndarray:
         """f(v_k), shape (K, n)."""
-        if self.pinocchio:
-            if not self._has_friction:
-                return np.zeros_like(v)
-            return self._fv * v + self._fc * np.tanh(self._k * v)
-        fr = self.model.friction
-        return np.array([fr(vk) for vk in v]).reshape(len(v), self.n)
+        return friction_batch(self.model, v)
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """The model's end-effector Jacobian at each sample, shape (K, m, n)."""
-        if self.pinocchio:
-            j = np.array(list(map(self._jac, list(q), repeat(self._fid), repeat(self._lwa))))
-            return j[:, :3, :]
-        jac = self.model.jacobian
-        out = [np.asarray(jac(qk), dtype=float) for qk in q]
-        if not out:
-            return np.zeros((0, 0, self.n))
-        return np.array(out)
+        return jacobian_batch(self.model, q)
 
 
 # --------------------------------------------------------------------------------------
