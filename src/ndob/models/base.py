@@ -78,14 +78,14 @@ class FastPath:
     float arrays of the right shape (a simulator's state, a validated log).
 
     Each field is a callable with the signature of the :class:`RobotModel` method of the
-    same name; ``friction_slope`` (df/dv per joint), ``fk`` and ``jacobian`` are ``None``
-    for a model that lacks them. Get one with :func:`fast_path`.
+    same name (``friction_slope``: df/dv per joint), ``None`` for a term the model lacks.
+    Get one with :func:`fast_path`.
     """
 
-    mass: Callable[[np.ndarray], np.ndarray]
-    coriolis: Callable[[np.ndarray, np.ndarray], np.ndarray]
-    gravity: Callable[[np.ndarray], np.ndarray]
-    friction: Callable[[np.ndarray], np.ndarray]
+    mass: Callable[[np.ndarray], np.ndarray] | None = None
+    coriolis: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+    gravity: Callable[[np.ndarray], np.ndarray] | None = None
+    friction: Callable[[np.ndarray], np.ndarray] | None = None
     friction_slope: Callable[[np.ndarray], np.ndarray] | None = None
     fk: Callable[[np.ndarray], np.ndarray] | None = None
     jacobian: Callable[[np.ndarray], np.ndarray] | None = None
@@ -204,32 +204,34 @@ def is_robot_model(obj: object, also: tuple[str, ...] = ()) -> bool:
     return all(hasattr(obj, a) for a in (*_MODEL_ATTRS, *also))
 
 
-def fast_path(model: RobotModel) -> FastPath:
+_FAST_TERMS = ("mass", "coriolis", "gravity", "friction", "friction_slope", "fk", "jacobian")
+
+
+def fast_path(model: RobotModel, need: tuple[str, ...] = ()) -> FastPath:
     """The model's own :class:`FastPath` (its ``fast`` attribute, e.g. an
-    :class:`AnalyticModel`'s), else one made of its public (validated) methods."""
+    :class:`AnalyticModel`'s), else one made of its public (validated) methods.
+
+    ``need``: terms the caller uses; :class:`ModelError` naming them if the model lacks any.
+    """
     own = getattr(model, "fast", None)
     if isinstance(own, FastPath):
-        return own
-    return FastPath(
-        mass=model.mass,
-        coriolis=model.coriolis,
-        gravity=model.gravity,
-        friction=model.friction,
-        friction_slope=getattr(model, "friction_slope", None),
-        fk=getattr(model, "fk", None),
-        jacobian=getattr(model, "jacobian", None),
-    )
+        fast = own
+    else:
+        fast = FastPath(**{term: getattr(model, term, None) for term in _FAST_TERMS})
+    missing = [term for term in need if getattr(fast, term, None) is None]
+    if missing:
+        raise ModelError(
+            f"model: expected a robot model with {', '.join(need)}; "
+            f"{type(model).__name__} has no {', '.join(missing)}"
+        )
+    return fast
 
 
 def unchecked(model: RobotModel, name: str) -> Callable[..., np.ndarray]:
     """The term ``name`` (``"mass"``, ``"coriolis"``, ..., ``"jacobian"``) of
     :func:`fast_path`; :class:`ModelError` if the model has no such term."""
-    fn = getattr(fast_path(model), name, None)
-    if fn is None:
-        raise ModelError(
-            f"model: {getattr(model, 'name', type(model).__name__)!r} has no {name} "
-            f"(got a {type(model).__name__})"
-        )
+    fn = getattr(fast_path(model, (name,)), name)
+    assert fn is not None
     return fn
 
 

@@ -10,7 +10,7 @@ the true joint velocity, as in the paper.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -81,12 +81,18 @@ class StiffnessController:
         return self._torque(vector(q, self.n, "q"), vector(qd, self.n, "qd"))
 
     def _torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return self._torque_kin(q, qd, self._fk(q), self._jac(q), self._grav(q))
+        return self.torque_from_kinematics(q, qd, self._fk(q), self._jac(q), self._grav(q))
 
-    def _torque_kin(
+    @property
+    def unchecked_torque(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """:meth:`torque` without input validation (q, qd float arrays of shape (n,))."""
+        return self._torque
+
+    def torque_from_kinematics(
         self, q: np.ndarray, qd: np.ndarray, x: np.ndarray, j: np.ndarray, g: np.ndarray
     ) -> np.ndarray:
-        """eq. (54) from precomputed x = fk(q), J(q) and g(q) (the simulator's fast path)."""
+        """eq. (54) from precomputed x = fk(q), J(q) and g(q), unvalidated (the simulator's
+        fast path: it evaluates those terms anyway)."""
         return j.T @ self._task_force_kin(qd, x, j) + g
 
     def _task_force_kin(self, qd: np.ndarray, x: np.ndarray, j: np.ndarray) -> np.ndarray:

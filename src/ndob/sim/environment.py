@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,6 +73,20 @@ class Environment(ABC):
     def params(self) -> dict[str, object]:
         """The environment's parameters, JSON-serializable (for result files)."""
         return {"type": type(self).__name__, "dim": self.dim}
+
+    # -- unvalidated, for simulators' hot loops ------------------------------------------
+    @property
+    def unchecked_force(self) -> Callable[[np.ndarray], np.ndarray]:
+        """``force`` without input validation: x must already be a float array (dim,)."""
+        return self._force
+
+    @property
+    def unchecked_contact(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """f_e(x, xdot) without input validation, for plants that know the end effector's
+        velocity too; a static environment ignores xdot (a :class:`ndob.sim.wall.Wall`
+        adds its damping and friction)."""
+        force = self._force
+        return lambda x, xdot: force(x)
 
 
 class FreeSpace(Environment):

@@ -44,11 +44,13 @@ from scipy.linalg import get_lapack_funcs
 
 from .._validation import gain_vector, positive, vector
 from ..errors import InputError, NdobError, SimulationError
-from ..models.base import RobotModel, unchecked
+from ..models.base import FastPath, RobotModel, fast_path, unchecked
 from ..observers.batch import affine_scan, linear_scan, ndob_transitions
 from .environment import Environment, FreeSpace
 
 SCHEMES = ("bdf2", "euler")
+# the model terms the integrator evaluates
+_FAST_TERMS = ("mass", "coriolis", "gravity", "friction", "friction_slope", "fk", "jacobian")
 
 
 @dataclass
@@ -148,6 +150,37 @@ def simulate(
     qd0 = np.zeros(n) if qd0 is None else vector(qd0, n, "qd0")
     duration = positive(duration, "duration")
     dt = positive(dt, "dt")
+    steps = _step_count(duration, dt, scheme)
+    fast = fast_path(model, need=_FAST_TERMS)
+    m_dim = len(fast.fk(q0))
+    force = _environment_force(environment, m_dim)
+    torque, torque_kin = _controller_torque(controller, q0, qd0, n)
+    run = _ImexRun(fast, force, torque, torque_kin, n, m_dim, steps + 1, newton_tol, max_newton)
+    try:
+        # overflow shows up as a non-finite state (checked below), not as warnings
+        with np.errstate(over="ignore", invalid="ignore"):
+            iters = run.integrate(q0, qd0, dt, steps, scheme, progress)
+    except NdobError:
+        raise
+    except (ValueError, OverflowError, FloatingPointError, ZeroDivisionError) as exc:
+        # a state that left the floating-point range inside the model (e.g. sin(inf))
+        raise SimulationError(
+            f"the simulation diverged ({type(exc).__name__}: {exc}); check q0, qd0, the gains "
+            "and dt"
+        ) from exc
+    if not (np.all(np.isfinite(run.Q)) and np.all(np.isfinite(run.V))):
+        raise SimulationError("non-finite state in the simulated run")
+    if progress is not None:
+        progress(1.0)
+    t = np.arange(steps + 1) * dt
+    return Trajectory(
+        t, run.Q, run.V, run.TAU, run.X, run.JAC, run.FE, run.TE, run.FR, dt, scheme,
+        {"newton_iterations_per_step": iters / steps, "steps": float(steps)},
+    )  # fmt: skip
+
+
+def _step_count(duration: float, dt: float, scheme: str) -> int:
+    """The number of steps of ``dt`` in ``duration`` (a whole number >= 2)."""
     if scheme not in SCHEMES:
         raise InputError(f"scheme: expected one of {SCHEMES}, got {scheme!r}")
     steps = int(round(duration / dt))
@@ -155,82 +188,113 @@ def simulate(
         raise InputError(
             f"duration: expected a whole number (>= 2) of steps of dt={dt:g} s, got {duration:g} s"
         )
-    mass = unchecked(model, "mass")
-    cor = unchecked(model, "coriolis")
-    grav = unchecked(model, "gravity")
-    fric = unchecked(model, "friction")
-    slope = unchecked(model, "friction_slope")
-    fk = unchecked(model, "fk")
-    jac = unchecked(model, "jacobian")
-    m_dim = len(fk(q0))
+    return steps
+
+
+def _environment_force(
+    environment: Environment | None, m_dim: int
+) -> Callable[[np.ndarray], np.ndarray]:
+    """The environment's f_e(x) for the integrator (unvalidated when it offers that)."""
     env = environment if environment is not None else FreeSpace(m_dim)
-    if getattr(env, "dim", m_dim) != m_dim:
+    env_dim = getattr(env, "dim", m_dim)
+    if env_dim != m_dim:
         raise InputError(
             f"environment: expected {m_dim} coordinates (the model's task space), "
-            f"got a {env.dim}-D environment"  # type: ignore[attr-defined]
+            f"got a {env_dim}-D environment"
         )
     if not callable(getattr(env, "force", None)):
         raise InputError(
             f"environment: expected an Environment (with force(x)), got {type(env).__name__}"
         )
-    if not callable(getattr(controller, "torque", None)):
+    fast = getattr(env, "unchecked_force", None)
+    return fast if callable(fast) else env.force
+
+
+def _controller_torque(
+    controller: object, q0: np.ndarray, qd0: np.ndarray, n: int
+) -> tuple[Callable[[np.ndarray, np.ndarray], np.ndarray], Callable | None]:
+    """(tau(q, qd), tau(q, qd, x, J, g) or None): the controller's fast paths if it has
+    them (:class:`ndob.sim.StiffnessController`), else its ``torque``; checks tau(q0, qd0)."""
+    torque = getattr(controller, "torque", None)
+    if not callable(torque):
         raise InputError(
             "controller: expected an object with torque(q, qd) (e.g. StiffnessController), "
             f"got {type(controller).__name__}"
         )
-    tau0 = np.asarray(controller.torque(q0, qd0), dtype=float)  # type: ignore[attr-defined]
+    tau0 = np.asarray(torque(q0, qd0), dtype=float)
     if tau0.shape != (n,):  # (a non-finite torque is a SimulationError of the run)
         raise InputError(
             f"controller: torque(q0, qd0) must give {n} values, got {tau0.tolist()!r} "
             f"(shape {tau0.shape})"
         )
-    force = getattr(env, "_force", env.force)
-    ctl_kin = getattr(controller, "_torque_kin", None)
-    ctl = getattr(controller, "_torque", None) or controller.torque  # type: ignore[attr-defined]
-    (gesv,) = get_lapack_funcs(("gesv",), (np.zeros((n, n)),))
+    fast = getattr(controller, "unchecked_torque", None)
+    kin = getattr(controller, "torque_from_kinematics", None)
+    return (fast if callable(fast) else torque), (kin if callable(kin) else None)
 
-    N = steps + 1
-    Q = np.empty((N, n))
-    V = np.empty((N, n))
-    TAU = np.empty((N, n))
-    X = np.empty((N, m_dim))
-    JAC = np.empty((N, m_dim, n))
-    FE = np.empty((N, m_dim))
-    TE = np.empty((N, n))
-    FR = np.empty((N, n))
-    E = np.empty((N, n))  # explicit part tau - C qd - g - J^T f_e at each sample
 
-    def sample(k: int, q: np.ndarray, v: np.ndarray) -> None:
-        x = fk(q)
-        j = jac(q)
-        g = grav(q)
-        tau = ctl_kin(q, v, x, j, g) if ctl_kin is not None else ctl(q, v)
-        fe = force(x)
+class _ImexRun:
+    """The state of one :func:`simulate` run: the sample arrays and the IMEX steps."""
+
+    def __init__(
+        self,
+        fast: FastPath,
+        force: Callable[[np.ndarray], np.ndarray],
+        torque: Callable[[np.ndarray, np.ndarray], np.ndarray],
+        torque_kin: Callable | None,
+        n: int,
+        m_dim: int,
+        samples: int,
+        newton_tol: float,
+        max_newton: int,
+    ) -> None:
+        self.fast, self.force, self.torque, self.torque_kin = fast, force, torque, torque_kin
+        self.newton_tol, self.max_newton = newton_tol, max_newton
+        self.Q = np.empty((samples, n))
+        self.V = np.empty((samples, n))
+        self.TAU = np.empty((samples, n))
+        self.X = np.empty((samples, m_dim))
+        self.JAC = np.empty((samples, m_dim, n))
+        self.FE = np.empty((samples, m_dim))
+        self.TE = np.empty((samples, n))
+        self.FR = np.empty((samples, n))
+        self.E = np.empty((samples, n))  # explicit part tau - C qd - g - J^T f_e per sample
+        self.diag = np.arange(n) * (n + 1)
+        (self.gesv,) = get_lapack_funcs(("gesv",), (np.zeros((n, n)),))
+
+    def sample(self, k: int, q: np.ndarray, v: np.ndarray) -> None:
+        """Record sample k at the state (q, v)."""
+        fast = self.fast
+        x = fast.fk(q)
+        j = fast.jacobian(q)
+        g = fast.gravity(q)
+        tau = self.torque_kin(q, v, x, j, g) if self.torque_kin is not None else self.torque(q, v)
+        fe = self.force(x)
         te = j.T @ fe
-        Q[k] = q
-        V[k] = v
-        TAU[k] = tau
-        X[k] = x
-        JAC[k] = j
-        FE[k] = fe
-        TE[k] = te
-        FR[k] = fric(v)
-        E[k] = tau - cor(q, v) @ v - g - te
+        self.Q[k] = q
+        self.V[k] = v
+        self.TAU[k] = tau
+        self.X[k] = x
+        self.JAC[k] = j
+        self.FE[k] = fe
+        self.TE[k] = te
+        self.FR[k] = fast.friction(v)
+        self.E[k] = tau - fast.coriolis(q, v) @ v - g - te
 
-    diag = np.arange(n) * (n + 1)
-
-    def solve_velocity(mm: np.ndarray, w: np.ndarray, a: float, e: np.ndarray, u: np.ndarray):
+    def solve_velocity(
+        self, mm: np.ndarray, w: np.ndarray, a: float, e: np.ndarray, u: np.ndarray
+    ) -> tuple[np.ndarray, int]:
         """Solve G(u) = M (u - w) + a (f(u) - e) = 0 (Newton + backtracking)."""
+        fric, slope = self.fast.friction, self.fast.friction_slope
         gres = mm @ (u - w) + a * (fric(u) - e)
         g2 = float(gres @ gres)
-        for it in range(1, max_newton + 1):
+        for it in range(1, self.max_newton + 1):
             jn = mm.copy()
-            jn.flat[diag] += a * slope(u)
-            _, _, d, info = gesv(jn, -gres)
+            jn.flat[self.diag] += a * slope(u)
+            _, _, d, info = self.gesv(jn, -gres)
             if info != 0:
                 raise SimulationError(f"Newton matrix is singular (LAPACK info {info})")
             un = u + d
-            if abs(d).max() <= newton_tol * (1.0 + abs(un).max()):
+            if abs(d).max() <= self.newton_tol * (1.0 + abs(un).max()):
                 return un, it  # converged: the remaining error is ~|d|^2
             s = 1.0
             while True:
@@ -244,57 +308,47 @@ def simulate(
             if not math.isfinite(g2):
                 break
         raise SimulationError(
-            f"the implicit friction solve did not converge in {max_newton} iterations "
+            f"the implicit friction solve did not converge in {self.max_newton} iterations "
             f"(residual {math.sqrt(g2):.3g}); try a smaller dt"
         )
 
-    try:
-        # overflow shows up as a non-finite state (checked below), not as warnings
-        with np.errstate(over="ignore", invalid="ignore"):
-            sample(0, q0, qd0)
-            iters = 0
-            every = max(1, steps // 100)
-            # first step: implicit Euler
-            u, it = solve_velocity(mass(q0), qd0, dt, E[0], qd0.copy())
+    def integrate(
+        self,
+        q0: np.ndarray,
+        qd0: np.ndarray,
+        dt: float,
+        steps: int,
+        scheme: str,
+        progress: Callable[[float], None] | None,
+    ) -> int:
+        """Fill the samples 0..steps; return the total number of Newton iterations."""
+        mass, Q, V, E = self.fast.mass, self.Q, self.V, self.E
+        self.sample(0, q0, qd0)
+        every = max(1, steps // 100)
+        # first step: implicit Euler
+        u, iters = self.solve_velocity(mass(q0), qd0, dt, E[0], qd0.copy())
+        self.sample(1, q0 + dt * u, u)
+        a2 = 2.0 * dt / 3.0
+        for k in range(1, steps):
+            qk, qp = Q[k], Q[k - 1]
+            vk, vp = V[k], V[k - 1]
+            if scheme == "bdf2":
+                mm = mass(2.0 * qk - qp)
+                w = (4.0 * vk - vp) / 3.0
+                e = 2.0 * E[k] - E[k - 1]
+                u, it = self.solve_velocity(mm, w, a2, e, 2.0 * vk - vp)
+                qn = (4.0 * qk - qp + 2.0 * dt * u) / 3.0
+            else:
+                u, it = self.solve_velocity(mass(qk), vk, dt, E[k], vk.copy())
+                qn = qk + dt * u
             iters += it
-            sample(1, q0 + dt * u, u)
-            a2 = 2.0 * dt / 3.0
-            for k in range(1, steps):
-                qk, qp = Q[k], Q[k - 1]
-                vk, vp = V[k], V[k - 1]
-                if scheme == "bdf2":
-                    mm = mass(2.0 * qk - qp)
-                    w = (4.0 * vk - vp) / 3.0
-                    e = 2.0 * E[k] - E[k - 1]
-                    u, it = solve_velocity(mm, w, a2, e, 2.0 * vk - vp)
-                    qn = (4.0 * qk - qp + 2.0 * dt * u) / 3.0
-                else:
-                    u, it = solve_velocity(mass(qk), vk, dt, E[k], vk.copy())
-                    qn = qk + dt * u
-                iters += it
-                sample(k + 1, qn, u)
-                if k % every == 0:
-                    if not (np.all(np.isfinite(qn)) and np.all(np.isfinite(u))):
-                        raise SimulationError(f"non-finite state at t = {k * dt:.6g} s")
-                    if progress is not None:
-                        progress(k / steps)
-    except NdobError:
-        raise
-    except (ValueError, OverflowError, FloatingPointError, ZeroDivisionError) as exc:
-        # a state that left the floating-point range inside the model (e.g. sin(inf))
-        raise SimulationError(
-            f"the simulation diverged ({type(exc).__name__}: {exc}); check q0, qd0, the gains "
-            "and dt"
-        ) from exc
-    if not (np.all(np.isfinite(Q)) and np.all(np.isfinite(V))):
-        raise SimulationError("non-finite state in the simulated run")
-    if progress is not None:
-        progress(1.0)
-    t = np.arange(N) * dt
-    return Trajectory(
-        t, Q, V, TAU, X, JAC, FE, TE, FR, dt, scheme,
-        {"newton_iterations_per_step": iters / steps, "steps": float(steps)},
-    )  # fmt: skip
+            self.sample(k + 1, qn, u)
+            if k % every == 0:
+                if not (np.all(np.isfinite(qn)) and np.all(np.isfinite(u))):
+                    raise SimulationError(f"non-finite state at t = {k * dt:.6g} s")
+                if progress is not None:
+                    progress(k / steps)
+        return iters
 
 
 # --------------------------------------------------------------------------------------

@@ -36,7 +36,7 @@ from scipy.linalg import get_lapack_funcs
 
 from .._validation import positive, vector
 from ..errors import InputError, ModelError, ShapeError
-from ..models.base import RobotModel
+from ..models.base import RobotModel, fast_path
 from .sensors import Encoder
 
 
@@ -68,6 +68,11 @@ class Actuators:
     ripple_amplitude: tuple[float, ...] | float = 0.0
     ripple_periods: int = 0
     ripple_phase: tuple[float, ...] | float = 0.0
+    # the arrays of the hot path (torque() runs at every RK4 stage), set in __post_init__
+    _gain: np.ndarray | None = field(init=False, repr=False, compare=False)
+    _amp: np.ndarray = field(init=False, repr=False, compare=False)
+    _phase: np.ndarray = field(init=False, repr=False, compare=False)
+    _ripple: bool = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         arrays = {}
@@ -86,7 +91,6 @@ class Actuators:
             raise InputError(
                 f"ripple_periods: expected a whole number >= 0, got {self.ripple_periods!r}"
             )
-        # the arrays of the hot path (torque() runs at every RK4 stage), converted once
         object.__setattr__(self, "_gain", arrays["gain"])
         object.__setattr__(self, "_amp", arrays["ripple_amplitude"])
         object.__setattr__(self, "_phase", arrays["ripple_phase"])
@@ -108,10 +112,11 @@ class Actuators:
                 raise InputError(f"actuators.{name}: expected 1 or {n} values, got {a.size}")
 
     def torque(self, tau: np.ndarray, q: np.ndarray) -> np.ndarray:
-        gain = self._gain  # type: ignore[attr-defined]
+        """The torque the drives produce for the applied ``tau`` at joint position ``q``, N m."""
+        gain = self._gain
         out = tau if gain is None else gain * tau
-        if self._ripple:  # type: ignore[attr-defined]
-            out = out + self._amp * np.sin(self.ripple_periods * q + self._phase)  # type: ignore[attr-defined]
+        if self._ripple:
+            out = out + self._amp * np.sin(self.ripple_periods * q + self._phase)
         return out
 
 
@@ -161,6 +166,15 @@ class StickSlipFriction:
     damping: tuple[float, ...] | float = 0.0
     sliding_law: str = "coulomb"
     tanh_rate: tuple[float, ...] | None = None
+    # the per-joint arrays of the hot path, set in __post_init__
+    _fc: np.ndarray = field(init=False, repr=False, compare=False)
+    _fs: np.ndarray = field(init=False, repr=False, compare=False)
+    _sigma0: np.ndarray = field(init=False, repr=False, compare=False)
+    _sigma1: np.ndarray = field(init=False, repr=False, compare=False)
+    _identified: bool = field(init=False, repr=False, compare=False)
+    _rate: np.ndarray | None = field(init=False, repr=False, compare=False)
+    _stribeck: bool = field(init=False, repr=False, compare=False)
+    _zmax: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         fc = np.asarray(self.coulomb, dtype=float)
@@ -197,44 +211,44 @@ class StickSlipFriction:
         object.__setattr__(self, "_identified", identified)
         object.__setattr__(self, "_rate", rate)
         object.__setattr__(self, "_stribeck", identified or bool(np.any(fs > fc)))
-        object.__setattr__(self, "_zmax", fc / self._sigma0)  # type: ignore[attr-defined]
+        object.__setattr__(self, "_zmax", fc / self._sigma0)
 
     @property
     def n(self) -> int:
-        return int(self._fc.size)  # type: ignore[attr-defined]
+        return int(self._fc.size)
 
     @property
     def stiffness(self) -> np.ndarray:
         """sigma0 per joint, N m / rad."""
-        return self._sigma0.copy()  # type: ignore[attr-defined]
+        return self._sigma0.copy()
 
     def level(self, v: np.ndarray) -> np.ndarray:
         """g(v): the sliding friction level at velocity v (f_s at rest), N m."""
-        fc, fs = self._fc, self._fs  # type: ignore[attr-defined]
-        if self._identified:  # type: ignore[attr-defined]
+        fc, fs = self._fc, self._fs
+        if self._identified:
             hump = np.exp(-((v / self.stribeck_velocity) ** 2))
-            return fc * np.tanh(self._rate * np.abs(v)) + fs * hump  # type: ignore[attr-defined]
-        if not self._stribeck:  # type: ignore[attr-defined]
+            return fc * np.tanh(self._rate * np.abs(v)) + fs * hump
+        if not self._stribeck:
             return fc
         return fc + (fs - fc) * np.exp(-((v / self.stribeck_velocity) ** 2))
 
     def rates(self, v: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(friction torque on the joints, z') at velocity v and bristle deflection z."""
-        sigma0 = self._sigma0  # type: ignore[attr-defined]
+        sigma0 = self._sigma0
         g = self.level(v)
         # at the limit (the projection puts z exactly there, up to rounding) and moving on
         sliding = (np.abs(z) * sigma0 >= g * (1.0 - 1e-9)) & (z * v > 0.0)
         zdot = np.where(sliding, 0.0, v)
-        f = sigma0 * z + self._sigma1 * zdot  # type: ignore[attr-defined]
-        fmax = g if self._identified else self._fs  # type: ignore[attr-defined]
+        f = sigma0 * z + self._sigma1 * zdot
+        fmax = g if self._identified else self._fs
         return np.minimum(np.maximum(f, -fmax), fmax), zdot
 
     def project(self, v: np.ndarray, z: np.ndarray) -> np.ndarray:
         """Keep the deflection inside the sliding limit |z| <= g(v) / sigma0."""
-        if self._stribeck:  # type: ignore[attr-defined]
-            lim = self.level(v) / self._sigma0  # type: ignore[attr-defined]
+        if self._stribeck:
+            lim = self.level(v) / self._sigma0
         else:
-            lim = self._zmax  # type: ignore[attr-defined]
+            lim = self._zmax
         return np.minimum(np.maximum(z, -lim), lim)
 
 
@@ -259,12 +273,13 @@ class SampledPlant:
     Parameters
     ----------
     model : RobotModel
-        The TRUE dynamics (e.g. ``paper_scara2(perturbed_params)``); must provide the
-        unvalidated ``_mass``, ``_coriolis``, ``_gravity``, ``_friction``, ``_fk`` and
-        ``_jacobian`` of :class:`ndob.models.base.AnalyticModel`.
+        The TRUE dynamics (e.g. ``paper_scara2(perturbed_params)``), with ``fk`` and
+        ``jacobian``; evaluated through its :func:`ndob.models.base.fast_path` (the
+        unvalidated terms of an :class:`ndob.models.base.AnalyticModel`).
     environment : optional
-        An object with ``_contact(x, xdot) -> f_e`` (e.g. :class:`ndob.sim.wall.Wall`) or
-        an :class:`ndob.sim.environment.Environment` (``_force(x)``); None = free space.
+        An :class:`ndob.sim.environment.Environment` (its ``unchecked_contact(x, xdot)``:
+        a :class:`ndob.sim.wall.Wall`'s damped, frictional contact, else ``force(x)``);
+        None = free space.
     dt : control period, s (the paper: 0.002)
     substeps : RK4 steps per tick (10 -> 0.2 ms)
     tau_max : per-joint torque limit, N m (default: the model's tau_max; None = no limit)
@@ -285,12 +300,10 @@ class SampledPlant:
         record_substeps: bool = False,
         friction: StickSlipFriction | None = None,
     ) -> None:
-        for attr in ("_mass", "_coriolis", "_gravity", "_friction", "_fk", "_jacobian"):
-            if not hasattr(model, attr):
-                raise ModelError(
-                    f"model: SampledPlant needs an AnalyticModel-like model with {attr}, "
-                    f"got {type(model).__name__}"
-                )
+        fast = fast_path(model, need=("mass", "coriolis", "gravity", "friction", "fk", "jacobian"))
+        # the model's unvalidated terms: the RK4 stages evaluate them from the plant's state
+        self._mass, self._coriolis, self._gravity = fast.mass, fast.coriolis, fast.gravity
+        self._friction, self._fk, self._jacobian = fast.friction, fast.fk, fast.jacobian
         self.model = model
         self.n = int(model.n)
         self.dt = positive(dt, "dt")
@@ -305,19 +318,17 @@ class SampledPlant:
             raise InputError(f"friction: expected {self.n} joints, got {friction.n}")
         self.friction = friction
         self.environment = environment
-        m_dim = len(model._fk(np.zeros(self.n)))  # type: ignore[attr-defined]
-        if getattr(environment, "dim", m_dim) != m_dim:
+        m_dim = len(self._fk(np.zeros(self.n)))
+        env_dim = getattr(environment, "dim", m_dim)
+        if env_dim != m_dim:
             raise InputError(
                 f"environment: expected {m_dim} coordinates (the model's task space), "
-                f"got a {environment.dim}-D environment"  # type: ignore[union-attr]
+                f"got a {env_dim}-D environment"
             )
         if environment is None:
             self._env = None
-        elif hasattr(environment, "_contact"):
-            self._env = environment._contact  # type: ignore[attr-defined]
-        elif hasattr(environment, "_force"):
-            force = environment._force  # type: ignore[attr-defined]
-            self._env = lambda x, xdot: force(x)
+        elif callable(getattr(environment, "unchecked_contact", None)):
+            self._env = environment.unchecked_contact
         else:
             raise InputError(
                 f"environment: expected a Wall, an Environment or None, got {type(environment).__name__}"
@@ -360,11 +371,10 @@ class SampledPlant:
 
     def contact_force(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """True f_e (on the environment) at the state (q, v), N."""
-        m = self.model
-        x = m._fk(q)  # type: ignore[attr-defined]
+        x = self._fk(q)
         if self._env is None:
             return np.zeros(x.shape)
-        return np.asarray(self._env(x, m._jacobian(q) @ v), dtype=float)  # type: ignore[attr-defined]
+        return np.asarray(self._env(x, self._jacobian(q) @ v), dtype=float)
 
     def acceleration(
         self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, z: np.ndarray | None = None
@@ -376,13 +386,12 @@ class SampledPlant:
     def _rates(
         self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, z: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        m = self.model
         rhs = (
             self.actuators.torque(tau, q)
             + self._disturbance
-            - m._coriolis(q, v) @ v  # type: ignore[attr-defined]
-            - m._gravity(q)  # type: ignore[attr-defined]
-            - m._friction(v)  # type: ignore[attr-defined]
+            - self._coriolis(q, v) @ v
+            - self._gravity(q)
+            - self._friction(v)
         )
         if self.friction is not None:
             f_stick, zdot = self.friction.rates(v, z)
@@ -390,18 +399,17 @@ class SampledPlant:
         else:
             zdot = np.zeros(self.n)
         if self._env is not None:
-            jac = m._jacobian(q)  # type: ignore[attr-defined]
-            rhs = rhs - jac.T @ np.asarray(self._env(m._fk(q), jac @ v), dtype=float)  # type: ignore[attr-defined]
+            jac = self._jacobian(q)
+            rhs = rhs - jac.T @ np.asarray(self._env(self._fk(q), jac @ v), dtype=float)
         # LAPACK gesv directly: np.linalg.solve's per-call overhead is ~6x the 2x2 solve
-        _, _, qdd, info = self._gesv(m._mass(q), rhs)  # type: ignore[attr-defined]
+        _, _, qdd, info = self._gesv(self._mass(q), rhs)
         if info != 0:
             raise ModelError(f"plant: singular inertia matrix at q = {q.tolist()}")
         return qdd, zdot
 
     def _tick(self, tau_cmd: np.ndarray, tau: np.ndarray, clipped: np.ndarray) -> Tick:
-        m = self.model
-        x = np.asarray(m._fk(self.q), dtype=float)  # type: ignore[attr-defined]
-        xdot = m._jacobian(self.q) @ self.v  # type: ignore[attr-defined]
+        x = np.asarray(self._fk(self.q), dtype=float)
+        xdot = self._jacobian(self.q) @ self.v
         f = np.zeros(x.shape) if self._env is None else np.asarray(self._env(x, xdot), dtype=float)
         return Tick(self.t, self.q.copy(), self.v.copy(), x, xdot, f, tau_cmd, tau, clipped)
 

@@ -24,7 +24,7 @@ docs/paper-notes.md for the reasoning and the sensitivity of the results to them
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -99,6 +99,11 @@ class Wall(HalfSpace):
     def contact(self, x: Sequence[float] | np.ndarray, xdot: Sequence[float] | np.ndarray):
         """f_e (m,), N: the force the end effector at x moving at xdot exerts on the wall."""
         return self._contact(vector(x, self.dim, "x"), vector(xdot, self.dim, "xdot"))
+
+    @property
+    def unchecked_contact(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """:meth:`contact` without input validation (x, xdot float arrays of shape (dim,))."""
+        return self._contact
 
     def params(self) -> dict[str, object]:
         return {
