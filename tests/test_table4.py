@@ -23,6 +23,7 @@ from ndob.sim.sampled import (
 )
 from ndob.sim.sensors import Encoder
 from ndob.sim.wall import Wall
+from ndob.commands import table4 as table4_cli
 from ndob.studies import table4
 
 Q0 = np.radians([45.0, -58.0])
@@ -552,15 +553,15 @@ def test_cli_friction_flags_reach_the_config():
     import argparse
 
     parser = argparse.ArgumentParser()
-    table4.add_arguments(parser)
+    table4_cli.add_arguments(parser)
     args = parser.parse_args(
         ["--joint-friction", "tanh", "--stiction-ratio", "1.5", "--presliding", "1e-4"]
         + ["--sliding-law", "coulomb", "--drive-noise", "0.3"]
     )
-    cfg = table4.config_from_args(args)
+    cfg = table4_cli.config_from_args(args)
     assert cfg.drive_noise == 0.3
     assert (cfg.joint_friction, cfg.stiction_ratio, cfg.presliding) == ("tanh", 1.5, 1e-4)
     assert cfg.sliding_law == "coulomb"
-    default = table4.config_from_args(parser.parse_args([]))
+    default = table4_cli.config_from_args(parser.parse_args([]))
     assert (default.joint_friction, default.sliding_law) == ("stick-slip", "identified")
     assert default.drive_noise == 0.0

@@ -1,7 +1,8 @@
 """`ndob reproduce table2|table4`: the paper's simulation study and experiment twin.
 
-Each study lives in ``ndob.studies.<name>`` and exposes ``add_arguments(parser)`` and
-``run_cli(args) -> int``; missing studies are simply not offered.
+Each study lives in ``ndob.studies.<name>``; its command-line side (``add_arguments(parser)``
+and ``run_cli(args) -> int``: arguments, progress and the printed report) in
+``ndob.commands.<name>``. Missing studies are simply not offered.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("reproduce", help="reproduce the paper's tables and figures")
     studies = p.add_subparsers(dest="study", metavar="STUDY", required=True)
     for name, help_text in STUDIES.items():
-        module = optional_module(f"ndob.studies.{name}")
+        module = optional_module(f"ndob.commands.{name}")
         if module is None:
             continue
         sp = studies.add_parser(name, help=help_text, description=help_text)
