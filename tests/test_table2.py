@@ -11,6 +11,7 @@ import pytest
 from ndob.cli import main
 from ndob.contact import contact_force
 from ndob.errors import InputError
+from ndob.commands.progress import ProgressBar
 from ndob.studies import table2 as t2
 
 
@@ -169,7 +170,7 @@ def test_progress_bar_draws_only_when_enabled():
     import io
 
     buf = io.StringIO()
-    bar = t2.ProgressBar("simulating", True, stream=buf, width=10)
+    bar = ProgressBar("simulating", True, stream=buf, width=10)
     for f in (0.0, 0.5, 0.5, 1.0):
         bar(f)
     bar.done("ok")
@@ -177,7 +178,7 @@ def test_progress_bar_draws_only_when_enabled():
     assert "[#####.....]  50%" in text and "100%" in text and text.endswith("\n")
     assert text.count(" 50%") == 1  # not redrawn for the same percentage
     off = io.StringIO()
-    quiet = t2.ProgressBar("x", False, stream=off)
+    quiet = ProgressBar("x", False, stream=off)
     quiet(0.5)
     quiet.done()
     assert off.getvalue() == ""
