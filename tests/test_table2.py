@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from ndob.cli import main
+from ndob.commands.progress import ProgressBar
 from ndob.contact import contact_force
 from ndob.errors import InputError
-from ndob.commands.progress import ProgressBar
 from ndob.studies import table2 as t2
 
 

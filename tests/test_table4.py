@@ -11,6 +11,7 @@ from scipy.integrate import solve_ivp
 
 from ndob import ProposedNDOB, paper_scara2
 from ndob.cli import main
+from ndob.commands import table4 as table4_cli
 from ndob.errors import InputError, ShapeError
 from ndob.models import Scara2Params
 from ndob.sim.controller import StiffnessController
@@ -23,7 +24,6 @@ from ndob.sim.sampled import (
 )
 from ndob.sim.sensors import Encoder
 from ndob.sim.wall import Wall
-from ndob.commands import table4 as table4_cli
 from ndob.studies import table4
 
 Q0 = np.radians([45.0, -58.0])

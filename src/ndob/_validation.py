@@ -30,7 +30,7 @@ def _not_real(x: object) -> str | None:
     return None
 
 
-def _as_float(x: object, name: str, expected: str) -> np.ndarray:
+def as_float(x: object, name: str, expected: str) -> np.ndarray:
     """``x`` as a float array (converted once), refusing complex and boolean values."""
     try:
         a = np.asarray(x)
@@ -45,13 +45,16 @@ def _as_float(x: object, name: str, expected: str) -> np.ndarray:
         raise ShapeError(f"{name}: expected {expected}, got {x!r}") from exc
 
 
+_as_float = as_float  # the former name
+
+
 def vector(x: object, n: int, name: str) -> np.ndarray:
     """Return ``x`` as a finite float vector of length ``n`` or raise a clear error.
 
     A float64 array of the right shape is returned as is (no copy)."""
     if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (n,) and np.isfinite(x).all():
         return x
-    a = _as_float(x, name, f"a numeric vector of length {n}")
+    a = as_float(x, name, f"a numeric vector of length {n}")
     if a.ndim == 0 and n == 1:
         a = a.reshape(1)
     if a.shape != (n,):
@@ -66,7 +69,7 @@ def vector(x: object, n: int, name: str) -> np.ndarray:
 
 def matrix(x: object, shape: tuple[int, int], name: str) -> np.ndarray:
     """Return ``x`` as a finite float matrix of the given shape or raise a clear error."""
-    a = _as_float(x, name, f"a numeric array of shape {shape}")
+    a = as_float(x, name, f"a numeric array of shape {shape}")
     if a.shape != shape:
         raise ShapeError(f"{name}: expected shape {shape}, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
@@ -76,7 +79,7 @@ def matrix(x: object, shape: tuple[int, int], name: str) -> np.ndarray:
 
 def series(x: object, n: int, name: str) -> np.ndarray:
     """Return ``x`` as a finite (N, n) float array (a time series of n-vectors)."""
-    a = _as_float(x, name, f"a numeric array of shape (N, {n})")
+    a = as_float(x, name, f"a numeric array of shape (N, {n})")
     if a.ndim == 1 and n == 1:
         a = a.reshape(-1, 1)
     if a.ndim != 2 or a.shape[1] != n:
@@ -105,7 +108,7 @@ def positive(x: object, name: str) -> float:
 
 def gain_vector(x: object, n: int, name: str) -> np.ndarray:
     """A scalar or per-joint gain, returned as a finite positive vector of length ``n``."""
-    a = _as_float(x, name, f"a number or {n} numbers")
+    a = as_float(x, name, f"a number or {n} numbers")
     if a.ndim == 0:
         a = np.full(n, float(a))
     a = vector(a, n, name)

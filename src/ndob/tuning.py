@@ -27,7 +27,7 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.stats import qmc
 
-from ._validation import _as_float, positive, vector
+from ._validation import as_float, positive, vector
 from .errors import GainError, InputError, ModelError
 from .models.base import RobotModel, check_mass_matrix, is_robot_model
 
@@ -225,7 +225,7 @@ def _limit(
                 f"(Python) or {flag} (CLI) with 1 or {n} values"
             )
         value = default
-    a = _as_float(value, name, f"1 or {n} positive numbers")
+    a = as_float(value, name, f"1 or {n} positive numbers")
     if a.size == 1:  # one value for every joint
         a = np.full(n, float(a.reshape(-1)[0]))
     a = vector(a, n, name)

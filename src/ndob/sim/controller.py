@@ -14,13 +14,13 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .._validation import _as_float, vector
+from .._validation import as_float, vector
 from ..errors import InputError
 from ..models.base import RobotModel, unchecked
 
 
 def _diag_gain(value: object, m: int, name: str) -> np.ndarray:
-    a = _as_float(value, name, f"a number, {m} numbers or a diagonal ({m}, {m}) matrix")
+    a = as_float(value, name, f"a number, {m} numbers or a diagonal ({m}, {m}) matrix")
     if a.ndim == 2:
         if a.shape != (m, m) or np.any(a != np.diag(np.diag(a))):
             raise InputError(f"{name}: expected a diagonal ({m}, {m}) matrix or {m} values")
@@ -62,7 +62,7 @@ class StiffnessController:
             )
         self.model = model
         self.n = int(model.n)
-        xd = _as_float(x_d, "x_d", "a task-space position vector")
+        xd = as_float(x_d, "x_d", "a task-space position vector")
         self.m = int(xd.size)
         self.x_d = vector(xd, self.m, "x_d")
         self.kp = _diag_gain(kp, self.m, "kp")

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import _as_float, positive, vector
+from .._validation import as_float, positive, vector
 from ..errors import InputError
 
 
@@ -124,7 +124,7 @@ class HalfSpace(Environment):
         normal: Sequence[float] | np.ndarray,
         stiffness: float,
     ) -> None:
-        o = _as_float(origin, "origin", "a position vector")
+        o = as_float(origin, "origin", "a position vector")
         if o.ndim != 1 or o.size < 1:
             raise InputError(f"origin: expected a position vector, got shape {o.shape}")
         super().__init__(o.size)
