@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .base import AnalyticModel, RobotModel, check_mass_matrix
+from .base import AnalyticModel, BatchModel, FastPath, RobotModel, check_mass_matrix, fast_path
 from .paper_arm3 import Arm3Params, PaperArm3, paper_arm3
 from .paper_scara2 import PaperScara2, Scara2Params, paper_scara2
 from .registry import available_models, load_model
@@ -11,6 +11,8 @@ from .urdf import JointFriction, UrdfModel, from_urdf, panda, ur5  # Pinocchio l
 __all__ = [
     "AnalyticModel",
     "Arm3Params",
+    "BatchModel",
+    "FastPath",
     "JointFriction",
     "PaperArm3",
     "PaperScara2",
@@ -19,6 +21,7 @@ __all__ = [
     "UrdfModel",
     "available_models",
     "check_mass_matrix",
+    "fast_path",
     "from_urdf",
     "load_model",
     "paper_arm3",

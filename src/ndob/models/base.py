@@ -102,7 +102,8 @@ class AnalyticModel:
 
     which makes Property 3 (Mdot = C + C^T) hold by construction. The public methods
     validate shapes and finiteness, so a caller gets a clear error instead of a numpy
-    traceback.
+    traceback; :attr:`fast` hands the unvalidated ones to hot loops whose inputs are
+    already valid (a simulator's state), see :func:`fast_path`.
     """
 
     name: str = "model"
