@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import _as_float, positive, vector
+from .._validation import as_float, positive, vector
 from ..errors import InputError
 
 
@@ -74,6 +74,20 @@ class Environment(ABC):
         """The environment's parameters, JSON-serializable (for result files)."""
         return {"type": type(self).__name__, "dim": self.dim}
 
+    # -- unvalidated, for simulators' hot loops ------------------------------------------
+    @property
+    def unchecked_force(self) -> Callable[[np.ndarray], np.ndarray]:
+        """``force`` without input validation: x must already be a float array (dim,)."""
+        return self._force
+
+    @property
+    def unchecked_contact(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """f_e(x, xdot) without input validation, for plants that know the end effector's
+        velocity too; a static environment ignores xdot (a :class:`ndob.sim.wall.Wall`
+        adds its damping and friction)."""
+        force = self._force
+        return lambda x, xdot: force(x)
+
 
 class FreeSpace(Environment):
     """No contact anywhere (useful for free-motion runs)."""
@@ -110,7 +124,7 @@ class HalfSpace(Environment):
         normal: Sequence[float] | np.ndarray,
         stiffness: float,
     ) -> None:
-        o = _as_float(origin, "origin", "a position vector")
+        o = as_float(origin, "origin", "a position vector")
         if o.ndim != 1 or o.size < 1:
             raise InputError(f"origin: expected a position vector, got shape {o.shape}")
         super().__init__(o.size)

@@ -9,7 +9,7 @@ in torque mode, which hold it until the next tick. This module emulates that:
 * :class:`SampledPlant`: the TRUE robot (its own parameters, not the nominal ones) and
   the environment, integrated with classical RK4 on ``substeps`` equal sub-steps per
   tick while the torque is held constant (zero-order hold). The actuators may be
-  imperfect (:class:`Actuators`): a per-joint torque-constant error and a
+  imperfect (:class:`Actuators`, in :mod:`ndob.sim.joints`): a per-joint torque-constant error and a
   position-periodic torque ripple (cogging), both unknown to the controller. The joints
   may stick (:class:`StickSlipFriction`): friction with a rest state, which a smooth
   friction law f(v) (zero at v = 0) cannot represent; while sliding it follows either a
@@ -34,7 +34,18 @@ from scipy.linalg import get_lapack_funcs
 
 from .._validation import positive, vector
 from ..errors import InputError, ModelError
-from ..models.base import RobotModel
+from ..models.base import RobotModel, fast_path
+from .joints import SLIDING_LAWS, Actuators, StickSlipFriction
+
+__all__ = [
+    "SLIDING_LAWS",
+    "Actuators",
+    "BackwardDifference",
+    "SampledPlant",
+    "StickSlipFriction",
+    "Tick",
+    "saturate",
+]
 
 
 def saturate(tau: np.ndarray, tau_max: np.ndarray | float | None) -> tuple[np.ndarray, np.ndarray]:
@@ -47,192 +58,6 @@ def saturate(tau: np.ndarray, tau_max: np.ndarray | float | None) -> tuple[np.nd
         raise InputError(f"tau_max: expected finite limits > 0, got {np.asarray(tau_max).tolist()}")
     out = np.clip(tau, -lim, lim)
     return out, out != tau
-
-
-@dataclass(frozen=True)
-class Actuators:
-    """How the real servo drives differ from the commanded torque.
-
-    tau_real = gain * tau_applied + ripple_amplitude * sin(ripple_periods * q + ripple_phase)
-
-    gain : per-joint torque-constant factor (1 = exact); None = all ones
-    ripple_amplitude : N m per joint (0 = none)
-    ripple_periods : ripple periods per joint revolution (cogging)
-    ripple_phase : rad per joint
-    """
-
-    gain: tuple[float, ...] | None = None
-    ripple_amplitude: tuple[float, ...] | float = 0.0
-    ripple_periods: int = 0
-    ripple_phase: tuple[float, ...] | float = 0.0
-
-    def __post_init__(self) -> None:
-        arrays = {}
-        for name in ("gain", "ripple_amplitude", "ripple_phase"):
-            value = getattr(self, name)
-            try:
-                a = None if value is None else np.asarray(value, dtype=float)
-            except (TypeError, ValueError) as exc:
-                raise InputError(
-                    f"{name}: expected a number or one per joint, got {value!r}"
-                ) from exc
-            if a is not None and (a.ndim > 1 or a.size == 0 or not np.all(np.isfinite(a))):
-                raise InputError(f"{name}: expected finite numbers, one per joint, got {value!r}")
-            arrays[name] = a
-        if int(self.ripple_periods) != self.ripple_periods or self.ripple_periods < 0:
-            raise InputError(
-                f"ripple_periods: expected a whole number >= 0, got {self.ripple_periods!r}"
-            )
-        # the arrays of the hot path (torque() runs at every RK4 stage), converted once
-        object.__setattr__(self, "_gain", arrays["gain"])
-        object.__setattr__(self, "_amp", arrays["ripple_amplitude"])
-        object.__setattr__(self, "_phase", arrays["ripple_phase"])
-        object.__setattr__(
-            self,
-            "_ripple",
-            bool(self.ripple_periods) and bool(np.any(arrays["ripple_amplitude"] != 0.0)),
-        )
-
-    def check_joints(self, n: int) -> None:
-        """Raise :class:`InputError` unless every per-joint setting has 1 or ``n`` values."""
-        for name, attr in (
-            ("gain", "_gain"),
-            ("ripple_amplitude", "_amp"),
-            ("ripple_phase", "_phase"),
-        ):
-            a = getattr(self, attr)
-            if a is not None and a.size not in (1, n):
-                raise InputError(f"actuators.{name}: expected 1 or {n} values, got {a.size}")
-
-    def torque(self, tau: np.ndarray, q: np.ndarray) -> np.ndarray:
-        gain = self._gain  # type: ignore[attr-defined]
-        out = tau if gain is None else gain * tau
-        if self._ripple:  # type: ignore[attr-defined]
-            out = out + self._amp * np.sin(self.ripple_periods * q + self._phase)  # type: ignore[attr-defined]
-        return out
-
-
-#: sliding laws of :class:`StickSlipFriction`
-SLIDING_LAWS = ("coulomb", "identified")
-
-
-@dataclass(frozen=True)
-class StickSlipFriction:
-    """Friction that can hold a joint at rest: an elasto-plastic bristle per joint.
-
-    Each joint carries a bristle deflection z (rad). While the joint sticks, z follows the
-    joint (z' = v) and the friction is a stiff, damped spring,
-    ``f = sigma0 z + sigma1 z'``, clipped to the breakaway level; once |z| reaches
-    ``g(v) / sigma0`` in the direction of motion, z stops (z' = 0) and the joint slides
-    with ``f = g(v) sign(v)``. The sliding level g(v) has two forms (``sliding_law``):
-
-        "coulomb":    g(v) = f_c + (f_s - f_c) exp(-(v / v_s)^2)   (Stribeck; f_s = f_c: none)
-        "identified": g(v) = f_c tanh(r |v|) + f_s exp(-(v / v_s)^2)
-
-    "coulomb" slides at (at least) f_c at any speed; "identified" breaks away at f_s and,
-    for |v| >> v_s, follows the smooth law f_c tanh(r v) of an identified model (Table 3
-    of the paper), which is far below f_c at low speed (28 % at 0.1 rad/s for r = 2.93).
-    With "identified" the friction is clipped to g(v) itself (so a joint whose level rises
-    with its speed, bristle not yet at the new limit, still feels g(v), not f_s).
-
-    This is the reset-integrator form of the single-state elasto-plastic models (the
-    sliding limit is a projection rather than a fast relaxation, so explicit RK4 at
-    0.2 ms stays stable for any presliding stiffness it can resolve). Under a constant
-    torque below breakaway the joint comes to rest exactly (no creep), which is what the
-    smooth ``f_c tanh(r v)`` of an identified model cannot do: it is zero at v = 0, so any
-    residual torque makes the joint creep.
-
-    coulomb : f_c per joint, N m (> 0)
-    static : f_s per joint, N m (>= f_c); None = f_c (no Stribeck hump)
-    stribeck_velocity : v_s, rad/s
-    presliding : deflection at which a sticking joint carries f_c, rad (sigma0 = f_c / it)
-    damping : sigma1 per joint, N m s/rad (damps the presliding oscillation)
-    sliding_law : "coulomb" or "identified" (see above)
-    tanh_rate : r per joint, s/rad (> 0); required for "identified", unused otherwise
-    """
-
-    coulomb: tuple[float, ...]
-    static: tuple[float, ...] | None = None
-    stribeck_velocity: float = 0.01
-    presliding: float = 2.0e-5
-    damping: tuple[float, ...] | float = 0.0
-    sliding_law: str = "coulomb"
-    tanh_rate: tuple[float, ...] | None = None
-
-    def __post_init__(self) -> None:
-        fc = np.asarray(self.coulomb, dtype=float)
-        if fc.ndim != 1 or fc.size == 0 or np.any(~np.isfinite(fc)) or np.any(fc <= 0.0):
-            raise InputError(f"coulomb: expected per-joint levels > 0 (N m), got {self.coulomb!r}")
-        fs = fc if self.static is None else np.asarray(self.static, dtype=float)
-        if fs.shape != fc.shape or np.any(~np.isfinite(fs)) or np.any(fs < fc):
-            raise InputError(
-                f"static: expected per-joint levels >= coulomb (N m), got {self.static!r}"
-            )
-        positive(self.stribeck_velocity, "stribeck_velocity")
-        positive(self.presliding, "presliding")
-        s1 = np.broadcast_to(np.asarray(self.damping, dtype=float), fc.shape)
-        if np.any(~np.isfinite(s1)) or np.any(s1 < 0.0):
-            raise InputError(f"damping: expected values >= 0 (N m s/rad), got {self.damping!r}")
-        if self.sliding_law not in SLIDING_LAWS:
-            raise InputError(
-                f"sliding_law: expected one of {SLIDING_LAWS}, got {self.sliding_law!r}"
-            )
-        identified = self.sliding_law == "identified"
-        rate = None
-        if identified:
-            if self.tanh_rate is None:
-                raise InputError("tanh_rate: the identified sliding law needs r per joint (s/rad)")
-            rate = np.asarray(self.tanh_rate, dtype=float)
-            if rate.shape != fc.shape or np.any(~np.isfinite(rate)) or np.any(rate <= 0.0):
-                raise InputError(
-                    f"tanh_rate: expected per-joint rates > 0 (s/rad), got {self.tanh_rate!r}"
-                )
-        object.__setattr__(self, "_fc", fc)
-        object.__setattr__(self, "_fs", fs)
-        object.__setattr__(self, "_sigma0", fc / float(self.presliding))
-        object.__setattr__(self, "_sigma1", s1.copy())
-        object.__setattr__(self, "_identified", identified)
-        object.__setattr__(self, "_rate", rate)
-        object.__setattr__(self, "_stribeck", identified or bool(np.any(fs > fc)))
-        object.__setattr__(self, "_zmax", fc / self._sigma0)  # type: ignore[attr-defined]
-
-    @property
-    def n(self) -> int:
-        return int(self._fc.size)  # type: ignore[attr-defined]
-
-    @property
-    def stiffness(self) -> np.ndarray:
-        """sigma0 per joint, N m / rad."""
-        return self._sigma0.copy()  # type: ignore[attr-defined]
-
-    def level(self, v: np.ndarray) -> np.ndarray:
-        """g(v): the sliding friction level at velocity v (f_s at rest), N m."""
-        fc, fs = self._fc, self._fs  # type: ignore[attr-defined]
-        if self._identified:  # type: ignore[attr-defined]
-            hump = np.exp(-((v / self.stribeck_velocity) ** 2))
-            return fc * np.tanh(self._rate * np.abs(v)) + fs * hump  # type: ignore[attr-defined]
-        if not self._stribeck:  # type: ignore[attr-defined]
-            return fc
-        return fc + (fs - fc) * np.exp(-((v / self.stribeck_velocity) ** 2))
-
-    def rates(self, v: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(friction torque on the joints, z') at velocity v and bristle deflection z."""
-        sigma0 = self._sigma0  # type: ignore[attr-defined]
-        g = self.level(v)
-        # at the limit (the projection puts z exactly there, up to rounding) and moving on
-        sliding = (np.abs(z) * sigma0 >= g * (1.0 - 1e-9)) & (z * v > 0.0)
-        zdot = np.where(sliding, 0.0, v)
-        f = sigma0 * z + self._sigma1 * zdot  # type: ignore[attr-defined]
-        fmax = g if self._identified else self._fs  # type: ignore[attr-defined]
-        return np.minimum(np.maximum(f, -fmax), fmax), zdot
-
-    def project(self, v: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """Keep the deflection inside the sliding limit |z| <= g(v) / sigma0."""
-        if self._stribeck:  # type: ignore[attr-defined]
-            lim = self.level(v) / self._sigma0  # type: ignore[attr-defined]
-        else:
-            lim = self._zmax  # type: ignore[attr-defined]
-        return np.minimum(np.maximum(z, -lim), lim)
 
 
 @dataclass(frozen=True)
@@ -256,12 +81,13 @@ class SampledPlant:
     Parameters
     ----------
     model : RobotModel
-        The TRUE dynamics (e.g. ``paper_scara2(perturbed_params)``); must provide the
-        unvalidated ``_mass``, ``_coriolis``, ``_gravity``, ``_friction``, ``_fk`` and
-        ``_jacobian`` of :class:`ndob.models.base.AnalyticModel`.
+        The TRUE dynamics (e.g. ``paper_scara2(perturbed_params)``), with ``fk`` and
+        ``jacobian``; evaluated through its :func:`ndob.models.base.fast_path` (the
+        unvalidated terms of an :class:`ndob.models.base.AnalyticModel`).
     environment : optional
-        An object with ``_contact(x, xdot) -> f_e`` (e.g. :class:`ndob.sim.wall.Wall`) or
-        an :class:`ndob.sim.environment.Environment` (``_force(x)``); None = free space.
+        An :class:`ndob.sim.environment.Environment` (its ``unchecked_contact(x, xdot)``:
+        a :class:`ndob.sim.wall.Wall`'s damped, frictional contact, else ``force(x)``);
+        None = free space.
     dt : control period, s (the paper: 0.002)
     substeps : RK4 steps per tick (10 -> 0.2 ms)
     tau_max : per-joint torque limit, N m (default: the model's tau_max; None = no limit)
@@ -282,12 +108,10 @@ class SampledPlant:
         record_substeps: bool = False,
         friction: StickSlipFriction | None = None,
     ) -> None:
-        for attr in ("_mass", "_coriolis", "_gravity", "_friction", "_fk", "_jacobian"):
-            if not hasattr(model, attr):
-                raise ModelError(
-                    f"model: SampledPlant needs an AnalyticModel-like model with {attr}, "
-                    f"got {type(model).__name__}"
-                )
+        fast = fast_path(model, need=("mass", "coriolis", "gravity", "friction", "fk", "jacobian"))
+        # the model's unvalidated terms: the RK4 stages evaluate them from the plant's state
+        self._mass, self._coriolis, self._gravity = fast.mass, fast.coriolis, fast.gravity
+        self._friction, self._fk, self._jacobian = fast.friction, fast.fk, fast.jacobian
         self.model = model
         self.n = int(model.n)
         self.dt = positive(dt, "dt")
@@ -302,19 +126,17 @@ class SampledPlant:
             raise InputError(f"friction: expected {self.n} joints, got {friction.n}")
         self.friction = friction
         self.environment = environment
-        m_dim = len(model._fk(np.zeros(self.n)))  # type: ignore[attr-defined]
-        if getattr(environment, "dim", m_dim) != m_dim:
+        m_dim = len(self._fk(np.zeros(self.n)))
+        env_dim = getattr(environment, "dim", m_dim)
+        if env_dim != m_dim:
             raise InputError(
                 f"environment: expected {m_dim} coordinates (the model's task space), "
-                f"got a {environment.dim}-D environment"  # type: ignore[union-attr]
+                f"got a {env_dim}-D environment"
             )
         if environment is None:
             self._env = None
-        elif hasattr(environment, "_contact"):
-            self._env = environment._contact  # type: ignore[attr-defined]
-        elif hasattr(environment, "_force"):
-            force = environment._force  # type: ignore[attr-defined]
-            self._env = lambda x, xdot: force(x)
+        elif callable(getattr(environment, "unchecked_contact", None)):
+            self._env = environment.unchecked_contact
         else:
             raise InputError(
                 f"environment: expected a Wall, an Environment or None, got {type(environment).__name__}"
@@ -357,11 +179,10 @@ class SampledPlant:
 
     def contact_force(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """True f_e (on the environment) at the state (q, v), N."""
-        m = self.model
-        x = m._fk(q)  # type: ignore[attr-defined]
+        x = self._fk(q)
         if self._env is None:
             return np.zeros(x.shape)
-        return np.asarray(self._env(x, m._jacobian(q) @ v), dtype=float)  # type: ignore[attr-defined]
+        return np.asarray(self._env(x, self._jacobian(q) @ v), dtype=float)
 
     def acceleration(
         self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, z: np.ndarray | None = None
@@ -373,13 +194,12 @@ class SampledPlant:
     def _rates(
         self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, z: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        m = self.model
         rhs = (
             self.actuators.torque(tau, q)
             + self._disturbance
-            - m._coriolis(q, v) @ v  # type: ignore[attr-defined]
-            - m._gravity(q)  # type: ignore[attr-defined]
-            - m._friction(v)  # type: ignore[attr-defined]
+            - self._coriolis(q, v) @ v
+            - self._gravity(q)
+            - self._friction(v)
         )
         if self.friction is not None:
             f_stick, zdot = self.friction.rates(v, z)
@@ -387,18 +207,17 @@ class SampledPlant:
         else:
             zdot = np.zeros(self.n)
         if self._env is not None:
-            jac = m._jacobian(q)  # type: ignore[attr-defined]
-            rhs = rhs - jac.T @ np.asarray(self._env(m._fk(q), jac @ v), dtype=float)  # type: ignore[attr-defined]
+            jac = self._jacobian(q)
+            rhs = rhs - jac.T @ np.asarray(self._env(self._fk(q), jac @ v), dtype=float)
         # LAPACK gesv directly: np.linalg.solve's per-call overhead is ~6x the 2x2 solve
-        _, _, qdd, info = self._gesv(m._mass(q), rhs)  # type: ignore[attr-defined]
+        _, _, qdd, info = self._gesv(self._mass(q), rhs)
         if info != 0:
             raise ModelError(f"plant: singular inertia matrix at q = {q.tolist()}")
         return qdd, zdot
 
     def _tick(self, tau_cmd: np.ndarray, tau: np.ndarray, clipped: np.ndarray) -> Tick:
-        m = self.model
-        x = np.asarray(m._fk(self.q), dtype=float)  # type: ignore[attr-defined]
-        xdot = m._jacobian(self.q) @ self.v  # type: ignore[attr-defined]
+        x = np.asarray(self._fk(self.q), dtype=float)
+        xdot = self._jacobian(self.q) @ self.v
         f = np.zeros(x.shape) if self._env is None else np.asarray(self._env(x, xdot), dtype=float)
         return Tick(self.t, self.q.copy(), self.v.copy(), x, xdot, f, tau_cmd, tau, clipped)
 
