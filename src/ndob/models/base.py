@@ -70,6 +70,80 @@ class RobotModel(Protocol):
         ...
 
 
+#: The axes a frame Jacobian or a wrench can be expressed in: "world" (the base frame's axes
+#: at the frame origin; Pinocchio's LOCAL_WORLD_ALIGNED) or "local" (the frame's own axes).
+EXPRESSED_IN = ("world", "local")
+
+
+@runtime_checkable
+class FrameModel(Protocol):
+    """Optional part of a :class:`RobotModel`: Jacobians of named frames (needed for wrenches).
+
+    ``frame_jacobian(q, frame, expressed_in)`` is the (6, n) spatial Jacobian of the frame,
+    rows [linear velocity of the frame origin; angular velocity], in the axes named by
+    ``expressed_in`` (see :data:`EXPRESSED_IN`); ``frame=None`` is the model's end-effector
+    frame, whose origin is the point of ``fk``. Models without it still give 3-D forces
+    through ``jacobian``; :func:`frame_jacobian` turns the missing method into a clear error.
+    """
+
+    frame_names: tuple[str, ...]
+
+    def frame_jacobian(
+        self, q: np.ndarray, frame: str | None = None, expressed_in: str = "world"
+    ) -> np.ndarray: ...
+
+
+def check_expressed_in(expressed_in: object) -> str:
+    """``expressed_in`` as one of :data:`EXPRESSED_IN`, or an :class:`InputError`."""
+    if not isinstance(expressed_in, str) or expressed_in not in EXPRESSED_IN:
+        raise InputError(
+            f"expressed_in: expected one of {list(EXPRESSED_IN)}, got {expressed_in!r}"
+        )
+    return expressed_in
+
+
+def frame_jacobian(
+    model: object, q: np.ndarray, frame: str | None = None, expressed_in: str = "world"
+) -> np.ndarray:
+    """``model.frame_jacobian(q, frame, expressed_in)``, shape (6, n), for any model.
+
+    A model without ``frame_jacobian`` (a closed-form model that only knows its end-effector
+    point) raises :class:`ModelError` saying so: its 3-D force (:func:`ndob.contact_force`)
+    still works, a wrench or another frame does not.
+    """
+    expressed_in = check_expressed_in(expressed_in)
+    method = getattr(model, "frame_jacobian", None)
+    if method is None:
+        raise ModelError(
+            f"{getattr(model, 'name', type(model).__name__)}: the model has no frame_jacobian "
+            "(only the end-effector point Jacobian), so it gives no 6-D wrench and no force at "
+            "another frame; the 3-D force at its end-effector point works (contact_force)"
+        )
+    n = int(model.n)  # type: ignore[attr-defined]
+    jac = np.asarray(method(q, frame, expressed_in), dtype=float)
+    if jac.shape != (6, n):
+        raise ModelError(f"frame_jacobian: expected shape (6, {n}), got shape {jac.shape}")
+    return jac
+
+
+def frame_jacobians(
+    model: object, q: np.ndarray, frame: str | None = None, expressed_in: str = "world"
+) -> np.ndarray:
+    """Frame Jacobians for many configurations q (K, n), shape (K, 6, n).
+
+    Uses the model's own ``frame_jacobians`` (its fast path) when it has one, else calls
+    :func:`frame_jacobian` per row.
+    """
+    batch = getattr(model, "frame_jacobians", None)
+    if batch is not None:
+        return np.asarray(batch(q, frame, check_expressed_in(expressed_in)), dtype=float)
+    n = int(model.n)  # type: ignore[attr-defined]
+    out = np.empty((len(q), 6, n))
+    for k, qk in enumerate(q):
+        out[k] = frame_jacobian(model, qk, frame, expressed_in)
+    return out
+
+
 class AnalyticModel:
     """Base class for closed-form models.
 

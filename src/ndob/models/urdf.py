@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import difflib
 import importlib.metadata
 import math
 import os
@@ -30,14 +31,16 @@ import sys
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
+from functools import partial
+from itertools import repeat
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .._validation import vector
+from .._validation import series, vector
 from ..errors import InputError, MissingDependencyError, ModelError, UnknownNameError
-from .base import check_mass_matrix, validate_limits
+from .base import check_expressed_in, check_mass_matrix, validate_limits
 
 __all__ = [
     "JointFriction",
@@ -281,6 +284,7 @@ class UrdfModel:
 
     @property
     def frame_names(self) -> tuple[str, ...]:
+        """Every frame of the model (links, joints, fixed frames such as tools), in order."""
         return tuple(f.name for f in self._model.frames)
 
     @property
@@ -432,6 +436,54 @@ class UrdfModel:
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """d fk/dq, shape (3, n)."""
         return self.jacobian6(q)[:3].copy()
+
+    # --- any frame -----------------------------------------------------------------------
+    def _frame(self, frame: str | None) -> int:
+        if frame is None:
+            return self._fid
+        if isinstance(frame, str) and self._model.existFrame(frame):
+            return int(self._model.getFrameId(frame))
+        names = self.frame_names
+        close = difflib.get_close_matches(str(frame), names, n=5, cutoff=0.5)
+        hint = f"close matches: {close}" if close else f"its frames: {list(names)}"
+        raise UnknownNameError(
+            f"frame: expected the name of a frame of {self.name!r}, got {frame!r}; {hint}"
+        )
+
+    def _reference(self, expressed_in: str) -> Any:
+        ref = self._pin.ReferenceFrame
+        return ref.LOCAL if check_expressed_in(expressed_in) == "local" else ref.LOCAL_WORLD_ALIGNED
+
+    def frame_pose(self, q: np.ndarray, frame: str | None = None) -> np.ndarray:
+        """Homogeneous transform of ``frame`` (default ``ee_frame``) in the world, (4, 4), m."""
+        fid = self._frame(frame)
+        q = vector(q, self.n, "q")
+        self._pin.forwardKinematics(self._model, self._data, q)
+        return np.array(self._pin.updateFramePlacement(self._model, self._data, fid).homogeneous)
+
+    def frame_jacobian(
+        self, q: np.ndarray, frame: str | None = None, expressed_in: str = "world"
+    ) -> np.ndarray:
+        """Spatial Jacobian of ``frame`` (default ``ee_frame``), shape (6, n), rows [linear;
+        angular]: the velocity of the frame origin and the angular velocity, in world axes
+        (``"world"``, Pinocchio's LOCAL_WORLD_ALIGNED) or the frame's own axes (``"local"``).
+        J^T [f; m] maps a wrench at the frame origin (same axes) to joint torques."""
+        fid = self._frame(frame)
+        ref = self._reference(expressed_in)
+        q = vector(q, self.n, "q")
+        return np.array(self._pin.computeFrameJacobian(self._model, self._data, q, fid, ref))
+
+    def frame_jacobians(
+        self, q: np.ndarray, frame: str | None = None, expressed_in: str = "world"
+    ) -> np.ndarray:
+        """:meth:`frame_jacobian` for every row of q (K, n), shape (K, 6, n), one Pinocchio
+        call per row without a Python loop body."""
+        fid = self._frame(frame)
+        ref = self._reference(expressed_in)
+        q = series(q, self.n, "q")
+        call = partial(self._pin.computeFrameJacobian, self._model, self._data)
+        out = np.array(list(map(call, list(q), repeat(fid), repeat(ref))))
+        return out.reshape(len(q), 6, self.n)
 
 
 # --------------------------------------------------------------------------------------
