@@ -27,6 +27,7 @@ from itertools import repeat
 
 import numpy as np
 
+from ..contact import contact_forces_batch  # noqa: F401  (moved to ndob.contact)
 from ..models.base import RobotModel, check_symmetric, raise_not_pd
 
 __all__ = [
@@ -362,46 +363,3 @@ def affine_scan(phi: np.ndarray, c: np.ndarray, x0: np.ndarray) -> np.ndarray:
         x = last_p[j] @ x + last_z[j]
     out = np.einsum("bkij,bj->bki", prod, starts) + zero_start
     return out.reshape(nb * blen, n)[:k]
-
-
-# --------------------------------------------------------------------------------------
-# Contact force
-# --------------------------------------------------------------------------------------
-
-
-def contact_forces_batch(
-    jac: np.ndarray, tau_e: np.ndarray, cond_max: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """J_k^T f_k = tau_e,k for a stack of Jacobians (K, m, n): (forces (K, m), cond (K,),
-    damped (K,) bool).
-
-    The numbers of :func:`ndob.contact_force` (exact / least-squares solve when
-    cond(J) <= cond_max, damped least squares with lambda = sigma_max / cond_max otherwise),
-    computed from the normal equations (J J^T + lambda^2 I) f = J tau_e, whose
-    eigenvalues give sigma(J). For cond(J) <= 10^3 this loses at most ~10^-10 relative.
-    """
-    k, m, n = jac.shape
-    if n < m:
-        from ..errors import InputError
-
-        raise InputError(
-            f"contact_force: J^T f = tau_e is underdetermined (J has shape {(m, n)}, "
-            "more force components than joints)"
-        )
-    if k == 0:
-        return np.zeros((0, m)), np.zeros(0), np.zeros(0, dtype=bool)
-    gram = jac @ jac.transpose(0, 2, 1)
-    lam2 = np.linalg.eigvalsh(gram)
-    smax = np.sqrt(np.maximum(lam2[:, -1], 0.0))
-    smin = np.sqrt(np.maximum(lam2[:, 0], 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cond = np.where(smin > 0, smax / np.where(smin > 0, smin, 1.0), np.inf)
-    damped = ~(cond <= cond_max)
-    damp = np.where(damped, smax / cond_max, 0.0)
-    rhs = np.einsum("kij,kj->ki", jac, tau_e)
-    zero = smax == 0.0
-    sys = gram + (damp * damp)[:, None, None] * np.eye(m)
-    sys[zero] = np.eye(m)
-    force = np.linalg.solve(sys, rhs[:, :, None])[:, :, 0]
-    force[zero] = 0.0
-    return force, cond, damped
