@@ -7,7 +7,7 @@ acceleration measurements" (see docs/paper-notes.md).
 
 from __future__ import annotations
 
-from .contact import ContactForce, contact_force, contact_forces
+from .contact import ContactForce, ContactWrench, contact_force, contact_forces, contact_wrench
 from .errors import (
     GainError,
     InputError,
@@ -31,6 +31,7 @@ __version__ = "0.1.0"
 __all__ = [
     "GMOB",
     "ContactForce",
+    "ContactWrench",
     "LogGapWarning",
     "ReplayResult",
     "replay",
@@ -40,6 +41,7 @@ __all__ = [
     "StepResult",
     "contact_force",
     "contact_forces",
+    "contact_wrench",
     "GainError",
     "InputError",
     "LogFormatError",
