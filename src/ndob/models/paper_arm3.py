@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from .base import AnalyticModel, check_parameters
+from .._validation import vector
+from ..errors import InputError, UnknownNameError
+from .base import AnalyticModel, check_expressed_in, check_parameters
 
 GRAVITY = 9.81  # m/s^2, as in the paper
 
@@ -156,6 +157,48 @@ class PaperArm3(AnalyticModel):
                 [0.0, p.l2 * s2 + p.l3 * s23, p.l3 * s23],
             ]
         )
+
+    # --- the tip frame -------------------------------------------------------------------
+    #: The closed-form arm has one named frame: its tip, with origin fk(q) and axes
+    #: R(q) = Rz(q1) Rx(q2 + q3) (aligned with the base frame at q = 0): joint 1 turns about
+    #: the base z axis, joints 2 and 3 about the horizontal axis (cos q1, sin q1, 0).
+    frame_names = ("tip",)
+    ee_frame = "tip"
+
+    def _check_frame(self, frame: str | None) -> None:
+        if frame is not None and frame != "tip":
+            raise UnknownNameError(
+                f"frame: expected one of {list(self.frame_names)} (or None), got {frame!r}"
+            )
+
+    def frame_pose(self, q: np.ndarray, frame: str | None = None) -> np.ndarray:
+        """Homogeneous transform of the tip frame in the base frame, shape (4, 4), m."""
+        self._check_frame(frame)
+        q = vector(q, self.n, "q")
+        s1, c1 = math.sin(q[0]), math.cos(q[0])
+        sa, ca = math.sin(q[1] + q[2]), math.cos(q[1] + q[2])
+        out = np.eye(4)
+        out[:3, :3] = [[c1, -s1 * ca, s1 * sa], [s1, c1 * ca, -c1 * sa], [0.0, sa, ca]]
+        out[:3, 3] = self._fk(q)
+        return out
+
+    def frame_jacobian(
+        self, q: np.ndarray, frame: str | None = None, expressed_in: str = "world"
+    ) -> np.ndarray:
+        """Spatial Jacobian of the tip, shape (6, 3): [jacobian(q); angular rows], in world
+        axes or (``"local"``) the tip frame's axes."""
+        self._check_frame(frame)
+        expressed_in = check_expressed_in(expressed_in)
+        q = vector(q, self.n, "q")
+        s1, c1 = math.sin(q[0]), math.cos(q[0])
+        jac = np.zeros((6, 3))
+        jac[:3] = self._jacobian(q)
+        jac[3:, 0] = (0.0, 0.0, 1.0)
+        jac[3:, 1] = jac[3:, 2] = (c1, s1, 0.0)
+        if expressed_in == "local":
+            rt = self.frame_pose(q)[:3, :3].T
+            jac[:3], jac[3:] = rt @ jac[:3], rt @ jac[3:]
+        return jac
 
 
 def paper_arm3(params: Arm3Params | None = None) -> PaperArm3:
