@@ -1,0 +1,333 @@
+"""ndob.contact: forces and wrenches at any frame from J^T w = tau_e, in world or local axes,
+damped near singularities, minimum norm with fewer joints than components, undetermined at
+frames no joint moves; frame Jacobians against finite differences; JSON without Infinity."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import ndob
+from ndob._json import dumps, json_safe
+from ndob.contact import (
+    DEFAULT_COND_MAX,
+    contact_force,
+    contact_forces_batch,
+    contact_wrench,
+    contact_wrenches,
+    solve_contact,
+    undetermined_note,
+)
+from ndob.errors import InputError, ModelError, ShapeError, UnknownNameError
+from ndob.io import make_log
+from ndob.models.base import frame_jacobians
+from ndob.models.urdf import from_urdf
+from ndob.replay import replay
+
+Q_PANDA = np.array([0.3, -0.5, 0.4, -2.1, 0.2, 1.7, 0.6])
+FRAMES = ("panda_link8", "panda_hand_tcp", "panda_link7")
+
+PLANAR_URDF = """<?xml version="1.0"?>
+<robot name="planar2">
+  <link name="base"/>
+  <link name="link1"><inertial><origin xyz="0.2 0 0"/><mass value="1.5"/>
+    <inertia ixx="0.01" iyy="0.02" izz="0.03" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="link2"><inertial><origin xyz="0.15 0 0"/><mass value="0.8"/>
+    <inertia ixx="0.005" iyy="0.008" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="tip"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="link1"/>
+    <origin xyz="0 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" velocity="2" effort="50"/></joint>
+  <joint name="j2" type="revolute"><parent link="link1"/><child link="link2"/>
+    <origin xyz="0.4 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-2.5" upper="2.5" velocity="3" effort="20"/></joint>
+  <joint name="tip_joint" type="fixed"><parent link="link2"/><child link="tip"/>
+    <origin xyz="0.3 0 0" rpy="0.3 -0.2 0.5"/></joint>
+</robot>
+"""
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return ndob.load_model("panda")
+
+
+@pytest.fixture(scope="module")
+def planar(tmp_path_factory):
+    path = tmp_path_factory.mktemp("urdf") / "planar2.urdf"
+    path.write_text(PLANAR_URDF)
+    return from_urdf(path, ee_frame="tip", gravity=(0.0, -9.81, 0.0))
+
+
+def _blockdiag_rt(rot):
+    out = np.zeros((6, 6))
+    out[:3, :3] = out[3:, 3:] = rot.T
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Frame Jacobians
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("frame", [None, "panda_hand_tcp", "panda_link4"])
+def test_frame_jacobian_matches_finite_differences(panda, frame):
+    h = 1e-6
+    jac = panda.frame_jacobian(Q_PANDA, frame)
+    jac_local = panda.frame_jacobian(Q_PANDA, frame, "local")
+    pose = panda.frame_pose(Q_PANDA, frame)
+    for k in range(panda.n):
+        dq = np.zeros(7)
+        dq[k] = h
+        plus, minus = panda.frame_pose(Q_PANDA + dq, frame), panda.frame_pose(Q_PANDA - dq, frame)
+        np.testing.assert_allclose(jac[:3, k], (plus[:3, 3] - minus[:3, 3]) / (2 * h), atol=1e-6)
+        w = (plus[:3, :3] - minus[:3, :3]) / (2 * h) @ pose[:3, :3].T  # [omega]x, world axes
+        np.testing.assert_allclose(jac[3:, k], [w[2, 1], w[0, 2], w[1, 0]], atol=1e-6)
+    np.testing.assert_allclose(jac_local, _blockdiag_rt(pose[:3, :3]) @ jac, atol=1e-12)
+    if frame is None:
+        np.testing.assert_array_equal(jac, panda.jacobian6(Q_PANDA))
+
+
+def test_arm3_tip_frame_matches_finite_differences():
+    arm = ndob.paper_arm3()
+    q, h = np.array([0.4, 0.9, -0.6]), 1e-6
+    jac = arm.frame_jacobian(q)
+    np.testing.assert_array_equal(jac[:3], arm.jacobian(q))
+    rot = arm.frame_pose(q)[:3, :3]
+    np.testing.assert_allclose(rot @ rot.T, np.eye(3), atol=1e-14)
+    for k in range(3):
+        dq = np.zeros(3)
+        dq[k] = h
+        w = (arm.frame_pose(q + dq)[:3, :3] - arm.frame_pose(q - dq)[:3, :3]) / (2 * h) @ rot.T
+        np.testing.assert_allclose(jac[3:, k], [w[2, 1], w[0, 2], w[1, 0]], atol=1e-6)
+    np.testing.assert_allclose(arm.frame_jacobian(q, "tip", "local"), _blockdiag_rt(rot) @ jac)
+    with pytest.raises(UnknownNameError, match="tip"):
+        arm.frame_jacobian(q, "flange")
+
+
+def test_frame_errors_name_the_choices(panda):
+    with pytest.raises(UnknownNameError, match="close matches: \\['panda_link8'"):
+        panda.frame_jacobian(Q_PANDA, "panda_lnk8")
+    with pytest.raises(InputError, match="expressed_in: expected one of \\['world', 'local'\\]"):
+        panda.frame_jacobian(Q_PANDA, None, "base")
+    with pytest.raises(ShapeError, match="q: expected shape \\(N, 7\\)"):
+        panda.frame_jacobians(np.zeros((4, 6)))
+    assert "panda_hand_tcp" in panda.frame_names
+    batch = panda.frame_jacobians(np.stack([Q_PANDA, -Q_PANDA]), "panda_link6", "local")
+    np.testing.assert_array_equal(batch[1], panda.frame_jacobian(-Q_PANDA, "panda_link6", "local"))
+
+
+# --------------------------------------------------------------------------------------
+# Wrenches on a 7-DOF arm: determined
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("expressed_in", ["world", "local"])
+@pytest.mark.parametrize("frame", FRAMES)
+def test_known_wrench_is_recovered(panda, frame, expressed_in):
+    rng = np.random.default_rng(2 * FRAMES.index(frame) + (expressed_in == "local"))
+    w_true = rng.normal(scale=[20, 20, 20, 3, 3, 3])
+    tau = panda.frame_jacobian(Q_PANDA, frame, expressed_in).T @ w_true
+    res = ndob.contact_wrench(panda, Q_PANDA, tau, frame=frame, expressed_in=expressed_in)
+    np.testing.assert_allclose(res.wrench, w_true, rtol=0, atol=1e-9)
+    assert (res.frame, res.expressed_in, res.method, res.rank) == (frame, expressed_in, "lstsq", 6)
+    assert not res.underdetermined and res.damping == 0.0 and res.residual < 1e-9
+
+
+def test_local_and_world_wrenches_differ_by_the_frame_rotation(panda):
+    tau = np.random.default_rng(3).normal(size=7)
+    for frame in FRAMES:
+        world = contact_wrench(panda, Q_PANDA, tau, frame, "world")
+        local = contact_wrench(panda, Q_PANDA, tau, frame, "local")
+        rot = panda.frame_pose(Q_PANDA, frame)[:3, :3]
+        np.testing.assert_allclose(local.force, rot.T @ world.force, atol=1e-9)
+        np.testing.assert_allclose(local.moment, rot.T @ world.moment, atol=1e-9)
+        # the force part of the default frame is today's force at the same point
+        if frame == "panda_link8":
+            lin = contact_force(panda, Q_PANDA, panda.frame_jacobian(Q_PANDA)[:3].T @ world.force)
+            np.testing.assert_allclose(lin.force, world.force, atol=1e-9)
+
+
+def test_batch_wrenches_match_single_samples(panda):
+    rng = np.random.default_rng(4)
+    q = Q_PANDA + rng.normal(scale=0.4, size=(40, 7))
+    q[:3] = 0.0  # the zero pose: J6 loses rank (joints 1, 3, 5, 7 pairwise aligned)
+    tau = rng.normal(size=(40, 7))
+    for expressed_in in ("world", "local"):
+        batch = contact_wrenches(panda, q, tau, "panda_hand_tcp", expressed_in)
+        assert batch.values.shape == (40, 6) and batch.kind == "wrench"
+        for k in range(40):
+            one = contact_wrench(panda, q[k], tau[k], "panda_hand_tcp", expressed_in)
+            scale = max(1.0, float(np.abs(one.wrench).max()))
+            np.testing.assert_allclose(batch.values[k], one.wrench, rtol=0, atol=1e-9 * scale)
+            assert batch.damped[k] == (one.method == "damped")
+            assert batch.rank[k] == one.rank
+            if np.isfinite(one.cond) and one.cond < 1e6:
+                assert batch.cond[k] == pytest.approx(one.cond, rel=1e-9)
+    assert batch.damped[:3].all() and (batch.rank[:3] < 6).all()
+    np.testing.assert_array_equal(batch.force, batch.values[:, :3])
+    np.testing.assert_array_equal(batch.moment, batch.values[:, 3:])
+    frame = batch.to_frame()
+    assert list(frame.columns[:7]) == ["fx", "fy", "fz", "mx", "my", "mz", "cond"]
+
+
+def test_damped_wrench_is_bounded_and_matches_the_damped_formula(panda):
+    q = np.zeros(7)
+    tau = np.random.default_rng(5).normal(size=7)
+    res = contact_wrench(panda, q, tau)
+    jac = panda.frame_jacobian(q)
+    s = np.linalg.svd(jac, compute_uv=False)
+    lam = s[0] / DEFAULT_COND_MAX
+    expected = np.linalg.solve(jac @ jac.T + lam**2 * np.eye(6), jac @ tau)
+    assert res.method == "damped" and res.damping == pytest.approx(lam, rel=1e-12)
+    np.testing.assert_allclose(res.wrench, expected, rtol=1e-8, atol=1e-9)
+    assert np.linalg.norm(res.wrench) <= DEFAULT_COND_MAX / (2 * s[0]) * np.linalg.norm(tau)
+
+
+def test_force_numbers_are_unchanged_in_the_damped_case():
+    """The damped force of the 3-DOF arm hanging straight down: lambda = sigma_max/cond_max,
+    the single-sample SVD path and the batch normal-equation path agree."""
+    arm = ndob.paper_arm3()
+    q, tau = np.zeros(3), np.array([0.3, -0.2, 0.1])
+    res = contact_force(arm, q, tau)
+    jac = arm.jacobian(q)
+    lam = np.linalg.svd(jac, compute_uv=False)[0] / DEFAULT_COND_MAX
+    np.testing.assert_allclose(
+        res.force, np.linalg.solve(jac @ jac.T + lam**2 * np.eye(3), jac @ tau), rtol=1e-9
+    )
+    f, cond, damped = contact_forces_batch(jac[None], tau[None], DEFAULT_COND_MAX)
+    np.testing.assert_allclose(f[0], res.force, rtol=1e-9)
+    assert damped[0] and res.method == "damped" and res.rank == 1 and res.underdetermined
+
+
+# --------------------------------------------------------------------------------------
+# Fewer joints than components: minimum norm, flagged
+# --------------------------------------------------------------------------------------
+
+
+def _check_minimum_norm(jac, tau, w):
+    np.testing.assert_allclose(jac.T @ w, tau, rtol=0, atol=1e-12)
+    # orthogonal to the null space of J^T: w lies in the span of J's columns
+    _, s, vt = np.linalg.svd(jac.T)
+    null = vt[int(np.count_nonzero(s > 1e-9)) :]
+    np.testing.assert_allclose(null @ w, 0.0, atol=1e-12)
+    np.testing.assert_allclose(w, np.linalg.pinv(jac.T) @ tau, rtol=0, atol=1e-12)
+
+
+def test_planar_arm_force_and_wrench_are_minimum_norm(planar):
+    q, tau = np.array([0.4, 0.8]), np.array([1.3, -0.7])
+    force = contact_force(planar, q, tau)
+    assert force.underdetermined and force.rank == 2 and force.method == "minnorm"
+    _check_minimum_norm(planar.jacobian(q), tau, force.force)
+    assert abs(force.force[2]) < 1e-12  # no joint feels a force along the joint axes
+    for expressed_in in ("world", "local"):
+        wrench = contact_wrench(planar, q, tau, expressed_in=expressed_in)
+        assert wrench.underdetermined and wrench.rank == 2 and wrench.method == "minnorm"
+        _check_minimum_norm(planar.frame_jacobian(q, None, expressed_in), tau, wrench.wrench)
+        batch = contact_wrenches(planar, np.stack([q, q]), np.stack([tau, tau]), None, expressed_in)
+        np.testing.assert_allclose(batch.values[1], wrench.wrench, rtol=0, atol=1e-10)
+        assert batch.underdetermined.all() and batch.undetermined_rows == 0
+        assert "underdetermined in 100 % of rows (rank 2 of 6" in batch.note()
+    with pytest.raises(InputError, match="determines only 2 of the 3 components"):
+        contact_force(planar, q, tau, allow_underdetermined=False)
+
+
+def test_link_moved_by_five_joints_gives_a_rank_five_wrench(panda):
+    """Joints 6 and 7 do not move panda_link5: 5 of the 6 wrench components are felt; with
+    n >= m the rank loss is a singularity to the solver (cond = inf), so it damps, which
+    leaves a residual of about (sigma_max / (cond_max sigma_i))^2 of tau along each
+    direction i (here 2e-5 of |tau|)."""
+    tau = np.array([1.0, -2.0, 0.5, 1.5, -0.3, 0.0, 0.0])
+    res = contact_wrench(panda, Q_PANDA, tau, "panda_link5", "local")
+    assert res.rank == 5 and res.underdetermined and res.method == "damped"  # cond = inf
+    jac = panda.frame_jacobian(Q_PANDA, "panda_link5", "local")
+    assert res.residual == pytest.approx(np.linalg.norm(jac.T @ res.wrench - tau), rel=1e-9)
+    assert res.residual < 1e-4 * np.linalg.norm(tau)
+
+
+def test_closed_form_arms_wrench_and_force():
+    arm = ndob.paper_arm3()
+    q, tau = np.array([0.4, 0.9, -0.6]), np.array([2.0, -1.0, 0.5])
+    res = contact_wrench(arm, q, tau)
+    assert res.frame == "tip" and res.rank == 3 and res.underdetermined
+    _check_minimum_norm(arm.frame_jacobian(q), tau, res.wrench)
+    scara = ndob.paper_scara2()
+    q2 = np.array([0.3, 1.1])
+    f_true = np.array([4.0, -2.0])
+    force = contact_force(scara, q2, scara.jacobian(q2).T @ f_true)  # planar 2-D force
+    np.testing.assert_allclose(force.force, f_true, rtol=1e-10)
+    assert force.method == "solve" and force.rank == 2 and not force.underdetermined
+    with pytest.raises(ModelError, match="no frame_jacobian.*force at its end-effector point"):
+        contact_wrench(scara, q2, np.zeros(2))
+    with pytest.raises(ModelError, match="no frame_jacobian"):
+        frame_jacobians(scara, np.zeros((2, 2)))
+
+
+def test_planar_arm_replays_with_its_in_plane_force(planar):
+    """A 2-joint arm at rest pushed by a known force: replay with forces runs (it used to
+    stop with "underdetermined") and gives the in-plane force, flagged by nothing worse
+    than fz = 0."""
+    q0 = np.array([0.4, 0.8])
+    f_true = np.array([3.0, -2.0, 0.0])
+    tau_e = planar.jacobian(q0).T @ f_true
+    t = np.arange(1500) * 1e-3
+    q = np.tile(q0, (len(t), 1))
+    tau = np.tile(planar.gravity(q0) + tau_e, (len(t), 1))
+    res = replay(make_log(t, q, tau, dq=np.zeros_like(q)), planar, "mohammadi", y=60.0)
+    np.testing.assert_allclose(res.force[-1], f_true, rtol=0, atol=1e-6)
+    note = solve_contact(
+        np.tile(planar.jacobian(q0), (3, 1, 1)), np.tile(tau_e, (3, 1)), kind="force"
+    ).note()
+    assert "rank 2 of 3" in note
+
+
+# --------------------------------------------------------------------------------------
+# Frames no joint moves; valid JSON
+# --------------------------------------------------------------------------------------
+
+
+def test_base_frame_is_reported_undetermined(panda):
+    rng = np.random.default_rng(6)
+    q = Q_PANDA + rng.normal(scale=0.3, size=(20, 7))
+    tau = rng.normal(size=(20, 7))
+    res = contact_wrenches(panda, q, tau, "panda_link0")
+    assert np.all(res.values == 0.0) and np.all(res.rank == 0) and np.all(np.isinf(res.cond))
+    assert res.undetermined_rows == 20
+    assert res.note() == (
+        "wrench undetermined in 100 % of rows (reported as 0; frame 'panda_link0' is not "
+        "moved by any joint?)"
+    )
+    one = contact_force(panda, q[0], tau[0], frame="panda_link1")  # origin on joint 1's axis
+    assert one.rank == 0 and np.all(one.force == 0.0) and one.underdetermined
+    summary = res.summary()
+    assert summary["max_cond"] == float("inf") and summary["undetermined_rows"] == 20
+    text = dumps(summary)
+    assert json.loads(text)["max_cond"] is None and "Infinity" not in text
+    # one row of ten undetermined
+    rank = np.full(10, 3)
+    rank[4] = 0
+    assert undetermined_note(rank, 3, "x").startswith("force undetermined in 10 % of rows")
+    assert undetermined_note(np.full(10, 3), 3) is None
+
+
+def test_json_safe_maps_non_finite_values_and_numpy_types():
+    obj = {"a": float("nan"), "b": np.array([1.5, np.inf]), "c": (np.int64(2), np.bool_(True))}
+    assert json_safe(obj) == {"a": None, "b": [1.5, None], "c": [2, True]}
+    assert json.loads(dumps({"x": -np.inf, "y": [np.float32(0.5)]})) == {"x": None, "y": [0.5]}
+    with pytest.raises(TypeError):
+        dumps({"x": object()})
+
+
+def test_solver_input_errors():
+    with pytest.raises(ShapeError, match="expected shape \\(K, m, n\\)"):
+        solve_contact(np.zeros((3, 3)), np.zeros((3, 3)))
+    with pytest.raises(ShapeError, match="tau_e: expected shape \\(2, 4\\)"):
+        solve_contact(np.ones((2, 3, 4)), np.zeros((2, 3)))
+    with pytest.raises(ShapeError, match="1 <= m <= 6"):
+        solve_contact(np.ones((2, 7, 4)), np.zeros((2, 4)))
+    with pytest.raises(InputError, match="cond_max"):
+        solve_contact(np.ones((2, 3, 4)), np.zeros((2, 4)), cond_max=0.5)
+    empty = contact_forces_batch(np.zeros((0, 3, 7)), np.zeros((0, 7)), 1e3)
+    assert empty[0].shape == (0, 3) and empty[1].shape == (0,)
