@@ -3,14 +3,15 @@
     python benchmarks/bench_wrench.py [--rows 60000] [--repeat 5] [--frame panda_link8]
 
 For ``--rows`` random configurations inside the joint limits and random external torques,
-prints the best-of-``--repeat`` time and rows/s of
+prints the best-of-``--repeat`` time (the cases interleaved) and rows/s of
 
 * force: the path replay uses for fx fy fz (the end-effector Jacobian of every row by
   ``BatchDynamics.jacobian``, then ``contact_forces_batch``), in replay's 2048-row chunks;
 * wrench: ``ndob.contact.contact_wrenches`` (frame Jacobians through the model's batch
   path, the 6 x 6 solve), world axes and local axes;
 
-and the ratio wrench / force. Both include computing the Jacobians.
+and the ratio wrench / force, by wall-clock and by CPU time (steadier on a shared machine;
+with several BLAS threads CPU time adds theirs). Both include computing the Jacobians.
 """
 
 from __future__ import annotations
@@ -21,13 +22,16 @@ import time
 import numpy as np
 
 
-def best_of(repeat: int, fn) -> float:
-    times = []
+def best_of(repeat: int, cases: dict, clock=time.perf_counter) -> dict:
+    """Best time of each case by ``clock``, the cases interleaved (a busy machine slows them
+    alike)."""
+    best = dict.fromkeys(cases, float("inf"))
     for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
+        for name, fn in cases.items():
+            start = clock()
+            fn()
+            best[name] = min(best[name], clock() - start)
+    return best
 
 
 def main() -> None:
@@ -52,16 +56,18 @@ def main() -> None:
         for s in range(0, args.rows, chunk):
             contact_forces_batch(dyn.jacobian(q[s : s + chunk]), tau[s : s + chunk], 1e3)
 
-    results = {"force (replay path)": best_of(args.repeat, force)}
+    cases = {"force (replay path)": force}
     for axes in ("world", "local"):
-        results[f"wrench ({axes})"] = best_of(
-            args.repeat, lambda a=axes: contact_wrenches(model, q, tau, args.frame, a)
-        )
-    base = results["force (replay path)"]
-    print(f"{args.rows} rows, Panda, frame {args.frame}, best of {args.repeat}")
-    for name, sec in results.items():
+        cases[f"wrench ({axes})"] = lambda a=axes: contact_wrenches(model, q, tau, args.frame, a)
+    wall = best_of(args.repeat, cases)
+    cpu = best_of(args.repeat, cases, time.process_time)
+    w0, c0 = wall["force (replay path)"], cpu["force (replay path)"]
+    print(f"{args.rows} rows, Panda, frame {args.frame}, best of {args.repeat} (wall; CPU)")
+    for name in cases:
+        w, c = wall[name], cpu[name]
         print(
-            f"  {name:22s} {sec * 1e3:8.1f} ms  {args.rows / sec:10.0f} rows/s  x{sec / base:.2f}"
+            f"  {name:20s} {w * 1e3:7.1f} ms {args.rows / w:8.0f} rows/s x{w / w0:.2f};"
+            f"  CPU {c * 1e3:7.1f} ms x{c / c0:.2f}"
         )
 
 

@@ -458,7 +458,7 @@ def contact_forces_batch(
 
 
 #: Rows per segment in :func:`contact_wrenches` (bounds the temporary arrays).
-_CHUNK = 20_000
+_CHUNK = 8192
 
 
 def contact_wrenches(
