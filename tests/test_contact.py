@@ -173,6 +173,19 @@ def test_batch_wrenches_match_single_samples(panda):
     assert list(frame.columns[:7]) == ["fx", "fy", "fz", "mx", "my", "mz", "cond"]
 
 
+def test_series_plot_and_moment_of_a_force_series(panda, tmp_path):
+    rng = np.random.default_rng(7)
+    q, tau = Q_PANDA + rng.normal(scale=0.2, size=(30, 7)), rng.normal(size=(30, 7))
+    res = contact_wrenches(panda, q, tau)
+    assert res.frame == "panda_link8"
+    fig = res.plot(np.arange(30) * 1e-3, tmp_path / "wrench.png")
+    assert len(fig.axes) == 2 and (tmp_path / "wrench.png").stat().st_size > 0
+    forces = solve_contact(panda.frame_jacobians(q)[:, :3], tau)
+    assert forces.kind == "force" and forces.to_frame().shape == (30, 6)
+    with pytest.raises(InputError, match="forces only"):
+        _ = forces.moment
+
+
 def test_damped_wrench_is_bounded_and_matches_the_damped_formula(panda):
     q = np.zeros(7)
     tau = np.random.default_rng(5).normal(size=7)
