@@ -288,7 +288,8 @@ def test_planar_arm_replays_with_its_in_plane_force(planar):
     t = np.arange(1500) * 1e-3
     q = np.tile(q0, (len(t), 1))
     tau = np.tile(planar.gravity(q0) + tau_e, (len(t), 1))
-    res = replay(make_log(t, q, tau, dq=np.zeros_like(q)), planar, "mohammadi", y=60.0)
+    log = make_log(t, q, tau, dq=np.zeros_like(q))
+    res = replay(log, planar, "mohammadi", gains={"y": 60.0})
     np.testing.assert_allclose(res.force[-1], f_true, rtol=0, atol=1e-6)
     note = solve_contact(
         np.tile(planar.jacobian(q0), (3, 1, 1)), np.tile(tau_e, (3, 1)), kind="force"
