@@ -345,3 +345,70 @@ def test_solver_input_errors():
         solve_contact(np.ones((2, 3, 4)), np.zeros((2, 4)), cond_max=0.5)
     empty = contact_forces_batch(np.zeros((0, 3, 7)), np.zeros((0, 7)), 1e3)
     assert empty[0].shape == (0, 3) and empty[1].shape == (0,)
+
+
+# --------------------------------------------------------------------------------------
+# Replay and the CLI
+# --------------------------------------------------------------------------------------
+
+
+def _panda_rest_log(panda, w_true, frame, expressed_in, rows=400):
+    """The Panda at rest with a constant wrench at ``frame``: tau = g(q) + J^T w."""
+    tau_e = panda.frame_jacobian(Q_PANDA, frame, expressed_in).T @ w_true
+    t = np.arange(rows) * 1e-3
+    q = np.tile(Q_PANDA, (rows, 1))
+    tau = np.tile(panda.gravity(Q_PANDA) + tau_e, (rows, 1))
+    return make_log(t, q, tau, dq=np.zeros_like(q))
+
+
+def test_replay_wrench_at_a_frame(panda):
+    w_true = np.array([5.0, -3.0, 8.0, 0.4, -0.2, 0.3])
+    log = _panda_rest_log(panda, w_true, "panda_hand_tcp", "local")
+    res = replay(log, panda, "mohammadi", gains={"y": 400.0}, wrench=True,
+                 frame="panda_hand_tcp", expressed_in="local")  # fmt: skip
+    assert res.force.shape == (400, 6)
+    np.testing.assert_allclose(res.force[-1], w_true, rtol=0, atol=1e-6)
+    frame = res.to_frame()
+    assert {"fx", "fy", "fz", "mx", "my", "mz", "cond"} <= set(frame.columns)
+    assert res.summary()["max_force_N"] == pytest.approx(np.linalg.norm(w_true[:3]), rel=1e-6)
+    # a pure force at the tool point: the force-only solve there recovers it, in both axes
+    f_true = np.array([4.0, 6.0, -9.0])
+    log = _panda_rest_log(panda, np.r_[f_true, 0.0, 0.0, 0.0], "panda_hand_tcp", "world")
+    rot = panda.frame_pose(Q_PANDA, "panda_hand_tcp")[:3, :3]
+    for axes, expected in (("world", f_true), ("local", rot.T @ f_true)):
+        force = replay(log, panda, "mohammadi", gains={"y": 400.0}, frame="panda_hand_tcp",
+                       expressed_in=axes)  # fmt: skip
+        assert force.force.shape == (400, 3)
+        np.testing.assert_allclose(force.force[-1], expected, rtol=0, atol=1e-6)
+    with pytest.raises(UnknownNameError, match="close matches"):
+        replay(log, panda, "mohammadi", gains={"y": 400.0}, wrench=True, frame="panda_hand_tc")
+    with pytest.raises(ModelError, match="no frame_jacobian"):
+        replay(make_log(np.arange(5) * 1e-3, np.zeros((5, 2)), np.zeros((5, 2))),
+               ndob.paper_scara2(), "proposed", gains={"y": 1, "a_v": 10}, wrench=True)  # fmt: skip
+
+
+def test_cli_wrench_and_the_base_frame(tmp_path, capsys, panda):
+    from ndob.cli import main
+
+    w_true = np.array([5.0, -3.0, 8.0, 0.4, -0.2, 0.3])
+    src = tmp_path / "log.csv"
+    _panda_rest_log(panda, w_true, "panda_link8", "world", rows=300).to_csv(src, index=False)
+    out = tmp_path / "w.csv"
+    base = ["replay", str(src), "--model", "panda", "--observer", "mohammadi", "--y", "400"]
+    assert main([*base, "--out", str(out), "--wrench", "--expressed-in", "world", "--json"]) == 0
+    json.loads(capsys.readouterr().out)
+    import pandas as pd
+
+    frame = pd.read_csv(out)
+    np.testing.assert_allclose(
+        frame[["fx", "fy", "fz", "mx", "my", "mz"]].iloc[-1], w_true, rtol=0, atol=1e-6
+    )
+    # the base link: nothing moves it, the force is undetermined: a note, valid JSON
+    assert main([*base, "--out", str(tmp_path / "b.csv"), "--frame", "panda_link0", "--json"]) == 0
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    assert summary["max_cond"] is None and "Infinity" not in captured.out
+    assert "force undetermined in 100 % of rows" in captured.err
+    assert any("panda_link0" in n for n in summary["notes"])
+    assert main([*base, "--out", str(tmp_path / "c.csv"), "--no-force", "--wrench"]) == 2
+    assert "--no-force contradicts" in capsys.readouterr().err

@@ -44,6 +44,7 @@ __all__ = [
     "contact_forces_batch",
     "contact_wrench",
     "contact_wrenches",
+    "frame_forces",
     "solve_contact",
     "undetermined_note",
 ]
@@ -440,7 +441,11 @@ def solve_contact(
     """
     cond_max = check_cond_max(cond_max)
     jac, tau_e = _check_stack(jac, tau_e)
-    w, cond, damped, rank = _solve_stack(jac, tau_e, cond_max)
+    if len(jac) == 0:
+        m = jac.shape[1]
+        w, cond, damped, rank = np.zeros((0, m)), np.zeros(0), np.zeros(0, bool), np.zeros(0, int)
+    else:
+        w, cond, damped, rank = _solve_stack(jac, tau_e, cond_max)
     kind = kind or ("wrench" if jac.shape[1] == 6 else "force")
     return ContactSeries(w, cond, damped, rank, kind, frame, expressed_in, cond_max)
 
@@ -449,10 +454,6 @@ def contact_forces_batch(
     jac: np.ndarray, tau_e: np.ndarray, cond_max: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`solve_contact` as a tuple (values (K, m), cond (K,), damped (K,) bool)."""
-    jac = np.asarray(jac, dtype=float)
-    if jac.ndim == 3 and jac.shape[0] == 0:
-        m = jac.shape[1]
-        return np.zeros((0, m)), np.zeros(0), np.zeros(0, dtype=bool)
     res = solve_contact(jac, tau_e, cond_max)
     return res.values, res.cond, res.damped
 
@@ -475,6 +476,23 @@ def contact_wrenches(
     Frame Jacobians come from the model's own batch path (``frame_jacobians``), the solve
     from :func:`solve_contact`; the numbers are those of :func:`contact_wrench` to ~1e-10.
     """
+    return _frame_series(model, q, tau_e, frame, expressed_in, cond_max, "wrench")
+
+
+def frame_forces(
+    model: RobotModel,
+    q: np.ndarray,
+    tau_e: np.ndarray,
+    frame: str | None = None,
+    expressed_in: str = "world",
+    cond_max: float = DEFAULT_COND_MAX,
+) -> ContactSeries:
+    """The 3-D force at the origin of ``frame`` for every row (the linear rows of the frame
+    Jacobian, world or local axes): a :class:`ContactSeries` with values (K, 3)."""
+    return _frame_series(model, q, tau_e, frame, expressed_in, cond_max, "force")
+
+
+def _frame_series(model, q, tau_e, frame, expressed_in, cond_max, kind: str) -> ContactSeries:
     cond_max = check_cond_max(cond_max)
     expressed_in = check_expressed_in(expressed_in)
     q = series(q, model.n, "q")
@@ -484,13 +502,14 @@ def contact_wrenches(
             f"q and tau_e: expected the same number of rows, got {len(q)} and {len(tau_e)}"
         )
     name = frame if frame is not None else getattr(model, "ee_frame", None)
+    rows = 6 if kind == "wrench" else 3
     parts = []
     for s in range(0, max(len(q), 1), _CHUNK):
         jac = frame_jacobians(model, q[s : s + _CHUNK], frame, expressed_in)
         if jac.shape[1:] != (6, model.n):
             raise ShapeError(f"frame_jacobians: expected (K, 6, {model.n}), got {jac.shape}")
-        w, cond, damped, rank = _solve_stack(jac, tau_e[s : s + _CHUNK], cond_max)
-        parts.append(ContactSeries(w, cond, damped, rank, "wrench", name, expressed_in, cond_max))
+        w, cond, damped, rank = _solve_stack(jac[:, :rows], tau_e[s : s + _CHUNK], cond_max)
+        parts.append(ContactSeries(w, cond, damped, rank, kind, name, expressed_in, cond_max))
     return ContactSeries.concat(parts)
 
 

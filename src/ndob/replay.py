@@ -27,12 +27,20 @@ from typing import Any
 import numpy as np
 
 from ._validation import positive
-from .contact import DEFAULT_COND_MAX, check_cond_max, check_force_dimension
+from .contact import (
+    DEFAULT_COND_MAX,
+    ContactSeries,
+    check_cond_max,
+    check_force_dimension,
+    contact_wrenches,
+    frame_forces,
+    solve_contact,
+)
 from .errors import InputError, NonFiniteError
 from .io.logs import LogData, log_arrays, read_log
-from .models.base import RobotModel, is_robot_model
+from .models.base import RobotModel, check_expressed_in, frame_jacobian, is_robot_model
 from .observers import DisturbanceObserver, observer_class, parse_observer_name
-from .observers.batch import BatchDynamics, contact_forces_batch
+from .observers.batch import BatchDynamics
 from .results import ObserverRun
 
 __all__ = [
@@ -240,6 +248,9 @@ def replay(
     qdd_max: object = None,
     contact: bool = True,
     cond_max: float = DEFAULT_COND_MAX,
+    wrench: bool = False,
+    frame: str | None = None,
+    expressed_in: str = "world",
     method: str = "auto",
     gap_factor: float = 5.0,
     chunk: int = 2048,
@@ -269,6 +280,12 @@ def replay(
     contact
         Also estimate the contact force at the model's end-effector point (needs
         ``model.jacobian``); ``cond_max`` as in :func:`ndob.contact_force`.
+    wrench, frame, expressed_in
+        ``wrench=True``: the 6-D wrench (force fx fy fz and moment mx my mz) instead of the
+        force; ``frame``: at this frame of the model instead of its end-effector point;
+        ``expressed_in``: "world" (base axes) or "local" (the frame's axes). See
+        :func:`ndob.contact_wrench`. Rows where the force is undetermined or only its
+        minimum-norm part is (fewer joints than components) are reported in ``notes``.
     method
         ``"auto"`` (the observer's batch form where it has one), ``"batch"`` or ``"step"``
         (steps the observer class).
@@ -303,8 +320,12 @@ def replay(
     shortcuts = {"y": y, "a_v": a_v, "gain": gain, "beta": beta, "alpha_v": alpha_v,
                  "qd_max": qd_max, "qdd_max": qdd_max}  # fmt: skip
     obs, record = _build_observer(model, observer, modified, gains, shortcuts, dt_median)
-    with_force = contact and hasattr(model, "jacobian")
-    if with_force:  # before the work, not after it
+    expressed_in = check_expressed_in(expressed_in)
+    at_frame = bool(wrench) or frame is not None or expressed_in != "world"
+    with_force = contact and (at_frame or hasattr(model, "jacobian"))
+    if with_force and at_frame:  # before the work, not after it
+        frame_jacobian(model, data.q[0], frame, expressed_in)
+    elif with_force:
         check_force_dimension(np.shape(model.jacobian(data.q[0])))
     start = time.perf_counter()
     try:
@@ -314,10 +335,19 @@ def replay(
             raise
         _raise_non_finite(data, exc.row)
     force = cond = damped = None
+    notes = list(run.notes)
     if with_force:
-        force, cond, damped = _forces(model, data.q, run.tau_ext, cond_max, int(chunk))
+        contact_run = _forces(
+            model, data.q, run.tau_ext, cond_max, int(chunk), wrench, frame, expressed_in
+        )
+        force, cond, damped = contact_run.values, contact_run.cond, contact_run.damped
         if not np.isfinite(force).all():
             _raise_non_finite(data, int(np.argmax(~np.isfinite(force).all(axis=1))))
+        note = contact_run.note()
+        if note:
+            notes.append(note)
+            if warn and 2 * contact_run.undetermined_rows > len(force):
+                warnings.warn(note, UserWarning, stacklevel=2)
     elapsed = time.perf_counter() - start
     used = {k: v for k, v in record.items()}
     for key, value in obs.gains.items():
@@ -325,19 +355,34 @@ def replay(
         used[key] = float(arr[0]) if np.all(arr == arr[0]) else arr.tolist()
     return dataclasses.replace(
         run, force=force, cond=cond, damped=damped, gains=used, gaps=gaps,
-        dt_median=dt_median, elapsed_s=elapsed,
+        dt_median=dt_median, elapsed_s=elapsed, notes=notes,
     )  # fmt: skip
 
 
-def _forces(model: RobotModel, q: np.ndarray, tau_ext: np.ndarray, cond_max: float, chunk: int):
-    """Contact force, cond(J) and the damped flag for every row, in segments."""
-    dyn = BatchDynamics(model)
+def _forces(
+    model: RobotModel, q: np.ndarray, tau_ext: np.ndarray, cond_max: float, chunk: int,
+    wrench: bool, frame: str | None, expressed_in: str,
+) -> ContactSeries:  # fmt: skip
+    """Contact force (or wrench) with cond(J), damped and rank for every row, in segments."""
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        parts = [
-            contact_forces_batch(dyn.jacobian(q[s : s + chunk]), tau_ext[s : s + chunk], cond_max)
-            for s in range(0, len(q), chunk)
-        ]
-    return tuple(np.concatenate(p) for p in zip(*parts, strict=True))
+        if wrench:
+            return contact_wrenches(model, q, tau_ext, frame, expressed_in, cond_max)
+        if frame is not None or expressed_in != "world":
+            return frame_forces(model, q, tau_ext, frame, expressed_in, cond_max)
+        dyn = BatchDynamics(model)
+        name = getattr(model, "ee_frame", None)
+        return ContactSeries.concat(
+            [
+                solve_contact(
+                    dyn.jacobian(q[s : s + chunk]),
+                    tau_ext[s : s + chunk],
+                    cond_max,
+                    kind="force",
+                    frame=name,
+                )  # fmt: skip
+                for s in range(0, max(len(q), 1), chunk)
+            ]
+        )
 
 
 def _raise_non_finite(data: LogData, row: int) -> None:

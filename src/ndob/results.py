@@ -118,7 +118,7 @@ class ObserverRun:
             "max_abs_tau_d": np.abs(self.tau_d).max(axis=0).tolist(),
         }
         if self.force is not None:
-            norm = np.linalg.norm(self.force, axis=1)
+            norm = np.linalg.norm(self.force[:, :3], axis=1)  # a wrench's force part
             out["max_force_N"] = float(norm.max())
             out["max_cond"] = float(np.max(self.cond))
             out["damped_rows"] = int(np.count_nonzero(self.damped))
@@ -187,6 +187,8 @@ class ObserverRun:
 
 
 def _force_columns(m: int) -> list[str]:
+    if m == 6:  # a wrench: force and moment
+        return ["fx", "fy", "fz", "mx", "my", "mz"]
     return ["fx", "fy", "fz"][:m] if m <= 3 else [f"f{i + 1}" for i in range(m)]
 
 

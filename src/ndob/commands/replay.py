@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import warnings
@@ -74,6 +73,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     o.add_argument("--plot", help="also write a figure (.png, .pdf or .svg)")
     o.add_argument("--no-force", action="store_true", help="skip the contact force columns")
     o.add_argument(
+        "--wrench",
+        action="store_true",
+        help="write the 6-D wrench fx fy fz (N) mx my mz (N m) instead of the force",
+    )
+    o.add_argument(
+        "--frame",
+        help="frame of the model (any URDF link, joint or tool frame) for the force or wrench; "
+        "default: the end-effector frame",
+    )
+    o.add_argument(
+        "--expressed-in",
+        choices=("world", "local"),
+        default=None,
+        help="axes of the force/wrench: world (base frame axes, default) or local (the frame's)",
+    )
+    o.add_argument(
         "--cond-max", type=float, default=None, help="damp the force solve above this cond(J)"
     )
     o.add_argument("--json", action="store_true", help="print a JSON summary")
@@ -81,6 +96,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .._json import dumps
     from ..contact import DEFAULT_COND_MAX
     from ..errors import InputError
     from ..io.logs import check_log_path, read_log
@@ -111,6 +127,9 @@ def run(args: argparse.Namespace) -> int:
             f"take them ({exc})"
         ) from exc
 
+    at_frame = args.wrench or args.frame is not None or args.expressed_in is not None
+    if args.no_force and at_frame:
+        raise InputError("--no-force contradicts --wrench/--frame/--expressed-in: give one")
     frame = read_log(args.log)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", LogGapWarning)
@@ -129,12 +148,19 @@ def run(args: argparse.Namespace) -> int:
             qdd_max=args.qdd_max,
             contact=not args.no_force,
             cond_max=DEFAULT_COND_MAX if args.cond_max is None else args.cond_max,
+            wrench=args.wrench,
+            frame=args.frame,
+            expressed_in=args.expressed_in or "world",
         )
     for w in caught:
         if issubclass(w.category, LogGapWarning):
             print(f"ndob replay: note: {w.message}", file=sys.stderr)
+        elif str(w.message) in res.notes:  # printed with the notes below
+            continue
         else:  # pragma: no cover - passed through
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    for note in res.notes:
+        print(f"ndob replay: note: {note}", file=sys.stderr)
     res.write(args.out)
     if args.plot:
         res.plot(args.plot)
@@ -142,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
     summary["out"] = args.out
     summary["plot"] = args.plot
     if args.json:
-        print(json.dumps(summary))
+        print(dumps(summary))
         return 0
     gains = ", ".join(f"{k} = {_fmt(v)}" for k, v in res.gains.items())
     print(
