@@ -280,8 +280,7 @@ def test_closed_form_arms_wrench_and_force():
 
 def test_planar_arm_replays_with_its_in_plane_force(planar):
     """A 2-joint arm at rest pushed by a known force: replay with forces runs (it used to
-    stop with "underdetermined") and gives the in-plane force, flagged by nothing worse
-    than fz = 0."""
+    stop with "underdetermined") and gives the in-plane force, fz = 0, flagged in the notes."""
     q0 = np.array([0.4, 0.8])
     f_true = np.array([3.0, -2.0, 0.0])
     tau_e = planar.jacobian(q0).T @ f_true
@@ -291,6 +290,7 @@ def test_planar_arm_replays_with_its_in_plane_force(planar):
     log = make_log(t, q, tau, dq=np.zeros_like(q))
     res = replay(log, planar, "mohammadi", gains={"y": 60.0})
     np.testing.assert_allclose(res.force[-1], f_true, rtol=0, atol=1e-6)
+    assert any("underdetermined in 100 % of rows (rank 2 of 3" in n for n in res.notes)
     note = solve_contact(
         np.tile(planar.jacobian(q0), (3, 1, 1)), np.tile(tau_e, (3, 1)), kind="force"
     ).note()
