@@ -28,6 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, LogFormatError, MissingDependencyError, ShapeError
+from .tables import csv_compression as _csv_compression
+from .tables import write_table
 
 __all__ = [
     "LogData",
@@ -145,24 +147,43 @@ def _umask() -> int:
     return mask
 
 
-def read_log(path: str | os.PathLike[str]):
-    """Read a CSV or Parquet log into a pandas DataFrame (no checks beyond parsing)."""
-    import pandas as pd
+def read_log(
+    path: str | os.PathLike[str],
+    columns: object = None,
+    *,
+    n: int | None = None,
+    angle_unit: str | None = None,
+    time_unit: str | None = None,
+    torque_scale: object = None,
+    torque_offset: object = None,
+    header: bool | None = None,
+    notes: list[str] | None = None,
+):
+    """Read a CSV or Parquet log into a pandas DataFrame.
+
+    Without mapping options the table is returned as written (all its columns), after the
+    checks of :func:`ndob.io.tables.read_table` (separator detection, duplicate column
+    names refused, a datetime/timedelta ``t`` converted to seconds from the first sample).
+    With ``columns`` (text form, mapping, :class:`~ndob.io.schema.LogSchema` or a
+    .json/.toml schema file) or any unit option, the result is the canonical frame
+    t, q1..qn, dq1..dqn (when logged), tau1..taun in SI units, see
+    :mod:`ndob.io.schema`. ``n`` is the model's joint count (None: as found); ``notes``
+    collects what the reader changed (also issued as LogNoteWarning).
+    """
+    from .schema import read_mapped
+    from .tables import read_table
 
     p = check_log_path(path, for_writing=False)
-    fmt = log_format(p)
-    try:
-        if fmt == "csv":
-            return pd.read_csv(p)
-        return pd.read_parquet(p)
-    except (ValueError, OSError, UnicodeDecodeError) as exc:
-        raise LogFormatError(f"{os.fspath(path)!r}: could not read the {fmt} file: {exc}") from exc
-    except Exception as exc:  # pandas/pyarrow parser errors have no common base class
-        if type(exc).__module__.split(".")[0] in {"pandas", "pyarrow"}:
-            raise LogFormatError(
-                f"{os.fspath(path)!r}: could not read the {fmt} file: {exc}"
-            ) from exc
-        raise
+    options = {
+        "angle_unit": angle_unit,
+        "time_unit": time_unit,
+        "torque_scale": torque_scale,
+        "torque_offset": torque_offset,
+        "header": header,
+    }
+    if columns is None and n is None and all(v is None for v in options.values()):
+        return read_table(p, notes=notes)
+    return read_mapped(p, columns, n=n, notes=notes, **options)
 
 
 def write_log(frame, path: str | os.PathLike[str]) -> Path:
@@ -175,19 +196,10 @@ def write_log(frame, path: str | os.PathLike[str]) -> Path:
     fmt = log_format(p)
     with atomic_path(p) as tmp:
         if fmt == "csv":
-            compression = _csv_compression(p)
-            frame.to_csv(tmp, index=False, compression=compression)
+            write_table(frame, tmp, _csv_compression(p))
         else:
             frame.to_parquet(tmp, index=False)
     return p
-
-
-def _csv_compression(p: Path) -> str | None:
-    name = p.name.lower()
-    for suffix, kind in ((".gz", "gzip"), (".bz2", "bz2"), (".xz", "xz"), (".zst", "zstd")):
-        if name.endswith(suffix):
-            return kind
-    return None
 
 
 # --------------------------------------------------------------------------------------
@@ -273,6 +285,13 @@ def log_arrays(frame, n: int, *, need_velocity: bool, observer: str = "observer"
         dup = sorted({c for c in names if names.count(c) > 1})
         raise LogFormatError(f"log: duplicate columns {dup}")
     frame = frame.set_axis(names, axis=1)
+    zero = _indexed_columns(names, "q")
+    if zero and zero[0] == 0:  # a 0-based log read 1-based would drop or shift a joint
+        raise LogFormatError(
+            f"log: the log numbers its {zero[-1] + 1} joints from 0 (q0..q{zero[-1]}); ndob "
+            "numbers them from 1: map them with columns='q=q{i0},dq=dq{i0},tau=tau{i0}' "
+            "(--columns)"
+        )
     required = ["t", *log_columns(n, "q"), *log_columns(n, "tau")]
     missing = [c for c in required if c not in names]
     if missing:
