@@ -1,4 +1,4 @@
-"""Reading and writing recorded logs (CSV / Parquet) and atomic file output."""
+"""Reading and writing recorded logs (CSV / Parquet / ROS bags) and atomic file output."""
 
 from __future__ import annotations
 
@@ -14,16 +14,29 @@ from .logs import (
     read_log,
     write_log,
 )
+from .schema import LogSchema, load_schema
+from .tables import LogNoteWarning
+from .timing import TimingReport, clean_log, resample, timing_report
+from .torque import tau_held_from_sampled, to_held
 
 __all__ = [
     "LogData",
+    "LogNoteWarning",
+    "LogSchema",
+    "TimingReport",
     "atomic_path",
     "check_log_path",
     "check_output_file",
+    "clean_log",
+    "load_schema",
     "log_arrays",
     "log_columns",
     "log_format",
     "make_log",
     "read_log",
+    "resample",
+    "tau_held_from_sampled",
+    "timing_report",
+    "to_held",
     "write_log",
 ]

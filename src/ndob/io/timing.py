@@ -1,0 +1,297 @@
+"""Timing of recorded logs: repeated rows, jitter, gaps, and q/dq consistency.
+
+Logs recorded on a PC next to the robot are stamped by the PC's clock when a packet
+arrives, not when the robot sampled it: the steps jitter (0.7 to 17 ms around 1 ms is
+typical), and when the logger runs faster than the robot publishes, or a packet is read
+twice, rows repeat. ndob's observers integrate over the logged dt, and the velocity-free
+observer differentiates q over t, so both matter.
+
+What counts as a repeated row (:func:`timing_report`, dropped by :func:`clean_log`):
+
+* a *repeated timestamp*: t equal to the previous row's t (dt <= 1e-6 x the median dt).
+  Those rows cannot be replayed (dt = 0). Counted as *duplicates* when q (and tau, dq)
+  are also identical;
+* a *stale row*: all joint positions bit-identical to the previous row while the arm is
+  moving, i.e. at least one joint is expected to move by more than two encoder counts
+  in the step (from the smaller logged |dq| of the step's two ends x dt, or without dq
+  from the central difference of q;
+  the encoder count is estimated as the smallest non-zero step of each joint). A robot
+  standing still repeats its q legitimately and is not flagged.
+
+:func:`resample` interpolates a log to a uniform grid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError, ShapeError
+from .tables import note
+
+__all__ = ["TimingReport", "clean_log", "repeated_rows", "resample", "timing_report"]
+
+_TIE = 1e-6  # dt below this fraction of the median dt is a repeated timestamp
+_GAP = 5.0  # dt above this multiple of the median dt is a gap
+
+
+@dataclass(frozen=True)
+class TimingReport:
+    """Timing of a log (times in s, velocities in rad/s).
+
+    n_rows : rows in the log.
+    repeated_t : rows whose t equals the previous row's (dt ~ 0).
+    duplicates : of those, rows identical to the previous row in t, q (and dq, tau).
+    stale : rows whose q is bit-identical to the previous row while the arm moves.
+    dt_median, dt_min, dt_max, dt_p1, dt_p99 : statistics of the positive steps.
+    jitter : (dt_p99 - dt_p1) / dt_median, the relative spread of the steps.
+    gaps : (row, dt) of steps longer than 5 x the median dt (first 20).
+    n_gaps : how many such steps.
+    dq_rms_error : per joint, the RMS of (q[k+1] - q[k]) / dt_k - (dq[k] + dq[k+1]) / 2,
+        the step's finite difference against the trapezoidal mean of the logged velocity
+        (None without dq); dq_rms : per joint RMS of dq, for scale.
+    """
+
+    n_rows: int
+    repeated_t: int
+    duplicates: int
+    stale: int
+    dt_median: float
+    dt_min: float
+    dt_max: float
+    dt_p1: float
+    dt_p99: float
+    jitter: float
+    n_gaps: int
+    gaps: tuple[tuple[int, float], ...] = field(default=())
+    dq_rms_error: tuple[float, ...] | None = None
+    dq_rms: tuple[float, ...] | None = None
+
+    @property
+    def dq_relative_error(self) -> float | None:
+        """RMS of the finite-difference mismatch over RMS of dq, over all joints."""
+        if self.dq_rms_error is None or self.dq_rms is None:
+            return None
+        scale = float(np.sqrt(np.mean(np.square(self.dq_rms))))
+        err = float(np.sqrt(np.mean(np.square(self.dq_rms_error))))
+        return err / scale if scale > 0 else (0.0 if err == 0 else float("inf"))
+
+    def interpretation(self) -> str:
+        """One line on what the timing means for the velocity-free observer."""
+        rel = self.dq_relative_error
+        if rel is None:
+            return (
+                f"no dq logged: steps jitter by {self.jitter:.0%} of the median dt; the "
+                "velocity-free observer differentiates q over these t"
+            )
+        if rel < 0.05:
+            return (
+                f"q differentiated over t matches the logged dq to {rel:.1%} RMS: the "
+                "timestamps fit the samples, the velocity-free observer sees the same velocity"
+            )
+        return (
+            f"q differentiated over t differs from the logged dq by {rel:.0%} RMS: the "
+            "timestamps do not fit the sample instants (PC-side stamps, repeated or stale "
+            "rows); the velocity-free observer, which differentiates q over t, will show "
+            "that as false torque: drop repeated rows (clean_log) or use an observer fed dq"
+        )
+
+    def summary(self) -> dict[str, object]:
+        """JSON-ready dict (finite floats only; None where not measured)."""
+        out: dict[str, object] = {
+            k: getattr(self, k) for k in ("n_rows", "repeated_t", "duplicates", "stale", "n_gaps")
+        }
+        for k in ("dt_median", "dt_min", "dt_max", "dt_p1", "dt_p99", "jitter"):
+            v = float(getattr(self, k))
+            out[k] = v if np.isfinite(v) else None
+        rel = self.dq_relative_error
+        out["dq_rms_error"] = None if self.dq_rms_error is None else list(self.dq_rms_error)
+        out["dq_relative_error"] = rel if rel is not None and np.isfinite(rel) else None
+        out["interpretation"] = self.interpretation()
+        return out
+
+    def __str__(self) -> str:
+        lines = [
+            f"{self.n_rows} rows, dt median {self.dt_median * 1e3:.4g} ms (min "
+            f"{self.dt_min * 1e3:.4g}, p1 {self.dt_p1 * 1e3:.4g}, p99 {self.dt_p99 * 1e3:.4g}, "
+            f"max {self.dt_max * 1e3:.4g} ms; jitter {self.jitter:.1%}), {self.n_gaps} gap(s)",
+            f"repeated rows: {self.repeated_t} repeated timestamps ({self.duplicates} exact "
+            f"duplicates), {self.stale} stale rows (q unchanged while moving)",
+        ]
+        return "\n".join([*lines, self.interpretation()])
+
+
+def _arrays(t: object, q: object, dq: object):
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    if q.ndim == 1:
+        q = q[:, None]
+    if t.ndim != 1 or q.ndim != 2 or q.shape[0] != t.shape[0]:
+        raise ShapeError(f"timing: expected t (N,) and q (N, n), got {t.shape} and {q.shape}")
+    if t.shape[0] < 2:
+        raise InputError(f"timing: expected at least 2 rows, got {t.shape[0]}")
+    if dq is not None:
+        dq = np.asarray(dq, dtype=float).reshape(q.shape[0], -1)
+        if dq.shape != q.shape:
+            raise ShapeError(f"timing: dq: expected shape {q.shape} (as q), got {dq.shape}")
+    for name, a in (("t", t), ("q", q), ("dq", dq)):
+        if a is not None and not np.isfinite(a).all():
+            raise InputError(f"timing: {name} has non-finite values")
+    return t, q, dq
+
+
+def repeated_rows(t: object, q: object, dq: object = None, tau: object = None) -> dict:
+    """Boolean masks (N,) of the repeated rows: ``"repeated_t"`` (t ~ previous t),
+    ``"duplicates"`` (t, q, dq, tau identical to the previous row) and ``"stale"`` (q
+    identical while moving, see the module docstring). Row 0 is never repeated."""
+    t, q, dq = _arrays(t, q, dq)
+    dt = np.diff(t)
+    pos = dt[dt > 0]
+    median = float(np.median(pos)) if pos.size else 0.0
+    tie = np.zeros(len(t), dtype=bool)
+    tie[1:] = dt <= _TIE * median
+    same_q = np.zeros(len(t), dtype=bool)
+    same_q[1:] = (q[1:] == q[:-1]).all(axis=1)
+    same = tie & same_q
+    for extra in (dq, tau):
+        if extra is not None:
+            e = np.asarray(extra, dtype=float).reshape(len(t), -1)
+            same[1:] &= (e[1:] == e[:-1]).all(axis=1)
+    step = np.abs(np.diff(q, axis=0))
+    counts = np.array([np.min(s[s > 0]) if (s > 0).any() else np.inf for s in step.T])
+    expected = np.zeros_like(q)
+    if dq is not None:
+        speed = np.minimum(np.abs(dq[1:]), np.abs(dq[:-1]))  # both ends of the step move
+        expected[1:] = speed * np.maximum(dt, 0)[:, None]
+    else:
+        expected[1:-1] = 0.5 * np.abs(q[2:] - q[:-2])
+    stale = same_q & ~tie & (expected > 2 * counts).any(axis=1)
+    return {"repeated_t": tie, "duplicates": same, "stale": stale}
+
+
+def timing_report(
+    t: object, q: object, dq: object = None, *, tau: object = None, max_gaps: int = 20
+) -> TimingReport:
+    """Measure the timing of a log: t (N,) s, q (N, n) rad, optional dq (N, n) rad/s and
+    tau (N, n) (used only to tell exact duplicates). See :class:`TimingReport`."""
+    t, q, dq = _arrays(t, q, dq)
+    masks = repeated_rows(t, q, dq, tau)
+    dt = np.diff(t)
+    pos = dt[dt > _TIE * np.median(dt[dt > 0])] if (dt > 0).any() else dt[:0]
+    if pos.size:
+        med = float(np.median(pos))
+        p1, p99 = (float(x) for x in np.percentile(pos, [1, 99]))
+        stats = (med, float(pos.min()), float(pos.max()), p1, p99, (p99 - p1) / med)
+    else:
+        stats = (float("nan"),) * 6
+    big = np.flatnonzero(dt > _GAP * stats[0]) if pos.size else np.array([], dtype=int)
+    gaps = tuple((int(k) + 1, float(dt[k])) for k in big[:max_gaps])
+    err = rms = None
+    if dq is not None:
+        keep = dt > _TIE * stats[0] if pos.size else np.zeros(len(dt), dtype=bool)
+        if keep.any():
+            fd = np.diff(q, axis=0)[keep] / dt[keep, None]
+            mid = 0.5 * (dq[1:] + dq[:-1])[keep]
+            err = tuple(float(x) for x in np.sqrt(np.mean((fd - mid) ** 2, axis=0)))
+            rms = tuple(float(x) for x in np.sqrt(np.mean(dq**2, axis=0)))
+    return TimingReport(
+        n_rows=len(t),
+        repeated_t=int(masks["repeated_t"].sum()),
+        duplicates=int(masks["duplicates"].sum()),
+        stale=int(masks["stale"].sum()),
+        dt_median=stats[0],
+        dt_min=stats[1],
+        dt_max=stats[2],
+        dt_p1=stats[3],
+        dt_p99=stats[4],
+        jitter=stats[5],
+        n_gaps=len(big),
+        gaps=gaps,
+        dq_rms_error=err,
+        dq_rms=rms,
+    )
+
+
+def _frame_arrays(frame):
+    if not hasattr(frame, "columns"):
+        import pandas as pd
+
+        frame = pd.DataFrame(frame)
+    names = [str(c) for c in frame.columns]
+    if "t" not in names:
+        raise InputError(f"expected a canonical log frame with a t column, got {names[:8]}")
+    n = 0
+    while f"q{n + 1}" in names:
+        n += 1
+    if n == 0:
+        raise InputError(f"expected q1..qn columns, got {names[:8]}")
+
+    def block(prefix: str):
+        cols = [f"{prefix}{i}" for i in range(1, n + 1)]
+        return frame[cols].to_numpy(dtype=float) if all(c in names for c in cols) else None
+
+    return frame, frame["t"].to_numpy(dtype=float), block("q"), block("dq"), block("tau")
+
+
+def clean_log(frame, *, stale: bool = True, notes: list[str] | None = None):
+    """Drop the repeated rows of a canonical log frame (t, q1..qn, ...): every row whose
+    timestamp repeats the previous one (the first of each run is kept) and, with
+    ``stale``, every stale row (q unchanged while the arm moves: the robot's sample was
+    logged twice under a new timestamp). A note says how many rows were dropped."""
+    frame, t, q, dq, tau = _frame_arrays(frame)
+    masks = repeated_rows(t, q, dq, tau)
+    drop = masks["repeated_t"] | (masks["stale"] if stale else False)
+    if drop.any():
+        note(
+            f"dropped {int(drop.sum())} repeated rows of {len(t)} ({drop.mean():.1%}): "
+            f"{int(masks['repeated_t'].sum())} repeated timestamps"
+            + (
+                f", {int(masks['stale'].sum())} stale rows (q unchanged while moving)"
+                if stale
+                else ""
+            ),
+            notes,
+        )
+    return frame.loc[~drop].reset_index(drop=True)
+
+
+def resample(frame, rate_hz: float, *, torque: str = "held", notes: list[str] | None = None):
+    """The log on a uniform grid t0, t0 + 1/rate, ... <= t_end (s; rate in Hz).
+
+    q, dq and every other numeric column are interpolated linearly. The torque follows
+    its convention (see :mod:`ndob.io.torque`): ``"held"`` (ndob's default reading, the
+    torque is constant from t_k to t_k+1) takes the value held at each grid time (the last
+    row at or before it), ``"sampled"`` (a measurement at t_k) is interpolated linearly.
+    Resampling does not remove PC clock jitter: the values are re-timed, the stamps are
+    taken as true. Non-numeric columns are dropped.
+    """
+    import pandas as pd
+
+    if torque not in ("held", "sampled"):
+        raise InputError(f"torque: expected 'held' or 'sampled', got {torque!r}")
+    rate = float(rate_hz)
+    if not np.isfinite(rate) or rate <= 0:
+        raise InputError(f"rate_hz: expected a positive rate in Hz, got {rate_hz!r}")
+    frame, t, _, _, _ = _frame_arrays(frame)
+    if not (np.diff(t) > 0).all():
+        raise InputError("resample: t must be strictly increasing (drop repeated rows first)")
+    count = int(np.floor((t[-1] - t[0]) * rate * (1 + 1e-12))) + 1
+    if count < 2:
+        raise InputError(
+            f"resample: {rate:g} Hz gives fewer than 2 samples over {t[-1] - t[0]:g} s"
+        )
+    grid = t[0] + np.arange(count) / rate
+    out: dict[str, np.ndarray] = {"t": grid}
+    held = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(t) - 1)
+    for c in frame.columns:
+        name = str(c)
+        if name == "t" or frame[c].dtype.kind not in "fiu":
+            continue
+        values = frame[c].to_numpy(dtype=float)
+        if name.startswith("tau") and name[3:].isdigit() and torque == "held":
+            out[name] = values[held]
+        else:
+            out[name] = np.interp(grid, t, values)
+    note(f"resampled {len(t)} rows to {count} at {rate:g} Hz ({torque} torque)", notes)
+    return pd.DataFrame(out)
