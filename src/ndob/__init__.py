@@ -21,7 +21,7 @@ from .errors import (
     TimeStepError,
     UnknownNameError,
 )
-from .io import read_log, write_log
+from .io import read_bag, read_log, write_log
 from .models import RobotModel, load_model, paper_arm3, paper_scara2
 from .observers import GMOB, DisturbanceObserver, MohammadiNDOB, ProposedNDOB, StepResult
 from .replay import LogGapWarning, ReplayResult, replay
@@ -60,6 +60,7 @@ __all__ = [
     "model_bounds",
     "paper_arm3",
     "paper_scara2",
+    "read_bag",
     "read_log",
     "write_log",
     "tune",

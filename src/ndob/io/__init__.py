@@ -14,6 +14,7 @@ from .logs import (
     read_log,
     write_log,
 )
+from .rosbag import read_bag
 from .schema import LogSchema, load_schema
 from .tables import LogNoteWarning
 from .timing import TimingReport, clean_log, resample, timing_report
@@ -33,6 +34,7 @@ __all__ = [
     "log_columns",
     "log_format",
     "make_log",
+    "read_bag",
     "read_log",
     "resample",
     "tau_held_from_sampled",
