@@ -1,0 +1,104 @@
+"""Log I/O throughput: rows/s of writing and reading a CSV log, pandas beside ndob.
+
+    python benchmarks/bench_io.py [--duration 60] [--rate 1000] [--joints 7] [--repeat 3]
+                                  [--json]
+
+Builds a log of ``duration`` s at ``rate`` Hz for ``joints`` joints (t, q, dq, tau and
+four extra columns, random floats at full precision), then, best of ``--repeat``:
+
+* before: ``DataFrame.to_csv`` and ``pandas.read_csv`` (what ndob used until now);
+* after: :func:`ndob.io.write_log` and :func:`ndob.io.read_log` (pyarrow's CSV writer and
+  reader with ndob's checks: separator detection, duplicate names, the time column);
+
+and prints rows/s of write, read and write + read for both, and the ratio. Both keep every
+float exactly; the script checks that the arrays read back are bit-identical.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def make_frame(duration: float, rate: float, n: int, seed: int = 0):
+    from ndob.io import make_log
+
+    rng = np.random.default_rng(seed)
+    rows = int(round(duration * rate)) + 1
+    t = np.arange(rows) / rate
+    extra = {f"extra{i}": rng.normal(size=rows) for i in range(4)}
+    return make_log(
+        t,
+        rng.normal(size=(rows, n)),
+        rng.normal(size=(rows, n)) * 10,
+        dq=rng.normal(size=(rows, n)),
+        extra=extra,
+    )
+
+
+def best(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--rate", type=float, default=1000.0)
+    ap.add_argument("--joints", type=int, default=7)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+
+    import pandas as pd
+
+    from ndob.io import read_log, write_log
+
+    frame = make_frame(args.duration, args.rate, args.joints)
+    rows = len(frame)
+    with tempfile.TemporaryDirectory() as tmp:
+        a, b = Path(tmp, "pandas.csv"), Path(tmp, "ndob.csv")
+        res = {
+            "pandas_write_s": best(lambda: frame.to_csv(a, index=False), args.repeat),
+            "pandas_read_s": best(lambda: pd.read_csv(a), args.repeat),
+            "ndob_write_s": best(lambda: write_log(frame, b), args.repeat),
+            "ndob_read_s": best(lambda: read_log(b), args.repeat),
+        }
+        back = read_log(b)
+        for c in frame.columns:
+            np.testing.assert_array_equal(back[c].to_numpy(), frame[c].to_numpy())
+        size = b.stat().st_size
+    out: dict[str, float | int] = {"rows": rows, "columns": frame.shape[1], "mb": size / 1e6}
+    for who in ("pandas", "ndob"):
+        w, r = res[f"{who}_write_s"], res[f"{who}_read_s"]
+        out[f"{who}_write_rows_per_s"] = rows / w
+        out[f"{who}_read_rows_per_s"] = rows / r
+        out[f"{who}_write_read_rows_per_s"] = rows / (w + r)
+    out["ratio"] = out["ndob_write_read_rows_per_s"] / out["pandas_write_read_rows_per_s"]
+    if args.json:
+        print(json.dumps(out))
+        return
+    print(
+        f"{rows} rows x {frame.shape[1]} columns ({args.duration:g} s at {args.rate:g} Hz, "
+        f"{args.joints} joints), {size / 1e6:.1f} MB of CSV, best of {args.repeat}"
+    )
+    for who, label in (("pandas", "before (pandas to_csv/read_csv)"), ("ndob", "after (pyarrow)")):
+        print(
+            f"  {label:32s} write {out[f'{who}_write_rows_per_s']:>10,.0f} rows/s, read "
+            f"{out[f'{who}_read_rows_per_s']:>10,.0f} rows/s, write+read "
+            f"{out[f'{who}_write_read_rows_per_s']:>10,.0f} rows/s"
+        )
+    print(f"  ratio (write+read, after / before): {out['ratio']:.1f}x")
+
+
+if __name__ == "__main__":
+    main()
