@@ -86,5 +86,8 @@ def _ensure_builtins() -> None:
         from . import urdf
 
         urdf.register_builtin_robots(register)
+        from .robots import register_arms
+
+        register_arms(register)
     except ImportError:
         pass
