@@ -34,6 +34,7 @@ __all__ = ["TimingReport", "clean_log", "repeated_rows", "resample", "timing_rep
 
 _TIE = 1e-6  # dt below this fraction of the median dt is a repeated timestamp
 _GAP = 5.0  # dt above this multiple of the median dt is a gap
+_STILL = 0.05  # rad/s: below this RMS joint speed the q/dq comparison measures noise only
 
 
 @dataclass(frozen=True)
@@ -85,14 +86,22 @@ class TimingReport:
                 f"no dq logged: steps jitter by {self.jitter:.0%} of the median dt; the "
                 "velocity-free observer differentiates q over these t"
             )
+        err = float(np.sqrt(np.mean(np.square(self.dq_rms_error))))  # type: ignore[arg-type]
+        scale = float(np.sqrt(np.mean(np.square(self.dq_rms))))  # type: ignore[arg-type]
+        if scale < _STILL:
+            return (
+                f"the arm hardly moves (RMS dq {scale:.2g} rad/s): the {err:.2g} rad/s RMS "
+                "mismatch between q differentiated over t and dq is measurement noise, not timing"
+            )
         if rel < 0.05:
             return (
-                f"q differentiated over t matches the logged dq to {rel:.1%} RMS: the "
+                f"q differentiated over t matches the logged dq to {rel:.1%} RMS ({err:.2g} "
+                "rad/s): the "
                 "timestamps fit the samples, the velocity-free observer sees the same velocity"
             )
         return (
-            f"q differentiated over t differs from the logged dq by {rel:.0%} RMS: the "
-            "timestamps do not fit the sample instants (PC-side stamps, repeated or stale "
+            f"q differentiated over t differs from the logged dq by {rel:.0%} RMS ({err:.2g} "
+            "rad/s): the timestamps do not fit the sample instants (PC-side stamps, repeated or stale "
             "rows); the velocity-free observer, which differentiates q over t, will show "
             "that as false torque: drop repeated rows (clean_log) or use an observer fed dq"
         )
