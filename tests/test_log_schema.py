@@ -212,3 +212,13 @@ def test_compressed_and_extras_round_trip(tmp_path):
         back = read_log(write_log(frame, tmp_path / name))
         pd.testing.assert_frame_equal(back, frame, check_dtype=False)
     assert math.isclose(float(back["q1"].iloc[3]), q[3, 0], rel_tol=0)
+
+
+def test_iso_time_strings_and_byte_order_mark(tmp_path):
+    path = tmp_path / "excel.csv"
+    rows = ["2024-05-01 12:00:00.000", "2024-05-01 12:00:00.001", "2024-05-01 12:00:00.0025"]
+    body = "".join(f"{s},{k * 0.1},{k}\n" for k, s in enumerate(rows))
+    path.write_bytes(("\ufefft,q1,tau1\n" + body).encode("utf-8"))
+    with pytest.warns(LogNoteWarning, match="holds datetimes"):
+        frame = read_log(path)
+    np.testing.assert_allclose(log_arrays(frame, 1, need_velocity=False).t, [0, 1e-3, 2.5e-3])

@@ -62,17 +62,17 @@ def note(message: str, notes: list[str] | None = None) -> None:
 def _open_text(path: Path):
     name = path.name.lower()
     if name.endswith(".gz"):
-        return gzip.open(path, "rt", encoding="utf-8", errors="replace", newline="")
+        return gzip.open(path, "rt", encoding="utf-8-sig", errors="replace", newline="")
     if name.endswith(".bz2"):
-        return bz2.open(path, "rt", encoding="utf-8", errors="replace", newline="")
+        return bz2.open(path, "rt", encoding="utf-8-sig", errors="replace", newline="")
     if name.endswith(".xz"):
-        return lzma.open(path, "rt", encoding="utf-8", errors="replace", newline="")
+        return lzma.open(path, "rt", encoding="utf-8-sig", errors="replace", newline="")
     if name.endswith(".zst"):
         import zstandard
 
         raw = zstandard.ZstdDecompressor().stream_reader(open(path, "rb"), closefd=True)
-        return io.TextIOWrapper(raw, encoding="utf-8", errors="replace", newline="")
-    return open(path, encoding="utf-8", errors="replace", newline="")
+        return io.TextIOWrapper(raw, encoding="utf-8-sig", errors="replace", newline="")
+    return open(path, encoding="utf-8-sig", errors="replace", newline="")
 
 
 def csv_compression(path: str | os.PathLike[str]) -> str | None:
