@@ -69,3 +69,20 @@ def test_convert_bag_json_and_errors(tmp_path, capsys):
     assert main(["convert", str(out), "--columns", "q=pos{i}", "--out", str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no column 'pos1' for q1" in err and not bad.exists()
+
+
+def test_convert_repeated_rows_hint_and_clean(tmp_path, capsys):
+    from ndob.io import make_log, write_log
+
+    t = np.arange(50) * 1e-3
+    t[20] = t[19]  # a row stamped twice
+    q = np.column_stack([np.sin(t), np.cos(t)])
+    src = write_log(make_log(t, q, q), tmp_path / "pc.csv")
+    out = tmp_path / "out.csv"
+    assert main(["convert", str(src), "--torque", "sampled", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "log row 20" in err and "--clean drops repeated rows" in err and not out.exists()
+    assert main(["convert", str(src), "--torque", "sampled", "--clean", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "dropped 1 repeated rows of 50" in captured.err
+    assert "49 rows, 2 joints" in captured.out and len(read_log(out)) == 49

@@ -61,7 +61,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import InputError
-    from ..io import clean_log, read_bag, read_log, resample, timing_report, to_held, write_log
+    from ..io import (
+        clean_log,
+        read_bag,
+        read_log,
+        resample,
+        timing_report,
+        to_held,
+        write_log,
+    )
     from ..io.logs import check_log_path
     from ..io.rosbag import is_bag
     from ..io.schema import LogSchema
@@ -106,16 +114,13 @@ def run(args: argparse.Namespace) -> int:
             )
         if args.clean:
             frame = clean_log(frame, notes=notes)
+        data = _checked(frame, args.clean)
         frame = to_held(frame, args.torque)
         if args.resample is not None:
             frame = resample(frame, args.resample, torque="held", notes=notes)
-    n = sum(1 for c in frame.columns if str(c)[:1] == "q" and str(c)[1:].isdigit())
-    dq = [f"dq{i}" for i in range(1, n + 1)]
-    report = timing_report(
-        frame["t"].to_numpy(),
-        frame[[f"q{i}" for i in range(1, n + 1)]].to_numpy(),
-        frame[dq].to_numpy() if all(c in frame for c in dq) else None,
-    )
+            data = _checked(frame, args.clean)
+    n = data.q.shape[1]
+    report = timing_report(data.t, data.q, data.dq, tau=data.tau)
     write_log(frame, args.out)
     if args.json:
         print(
@@ -136,3 +141,19 @@ def run(args: argparse.Namespace) -> int:
     for line in str(report).splitlines():
         print(f"  {line}")
     return 0
+
+
+def _checked(frame, cleaned: bool):
+    """The arrays of a canonical frame with the checks replay makes (non-finite cells and
+    the time order, naming the row); a repeated timestamp gets the --clean hint."""
+    from ..errors import LogFormatError
+    from ..io import log_arrays
+
+    n = sum(1 for c in frame.columns if str(c)[:1] == "q" and str(c)[1:].isdigit())
+    has_dq = all(f"dq{i}" in frame for i in range(1, n + 1))
+    try:
+        return log_arrays(frame, n, need_velocity=has_dq)
+    except LogFormatError as exc:
+        if "strictly increasing" in str(exc) and not cleaned:
+            raise LogFormatError(f"{exc}; --clean drops repeated rows") from None
+        raise
