@@ -54,7 +54,7 @@ def test_convert_bag_json_and_errors(tmp_path, capsys):
     bag, out = tmp_path / "b.bag", tmp_path / "out.csv"
     _write(bag, "ros1")
     code = main(
-        ["convert", str(bag), "--joints", ",".join(ARM), "--clean", "--json", "--out", str(out)]
+        ["convert", str(bag), "--joints", ",".join(ARM), "--json", "--out", str(out)]
     )
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
@@ -79,10 +79,12 @@ def test_convert_repeated_rows_hint_and_clean(tmp_path, capsys):
     q = np.column_stack([np.sin(t), np.cos(t)])
     src = write_log(make_log(t, q, q), tmp_path / "pc.csv")
     out = tmp_path / "out.csv"
-    assert main(["convert", str(src), "--torque", "sampled", "--out", str(out)]) == 2
+    argv = ["convert", str(src), "--torque", "sampled", "--out", str(out)]
+    assert main([*argv, "--keep-repeated"]) == 2
     err = capsys.readouterr().err
-    assert "log row 20" in err and "--clean drops repeated rows" in err and not out.exists()
-    assert main(["convert", str(src), "--torque", "sampled", "--clean", "--out", str(out)]) == 0
+    assert "log row 20" in err and "without --keep-repeated they are dropped" in err
+    assert not out.exists()
+    assert main(argv) == 0
     captured = capsys.readouterr()
     assert "dropped 1 repeated rows of 50" in captured.err
     assert "49 rows, 2 joints" in captured.out and len(read_log(out)) == 49

@@ -27,13 +27,23 @@ def _signals(seed: int = 0):
     return ns, rng.normal(size=(ROWS, 3)), rng.normal(size=(ROWS, 3)), rng.normal(size=(ROWS, 3))
 
 
-def _write(path, kind: str, seed: int = 0, stamps: bool = True, velocity: bool = True):
+def _write(
+    path,
+    kind: str,
+    seed: int = 0,
+    stamps: bool = True,
+    velocity: bool = True,
+    arm=None,
+    signals=None,
+):
     """A bag whose messages list the joints in a shuffled order, plus two finger joints."""
     ros1 = kind == "ros1"
     store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     js = store.types["sensor_msgs/msg/JointState"]
     header, stamp = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
-    ns, q, dq, tau = _signals(seed)
+    ns, q, dq, tau = _signals(seed) if signals is None else signals
+    arm = ARM if arm is None else list(arm)
+    rows = len(ns)
     rng = np.random.default_rng(seed + 1)
     if ros1:
         writer = Writer1(path)
@@ -43,8 +53,8 @@ def _write(path, kind: str, seed: int = 0, stamps: bool = True, velocity: bool =
     with writer:
         conn = writer.add_connection("/joint_states", js.__msgtype__, typestore=store)
         other = writer.add_connection("/other/joint_states", js.__msgtype__, typestore=store)
-        for k in range(ROWS):
-            names = [*ARM, "finger_1", "finger_2"]
+        for k in range(rows):
+            names = [*arm, "finger_1", "finger_2"]
             perm = rng.permutation(5)
             values = [np.r_[a[k], 0.01, 0.02][perm] for a in (q, dq, tau)]
             sec, nsec = divmod(int(ns[k]), 10**9) if stamps else (0, 0)

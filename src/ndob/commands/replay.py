@@ -11,6 +11,7 @@ import warnings
 from ..errors import InputError
 from ..observers import observer_names
 from ._common import floats, load_cli_model, named_gains
+from ._logopts import add_log_arguments, is_bag_input, load_log
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -23,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "in M qdd + h = tau + tau_d), v1..n (proposed), tau_ext1..n and the contact force "
         "fx, fy, fz at the end-effector frame (base axes) with cond(J).",
     )
-    p.add_argument("log", metavar="LOG", help="the log, .csv or .parquet")
+    p.add_argument("log", metavar="LOG", help="the log, .csv or .parquet, or a ROS bag")
     p.add_argument("--model", required=True, help="built-in model name or path to a URDF file")
     p.add_argument(
         "--observer",
@@ -77,18 +78,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--cond-max", type=float, default=None, help="damp the force solve above this cond(J)"
     )
     o.add_argument("--json", action="store_true", help="print a JSON summary")
+    add_log_arguments(p, joints=False)
     p.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from ..contact import DEFAULT_COND_MAX
     from ..errors import InputError
-    from ..io.logs import check_log_path, read_log
+    from ..io.logs import check_log_path
     from ..plots import check_figure_path
     from ..replay import LogGapWarning, replay
 
     # check every path before any work, so that a bad argument writes nothing
-    check_log_path(args.log, for_writing=False)
+    if not is_bag_input(args.log):
+        check_log_path(args.log, for_writing=False)
     check_log_path(args.out, for_writing=True)
     if args.plot:
         check_figure_path(args.plot)
@@ -111,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
             f"take them ({exc})"
         ) from exc
 
-    frame = read_log(args.log)
+    log = load_log(args, model, n=model.n)
+    frame = log.frame
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", LogGapWarning)
         res = replay(
@@ -140,16 +144,22 @@ def run(args: argparse.Namespace) -> int:
         res.plot(args.plot)
     summary = res.summary()
     summary["out"] = args.out
+    summary["log_notes"] = list(log.notes)
+    summary["timing"] = log.timing.summary()
     summary["plot"] = args.plot
     if args.json:
         print(json.dumps(summary))
         return 0
+    for line in log.notes:
+        print(f"ndob replay: note: {line}", file=sys.stderr)
     gains = ", ".join(f"{k} = {_fmt(v)}" for k, v in res.gains.items())
     print(
         f"ndob replay: {res.n_samples} samples over {summary['duration_s']:.6g} s "
         f"(median dt {res.dt_median * 1e3:.6g} ms), model {res.model}, observer {res.observer} "
         f"({gains}), {res.samples_per_s:,.0f} samples/s"
     )
+    for line in str(log.timing).splitlines()[1:]:  # repeated rows, the q/dq reading
+        print(f"  {line}")
     if res.gaps:
         print(f"  {len(res.gaps)} gap(s) longer than 5 x the median dt, first: {res.gaps[0]}")
     if res.force is not None:
