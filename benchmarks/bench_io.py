@@ -12,6 +12,10 @@ four extra columns, random floats at full precision), then, best of ``--repeat``
 
 and prints rows/s of write, read and write + read for both, and the ratio. Both keep every
 float exactly; the script checks that the arrays read back are bit-identical.
+
+With ``--replay`` it also times ``ndob replay`` end to end on a synthetic Panda log of the
+same length (proposed observer, forces at panda_link8; a subprocess, so start-up, reading the
+CSV and writing the estimates count) beside the in-process ``ndob.replay`` rate.
 """
 
 from __future__ import annotations
@@ -50,6 +54,34 @@ def best(fn, repeat: int) -> float:
     return min(times)
 
 
+def end_to_end(duration: float, rate: float, repeat: int) -> dict[str, float]:
+    """rows/s of `ndob replay` as a subprocess and of ndob.replay in process."""
+    import os
+    import subprocess
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    import ndob
+    from bench_replay import GAINS, synthetic_panda_log
+    from ndob.io import write_log
+
+    model, log, _ = synthetic_panda_log(duration, rate)
+    gains = GAINS["proposed"]
+    with tempfile.TemporaryDirectory() as tmp:
+        src = write_log(log, Path(tmp, "panda.csv"))
+        cmd = [sys.executable, "-m", "ndob", "replay", str(src), "--model", "panda",
+               "--observer", "proposed", "--y", str(gains["y"]), "--a-v", str(gains["a_v"]),
+               "--out", str(Path(tmp, "est.csv"))]  # fmt: skip
+        env = dict(os.environ)
+        cli = best(lambda: subprocess.run(cmd, check=True, capture_output=True, env=env), repeat)
+    inproc = best(lambda: ndob.replay(log, model, "proposed", **gains), repeat)
+    return {
+        "replay_rows": len(log),
+        "replay_cli_rows_per_s": len(log) / cli,
+        "replay_inprocess_rows_per_s": len(log) / inproc,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=60.0)
@@ -57,6 +89,7 @@ def main() -> None:
     ap.add_argument("--joints", type=int, default=7)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--replay", action="store_true", help="also time `ndob replay` end to end")
     args = ap.parse_args()
 
     import pandas as pd
@@ -84,6 +117,8 @@ def main() -> None:
         out[f"{who}_read_rows_per_s"] = rows / r
         out[f"{who}_write_read_rows_per_s"] = rows / (w + r)
     out["ratio"] = out["ndob_write_read_rows_per_s"] / out["pandas_write_read_rows_per_s"]
+    if args.replay:
+        out.update(end_to_end(args.duration, args.rate, args.repeat))
     if args.json:
         print(json.dumps(out))
         return
@@ -98,6 +133,12 @@ def main() -> None:
             f"{out[f'{who}_write_read_rows_per_s']:>10,.0f} rows/s"
         )
     print(f"  ratio (write+read, after / before): {out['ratio']:.1f}x")
+    if args.replay:
+        print(
+            f"  ndob replay end to end (CLI, {out['replay_rows']} rows, forces): "
+            f"{out['replay_cli_rows_per_s']:,.0f} rows/s; in-process replay "
+            f"{out['replay_inprocess_rows_per_s']:,.0f} rows/s"
+        )
 
 
 if __name__ == "__main__":

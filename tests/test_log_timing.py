@@ -149,3 +149,17 @@ def test_sampled_torque_averaged_halves_the_observer_error():
     as_held = _tau_d_error(t, q, dq, tau)
     averaged = _tau_d_error(t, q, dq, tau_held_from_sampled(t, tau))
     assert averaged < 0.5 * as_held, (averaged, as_held)
+
+
+def test_absurd_values_give_no_numpy_warning():
+    import json
+    import warnings
+
+    t = np.arange(100) * 1e-3
+    q, dq = _motion(t)
+    q[50, 0], q[51, 0], dq[60, 1] = 1e300, -1e300, 1e300
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rep = timing_report(t, q, dq)
+        text = json.dumps(rep.summary(), allow_nan=False)  # valid JSON: no Infinity
+    assert rep.dq_rms_error[0] == np.inf and "null" in text

@@ -115,7 +115,7 @@ class TimingReport:
             v = float(getattr(self, k))
             out[k] = v if np.isfinite(v) else None
         rel = self.dq_relative_error
-        out["dq_rms_error"] = None if self.dq_rms_error is None else list(self.dq_rms_error)
+        out["dq_rms_error"] = _finite_or_none(self.dq_rms_error)
         out["dq_relative_error"] = rel if rel is not None and np.isfinite(rel) else None
         out["interpretation"] = self.interpretation()
         return out
@@ -167,15 +167,16 @@ def repeated_rows(t: object, q: object, dq: object = None, tau: object = None) -
         if extra is not None:
             e = np.asarray(extra, dtype=float).reshape(len(t), -1)
             same[1:] &= (e[1:] == e[:-1]).all(axis=1)
-    step = np.abs(np.diff(q, axis=0))
-    counts = np.array([np.min(s[s > 0]) if (s > 0).any() else np.inf for s in step.T])
-    expected = np.zeros_like(q)
-    if dq is not None:
-        speed = np.minimum(np.abs(dq[1:]), np.abs(dq[:-1]))  # both ends of the step move
-        expected[1:] = speed * np.maximum(dt, 0)[:, None]
-    else:
-        expected[1:-1] = 0.5 * np.abs(q[2:] - q[:-2])
-    stale = same_q & ~tie & (expected > 2 * counts).any(axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):  # absurd values: inf, no warning
+        step = np.abs(np.diff(q, axis=0))
+        counts = np.array([np.min(s[s > 0]) if (s > 0).any() else np.inf for s in step.T])
+        expected = np.zeros_like(q)
+        if dq is not None:
+            speed = np.minimum(np.abs(dq[1:]), np.abs(dq[:-1]))  # both ends of the step move
+            expected[1:] = speed * np.maximum(dt, 0)[:, None]
+        else:
+            expected[1:-1] = 0.5 * np.abs(q[2:] - q[:-2])
+        stale = same_q & ~tie & (expected > 2 * counts).any(axis=1)
     return {"repeated_t": tie, "duplicates": same, "stale": stale}
 
 
@@ -196,14 +197,8 @@ def timing_report(
         stats = (float("nan"),) * 6
     big = np.flatnonzero(dt > _GAP * stats[0]) if pos.size else np.array([], dtype=int)
     gaps = tuple((int(k) + 1, float(dt[k])) for k in big[:max_gaps])
-    err = rms = None
-    if dq is not None:
-        keep = dt > _TIE * stats[0] if pos.size else np.zeros(len(dt), dtype=bool)
-        if keep.any():
-            fd = np.diff(q, axis=0)[keep] / dt[keep, None]
-            mid = 0.5 * (dq[1:] + dq[:-1])[keep]
-            err = tuple(float(x) for x in np.sqrt(np.mean((fd - mid) ** 2, axis=0)))
-            rms = tuple(float(x) for x in np.sqrt(np.mean(dq**2, axis=0)))
+    with np.errstate(over="ignore", invalid="ignore"):  # absurd values give inf, not warnings
+        err, rms = _dq_mismatch(q, dq, dt, stats[0] if pos.size else None)
     return TimingReport(
         n_rows=len(t),
         repeated_t=int(masks["repeated_t"].sum()),
@@ -220,6 +215,25 @@ def timing_report(
         dq_rms_error=err,
         dq_rms=rms,
     )
+
+
+def _dq_mismatch(q: np.ndarray, dq: np.ndarray | None, dt: np.ndarray, median: float | None):
+    """Per joint RMS of the step's finite difference of q minus the trapezoidal mean of dq,
+    and the RMS of dq; (None, None) without dq or without a positive step."""
+    if dq is None or median is None:
+        return None, None
+    keep = dt > _TIE * median
+    if not keep.any():
+        return None, None
+    fd = np.diff(q, axis=0)[keep] / dt[keep, None]
+    mid = 0.5 * (dq[1:] + dq[:-1])[keep]
+    err = tuple(float(x) for x in np.sqrt(np.mean((fd - mid) ** 2, axis=0)))
+    rms = tuple(float(x) for x in np.sqrt(np.mean(dq**2, axis=0)))
+    return err, rms
+
+
+def _finite_or_none(values):
+    return None if values is None else [v if np.isfinite(v) else None for v in values]
 
 
 def _frame_arrays(frame):
