@@ -53,9 +53,7 @@ def test_convert_bag_json_and_errors(tmp_path, capsys):
 
     bag, out = tmp_path / "b.bag", tmp_path / "out.csv"
     _write(bag, "ros1")
-    code = main(
-        ["convert", str(bag), "--joints", ",".join(ARM), "--json", "--out", str(out)]
-    )
+    code = main(["convert", str(bag), "--joints", ",".join(ARM), "--json", "--out", str(out)])
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["rows"] == 30 and summary["joints"] == 3

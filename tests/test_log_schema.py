@@ -104,6 +104,10 @@ def test_missing_column_names_the_near_matches(tmp_path):
         match=r"expected 4 columns for a 4-joint model, the log has 3 \(position_1..position_3\)",
     ):
         read_log(path, columns="q=position_{i},tau=effort{i},t=time", n=4)
+    with pytest.raises(
+        LogFormatError, match=r"has 3 columns \(position_1..position_3\) but the model has 2"
+    ):
+        read_log(path, columns="q=position_{i},tau=effort{i},t=time", n=2)
     with pytest.raises(LogFormatError, match=r"tau: expected 3 columns .* got 2"):
         read_log(path, columns="q=position_{i},tau=effort1|effort2,t=time")
     with pytest.raises(

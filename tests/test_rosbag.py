@@ -116,6 +116,7 @@ def test_missing_joints_and_topics_are_named(tmp_path):
         read_bag(path, joint_names=["wrist", "wrist"])
 
 
+@pytest.mark.filterwarnings("ignore:.*ignored joints")
 def test_unset_stamps_fall_back_to_receive_time(tmp_path):
     path = tmp_path / "b.mcap"
     ns, q, _, tau = _write(path, "mcap", stamps=False, velocity=False)

@@ -238,6 +238,14 @@ def _resolve(spec: Group, key: str, names: list[str], n: int | None) -> list[str
             count += 1
         if n is None:
             n = max(count, 1)
+        elif count > n:
+            first, last = spec.format(i=1, i0=0), spec.format(i=count, i0=count - 1)
+            why = "the model has" if key == "q" else "q has"
+            raise LogFormatError(
+                f"log: {key}={spec}: the log has {count} columns ({first}..{last}) but {why} "
+                f"{n} joints; check the model, or name the columns to use explicitly "
+                f"({key}=a|b|c)"
+            )
         elif 0 < count < n:
             first, last = spec.format(i=1, i0=0), spec.format(i=count, i0=count - 1)
             raise LogFormatError(
