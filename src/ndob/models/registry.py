@@ -86,5 +86,8 @@ def _ensure_builtins() -> None:
         from .robots import register_builtin_robots
 
         register_builtin_robots(register)
+        from .arms import register_arms
+
+        register_arms(register)
     except ImportError:
         pass
