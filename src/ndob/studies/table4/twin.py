@@ -12,7 +12,7 @@ from ...contact import DEFAULT_COND_MAX
 from ...errors import InputError
 from ...models.base import fast_path
 from ...models.paper_scara2 import PaperScara2, Scara2Params, paper_scara2
-from ...observers import GMOB, MohammadiNDOB, ProposedNDOB
+from ...observers import make_observer
 from ...observers.batch import contact_forces_batch
 from ...sim.controller import StiffnessController
 from ...sim.loop import LoopResult, run_closed_loop
@@ -111,17 +111,20 @@ def _gains(model: PaperScara2, config: Table4Config) -> dict[str, object]:
 
 
 def _observers(model: PaperScara2, config: Table4Config, gains: dict) -> dict:
-    """The six observers of the study, with fresh state, for the gains of :func:`_gains`."""
-    y, a_v, dt = gains["y"], gains["a_v"], config.dt
-    gmob_gain = np.asarray(gains["gmob_gain"], dtype=float)
-    return {
-        "proposed": ProposedNDOB(model, y, a_v, dt),
-        "proposed_modified": ProposedNDOB(model, y, a_v, dt, modified=True),
-        "mohammadi_fd": MohammadiNDOB(model, y, dt),
-        "mohammadi_fd_modified": MohammadiNDOB(model, y, dt, modified=True),
-        "gmob_fd": GMOB(model, gmob_gain, dt),
-        "gmob_fd_modified": GMOB(model, gmob_gain, dt, modified=True),
+    """The six observers of the study, with fresh state, for the gains of :func:`_gains`
+    (from the observer registry; the "_fd" ones are fed the backward difference of q)."""
+    by_kind = {
+        "proposed": {"y": gains["y"], "a_v": gains["a_v"]},
+        "mohammadi": {"y": gains["y"]},
+        "gmob": {"gain": np.asarray(gains["gmob_gain"], dtype=float)},
     }
+    label = {"proposed": "proposed", "mohammadi": "mohammadi_fd", "gmob": "gmob_fd"}
+    out = {}
+    for kind, g in by_kind.items():
+        for modified in (False, True):
+            name = label[kind] + ("_modified" if modified else "")
+            out[name] = make_observer(kind, model, g, config.dt, modified=modified)
+    return out
 
 
 def drive_noise(config: Table4Config, n_ticks: int) -> np.ndarray:
@@ -159,7 +162,7 @@ def place_wall(
     ctrl = StiffnessController(nominal, [config.kp] * 2, [config.kv] * 2, xd)
     if gains is None:
         gains = _gains(nominal, config)
-    est = ProposedNDOB(nominal, gains["y"], gains["a_v"], config.dt)
+    est = make_observer("proposed", nominal, {"y": gains["y"], "a_v": gains["a_v"]}, config.dt)
     n = max(1, int(round(config.contact_time / config.dt)))
     enc = Encoder(config.encoder_counts, config.encoder_rounding)
     free = run_closed_loop(plant, enc, ctrl.torque, est, {}, q0, n)
