@@ -63,7 +63,7 @@ def test_default_loop_equals_per_sample_methods():
 
 def test_urdf_batch_equals_per_sample_methods():
     pytest.importorskip("pinocchio")
-    from ndob.models.robots import panda
+    from ndob.models.urdf import panda
 
     model = panda(friction=JointFriction((0.4,) * 7, (0.8,) * 7))
     assert model.mass_batch_symmetric
@@ -75,8 +75,7 @@ def test_urdf_batch_equals_per_sample_methods():
 
 def test_urdf_subclass_override_is_used_by_its_batch():
     pytest.importorskip("pinocchio")
-    from ndob.models.robots import ur5
-    from ndob.models.urdf import UrdfModel
+    from ndob.models.urdf import UrdfModel, ur5
 
     base = ur5()
 
@@ -92,7 +91,7 @@ def test_urdf_subclass_override_is_used_by_its_batch():
 
 def test_batch_inputs_are_checked():
     model = paper_arm3()
-    with pytest.raises(ShapeError, match=r"q: expected shape \(K, 3\)"):
+    with pytest.raises(ShapeError, match=r"q: expected shape \(N, 3\)"):
         mass_batch(model, np.zeros((4, 2)))
     with pytest.raises(InputError, match="finite"):
         gravity_batch(model, np.full((2, 3), np.nan))

@@ -18,7 +18,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .._validation import vector
+from .._validation import series, vector
 from ..errors import InputError, ModelError, ShapeError
 
 
@@ -279,20 +279,6 @@ class BatchModel(Protocol):
         ...
 
 
-def samples(a: object, n: int, name: str) -> np.ndarray:
-    """``a`` as a finite float array of shape (K, n); :class:`ShapeError` or
-    :class:`InputError` naming ``name`` otherwise."""
-    try:
-        out = np.asarray(a, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name}: expected numbers, shape (K, {n}), got {a!r:.80}") from exc
-    if out.ndim != 2 or out.shape[1] != n:
-        raise ShapeError(f"{name}: expected shape (K, {n}), got {out.shape}")
-    if not np.all(np.isfinite(out)):
-        raise InputError(f"{name}: expected finite values, got NaN or inf")
-    return out
-
-
 def _own(model: object, method: str) -> Callable[..., np.ndarray] | None:
     fn = getattr(model, method, None)
     return fn if callable(fn) else None
@@ -310,7 +296,7 @@ def mass_batch(model: RobotModel, q: object) -> np.ndarray:
     """M(q_k) for every row of q, shape (K, n, n): the model's ``mass_batch`` if it has
     one, else a loop over ``mass``."""
     n = int(model.n)
-    q = samples(q, n, "q")
+    q = series(q, n, "q")
     own = _own(model, "mass_batch")
     return own(q) if own else _rows(model.mass, len(q), (n, n), q)
 
@@ -325,7 +311,7 @@ def rnea_batch(
     then does not evaluate it again).
     """
     n = int(model.n)
-    q, v, a = samples(q, n, "q"), samples(v, n, "v"), samples(a, n, "a")
+    q, v, a = series(q, n, "q"), series(v, n, "v"), series(a, n, "a")
     _same_length(q, v, a)
     own = _own(model, "rnea_batch")
     if own:
@@ -341,7 +327,7 @@ def rnea_batch(
 def coriolis_batch(model: RobotModel, q: object, v: object) -> np.ndarray:
     """C(q_k, v_k) per row, shape (K, n, n)."""
     n = int(model.n)
-    q, v = samples(q, n, "q"), samples(v, n, "v")
+    q, v = series(q, n, "q"), series(v, n, "v")
     _same_length(q, v)
     own = _own(model, "coriolis_batch")
     return own(q, v) if own else _rows(model.coriolis, len(q), (n, n), q, v)
@@ -350,7 +336,7 @@ def coriolis_batch(model: RobotModel, q: object, v: object) -> np.ndarray:
 def gravity_batch(model: RobotModel, q: object) -> np.ndarray:
     """g(q_k) per row, shape (K, n)."""
     n = int(model.n)
-    q = samples(q, n, "q")
+    q = series(q, n, "q")
     own = _own(model, "gravity_batch")
     return own(q) if own else _rows(model.gravity, len(q), (n,), q)
 
@@ -358,7 +344,7 @@ def gravity_batch(model: RobotModel, q: object) -> np.ndarray:
 def friction_batch(model: RobotModel, v: object) -> np.ndarray:
     """f(v_k) per row, shape (K, n)."""
     n = int(model.n)
-    v = samples(v, n, "v")
+    v = series(v, n, "v")
     own = _own(model, "friction_batch")
     return own(v) if own else _rows(model.friction, len(v), (n,), v)
 
@@ -366,7 +352,7 @@ def friction_batch(model: RobotModel, v: object) -> np.ndarray:
 def jacobian_batch(model: RobotModel, q: object) -> np.ndarray:
     """The end-effector Jacobian J(q_k) per row, shape (K, m, n)."""
     n = int(model.n)
-    q = samples(q, n, "q")
+    q = series(q, n, "q")
     own = _own(model, "jacobian_batch")
     if own:
         return own(q)

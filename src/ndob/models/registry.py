@@ -82,9 +82,9 @@ def _ensure_builtins() -> None:
 
     register("paper-arm3", paper_arm3)
     register("paper-scara2", paper_scara2)
-    try:  # URDF robots shipped by packages (ndob.models.robots; Pinocchio loads on use)
-        from .robots import register_builtin_robots
+    try:  # URDF robots shipped by packages (registered by ndob.models.urdf when available)
+        from . import urdf
 
-        register_builtin_robots(register)
+        urdf.register_builtin_robots(register)
     except ImportError:
         pass

@@ -16,7 +16,7 @@ locked or declared ``revolute`` with limits.
 
 The URDF reading helpers (parsing, joint checks, limits, locking) are in
 :mod:`ndob.models.urdf_loading`, the friction law in :mod:`ndob.models.joint_friction`
-and the built-in robots (``panda``, ``ur5``, re-exported here) in :mod:`ndob.models.robots`.
+and the built-in robots (``panda``, ``ur5``, re-exported here) in :mod:`ndob.models.example_robot_data`.
 """
 
 from __future__ import annotations
@@ -33,8 +33,7 @@ import numpy as np
 from .._validation import vector
 from ..errors import InputError, MissingDependencyError, ModelError, UnknownNameError
 from .base import check_mass_matrix
-from .joint_friction import JointFriction
-from .robots import (
+from .example_robot_data import (
     PANDA_FINGERS,
     PANDA_QDD_MAX,
     builtin_urdf_path,
@@ -43,6 +42,7 @@ from .robots import (
     robots_dir,
     ur5,
 )
+from .joint_friction import JointFriction
 from .urdf_loading import (
     check_joints,
     dynamics_friction,

@@ -1,4 +1,5 @@
-"""Built-in URDF robots from the ``example-robot-data`` package: Franka Panda and UR5.
+"""The ``example-robot-data`` package: where its URDFs are, and the built-in Franka Emika
+Panda and Universal Robots UR5 made from them.
 
 :func:`register_builtin_robots` adds ``panda`` and ``ur5`` to the model registry. The
 registration is lazy: nothing is imported or parsed until a model is requested
