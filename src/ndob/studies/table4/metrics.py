@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ...sim.sampled import LoopResult
+from ...sim.loop import LoopResult
 from ...sim.sensors import Encoder
 from ...sim.wall import Wall
 from .config import OBSERVERS

@@ -15,13 +15,8 @@ from ...models.paper_scara2 import PaperScara2, Scara2Params, paper_scara2
 from ...observers import GMOB, MohammadiNDOB, ProposedNDOB
 from ...observers.batch import contact_forces_batch
 from ...sim.controller import StiffnessController
-from ...sim.sampled import (
-    Actuators,
-    LoopResult,
-    SampledPlant,
-    StickSlipFriction,
-    run_closed_loop,
-)
+from ...sim.loop import LoopResult, run_closed_loop
+from ...sim.sampled import Actuators, SampledPlant, StickSlipFriction
 from ...sim.sensors import Encoder, FTSensor, resonance_noise
 from ...sim.wall import Wall
 from ...tuning import tune
