@@ -40,6 +40,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from ndob.io.logs import atomic_path
+from ndob.models.base import fast_path
 from ndob.studies import table2 as t2
 
 RK45 = {"method": "RK45", "rtol": 1e-3, "atol": 1e-6, "max_step": 1e-3}
@@ -47,8 +48,10 @@ RK45 = {"method": "RK45", "rtol": 1e-3, "atol": 1e-6, "max_step": 1e-3}
 
 def baseline(setup: t2.Setup, duration: float, grid_dt: float = 1e-4) -> dict:
     """Integrate plant + six observers with solve_ivp; returns RMS table, time, nfev."""
-    m, ctl, env = setup.model, setup.controller, setup.plane
-    n = m.n
+    model, ctl, env = setup.model, setup.controller, setup.plane
+    m = fast_path(model)  # the model's unvalidated terms (m.mass, m.coriolis, ...)
+    force = env.unchecked_force
+    n = model.n
     y, av, lg = setup.y, setup.a_v, setup.gmob_gain
     yc = np.broadcast_to(np.asarray(y, dtype=float), (n,))[:, None]  # Y as a column
     kp, kv, xd = ctl.kp, ctl.kv, ctl.x_d
@@ -58,13 +61,13 @@ def baseline(setup: t2.Setup, duration: float, grid_dt: float = 1e-4) -> dict:
     def rhs(t: float, s: np.ndarray) -> np.ndarray:
         q, qd = s[0:3], s[3:6]
         zm, zms, vc, zp, zps, gg, ggs = (s[6 + 3 * i : 9 + 3 * i] for i in range(7))
-        mm = m._mass(q)
-        c = m._coriolis(q, qd)
-        g = m._gravity(q)
-        f = m._friction(qd)
-        x = m._fk(q)
-        j = m._jacobian(q)
-        fe = env._force(x)
+        mm = m.mass(q)
+        c = m.coriolis(q, qd)
+        g = m.gravity(q)
+        f = m.friction(qd)
+        x = m.fk(q)
+        j = m.jacobian(q)
+        fe = force(x)
         tau = j.T @ (kp * np.tanh(xd - x) - kv * (j @ qd)) + g  # controller (54)
         minv = np.linalg.inv(mm)
         qdd = minv @ (tau - c @ qd - g - f - j.T @ fe)
@@ -74,8 +77,8 @@ def baseline(setup: t2.Setup, duration: float, grid_dt: float = 1e-4) -> dict:
         dzms = -el @ zms + el @ (h + f - tau - y * qd)
         v = vc + av * q
         dvc = -av * v
-        hv = m._coriolis(q, v) @ v + g
-        fv = m._friction(v)
+        hv = m.coriolis(q, v) @ v + g
+        fv = m.friction(v)
         dzp = -el @ zp + el @ (hv - tau - y * v)
         dzps = -el @ zps + el @ (hv + fv - tau - y * v)
         p = mm @ qd
@@ -96,13 +99,13 @@ def baseline(setup: t2.Setup, duration: float, grid_dt: float = 1e-4) -> dict:
         raise RuntimeError(f"baseline failed: {sol.message}")
 
     q, qd = states[:, 0:3], states[:, 3:6]
-    jac = np.array([m._jacobian(qi) for qi in q])
-    fe = np.array([env._force(m._fk(qi)) for qi in q])
+    jac = np.array([m.jacobian(qi) for qi in q])
+    fe = np.array([force(m.fk(qi)) for qi in q])
     tau_e = np.einsum("kji,kj->ki", jac, fe)
-    fr = np.array([m._friction(v) for v in qd])
+    fr = np.array([m.friction(v) for v in qd])
     v = states[:, 12:15] + av * q
-    frv = np.array([m._friction(vi) for vi in v])
-    p = np.array([m._mass(qi) @ vi for qi, vi in zip(q, qd, strict=True)])
+    frv = np.array([m.friction(vi) for vi in v])
+    p = np.array([m.mass(qi) @ vi for qi, vi in zip(q, qd, strict=True)])
     est = {
         "mohammadi": states[:, 6:9] + y * qd,
         "mohammadi_modified": states[:, 9:12] + y * qd,
