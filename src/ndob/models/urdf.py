@@ -15,8 +15,9 @@ URDF ``continuous`` joints into 2-coordinate (cos, sin) joints, so those must ei
 locked or declared ``revolute`` with limits.
 
 The URDF reading helpers (parsing, joint checks, limits, locking) are in
-:mod:`ndob.models.urdf_loading`, the friction law in :mod:`ndob.models.joint_friction`
-and the built-in robots (``panda``, ``ur5``, re-exported here) in :mod:`ndob.models.example_robot_data`.
+:mod:`ndob.models.urdf_loading`, the friction law in :mod:`ndob.models.joint_friction` and
+the built-in robots (``panda``, ``ur5``, re-exported here) in
+:mod:`ndob.models.example_robot_data`.
 """
 
 from __future__ import annotations
