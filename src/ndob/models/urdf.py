@@ -17,12 +17,12 @@ locked or declared ``revolute`` with limits.
 The URDF reading helpers (parsing, joint checks, limits, locking) are in
 :mod:`ndob.models.urdf_loading`, the friction law in :mod:`ndob.models.joint_friction` and
 the built-in robots (``panda``, ``ur5``, re-exported here) in
-:mod:`ndob.models.example_robot_data`.
+:mod:`ndob.models.robots`.
 """
 
 from __future__ import annotations
 
-import math
+import difflib
 from collections.abc import Callable, Iterable, Mapping
 from functools import partial
 from itertools import repeat
@@ -31,10 +31,11 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import vector
-from ..errors import InputError, MissingDependencyError, ModelError, UnknownNameError
-from .base import check_mass_matrix
-from .example_robot_data import (
+from .._validation import series, vector
+from ..errors import InputError, MissingDependencyError, UnknownNameError
+from .base import check_expressed_in
+from .joint_friction import JointFriction
+from .robots import (
     PANDA_FINGERS,
     PANDA_QDD_MAX,
     builtin_urdf_path,
@@ -43,8 +44,8 @@ from .example_robot_data import (
     robots_dir,
     ur5,
 )
-from .joint_friction import JointFriction
 from .urdf_loading import (
+    check_inertia,
     check_joints,
     dynamics_friction,
     limit_array,
@@ -162,30 +163,7 @@ class UrdfModel:
         lower = m_probe[self._tril]
         self._crba_full = n == 1 or bool(np.any(lower != 0) and np.array_equal(m_probe, m_probe.T))
         self._eye = np.eye(n)
-        self._check_inertia(q_probe)
-
-    def _check_inertia(self, q: np.ndarray) -> None:
-        """At load time: finite, non-negative link masses and a positive definite M at a
-        probe configuration (a URDF whose <inertial> tags are missing, zero or unparsable
-        loads in Pinocchio as a massless robot). ``q``: the CRBA check's configuration."""
-        where = f"{self.urdf_path}" if self.urdf_path else self.name
-        for body, inertia in zip(self._model.names, self._model.inertias, strict=True):
-            mass = float(inertia.mass)
-            if (
-                not (math.isfinite(mass) and mass >= 0.0)
-                or not np.isfinite(np.asarray(inertia.inertia)).all()
-            ):
-                raise ModelError(
-                    f"{where}: the inertia of the body moved by joint {body!r} is not finite "
-                    f"and non-negative (mass {mass!r}): check its <inertial> tag"
-                )
-        m = self.mass(q)
-        try:
-            check_mass_matrix(m, q, where)
-        except ModelError as exc:
-            raise ModelError(
-                f"{exc} (every joint must move some mass: check the <inertial> tags)"
-            ) from None
+        check_inertia(pin_model, self.mass(q_probe), q_probe, str(self.urdf_path or self.name))
 
     # --- Pinocchio objects ---------------------------------------------------------------
     @property
@@ -200,6 +178,7 @@ class UrdfModel:
 
     @property
     def frame_names(self) -> tuple[str, ...]:
+        """Every frame of the model (links, joints, fixed frames such as tools), in order."""
         return tuple(f.name for f in self._model.frames)
 
     @property
@@ -407,6 +386,54 @@ class UrdfModel:
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """d fk/dq, shape (3, n)."""
         return self.jacobian6(q)[:3].copy()
+
+    # --- any frame -----------------------------------------------------------------------
+    def _frame(self, frame: str | None) -> int:
+        if frame is None:
+            return self._fid
+        if isinstance(frame, str) and self._model.existFrame(frame):
+            return int(self._model.getFrameId(frame))
+        names = self.frame_names
+        close = difflib.get_close_matches(str(frame), names, n=5, cutoff=0.5)
+        hint = f"close matches: {close}" if close else f"its frames: {list(names)}"
+        raise UnknownNameError(
+            f"frame: expected the name of a frame of {self.name!r}, got {frame!r}; {hint}"
+        )
+
+    def _reference(self, expressed_in: str) -> Any:
+        ref = self._pin.ReferenceFrame
+        return ref.LOCAL if check_expressed_in(expressed_in) == "local" else ref.LOCAL_WORLD_ALIGNED
+
+    def frame_pose(self, q: np.ndarray, frame: str | None = None) -> np.ndarray:
+        """Homogeneous transform of ``frame`` (default ``ee_frame``) in the world, (4, 4), m."""
+        fid = self._frame(frame)
+        q = vector(q, self.n, "q")
+        self._pin.forwardKinematics(self._model, self._data, q)
+        return np.array(self._pin.updateFramePlacement(self._model, self._data, fid).homogeneous)
+
+    def frame_jacobian(
+        self, q: np.ndarray, frame: str | None = None, expressed_in: str = "world"
+    ) -> np.ndarray:
+        """Spatial Jacobian of ``frame`` (default ``ee_frame``), shape (6, n), rows [linear;
+        angular]: the velocity of the frame origin and the angular velocity, in world axes
+        (``"world"``, Pinocchio's LOCAL_WORLD_ALIGNED) or the frame's own axes (``"local"``).
+        J^T [f; m] maps a wrench at the frame origin (same axes) to joint torques."""
+        fid = self._frame(frame)
+        ref = self._reference(expressed_in)
+        q = vector(q, self.n, "q")
+        return np.array(self._pin.computeFrameJacobian(self._model, self._data, q, fid, ref))
+
+    def frame_jacobians(
+        self, q: np.ndarray, frame: str | None = None, expressed_in: str = "world"
+    ) -> np.ndarray:
+        """:meth:`frame_jacobian` for every row of q (K, n), shape (K, 6, n), one Pinocchio
+        call per row without a Python loop body."""
+        fid = self._frame(frame)
+        ref = self._reference(expressed_in)
+        q = series(q, self.n, "q")
+        call = partial(self._pin.computeFrameJacobian, self._model, self._data)
+        out = np.array(list(map(call, list(q), repeat(fid), repeat(ref))))
+        return out.reshape(len(q), 6, self.n)
 
 
 # --------------------------------------------------------------------------------------
