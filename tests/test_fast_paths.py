@@ -8,10 +8,9 @@ import pytest
 
 from ndob.errors import InputError, ModelError, ShapeError
 from ndob.models import paper_arm3, paper_scara2
-from ndob.models.base import (
-    FastPath,
+from ndob.models.base import FastPath, fast_path
+from ndob.models.batch import (
     coriolis_batch,
-    fast_path,
     friction_batch,
     gravity_batch,
     jacobian_batch,

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from .base import AnalyticModel, BatchModel, FastPath, RobotModel, check_mass_matrix, fast_path
+from .base import AnalyticModel, FastPath, RobotModel, check_mass_matrix, fast_path
+from .batch import BatchModel
 from .paper_arm3 import Arm3Params, PaperArm3, paper_arm3
 from .paper_scara2 import PaperScara2, Scara2Params, paper_scara2
 from .registry import available_models, load_model

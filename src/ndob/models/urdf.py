@@ -290,9 +290,9 @@ class UrdfModel:
         """Diagonal of df/dv, shape (n,)."""
         return self.friction_params.slope(vector(v, self.n, "v"))
 
-    # --- many samples at once (ndob.models.base.BatchModel) -----------------------------
+    # --- many samples at once (ndob.models.batch.BatchModel) -----------------------------
     # One Pinocchio call per sample through ``map`` (no Python loop body). Inputs are float
-    # arrays of shape (K, n); use the checked ndob.models.base.mass_batch(model, q), ... A
+    # arrays of shape (K, n); use the checked ndob.models.batch.mass_batch(model, q), ... A
     # subclass that overrides a per-sample method gets that method looped instead.
     def _overridden(self, *names: str) -> bool:
         return any(getattr(type(self), m) is not getattr(UrdfModel, m) for m in names)

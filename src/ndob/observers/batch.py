@@ -6,7 +6,7 @@ overhead. For a recorded log every input is known in advance, so the work splits
 1. the velocity the observer uses (the proposed observer's filter (20) is a per-joint linear
    recursion, evaluated by :func:`linear_scan`);
 2. the dynamics at every step midpoint: M(q_m) and M(q_m) a + C(q_m, v_m) v_m + g(q_m),
-   by the model's batch evaluation (:class:`ndob.models.base.BatchModel`: for Pinocchio
+   by the model's batch evaluation (:class:`ndob.models.batch.BatchModel`: for Pinocchio
    models one CRBA and one RNEA call per sample through ``map``, no Python loop body; for
    other models a loop over the model's own methods);
 3. the transition matrices Phi_k = expm(-Y M^{-1}(q_m) dt_k) for all k at once
@@ -27,15 +27,13 @@ import math
 import numpy as np
 
 from ..contact import contact_forces_batch  # noqa: F401  (moved to ndob.contact)
-from ..models.base import (
-    RobotModel,
-    check_symmetric,
+from ..models.base import RobotModel, check_symmetric, raise_not_pd
+from ..models.batch import (
     coriolis_batch,
     friction_batch,
     gravity_batch,
     jacobian_batch,
     mass_batch,
-    raise_not_pd,
     rnea_batch,
 )
 
@@ -56,8 +54,8 @@ __all__ = [
 class BatchDynamics:
     """The model terms an observer needs, evaluated for arrays of samples.
 
-    A thin user of the model's batch evaluation (:func:`ndob.models.base.mass_batch`,
-    :func:`~ndob.models.base.rnea_batch`, ...): a model with its own batch methods (a
+    A thin user of the model's batch evaluation (:func:`ndob.models.batch.mass_batch`,
+    :func:`~ndob.models.batch.rnea_batch`, ...): a model with its own batch methods (a
     Pinocchio-backed :class:`ndob.models.urdf.UrdfModel`) evaluates all samples in one
     call, any other :class:`RobotModel` is looped over its per-sample methods, with the
     results of stepping the observer classes (to rounding).
