@@ -323,10 +323,10 @@ class DisturbanceObserver(ABC):
 
 
 def friction_rows(model: RobotModel, v: np.ndarray) -> np.ndarray:
-    """f(v_k) for each row of v (K, n)."""
-    from .batch import BatchDynamics
+    """f(v_k) for each row of v (K, n), through the model's own batch form."""
+    from ..models.batch import friction_batch
 
-    return BatchDynamics(model).friction(v)
+    return friction_batch(model, v)
 
 
 def run_inputs(obs: DisturbanceObserver, t: object, q: object, tau: object, dq: object):
