@@ -27,6 +27,7 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.stats import qmc
 
+from ._json import json_safe
 from ._validation import _as_float, positive, vector
 from .errors import GainError, InputError, ModelError
 from .models.base import RobotModel, check_mass_matrix, is_robot_model
@@ -94,7 +95,7 @@ class TuningResult:
         return {k: float(getattr(self, k)) for k in keys}
 
     def to_json(self) -> str:
-        return json.dumps(self.summary())
+        return json.dumps(json_safe(self.summary()), allow_nan=False)
 
 
 # --------------------------------------------------------------------------------------

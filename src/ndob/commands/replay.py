@@ -8,6 +8,7 @@ import os
 import sys
 import warnings
 
+from .._json import json_safe
 from ..errors import InputError
 from ._common import floats, load_cli_model
 
@@ -129,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     summary["out"] = args.out
     summary["plot"] = args.plot
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps(json_safe(summary), allow_nan=False))
         return 0
     gains = ", ".join(f"{k} = {_fmt(v)}" for k, v in res.gains.items())
     print(

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from .._json import json_safe
 from ..tuning import tune
 from ._common import floats, load_cli_model, model_names
 
@@ -46,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     model = load_cli_model(args.model, **kwargs)
     res = tune(model, args.beta, args.alpha_v, qd_max=args.qd_max, qdd_max=args.qdd_max)
     if args.json:
-        print(json.dumps(res.summary()))
+        print(json.dumps(json_safe(res.summary()), allow_nan=False))
         for c in res.conditions:  # the JSON keeps its keys; a failed condition is exit 1
             if not c.ok:
                 print(

@@ -6,6 +6,8 @@ import argparse
 import json
 import math
 
+from .._json import json_safe
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -52,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     res = run_validation(cfg, None if args.no_files else args.out)
     target_ok = res.rms_force_error["proposed_modified"] < TARGET_FRACTION * res.peak_force
     if args.json:
-        print(json.dumps(res.to_json()))
+        print(json.dumps(json_safe(res.to_json()), allow_nan=False))
         return 0 if target_ok else 1
     inertia = res.info.get("inertia_check", {})
     print(

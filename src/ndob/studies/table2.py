@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._json import json_safe
 from ..contact import DEFAULT_COND_MAX
 from ..errors import InputError, ShapeError
 from ..models.paper_arm3 import paper_arm3
@@ -527,25 +528,9 @@ def write_outputs(
         "stats": run_.traj.stats,
         "timing_s": run_.timing,
     }
-    data = (json.dumps(_plain_json(doc), indent=2, allow_nan=False) + "\n").encode()
+    data = (json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n").encode()
     written.append(atomic_write_bytes(out / "table2.json", data))
     return written
-
-
-def _plain_json(o: object) -> object:
-    """``o`` with numpy values as Python ones and non-finite floats as None (null): strict
-    JSON (a run too short for the velocity error to settle has velocity_settle_s = inf)."""
-    if isinstance(o, dict):
-        return {k: _plain_json(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_plain_json(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _plain_json(o.tolist())
-    if isinstance(o, np.generic):
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o
 
 
 # --------------------------------------------------------------------------------------
@@ -648,7 +633,7 @@ def run_cli(args: argparse.Namespace) -> int:
     )
     fig_bar.done(f"{len(paths)} files")
     if args.json:
-        print(json.dumps(result.summary()))
+        print(json.dumps(json_safe(result.summary()), allow_nan=False))
         return 0
     print(
         f"Table 2 - RMS estimation errors: 3-DOF arm against the inclined plane (Sec. 4), "

@@ -50,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._json import json_safe
 from ..contact import DEFAULT_COND_MAX
 from ..errors import InputError
 from ..models.paper_scara2 import PaperScara2, Scara2Params, paper_scara2
@@ -740,7 +741,8 @@ def write_outputs(run: Table4Run, out_dir: Path, with_figures: bool = True) -> l
     out_dir = output_dir(out_dir)
     files = [
         atomic_write_bytes(
-            out_dir / "table4.json", (json.dumps(summary(run), indent=2) + "\n").encode()
+            out_dir / "table4.json",
+            (json.dumps(json_safe(summary(run)), indent=2, allow_nan=False) + "\n").encode(),
         ),
         atomic_write_bytes(out_dir / "table4_timeseries.csv", timeseries_csv(run).encode()),
     ]
@@ -947,10 +949,13 @@ def run_cli(args: argparse.Namespace) -> int:
         atomic_write_bytes(path, text.encode())
         files.append(path)
     if args.sensitivity or args.seeds:
-        atomic_write_bytes(args.out / "table4.json", (json.dumps(doc, indent=2) + "\n").encode())
+        atomic_write_bytes(
+            args.out / "table4.json",
+            (json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n").encode(),
+        )
     doc["elapsed_s"] = round(time.perf_counter() - t0, 3)
     if args.json:
-        print(json.dumps(doc))
+        print(json.dumps(json_safe(doc), allow_nan=False))
         return 0
     print("ndob reproduce table4: the SCARA experiment (Sec. 5) as a 2 ms digital twin")
     print(

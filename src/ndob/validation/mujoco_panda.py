@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from .._json import json_safe
 from ..errors import InputError, MissingDependencyError, ModelError, SimulationError
 from ..models.urdf import PANDA_FINGERS
 
@@ -675,6 +676,6 @@ def run_validation(
         write_log(pd.DataFrame(cols), out / "estimates.parquet")
         summary = result.to_json() | {"config": asdict(cfg)}
         with atomic_path(out / "summary.json") as tmp:
-            tmp.write_text(json.dumps(summary, indent=2) + "\n")
+            tmp.write_text(json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n")
         result.plot(out / "force.png")
     return result
