@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from ndob._json import json_safe
+from ndob.errors import InputError
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 
@@ -26,7 +27,9 @@ def chain_urdf(n: int, axes: dict[int, str] | None = None, mimic: dict[int, int]
     for i in range(n):
         axis = (axes or {}).get(i, "0 0 1" if i % 2 == 0 else "0 1 0")
         follow = (mimic or {}).get(i)
-        extra = f'<mimic joint="j{follow}" multiplier="1" offset="0"/>' if follow is not None else ""
+        extra = (
+            f'<mimic joint="j{follow}" multiplier="1" offset="0"/>' if follow is not None else ""
+        )
         parent = "base" if i == 0 else f"l{i - 1}"
         parts += [
             f'<link name="l{i}"><inertial><origin xyz="0.05 0 0"/><mass value="0.5"/>'
@@ -97,3 +100,151 @@ def test_replay_json_at_a_singular_frame_is_valid_json(tmp_path):
     doc = strict_loads(r.stdout)  # the base frame has J = 0: cond(J) is infinite
     assert doc["max_cond"] is None
     assert doc["max_force_N"] == pytest.approx(0.0, abs=1e-12)
+
+
+# --------------------------------------------------------------------------------------
+# Items 6-8: SIGTERM, all-or-none outputs, outputs that cannot be replaced
+# --------------------------------------------------------------------------------------
+
+
+def leftovers(directory: Path) -> list[str]:
+    """Temporary files or staging directories anywhere under ``directory``."""
+    return sorted(
+        str(p.relative_to(directory))
+        for p in directory.rglob("*")
+        if p.name.endswith((".tmp", ".probe")) or p.name.startswith(".ndob-")
+    )
+
+
+def test_atomic_outputs_all_or_none(tmp_path):
+    from ndob.io.atomic import atomic_outputs
+
+    a, b = tmp_path / "a.txt", tmp_path / "sub" / "b.txt"
+    b.parent.mkdir()
+    a.write_text("old a")
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_outputs([a, b]) as staged:
+            staged[a].write_text("new a")
+            raise KeyboardInterrupt
+    assert a.read_text() == "old a" and not b.exists()
+    assert leftovers(tmp_path) == []
+    with atomic_outputs([a, str(b), a]) as staged:  # duplicates are one output
+        assert staged[a].name == "a.txt" and staged[a].parent != a.parent
+        staged[a].write_text("new a")
+        staged[b].write_text("new b")
+    assert (a.read_text(), b.read_text()) == ("new a", "new b")
+    assert leftovers(tmp_path) == []
+    with pytest.raises(InputError, match=r"not written.*b\.txt"):
+        with atomic_outputs([a, b]) as staged:
+            staged[a].write_text("newer a")
+    assert a.read_text() == "new a"
+
+
+def test_atomic_outputs_rolls_back_when_a_move_fails(tmp_path, monkeypatch):
+    from ndob.io import atomic
+
+    a, b = tmp_path / "a.txt", tmp_path / "b.txt"
+    a.write_text("old a")
+    real_replace = os.replace
+
+    def failing_replace(src, dst):
+        if Path(dst) == b:
+            raise PermissionError(13, "Permission denied")
+        return real_replace(src, dst)
+
+    with pytest.raises(InputError, match=r"b\.txt.*no output was changed"):
+        with atomic.atomic_outputs([a, b]) as staged:
+            staged[a].write_text("new a")
+            staged[b].write_text("new b")
+            monkeypatch.setattr(atomic.os, "replace", failing_replace)  # a moves, b fails
+    assert a.read_text() == "old a" and not b.exists()
+
+
+def test_output_that_cannot_be_replaced_is_found_first(tmp_path, monkeypatch):
+    from ndob.io import atomic
+
+    a = tmp_path / "est.csv"
+    a.write_text("kept")
+    real_rename = os.rename
+
+    def refusing_rename(src, dst):
+        if Path(src) == a:  # e.g. a sticky directory and a file of another user
+            raise PermissionError(1, "Operation not permitted")
+        return real_rename(src, dst)
+
+    monkeypatch.setattr(atomic.os, "rename", refusing_rename)
+    with pytest.raises(InputError) as info:
+        with atomic.atomic_outputs([a]):
+            pytest.fail("the block must not run")
+    msg = str(info.value)
+    assert repr(str(a)) in msg and "cannot be replaced" in msg and ".tmp" not in msg
+    assert a.read_text() == "kept" and leftovers(tmp_path) == []
+
+
+def _immutable(path: Path) -> bool:
+    r = subprocess.run(["chattr", "+i", str(path)], capture_output=True)
+    return r.returncode == 0
+
+
+@pytest.fixture
+def chain3(tmp_path):
+    from ndob.models.urdf import from_urdf
+
+    urdf = tmp_path / "chain3.urdf"
+    urdf.write_text(chain_urdf(3))
+    return urdf, from_urdf(urdf)
+
+
+def test_replay_refuses_an_immutable_out_before_the_run(tmp_path, chain3):
+    urdf, model = chain3
+    log = tmp_path / "rest.parquet"
+    rest_log(model, log)
+    out = tmp_path / "est.csv"
+    out.write_text("previous\n")
+    if not _immutable(out):
+        pytest.skip("chattr +i is not available here")
+    try:
+        r = run_cli(
+            "replay", str(log), "--model", str(urdf), "--observer", "proposed", "--y", "1",
+            "--a-v", "50", "--out", str(out), "--plot", str(tmp_path / "est.png"),
+        )  # fmt: skip
+    finally:
+        subprocess.run(["chattr", "-i", str(out)], check=True)
+    assert r.returncode == 2
+    assert f"{str(out)!r}: the file exists and cannot be replaced" in r.stderr
+    assert "ndob replay:" not in r.stdout  # before the run: nothing replayed
+    assert out.read_text() == "previous\n" and not (tmp_path / "est.png").exists()
+    assert leftovers(tmp_path) == []
+
+
+def test_sigterm_during_the_writes_leaves_no_file(tmp_path, chain3):
+    import signal
+    import time
+
+    from ndob.io.logs import make_log, write_log
+
+    urdf, model = chain3
+    rows = 50_000  # writing the CSV takes a second or more: long enough to interrupt
+    t = np.arange(rows) * 1e-3
+    q = 0.3 + 0.2 * np.sin(np.outer(t, [1.0, 1.3, 1.7]))
+    write_log(make_log(t, q, np.zeros((rows, 3))), tmp_path / "log.parquet")
+    outdir = tmp_path / "out"
+    outdir.mkdir()
+    env = {**os.environ, "PYTHONPATH": SRC}
+    args = [
+        sys.executable, "-m", "ndob", "replay", str(tmp_path / "log.parquet"), "--model",
+        str(urdf), "--observer", "proposed", "--y", "1", "--a-v", "50", "--no-force",
+        "--out", str(outdir / "est.csv"), "--plot", str(outdir / "est.png"),
+    ]  # fmt: skip
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        if any(p.is_file() for p in outdir.glob(".ndob-*.tmp/*")):  # writing has begun
+            break
+        time.sleep(0.01)
+    assert proc.poll() is None, "the replay ended before it could be interrupted"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 143, err
+    assert "terminated" in err.decode()
+    assert sorted(p.name for p in outdir.iterdir()) == []  # neither file, no temporary

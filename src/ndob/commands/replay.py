@@ -73,6 +73,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..contact import DEFAULT_COND_MAX
     from ..errors import InputError
+    from ..io.atomic import atomic_outputs, check_outputs
     from ..io.logs import check_log_path, read_log
     from ..replay import LogGapWarning, _check_plot_path, replay
 
@@ -82,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         _check_plot_path(args.plot)
     _check_distinct(args.log, args.out, args.plot)
+    outputs = [args.out, args.plot] if args.plot else [args.out]
+    check_outputs(outputs)  # an existing output that cannot be replaced: say so now
 
     kwargs: dict[str, object] = {}
     if args.ee_frame:
@@ -123,9 +126,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"ndob replay: note: {w.message}", file=sys.stderr)
         else:  # pragma: no cover - passed through
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    res.write(args.out)
-    if args.plot:
-        res.plot(args.plot)
+    with atomic_outputs(outputs) as staged:  # both files or neither
+        res.write(staged[args.out])
+        if args.plot:
+            res.plot(staged[args.plot])
     summary = res.summary()
     summary["out"] = args.out
     summary["plot"] = args.plot

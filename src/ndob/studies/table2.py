@@ -503,22 +503,38 @@ def write_outputs(
     with_figures: bool = True,
     progress: object | None = None,
 ) -> list[Path]:
-    """Write the figures (PNG), the time series (Parquet or CSV) and table2.json, each
-    atomically; returns the paths written."""
+    """Write the figures (PNG), the time series (Parquet or CSV) and table2.json, all or
+    none (:func:`ndob.io.atomic.atomic_outputs`); returns the paths written."""
+    from ..io.atomic import atomic_outputs
     from ..plots import atomic_write_bytes, output_dir, save_figure, save_frame
 
+    out = output_dir(out_dir)
+    paths = output_paths(out, fmt, with_figures)
+    tick = progress if callable(progress) else (lambda fraction: None)
+    with atomic_outputs(paths) as staged:
+        if with_figures:
+            tick(0.0)
+            for i, name in enumerate(FIGURES):  # one at a time: bounded memory
+                save_figure(figure(run_, name), staged[out / name])
+                tick((i + 1) / (len(FIGURES) + 1))
+        save_frame(timeseries_frame(run_), staged[out / f"timeseries.{fmt}"])
+        tick(1.0)
+        atomic_write_bytes(staged[out / "table2.json"], _json_document(run_))
+    return paths
+
+
+def output_paths(
+    out_dir: str | Path, fmt: str = "parquet", with_figures: bool = True
+) -> list[Path]:
+    """The files :func:`write_outputs` writes into ``out_dir``."""
     if fmt not in ("parquet", "csv"):
         raise InputError(f"format: expected 'parquet' or 'csv', got {fmt!r}")
-    out = output_dir(out_dir)
-    written = []
-    tick = progress if callable(progress) else (lambda fraction: None)
-    if with_figures:
-        tick(0.0)
-        for i, name in enumerate(FIGURES):  # one at a time: bounded memory
-            written.append(save_figure(figure(run_, name), out / name))
-            tick((i + 1) / (len(FIGURES) + 1))
-    written.append(save_frame(timeseries_frame(run_), out / f"timeseries.{fmt}"))
-    tick(1.0)
+    out = Path(out_dir)
+    names = [*(FIGURES if with_figures else ()), f"timeseries.{fmt}", "table2.json"]
+    return [out / name for name in names]
+
+
+def _json_document(run_: Table2Run) -> bytes:
     doc = {
         **run_.summary(),
         "checks": run_.checks(),
@@ -528,9 +544,7 @@ def write_outputs(
         "stats": run_.traj.stats,
         "timing_s": run_.timing,
     }
-    data = (json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n").encode()
-    written.append(atomic_write_bytes(out / "table2.json", data))
-    return written
+    return (json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n").encode()
 
 
 # --------------------------------------------------------------------------------------
@@ -618,10 +632,11 @@ def run_cli(args: argparse.Namespace) -> int:
         )
     cfg = Table2Config(duration=float(args.duration), dt=float(args.dt))
     cfg.validate()
-    from ..io.logs import check_output_file
+    from ..io.atomic import check_outputs
     from ..plots import output_dir
 
-    check_output_file(output_dir(args.out) / "timeseries.csv")  # before the run, not after
+    # before the run, not after: every output can be created or replaced
+    check_outputs(output_paths(output_dir(args.out), args.format, not args.no_figures))
     show = (not args.json) and sys.stderr.isatty()
     bar = ProgressBar("simulating", show)
     bar(0.0)  # drawn before the ~1 s tuning search of ndob.tune

@@ -45,6 +45,7 @@ import io
 import json
 import math
 import time
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -736,20 +737,41 @@ def figures(run: Table4Run) -> dict[str, object]:
     return out
 
 
-def write_outputs(run: Table4Run, out_dir: Path, with_figures: bool = True) -> list[Path]:
-    """Write table4.json, table4_timeseries.csv and fig13-16.png atomically."""
+FIGURE_NAMES = ("fig13.png", "fig14.png", "fig15.png", "fig16.png")
+
+
+def output_paths(out_dir: Path, with_figures: bool = True, extra: Iterable[str] = ()) -> list[Path]:
+    """The files :func:`write_outputs` writes into ``out_dir`` (``extra``: more names)."""
+    names = ["table4.json", "table4_timeseries.csv", *(FIGURE_NAMES if with_figures else ())]
+    return [Path(out_dir) / name for name in [*names, *extra]]
+
+
+def write_outputs(
+    run: Table4Run,
+    out_dir: Path,
+    with_figures: bool = True,
+    doc: dict | None = None,
+    extra: Mapping[str, str] | None = None,
+) -> list[Path]:
+    """Write table4.json (``doc``, default :func:`summary`), table4_timeseries.csv,
+    fig13-16.png and the ``extra`` text files {name: text}, all or none
+    (:func:`ndob.io.atomic.atomic_outputs`). Returns the paths written."""
+    from ..io.atomic import atomic_outputs
+
     out_dir = output_dir(out_dir)
-    files = [
-        atomic_write_bytes(
-            out_dir / "table4.json",
-            (json.dumps(json_safe(summary(run)), indent=2, allow_nan=False) + "\n").encode(),
-        ),
-        atomic_write_bytes(out_dir / "table4_timeseries.csv", timeseries_csv(run).encode()),
-    ]
-    if with_figures:
-        for name, fig in figures(run).items():
-            files.append(save_figure(fig, out_dir / name, dpi=110))
-    return files
+    extra = dict(extra or {})
+    paths = output_paths(out_dir, with_figures, extra)
+    doc = summary(run) if doc is None else doc
+    with atomic_outputs(paths) as staged:
+        text = json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n"
+        atomic_write_bytes(staged[out_dir / "table4.json"], text.encode())
+        atomic_write_bytes(staged[out_dir / "table4_timeseries.csv"], timeseries_csv(run).encode())
+        if with_figures:
+            for name, fig in figures(run).items():
+                save_figure(fig, staged[out_dir / name], dpi=110)
+        for name, text in extra.items():
+            atomic_write_bytes(staged[out_dir / name], text.encode())
+    return paths
 
 
 # -- sensitivity ----------------------------------------------------------------------------
@@ -928,31 +950,30 @@ def config_from_args(args: argparse.Namespace) -> Table4Config:
 
 
 def run_cli(args: argparse.Namespace) -> int:
+    from ..io.atomic import check_outputs
+
     cfg = config_from_args(args)
-    output_dir(args.out)  # before the run: a bad --out fails fast
+    extra_names = [
+        *(["table4_sensitivity.md"] if args.sensitivity else []),
+        *(["table4_seeds.md"] if args.seeds else []),
+    ]
+    # before the run: a bad --out, or an output that cannot be replaced, fails fast
+    check_outputs(output_paths(output_dir(args.out), not args.no_figures, extra_names))
     t0 = time.perf_counter()
     run = simulate(cfg)
-    files = write_outputs(run, args.out, with_figures=not args.no_figures)
     doc = summary(run)
+    extra: dict[str, str] = {}
     if args.sensitivity:
         rows = sensitivity(cfg)
         doc["sensitivity"] = rows
-        path = args.out / "table4_sensitivity.md"
-        atomic_write_bytes(path, sensitivity_markdown(rows).encode())
-        files.append(path)
+        extra["table4_sensitivity.md"] = sensitivity_markdown(rows)
     if args.seeds:
         rows = seed_sweep(cfg, args.seeds)
         doc["seeds"] = rows
-        path = args.out / "table4_seeds.md"
         n_ch = sum(r["chattering"] for r in rows)
         text = sensitivity_markdown(rows) + f"\nchattering at rest: {n_ch} of {len(rows)} seeds\n"
-        atomic_write_bytes(path, text.encode())
-        files.append(path)
-    if args.sensitivity or args.seeds:
-        atomic_write_bytes(
-            args.out / "table4.json",
-            (json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n").encode(),
-        )
+        extra["table4_seeds.md"] = text
+    files = write_outputs(run, args.out, with_figures=not args.no_figures, doc=doc, extra=extra)
     doc["elapsed_s"] = round(time.perf_counter() - t0, 3)
     if args.json:
         print(json.dumps(json_safe(doc), allow_nan=False))

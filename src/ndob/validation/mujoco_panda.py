@@ -643,11 +643,16 @@ def evaluate(log: SimulationLog, cfg: ValidationConfig, model=None) -> Validatio
     )
 
 
+OUTPUT_NAMES = ("log.parquet", "estimates.parquet", "summary.json", "force.png")
+
+
 def run_validation(
     cfg: ValidationConfig | None = None, out_dir: str | os.PathLike[str] | None = None
 ) -> ValidationResult:
     """Simulate, evaluate and (with ``out_dir``) write log.parquet, estimates.parquet,
-    summary.json and force.png there (each atomically)."""
+    summary.json and force.png there (all or none, :func:`ndob.io.atomic.atomic_outputs`)."""
+    from ..io.atomic import check_outputs
+
     cfg = cfg or ValidationConfig()
     _check_velocity(cfg.velocity)  # before the simulation, not after it
     out = None
@@ -659,23 +664,32 @@ def run_validation(
             raise InputError(
                 f"out_dir: expected a directory (created if missing), got {os.fspath(out)!r}: {exc}"
             ) from exc
+        check_outputs([out / name for name in OUTPUT_NAMES])
     log = simulate(cfg)
     result = evaluate(log, cfg)
     if out is not None:
-        import pandas as pd
+        _write_outputs(out, log, result, cfg)
+    return result
 
-        from ..io.logs import atomic_path, write_log
 
-        write_log(log.frame(cfg.velocity), out / "log.parquet")
+def _write_outputs(
+    out: Path, log: SimulationLog, result: ValidationResult, cfg: ValidationConfig
+) -> None:
+    import pandas as pd
+
+    from ..io.atomic import atomic_outputs
+    from ..io.logs import write_log
+
+    with atomic_outputs([out / name for name in OUTPUT_NAMES]) as staged:
+        write_log(log.frame(cfg.velocity), staged[out / "log.parquet"])
         cols: dict[str, np.ndarray] = {"t": log.t}
         for i, a in enumerate("xyz"):
             cols[f"f{a}_true"] = log.f_true[:, i]
         for name, est in result.estimates.items():
             for i, a in enumerate("xyz"):
                 cols[f"f{a}_{name}"] = est[:, i]
-        write_log(pd.DataFrame(cols), out / "estimates.parquet")
+        write_log(pd.DataFrame(cols), staged[out / "estimates.parquet"])
         summary = result.to_json() | {"config": asdict(cfg)}
-        with atomic_path(out / "summary.json") as tmp:
-            tmp.write_text(json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n")
-        result.plot(out / "force.png")
-    return result
+        text = json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n"
+        staged[out / "summary.json"].write_text(text)
+        result.plot(staged[out / "force.png"])
