@@ -248,3 +248,67 @@ def test_sigterm_during_the_writes_leaves_no_file(tmp_path, chain3):
     assert proc.returncode == 143, err
     assert "terminated" in err.decode()
     assert sorted(p.name for p in outdir.iterdir()) == []  # neither file, no temporary
+
+
+# --------------------------------------------------------------------------------------
+# Items 5, 9, 11: URDF size, <mimic> joints, zero axes, a directory named x.urdf
+# --------------------------------------------------------------------------------------
+
+
+def test_a_300_joint_urdf_is_refused_before_allocating(tmp_path):
+    import resource
+    import time
+
+    from ndob.errors import ModelError
+    from ndob.models.urdf import from_urdf
+    from ndob.models.urdf_checks import MAX_JOINTS
+
+    path = tmp_path / "chain300.urdf"
+    path.write_text(chain_urdf(300))
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    t0 = time.perf_counter()
+    with pytest.raises(ModelError, match=rf"300 moving joints; ndob supports at most {MAX_JOINTS}"):
+        from_urdf(path)
+    assert time.perf_counter() - t0 < 2.0
+    grown_mib = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
+    assert grown_mib < 100  # Pinocchio's data for 300 joints would take ~1.7 GB
+    locked = [f"j{i}" for i in range(MAX_JOINTS, 300)]  # locking brings it within the limit
+    assert from_urdf(path, locked_joints=locked).n == MAX_JOINTS
+
+
+def test_mimic_joint_is_refused_unless_locked(tmp_path):
+    from ndob.errors import ModelError
+    from ndob.models.urdf import from_urdf
+
+    path = tmp_path / "mimic.urdf"
+    path.write_text(chain_urdf(3, mimic={2: 1}))
+    with pytest.raises(ModelError, match=r"<mimic> joints are not supported \('j2' follows 'j1'\)"):
+        from_urdf(path)
+    assert from_urdf(path, locked_joints=["j2"]).n == 2
+
+
+def test_zero_axis_gets_a_message_about_the_axis(tmp_path):
+    from ndob.errors import ModelError
+    from ndob.models.urdf import from_urdf
+
+    path = tmp_path / "axis.urdf"
+    path.write_text(chain_urdf(3, axes={1: "0 0 0"}))
+    with pytest.raises(ModelError, match=r"joint 'j1': <axis xyz='0 0 0'> is not a direction") as e:
+        from_urdf(path)
+    assert "inertial" not in str(e.value)
+    path.write_text(chain_urdf(3, axes={1: "0 zero 1"}))
+    with pytest.raises(ModelError, match=r"joint 'j1'.*is not three numbers"):
+        from_urdf(path)
+
+
+def test_a_directory_named_urdf_is_said_to_be_a_directory(tmp_path):
+    from ndob.models import load_model
+    from ndob.models.urdf import from_urdf
+
+    d = tmp_path / "robot.urdf"
+    d.mkdir()
+    for load in (load_model, from_urdf):
+        with pytest.raises(InputError, match="is a directory, expected a URDF file"):
+            load(str(d))
+    r = run_cli("tune", str(d), "--beta", "8", "--alpha-v", "20")
+    assert r.returncode == 2 and "is a directory" in r.stderr and "does not exist" not in r.stderr

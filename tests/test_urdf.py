@@ -495,8 +495,11 @@ def test_parser_errors_are_one_model_error_not_native_output(tmp_path, capfd):
     assert "Error" not in capfd.readouterr().err
 
 
-def test_panda_with_fingers_unlocked_has_9_joints_and_no_acceleration_limits():
-    model = load_model("panda", locked_joints=())
-    assert model.n == 9 and model.qdd_max is None
+def test_panda_with_a_finger_unlocked_has_8_joints_and_no_acceleration_limits():
+    model = load_model("panda", locked_joints=("panda_finger_joint2",))
+    assert model.n == 8 and model.qdd_max is None
+    # the second finger mimics the first: refused rather than treated as independent
+    with pytest.raises(ModelError, match="'panda_finger_joint2' follows 'panda_finger_joint1'"):
+        load_model("panda", locked_joints=())
     with pytest.raises(InputError, match="name: expected a string, got 5"):
         load_model("panda", name=5)

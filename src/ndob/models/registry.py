@@ -5,7 +5,6 @@ from __future__ import annotations
 import inspect
 import os
 from collections.abc import Callable
-from pathlib import Path
 
 from ..errors import InputError, UnknownNameError
 from .base import RobotModel, is_robot_model
@@ -46,10 +45,10 @@ def load_model(spec: str | RobotModel, **kwargs: object) -> RobotModel:
             return factory(**kwargs)
         return factory()
     if spec.lower().endswith(".urdf"):
-        path = Path(spec)
-        if not path.is_file():
-            raise UnknownNameError(f"model: URDF file {spec!r} does not exist")
         from .urdf import from_urdf  # imported lazily: Pinocchio is heavy
+        from .urdf_checks import urdf_file
+
+        path = urdf_file(spec)
 
         if kwargs:
             _check_options(spec, from_urdf, kwargs)

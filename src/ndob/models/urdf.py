@@ -38,6 +38,7 @@ import numpy as np
 from .._validation import vector
 from ..errors import InputError, MissingDependencyError, ModelError, UnknownNameError
 from .base import check_mass_matrix, validate_limits
+from .urdf_checks import check_joint_count, check_urdf_joints, urdf_file
 
 __all__ = [
     "JointFriction",
@@ -442,6 +443,7 @@ class UrdfModel:
 def _check_joints(model: Any) -> None:
     if model.nv == 0:
         raise ModelError(f"{model.name or 'urdf'}: the model has no movable joints")
+    check_joint_count(int(model.nv), model.name or "urdf")  # before createData (n^3 bytes)
     bad = []
     for jid in range(1, model.njoints):
         joint = model.joints[jid]
@@ -600,9 +602,12 @@ def from_urdf(
         ``qdd_max`` is None unless given). A scalar applies to every joint.
     """
     pin = _pinocchio()
-    p = Path(path)
-    if not p.is_file():
-        raise UnknownNameError(f"model: URDF file {str(path)!r} does not exist")
+    p = urdf_file(path)
+    if isinstance(locked_joints, str):
+        locked_joints = (locked_joints,)
+    with contextlib.suppress(TypeError):  # not iterable: _lock says so
+        locked_joints = tuple(locked_joints)
+    check_urdf_joints(p, locked_joints if isinstance(locked_joints, tuple) else ())  # axes, <mimic>
     with _native_stderr() as parser_output:
         try:
             model = pin.buildModelFromUrdf(str(p))
