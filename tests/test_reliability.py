@@ -312,3 +312,59 @@ def test_a_directory_named_urdf_is_said_to_be_a_directory(tmp_path):
             load(str(d))
     r = run_cli("tune", str(d), "--beta", "8", "--alpha-v", "20")
     assert r.returncode == 2 and "is a directory" in r.stderr and "does not exist" not in r.stderr
+
+
+# --------------------------------------------------------------------------------------
+# Item 2: joint positions far outside the model's range
+# --------------------------------------------------------------------------------------
+
+
+class _Limited:
+    name = "arm"
+    n = 3
+    q_min = np.array([-2.9, -1.8, -6.283])
+    q_max = np.array([2.9, 1.8, 6.283])
+
+
+class _Unlimited:
+    name = "free"
+    n = 2
+    q_min = q_max = None
+
+
+def test_joint_range_flags_degrees_with_column_and_row():
+    from ndob.errors import LogFormatError
+    from ndob.io.checks import check_joint_range
+
+    t = np.arange(200) * 1e-3
+    q = np.column_stack([0.3 * np.sin(t), 0.2 + 0 * t, 1.0 + t])
+    check_joint_range(q, _Limited(), t=t)  # radians: passes
+    deg = np.degrees(q)
+    deg[:, 0] = 0.1  # column 1 stays small, column 2 is the first out of range
+    with pytest.raises(LogFormatError) as e:
+        check_joint_range(deg, _Limited(), ["a", "elbow", "c"], t=t, first_row=1000)
+    msg = str(e.value)
+    assert "'elbow', row 1000 (t = 0 s)" in msg and "degrees?" in msg
+    huge = q.copy()
+    huge[57, 2] = 1e150
+    with pytest.raises(LogFormatError, match=r"'q3', row 57 .*q = 1e\+150") as e:
+        check_joint_range(huge, _Limited(), t=t)
+    assert "degrees?" not in str(e.value)
+
+
+def test_joint_range_margin_passes_real_ranges():
+    from ndob.errors import LogFormatError
+    from ndob.io.checks import DEFAULT_MARGIN, check_joint_range
+
+    # unlimited joints (q_min/q_max None) take a full circle either way, like the UR's +-2 pi
+    winding = np.column_stack([np.linspace(-2 * np.pi, 2 * np.pi, 50), np.zeros(50)])
+    check_joint_range(winding, _Unlimited())
+    # limits reached and overshot by a little less than the margin
+    edge = np.tile(_Limited.q_max + 0.99 * DEFAULT_MARGIN, (3, 1))
+    check_joint_range(edge, _Limited())
+    with pytest.raises(LogFormatError, match="'q1', row 0"):
+        check_joint_range(edge, _Limited(), margin=0.1)
+    with pytest.raises(InputError, match="margin"):
+        check_joint_range(edge, _Limited(), margin=-1)
+    with pytest.raises(InputError, match="expected shape"):
+        check_joint_range(np.zeros((4, 2)), _Limited())
