@@ -2,6 +2,7 @@
 
     python benchmarks/bench_replay.py [--duration 60] [--rate 1000] [--observer proposed]
                                       [--repeat 3] [--all] [--step-seconds 2] [--json]
+    python benchmarks/bench_replay.py --memory [--rows 3600000] [--json]
 
 Builds a synthetic log of the 7-DOF Panda (smooth joint motion inside the limits, torques
 from exact inverse dynamics with a known disturbance), replays it, and prints
@@ -13,6 +14,12 @@ from exact inverse dynamics with a known disturbance), replays it, and prints
   i.e. the least any per-sample Python implementation of the observer must pay;
 * the ratio of the two (overhead of the whole replay over the bare model calls);
 * optionally (``--step-seconds``) the speed of stepping the observer class, for scale.
+
+``--memory`` instead writes a ``--rows``-row Parquet log of the Panda at 1 kHz (default
+3.6 million rows: one hour; a 60 s motion of periods dividing 60 s, repeated) and replays it
+end to end with ``ndob replay LOG --model panda --observer proposed --out OUT.parquet`` in a
+child process, once on the whole log and once on its first tenth, and prints each child's
+peak resident memory (``ru_maxrss``) and its speed per row.
 """
 
 from __future__ import annotations
@@ -62,6 +69,98 @@ def synthetic_panda_log(duration: float, rate: float, seed: int = 0):
     return model, make_log(t, q, tau, dq=qd), disturbance(t)
 
 
+def periodic_panda_log(rows: int, rate: float = 1000.0, period: float = 60.0):
+    """A ``rows``-row log DataFrame of the Panda: one ``period`` of a smooth motion whose
+    frequencies are multiples of 1/period (so that it repeats seamlessly), with exact
+    inverse-dynamics torques, tiled to ``rows`` rows. Cheap for hour-long logs."""
+    import pinocchio as pin
+
+    import ndob
+    from ndob.io import make_log
+
+    model = ndob.load_model("panda")
+    n = model.n
+    rng = np.random.default_rng(1)
+    base = round(period * rate)
+    t1 = np.arange(base) / rate
+    lo, hi = model.q_min, model.q_max
+    amp = 0.25 * (hi - lo) * rng.uniform(0.3, 0.6, n)
+    omega = 2 * np.pi / period * rng.integers(5, 20, n)
+    phase = rng.uniform(0, 2 * np.pi, n)
+    arg = omega * t1[:, None] + phase
+    q1 = 0.5 * (lo + hi) + amp * np.sin(arg)
+    qd1, qdd1 = amp * omega * np.cos(arg), -amp * omega**2 * np.sin(arg)
+    pm, pd = model.pin_model, model.pin_data
+    tau1 = np.array([pin.rnea(pm, pd, a, b, c) for a, b, c in zip(q1, qd1, qdd1, strict=True)])
+    reps = -(-rows // base)
+    t = np.arange(rows) / rate
+    tile = lambda a: np.tile(a, (reps, 1))[:rows]  # noqa: E731
+    return make_log(t, tile(q1), tile(tau1), dq=tile(qd1))
+
+
+_CHILD = """
+import resource, sys, time
+from ndob.cli import main
+start = time.perf_counter()
+code = main(sys.argv[1:])
+elapsed = time.perf_counter() - start
+print(code, elapsed, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def replay_memory(log_path, out_path, rows: int) -> dict:
+    """Replay ``log_path`` with the CLI in a child process: peak RSS (MiB) and speed."""
+    import subprocess
+
+    gains = GAINS["proposed"]
+    cmd = [
+        sys.executable, "-c", _CHILD, "replay", str(log_path), "--model", "panda",
+        "--observer", "proposed", "--y", str(gains["y"]), "--a-v", str(gains["a_v"]),
+        "--out", str(out_path), "--json",
+    ]  # fmt: skip
+    r = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if r.returncode != 0 or not r.stdout.strip():
+        raise SystemExit(f"the replay failed: {r.stderr.strip()}")
+    *lines, last = r.stdout.strip().splitlines()
+    code, elapsed, rss_kib = last.split()
+    if code != "0":
+        raise SystemExit(f"ndob replay exited with {code}: {r.stderr.strip()}")
+    summary = json.loads(lines[-1])
+    return {
+        "rows": rows,
+        "peak_rss_MiB": int(rss_kib) / 1024,
+        "wall_s": float(elapsed),  # the whole command: model, read, replay, write
+        "replay_samples_per_s": summary["samples_per_s"],  # observer and force only
+        "us_per_row": float(elapsed) / rows * 1e6,
+    }
+
+
+def memory_benchmark(rows: int, as_json: bool) -> int:
+    import tempfile
+    from pathlib import Path
+
+    from ndob.io import write_log
+
+    with tempfile.TemporaryDirectory(prefix="ndob-bench-") as tmp:
+        results = []
+        for k in (max(2, rows // 10), rows):
+            log_path = Path(tmp) / f"log{k}.parquet"
+            write_log(periodic_panda_log(k), log_path)
+            results.append(replay_memory(log_path, Path(tmp) / "est.parquet", k))
+            log_path.unlink()
+    if as_json:
+        print(json.dumps({"model": "panda", "observer": "proposed", "runs": results}))
+        return 0
+    print("ndob replay, panda (7 joints) at 1 kHz, proposed observer, Parquet in and out:")
+    for r in results:
+        print(
+            f"  {r['rows']:>10,} rows ({r['rows'] / 3.6e6:.2f} h): peak RSS "
+            f"{r['peak_rss_MiB']:8.1f} MiB, command {r['wall_s']:7.1f} s "
+            f"({r['us_per_row']:.1f} us/row), replay {r['replay_samples_per_s']:,.0f} rows/s"
+        )
+    return 0
+
+
 def bare_pinocchio(model, q: np.ndarray, v: np.ndarray) -> float:
     """Seconds for one crba + computeCoriolisMatrix + computeGeneralizedGravity per sample."""
     import pinocchio as pin
@@ -95,7 +194,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--step-seconds", type=float, default=0.0,
                    help="also step the observer class over this many seconds of the log")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--memory", action="store_true",
+                   help="peak RSS of replaying a --rows-row log end to end (child process)")  # fmt: skip
+    p.add_argument("--rows", type=int, default=3_600_000,
+                   help="rows of the --memory log (default 3.6 million: 1 h at 1 kHz)")  # fmt: skip
     args = p.parse_args(argv)
+    if args.memory:
+        return memory_benchmark(args.rows, args.json)
 
     from ndob.io import log_columns
     from ndob.replay import replay
