@@ -7,7 +7,7 @@ acceleration measurements" (see docs/paper-notes.md).
 
 from __future__ import annotations
 
-from .contact import ContactForce, contact_force, contact_forces
+from .contact import ContactForce, ContactWrench, contact_force, contact_forces, contact_wrench
 from .errors import (
     GainError,
     InputError,
@@ -21,6 +21,7 @@ from .errors import (
     TimeStepError,
     UnknownNameError,
 )
+from .io import read_bag, read_log, write_log
 from .models import RobotModel, load_model, paper_arm3, paper_scara2
 from .observers import (
     GMOB,
@@ -43,6 +44,7 @@ __version__ = "0.1.0"
 __all__ = [
     "GMOB",
     "ContactForce",
+    "ContactWrench",
     "LogGapWarning",
     "ObserverRun",
     "make_observer",
@@ -58,6 +60,7 @@ __all__ = [
     "StepResult",
     "contact_force",
     "contact_forces",
+    "contact_wrench",
     "GainError",
     "InputError",
     "LogFormatError",
@@ -77,5 +80,8 @@ __all__ = [
     "model_bounds",
     "paper_arm3",
     "paper_scara2",
+    "read_bag",
+    "read_log",
+    "write_log",
     "tune",
 ]

@@ -18,7 +18,6 @@ docs/paper-notes.md for why (51)-(52) as printed cannot both hold.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import asdict, dataclass, field
@@ -27,8 +26,8 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.stats import qmc
 
-from ._json import json_safe
-from ._validation import _as_float, positive, vector
+from ._json import dumps
+from ._validation import as_float, positive, vector
 from .errors import GainError, InputError, ModelError
 from .models.base import RobotModel, check_mass_matrix, is_robot_model
 
@@ -95,7 +94,7 @@ class TuningResult:
         return {k: float(getattr(self, k)) for k in keys}
 
     def to_json(self) -> str:
-        return json.dumps(json_safe(self.summary()), allow_nan=False)
+        return dumps(self.summary())
 
 
 # --------------------------------------------------------------------------------------
@@ -226,7 +225,7 @@ def _limit(
                 f"(Python) or {flag} (CLI) with 1 or {n} values"
             )
         value = default
-    a = _as_float(value, name, f"1 or {n} positive numbers")
+    a = as_float(value, name, f"1 or {n} positive numbers")
     if a.size == 1:  # one value for every joint
         a = np.full(n, float(a.reshape(-1)[0]))
     a = vector(a, n, name)

@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import warnings
 
-from .._json import json_safe
 from ..errors import InputError
 from ..observers import observer_names
 from ._common import floats, load_cli_model, named_gains
+from ._logopts import add_log_arguments, is_bag_input, load_log
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "in M qdd + h = tau + tau_d), v1..n (proposed), tau_ext1..n and the contact force "
         "fx, fy, fz at the end-effector frame (base axes) with cond(J).",
     )
-    p.add_argument("log", metavar="LOG", help="the log, .csv or .parquet")
+    p.add_argument("log", metavar="LOG", help="the log, .csv or .parquet, or a ROS bag")
     p.add_argument("--model", required=True, help="built-in model name or path to a URDF file")
     p.add_argument(
         "--observer",
@@ -75,22 +74,41 @@ def register(sub: argparse._SubParsersAction) -> None:
     o.add_argument("--plot", help="also write a figure (.png, .pdf or .svg)")
     o.add_argument("--no-force", action="store_true", help="skip the contact force columns")
     o.add_argument(
+        "--wrench",
+        action="store_true",
+        help="write the 6-D wrench fx fy fz (N) mx my mz (N m) instead of the force",
+    )
+    o.add_argument(
+        "--frame",
+        help="frame of the model (any URDF link, joint or tool frame) for the force or wrench; "
+        "default: the end-effector frame",
+    )
+    o.add_argument(
+        "--expressed-in",
+        choices=("world", "local"),
+        default=None,
+        help="axes of the force/wrench: world (base frame axes, default) or local (the frame's)",
+    )
+    o.add_argument(
         "--cond-max", type=float, default=None, help="damp the force solve above this cond(J)"
     )
     o.add_argument("--json", action="store_true", help="print a JSON summary")
+    add_log_arguments(p, joints=False)
     p.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from .._json import dumps
     from ..contact import DEFAULT_COND_MAX
     from ..errors import InputError
     from ..io.atomic import atomic_outputs, check_outputs
-    from ..io.logs import check_log_path, read_log
+    from ..io.logs import check_log_path
     from ..plots import check_figure_path
     from ..replay import LogGapWarning, replay
 
     # check every path before any work, so that a bad argument writes nothing
-    check_log_path(args.log, for_writing=False)
+    if not is_bag_input(args.log):
+        check_log_path(args.log, for_writing=False)
     check_log_path(args.out, for_writing=True)
     if args.plot:
         check_figure_path(args.plot)
@@ -115,7 +133,11 @@ def run(args: argparse.Namespace) -> int:
             f"take them ({exc})"
         ) from exc
 
-    frame = read_log(args.log)
+    at_frame = args.wrench or args.frame is not None or args.expressed_in is not None
+    if args.no_force and at_frame:
+        raise InputError("--no-force contradicts --wrench/--frame/--expressed-in: give one")
+    log = load_log(args, model, n=model.n)
+    frame = log.frame
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", LogGapWarning)
         res = replay(
@@ -133,28 +155,41 @@ def run(args: argparse.Namespace) -> int:
             qdd_max=args.qdd_max,
             contact=not args.no_force,
             cond_max=DEFAULT_COND_MAX if args.cond_max is None else args.cond_max,
+            wrench=args.wrench,
+            frame=args.frame,
+            expressed_in=args.expressed_in or "world",
         )
     for w in caught:
         if issubclass(w.category, LogGapWarning):
             print(f"ndob replay: note: {w.message}", file=sys.stderr)
+        elif str(w.message) in res.notes:  # printed with the notes below
+            continue
         else:  # pragma: no cover - passed through
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    for note in res.notes:
+        print(f"ndob replay: note: {note}", file=sys.stderr)
     with atomic_outputs(outputs) as staged:  # both files or neither
         res.write(staged[args.out])
         if args.plot:
             res.plot(staged[args.plot])
     summary = res.summary()
     summary["out"] = args.out
+    summary["log_notes"] = list(log.notes)
+    summary["timing"] = log.timing.summary()
     summary["plot"] = args.plot
     if args.json:
-        print(json.dumps(json_safe(summary), allow_nan=False))
+        print(dumps(summary))
         return 0
+    for line in log.notes:
+        print(f"ndob replay: note: {line}", file=sys.stderr)
     gains = ", ".join(f"{k} = {_fmt(v)}" for k, v in res.gains.items())
     print(
         f"ndob replay: {res.n_samples} samples over {summary['duration_s']:.6g} s "
         f"(median dt {res.dt_median * 1e3:.6g} ms), model {res.model}, observer {res.observer} "
         f"({gains}), {res.samples_per_s:,.0f} samples/s"
     )
+    for line in str(log.timing).splitlines()[1:]:  # repeated rows, the q/dq reading
+        print(f"  {line}")
     if res.gaps:
         print(f"  {len(res.gaps)} gap(s) longer than 5 x the median dt, first: {res.gaps[0]}")
     if res.force is not None:

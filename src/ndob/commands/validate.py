@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 
-from .._json import json_safe
+from .._json import dumps
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -44,7 +43,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import InputError
-    from ..validation.mujoco_panda import TARGET_FRACTION, ValidationConfig, run_validation
+    from ..validation.mujoco_panda import ValidationConfig
+    from ..validation.mujoco_report import TARGET_FRACTION, run_validation
 
     if not args.duration > 0.5:
         raise InputError(
@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     res = run_validation(cfg, None if args.no_files else args.out)
     target_ok = res.rms_force_error["proposed_modified"] < TARGET_FRACTION * res.peak_force
     if args.json:
-        print(json.dumps(json_safe(res.to_json()), allow_nan=False))
+        print(dumps(res.to_json()))
         return 0 if target_ok else 1
     inertia = res.info.get("inertia_check", {})
     print(
@@ -69,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
     )
     print(
         f"  contact phase {res.contact_window[0]:.3f} - {res.contact_window[1]:.3f} s, "
-        f"peak contact force {res.peak_force:.2f} N; dq for mohammadi/gmob: {cfg.velocity}"
+        f"peak contact force {res.peak_force:.2f} N; dq for the observers that need it: "
+        f"{cfg.velocity}"
     )
     print(f"  {'observer':<20s} {'RMS force error':>16s} {'% of peak':>10s}")
     pct = res.rms_percent_of_peak

@@ -10,17 +10,17 @@ the true joint velocity, as in the paper.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .._validation import _as_float, vector
+from .._validation import as_float, vector
 from ..errors import InputError
 from ..models.base import RobotModel, unchecked
 
 
 def _diag_gain(value: object, m: int, name: str) -> np.ndarray:
-    a = _as_float(value, name, f"a number, {m} numbers or a diagonal ({m}, {m}) matrix")
+    a = as_float(value, name, f"a number, {m} numbers or a diagonal ({m}, {m}) matrix")
     if a.ndim == 2:
         if a.shape != (m, m) or np.any(a != np.diag(np.diag(a))):
             raise InputError(f"{name}: expected a diagonal ({m}, {m}) matrix or {m} values")
@@ -62,7 +62,7 @@ class StiffnessController:
             )
         self.model = model
         self.n = int(model.n)
-        xd = _as_float(x_d, "x_d", "a task-space position vector")
+        xd = as_float(x_d, "x_d", "a task-space position vector")
         self.m = int(xd.size)
         self.x_d = vector(xd, self.m, "x_d")
         self.kp = _diag_gain(kp, self.m, "kp")
@@ -81,12 +81,18 @@ class StiffnessController:
         return self._torque(vector(q, self.n, "q"), vector(qd, self.n, "qd"))
 
     def _torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return self._torque_kin(q, qd, self._fk(q), self._jac(q), self._grav(q))
+        return self.torque_from_kinematics(q, qd, self._fk(q), self._jac(q), self._grav(q))
 
-    def _torque_kin(
+    @property
+    def unchecked_torque(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """:meth:`torque` without input validation (q, qd float arrays of shape (n,))."""
+        return self._torque
+
+    def torque_from_kinematics(
         self, q: np.ndarray, qd: np.ndarray, x: np.ndarray, j: np.ndarray, g: np.ndarray
     ) -> np.ndarray:
-        """eq. (54) from precomputed x = fk(q), J(q) and g(q) (the simulator's fast path)."""
+        """eq. (54) from precomputed x = fk(q), J(q) and g(q), unvalidated (the simulator's
+        fast path: it evaluates those terms anyway)."""
         return j.T @ self._task_force_kin(qd, x, j) + g
 
     def _task_force_kin(self, qd: np.ndarray, x: np.ndarray, j: np.ndarray) -> np.ndarray:
