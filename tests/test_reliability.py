@@ -368,3 +368,30 @@ def test_joint_range_margin_passes_real_ranges():
         check_joint_range(edge, _Limited(), margin=-1)
     with pytest.raises(InputError, match="expected shape"):
         check_joint_range(np.zeros((4, 2)), _Limited())
+
+
+def test_table2_outputs_are_all_or_none(tmp_path, monkeypatch):
+    import pandas as pd
+
+    import ndob.plots
+    from ndob.studies.table2 import report
+
+    # the study's numbers are not the point here: a tiny frame and document stand in
+    monkeypatch.setattr(report, "timeseries_frame", lambda run_: pd.DataFrame({"t": [0.0, 1.0]}))
+    monkeypatch.setattr(report, "_json_document", lambda run_: b"{}\n")
+    real_write = ndob.plots.atomic_write_bytes
+    calls = []
+
+    def interrupted(path, data):  # the last file: the time series is already staged
+        calls.append(Path(path).name)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ndob.plots, "atomic_write_bytes", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        report.write_outputs(None, tmp_path / "out", "csv", with_figures=False)
+    assert calls == ["table2.json"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == []
+    monkeypatch.setattr(ndob.plots, "atomic_write_bytes", real_write)
+    paths = report.write_outputs(None, tmp_path / "out", "csv", with_figures=False)
+    names = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert names == ["table2.json", "timeseries.csv"] == sorted(p.name for p in paths)
