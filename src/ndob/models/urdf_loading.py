@@ -19,11 +19,12 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError, ModelError, UnknownNameError
-from .base import validate_limits
+from .base import check_mass_matrix, validate_limits
 from .urdf_checks import check_joint_count
 
 __all__ = [
     "NO_LIMIT",
+    "check_inertia",
     "check_joints",
     "dynamics_friction",
     "limit_array",
@@ -85,6 +86,28 @@ def check_joints(model: Any) -> None:
             "joints in Pinocchio: declare them 'revolute' with limits or lock them "
             "(locked_joints=...); floating or planar bases are not supported"
         )
+
+
+def check_inertia(model: Any, m: np.ndarray, q: np.ndarray, where: str) -> None:
+    """At load time: finite, non-negative link masses and a positive definite M = ``m`` at
+    the probe configuration ``q`` (a URDF whose <inertial> tags are missing, zero or
+    unparsable loads in Pinocchio as a massless robot); ``where`` names the file."""
+    for body, inertia in zip(model.names, model.inertias, strict=True):
+        mass = float(inertia.mass)
+        if (
+            not (math.isfinite(mass) and mass >= 0.0)
+            or not np.isfinite(np.asarray(inertia.inertia)).all()
+        ):
+            raise ModelError(
+                f"{where}: the inertia of the body moved by joint {body!r} is not finite "
+                f"and non-negative (mass {mass!r}): check its <inertial> tag"
+            )
+    try:
+        check_mass_matrix(m, q, where)
+    except ModelError as exc:
+        raise ModelError(
+            f"{exc} (every joint must move some mass: check the <inertial> tags)"
+        ) from None
 
 
 def resolve_frame(model: Any, ee_frame: str | None) -> tuple[str, int]:
