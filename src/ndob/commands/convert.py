@@ -4,10 +4,10 @@ ndob's canonical log (t, q1..qn, dq1..dqn, tau1..taun in SI units)."""
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 
+from .._json import dumps
 from ._logopts import add_log_arguments, load_log
 
 
@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     n = _joints(frame)
     if args.json:
         summary = {"rows": len(frame), "joints": n, "out": args.out, "notes": list(log.notes)}
-        print(json.dumps({**summary, "timing": log.timing.summary()}))
+        print(dumps({**summary, "timing": log.timing.summary()}))
         return 0
     for line in log.notes:
         print(f"ndob convert: note: {line}", file=sys.stderr)

@@ -101,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
     from .._json import dumps
     from ..contact import DEFAULT_COND_MAX
     from ..errors import InputError
+    from ..io.atomic import atomic_outputs, check_outputs
     from ..io.logs import check_log_path
     from ..plots import check_figure_path
     from ..replay import LogGapWarning, replay
@@ -112,6 +113,8 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         check_figure_path(args.plot)
     _check_distinct(args.log, args.out, args.plot)
+    outputs = [args.out, args.plot] if args.plot else [args.out]
+    check_outputs(outputs)  # an existing output that cannot be replaced: say so now
 
     kwargs: dict[str, object] = {}
     if args.ee_frame:
@@ -165,9 +168,10 @@ def run(args: argparse.Namespace) -> int:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     for note in res.notes:
         print(f"ndob replay: note: {note}", file=sys.stderr)
-    res.write(args.out)
-    if args.plot:
-        res.plot(args.plot)
+    with atomic_outputs(outputs) as staged:  # both files or neither
+        res.write(staged[args.out])
+        if args.plot:
+            res.plot(staged[args.plot])
     summary = res.summary()
     summary["out"] = args.out
     summary["log_notes"] = list(log.notes)

@@ -4,15 +4,15 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from pathlib import Path
 
 import numpy as np
 
+from .._json import dumps
 from ..errors import InputError
-from ..plots import atomic_write_bytes, output_dir
+from ..plots import output_dir
 from ..sim.sensors import FTNoise
 from ..studies.table4 import (
     JOINT_FRICTION,
@@ -21,6 +21,7 @@ from ..studies.table4 import (
     SLIDING_LAW,
     Table4Config,
     Table4Run,
+    output_paths,
     seed_sweep,
     sensitivity,
     sensitivity_markdown,
@@ -139,16 +140,23 @@ def config_from_args(args: argparse.Namespace) -> Table4Config:
 
 
 def run_cli(args: argparse.Namespace) -> int:
+    from ..io.atomic import check_outputs
+
     cfg = config_from_args(args)
-    output_dir(args.out)  # before the run: a bad --out fails fast
+    extra_names = [
+        *(["table4_sensitivity.md"] if args.sensitivity else []),
+        *(["table4_seeds.md"] if args.seeds else []),
+    ]
+    # before the run: a bad --out, or an output that cannot be replaced, fails fast
+    check_outputs(output_paths(output_dir(args.out), not args.no_figures, extra_names))
     t0 = time.perf_counter()
     run = simulate(cfg)
-    files = write_outputs(run, args.out, with_figures=not args.no_figures)
     doc = summary(run)
-    files += _extra_studies(cfg, args, doc)
+    extra = _extra_studies(cfg, args, doc)
+    files = write_outputs(run, args.out, with_figures=not args.no_figures, doc=doc, extra=extra)
     doc["elapsed_s"] = round(time.perf_counter() - t0, 3)
     if args.json:
-        print(json.dumps(doc))
+        print(dumps(doc))
         return 0
     _print_report(run, doc)
     if args.sensitivity:
@@ -163,26 +171,20 @@ def run_cli(args: argparse.Namespace) -> int:
     return 0
 
 
-def _extra_studies(cfg: Table4Config, args: argparse.Namespace, doc: dict) -> list[Path]:
-    """``--sensitivity`` and ``--seeds``: run them, add their rows to ``doc``, write their
-    tables and the extended table4.json; returns the files written."""
-    files: list[Path] = []
+def _extra_studies(cfg: Table4Config, args: argparse.Namespace, doc: dict) -> dict[str, str]:
+    """``--sensitivity`` and ``--seeds``: run them and add their rows to ``doc``; returns
+    their tables {file name: text}, written with the other outputs (table4.json = doc)."""
+    files: dict[str, str] = {}
     if args.sensitivity:
         rows = sensitivity(cfg)
         doc["sensitivity"] = rows
-        path = args.out / "table4_sensitivity.md"
-        atomic_write_bytes(path, sensitivity_markdown(rows).encode())
-        files.append(path)
+        files["table4_sensitivity.md"] = sensitivity_markdown(rows)
     if args.seeds:
         rows = seed_sweep(cfg, args.seeds)
         doc["seeds"] = rows
-        path = args.out / "table4_seeds.md"
         n_ch = sum(r["chattering"] for r in rows)
         text = sensitivity_markdown(rows) + f"\nchattering at rest: {n_ch} of {len(rows)} seeds\n"
-        atomic_write_bytes(path, text.encode())
-        files.append(path)
-    if args.sensitivity or args.seeds:
-        atomic_write_bytes(args.out / "table4.json", (json.dumps(doc, indent=2) + "\n").encode())
+        files["table4_seeds.md"] = text
     return files
 
 

@@ -22,6 +22,7 @@ the built-in robots (``panda``, ``ur5``, re-exported here) in
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 from collections.abc import Callable, Iterable, Mapping
 from functools import partial
@@ -44,6 +45,7 @@ from .robots import (
     robots_dir,
     ur5,
 )
+from .urdf_checks import check_urdf_joints, urdf_file
 from .urdf_loading import (
     check_inertia,
     check_joints,
@@ -481,9 +483,12 @@ def from_urdf(
         ``qdd_max`` is None unless given). A scalar applies to every joint.
     """
     pin = _pinocchio()
-    p = Path(path)
-    if not p.is_file():
-        raise UnknownNameError(f"model: URDF file {str(path)!r} does not exist")
+    p = urdf_file(path)
+    if isinstance(locked_joints, str):
+        locked_joints = (locked_joints,)
+    with contextlib.suppress(TypeError):  # not iterable: lock_joints says so
+        locked_joints = tuple(locked_joints)
+    check_urdf_joints(p, locked_joints if isinstance(locked_joints, tuple) else ())  # axes, <mimic>
     model = parse_urdf(pin, p)
     model = lock_joints(pin, model, locked_joints, lock_q)
     g = vector(gravity, 3, "gravity")

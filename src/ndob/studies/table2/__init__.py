@@ -54,7 +54,7 @@ from .metrics import (
     time_rms,
     velocity_settle_time,
 )
-from .report import format_checks, format_table, timeseries_frame, write_outputs
+from .report import format_checks, format_table, output_paths, timeseries_frame, write_outputs
 from .study import Table2Run, run
 
 __all__ = [
@@ -87,5 +87,6 @@ __all__ = [
     "time_rms",
     "timeseries_frame",
     "velocity_settle_time",
+    "output_paths",
     "write_outputs",
 ]

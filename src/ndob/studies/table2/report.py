@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import json
-import math
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from ..._json import dumps
 from ...errors import InputError
 from .config import COLUMN_LABELS, COLUMNS, PAPER_TABLE2, ROW_LABELS, ROW_UNITS, ROWS, VELOCITY_TOL
 from .figures import FIGURES, figure
@@ -100,22 +99,40 @@ def write_outputs(
     with_figures: bool = True,
     progress: object | None = None,
 ) -> list[Path]:
-    """Write the figures (PNG), the time series (Parquet or CSV) and table2.json, each
-    atomically; returns the paths written."""
+    """Write the figures (PNG), the time series (Parquet or CSV) and table2.json, all or
+    none (:func:`ndob.io.atomic.atomic_outputs`); returns the paths written."""
+    from ...io.atomic import atomic_outputs
     from ...plots import atomic_write_bytes, output_dir, save_figure, save_frame
 
+    out = output_dir(out_dir)
+    paths = output_paths(out, fmt, with_figures)
+    tick = progress if callable(progress) else (lambda fraction: None)
+    with atomic_outputs(paths) as staged:
+        if with_figures:
+            tick(0.0)
+            for i, name in enumerate(FIGURES):  # one at a time: bounded memory
+                save_figure(figure(run_, name), staged[out / name])
+                tick((i + 1) / (len(FIGURES) + 1))
+        save_frame(timeseries_frame(run_), staged[out / f"timeseries.{fmt}"])
+        tick(1.0)
+        atomic_write_bytes(staged[out / "table2.json"], _json_document(run_))
+    return paths
+
+
+def output_paths(
+    out_dir: str | Path, fmt: str = "parquet", with_figures: bool = True
+) -> list[Path]:
+    """The files :func:`write_outputs` writes into ``out_dir``."""
     if fmt not in ("parquet", "csv"):
         raise InputError(f"format: expected 'parquet' or 'csv', got {fmt!r}")
-    out = output_dir(out_dir)
-    written = []
-    tick = progress if callable(progress) else (lambda fraction: None)
-    if with_figures:
-        tick(0.0)
-        for i, name in enumerate(FIGURES):  # one at a time: bounded memory
-            written.append(save_figure(figure(run_, name), out / name))
-            tick((i + 1) / (len(FIGURES) + 1))
-    written.append(save_frame(timeseries_frame(run_), out / f"timeseries.{fmt}"))
-    tick(1.0)
+    out = Path(out_dir)
+    names = [*(FIGURES if with_figures else ()), f"timeseries.{fmt}", "table2.json"]
+    return [out / name for name in names]
+
+
+def _json_document(run_: Table2Run) -> bytes:
+    """table2.json: strict JSON (a run too short for the velocity error to settle has
+    velocity_settle_s = inf, written as null)."""
     doc = {
         **run_.summary(),
         "checks": run_.checks(),
@@ -125,22 +142,4 @@ def write_outputs(
         "stats": run_.traj.stats,
         "timing_s": run_.timing,
     }
-    data = (json.dumps(_plain_json(doc), indent=2, allow_nan=False) + "\n").encode()
-    written.append(atomic_write_bytes(out / "table2.json", data))
-    return written
-
-
-def _plain_json(o: object) -> object:
-    """``o`` with numpy values as Python ones and non-finite floats as None (null): strict
-    JSON (a run too short for the velocity error to settle has velocity_settle_s = inf)."""
-    if isinstance(o, dict):
-        return {k: _plain_json(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_plain_json(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _plain_json(o.tolist())
-    if isinstance(o, np.generic):
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o
+    return (dumps(doc, indent=2) + "\n").encode()
