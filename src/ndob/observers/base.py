@@ -21,6 +21,7 @@ unconditionally stable and, unlike forward Euler, stays accurate when ||L|| dt >
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
@@ -238,6 +239,7 @@ class DisturbanceObserver(ABC):
         *,
         method: str = "auto",
         chunk: int = 2048,
+        resume: bool = False,
     ):
         """Evaluate a whole log: reset at row 0, then step row k with ``tau[k - 1]`` and
         ``dt = t[k] - t[k - 1]``.
@@ -248,6 +250,12 @@ class DisturbanceObserver(ABC):
         class, ``"batch"`` uses its batch form (an error if it has none), ``"auto"`` the
         batch form where there is one. ``chunk``: samples per batch segment (memory).
         Afterwards the observer's state is the one at the last row, as after stepping.
+
+        ``resume=True`` continues from the observer's current state instead of resetting:
+        row 0 is then the current sample (the last row of the previous call, bit-identical:
+        q, and dq where used), its estimate is the current one, and the observer's time
+        keeps accumulating. A log evaluated in chunks that overlap by that one row gives
+        the numbers of one whole run (to rounding), in bounded memory.
         Returns an :class:`ndob.ObserverRun`.
         """
         from ..results import ObserverRun
@@ -260,7 +268,9 @@ class DisturbanceObserver(ABC):
         has_batch = type(self)._run_batch is not DisturbanceObserver._run_batch
         if method == "batch" and not has_batch:
             raise InputError(f"{self.name}: this observer has no batch form; use method='step'")
-        self.reset(q[0], None if dq is None else dq[0])
+        t_before = self._resume_time(q, dq) if resume else 0.0
+        if not resume:
+            self.reset(q[0], None if dq is None else dq[0])
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             if has_batch and method != "step":
                 tau_d, vel = self._run_batch(t, q, tau, dq, int(chunk))
@@ -271,10 +281,35 @@ class DisturbanceObserver(ABC):
             tau_ext = self.tau_ext_of(tau_d, vel)
         check_finite_rows(self.name, t, tau_d, tau_ext)
         self._set_final(t, q, tau_d, vel, dq)
+        if resume:
+            self._t += t_before
+            self._last = dataclasses.replace(self._last, t=self._t)
         return ObserverRun(
             observer=self.name, model=str(self.model.name), t=t, tau_d=tau_d,
             tau_ext=tau_ext, velocity=vel, gains=self.gains, method=used,
         )  # fmt: skip
+
+    def _resume_time(self, q: np.ndarray, dq: np.ndarray | None) -> float:
+        """The observer's time before a ``run(..., resume=True)``, after checking that row 0
+        is its current sample."""
+        if not self._started:
+            raise InputError(
+                f"{self.name}: run(..., resume=True) continues a run, but the observer was "
+                "never reset (or a non-finite estimate stopped it): call reset(q0, ...) or "
+                "run(...) without resume first"
+            )
+        if not np.array_equal(q[0], self._q):
+            raise InputError(
+                f"{self.name}: run(..., resume=True): row 0 of q must be the observer's current "
+                f"sample (the last row of the previous run), got q[0] = {q[0].tolist()} for "
+                f"{self._q.tolist()}"
+            )
+        if dq is not None and not np.array_equal(dq[0], self._v):
+            raise InputError(
+                f"{self.name}: run(..., resume=True): row 0 of dq must be the observer's "
+                "current velocity (the last row of the previous run)"
+            )
+        return float(self._t)
 
     def _run_steps(self, t, q, tau, dq) -> tuple[np.ndarray, np.ndarray]:
         """The default ``run``: step row by row (the specification of every batch form)."""

@@ -65,7 +65,7 @@ class GMOB(DisturbanceObserver):
         r = (p - self._p) / dt - known
         phi = np.exp(-self.gain * dt)
         self._x = r + phi * (self._x - r)
-        self._p = p
+        self._p = self._p_last = p  # _p_last: what _finish_batch keeps after a stepped run
         self.internals = {
             "p": p.copy(), "Gamma": p - self._p0 - self._x / self.gain, "residual": r,
             "phi": phi,

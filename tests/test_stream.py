@@ -1,0 +1,73 @@
+"""Replay in bounded memory: ``run(..., resume=True)`` and the streamed replay
+(:func:`ndob.replay_to_file`, ``ndob replay --stream``) against the in-memory path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import ndob
+from conftest import cosine_trajectory, synthetic_run
+from ndob.errors import InputError
+
+GAINS = {
+    "proposed": {"y": 40.0, "a_v": 200.0},
+    "mohammadi": {"y": 40.0},
+    "gmob": {"gain": 30.0},
+    "sliding-mode": {"t1": 15.0, "s1": 40.0, "t2": 60.0, "s2": 900.0},
+    "kalman": {"q_momentum": 1e-6, "q_disturbance": 1e-3, "r": 1e-6},
+}
+
+
+@pytest.fixture(scope="module")
+def arm_data():
+    arm = ndob.paper_arm3()
+    traj = cosine_trajectory(np.array([0.2, -0.4, 0.6]), np.array([0.5, 0.4, 0.3]),
+                             np.array([2.0, 3.0, 4.0]))  # fmt: skip
+    data = synthetic_run(arm, traj, lambda t: np.array([1.0, -0.5, 0.3]) * np.sin(t), 1e-3, 0.6)
+    rng = np.random.default_rng(3)
+    data["t"] = data["t"] + rng.uniform(0, 3e-4, len(data["t"]))  # jittered steps
+    data["tau"] = np.vstack([data["tau"], data["tau"][-1]])
+    return arm, data
+
+
+def _methods(name: str) -> list[str]:
+    from ndob.observers import observer_class
+
+    cls = observer_class(name)
+    has_batch = cls._run_batch is not ndob.DisturbanceObserver._run_batch
+    return ["step", "batch"] if has_batch else ["step"]
+
+
+CASES = [(name, m) for name in GAINS for m in _methods(name)]
+
+
+@pytest.mark.parametrize(("name", "method"), CASES)
+def test_chunked_run_equals_one_run(arm_data, name, method):
+    arm, d = arm_data
+    t, q, tau, dq = d["t"], d["q"], d["tau"], d["qd"]
+    whole = ndob.make_observer(name, arm, GAINS[name], 1e-3).run(t, q, tau, dq, method=method)
+    obs = ndob.make_observer(name, arm, GAINS[name], 1e-3)
+    bounds = [0, 97, 98, 250, 431, len(t)]  # chunks of 97, 2, 153, 182, 170 rows, overlapping
+    parts = []
+    for k, (s, e) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+        lo = s if k == 0 else s - 1  # the previous chunk's last row comes first
+        run = obs.run(t[lo:e], q[lo:e], tau[lo:e], dq[lo:e], method=method, resume=k > 0)
+        parts.append(run.tau_d if k == 0 else run.tau_d[1:])
+    tau_d = np.vstack(parts)
+    scale = max(1.0, float(np.abs(whole.tau_d).max()))
+    assert tau_d.shape == whole.tau_d.shape
+    np.testing.assert_allclose(tau_d, whole.tau_d, rtol=0, atol=1e-12 * scale)
+    assert obs.last.t == pytest.approx(t[-1] - t[0], abs=1e-12)
+    np.testing.assert_allclose(obs.last.tau_d, whole.tau_d[-1], rtol=0, atol=1e-12 * scale)
+
+
+def test_resume_needs_a_started_observer_and_its_own_sample(arm_data):
+    arm, d = arm_data
+    t, q, tau = d["t"], d["q"], d["tau"]
+    obs = ndob.make_observer("proposed", arm, GAINS["proposed"], 1e-3)
+    with pytest.raises(InputError, match="never reset"):
+        obs.run(t[:10], q[:10], tau[:10], resume=True)
+    obs.run(t[:10], q[:10], tau[:10])
+    with pytest.raises(InputError, match="row 0 of q must be the observer's current sample"):
+        obs.run(t[10:20], q[10:20], tau[10:20], resume=True)
