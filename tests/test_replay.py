@@ -435,12 +435,12 @@ def test_cli_refuses_outputs_it_cannot_or_must_not_write(tmp_path, capsys, arm_l
         assert "cannot create a file in '/proc'" in capsys.readouterr().err
 
     huge = log.iloc[:300].copy()
-    huge.loc[150, "q1"] = 1e300
+    huge.loc[150, "q1"] = 1e300  # stopped by the joint-range check, before the observer
     hsrc = tmp_path / "huge.csv"
     huge.to_csv(hsrc, index=False)
     out = tmp_path / "h.csv"
     args = ["replay", str(hsrc), *base[2:], "--out", str(out)]
     assert main(args) == 2
     err = capsys.readouterr().err
-    assert "log row 150" in err and "not finite" in err and "Warning" not in err
+    assert "row 150" in err and "outside the range" in err and "Warning" not in err
     assert not out.exists()

@@ -37,6 +37,7 @@ from .contact import (
     solve_contact,
 )
 from .errors import InputError, NonFiniteError
+from .io.checks import check_joint_range
 from .io.logs import LogData, log_arrays, read_log
 from .models.base import RobotModel, check_expressed_in, frame_jacobian, is_robot_model
 from .observers import DisturbanceObserver, observer_class, parse_observer_name
@@ -296,7 +297,8 @@ def replay(
         Samples per batch segment (bounds the memory: ~ chunk n^2 doubles a few times).
 
     Raises :class:`ndob.LogFormatError` for a log that cannot be replayed (missing columns,
-    NaN/inf, non-increasing t: the message names the row), :class:`ndob.UnknownNameError`
+    NaN/inf, non-increasing t, joint positions outside the model's range by more than
+    :data:`ndob.io.checks.DEFAULT_MARGIN`: the message names the row), :class:`ndob.UnknownNameError`
     for an unknown observer, :class:`ndob.InputError`/:class:`ndob.GainError` for gains.
     """
     model = _resolve_model(model, observer)
@@ -311,6 +313,7 @@ def replay(
     if isinstance(log, (str, os.PathLike)):
         log = read_log(log)
     data = log_arrays(log, n, need_velocity=needs_velocity, observer=label)
+    check_joint_range(data.q, model, t=data.t)
     gaps, dt_median = _find_gaps(data.t, gap_factor, warn)
     shortcuts = {"y": y, "a_v": a_v, "gain": gain, "beta": beta, "alpha_v": alpha_v,
                  "qd_max": qd_max, "qdd_max": qdd_max}  # fmt: skip
