@@ -49,8 +49,15 @@ __all__ = [
     "LogGapWarning",
     "ObserverRun",
     "ReplayResult",
+    "build_observer",
+    "check_options",
+    "compact_gain",
+    "contact_plan",
+    "contact_series",
+    "find_gaps",
     "observer_gains",
     "replay",
+    "resolve_model",
 ]
 
 #: the result of :func:`replay` (the one result type for observer output over time)
@@ -156,7 +163,7 @@ def observer_gains(
     return {"y": res.y, "a_v": res.a_v, "source": "tuned", "beta": res.beta, "alpha_v": res.alpha_v}
 
 
-def _resolve_model(model: Any, observer: Any) -> RobotModel:
+def resolve_model(model: Any, observer: Any) -> RobotModel:
     from .models import load_model
 
     if isinstance(observer, DisturbanceObserver):
@@ -179,7 +186,7 @@ def _resolve_model(model: Any, observer: Any) -> RobotModel:
     return model
 
 
-def _build_observer(
+def build_observer(
     model: RobotModel,
     observer: str | DisturbanceObserver,
     modified: bool | None,
@@ -215,7 +222,25 @@ def _build_observer(
     return cls.from_gains(model, values, dt, modified=mod), record
 
 
-def _find_gaps(t: np.ndarray, gap_factor: float, warn: bool) -> tuple[list[Gap], float]:
+def contact_plan(
+    model: RobotModel, q0: np.ndarray, contact: bool, wrench: bool, frame: str | None,
+    expressed_in: str,
+) -> tuple[bool, str]:  # fmt: skip
+    """(whether a force/wrench is solved, the checked ``expressed_in``), with the frame and
+    the Jacobian's shape checked at ``q0`` before the work rather than after it."""
+    expressed_in = check_expressed_in(expressed_in)
+    at_frame = bool(wrench) or frame is not None or expressed_in != "world"
+    with_force = bool(contact) and (at_frame or hasattr(model, "jacobian"))
+    if with_force and at_frame:
+        frame_jacobian(model, q0, frame, expressed_in)
+    elif with_force:
+        check_force_dimension(np.shape(model.jacobian(q0)))
+    return with_force, expressed_in
+
+
+def find_gaps(t: np.ndarray, gap_factor: float, warn: bool) -> tuple[list[Gap], float]:
+    """The steps of ``t`` longer than ``gap_factor`` x the median step, and that median (s);
+    with ``warn``, a :class:`LogGapWarning` listing the first three."""
     dt = np.diff(t)
     dt_median = float(np.median(dt))
     gaps = [
@@ -301,30 +326,24 @@ def replay(
     :data:`ndob.io.checks.DEFAULT_MARGIN`: the message names the row), :class:`ndob.UnknownNameError`
     for an unknown observer, :class:`ndob.InputError`/:class:`ndob.GainError` for gains.
     """
-    model = _resolve_model(model, observer)
+    model = resolve_model(model, observer)
     n = int(model.n)
     if isinstance(observer, DisturbanceObserver):
         needs_velocity, label = observer.needs_velocity, observer.kind
     else:
         kind, _ = parse_observer_name(observer, modified)
         needs_velocity, label = observer_class(kind).needs_velocity, kind
-    cond_max, gap_factor = _check_options(method, chunk, cond_max, gap_factor)
+    cond_max, gap_factor = check_options(method, chunk, cond_max, gap_factor)
 
     if isinstance(log, (str, os.PathLike)):
         log = read_log(log)
     data = log_arrays(log, n, need_velocity=needs_velocity, observer=label)
     check_joint_range(data.q, model, t=data.t)
-    gaps, dt_median = _find_gaps(data.t, gap_factor, warn)
+    gaps, dt_median = find_gaps(data.t, gap_factor, warn)
     shortcuts = {"y": y, "a_v": a_v, "gain": gain, "beta": beta, "alpha_v": alpha_v,
                  "qd_max": qd_max, "qdd_max": qdd_max}  # fmt: skip
-    obs, record = _build_observer(model, observer, modified, gains, shortcuts, dt_median)
-    expressed_in = check_expressed_in(expressed_in)
-    at_frame = bool(wrench) or frame is not None or expressed_in != "world"
-    with_force = contact and (at_frame or hasattr(model, "jacobian"))
-    if with_force and at_frame:  # before the work, not after it
-        frame_jacobian(model, data.q[0], frame, expressed_in)
-    elif with_force:
-        check_force_dimension(np.shape(model.jacobian(data.q[0])))
+    obs, record = build_observer(model, observer, modified, gains, shortcuts, dt_median)
+    with_force, expressed_in = contact_plan(model, data.q[0], contact, wrench, frame, expressed_in)
     start = time.perf_counter()
     try:
         run = obs.run(data.t, data.q, data.tau, data.dq, method=method, chunk=int(chunk))
@@ -335,7 +354,7 @@ def replay(
     force = cond = damped = None
     notes = list(run.notes)
     if with_force:
-        contact_run = _forces(
+        contact_run = contact_series(
             model, data.q, run.tau_ext, cond_max, int(chunk), wrench, frame, expressed_in
         )
         force, cond, damped = contact_run.values, contact_run.cond, contact_run.damped
@@ -347,20 +366,20 @@ def replay(
             if warn and 2 * contact_run.undetermined_rows > len(force):
                 warnings.warn(note, UserWarning, stacklevel=2)
     elapsed = time.perf_counter() - start
-    used = dict(record) | {k: _compact(v) for k, v in obs.gains.items()}
+    used = dict(record) | {k: compact_gain(v) for k, v in obs.gains.items()}
     return dataclasses.replace(
         run, force=force, cond=cond, damped=damped, gains=used, gaps=gaps,
         dt_median=dt_median, elapsed_s=elapsed, notes=notes,
     )  # fmt: skip
 
 
-def _compact(value: np.ndarray) -> float | list[float]:
+def compact_gain(value: np.ndarray) -> float | list[float]:
     """A per-joint gain as one number when every joint has the same."""
     arr = np.asarray(value, dtype=float).reshape(-1)
     return float(arr[0]) if np.all(arr == arr[0]) else arr.tolist()
 
 
-def _check_options(method: object, chunk: object, cond_max: object, gap_factor: object):
+def check_options(method: object, chunk: object, cond_max: object, gap_factor: object):
     if method not in ("auto", "batch", "step"):
         raise InputError(f"method: expected 'auto', 'batch' or 'step', got {method!r}")
     if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or int(chunk) < 2:
@@ -368,7 +387,7 @@ def _check_options(method: object, chunk: object, cond_max: object, gap_factor: 
     return check_cond_max(cond_max), positive(gap_factor, "gap_factor")
 
 
-def _forces(
+def contact_series(
     model: RobotModel, q: np.ndarray, tau_ext: np.ndarray, cond_max: float, chunk: int,
     wrench: bool, frame: str | None, expressed_in: str,
 ) -> ContactSeries:  # fmt: skip

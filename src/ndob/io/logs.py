@@ -255,7 +255,16 @@ def _column(frame, name: str) -> np.ndarray:
     return a
 
 
-def log_arrays(frame, n: int, *, need_velocity: bool, observer: str = "observer") -> LogData:
+def log_arrays(
+    frame,
+    n: int,
+    *,
+    need_velocity: bool,
+    observer: str = "observer",
+    ordered: bool = True,
+    min_rows: int = 2,
+    first_row: int = 0,
+) -> LogData:
     """Check a log table for an n-joint model and return its arrays.
 
     Raises :class:`LogFormatError` for missing columns (with the suggestion to use the
@@ -263,6 +272,10 @@ def log_arrays(frame, n: int, *, need_velocity: bool, observer: str = "observer"
     model, non-numeric or non-finite cells (naming the row and column) and timestamps that
     are not strictly increasing (naming the row). Rows are counted from 0 at the first data
     row (in a CSV file, row i is on line i + 2).
+
+    For a log checked in chunks: ``ordered=False`` leaves the time order to the caller,
+    ``min_rows`` is the fewest rows accepted, ``first_row`` the log row of the chunk's
+    first row (for the messages).
     """
     if isinstance(frame, Mapping):
         import pandas as pd
@@ -322,7 +335,7 @@ def log_arrays(frame, n: int, *, need_velocity: bool, observer: str = "observer"
                 f"has no columns {_span(missing_v)}; use the proposed observer "
                 f"(--observer proposed), which needs only q and tau"
             )
-    if len(frame) < 2:
+    if len(frame) < min_rows:
         raise LogFormatError(f"log: expected at least 2 rows (samples), got {len(frame)}")
 
     t = _column(frame, "t")
@@ -345,11 +358,11 @@ def log_arrays(frame, n: int, *, need_velocity: bool, observer: str = "observer"
         row, col, value = bad_row
         when = f" (t = {t[row]:.9g} s)" if math.isfinite(t[row]) else ""
         raise LogFormatError(
-            f"log row {row}{when}: column {col} is {value}; expected finite values "
+            f"log row {first_row + row}{when}: column {col} is {value}; expected finite values "
             f"(rows counted from 0 after the header)"
         )
     dt = np.diff(t)
-    if not (dt > 0).all():
+    if ordered and not (dt > 0).all():
         row = int(np.flatnonzero(~(dt > 0))[0]) + 1
         raise LogFormatError(
             f"log row {row}: t = {t[row]:.9g} s is not after t = {t[row - 1]:.9g} s of row "

@@ -36,6 +36,7 @@ from ..errors import LogFormatError
 __all__ = [
     "LogNoteWarning",
     "csv_compression",
+    "csv_layout",
     "detect_separator",
     "note",
     "read_table",
@@ -168,6 +169,17 @@ def _read_parquet(p: Path):
 
 
 def _read_csv(p: Path, header: bool, notes: list[str] | None):
+    sep, names = csv_layout(p, header, notes)
+    frame = _csv_pyarrow(p, header, sep, names)
+    if frame is None:
+        frame = _csv_pandas(p, header, sep, names)
+    return frame, names
+
+
+def csv_layout(p: Path, header: bool, notes: list[str] | None = None) -> tuple[str, list[str]]:
+    """(separator, column names) of a CSV file from its first lines, with the checks of
+    :func:`read_table` (empty file, a header line of numbers, a note for a separator other
+    than ``,``). Without a header the names are the positions ``"0", "1", ...``."""
     lines = _first_lines(p)
     if not lines:
         raise LogFormatError(f"{os.fspath(p)!r}: the file is empty (expected a csv table)")
@@ -183,10 +195,7 @@ def _read_csv(p: Path, header: bool, notes: list[str] | None):
         label = {"\t": "tab", ";": "semicolon", "|": "vertical bar"}[sep]
         note(f"{os.fspath(p)!r}: {label}-separated csv (detected from the first line)", notes)
     names = [c.strip() for c in first] if header else [str(i) for i in range(len(first))]
-    frame = _csv_pyarrow(p, header, sep, names)
-    if frame is None:
-        frame = _csv_pandas(p, header, sep, names)
-    return frame, names
+    return sep, names
 
 
 def _csv_pyarrow(p: Path, header: bool, sep: str, names: list[str]):

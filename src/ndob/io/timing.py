@@ -30,7 +30,17 @@ import numpy as np
 from ..errors import InputError, ShapeError
 from .tables import note
 
-__all__ = ["TimingReport", "clean_log", "repeated_rows", "resample", "timing_report"]
+__all__ = [
+    "TimingReport",
+    "clean_log",
+    "dropped_note",
+    "encoder_counts",
+    "positive_median",
+    "repeated_rows",
+    "resample",
+    "step_statistics",
+    "timing_report",
+]
 
 _TIE = 1e-6  # dt below this fraction of the median dt is a repeated timestamp
 _GAP = 5.0  # dt above this multiple of the median dt is a gap
@@ -150,14 +160,40 @@ def _arrays(t: object, q: object, dq: object):
     return t, q, dq
 
 
-def repeated_rows(t: object, q: object, dq: object = None, tau: object = None) -> dict:
+def positive_median(dt: np.ndarray) -> float:
+    """The median of the positive steps (s; 0 without one): the scale of a repeated
+    timestamp in :func:`repeated_rows`."""
+    pos = dt[dt > 0]
+    return float(np.median(pos)) if pos.size else 0.0
+
+
+def encoder_counts(q: np.ndarray) -> np.ndarray:
+    """Per joint, the smallest non-zero step of q between consecutive rows (inf for a
+    joint that never moves): the estimated encoder count of :func:`repeated_rows`."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        step = np.abs(np.diff(q, axis=0))
+        return np.array([np.min(s[s > 0]) if (s > 0).any() else np.inf for s in step.T])
+
+
+def repeated_rows(
+    t: object,
+    q: object,
+    dq: object = None,
+    tau: object = None,
+    *,
+    dt_median: float | None = None,
+    counts: np.ndarray | None = None,
+) -> dict:
     """Boolean masks (N,) of the repeated rows: ``"repeated_t"`` (t ~ previous t),
     ``"duplicates"`` (t, q, dq, tau identical to the previous row) and ``"stale"`` (q
-    identical while moving, see the module docstring). Row 0 is never repeated."""
+    identical while moving, see the module docstring). Row 0 is never repeated.
+
+    ``dt_median`` (:func:`positive_median`) and ``counts`` (:func:`encoder_counts`) are
+    measured on the rows given unless given: a log checked in windows passes those of the
+    whole log (a window's rows next to its ends then need the neighbouring rows in it)."""
     t, q, dq = _arrays(t, q, dq)
     dt = np.diff(t)
-    pos = dt[dt > 0]
-    median = float(np.median(pos)) if pos.size else 0.0
+    median = positive_median(dt) if dt_median is None else float(dt_median)
     tie = np.zeros(len(t), dtype=bool)
     tie[1:] = dt <= _TIE * median
     same_q = np.zeros(len(t), dtype=bool)
@@ -168,8 +204,8 @@ def repeated_rows(t: object, q: object, dq: object = None, tau: object = None) -
             e = np.asarray(extra, dtype=float).reshape(len(t), -1)
             same[1:] &= (e[1:] == e[:-1]).all(axis=1)
     with np.errstate(over="ignore", invalid="ignore"):  # absurd values: inf, no warning
-        step = np.abs(np.diff(q, axis=0))
-        counts = np.array([np.min(s[s > 0]) if (s > 0).any() else np.inf for s in step.T])
+        if counts is None:
+            counts = encoder_counts(q)
         expected = np.zeros_like(q)
         if dq is not None:
             speed = np.minimum(np.abs(dq[1:]), np.abs(dq[:-1]))  # both ends of the step move
@@ -188,17 +224,9 @@ def timing_report(
     t, q, dq = _arrays(t, q, dq)
     masks = repeated_rows(t, q, dq, tau)
     dt = np.diff(t)
-    pos = dt[dt > _TIE * np.median(dt[dt > 0])] if (dt > 0).any() else dt[:0]
-    if pos.size:
-        med = float(np.median(pos))
-        p1, p99 = (float(x) for x in np.percentile(pos, [1, 99]))
-        stats = (med, float(pos.min()), float(pos.max()), p1, p99, (p99 - p1) / med)
-    else:
-        stats = (float("nan"),) * 6
-    big = np.flatnonzero(dt > _GAP * stats[0]) if pos.size else np.array([], dtype=int)
-    gaps = tuple((int(k) + 1, float(dt[k])) for k in big[:max_gaps])
+    stats, big = step_statistics(dt)
     with np.errstate(over="ignore", invalid="ignore"):  # absurd values give inf, not warnings
-        err, rms = _dq_mismatch(q, dq, dt, stats[0] if pos.size else None)
+        err, rms = _dq_mismatch(q, dq, dt, None if np.isnan(stats[0]) else stats[0])
     return TimingReport(
         n_rows=len(t),
         repeated_t=int(masks["repeated_t"].sum()),
@@ -211,10 +239,23 @@ def timing_report(
         dt_p99=stats[4],
         jitter=stats[5],
         n_gaps=len(big),
-        gaps=gaps,
+        gaps=tuple((int(k) + 1, float(dt[k])) for k in big[:max_gaps]),
         dq_rms_error=err,
         dq_rms=rms,
     )
+
+
+def step_statistics(dt: np.ndarray) -> tuple[tuple[float, ...], np.ndarray]:
+    """((median, min, max, p1, p99, jitter) of the steps that are not repeated timestamps,
+    the indices k of the steps dt[k] longer than 5 x that median) for :class:`TimingReport`
+    (NaN statistics and no gaps without such a step)."""
+    pos = dt[dt > _TIE * np.median(dt[dt > 0])] if (dt > 0).any() else dt[:0]
+    if not pos.size:
+        return (float("nan"),) * 6, np.array([], dtype=int)
+    med = float(np.median(pos))
+    p1, p99 = (float(x) for x in np.percentile(pos, [1, 99]))
+    stats = (med, float(pos.min()), float(pos.max()), p1, p99, (p99 - p1) / med)
+    return stats, np.flatnonzero(dt > _GAP * med)
 
 
 def _dq_mismatch(q: np.ndarray, dq: np.ndarray | None, dt: np.ndarray, median: float | None):
@@ -266,17 +307,21 @@ def clean_log(frame, *, stale: bool = True, notes: list[str] | None = None):
     masks = repeated_rows(t, q, dq, tau)
     drop = masks["repeated_t"] | (masks["stale"] if stale else False)
     if drop.any():
-        note(
-            f"dropped {int(drop.sum())} repeated rows of {len(t)} ({drop.mean():.1%}): "
-            f"{int(masks['repeated_t'].sum())} repeated timestamps"
-            + (
-                f", {int(masks['stale'].sum())} stale rows (q unchanged while moving)"
-                if stale
-                else ""
-            ),
-            notes,
-        )
+        counts = int(masks["repeated_t"].sum()), int(masks["stale"].sum()) if stale else None
+        note(dropped_note(int(drop.sum()), len(t), *counts), notes)
     return frame.loc[~drop].reset_index(drop=True)
+
+
+def dropped_note(dropped: int, rows: int, repeated_t: int, stale: int | None) -> str:
+    """The note of :func:`clean_log`: ``dropped`` of ``rows`` rows, of which ``repeated_t``
+    repeated timestamps and ``stale`` stale rows (None: stale rows were kept)."""
+    text = (
+        f"dropped {dropped} repeated rows of {rows} ({dropped / rows:.1%}): "
+        f"{repeated_t} repeated timestamps"
+    )
+    if stale is not None:
+        text += f", {stale} stale rows (q unchanged while moving)"
+    return text
 
 
 def resample(frame, rate_hz: float, *, torque: str = "held", notes: list[str] | None = None):
