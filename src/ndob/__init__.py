@@ -37,6 +37,7 @@ from .observers import (
 )
 from .replay import LogGapWarning, ReplayResult, replay
 from .results import ObserverRun
+from .streaming import StreamedReplay, replay_to_file
 from .tuning import TuningResult, check_gains, model_bounds, tune
 
 __version__ = "0.1.0"
@@ -52,6 +53,8 @@ __all__ = [
     "register_observer",
     "ReplayResult",
     "replay",
+    "replay_to_file",
+    "StreamedReplay",
     "DisturbanceObserver",
     "KalmanObserver",
     "MohammadiNDOB",

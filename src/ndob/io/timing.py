@@ -33,6 +33,7 @@ from .tables import note
 __all__ = [
     "TimingReport",
     "clean_log",
+    "dq_mismatch_terms",
     "dropped_note",
     "encoder_counts",
     "positive_median",
@@ -263,14 +264,21 @@ def _dq_mismatch(q: np.ndarray, dq: np.ndarray | None, dt: np.ndarray, median: f
     and the RMS of dq; (None, None) without dq or without a positive step."""
     if dq is None or median is None:
         return None, None
-    keep = dt > _TIE * median
-    if not keep.any():
+    terms = dq_mismatch_terms(q, dq, dt, median)
+    if not len(terms):
         return None, None
-    fd = np.diff(q, axis=0)[keep] / dt[keep, None]
-    mid = 0.5 * (dq[1:] + dq[:-1])[keep]
-    err = tuple(float(x) for x in np.sqrt(np.mean((fd - mid) ** 2, axis=0)))
+    err = tuple(float(x) for x in np.sqrt(np.mean(terms**2, axis=0)))
     rms = tuple(float(x) for x in np.sqrt(np.mean(dq**2, axis=0)))
     return err, rms
+
+
+def dq_mismatch_terms(q: np.ndarray, dq: np.ndarray, dt: np.ndarray, median: float) -> np.ndarray:
+    """(K, n) rad/s: per step that is not a repeated timestamp (dt > 1e-6 x ``median``),
+    (q[k+1] - q[k]) / dt_k - (dq[k] + dq[k+1]) / 2, the terms of
+    :attr:`TimingReport.dq_rms_error`."""
+    keep = dt > _TIE * median
+    fd = np.diff(q, axis=0)[keep] / dt[keep, None]
+    return fd - 0.5 * (dq[1:] + dq[:-1])[keep]
 
 
 def _finite_or_none(values):
