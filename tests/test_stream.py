@@ -71,3 +71,77 @@ def test_resume_needs_a_started_observer_and_its_own_sample(arm_data):
     obs.run(t[:10], q[:10], tau[:10])
     with pytest.raises(InputError, match="row 0 of q must be the observer's current sample"):
         obs.run(t[10:20], q[10:20], tau[10:20], resume=True)
+
+
+# --------------------------------------------------------------------------------------
+# Streamed replay against the in-memory path
+# --------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def long_log():
+    """5 s at 1 kHz of the arm (jittered steps) with a repeated row (an exact duplicate),
+    a stale row (q repeated under a new time) and a 50-row gap: 4,951 rows replayed."""
+    import pandas as pd
+
+    from ndob.io import make_log
+
+    arm = ndob.paper_arm3()
+    traj = cosine_trajectory(np.array([0.2, -0.4, 0.6]), np.array([0.5, 0.4, 0.3]),
+                             np.array([2.0, 3.0, 4.0]))  # fmt: skip
+    d = synthetic_run(arm, traj, lambda t: np.array([1.0, -0.5, 0.3]) * np.sin(t), 1e-3, 5.0)
+    t = d["t"] + np.random.default_rng(4).uniform(0, 3e-4, len(d["t"]))
+    log = make_log(t, d["q"], np.vstack([d["tau"], d["tau"][-1]]), dq=d["qd"])
+    dup = log.iloc[[120]]
+    stale = log.iloc[[300]].copy()
+    stale["t"] = 0.5 * (log["t"].iloc[300] + log["t"].iloc[301])  # q repeated, new time
+    parts = [log.iloc[:121], dup, log.iloc[121:301], stale, log.iloc[301:450], log.iloc[500:]]
+    return pd.concat(parts, ignore_index=True)
+
+
+def _frames_close(a, b, tol=1e-12):
+    assert list(a.columns) == list(b.columns)
+    assert len(a) == len(b)
+    x, y = a.to_numpy(dtype=float), b.to_numpy(dtype=float)
+    scale = np.maximum(1.0, np.abs(y))
+    assert np.max(np.abs(x - y) / scale) <= tol
+
+
+@pytest.mark.parametrize("ext", ["csv", "parquet"])
+@pytest.mark.parametrize("force", [True, False])
+def test_cli_stream_equals_in_memory(long_log, tmp_path, capsys, ext, force):
+    import json
+
+    from ndob.cli import main
+    from ndob.io import read_log, write_log
+
+    src = tmp_path / f"log.{ext}"
+    write_log(long_log, src)
+    base = ["replay", str(src), "--model", "paper-arm3", "--observer", "proposed",
+            "--y", "40", "--a-v", "200", "--json"]  # fmt: skip
+    if not force:
+        base.append("--no-force")
+    whole, streamed = tmp_path / f"whole.{ext}", tmp_path / f"streamed.{ext}"
+    assert main([*base, "--out", str(whole)]) == 0
+    ref = json.loads(capsys.readouterr().out)
+    assert main([*base, "--out", str(streamed), "--stream", "--chunk-rows", "64"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    _frames_close(read_log(streamed), read_log(whole))
+    assert got["streamed_chunks"] >= 3 and got["samples"] == ref["samples"] == 4951
+    assert got["log_notes"] == ref["log_notes"] and "dropped 2 repeated rows" in got["log_notes"][0]
+    assert got["gaps"] == ref["gaps"] and len(got["gaps"]) == 1
+    assert got["timing"].keys() == ref["timing"].keys()
+    for key, value in ref["timing"].items():
+        if isinstance(value, list | float):
+            np.testing.assert_allclose(got["timing"][key], value, rtol=1e-9, err_msg=key)
+        else:
+            assert got["timing"][key] == value, key
+    for key in ("observer", "gains", "notes", "method", "duration_s", "dt_median_s"):
+        assert got[key] == ref[key], key
+    np.testing.assert_allclose(got["max_abs_tau_d"], ref["max_abs_tau_d"], rtol=1e-12)
+    if force:
+        for key in ("max_force_N", "max_cond"):
+            assert got[key] == pytest.approx(ref[key], rel=1e-12)
+        assert got["damped_rows"] == ref["damped_rows"]
+    else:
+        assert "max_force_N" not in got and "fx" not in read_log(streamed).columns

@@ -301,6 +301,11 @@ def _row(data: LogData, k: int) -> LogData:
     )
 
 
+def _slice(data: LogData, a: int, b: int) -> LogData:
+    dq = None if data.dq is None else data.dq[a:b]
+    return LogData(t=data.t[a:b], q=data.q[a:b], tau=data.tau[a:b], dq=dq)
+
+
 def _stack(a: LogData, b: LogData) -> LogData:
     dq = None if a.dq is None or b.dq is None else np.vstack([a.dq, b.dq])
     return LogData(
@@ -332,6 +337,8 @@ class _Pipeline:
         self.obs, self.method, self.chunk, self.torque, self.solve = (
             obs, method, chunk, torque, solve)  # fmt: skip
         self.carry: LogData | None = None
+        self.buffer: LogData | None = None
+        self.seen = 0
         self.started = False
         self.rows = 0
         self.chunks = 0
@@ -345,19 +352,41 @@ class _Pipeline:
         self.used = method
 
     def feed(self, data: LogData, offset: int, writer: OutputWriter) -> None:
+        """Take the next replayed rows; replay up to the last batch-segment boundary.
+
+        Blocks end at rows whose index is a multiple of ``chunk``, where the batch segments
+        of one whole run end, so that every segment is evaluated as in one run (the same
+        numbers, not only the same to rounding)."""
         if len(data.t) == 0:
             return
-        block = data if self.carry is None else _stack(self.carry, data)
         self.timing.add(data)
+        self.buffer = data if self.buffer is None else _stack(self.buffer, data)
+        first = self.seen  # global index of the buffer's first row
+        self.seen += len(data.t)
+        end = (self.seen - 1) // self.chunk * self.chunk  # last boundary in the buffer
+        if end <= max(first - 1, 0) or end < 1:
+            return
+        take = end - first + 1
+        head = _slice(self.buffer, 0, take)
+        self.buffer = (
+            _slice(self.buffer, take, len(self.buffer.t)) if take < len(self.buffer.t) else None
+        )
+        self._block(head, writer)
+
+    def finish(self, writer: OutputWriter) -> None:
+        if self.buffer is not None:
+            self._block(self.buffer, writer)
+            self.buffer = None
+        if not self.started:  # pragma: no cover - the scan refuses logs of < 2 rows
+            raise LogFormatError("log: expected at least 2 rows (samples) to replay")
+
+    def _block(self, rows: LogData, writer: OutputWriter) -> None:
+        block = rows if self.carry is None else _stack(self.carry, rows)
         if len(block.t) < 2:
             self.carry = block
             return
         self._replay(block, writer)
         self.carry = _row(block, -1)
-
-    def finish(self, writer: OutputWriter) -> None:
-        if not self.started:  # pragma: no cover - the scan refuses logs of < 2 rows
-            raise LogFormatError("log: expected at least 2 rows (samples) to replay")
 
     def _replay(self, block: LogData, writer: OutputWriter) -> None:
         tau = block.tau

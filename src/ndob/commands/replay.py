@@ -93,12 +93,23 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--cond-max", type=float, default=None, help="damp the force solve above this cond(J)"
     )
     o.add_argument("--json", action="store_true", help="print a JSON summary")
+    o.add_argument(
+        "--stream",
+        action="store_true",
+        help="read and write the log in chunks (bounded memory; automatic for logs of more "
+        "than a million rows without --plot)",
+    )
+    o.add_argument(
+        "--chunk-rows",
+        type=int,
+        default=65536,
+        help="rows per chunk when streaming (65536: about 100 MB for 7 joints)",
+    )
     add_log_arguments(p, joints=False)
     p.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from .._json import dumps
     from ..contact import DEFAULT_COND_MAX
     from ..errors import InputError
     from ..io.atomic import atomic_outputs, check_outputs
@@ -136,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
     at_frame = args.wrench or args.frame is not None or args.expressed_in is not None
     if args.no_force and at_frame:
         raise InputError("--no-force contradicts --wrench/--frame/--expressed-in: give one")
+    if _streamed(args):
+        return _run_streamed(args, model)
     log = load_log(args, model, n=model.n)
     frame = log.frame
     with warnings.catch_warnings(record=True) as caught:
@@ -172,33 +185,102 @@ def run(args: argparse.Namespace) -> int:
         res.write(staged[args.out])
         if args.plot:
             res.plot(staged[args.plot])
-    summary = res.summary()
+    return _report(args, res.summary(), log.timing, res.gaps, log.notes)
+
+
+def _report(args: argparse.Namespace, summary: dict, timing, gaps, log_notes) -> int:
+    """Print the summary (JSON, or the lines below) of either replay path."""
+    from .._json import dumps
+
     summary["out"] = args.out
-    summary["log_notes"] = list(log.notes)
-    summary["timing"] = log.timing.summary()
+    summary["log_notes"] = list(log_notes)
+    summary["timing"] = timing.summary()
     summary["plot"] = args.plot
     if args.json:
         print(dumps(summary))
         return 0
-    for line in log.notes:
+    for line in log_notes:
         print(f"ndob replay: note: {line}", file=sys.stderr)
-    gains = ", ".join(f"{k} = {_fmt(v)}" for k, v in res.gains.items())
+    gains = ", ".join(f"{k} = {_fmt(v)}" for k, v in summary["gains"].items())
     print(
-        f"ndob replay: {res.n_samples} samples over {summary['duration_s']:.6g} s "
-        f"(median dt {res.dt_median * 1e3:.6g} ms), model {res.model}, observer {res.observer} "
-        f"({gains}), {res.samples_per_s:,.0f} samples/s"
+        f"ndob replay: {summary['samples']} samples over {summary['duration_s']:.6g} s "
+        f"(median dt {summary['dt_median_s'] * 1e3:.6g} ms), model {summary['model']}, observer "
+        f"{summary['observer']} ({gains}), {summary['samples_per_s']:,.0f} samples/s"
     )
-    for line in str(log.timing).splitlines()[1:]:  # repeated rows, the q/dq reading
+    for line in str(timing).splitlines()[1:]:  # repeated rows, the q/dq reading
         print(f"  {line}")
-    if res.gaps:
-        print(f"  {len(res.gaps)} gap(s) longer than 5 x the median dt, first: {res.gaps[0]}")
-    if res.force is not None:
+    if gaps:
+        print(f"  {len(gaps)} gap(s) longer than 5 x the median dt, first: {gaps[0]}")
+    if "max_force_N" in summary:
         print(
             f"  max |f_e| = {summary['max_force_N']:.4g} N, max cond(J) = "
             f"{summary['max_cond']:.4g} ({summary['damped_rows']} rows damped)"
         )
     print(f"  wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
     return 0
+
+
+def _streamed(args: argparse.Namespace) -> bool:
+    """Whether to replay in chunks: with --stream, or for a log of more than
+    ndob.streaming.STREAM_ROWS rows; not for ROS bags, --resample or --plot (which need
+    every row in memory: said in a note, or an error with --stream and --plot)."""
+    from ..io.stream_io import estimate_rows
+    from ..streaming import STREAM_ROWS
+
+    whole = None
+    if is_bag_input(args.log):
+        whole = "a ROS bag is read whole"
+    elif args.resample is not None:
+        whole = "--resample needs the whole log"
+    if whole:
+        if args.stream:
+            print(f"ndob replay: note: {whole}: replayed in memory, not streamed", file=sys.stderr)
+        return False
+    if args.plot:
+        if args.stream:
+            raise InputError(
+                "--stream and --plot: the figure needs every row in memory; replay without "
+                "--plot to stream, or without --stream to plot"
+            )
+        rows = estimate_rows(args.log)
+        if rows > STREAM_ROWS:
+            print(
+                f"ndob replay: note: about {rows:,} rows replayed in memory because of --plot "
+                "(the figure needs every row); without --plot the log would be streamed",
+                file=sys.stderr,
+            )
+        return False
+    return bool(args.stream) or estimate_rows(args.log) > STREAM_ROWS
+
+
+def _run_streamed(args: argparse.Namespace, model) -> int:
+    """The replay of :func:`ndob.replay_to_file`: the log in chunks, the same outputs."""
+    from ..contact import DEFAULT_COND_MAX
+    from ..replay import LogGapWarning
+    from ..streaming import replay_to_file
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", LogGapWarning)
+        res = replay_to_file(
+            args.log, model, args.observer, args.out, gains=named_gains(args.gains),
+            modified=args.modified, y=_scalar(args.y), a_v=_scalar(args.a_v),
+            gain=_scalar(args.gain), beta=args.beta, alpha_v=args.alpha_v,
+            qd_max=args.qd_max, qdd_max=args.qdd_max, contact=not args.no_force,
+            cond_max=DEFAULT_COND_MAX if args.cond_max is None else args.cond_max,
+            wrench=args.wrench, frame=args.frame, expressed_in=args.expressed_in or "world",
+            torque=args.torque, keep_repeated=args.keep_repeated, columns=args.columns,
+            angle_unit=args.angle_unit, time_unit=args.time_unit,
+            torque_scale=args.torque_scale, torque_offset=args.torque_offset,
+            header=False if args.no_header else None, chunk_rows=args.chunk_rows,
+        )  # fmt: skip
+    for w in caught:
+        if issubclass(w.category, LogGapWarning):
+            print(f"ndob replay: note: {w.message}", file=sys.stderr)
+        elif str(w.message) not in res.notes:  # pragma: no cover - passed through
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    for note in res.notes:
+        print(f"ndob replay: note: {note}", file=sys.stderr)
+    return _report(args, res.summary(), res.timing, res.gaps, res.log_notes)
 
 
 def _scalar(values: list[float] | None):
