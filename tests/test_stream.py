@@ -145,3 +145,94 @@ def test_cli_stream_equals_in_memory(long_log, tmp_path, capsys, ext, force):
         assert got["damped_rows"] == ref["damped_rows"]
     else:
         assert "max_force_N" not in got and "fx" not in read_log(streamed).columns
+
+
+def _cli_pair(tmp_path, capsys, src, args, ext="parquet"):
+    """(in-memory, streamed) outputs and JSON summaries of ``ndob replay SRC ARGS``."""
+    import json
+
+    from ndob.cli import main
+    from ndob.io import read_log
+
+    out = []
+    for flag in ([], ["--stream"]):
+        dest = tmp_path / f"out{len(out)}.{ext}"
+        assert main(["replay", str(src), *args, "--out", str(dest), "--json", *flag]) == 0
+        out.append((read_log(dest), json.loads(capsys.readouterr().out)))
+    return out
+
+
+def test_cli_stream_mapped_columns_sampled_torque_and_wrench(long_log, tmp_path, capsys):
+    """A gzip CSV with its own column names and integer microseconds, a measured
+    (sampled) torque, the velocity-fed Mohammadi observer and the 6-D wrench."""
+    from ndob.io import write_log
+
+    log = long_log.rename(columns=lambda c: c.replace("dq", "vel_").replace("tau", "eff_"))
+    log = log.rename(columns=lambda c: c.replace("q", "pos_") if c[:1] == "q" else c)
+    log.insert(0, "time", np.round(log.pop("t").to_numpy() * 1e6).astype(np.int64) + 10**12)
+    src = tmp_path / "log.csv.gz"
+    write_log(log, src)
+    args = ["--model", "paper-arm3", "--observer", "mohammadi", "--y", "40", "--wrench",
+            "--columns", "t=time,q=pos_{i},dq=vel_{i},tau=eff_{i}", "--time-unit", "us",
+            "--torque", "sampled"]  # fmt: skip
+    (whole, ref), (streamed, got) = _cli_pair(tmp_path, capsys, src, args, ext="csv")
+    _frames_close(streamed, whole)
+    assert {"mx", "my", "mz"} <= set(streamed.columns) and len(streamed) == 4951
+    assert got["log_notes"] == ref["log_notes"]
+    assert any("integer us" in n for n in got["log_notes"])
+    assert got["timing"]["n_rows"] == ref["timing"]["n_rows"] == 4951
+    assert got["max_force_N"] == pytest.approx(ref["max_force_N"], rel=1e-12)
+
+
+def test_stream_errors_name_the_log_row(long_log, tmp_path):
+    from ndob.errors import LogFormatError
+    from ndob.io import write_log
+
+    arm = ndob.paper_arm3()
+    bad = long_log.copy()
+    bad.loc[3000, "tau2"] = np.nan
+    write_log(bad, tmp_path / "nan.parquet")
+    with pytest.raises(LogFormatError, match="log row 3000 .*column tau2 is nan"):
+        ndob.replay_to_file(tmp_path / "nan.parquet", arm, "proposed", tmp_path / "o.parquet",
+                            y=40, a_v=200, chunk_rows=1000)  # fmt: skip
+    deg = long_log.copy()
+    deg[["q1", "q2", "q3"]] = np.degrees(deg[["q1", "q2", "q3"]])
+    write_log(deg, tmp_path / "deg.csv")
+    with pytest.raises(LogFormatError, match=r"'q\d', row \d+ .*degrees\?"):
+        ndob.replay_to_file(tmp_path / "deg.csv", arm, "proposed", tmp_path / "o.parquet",
+                            y=40, a_v=200, chunk_rows=1000)  # fmt: skip
+    write_log(long_log, tmp_path / "dup.parquet")  # its row 121 repeats row 120
+    with pytest.raises(LogFormatError, match="log row 121: .*strictly increasing.*dropped"):
+        ndob.replay_to_file(tmp_path / "dup.parquet", arm, "proposed", tmp_path / "o.parquet",
+                            y=40, a_v=200, chunk_rows=1000, keep_repeated=True)  # fmt: skip
+    assert not (tmp_path / "o.parquet").exists()
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_replay_refuses_positions_in_degrees(long_log):
+    from ndob.errors import LogFormatError
+
+    deg = long_log.iloc[130:330].reset_index(drop=True)
+    deg["q2"] = np.degrees(deg["q2"])
+    with pytest.raises(LogFormatError, match="'q2', row 0 .*degrees\\?"):
+        ndob.replay(deg, ndob.paper_arm3(), "proposed", y=40, a_v=200)
+
+
+def test_cli_chooses_the_stream_for_large_logs_and_says_why_not(long_log, tmp_path, capsys,
+                                                                monkeypatch):  # fmt: skip
+    import ndob.streaming
+    from ndob.cli import main
+    from ndob.io import write_log
+
+    src = tmp_path / "log.parquet"
+    write_log(long_log, src)
+    monkeypatch.setattr(ndob.streaming, "STREAM_ROWS", 1000)  # "large" for the test
+    base = ["replay", str(src), "--model", "paper-arm3", "--observer", "proposed", "--y", "40",
+            "--a-v", "200", "--out", str(tmp_path / "o.parquet")]  # fmt: skip
+    assert main([*base, "--json"]) == 0
+    assert "streamed_chunks" in capsys.readouterr().out
+    assert main([*base, "--plot", str(tmp_path / "p.png")]) == 0
+    assert "replayed in memory because of --plot" in capsys.readouterr().err
+    assert main([*base, "--stream", "--plot", str(tmp_path / "p2.png")]) == 2
+    assert "--stream and --plot" in capsys.readouterr().err
+    assert not (tmp_path / "p2.png").exists()
