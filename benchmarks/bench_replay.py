@@ -2,7 +2,7 @@
 
     python benchmarks/bench_replay.py [--duration 60] [--rate 1000] [--observer proposed]
                                       [--repeat 3] [--all] [--step-seconds 2] [--json]
-    python benchmarks/bench_replay.py --memory [--rows 3600000] [--json]
+    python benchmarks/bench_replay.py --memory [--rows 3600000] [--stream] [--json]
 
 Builds a synthetic log of the 7-DOF Panda (smooth joint motion inside the limits, torques
 from exact inverse dynamics with a known disturbance), replays it, and prints
@@ -19,7 +19,9 @@ from exact inverse dynamics with a known disturbance), replays it, and prints
 3.6 million rows: one hour; a 60 s motion of periods dividing 60 s, repeated) and replays it
 end to end with ``ndob replay LOG --model panda --observer proposed --out OUT.parquet`` in a
 child process, once on the whole log and once on its first tenth, and prints each child's
-peak resident memory (``ru_maxrss``) and its speed per row.
+peak resident memory (``ru_maxrss``) and its speed per row. ``ndob replay`` streams logs of
+more than 10^6 rows (:func:`ndob.replay_to_file`); ``--stream`` streams every run, to compare
+the two paths on one log size.
 """
 
 from __future__ import annotations
@@ -108,15 +110,16 @@ print(code, elapsed, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
 
 
-def replay_memory(log_path, out_path, rows: int) -> dict:
-    """Replay ``log_path`` with the CLI in a child process: peak RSS (MiB) and speed."""
+def replay_memory(log_path, out_path, rows: int, stream: bool = False) -> dict:
+    """Replay ``log_path`` with the CLI in a child process: peak RSS (MiB) and speed.
+    ``stream``: pass ``--stream`` (otherwise the CLI streams logs of more than 10^6 rows)."""
     import subprocess
 
     gains = GAINS["proposed"]
     cmd = [
         sys.executable, "-c", _CHILD, "replay", str(log_path), "--model", "panda",
         "--observer", "proposed", "--y", str(gains["y"]), "--a-v", str(gains["a_v"]),
-        "--out", str(out_path), "--json",
+        "--out", str(out_path), "--json", *(["--stream"] if stream else []),
     ]  # fmt: skip
     r = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if r.returncode != 0 or not r.stdout.strip():
@@ -128,6 +131,7 @@ def replay_memory(log_path, out_path, rows: int) -> dict:
     summary = json.loads(lines[-1])
     return {
         "rows": rows,
+        "streamed": "streamed_chunks" in summary,
         "peak_rss_MiB": int(rss_kib) / 1024,
         "wall_s": float(elapsed),  # the whole command: model, read, replay, write
         "replay_samples_per_s": summary["samples_per_s"],  # observer and force only
@@ -135,7 +139,7 @@ def replay_memory(log_path, out_path, rows: int) -> dict:
     }
 
 
-def memory_benchmark(rows: int, as_json: bool) -> int:
+def memory_benchmark(rows: int, as_json: bool, stream: bool = False) -> int:
     import tempfile
     from pathlib import Path
 
@@ -146,7 +150,7 @@ def memory_benchmark(rows: int, as_json: bool) -> int:
         for k in (max(2, rows // 10), rows):
             log_path = Path(tmp) / f"log{k}.parquet"
             write_log(periodic_panda_log(k), log_path)
-            results.append(replay_memory(log_path, Path(tmp) / "est.parquet", k))
+            results.append(replay_memory(log_path, Path(tmp) / "est.parquet", k, stream))
             log_path.unlink()
     if as_json:
         print(json.dumps({"model": "panda", "observer": "proposed", "runs": results}))
@@ -154,7 +158,8 @@ def memory_benchmark(rows: int, as_json: bool) -> int:
     print("ndob replay, panda (7 joints) at 1 kHz, proposed observer, Parquet in and out:")
     for r in results:
         print(
-            f"  {r['rows']:>10,} rows ({r['rows'] / 3.6e6:.2f} h): peak RSS "
+            f"  {r['rows']:>10,} rows ({r['rows'] / 3.6e6:.2f} h, "
+            f"{'streamed' if r['streamed'] else 'in memory'}): peak RSS "
             f"{r['peak_rss_MiB']:8.1f} MiB, command {r['wall_s']:7.1f} s "
             f"({r['us_per_row']:.1f} us/row), replay {r['replay_samples_per_s']:,.0f} rows/s"
         )
@@ -198,9 +203,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="peak RSS of replaying a --rows-row log end to end (child process)")  # fmt: skip
     p.add_argument("--rows", type=int, default=3_600_000,
                    help="rows of the --memory log (default 3.6 million: 1 h at 1 kHz)")  # fmt: skip
+    p.add_argument("--stream", action="store_true",
+                   help="with --memory: replay with --stream (streaming even small logs)")  # fmt: skip
     args = p.parse_args(argv)
     if args.memory:
-        return memory_benchmark(args.rows, args.json)
+        return memory_benchmark(args.rows, args.json, args.stream)
 
     from ndob.io import log_columns
     from ndob.replay import replay
