@@ -34,15 +34,20 @@ from .errors import InputError, LogFormatError, NonFiniteError
 from .io.atomic import atomic_outputs
 from .io.checks import check_joint_range
 from .io.logs import LogData, check_log_path, log_format
-from .io.stream_io import LogChunks, OutputWriter
+from .io.stream_io import (
+    ChunkedTiming,
+    LogChunks,
+    OutputWriter,
+    row_of,
+    rows_of,
+    stack_rows,
+)
 from .io.timing import (
     TimingReport,
-    dq_mismatch_terms,
     dropped_note,
     encoder_counts,
     positive_median,
     repeated_rows,
-    step_statistics,
 )
 from .io.torque import TORQUE_CONVENTIONS, tau_held_from_sampled
 from .models.base import RobotModel
@@ -281,10 +286,10 @@ def _repeated(source: LogChunks, scan: _Scan) -> np.ndarray:
 
     for offset, data in source.arrays(None):
         if prev is not None:
-            tie, st = decide(*prev, before, _row(data, 0))
+            tie, st = decide(*prev, before, row_of(data, 0))
             drop[prev[0] : prev[0] + len(tie)] = tie | st
             ties, stale = ties + int(tie.sum()), stale + int(st.sum())
-            before = _row(prev[1], -1)
+            before = row_of(prev[1], -1)
         prev = (offset, data)
     if prev is not None:
         tie, st = decide(*prev, before, None)
@@ -292,25 +297,6 @@ def _repeated(source: LogChunks, scan: _Scan) -> np.ndarray:
         ties, stale = ties + int(tie.sum()), stale + int(st.sum())
     scan.ties, scan.stale = ties, stale
     return drop
-
-
-def _row(data: LogData, k: int) -> LogData:
-    sl = slice(k, k + 1) if k >= 0 else slice(len(data.t) + k, len(data.t) + k + 1)
-    return LogData(
-        t=data.t[sl], q=data.q[sl], tau=data.tau[sl], dq=None if data.dq is None else data.dq[sl]
-    )
-
-
-def _slice(data: LogData, a: int, b: int) -> LogData:
-    dq = None if data.dq is None else data.dq[a:b]
-    return LogData(t=data.t[a:b], q=data.q[a:b], tau=data.tau[a:b], dq=dq)
-
-
-def _stack(a: LogData, b: LogData) -> LogData:
-    dq = None if a.dq is None or b.dq is None else np.vstack([a.dq, b.dq])
-    return LogData(
-        t=np.concatenate([a.t, b.t]), q=np.vstack([a.q, b.q]), tau=np.vstack([a.tau, b.tau]), dq=dq
-    )
 
 
 def _check_order(t: np.ndarray, drop: np.ndarray | None, keep_repeated: bool) -> None:
@@ -348,7 +334,7 @@ class _Pipeline:
         self.max_force = self.max_cond = 0.0
         self.damped = 0
         self.m = 0
-        self.timing = _TimingSums(t_kept, counts)
+        self.timing = ChunkedTiming(t_kept, counts)
         self.used = method
 
     def feed(self, data: LogData, offset: int, writer: OutputWriter) -> None:
@@ -360,16 +346,16 @@ class _Pipeline:
         if len(data.t) == 0:
             return
         self.timing.add(data)
-        self.buffer = data if self.buffer is None else _stack(self.buffer, data)
+        self.buffer = data if self.buffer is None else stack_rows(self.buffer, data)
         first = self.seen  # global index of the buffer's first row
         self.seen += len(data.t)
         end = (self.seen - 1) // self.chunk * self.chunk  # last boundary in the buffer
         if end <= max(first - 1, 0) or end < 1:
             return
         take = end - first + 1
-        head = _slice(self.buffer, 0, take)
+        head = rows_of(self.buffer, 0, take)
         self.buffer = (
-            _slice(self.buffer, take, len(self.buffer.t)) if take < len(self.buffer.t) else None
+            rows_of(self.buffer, take, len(self.buffer.t)) if take < len(self.buffer.t) else None
         )
         self._block(head, writer)
 
@@ -381,12 +367,12 @@ class _Pipeline:
             raise LogFormatError("log: expected at least 2 rows (samples) to replay")
 
     def _block(self, rows: LogData, writer: OutputWriter) -> None:
-        block = rows if self.carry is None else _stack(self.carry, rows)
+        block = rows if self.carry is None else stack_rows(self.carry, rows)
         if len(block.t) < 2:
             self.carry = block
             return
         self._replay(block, writer)
-        self.carry = _row(block, -1)
+        self.carry = row_of(block, -1)
 
     def _replay(self, block: LogData, writer: OutputWriter) -> None:
         tau = block.tau
@@ -466,65 +452,3 @@ def _raise_non_finite(block: LogData, row: int, first_row: int) -> None:
         f"(largest {', '.join(parts)} in the chunk up to there: outside the robot's range, or "
         "not in SI units and radians?); nothing written"
     )
-
-
-class _TimingSums:
-    """The timing report of the replayed rows, accumulated chunk by chunk: the step
-    statistics from their t column (known before), the repeated-row counts and the q/dq
-    mismatch from windows of rows (a row's stale test needs the next row, so the last rows
-    of each chunk wait for the next one)."""
-
-    def __init__(self, t: np.ndarray, counts: np.ndarray) -> None:
-        self.dt = np.diff(t)
-        self.n_rows = len(t)
-        self.stats, self.big = step_statistics(self.dt)
-        self.median = positive_median(self.dt)
-        self.counts = counts
-        self.ties = self.dups = self.stale = self.counted = 0
-        self.err2: np.ndarray | None = None
-        self.dq2: np.ndarray | None = None
-        self.pairs = 0
-        self.pending: LogData | None = None
-
-    def add(self, rows: LogData) -> None:
-        w = rows if self.pending is None else _stack(self.pending, rows)
-        lo = 0 if self.counted == 0 or self.pending is None else len(self.pending.t) - 1
-        if len(w.t) >= 2:
-            self._count(w, lo, len(w.t) - 1)
-        self.pending = w if len(w.t) < 2 else _stack(_row(w, -2), _row(w, -1))
-
-    def _count(self, w: LogData, lo: int, hi: int) -> None:
-        masks = repeated_rows(w.t, w.q, w.dq, w.tau, dt_median=self.median, counts=self.counts)
-        self.ties += int(masks["repeated_t"][lo:hi].sum())
-        self.dups += int(masks["duplicates"][lo:hi].sum())
-        self.stale += int(masks["stale"][lo:hi].sum())
-        self.counted += hi - lo
-        if w.dq is None or np.isnan(self.stats[0]):
-            return
-        a = max(lo, 1)
-        terms = dq_mismatch_terms(w.q[a - 1 : hi], w.dq[a - 1 : hi], np.diff(w.t[a - 1 : hi]),
-                                  self.stats[0])  # fmt: skip
-        sq = np.square(w.dq[lo:hi]).sum(axis=0)
-        self.dq2 = sq if self.dq2 is None else self.dq2 + sq
-        if len(terms):
-            e2 = np.square(terms).sum(axis=0)
-            self.err2 = e2 if self.err2 is None else self.err2 + e2
-            self.pairs += len(terms)
-
-    def report(self) -> TimingReport:
-        w = self.pending
-        if w is not None and len(w.t) >= 2:
-            self._count(w, len(w.t) - 1, len(w.t))
-            self.pending = None
-        err = rms = None
-        if self.err2 is not None and self.dq2 is not None and self.pairs:
-            with np.errstate(over="ignore", invalid="ignore"):
-                err = tuple(float(x) for x in np.sqrt(self.err2 / self.pairs))
-                rms = tuple(float(x) for x in np.sqrt(self.dq2 / self.n_rows))
-        s = self.stats
-        return TimingReport(
-            n_rows=self.n_rows, repeated_t=self.ties, duplicates=self.dups, stale=self.stale,
-            dt_median=s[0], dt_min=s[1], dt_max=s[2], dt_p1=s[3], dt_p99=s[4], jitter=s[5],
-            n_gaps=len(self.big), gaps=tuple((int(k) + 1, float(self.dt[k])) for k in self.big[:20]),
-            dq_rms_error=err, dq_rms=rms,
-        )  # fmt: skip

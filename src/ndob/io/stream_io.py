@@ -27,8 +27,23 @@ import numpy as np
 from ..errors import LogFormatError
 from .logs import LogData, log_arrays, log_columns, log_format
 from .tables import LogNoteWarning, csv_compression, csv_layout, time_to_seconds
+from .timing import (
+    TimingReport,
+    dq_mismatch_terms,
+    positive_median,
+    repeated_rows,
+    step_statistics,
+)
 
-__all__ = ["LogChunks", "OutputWriter", "estimate_rows"]
+__all__ = [
+    "ChunkedTiming",
+    "LogChunks",
+    "OutputWriter",
+    "estimate_rows",
+    "row_of",
+    "rows_of",
+    "stack_rows",
+]
 
 _CODECS = {"gzip": "gzip", "bz2": "bz2", "zstd": "zstd"}
 
@@ -318,3 +333,87 @@ class OutputWriter:
             if obj is not None:
                 obj.close()
         self._writer = self._stream = self._text = None
+
+
+def row_of(data: LogData, k: int) -> LogData:
+    """Row ``k`` (negative: from the end) of ``data`` as one-row arrays."""
+    sl = slice(k, k + 1) if k >= 0 else slice(len(data.t) + k, len(data.t) + k + 1)
+    return LogData(
+        t=data.t[sl], q=data.q[sl], tau=data.tau[sl], dq=None if data.dq is None else data.dq[sl]
+    )
+
+
+def rows_of(data: LogData, a: int, b: int) -> LogData:
+    """Rows ``a:b`` of ``data``."""
+    dq = None if data.dq is None else data.dq[a:b]
+    return LogData(t=data.t[a:b], q=data.q[a:b], tau=data.tau[a:b], dq=dq)
+
+
+def stack_rows(a: LogData, b: LogData) -> LogData:
+    """The rows of ``a`` followed by those of ``b``."""
+    dq = None if a.dq is None or b.dq is None else np.vstack([a.dq, b.dq])
+    return LogData(
+        t=np.concatenate([a.t, b.t]), q=np.vstack([a.q, b.q]), tau=np.vstack([a.tau, b.tau]), dq=dq
+    )
+
+
+class ChunkedTiming:
+    """The :class:`~ndob.io.TimingReport` of rows given chunk by chunk (:meth:`add`): the step
+    statistics from their t column (known before), the repeated-row counts and the q/dq
+    mismatch from windows of rows (a row's stale test needs the next row, so the last rows
+    of each chunk wait for the next one)."""
+
+    def __init__(self, t: np.ndarray, counts: np.ndarray) -> None:
+        self.dt = np.diff(t)
+        self.n_rows = len(t)
+        self.stats, self.big = step_statistics(self.dt)
+        self.median = positive_median(self.dt)
+        self.counts = counts
+        self.ties = self.dups = self.stale = self.counted = 0
+        self.err2: np.ndarray | None = None
+        self.dq2: np.ndarray | None = None
+        self.pairs = 0
+        self.pending: LogData | None = None
+
+    def add(self, rows: LogData) -> None:
+        w = rows if self.pending is None else stack_rows(self.pending, rows)
+        lo = 0 if self.counted == 0 or self.pending is None else len(self.pending.t) - 1
+        if len(w.t) >= 2:
+            self._count(w, lo, len(w.t) - 1)
+        self.pending = w if len(w.t) < 2 else stack_rows(row_of(w, -2), row_of(w, -1))
+
+    def _count(self, w: LogData, lo: int, hi: int) -> None:
+        masks = repeated_rows(w.t, w.q, w.dq, w.tau, dt_median=self.median, counts=self.counts)
+        self.ties += int(masks["repeated_t"][lo:hi].sum())
+        self.dups += int(masks["duplicates"][lo:hi].sum())
+        self.stale += int(masks["stale"][lo:hi].sum())
+        self.counted += hi - lo
+        if w.dq is None or np.isnan(self.stats[0]):
+            return
+        a = max(lo, 1)
+        terms = dq_mismatch_terms(w.q[a - 1 : hi], w.dq[a - 1 : hi], np.diff(w.t[a - 1 : hi]),
+                                  self.stats[0])  # fmt: skip
+        sq = np.square(w.dq[lo:hi]).sum(axis=0)
+        self.dq2 = sq if self.dq2 is None else self.dq2 + sq
+        if len(terms):
+            e2 = np.square(terms).sum(axis=0)
+            self.err2 = e2 if self.err2 is None else self.err2 + e2
+            self.pairs += len(terms)
+
+    def report(self) -> TimingReport:
+        w = self.pending
+        if w is not None and len(w.t) >= 2:
+            self._count(w, len(w.t) - 1, len(w.t))
+            self.pending = None
+        err = rms = None
+        if self.err2 is not None and self.dq2 is not None and self.pairs:
+            with np.errstate(over="ignore", invalid="ignore"):
+                err = tuple(float(x) for x in np.sqrt(self.err2 / self.pairs))
+                rms = tuple(float(x) for x in np.sqrt(self.dq2 / self.n_rows))
+        s = self.stats
+        return TimingReport(
+            n_rows=self.n_rows, repeated_t=self.ties, duplicates=self.dups, stale=self.stale,
+            dt_median=s[0], dt_min=s[1], dt_max=s[2], dt_p1=s[3], dt_p99=s[4], jitter=s[5],
+            n_gaps=len(self.big), gaps=tuple((int(k) + 1, float(self.dt[k])) for k in self.big[:20]),
+            dq_rms_error=err, dq_rms=rms,
+        )  # fmt: skip
