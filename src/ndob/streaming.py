@@ -256,8 +256,8 @@ def _scan(source: LogChunks, model: RobotModel) -> _Scan:
         q = data.q if last_q is None else np.vstack([last_q, data.q])
         c = encoder_counts(q) if len(q) > 1 else np.full(q.shape[1], np.inf)
         counts = c if counts is None else np.minimum(counts, c)
-        times.append(data.t)
-        last_q = data.q[-1:]
+        times.append(data.t.copy())  # a copy: data.t may be a view of the whole chunk
+        last_q = data.q[-1:].copy()
         q0 = data.q[0] if q0 is None else q0
     t = np.concatenate(times) if times else np.zeros(0)
     if len(t) < 2:

@@ -149,7 +149,10 @@ class LogChunks:
     def _parquet_batches(self):
         import pyarrow.parquet as pq
 
-        yield from pq.ParquetFile(self.path).iter_batches(batch_size=self.rows)
+        # buffered reads of each column chunk instead of the whole row group at once (a
+        # log written in one row group would otherwise be held whole, compressed)
+        with pq.ParquetFile(self.path, buffer_size=1 << 20, pre_buffer=False) as f:
+            yield from f.iter_batches(batch_size=self.rows, use_threads=False)
 
     def _csv_batches(self, codec: str | None):
         import pyarrow as pa
@@ -336,11 +339,11 @@ class OutputWriter:
 
 
 def row_of(data: LogData, k: int) -> LogData:
-    """Row ``k`` (negative: from the end) of ``data`` as one-row arrays."""
+    """Row ``k`` (negative: from the end) of ``data`` as one-row arrays (copies, so that
+    a row kept does not keep its chunk's memory)."""
     sl = slice(k, k + 1) if k >= 0 else slice(len(data.t) + k, len(data.t) + k + 1)
-    return LogData(
-        t=data.t[sl], q=data.q[sl], tau=data.tau[sl], dq=None if data.dq is None else data.dq[sl]
-    )
+    dq = None if data.dq is None else data.dq[sl].copy()
+    return LogData(t=data.t[sl].copy(), q=data.q[sl].copy(), tau=data.tau[sl].copy(), dq=dq)
 
 
 def rows_of(data: LogData, a: int, b: int) -> LogData:
