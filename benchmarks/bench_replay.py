@@ -19,7 +19,7 @@ from exact inverse dynamics with a known disturbance), replays it, and prints
 3.6 million rows: one hour; a 60 s motion of periods dividing 60 s, repeated) and replays it
 end to end with ``ndob replay LOG --model panda --observer proposed --out OUT.parquet`` in a
 child process, once on the whole log and once on its first tenth, and prints each child's
-peak resident memory (``ru_maxrss``) and its speed per row. ``ndob replay`` streams logs of
+peak resident memory (``VmHWM``, or ``ru_maxrss`` where /proc is missing) and its speed per row. ``ndob replay`` streams logs of
 more than 10^6 rows (:func:`ndob.replay_to_file`); ``--stream`` streams every run, to compare
 the two paths on one log size.
 """
@@ -100,13 +100,22 @@ def periodic_panda_log(rows: int, rate: float = 1000.0, period: float = 60.0):
     return make_log(t, tile(q1), tile(tau1), dq=tile(qd1))
 
 
+# The child's peak is VmHWM, the high-water mark of its own address space: ru_maxrss would
+# also count the parent's peak (Linux keeps the larger of the two across fork/vfork + exec,
+# and the parent held the generated log), which is not the replay's memory.
 _CHILD = """
 import resource, sys, time
 from ndob.cli import main
 start = time.perf_counter()
 code = main(sys.argv[1:])
 elapsed = time.perf_counter() - start
-print(code, elapsed, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+try:
+    with open("/proc/self/status") as fh:
+        peak = next(int(l.split()[1]) for l in fh if l.startswith("VmHWM:"))
+except (OSError, StopIteration):
+    pass
+print(code, elapsed, peak)
 """
 
 
