@@ -8,6 +8,7 @@ acceleration measurements" (see docs/paper-notes.md).
 from __future__ import annotations
 
 from .contact import ContactForce, contact_force, contact_forces
+from .detection import CollisionDetector, DetectionResult, DetectionThresholds, load_thresholds
 from .errors import (
     GainError,
     InputError,
@@ -30,6 +31,10 @@ __version__ = "0.1.0"
 
 __all__ = [
     "GMOB",
+    "CollisionDetector",
+    "DetectionResult",
+    "DetectionThresholds",
+    "load_thresholds",
     "ContactForce",
     "LogGapWarning",
     "ReplayResult",

@@ -1,0 +1,603 @@
+"""Collision detection and isolation from an external-torque estimate.
+
+A contact is declared when the residual r_i = tau_ext_i - offset_i of some joint leaves its
+envelope. Per joint i and sample k the two thresholds are
+
+    thr_high_i = high_i + speed_i |dq_i| + accel_i |ddq_i|     (enter)
+    thr_low_i  = low_i  + speed_i |dq_i| + accel_i |ddq_i|     (leave, low_i <= high_i)
+
+so the envelope widens where the model error grows with the joint's speed (friction) and
+acceleration (inertia errors). Joint i becomes *active* once |r_i| > thr_high_i has held on
+consecutive samples for at least ``min_duration`` seconds (the minimum duration applies on
+entry only: it rejects short spikes and adds at most ``min_duration`` of delay), and stays
+active until |r_i| < thr_low_i (the hysteresis keeps one push from flickering into several
+events). The contact flag is "any joint active"; an *event* is a maximal run of samples
+with the flag raised.
+
+Isolation: a contact on link k (the link moved by joint k, 1-based) produces external
+torque on joints 1..k only (tau_ext = J_k^T f with J_k's columns k+1..n zero), so the
+contact link is the highest-index joint that has been active during the event.
+
+When ``accel`` is non-zero and no acceleration is given, |ddq| is the backward difference
+of dq through a first-order low-pass of time constant ``accel_filter`` (exact discretization
+for a constant input over the step, stable for every dt): the same recursion in
+:meth:`DetectionThresholds.learn`, :meth:`CollisionDetector.update` and
+:meth:`CollisionDetector.detect`, so learned envelopes and detection see the same feature.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._validation import series, vector
+from .errors import InputError, NonFiniteError, ShapeError
+
+__all__ = [
+    "CollisionDetector",
+    "CollisionEvent",
+    "DetectionResult",
+    "DetectionThresholds",
+    "DetectorState",
+    "load_thresholds",
+]
+
+#: Version of the plain-JSON mapping written by :meth:`DetectionThresholds.to_dict`.
+FORMAT_VERSION = 1
+
+
+def _tuple(x: object, n: int, name: str, *, nonneg: bool = True) -> tuple[float, ...]:
+    a = np.asarray(x, dtype=float) if not isinstance(x, np.ndarray) else x.astype(float)
+    if a.ndim == 0:
+        a = np.full(n, float(a))
+    a = vector(a, n, name)
+    if nonneg and np.any(a < 0.0):
+        raise InputError(f"{name}: expected values >= 0, got {a.tolist()}")
+    return tuple(float(v) for v in a)
+
+
+def _number(x: object, name: str, lo: float, lo_open: bool = False) -> float:
+    try:
+        v = float(x)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected a number, got {x!r}") from None
+    if isinstance(x, bool) or not math.isfinite(v) or v < lo or (lo_open and v == lo):
+        rel = ">" if lo_open else ">="
+        raise InputError(f"{name}: expected a finite number {rel} {lo:g}, got {x!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class DetectionThresholds:
+    """Per-joint detection envelope (see the module docstring for the rule).
+
+    high, low : (n,) N m, enter and leave thresholds at zero speed and acceleration
+    offset : (n,) N m, constant bias removed from tau_ext before the comparison (a learned
+        model error such as a gravity or torque-sensor offset; 0 when given by hand)
+    speed : (n,) N m / (rad/s), growth of the envelope with |dq_i|
+    accel : (n,) N m / (rad/s^2), growth with |ddq_i|
+    min_duration : s, how long |r_i| must stay above thr_high_i before joint i is active
+    accel_filter : s, time constant of the low-pass on the differenced velocity
+    info : how the thresholds were obtained (plain JSON values), e.g. the learning quantile
+    """
+
+    high: tuple[float, ...]
+    low: tuple[float, ...]
+    offset: tuple[float, ...] = ()
+    speed: tuple[float, ...] = ()
+    accel: tuple[float, ...] = ()
+    min_duration: float = 0.0
+    accel_filter: float = 0.01
+    info: Mapping[str, Any] = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        try:
+            n = int(np.size(self.high))
+        except TypeError:
+            n = 0
+        if n == 0:
+            raise InputError(f"high: expected one threshold per joint, got {self.high!r}")
+        high = _tuple(self.high, n, "high")
+        low = _tuple(self.low, n, "low")
+        if any(h <= 0.0 for h in high):
+            raise InputError(f"high: expected thresholds > 0 N m, got {list(high)}")
+        bad = [i + 1 for i in range(n) if low[i] > high[i]]
+        if bad:
+            raise InputError(
+                f"low: expected low <= high on every joint (hysteresis), got low > high on "
+                f"joints {bad}: low {list(low)}, high {list(high)}"
+            )
+        for name in ("offset", "speed", "accel"):
+            value = getattr(self, name)
+            value = 0.0 if value is None or np.size(value) == 0 else value
+            object.__setattr__(self, name, _tuple(value, n, name, nonneg=name != "offset"))
+        object.__setattr__(self, "high", high)
+        object.__setattr__(self, "low", low)
+        object.__setattr__(self, "min_duration", _number(self.min_duration, "min_duration", 0.0))
+        object.__setattr__(
+            self, "accel_filter", _number(self.accel_filter, "accel_filter", 0.0, lo_open=True)
+        )
+        object.__setattr__(self, "info", dict(self.info or {}))
+
+    @property
+    def n(self) -> int:
+        return len(self.high)
+
+    @property
+    def uses_speed(self) -> bool:
+        return any(self.speed)
+
+    @property
+    def uses_accel(self) -> bool:
+        return any(self.accel)
+
+    @classmethod
+    def constant(
+        cls, high: object, n: int, *, low_ratio: float = 0.5, min_duration: float = 0.0
+    ) -> DetectionThresholds:
+        """Thresholds given by hand: ``high`` (a scalar or n values, N m), low = low_ratio x high."""
+        h = np.array(_tuple(high, n, "threshold"))
+        ratio = _number(low_ratio, "low_ratio", 0.0)
+        if ratio > 1.0:
+            raise InputError(f"low_ratio: expected a number in [0, 1], got {low_ratio!r}")
+        return cls(tuple(h), tuple(ratio * h), min_duration=min_duration, info={"source": "given"})
+
+    @classmethod
+    def learn(
+        cls,
+        t: object,
+        tau_ext: object,
+        dq: object = None,
+        ddq: object = None,
+        *,
+        quantile: float = 0.999,
+        margin: float = 1.5,
+        low_ratio: float = 0.5,
+        min_duration: float = 0.004,
+        skip: float = 0.0,
+        offset: bool = True,
+        accel_filter: float = 0.01,
+        max_fit_samples: int = 4000,
+    ) -> DetectionThresholds:
+        """Learn thresholds from a contact-free (free-motion or quiet) run.
+
+        Per joint: the offset is the median of tau_ext (``offset=True``); the envelope shape
+        e(x) = c + s |dq| + a |ddq| is the ``0.99`` quantile regression of |r| on |dq| and
+        |ddq| (a linear program on at most ``max_fit_samples`` evenly spaced samples,
+        s, a >= 0; with no dq only the constant), so it grows only where the residual does;
+        then high = ``margin`` x k x e with k the ``quantile`` of |r| / e over all samples
+        (so without speed terms, high = margin x that quantile of |r|); low = ``low_ratio``
+        x high. ``skip`` seconds at the start are ignored (the observer's start transient).
+        """
+        from ._detection import fit_envelope
+
+        t_a = _time(t)
+        tau = series(tau_ext, _ncols(tau_ext, "tau_ext"), "tau_ext")
+        n = tau.shape[1]
+        _same_rows(t_a, tau, "tau_ext")
+        q_hi = _number(quantile, "quantile", 0.5)
+        if q_hi >= 1.0:
+            raise InputError(f"quantile: expected a number in [0.5, 1), got {quantile!r}")
+        margin_v = _number(margin, "margin", 1.0)
+        feats = _features(t_a, n, dq, ddq, accel_filter)
+        keep = t_a >= t_a[0] + _number(skip, "skip", 0.0)
+        if np.count_nonzero(keep) < 20:
+            raise InputError(
+                f"learn: expected at least 20 samples after skip = {skip} s, got "
+                f"{int(np.count_nonzero(keep))}"
+            )
+        tau, speed, acc = tau[keep], feats[0], feats[1]
+        speed = None if speed is None else speed[keep]
+        acc = None if acc is None else acc[keep]
+        off = np.median(tau, axis=0) if offset else np.zeros(n)
+        res = np.abs(tau - off)
+        c, s, a = fit_envelope(res, speed, acc, q_hi, max_fit_samples)
+        high = margin_v * c
+        high = np.maximum(high, 1e-9 * max(1.0, float(np.max(high))))
+        info = {
+            "source": "learned",
+            "samples": int(len(tau)),
+            "duration_s": float(t_a[keep][-1] - t_a[keep][0]),
+            "quantile": q_hi,
+            "margin": margin_v,
+            "low_ratio": float(low_ratio),
+            "max_abs_residual": res.max(axis=0).tolist(),
+        }
+        return cls(
+            tuple(high),
+            tuple(_number(low_ratio, "low_ratio", 0.0) * high),
+            offset=tuple(off),
+            speed=tuple(margin_v * s),
+            accel=tuple(margin_v * a),
+            min_duration=min_duration,
+            accel_filter=accel_filter,
+            info=info,
+        )
+
+    # -- plain JSON --------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """A plain-JSON mapping (lists and numbers), e.g. for CAL.json under "detection"."""
+        return {
+            "version": FORMAT_VERSION,
+            "high": list(self.high),
+            "low": list(self.low),
+            "offset": list(self.offset),
+            "speed": list(self.speed),
+            "accel": list(self.accel),
+            "min_duration": self.min_duration,
+            "accel_filter": self.accel_filter,
+            "info": dict(self.info),
+        }
+
+    @classmethod
+    def from_dict(cls, mapping: Mapping[str, Any]) -> DetectionThresholds:
+        """Inverse of :meth:`to_dict` (clear errors for missing or malformed entries)."""
+        if not isinstance(mapping, Mapping):
+            raise InputError(f"detection thresholds: expected a mapping, got {mapping!r}")
+        version = mapping.get("version", FORMAT_VERSION)
+        if version != FORMAT_VERSION:
+            raise InputError(
+                f"detection thresholds: expected version {FORMAT_VERSION}, got {version!r}"
+            )
+        missing = [k for k in ("high", "low") if k not in mapping]
+        if missing:
+            raise InputError(f"detection thresholds: missing {missing}; got keys {sorted(mapping)}")
+        known = {f for f in cls.__dataclass_fields__} | {"version"}
+        unknown = sorted(set(mapping) - known)
+        if unknown:
+            raise InputError(
+                f"detection thresholds: unknown keys {unknown}; expected some of {sorted(known)}"
+            )
+        kwargs = {k: v for k, v in mapping.items() if k != "version"}
+        try:
+            return cls(**kwargs)
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, InputError):
+                raise InputError(f"detection thresholds: {exc}") from None
+            raise InputError(f"detection thresholds: {exc}") from None
+
+
+def load_thresholds(mapping: Mapping[str, Any]) -> DetectionThresholds:
+    """Thresholds from a plain mapping: either :meth:`DetectionThresholds.to_dict`'s output
+    or a calibration mapping (CAL.json) holding it under the key ``"detection"``."""
+    if isinstance(mapping, Mapping) and "detection" in mapping:
+        mapping = mapping["detection"]
+    return DetectionThresholds.from_dict(mapping)
+
+
+# ----------------------------------------------------------------------------------------
+# Inputs
+# ----------------------------------------------------------------------------------------
+
+
+def _ncols(x: object, name: str) -> int:
+    shape = np.shape(x)
+    if len(shape) != 2 or shape[1] < 1:
+        raise ShapeError(f"{name}: expected shape (N, n), got shape {shape}")
+    return int(shape[1])
+
+
+def _time(t: object) -> np.ndarray:
+    a = series(t, 1, "t")[:, 0]
+    if len(a) < 1:
+        raise InputError("t: expected at least one sample, got none")
+    d = np.diff(a)
+    if np.any(~(d > 0)):
+        row = int(np.argmax(~(d > 0))) + 1
+        raise InputError(f"t: expected strictly increasing times, got t[{row}] <= t[{row - 1}]")
+    return a
+
+
+def _same_rows(t: np.ndarray, a: np.ndarray, name: str) -> None:
+    if len(a) != len(t):
+        raise ShapeError(f"{name}: expected {len(t)} rows (one per t), got {len(a)}")
+
+
+def _accel_gain(dt: float, tc: float) -> float:
+    return 1.0 - math.exp(-dt / tc)
+
+
+def _features(
+    t: np.ndarray, n: int, dq: object, ddq: object, tc: float
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(|dq|, |ddq|) as (N, n) arrays or None; |ddq| from filtered differences if not given."""
+    speed = acc = None
+    if dq is not None:
+        dq_a = series(dq, n, "dq")
+        _same_rows(t, dq_a, "dq")
+        speed = np.abs(dq_a)
+    if ddq is not None:
+        ddq_a = series(ddq, n, "ddq")
+        _same_rows(t, ddq_a, "ddq")
+        acc = np.abs(ddq_a)
+    elif dq is not None:
+        tc = _number(tc, "accel_filter", 0.0, lo_open=True)
+        raw = np.zeros_like(dq_a)
+        raw[1:] = np.diff(dq_a, axis=0) / np.diff(t)[:, None]
+        filt = np.zeros_like(raw)
+        for k in range(1, len(t)):
+            g = _accel_gain(t[k] - t[k - 1], tc)
+            filt[k] = filt[k - 1] + g * (raw[k] - filt[k - 1])
+        acc = np.abs(filt)
+    return speed, acc
+
+
+# ----------------------------------------------------------------------------------------
+# Streaming detector
+# ----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DetectorState:
+    """The detector after one sample: ``contact`` (any joint active), ``link`` (1-based
+    index of the isolated link, 0 without contact), ``active`` (per joint)."""
+
+    contact: bool
+    link: int
+    active: tuple[bool, ...]
+
+
+@dataclass(frozen=True)
+class CollisionEvent:
+    """One contact: t_start (first sample above thr_high of the joint that raised the
+    flag), t_detect (when the flag was raised), t_end (first sample with the flag down, or
+    the last sample if ``open``), link (1-based), peak_torque (n,) N m (signed value of the
+    largest |tau_ext_i| in the event), peak_force (N, norm, or None)."""
+
+    t_start: float
+    t_detect: float
+    t_end: float
+    link: int
+    peak_torque: tuple[float, ...]
+    peak_force: float | None = None
+    open: bool = False
+
+    @property
+    def duration(self) -> float:
+        return self.t_end - self.t_start
+
+
+class CollisionDetector:
+    """Threshold detector with hysteresis, minimum duration and link isolation.
+
+    ``update(t, tau_ext, dq=None, ddq=None)`` once per sample (streaming), or
+    ``detect(t, tau_ext, ...)`` over a whole run (batch; the same state machine, so the two
+    give identical flags, links and events). Inputs are validated on every call of
+    ``update``; :class:`ndob.Estimator` calls the unvalidated :meth:`update_fast`.
+    """
+
+    def __init__(self, thresholds: DetectionThresholds | Mapping[str, Any]) -> None:
+        if isinstance(thresholds, Mapping):
+            thresholds = load_thresholds(thresholds)
+        if not isinstance(thresholds, DetectionThresholds):
+            raise InputError(
+                f"thresholds: expected DetectionThresholds or its mapping, got {thresholds!r}"
+            )
+        self.thresholds = thresholds
+        self.n = thresholds.n
+        th = thresholds
+        self._high = np.array(th.high)
+        self._low = np.array(th.low)
+        self._offset = np.array(th.offset)
+        self._speed = np.array(th.speed) if th.uses_speed else None
+        self._accel = np.array(th.accel) if th.uses_accel else None
+        self._needs_dq = th.uses_speed or th.uses_accel
+        self._idx = np.arange(1, self.n + 1)
+        self.reset()
+
+    @property
+    def needs_velocity(self) -> bool:
+        """Whether ``update`` needs dq (the envelope grows with speed or acceleration)."""
+        return self._needs_dq
+
+    def reset(self) -> None:
+        n = self.n
+        self._active = np.zeros(n, dtype=bool)
+        self._since = np.full(n, np.nan)  # onset time of the current run above thr_high
+        self._last_t = -math.inf
+        self._last_dq: np.ndarray | None = None
+        self._acc = np.zeros(n)
+        self._link = 0
+        self._contact = False
+        self._onset = math.nan
+        self._pending = False  # some joint above thr_high but not yet active
+        self._r = np.zeros(n)  # |tau_ext - offset| of the last sample
+        self._above = np.zeros(n, dtype=bool)
+        self._hi = self._high  # thr_high of the last sample
+        self._state = self._idle = DetectorState(False, 0, (False,) * n)
+
+    @property
+    def margin(self) -> np.ndarray:
+        """|tau_ext - offset| / thr_high per joint at the last sample (> 1: above)."""
+        return self._r / self._hi
+
+    @property
+    def state(self) -> DetectorState:
+        """The state after the last sample."""
+        return self._state
+
+    # -- one sample --------------------------------------------------------------------
+    def update(
+        self, t: float, tau_ext: object, dq: object = None, ddq: object = None
+    ) -> DetectorState:
+        """Process one sample: t (s, increasing), tau_ext (n,) N m, dq (n,) rad/s if the
+        envelope uses speed or acceleration, ddq (n,) rad/s^2 optional."""
+        t = float(t)
+        if not math.isfinite(t):
+            raise NonFiniteError(f"t: expected a finite time, got {t!r}")
+        if not t > self._last_t:
+            raise InputError(f"t: expected times after {self._last_t!r}, got {t!r}")
+        tau = vector(tau_ext, self.n, "tau_ext")
+        if self._needs_dq and dq is None:
+            raise InputError(
+                "dq: these thresholds grow with joint speed/acceleration; pass dq (rad/s)"
+            )
+        dq = None if dq is None else vector(dq, self.n, "dq")
+        ddq = None if ddq is None else vector(ddq, self.n, "ddq")
+        return self.update_fast(t, tau, dq, ddq)
+
+    def update_fast(
+        self,
+        t: float,
+        tau: np.ndarray,
+        dq: np.ndarray | None = None,
+        ddq: np.ndarray | None = None,
+    ) -> DetectorState:
+        """:meth:`update` without input checks (finite float arrays of shape (n,))."""
+        r = self._r
+        np.subtract(tau, self._offset, out=r)
+        np.abs(r, out=r)
+        if self._needs_dq:
+            extra = self._envelope_growth(t, dq, ddq)
+            hi, lo = self._high + extra, self._low + extra
+        else:
+            hi, lo = self._high, self._low
+        self._hi = hi
+        self._last_t = t
+        above = np.greater(r, hi, out=self._above)
+        if not (self._contact or self._pending or True in above.tolist()):
+            self._state = self._idle
+            return self._idle
+        since = self._since
+        since[~above] = np.nan
+        since[above & np.isnan(since)] = t
+        self._transition(t, r, above, lo)
+        self._pending = bool((above & ~self._active).any())
+        if self._contact:
+            self._state = DetectorState(True, self._link, tuple(self._active.tolist()))
+        else:
+            self._state = self._idle
+        return self._state
+
+    def _envelope_growth(
+        self, t: float, dq: np.ndarray | None, ddq: np.ndarray | None
+    ) -> np.ndarray | None:
+        if not self._needs_dq:
+            return None
+        extra = np.zeros(self.n)
+        if self._speed is not None:
+            extra = self._speed * np.abs(dq)
+        if self._accel is not None:
+            if ddq is None:
+                if self._last_dq is not None:
+                    g = _accel_gain(t - self._last_t, self.thresholds.accel_filter)
+                    raw = (dq - self._last_dq) / (t - self._last_t)
+                    self._acc = self._acc + g * (raw - self._acc)
+                self._last_dq = np.array(dq)
+                ddq = self._acc
+            extra = extra + self._accel * np.abs(ddq)
+        return extra
+
+    def _transition(self, t: float, r: np.ndarray, above: np.ndarray, lo: np.ndarray) -> None:
+        md = self.thresholds.min_duration
+        enter = above & ~self._active & (t - self._since >= md - 1e-12)
+        leave = self._active & (r < lo)
+        if enter.any():
+            if not self._contact:
+                self._onset = float(np.min(self._since[enter]))
+            self._active |= enter
+            self._link = max(self._link, int(self._idx[enter].max()))
+        self._active &= ~leave
+        contact = bool(self._active.any())
+        if not contact:
+            self._link = 0
+        self._contact = contact
+
+    @property
+    def onset(self) -> float:
+        """t_start of the current event (nan without contact)."""
+        return self._onset if self._contact else math.nan
+
+    # -- batch -------------------------------------------------------------------------
+    def detect(
+        self,
+        t: object,
+        tau_ext: object,
+        dq: object = None,
+        ddq: object = None,
+        force: object = None,
+    ) -> DetectionResult:
+        """Run the detector (from a reset) over a whole run: t (N,) s, tau_ext (N, n) N m,
+        optional dq (N, n) rad/s, ddq (N, n) rad/s^2 and force (N, m) N for the events'
+        peak force. Returns a :class:`DetectionResult`."""
+        from ._detection import run_batch
+
+        t_a = _time(t)
+        tau = series(tau_ext, self.n, "tau_ext")
+        _same_rows(t_a, tau, "tau_ext")
+        if self._needs_dq and dq is None:
+            raise InputError(
+                "dq: these thresholds grow with joint speed/acceleration; pass dq (rad/s)"
+            )
+        dq_a = None if dq is None else series(dq, self.n, "dq")
+        ddq_a = None if ddq is None else series(ddq, self.n, "ddq")
+        for a, name in ((dq_a, "dq"), (ddq_a, "ddq")):
+            if a is not None:
+                _same_rows(t_a, a, name)
+        f_norm = None
+        if force is not None:
+            f = series(force, _ncols(force, "force"), "force")
+            _same_rows(t_a, f, "force")
+            f_norm = np.linalg.norm(f, axis=1)
+        return run_batch(self, t_a, tau, dq_a, ddq_a, f_norm)
+
+
+@dataclass(frozen=True)
+class DetectionResult:
+    """Detector output over a run: per-sample ``contact`` (N,) bool, ``link`` (N,) int
+    (0 = none), ``margin`` (N, n) = |tau_ext - offset| / thr_high, and the ``events``."""
+
+    t: np.ndarray
+    contact: np.ndarray
+    link: np.ndarray
+    margin: np.ndarray
+    events: tuple[CollisionEvent, ...]
+    thresholds: DetectionThresholds
+
+    @property
+    def n_events(self) -> int:
+        return len(self.events)
+
+    def to_frame(self):
+        """One row per event: event, t_start, t_detect, t_end, duration, link, open,
+        peak_tau1..n (N m) and peak_force (N, when a force was given)."""
+        import pandas as pd
+
+        n = self.thresholds.n
+        has_force = any(e.peak_force is not None for e in self.events)
+        rows = []
+        for i, e in enumerate(self.events, start=1):
+            row: dict[str, Any] = {
+                "event": i,
+                "t_start": e.t_start,
+                "t_detect": e.t_detect,
+                "t_end": e.t_end,
+                "duration": e.duration,
+                "link": e.link,
+                "open": e.open,
+            }
+            row.update({f"peak_tau{j + 1}": e.peak_torque[j] for j in range(n)})
+            if has_force:
+                row["peak_force"] = e.peak_force
+            rows.append(row)
+        cols = ["event", "t_start", "t_detect", "t_end", "duration", "link", "open"]
+        cols += [f"peak_tau{j + 1}" for j in range(n)] + (["peak_force"] if has_force else [])
+        return pd.DataFrame(rows, columns=cols)
+
+    def plot(self, path: str | os.PathLike[str] | None = None, *, title: str | None = None):
+        """Timeline: each joint's |r| / thr_high (1 = entry threshold), the events shaded
+        and labelled with their link. With ``path`` (.png) the figure is written atomically."""
+        from ._detection import timeline_figure
+
+        fig = timeline_figure(self, title)
+        if path is not None:
+            from .plots import save_figure
+
+            save_figure(fig, Path(path))
+        return fig
