@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from .contact import ContactForce, contact_force, contact_forces
 from .detection import CollisionDetector, DetectionResult, DetectionThresholds, load_thresholds
+from .estimator import Estimator, Tick
 from .errors import (
     GainError,
     InputError,
@@ -40,6 +41,8 @@ __all__ = [
     "ReplayResult",
     "replay",
     "DisturbanceObserver",
+    "Estimator",
+    "Tick",
     "MohammadiNDOB",
     "ProposedNDOB",
     "StepResult",

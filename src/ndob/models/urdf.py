@@ -41,6 +41,7 @@ from .base import check_mass_matrix, validate_limits
 
 __all__ = [
     "JointFriction",
+    "PinocchioKernel",
     "UrdfModel",
     "builtin_urdf_path",
     "from_urdf",
@@ -432,6 +433,54 @@ class UrdfModel:
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """d fk/dq, shape (3, n)."""
         return self.jacobian6(q)[:3].copy()
+
+    # --- unchecked fast path -------------------------------------------------------------
+    def kernel(self, frame: str | None = None) -> PinocchioKernel:
+        """Unvalidated Pinocchio calls for a control loop (:class:`PinocchioKernel`), with
+        its own ``Data`` (so it does not disturb this model's calls); ``frame``: the frame of
+        :meth:`PinocchioKernel.jacobian6` (default ``ee_frame``)."""
+        return PinocchioKernel(self, frame)
+
+
+class PinocchioKernel:
+    """The dynamics of a :class:`UrdfModel` straight from Pinocchio, without input checks.
+
+    For hot loops whose inputs were validated once: q, v must be finite float64 arrays of
+    shape (n,) (anything else gives Pinocchio's own error or a wrong number). Each call
+    returns a fresh array. Not thread safe (one ``Data``).
+    """
+
+    def __init__(self, model: UrdfModel, frame: str | None = None) -> None:
+        pin = _pinocchio()
+        self.n = model.n
+        self.frame, self.frame_id = _resolve_frame(model._model, frame or model.ee_frame)
+        self._model = model._model
+        self._data = model._model.createData()
+        self._sym = model._sym
+        self._crba = pin.crba
+        self._nle = pin.nonLinearEffects
+        self._jac = pin.computeFrameJacobian
+        self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        self.has_friction = model._has_friction
+        self._fv, self._fc, self._k = model._fv, model._fc, model._k
+
+    def mass(self, q: np.ndarray) -> np.ndarray:
+        """M(q), (n, n), symmetric (CRBA)."""
+        return self._sym(self._crba(self._model, self._data, q))
+
+    def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """C(q, v) v + g(q), (n,) (Pinocchio's nonLinearEffects)."""
+        return self._nle(self._model, self._data, q, v)
+
+    def jacobian6(self, q: np.ndarray) -> np.ndarray:
+        """(6, n) Jacobian of ``frame``, rows [linear; angular], LOCAL_WORLD_ALIGNED."""
+        return self._jac(self._model, self._data, q, self.frame_id, self._lwa)
+
+    def friction(self, v: np.ndarray) -> np.ndarray:
+        """f(v), (n,), as :meth:`UrdfModel.friction`."""
+        if not self.has_friction:
+            return np.zeros(self.n)
+        return self._fv * v + self._fc * np.tanh(self._k * v)
 
 
 # --------------------------------------------------------------------------------------

@@ -1,0 +1,305 @@
+"""An online estimator for control loops: observer + contact wrench + collision detector.
+
+``Estimator(observer, frame=None, detector=None)`` validates everything once at
+construction; ``tick(q, tau)`` then runs one control period on a lean path: for the
+proposed (velocity-free) and Mohammadi observers it evaluates the observer's update itself
+from the model's unchecked kernel (for Pinocchio models :meth:`ndob.models.urdf.UrdfModel.kernel`:
+``crba``, ``nonLinearEffects``, ``computeFrameJacobian`` called directly), with the same
+arithmetic as the observer's ``step`` (equal to ~1e-12). Other observers are stepped
+through their own ``step``.
+
+Discretization: exactly the observer's (see :mod:`ndob.observers.base`): the dirty
+derivative of the proposed observer discretized for a first-order hold of q, the NDOB
+estimate by the exact zero-order hold x <- r + Phi (x - r), Phi = expm(-Y M^-1 dt) at the
+step midpoint, unconditionally stable for every gain x dt.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from collections.abc import Mapping
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ._validation import positive, vector
+from .contact import DEFAULT_COND_MAX, check_cond_max, contact_force
+from .detection import CollisionDetector, DetectionThresholds
+from .errors import InputError, ModelError, NdobError, NonFiniteError, ShapeError
+from .models.base import unchecked
+from .observers.base import DisturbanceObserver
+
+__all__ = ["Estimator", "Tick"]
+
+
+class Tick(NamedTuple):
+    """One control period's estimate.
+
+    t : s since reset; tau_ext : (n,) N m external joint torque; tau_d : (n,) N m lumped
+    disturbance; velocity : (n,) rad/s the observer's velocity; wrench : the contact force
+    (3,) N at ``frame``'s origin, base axes (None without ``frame``); contact : whether the
+    detector flags a contact (False without detector); link : the isolated link (1-based,
+    0 = none).
+    """
+
+    t: float
+    tau_ext: np.ndarray
+    tau_d: np.ndarray
+    velocity: np.ndarray
+    wrench: np.ndarray | None
+    contact: bool
+    link: int
+
+
+class _GenericKernel:
+    """Unchecked dynamics from any RobotModel's API (closed-form models' ``_mass`` etc.)."""
+
+    def __init__(self, model: Any) -> None:
+        self.n = int(model.n)
+        self._mass = unchecked(model, "mass")
+        self._coriolis = unchecked(model, "coriolis")
+        self._gravity = unchecked(model, "gravity")
+        self.friction = unchecked(model, "friction")
+        self.has_friction = True
+
+    def mass(self, q: np.ndarray) -> np.ndarray:
+        return self._mass(q)
+
+    def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return self._coriolis(q, v) @ v + self._gravity(q)
+
+
+def _kernel(model: Any) -> Any:
+    make = getattr(model, "kernel", None)
+    return make() if callable(make) else _GenericKernel(model)
+
+
+def _symmetric_eig():
+    """LAPACK dsyev (eigenvalues ascending, eigenvectors): for a 7x7 about 3x faster than
+    numpy.linalg.eigh through SciPy's thin wrapper; returns (w, u, info)."""
+    from scipy.linalg.lapack import dsyev
+
+    return dsyev
+
+
+def _step_adapter(obs: DisturbanceObserver):
+    """obs.step in the contract's form step(q, tau, *, dq=None, dt=None)."""
+    params = inspect.signature(obs.step).parameters
+    if "dq" in params and list(params).index("dq") > list(params).index("tau"):
+        return lambda q, tau, dq, dt: obs.step(q, tau, dq=dq, dt=dt)
+    if obs.needs_velocity:
+        return lambda q, tau, dq, dt: obs.step(q, dq, tau, dt=dt)
+    return lambda q, tau, dq, dt: obs.step(q, tau, dt=dt)
+
+
+class Estimator:
+    """Observer, contact force at ``frame`` and collision detector, one ``tick`` per period.
+
+    Parameters
+    ----------
+    observer : DisturbanceObserver
+        A constructed observer (its model, gains, dt and ``modified`` are used; its own
+        state is not touched on the lean path).
+    frame : str or None
+        Frame of the contact force (default none); for URDF models any frame name, for
+        closed-form models only their end-effector point (``frame="ee"``).
+    detector : CollisionDetector, DetectionThresholds, mapping or None
+    cond_max : float
+        Condition number above which the force solve is damped (:func:`ndob.contact_force`).
+    """
+
+    def __init__(
+        self,
+        observer: DisturbanceObserver,
+        frame: str | None = None,
+        detector: CollisionDetector | DetectionThresholds | Mapping[str, Any] | None = None,
+        *,
+        cond_max: float = DEFAULT_COND_MAX,
+    ) -> None:
+        if not isinstance(observer, DisturbanceObserver):
+            raise InputError(
+                f"observer: expected an observer (e.g. ndob.ProposedNDOB), got "
+                f"{type(observer).__name__}"
+            )
+        self.observer = observer
+        self.model = observer.model
+        self.n = n = int(observer.n)
+        self.dt = float(observer.dt)
+        self.modified = bool(observer.modified)
+        self.needs_velocity = bool(observer.needs_velocity)
+        self.kind = observer.kind
+        self.cond_max = check_cond_max(cond_max)
+        self._force_model = self._frame_model(frame)
+        self.frame = frame
+        if detector is not None and not isinstance(detector, CollisionDetector):
+            detector = CollisionDetector(detector)
+        if detector is not None and detector.n != n:
+            raise ShapeError(
+                f"detector: expected thresholds for {n} joints (the observer's model), got "
+                f"{detector.n}"
+            )
+        self.detector = detector
+        self._lean = self.kind in ("proposed", "mohammadi")
+        if self._lean:
+            self._k = _kernel(self.model)
+            self._y = np.array(observer.y, dtype=float)
+            self._isy = 1.0 / np.sqrt(self._y)
+            self._a_v = np.array(getattr(observer, "a_v", np.ones(n)), dtype=float)
+            self._e_nominal = np.exp(-self._a_v * self.dt)
+            self._c_nominal = (1.0 - self._e_nominal) / self.dt
+            self._sy = np.sqrt(self._y)
+            self._ss = np.outer(self._isy, self._isy)
+            self._eig = _symmetric_eig()
+            self._add_friction = self.modified and self._k.has_friction
+            self._has_friction = self._k.has_friction
+        else:
+            self._has_friction = True
+            self._step = _step_adapter(observer)
+        self._started = False
+
+    def _frame_model(self, frame: str | None) -> Any:
+        if frame is None:
+            return None
+        if not isinstance(frame, str):
+            raise InputError(f"frame: expected a frame name or None, got {frame!r}")
+        model = self.model
+        if not hasattr(model, "jacobian"):
+            raise InputError(f"frame: the model {model.name!r} has no Jacobian for a force")
+        copy = getattr(model, "copy", None)
+        if hasattr(model, "frame_names") and callable(copy):
+            if frame == getattr(model, "ee_frame", None):
+                return model
+            return copy(ee_frame=frame)  # checks the name, lists the choices
+        if frame != "ee":
+            raise InputError(
+                f"frame: the closed-form model {model.name!r} has one contact point, 'ee'; "
+                f"got {frame!r}"
+            )
+        return model
+
+    # -- state -------------------------------------------------------------------------
+    def reset(self, q0: object, dq0: object = None) -> Tick:
+        """Start at the first sample q0 (rad); dq0 (rad/s) the initial velocity (default 0,
+        the measured velocity for observers that need one)."""
+        q0 = np.array(vector(q0, self.n, "q0"))
+        v0 = np.zeros(self.n) if dq0 is None else np.array(vector(dq0, self.n, "dq0"))
+        self._t = 0.0
+        if self.detector is not None:
+            self.detector.reset()
+        if self._lean:
+            self._s = np.array([q0, v0])
+            self._s_next = np.empty_like(self._s)
+            self._x = np.zeros(self.n)
+        else:
+            self.observer.reset(q0, v0)
+            self._x = np.zeros(self.n)
+            self._v = v0
+        self._started = True
+        return self._finish(q0, self._t)
+
+    def tick(
+        self,
+        q: np.ndarray,
+        tau: np.ndarray,
+        dq: np.ndarray | None = None,
+        *,
+        dt: float | None = None,
+    ) -> Tick:
+        """One control period: q (rad) and dq (rad/s, observers that need it) measured at
+        its end, tau (N m) applied during it; dt (s) if not the observer's."""
+        if not self._started:
+            raise InputError("Estimator: call reset(q0) before tick()")
+        try:
+            return self._tick(q, tau, dq, self.dt if dt is None else dt)
+        except NdobError:
+            raise
+        except (ValueError, TypeError, RuntimeError, IndexError) as exc:
+            self._explain(q, tau, dq, dt, exc)
+            raise
+
+    def _tick(self, q, tau, dq, dt) -> Tick:
+        if not self._lean:
+            res = self._step(q, tau, dq, dt)
+            self._x, self._v = res.tau_d, res.velocity
+            self._t = res.t
+            return self._finish(q, res.t)
+        if dt == self.dt:
+            e, c1 = self._e_nominal, self._c_nominal
+        else:
+            dt = positive(dt, "dt")
+            e = np.exp(-self._a_v * dt)
+            c1 = (1.0 - e) / dt
+        s0, s1 = self._s, self._s_next  # rows [q; v] at the start and end of the step
+        s1[0] = q
+        if self.needs_velocity:
+            if dq is None:
+                raise InputError(f"dq: the {self.kind} observer needs the measured velocity")
+            s1[1] = dq
+        else:  # (20) discretized for a first-order hold of q
+            s1[1] = e * s0[1] + c1 * (q - s0[0])
+        mid = (s0 + s1) * 0.5
+        k = self._k
+        m = k.mass(mid[0])
+        h = k.bias(mid[0], mid[1])
+        if self._add_friction:
+            h = h + k.friction(mid[1])
+        r = m @ ((s1[1] - s0[1]) * (1.0 / dt)) + h - tau
+        w, u, info = self._eig(m * self._ss)  # Y^-1/2 M Y^-1/2 = U diag(w) U^T
+        if info != 0 or not w[0] > 0.0:
+            if not np.isfinite(m).all():
+                raise NonFiniteError(
+                    f"Estimator: non-finite M(q) at t = {self._t + dt:.6g} s (non-finite q "
+                    "or dq?); expected finite inputs"
+                )
+            raise ModelError(
+                f"{self.model.name}: inertia matrix M(q) must be positive definite, got "
+                f"smallest scaled eigenvalue {w[0]:.3g} at q={np.round(mid[0], 6).tolist()}"
+            )
+        # x <- r + Phi (x - r), Phi = Y^1/2 U diag(exp(-dt / w)) U^T Y^-1/2
+        x = r + self._sy * (u @ (np.exp((-dt) / w) * (((self._x - r) * self._isy) @ u)))
+        if not math.isfinite(float(x @ x)):
+            raise NonFiniteError(
+                f"Estimator: non-finite estimate at t = {self._t + dt:.6g} s (non-finite q, "
+                "tau or dq?); call reset() to start again"
+            )
+        self._s, self._s_next = s1, s0
+        self._x = x
+        self._t += dt
+        return self._finish(s1[0], self._t)
+
+    def _finish(self, q: np.ndarray, t: float) -> Tick:
+        x = self._x
+        v = self._s[1] if self._lean else self._v
+        if self.modified or not self._has_friction:
+            tau_ext = -x
+        else:
+            tau_ext = -x - self._friction(v)
+        wrench = None
+        if self._force_model is not None:
+            wrench = contact_force(self._force_model, q, tau_ext, self.cond_max).force
+        contact, link = False, 0
+        if self.detector is not None:
+            st = self.detector.update_fast(t, tau_ext, v if self.detector.needs_velocity else None)
+            contact, link = st.contact, st.link
+        return Tick(t, tau_ext, x.copy(), v.copy(), wrench, contact, link)
+
+    def _friction(self, v: np.ndarray) -> np.ndarray:
+        if self._lean:
+            return self._k.friction(v)
+        return self.model.friction(v)
+
+    def _explain(self, q, tau, dq, dt, exc: Exception) -> None:
+        """Turn a low-level error from malformed tick inputs into a clear one."""
+        vector(q, self.n, "q")
+        vector(tau, self.n, "tau")
+        if self.needs_velocity:
+            if dq is None:
+                raise InputError(f"dq: the {self.kind} observer needs the measured velocity")
+            vector(dq, self.n, "dq")
+        if dt is not None:
+            positive(dt, "dt")
+        raise InputError(
+            f"Estimator.tick: expected float arrays of shape ({self.n},) for q, tau (and dq); "
+            f"could not process them ({exc})"
+        ) from exc
