@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from .contact import ContactForce, contact_force, contact_forces
 from .detection import CollisionDetector, DetectionResult, DetectionThresholds, load_thresholds
-from .estimator import Estimator, Tick
 from .errors import (
     GainError,
     InputError,
@@ -23,6 +22,7 @@ from .errors import (
     TimeStepError,
     UnknownNameError,
 )
+from .estimator import Estimator, Tick
 from .models import RobotModel, load_model, paper_arm3, paper_scara2
 from .observers import GMOB, DisturbanceObserver, MohammadiNDOB, ProposedNDOB, StepResult
 from .replay import LogGapWarning, ReplayResult, replay
