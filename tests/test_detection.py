@@ -194,3 +194,14 @@ def test_plot_writes_a_png(tmp_path):
     res = CollisionDetector(DetectionThresholds.constant(1.0, 4)).detect(t, tau)
     out = res.plot(tmp_path / "timeline.png")
     assert (tmp_path / "timeline.png").stat().st_size > 1000 and out is not None
+
+
+def test_learn_runs_pools_several_runs():
+    rng = np.random.default_rng(5)
+    t = np.arange(5000) * DT
+    a = rng.standard_normal((5000, 2)) * 0.1
+    b = rng.standard_normal((5000, 2)) * 0.3
+    th = DetectionThresholds.learn_runs([(t, a), (t + 100.0, b)], offset=False)
+    pooled = np.quantile(np.abs(np.vstack([a, b])), 0.999, axis=0)
+    np.testing.assert_allclose(th.high, 1.5 * pooled, rtol=1e-12)
+    assert th.info["runs"] == 2

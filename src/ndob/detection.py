@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -175,26 +175,67 @@ class DetectionThresholds:
         (so without speed terms, high = margin x that quantile of |r|); low = ``low_ratio``
         x high. ``skip`` seconds at the start are ignored (the observer's start transient).
         """
+        return cls.learn_runs(
+            [(t, tau_ext, dq, ddq)],
+            quantile=quantile,
+            margin=margin,
+            low_ratio=low_ratio,
+            min_duration=min_duration,
+            skip=skip,
+            offset=offset,
+            accel_filter=accel_filter,
+            max_fit_samples=max_fit_samples,
+        )
+
+    @classmethod
+    def learn_runs(
+        cls,
+        runs: Sequence[Sequence[object]],
+        *,
+        quantile: float = 0.999,
+        margin: float = 1.5,
+        low_ratio: float = 0.5,
+        min_duration: float = 0.004,
+        skip: float = 0.0,
+        offset: bool = True,
+        accel_filter: float = 0.01,
+        max_fit_samples: int = 4000,
+    ) -> DetectionThresholds:
+        """:meth:`learn` from several contact-free runs, each ``(t, tau_ext[, dq[, ddq]])``
+        (features computed per run, ``skip`` applied to each, residuals pooled)."""
         from ._detection import fit_envelope
 
-        t_a = _time(t)
-        tau = series(tau_ext, _ncols(tau_ext, "tau_ext"), "tau_ext")
-        n = tau.shape[1]
-        _same_rows(t_a, tau, "tau_ext")
         q_hi = _number(quantile, "quantile", 0.5)
         if q_hi >= 1.0:
             raise InputError(f"quantile: expected a number in [0.5, 1), got {quantile!r}")
         margin_v = _number(margin, "margin", 1.0)
-        feats = _features(t_a, n, dq, ddq, accel_filter)
-        keep = t_a >= t_a[0] + _number(skip, "skip", 0.0)
-        if np.count_nonzero(keep) < 20:
+        ratio = _number(low_ratio, "low_ratio", 0.0)
+        if ratio > 1.0:
+            raise InputError(f"low_ratio: expected a number in [0, 1], got {low_ratio!r}")
+        skip_v = _number(skip, "skip", 0.0)
+        taus, speeds, accs, duration = [], [], [], 0.0
+        if not isinstance(runs, Sequence) or not runs:
+            raise InputError(f"runs: expected a non-empty list of (t, tau_ext, ...), got {runs!r}")
+        for run in runs:
+            t, tau_ext, dq, ddq = (tuple(run) + (None, None))[:4]
+            t_a = _time(t)
+            n = _ncols(tau_ext, "tau_ext") if not taus else taus[0].shape[1]
+            tau = series(tau_ext, n, "tau_ext")
+            _same_rows(t_a, tau, "tau_ext")
+            speed, acc = _features(t_a, n, dq, ddq, accel_filter)
+            keep = t_a >= t_a[0] + skip_v
+            taus.append(tau[keep])
+            speeds.append(None if speed is None else speed[keep])
+            accs.append(None if acc is None else acc[keep])
+            duration += float(t_a[-1] - t_a[0]) if keep.any() else 0.0
+        tau = np.concatenate(taus)
+        if len(tau) < 20:
             raise InputError(
-                f"learn: expected at least 20 samples after skip = {skip} s, got "
-                f"{int(np.count_nonzero(keep))}"
+                f"learn: expected at least 20 samples after skip = {skip} s, got {len(tau)}"
             )
-        tau, speed, acc = tau[keep], feats[0], feats[1]
-        speed = None if speed is None else speed[keep]
-        acc = None if acc is None else acc[keep]
+        speed = None if any(x is None for x in speeds) else np.concatenate(speeds)
+        acc = None if any(x is None for x in accs) else np.concatenate(accs)
+        n = tau.shape[1]
         off = np.median(tau, axis=0) if offset else np.zeros(n)
         res = np.abs(tau - off)
         c, s, a = fit_envelope(res, speed, acc, q_hi, max_fit_samples)
@@ -202,16 +243,17 @@ class DetectionThresholds:
         high = np.maximum(high, 1e-9 * max(1.0, float(np.max(high))))
         info = {
             "source": "learned",
+            "runs": len(runs),
             "samples": int(len(tau)),
-            "duration_s": float(t_a[keep][-1] - t_a[keep][0]),
+            "duration_s": duration,
             "quantile": q_hi,
             "margin": margin_v,
-            "low_ratio": float(low_ratio),
+            "low_ratio": ratio,
             "max_abs_residual": res.max(axis=0).tolist(),
         }
         return cls(
             tuple(high),
-            tuple(_number(low_ratio, "low_ratio", 0.0) * high),
+            tuple(ratio * high),
             offset=tuple(off),
             speed=tuple(margin_v * s),
             accel=tuple(margin_v * a),

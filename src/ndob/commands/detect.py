@@ -1,0 +1,227 @@
+"""`ndob detect LOG --model MODEL --observer O --out EVENTS.csv`: contacts found in a log."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import warnings
+from pathlib import Path
+from typing import Any
+
+from ..errors import InputError, UnknownNameError
+from ._common import floats, load_cli_model
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "detect",
+        help="detect and isolate contacts in a recorded log; one CSV row per event",
+        description="Replay LOG (columns t, q1..qn, tau1..taun, and dq1..dqn for mohammadi/gmob) "
+        "through an observer, run the collision detector over its external-torque estimate "
+        "and write one row per event (t_start, t_detect, t_end, duration, link, peak_tau1..n, "
+        "peak_force). Thresholds: --threshold, learned from contact-free logs with "
+        "--learn-from, or the 'detection' entry of a calibration file given as --model CAL.json.",
+    )
+    p.add_argument("log", metavar="LOG", help="the log, .csv or .parquet")
+    p.add_argument(
+        "--model", required=True, help="built-in model name, URDF path or calibration CAL.json"
+    )
+    p.add_argument("--observer", required=True, choices=("proposed", "mohammadi", "gmob"))
+    p.add_argument("--modified", action="store_true", help="model friction in the dynamics")
+    g = p.add_argument_group("gains (as for `ndob replay`)")
+    g.add_argument("--beta", type=float, help="convergence rate beta, 1/s")
+    g.add_argument("--alpha-v", type=float, help="velocity-filter factor alpha_v > 1 (proposed)")
+    g.add_argument("--y", type=floats, help="Y = diag(y), kg m^2/s")
+    g.add_argument("--a-v", type=floats, help="A_v = diag(a_v), 1/s (proposed)")
+    g.add_argument("--gain", type=floats, help="GMOB gain, 1/s")
+    d = p.add_argument_group("thresholds")
+    d.add_argument(
+        "--threshold", type=floats, help="entry threshold, N m: one value or one per joint"
+    )
+    d.add_argument(
+        "--learn-from", nargs="+", metavar="LOG", help="learn the thresholds from contact-free logs"
+    )
+    d.add_argument("--low-ratio", type=float, default=0.5, help="leave/enter ratio (0.5)")
+    d.add_argument("--min-duration", type=float, default=0.004, help="s above thr (0.004)")
+    d.add_argument("--margin", type=float, default=1.5, help="learned: x envelope (1.5)")
+    d.add_argument("--quantile", type=float, default=0.999, help="learned: quantile (0.999)")
+    d.add_argument(
+        "--settle",
+        type=float,
+        default=0.5,
+        help="s ignored at the start of every log while the observer converges (0.5)",
+    )
+    d.add_argument("--no-speed", action="store_true", help="learned: constant envelope only")
+    d.add_argument("--save-thresholds", help="write the thresholds used as JSON")
+    o = p.add_argument_group("output")
+    o.add_argument("--out", required=True, help="events file, .csv or .parquet")
+    o.add_argument("--plot", help="timeline figure (.png)")
+    o.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(handler=run)
+
+
+def _one(values: list[float] | None):
+    if values is None:
+        return None
+    return values[0] if len(values) == 1 else values
+
+
+def _check_paths(args: argparse.Namespace) -> None:
+    from ..io.logs import check_log_path, check_output_file
+
+    check_log_path(args.log, for_writing=False)
+    for log in args.learn_from or ():
+        check_log_path(log, for_writing=False)
+    check_log_path(args.out, for_writing=True)
+    outputs = [args.out]
+    for extra in (args.plot, args.save_thresholds):
+        if extra:
+            check_output_file(extra)
+            outputs.append(extra)
+    real = [os.path.realpath(x) for x in outputs]
+    inputs = {os.path.realpath(x) for x in [args.log, *(args.learn_from or [])]}
+    if len(set(real)) != len(real) or inputs & set(real):
+        raise InputError("--out, --plot and --save-thresholds must be new, distinct files")
+    if args.plot and not args.plot.lower().endswith(".png"):
+        raise InputError(f"--plot: expected a .png file name, got {args.plot!r}")
+
+
+def _calibration(spec: str) -> tuple[Any, dict | None]:
+    """(model, the 'detection' mapping or None) for --model; CAL.json is read as JSON."""
+    if not spec.lower().endswith(".json"):
+        return load_cli_model(spec), None
+    try:
+        cal = json.loads(Path(spec).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"--model: calibration file {spec!r} does not exist") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"--model: could not read {spec!r} as JSON ({exc})") from None
+    if not isinstance(cal, dict):
+        raise InputError(f"--model: {spec!r} must hold a JSON object")
+    try:
+        model = load_cli_model(spec)  # a calibration file the model loader understands
+    except (InputError, UnknownNameError):
+        inner = cal.get("model")
+        if not isinstance(inner, str):
+            raise InputError(
+                f"--model: {spec!r} names no model (expected a 'model' entry with a model "
+                "name or URDF path)"
+            ) from None
+        if not os.path.isabs(inner) and inner.lower().endswith(".urdf"):
+            inner = os.path.join(os.path.dirname(spec), inner)
+        model = load_cli_model(inner)
+    return model, cal.get("detection")
+
+
+def _replay(log: str, model, args: argparse.Namespace):
+    from ..io.logs import read_log
+    from ..replay import replay
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return replay(
+            read_log(log),
+            model,
+            args.observer,
+            modified=args.modified,
+            y=_one(args.y),
+            a_v=_one(args.a_v),
+            gain=_one(args.gain),
+            beta=args.beta,
+            alpha_v=args.alpha_v,
+            contact=hasattr(model, "jacobian"),
+        )
+
+
+def _thresholds(args: argparse.Namespace, model, stored: dict | None):
+    from ..detection import DetectionThresholds, load_thresholds
+
+    chosen = [x for x in ("--threshold", "--learn-from") if getattr(args, x[2:].replace("-", "_"))]
+    if len(chosen) > 1:
+        raise InputError("give --threshold or --learn-from, not both")
+    if args.threshold is not None:
+        th = DetectionThresholds.constant(
+            _one(args.threshold), model.n, low_ratio=args.low_ratio, min_duration=args.min_duration
+        )
+        return th, "given"
+    if args.learn_from:
+        runs = []
+        for log in args.learn_from:
+            res = _replay(log, model, args)
+            runs.append((res.t, res.tau_ext, None if args.no_speed else res.velocity))
+        th = DetectionThresholds.learn_runs(
+            runs,
+            quantile=args.quantile,
+            margin=args.margin,
+            low_ratio=args.low_ratio,
+            min_duration=args.min_duration,
+            skip=args.settle,
+        )
+        return th, f"learned from {len(runs)} log(s)"
+    if stored is not None:
+        return load_thresholds(stored), f"calibration {args.model}"
+    where = (
+        f"{args.model!r} has no 'detection' entry"
+        if args.model.lower().endswith(".json")
+        else "no thresholds given"
+    )
+    raise InputError(
+        f"{where}: give --threshold N_m[,...] or --learn-from FREE_MOTION_LOG [...] (or a "
+        "calibration CAL.json with a 'detection' entry as --model)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..detection import CollisionDetector
+    from ..io.logs import atomic_path, write_log
+
+    _check_paths(args)
+    model, stored = _calibration(args.model)
+    thresholds, source = _thresholds(args, model, stored)
+    if thresholds.n != model.n:
+        raise InputError(
+            f"thresholds: {thresholds.n} joints, the model {model.name!r} has {model.n}"
+        )
+    res = _replay(args.log, model, args)
+    det = CollisionDetector(thresholds)
+    if not args.settle >= 0.0:
+        raise InputError(f"--settle: expected a number of seconds >= 0, got {args.settle}")
+    keep = res.t >= res.t[0] + args.settle
+    if not keep.any():
+        raise InputError(
+            f"--settle {args.settle} s: longer than the log ({res.t[-1] - res.t[0]:.6g} s)"
+        )
+    dq = res.velocity[keep] if det.needs_velocity else None
+    force = None if res.force is None else res.force[keep]
+    found = det.detect(res.t[keep], res.tau_ext[keep], dq=dq, force=force)
+    write_log(found.to_frame(), args.out)
+    if args.plot:
+        found.plot(args.plot, title=f"{os.path.basename(args.log)}: {found.n_events} events")
+    if args.save_thresholds:
+        with atomic_path(args.save_thresholds) as tmp:
+            tmp.write_text(json.dumps({"detection": thresholds.to_dict()}, indent=1) + "\n")
+    summary = {
+        "log": args.log,
+        "samples": int(len(res.t)),
+        "events": found.n_events,
+        "links": [e.link for e in found.events],
+        "thresholds": source,
+        "out": args.out,
+        "plot": args.plot,
+    }
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    print(
+        f"ndob detect: {found.n_events} event(s) in {len(res.t)} samples over "
+        f"{res.t[-1] - res.t[0]:.6g} s (observer {res.observer}, thresholds {source})"
+    )
+    for i, e in enumerate(found.events, start=1):
+        force = "" if e.peak_force is None else f", peak |f| {e.peak_force:.3g} N"
+        print(
+            f"  {i:3d}  t {e.t_start:10.4f} - {e.t_end:10.4f} s  link {e.link}{force}"
+            + ("  (open at the end of the log)" if e.open else "")
+        )
+    print(f"  wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
+    return 0

@@ -1,0 +1,128 @@
+"""`ndob detect`: events from a simulated log, thresholds given, learned or from CAL.json."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import cosine_trajectory, synthetic_run
+from ndob.cli import main
+from ndob.io import make_log
+from ndob.models import paper_arm3
+
+DT = 0.002
+
+
+def _log(path, duration, pushes=()):
+    """paper-arm3 moving, with dq; pushes (t0, t1, link, N m) on joints 1..link."""
+    model = paper_arm3()
+
+    def tau_d(t):
+        out = np.zeros(3)
+        for t0, t1, link, amp in pushes:
+            if t0 <= t < t1:
+                out[:link] -= amp
+        return out
+
+    traj = cosine_trajectory(
+        np.array([0.2, 0.4, -0.3]), np.array([0.3, 0.2, 0.4]), np.array([1.3, 0.9, 1.7])
+    )
+    d = synthetic_run(model, traj, tau_d, DT, duration)
+    # the robot also has the model's friction (at the step midpoint velocity)
+    vm = 0.5 * (d["qd"][1:] + d["qd"][:-1])
+    tau = d["tau"] + np.array([model.friction(v) for v in vm])
+    tau = np.vstack([tau, tau[-1:]])
+    tau += np.random.default_rng(len(pushes)).normal(0.0, 0.05, tau.shape)  # drive noise
+    make_log(d["t"], d["q"], tau, dq=d["qd"]).to_csv(path, index=False)
+    return path
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("detect")
+    free = _log(root / "free.csv", 4.0)
+    pushed = _log(root / "pushed.csv", 4.0, ((1.5, 2.0, 2, 5.0), (2.8, 3.2, 3, 5.0)))
+    return root, free, pushed
+
+
+GAINS = ["--observer", "mohammadi", "--modified", "--y", "300"]
+
+
+def test_detect_with_learned_thresholds(logs, capsys):
+    root, free, pushed = logs
+    out, plot, th = root / "ev.csv", root / "ev.png", root / "th.json"
+    rc = main(
+        [
+            "detect",
+            str(pushed),
+            "--model",
+            "paper-arm3",
+            *GAINS,
+            "--learn-from",
+            str(free),
+            "--out",
+            str(out),
+            "--plot",
+            str(plot),
+            "--save-thresholds",
+            str(th),
+        ]
+    )
+    assert rc == 0, capsys.readouterr().err
+    ev = pd.read_csv(out)
+    assert list(ev["link"]) == [2, 3]
+    np.testing.assert_allclose(ev["t_start"], [1.5, 2.8], atol=0.03)
+    # the end waits for the estimate to decay below thr_low: a few observer time constants
+    np.testing.assert_allclose(ev["t_end"], [2.05, 3.25], atol=0.05)
+    assert plot.stat().st_size > 1000
+    # the same thresholds through a calibration file
+    cal = root / "CAL.json"
+    cal.write_text(json.dumps({"model": "paper-arm3", **json.loads(th.read_text())}))
+    out2 = root / "ev2.csv"
+    assert main(["detect", str(pushed), "--model", str(cal), *GAINS, "--out", str(out2)]) == 0
+    pd.testing.assert_frame_equal(pd.read_csv(out2), ev)
+    # no event in free motion with the thresholds learned from it
+    out3 = root / "ev3.csv"
+    assert main(["detect", str(free), "--model", str(cal), *GAINS, "--out", str(out3)]) == 0
+    assert len(pd.read_csv(out3)) == 0
+
+
+def test_detect_errors(logs, capsys):
+    root, free, pushed = logs
+    cal = root / "bare.json"
+    cal.write_text(json.dumps({"model": "paper-arm3"}))
+    rc = main(["detect", str(pushed), "--model", str(cal), *GAINS, "--out", str(root / "x.csv")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no 'detection' entry" in err and "--learn-from" in err
+    rc = main(
+        [
+            "detect",
+            str(pushed),
+            "--model",
+            "paper-arm3",
+            *GAINS,
+            "--threshold",
+            "1,2",
+            "--out",
+            str(root / "x.csv"),
+        ]
+    )
+    assert rc == 2 and "shape (3,)" in capsys.readouterr().err
+    rc = main(
+        [
+            "detect",
+            str(pushed),
+            "--model",
+            "paper-arm3",
+            *GAINS,
+            "--threshold",
+            "1",
+            "--out",
+            str(pushed),
+        ]
+    )
+    assert rc == 2
+    assert not (root / "x.csv").exists()
