@@ -24,8 +24,20 @@ from .errors import (
 )
 from .estimator import Estimator, Tick
 from .models import RobotModel, load_model, paper_arm3, paper_scara2
-from .observers import GMOB, DisturbanceObserver, MohammadiNDOB, ProposedNDOB, StepResult
+from .observers import (
+    GMOB,
+    DisturbanceObserver,
+    KalmanObserver,
+    MohammadiNDOB,
+    ProposedNDOB,
+    SlidingModeObserver,
+    StepResult,
+    make_observer,
+    observer_names,
+    register_observer,
+)
 from .replay import LogGapWarning, ReplayResult, replay
+from .results import ObserverRun
 from .tuning import TuningResult, check_gains, model_bounds, tune
 
 __version__ = "0.1.0"
@@ -38,13 +50,19 @@ __all__ = [
     "load_thresholds",
     "ContactForce",
     "LogGapWarning",
+    "ObserverRun",
+    "make_observer",
+    "observer_names",
+    "register_observer",
     "ReplayResult",
     "replay",
     "DisturbanceObserver",
     "Estimator",
     "Tick",
+    "KalmanObserver",
     "MohammadiNDOB",
     "ProposedNDOB",
+    "SlidingModeObserver",
     "StepResult",
     "contact_force",
     "contact_forces",
