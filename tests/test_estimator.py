@@ -23,7 +23,13 @@ def _motion(model, steps=300, seed=0):
 
 
 def _step(obs, q, dq, tau):
-    return obs.step(q, dq, tau) if obs.needs_velocity else obs.step(q, tau)
+    return obs.step(q, tau, dq=dq)
+
+
+OTHER_GAINS = {
+    "kalman": {"q_momentum": 1.0, "q_disturbance": 1e4, "r": 1e-4},
+    "sliding-mode": {"t1": 20.0, "s1": 100.0, "t2": 10.0, "s2": 50.0},
+}
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +37,9 @@ def panda():
     return ndob.load_model("panda")
 
 
-@pytest.mark.parametrize("kind", ["proposed", "proposed_modified", "mohammadi", "gmob"])
+@pytest.mark.parametrize(
+    "kind", ["proposed", "proposed_modified", "mohammadi", "gmob", "kalman", "sliding-mode"]
+)
 def test_ticks_equal_the_observer_steps(panda, kind):
     model = panda.copy(friction=ndob.models.urdf.JointFriction((0.5,) * 7, (0.8,) * 7, 100.0))
     modified = kind.endswith("_modified")
@@ -39,8 +47,11 @@ def test_ticks_equal_the_observer_steps(panda, kind):
         make = lambda: ProposedNDOB(model, y=40.0, a_v=300.0, dt=DT, modified=modified)  # noqa: E731
     elif kind == "mohammadi":
         make = lambda: MohammadiNDOB(model, y=40.0, dt=DT)  # noqa: E731
-    else:
+    elif kind == "gmob":
         make = lambda: ndob.GMOB(model, gain=50.0, dt=DT)  # noqa: E731
+    else:
+        gains = OTHER_GAINS[kind]
+        make = lambda: ndob.make_observer(kind, model, gains, DT)  # noqa: E731
     ref, est = make(), Estimator(make(), frame="panda_link8")
     t, q, dq, tau = _motion(model, 200)
     ref.reset(q[0], dq[0])

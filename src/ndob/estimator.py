@@ -16,7 +16,6 @@ step midpoint, unconditionally stable for every gain x dt.
 
 from __future__ import annotations
 
-import inspect
 import math
 from collections.abc import Mapping
 from typing import Any, NamedTuple
@@ -83,16 +82,6 @@ def _symmetric_eig():
     return dsyev
 
 
-def _step_adapter(obs: DisturbanceObserver):
-    """obs.step in the contract's form step(q, tau, *, dq=None, dt=None)."""
-    params = inspect.signature(obs.step).parameters
-    if "dq" in params and list(params).index("dq") > list(params).index("tau"):
-        return lambda q, tau, dq, dt: obs.step(q, tau, dq=dq, dt=dt)
-    if obs.needs_velocity:
-        return lambda q, tau, dq, dt: obs.step(q, dq, tau, dt=dt)
-    return lambda q, tau, dq, dt: obs.step(q, tau, dt=dt)
-
-
 class Estimator:
     """Observer, contact force at ``frame`` and collision detector, one ``tick`` per period.
 
@@ -143,9 +132,10 @@ class Estimator:
         self._lean = self.kind in ("proposed", "mohammadi")
         if self._lean:
             self._k = _kernel(self.model)
-            self._y = np.array(observer.y, dtype=float)
+            gains = observer.gains
+            self._y = np.array(gains["y"], dtype=float)
             self._isy = 1.0 / np.sqrt(self._y)
-            self._a_v = np.array(getattr(observer, "a_v", np.ones(n)), dtype=float)
+            self._a_v = np.array(gains.get("a_v", np.ones(n)), dtype=float)
             self._e_nominal = np.exp(-self._a_v * self.dt)
             self._c_nominal = (1.0 - self._e_nominal) / self.dt
             self._sy = np.sqrt(self._y)
@@ -155,7 +145,7 @@ class Estimator:
             self._has_friction = self._k.has_friction
         else:
             self._has_friction = True
-            self._step = _step_adapter(observer)
+            self._step = observer.step
         self._started = False
 
     def _frame_model(self, frame: str | None) -> Any:
@@ -220,7 +210,7 @@ class Estimator:
 
     def _tick(self, q, tau, dq, dt) -> Tick:
         if not self._lean:
-            res = self._step(q, tau, dq, dt)
+            res = self._step(q, tau, dq=dq, dt=dt)
             self._x, self._v = res.tau_d, res.velocity
             self._t = res.t
             return self._finish(q, res.t)

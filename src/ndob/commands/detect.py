@@ -10,7 +10,8 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputError, UnknownNameError
-from ._common import floats, load_cli_model
+from ..observers import observer_names
+from ._common import floats, load_cli_model, named_gains
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--model", required=True, help="built-in model name, URDF path or calibration CAL.json"
     )
-    p.add_argument("--observer", required=True, choices=("proposed", "mohammadi", "gmob"))
+    p.add_argument("--observer", required=True, choices=observer_names(), help="observer")
     p.add_argument("--modified", action="store_true", help="model friction in the dynamics")
     g = p.add_argument_group("gains (as for `ndob replay`)")
     g.add_argument("--beta", type=float, help="convergence rate beta, 1/s")
@@ -35,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--y", type=floats, help="Y = diag(y), kg m^2/s")
     g.add_argument("--a-v", type=floats, help="A_v = diag(a_v), 1/s (proposed)")
     g.add_argument("--gain", type=floats, help="GMOB gain, 1/s")
+    g.add_argument("--gains", nargs="+", metavar="NAME=VALUES", help="any observer's gains by name")
     d = p.add_argument_group("thresholds")
     d.add_argument(
         "--threshold", type=floats, help="entry threshold, N m: one value or one per joint"
@@ -124,6 +126,7 @@ def _replay(log: str, model, args: argparse.Namespace):
             read_log(log),
             model,
             args.observer,
+            gains=named_gains(args.gains),
             modified=args.modified,
             y=_one(args.y),
             a_v=_one(args.a_v),
