@@ -3,12 +3,160 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ._validation import series
+from .errors import InputError, ShapeError
+
 if TYPE_CHECKING:
-    from .detection import CollisionDetector, DetectionResult
+    from .detection import CollisionDetector, DetectionThresholds
+
+
+def _number(x: object, name: str, lo: float, lo_open: bool = False) -> float:
+    try:
+        v = float(x)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected a number, got {x!r}") from None
+    if isinstance(x, bool) or not math.isfinite(v) or v < lo or (lo_open and v == lo):
+        rel = ">" if lo_open else ">="
+        raise InputError(f"{name}: expected a finite number {rel} {lo:g}, got {x!r}")
+    return v
+
+
+# ----------------------------------------------------------------------------------------
+# Inputs
+# ----------------------------------------------------------------------------------------
+
+
+def _ncols(x: object, name: str) -> int:
+    shape = np.shape(x)
+    if len(shape) != 2 or shape[1] < 1:
+        raise ShapeError(f"{name}: expected shape (N, n), got shape {shape}")
+    return int(shape[1])
+
+
+def _time(t: object) -> np.ndarray:
+    a = series(t, 1, "t")[:, 0]
+    if len(a) < 1:
+        raise InputError("t: expected at least one sample, got none")
+    d = np.diff(a)
+    if np.any(~(d > 0)):
+        row = int(np.argmax(~(d > 0))) + 1
+        raise InputError(f"t: expected strictly increasing times, got t[{row}] <= t[{row - 1}]")
+    return a
+
+
+def _same_rows(t: np.ndarray, a: np.ndarray, name: str) -> None:
+    if len(a) != len(t):
+        raise ShapeError(f"{name}: expected {len(t)} rows (one per t), got {len(a)}")
+
+
+def _accel_gain(dt: float, tc: float) -> float:
+    return 1.0 - math.exp(-dt / tc)
+
+
+def _features(
+    t: np.ndarray, n: int, dq: object, ddq: object, tc: float
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(|dq|, |ddq|) as (N, n) arrays or None; |ddq| from filtered differences if not given."""
+    speed = acc = None
+    if dq is not None:
+        dq_a = series(dq, n, "dq")
+        _same_rows(t, dq_a, "dq")
+        speed = np.abs(dq_a)
+    if ddq is not None:
+        ddq_a = series(ddq, n, "ddq")
+        _same_rows(t, ddq_a, "ddq")
+        acc = np.abs(ddq_a)
+    elif dq is not None:
+        tc = _number(tc, "accel_filter", 0.0, lo_open=True)
+        raw = np.zeros_like(dq_a)
+        raw[1:] = np.diff(dq_a, axis=0) / np.diff(t)[:, None]
+        filt = np.zeros_like(raw)
+        for k in range(1, len(t)):
+            g = _accel_gain(t[k] - t[k - 1], tc)
+            filt[k] = filt[k - 1] + g * (raw[k] - filt[k - 1])
+        acc = np.abs(filt)
+    return speed, acc
+
+
+@dataclass(frozen=True)
+class CollisionEvent:
+    """One contact: t_start (first sample above thr_high of the joint that raised the
+    flag), t_detect (when the flag was raised), t_end (first sample with the flag down, or
+    the last sample if ``open``), link (1-based), peak_torque (n,) N m (signed value of the
+    largest |tau_ext_i| in the event), peak_force (N, norm, or None)."""
+
+    t_start: float
+    t_detect: float
+    t_end: float
+    link: int
+    peak_torque: tuple[float, ...]
+    peak_force: float | None = None
+    open: bool = False
+
+    @property
+    def duration(self) -> float:
+        return self.t_end - self.t_start
+
+
+@dataclass(frozen=True)
+class DetectionResult:
+    """Detector output over a run: per-sample ``contact`` (N,) bool, ``link`` (N,) int
+    (0 = none), ``margin`` (N, n) = |tau_ext - offset| / thr_high, and the ``events``."""
+
+    t: np.ndarray
+    contact: np.ndarray
+    link: np.ndarray
+    margin: np.ndarray
+    events: tuple[CollisionEvent, ...]
+    thresholds: DetectionThresholds
+
+    @property
+    def n_events(self) -> int:
+        return len(self.events)
+
+    def to_frame(self):
+        """One row per event: event, t_start, t_detect, t_end, duration, link, open,
+        peak_tau1..n (N m) and peak_force (N, when a force was given)."""
+        import pandas as pd
+
+        n = self.thresholds.n
+        has_force = any(e.peak_force is not None for e in self.events)
+        rows = []
+        for i, e in enumerate(self.events, start=1):
+            row: dict[str, Any] = {
+                "event": i,
+                "t_start": e.t_start,
+                "t_detect": e.t_detect,
+                "t_end": e.t_end,
+                "duration": e.duration,
+                "link": e.link,
+                "open": e.open,
+            }
+            row.update({f"peak_tau{j + 1}": e.peak_torque[j] for j in range(n)})
+            if has_force:
+                row["peak_force"] = e.peak_force
+            rows.append(row)
+        cols = ["event", "t_start", "t_detect", "t_end", "duration", "link", "open"]
+        cols += [f"peak_tau{j + 1}" for j in range(n)] + (["peak_force"] if has_force else [])
+        return pd.DataFrame(rows, columns=cols)
+
+    def plot(self, path: str | os.PathLike[str] | None = None, *, title: str | None = None):
+        """Timeline: each joint's |r| / thr_high (1 = entry threshold), the events shaded
+        and labelled with their link. With ``path`` (.png) the figure is written atomically."""
+        fig = timeline_figure(self, title)
+        if path is not None:
+            from .plots import save_figure
+
+            save_figure(fig, Path(path))
+        return fig
+
 
 #: Quantile of the regression that shapes the envelope (its height is set afterwards).
 SHAPE_QUANTILE = 0.99
@@ -80,8 +228,6 @@ def run_batch(
     f_norm: np.ndarray | None,
 ) -> DetectionResult:
     """Reset ``det`` and feed it every row (the streaming path itself, so batch == streaming)."""
-    from .detection import CollisionEvent, DetectionResult
-
     det.reset()
     n_rows = len(t)
     contact = np.zeros(n_rows, dtype=bool)
