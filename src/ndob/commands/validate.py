@@ -37,6 +37,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     m.add_argument("--no-files", action="store_true", help="write nothing, only print")
     m.add_argument("--json", action="store_true", help="print one JSON object")
+    m.add_argument(
+        "--collisions",
+        action="store_true",
+        help="instead: collision detection and isolation, the moving Panda pushed on links 3-7",
+    )
     m.set_defaults(handler=run)
 
 
@@ -44,6 +49,10 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import InputError
     from ..validation.mujoco_panda import TARGET_FRACTION, ValidationConfig, run_validation
 
+    if args.collisions:
+        from ..validation.mujoco_collisions import collision_command
+
+        return collision_command(None if args.no_files else args.out, args.json)
     if not args.duration > 0.5:
         raise InputError(
             f"--duration: expected more than 0.5 s of simulated time, got {args.duration}"

@@ -1,0 +1,322 @@
+"""Collision detection in MuJoCo: the Panda moving, pushed on links 3 to 7.
+
+The plant
+    The MuJoCo Panda of :mod:`ndob.validation.mujoco_panda` (same URDF as the observers'
+    Pinocchio model, joint damping and dry friction loss), with its table moved out of
+    reach, stepped at ``sim_dt``. The arm tracks joint sinusoids around the "ready" pose
+    with a PD + inverse-dynamics feed-forward controller at 1 kHz (Pinocchio model, 2^17-count
+    encoders, filtered-difference velocity). ``speed`` scales the sinusoids' frequencies.
+
+The contacts
+    A force on link k (the body moved by joint k) at a point ``arm`` metres off joint k's
+    axis (in the link frame, along its x axis), applied through MuJoCo's ``mj_applyFT`` (so
+    the plant's joints feel J_p^T f exactly). Its direction is the tangent that turns joint
+    k, tilted by a random angle up to 45 degrees towards the radial direction; its
+    magnitude ramps from 0 to ``force`` over ``ramp`` s (a strike: 2 ms, a push: 20 ms),
+    holds for ``hold`` s and ramps back down. The observers never see it.
+
+The estimator
+    The velocity-free NDOB (``proposed``, Y = ``observer_bandwidth`` x diag M(q_ready)) replayed
+    over the sampled log, and a :class:`ndob.CollisionDetector` whose thresholds are learned
+    from one free-motion run (``learn_duration``, its own random trajectory) and then
+    checked on another (``free_duration``, the false-alarm run).
+
+Reported: detection delay (t_detect - contact onset, median and 95th percentile over the
+trials), isolation accuracy (event link == pushed link), false alarms (events during free
+motion and before each trial's contact).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError, SimulationError
+from .mujoco_panda import ValidationConfig, build_mujoco_model, build_observer_model
+
+__all__ = ["CollisionConfig", "CollisionValidation", "run_collision_validation"]
+
+Q_READY = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+
+
+@dataclass(frozen=True)
+class CollisionConfig:
+    """A collision validation (SI units)."""
+
+    links: tuple[int, ...] = (3, 4, 5, 6, 7)
+    speeds: tuple[float, ...] = (0.5, 1.0)  # x the base frequencies of the motion
+    kinds: tuple[str, ...] = ("strike", "push")
+    force: float = 10.0  # N
+    arm: float = 0.10  # m, contact point's distance from the joint axis
+    hold: float = 0.15  # s
+    trial_duration: float = 1.6  # s, contact at 1.0 s
+    contact_time: float = 1.0
+    learn_duration: float = 20.0
+    free_duration: float = 60.0
+    settle: float = 0.5  # s ignored at the start of every run
+    control_dt: float = 1.0e-3
+    sim_dt: float = 1.0e-4
+    amplitude: float = 0.3  # rad, of every joint's sinusoid
+    base_frequency: float = 1.0  # rad/s x speed, joint j at (1 + 0.3 j) x this
+    bandwidth: float = 20.0  # rad/s of the PD loop
+    # observer: Y = observer_bandwidth x diag M(q_ready) (so L = Y M^-1 ~ that rate), A_v
+    observer_bandwidth: float = 60.0
+    a_v: float = 223.0
+    margin: float = 1.5
+    min_duration: float = 0.002
+    seed: int = 0
+
+    def replace(self, **changes: Any) -> CollisionConfig:
+        return replace(self, **changes)
+
+
+@dataclass
+class CollisionValidation:
+    """Per trial: link, speed, kind, force, detected, delay_s, link_found; and the
+    false alarms of the free-motion run (events) and before the trials' contacts."""
+
+    trials: list[dict[str, Any]]
+    free_motion_events: int
+    free_motion_s: float
+    pre_contact_events: int
+    thresholds: dict[str, Any]
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def delays(self) -> np.ndarray:
+        return np.array([t["delay_s"] for t in self.trials if t["detected"]])
+
+    def summary(self) -> dict[str, Any]:
+        d = self.delays
+        right = sum(t["link_found"] == t["link"] for t in self.trials)
+        return {
+            "trials": len(self.trials),
+            "detected": int(sum(t["detected"] for t in self.trials)),
+            "delay_median_ms": float(np.median(d) * 1e3) if d.size else math.nan,
+            "delay_p95_ms": float(np.percentile(d, 95) * 1e3) if d.size else math.nan,
+            "isolation_right": int(right),
+            "false_alarms_free_motion": self.free_motion_events,
+            "free_motion_s": self.free_motion_s,
+            "false_alarms_before_contact": self.pre_contact_events,
+        }
+
+    def to_frame(self):
+        import pandas as pd
+
+        return pd.DataFrame(self.trials)
+
+
+class _Plant:
+    def __init__(self, cfg: CollisionConfig) -> None:
+        import mujoco
+
+        self.mujoco = mujoco
+        vcfg = ValidationConfig(sim_dt=cfg.sim_dt, control_dt=cfg.control_dt, table_height=-1.0)
+        self.model, _ = build_mujoco_model(vcfg)
+        self.obs_model = build_observer_model(vcfg)
+        self.cfg, self.vcfg = cfg, vcfg
+        self.substeps = round(cfg.control_dt / cfg.sim_dt)
+        m = self.obs_model.mass(Q_READY)
+        w = cfg.bandwidth
+        self.kp, self.kd = w * w * np.diag(m), 2.0 * w * np.diag(m)
+        self.y = cfg.observer_bandwidth * np.diag(m)
+
+    def run(self, duration: float, rng, speed: float, contact: dict | None = None):
+        """(t, q measured, tau commanded, applied force norm) of one closed-loop run."""
+        from ..sim.sensors import Encoder
+
+        mj, model, cfg, om = self.mujoco, self.model, self.cfg, self.obs_model
+        data = mj.MjData(model)
+        phase = rng.uniform(0, 2 * np.pi, 7)
+        freq = cfg.base_frequency * speed * (1.0 + 0.3 * np.arange(7))
+        amp = cfg.amplitude
+
+        def desired(t: float):
+            s = np.sin(freq * t + phase) - np.sin(phase)
+            c = np.cos(freq * t + phase)
+            ramp = min(1.0, t / 0.5) ** 2  # start at rest
+            return (
+                Q_READY + ramp * amp * s,
+                ramp * amp * freq * c,
+                -ramp * amp * freq**2 * (s + np.sin(phase)),
+            )
+
+        data.qpos[:] = Q_READY
+        mj.mj_forward(model, data)
+        enc = Encoder(self.vcfg.encoder_counts, rounding="round")
+        n_ticks = int(round(duration / cfg.control_dt)) + 1
+        t = np.arange(n_ticks) * cfg.control_dt
+        q_log = np.empty((n_ticks, 7))
+        tau_log = np.empty((n_ticks, 7))
+        f_log = np.zeros(n_ticks)
+        v = np.zeros(7)
+        q_prev = None
+        e = math.exp(-300.0 * cfg.control_dt)
+        qfrc = np.zeros(model.nv)
+        for k in range(n_ticks):
+            q = enc.measure(data.qpos.copy())
+            q_log[k] = q
+            if q_prev is not None:
+                v = e * v + (1.0 - e) * (q - q_prev) / cfg.control_dt
+            q_prev = q
+            qd, vd, ad = desired(t[k])
+            tau = om.inverse_dynamics(qd, vd, ad) + self.kp * (qd - q) + self.kd * (vd - v)
+            tau_log[k] = tau
+            if k == n_ticks - 1:
+                break
+            for i in range(self.substeps):
+                ts = t[k] + i * cfg.sim_dt
+                qfrc[:] = 0.0
+                if contact is not None:
+                    f_log[k + 1] = self._apply(contact, ts, data, qfrc)
+                data.qfrc_applied[:] = tau + qfrc
+                mj.mj_step(model, data)
+            if not np.all(np.isfinite(data.qpos)):
+                raise SimulationError(f"MuJoCo run diverged at t = {t[k + 1]:.3f} s")
+        return t, q_log, tau_log, f_log
+
+    def _apply(self, contact: dict, ts: float, data, qfrc: np.ndarray) -> float:
+        cfg = self.cfg
+        s = ts - cfg.contact_time
+        ramp = contact["ramp"]
+        if s < 0.0 or s > 2 * ramp + cfg.hold:
+            return 0.0
+        level = min(1.0, s / ramp, (2 * ramp + cfg.hold - s) / ramp)
+        body = contact["body"]
+        rot = data.xmat[body].reshape(3, 3)
+        origin = data.xpos[body]
+        axis = rot[:, 2]  # Panda joint axes are the child links' z
+        radial = rot[:, 0]
+        point = origin + cfg.arm * radial
+        tangent = np.cross(axis, radial)
+        a = contact["angle"]
+        f = contact["force"] * level * (math.cos(a) * tangent + math.sin(a) * radial)
+        self.mujoco.mj_applyFT(self.model, data, f, np.zeros(3), point, body, qfrc)
+        return float(np.linalg.norm(f))
+
+
+def _estimate(plant: _Plant, t, q, tau):
+    import ndob
+
+    obs = ndob.ProposedNDOB(plant.obs_model, plant.y, plant.cfg.a_v, plant.cfg.control_dt)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = ndob.replay(ndob.io.make_log(t, q, tau), plant.obs_model, obs, contact=False)
+    keep = res.t >= plant.cfg.settle
+    return res.t[keep], res.tau_ext[keep], res.velocity[keep]
+
+
+def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
+    """Simulate, learn thresholds, detect; returns a :class:`CollisionValidation`."""
+    import ndob
+
+    cfg = cfg or CollisionConfig()
+    bad = [k for k in cfg.kinds if k not in ("strike", "push")]
+    if bad or not set(cfg.links) <= set(range(1, 8)):
+        raise InputError(
+            f"kinds {list(cfg.kinds)} / links {list(cfg.links)}: expected kinds in "
+            "('strike', 'push') and links in 1..7"
+        )
+    start = time.perf_counter()
+    plant = _Plant(cfg)
+    rng = np.random.default_rng(cfg.seed)
+    learn = _estimate(plant, *plant.run(cfg.learn_duration, rng, max(cfg.speeds))[:3])
+    th = ndob.DetectionThresholds.learn(*learn, margin=cfg.margin, min_duration=cfg.min_duration)
+    det = ndob.CollisionDetector(th)
+    free = _estimate(plant, *plant.run(cfg.free_duration, rng, max(cfg.speeds))[:3])
+    free_events = det.detect(*free[:2], dq=free[2]).n_events
+    trials, pre = [], 0
+    for link in cfg.links:
+        body = int(plant.model.body(f"panda_link{link}").id)
+        for speed in cfg.speeds:
+            for kind in cfg.kinds:
+                contact = {
+                    "body": body,
+                    "force": cfg.force,
+                    "ramp": 0.002 if kind == "strike" else 0.02,
+                    "angle": float(rng.uniform(-math.pi / 4, math.pi / 4)),
+                }
+                t, q, tau, f = plant.run(cfg.trial_duration, rng, speed, contact)
+                te, tau_ext, vel = _estimate(plant, t, q, tau)
+                res = det.detect(te, tau_ext, dq=vel)
+                before = [e for e in res.events if e.t_detect < cfg.contact_time]
+                after = [e for e in res.events if e.t_detect >= cfg.contact_time]
+                pre += len(before)
+                hit = after[0] if after else None
+                trials.append(
+                    {
+                        "link": link,
+                        "speed": speed,
+                        "kind": kind,
+                        "force_N": cfg.force,
+                        "detected": hit is not None,
+                        "delay_s": math.nan if hit is None else hit.t_detect - cfg.contact_time,
+                        "link_found": 0 if hit is None else hit.link,
+                    }
+                )
+                if progress:
+                    progress(trials[-1])
+    info = {"wall_s": time.perf_counter() - start, "learned_on_s": cfg.learn_duration}
+    return CollisionValidation(
+        trials, free_events, cfg.free_duration - cfg.settle, pre, th.to_dict(), info
+    )
+
+
+#: the issue's targets
+TARGET_DELAY_S = 0.010
+
+
+def collision_command(out: str | None, as_json: bool, cfg: CollisionConfig | None = None) -> int:
+    """``ndob validate mujoco --collisions``: run, print, write trials.csv and summary.json
+    in ``out`` (unless None); exit code 0 when every target is met, else 1."""
+    import json
+    import os
+
+    cfg = cfg or CollisionConfig()
+    res = run_collision_validation(cfg)
+    s = res.summary()
+    ok = (
+        s["detected"] == s["trials"]
+        and s["delay_p95_ms"] <= TARGET_DELAY_S * 1e3
+        and s["isolation_right"] == s["trials"]
+        and s["false_alarms_free_motion"] == 0
+        and s["false_alarms_before_contact"] == 0
+    )
+    s["targets_met"] = ok
+    if out is not None:
+        from ..io.logs import atomic_path, write_log
+        from ..plots import output_dir
+
+        output_dir(out)
+        write_log(res.to_frame(), os.path.join(out, "trials.csv"))
+        with atomic_path(os.path.join(out, "summary.json")) as tmp:
+            tmp.write_text(json.dumps({**s, "thresholds": res.thresholds}, indent=1) + "\n")
+    if as_json:
+        print(json.dumps(s))
+        return 0 if ok else 1
+    print(
+        f"ndob validate mujoco --collisions: {s['trials']} contacts of {cfg.force:g} N on links "
+        f"{', '.join(map(str, cfg.links))} ({', '.join(cfg.kinds)}; speeds "
+        f"{', '.join(f'{v:g}' for v in cfg.speeds)}), physics {cfg.sim_dt * 1e3:g} ms, "
+        f"observer {cfg.control_dt * 1e3:g} ms, {res.info['wall_s']:.0f} s wall"
+    )
+    print(f"  {'link':>4s} {'speed':>5s} {'kind':>6s} {'delay':>8s} {'link found':>10s}")
+    for t in res.trials:
+        delay = "missed" if not t["detected"] else f"{t['delay_s'] * 1e3:6.1f} ms"
+        print(f"  {t['link']:4d} {t['speed']:5g} {t['kind']:>6s} {delay:>8s} {t['link_found']:10d}")
+    print(
+        f"  detected {s['detected']}/{s['trials']}, delay median {s['delay_median_ms']:.1f} ms, "
+        f"p95 {s['delay_p95_ms']:.1f} ms; isolation right {s['isolation_right']}/{s['trials']}; "
+        f"false alarms: {s['false_alarms_free_motion']} in {s['free_motion_s']:g} s of free "
+        f"motion, {s['false_alarms_before_contact']} before the contacts"
+    )
+    print(
+        f"  targets (p95 delay <= 10 ms, isolation right, no false alarm): "
+        f"{'met' if ok else 'NOT met'}"
+    )
+    return 0 if ok else 1
