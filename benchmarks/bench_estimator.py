@@ -10,7 +10,9 @@ best of ``--repeat`` passes over the same samples:
   sample in a Python loop (the least a per-tick Python implementation pays);
 * tick: ``Estimator.tick`` with observer + force + detector, and the parts (observer only,
   + force, + detector) for the profile;
-* numpy's 7x7 ``eigh`` alone (the transition matrix) for the compiled-kernel estimate.
+* alone, for the profile: the 7x7 LAPACK ``dsyev`` of the transition matrix,
+  ``ndob.contact_force`` and one elementwise numpy operation on 7-vectors (the tick's
+  remaining Python cost is about 30 of those).
 
 Prints the ratio tick / bare (the issue's target: <= 8).
 """
@@ -81,11 +83,22 @@ def main(argv: list[str] | None = None) -> int:
 
         return run
 
+    from scipy.linalg.lapack import dsyev
+
     m7 = model.mass(q[0])
+    a7, b7 = np.ones(n), np.full(n, 2.0)
 
     def eigh():
         for _ in range(ns):
-            np.linalg.eigh(m7)
+            dsyev(m7)
+
+    def vector_op():
+        for _ in range(ns):
+            a7 * b7
+
+    def force():
+        for k in range(ns):
+            ndob.contact_force(model, qs[k + 1], taus[k])
 
     per = 1e6 / ns
     times = {
@@ -93,7 +106,9 @@ def main(argv: list[str] | None = None) -> int:
         "tick_us": _best(ticker("panda_link8", thresholds), args.repeat) * per,
         "observer_only_us": _best(ticker(None, None), args.repeat) * per,
         "observer_force_us": _best(ticker("panda_link8", None), args.repeat) * per,
-        "numpy_eigh7_us": _best(eigh, args.repeat) * per,
+        "dsyev7_us": _best(eigh, args.repeat) * per,
+        "contact_force_us": _best(force, args.repeat) * per,
+        "numpy_vector_op_us": _best(vector_op, args.repeat) * per,
     }
     times["ratio"] = times["tick_us"] / times["bare_pinocchio_us"]
     times["force_part_us"] = times["observer_force_us"] - times["observer_only_us"]
@@ -113,7 +128,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"    observer only                {times['observer_only_us']:7.2f} us")
     print(f"    + contact force              {times['force_part_us']:7.2f} us")
     print(f"    + detector                   {times['detector_part_us']:7.2f} us")
-    print(f"    numpy eigh of a 7x7 (in obs) {times['numpy_eigh7_us']:7.2f} us")
+    print(f"    alone: LAPACK dsyev 7x7      {times['dsyev7_us']:7.2f} us (in the observer)")
+    print(f"    alone: ndob.contact_force    {times['contact_force_us']:7.2f} us")
+    print(f"    alone: one numpy 7-vector op {times['numpy_vector_op_us']:7.2f} us")
     return 0
 
 

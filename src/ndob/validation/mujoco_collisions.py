@@ -94,11 +94,18 @@ class CollisionValidation:
     def summary(self) -> dict[str, Any]:
         d = self.delays
         right = sum(t["link_found"] == t["link"] for t in self.trials)
+        full = np.array([t["delay_full_s"] for t in self.trials if t["detected"]])
         return {
             "trials": len(self.trials),
             "detected": int(sum(t["detected"] for t in self.trials)),
             "delay_median_ms": float(np.median(d) * 1e3) if d.size else math.nan,
             "delay_p95_ms": float(np.percentile(d, 95) * 1e3) if d.size else math.nan,
+            "delay_after_full_force_median_ms": float(np.median(full) * 1e3)
+            if full.size
+            else math.nan,
+            "delay_after_full_force_p95_ms": float(np.percentile(full, 95) * 1e3)
+            if full.size
+            else math.nan,
             "isolation_right": int(right),
             "false_alarms_free_motion": self.free_motion_events,
             "free_motion_s": self.free_motion_s,
@@ -137,14 +144,15 @@ class _Plant:
         amp = cfg.amplitude
 
         def desired(t: float):
-            s = np.sin(freq * t + phase) - np.sin(phase)
-            c = np.cos(freq * t + phase)
-            ramp = min(1.0, t / 0.5) ** 2  # start at rest
-            return (
-                Q_READY + ramp * amp * s,
-                ramp * amp * freq * c,
-                -ramp * amp * freq**2 * (s + np.sin(phase)),
-            )
+            # amplitude faded in by a quintic over the settling time: smooth (C2) from rest
+            u = min(1.0, t / cfg.settle)
+            g = u**3 * (10.0 - 15.0 * u + 6.0 * u * u)
+            dg = 30.0 * u**2 * (1.0 - u) ** 2 / cfg.settle
+            ddg = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / cfg.settle**2
+            s = amp * (np.sin(freq * t + phase) - np.sin(phase))
+            ds = amp * freq * np.cos(freq * t + phase)
+            dds = -amp * freq**2 * np.sin(freq * t + phase)
+            return Q_READY + g * s, g * ds + dg * s, g * dds + 2.0 * dg * ds + ddg * s
 
         data.qpos[:] = Q_READY
         mj.mj_forward(model, data)
@@ -256,6 +264,9 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
                         "force_N": cfg.force,
                         "detected": hit is not None,
                         "delay_s": math.nan if hit is None else hit.t_detect - cfg.contact_time,
+                        "delay_full_s": math.nan
+                        if hit is None
+                        else hit.t_detect - cfg.contact_time - contact["ramp"],
                         "link_found": 0 if hit is None else hit.link,
                     }
                 )
@@ -305,13 +316,25 @@ def collision_command(out: str | None, as_json: bool, cfg: CollisionConfig | Non
         f"{', '.join(f'{v:g}' for v in cfg.speeds)}), physics {cfg.sim_dt * 1e3:g} ms, "
         f"observer {cfg.control_dt * 1e3:g} ms, {res.info['wall_s']:.0f} s wall"
     )
-    print(f"  {'link':>4s} {'speed':>5s} {'kind':>6s} {'delay':>8s} {'link found':>10s}")
+    print(
+        f"  {'link':>4s} {'speed':>5s} {'kind':>6s} {'delay':>9s} {'after ramp':>10s} "
+        f"{'link found':>10s}"
+    )
     for t in res.trials:
-        delay = "missed" if not t["detected"] else f"{t['delay_s'] * 1e3:6.1f} ms"
-        print(f"  {t['link']:4d} {t['speed']:5g} {t['kind']:>6s} {delay:>8s} {t['link_found']:10d}")
+        if t["detected"]:
+            delay = f"{t['delay_s'] * 1e3:6.1f} ms"
+            full = f"{t['delay_full_s'] * 1e3:6.1f} ms"
+        else:
+            delay = full = "missed"
+        print(
+            f"  {t['link']:4d} {t['speed']:5g} {t['kind']:>6s} {delay:>9s} {full:>10s} "
+            f"{t['link_found']:10d}"
+        )
     print(
         f"  detected {s['detected']}/{s['trials']}, delay median {s['delay_median_ms']:.1f} ms, "
-        f"p95 {s['delay_p95_ms']:.1f} ms; isolation right {s['isolation_right']}/{s['trials']}; "
+        f"p95 {s['delay_p95_ms']:.1f} ms from the onset (after the force ramp: median "
+        f"{s['delay_after_full_force_median_ms']:.1f}, p95 {s['delay_after_full_force_p95_ms']:.1f}"
+        f" ms); isolation right {s['isolation_right']}/{s['trials']}; "
         f"false alarms: {s['false_alarms_free_motion']} in {s['free_motion_s']:g} s of free "
         f"motion, {s['false_alarms_before_contact']} before the contacts"
     )
