@@ -27,6 +27,7 @@ from .contact import DEFAULT_COND_MAX, check_cond_max, contact_force
 from .detection import CollisionDetector, DetectionThresholds
 from .errors import InputError, ModelError, NdobError, NonFiniteError, ShapeError
 from .models.base import unchecked
+from .observers import MohammadiNDOB, ProposedNDOB
 from .observers.base import DisturbanceObserver
 
 __all__ = ["Estimator", "Tick"]
@@ -129,7 +130,9 @@ class Estimator:
                 f"{detector.n}"
             )
         self.detector = detector
-        self._lean = self.kind in ("proposed", "mohammadi")
+        # the lean path evaluates these two classes' update itself (not subclasses, whose
+        # update may differ); every other observer is stepped through its own step()
+        self._lean = type(observer) in (ProposedNDOB, MohammadiNDOB)
         if self._lean:
             self._k = _kernel(self.model)
             gains = observer.gains
