@@ -237,7 +237,7 @@ class Estimator:
         h = k.bias(mid[0], mid[1])
         if self._add_friction:
             h = h + k.friction(mid[1])
-        r = m @ ((s1[1] - s0[1]) * (1.0 / dt)) + h - tau
+        r = m.dot((s1[1] - s0[1]) * (1.0 / dt)) + h - tau  # ndarray.dot: cheaper than @ here
         w, u, info = self._eig(m * self._ss)  # Y^-1/2 M Y^-1/2 = U diag(w) U^T
         if info != 0 or not w[0] > 0.0:
             if not np.isfinite(m).all():
@@ -250,8 +250,8 @@ class Estimator:
                 f"smallest scaled eigenvalue {w[0]:.3g} at q={np.round(mid[0], 6).tolist()}"
             )
         # x <- r + Phi (x - r), Phi = Y^1/2 U diag(exp(-dt / w)) U^T Y^-1/2
-        x = r + self._sy * (u @ (np.exp((-dt) / w) * (((self._x - r) * self._isy) @ u)))
-        if not math.isfinite(float(x @ x)):
+        x = r + self._sy * u.dot(np.exp((-dt) / w) * ((self._x - r) * self._isy).dot(u))
+        if not math.isfinite(x.dot(x)):
             raise NonFiniteError(
                 f"Estimator: non-finite estimate at t = {self._t + dt:.6g} s (non-finite q, "
                 "tau or dq?); call reset() to start again"
