@@ -62,13 +62,14 @@ def test_ticks_equal_the_observer_steps(panda, kind):
         np.testing.assert_allclose(b.tau_ext, a.tau_ext, rtol=0, atol=1e-9)
         np.testing.assert_allclose(b.velocity, a.velocity, rtol=0, atol=1e-9)
     assert b.t == pytest.approx(a.t, abs=1e-12)
-    f = ndob.contact_force(model, q[-1], a.tau_ext).force
-    np.testing.assert_allclose(b.wrench, f, rtol=0, atol=1e-9)
+    w = ndob.contact_wrench(model, q[-1], a.tau_ext, frame="panda_link8").wrench
+    assert b.wrench.shape == (6,)
+    np.testing.assert_allclose(b.wrench, w, rtol=0, atol=1e-9)
 
 
 def test_closed_form_model_and_jittered_dt(arm):
     obs, ref = ProposedNDOB(arm, 10.0, 50.0, DT), ProposedNDOB(arm, 10.0, 50.0, DT)
-    est = Estimator(obs, frame="ee")
+    est = Estimator(obs, frame="tip")
     t, q, dq, tau = _motion(arm, 200, seed=2)
     dts = np.random.default_rng(1).uniform(0.5, 1.5, len(tau)) * DT
     ref.reset(q[0])
@@ -77,7 +78,8 @@ def test_closed_form_model_and_jittered_dt(arm):
         a = ref.step(q[k + 1], tau[k], dt=dts[k])
         b = est.tick(q[k + 1], tau[k], dt=dts[k])
         np.testing.assert_allclose(b.tau_ext, a.tau_ext, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(b.wrench, ndob.contact_force(arm, q[-1], a.tau_ext).force, atol=1e-9)
+    w = ndob.contact_wrench(arm, q[-1], a.tau_ext, frame="tip").wrench
+    np.testing.assert_allclose(b.wrench, w, rtol=0, atol=1e-9)
 
 
 def test_detector_flags_a_contact_on_the_right_link(panda):
@@ -112,9 +114,9 @@ def test_detector_flags_a_contact_on_the_right_link(panda):
 
 def test_errors(panda, arm):
     obs = ProposedNDOB(panda, y=40.0, a_v=300.0, dt=DT)
-    with pytest.raises(ndob.UnknownNameError, match="ee_frame"):
+    with pytest.raises(ndob.UnknownNameError, match="frame"):
         Estimator(obs, frame="nope")
-    with pytest.raises(ndob.InputError, match="'ee'"):
+    with pytest.raises(ndob.UnknownNameError, match="'tip'"):
         Estimator(ProposedNDOB(arm, 10.0, 50.0, DT), frame="tool")
     with pytest.raises(ndob.ShapeError, match="7 joints"):
         Estimator(obs, detector=ndob.DetectionThresholds.constant(1.0, 3))

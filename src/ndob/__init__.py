@@ -7,7 +7,7 @@ acceleration measurements" (see docs/paper-notes.md).
 
 from __future__ import annotations
 
-from .contact import ContactForce, contact_force, contact_forces
+from .contact import ContactForce, ContactWrench, contact_force, contact_forces, contact_wrench
 from .detection import CollisionDetector, DetectionResult, DetectionThresholds, load_thresholds
 from .errors import (
     GainError,
@@ -23,6 +23,7 @@ from .errors import (
     UnknownNameError,
 )
 from .estimator import Estimator, Tick
+from .io import read_bag, read_log, write_log
 from .models import RobotModel, load_model, paper_arm3, paper_scara2
 from .observers import (
     GMOB,
@@ -49,6 +50,7 @@ __all__ = [
     "DetectionThresholds",
     "load_thresholds",
     "ContactForce",
+    "ContactWrench",
     "LogGapWarning",
     "ObserverRun",
     "make_observer",
@@ -66,6 +68,7 @@ __all__ = [
     "StepResult",
     "contact_force",
     "contact_forces",
+    "contact_wrench",
     "GainError",
     "InputError",
     "LogFormatError",
@@ -85,5 +88,8 @@ __all__ = [
     "model_bounds",
     "paper_arm3",
     "paper_scara2",
+    "read_bag",
+    "read_log",
+    "write_log",
     "tune",
 ]

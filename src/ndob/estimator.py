@@ -23,7 +23,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ._validation import positive, vector
-from .contact import DEFAULT_COND_MAX, check_cond_max, contact_force
+from .contact import DEFAULT_COND_MAX, check_cond_max, contact_force, contact_wrench
 from .detection import CollisionDetector, DetectionThresholds
 from .errors import InputError, ModelError, NdobError, NonFiniteError, ShapeError
 from .models.base import unchecked
@@ -38,7 +38,9 @@ class Tick(NamedTuple):
 
     t : s since reset; tau_ext : (n,) N m external joint torque; tau_d : (n,) N m lumped
     disturbance; velocity : (n,) rad/s the observer's velocity; wrench : the contact force
-    (3,) N at ``frame``'s origin, base axes (None without ``frame``); contact : whether the
+    [fx, fy, fz, mx, my, mz] (N, N m) at ``frame``'s origin in ``expressed_in`` axes
+    (:func:`ndob.contact_wrench`; for a model without frame Jacobians the end-effector
+    force (m,) N of :func:`ndob.contact_force`), None without ``frame``; contact : whether the
     detector flags a contact (False without detector); link : the isolated link (1-based,
     0 = none).
     """
@@ -92,11 +94,14 @@ class Estimator:
         A constructed observer (its model, gains, dt and ``modified`` are used; its own
         state is not touched on the lean path).
     frame : str or None
-        Frame of the contact force (default none); for URDF models any frame name, for
-        closed-form models only their end-effector point (``frame="ee"``).
+        Frame of the contact wrench (default none): a frame of the model (URDF frames, or
+        a closed-form model's ``"tip"``); a model without ``frame_jacobian`` takes
+        ``frame="ee"``, its end-effector point (a force).
+    expressed_in : "world" or "local"
+        Axes of the wrench (URDF models).
     detector : CollisionDetector, DetectionThresholds, mapping or None
     cond_max : float
-        Condition number above which the force solve is damped (:func:`ndob.contact_force`).
+        Condition number above which the wrench solve is damped.
     """
 
     def __init__(
@@ -105,6 +110,7 @@ class Estimator:
         frame: str | None = None,
         detector: CollisionDetector | DetectionThresholds | Mapping[str, Any] | None = None,
         *,
+        expressed_in: str = "world",
         cond_max: float = DEFAULT_COND_MAX,
     ) -> None:
         if not isinstance(observer, DisturbanceObserver):
@@ -120,6 +126,9 @@ class Estimator:
         self.needs_velocity = bool(observer.needs_velocity)
         self.kind = observer.kind
         self.cond_max = check_cond_max(cond_max)
+        from .contact import check_expressed_in
+
+        self.expressed_in = check_expressed_in(expressed_in)
         self._force_model = self._frame_model(frame)
         self.frame = frame
         if detector is not None and not isinstance(detector, CollisionDetector):
@@ -152,22 +161,20 @@ class Estimator:
         self._started = False
 
     def _frame_model(self, frame: str | None) -> Any:
+        """The model for the wrench (checked once here), or None without ``frame``."""
         if frame is None:
             return None
         if not isinstance(frame, str):
             raise InputError(f"frame: expected a frame name or None, got {frame!r}")
         model = self.model
-        if not hasattr(model, "jacobian"):
-            raise InputError(f"frame: the model {model.name!r} has no Jacobian for a force")
-        copy = getattr(model, "copy", None)
-        if hasattr(model, "frame_names") and callable(copy):
-            if frame == getattr(model, "ee_frame", None):
-                return model
-            return copy(ee_frame=frame)  # checks the name, lists the choices
-        if frame != "ee":
+        self._six = hasattr(model, "frame_jacobian")
+        if self._six:
+            model.frame_jacobian(np.zeros(self.n), frame, self.expressed_in)  # checks the name
+            return model
+        if frame != "ee" or not hasattr(model, "jacobian"):
             raise InputError(
-                f"frame: the closed-form model {model.name!r} has one contact point, 'ee'; "
-                f"got {frame!r}"
+                f"frame: the model {model.name!r} has no frame Jacobians, only its "
+                f"end-effector point 'ee' (a force); got {frame!r}"
             )
         return model
 
@@ -270,7 +277,12 @@ class Estimator:
             tau_ext = -x - self._friction(v)
         wrench = None
         if self._force_model is not None:
-            wrench = contact_force(self._force_model, q, tau_ext, self.cond_max).force
+            if self._six:
+                wrench = contact_wrench(
+                    self._force_model, q, tau_ext, self.frame, self.expressed_in, self.cond_max
+                ).wrench
+            else:
+                wrench = contact_force(self._force_model, q, tau_ext, self.cond_max).force
         contact, link = False, 0
         if self.detector is not None:
             st = self.detector.update_fast(t, tau_ext, v if self.detector.needs_velocity else None)
