@@ -126,3 +126,16 @@ def test_detect_errors(logs, capsys):
     )
     assert rc == 2
     assert not (root / "x.csv").exists()
+
+
+def test_detect_reads_a_header_less_log_with_a_column_mapping(logs, capsys):
+    root, _, pushed = logs
+    raw = root / "raw.csv"
+    pd.read_csv(pushed).to_csv(raw, index=False, header=False)  # t, q1..3, dq1..3, tau1..3
+    out = root / "raw_events.csv"
+    rc = main(
+        ["detect", str(raw), "--model", "paper-arm3", *GAINS, "--threshold", "1.0",
+         "--columns", "t=0,q=1:4,dq=4:7,tau=7:10", "--no-header", "--out", str(out)]
+    )  # fmt: skip
+    assert rc == 0, capsys.readouterr().err
+    assert list(pd.read_csv(out)["link"]) == [2, 3]

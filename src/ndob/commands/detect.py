@@ -12,6 +12,7 @@ from typing import Any
 from ..errors import InputError, UnknownNameError
 from ..observers import observer_names
 from ._common import floats, load_cli_model, named_gains
+from ._logopts import add_log_arguments, is_bag_input, load_log
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,9 +23,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "through an observer, run the collision detector over its external-torque estimate "
         "and write one row per event (t_start, t_detect, t_end, duration, link, peak_tau1..n, "
         "peak_force). Thresholds: --threshold, learned from contact-free logs with "
-        "--learn-from, or the 'detection' entry of a calibration file given as --model CAL.json.",
+        "--learn-from, or the 'detection' entry of a calibration file given as --model CAL.json. "
+        "The log options (--columns, --torque, ...) apply to LOG and to every --learn-from log.",
     )
-    p.add_argument("log", metavar="LOG", help="the log, .csv or .parquet")
+    p.add_argument("log", metavar="LOG", help="the log: .csv, .parquet or a ROS bag")
     p.add_argument(
         "--model", required=True, help="built-in model name, URDF path or calibration CAL.json"
     )
@@ -56,6 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     d.add_argument("--no-speed", action="store_true", help="learned: constant envelope only")
     d.add_argument("--save-thresholds", help="write the thresholds used as JSON")
+    add_log_arguments(p, joints=False)
     o = p.add_argument_group("output")
     o.add_argument("--out", required=True, help="events file, .csv or .parquet")
     o.add_argument("--plot", help="timeline figure (.png)")
@@ -72,9 +75,9 @@ def _one(values: list[float] | None):
 def _check_paths(args: argparse.Namespace) -> None:
     from ..io.logs import check_log_path, check_output_file
 
-    check_log_path(args.log, for_writing=False)
-    for log in args.learn_from or ():
-        check_log_path(log, for_writing=False)
+    for log in [args.log, *(args.learn_from or ())]:
+        if not is_bag_input(log):
+            check_log_path(log, for_writing=False)
     check_log_path(args.out, for_writing=True)
     outputs = [args.out]
     for extra in (args.plot, args.save_thresholds):
@@ -117,13 +120,14 @@ def _calibration(spec: str) -> tuple[Any, dict | None]:
 
 
 def _replay(log: str, model, args: argparse.Namespace):
-    from ..io.logs import read_log
+    """The observer over one log, read with the log options (--columns, --torque, ...)."""
     from ..replay import replay
 
+    frame = load_log(argparse.Namespace(**{**vars(args), "log": log}), model, n=model.n).frame
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return replay(
-            read_log(log),
+            frame,
             model,
             args.observer,
             gains=named_gains(args.gains),
