@@ -9,14 +9,14 @@ in torque mode, which hold it until the next tick. This module emulates that:
 * :class:`SampledPlant`: the TRUE robot (its own parameters, not the nominal ones) and
   the environment, integrated with classical RK4 on ``substeps`` equal sub-steps per
   tick while the torque is held constant (zero-order hold). The actuators may be
-  imperfect (:class:`Actuators`, in :mod:`ndob.sim.joints`): a per-joint torque-constant error and a
-  position-periodic torque ripple (cogging), both unknown to the controller. The joints
+  imperfect (:class:`Actuators`, in :mod:`ndob.sim.joints`): a per-joint torque-constant
+  error and a position-periodic torque ripple (cogging), both unknown to the controller. The joints
   may stick (:class:`StickSlipFriction`): friction with a rest state, which a smooth
   friction law f(v) (zero at v = 0) cannot represent; while sliding it follows either a
   sharp Coulomb level or an identified smooth law f_c tanh(r v).
 * :class:`BackwardDifference`: the finite-difference velocity (q_k - q_{k-1}) / dt that a
   practitioner would feed to an observer that needs a velocity.
-* :func:`run_closed_loop`: the tick loop, wiring an encoder, a controller fed with the
+* :func:`ndob.sim.loop.run_closed_loop`: the tick loop, wiring an encoder, a controller fed with the
   velocity estimate of one observer, and any number of observers that watch the same
   sampled data.
 
