@@ -3,15 +3,15 @@
     python benchmarks/bench_estimator.py [--samples 5000] [--repeat 5] [--json]
 
 The 7-DOF Panda (``ndob.load_model("panda")``), the velocity-free ``ProposedNDOB``, the
-contact force at ``panda_link8`` and a ``CollisionDetector``. Timed in the same process,
+6-D contact wrench at ``panda_link8`` (:func:`ndob.contact_wrench`) and a ``CollisionDetector``. Timed in the same process,
 best of ``--repeat`` passes over the same samples:
 
 * bare: one ``pin.crba``, ``pin.nonLinearEffects`` and ``pin.computeFrameJacobian`` per
   sample in a Python loop (the least a per-tick Python implementation pays);
-* tick: ``Estimator.tick`` with observer + force + detector, and the parts (observer only,
-  + force, + detector) for the profile;
+* tick: ``Estimator.tick`` with observer + wrench + detector, and the parts (observer only,
+  + wrench, + detector) for the profile;
 * alone, for the profile: the 7x7 LAPACK ``dsyev`` of the transition matrix,
-  ``ndob.contact_force`` and one elementwise numpy operation on 7-vectors (the tick's
+  ``ndob.contact_wrench`` and one elementwise numpy operation on 7-vectors (the tick's
   remaining Python cost is about 30 of those).
 
 Prints the ratio tick / bare (the issue's target: <= 8).
@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def force():
         for k in range(ns):
-            ndob.contact_force(model, qs[k + 1], taus[k])
+            ndob.contact_wrench(model, qs[k + 1], taus[k], "panda_link8")
 
     per = 1e6 / ns
     times = {
@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         "observer_only_us": _best(ticker(None, None), args.repeat) * per,
         "observer_force_us": _best(ticker("panda_link8", None), args.repeat) * per,
         "dsyev7_us": _best(eigh, args.repeat) * per,
-        "contact_force_us": _best(force, args.repeat) * per,
+        "contact_wrench_us": _best(force, args.repeat) * per,
         "numpy_vector_op_us": _best(vector_op, args.repeat) * per,
     }
     times["ratio"] = times["tick_us"] / times["bare_pinocchio_us"]
@@ -116,7 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(times))
         return 0
-    print(f"Estimator.tick, panda (7 DOF), proposed + force at panda_link8 + detector, {ns} ticks")
+    print(
+        f"Estimator.tick, panda (7 DOF), proposed + 6-D wrench at panda_link8 + detector, {ns} ticks"
+    )
     print(
         f"  bare crba + nonLinearEffects + computeFrameJacobian: {times['bare_pinocchio_us']:7.2f} us"
     )
@@ -126,10 +128,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     print("  profile:")
     print(f"    observer only                {times['observer_only_us']:7.2f} us")
-    print(f"    + contact force              {times['force_part_us']:7.2f} us")
+    print(f"    + contact wrench             {times['force_part_us']:7.2f} us")
     print(f"    + detector                   {times['detector_part_us']:7.2f} us")
     print(f"    alone: LAPACK dsyev 7x7      {times['dsyev7_us']:7.2f} us (in the observer)")
-    print(f"    alone: ndob.contact_force    {times['contact_force_us']:7.2f} us")
+    print(f"    alone: ndob.contact_wrench   {times['contact_wrench_us']:7.2f} us")
     print(f"    alone: one numpy 7-vector op {times['numpy_vector_op_us']:7.2f} us")
     return 0
 
