@@ -205,3 +205,18 @@ def test_learn_runs_pools_several_runs():
     pooled = np.quantile(np.abs(np.vstack([a, b])), 0.999, axis=0)
     np.testing.assert_allclose(th.high, 1.5 * pooled, rtol=1e-12)
     assert th.info["runs"] == 2
+
+
+def test_isolation_dwell_ignores_a_short_overshoot_beyond_the_contact_link():
+    t = np.arange(500) * DT
+    tau = np.zeros((500, 3))
+    tau[100:400, :2] = 5.0
+    tau[100:108, 2] = 2.0  # 8 ms overshoot on joint 3 (as a coupled observer gives)
+    plain = CollisionDetector(DetectionThresholds.constant(1.0, 3, min_duration=0.002))
+    assert [e.link for e in plain.detect(t, tau).events] == [3]
+    dwell = DetectionThresholds((1.0,) * 3, (0.5,) * 3, min_duration=0.002, isolation_dwell=0.02)
+    res = CollisionDetector(dwell).detect(t, tau)
+    assert [e.link for e in res.events] == [2]
+    # before any joint has dwelled the highest active joint is reported, then the dwelled one
+    assert res.link[103] == 3 and res.link[130] == 2
+    assert load_thresholds(dwell.to_dict()).isolation_dwell == 0.02

@@ -81,6 +81,10 @@ class DetectionThresholds:
     accel : (n,) N m / (rad/s^2), growth with |ddq_i|
     min_duration : s, how long |r_i| must stay above thr_high_i before joint i is active
     accel_filter : s, time constant of the low-pass on the differenced velocity
+    isolation_dwell : s, how long a joint must have been active before it counts for the
+        isolated link (0: at once). It rejects the short overshoot that an observer whose
+        error dynamics are coupled (L = Y M^-1) puts on joints beyond the contact link;
+        until some joint has dwelled, the link reported is the highest active joint
     info : how the thresholds were obtained (plain JSON values), e.g. the learning quantile
     """
 
@@ -91,6 +95,7 @@ class DetectionThresholds:
     accel: tuple[float, ...] = ()
     min_duration: float = 0.0
     accel_filter: float = 0.01
+    isolation_dwell: float = 0.0
     info: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -119,6 +124,9 @@ class DetectionThresholds:
         object.__setattr__(self, "min_duration", _number(self.min_duration, "min_duration", 0.0))
         object.__setattr__(
             self, "accel_filter", _number(self.accel_filter, "accel_filter", 0.0, lo_open=True)
+        )
+        object.__setattr__(
+            self, "isolation_dwell", _number(self.isolation_dwell, "isolation_dwell", 0.0)
         )
         object.__setattr__(self, "info", dict(self.info or {}))
 
@@ -161,6 +169,7 @@ class DetectionThresholds:
         offset: bool = True,
         accel_filter: float = 0.01,
         max_fit_samples: int = 4000,
+        isolation_dwell: float = 0.0,
     ) -> DetectionThresholds:
         """Learn thresholds from a contact-free (free-motion or quiet) run.
 
@@ -182,6 +191,7 @@ class DetectionThresholds:
             offset=offset,
             accel_filter=accel_filter,
             max_fit_samples=max_fit_samples,
+            isolation_dwell=isolation_dwell,
         )
 
     @classmethod
@@ -197,6 +207,7 @@ class DetectionThresholds:
         offset: bool = True,
         accel_filter: float = 0.01,
         max_fit_samples: int = 4000,
+        isolation_dwell: float = 0.0,
     ) -> DetectionThresholds:
         """:meth:`learn` from several contact-free runs, each ``(t, tau_ext[, dq[, ddq]])``
         (features computed per run, ``skip`` applied to each, residuals pooled)."""
@@ -256,6 +267,7 @@ class DetectionThresholds:
             accel=tuple(margin_v * a),
             min_duration=min_duration,
             accel_filter=accel_filter,
+            isolation_dwell=isolation_dwell,
             info=info,
         )
 
@@ -271,6 +283,7 @@ class DetectionThresholds:
             "accel": list(self.accel),
             "min_duration": self.min_duration,
             "accel_filter": self.accel_filter,
+            "isolation_dwell": self.isolation_dwell,
             "info": dict(self.info),
         }
 
@@ -366,6 +379,9 @@ class CollisionDetector:
         self._last_dq: np.ndarray | None = None
         self._acc = np.zeros(n)
         self._link = 0
+        self._iso = 0  # highest joint that has dwelled in this event
+        self._active_since = np.full(n, np.nan)
+        self._dwell = self.thresholds.isolation_dwell
         self._contact = False
         self._onset = math.nan
         self._pending = False  # some joint above thr_high but not yet active
@@ -464,11 +480,16 @@ class CollisionDetector:
             if not self._contact:
                 self._onset = float(np.min(self._since[enter]))
             self._active |= enter
-            self._link = max(self._link, int(self._idx[enter].max()))
+            self._active_since[enter] = t
         self._active &= ~leave
         contact = bool(self._active.any())
         if not contact:
-            self._link = 0
+            self._link = self._iso = 0
+        else:
+            dwelled = self._active & (t - self._active_since >= self._dwell - 1e-12)
+            if dwelled.any():
+                self._iso = max(self._iso, int(self._idx[dwelled].max()))
+            self._link = self._iso or int(self._idx[self._active].max())
         self._contact = contact
 
     @property

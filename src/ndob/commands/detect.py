@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import warnings
@@ -48,6 +49,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     d.add_argument("--low-ratio", type=float, default=0.5, help="leave/enter ratio (0.5)")
     d.add_argument("--min-duration", type=float, default=0.004, help="s above thr (0.004)")
+    d.add_argument(
+        "--isolation-dwell",
+        type=float,
+        default=0.0,
+        help="s a joint must be active before it counts for the link (0)",
+    )
     d.add_argument("--margin", type=float, default=1.5, help="learned: x envelope (1.5)")
     d.add_argument("--quantile", type=float, default=0.999, help="learned: quantile (0.999)")
     d.add_argument(
@@ -151,6 +158,7 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
         th = DetectionThresholds.constant(
             _one(args.threshold), model.n, low_ratio=args.low_ratio, min_duration=args.min_duration
         )
+        th = dataclasses.replace(th, isolation_dwell=args.isolation_dwell)
         return th, "given"
     if args.learn_from:
         runs = []
@@ -164,6 +172,7 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
             low_ratio=args.low_ratio,
             min_duration=args.min_duration,
             skip=args.settle,
+            isolation_dwell=args.isolation_dwell,
         )
         return th, f"learned from {len(runs)} log(s)"
     if stored is not None:

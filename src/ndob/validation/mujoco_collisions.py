@@ -69,6 +69,9 @@ class CollisionConfig:
     a_v: float = 223.0
     margin: float = 1.5
     min_duration: float = 0.002
+    # a joint counts for the isolated link once active this long (the observer's coupled
+    # error dynamics overshoot for a few ms on joints beyond the contact link)
+    isolation_dwell: float = 0.03
     seed: int = 0
 
     def replace(self, **changes: Any) -> CollisionConfig:
@@ -234,7 +237,12 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
     plant = _Plant(cfg)
     rng = np.random.default_rng(cfg.seed)
     learn = _estimate(plant, *plant.run(cfg.learn_duration, rng, max(cfg.speeds))[:3])
-    th = ndob.DetectionThresholds.learn(*learn, margin=cfg.margin, min_duration=cfg.min_duration)
+    th = ndob.DetectionThresholds.learn(
+        *learn,
+        margin=cfg.margin,
+        min_duration=cfg.min_duration,
+        isolation_dwell=cfg.isolation_dwell,
+    )
     det = ndob.CollisionDetector(th)
     free = _estimate(plant, *plant.run(cfg.free_duration, rng, max(cfg.speeds))[:3])
     free_events = det.detect(*free[:2], dq=free[2]).n_events
