@@ -81,8 +81,8 @@ class DetectionThresholds:
     accel : (n,) N m / (rad/s^2), growth with |ddq_i|
     min_duration : s, how long |r_i| must stay above thr_high_i before joint i is active
     accel_filter : s, time constant of the low-pass on the differenced velocity
-    isolation_dwell : s, how long a joint must have been active before it counts for the
-        isolated link (0: at once). It rejects the short overshoot that an observer whose
+    isolation_dwell : s, how long |r_i| must have stayed above thr_high_i (in one run)
+        before joint i counts for the isolated link (0: as soon as it is active). It rejects the short overshoot that an observer whose
         error dynamics are coupled (L = Y M^-1) puts on joints beyond the contact link;
         until some joint has dwelled, the link reported is the highest active joint
     info : how the thresholds were obtained (plain JSON values), e.g. the learning quantile
@@ -380,7 +380,6 @@ class CollisionDetector:
         self._acc = np.zeros(n)
         self._link = 0
         self._iso = 0  # highest joint that has dwelled in this event
-        self._active_since = np.full(n, np.nan)
         self._dwell = self.thresholds.isolation_dwell
         self._contact = False
         self._onset = math.nan
@@ -480,13 +479,12 @@ class CollisionDetector:
             if not self._contact:
                 self._onset = float(np.min(self._since[enter]))
             self._active |= enter
-            self._active_since[enter] = t
         self._active &= ~leave
         contact = bool(self._active.any())
         if not contact:
             self._link = self._iso = 0
         else:
-            dwelled = self._active & (t - self._active_since >= self._dwell - 1e-12)
+            dwelled = self._active & above & (t - self._since >= self._dwell - 1e-12)
             if dwelled.any():
                 self._iso = max(self._iso, int(self._idx[dwelled].max()))
             self._link = self._iso or int(self._idx[self._active].max())

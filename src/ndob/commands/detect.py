@@ -53,7 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--isolation-dwell",
         type=float,
         default=0.0,
-        help="s a joint must be active before it counts for the link (0)",
+        help="s a joint must stay above its entry threshold to count for the link (0)",
     )
     d.add_argument("--margin", type=float, default=1.5, help="learned: x envelope (1.5)")
     d.add_argument("--quantile", type=float, default=0.999, help="learned: quantile (0.999)")

@@ -69,9 +69,9 @@ class CollisionConfig:
     a_v: float = 223.0
     margin: float = 1.5
     min_duration: float = 0.002
-    # a joint counts for the isolated link once active this long (the observer's coupled
-    # error dynamics overshoot for a few ms on joints beyond the contact link)
-    isolation_dwell: float = 0.03
+    # s above thr_high before a joint counts for the isolated link (see docs/detection.md:
+    # 12 and 30 ms were tried and isolate worse than 0 here)
+    isolation_dwell: float = 0.0
     seed: int = 0
 
     def replace(self, **changes: Any) -> CollisionConfig:
