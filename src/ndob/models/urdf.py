@@ -38,6 +38,7 @@ import numpy as np
 from .._validation import vector
 from ..errors import InputError, MissingDependencyError, ModelError, UnknownNameError
 from .base import check_mass_matrix, validate_limits
+from .friction import Friction
 
 __all__ = [
     "JointFriction",
@@ -188,7 +189,7 @@ class UrdfModel:
         pin_model: Any,
         *,
         ee_frame: str | None = None,
-        friction: JointFriction | None = None,
+        friction: JointFriction | Friction | None = None,
         name: str | None = None,
         qd_max: object = None,
         qdd_max: object = None,
@@ -212,9 +213,9 @@ class UrdfModel:
         n = self.n
         if friction is None:
             friction = JointFriction.zeros(n)
-        if not isinstance(friction, JointFriction):
+        if not isinstance(friction, JointFriction | Friction):
             raise InputError(
-                f"friction: expected a JointFriction, 'urdf' or None, got {friction!r}"
+                f"friction: expected a JointFriction, a Friction, 'urdf' or None, got {friction!r}"
             )
         if friction.n != n:
             raise InputError(
@@ -222,10 +223,16 @@ class UrdfModel:
                 f"got {friction.n}"
             )
         self.friction_params = friction
-        self._fv = np.array(friction.viscous)
-        self._fc = np.array(friction.coulomb)
-        self._k = friction.sharpness
-        self._has_friction = bool(np.any(self._fv) or np.any(self._fc))
+        law = friction if isinstance(friction, Friction) else Friction.from_joint_friction(friction)
+        self._law = law
+        self._fv = np.array(law.viscous)
+        self._fc = np.array(law.coulomb)
+        self._k = law.sharpness
+        self._has_friction = not law.is_zero
+        if type(self) is UrdfModel and not law.is_symmetric_viscous_coulomb:
+            # offsets / Stribeck / sigmoid terms: a distinct type, so that fast paths written
+            # for viscous + Coulomb friction (the batch replay) call this model's friction
+            self.__class__ = _UrdfModelFullFriction
 
         urdf_qd = _positive_or_none(_limit_array(pin_model, "upperVelocityLimit", "velocityLimit"))
         urdf_tau = _positive_or_none(_limit_array(pin_model, "upperEffortLimit", "effortLimit"))
@@ -385,19 +392,19 @@ class UrdfModel:
         return np.array(self._pin.rnea(self._model, self._data, q, v, a))
 
     def friction(self, v: np.ndarray) -> np.ndarray:
-        """Joint friction f(v) = viscous v + coulomb tanh(sharpness v), shape (n,)."""
+        """Joint friction f(v), shape (n,): viscous v + coulomb tanh(sharpness v) for a
+        JointFriction, the full law (offsets, Stribeck, sigmoid) for a Friction."""
         v = vector(v, self.n, "v")
         if not self._has_friction:
             return np.zeros(self.n)
-        return self._fv * v + self._fc * np.tanh(self._k * v)
+        return self._law.evaluate(v)
 
     def friction_slope(self, v: np.ndarray) -> np.ndarray:
         """Diagonal of df/dv, shape (n,)."""
         v = vector(v, self.n, "v")
         if not self._has_friction:
             return np.zeros(self.n)
-        t = np.tanh(self._k * v)
-        return self._fv + self._fc * self._k * (1.0 - t * t)
+        return self._law.slope(v)
 
     # --- kinematics ----------------------------------------------------------------------
     def _placement(self, q: np.ndarray) -> Any:
@@ -432,6 +439,17 @@ class UrdfModel:
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """d fk/dq, shape (3, n)."""
         return self.jacobian6(q)[:3].copy()
+
+
+class _UrdfModelFullFriction(UrdfModel):
+    """A :class:`UrdfModel` whose :class:`Friction` has offset, Stribeck or sigmoid terms
+    (same behaviour; a separate type so that viscous + Coulomb fast paths do not apply)."""
+
+    def friction(self, v: np.ndarray) -> np.ndarray:
+        return UrdfModel.friction(self, v)
+
+    def friction_slope(self, v: np.ndarray) -> np.ndarray:
+        return UrdfModel.friction_slope(self, v)
 
 
 # --------------------------------------------------------------------------------------
@@ -563,7 +581,7 @@ def _lock(
 def from_urdf(
     path: str | Path,
     ee_frame: str | None = None,
-    friction: JointFriction | str | None = None,
+    friction: JointFriction | Friction | str | None = None,
     locked_joints: Iterable[str] = (),
     gravity: object = (0.0, 0.0, -9.81),
     name: str | None = None,
@@ -585,7 +603,8 @@ def from_urdf(
         the URDF's parse order, which for a single chain is usually its tip (``tool0`` for
         the UR5). Robots with branches (hands, grippers) should name the frame explicitly.
     friction
-        :class:`JointFriction` with one entry per unlocked joint, ``"urdf"`` to take the
+        :class:`JointFriction` or :class:`~ndob.models.friction.Friction` (offsets,
+        asymmetry, Stribeck) with one entry per unlocked joint, ``"urdf"`` to take the
         URDF ``<dynamics damping=... friction=...>`` values as viscous and Coulomb
         coefficients, or ``None`` for no friction (f = 0).
     locked_joints
