@@ -7,6 +7,7 @@ acceleration measurements" (see docs/paper-notes.md).
 
 from __future__ import annotations
 
+from .calibration import CalibrationResult, calibrate
 from .contact import ContactForce, contact_force, contact_forces
 from .errors import (
     GainError,
@@ -30,6 +31,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "GMOB",
+    "CalibrationResult",
+    "calibrate",
     "ContactForce",
     "LogGapWarning",
     "ReplayResult",

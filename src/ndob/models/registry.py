@@ -25,7 +25,8 @@ def available_models() -> list[str]:
 
 
 def load_model(spec: str | RobotModel, **kwargs: object) -> RobotModel:
-    """Return a model from a built-in name or a URDF path (str or path object), or pass a
+    """Return a model from a built-in name, a URDF path or a calibration file (``.json``,
+    written by ``ndob calibrate``; str or path object), or pass a
     model object through. ``kwargs`` go to the model's factory (``from_urdf`` options for
     URDF robots)."""
     if isinstance(spec, os.PathLike):
@@ -54,8 +55,15 @@ def load_model(spec: str | RobotModel, **kwargs: object) -> RobotModel:
         if kwargs:
             _check_options(spec, from_urdf, kwargs)
         return from_urdf(path, **kwargs)  # type: ignore[arg-type]
+    if spec.lower().endswith(".json"):  # a calibration file (ndob calibrate --out CAL.json)
+        from .calibrated import load_calibration
+
+        if kwargs:
+            raise InputError(f"model options {sorted(kwargs)} do not apply to a calibration file")
+        return load_calibration(spec)
     raise UnknownNameError(
-        f"model: expected one of {available_models()} or a path to a .urdf file, got {spec!r}"
+        f"model: expected one of {available_models()}, a path to a .urdf file or a calibration "
+        f".json file, got {spec!r}"
     )
 
 

@@ -1,0 +1,352 @@
+"""Identification of inertial parameters, rotor inertia and friction from free-motion logs.
+
+The dynamics are linear in the parameters,
+
+    tau = Y_rb(q, dq, ddq) phi + diag(ddq) r + diag(dq) fv + diag(tanh(k dq)) fc + o,
+
+with phi the 10 dynamic parameters of every moving body (Pinocchio's joint-torque regressor
+``pin.computeJointTorqueRegressor``), r the reflected rotor inertias, fv / fc / o the viscous,
+Coulomb and offset friction terms. :func:`identify`
+
+1. accumulates the normal equations per joint over every sample of every log (chunks, so a
+   long log never needs the full regressor in memory);
+2. weights joint j by 1 / (w sigma_j^2): sigma_j is the residual RMS of a first unweighted
+   pass and w the Savitzky-Golay window in samples (the filtered residual is correlated over
+   about one window, so there are ~K / w independent samples, not K);
+3. finds the identifiable (base) parameters by QR with column pivoting of the column-scaled
+   regressor and its condition number;
+4. solves ridge-regularized least squares toward the prior (the base model's URDF values,
+   zero rotor inertia and offset, the base's friction): in units of the prior scale s_i of
+   each parameter, the prior term is ``ridge * sum(((theta_i - prior_i) / s_i)^2)``. With the
+   default ridge = 1 the prior counts as one independent measurement of each parameter with
+   standard deviation s_i: a direction the log excites well is set by the data, one it does
+   not excite stays at the prior. The data-resolution diagonal
+   diag((G + ridge I)^-1 G) in [0, 1] says how much of each parameter comes from the data;
+   those below 0.5 are reported as left at the prior;
+5. makes the solution physically consistent (positive masses, positive-definite pseudo-
+   inertias of every body, rotor inertia, viscous and Coulomb coefficients >= 0) by
+   projection: infeasible bodies are projected onto the positive-definite cone and held,
+   negative coefficients set to 0 and held, and every other parameter re-fitted at its
+   conditional optimum of the same objective (see :func:`_consistent`). A log-Cholesky
+   least-squares refinement was tried and dropped: on this ill-conditioned objective it
+   needed hundreds of iterations (seconds) for no gain in held-out residual. When the ridge
+   solution is feasible it is kept as is.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import partial
+
+import numpy as np
+
+from ..errors import InputError, ModelError
+from ..models.calibrated import (
+    CalibratedModel,
+    inertial_parameters,
+    parameters_from_pseudo_inertia,
+    pseudo_inertia,
+)
+from ..models.friction import Friction
+from ..models.urdf import UrdfModel
+from .signals import Prepared
+
+__all__ = ["Identification", "NormalEquations", "identify", "residuals"]
+
+BODY_PARAMS = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
+_CHUNK = 4096
+
+
+def parameter_names(model: UrdfModel) -> tuple[str, ...]:
+    names = [f"{j}.{p}" for j in model.joint_names for p in BODY_PARAMS]
+    for kind in ("rotor", "fv", "fc", "offset"):
+        names += [f"{j}.{kind}" for j in model.joint_names]
+    return tuple(names)
+
+
+def regressor(model: UrdfModel, q, dq, ddq, sharpness: float) -> np.ndarray:
+    """Full regressor, shape (K, n, 14 n): [Y_rb | diag(ddq) | diag(dq) | diag(tanh) | I]."""
+    import pinocchio as pin
+
+    k, n = q.shape
+    reg = partial(pin.computeJointTorqueRegressor, model.pin_model, model.pin_data)
+    y = np.zeros((k, n, 14 * n))
+    for i in range(k):
+        y[i, :, : 10 * n] = reg(q[i], dq[i], ddq[i])
+    idx = np.arange(n)
+    y[:, idx, 10 * n + idx] = ddq
+    y[:, idx, 11 * n + idx] = dq
+    y[:, idx, 12 * n + idx] = np.tanh(sharpness * dq)
+    y[:, idx, 13 * n + idx] = 1.0
+    return y
+
+
+class NormalEquations:
+    """Per-joint sums G_j = Y_j^T Y_j, b_j = Y_j^T tau_j, c_j = tau_j^T tau_j over samples."""
+
+    def __init__(self, n: int, p: int) -> None:
+        self.g = np.zeros((n, p, p))
+        self.b = np.zeros((n, p))
+        self.c = np.zeros(n)
+        self.count = 0
+
+    def add(self, y: np.ndarray, tau: np.ndarray) -> None:
+        for j in range(y.shape[1]):
+            yj = y[:, j, :]
+            self.g[j] += yj.T @ yj
+            self.b[j] += yj.T @ tau[:, j]
+        self.c += np.einsum("kj,kj->j", tau, tau)
+        self.count += len(tau)
+
+    def rms(self, theta: np.ndarray) -> np.ndarray:
+        """Per-joint RMS of tau - Y theta, shape (n,)."""
+        sq = np.einsum("p,jpq,q->j", theta, self.g, theta) - 2 * self.b @ theta + self.c
+        return np.sqrt(np.maximum(sq, 0.0) / max(self.count, 1))
+
+
+@dataclass(frozen=True)
+class Identification:
+    """What :func:`identify` found. Parameters in SI units; see :func:`parameter_names`."""
+
+    model: CalibratedModel
+    names: tuple[str, ...]
+    theta: np.ndarray
+    prior: np.ndarray
+    scale: np.ndarray
+    linear: np.ndarray  # the ridge solution before the consistency step
+    resolution: np.ndarray  # in [0, 1]: share of each parameter set by the data
+    unexcited: tuple[str, ...]
+    rank: int  # number of base (identifiable) parameters
+    base_parameters: tuple[str, ...]
+    condition_number: float  # of the column-normalized base regressor
+    sigma: np.ndarray  # per-joint residual RMS used for the weights, N m
+    ridge: float
+    consistency: str
+    samples: int
+
+    def summary(self) -> dict:
+        return {
+            "parameters": len(self.names),
+            "base_parameters": self.rank,
+            "condition_number": self.condition_number,
+            "ridge": self.ridge,
+            "consistency": self.consistency,
+            "samples": self.samples,
+            "left_at_prior": list(self.unexcited),
+        }
+
+
+def _prior(base: UrdfModel) -> tuple[np.ndarray, np.ndarray]:
+    """Prior values and scales of every parameter."""
+    n = base.n
+    phi = inertial_parameters(base)
+    m = np.maximum(phi[:, 0], 0.1)
+    scale_body = np.column_stack([m, *(0.1 * m,) * 3, *(0.01 * m,) * 6])
+    law = base.friction_params
+    visc = np.asarray(law.viscous, float)
+    coul = np.asarray(law.coulomb, float)
+    offset = np.asarray(getattr(law, "offset", np.zeros(n)), float)
+    prior = np.concatenate([phi.ravel(), np.zeros(n), visc, coul, offset])
+    # rotor inertia: 1 kg m^2; viscous: 5 N m s/rad; Coulomb and offset: 5 N m
+    scale = np.concatenate([scale_body.ravel(), np.ones(n), np.full(3 * n, 5.0)])
+    return prior, scale
+
+
+def _accumulate(model: UrdfModel, logs: Sequence[Prepared], sharpness: float) -> NormalEquations:
+    n = model.n
+    ne = NormalEquations(n, 14 * n)
+    for p in logs:
+        for s in range(0, p.n_samples, _CHUNK):
+            sl = slice(s, s + _CHUNK)
+            ne.add(regressor(model, p.q[sl], p.dq[sl], p.ddq[sl], sharpness), p.tau[sl])
+    return ne
+
+
+def _base_columns(gn: np.ndarray, tol: float = 1e-8) -> tuple[np.ndarray, float]:
+    """Base columns by QR with column pivoting of a square root of the (column-normalized)
+    Gram matrix ``gn``; returns (indices, condition number of those columns)."""
+    from scipy.linalg import qr
+
+    w, v = np.linalg.eigh(gn)
+    root = np.sqrt(np.maximum(w, 0.0))[:, None] * v.T  # root^T root = gn
+    _, r, piv = qr(root, pivoting=True, mode="economic")
+    d = np.abs(np.diag(r))
+    rank = int(np.sum(d > tol * d[0])) if d.size and d[0] > 0 else 0
+    cols = np.sort(piv[:rank])
+    if rank == 0:
+        return cols, float("inf")
+    sv = np.linalg.svd(root[:, cols], compute_uv=False)
+    return cols, float(sv[0] / sv[-1])
+
+
+def _infeasible(theta: np.ndarray, n: int, lo: np.ndarray) -> tuple[list[int], np.ndarray]:
+    bodies = [b for b in range(n) if not _body_ok(theta[10 * b : 10 * b + 10])]
+    rest = np.flatnonzero(theta[10 * n :] < lo) + 10 * n
+    return bodies, rest
+
+
+def _body_ok(phi: np.ndarray) -> bool:
+    return bool(np.linalg.eigvalsh(pseudo_inertia(phi)).min() > 0)
+
+
+def _consistent(
+    theta: np.ndarray, n: int, h: np.ndarray, rhs: np.ndarray, prior: np.ndarray, scale: np.ndarray
+) -> tuple[np.ndarray, str]:
+    """A physically consistent solution near the minimizer of the ridge objective
+    (delta - delta0)^T h (delta - delta0), delta = (theta - prior) / scale.
+
+    Projection with re-fit: every infeasible body's pseudo-inertia is projected onto the
+    positive-definite cone (eigenvalues raised to 1e-3 x the largest), every negative rotor
+    inertia / viscous / Coulomb coefficient is set to 0; those parameters are then held and
+    all others re-fitted at their conditional optimum (Schur complement of h). Repeated
+    while the re-fit makes other bodies infeasible (at most n + 1 rounds).
+    """
+    lo = np.zeros(4 * n)
+    lo[3 * n :] = -np.inf  # rotor inertia, viscous, Coulomb >= 0 (offset free)
+    bodies, rest = _infeasible(theta, n, lo)
+    if not bodies and not rest.size:
+        return theta, "ridge solution already physically consistent"
+    delta0 = np.linalg.solve(h, rhs)
+    held: list[int] = []
+    for _ in range(n + 1):
+        for b in bodies:
+            theta[10 * b : 10 * b + 10] = _project(theta[10 * b : 10 * b + 10])
+        theta[rest] = np.maximum(theta[rest], lo[rest - 10 * n])
+        held = sorted({*held, *(10 * b + k for b in bodies for k in range(10)), *rest.tolist()})
+        a_idx = np.array(held, dtype=int)
+        b_idx = np.setdiff1d(np.arange(len(theta)), a_idx)
+        if b_idx.size:
+            da = (theta[a_idx] - prior[a_idx]) / scale[a_idx] - delta0[a_idx]
+            hbb = h[np.ix_(b_idx, b_idx)]
+            hba = h[np.ix_(b_idx, a_idx)]
+            theta[b_idx] = prior[b_idx] + scale[b_idx] * (
+                delta0[b_idx] - np.linalg.solve(hbb, hba @ da)
+            )
+        bodies, rest = _infeasible(theta, n, lo)
+        if not bodies and not rest.size:
+            break
+    return theta, (
+        "projection of infeasible bodies onto positive-definite pseudo-inertias (and of "
+        "negative coefficients onto 0), the other parameters re-fitted"
+    )
+
+
+def _project(phi: np.ndarray) -> np.ndarray:
+    j = pseudo_inertia(phi)
+    w, v = np.linalg.eigh(j)
+    floor = 1e-3 * max(float(np.abs(w).max()), 1e-9)
+    return parameters_from_pseudo_inertia((v * np.maximum(w, floor)) @ v.T)
+
+
+def identify(
+    logs: Sequence[Prepared],
+    base: UrdfModel,
+    *,
+    ridge: float = 1.0,
+    sharpness: float = 100.0,
+    rotor_inertia: bool = True,
+    name: str | None = None,
+) -> Identification:
+    """Identify a :class:`CalibratedModel` of ``base`` from prepared free-motion logs.
+
+    ``ridge``: weight of the prior (see the module docstring); ``sharpness`` (s/rad): of the
+    identified Coulomb law tanh(sharpness v); ``rotor_inertia=False`` keeps it at zero.
+    """
+    if not isinstance(base, UrdfModel):
+        raise ModelError(
+            f"identification needs a Pinocchio (URDF) model, got {type(base).__name__}"
+        )
+    if not (np.isfinite(ridge) and ridge > 0):
+        raise InputError(f"ridge: expected a finite weight > 0, got {ridge!r}")
+    if not logs:
+        raise InputError("logs: expected at least one free-motion log")
+    from threadpoolctl import threadpool_limits
+
+    # the matrices are small (14 n columns): threaded BLAS only adds contention
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _identify(logs, base, ridge, sharpness, rotor_inertia, name)
+
+
+def _identify(logs, base, ridge, sharpness, rotor_inertia, name) -> Identification:
+    n = base.n
+    ne = _accumulate(base, logs, sharpness)
+    prior, scale = _prior(base)
+    if not rotor_inertia:
+        scale[10 * n : 11 * n] = 1e-9
+    window = max(p.window for p in logs)
+    # pass 1: joints weighted by their torque's mean square; pass 2: by the residual
+    w = 1.0 / np.maximum(ne.c / ne.count, 1e-12)
+    theta, _, _, _ = _solve(ne, w, prior, scale, ridge)
+    sigma = np.maximum(ne.rms(theta), 1e-6)
+    w = 1.0 / (window * sigma**2)
+    theta, h, rhs, gs = _solve(ne, w, prior, scale, ridge)
+    linear = theta.copy()
+    resolution = np.diag(np.linalg.solve(h, gs))
+    names = parameter_names(base)
+    gw = np.einsum("j,jpq->pq", w, ne.g)
+    d = np.sqrt(np.diag(gw))
+    active = d > 0
+    gn = np.zeros_like(gw)
+    gn[np.ix_(active, active)] = gw[np.ix_(active, active)] / np.outer(d[active], d[active])
+    cols, cond = _base_columns(gn)
+    theta, how = _consistent(theta, n, h, rhs, prior, scale)
+    phi = theta[: 10 * n].reshape(n, 10)
+    rotor, fv, fc, off = (theta[(10 + i) * n : (11 + i) * n] for i in range(4))
+    law = Friction(
+        viscous=tuple(np.maximum(fv, 0.0)),
+        coulomb=tuple(np.maximum(fc, 0.0)),
+        offset=tuple(off),
+        sharpness=sharpness,
+    )
+    model = CalibratedModel(
+        base, inertial=phi, rotor_inertia=np.maximum(rotor, 0.0), friction=law, name=name
+    )
+    return Identification(
+        model=model,
+        names=names,
+        theta=theta,
+        prior=prior,
+        scale=scale,
+        linear=linear,
+        resolution=resolution,
+        unexcited=tuple(nm for nm, r in zip(names, resolution, strict=True) if r < 0.5),
+        rank=len(cols),
+        base_parameters=tuple(names[i] for i in cols),
+        condition_number=cond,
+        sigma=sigma,
+        ridge=float(ridge),
+        consistency=how,
+        samples=ne.count,
+    )
+
+
+def _solve(ne: NormalEquations, w: np.ndarray, prior, scale, ridge: float):
+    """Ridge solution in prior-scaled units; returns (theta, H, rhs, G_scaled)."""
+    g = np.einsum("j,jpq->pq", w, ne.g)
+    b = np.einsum("j,jp->p", w, ne.b)
+    gs = g * np.outer(scale, scale)
+    rhs = scale * (b - g @ prior)
+    h = gs + ridge * np.eye(len(prior))
+    delta = np.linalg.solve(h, rhs)
+    return prior + scale * delta, h, rhs, gs
+
+
+def residuals(model, p: Prepared) -> np.ndarray:
+    """tau - (M ddq + C dq + g + f(dq)) of a model on a prepared log, shape (K, n)."""
+    if isinstance(model, UrdfModel):
+        import pinocchio as pin
+
+        rnea = partial(pin.rnea, model.pin_model, model.pin_data)
+        pred = np.array([np.array(rnea(a, b, c)) for a, b, c in zip(p.q, p.dq, p.ddq, strict=True)])
+        law = model.friction_params
+        law = law if isinstance(law, Friction) else Friction.from_joint_friction(law)
+        pred = pred.reshape(p.tau.shape) + law.evaluate(p.dq)
+    else:
+        pred = np.array(
+            [
+                model.mass(a) @ c + model.coriolis(a, b) @ b + model.gravity(a) + model.friction(b)
+                for a, b, c in zip(p.q, p.dq, p.ddq, strict=True)
+            ]
+        )
+    return p.tau - pred.reshape(p.tau.shape)

@@ -1,0 +1,419 @@
+"""A robot model calibrated to one robot: identified inertias, rotor inertia, friction, payload.
+
+:class:`CalibratedModel` is a :class:`~ndob.models.urdf.UrdfModel` whose Pinocchio model is a
+copy of the base model's with
+
+* the identified inertial parameters of every moving body written in (``pin.Inertia`` from
+  the 10 dynamic parameters [m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz], the
+  inertia about the joint frame's origin, in the joint frame),
+* the reflected rotor inertia on the diagonal of M (Pinocchio's ``model.armature``, which CRBA
+  and RNEA add to M; the Coriolis matrix is unchanged because it is constant, so
+  Mdot = C + C^T still holds),
+* an optional :class:`Payload` (a rigid body fixed at a frame), merged into the inertia of the
+  body that carries that frame,
+
+and a :class:`~ndob.models.friction.Friction` law (offsets, asymmetry). So mass, coriolis,
+gravity, inverse dynamics, fk and jacobian are Pinocchio's own fast paths.
+
+:func:`save_calibration_model` / :func:`load_calibration` read and write the model part of a
+calibration file (``CAL.json``); ``ndob.load_model("CAL.json")`` calls the latter.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError, LogFormatError, ModelError
+from .friction import Friction
+from .urdf import UrdfModel
+
+__all__ = [
+    "CalibratedModel",
+    "Payload",
+    "inertial_parameters",
+    "is_physically_consistent",
+    "load_calibration",
+    "pseudo_inertia",
+]
+
+FORMAT = "ndob-calibration"
+VERSION = 1
+
+
+# --------------------------------------------------------------------------------------
+# Inertial parameters
+# --------------------------------------------------------------------------------------
+
+
+def inertial_parameters(model: UrdfModel) -> np.ndarray:
+    """The dynamic parameters of the n moving bodies, shape (n, 10) (Pinocchio's order)."""
+    pm = model.pin_model
+    return np.array([pm.inertias[j].toDynamicParameters() for j in range(1, pm.njoints)])
+
+
+def pseudo_inertia(phi: np.ndarray) -> np.ndarray:
+    """The 4 x 4 pseudo-inertia [[Sigma, h], [h^T, m]] of dynamic parameters ``phi`` (10,),
+    Sigma = tr(I)/2 1 - I. It is positive definite iff the body is physically consistent
+    (positive mass, CoM inside the inertia ellipsoid, triangle inequalities)."""
+    m, hx, hy, hz, ixx, ixy, iyy, ixz, iyz, izz = np.asarray(phi, dtype=float)
+    inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    sigma = 0.5 * np.trace(inertia) * np.eye(3) - inertia
+    out = np.empty((4, 4))
+    out[:3, :3] = sigma
+    out[:3, 3] = out[3, :3] = (hx, hy, hz)
+    out[3, 3] = m
+    return out
+
+
+def parameters_from_pseudo_inertia(j: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`pseudo_inertia`: dynamic parameters (10,) of a 4 x 4 matrix."""
+    sigma = j[:3, :3]
+    inertia = np.trace(sigma) * np.eye(3) - sigma
+    return np.array(
+        [
+            j[3, 3],
+            *j[:3, 3],
+            inertia[0, 0],
+            inertia[0, 1],
+            inertia[1, 1],
+            inertia[0, 2],
+            inertia[1, 2],
+            inertia[2, 2],
+        ]
+    )
+
+
+def is_physically_consistent(phi: np.ndarray, tol: float = 0.0) -> bool:
+    """Whether the pseudo-inertia of ``phi`` (10,) has all eigenvalues > ``tol``."""
+    return bool(np.linalg.eigvalsh(pseudo_inertia(phi)).min() > tol)
+
+
+# --------------------------------------------------------------------------------------
+# Payload
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A rigid payload fixed at a frame of the robot.
+
+    mass : kg (> 0); com : centre of mass in ``frame`` coordinates, m, (3,);
+    inertia : about the CoM in ``frame`` axes, kg m^2, (I_xx, I_xy, I_yy, I_xz, I_yz, I_zz)
+    (zeros: a point mass); frame : the Pinocchio frame name.
+    """
+
+    mass: float
+    com: tuple[float, float, float]
+    frame: str
+    inertia: tuple[float, ...] = (0.0,) * 6
+
+    def __post_init__(self) -> None:
+        m = float(self.mass)
+        if not (math.isfinite(m) and m > 0.0):
+            raise InputError(f"Payload.mass: expected a finite mass > 0 kg, got {self.mass!r}")
+        com = np.asarray(self.com, dtype=float).reshape(-1)
+        inertia = np.asarray(self.inertia, dtype=float).reshape(-1)
+        if com.size != 3 or not np.all(np.isfinite(com)):
+            raise InputError(f"Payload.com: expected 3 finite numbers (m), got {self.com!r}")
+        if inertia.size != 6 or not np.all(np.isfinite(inertia)):
+            raise InputError(
+                f"Payload.inertia: expected 6 finite numbers (kg m^2), got {self.inertia!r}"
+            )
+        if not isinstance(self.frame, str):
+            raise InputError(f"Payload.frame: expected a frame name, got {self.frame!r}")
+        object.__setattr__(self, "mass", m)
+        object.__setattr__(self, "com", tuple(float(x) for x in com))
+        object.__setattr__(self, "inertia", tuple(float(x) for x in inertia))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "mass": self.mass,
+            "com": list(self.com),
+            "frame": self.frame,
+            "inertia": list(self.inertia),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Payload:
+        return cls(d["mass"], tuple(d["com"]), d["frame"], tuple(d.get("inertia", (0.0,) * 6)))
+
+
+# --------------------------------------------------------------------------------------
+# The model
+# --------------------------------------------------------------------------------------
+
+
+class CalibratedModel(UrdfModel):
+    """A :class:`UrdfModel` with identified parameters (see the module docstring).
+
+    Parameters
+    ----------
+    base
+        The model whose kinematics are kept (a :class:`UrdfModel`).
+    inertial
+        (n, 10) dynamic parameters of the moving bodies, or None to keep the base's.
+    rotor_inertia
+        (n,) reflected rotor inertia added to the diagonal of M, kg m^2 (>= 0), or None (0).
+    friction
+        :class:`Friction` (or None: no friction).
+    payload
+        :class:`Payload` or None.
+    base_spec
+        How to load ``base`` again (a built-in name or a URDF path, plus options), stored
+        in the calibration file.
+    """
+
+    def __init__(
+        self,
+        base: UrdfModel,
+        *,
+        inertial: object = None,
+        rotor_inertia: object = None,
+        friction: Friction | None = None,
+        payload: Payload | None = None,
+        base_spec: dict[str, Any] | None = None,
+        name: str | None = None,
+    ) -> None:
+        import pinocchio as pin
+
+        if not isinstance(base, UrdfModel):
+            raise ModelError(
+                f"calibration needs a Pinocchio (URDF) model as its base, got "
+                f"{type(base).__name__} {getattr(base, 'name', '')!r}"
+            )
+        n = base.n
+        phi = inertial_parameters(base) if inertial is None else np.asarray(inertial, float)
+        if phi.shape != (n, 10) or not np.all(np.isfinite(phi)):
+            raise InputError(f"inertial: expected a finite ({n}, 10) array, got {phi.shape}")
+        for j, p in enumerate(phi):
+            if not is_physically_consistent(p):
+                raise ModelError(
+                    f"inertial: body {j + 1} ({base.joint_names[j]}) is not physically "
+                    f"consistent (pseudo-inertia not positive definite): {np.round(p, 6).tolist()}"
+                )
+        rotor = np.zeros(n) if rotor_inertia is None else np.asarray(rotor_inertia, float)
+        if rotor.shape != (n,) or not np.all(np.isfinite(rotor)) or np.any(rotor < 0):
+            raise InputError(
+                f"rotor_inertia: expected {n} finite values >= 0 kg m^2, got {rotor.tolist()}"
+            )
+        if friction is None:
+            friction = Friction.zeros(n)
+        if not isinstance(friction, Friction):
+            raise InputError(f"friction: expected a Friction, got {friction!r}")
+        if payload is not None and not isinstance(payload, Payload):
+            raise InputError(f"payload: expected a Payload or None, got {payload!r}")
+        pm = base.pin_model.copy()
+        for j in range(n):
+            pm.inertias[j + 1] = pin.Inertia.FromDynamicParameters(phi[j])
+        pm.armature = rotor.copy()
+        if payload is not None:
+            fid, joint = _frame_joint(pm, payload.frame)
+            pm.inertias[joint] = pm.inertias[joint] + pm.frames[fid].placement.act(
+                _payload_inertia(pin, payload)
+            )
+        self.base_name = base.name
+        self.base_spec = dict(base_spec or _default_spec(base))
+        self.inertial = phi.copy()
+        self.rotor_inertia = rotor.copy()
+        self.payload = payload
+        super().__init__(
+            pm,
+            ee_frame=base.ee_frame,
+            friction=friction,
+            name=name or f"{base.name}-calibrated",
+            qd_max=base.qd_max,
+            qdd_max=base.qdd_max,
+            tau_max=base.tau_max,
+            urdf_path=base.urdf_path,
+        )
+        self._base = base
+
+    # friction with offsets and asymmetry: not the viscous + Coulomb fast path of UrdfModel
+    def friction(self, v: np.ndarray) -> np.ndarray:
+        return UrdfModel.friction(self, v)
+
+    def friction_slope(self, v: np.ndarray) -> np.ndarray:
+        return UrdfModel.friction_slope(self, v)
+
+    @property
+    def base(self) -> UrdfModel:
+        """The uncalibrated model."""
+        return self._base
+
+    def rigid(self) -> UrdfModel:
+        """The calibrated rigid-body part (inertias, rotor inertia, payload) as a plain
+        :class:`UrdfModel` without friction."""
+        return UrdfModel(
+            self.pin_model.copy(),
+            ee_frame=self.ee_frame,
+            name=self.name,
+            qd_max=self.qd_max,
+            qdd_max=self.qdd_max,
+            tau_max=self.tau_max,
+            urdf_path=self.urdf_path,
+        )
+
+    def copy(self, **changes: object) -> CalibratedModel:  # type: ignore[override]
+        """An independent instance; ``friction``, ``payload`` or ``name`` may be changed."""
+        allowed = {"friction", "payload", "name", "inertial", "rotor_inertia"}
+        unknown = set(changes) - allowed
+        if unknown:
+            raise InputError(
+                f"copy: unknown arguments {sorted(unknown)}; allowed {sorted(allowed)}"
+            )
+        kw: dict[str, Any] = {
+            "inertial": self.inertial,
+            "rotor_inertia": self.rotor_inertia,
+            "friction": self.friction_params,
+            "payload": self.payload,
+            "name": self.name,
+        }
+        kw.update(changes)
+        return CalibratedModel(self._base, base_spec=self.base_spec, **kw)
+
+    def __repr__(self) -> str:
+        return f"<CalibratedModel {self.name!r} n={self.n} base={self.base_name!r}>"
+
+    # --- serialization ---------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The model part of a calibration file (JSON-ready)."""
+        return {
+            "base": self.base_spec,
+            "joint_names": list(self.joint_names),
+            "name": self.name,
+            "inertial": self.inertial.tolist(),
+            "rotor_inertia": self.rotor_inertia.tolist(),
+            "friction": self.friction_params.to_dict(),
+            "payload": None if self.payload is None else self.payload.to_dict(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], where: str = "calibration") -> CalibratedModel:
+        """Rebuild from :meth:`to_dict` (loads and checks the base model)."""
+        try:
+            spec = d["base"]
+            base = _load_base(spec, where)
+            if list(base.joint_names) != list(d["joint_names"]):
+                raise ModelError(
+                    f"{where}: the base model's joints {list(base.joint_names)} are not the "
+                    f"calibrated ones {d['joint_names']}"
+                )
+            payload = d.get("payload")
+            return cls(
+                base,
+                inertial=np.array(d["inertial"], dtype=float),
+                rotor_inertia=np.array(d["rotor_inertia"], dtype=float),
+                friction=Friction.from_dict(d["friction"]),
+                payload=None if payload is None else Payload.from_dict(payload),
+                base_spec=spec,
+                name=d.get("name"),
+            )
+        except (KeyError, TypeError) as exc:
+            raise LogFormatError(f"{where}: not a valid calibration model: missing {exc}") from None
+
+
+def _frame_joint(pm: Any, frame: str) -> tuple[int, int]:
+    if not isinstance(frame, str) or not pm.existFrame(frame):
+        names = [f.name for f in pm.frames][-15:]
+        raise ModelError(
+            f"payload frame: {frame!r} is not a frame of the model; last frames: {names}"
+        )
+    fid = int(pm.getFrameId(frame))
+    joint = int(pm.frames[fid].parentJoint)
+    if joint == 0:
+        raise ModelError(
+            f"payload frame {frame!r} is fixed to the base: a payload there has no effect"
+        )
+    return fid, joint
+
+
+def _payload_inertia(pin: Any, p: Payload) -> Any:
+    ixx, ixy, iyy, ixz, iyz, izz = p.inertia
+    rot = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    return pin.Inertia(p.mass, np.array(p.com), rot)
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 16), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _default_spec(base: UrdfModel) -> dict[str, Any]:
+    from .registry import available_models
+
+    spec: dict[str, Any] = {"ee_frame": base.ee_frame}
+    if base.name in available_models():
+        spec["name"] = base.name
+    elif base.urdf_path is not None:
+        spec["urdf"] = str(Path(base.urdf_path).resolve())
+    else:
+        raise ModelError(
+            f"model {base.name!r}: a calibration file needs a base that can be loaded again "
+            "(a built-in name or a URDF file)"
+        )
+    if base.urdf_path is not None:
+        spec["sha256"] = file_sha256(base.urdf_path)
+    return spec
+
+
+def _load_base(spec: dict[str, Any], where: str) -> UrdfModel:
+    from .registry import load_model
+
+    opts = {k: v for k, v in spec.items() if k not in ("name", "urdf", "sha256")}
+    target = spec.get("name") or spec.get("urdf")
+    if target is None:
+        raise LogFormatError(f"{where}: the base model has neither a name nor a URDF path")
+    base = load_model(target, **opts)
+    if not isinstance(base, UrdfModel):
+        raise ModelError(f"{where}: base model {target!r} is not a URDF model")
+    want = spec.get("sha256")
+    if want and base.urdf_path is not None and file_sha256(base.urdf_path) != want:
+        raise ModelError(
+            f"{where}: the URDF {base.urdf_path} has changed since the calibration "
+            f"(sha256 {file_sha256(base.urdf_path)[:12]}... != {want[:12]}...)"
+        )
+    return base
+
+
+@dataclass(frozen=True)
+class CalibrationFile:
+    """The contents of a ``CAL.json``: the model, the gains per observer, the report."""
+
+    model: CalibratedModel
+    gains: dict[str, dict[str, float]] = field(default_factory=dict)
+    report: dict[str, Any] = field(default_factory=dict)
+
+
+def read_calibration(path: str | os.PathLike[str]) -> CalibrationFile:
+    """Read a calibration file written by :meth:`ndob.calibration.CalibrationResult.save`."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"calibration file {os.fspath(path)!r} does not exist")
+    try:
+        d = json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise LogFormatError(f"{p}: not a JSON calibration file: {exc}") from None
+    if not isinstance(d, dict) or d.get("format") != FORMAT:
+        raise LogFormatError(f'{p}: not an ndob calibration file (no "format": "{FORMAT}")')
+    if d.get("version") != VERSION:
+        raise LogFormatError(
+            f"{p}: calibration file version {d.get('version')!r}, expected {VERSION}"
+        )
+    model = CalibratedModel.from_dict(d.get("model", {}), where=str(p))
+    return CalibrationFile(model, dict(d.get("gains", {})), dict(d.get("report", {})))
+
+
+def load_calibration(path: str | os.PathLike[str]) -> CalibratedModel:
+    """The calibrated model of a ``CAL.json`` file."""
+    return read_calibration(path).model
