@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from .commands import optional_module
 from .errors import NdobError
 
-COMMANDS = ("tune", "reproduce", "replay", "validate")
+COMMANDS = ("tune", "reproduce", "replay", "validate", "calibrate")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .api import CalibrationResult, calibrate
-from .excitation import fourier_trajectory
+from .excitation import fourier_trajectory, simulate_free_motion
 from .gains import GainChoice, GainPoint, choose_gains
 from .identify import Identification, identify, residuals
 from .payload import identify_payload
@@ -24,4 +24,5 @@ __all__ = [
     "identify",
     "prepare",
     "residuals",
+    "simulate_free_motion",
 ]

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["fourier_trajectory"]
+__all__ = ["fourier_trajectory", "simulate_free_motion"]
 
 
 def fourier_trajectory(
@@ -54,3 +54,47 @@ def fourier_trajectory(
     peak = np.maximum(np.abs(q).max(axis=0), 1e-12)
     k = np.broadcast_to(np.asarray(amplitude, dtype=float), (n,)) / peak
     return q0 + q * k, dq * k, ddq * k
+
+
+def simulate_free_motion(
+    model,
+    t: np.ndarray,
+    q: np.ndarray,
+    dq: np.ndarray,
+    ddq: np.ndarray,
+    *,
+    tau_ext: np.ndarray | None = None,
+    torque_noise: float = 0.0,
+    velocity_noise: float = 0.0,
+    quantization: float = 0.0,
+    jitter: float = 0.0,
+    seed: int = 0,
+):
+    """A log (DataFrame t, q1.., dq1.., tau1..) of ``model`` following (q, dq, ddq).
+
+    tau = M ddq + C dq + g + f(dq) + tau_ext (inverse dynamics: the torque that makes the
+    robot follow the trajectory, sampled at t), plus Gaussian ``torque_noise`` (N m) and
+    ``velocity_noise`` (rad/s); positions rounded to ``quantization`` (rad, encoder step);
+    timestamps shifted by up to +-``jitter`` x dt (PC-side logging).
+    """
+    import pandas as pd
+
+    from ..io.logs import log_columns
+
+    rng = np.random.default_rng(seed)
+    n = model.n
+    tau = np.array([model.mass(a) @ c + model.coriolis(a, b) @ b + model.gravity(a)
+                    for a, b, c in zip(q, dq, ddq, strict=True)])  # fmt: skip
+    tau += np.array([model.friction(b) for b in dq])
+    if tau_ext is not None:
+        tau = tau + tau_ext
+    tau = tau + rng.normal(0.0, torque_noise, tau.shape) if torque_noise else tau
+    qm = np.round(q / quantization) * quantization if quantization else q
+    dqm = dq + rng.normal(0.0, velocity_noise, dq.shape) if velocity_noise else dq
+    dt = float(np.median(np.diff(t)))
+    tm = t + rng.uniform(-jitter, jitter, len(t)) * dt if jitter else t
+    cols = {"t": tm}
+    cols.update(dict(zip(log_columns(n, "q"), qm.T, strict=True)))
+    cols.update(dict(zip(log_columns(n, "dq"), dqm.T, strict=True)))
+    cols.update(dict(zip(log_columns(n, "tau"), tau.T, strict=True)))
+    return pd.DataFrame(cols)

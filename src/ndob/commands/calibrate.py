@@ -1,0 +1,71 @@
+"""`ndob calibrate LOG [LOG ...] --model MODEL --out CAL.json`: identify the robot and choose
+observer gains from its own free-motion logs (see :func:`ndob.calibrate`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="identify inertias, rotor inertia, friction (or a payload) from free-motion logs "
+        "and choose observer gains",
+        description="Calibrate a model to the robot that recorded the free-motion logs and "
+        "write a calibration file usable as --model wherever a model is accepted.",
+    )
+    p.add_argument("logs", metavar="LOG", nargs="+", help="free-motion logs, .csv or .parquet")
+    p.add_argument("--model", required=True, help="built-in URDF robot, .urdf path or CAL.json")
+    p.add_argument("--out", required=True, help="calibration file to write (.json)")
+    p.add_argument("--validate", nargs="+", metavar="LOG", help="held-out logs to evaluate")
+    p.add_argument(
+        "--torque",
+        choices=("held", "sampled"),
+        default="held",
+        help="held: tau_k applied over the step (commands); sampled: the value at t_k "
+        "(drive gain x measured current). Default held",
+    )
+    p.add_argument(
+        "--response-time",
+        type=float,
+        default=0.05,
+        help="a step of external torque must be 90%% tracked within this time, s (0.05)",
+    )
+    p.add_argument("--payload", action="store_true", help="identify a payload (needs --frame)")
+    p.add_argument("--frame", help="frame the payload is fixed to")
+    p.add_argument("--plot", help="also write a figure (.png, .pdf or .svg)")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    p.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..calibration import calibrate
+    from ..errors import InputError
+    from ..io.logs import check_output_file
+    from ._common import load_cli_model
+
+    if not args.out.lower().endswith(".json"):
+        raise InputError(f"--out: expected a .json path, got {args.out!r}")
+    check_output_file(args.out)
+    if args.plot and not args.plot.lower().endswith((".png", ".pdf", ".svg")):
+        raise InputError(f"--plot: expected a .png, .pdf or .svg path, got {args.plot!r}")
+    model = load_cli_model(args.model)
+    res = calibrate(
+        args.logs,
+        model,
+        validate=args.validate,
+        torque=args.torque,
+        response_time=args.response_time,
+        payload=args.payload,
+        frame=args.frame,
+    )
+    res.save(args.out)
+    if args.plot:
+        res.plot(args.plot)
+    if args.json:
+        print(json.dumps(res.report, default=float))
+    else:
+        print(res.summary())
+        print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
+    return 0

@@ -1,0 +1,338 @@
+"""Calibration against a simulated robot with known truth (the UR5 URDF, perturbed)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import ndob
+from ndob.calibration import (
+    calibrate,
+    choose_gains,
+    clean_log,
+    fourier_trajectory,
+    identify,
+    identify_payload,
+    prepare,
+    residuals,
+    simulate_free_motion,
+)
+from ndob.errors import InputError, LogFormatError, ModelError
+from ndob.models.calibrated import CalibratedModel, Payload, inertial_parameters
+from ndob.models.friction import Friction
+
+Q0 = np.array([0.0, -1.2, 1.0, -1.4, -1.5, 0.0])
+NOISE = 0.2  # N m
+DT = 2e-3
+
+
+def _truth(base, seed: int = 1) -> CalibratedModel:
+    """The UR5 with masses, CoMs and inertias 10-30 % off, friction with offsets and a
+    Stribeck dip, and rotor inertia."""
+    import pinocchio as pin
+
+    rng = np.random.default_rng(seed)
+    n = base.n
+    phi = []
+    for j in range(n):
+        inertia = base.pin_model.inertias[j + 1]
+        sign = rng.choice([-1.0, 1.0], size=2)
+        m = inertia.mass * (1 + sign[0] * rng.uniform(0.1, 0.3))
+        c = np.array(inertia.lever) + rng.uniform(-0.03, 0.03, 3)
+        rot = np.array(inertia.inertia) * (1 + sign[1] * rng.uniform(0.1, 0.3))
+        phi.append(pin.Inertia(m, c, rot).toDynamicParameters())
+    law = Friction(
+        viscous=rng.uniform(0.5, 3.0, n),
+        coulomb=rng.uniform(1.0, 5.0, n),
+        offset=rng.uniform(-1.0, 1.0, n),
+        stribeck=rng.uniform(0.0, 0.5, n),
+        stribeck_velocity=0.05,
+        sharpness=100.0,
+    )
+    return CalibratedModel(
+        base, inertial=np.array(phi), rotor_inertia=rng.uniform(0.1, 1.0, n), friction=law
+    )
+
+
+def _log(truth, duration, seed, amplitude=1.2, frequency=0.2, tau_ext=None, repeat=0.05):
+    t = np.arange(0.0, duration, DT)
+    q, dq, ddq = fourier_trajectory(t, Q0, amplitude=amplitude, base_frequency=frequency, seed=seed)
+    ext = None if tau_ext is None else tau_ext(t, q)
+    frame = simulate_free_motion(
+        truth, t, q, dq, ddq, tau_ext=ext, torque_noise=NOISE, velocity_noise=0.002,
+        quantization=2 * math.pi / 2**18, jitter=0.2, seed=seed,
+    )  # fmt: skip
+    # PC-side logging: a few samples written twice under a new timestamp
+    rng = np.random.default_rng(seed + 7)
+    dup = np.flatnonzero(rng.random(len(t) - 1) < repeat) + 1
+    cols = [c for c in frame.columns if c != "t"]
+    frame.loc[dup, cols] = frame.loc[dup - 1, cols].to_numpy()
+    return frame
+
+
+@pytest.fixture(scope="module")
+def setup():
+    base = ndob.load_model("ur5")
+    truth = _truth(base)
+    train = _log(truth, 20.0, 1)
+    val = _log(truth, 10.0, 2, amplitude=0.8, frequency=0.1)
+    n = base.n
+    ptr = prepare(train, n, torque="sampled")
+    pva = prepare(val, n, torque="sampled")
+    ident = identify([ptr], base)
+    return base, truth, train, val, ptr, pva, ident
+
+
+def _rms(r):
+    return np.sqrt(np.mean(r**2, axis=0))
+
+
+# --------------------------------------------------------------------------------------
+# The calibrated model
+# --------------------------------------------------------------------------------------
+
+
+def test_calibrated_model_rotor_inertia_and_property_3():
+    base = ndob.load_model("ur5")
+    truth = _truth(base)
+    same_inertias = CalibratedModel(base, inertial=truth.inertial)
+    q = np.array([0.3, -1.0, 0.8, -0.5, 0.4, 0.2])
+    v = np.array([0.5, -0.3, 0.7, 0.2, -0.6, 0.4])
+    np.testing.assert_allclose(
+        truth.mass(q) - same_inertias.mass(q), np.diag(truth.rotor_inertia), atol=1e-12
+    )
+    np.testing.assert_allclose(inertial_parameters(truth), truth.inertial, atol=1e-12)
+    h = 1e-6
+    mdot = (truth.mass(q + h * v) - truth.mass(q - h * v)) / (2 * h)
+    c = truth.coriolis(q, v)
+    np.testing.assert_allclose(mdot, c + c.T, atol=1e-6)
+    # the friction has offsets: the batch replay must use it (not a viscous + Coulomb shortcut)
+    from ndob.observers.batch import BatchDynamics
+
+    f = BatchDynamics(truth).friction(np.zeros((2, 6)))
+    np.testing.assert_allclose(f, np.tile(truth.friction_params.offset, (2, 1)), atol=1e-12)
+
+
+def test_calibrated_model_rejects_inconsistent_inertia():
+    base = ndob.load_model("ur5")
+    phi = inertial_parameters(base)
+    phi[2, 0] = -1.0
+    with pytest.raises(ModelError, match="physically"):
+        CalibratedModel(base, inertial=phi)
+    with pytest.raises(InputError, match="rotor_inertia"):
+        CalibratedModel(base, rotor_inertia=-np.ones(6))
+    with pytest.raises(ModelError, match="Pinocchio"):
+        CalibratedModel(ndob.paper_arm3())
+
+
+def test_payload_adds_mass_at_frame():
+    base = ndob.load_model("ur5")
+    q = np.array([0.3, -1.0, 0.8, -0.5, 0.4, 0.2])
+    with_payload = CalibratedModel(base, payload=Payload(2.0, (0.0, 0.0, 0.1), "tool0"))
+    dg = with_payload.gravity(q) - CalibratedModel(base).gravity(q)
+    # a 2 kg point mass 0.1 m beyond tool0: the torque it adds is J^T (m g)
+    pm = base.pin_model
+    import pinocchio as pin
+
+    data = pm.createData()
+    pin.forwardKinematics(pm, data, q)
+    pin.updateFramePlacements(pm, data)
+    fid = pm.getFrameId("tool0")
+    point = data.oMf[fid].act(np.array([0.0, 0.0, 0.1]))
+    jac = pin.computeFrameJacobian(pm, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    r = point - data.oMf[fid].translation
+    jp = jac[:3] - np.cross(r, jac[3:].T).T
+    np.testing.assert_allclose(dg, jp.T @ np.array([0.0, 0.0, 2.0 * 9.81]), atol=1e-9)
+    with pytest.raises(ModelError, match="not a frame"):
+        CalibratedModel(base, payload=Payload(1.0, (0, 0, 0), "nope"))
+
+
+# --------------------------------------------------------------------------------------
+# Signals
+# --------------------------------------------------------------------------------------
+
+
+def test_prepare_handles_jitter_repeats_and_torque_timing():
+    t = np.arange(0.0, 4.0, 1e-3)
+    n = 2
+    w = 2 * np.pi * 0.5
+    q = np.column_stack([np.sin(w * t), 0.5 * np.cos(w * t)])
+    rng = np.random.default_rng(0)
+    tj = t + rng.uniform(-0.2, 0.2, len(t)) * 1e-3
+    tau = np.column_stack([np.sin(w * t), np.cos(w * t)])
+    frame = {"t": tj, "q1": q[:, 0], "q2": q[:, 1], "tau1": tau[:, 0], "tau2": tau[:, 1]}
+    import pandas as pd
+
+    frame = pd.DataFrame(frame)
+    dup = np.arange(10, len(t), 17)
+    frame.loc[dup, ["q1", "q2", "tau1", "tau2"]] = frame.loc[
+        dup - 1, ["q1", "q2", "tau1", "tau2"]
+    ].to_numpy()
+    c = clean_log(frame, n)
+    assert c.rows_dropped == len(dup) and np.all(np.diff(c.t) > 0)
+    p = prepare(frame, n, torque="sampled")
+    assert p.velocity_from == "q"
+    ddq_true = -(w**2) * np.column_stack([np.sin(w * p.t), 0.5 * np.cos(w * p.t)])
+    dq_true = np.column_stack([w * np.cos(w * p.t), -0.5 * w * np.sin(w * p.t)])
+    # timestamp jitter is position noise; twice differentiated it dominates ddq's error
+    assert np.sqrt(np.mean((p.dq - dq_true) ** 2)) < 0.01 * w
+    assert np.sqrt(np.mean((p.ddq - ddq_true) ** 2)) < 0.1 * w**2
+    # a held torque sits at the middle of its step: its samples lag by dt / 2
+    ph = prepare(frame, n, torque="held")
+    lag = np.mean(np.abs(ph.tau - np.column_stack([np.sin(w * ph.t), np.cos(w * ph.t)])))
+    lag0 = np.mean(np.abs(p.tau - np.column_stack([np.sin(w * p.t), np.cos(w * p.t)])))
+    assert lag > 5 * lag0
+    with pytest.raises(LogFormatError, match="tau"):
+        prepare({"t": t, "q1": q[:, 0], "q2": q[:, 1]}, n)
+    with pytest.raises(InputError, match="torque"):
+        prepare(frame, n, torque="current")
+
+
+# --------------------------------------------------------------------------------------
+# Identification (the target of the issue)
+# --------------------------------------------------------------------------------------
+
+
+def test_identification_generalizes_to_a_held_out_trajectory(setup):
+    base, truth, _, _, ptr, pva, ident = setup
+    floor = _rms(residuals(truth, pva))  # the true robot through the same pipeline
+    after = _rms(residuals(ident.model, pva))
+    before = _rms(residuals(base, pva))
+    assert np.all(after < 0.15 * before)
+    # held-out residual within 1.5x the noise floor over all joints, 2x on every joint
+    total = np.sqrt(np.mean(after**2)) / np.sqrt(np.mean(floor**2))
+    assert total < 1.5, (after, floor)
+    assert np.all(after < 2.0 * floor), (after, floor)
+    # offsets and Coulomb friction recovered
+    np.testing.assert_allclose(
+        ident.model.friction_params.coulomb, truth.friction_params.coulomb, atol=0.6
+    )
+    assert ident.rank < len(ident.names)  # the first body is not identifiable: reported
+    assert any(nm.startswith("shoulder_pan_joint.") for nm in ident.unexcited)
+    assert np.isfinite(ident.condition_number) and ident.condition_number > 1
+
+
+def test_poor_excitation_stays_at_the_prior(setup):
+    base, truth, *_ = setup
+    # a log where only the last joint moves, a little
+    t = np.arange(0.0, 3.0, DT)
+    q = np.tile(Q0, (len(t), 1))
+    q[:, 5] += 0.2 * np.sin(2 * np.pi * 0.5 * t)
+    dq = np.gradient(q, t, axis=0)
+    ddq = np.gradient(dq, t, axis=0)
+    frame = simulate_free_motion(truth, t, q, dq, ddq, torque_noise=NOISE, seed=3)
+    ident = identify([prepare(frame, 6, torque="sampled")], base)
+    phi0 = inertial_parameters(base)
+    phi = ident.model.inertial
+    # the elbow's inertia is not excited: it stays within 5 % of the URDF
+    np.testing.assert_allclose(phi[2, 4:], phi0[2, 4:], rtol=0.05, atol=1e-4)
+    assert "elbow_joint.Izz" in ident.unexcited
+
+
+def test_payload_mass_within_5_percent(setup):
+    base, truth, *_, ident = setup
+    payload = Payload(3.0, (0.02, -0.01, 0.08), "tool0")
+    loaded = truth.copy(payload=payload)
+    frame = _log(loaded, 8.0, 5)
+    pl, info = identify_payload([prepare(frame, 6, torque="sampled")], ident.model, "tool0")
+    assert abs(pl.mass - 3.0) < 0.05 * 3.0, info
+    assert info["residual_rms_after"] < 0.5 * info["residual_rms_before"]
+
+
+# --------------------------------------------------------------------------------------
+# Gains and the contact force
+# --------------------------------------------------------------------------------------
+
+
+def test_gains_meet_the_response_time_and_trade_off(setup):
+    _, _, train, _, _, _, ident = setup
+    c = clean_log(train, 6)
+    bound = 0.05
+    out = choose_gains(ident.model, [c], [c.dq], response_time_bound=bound,
+                       observers=("gmob", "mohammadi"), max_samples=1500)  # fmt: skip
+    g = out["gmob"]
+    assert g.response_time <= bound and g.gains["gain"] >= math.log(10) / bound * 0.99
+    # the first-order law: measured 90 % time = ln(10) / L within a sample or two
+    for p in g.curve:
+        assert abs(p.response_time - math.log(10) / p.gains["gain"]) < 2.5 * DT
+    rms = [p.rms for p in g.curve]
+    assert rms == sorted(rms)  # faster = noisier here
+    assert any(p.response_time > bound for p in g.curve)  # the curve shows the other side
+    assert out["mohammadi"].response_time <= bound
+
+
+def test_contact_torque_error_lower_with_calibration(setup):
+    base, truth, _, _, _, _, ident = setup
+
+    def push(t, q):  # 10 N m on joints 2-3 between 2 s and 4 s
+        ext = np.zeros((len(t), 6))
+        on = (t > 2.0) & (t < 4.0)
+        ext[on, 1] = 10.0
+        ext[on, 2] = -6.0
+        return ext
+
+    frame = _log(truth, 6.0, 4, amplitude=0.8, frequency=0.1, tau_ext=push, repeat=0.0)
+    t = frame["t"].to_numpy()
+    truth_ext = push(np.arange(len(t)) * DT, None)
+    errs = {}
+    for name, model in (("urdf", base), ("calibrated", ident.model)):
+        res = ndob.replay(frame, model, "gmob_modified", gain=60.0, contact=False, warn=False)
+        keep = res.t > 0.5
+        errs[name] = float(np.sqrt(np.mean((res.tau_ext[keep] - truth_ext[keep]) ** 2)))
+    assert errs["calibrated"] < 0.2 * errs["urdf"], errs
+
+
+# --------------------------------------------------------------------------------------
+# ndob.calibrate, CAL.json, the CLI
+# --------------------------------------------------------------------------------------
+
+
+def test_calibrate_save_load_and_cli(setup, tmp_path):
+    base, truth, train, val, *_ = setup
+    short = train.iloc[:2500]
+    res = calibrate(short, "ur5", validate=val.iloc[:1500], torque="sampled",
+                    observers=("gmob",), gain_samples=800)  # fmt: skip
+    assert set(res.gains) == {"gmob"}
+    rep = res.report
+    assert len(rep["residual_rms"]["validate"]["after"]) == 6
+    assert np.mean(rep["residual_rms"]["validate"]["after"]) < np.mean(
+        rep["residual_rms"]["validate"]["before"]
+    )
+    path = res.save(tmp_path / "CAL.json")
+    d = json.loads(path.read_text())
+    assert d["model"]["base"]["name"] == "ur5" and len(d["model"]["base"]["sha256"]) == 64
+    m = ndob.load_model(str(path))
+    q = np.linspace(-0.5, 0.5, 6)
+    np.testing.assert_allclose(m.mass(q), res.model.mass(q), rtol=1e-12)
+    np.testing.assert_allclose(m.friction(q), res.model.friction(q), rtol=1e-12)
+    # a tampered file is refused with a clear error
+    d["model"]["base"]["sha256"] = "0" * 64
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(d))
+    with pytest.raises(ModelError, match="changed"):
+        ndob.load_model(str(bad))
+
+    from ndob.cli import main
+
+    log = tmp_path / "free.csv"
+    short.iloc[:1000].to_csv(log, index=False)
+    out = tmp_path / "cli.json"
+    code = main(
+        [
+            "calibrate",
+            str(log),
+            "--model",
+            "ur5",
+            "--out",
+            str(out),
+            "--torque",
+            "sampled",
+            "--json",
+        ]
+    )
+    assert code == 0 and ndob.load_model(str(out)).n == 6
+    assert main(["calibrate", str(log), "--model", "ur5", "--out", str(tmp_path / "x.txt")]) == 2
+    assert main(["calibrate", str(log), "--model", "paper-arm3", "--out", str(out)]) == 2
