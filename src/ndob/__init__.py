@@ -8,7 +8,7 @@ acceleration measurements" (see docs/paper-notes.md).
 from __future__ import annotations
 
 from .calibration import CalibrationResult, calibrate
-from .contact import ContactForce, contact_force, contact_forces
+from .contact import ContactForce, ContactWrench, contact_force, contact_forces, contact_wrench
 from .errors import (
     GainError,
     InputError,
@@ -22,9 +22,22 @@ from .errors import (
     TimeStepError,
     UnknownNameError,
 )
+from .io import read_bag, read_log, write_log
 from .models import RobotModel, load_model, paper_arm3, paper_scara2
-from .observers import GMOB, DisturbanceObserver, MohammadiNDOB, ProposedNDOB, StepResult
+from .observers import (
+    GMOB,
+    DisturbanceObserver,
+    KalmanObserver,
+    MohammadiNDOB,
+    ProposedNDOB,
+    SlidingModeObserver,
+    StepResult,
+    make_observer,
+    observer_names,
+    register_observer,
+)
 from .replay import LogGapWarning, ReplayResult, replay
+from .results import ObserverRun
 from .tuning import TuningResult, check_gains, model_bounds, tune
 
 __version__ = "0.1.0"
@@ -34,15 +47,23 @@ __all__ = [
     "CalibrationResult",
     "calibrate",
     "ContactForce",
+    "ContactWrench",
     "LogGapWarning",
+    "ObserverRun",
+    "make_observer",
+    "observer_names",
+    "register_observer",
     "ReplayResult",
     "replay",
     "DisturbanceObserver",
+    "KalmanObserver",
     "MohammadiNDOB",
     "ProposedNDOB",
+    "SlidingModeObserver",
     "StepResult",
     "contact_force",
     "contact_forces",
+    "contact_wrench",
     "GainError",
     "InputError",
     "LogFormatError",
@@ -62,5 +83,8 @@ __all__ = [
     "model_bounds",
     "paper_arm3",
     "paper_scara2",
+    "read_bag",
+    "read_log",
+    "write_log",
     "tune",
 ]

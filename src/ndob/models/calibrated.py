@@ -236,13 +236,6 @@ class CalibratedModel(UrdfModel):
         )
         self._base = base
 
-    # friction with offsets and asymmetry: not the viscous + Coulomb fast path of UrdfModel
-    def friction(self, v: np.ndarray) -> np.ndarray:
-        return UrdfModel.friction(self, v)
-
-    def friction_slope(self, v: np.ndarray) -> np.ndarray:
-        return UrdfModel.friction_slope(self, v)
-
     @property
     def base(self) -> UrdfModel:
         """The uncalibrated model."""

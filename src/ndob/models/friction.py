@@ -182,6 +182,10 @@ class Friction:
         """f(v), N m, same shape as ``v`` ((n,) or (K, n))."""
         return self.evaluate(self._check(v))
 
+    def torque(self, v: np.ndarray) -> np.ndarray:
+        """f(v) without input checks, (n,) or (K, n) (the law interface of UrdfModel)."""
+        return self.evaluate(v)
+
     def evaluate(self, v: np.ndarray) -> np.ndarray:
         """f(v) without input checks (for hot loops whose ``v`` is already valid)."""
         a = self._arrays  # type: ignore[attr-defined]
