@@ -5,8 +5,8 @@ twice, torques are motor currents sampled at the row's instant or commands held 
 step, and no accelerations are logged. :func:`clean_log` and :func:`prepare` turn such a log
 into smooth, time-aligned q, dq, ddq and tau on a uniform grid:
 
-1. rows whose timestamp does not increase, and rows that repeat the previous row's q and tau
-   (a sample logged twice under a new timestamp), are dropped;
+1. repeated rows are dropped (repeated timestamps and stale rows, the rule of
+   :func:`ndob.io.timing.clean_log`), and rows whose timestamp is out of order;
 2. the log is cut at gaps (a step longer than ``gap_factor`` x the median dt) into segments;
 3. each segment is linearly interpolated onto a uniform grid of the median dt. A held torque
    (``torque="held"``: tau_k applied from t_k to t_k+1, the observers' convention) is placed
@@ -117,7 +117,11 @@ def _columns(frame, names: list[str], what: str) -> np.ndarray:
 
 
 def clean_log(log: Any, n: int) -> CleanLog:
-    """Read a log for an ``n``-joint robot and drop repeated rows (see the module docstring)."""
+    """Read a log for an ``n``-joint robot and drop its repeated rows (the rule of
+    :func:`ndob.io.timing.clean_log`: repeated timestamps and stale rows), and rows whose
+    timestamp is not above every earlier one."""
+    from ..io.timing import clean_log as drop_repeated
+
     frame = _frame(log)
     t = _columns(frame, ["t"], "time")[:, 0]
     q = _columns(frame, log_columns(n, "q"), "position")
@@ -125,18 +129,22 @@ def clean_log(log: Any, n: int) -> CleanLog:
     has_dq = all(c in frame.columns for c in log_columns(n, "dq"))
     dq = _columns(frame, log_columns(n, "dq"), "velocity") if has_dq else None
     rows = len(t)
-    keep = np.ones(rows, dtype=bool)
-    # a row equal to its predecessor (q and tau) is a sample logged twice; a timestamp not
-    # above every earlier one is out of order
-    same = np.all(q[1:] == q[:-1], axis=1) & np.all(tau[1:] == tau[:-1], axis=1)
-    late = t[1:] <= np.maximum.accumulate(t)[:-1]
-    keep[1:] = ~(same | late)
-    t, q, tau = t[keep], q[keep], tau[keep]
-    if dq is not None:
-        dq = dq[keep]
+    names = ["t", *log_columns(n, "q"), *(log_columns(n, "dq") if has_dq else []),
+             *log_columns(n, "tau")]  # fmt: skip
+    import pandas as pd
+
+    arrays = [t[:, None], q, *([dq] if dq is not None else []), tau]
+    kept = drop_repeated(pd.DataFrame(np.hstack(arrays), columns=names), notes=[])
+    a = kept.to_numpy(dtype=float)
+    order = np.ones(len(a), dtype=bool)
+    order[1:] = a[1:, 0] > np.maximum.accumulate(a[:, 0])[:-1]
+    a = a[order]
+    t, q = a[:, 0], a[:, 1 : 1 + n]
+    dq = a[:, 1 + n : 1 + 2 * n] if has_dq else None
+    tau = a[:, -n:]
     if len(t) < 3:
         raise LogFormatError(f"log: {len(t)} usable rows of {rows}; expected a free-motion log")
-    return CleanLog(t, q, tau, dq, rows, rows - int(keep.sum()))
+    return CleanLog(t, q, tau, dq, rows, rows - len(t))
 
 
 def _window_samples(window: float, dt: float) -> int:
