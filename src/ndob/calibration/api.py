@@ -101,7 +101,7 @@ class CalibrationResult:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from ..replay import save_figure
+        from ..plots import save_figure
 
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
         res = self.report.get("residual_rms", {})
