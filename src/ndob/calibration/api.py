@@ -108,7 +108,7 @@ class CalibrationResult:
         width = 0.2
         for i, (split, d) in enumerate(res.items()):
             n = len(d["before"])
-            x = np.arange(n)
+            x = np.arange(1, n + 1)
             ax1.bar(x + (2 * i) * width, d["before"], width, label=f"{split} before")
             ax1.bar(x + (2 * i + 1) * width, d["after"], width, label=f"{split} after")
         ax1.set_xlabel("joint")
