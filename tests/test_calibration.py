@@ -336,3 +336,18 @@ def test_calibrate_save_load_and_cli(setup, tmp_path):
     assert code == 0 and ndob.load_model(str(out)).n == 6
     assert main(["calibrate", str(log), "--model", "ur5", "--out", str(tmp_path / "x.txt")]) == 2
     assert main(["calibrate", str(log), "--model", "paper-arm3", "--out", str(out)]) == 2
+
+
+def test_calibrate_payload_on_a_calibrated_model(setup):
+    _, truth, *_, ident = setup
+    frame = _log(truth.copy(payload=Payload(1.5, (0.0, 0.02, 0.05), "tool0")), 4.0, 6)
+    res = calibrate(frame, ident.model, torque="sampled", payload=True, frame="tool0",
+                    observers=("gmob",), gain_samples=600)  # fmt: skip
+    assert res.model.payload is not None and abs(res.model.payload.mass - 1.5) < 0.075
+    assert (
+        res.report["payload"]["residual_rms_after"] < res.report["payload"]["residual_rms_before"]
+    )
+    with pytest.raises(ModelError, match="calibrated model"):
+        calibrate(frame, "ur5", payload=True, frame="tool0", observers=("gmob",))
+    with pytest.raises(InputError, match="frame"):
+        calibrate(frame, ident.model, payload=True, observers=("gmob",))

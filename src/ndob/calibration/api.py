@@ -245,6 +245,17 @@ def calibrate(
         Prior weight (see :mod:`ndob.calibration.identify`), Savitzky-Golay window (s), rows
         replayed per gain evaluation.
     """
+    from threadpoolctl import threadpool_limits
+
+    # every matrix here is small (n x n per sample, 14 n columns): threaded BLAS only adds
+    # contention
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _calibrate(logs, model, validate, torque, response_time, payload, frame,
+                          observers, ridge, window, gain_samples)  # fmt: skip
+
+
+def _calibrate(logs, model, validate, torque, response_time, payload, frame, observers,
+               ridge, window, gain_samples) -> CalibrationResult:  # fmt: skip
     start = time.perf_counter()
     base, calibrated = _base_model(model)
     train = _logs(logs, "logs")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from .base import AnalyticModel, BatchModel, FastPath, RobotModel, check_mass_matrix, fast_path
+from .friction import Friction
 from .paper_arm3 import Arm3Params, PaperArm3, paper_arm3
 from .paper_scara2 import PaperScara2, Scara2Params, paper_scara2
 from .registry import available_models, load_model
@@ -13,6 +14,7 @@ __all__ = [
     "Arm3Params",
     "BatchModel",
     "FastPath",
+    "Friction",
     "JointFriction",
     "PaperArm3",
     "PaperScara2",
