@@ -82,11 +82,18 @@ class CalibrationResult:
                 f"  payload at {pl['frame']}: {pl['mass']:.4g} kg, CoM {np.round(pl['com'], 4).tolist()} m"
             )
         for name, g in r.get("gains", {}).items():
+            paper = g["paper"]
+            verdict = "ok" if paper.get("ok") else paper.get("failed", "n/a")
             lines.append(
-                f"  {name}: {g['gains']} (false torque RMS {g['rms']:.3g} N m, 90 % in "
-                f"{1e3 * g['response_time']:.1f} ms); paper: {g['paper'].get('gains')} "
-                f"conditions {'ok' if g['paper'].get('ok') else g['paper'].get('failed', 'n/a')}"
+                f"  {name}: {_gains_text(g['gains'])} (false torque RMS {g['rms']:.3g} N m, "
+                f"90 % in {1e3 * g['response_time']:.1f} ms); paper's bound-based gains: "
+                f"{_gains_text(paper.get('gains', {}))}; paper's conditions for the chosen "
+                f"gains: {verdict}"
             )
+            curve = ", ".join(
+                f"{1e3 * p['response_time']:.0f} ms: {p['rms']:.3g}" for p in g["curve"]
+            )
+            lines.append(f"    trade-off (90 % time: RMS N m): {curve}")
         for split, d in r.get("false_torque_rms", {}).items():
             for name, v in d.items():
                 lines.append(
@@ -126,6 +133,10 @@ class CalibrationResult:
         ax2.legend(fontsize=7)
         fig.tight_layout()
         return save_figure(fig, path)
+
+
+def _gains_text(gains: dict) -> str:
+    return ", ".join(f"{k} = {v:.4g}" for k, v in gains.items())
 
 
 def _plain(v: Any) -> Any:

@@ -245,7 +245,7 @@ def choose_gains(
                                  0.5 / bound, 400.0 / bound, a_v_evals)  # fmt: skip
                 gains = {"y": g, "a_v": a_v}
             points.append(GainPoint(gains, rms(kind, gains), t90(kind, gains)))
-        ok = [p for p in points if p.response_time <= bound]
+        ok = [p for p in points if p.response_time <= bound * (1 + 1e-9)]  # float rounding
         if not ok:
             raise GainError(
                 f"{kind}: no evaluated gains meet the response time {bound:g} s "
