@@ -72,6 +72,7 @@ def main() -> None:
         "joints": base.n,
         "simulate_s": round(t_sim, 2),
         "calibrate_s": round(t_cal, 2),
+        "stages_s": {k: round(v, 2) for k, v in res.report["stages_s"].items()},
         "residual_rms_after": np.round(res.report["residual_rms"]["train"]["after"], 3).tolist(),
         "gains": {k: {g: round(v, 2) for g, v in d.items()} for k, d in res.gains.items()},
     }
@@ -79,7 +80,7 @@ def main() -> None:
         print(json.dumps(out))
         return
     print(f"log: {out['rows']} rows x {out['joints']} joints (simulated in {t_sim:.1f} s)")
-    print(f"ndob.calibrate: {t_cal:.1f} s (target < 30 s)")
+    print(f"ndob.calibrate: {t_cal:.1f} s (target < 30 s); stages: {out['stages_s']} s")
     print(f"train residual RMS after: {out['residual_rms_after']} N m")
     print(f"gains: {out['gains']}")
 

@@ -304,19 +304,24 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
     if vprep:
         report["residual_rms"]["validate"] = _rms_pair(before, new, vprep)
     vel = [_velocities(c, p) for c, p in zip(clean, prep, strict=True)]
+    stages = {"identification": time.perf_counter() - start}
     choices = choose_gains(
         new, clean, vel, response_time_bound=response_time, observers=observers,
         max_samples=gain_samples,
     )  # fmt: skip
+    stages["gain_search"] = time.perf_counter() - start - sum(stages.values())
     report["gains"] = {}
     for name, ch in choices.items():
         d = ch.to_dict()
         d["paper"] = _paper(new.rigid(), float(response_time), prep, ch)
         report["gains"][name] = d
     gains = {name: dict(ch.gains) for name, ch in choices.items()}
+    stages["paper_gains"] = time.perf_counter() - start - sum(stages.values())
     report["false_torque_rms"] = _false_torque(
         before, new, gains, clean, vclean, vel, gain_samples, response_time
     )
+    stages["evaluation"] = time.perf_counter() - start - sum(stages.values())
+    report["stages_s"] = stages
     report["elapsed_s"] = time.perf_counter() - start
     return CalibrationResult(new, gains, report, choices, ident)
 

@@ -2,11 +2,13 @@
 
 The dynamics are linear in the parameters,
 
-    tau = Y_rb(q, dq, ddq) phi + diag(ddq) r + diag(dq) fv + diag(tanh(k dq)) fc + o,
+    tau = Y_rb(q, dq, ddq) phi + diag(ddq) r + diag(dq) fv + diag(tanh(k dq)) fc + o
+          + diag(exp(-(dq / v_s)^2) tanh(k dq)) fs,
 
 with phi the 10 dynamic parameters of every moving body (Pinocchio's joint-torque regressor
-``pin.computeJointTorqueRegressor``), r the reflected rotor inertias, fv / fc / o the viscous,
-Coulomb and offset friction terms. :func:`identify`
+``pin.computeJointTorqueRegressor``), r the reflected rotor inertias, fv / fc / o / fs the
+viscous, Coulomb, offset and Stribeck friction terms (v_s: the best of a few candidate
+Stribeck velocities, or no Stribeck term when none lowers the residual). :func:`identify`
 
 1. accumulates the normal equations per joint over every sample of every log (chunks, so a
    long log never needs the full regressor in memory);
@@ -55,23 +57,28 @@ from .signals import Prepared
 __all__ = ["Identification", "NormalEquations", "identify", "residuals"]
 
 BODY_PARAMS = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
+#: candidate Stribeck velocities (rad/s); the one that fits the training logs best is kept
+STRIBECK_VELOCITIES = (0.02, 0.05, 0.1, 0.2)
 _CHUNK = 4096
 
 
-def parameter_names(model: UrdfModel) -> tuple[str, ...]:
+def parameter_names(model: UrdfModel, stribeck: bool = False) -> tuple[str, ...]:
     names = [f"{j}.{p}" for j in model.joint_names for p in BODY_PARAMS]
-    for kind in ("rotor", "fv", "fc", "offset"):
+    for kind in ("rotor", "fv", "fc", "offset", *(("stribeck",) if stribeck else ())):
         names += [f"{j}.{kind}" for j in model.joint_names]
     return tuple(names)
 
 
-def regressor(model: UrdfModel, q, dq, ddq, sharpness: float) -> np.ndarray:
-    """Full regressor, shape (K, n, 14 n): [Y_rb | diag(ddq) | diag(dq) | diag(tanh) | I]."""
+def regressor(
+    model: UrdfModel, q, dq, ddq, sharpness: float, stribeck_velocities: Sequence[float] = ()
+) -> np.ndarray:
+    """Full regressor, shape (K, n, (14 + s) n): [Y_rb | diag(ddq) | diag(dq) | diag(tanh) |
+    I | diag(exp(-(dq / v_s)^2) tanh) for each of the s Stribeck velocities v_s]."""
     import pinocchio as pin
 
     k, n = q.shape
     reg = partial(pin.computeJointTorqueRegressor, model.pin_model, model.pin_data)
-    y = np.zeros((k, n, 14 * n))
+    y = np.zeros((k, n, (14 + len(stribeck_velocities)) * n))
     for i in range(k):
         y[i, :, : 10 * n] = reg(q[i], dq[i], ddq[i])
     idx = np.arange(n)
@@ -79,6 +86,8 @@ def regressor(model: UrdfModel, q, dq, ddq, sharpness: float) -> np.ndarray:
     y[:, idx, 11 * n + idx] = dq
     y[:, idx, 12 * n + idx] = np.tanh(sharpness * dq)
     y[:, idx, 13 * n + idx] = 1.0
+    for c, vs in enumerate(stribeck_velocities):
+        y[:, idx, (14 + c) * n + idx] = np.exp(-((dq / vs) ** 2)) * np.tanh(sharpness * dq)
     return y
 
 
@@ -98,6 +107,15 @@ class NormalEquations:
             self.b[j] += yj.T @ tau[:, j]
         self.c += np.einsum("kj,kj->j", tau, tau)
         self.count += len(tau)
+
+    def subset(self, idx: np.ndarray) -> NormalEquations:
+        """The normal equations of the columns ``idx`` only."""
+        out = NormalEquations(self.g.shape[0], len(idx))
+        out.g = self.g[:, idx][:, :, idx]
+        out.b = self.b[:, idx]
+        out.c = self.c.copy()
+        out.count = self.count
+        return out
 
     def rms(self, theta: np.ndarray) -> np.ndarray:
         """Per-joint RMS of tau - Y theta, shape (n,)."""
@@ -124,6 +142,7 @@ class Identification:
     ridge: float
     consistency: str
     samples: int
+    stribeck_velocity: float | None = None  # rad/s, None: no Stribeck term kept
 
     def summary(self) -> dict:
         return {
@@ -133,11 +152,12 @@ class Identification:
             "ridge": self.ridge,
             "consistency": self.consistency,
             "samples": self.samples,
+            "stribeck_velocity": self.stribeck_velocity,
             "left_at_prior": list(self.unexcited),
         }
 
 
-def _prior(base: UrdfModel) -> tuple[np.ndarray, np.ndarray]:
+def _prior(base: UrdfModel, stribeck: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Prior values and scales of every parameter."""
     n = base.n
     phi = inertial_parameters(base)
@@ -147,19 +167,22 @@ def _prior(base: UrdfModel) -> tuple[np.ndarray, np.ndarray]:
     visc = np.asarray(law.viscous, float)
     coul = np.asarray(law.coulomb, float)
     offset = np.asarray(getattr(law, "offset", np.zeros(n)), float)
-    prior = np.concatenate([phi.ravel(), np.zeros(n), visc, coul, offset])
-    # rotor inertia: 1 kg m^2; viscous: 5 N m s/rad; Coulomb and offset: 5 N m
-    scale = np.concatenate([scale_body.ravel(), np.ones(n), np.full(3 * n, 5.0)])
+    extra = 1 if stribeck else 0
+    prior = np.concatenate([phi.ravel(), np.zeros(n), visc, coul, offset, np.zeros(extra * n)])
+    # rotor inertia: 1 kg m^2; viscous: 5 N m s/rad; Coulomb, offset and Stribeck: 5 N m
+    scale = np.concatenate([scale_body.ravel(), np.ones(n), np.full((3 + extra) * n, 5.0)])
     return prior, scale
 
 
-def _accumulate(model: UrdfModel, logs: Sequence[Prepared], sharpness: float) -> NormalEquations:
+def _accumulate(
+    model: UrdfModel, logs: Sequence[Prepared], sharpness: float, vs: Sequence[float]
+) -> NormalEquations:
     n = model.n
-    ne = NormalEquations(n, 14 * n)
+    ne = NormalEquations(n, (14 + len(vs)) * n)
     for p in logs:
         for s in range(0, p.n_samples, _CHUNK):
             sl = slice(s, s + _CHUNK)
-            ne.add(regressor(model, p.q[sl], p.dq[sl], p.ddq[sl], sharpness), p.tau[sl])
+            ne.add(regressor(model, p.q[sl], p.dq[sl], p.ddq[sl], sharpness, vs), p.tau[sl])
     return ne
 
 
@@ -202,8 +225,8 @@ def _consistent(
     all others re-fitted at their conditional optimum (Schur complement of h). Repeated
     while the re-fit makes other bodies infeasible (at most n + 1 rounds).
     """
-    lo = np.zeros(4 * n)
-    lo[3 * n :] = -np.inf  # rotor inertia, viscous, Coulomb >= 0 (offset free)
+    lo = np.zeros(len(theta) - 10 * n)
+    lo[3 * n : 4 * n] = -np.inf  # rotor inertia, viscous, Coulomb, Stribeck >= 0; offset free
     bodies, rest = _infeasible(theta, n, lo)
     if not bodies and not rest.size:
         return theta, "ridge solution already physically consistent"
@@ -246,12 +269,16 @@ def identify(
     ridge: float = 1.0,
     sharpness: float = 100.0,
     rotor_inertia: bool = True,
+    stribeck: bool = True,
     name: str | None = None,
 ) -> Identification:
     """Identify a :class:`CalibratedModel` of ``base`` from prepared free-motion logs.
 
     ``ridge``: weight of the prior (see the module docstring); ``sharpness`` (s/rad): of the
-    identified Coulomb law tanh(sharpness v); ``rotor_inertia=False`` keeps it at zero.
+    identified Coulomb law tanh(sharpness v); ``rotor_inertia=False`` keeps it at zero;
+    ``stribeck``: also fit a Stribeck dip exp(-(v / v_s)^2) tanh(sharpness v) per joint, with
+    v_s the one of :data:`STRIBECK_VELOCITIES` that fits the logs best (kept only if it
+    lowers the weighted residual).
     """
     if not isinstance(base, UrdfModel):
         raise ModelError(
@@ -263,14 +290,16 @@ def identify(
         raise InputError("logs: expected at least one free-motion log")
     from threadpoolctl import threadpool_limits
 
-    # the matrices are small (14 n columns): threaded BLAS only adds contention
+    # the matrices are small (~14 n columns): threaded BLAS only adds contention
     with threadpool_limits(limits=1, user_api="blas"):
-        return _identify(logs, base, ridge, sharpness, rotor_inertia, name)
+        return _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name)
 
 
-def _identify(logs, base, ridge, sharpness, rotor_inertia, name) -> Identification:
+def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name) -> Identification:
     n = base.n
-    ne = _accumulate(base, logs, sharpness)
+    candidates = STRIBECK_VELOCITIES if stribeck else ()
+    full = _accumulate(base, logs, sharpness, candidates)
+    ne = full.subset(np.arange(14 * n))
     prior, scale = _prior(base)
     if not rotor_inertia:
         scale[10 * n : 11 * n] = 1e-9
@@ -282,21 +311,38 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, name) -> Identificati
     w = 1.0 / (window * sigma**2)
     theta, h, rhs, gs = _solve(ne, w, prior, scale, ridge)
     linear = theta.copy()
+    theta, how = _consistent(theta.copy(), n, h, rhs, prior, scale)
+    # a Stribeck term is kept when, after the consistency step, it lowers the weighted residual
+    cost = float(w @ ne.rms(theta) ** 2)
+    vs_best = None
+    scale0 = scale
+    for c, vs in enumerate(candidates):
+        sub = full.subset(np.r_[np.arange(14 * n), np.arange((14 + c) * n, (15 + c) * n)])
+        pr, sc = _prior(base, stribeck=True)
+        sc[: 14 * n] = scale0
+        sol = _solve(sub, w, pr, sc, ridge)
+        fixed, how_c = _consistent(sol[0].copy(), n, sol[1], sol[2], pr, sc)
+        c_cost = float(w @ sub.rms(fixed) ** 2)
+        if c_cost < cost and np.any(fixed[14 * n :] > 0):
+            cost, vs_best, ne, prior, scale, how = c_cost, vs, sub, pr, sc, how_c
+            (linear, h, rhs, gs), theta = sol, fixed
     resolution = np.diag(np.linalg.solve(h, gs))
-    names = parameter_names(base)
+    names = parameter_names(base, stribeck=vs_best is not None)
     gw = np.einsum("j,jpq->pq", w, ne.g)
     d = np.sqrt(np.diag(gw))
     active = d > 0
     gn = np.zeros_like(gw)
     gn[np.ix_(active, active)] = gw[np.ix_(active, active)] / np.outer(d[active], d[active])
     cols, cond = _base_columns(gn)
-    theta, how = _consistent(theta, n, h, rhs, prior, scale)
     phi = theta[: 10 * n].reshape(n, 10)
     rotor, fv, fc, off = (theta[(10 + i) * n : (11 + i) * n] for i in range(4))
+    fs = theta[14 * n : 15 * n] if vs_best is not None else np.zeros(n)
     law = Friction(
         viscous=tuple(np.maximum(fv, 0.0)),
         coulomb=tuple(np.maximum(fc, 0.0)),
         offset=tuple(off),
+        stribeck=tuple(np.maximum(fs, 0.0)),
+        stribeck_velocity=(vs_best or 0.1,) * n,
         sharpness=sharpness,
     )
     model = CalibratedModel(
@@ -318,6 +364,7 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, name) -> Identificati
         ridge=float(ridge),
         consistency=how,
         samples=ne.count,
+        stribeck_velocity=vs_best,
     )
 
 
