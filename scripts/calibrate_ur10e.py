@@ -48,7 +48,7 @@ def main() -> None:
         print(f"train rows {len(train)}, validate rows {len(val)}")
         print(res.summary())
         m = res.model
-        print("rotor inertia (kg m^2):", [round(x, 3) for x in m.rotor_inertia])
+        print("rotor inertia (kg m^2):", [round(float(x), 3) for x in m.rotor_inertia])
         f = m.friction_params
         print("viscous (N m s/rad):", [round(x, 2) for x in f.viscous])
         print("coulomb (N m):", [round(x, 2) for x in f.coulomb])
