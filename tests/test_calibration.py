@@ -308,6 +308,7 @@ def test_calibrate_save_load_and_cli(setup, tmp_path):
     q = np.linspace(-0.5, 0.5, 6)
     np.testing.assert_allclose(m.mass(q), res.model.mass(q), rtol=1e-12)
     np.testing.assert_allclose(m.friction(q), res.model.friction(q), rtol=1e-12)
+    assert m.gains == res.gains == res.model.gains and m.gains["gmob"]["gain"] > 0
     # a tampered file is refused with a clear error
     d["model"]["base"]["sha256"] = "0" * 64
     bad = tmp_path / "bad.json"

@@ -316,6 +316,7 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
         d["paper"] = _paper(new.rigid(), float(response_time), prep, ch)
         report["gains"][name] = d
     gains = {name: dict(ch.gains) for name, ch in choices.items()}
+    new = new.copy(gains=gains)
     stages["paper_gains"] = time.perf_counter() - start - sum(stages.values())
     report["false_torque_rms"] = _false_torque(
         before, new, gains, clean, vclean, vel, gain_samples, response_time

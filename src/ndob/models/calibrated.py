@@ -169,6 +169,9 @@ class CalibratedModel(UrdfModel):
     base_spec
         How to load ``base`` again (a built-in name or a URDF path, plus options), stored
         in the calibration file.
+    gains
+        Observer gains chosen with this calibration, by observer name (``{"gmob": {"gain":
+        50.7}, ...}``, for the modified observers); kept as ``model.gains`` for replay.
     """
 
     def __init__(
@@ -181,6 +184,7 @@ class CalibratedModel(UrdfModel):
         payload: Payload | None = None,
         base_spec: dict[str, Any] | None = None,
         name: str | None = None,
+        gains: dict[str, dict[str, float]] | None = None,
     ) -> None:
         import pinocchio as pin
 
@@ -224,6 +228,7 @@ class CalibratedModel(UrdfModel):
         self.inertial = phi.copy()
         self.rotor_inertia = rotor.copy()
         self.payload = payload
+        self.gains = {str(k): dict(v) for k, v in (gains or {}).items()}
         super().__init__(
             pm,
             ee_frame=base.ee_frame,
@@ -256,7 +261,7 @@ class CalibratedModel(UrdfModel):
 
     def copy(self, **changes: object) -> CalibratedModel:  # type: ignore[override]
         """An independent instance; ``friction``, ``payload`` or ``name`` may be changed."""
-        allowed = {"friction", "payload", "name", "inertial", "rotor_inertia"}
+        allowed = {"friction", "payload", "name", "inertial", "rotor_inertia", "gains"}
         unknown = set(changes) - allowed
         if unknown:
             raise InputError(
@@ -268,6 +273,7 @@ class CalibratedModel(UrdfModel):
             "friction": self.friction_params,
             "payload": self.payload,
             "name": self.name,
+            "gains": self.gains,
         }
         kw.update(changes)
         return CalibratedModel(self._base, base_spec=self.base_spec, **kw)
@@ -404,9 +410,11 @@ def read_calibration(path: str | os.PathLike[str]) -> CalibrationFile:
             f"{p}: calibration file version {d.get('version')!r}, expected {VERSION}"
         )
     model = CalibratedModel.from_dict(d.get("model", {}), where=str(p))
-    return CalibrationFile(model, dict(d.get("gains", {})), dict(d.get("report", {})))
+    gains = dict(d.get("gains", {}))
+    model.gains = {str(k): dict(v) for k, v in gains.items()}
+    return CalibrationFile(model, gains, dict(d.get("report", {})))
 
 
 def load_calibration(path: str | os.PathLike[str]) -> CalibratedModel:
-    """The calibrated model of a ``CAL.json`` file."""
+    """The calibrated model of a ``CAL.json`` file (its gains in ``model.gains``)."""
     return read_calibration(path).model
