@@ -290,7 +290,7 @@ def test_contact_torque_error_lower_with_calibration(setup):
 # --------------------------------------------------------------------------------------
 
 
-def test_calibrate_save_load_and_cli(setup, tmp_path):
+def test_calibrate_save_and_load(setup, tmp_path):
     base, truth, train, val, *_ = setup
     short = train.iloc[:2500]
     res = calibrate(short, "ur5", validate=val.iloc[:1500], torque="sampled",
@@ -316,10 +316,13 @@ def test_calibrate_save_load_and_cli(setup, tmp_path):
     with pytest.raises(ModelError, match="changed"):
         ndob.load_model(str(bad))
 
+
+def test_calibrate_cli(setup, tmp_path):
     from ndob.cli import main
 
+    train = setup[2]
     log = tmp_path / "free.csv"
-    short.iloc[:1000].to_csv(log, index=False)
+    train.iloc[:600].to_csv(log, index=False)
     out = tmp_path / "cli.json"
     code = main(
         [
@@ -332,9 +335,12 @@ def test_calibrate_save_load_and_cli(setup, tmp_path):
             "--torque",
             "sampled",
             "--json",
+            "--plot",
+            str(tmp_path / "cal.png"),
         ]
     )
     assert code == 0 and ndob.load_model(str(out)).n == 6
+    assert (tmp_path / "cal.png").stat().st_size > 1000
     assert main(["calibrate", str(log), "--model", "ur5", "--out", str(tmp_path / "x.txt")]) == 2
     assert main(["calibrate", str(log), "--model", "paper-arm3", "--out", str(out)]) == 2
 
