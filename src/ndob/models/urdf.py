@@ -15,14 +15,14 @@ URDF ``continuous`` joints into 2-coordinate (cos, sin) joints, so those must ei
 locked or declared ``revolute`` with limits.
 
 The URDF reading helpers (parsing, joint checks, limits, locking) are in
-:mod:`ndob.models.urdf_loading`, the friction law in :mod:`ndob.models.joint_friction`
-and the built-in robots (``panda``, ``ur5``, re-exported here) in :mod:`ndob.models.robots`.
+:mod:`ndob.models.urdf_loading`, the friction law in :mod:`ndob.models.joint_friction` and
+the built-in robots (``panda``, ``ur5``, re-exported here) in
+:mod:`ndob.models.robots`.
 """
 
 from __future__ import annotations
 
 import difflib
-import math
 from collections.abc import Callable, Iterable, Mapping
 from functools import partial
 from itertools import repeat
@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 
 from .._validation import series, vector
-from ..errors import InputError, MissingDependencyError, ModelError, UnknownNameError
-from .base import check_expressed_in, check_mass_matrix
+from ..errors import InputError, MissingDependencyError, UnknownNameError
+from .base import check_expressed_in
 from .friction import Friction
 from .joint_friction import JointFriction
 from .robots import (
@@ -46,6 +46,7 @@ from .robots import (
     ur5,
 )
 from .urdf_loading import (
+    check_inertia,
     check_joints,
     dynamics_friction,
     limit_array,
@@ -163,30 +164,7 @@ class UrdfModel:
         lower = m_probe[self._tril]
         self._crba_full = n == 1 or bool(np.any(lower != 0) and np.array_equal(m_probe, m_probe.T))
         self._eye = np.eye(n)
-        self._check_inertia(q_probe)
-
-    def _check_inertia(self, q: np.ndarray) -> None:
-        """At load time: finite, non-negative link masses and a positive definite M at a
-        probe configuration (a URDF whose <inertial> tags are missing, zero or unparsable
-        loads in Pinocchio as a massless robot). ``q``: the CRBA check's configuration."""
-        where = f"{self.urdf_path}" if self.urdf_path else self.name
-        for body, inertia in zip(self._model.names, self._model.inertias, strict=True):
-            mass = float(inertia.mass)
-            if (
-                not (math.isfinite(mass) and mass >= 0.0)
-                or not np.isfinite(np.asarray(inertia.inertia)).all()
-            ):
-                raise ModelError(
-                    f"{where}: the inertia of the body moved by joint {body!r} is not finite "
-                    f"and non-negative (mass {mass!r}): check its <inertial> tag"
-                )
-        m = self.mass(q)
-        try:
-            check_mass_matrix(m, q, where)
-        except ModelError as exc:
-            raise ModelError(
-                f"{exc} (every joint must move some mass: check the <inertial> tags)"
-            ) from None
+        check_inertia(pin_model, self.mass(q_probe), q_probe, str(self.urdf_path or self.name))
 
     # --- Pinocchio objects ---------------------------------------------------------------
     @property
@@ -314,9 +292,9 @@ class UrdfModel:
         """Diagonal of df/dv, shape (n,)."""
         return self.friction_params.slope(vector(v, self.n, "v"))
 
-    # --- many samples at once (ndob.models.base.BatchModel) -----------------------------
+    # --- many samples at once (ndob.models.batch.BatchModel) -----------------------------
     # One Pinocchio call per sample through ``map`` (no Python loop body). Inputs are float
-    # arrays of shape (K, n); use the checked ndob.models.base.mass_batch(model, q), ... A
+    # arrays of shape (K, n); use the checked ndob.models.batch.mass_batch(model, q), ... A
     # subclass that overrides a per-sample method gets that method looped instead.
     def _overridden(self, *names: str) -> bool:
         return any(getattr(type(self), m) is not getattr(UrdfModel, m) for m in names)
