@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import InputError, ModelError, UnknownNameError
 from .base import check_mass_matrix, validate_limits
+from .urdf_checks import check_joint_count
 
 __all__ = [
     "NO_LIMIT",
@@ -72,6 +73,7 @@ def native_stderr() -> Iterator[CapturedText]:
 def check_joints(model: Any) -> None:
     if model.nv == 0:
         raise ModelError(f"{model.name or 'urdf'}: the model has no movable joints")
+    check_joint_count(int(model.nv), model.name or "urdf")  # before createData (n^3 bytes)
     bad = []
     for jid in range(1, model.njoints):
         joint = model.joints[jid]
