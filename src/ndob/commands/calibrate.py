@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from ._logopts import add_log_arguments
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -20,13 +22,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="calibration file to write (.json)")
     p.add_argument("--validate", nargs="+", metavar="LOG", help="held-out logs to evaluate")
     p.add_argument(
-        "--torque",
-        choices=("held", "sampled"),
-        default="held",
-        help="held: tau_k applied over the step (commands); sampled: the value at t_k "
-        "(drive gain x measured current). Default held",
-    )
-    p.add_argument(
         "--response-time",
         type=float,
         default=0.05,
@@ -36,6 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frame", help="frame the payload is fixed to")
     p.add_argument("--plot", help="also write a figure (.png, .pdf or .svg)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    add_log_arguments(p, joints=False)  # --columns, units, --no-header, --torque, ...
     p.set_defaults(handler=run)
 
 
@@ -51,11 +47,14 @@ def run(args: argparse.Namespace) -> int:
     if args.plot and not args.plot.lower().endswith((".png", ".pdf", ".svg")):
         raise InputError(f"--plot: expected a .png, .pdf or .svg path, got {args.plot!r}")
     model = load_cli_model(args.model)
+    # every log read like `ndob replay` reads it; a sampled torque becomes held there
+    logs = [_read(args, path, model) for path in args.logs]
+    validate = [_read(args, path, model) for path in args.validate or ()]
     res = calibrate(
-        args.logs,
+        logs,
         model,
-        validate=args.validate,
-        torque=args.torque,
+        validate=validate or None,
+        torque="held",
         response_time=args.response_time,
         payload=args.payload,
         frame=args.frame,
@@ -69,3 +68,9 @@ def run(args: argparse.Namespace) -> int:
         print(res.summary())
         print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
     return 0
+
+
+def _read(args: argparse.Namespace, path: str, model):
+    from ._logopts import load_log
+
+    return load_log(argparse.Namespace(**{**vars(args), "log": path}), model, n=model.n).frame
