@@ -7,6 +7,7 @@ acceleration measurements" (see docs/paper-notes.md).
 
 from __future__ import annotations
 
+from .calibration import CalibrationResult, calibrate
 from .contact import ContactForce, ContactWrench, contact_force, contact_forces, contact_wrench
 from .detection import CollisionDetector, DetectionResult, DetectionThresholds, load_thresholds
 from .errors import (
@@ -49,6 +50,8 @@ __all__ = [
     "DetectionResult",
     "DetectionThresholds",
     "load_thresholds",
+    "CalibrationResult",
+    "calibrate",
     "ContactForce",
     "ContactWrench",
     "LogGapWarning",

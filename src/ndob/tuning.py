@@ -18,7 +18,6 @@ docs/paper-notes.md for why (51)-(52) as printed cannot both hold.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import asdict, dataclass, field
@@ -27,6 +26,7 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.stats import qmc
 
+from ._json import dumps
 from ._validation import as_float, positive, vector
 from .errors import GainError, InputError, ModelError
 from .models.base import RobotModel, check_mass_matrix, is_robot_model
@@ -94,7 +94,7 @@ class TuningResult:
         return {k: float(getattr(self, k)) for k in keys}
 
     def to_json(self) -> str:
-        return json.dumps(self.summary())
+        return dumps(self.summary())
 
 
 # --------------------------------------------------------------------------------------

@@ -4,10 +4,10 @@ study (:mod:`ndob.studies.table2`)."""
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 
+from .._json import dumps
 from ..errors import InputError
 from ..studies.table2 import (
     DEFAULT_DT,
@@ -17,6 +17,7 @@ from ..studies.table2 import (
     Table2Config,
     format_checks,
     format_table,
+    output_paths,
     run,
     write_outputs,
 )
@@ -74,10 +75,11 @@ def run_cli(args: argparse.Namespace) -> int:
         )
     cfg = Table2Config(duration=float(args.duration), dt=float(args.dt))
     cfg.validate()
-    from ..io.logs import check_output_file
+    from ..io.atomic import check_outputs
     from ..plots import output_dir
 
-    check_output_file(output_dir(args.out) / "timeseries.csv")  # before the run, not after
+    # before the run, not after: every output can be created or replaced
+    check_outputs(output_paths(output_dir(args.out), args.format, not args.no_figures))
     show = (not args.json) and sys.stderr.isatty()
     bar = ProgressBar("simulating", show)
     bar(0.0)  # drawn before the ~1 s tuning search of ndob.tune
@@ -89,7 +91,7 @@ def run_cli(args: argparse.Namespace) -> int:
     )
     fig_bar.done(f"{len(paths)} files")
     if args.json:
-        print(json.dumps(result.summary()))
+        print(dumps(result.summary()))
         return 0
     print(
         f"Table 2 - RMS estimation errors: 3-DOF arm against the inclined plane (Sec. 4), "

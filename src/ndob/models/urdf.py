@@ -22,6 +22,7 @@ the built-in robots (``panda``, ``ur5``, re-exported here) in
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 from collections.abc import Callable, Iterable, Mapping
 from functools import partial
@@ -34,6 +35,7 @@ import numpy as np
 from .._validation import series, vector
 from ..errors import InputError, MissingDependencyError, UnknownNameError
 from .base import check_expressed_in
+from .friction import Friction
 from .joint_friction import JointFriction
 from .robots import (
     PANDA_FINGERS,
@@ -44,6 +46,7 @@ from .robots import (
     robots_dir,
     ur5,
 )
+from .urdf_checks import check_urdf_joints, urdf_file
 from .urdf_loading import (
     check_inertia,
     check_joints,
@@ -104,7 +107,7 @@ class UrdfModel:
         Name of the Pinocchio frame whose origin is the end-effector point of ``fk``.
     joint_names : tuple of str
         The n actuated joints, in the order of q.
-    friction_params : JointFriction
+    friction_params : JointFriction or Friction
     urdf_path : pathlib.Path or None
     """
 
@@ -113,7 +116,7 @@ class UrdfModel:
         pin_model: Any,
         *,
         ee_frame: str | None = None,
-        friction: JointFriction | None = None,
+        friction: JointFriction | Friction | None = None,
         name: str | None = None,
         qd_max: object = None,
         qdd_max: object = None,
@@ -137,9 +140,9 @@ class UrdfModel:
         n = self.n
         if friction is None:
             friction = JointFriction.zeros(n)
-        if not isinstance(friction, JointFriction):
+        if not isinstance(friction, JointFriction | Friction):
             raise InputError(
-                f"friction: expected a JointFriction, 'urdf' or None, got {friction!r}"
+                f"friction: expected a JointFriction, a Friction, 'urdf' or None, got {friction!r}"
             )
         if friction.n != n:
             raise InputError(
@@ -284,7 +287,8 @@ class UrdfModel:
         return np.array(self._pin.rnea(self._model, self._data, q, v, a))
 
     def friction(self, v: np.ndarray) -> np.ndarray:
-        """Joint friction f(v) = viscous v + coulomb tanh(sharpness v), shape (n,)."""
+        """Joint friction f(v), shape (n,): viscous v + coulomb tanh(sharpness v) for a
+        JointFriction; with offsets, Stribeck and sigmoid terms for a Friction."""
         return self.friction_params.torque(vector(v, self.n, "v"))
 
     def friction_slope(self, v: np.ndarray) -> np.ndarray:
@@ -488,7 +492,7 @@ class PinocchioKernel:
 def from_urdf(
     path: str | Path,
     ee_frame: str | None = None,
-    friction: JointFriction | str | None = None,
+    friction: JointFriction | Friction | str | None = None,
     locked_joints: Iterable[str] = (),
     gravity: object = (0.0, 0.0, -9.81),
     name: str | None = None,
@@ -525,9 +529,12 @@ def from_urdf(
         ``qdd_max`` is None unless given). A scalar applies to every joint.
     """
     pin = _pinocchio()
-    p = Path(path)
-    if not p.is_file():
-        raise UnknownNameError(f"model: URDF file {str(path)!r} does not exist")
+    p = urdf_file(path)
+    if isinstance(locked_joints, str):
+        locked_joints = (locked_joints,)
+    with contextlib.suppress(TypeError):  # not iterable: lock_joints says so
+        locked_joints = tuple(locked_joints)
+    check_urdf_joints(p, locked_joints if isinstance(locked_joints, tuple) else ())  # axes, <mimic>
     model = parse_urdf(pin, p)
     model = lock_joints(pin, model, locked_joints, lock_q)
     g = vector(gravity, 3, "gravity")

@@ -64,7 +64,14 @@ from .metrics import (
     phase_windows,
     smoothness,
 )
-from .report import figures, position_error, summary, timeseries_csv, write_outputs
+from .report import (
+    figures,
+    output_paths,
+    position_error,
+    summary,
+    timeseries_csv,
+    write_outputs,
+)
 from .sensitivity import seed_sweep, sensitivity, sensitivity_markdown, sensitivity_variants
 from .twin import Table4Run, drive_noise, place_wall, simulate, true_plant
 
@@ -101,5 +108,6 @@ __all__ = [
     "summary",
     "timeseries_csv",
     "true_plant",
+    "output_paths",
     "write_outputs",
 ]

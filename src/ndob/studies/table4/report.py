@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
 
+from ..._json import dumps
 from ...models.base import fast_path
 from ...models.paper_scara2 import paper_scara2
 from ...plots import (
@@ -163,16 +164,37 @@ def figures(run: Table4Run) -> dict[str, object]:
     return out
 
 
-def write_outputs(run: Table4Run, out_dir: Path, with_figures: bool = True) -> list[Path]:
-    """Write table4.json, table4_timeseries.csv and fig13-16.png atomically."""
+FIGURE_NAMES = ("fig13.png", "fig14.png", "fig15.png", "fig16.png")
+
+
+def output_paths(out_dir: Path, with_figures: bool = True, extra: Iterable[str] = ()) -> list[Path]:
+    """The files :func:`write_outputs` writes into ``out_dir`` (``extra``: more names)."""
+    names = ["table4.json", "table4_timeseries.csv", *(FIGURE_NAMES if with_figures else ())]
+    return [Path(out_dir) / name for name in [*names, *extra]]
+
+
+def write_outputs(
+    run: Table4Run,
+    out_dir: Path,
+    with_figures: bool = True,
+    doc: dict | None = None,
+    extra: Mapping[str, str] | None = None,
+) -> list[Path]:
+    """Write table4.json (``doc``, default :func:`summary`), table4_timeseries.csv,
+    fig13-16.png and the ``extra`` text files {name: text}, all or none
+    (:func:`ndob.io.atomic.atomic_outputs`). Returns the paths written."""
+    from ...io.atomic import atomic_outputs
+
     out_dir = output_dir(out_dir)
-    files = [
-        atomic_write_bytes(
-            out_dir / "table4.json", (json.dumps(summary(run), indent=2) + "\n").encode()
-        ),
-        atomic_write_bytes(out_dir / "table4_timeseries.csv", timeseries_csv(run).encode()),
-    ]
-    if with_figures:
-        for name, fig in figures(run).items():
-            files.append(save_figure(fig, out_dir / name, dpi=110))
-    return files
+    extra = dict(extra or {})
+    paths = output_paths(out_dir, with_figures, extra)
+    doc = summary(run) if doc is None else doc
+    with atomic_outputs(paths) as staged:
+        atomic_write_bytes(staged[out_dir / "table4.json"], (dumps(doc, indent=2) + "\n").encode())
+        atomic_write_bytes(staged[out_dir / "table4_timeseries.csv"], timeseries_csv(run).encode())
+        if with_figures:
+            for name, fig in figures(run).items():
+                save_figure(fig, staged[out_dir / name], dpi=110)
+        for name, text in extra.items():
+            atomic_write_bytes(staged[out_dir / name], text.encode())
+    return paths
