@@ -139,3 +139,33 @@ def test_detect_reads_a_header_less_log_with_a_column_mapping(logs, capsys):
     )  # fmt: skip
     assert rc == 0, capsys.readouterr().err
     assert list(pd.read_csv(out)["link"]) == [2, 3]
+
+
+def test_detect_reads_thresholds_from_a_calibration_file(tmp_path, capsys):
+    """A CAL.json as `ndob calibrate` writes it, with a 'detection' entry added."""
+    import ndob
+    from ndob.models.calibrated import FORMAT, VERSION, CalibratedModel
+
+    base = ndob.load_model("ur5")
+    cal_model = CalibratedModel(base)
+    th = ndob.DetectionThresholds.constant(1.0, base.n, min_duration=0.004)
+    cal = {"format": FORMAT, "version": VERSION, "model": cal_model.to_dict(), "gains": {}}
+    cal["detection"] = th.to_dict()
+    (tmp_path / "CAL.json").write_text(json.dumps(cal))
+    # the static arm holds gravity; a push (50 ms ramp) loads joints 1..2 from 0.3 to 0.5 s
+    t = np.arange(500) * DT
+    q = np.tile([0.1, -1.2, 1.4, -1.5, -1.6, 0.2], (len(t), 1))
+    tau = np.tile(base.gravity(q[0]), (len(t), 1))
+    push = 8.0 * np.clip((t - 0.3) / 0.05, 0.0, 1.0) * (t < 0.5)
+    tau[:, :2] += push[:, None]
+    make_log(t, q, tau, dq=np.zeros_like(q)).to_csv(tmp_path / "static.csv", index=False)
+    out = tmp_path / "ev.csv"
+    # GMOB: decoupled error dynamics (the NDOBs' L = Y M^-1 puts a transient on joint 3)
+    rc = main(
+        ["detect", str(tmp_path / "static.csv"), "--model", str(tmp_path / "CAL.json"),
+         "--observer", "gmob", "--gain", "50", "--settle", "0.1", "--out", str(out)]
+    )  # fmt: skip
+    assert rc == 0, capsys.readouterr().err
+    ev = pd.read_csv(out)
+    assert list(ev["link"]) == [2]
+    assert 0.3 < ev["t_start"][0] < 0.33

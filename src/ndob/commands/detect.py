@@ -10,7 +10,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError, UnknownNameError
+from ..errors import InputError
 from ..observers import observer_names
 from ._common import floats, load_cli_model, named_gains
 from ._logopts import add_log_arguments, is_bag_input, load_log
@@ -111,18 +111,17 @@ def _calibration(spec: str) -> tuple[Any, dict | None]:
         raise InputError(f"--model: could not read {spec!r} as JSON ({exc})") from None
     if not isinstance(cal, dict):
         raise InputError(f"--model: {spec!r} must hold a JSON object")
-    try:
-        model = load_cli_model(spec)  # a calibration file the model loader understands
-    except (InputError, UnknownNameError):
-        inner = cal.get("model")
-        if not isinstance(inner, str):
-            raise InputError(
-                f"--model: {spec!r} names no model (expected a 'model' entry with a model "
-                "name or URDF path)"
-            ) from None
-        if not os.path.isabs(inner) and inner.lower().endswith(".urdf"):
-            inner = os.path.join(os.path.dirname(spec), inner)
-        model = load_cli_model(inner)
+    if "format" in cal:  # a calibration file of `ndob calibrate`: the model loader reads it
+        return load_cli_model(spec), cal.get("detection")
+    inner = cal.get("model")  # else a plain mapping {"model": NAME_OR_URDF, "detection": ...}
+    if not isinstance(inner, str):
+        raise InputError(
+            f"--model: {spec!r} is neither a calibration file (`ndob calibrate --out`) nor names "
+            "a model (expected a 'model' entry with a model name or URDF path)"
+        )
+    if not os.path.isabs(inner) and inner.lower().endswith(".urdf"):
+        inner = os.path.join(os.path.dirname(spec), inner)
+    model = load_cli_model(inner)
     return model, cal.get("detection")
 
 
