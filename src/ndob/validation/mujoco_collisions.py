@@ -67,6 +67,10 @@ class CollisionConfig:
     # observer: Y = observer_bandwidth x diag M(q_ready) (so L = Y M^-1 ~ that rate), A_v
     observer_bandwidth: float = 60.0
     a_v: float = 223.0
+    #: "proposed" (velocity-free) or "gmob" (momentum observer, decoupled error dynamics,
+    #: fed the controller's filtered-difference velocity) with gain ``gmob_gain`` (1/s)
+    observer: str = "proposed"
+    gmob_gain: float = 60.0
     margin: float = 1.5
     min_duration: float = 0.002
     # s above thr_high before a joint counts for the isolated link (see docs/detection.md:
@@ -163,6 +167,7 @@ class _Plant:
         n_ticks = int(round(duration / cfg.control_dt)) + 1
         t = np.arange(n_ticks) * cfg.control_dt
         q_log = np.empty((n_ticks, 7))
+        dq_log = np.zeros((n_ticks, 7))
         tau_log = np.empty((n_ticks, 7))
         f_log = np.zeros(n_ticks)
         v = np.zeros(7)
@@ -175,6 +180,7 @@ class _Plant:
             if q_prev is not None:
                 v = e * v + (1.0 - e) * (q - q_prev) / cfg.control_dt
             q_prev = q
+            dq_log[k] = v
             qd, vd, ad = desired(t[k])
             tau = om.inverse_dynamics(qd, vd, ad) + self.kp * (qd - q) + self.kd * (vd - v)
             tau_log[k] = tau
@@ -189,6 +195,7 @@ class _Plant:
                 mj.mj_step(model, data)
             if not np.all(np.isfinite(data.qpos)):
                 raise SimulationError(f"MuJoCo run diverged at t = {t[k + 1]:.3f} s")
+        self.last_dq = dq_log  # the controller's filtered-difference velocity
         return t, q_log, tau_log, f_log
 
     def _apply(self, contact: dict, ts: float, data, qfrc: np.ndarray) -> float:
@@ -214,10 +221,16 @@ class _Plant:
 def _estimate(plant: _Plant, t, q, tau):
     import ndob
 
-    obs = ndob.ProposedNDOB(plant.obs_model, plant.y, plant.cfg.a_v, plant.cfg.control_dt)
+    cfg = plant.cfg
+    if cfg.observer == "gmob":  # with the controller's velocity (filtered difference)
+        obs = ndob.GMOB(plant.obs_model, cfg.gmob_gain, cfg.control_dt)
+        log = ndob.io.make_log(t, q, tau, dq=plant.last_dq)
+    else:
+        obs = ndob.ProposedNDOB(plant.obs_model, plant.y, cfg.a_v, cfg.control_dt)
+        log = ndob.io.make_log(t, q, tau)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = ndob.replay(ndob.io.make_log(t, q, tau), plant.obs_model, obs, contact=False)
+        res = ndob.replay(log, plant.obs_model, obs, contact=False)
     keep = res.t >= plant.cfg.settle
     return res.t[keep], res.tau_ext[keep], res.velocity[keep]
 
@@ -228,6 +241,8 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
 
     cfg = cfg or CollisionConfig()
     bad = [k for k in cfg.kinds if k not in ("strike", "push")]
+    if cfg.observer not in ("proposed", "gmob"):
+        raise InputError(f"observer: expected 'proposed' or 'gmob', got {cfg.observer!r}")
     if bad or not set(cfg.links) <= set(range(1, 8)):
         raise InputError(
             f"kinds {list(cfg.kinds)} / links {list(cfg.links)}: expected kinds in "
