@@ -194,6 +194,9 @@ def test_plot_writes_a_png(tmp_path):
     res = CollisionDetector(DetectionThresholds.constant(1.0, 4)).detect(t, tau)
     out = res.plot(tmp_path / "timeline.png")
     assert (tmp_path / "timeline.png").stat().st_size > 1000 and out is not None
+    with pytest.raises(ndob.InputError, match=".png"):
+        res.plot(tmp_path / "timeline.pdf")
+    assert not (tmp_path / "timeline.pdf").exists()
 
 
 def test_learn_runs_pools_several_runs():

@@ -150,6 +150,12 @@ class DetectionResult:
     def plot(self, path: str | os.PathLike[str] | None = None, *, title: str | None = None):
         """Timeline: each joint's |r| / thr_high (1 = entry threshold), the events shaded
         and labelled with their link. With ``path`` (.png) the figure is written atomically."""
+        if path is not None:
+            from .io.logs import check_output_file
+
+            if Path(path).suffix.lower() != ".png":
+                raise InputError(f"path: expected a .png file name, got {os.fspath(path)!r}")
+            check_output_file(path)
         fig = timeline_figure(self, title)
         if path is not None:
             from .plots import save_figure
