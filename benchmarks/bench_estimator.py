@@ -12,7 +12,9 @@ best of ``--repeat`` passes over the same samples:
   + wrench, + detector) for the profile;
 * alone, for the profile: the 7x7 LAPACK ``dsyev`` of the transition matrix,
   ``ndob.contact_wrench`` and one elementwise numpy operation on 7-vectors (the tick's
-  remaining Python cost is about 30 of those).
+  remaining Python cost is about 30 of those), and the kernel's J6 with SciPy's LAPACK
+  ``dgesdd`` of J6^T (the floor of an unchecked wrench solve; the estimate "observer part +
+  that + detector" says how far the tick would go with one).
 
 Prints the ratio tick / bare (the issue's target: <= 8).
 """
@@ -96,6 +98,14 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(ns):
             a7 * b7
 
+    from scipy.linalg.lapack import dgesdd
+
+    kern = model.kernel("panda_link8")
+
+    def unchecked_solve_floor():  # J6 from the kernel + LAPACK SVD of J6^T, no checks
+        for k in range(ns):
+            dgesdd(kern.jacobian6(qs[k + 1]).T, full_matrices=0)
+
     def force():
         for k in range(ns):
             ndob.contact_wrench(model, qs[k + 1], taus[k], "panda_link8")
@@ -109,10 +119,20 @@ def main(argv: list[str] | None = None) -> int:
         "dsyev7_us": _best(eigh, args.repeat) * per,
         "contact_wrench_us": _best(force, args.repeat) * per,
         "numpy_vector_op_us": _best(vector_op, args.repeat) * per,
+        "kernel_j6_dgesdd_us": _best(unchecked_solve_floor, args.repeat) * per,
     }
     times["ratio"] = times["tick_us"] / times["bare_pinocchio_us"]
     times["force_part_us"] = times["observer_force_us"] - times["observer_only_us"]
     times["detector_part_us"] = times["tick_us"] - times["observer_force_us"]
+    # the tick with an unchecked wrench solve: observer part + J6 and LAPACK SVD + detector
+    times["with_unchecked_solve_est_us"] = (
+        times["observer_only_us"]
+        + times["kernel_j6_dgesdd_us"]
+        + max(0.0, times["detector_part_us"])
+    )
+    times["with_unchecked_solve_est_ratio"] = (
+        times["with_unchecked_solve_est_us"] / times["bare_pinocchio_us"]
+    )
     if args.json:
         print(json.dumps(times))
         return 0
@@ -133,6 +153,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"    alone: LAPACK dsyev 7x7      {times['dsyev7_us']:7.2f} us (in the observer)")
     print(f"    alone: ndob.contact_wrench   {times['contact_wrench_us']:7.2f} us")
     print(f"    alone: one numpy 7-vector op {times['numpy_vector_op_us']:7.2f} us")
+    print(f"    alone: kernel J6 + dgesdd    {times['kernel_j6_dgesdd_us']:7.2f} us")
+    print(
+        f"  estimate with an unchecked wrench solve: "
+        f"{times['with_unchecked_solve_est_us']:7.2f} us, "
+        f"{times['with_unchecked_solve_est_ratio']:.1f}x bare"
+    )
     return 0
 
 
