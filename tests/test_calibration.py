@@ -309,6 +309,12 @@ def test_calibrate_save_and_load(setup, tmp_path):
     np.testing.assert_allclose(m.mass(q), res.model.mass(q), rtol=1e-12)
     np.testing.assert_allclose(m.friction(q), res.model.friction(q), rtol=1e-12)
     assert m.gains == res.gains == res.model.gains and m.gains["gmob"]["gain"] > 0
+    # replay without gains takes the calibration's
+    run = ndob.replay(val.iloc[:400], m, "gmob", modified=True, contact=False)
+    assert run.gains["source"] == "calibration"
+    assert run.gains["gain"] == pytest.approx(m.gains["gmob"]["gain"])
+    with pytest.raises(InputError, match="give its gains"):
+        ndob.replay(val.iloc[:400], m, "kalman", contact=False)
     # a tampered file is refused with a clear error
     d["model"]["base"]["sha256"] = "0" * 64
     bad = tmp_path / "bad.json"

@@ -205,6 +205,12 @@ def _build_observer(
         if given.keys() & {"y", "a_v", "gain", "beta", "alpha_v"}:
             raise InputError("gains: give the gains either as gains={...} or as keywords, not both")
         return cls.from_gains(model, gains, dt, modified=mod), {"source": "given"}
+    stored = getattr(model, "gains", None)
+    gain_keys = ("y", "a_v", "gain", "beta", "alpha_v")
+    if isinstance(stored, Mapping) and kind in stored and not given.keys() & set(gain_keys):
+        # a calibrated model (CAL.json) carries the gains chosen from its logs
+        obs = cls.from_gains(model, stored[kind], dt, modified=mod)
+        return obs, {"source": "calibration"}
     if kind not in PAPER_OBSERVERS:
         raise InputError(
             f"{kind} observer: give its gains as gains={{...}} with {list(cls.gain_names)}"
