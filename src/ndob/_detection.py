@@ -4,17 +4,28 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._validation import series
+from ._validation import series, vector
 from .errors import InputError, ShapeError
 
 if TYPE_CHECKING:
     from .detection import CollisionDetector, DetectionThresholds
+
+
+def _tuple(x: object, n: int, name: str, *, nonneg: bool = True) -> tuple[float, ...]:
+    a = np.asarray(x, dtype=float) if not isinstance(x, np.ndarray) else x.astype(float)
+    if a.ndim == 0:
+        a = np.full(n, float(a))
+    a = vector(a, n, name)
+    if nonneg and np.any(a < 0.0):
+        raise InputError(f"{name}: expected values >= 0, got {a.tolist()}")
+    return tuple(float(v) for v in a)
 
 
 def _number(x: object, name: str, lo: float, lo_open: bool = False) -> float:
@@ -296,3 +307,31 @@ def timeline_figure(result: DetectionResult, title: str | None):
     ax.set_title(title or f"Collision detection: {result.n_events} events")
     fig.tight_layout()
     return fig
+
+
+def pool_runs(runs, skip: float, accel_filter: float):
+    """(tau (N, n), |dq| or None, |ddq| or None, total duration) of several contact-free
+    runs ``(t, tau_ext[, dq[, ddq]])``, features per run, ``skip`` s dropped from each."""
+    taus, speeds, accs, duration = [], [], [], 0.0
+    if not isinstance(runs, Sequence) or not runs:
+        raise InputError(f"runs: expected a non-empty list of (t, tau_ext, ...), got {runs!r}")
+    for run in runs:
+        t, tau_ext, dq, ddq = (tuple(run) + (None, None))[:4]
+        t_a = _time(t)
+        n = _ncols(tau_ext, "tau_ext") if not taus else taus[0].shape[1]
+        tau = series(tau_ext, n, "tau_ext")
+        _same_rows(t_a, tau, "tau_ext")
+        speed, acc = _features(t_a, n, dq, ddq, accel_filter)
+        keep = t_a >= t_a[0] + skip
+        taus.append(tau[keep])
+        speeds.append(None if speed is None else speed[keep])
+        accs.append(None if acc is None else acc[keep])
+        duration += float(t_a[-1] - t_a[0]) if keep.any() else 0.0
+    tau = np.concatenate(taus)
+    if len(tau) < 20:
+        raise InputError(
+            f"learn: expected at least 20 samples after skip = {skip} s, got {len(tau)}"
+        )
+    speed = None if any(x is None for x in speeds) else np.concatenate(speeds)
+    acc = None if any(x is None for x in accs) else np.concatenate(accs)
+    return tau, speed, acc, duration

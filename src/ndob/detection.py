@@ -38,11 +38,11 @@ from ._detection import (
     CollisionEvent,
     DetectionResult,
     _accel_gain,
-    _features,
     _ncols,
     _number,
     _same_rows,
     _time,
+    _tuple,
 )
 from ._validation import series, vector
 from .errors import InputError, NonFiniteError
@@ -58,16 +58,6 @@ __all__ = [
 
 #: Version of the plain-JSON mapping written by :meth:`DetectionThresholds.to_dict`.
 FORMAT_VERSION = 1
-
-
-def _tuple(x: object, n: int, name: str, *, nonneg: bool = True) -> tuple[float, ...]:
-    a = np.asarray(x, dtype=float) if not isinstance(x, np.ndarray) else x.astype(float)
-    if a.ndim == 0:
-        a = np.full(n, float(a))
-    a = vector(a, n, name)
-    if nonneg and np.any(a < 0.0):
-        raise InputError(f"{name}: expected values >= 0, got {a.tolist()}")
-    return tuple(float(v) for v in a)
 
 
 @dataclass(frozen=True)
@@ -211,7 +201,7 @@ class DetectionThresholds:
     ) -> DetectionThresholds:
         """:meth:`learn` from several contact-free runs, each ``(t, tau_ext[, dq[, ddq]])``
         (features computed per run, ``skip`` applied to each, residuals pooled)."""
-        from ._detection import fit_envelope
+        from ._detection import fit_envelope, pool_runs
 
         q_hi = _number(quantile, "quantile", 0.5)
         if q_hi >= 1.0:
@@ -221,28 +211,7 @@ class DetectionThresholds:
         if ratio > 1.0:
             raise InputError(f"low_ratio: expected a number in [0, 1], got {low_ratio!r}")
         skip_v = _number(skip, "skip", 0.0)
-        taus, speeds, accs, duration = [], [], [], 0.0
-        if not isinstance(runs, Sequence) or not runs:
-            raise InputError(f"runs: expected a non-empty list of (t, tau_ext, ...), got {runs!r}")
-        for run in runs:
-            t, tau_ext, dq, ddq = (tuple(run) + (None, None))[:4]
-            t_a = _time(t)
-            n = _ncols(tau_ext, "tau_ext") if not taus else taus[0].shape[1]
-            tau = series(tau_ext, n, "tau_ext")
-            _same_rows(t_a, tau, "tau_ext")
-            speed, acc = _features(t_a, n, dq, ddq, accel_filter)
-            keep = t_a >= t_a[0] + skip_v
-            taus.append(tau[keep])
-            speeds.append(None if speed is None else speed[keep])
-            accs.append(None if acc is None else acc[keep])
-            duration += float(t_a[-1] - t_a[0]) if keep.any() else 0.0
-        tau = np.concatenate(taus)
-        if len(tau) < 20:
-            raise InputError(
-                f"learn: expected at least 20 samples after skip = {skip} s, got {len(tau)}"
-            )
-        speed = None if any(x is None for x in speeds) else np.concatenate(speeds)
-        acc = None if any(x is None for x in accs) else np.concatenate(accs)
+        tau, speed, acc, duration = pool_runs(runs, skip_v, accel_filter)
         n = tau.shape[1]
         off = np.median(tau, axis=0) if offset else np.zeros(n)
         res = np.abs(tau - off)
