@@ -28,7 +28,8 @@ from .detection import CollisionDetector, DetectionThresholds
 from .errors import InputError, ModelError, NdobError, NonFiniteError, ShapeError
 from .models.base import unchecked
 from .observers import MohammadiNDOB, ProposedNDOB
-from .observers.base import DisturbanceObserver
+from .observers.base import DisturbanceObserver, ndob_blend, ndob_residual
+from .observers.proposed import dirty_derivative
 
 __all__ = ["Estimator", "Tick"]
 
@@ -78,11 +79,15 @@ def _kernel(model: Any) -> Any:
 
 
 def _symmetric_eig():
-    """LAPACK dsyev (eigenvalues ascending, eigenvectors): for a 7x7 about 3x faster than
-    numpy.linalg.eigh through SciPy's thin wrapper; returns (w, u, info)."""
+    """LAPACK dsyev through SciPy's thin wrapper (for a 7x7 about 3x faster than
+    numpy.linalg.eigh): ``eigh(B) -> (w ascending, U)``; w = [-inf] if LAPACK failed."""
     from scipy.linalg.lapack import dsyev
 
-    return dsyev
+    def eigh(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        w, u, info = dsyev(b)
+        return (w, u) if info == 0 else (np.array([-np.inf]), u)
+
+    return eigh
 
 
 class Estimator:
@@ -150,8 +155,6 @@ class Estimator:
             self._a_v = np.array(gains.get("a_v", np.ones(n)), dtype=float)
             self._e_nominal = np.exp(-self._a_v * self.dt)
             self._c_nominal = (1.0 - self._e_nominal) / self.dt
-            self._sy = np.sqrt(self._y)
-            self._ss = np.outer(self._isy, self._isy)
             self._eig = _symmetric_eig()
             self._add_friction = self.modified and self._k.has_friction
             self._has_friction = self._k.has_friction
@@ -237,16 +240,16 @@ class Estimator:
                 raise InputError(f"dq: the {self.kind} observer needs the measured velocity")
             s1[1] = dq
         else:  # (20) discretized for a first-order hold of q
-            s1[1] = e * s0[1] + c1 * (q - s0[0])
+            s1[1] = dirty_derivative(s0[1], s0[0], q, e, c1)
         mid = (s0 + s1) * 0.5
         k = self._k
         m = k.mass(mid[0])
         h = k.bias(mid[0], mid[1])
         if self._add_friction:
             h = h + k.friction(mid[1])
-        r = m.dot((s1[1] - s0[1]) * (1.0 / dt)) + h - tau  # ndarray.dot: cheaper than @ here
-        w, u, info = self._eig(m * self._ss)  # Y^-1/2 M Y^-1/2 = U diag(w) U^T
-        if info != 0 or not w[0] > 0.0:
+        r = ndob_residual(m, h, s0[1], s1[1], tau, dt)
+        x, w, _ = ndob_blend(m, r, self._x, dt, self._isy, self._eig)  # the observer's update
+        if not w[0] > 0.0:
             if not np.isfinite(m).all():
                 raise NonFiniteError(
                     f"Estimator: non-finite M(q) at t = {self._t + dt:.6g} s (non-finite q "
@@ -256,8 +259,6 @@ class Estimator:
                 f"{self.model.name}: inertia matrix M(q) must be positive definite, got "
                 f"smallest scaled eigenvalue {w[0]:.3g} at q={np.round(mid[0], 6).tolist()}"
             )
-        # x <- r + Phi (x - r), Phi = Y^1/2 U diag(exp(-dt / w)) U^T Y^-1/2
-        x = r + self._sy * u.dot(np.exp((-dt) / w) * ((self._x - r) * self._isy).dot(u))
         if not math.isfinite(x.dot(x)):
             raise NonFiniteError(
                 f"Estimator: non-finite estimate at t = {self._t + dt:.6g} s (non-finite q, "

@@ -421,7 +421,8 @@ def ndob_update(
     In the estimate's own coordinates, (13)-(14) read d/dt tau_d_hat = L(q) (tau_d - tau_d_hat)
     with tau_d = M(q) vdot + h(q, v) - tau (eq. 9 / 21); L = Y M^{-1} (15), p = Y v (16).
     Over the step the residual is averaged: r = M(qm) (v1 - v0)/dt + h(qm, vm) - tau with
-    midpoint qm, vm (second-order accurate), and x <- Phi x + (I - Phi) r.
+    midpoint qm, vm (second-order accurate) (:func:`ndob_residual`), and
+    x <- Phi x + (I - Phi) r (:func:`ndob_blend`).
 
     Returns (x_new, r, Phi).
     """
@@ -431,9 +432,37 @@ def ndob_update(
     h = model.coriolis(qm, vm) @ vm + model.gravity(qm)
     if modified:
         h = h + model.friction(vm)
-    r = m @ ((v1 - v0) / dt) + h - tau
-    phi = ndob_transition(m, y, dt, qm, model.name)
-    return r + phi @ (x - r), r, phi
+    r = ndob_residual(m, h, v0, v1, tau, dt)
+    check_symmetric(m, qm, model.name)
+    isy = 1.0 / np.sqrt(y)
+    x_new, mu, u = ndob_blend(m, r, x, dt, isy)
+    if not mu[0] > 0.0:
+        raise_not_pd(m, qm, model.name)
+    phi = (u / isy[:, None]) @ (np.exp(-dt / mu)[:, None] * u.T) * isy[None, :]
+    return x_new, r, phi
+
+
+def ndob_residual(
+    m: np.ndarray, h: np.ndarray, v0: np.ndarray, v1: np.ndarray, tau: np.ndarray, dt: float
+) -> np.ndarray:
+    """The step average of tau_d = M vdot + h - tau (eq. 9 / 21): M(qm) (v1 - v0)/dt + h - tau,
+    with M and h = C(qm, vm) vm + g(qm) [+ f(vm)] at the step midpoint."""
+    return m.dot((v1 - v0) * (1.0 / dt)) + h - tau
+
+
+def ndob_blend(
+    m: np.ndarray, r: np.ndarray, x: np.ndarray, dt: float, isy: np.ndarray, eigh=None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x <- r + Phi (x - r) with Phi = expm(-Y M^{-1} dt), without forming Phi.
+
+    With B = Y^{-1/2} M Y^{-1/2} = U diag(mu) U^T (``isy`` = Y^{-1/2} as a vector),
+    Phi = Y^{1/2} U diag(exp(-dt/mu)) U^T Y^{-1/2}. Returns (x_new, mu, U); mu[0] > 0 says
+    that M is positive definite (the caller raises otherwise). ``eigh(B) -> (mu, U)``:
+    a symmetric eigensolver (default numpy's).
+    """
+    mu, u = (eigh or np.linalg.eigh)(m * np.outer(isy, isy))
+    d = (x - r) * isy
+    return r + u.dot(np.exp(-dt / mu) * d.dot(u)) / isy, mu, u
 
 
 def ndob_batch(

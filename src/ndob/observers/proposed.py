@@ -9,6 +9,14 @@ from ..models.base import RobotModel
 from .base import DisturbanceObserver, ndob_batch, ndob_update, segments
 
 
+def dirty_derivative(
+    v0: np.ndarray, q0: np.ndarray, q1: np.ndarray, e: np.ndarray, c: np.ndarray
+) -> np.ndarray:
+    """One step of the velocity filter (20) for positions linear between samples:
+    v1 = e v0 + c (q1 - q0), with e = exp(-a_v dt) and c = (1 - e)/dt."""
+    return e * v0 + c * (q1 - q0)
+
+
 class ProposedNDOB(DisturbanceObserver):
     """Disturbance observer that needs only joint positions and applied torques.
 
@@ -79,7 +87,7 @@ class ProposedNDOB(DisturbanceObserver):
 
     def _update(self, q, dq, tau, dt) -> np.ndarray:
         e = np.exp(-self.a_v * dt)
-        v = e * self._v + (1.0 - e) * (q - self._q) / dt
+        v = dirty_derivative(self._v, self._q, q, e, (1.0 - e) / dt)
         self._x, r, phi = ndob_update(
             self.model, self._x, self._q, q, self._v, v, tau, dt, self.y, self.modified
         )
