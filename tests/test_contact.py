@@ -412,3 +412,27 @@ def test_cli_wrench_and_the_base_frame(tmp_path, capsys, panda):
     assert any("panda_link0" in n for n in summary["notes"])
     assert main([*base, "--out", str(tmp_path / "c.csv"), "--no-force", "--wrench"]) == 2
     assert "--no-force contradicts" in capsys.readouterr().err
+
+
+def test_unchecked_solver_gives_the_numbers_of_the_stack_solver():
+    """The per-sample control-loop solver equals solve_contact (well conditioned, damped,
+    m > n and a zero Jacobian) to 1e-9 relative (cond to 1e-15 cond^2: both square sigma)."""
+    from ndob.contact import solve_contact, unchecked_solver
+
+    rng = np.random.default_rng(7)
+    for m, n in ((6, 7), (3, 7), (6, 6), (3, 2)):
+        solve = unchecked_solver(m, n, cond_max=50.0)
+        for k in range(40):
+            jac = rng.normal(size=(m, n))
+            if k % 4 == 1:  # ill conditioned: damped
+                jac[0] = jac[1] + 1e-4 * rng.normal(size=n)
+            if k == 3:
+                jac[:] = 0.0
+            tau = rng.normal(size=n)
+            w, cond = solve(jac, tau)
+            ref = solve_contact(jac[None], tau[None], 50.0)
+            scale = max(1.0, float(np.abs(ref.values).max()))
+            np.testing.assert_allclose(w, ref.values[0], rtol=0, atol=1e-9 * scale)
+            assert cond == pytest.approx(float(ref.cond[0]), rel=max(1e-9, 1e-15 * cond**2)) or (
+                np.isinf(cond) and np.isinf(ref.cond[0])
+            )

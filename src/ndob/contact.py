@@ -26,6 +26,7 @@ environment.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -448,6 +449,39 @@ def solve_contact(
         w, cond, damped, rank = _solve_stack(jac, tau_e, cond_max)
     kind = kind or ("wrench" if jac.shape[1] == 6 else "force")
     return ContactSeries(w, cond, damped, rank, kind, frame, expressed_in, cond_max)
+
+
+def unchecked_solver(m: int, n: int, cond_max: float = DEFAULT_COND_MAX):
+    """A per-sample J^T w = tau_e solver for control loops, with the numbers of
+    :func:`solve_contact` (normal equations, damped above ``cond_max``) and no input checks:
+    ``solve(jac (m, n), tau_e (n,)) -> (w (m,), cond)``. For m <= n one LAPACK symmetric
+    eigendecomposition of J J^T gives cond(J) and the (damped) solve at once; for m > n the
+    stack solver is called (rare in a control loop). Inputs must be finite float arrays
+    (validated once by the caller)."""
+    cond_max = check_cond_max(cond_max)
+    if m > n:
+
+        def solve_stack(jac: np.ndarray, tau_e: np.ndarray) -> tuple[np.ndarray, float]:
+            w, cond, _, _ = _solve_stack(jac[None], tau_e[None], cond_max)
+            return w[0], float(cond[0])
+
+        return solve_stack
+    from scipy.linalg.lapack import dsyev
+
+    def solve(jac: np.ndarray, tau_e: np.ndarray) -> tuple[np.ndarray, float]:
+        lam2, u, info = dsyev(jac.dot(jac.T))
+        if info != 0:
+            w, cond, _, _ = _solve_stack(jac[None], tau_e[None], cond_max)
+            return w[0], float(cond[0])
+        smax = math.sqrt(max(lam2[-1], 0.0))
+        smin = math.sqrt(max(lam2[0], 0.0))
+        if smax <= ZERO_JACOBIAN:
+            return np.zeros(m), math.inf
+        cond = smax / smin if smin > 0.0 else math.inf
+        damp2 = 0.0 if cond <= cond_max else (smax / cond_max) ** 2
+        return u.dot(u.T.dot(jac.dot(tau_e)) / (lam2 + damp2)), cond
+
+    return solve
 
 
 def contact_forces_batch(

@@ -23,7 +23,13 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ._validation import positive, vector
-from .contact import DEFAULT_COND_MAX, check_cond_max, contact_force, contact_wrench
+from .contact import (
+    DEFAULT_COND_MAX,
+    check_cond_max,
+    contact_force,
+    contact_wrench,
+    unchecked_solver,
+)
 from .detection import CollisionDetector, DetectionThresholds
 from .errors import InputError, ModelError, NdobError, NonFiniteError, ShapeError
 from .models.base import unchecked
@@ -136,6 +142,13 @@ class Estimator:
         self.expressed_in = check_expressed_in(expressed_in)
         self._force_model = self._frame_model(frame)
         self.frame = frame
+        # the wrench of a Pinocchio model in world axes: the model's kernel Jacobian and the
+        # per-sample solver of ndob.contact (the numbers of contact_wrench); else contact_wrench
+        self._fast_wrench = None
+        make_kernel = getattr(self.model, "kernel", None)
+        if frame is not None and self._six and expressed_in == "world" and callable(make_kernel):
+            self._fast_wrench = make_kernel(frame).jacobian6
+            self._solve = unchecked_solver(6, n, self.cond_max)
         if detector is not None and not isinstance(detector, CollisionDetector):
             detector = CollisionDetector(detector)
         if detector is not None and detector.n != n:
@@ -277,7 +290,9 @@ class Estimator:
         else:
             tau_ext = -x - self._friction(v)
         wrench = None
-        if self._force_model is not None:
+        if self._fast_wrench is not None:
+            wrench = self._solve(self._fast_wrench(q), tau_ext)[0]
+        elif self._force_model is not None:
             if self._six:
                 wrench = contact_wrench(
                     self._force_model, q, tau_ext, self.frame, self.expressed_in, self.cond_max
