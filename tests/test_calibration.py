@@ -309,6 +309,18 @@ def test_calibrate_save_and_load(setup, tmp_path):
     np.testing.assert_allclose(m.mass(q), res.model.mass(q), rtol=1e-12)
     np.testing.assert_allclose(m.friction(q), res.model.friction(q), rtol=1e-12)
     assert m.gains == res.gains == res.model.gains and m.gains["gmob"]["gain"] > 0
+    # detection thresholds learned from the training log, stored per observer: no event on
+    # the held-out free-motion log
+    from ndob.detection import CollisionDetector, load_thresholds
+
+    assert set(d["detection"]) == {"gmob"}
+    th = load_thresholds(d, "gmob_modified")
+    free = ndob.replay(val.iloc[:1500], m, "gmob", modified=True, contact=False)
+    skip = free.t >= free.t[0] + 0.25
+    events = CollisionDetector(th).detect(free.t[skip], free.tau_ext[skip], free.velocity[skip])
+    assert len(events.events) == 0
+    with pytest.raises(InputError, match=r"stored for the observers \['gmob'\]"):
+        load_thresholds(d, "kalman")
     # replay without gains takes the calibration's
     run = ndob.replay(val.iloc[:400], m, "gmob", modified=True, contact=False)
     assert run.gains["source"] == "calibration"

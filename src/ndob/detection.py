@@ -284,11 +284,23 @@ class DetectionThresholds:
             raise InputError(f"detection thresholds: {exc}") from None
 
 
-def load_thresholds(mapping: Mapping[str, Any]) -> DetectionThresholds:
-    """Thresholds from a plain mapping: either :meth:`DetectionThresholds.to_dict`'s output
-    or a calibration mapping (CAL.json) holding it under the key ``"detection"``."""
+def load_thresholds(mapping: Mapping[str, Any], observer: str | None = None) -> DetectionThresholds:
+    """Thresholds from a plain mapping: :meth:`DetectionThresholds.to_dict`'s output, or a
+    calibration mapping (CAL.json) holding it under the key ``"detection"``, where
+    ``ndob calibrate`` stores one per observer (``{"gmob": {...}, "proposed": {...}}``):
+    ``observer`` (a registry name, ``_modified`` allowed) picks one."""
     if isinstance(mapping, Mapping) and "detection" in mapping:
         mapping = mapping["detection"]
+    if isinstance(mapping, Mapping) and "high" not in mapping:  # one entry per observer
+        key = None if observer is None else observer.lower().replace("-", "_")
+        key = None if key is None else key.removesuffix("_modified")
+        names = {k.lower().replace("-", "_"): k for k in mapping}
+        if key not in names:
+            raise InputError(
+                f"detection thresholds: stored for the observers {sorted(mapping)}, expected "
+                f"one of them, got observer={observer!r}"
+            )
+        mapping = mapping[names[key]]
     return DetectionThresholds.from_dict(mapping)
 
 

@@ -36,9 +36,12 @@ class CalibrationResult:
     report: dict[str, Any]
     choices: dict[str, GainChoice] = field(default_factory=dict)
     identification: Identification | None = None
+    #: collision-detection thresholds per observer (:class:`ndob.DetectionThresholds`),
+    #: learned from the training logs' residual with the chosen gains (modified observers)
+    detection: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "format": FORMAT,
             "version": VERSION,
             "model": self.model.to_dict(),
@@ -46,6 +49,9 @@ class CalibrationResult:
             "observer_variant": "modified",
             "report": self.report,
         }
+        if self.detection:
+            out["detection"] = {k: v.to_dict() for k, v in self.detection.items()}
+        return out
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the calibration file (JSON, atomically); ``ndob.load_model(path)`` reads it."""
@@ -322,9 +328,31 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
         before, new, gains, clean, vclean, vel, gain_samples, response_time
     )
     stages["evaluation"] = time.perf_counter() - start - sum(stages.values())
+    detection = _detection_thresholds(new, gains, clean, vel, response_time)
+    stages["detection"] = time.perf_counter() - start - sum(stages.values())
     report["stages_s"] = stages
     report["elapsed_s"] = time.perf_counter() - start
-    return CalibrationResult(new, gains, report, choices, ident)
+    return CalibrationResult(new, gains, report, choices, ident, detection)
+
+
+def _detection_thresholds(model, gains, clean, vel, response_time) -> dict[str, Any]:
+    """Thresholds per observer learned from the contact-free training logs: the residual
+    of the modified observer with the chosen gains on the calibrated model
+    (:meth:`ndob.DetectionThresholds.learn_runs`, its defaults; the first 5 response times
+    of every log, the observer's start transient, are skipped)."""
+    from ..detection import DetectionThresholds
+    from ..replay import replay
+
+    out: dict[str, Any] = {}
+    for name, g in gains.items():
+        runs = []
+        for c in clean:
+            dq = _prepared_for(c, clean, vel)
+            frame = CleanLog(c.t, c.q, c.tau, dq, len(c.t), 0).to_frame()
+            res = replay(frame, model, name, gains=g, modified=True, contact=False, warn=False)
+            runs.append((res.t, res.tau_ext, res.velocity))
+        out[name] = DetectionThresholds.learn_runs(runs, skip=5.0 * float(response_time))
+    return out
 
 
 def _log_info(c: CleanLog, p: Prepared) -> dict[str, Any]:

@@ -175,7 +175,7 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
         )
         return th, f"learned from {len(runs)} log(s)"
     if stored is not None:
-        return load_thresholds(stored), f"calibration {args.model}"
+        return load_thresholds(stored, args.observer), f"calibration {args.model}"
     where = (
         f"{args.model!r} has no 'detection' entry"
         if args.model.lower().endswith(".json")
