@@ -291,7 +291,8 @@ def load_thresholds(mapping: Mapping[str, Any], observer: str | None = None) -> 
     ``observer`` (a registry name, ``_modified`` allowed) picks one."""
     if isinstance(mapping, Mapping) and "detection" in mapping:
         mapping = mapping["detection"]
-    if isinstance(mapping, Mapping) and "high" not in mapping:  # one entry per observer
+    per_observer = isinstance(mapping, Mapping) and mapping and "high" not in mapping
+    if per_observer and all(isinstance(v, Mapping) for v in mapping.values()):
         key = None if observer is None else observer.lower().replace("-", "_")
         key = None if key is None else key.removesuffix("_modified")
         names = {k.lower().replace("-", "_"): k for k in mapping}
