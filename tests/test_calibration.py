@@ -24,6 +24,9 @@ from ndob.errors import InputError, LogFormatError, ModelError
 from ndob.models.calibrated import CalibratedModel, Payload, inertial_parameters
 from ndob.models.friction import Friction
 
+# the simulated logs hold repeated rows on purpose: the note that they were dropped is expected
+pytestmark = pytest.mark.filterwarnings("ignore::ndob.io.LogNoteWarning")
+
 Q0 = np.array([0.0, -1.2, 1.0, -1.4, -1.5, 0.0])
 NOISE = 0.2  # N m
 DT = 2e-3
