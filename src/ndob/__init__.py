@@ -7,7 +7,9 @@ acceleration measurements" (see docs/paper-notes.md).
 
 from __future__ import annotations
 
+from .calibration import CalibrationResult, calibrate
 from .contact import ContactForce, ContactWrench, contact_force, contact_forces, contact_wrench
+from .detection import CollisionDetector, DetectionResult, DetectionThresholds, load_thresholds
 from .errors import (
     GainError,
     InputError,
@@ -21,6 +23,7 @@ from .errors import (
     TimeStepError,
     UnknownNameError,
 )
+from .estimator import Estimator, Tick
 from .io import read_bag, read_log, write_log
 from .models import RobotModel, load_model, paper_arm3, paper_scara2
 from .observers import (
@@ -44,6 +47,12 @@ __version__ = "0.1.0"
 
 __all__ = [
     "GMOB",
+    "CollisionDetector",
+    "DetectionResult",
+    "DetectionThresholds",
+    "load_thresholds",
+    "CalibrationResult",
+    "calibrate",
     "ContactForce",
     "ContactWrench",
     "LogGapWarning",
@@ -56,6 +65,8 @@ __all__ = [
     "replay_to_file",
     "StreamedReplay",
     "DisturbanceObserver",
+    "Estimator",
+    "Tick",
     "KalmanObserver",
     "MohammadiNDOB",
     "ProposedNDOB",

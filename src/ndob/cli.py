@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from .commands import optional_module
 from .errors import NdobError
 
-COMMANDS = ("tune", "reproduce", "replay", "validate", "convert")
+COMMANDS = ("tune", "reproduce", "replay", "validate", "convert", "calibrate", "detect")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -35,6 +35,7 @@ import numpy as np
 from .._validation import series, vector
 from ..errors import InputError, MissingDependencyError, UnknownNameError
 from .base import check_expressed_in
+from .friction import Friction
 from .joint_friction import JointFriction
 from .robots import (
     PANDA_FINGERS,
@@ -63,6 +64,7 @@ __all__ = [
     "PANDA_FINGERS",
     "PANDA_QDD_MAX",
     "JointFriction",
+    "PinocchioKernel",
     "UrdfModel",
     "builtin_urdf_path",
     "from_urdf",
@@ -105,7 +107,7 @@ class UrdfModel:
         Name of the Pinocchio frame whose origin is the end-effector point of ``fk``.
     joint_names : tuple of str
         The n actuated joints, in the order of q.
-    friction_params : JointFriction
+    friction_params : JointFriction or Friction
     urdf_path : pathlib.Path or None
     """
 
@@ -114,7 +116,7 @@ class UrdfModel:
         pin_model: Any,
         *,
         ee_frame: str | None = None,
-        friction: JointFriction | None = None,
+        friction: JointFriction | Friction | None = None,
         name: str | None = None,
         qd_max: object = None,
         qdd_max: object = None,
@@ -138,9 +140,9 @@ class UrdfModel:
         n = self.n
         if friction is None:
             friction = JointFriction.zeros(n)
-        if not isinstance(friction, JointFriction):
+        if not isinstance(friction, JointFriction | Friction):
             raise InputError(
-                f"friction: expected a JointFriction, 'urdf' or None, got {friction!r}"
+                f"friction: expected a JointFriction, a Friction, 'urdf' or None, got {friction!r}"
             )
         if friction.n != n:
             raise InputError(
@@ -285,7 +287,8 @@ class UrdfModel:
         return np.array(self._pin.rnea(self._model, self._data, q, v, a))
 
     def friction(self, v: np.ndarray) -> np.ndarray:
-        """Joint friction f(v) = viscous v + coulomb tanh(sharpness v), shape (n,)."""
+        """Joint friction f(v), shape (n,): viscous v + coulomb tanh(sharpness v) for a
+        JointFriction; with offsets, Stribeck and sigmoid terms for a Friction."""
         return self.friction_params.torque(vector(v, self.n, "v"))
 
     def friction_slope(self, v: np.ndarray) -> np.ndarray:
@@ -437,6 +440,49 @@ class UrdfModel:
         out = np.array(list(map(call, list(q), repeat(fid), repeat(ref))))
         return out.reshape(len(q), 6, self.n)
 
+    # --- unchecked fast path -------------------------------------------------------------
+    def kernel(self, frame: str | None = None) -> PinocchioKernel:
+        """Unvalidated Pinocchio calls for a control loop (:class:`PinocchioKernel`), with
+        its own ``Data`` (so it does not disturb this model's calls); ``frame``: the frame of
+        :meth:`PinocchioKernel.jacobian6` (default ``ee_frame``)."""
+        return PinocchioKernel(self, frame)
+
+
+class PinocchioKernel:
+    """The dynamics of a :class:`UrdfModel` straight from Pinocchio, without input checks.
+
+    For hot loops whose inputs were validated once: q, v must be finite float64 arrays of
+    shape (n,) (anything else gives Pinocchio's own error or a wrong number). Each call
+    returns a fresh array. Not thread safe (one ``Data``).
+    """
+
+    def __init__(self, model: UrdfModel, frame: str | None = None) -> None:
+        pin = _pinocchio()
+        self.n = model.n
+        self.frame = model.ee_frame if frame is None else frame
+        self.frame_id = model._frame(frame)
+        self._model = model._model
+        self._data = model._model.createData()
+        self._sym = model._sym
+        self._crba = pin.crba
+        self._nle = pin.nonLinearEffects
+        self._jac = pin.computeFrameJacobian
+        self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        self.has_friction = bool(model.friction_params.active)
+        self.friction = model.friction_params.torque  # f(v), (n,), unvalidated
+
+    def mass(self, q: np.ndarray) -> np.ndarray:
+        """M(q), (n, n), symmetric (CRBA)."""
+        return self._sym(self._crba(self._model, self._data, q))
+
+    def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """C(q, v) v + g(q), (n,) (Pinocchio's nonLinearEffects)."""
+        return self._nle(self._model, self._data, q, v)
+
+    def jacobian6(self, q: np.ndarray) -> np.ndarray:
+        """(6, n) Jacobian of ``frame``, rows [linear; angular], LOCAL_WORLD_ALIGNED."""
+        return self._jac(self._model, self._data, q, self.frame_id, self._lwa)
+
 
 # --------------------------------------------------------------------------------------
 # Helpers
@@ -446,7 +492,7 @@ class UrdfModel:
 def from_urdf(
     path: str | Path,
     ee_frame: str | None = None,
-    friction: JointFriction | str | None = None,
+    friction: JointFriction | Friction | str | None = None,
     locked_joints: Iterable[str] = (),
     gravity: object = (0.0, 0.0, -9.81),
     name: str | None = None,

@@ -1,0 +1,511 @@
+"""Collision detection and isolation from an external-torque estimate.
+
+A contact is declared when the residual r_i = tau_ext_i - offset_i of some joint leaves its
+envelope. Per joint i and sample k the two thresholds are
+
+    thr_high_i = high_i + speed_i |dq_i| + accel_i |ddq_i|     (enter)
+    thr_low_i  = low_i  + speed_i |dq_i| + accel_i |ddq_i|     (leave, low_i <= high_i)
+
+so the envelope widens where the model error grows with the joint's speed (friction) and
+acceleration (inertia errors). Joint i becomes *active* once |r_i| > thr_high_i has held on
+consecutive samples for at least ``min_duration`` seconds (the minimum duration applies on
+entry only: it rejects short spikes and adds at most ``min_duration`` of delay), and stays
+active until |r_i| < thr_low_i (the hysteresis keeps one push from flickering into several
+events). The contact flag is "any joint active"; an *event* is a maximal run of samples
+with the flag raised.
+
+Isolation: a contact on link k (the link moved by joint k, 1-based) produces external
+torque on joints 1..k only (tau_ext = J_k^T f with J_k's columns k+1..n zero), so the
+contact link is the highest-index joint that has been active during the event.
+
+When ``accel`` is non-zero and no acceleration is given, |ddq| is the backward difference
+of dq through a first-order low-pass of time constant ``accel_filter`` (exact discretization
+for a constant input over the step, stable for every dt): the same recursion in
+:meth:`DetectionThresholds.learn`, :meth:`CollisionDetector.update` and
+:meth:`CollisionDetector.detect`, so learned envelopes and detection see the same feature.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ._detection import (
+    CollisionEvent,
+    DetectionResult,
+    _accel_gain,
+    _ncols,
+    _number,
+    _same_rows,
+    _time,
+    _tuple,
+)
+from ._validation import series, vector
+from .errors import InputError, NonFiniteError
+
+__all__ = [
+    "CollisionDetector",
+    "CollisionEvent",
+    "DetectionResult",
+    "DetectionThresholds",
+    "DetectorState",
+    "load_thresholds",
+]
+
+#: Version of the plain-JSON mapping written by :meth:`DetectionThresholds.to_dict`.
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class DetectionThresholds:
+    """Per-joint detection envelope (see the module docstring for the rule).
+
+    high, low : (n,) N m, enter and leave thresholds at zero speed and acceleration
+    offset : (n,) N m, constant bias removed from tau_ext before the comparison (a learned
+        model error such as a gravity or torque-sensor offset; 0 when given by hand)
+    speed : (n,) N m / (rad/s), growth of the envelope with |dq_i|
+    accel : (n,) N m / (rad/s^2), growth with |ddq_i|
+    min_duration : s, how long |r_i| must stay above thr_high_i before joint i is active
+    accel_filter : s, time constant of the low-pass on the differenced velocity
+    isolation_dwell : s, how long |r_i| must have stayed above thr_high_i (in one run)
+        before joint i counts for the isolated link (0: as soon as it is active). It rejects the short overshoot that an observer whose
+        error dynamics are coupled (L = Y M^-1) puts on joints beyond the contact link;
+        until some joint has dwelled, the link reported is the highest active joint
+    info : how the thresholds were obtained (plain JSON values), e.g. the learning quantile
+    """
+
+    high: tuple[float, ...]
+    low: tuple[float, ...]
+    offset: tuple[float, ...] = ()
+    speed: tuple[float, ...] = ()
+    accel: tuple[float, ...] = ()
+    min_duration: float = 0.0
+    accel_filter: float = 0.01
+    isolation_dwell: float = 0.0
+    info: Mapping[str, Any] = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        try:
+            n = int(np.size(self.high))
+        except TypeError:
+            n = 0
+        if n == 0:
+            raise InputError(f"high: expected one threshold per joint, got {self.high!r}")
+        high = _tuple(self.high, n, "high")
+        low = _tuple(self.low, n, "low")
+        if any(h <= 0.0 for h in high):
+            raise InputError(f"high: expected thresholds > 0 N m, got {list(high)}")
+        bad = [i + 1 for i in range(n) if low[i] > high[i]]
+        if bad:
+            raise InputError(
+                f"low: expected low <= high on every joint (hysteresis), got low > high on "
+                f"joints {bad}: low {list(low)}, high {list(high)}"
+            )
+        for name in ("offset", "speed", "accel"):
+            value = getattr(self, name)
+            value = 0.0 if value is None or np.size(value) == 0 else value
+            object.__setattr__(self, name, _tuple(value, n, name, nonneg=name != "offset"))
+        object.__setattr__(self, "high", high)
+        object.__setattr__(self, "low", low)
+        object.__setattr__(self, "min_duration", _number(self.min_duration, "min_duration", 0.0))
+        object.__setattr__(
+            self, "accel_filter", _number(self.accel_filter, "accel_filter", 0.0, lo_open=True)
+        )
+        object.__setattr__(
+            self, "isolation_dwell", _number(self.isolation_dwell, "isolation_dwell", 0.0)
+        )
+        object.__setattr__(self, "info", dict(self.info or {}))
+
+    @property
+    def n(self) -> int:
+        return len(self.high)
+
+    @property
+    def uses_speed(self) -> bool:
+        return any(self.speed)
+
+    @property
+    def uses_accel(self) -> bool:
+        return any(self.accel)
+
+    @classmethod
+    def constant(
+        cls, high: object, n: int, *, low_ratio: float = 0.5, min_duration: float = 0.0
+    ) -> DetectionThresholds:
+        """Thresholds given by hand: ``high`` (a scalar or n values, N m), low = low_ratio x high."""
+        h = np.array(_tuple(high, n, "threshold"))
+        ratio = _number(low_ratio, "low_ratio", 0.0)
+        if ratio > 1.0:
+            raise InputError(f"low_ratio: expected a number in [0, 1], got {low_ratio!r}")
+        return cls(tuple(h), tuple(ratio * h), min_duration=min_duration, info={"source": "given"})
+
+    @classmethod
+    def learn(
+        cls,
+        t: object,
+        tau_ext: object,
+        dq: object = None,
+        ddq: object = None,
+        *,
+        quantile: float = 0.999,
+        margin: float = 1.5,
+        low_ratio: float = 0.5,
+        min_duration: float = 0.004,
+        skip: float = 0.0,
+        offset: bool = True,
+        accel_filter: float = 0.01,
+        max_fit_samples: int = 4000,
+        isolation_dwell: float = 0.0,
+    ) -> DetectionThresholds:
+        """Learn thresholds from a contact-free (free-motion or quiet) run.
+
+        Per joint: the offset is the median of tau_ext (``offset=True``); the envelope shape
+        e(x) = c + s |dq| + a |ddq| is the ``0.99`` quantile regression of |r| on |dq| and
+        |ddq| (a linear program on at most ``max_fit_samples`` evenly spaced samples,
+        s, a >= 0; with no dq only the constant), so it grows only where the residual does;
+        then high = ``margin`` x k x e with k the ``quantile`` of |r| / e over all samples
+        (so without speed terms, high = margin x that quantile of |r|); low = ``low_ratio``
+        x high. ``skip`` seconds at the start are ignored (the observer's start transient).
+        """
+        return cls.learn_runs(
+            [(t, tau_ext, dq, ddq)],
+            quantile=quantile,
+            margin=margin,
+            low_ratio=low_ratio,
+            min_duration=min_duration,
+            skip=skip,
+            offset=offset,
+            accel_filter=accel_filter,
+            max_fit_samples=max_fit_samples,
+            isolation_dwell=isolation_dwell,
+        )
+
+    @classmethod
+    def learn_runs(
+        cls,
+        runs: Sequence[Sequence[object]],
+        *,
+        quantile: float = 0.999,
+        margin: float = 1.5,
+        low_ratio: float = 0.5,
+        min_duration: float = 0.004,
+        skip: float = 0.0,
+        offset: bool = True,
+        accel_filter: float = 0.01,
+        max_fit_samples: int = 4000,
+        isolation_dwell: float = 0.0,
+    ) -> DetectionThresholds:
+        """:meth:`learn` from several contact-free runs, each ``(t, tau_ext[, dq[, ddq]])``
+        (features computed per run, ``skip`` applied to each, residuals pooled)."""
+        from ._detection import fit_envelope, pool_runs
+
+        q_hi = _number(quantile, "quantile", 0.5)
+        if q_hi >= 1.0:
+            raise InputError(f"quantile: expected a number in [0.5, 1), got {quantile!r}")
+        margin_v = _number(margin, "margin", 1.0)
+        ratio = _number(low_ratio, "low_ratio", 0.0)
+        if ratio > 1.0:
+            raise InputError(f"low_ratio: expected a number in [0, 1], got {low_ratio!r}")
+        skip_v = _number(skip, "skip", 0.0)
+        tau, speed, acc, duration = pool_runs(runs, skip_v, accel_filter)
+        n = tau.shape[1]
+        off = np.median(tau, axis=0) if offset else np.zeros(n)
+        res = np.abs(tau - off)
+        c, s, a = fit_envelope(res, speed, acc, q_hi, max_fit_samples)
+        high = margin_v * c
+        high = np.maximum(high, 1e-9 * max(1.0, float(np.max(high))))
+        info = {
+            "source": "learned",
+            "runs": len(runs),
+            "samples": int(len(tau)),
+            "duration_s": duration,
+            "quantile": q_hi,
+            "margin": margin_v,
+            "low_ratio": ratio,
+            "max_abs_residual": res.max(axis=0).tolist(),
+        }
+        return cls(
+            tuple(high),
+            tuple(ratio * high),
+            offset=tuple(off),
+            speed=tuple(margin_v * s),
+            accel=tuple(margin_v * a),
+            min_duration=min_duration,
+            accel_filter=accel_filter,
+            isolation_dwell=isolation_dwell,
+            info=info,
+        )
+
+    # -- plain JSON --------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """A plain-JSON mapping (lists and numbers), e.g. for CAL.json under "detection"."""
+        return {
+            "version": FORMAT_VERSION,
+            "high": list(self.high),
+            "low": list(self.low),
+            "offset": list(self.offset),
+            "speed": list(self.speed),
+            "accel": list(self.accel),
+            "min_duration": self.min_duration,
+            "accel_filter": self.accel_filter,
+            "isolation_dwell": self.isolation_dwell,
+            "info": dict(self.info),
+        }
+
+    @classmethod
+    def from_dict(cls, mapping: Mapping[str, Any]) -> DetectionThresholds:
+        """Inverse of :meth:`to_dict` (clear errors for missing or malformed entries)."""
+        if not isinstance(mapping, Mapping):
+            raise InputError(f"detection thresholds: expected a mapping, got {mapping!r}")
+        version = mapping.get("version", FORMAT_VERSION)
+        if version != FORMAT_VERSION:
+            raise InputError(
+                f"detection thresholds: expected version {FORMAT_VERSION}, got {version!r}"
+            )
+        missing = [k for k in ("high", "low") if k not in mapping]
+        if missing:
+            raise InputError(f"detection thresholds: missing {missing}; got keys {sorted(mapping)}")
+        known = {f for f in cls.__dataclass_fields__} | {"version"}
+        unknown = sorted(set(mapping) - known)
+        if unknown:
+            raise InputError(
+                f"detection thresholds: unknown keys {unknown}; expected some of {sorted(known)}"
+            )
+        kwargs = {k: v for k, v in mapping.items() if k != "version"}
+        try:
+            return cls(**kwargs)
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, InputError):
+                raise InputError(f"detection thresholds: {exc}") from None
+            raise InputError(f"detection thresholds: {exc}") from None
+
+
+def load_thresholds(mapping: Mapping[str, Any], observer: str | None = None) -> DetectionThresholds:
+    """Thresholds from a plain mapping: :meth:`DetectionThresholds.to_dict`'s output, or a
+    calibration mapping (CAL.json) holding it under the key ``"detection"``, where
+    ``ndob calibrate`` stores one per observer (``{"gmob": {...}, "proposed": {...}}``):
+    ``observer`` (a registry name, ``_modified`` allowed) picks one."""
+    if isinstance(mapping, Mapping) and "detection" in mapping:
+        mapping = mapping["detection"]
+    per_observer = isinstance(mapping, Mapping) and mapping and "high" not in mapping
+    if per_observer and all(isinstance(v, Mapping) for v in mapping.values()):
+        key = None if observer is None else observer.lower().replace("-", "_")
+        key = None if key is None else key.removesuffix("_modified")
+        names = {k.lower().replace("-", "_"): k for k in mapping}
+        if key not in names:
+            raise InputError(
+                f"detection thresholds: stored for the observers {sorted(mapping)}, expected "
+                f"one of them, got observer={observer!r}"
+            )
+        mapping = mapping[names[key]]
+    return DetectionThresholds.from_dict(mapping)
+
+
+# ----------------------------------------------------------------------------------------
+# Streaming detector
+# ----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DetectorState:
+    """The detector after one sample: ``contact`` (any joint active), ``link`` (1-based
+    index of the isolated link, 0 without contact), ``active`` (per joint)."""
+
+    contact: bool
+    link: int
+    active: tuple[bool, ...]
+
+
+class CollisionDetector:
+    """Threshold detector with hysteresis, minimum duration and link isolation.
+
+    ``update(t, tau_ext, dq=None, ddq=None)`` once per sample (streaming), or
+    ``detect(t, tau_ext, ...)`` over a whole run (batch; the same state machine, so the two
+    give identical flags, links and events). Inputs are validated on every call of
+    ``update``; :class:`ndob.Estimator` calls the unvalidated :meth:`update_fast`.
+    """
+
+    def __init__(self, thresholds: DetectionThresholds | Mapping[str, Any]) -> None:
+        if isinstance(thresholds, Mapping):
+            thresholds = load_thresholds(thresholds)
+        if not isinstance(thresholds, DetectionThresholds):
+            raise InputError(
+                f"thresholds: expected DetectionThresholds or its mapping, got {thresholds!r}"
+            )
+        self.thresholds = thresholds
+        self.n = thresholds.n
+        th = thresholds
+        self._high = np.array(th.high)
+        self._low = np.array(th.low)
+        self._offset = np.array(th.offset)
+        self._speed = np.array(th.speed) if th.uses_speed else None
+        self._accel = np.array(th.accel) if th.uses_accel else None
+        self._needs_dq = th.uses_speed or th.uses_accel
+        self._idx = np.arange(1, self.n + 1)
+        self.reset()
+
+    @property
+    def needs_velocity(self) -> bool:
+        """Whether ``update`` needs dq (the envelope grows with speed or acceleration)."""
+        return self._needs_dq
+
+    def reset(self) -> None:
+        n = self.n
+        self._active = np.zeros(n, dtype=bool)
+        self._since = np.full(n, np.nan)  # onset time of the current run above thr_high
+        self._last_t = -math.inf
+        self._last_dq: np.ndarray | None = None
+        self._acc = np.zeros(n)
+        self._link = 0
+        self._iso = 0  # highest joint that has dwelled in this event
+        self._dwell = self.thresholds.isolation_dwell
+        self._contact = False
+        self._onset = math.nan
+        self._pending = False  # some joint above thr_high but not yet active
+        self._r = np.zeros(n)  # |tau_ext - offset| of the last sample
+        self._above = np.zeros(n, dtype=bool)
+        self._hi = self._high  # thr_high of the last sample
+        self._state = self._idle = DetectorState(False, 0, (False,) * n)
+
+    @property
+    def margin(self) -> np.ndarray:
+        """|tau_ext - offset| / thr_high per joint at the last sample (> 1: above)."""
+        return self._r / self._hi
+
+    @property
+    def state(self) -> DetectorState:
+        """The state after the last sample."""
+        return self._state
+
+    # -- one sample --------------------------------------------------------------------
+    def update(
+        self, t: float, tau_ext: object, dq: object = None, ddq: object = None
+    ) -> DetectorState:
+        """Process one sample: t (s, increasing), tau_ext (n,) N m, dq (n,) rad/s if the
+        envelope uses speed or acceleration, ddq (n,) rad/s^2 optional."""
+        t = float(t)
+        if not math.isfinite(t):
+            raise NonFiniteError(f"t: expected a finite time, got {t!r}")
+        if not t > self._last_t:
+            raise InputError(f"t: expected times after {self._last_t!r}, got {t!r}")
+        tau = vector(tau_ext, self.n, "tau_ext")
+        if self._needs_dq and dq is None:
+            raise InputError(
+                "dq: these thresholds grow with joint speed/acceleration; pass dq (rad/s)"
+            )
+        dq = None if dq is None else vector(dq, self.n, "dq")
+        ddq = None if ddq is None else vector(ddq, self.n, "ddq")
+        return self.update_fast(t, tau, dq, ddq)
+
+    def update_fast(
+        self,
+        t: float,
+        tau: np.ndarray,
+        dq: np.ndarray | None = None,
+        ddq: np.ndarray | None = None,
+    ) -> DetectorState:
+        """:meth:`update` without input checks (finite float arrays of shape (n,))."""
+        r = self._r
+        np.subtract(tau, self._offset, out=r)
+        np.abs(r, out=r)
+        if self._needs_dq:
+            extra = self._envelope_growth(t, dq, ddq)
+            hi, lo = self._high + extra, self._low + extra
+        else:
+            hi, lo = self._high, self._low
+        self._hi = hi
+        self._last_t = t
+        above = np.greater(r, hi, out=self._above)
+        if not (self._contact or self._pending or True in above.tolist()):
+            self._state = self._idle
+            return self._idle
+        since = self._since
+        since[~above] = np.nan
+        since[above & np.isnan(since)] = t
+        self._transition(t, r, above, lo)
+        self._pending = bool((above & ~self._active).any())
+        if self._contact:
+            self._state = DetectorState(True, self._link, tuple(self._active.tolist()))
+        else:
+            self._state = self._idle
+        return self._state
+
+    def _envelope_growth(
+        self, t: float, dq: np.ndarray | None, ddq: np.ndarray | None
+    ) -> np.ndarray | None:
+        if not self._needs_dq:
+            return None
+        extra = np.zeros(self.n)
+        if self._speed is not None:
+            extra = self._speed * np.abs(dq)
+        if self._accel is not None:
+            if ddq is None:
+                if self._last_dq is not None:
+                    g = _accel_gain(t - self._last_t, self.thresholds.accel_filter)
+                    raw = (dq - self._last_dq) / (t - self._last_t)
+                    self._acc = self._acc + g * (raw - self._acc)
+                self._last_dq = np.array(dq)
+                ddq = self._acc
+            extra = extra + self._accel * np.abs(ddq)
+        return extra
+
+    def _transition(self, t: float, r: np.ndarray, above: np.ndarray, lo: np.ndarray) -> None:
+        md = self.thresholds.min_duration
+        enter = above & ~self._active & (t - self._since >= md - 1e-12)
+        leave = self._active & (r < lo)
+        if enter.any():
+            if not self._contact:
+                self._onset = float(np.min(self._since[enter]))
+            self._active |= enter
+        self._active &= ~leave
+        contact = bool(self._active.any())
+        if not contact:
+            self._link = self._iso = 0
+        else:
+            dwelled = self._active & above & (t - self._since >= self._dwell - 1e-12)
+            if dwelled.any():
+                self._iso = max(self._iso, int(self._idx[dwelled].max()))
+            self._link = self._iso or int(self._idx[self._active].max())
+        self._contact = contact
+
+    @property
+    def onset(self) -> float:
+        """t_start of the current event (nan without contact)."""
+        return self._onset if self._contact else math.nan
+
+    # -- batch -------------------------------------------------------------------------
+    def detect(
+        self,
+        t: object,
+        tau_ext: object,
+        dq: object = None,
+        ddq: object = None,
+        force: object = None,
+    ) -> DetectionResult:
+        """Run the detector (from a reset) over a whole run: t (N,) s, tau_ext (N, n) N m,
+        optional dq (N, n) rad/s, ddq (N, n) rad/s^2 and force (N, m) N for the events'
+        peak force. Returns a :class:`DetectionResult`."""
+        from ._detection import run_batch
+
+        t_a = _time(t)
+        tau = series(tau_ext, self.n, "tau_ext")
+        _same_rows(t_a, tau, "tau_ext")
+        if self._needs_dq and dq is None:
+            raise InputError(
+                "dq: these thresholds grow with joint speed/acceleration; pass dq (rad/s)"
+            )
+        dq_a = None if dq is None else series(dq, self.n, "dq")
+        ddq_a = None if ddq is None else series(ddq, self.n, "ddq")
+        for a, name in ((dq_a, "dq"), (ddq_a, "ddq")):
+            if a is not None:
+                _same_rows(t_a, a, name)
+        f_norm = None
+        if force is not None:
+            f = series(force, _ncols(force, "force"), "force")
+            _same_rows(t_a, f, "force")
+            f_norm = np.linalg.norm(f, axis=1)
+        return run_batch(self, t_a, tau, dq_a, ddq_a, f_norm)
