@@ -2,7 +2,7 @@
 
     python benchmarks/bench_replay.py [--duration 60] [--rate 1000] [--observer proposed]
                                       [--repeat 3] [--all] [--step-seconds 2] [--json]
-    python benchmarks/bench_replay.py --memory [--rows 3600000] [--stream] [--json]
+    python benchmarks/bench_replay.py --memory [--rows 3600000] [--stream | --in-memory] [--json]
 
 Builds a synthetic log of the 7-DOF Panda (smooth joint motion inside the limits, torques
 from exact inverse dynamics with a known disturbance), replays it, and prints
@@ -20,8 +20,8 @@ from exact inverse dynamics with a known disturbance), replays it, and prints
 end to end with ``ndob replay LOG --model panda --observer proposed --out OUT.parquet`` in a
 child process, once on the whole log and once on its first tenth, and prints each child's
 peak resident memory (``VmHWM``, or ``ru_maxrss`` where /proc is missing) and its speed per row. ``ndob replay`` streams logs of
-more than 10^6 rows (:func:`ndob.replay_to_file`); ``--stream`` streams every run, to compare
-the two paths on one log size.
+more than 10^6 rows (:func:`ndob.replay_to_file`); ``--stream`` streams every run and
+``--in-memory`` streams none, to compare the two paths on one log size.
 """
 
 from __future__ import annotations
@@ -105,9 +105,13 @@ def periodic_panda_log(rows: int, rate: float = 1000.0, period: float = 60.0):
 # and the parent held the generated log), which is not the replay's memory.
 _CHILD = """
 import resource, sys, time
+import ndob.streaming
 from ndob.cli import main
+argv = sys.argv[1:]
+if argv[0] == "--in-memory":  # the in-memory path even above the streaming threshold
+    ndob.streaming.STREAM_ROWS, argv = float("inf"), argv[1:]
 start = time.perf_counter()
-code = main(sys.argv[1:])
+code = main(argv)
 elapsed = time.perf_counter() - start
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 try:
@@ -119,14 +123,16 @@ print(code, elapsed, peak)
 """
 
 
-def replay_memory(log_path, out_path, rows: int, stream: bool = False) -> dict:
+def replay_memory(log_path, out_path, rows: int, stream: bool | None = None) -> dict:
     """Replay ``log_path`` with the CLI in a child process: peak RSS (MiB) and speed.
-    ``stream``: pass ``--stream`` (otherwise the CLI streams logs of more than 10^6 rows)."""
+    ``stream``: True passes ``--stream``, False replays in memory whatever the size, None
+    lets the CLI choose (it streams logs of more than 10^6 rows)."""
     import subprocess
 
     gains = GAINS["proposed"]
     cmd = [
-        sys.executable, "-c", _CHILD, "replay", str(log_path), "--model", "panda",
+        sys.executable, "-c", _CHILD, *(["--in-memory"] if stream is False else []),
+        "replay", str(log_path), "--model", "panda",
         "--observer", "proposed", "--y", str(gains["y"]), "--a-v", str(gains["a_v"]),
         "--out", str(out_path), "--json", *(["--stream"] if stream else []),
     ]  # fmt: skip
@@ -148,7 +154,7 @@ def replay_memory(log_path, out_path, rows: int, stream: bool = False) -> dict:
     }
 
 
-def memory_benchmark(rows: int, as_json: bool, stream: bool = False) -> int:
+def memory_benchmark(rows: int, as_json: bool, stream: bool | None = None) -> int:
     import tempfile
     from pathlib import Path
 
@@ -214,9 +220,12 @@ def main(argv: list[str] | None = None) -> int:
                    help="rows of the --memory log (default 3.6 million: 1 h at 1 kHz)")  # fmt: skip
     p.add_argument("--stream", action="store_true",
                    help="with --memory: replay with --stream (streaming even small logs)")  # fmt: skip
+    p.add_argument("--in-memory", action="store_true",
+                   help="with --memory: replay in memory even above 10^6 rows")  # fmt: skip
     args = p.parse_args(argv)
     if args.memory:
-        return memory_benchmark(args.rows, args.json, args.stream)
+        mode = True if args.stream else (False if args.in_memory else None)
+        return memory_benchmark(args.rows, args.json, mode)
 
     from ndob.io import log_columns
     from ndob.replay import replay
