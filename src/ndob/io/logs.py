@@ -277,6 +277,22 @@ def log_arrays(
     ``min_rows`` is the fewest rows accepted, ``first_row`` the log row of the chunk's
     first row (for the messages).
     """
+    frame = _log_frame(frame)
+    _check_columns(frame, n, need_velocity, observer)
+    if len(frame) < min_rows:
+        raise LogFormatError(f"log: expected at least 2 rows (samples), got {len(frame)}")
+    vel_cols = log_columns(n, "dq")
+    t = _column(frame, "t")
+    q = np.column_stack([_column(frame, c) for c in log_columns(n, "q")])
+    tau = np.column_stack([_column(frame, c) for c in log_columns(n, "tau")])
+    dq = np.column_stack([_column(frame, c) for c in vel_cols]) if need_velocity else None
+    _check_cells(t, q, tau, dq, n, first_row, ordered)
+    return LogData(t=t, q=q, tau=tau, dq=dq)
+
+
+def _log_frame(frame):
+    """A DataFrame of the log (a mapping of columns is converted) with string column names,
+    or a clear error."""
     if isinstance(frame, Mapping):
         import pandas as pd
 
@@ -297,7 +313,12 @@ def log_arrays(
     if len(set(names)) != len(names):
         dup = sorted({c for c in names if names.count(c) > 1})
         raise LogFormatError(f"log: duplicate columns {dup}")
-    frame = frame.set_axis(names, axis=1)
+    return frame.set_axis(names, axis=1)
+
+
+def _check_columns(frame, n: int, need_velocity: bool, observer: str) -> None:
+    """Raise LogFormatError unless the columns hold t, q1..qn, tau1..taun (and dq1..dqn)."""
+    names = list(frame.columns)
     zero = _indexed_columns(names, "q")
     if zero and zero[0] == 0:  # a 0-based log read 1-based would drop or shift a joint
         raise LogFormatError(
@@ -335,14 +356,12 @@ def log_arrays(
                 f"has no columns {_span(missing_v)}; use the proposed observer "
                 f"(--observer proposed), which needs only q and tau"
             )
-    if len(frame) < min_rows:
-        raise LogFormatError(f"log: expected at least 2 rows (samples), got {len(frame)}")
 
-    t = _column(frame, "t")
-    q = np.column_stack([_column(frame, c) for c in log_columns(n, "q")])
-    tau = np.column_stack([_column(frame, c) for c in log_columns(n, "tau")])
-    dq = np.column_stack([_column(frame, c) for c in vel_cols]) if need_velocity else None
 
+def _check_cells(t, q, tau, dq, n: int, first_row: int, ordered: bool) -> None:
+    """Raise LogFormatError at the first non-finite cell, or (``ordered``) the first time
+    that is not after the one before (rows counted from 0 after the header)."""
+    vel_cols = log_columns(n, "dq")
     blocks = [(t[:, None], ["t"]), (q, log_columns(n, "q")), (tau, log_columns(n, "tau"))]
     if dq is not None:
         blocks.append((dq, vel_cols))
@@ -369,7 +388,6 @@ def log_arrays(
             f"{row - 1}; timestamps must be strictly increasing (rows counted from 0 after "
             "the header)"
         )
-    return LogData(t=t, q=q, tau=tau, dq=dq)
 
 
 def _span(cols: list[str]) -> str:
