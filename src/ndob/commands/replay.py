@@ -34,6 +34,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--modified", action="store_true", help="put the model's friction into the known dynamics"
     )
+    _add_gain_arguments(p)
+    _add_model_arguments(p)
+    _add_output_arguments(p)
+    add_log_arguments(p, joints=False)
+    p.set_defaults(handler=run)
+
+
+def _add_gain_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group(
         "gains",
         "tuned from --beta/--alpha-v (checked against the paper's stability conditions), or "
@@ -55,6 +63,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="any observer's constructor gains by name, values comma-separated per joint "
         "(e.g. --gains t1=20 s1=100 t2=10 s2=50 for sliding-mode)",
     )
+
+
+def _add_model_arguments(p: argparse.ArgumentParser) -> None:
     m = p.add_argument_group("model options")
     m.add_argument("--ee-frame", help="end-effector frame of a URDF model (force point)")
     m.add_argument(
@@ -69,6 +80,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="friction of a URDF model: none, or the URDF <dynamics damping friction> values "
         "as viscous and Coulomb coefficients (used by --modified and by tau_ext)",
     )
+
+
+def _add_output_arguments(p: argparse.ArgumentParser) -> None:
     o = p.add_argument_group("output")
     o.add_argument("--out", required=True, help="output file, .csv or .parquet")
     o.add_argument("--plot", help="also write a figure (.png, .pdf or .svg)")
@@ -105,8 +119,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=65536,
         help="rows per chunk when streaming (65536: about 100 MB for 7 joints)",
     )
-    add_log_arguments(p, joints=False)
-    p.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
