@@ -223,3 +223,47 @@ def test_isolation_dwell_ignores_a_short_overshoot_beyond_the_contact_link():
     # before any joint has dwelled the highest active joint is reported, then the dwelled one
     assert res.link[103] == 3 and res.link[130] == 2
     assert load_thresholds(dwell.to_dict()).isolation_dwell == 0.02
+
+
+def _coupled_estimate(true, gain=40.0, seed=0):
+    """What a momentum-type observer with coupled error dynamics L = Y M^-1 (Y = gain diag M)
+    reports for the true external torque (exact discretization, noise sigma 0.05 N m)."""
+    from scipy.linalg import expm
+
+    m = np.array([[2.0, 0.3, 0.1], [0.3, 1.0, 0.6], [0.1, 0.6, 0.5]])
+    lmat = gain * np.diag(np.diag(m)) @ np.linalg.inv(m)
+    phi = expm(-lmat * DT)
+    est = np.zeros_like(true)
+    for k in range(1, len(true)):
+        est[k] = true[k - 1] + phi @ (est[k - 1] - true[k - 1])
+    rng = np.random.default_rng(seed)
+    return est + 0.05 * rng.standard_normal(est.shape), float(np.linalg.eigvals(lmat).real.min())
+
+
+def test_isolation_window_waits_out_the_coupled_observer_transient():
+    t = np.arange(600) * DT
+    true = np.zeros((600, 3))
+    true[100:450, :2] = [3.0, 2.0]  # a contact on link 2: no torque on joint 3
+    est, slowest = _coupled_estimate(true)
+    assert np.abs(est[100:140, 2]).max() > 0.4  # the transient crosses joint 3's threshold
+    plain = DetectionThresholds.constant(0.4, 3, min_duration=0.002)
+    assert [e.link for e in CollisionDetector(plain).detect(t, est).events] == [3]
+    window = 1.5 / slowest  # 1.5 time constants of the slowest error mode (71 ms)
+    th = DetectionThresholds((0.4,) * 3, (0.2,) * 3, min_duration=0.002, isolation_window=window)
+    res = CollisionDetector(th).detect(t, est)
+    (event,) = res.events
+    assert event.link == 2 and abs(event.t_start - 0.1) < 0.005
+    k_dec = int(np.searchsorted(t, event.t_detect + window - 1e-9))
+    assert res.link[k_dec - 1] == 3 and np.all(res.link[k_dec:440] == 2)  # provisional, decided
+    # a contact on link 3 itself stays link 3; an event shorter than the window keeps the
+    # provisional link (the highest joint active in it)
+    true3 = np.zeros((600, 3))
+    true3[100:450] = [3.0, 2.0, 1.0]
+    est3, _ = _coupled_estimate(true3, seed=1)
+    assert [e.link for e in CollisionDetector(th).detect(t, est3).events] == [3]
+    short = np.zeros((600, 3))
+    short[100:120] = [3.0, 2.0, 1.0]  # 20 ms, the window is 71 ms
+    assert [e.link for e in CollisionDetector(th).detect(t, short).events] == [3]
+    assert load_thresholds(th.to_dict()).isolation_window == pytest.approx(window)
+    with pytest.raises(ValueError, match="isolation_window"):
+        DetectionThresholds((1.0,), (0.5,), isolation_window=-1.0)

@@ -335,3 +335,30 @@ def pool_runs(runs, skip: float, accel_filter: float):
     speed = None if any(x is None for x in speeds) else np.concatenate(speeds)
     acc = None if any(x is None for x in accs) else np.concatenate(accs)
     return tau, speed, acc, duration
+
+
+def thresholds_from_mapping(cls, mapping, version_expected: int):
+    """``cls(**mapping)`` for :meth:`DetectionThresholds.from_dict`, with clear errors."""
+    from collections.abc import Mapping
+
+    if not isinstance(mapping, Mapping):
+        raise InputError(f"detection thresholds: expected a mapping, got {mapping!r}")
+    version = mapping.get("version", version_expected)
+    if version != version_expected:
+        raise InputError(
+            f"detection thresholds: expected version {version_expected}, got {version!r}"
+        )
+    missing = [k for k in ("high", "low") if k not in mapping]
+    if missing:
+        raise InputError(f"detection thresholds: missing {missing}; got keys {sorted(mapping)}")
+    known = set(cls.__dataclass_fields__) | {"version"}
+    unknown = sorted(set(mapping) - known)
+    if unknown:
+        raise InputError(
+            f"detection thresholds: unknown keys {unknown}; expected some of {sorted(known)}"
+        )
+    kwargs = {k: v for k, v in mapping.items() if k != "version"}
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"detection thresholds: {exc}") from None

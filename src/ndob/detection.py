@@ -16,7 +16,11 @@ with the flag raised.
 
 Isolation: a contact on link k (the link moved by joint k, 1-based) produces external
 torque on joints 1..k only (tau_ext = J_k^T f with J_k's columns k+1..n zero), so the
-contact link is the highest-index joint that has been active during the event.
+contact link is the highest-index joint that has been active during the event. An observer
+whose error dynamics are coupled (L = Y M^-1) also moves the estimate on joints beyond the
+contact link while the estimate settles (for 1-3 time constants of its slowest error mode);
+with ``isolation_window`` = W > 0 the link is decided once, W after the detection, as the
+highest joint active *then* (until then the highest joint active so far is reported).
 
 When ``accel`` is non-zero and no acceleration is given, |ddq| is the backward difference
 of dq through a first-order low-pass of time constant ``accel_filter`` (exact discretization
@@ -75,6 +79,10 @@ class DetectionThresholds:
         before joint i counts for the isolated link (0: as soon as it is active). It rejects the short overshoot that an observer whose
         error dynamics are coupled (L = Y M^-1) puts on joints beyond the contact link;
         until some joint has dwelled, the link reported is the highest active joint
+    isolation_window : s, if > 0 the event's link is decided once, this long after the
+        detection, as the highest joint active at that sample (the coupled observers'
+        transient beyond the contact link has decayed by then); 0: the highest joint ever
+        active in the event
     info : how the thresholds were obtained (plain JSON values), e.g. the learning quantile
     """
 
@@ -86,6 +94,7 @@ class DetectionThresholds:
     min_duration: float = 0.0
     accel_filter: float = 0.01
     isolation_dwell: float = 0.0
+    isolation_window: float = 0.0
     info: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -115,9 +124,8 @@ class DetectionThresholds:
         object.__setattr__(
             self, "accel_filter", _number(self.accel_filter, "accel_filter", 0.0, lo_open=True)
         )
-        object.__setattr__(
-            self, "isolation_dwell", _number(self.isolation_dwell, "isolation_dwell", 0.0)
-        )
+        for name in ("isolation_dwell", "isolation_window"):
+            object.__setattr__(self, name, _number(getattr(self, name), name, 0.0))
         object.__setattr__(self, "info", dict(self.info or {}))
 
     @property
@@ -160,6 +168,7 @@ class DetectionThresholds:
         accel_filter: float = 0.01,
         max_fit_samples: int = 4000,
         isolation_dwell: float = 0.0,
+        isolation_window: float = 0.0,
     ) -> DetectionThresholds:
         """Learn thresholds from a contact-free (free-motion or quiet) run.
 
@@ -182,6 +191,7 @@ class DetectionThresholds:
             accel_filter=accel_filter,
             max_fit_samples=max_fit_samples,
             isolation_dwell=isolation_dwell,
+            isolation_window=isolation_window,
         )
 
     @classmethod
@@ -198,6 +208,7 @@ class DetectionThresholds:
         accel_filter: float = 0.01,
         max_fit_samples: int = 4000,
         isolation_dwell: float = 0.0,
+        isolation_window: float = 0.0,
     ) -> DetectionThresholds:
         """:meth:`learn` from several contact-free runs, each ``(t, tau_ext[, dq[, ddq]])``
         (features computed per run, ``skip`` applied to each, residuals pooled)."""
@@ -237,6 +248,7 @@ class DetectionThresholds:
             min_duration=min_duration,
             accel_filter=accel_filter,
             isolation_dwell=isolation_dwell,
+            isolation_window=isolation_window,
             info=info,
         )
 
@@ -253,35 +265,16 @@ class DetectionThresholds:
             "min_duration": self.min_duration,
             "accel_filter": self.accel_filter,
             "isolation_dwell": self.isolation_dwell,
+            "isolation_window": self.isolation_window,
             "info": dict(self.info),
         }
 
     @classmethod
     def from_dict(cls, mapping: Mapping[str, Any]) -> DetectionThresholds:
         """Inverse of :meth:`to_dict` (clear errors for missing or malformed entries)."""
-        if not isinstance(mapping, Mapping):
-            raise InputError(f"detection thresholds: expected a mapping, got {mapping!r}")
-        version = mapping.get("version", FORMAT_VERSION)
-        if version != FORMAT_VERSION:
-            raise InputError(
-                f"detection thresholds: expected version {FORMAT_VERSION}, got {version!r}"
-            )
-        missing = [k for k in ("high", "low") if k not in mapping]
-        if missing:
-            raise InputError(f"detection thresholds: missing {missing}; got keys {sorted(mapping)}")
-        known = {f for f in cls.__dataclass_fields__} | {"version"}
-        unknown = sorted(set(mapping) - known)
-        if unknown:
-            raise InputError(
-                f"detection thresholds: unknown keys {unknown}; expected some of {sorted(known)}"
-            )
-        kwargs = {k: v for k, v in mapping.items() if k != "version"}
-        try:
-            return cls(**kwargs)
-        except (TypeError, ValueError) as exc:
-            if isinstance(exc, InputError):
-                raise InputError(f"detection thresholds: {exc}") from None
-            raise InputError(f"detection thresholds: {exc}") from None
+        from ._detection import thresholds_from_mapping
+
+        return thresholds_from_mapping(cls, mapping, FORMAT_VERSION)
 
 
 def load_thresholds(mapping: Mapping[str, Any]) -> DetectionThresholds:
@@ -350,6 +343,9 @@ class CollisionDetector:
         self._link = 0
         self._iso = 0  # highest joint that has dwelled in this event
         self._dwell = self.thresholds.isolation_dwell
+        self._window = self.thresholds.isolation_window
+        self._t_detect = math.nan
+        self._decided = False  # the event's link is decided (isolation_window elapsed)
         self._contact = False
         self._onset = math.nan
         self._pending = False  # some joint above thr_high but not yet active
@@ -447,11 +443,18 @@ class CollisionDetector:
         if enter.any():
             if not self._contact:
                 self._onset = float(np.min(self._since[enter]))
+                self._t_detect = t
             self._active |= enter
         self._active &= ~leave
         contact = bool(self._active.any())
         if not contact:
             self._link = self._iso = 0
+            self._decided = False
+        elif self._decided:
+            pass
+        elif self._window > 0.0 and t - self._t_detect >= self._window - 1e-12:
+            self._link = int(self._idx[self._active].max())
+            self._decided = True
         else:
             dwelled = self._active & above & (t - self._since >= self._dwell - 1e-12)
             if dwelled.any():
