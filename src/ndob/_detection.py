@@ -362,3 +362,24 @@ def thresholds_from_mapping(cls, mapping, version_expected: int):
         return cls(**kwargs)
     except (TypeError, ValueError) as exc:
         raise InputError(f"detection thresholds: {exc}") from None
+
+
+def observer_mapping(mapping, observer: str | None):
+    """The thresholds' mapping inside ``mapping`` for :func:`ndob.load_thresholds`: under
+    ``"detection"`` if present, and there the ``observer``'s entry when stored per observer."""
+    from collections.abc import Mapping
+
+    if isinstance(mapping, Mapping) and "detection" in mapping:
+        mapping = mapping["detection"]
+    per_observer = isinstance(mapping, Mapping) and mapping and "high" not in mapping
+    if per_observer and all(isinstance(v, Mapping) for v in mapping.values()):
+        key = None if observer is None else observer.lower().replace("-", "_")
+        key = None if key is None else key.removesuffix("_modified")
+        names = {k.lower().replace("-", "_"): k for k in mapping}
+        if key not in names:
+            raise InputError(
+                f"detection thresholds: stored for the observers {sorted(mapping)}, expected "
+                f"one of them, got observer={observer!r}"
+            )
+        mapping = mapping[names[key]]
+    return mapping

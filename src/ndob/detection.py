@@ -282,20 +282,9 @@ def load_thresholds(mapping: Mapping[str, Any], observer: str | None = None) -> 
     calibration mapping (CAL.json) holding it under the key ``"detection"``, where
     ``ndob calibrate`` stores one per observer (``{"gmob": {...}, "proposed": {...}}``):
     ``observer`` (a registry name, ``_modified`` allowed) picks one."""
-    if isinstance(mapping, Mapping) and "detection" in mapping:
-        mapping = mapping["detection"]
-    per_observer = isinstance(mapping, Mapping) and mapping and "high" not in mapping
-    if per_observer and all(isinstance(v, Mapping) for v in mapping.values()):
-        key = None if observer is None else observer.lower().replace("-", "_")
-        key = None if key is None else key.removesuffix("_modified")
-        names = {k.lower().replace("-", "_"): k for k in mapping}
-        if key not in names:
-            raise InputError(
-                f"detection thresholds: stored for the observers {sorted(mapping)}, expected "
-                f"one of them, got observer={observer!r}"
-            )
-        mapping = mapping[names[key]]
-    return DetectionThresholds.from_dict(mapping)
+    from ._detection import observer_mapping
+
+    return DetectionThresholds.from_dict(observer_mapping(mapping, observer))
 
 
 # ----------------------------------------------------------------------------------------
