@@ -92,8 +92,9 @@ class CollisionConfig:
 
 @dataclass
 class CollisionValidation:
-    """Per trial: link, speed, kind, force, detected, delay_s, link_found; and the
-    false alarms of the free-motion run (events) and before the trials' contacts."""
+    """Per trial: link, speed, kind, force, detected, delay_s (from the onset),
+    delay_10N_s, delay_visible_s, link_found, events_before_contact; and the false alarms
+    of the free-motion run (events) and before the trials' contacts."""
 
     trials: list[dict[str, Any]]
     free_motion_events: int
@@ -310,6 +311,7 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
                         "delay_10N_s": math.nan if hit is None else hit.t_detect - t10,
                         "delay_visible_s": math.nan if hit is None else hit.t_detect - t_vis,
                         "link_found": 0 if hit is None else hit.link,
+                        "events_before_contact": len(before),
                     }
                 )
                 if progress:
