@@ -267,27 +267,3 @@ def test_isolation_window_waits_out_the_coupled_observer_transient():
     assert load_thresholds(th.to_dict()).isolation_window == pytest.approx(window)
     with pytest.raises(ValueError, match="isolation_window"):
         DetectionThresholds((1.0,), (0.5,), isolation_window=-1.0)
-
-
-def test_cusum_entry_finds_a_sustained_step_below_the_threshold_sooner():
-    rng = np.random.default_rng(3)
-    t = np.arange(4000) * DT
-    free = 0.1 * rng.standard_normal((4000, 2))
-    plain = DetectionThresholds.learn(t, free, min_duration=0.002)
-    th = DetectionThresholds.learn(t, free, min_duration=0.002, cusum_ref=0.4)
-    assert th.high == plain.high and all(h > 0 for h in th.cusum_height)
-    # held-out noise: no event either way
-    held = 0.1 * rng.standard_normal((4000, 2))
-    assert CollisionDetector(th).detect(t, held).n_events == 0
-    # a contact whose estimate rises slowly (first order, 30 1/s) to 1.5 x thr_high on joint 2
-    step = held.copy()
-    rise = 1.5 * th.high[1] * (1.0 - np.exp(-30.0 * np.clip(t - 2.0, 0.0, None)))
-    step[:, 1] += rise
-    e_plain = CollisionDetector(plain).detect(t, step).events
-    e_cusum = CollisionDetector(th).detect(t, step).events
-    assert e_plain and len(e_cusum) == 1 and e_cusum[0].link == 2
-    assert e_cusum[0].t_detect < e_plain[0].t_detect - 0.005
-    assert 2.0 <= e_cusum[0].t_start <= e_cusum[0].t_detect
-    assert load_thresholds(th.to_dict()) == th
-    with pytest.raises(ValueError, match="cusum_ref"):
-        DetectionThresholds((1.0,), (0.5,), cusum_ref=0.5)  # no height

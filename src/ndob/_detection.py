@@ -97,16 +97,6 @@ def _features(
 
 
 @dataclass(frozen=True)
-class DetectorState:
-    """The detector after one sample: ``contact`` (any joint active), ``link`` (1-based
-    index of the isolated link, 0 without contact), ``active`` (per joint)."""
-
-    contact: bool
-    link: int
-    active: tuple[bool, ...]
-
-
-@dataclass(frozen=True)
 class CollisionEvent:
     """One contact: t_start (first sample above thr_high of the joint that raised the
     flag), t_detect (when the flag was raised), t_end (first sample with the flag down, or
@@ -393,28 +383,3 @@ def observer_mapping(mapping, observer: str | None):
             )
         mapping = mapping[names[key]]
     return mapping
-
-
-def learn_cusum_height(th, runs, skip: float, ref: float) -> np.ndarray:
-    """Per joint, the largest CUSUM of |r| / thr_high - ``ref`` (s) over the contact-free
-    ``runs`` (each ``(t, tau_ext[, dq[, ddq]])``, ``skip`` s dropped), at least one sample's
-    worth at the threshold, for :meth:`DetectionThresholds.learn_runs`."""
-    from .detection import CollisionDetector
-
-    if not 0.0 < ref < 1.0:
-        raise InputError(f"cusum_ref: expected 0 (off) or a number in (0, 1), got {ref!r}")
-    det = CollisionDetector(th)
-    height = np.zeros(th.n)
-    steps = []
-    for run in runs:
-        t, tau_ext, dq, ddq = (tuple(run) + (None, None))[:4]
-        res = det.detect(t, tau_ext, dq=dq, ddq=ddq)
-        keep = res.t >= res.t[0] + skip
-        m, tk = res.margin[keep], res.t[keep]
-        s = np.zeros(th.n)
-        for k in range(1, len(tk)):
-            s = np.maximum(0.0, s + (m[k] - ref) * (tk[k] - tk[k - 1]))
-            np.maximum(height, s, out=height)
-        steps.append(np.diff(tk))
-    floor = (1.0 - ref) * float(np.median(np.concatenate(steps)))
-    return np.maximum(height, floor)

@@ -22,13 +22,6 @@ contact link while the estimate settles (for 1-3 time constants of its slowest e
 with ``isolation_window`` = W > 0 the link is decided once, W after the detection, as the
 highest joint active *then* (until then the highest joint active so far is reported).
 
-With ``cusum_ref`` = nu in (0, 1) a joint also becomes active when the one-sided CUSUM of its
-margin, S_i <- max(0, S_i + (|r_i| / thr_high_i - nu) dt), exceeds ``cusum_height``_i
-(seconds of excess, learned as ``margin`` x its maximum over the contact-free runs): a
-residual that stays below thr_high but well above its usual level is found without waiting
-for the slow estimate to reach thr_high. Joint i then leaves once |r_i| < thr_low_i and S_i
-has run down to 0.
-
 When ``accel`` is non-zero and no acceleration is given, |ddq| is the backward difference
 of dq through a first-order low-pass of time constant ``accel_filter`` (exact discretization
 for a constant input over the step, stable for every dt): the same recursion in
@@ -40,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -48,7 +41,6 @@ import numpy as np
 from ._detection import (
     CollisionEvent,
     DetectionResult,
-    DetectorState,
     _accel_gain,
     _ncols,
     _number,
@@ -91,8 +83,6 @@ class DetectionThresholds:
         detection, as the highest joint active at that sample (the coupled observers'
         transient beyond the contact link has decayed by then); 0: the highest joint ever
         active in the event
-    cusum_ref : nu of the CUSUM entry (0: off), a fraction of thr_high
-    cusum_height : (n,) s, the CUSUM's entry level per joint (learned)
     info : how the thresholds were obtained (plain JSON values), e.g. the learning quantile
     """
 
@@ -105,8 +95,6 @@ class DetectionThresholds:
     accel_filter: float = 0.01
     isolation_dwell: float = 0.0
     isolation_window: float = 0.0
-    cusum_ref: float = 0.0
-    cusum_height: tuple[float, ...] = ()
     info: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -126,7 +114,7 @@ class DetectionThresholds:
                 f"low: expected low <= high on every joint (hysteresis), got low > high on "
                 f"joints {bad}: low {list(low)}, high {list(high)}"
             )
-        for name in ("offset", "speed", "accel", "cusum_height"):
+        for name in ("offset", "speed", "accel"):
             value = getattr(self, name)
             value = 0.0 if value is None or np.size(value) == 0 else value
             object.__setattr__(self, name, _tuple(value, n, name, nonneg=name != "offset"))
@@ -136,13 +124,8 @@ class DetectionThresholds:
         object.__setattr__(
             self, "accel_filter", _number(self.accel_filter, "accel_filter", 0.0, lo_open=True)
         )
-        for name in ("isolation_dwell", "isolation_window", "cusum_ref"):
+        for name in ("isolation_dwell", "isolation_window"):
             object.__setattr__(self, name, _number(getattr(self, name), name, 0.0))
-        if self.cusum_ref >= 1.0 or (self.cusum_ref > 0.0 and not all(self.cusum_height)):
-            raise InputError(
-                f"cusum_ref: expected 0 (off) or a number in (0, 1) with cusum_height > 0 on "
-                f"every joint, got {self.cusum_ref!r} and {list(self.cusum_height)}"
-            )
         object.__setattr__(self, "info", dict(self.info or {}))
 
     @property
@@ -170,7 +153,22 @@ class DetectionThresholds:
 
     @classmethod
     def learn(
-        cls, t: object, tau_ext: object, dq: object = None, ddq: object = None, **options: Any
+        cls,
+        t: object,
+        tau_ext: object,
+        dq: object = None,
+        ddq: object = None,
+        *,
+        quantile: float = 0.999,
+        margin: float = 1.5,
+        low_ratio: float = 0.5,
+        min_duration: float = 0.004,
+        skip: float = 0.0,
+        offset: bool = True,
+        accel_filter: float = 0.01,
+        max_fit_samples: int = 4000,
+        isolation_dwell: float = 0.0,
+        isolation_window: float = 0.0,
     ) -> DetectionThresholds:
         """Learn thresholds from a contact-free (free-motion or quiet) run.
 
@@ -181,11 +179,20 @@ class DetectionThresholds:
         then high = ``margin`` x k x e with k the ``quantile`` of |r| / e over all samples
         (so without speed terms, high = margin x that quantile of |r|); low = ``low_ratio``
         x high. ``skip`` seconds at the start are ignored (the observer's start transient).
-        ``options``: those of :meth:`learn_runs` (quantile=0.999, margin=1.5, low_ratio=0.5,
-        min_duration=0.004, skip=0, offset=True, accel_filter=0.01, max_fit_samples=4000,
-        isolation_dwell=0, isolation_window=0, cusum_ref=0).
         """
-        return cls.learn_runs([(t, tau_ext, dq, ddq)], **options)
+        return cls.learn_runs(
+            [(t, tau_ext, dq, ddq)],
+            quantile=quantile,
+            margin=margin,
+            low_ratio=low_ratio,
+            min_duration=min_duration,
+            skip=skip,
+            offset=offset,
+            accel_filter=accel_filter,
+            max_fit_samples=max_fit_samples,
+            isolation_dwell=isolation_dwell,
+            isolation_window=isolation_window,
+        )
 
     @classmethod
     def learn_runs(
@@ -202,7 +209,6 @@ class DetectionThresholds:
         max_fit_samples: int = 4000,
         isolation_dwell: float = 0.0,
         isolation_window: float = 0.0,
-        cusum_ref: float = 0.0,
     ) -> DetectionThresholds:
         """:meth:`learn` from several contact-free runs, each ``(t, tau_ext[, dq[, ddq]])``
         (features computed per run, ``skip`` applied to each, residuals pooled)."""
@@ -233,7 +239,7 @@ class DetectionThresholds:
             "low_ratio": ratio,
             "max_abs_residual": res.max(axis=0).tolist(),
         }
-        th = cls(
+        return cls(
             tuple(high),
             tuple(ratio * high),
             offset=tuple(off),
@@ -245,12 +251,6 @@ class DetectionThresholds:
             isolation_window=isolation_window,
             info=info,
         )
-        if not cusum_ref:
-            return th
-        from ._detection import learn_cusum_height
-
-        height = learn_cusum_height(th, runs, skip_v, _number(cusum_ref, "cusum_ref", 0.0))
-        return replace(th, cusum_ref=cusum_ref, cusum_height=tuple(margin_v * height))
 
     # -- plain JSON --------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -266,8 +266,6 @@ class DetectionThresholds:
             "accel_filter": self.accel_filter,
             "isolation_dwell": self.isolation_dwell,
             "isolation_window": self.isolation_window,
-            "cusum_ref": self.cusum_ref,
-            "cusum_height": list(self.cusum_height),
             "info": dict(self.info),
         }
 
@@ -292,6 +290,16 @@ def load_thresholds(mapping: Mapping[str, Any], observer: str | None = None) -> 
 # ----------------------------------------------------------------------------------------
 # Streaming detector
 # ----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DetectorState:
+    """The detector after one sample: ``contact`` (any joint active), ``link`` (1-based
+    index of the isolated link, 0 without contact), ``active`` (per joint)."""
+
+    contact: bool
+    link: int
+    active: tuple[bool, ...]
 
 
 class CollisionDetector:
@@ -320,8 +328,6 @@ class CollisionDetector:
         self._accel = np.array(th.accel) if th.uses_accel else None
         self._needs_dq = th.uses_speed or th.uses_accel
         self._idx = np.arange(1, self.n + 1)
-        self._cref = th.cusum_ref
-        self._ch = np.array(th.cusum_height) if th.cusum_ref > 0.0 else None
         self.reset()
 
     @property
@@ -346,8 +352,6 @@ class CollisionDetector:
         self._onset = math.nan
         self._pending = False  # some joint above thr_high but not yet active
         self._r = np.zeros(n)  # |tau_ext - offset| of the last sample
-        self._s = np.zeros(n)  # the CUSUM of the margin (s)
-        self._s_start = np.full(n, np.nan)  # when it last rose from 0
         self._above = np.zeros(n, dtype=bool)
         self._hi = self._high  # thr_high of the last sample
         self._state = self._idle = DetectorState(False, 0, (False,) * n)
@@ -399,17 +403,15 @@ class CollisionDetector:
         else:
             hi, lo = self._high, self._low
         self._hi = hi
-        cus = None if self._ch is None else self._cusum(t, r / hi)
         self._last_t = t
         above = np.greater(r, hi, out=self._above)
-        alarm = cus is not None and True in cus.tolist()
-        if not (self._contact or self._pending or alarm or True in above.tolist()):
+        if not (self._contact or self._pending or True in above.tolist()):
             self._state = self._idle
             return self._idle
         since = self._since
         since[~above] = np.nan
         since[above & np.isnan(since)] = t
-        self._transition(t, r, above, lo, cus)
+        self._transition(t, r, above, lo)
         self._pending = bool((above & ~self._active).any())
         if self._contact:
             self._state = DetectorState(True, self._link, tuple(self._active.tolist()))
@@ -436,27 +438,13 @@ class CollisionDetector:
             extra = extra + self._accel * np.abs(ddq)
         return extra
 
-    def _cusum(self, t: float, m: np.ndarray) -> np.ndarray:
-        dt = t - self._last_t if math.isfinite(self._last_t) else 0.0
-        s = self._s
-        rising = s <= 0.0
-        s += (m - self._cref) * dt
-        np.maximum(s, 0.0, out=s)
-        self._s_start[rising & (s > 0.0)] = t - dt
-        return s > self._ch
-
-    def _transition(self, t, r, above, lo, cus=None) -> None:
+    def _transition(self, t: float, r: np.ndarray, above: np.ndarray, lo: np.ndarray) -> None:
         md = self.thresholds.min_duration
         enter = above & ~self._active & (t - self._since >= md - 1e-12)
-        if cus is not None:
-            enter |= cus & ~self._active
         leave = self._active & (r < lo)
-        if cus is not None:  # a joint stays active until its CUSUM has run down to 0
-            leave &= self._s <= 0.0
         if enter.any():
             if not self._contact:
-                start = np.where(np.isnan(self._since), self._s_start, self._since)
-                self._onset = float(np.nanmin(start[enter]))
+                self._onset = float(np.min(self._since[enter]))
                 self._t_detect = t
             self._active |= enter
         self._active &= ~leave

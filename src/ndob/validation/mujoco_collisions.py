@@ -85,8 +85,6 @@ class CollisionConfig:
     # about 1.5 time constants of the observer's slowest error mode (Y M^-1 at q_ready:
     # 30.7 1/s), by which the coupled transient beyond the contact link has decayed
     isolation_window: float = 0.05
-    # nu of the detector's CUSUM entry (0: off; see docs/detection.md)
-    cusum_ref: float = 0.0
     seed: int = 0
 
     def replace(self, **changes: Any) -> CollisionConfig:
@@ -278,7 +276,6 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
         min_duration=cfg.min_duration,
         isolation_dwell=cfg.isolation_dwell,
         isolation_window=cfg.isolation_window,
-        cusum_ref=cfg.cusum_ref,
     )
     det = ndob.CollisionDetector(th)
     free = _estimate(plant, *plant.run(cfg.free_duration, rng, max(cfg.speeds))[:3])
