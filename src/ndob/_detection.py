@@ -335,3 +335,51 @@ def pool_runs(runs, skip: float, accel_filter: float):
     speed = None if any(x is None for x in speeds) else np.concatenate(speeds)
     acc = None if any(x is None for x in accs) else np.concatenate(accs)
     return tau, speed, acc, duration
+
+
+def thresholds_from_mapping(cls, mapping, version_expected: int):
+    """``cls(**mapping)`` for :meth:`DetectionThresholds.from_dict`, with clear errors."""
+    from collections.abc import Mapping
+
+    if not isinstance(mapping, Mapping):
+        raise InputError(f"detection thresholds: expected a mapping, got {mapping!r}")
+    version = mapping.get("version", version_expected)
+    if version != version_expected:
+        raise InputError(
+            f"detection thresholds: expected version {version_expected}, got {version!r}"
+        )
+    missing = [k for k in ("high", "low") if k not in mapping]
+    if missing:
+        raise InputError(f"detection thresholds: missing {missing}; got keys {sorted(mapping)}")
+    known = set(cls.__dataclass_fields__) | {"version"}
+    unknown = sorted(set(mapping) - known)
+    if unknown:
+        raise InputError(
+            f"detection thresholds: unknown keys {unknown}; expected some of {sorted(known)}"
+        )
+    kwargs = {k: v for k, v in mapping.items() if k != "version"}
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"detection thresholds: {exc}") from None
+
+
+def observer_mapping(mapping, observer: str | None):
+    """The thresholds' mapping inside ``mapping`` for :func:`ndob.load_thresholds`: under
+    ``"detection"`` if present, and there the ``observer``'s entry when stored per observer."""
+    from collections.abc import Mapping
+
+    if isinstance(mapping, Mapping) and "detection" in mapping:
+        mapping = mapping["detection"]
+    per_observer = isinstance(mapping, Mapping) and mapping and "high" not in mapping
+    if per_observer and all(isinstance(v, Mapping) for v in mapping.values()):
+        key = None if observer is None else observer.lower().replace("-", "_")
+        key = None if key is None else key.removesuffix("_modified")
+        names = {k.lower().replace("-", "_"): k for k in mapping}
+        if key not in names:
+            raise InputError(
+                f"detection thresholds: stored for the observers {sorted(mapping)}, expected "
+                f"one of them, got observer={observer!r}"
+            )
+        mapping = mapping[names[key]]
+    return mapping
