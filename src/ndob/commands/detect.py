@@ -55,6 +55,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=0.0,
         help="s a joint must stay above its entry threshold to count for the link (0)",
     )
+    d.add_argument(
+        "--isolation-window",
+        type=float,
+        default=0.0,
+        help="s after the detection at which the link is decided, from the joints active "
+        "then (0: the highest joint active during the event)",
+    )
     d.add_argument("--margin", type=float, default=1.5, help="learned: x envelope (1.5)")
     d.add_argument("--quantile", type=float, default=0.999, help="learned: quantile (0.999)")
     d.add_argument(
@@ -157,7 +164,9 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
         th = DetectionThresholds.constant(
             _one(args.threshold), model.n, low_ratio=args.low_ratio, min_duration=args.min_duration
         )
-        th = dataclasses.replace(th, isolation_dwell=args.isolation_dwell)
+        th = dataclasses.replace(
+            th, isolation_dwell=args.isolation_dwell, isolation_window=args.isolation_window
+        )
         return th, "given"
     if args.learn_from:
         runs = []
@@ -172,6 +181,7 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
             min_duration=args.min_duration,
             skip=args.settle,
             isolation_dwell=args.isolation_dwell,
+            isolation_window=args.isolation_window,
         )
         return th, f"learned from {len(runs)} log(s)"
     if stored is not None:
