@@ -23,13 +23,18 @@ import os
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-from scipy.optimize import minimize
-from scipy.stats import qmc
 
 from ._json import dumps
 from ._validation import as_float, positive, vector
 from .errors import GainError, InputError, ModelError
 from .models.base import RobotModel, check_mass_matrix, is_robot_model
+
+
+def _minimize():
+    """scipy.optimize.minimize, imported on first use (keeps `import ndob` fast)."""
+    from scipy.optimize import minimize
+
+    return minimize
 
 
 @dataclass(frozen=True)
@@ -143,6 +148,8 @@ def _candidates(lo: np.ndarray, hi: np.ndarray, active: np.ndarray, seed: int) -
         axes = [np.linspace(lo[i], hi[i], per) for i in np.flatnonzero(active)]
         pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, d)
     else:
+        from scipy.stats import qmc  # imported on use: scipy.stats costs ~0.6 s to import
+
         sob = qmc.Sobol(d, scramble=True, seed=seed)
         pts = qmc.scale(sob.random_base2(12), lo[active], hi[active])
     out = np.tile(mid, (len(pts), 1))
@@ -187,7 +194,7 @@ def model_bounds(model: RobotModel, seed: int = 0, starts: int = 6) -> ModelBoun
             return -float(_features(model, q)[j])
 
         for i in order:
-            res = minimize(
+            res = _minimize()(
                 neg, cand[i][idx], method="Nelder-Mead",
                 options={"xatol": 1e-9, "fatol": 1e-13, "maxiter": 4000},
             )  # fmt: skip
