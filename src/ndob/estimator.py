@@ -169,6 +169,7 @@ class Estimator:
             self._e_nominal = np.exp(-self._a_v * self.dt)
             self._c_nominal = (1.0 - self._e_nominal) / self.dt
             self._eig = _symmetric_eig()
+            self._scale = np.outer(self._isy, self._isy)
             self._add_friction = self.modified and self._k.has_friction
             self._has_friction = self._k.has_friction
         else:
@@ -261,7 +262,7 @@ class Estimator:
         if self._add_friction:
             h = h + k.friction(mid[1])
         r = ndob_residual(m, h, s0[1], s1[1], tau, dt)
-        x, w, _ = ndob_blend(m, r, self._x, dt, self._isy, self._eig)  # the observer's update
+        x, w, _ = ndob_blend(m, r, self._x, dt, self._isy, self._eig, self._scale)
         if not w[0] > 0.0:
             if not np.isfinite(m).all():
                 raise NonFiniteError(

@@ -486,16 +486,23 @@ def ndob_residual(
 
 
 def ndob_blend(
-    m: np.ndarray, r: np.ndarray, x: np.ndarray, dt: float, isy: np.ndarray, eigh=None
+    m: np.ndarray,
+    r: np.ndarray,
+    x: np.ndarray,
+    dt: float,
+    isy: np.ndarray,
+    eigh=None,
+    scale: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """x <- r + Phi (x - r) with Phi = expm(-Y M^{-1} dt), without forming Phi.
 
     With B = Y^{-1/2} M Y^{-1/2} = U diag(mu) U^T (``isy`` = Y^{-1/2} as a vector),
     Phi = Y^{1/2} U diag(exp(-dt/mu)) U^T Y^{-1/2}. Returns (x_new, mu, U); mu[0] > 0 says
     that M is positive definite (the caller raises otherwise). ``eigh(B) -> (mu, U)``:
-    a symmetric eigensolver (default numpy's).
+    a symmetric eigensolver (default numpy's); ``scale``: outer(isy, isy), if the caller
+    keeps it (a control loop).
     """
-    mu, u = (eigh or np.linalg.eigh)(m * np.outer(isy, isy))
+    mu, u = (eigh or np.linalg.eigh)(m * (np.outer(isy, isy) if scale is None else scale))
     d = (x - r) * isy
     return r + u.dot(np.exp(-dt / mu) * d.dot(u)) / isy, mu, u
 
