@@ -31,7 +31,13 @@ import numpy as np
 
 from .._validation import positive, vector
 from ..errors import InputError, NonFiniteError, ShapeError, TimeStepError
-from ..models.base import RobotModel, check_symmetric, is_robot_model, raise_not_pd
+from ..models.base import (
+    RobotModel,
+    check_mass_matrix,
+    check_symmetric,
+    is_robot_model,
+    raise_not_pd,
+)
 
 
 @dataclass(frozen=True)
@@ -417,6 +423,31 @@ def check_finite_rows(name: str, t: np.ndarray, *outputs: np.ndarray) -> None:
         raise err
 
 
+def momentum(model: RobotModel, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """p = M(q) dq, with M checked symmetric positive definite (only then a momentum)."""
+    m = np.asarray(model.mass(q), dtype=float)
+    check_mass_matrix(m, q, model.name)
+    return m @ dq
+
+
+def momentum_known(
+    model: RobotModel,
+    q0: np.ndarray,
+    q1: np.ndarray,
+    v0: np.ndarray,
+    v1: np.ndarray,
+    tau: np.ndarray,
+    modified: bool,
+) -> np.ndarray:
+    """The known part of pdot = tau + C^T(q, v) v - g(q) [- f(v)] + tau_d (Property 3) at
+    the step midpoint: what the momentum observers (GMOB, sliding-mode, Kalman) integrate."""
+    qm, vm = 0.5 * (q0 + q1), 0.5 * (v0 + v1)
+    known = tau + model.coriolis(qm, vm).T @ vm - model.gravity(qm)
+    if modified:
+        known = known - model.friction(vm)
+    return known
+
+
 def ndob_transition(
     m: np.ndarray, y: np.ndarray, dt: float, q: np.ndarray, name: str
 ) -> np.ndarray:
@@ -431,6 +462,12 @@ def ndob_transition(
     mu, u = np.linalg.eigh(isy[:, None] * m * isy[None, :])
     if not mu[0] > 0.0:
         raise_not_pd(m, q, name)
+    return transition_from_eig(mu, u, isy, dt)
+
+
+def transition_from_eig(mu: np.ndarray, u: np.ndarray, isy: np.ndarray, dt: float) -> np.ndarray:
+    """Phi = Y^{1/2} U diag(exp(-dt/mu)) U^T Y^{-1/2} from the eigendecomposition
+    Y^{-1/2} M Y^{-1/2} = U diag(mu) U^T (``isy`` = Y^{-1/2} as a vector)."""
     return (u / isy[:, None]) @ (np.exp(-dt / mu)[:, None] * u.T) * isy[None, :]
 
 
@@ -473,8 +510,7 @@ def ndob_update(
     x_new, mu, u = ndob_blend(m, r, x, dt, isy)
     if not mu[0] > 0.0:
         raise_not_pd(m, qm, model.name)
-    phi = (u / isy[:, None]) @ (np.exp(-dt / mu)[:, None] * u.T) * isy[None, :]
-    return x_new, r, phi
+    return x_new, r, transition_from_eig(mu, u, isy, dt)
 
 
 def ndob_residual(

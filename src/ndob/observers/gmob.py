@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import gain_vector
-from ..models.base import RobotModel, check_mass_matrix
-from .base import DisturbanceObserver, segments
+from ..models.base import RobotModel
+from .base import DisturbanceObserver, momentum, momentum_known, segments
 
 
 class GMOB(DisturbanceObserver):
@@ -44,24 +44,14 @@ class GMOB(DisturbanceObserver):
         self._p0 = np.zeros(self.n)
         self._p_last = self._p
 
-    def _mass(self, q: np.ndarray) -> np.ndarray:
-        """M(q), checked symmetric positive definite (p = M qd is only a momentum then)."""
-        m = np.asarray(self.model.mass(q), dtype=float)
-        check_mass_matrix(m, q, self.model.name)
-        return m
-
     def _reset(self) -> None:
-        self._p = self._mass(self._q) @ self._v
+        self._p = momentum(self.model, self._q, self._v)
         self._p0 = self._p.copy()
         self.internals = {"p": self._p.copy(), "Gamma": self._p - self._p0 - self._x / self.gain}
 
     def _update(self, q, dq, tau, dt) -> np.ndarray:
-        model = self.model
-        p = self._mass(q) @ dq
-        qm, vm = 0.5 * (self._q + q), 0.5 * (self._v + dq)
-        known = tau + model.coriolis(qm, vm).T @ vm - model.gravity(qm)
-        if self.modified:
-            known = known - model.friction(vm)
+        p = momentum(self.model, q, dq)
+        known = momentum_known(self.model, self._q, q, self._v, dq, tau, self.modified)
         r = (p - self._p) / dt - known
         phi = np.exp(-self.gain * dt)
         self._x = r + phi * (self._x - r)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import gain_vector
-from ..models.base import RobotModel, check_mass_matrix
-from .base import DisturbanceObserver
+from ..models.base import RobotModel
+from .base import DisturbanceObserver, momentum, momentum_known
 
 
 class KalmanObserver(DisturbanceObserver):
@@ -59,11 +59,6 @@ class KalmanObserver(DisturbanceObserver):
         self._p_hat = np.zeros(self.n)
         self._cov = np.zeros((3, self.n))  # P11, P12, P22 per joint
 
-    def _momentum(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        m = np.asarray(self.model.mass(q), dtype=float)
-        check_mass_matrix(m, q, self.model.name)
-        return m @ dq
-
     @property
     def covariance(self) -> np.ndarray:
         """The state covariance per joint, shape (n, 2, 2), order (momentum, disturbance)."""
@@ -71,16 +66,12 @@ class KalmanObserver(DisturbanceObserver):
         return np.stack([np.stack([p11, p12], -1), np.stack([p12, p22], -1)], -2)
 
     def _reset(self) -> None:
-        self._p_hat = self._momentum(self._q, self._v)
+        self._p_hat = momentum(self.model, self._q, self._v)
         self._cov = np.zeros((3, self.n))
         self.internals = {"p_hat": self._p_hat.copy()}
 
     def _update(self, q, dq, tau, dt) -> np.ndarray:
-        model = self.model
-        qm, vm = 0.5 * (self._q + q), 0.5 * (self._v + dq)
-        u = tau + model.coriolis(qm, vm).T @ vm - model.gravity(qm)
-        if self.modified:
-            u = u - model.friction(vm)
+        u = momentum_known(self.model, self._q, q, self._v, dq, tau, self.modified)
         # predict
         scale = dt / self.dt
         qp, qd = self.q_momentum * scale, self.q_disturbance * scale
@@ -90,7 +81,7 @@ class KalmanObserver(DisturbanceObserver):
         m12 = p12 + dt * p22 + qd * dt / 2.0
         m22 = p22 + qd
         # update with the measured momentum
-        p = self._momentum(q, dq)
+        p = momentum(self.model, q, dq)
         s = m11 + self.r
         k1, k2 = m11 / s, m12 / s
         innov = p - p_pred

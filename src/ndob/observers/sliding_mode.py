@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import gain_vector
-from ..models.base import RobotModel, check_mass_matrix
-from .base import DisturbanceObserver
+from ..models.base import RobotModel
+from .base import DisturbanceObserver, momentum, momentum_known
 
 
 class SlidingModeObserver(DisturbanceObserver):
@@ -67,22 +67,13 @@ class SlidingModeObserver(DisturbanceObserver):
         self.s2 = gain_vector(s2, self.n, "s2")
         self._p_hat = np.zeros(self.n)
 
-    def _momentum(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        m = np.asarray(self.model.mass(q), dtype=float)
-        check_mass_matrix(m, q, self.model.name)
-        return m @ dq
-
     def _reset(self) -> None:
-        self._p_hat = self._momentum(self._q, self._v)
+        self._p_hat = momentum(self.model, self._q, self._v)
         self.internals = {"p_hat": self._p_hat.copy(), "e": np.zeros(self.n)}
 
     def _update(self, q, dq, tau, dt) -> np.ndarray:
-        model = self.model
-        p = self._momentum(q, dq)
-        qm, vm = 0.5 * (self._q + q), 0.5 * (self._v + dq)
-        known = tau + model.coriolis(qm, vm).T @ vm - model.gravity(qm)
-        if self.modified:
-            known = known - model.friction(vm)
+        p = momentum(self.model, q, dq)
+        known = momentum_known(self.model, self._q, q, self._v, dq, tau, self.modified)
         w = self._p_hat - p + dt * (known + self._x)
         a = 1.0 + dt * self.t2 + dt * dt * self.s2
         b = dt * self.t1
