@@ -23,13 +23,13 @@ take one velocity vector (n,) or a stack (K, n) and are vectorized.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..errors import InputError, NonFiniteError, ShapeError
+from .joint_friction import sharpness_value
 
 __all__ = ["Friction"]
 
@@ -110,14 +110,7 @@ class Friction:
             raise InputError(
                 f"Friction.stribeck_velocity: expected values > 0, got {list(self.stribeck_velocity)}"
             )
-        try:
-            sharp = float(self.sharpness)
-        except (TypeError, ValueError):
-            sharp = math.nan
-        if not math.isfinite(sharp) or sharp <= 0.0:
-            raise InputError(
-                f"Friction.sharpness: expected a finite number > 0, got {self.sharpness!r}"
-            )
+        sharp = sharpness_value(self.sharpness, "Friction")
         object.__setattr__(self, "sharpness", sharp)
         object.__setattr__(self, "_arrays", {f: np.array(getattr(self, f)) for f in _FIELDS})
 

@@ -42,14 +42,7 @@ class JointFriction:
         for label, vals in (("viscous", visc), ("coulomb", coul)):
             if not all(math.isfinite(x) and x >= 0.0 for x in vals):
                 raise InputError(f"JointFriction.{label}: expected finite values >= 0, got {vals}")
-        try:
-            sharp = float(self.sharpness)
-        except (TypeError, ValueError):
-            sharp = math.nan
-        if not math.isfinite(sharp) or sharp <= 0.0:
-            raise InputError(
-                f"JointFriction.sharpness: expected a finite number > 0, got {self.sharpness!r}"
-            )
+        sharp = sharpness_value(self.sharpness, "JointFriction")
         object.__setattr__(self, "viscous", visc)
         object.__setattr__(self, "coulomb", coul)
         object.__setattr__(self, "sharpness", sharp)
@@ -82,6 +75,17 @@ class JointFriction:
             return np.zeros(np.shape(v))
         t = np.tanh(self.sharpness * v)
         return self.viscous_array + self.coulomb_array * self.sharpness * (1.0 - t * t)
+
+
+def sharpness_value(value: object, owner: str) -> float:
+    """The tanh sharpness (s/rad) as a finite float > 0, or an InputError naming ``owner``."""
+    try:
+        sharp = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        sharp = math.nan
+    if not math.isfinite(sharp) or sharp <= 0.0:
+        raise InputError(f"{owner}.sharpness: expected a finite number > 0, got {value!r}")
+    return sharp
 
 
 def _coefficients(values: object, label: str) -> tuple[float, ...]:
