@@ -26,7 +26,6 @@ environment.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -455,9 +454,10 @@ def unchecked_solver(m: int, n: int, cond_max: float = DEFAULT_COND_MAX):
     """A per-sample J^T w = tau_e solver for control loops, with the numbers of
     :func:`solve_contact` (normal equations, damped above ``cond_max``) and no input checks:
     ``solve(jac (m, n), tau_e (n,)) -> (w (m,), cond)``. For m <= n one LAPACK symmetric
-    eigendecomposition of J J^T gives cond(J) and the (damped) solve at once; for m > n the
-    stack solver is called (rare in a control loop). Inputs must be finite float arrays
-    (validated once by the caller)."""
+    eigendecomposition of J J^T gives cond(J) and the (damped) solve at once, compiled
+    (:func:`ndob.kernels.contact_solve`, ~3 us for a 6 x 7 J); for m > n the stack solver
+    is called (rare in a control loop). Inputs must be finite float64 arrays (validated
+    once by the caller)."""
     cond_max = check_cond_max(cond_max)
     if m > n:
 
@@ -466,20 +466,15 @@ def unchecked_solver(m: int, n: int, cond_max: float = DEFAULT_COND_MAX):
             return w[0], float(cond[0])
 
         return solve_stack
-    from scipy.linalg.lapack import dsyev
+    from .kernels import contact_solve
 
     def solve(jac: np.ndarray, tau_e: np.ndarray) -> tuple[np.ndarray, float]:
-        lam2, u, info = dsyev(jac.dot(jac.T))
-        if info != 0:
-            w, cond, _, _ = _solve_stack(jac[None], tau_e[None], cond_max)
-            return w[0], float(cond[0])
-        smax = math.sqrt(max(lam2[-1], 0.0))
-        smin = math.sqrt(max(lam2[0], 0.0))
-        if smax <= ZERO_JACOBIAN:
-            return np.zeros(m), math.inf
-        cond = smax / smin if smin > 0.0 else math.inf
-        damp2 = 0.0 if cond <= cond_max else (smax / cond_max) ** 2
-        return u.dot(u.T.dot(jac.dot(tau_e)) / (lam2 + damp2)), cond
+        w = np.empty(m)
+        cond = contact_solve(jac, tau_e, cond_max, ZERO_JACOBIAN, w)
+        if cond != cond:  # NaN: a non-finite J, through the stack solver's handling
+            w, cond_a, _, _ = _solve_stack(jac[None], tau_e[None], cond_max)
+            return w[0], float(cond_a[0])
+        return w, cond
 
     return solve
 

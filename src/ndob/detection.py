@@ -41,7 +41,6 @@ import numpy as np
 from ._detection import (
     CollisionEvent,
     DetectionResult,
-    _accel_gain,
     _ncols,
     _number,
     _same_rows,
@@ -321,13 +320,20 @@ class CollisionDetector:
         self.thresholds = thresholds
         self.n = thresholds.n
         th = thresholds
-        self._high = np.array(th.high)
-        self._low = np.array(th.low)
-        self._offset = np.array(th.offset)
-        self._speed = np.array(th.speed) if th.uses_speed else None
-        self._accel = np.array(th.accel) if th.uses_accel else None
+        from . import kernels
+
+        self._k = kernels
+        self._update = kernels.detector_update
+        # the rule's constants, in the compiled kernel's layout (ndob.kernels.detector_update)
+        self._par = np.array([th.high, th.low, th.offset, th.speed, th.accel], dtype=float)
+        cfg = np.zeros(6)
+        cfg[[kernels.MIN_DURATION, kernels.ACCEL_FILTER, kernels.DWELL, kernels.WINDOW]] = (
+            th.min_duration, th.accel_filter, th.isolation_dwell, th.isolation_window,
+        )  # fmt: skip
+        cfg[kernels.USE_SPEED] = float(th.uses_speed)
+        cfg[kernels.USE_ACCEL] = float(th.uses_accel)
+        self._cfg = cfg
         self._needs_dq = th.uses_speed or th.uses_accel
-        self._idx = np.arange(1, self.n + 1)
         self.reset()
 
     @property
@@ -336,30 +342,24 @@ class CollisionDetector:
         return self._needs_dq
 
     def reset(self) -> None:
-        n = self.n
+        n, k = self.n, self._k
         self._active = np.zeros(n, dtype=bool)
-        self._since = np.full(n, np.nan)  # onset time of the current run above thr_high
-        self._last_t = -math.inf
-        self._last_dq: np.ndarray | None = None
-        self._acc = np.zeros(n)
-        self._link = 0
-        self._iso = 0  # highest joint that has dwelled in this event
-        self._dwell = self.thresholds.isolation_dwell
-        self._window = self.thresholds.isolation_window
-        self._t_detect = math.nan
-        self._decided = False  # the event's link is decided (isolation_window elapsed)
-        self._contact = False
-        self._onset = math.nan
-        self._pending = False  # some joint above thr_high but not yet active
-        self._r = np.zeros(n)  # |tau_ext - offset| of the last sample
-        self._above = np.zeros(n, dtype=bool)
-        self._hi = self._high  # thr_high of the last sample
+        # per joint: |tau_ext - offset|, thr_high, thr_low of the last sample, onset of the
+        # current run above thr_high (NaN: none), filtered acceleration, last dq
+        self._rows = np.zeros((6, n))
+        self._rows[k.HI] = self._par[k.HIGH]
+        self._rows[k.LO] = self._par[k.LOW]
+        self._rows[k.SINCE] = np.nan
+        # last t, link, highest dwelled joint, detection time, link decided, contact, onset,
+        # pending (some joint above thr_high, not yet active), a last dq is kept
+        self._sc = np.zeros(9)
+        self._sc[[k.LAST_T, k.T_DETECT, k.ONSET]] = (-math.inf, math.nan, math.nan)
         self._state = self._idle = DetectorState(False, 0, (False,) * n)
 
     @property
     def margin(self) -> np.ndarray:
         """|tau_ext - offset| / thr_high per joint at the last sample (> 1: above)."""
-        return self._r / self._hi
+        return self._rows[self._k.R] / self._rows[self._k.HI]
 
     @property
     def state(self) -> DetectorState:
@@ -375,8 +375,9 @@ class CollisionDetector:
         t = float(t)
         if not math.isfinite(t):
             raise NonFiniteError(f"t: expected a finite time, got {t!r}")
-        if not t > self._last_t:
-            raise InputError(f"t: expected times after {self._last_t!r}, got {t!r}")
+        last_t = float(self._sc[self._k.LAST_T])
+        if not t > last_t:
+            raise InputError(f"t: expected times after {last_t!r}, got {t!r}")
         tau = vector(tau_ext, self.n, "tau_ext")
         if self._needs_dq and dq is None:
             raise InputError(
@@ -393,81 +394,26 @@ class CollisionDetector:
         dq: np.ndarray | None = None,
         ddq: np.ndarray | None = None,
     ) -> DetectorState:
-        """:meth:`update` without input checks (finite float arrays of shape (n,))."""
-        r = self._r
-        np.subtract(tau, self._offset, out=r)
-        np.abs(r, out=r)
-        if self._needs_dq:
-            extra = self._envelope_growth(t, dq, ddq)
-            hi, lo = self._high + extra, self._low + extra
+        """:meth:`update` without input checks (finite float64 arrays of shape (n,)); the
+        rule runs compiled (:func:`ndob.kernels.detector_update`)."""
+        if not self._needs_dq:
+            mode, dq, ddq = 0, tau, tau  # not read
+        elif ddq is None:
+            mode, ddq = 1, tau
         else:
-            hi, lo = self._high, self._low
-        self._hi = hi
-        self._last_t = t
-        above = np.greater(r, hi, out=self._above)
-        if not (self._contact or self._pending or True in above.tolist()):
-            self._state = self._idle
-            return self._idle
-        since = self._since
-        since[~above] = np.nan
-        since[above & np.isnan(since)] = t
-        self._transition(t, r, above, lo)
-        self._pending = bool((above & ~self._active).any())
-        if self._contact:
-            self._state = DetectorState(True, self._link, tuple(self._active.tolist()))
+            mode = 2
+        if self._update(t, tau, dq, ddq, mode, self._par, self._cfg, self._rows, self._active,
+                        self._sc):  # fmt: skip
+            link = int(self._sc[self._k.LINK])
+            self._state = DetectorState(True, link, tuple(self._active.tolist()))
         else:
             self._state = self._idle
         return self._state
 
-    def _envelope_growth(
-        self, t: float, dq: np.ndarray | None, ddq: np.ndarray | None
-    ) -> np.ndarray | None:
-        if not self._needs_dq:
-            return None
-        extra = np.zeros(self.n)
-        if self._speed is not None:
-            extra = self._speed * np.abs(dq)
-        if self._accel is not None:
-            if ddq is None:
-                if self._last_dq is not None:
-                    g = _accel_gain(t - self._last_t, self.thresholds.accel_filter)
-                    raw = (dq - self._last_dq) / (t - self._last_t)
-                    self._acc = self._acc + g * (raw - self._acc)
-                self._last_dq = np.array(dq)
-                ddq = self._acc
-            extra = extra + self._accel * np.abs(ddq)
-        return extra
-
-    def _transition(self, t: float, r: np.ndarray, above: np.ndarray, lo: np.ndarray) -> None:
-        md = self.thresholds.min_duration
-        enter = above & ~self._active & (t - self._since >= md - 1e-12)
-        leave = self._active & (r < lo)
-        if enter.any():
-            if not self._contact:
-                self._onset = float(np.min(self._since[enter]))
-                self._t_detect = t
-            self._active |= enter
-        self._active &= ~leave
-        contact = bool(self._active.any())
-        if not contact:
-            self._link = self._iso = 0
-            self._decided = False
-        elif self._decided:
-            pass
-        elif self._window > 0.0 and t - self._t_detect >= self._window - 1e-12:
-            self._link = int(self._idx[self._active].max())
-            self._decided = True
-        else:
-            dwelled = self._active & above & (t - self._since >= self._dwell - 1e-12)
-            if dwelled.any():
-                self._iso = max(self._iso, int(self._idx[dwelled].max()))
-            self._link = self._iso or int(self._idx[self._active].max())
-        self._contact = contact
-
     @property
     def onset(self) -> float:
         """t_start of the current event (nan without contact)."""
-        return self._onset if self._contact else math.nan
+        return float(self._sc[self._k.ONSET]) if self._state.contact else math.nan
 
     # -- batch -------------------------------------------------------------------------
     def detect(

@@ -16,7 +16,6 @@ step midpoint, unconditionally stable for every gain x dt.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any, NamedTuple
 
@@ -34,8 +33,7 @@ from .detection import CollisionDetector, DetectionThresholds
 from .errors import InputError, ModelError, NdobError, NonFiniteError, ShapeError
 from .models.base import unchecked
 from .observers import MohammadiNDOB, ProposedNDOB
-from .observers.base import DisturbanceObserver, ndob_blend, ndob_residual
-from .observers.proposed import dirty_derivative
+from .observers.base import DisturbanceObserver
 
 __all__ = ["Estimator", "Tick"]
 
@@ -82,18 +80,6 @@ class _GenericKernel:
 def _kernel(model: Any) -> Any:
     make = getattr(model, "kernel", None)
     return make() if callable(make) else _GenericKernel(model)
-
-
-def _symmetric_eig():
-    """LAPACK dsyev through SciPy's thin wrapper (for a 7x7 about 3x faster than
-    numpy.linalg.eigh): ``eigh(B) -> (w ascending, U)``; w = [-inf] if LAPACK failed."""
-    from scipy.linalg.lapack import dsyev
-
-    def eigh(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        w, u, info = dsyev(b)
-        return (w, u) if info == 0 else (np.array([-np.inf]), u)
-
-    return eigh
 
 
 class Estimator:
@@ -161,15 +147,15 @@ class Estimator:
         # update may differ); every other observer is stepped through its own step()
         self._lean = type(observer) in (ProposedNDOB, MohammadiNDOB)
         if self._lean:
+            from .kernels import ndob_blend, ndob_midpoint
+
+            self._midpoint, self._blend = ndob_midpoint, ndob_blend
             self._k = _kernel(self.model)
             gains = observer.gains
-            self._y = np.array(gains["y"], dtype=float)
-            self._isy = 1.0 / np.sqrt(self._y)
+            self._isy = 1.0 / np.sqrt(np.array(gains["y"], dtype=float))
             self._a_v = np.array(gains.get("a_v", np.ones(n)), dtype=float)
             self._e_nominal = np.exp(-self._a_v * self.dt)
             self._c_nominal = (1.0 - self._e_nominal) / self.dt
-            self._eig = _symmetric_eig()
-            self._scale = np.outer(self._isy, self._isy)
             self._add_friction = self.modified and self._k.has_friction
             self._has_friction = self._k.has_friction
         else:
@@ -205,9 +191,14 @@ class Estimator:
         if self.detector is not None:
             self.detector.reset()
         if self._lean:
+            # rows [q; v] at the start and end of the step and at its midpoint; the kernel's
+            # output (x, residual, mu, U) of the last step and the one being computed
             self._s = np.array([q0, v0])
             self._s_next = np.empty_like(self._s)
-            self._x = np.zeros(self.n)
+            self._mid = np.empty_like(self._s)
+            self._out = np.zeros((self.n + 3, self.n))
+            self._out_next = np.empty_like(self._out)
+            self._x = self._out[0]
         else:
             self.observer.reset(q0, v0)
             self._x = np.zeros(self.n)
@@ -247,41 +238,46 @@ class Estimator:
             dt = positive(dt, "dt")
             e = np.exp(-self._a_v * dt)
             c1 = (1.0 - e) / dt
-        s0, s1 = self._s, self._s_next  # rows [q; v] at the start and end of the step
-        s1[0] = q
         if self.needs_velocity:
             if dq is None:
                 raise InputError(f"dq: the {self.kind} observer needs the measured velocity")
-            s1[1] = dq
-        else:  # (20) discretized for a first-order hold of q
-            s1[1] = dirty_derivative(s0[1], s0[0], q, e, c1)
-        mid = (s0 + s1) * 0.5
+        else:
+            dq = q  # not read: the velocity is the filter's (20)
+        s0, s1, mid = self._s, self._s_next, self._mid
+        self._midpoint(s0, q, dq, e, c1, not self.needs_velocity, s1, mid)
         k = self._k
-        m = k.mass(mid[0])
-        h = k.bias(mid[0], mid[1])
+        qm = mid[0]
+        m = k.mass(qm)
+        h = k.bias(qm, mid[1])
         if self._add_friction:
             h = h + k.friction(mid[1])
-        r = ndob_residual(m, h, s0[1], s1[1], tau, dt)
-        x, w, _ = ndob_blend(m, r, self._x, dt, self._isy, self._eig, self._scale)
-        if not w[0] > 0.0:
-            if not np.isfinite(m).all():
-                raise NonFiniteError(
-                    f"Estimator: non-finite M(q) at t = {self._t + dt:.6g} s (non-finite q "
-                    "or dq?); expected finite inputs"
-                )
-            raise ModelError(
-                f"{self.model.name}: inertia matrix M(q) must be positive definite, got "
-                f"smallest scaled eigenvalue {w[0]:.3g} at q={np.round(mid[0], 6).tolist()}"
-            )
-        if not math.isfinite(x.dot(x)):
-            raise NonFiniteError(
-                f"Estimator: non-finite estimate at t = {self._t + dt:.6g} s (non-finite q, "
-                "tau or dq?); call reset() to start again"
-            )
+        out = self._out_next
+        mu0 = self._blend(m, h, tau, s0[1], s1[1], self._x, dt, self._isy, out)
+        if not mu0 > 0.0:
+            self._raise_step(m, qm, mu0, dt)
         self._s, self._s_next = s1, s0
-        self._x = x
+        self._out, self._out_next = out, self._out
+        self._x = out[0]
         self._t += dt
         return self._finish(s1[0], self._t)
+
+    def _raise_step(self, m: np.ndarray, qm: np.ndarray, mu0: float, dt: float) -> None:
+        """The error of a step whose kernel returned mu0 <= 0 or NaN."""
+        t = self._t + dt
+        if mu0 <= 0.0:
+            raise ModelError(
+                f"{self.model.name}: inertia matrix M(q) must be positive definite, got "
+                f"smallest scaled eigenvalue {mu0:.3g} at q={np.round(qm, 6).tolist()}"
+            )
+        if not np.isfinite(m).all():
+            raise NonFiniteError(
+                f"Estimator: non-finite M(q) at t = {t:.6g} s (non-finite q or dq?); "
+                "expected finite inputs"
+            )
+        raise NonFiniteError(
+            f"Estimator: non-finite estimate at t = {t:.6g} s (non-finite q, tau or dq?); "
+            "call reset() to start again"
+        )
 
     def _finish(self, q: np.ndarray, t: float) -> Tick:
         x = self._x

@@ -480,67 +480,55 @@ def ndob_update(
     model: RobotModel,
     x: np.ndarray,
     q0: np.ndarray,
-    q1: np.ndarray,
     v0: np.ndarray,
-    v1: np.ndarray,
+    q1: np.ndarray,
     tau: np.ndarray,
     dt: float,
     y: np.ndarray,
     modified: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    *,
+    dq: np.ndarray | None = None,
+    a_v: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One exact-ZOH step of Mohammadi's NDOB structure (13)-(17), also used by (22)-(24).
 
     In the estimate's own coordinates, (13)-(14) read d/dt tau_d_hat = L(q) (tau_d - tau_d_hat)
     with tau_d = M(q) vdot + h(q, v) - tau (eq. 9 / 21); L = Y M^{-1} (15), p = Y v (16).
-    Over the step the residual is averaged: r = M(qm) (v1 - v0)/dt + h(qm, vm) - tau with
-    midpoint qm, vm (second-order accurate) (:func:`ndob_residual`), and
-    x <- Phi x + (I - Phi) r (:func:`ndob_blend`).
+    The velocity at the end of the step is the measured ``dq`` (Mohammadi) or, given the
+    filter gains ``a_v`` (1/s), the proposed observer's filter (20) discretized for a
+    first-order hold of q: v1 = e v0 + (1 - e)/dt (q1 - q0), e = exp(-a_v dt). Over the step
+    the residual is averaged: r = M(qm) (v1 - v0)/dt + h(qm, vm) - tau with midpoint qm, vm
+    (second-order accurate), and x <- r + Phi (x - r), Phi = expm(-Y M^-1 dt) from the
+    eigendecomposition of Y^-1/2 M Y^-1/2. The arithmetic is the compiled kernel of
+    :mod:`ndob.kernels` (:func:`~ndob.kernels.ndob_midpoint`,
+    :func:`~ndob.kernels.ndob_blend`), the one :class:`ndob.Estimator` runs.
 
-    Returns (x_new, r, Phi).
+    Returns (x_new, v1, r, Phi).
     """
-    qm = 0.5 * (q0 + q1)
-    vm = 0.5 * (v0 + v1)
-    m = model.mass(qm)
+    from ..kernels import ndob_blend, ndob_midpoint
+
+    n = len(x)
+    s0 = np.array([q0, v0], dtype=float)
+    s1 = np.empty((2, n))
+    mid = np.empty((2, n))
+    if a_v is None:
+        ndob_midpoint(s0, q1, np.asarray(dq, dtype=float), s0[1], s0[1], False, s1, mid)
+    else:
+        e = np.exp(-a_v * dt)
+        ndob_midpoint(s0, q1, q1, e, (1.0 - e) / dt, True, s1, mid)
+    qm, vm = mid
+    m = np.asarray(model.mass(qm), dtype=float)
     h = model.coriolis(qm, vm) @ vm + model.gravity(qm)
     if modified:
         h = h + model.friction(vm)
-    r = ndob_residual(m, h, v0, v1, tau, dt)
     check_symmetric(m, qm, model.name)
     isy = 1.0 / np.sqrt(y)
-    x_new, mu, u = ndob_blend(m, r, x, dt, isy)
-    if not mu[0] > 0.0:
+    out = np.empty((n + 3, n))
+    mu0 = ndob_blend(m, np.asarray(h, dtype=float), tau, s0[1], s1[1], x, dt, isy, out)
+    if mu0 <= 0.0:
         raise_not_pd(m, qm, model.name)
-    return x_new, r, transition_from_eig(mu, u, isy, dt)
-
-
-def ndob_residual(
-    m: np.ndarray, h: np.ndarray, v0: np.ndarray, v1: np.ndarray, tau: np.ndarray, dt: float
-) -> np.ndarray:
-    """The step average of tau_d = M vdot + h - tau (eq. 9 / 21): M(qm) (v1 - v0)/dt + h - tau,
-    with M and h = C(qm, vm) vm + g(qm) [+ f(vm)] at the step midpoint."""
-    return m.dot((v1 - v0) * (1.0 / dt)) + h - tau
-
-
-def ndob_blend(
-    m: np.ndarray,
-    r: np.ndarray,
-    x: np.ndarray,
-    dt: float,
-    isy: np.ndarray,
-    eigh=None,
-    scale: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """x <- r + Phi (x - r) with Phi = expm(-Y M^{-1} dt), without forming Phi.
-
-    With B = Y^{-1/2} M Y^{-1/2} = U diag(mu) U^T (``isy`` = Y^{-1/2} as a vector),
-    Phi = Y^{1/2} U diag(exp(-dt/mu)) U^T Y^{-1/2}. Returns (x_new, mu, U); mu[0] > 0 says
-    that M is positive definite (the caller raises otherwise). ``eigh(B) -> (mu, U)``:
-    a symmetric eigensolver (default numpy's); ``scale``: outer(isy, isy), if the caller
-    keeps it (a control loop).
-    """
-    mu, u = (eigh or np.linalg.eigh)(m * (np.outer(isy, isy) if scale is None else scale))
-    d = (x - r) * isy
-    return r + u.dot(np.exp(-dt / mu) * d.dot(u)) / isy, mu, u
+    # a NaN mu0 here is a non-finite estimate (M was checked finite): _result raises
+    return out[0].copy(), s1[1].copy(), out[1].copy(), transition_from_eig(out[2], out[3:], isy, dt)
 
 
 def ndob_batch(

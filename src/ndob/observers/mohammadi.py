@@ -54,8 +54,8 @@ class MohammadiNDOB(DisturbanceObserver):
         self.internals = {}
 
     def _update(self, q, dq, tau, dt) -> np.ndarray:
-        self._x, r, phi = ndob_update(
-            self.model, self._x, self._q, q, self._v, dq, tau, dt, self.y, self.modified
+        self._x, _, r, phi = ndob_update(
+            self.model, self._x, self._q, self._v, q, tau, dt, self.y, self.modified, dq=dq
         )
         # z of (13)-(14), the step residual and the transition matrix, for inspection
         self.internals = {"z": self._x - self.y * dq, "residual": r, "phi": phi}

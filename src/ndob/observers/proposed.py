@@ -9,14 +9,6 @@ from ..models.base import RobotModel
 from .base import DisturbanceObserver, ndob_batch, ndob_update, segments
 
 
-def dirty_derivative(
-    v0: np.ndarray, q0: np.ndarray, q1: np.ndarray, e: np.ndarray, c: np.ndarray
-) -> np.ndarray:
-    """One step of the velocity filter (20) for positions linear between samples:
-    v1 = e v0 + c (q1 - q0), with e = exp(-a_v dt) and c = (1 - e)/dt."""
-    return e * v0 + c * (q1 - q0)
-
-
 class ProposedNDOB(DisturbanceObserver):
     """Disturbance observer that needs only joint positions and applied torques.
 
@@ -41,8 +33,9 @@ class ProposedNDOB(DisturbanceObserver):
     linearly between samples (first-order hold): v_{k+1} = e^{-a dt} v_k + (1 - e^{-a dt})
     (q_{k+1} - q_k)/dt, so it is stable and has unit DC gain for any a dt (at a dt >> 1 it
     becomes the backward difference). The NDOB part uses the exact zero-order-hold update
-    of :func:`ndob.observers.base.ndob_update`. Forward Euler would diverge for a dt > 2,
-    which the paper's own gains reach at 2 ms (a_v dt = 2.7). ``run`` evaluates a whole
+    of :func:`ndob.observers.base.ndob_update`, which also runs the filter step (both
+    compiled, :mod:`ndob.kernels`). Forward Euler would diverge for a dt > 2, which the
+    paper's own gains reach at 2 ms (a_v dt = 2.7). ``run`` evaluates a whole
     log in batch: the filter as a linear recursion, the NDOB by
     :func:`ndob.observers.base.ndob_batch`.
 
@@ -86,11 +79,10 @@ class ProposedNDOB(DisturbanceObserver):
         self.internals = {"v_c": self.v_c}
 
     def _update(self, q, dq, tau, dt) -> np.ndarray:
-        e = np.exp(-self.a_v * dt)
-        v = dirty_derivative(self._v, self._q, q, e, (1.0 - e) / dt)
-        self._x, r, phi = ndob_update(
-            self.model, self._x, self._q, q, self._v, v, tau, dt, self.y, self.modified
-        )
+        self._x, v, r, phi = ndob_update(
+            self.model, self._x, self._q, self._v, q, tau, dt, self.y, self.modified,
+            a_v=self.a_v,
+        )  # fmt: skip
         self.internals = {
             "v_c": v - self.a_v * q, "z": self._x - self.y * v, "residual": r, "phi": phi,
         }  # fmt: skip

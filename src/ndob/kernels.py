@@ -1,0 +1,341 @@
+"""Compiled per-sample arithmetic of the control-loop paths (numba, ``cache=True``).
+
+Three kernels, each the only implementation of its step, imported lazily (``import ndob``
+does not load numba; the first use of a step does):
+
+* the NDOB step: :func:`ndob_midpoint` (the proposed observer's velocity filter and the
+  step midpoint) and :func:`ndob_blend` (residual, eigendecomposition, exact zero-order
+  hold blend), used by :func:`ndob.observers.base.ndob_update` (the observers' ``step``)
+  and by :class:`ndob.Estimator`;
+* the wrench solve of :func:`ndob.contact.unchecked_solver`: :func:`contact_solve`;
+* the collision detector's per-sample rule of
+  :meth:`ndob.CollisionDetector.update_fast`: :func:`detector_update`.
+
+Why compiled: each of these is a dozen operations on 7-vectors plus one 7x7 symmetric
+eigendecomposition. From Python every numpy call costs ~1 us of dispatch, more than its
+arithmetic; compiled, a whole step is one call. The kernels take preallocated output
+buffers (a freshly allocated array returned from compiled code costs several us).
+
+Compiled code is cached beside this file (``__pycache__``), so it compiles once per install
+(a few seconds on first use). Where that directory cannot be written (a read-only
+install), numba falls back to its user cache directory (``NUMBA_CACHE_DIR`` or
+``~/.cache/numba``); where none can be written, the kernels are compiled in memory on
+each process's first use instead (never an error).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import MissingDependencyError
+
+try:
+    import numba
+except ImportError as exc:  # a declared dependency: a broken install
+    raise MissingDependencyError(
+        "ndob's control-loop kernels need numba (a dependency of ndob): pip install numba"
+    ) from exc
+
+__all__ = ["contact_solve", "detector_update", "ndob_blend", "ndob_midpoint"]
+
+
+def _compile(signature=None):
+    """``numba.njit(signature, cache=True)``, or without the on-disk cache where no cache
+    directory can be written (numba refuses ``cache=True`` then).
+
+    An explicit signature compiles the one version at import (or loads it from the cache)
+    and makes a call with other types (a list, an int array) a TypeError instead of a new
+    compilation inside a control loop. Inputs are typed read-only, so read-only arrays
+    (e.g. from pandas) are accepted too."""
+
+    def decorate(fn):
+        args = () if signature is None else (signature,)
+        try:
+            return numba.njit(*args, cache=True, nogil=True)(fn)
+        except RuntimeError:  # "cannot cache function ...: no locator available"
+            return numba.njit(*args, nogil=True)(fn)
+
+    return decorate
+
+
+_f8 = numba.types.float64
+_in1 = numba.types.Array(_f8, 1, "A", readonly=True)
+_in2 = numba.types.Array(_f8, 2, "A", readonly=True)
+_out1 = numba.types.Array(_f8, 1, "A")
+_out2 = numba.types.Array(_f8, 2, "A")
+_bool1 = numba.types.Array(numba.types.boolean, 1, "A")
+
+
+# ----------------------------------------------------------------------------------------
+# NDOB step (see ndob.observers.base for the discretization)
+# ----------------------------------------------------------------------------------------
+
+
+@_compile(numba.void(_in2, _in1, _in1, _in1, _in1, numba.types.boolean, _out2, _out2))
+def ndob_midpoint(s0, q, dq, e, c, velocity_free, s1, mid):  # pragma: no cover - compiled
+    """The state at the end of the step and the step midpoint.
+
+    ``s0``, ``s1``, ``mid``: (2, n) rows [q; v] at the start, end (written) and midpoint
+    (written) of the step. ``q``: the new position (rad). The new velocity is ``dq`` for
+    observers that measure it, or (``velocity_free``) the proposed observer's filter (20)
+    discretized for a first-order hold of q: v1 = e v0 + c (q1 - q0), e = exp(-a_v dt),
+    c = (1 - e)/dt (``dq`` is then not read).
+    """
+    n = s0.shape[1]
+    if q.shape[0] != n or (not velocity_free and dq.shape[0] != n):
+        raise ValueError("ndob_midpoint: q and dq must have one entry per joint")
+    if s0.shape[0] != 2 or s1.shape != s0.shape or mid.shape != s0.shape:
+        raise ValueError("ndob_midpoint: s0, s1 and mid must be (2, n)")
+    if velocity_free and (e.shape[0] != n or c.shape[0] != n):
+        raise ValueError("ndob_midpoint: e and c must have one entry per joint")
+    for i in range(n):
+        s1[0, i] = q[i]
+        if velocity_free:
+            s1[1, i] = e[i] * s0[1, i] + c[i] * (q[i] - s0[0, i])
+        else:
+            s1[1, i] = dq[i]
+        mid[0, i] = (s0[0, i] + s1[0, i]) * 0.5
+        mid[1, i] = (s0[1, i] + s1[1, i]) * 0.5
+
+
+@_compile(_f8(_in2, _in1, _in1, _in1, _in1, _in1, _f8, _in1, _out2))
+def ndob_blend(m, h, tau, v0, v1, x, dt, isy, out):  # pragma: no cover - compiled
+    """One exact zero-order-hold NDOB step from the midpoint dynamics; returns mu[0].
+
+    ``m`` (n, n) M(qm) (its upper triangle makes B), ``h`` (n,) the known bias at the
+    midpoint, ``tau`` (n,) the held torque, ``v0``/``v1`` the velocities at the step's ends,
+    ``x`` the estimate at its start, ``dt`` s, ``isy`` = Y^-1/2 as a vector.
+
+    Residual r = M (v1 - v0)/dt + h - tau; with B = Y^-1/2 M Y^-1/2 = U diag(mu) U^T,
+    x_new = r + Y^1/2 U diag(exp(-dt/mu)) U^T Y^-1/2 (x - r) (= r + Phi (x - r),
+    Phi = expm(-Y M^-1 dt)). Written to ``out`` (n + 3, n): row 0 x_new, row 1 r, row 2 mu
+    (ascending), rows 3.. U. Returns mu[0] (> 0 iff M is positive definite); NaN for a
+    non-finite M (not decomposed, ``out`` not written) or, with mu[0] > 0, a non-finite
+    x_new (non-finite inputs).
+    """
+    n = x.shape[0]
+    if m.shape != (n, n) or h.shape[0] != n or tau.shape[0] != n:
+        raise ValueError("ndob_blend: M, h and tau must match the size of x")
+    if v0.shape[0] != n or v1.shape[0] != n or isy.shape[0] != n or out.shape != (n + 3, n):
+        raise ValueError("ndob_blend: v0, v1, isy and out (n + 3, n) must match x")
+    b = np.empty((n, n))
+    inv_dt = 1.0 / dt
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            if not math.isfinite(m[i, j]):
+                return math.nan
+            acc += m[i, j] * ((v1[j] - v0[j]) * inv_dt)
+            if j >= i:
+                b[i, j] = m[i, j] * isy[i] * isy[j]
+                b[j, i] = b[i, j]
+        out[1, i] = acc + h[i] - tau[i]
+    mu, u = np.linalg.eigh(b)
+    r = out[1]
+    # y = exp(-dt/mu) * (U^T d), d = (x - r) Y^-1/2; x_new = r + (U y) / Y^-1/2
+    y = np.empty(n)
+    for k in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += (x[j] - r[j]) * isy[j] * u[j, k]
+        y[k] = math.exp(-dt / mu[k]) * acc
+    finite = True
+    for i in range(n):
+        acc = 0.0
+        for k in range(n):
+            acc += u[i, k] * y[k]
+        out[0, i] = r[i] + acc / isy[i]
+        finite = finite and math.isfinite(out[0, i])
+        out[2, i] = mu[i]
+        for k in range(n):
+            out[3 + i, k] = u[i, k]
+    if mu[0] <= 0.0 or finite:
+        return mu[0]
+    return math.nan
+
+
+# ----------------------------------------------------------------------------------------
+# wrench solve (see ndob.contact.unchecked_solver)
+# ----------------------------------------------------------------------------------------
+
+
+@_compile(_f8(_in2, _in1, _f8, _f8, _out1))
+def contact_solve(jac, tau_e, cond_max, zero_jacobian, w):  # pragma: no cover - compiled
+    """J^T w = tau_e for J (m, n), m <= n, by the normal equations; returns cond(J).
+
+    J J^T = U diag(s^2) U^T (one symmetric eigendecomposition) gives cond(J) = s_max/s_min
+    and w = U (U^T J tau_e / (s^2 + lambda^2)), lambda = s_max/cond_max if
+    cond(J) > cond_max (damped least squares), else 0. J with s_max <= ``zero_jacobian``
+    gives w = 0 and cond = inf. Writes ``w`` (m,); returns NaN (``w`` not written) for
+    a non-finite J J^T.
+    """
+    m, n = jac.shape
+    if tau_e.shape[0] != n or w.shape[0] != m:
+        raise ValueError("contact_solve: tau_e (n,) and w (m,) must match J (m, n)")
+    g = np.empty((m, m))
+    for i in range(m):
+        for j in range(i, m):
+            acc = 0.0
+            for k in range(n):
+                acc += jac[i, k] * jac[j, k]
+            g[i, j] = acc
+            g[j, i] = acc
+    for i in range(m):
+        for j in range(m):
+            if not math.isfinite(g[i, j]):
+                return math.nan
+    lam2, u = np.linalg.eigh(g)
+    smax = math.sqrt(max(lam2[m - 1], 0.0))
+    smin = math.sqrt(max(lam2[0], 0.0))
+    if smax <= zero_jacobian:
+        for i in range(m):
+            w[i] = 0.0
+        return math.inf
+    cond = smax / smin if smin > 0.0 else math.inf
+    damp2 = 0.0 if cond <= cond_max else (smax / cond_max) ** 2
+    b = np.empty(m)
+    for i in range(m):
+        acc = 0.0
+        for k in range(n):
+            acc += jac[i, k] * tau_e[k]
+        b[i] = acc
+    c = np.empty(m)
+    for j in range(m):
+        acc = 0.0
+        for i in range(m):
+            acc += u[i, j] * b[i]
+        c[j] = acc / (lam2[j] + damp2)
+    for i in range(m):
+        acc = 0.0
+        for j in range(m):
+            acc += u[i, j] * c[j]
+        w[i] = acc
+    return cond
+
+
+# ----------------------------------------------------------------------------------------
+# collision detector (see ndob.detection for the rule)
+# ----------------------------------------------------------------------------------------
+
+#: rows of the detector's parameter array ``par`` (5, n)
+HIGH, LOW, OFFSET, SPEED, ACCEL = range(5)
+#: entries of its configuration ``cfg``
+MIN_DURATION, ACCEL_FILTER, DWELL, WINDOW, USE_SPEED, USE_ACCEL = range(6)
+#: rows of its per-joint state ``rows`` (6, n)
+R, HI, LO, SINCE, ACC, LAST_DQ = range(6)
+#: entries of its scalar state ``sc``
+LAST_T, LINK, ISO, T_DETECT, DECIDED, CONTACT, ONSET, PENDING, HAS_LAST_DQ = range(9)
+
+
+@_compile()
+def _detector_transition(t, cfg, rows, active, sc):  # pragma: no cover - compiled
+    """Onsets, entry after the minimum duration, exit below thr_low, isolated link."""
+    n = active.shape[0]
+    md = cfg[MIN_DURATION]
+    entered = False
+    first = math.inf
+    for i in range(n):
+        above = rows[R, i] > rows[HI, i]
+        if not above:
+            rows[SINCE, i] = math.nan
+        elif math.isnan(rows[SINCE, i]):
+            rows[SINCE, i] = t
+        if above and not active[i] and t - rows[SINCE, i] >= md - 1e-12:
+            entered = True
+            first = min(first, rows[SINCE, i])
+            active[i] = True
+        elif active[i]:
+            if rows[R, i] < rows[LO, i]:
+                active[i] = False
+    if entered and sc[CONTACT] == 0.0:
+        sc[ONSET] = first
+        sc[T_DETECT] = t
+    top = 0
+    for i in range(n):
+        if active[i]:
+            top = i + 1
+    if top == 0:
+        sc[LINK] = 0.0
+        sc[ISO] = 0.0
+        sc[DECIDED] = 0.0
+    elif sc[DECIDED] != 0.0:
+        pass
+    elif cfg[WINDOW] > 0.0 and t - sc[T_DETECT] >= cfg[WINDOW] - 1e-12:
+        sc[LINK] = top
+        sc[DECIDED] = 1.0
+    else:
+        for i in range(n):
+            if active[i] and rows[R, i] > rows[HI, i]:
+                if t - rows[SINCE, i] >= cfg[DWELL] - 1e-12:
+                    sc[ISO] = max(sc[ISO], i + 1.0)
+        sc[LINK] = sc[ISO] if sc[ISO] != 0.0 else top
+    sc[CONTACT] = 1.0 if top > 0 else 0.0
+    pending = False
+    for i in range(n):
+        if rows[R, i] > rows[HI, i] and not active[i]:
+            pending = True
+    sc[PENDING] = 1.0 if pending else 0.0
+
+
+@_compile(
+    numba.types.int64(_f8, _in1, _in1, _in1, numba.types.int64, _in2, _in1, _out2, _bool1, _out1)
+)
+def detector_update(t, tau, dq, ddq, mode, par, cfg, rows, active, sc):  # pragma: no cover
+    """One sample of :class:`ndob.CollisionDetector`; returns 1 with contact, else 0.
+
+    ``mode``: 0 no velocity, 1 ``dq`` given, 2 ``dq`` and ``ddq`` given (arrays not given
+    are not read). ``par`` (5, n): high, low, offset, speed, accel; ``cfg``: min_duration,
+    accel_filter, isolation_dwell, isolation_window, uses speed, uses accel; ``rows``
+    (5, n): |r|, thr_high of the sample, onset of the run above thr_high (NaN: none), the
+    filtered acceleration, the last dq; ``active`` (n,) bool; ``sc``: last t, link, the
+    highest dwelled joint, detection time, link decided, contact, onset, pending (some joint
+    above thr_high, not yet active), whether a last dq is kept. Updated in place.
+    """
+    n = par.shape[1]
+    if tau.shape[0] != n or (mode > 0 and dq.shape[0] != n) or (mode == 2 and ddq.shape[0] != n):
+        raise ValueError("detector_update: tau_ext, dq and ddq must have one entry per joint")
+    if par.shape[0] != 5 or cfg.shape[0] != 6 or rows.shape != (6, n):
+        raise ValueError("detector_update: par (5, n), cfg (6,), rows (6, n) expected")
+    if active.shape[0] != n or sc.shape[0] != 9:
+        raise ValueError("detector_update: active (n,) and sc (9,) expected")
+    needs_dq = cfg[USE_SPEED] != 0.0 or cfg[USE_ACCEL] != 0.0
+    g = 0.0
+    gain = False
+    if needs_dq and cfg[USE_ACCEL] != 0.0 and mode != 2 and sc[HAS_LAST_DQ] != 0.0:
+        step = t - sc[LAST_T]
+        g = 1.0 - math.exp(-step / cfg[ACCEL_FILTER])
+        gain = True
+    any_above = False
+    for i in range(n):
+        rows[R, i] = abs(tau[i] - par[OFFSET, i])
+        hi = par[HIGH, i]
+        lo = par[LOW, i]
+        if needs_dq:
+            extra = 0.0
+            if cfg[USE_SPEED] != 0.0:
+                extra = par[SPEED, i] * abs(dq[i])
+            if cfg[USE_ACCEL] != 0.0:
+                if mode == 2:
+                    a = ddq[i]
+                else:
+                    if gain:
+                        raw = (dq[i] - rows[LAST_DQ, i]) / (t - sc[LAST_T])
+                        rows[ACC, i] = rows[ACC, i] + g * (raw - rows[ACC, i])
+                    rows[LAST_DQ, i] = dq[i]
+                    a = rows[ACC, i]
+                extra = extra + par[ACCEL, i] * abs(a)
+            hi = hi + extra
+            lo = lo + extra
+        rows[HI, i] = hi
+        rows[LO, i] = lo
+        if rows[R, i] > hi:
+            any_above = True
+    if needs_dq and cfg[USE_ACCEL] != 0.0 and mode != 2:
+        sc[HAS_LAST_DQ] = 1.0
+    sc[LAST_T] = t
+    if not (sc[CONTACT] != 0.0 or sc[PENDING] != 0.0 or any_above):
+        return 0
+    _detector_transition(t, cfg, rows, active, sc)
+    return 1 if sc[CONTACT] != 0.0 else 0
