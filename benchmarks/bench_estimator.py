@@ -3,18 +3,18 @@
     python benchmarks/bench_estimator.py [--samples 5000] [--repeat 5] [--json]
 
 The 7-DOF Panda (``ndob.load_model("panda")``), the velocity-free ``ProposedNDOB``, the
-6-D contact wrench at ``panda_link8`` (:func:`ndob.contact_wrench`) and a ``CollisionDetector``. Timed in the same process,
-best of ``--repeat`` passes over the same samples:
+6-D contact wrench at ``panda_link8`` and a ``CollisionDetector``. Timed in the same
+process, best of ``--repeat`` passes over the same samples (the compiled kernels of
+:mod:`ndob.kernels` are loaded, or compiled, before timing):
 
 * bare: one ``pin.crba``, ``pin.nonLinearEffects`` and ``pin.computeFrameJacobian`` per
   sample in a Python loop (the least a per-tick Python implementation pays);
 * tick: ``Estimator.tick`` with observer + wrench + detector, and the parts (observer only,
   + wrench, + detector) for the profile;
-* alone, for the profile: the 7x7 LAPACK ``dsyev`` of the transition matrix,
-  ``ndob.contact_wrench`` and one elementwise numpy operation on 7-vectors (the tick's
-  remaining Python cost is about 30 of those), and the kernel's J6 with SciPy's LAPACK
-  ``dgesdd`` of J6^T (the floor of an unchecked wrench solve; the estimate "observer part +
-  that + detector" says how far the tick would go with one).
+* alone, for the profile: each compiled kernel called from Python with its inputs
+  (the NDOB midpoint and blend, the wrench solve, the detector rule), the kernel's own
+  7 x 7 eigendecomposition beside LAPACK's ``dsyev`` through SciPy, and one elementwise
+  numpy operation on 7-vectors (the unit of the tick's remaining Python glue).
 
 Prints the ratio tick / bare (the issue's target: <= 8).
 """
@@ -87,28 +87,40 @@ def main(argv: list[str] | None = None) -> int:
 
     from scipy.linalg.lapack import dsyev
 
-    m7 = model.mass(q[0])
-    a7, b7 = np.ones(n), np.full(n, 2.0)
-
-    def eigh():
-        for _ in range(ns):
-            dsyev(m7)
-
-    def vector_op():
-        for _ in range(ns):
-            a7 * b7
-
-    from scipy.linalg.lapack import dgesdd
+    from ndob import kernels
+    from ndob.contact import unchecked_solver
 
     kern = model.kernel("panda_link8")
+    m7 = np.ascontiguousarray(model.mass(q[0]) / 40.0)
+    h7 = kern.bias(qs[0], vs[0])
+    a7, b7 = np.ones(n), np.full(n, 2.0)
+    s0, s1, mid = np.array([q[0], vs[0]]), np.empty((2, n)), np.empty((2, n))
+    e7 = np.exp(-300.0 * dt * a7)
+    c7 = (1.0 - e7) / dt
+    out = np.empty((n + 3, n))
+    isy = a7 / np.sqrt(40.0)
+    j6 = kern.jacobian6(qs[1])
+    solve = unchecked_solver(6, n)
+    detector = ndob.CollisionDetector(thresholds)
 
-    def unchecked_solve_floor():  # J6 from the kernel + LAPACK SVD of J6^T, no checks
-        for k in range(ns):
-            dgesdd(kern.jacobian6(qs[k + 1]).T, full_matrices=0)
+    def loop(fn, *args):
+        def run():
+            for _ in range(ns):
+                fn(*args)
 
-    def force():
-        for k in range(ns):
-            ndob.contact_wrench(model, qs[k + 1], taus[k], "panda_link8")
+        return run
+
+    alone = {
+        "kernel_midpoint_us": loop(kernels.ndob_midpoint, s0, qs[1], qs[1], e7, c7, True, s1,
+                                   mid),
+        "kernel_blend_us": loop(kernels.ndob_blend, m7, h7, taus[0], s0[1], s1[1], a7, dt,
+                                isy, out),
+        "kernel_eig7_us": loop(kernels.sym_eig, m7),
+        "lapack_dsyev7_us": loop(dsyev, m7),
+        "wrench_solve_us": loop(solve, j6, taus[0]),
+        "detector_update_us": loop(detector.update_fast, 1.0, taus[0], None),
+        "numpy_vector_op_us": loop(np.multiply, a7, b7),
+    }  # fmt: skip
 
     per = 1e6 / ns
     times = {
@@ -116,23 +128,11 @@ def main(argv: list[str] | None = None) -> int:
         "tick_us": _best(ticker("panda_link8", thresholds), args.repeat) * per,
         "observer_only_us": _best(ticker(None, None), args.repeat) * per,
         "observer_force_us": _best(ticker("panda_link8", None), args.repeat) * per,
-        "dsyev7_us": _best(eigh, args.repeat) * per,
-        "contact_wrench_us": _best(force, args.repeat) * per,
-        "numpy_vector_op_us": _best(vector_op, args.repeat) * per,
-        "kernel_j6_dgesdd_us": _best(unchecked_solve_floor, args.repeat) * per,
     }
+    times.update({k: _best(fn, args.repeat) * per for k, fn in alone.items()})
     times["ratio"] = times["tick_us"] / times["bare_pinocchio_us"]
     times["force_part_us"] = times["observer_force_us"] - times["observer_only_us"]
     times["detector_part_us"] = times["tick_us"] - times["observer_force_us"]
-    # the tick with an unchecked wrench solve: observer part + J6 and LAPACK SVD + detector
-    times["with_unchecked_solve_est_us"] = (
-        times["observer_only_us"]
-        + times["kernel_j6_dgesdd_us"]
-        + max(0.0, times["detector_part_us"])
-    )
-    times["with_unchecked_solve_est_ratio"] = (
-        times["with_unchecked_solve_est_us"] / times["bare_pinocchio_us"]
-    )
     if args.json:
         print(json.dumps(times))
         return 0
@@ -150,15 +150,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"    observer only                {times['observer_only_us']:7.2f} us")
     print(f"    + contact wrench             {times['force_part_us']:7.2f} us")
     print(f"    + detector                   {times['detector_part_us']:7.2f} us")
-    print(f"    alone: LAPACK dsyev 7x7      {times['dsyev7_us']:7.2f} us (in the observer)")
-    print(f"    alone: ndob.contact_wrench   {times['contact_wrench_us']:7.2f} us")
-    print(f"    alone: one numpy 7-vector op {times['numpy_vector_op_us']:7.2f} us")
-    print(f"    alone: kernel J6 + dgesdd    {times['kernel_j6_dgesdd_us']:7.2f} us")
-    print(
-        f"  estimate with an unchecked wrench solve: "
-        f"{times['with_unchecked_solve_est_us']:7.2f} us, "
-        f"{times['with_unchecked_solve_est_ratio']:.1f}x bare"
-    )
+    print("  alone (one call from Python):")
+    print(f"    kernel ndob_midpoint         {times['kernel_midpoint_us']:7.2f} us")
+    print(f"    kernel ndob_blend            {times['kernel_blend_us']:7.2f} us")
+    print(f"      its 7x7 eigensolver        {times['kernel_eig7_us']:7.2f} us")
+    print(f"      (LAPACK dsyev via SciPy    {times['lapack_dsyev7_us']:7.2f} us)")
+    print(f"    wrench solve (compiled)      {times['wrench_solve_us']:7.2f} us")
+    print(f"    detector rule (compiled)     {times['detector_update_us']:7.2f} us")
+    print(f"    one numpy 7-vector op        {times['numpy_vector_op_us']:7.2f} us")
     return 0
 
 

@@ -69,6 +69,156 @@ _bool1 = numba.types.Array(numba.types.boolean, 1, "A")
 
 
 # ----------------------------------------------------------------------------------------
+# symmetric eigendecomposition of a small matrix
+# ----------------------------------------------------------------------------------------
+
+
+@_compile()
+def _tridiagonalize(t, z, d, e):  # pragma: no cover - compiled
+    """Householder reduction of the symmetric ``t`` (overwritten) to tridiagonal form
+    Z^T A Z = tridiag(e, d, e): ``z`` (identity on entry) accumulates the reflections,
+    ``d`` gets the diagonal, ``e[i]`` the entry coupling i and i + 1 (e[n - 1] = 0)."""
+    n = t.shape[0]
+    v = np.empty(n)
+    p = np.empty(n)
+    for k in range(n - 2):
+        norm2 = 0.0
+        for i in range(k + 1, n):
+            norm2 += t[i, k] * t[i, k]
+        x0 = t[k + 1, k]
+        if norm2 - x0 * x0 <= 0.0:  # column already zero below the subdiagonal
+            continue
+        alpha = -math.copysign(math.sqrt(norm2), x0)
+        for i in range(k + 1, n):
+            v[i] = t[i, k]
+        v[k + 1] -= alpha
+        vtv = 0.0
+        for i in range(k + 1, n):
+            vtv += v[i] * v[i]
+        beta = 2.0 / vtv
+        # H = I - beta v v^T: A22 <- H A22 H = A22 - v w^T - w v^T, w = p - (beta v.p / 2) v
+        vp = 0.0
+        for i in range(k + 1, n):
+            acc = 0.0
+            for j in range(k + 1, n):
+                acc += t[i, j] * v[j]
+            p[i] = beta * acc
+            vp += v[i] * p[i]
+        half = 0.5 * beta * vp
+        for i in range(k + 1, n):
+            p[i] -= half * v[i]
+        for i in range(k + 1, n):
+            for j in range(k + 1, n):
+                t[i, j] -= v[i] * p[j] + p[i] * v[j]
+        t[k + 1, k] = alpha
+        for i in range(n):  # Z <- Z H
+            acc = 0.0
+            for j in range(k + 1, n):
+                acc += z[i, j] * v[j]
+            acc *= beta
+            for j in range(k + 1, n):
+                z[i, j] -= acc * v[j]
+    for i in range(n):
+        d[i] = t[i, i]
+        e[i] = t[i + 1, i] if i < n - 1 else 0.0
+
+
+@_compile()
+def _tridiagonal_ql(d, e, z):  # pragma: no cover - compiled
+    """Eigenvalues of tridiag(e, d, e) into ``d`` by the implicit QL method with
+    Wilkinson-type shifts, the plane rotations accumulated into ``z``'s columns; False if
+    some eigenvalue took more than 60 iterations (then nothing is usable)."""
+    n = d.shape[0]
+    eps = 2.220446049250313e-16
+    for lo in range(n):
+        it = 0
+        while True:
+            m = lo
+            while m < n - 1 and abs(e[m]) > eps * (abs(d[m]) + abs(d[m + 1])):
+                m += 1
+            if m == lo:
+                break  # d[lo] converged
+            it += 1
+            if it > 60:
+                return False
+            # |g| <= 1/(2 eps) here (e[lo] was not negligible), so g*g cannot overflow
+            g = (d[lo + 1] - d[lo]) / (2.0 * e[lo])
+            r = math.sqrt(g * g + 1.0)
+            g = d[m] - d[lo] + e[lo] / (g + math.copysign(r, g))
+            s = 1.0
+            c = 1.0
+            shift = 0.0
+            i = m - 1
+            split = False
+            while i >= lo:
+                f = s * e[i]
+                b = c * e[i]
+                r = math.sqrt(f * f + g * g)  # entries are scaled to <= 1: no overflow
+                e[i + 1] = r
+                if r == 0.0:  # the matrix splits: restart on the smaller block
+                    d[i + 1] -= shift
+                    e[m] = 0.0
+                    split = True
+                    break
+                s = f / r
+                c = g / r
+                g = d[i + 1] - shift
+                r = (d[i] - g) * s + 2.0 * c * b
+                shift = s * r
+                d[i + 1] = g + shift
+                g = c * r - b
+                for k in range(n):
+                    f = z[k, i + 1]
+                    z[k, i + 1] = s * z[k, i] + c * f
+                    z[k, i] = c * z[k, i] - s * f
+                i -= 1
+            if not split:
+                d[lo] -= shift
+                e[lo] = g
+                e[m] = 0.0
+    return True
+
+
+@_compile()
+def sym_eig(a):  # pragma: no cover - compiled
+    """(w ascending, U) with a = U diag(w) U^T for a finite symmetric ``a`` (n, n).
+
+    Householder tridiagonalization and implicit QL (the classical dense symmetric
+    eigensolver), here for 7 x 7 about 2x faster than LAPACK's, whose per-call setup
+    dominates at this size. ``a`` is scaled by a power of two to max |a_ij| in [0.5, 1)
+    (exact) so no square can overflow; LAPACK (numpy.linalg.eigh) takes over in the
+    (never observed) case that QL does not converge.
+    """
+    n = a.shape[0]
+    amax = 0.0
+    for i in range(n):
+        for j in range(n):
+            amax = max(amax, abs(a[i, j]))
+    if amax == 0.0:
+        return np.zeros(n), np.eye(n)
+    scale = math.ldexp(1.0, math.frexp(amax)[1])
+    t = a / scale
+    z = np.eye(n)
+    d = np.empty(n)
+    e = np.empty(n)
+    _tridiagonalize(t, z, d, e)
+    if not _tridiagonal_ql(d, e, z):
+        return np.linalg.eigh(a)
+    for i in range(n - 1):  # ascending order
+        k = i
+        for j in range(i + 1, n):
+            if d[j] < d[k]:
+                k = j
+        if k != i:
+            d[i], d[k] = d[k], d[i]
+            for r in range(n):
+                z[r, i], z[r, k] = z[r, k], z[r, i]
+    for i in range(n):
+        d[i] *= scale
+    return d, z
+
+
+# ----------------------------------------------------------------------------------------
 # NDOB step (see ndob.observers.base for the discretization)
 # ----------------------------------------------------------------------------------------
 
@@ -132,7 +282,7 @@ def ndob_blend(m, h, tau, v0, v1, x, dt, isy, out):  # pragma: no cover - compil
                 b[i, j] = m[i, j] * isy[i] * isy[j]
                 b[j, i] = b[i, j]
         out[1, i] = acc + h[i] - tau[i]
-    mu, u = np.linalg.eigh(b)
+    mu, u = sym_eig(b)
     r = out[1]
     # y = exp(-dt/mu) * (U^T d), d = (x - r) Y^-1/2; x_new = r + (U y) / Y^-1/2
     y = np.empty(n)
@@ -186,7 +336,7 @@ def contact_solve(jac, tau_e, cond_max, zero_jacobian, w):  # pragma: no cover -
         for j in range(m):
             if not math.isfinite(g[i, j]):
                 return math.nan
-    lam2, u = np.linalg.eigh(g)
+    lam2, u = sym_eig(g)
     smax = math.sqrt(max(lam2[m - 1], 0.0))
     smin = math.sqrt(max(lam2[0], 0.0))
     if smax <= zero_jacobian:

@@ -1,0 +1,184 @@
+"""The compiled kernels (ndob.kernels) against the numpy arithmetic they replace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import ndob
+from ndob import Estimator, MohammadiNDOB, ProposedNDOB, kernels
+from ndob.models import Arm3Params, PaperArm3
+
+DT = 1e-3
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return ndob.load_model("panda")
+
+
+def _reference_step(m, h, tau, v0, v1, x, dt, y):
+    """The NDOB step in plain numpy: r = M dv/dt + h - tau, x <- r + expm(-Y M^-1 dt)(x - r)."""
+    r = m @ ((v1 - v0) / dt) + h - tau
+    phi = scipy.linalg.expm(-np.diag(y) @ np.linalg.inv(m) * dt)
+    return r + phi @ (x - r), r
+
+
+def _random_state(model, rng):
+    q0 = rng.uniform(-2.0, 2.0, model.n)
+    q1 = q0 + rng.normal(0.0, 1e-3, model.n)
+    v0, v1 = rng.normal(0.0, 1.0, (2, model.n))
+    tau, x = rng.normal(0.0, 10.0, (2, model.n))
+    return q0, q1, v0, v1, tau, x
+
+
+def _kernel_step(m, h, tau, v0, v1, x, dt, y):
+    n = len(x)
+    out = np.empty((n + 3, n))
+    mu0 = kernels.ndob_blend(m, h, tau, v0, v1, x, dt, 1.0 / np.sqrt(y), out)
+    return mu0, out
+
+
+@pytest.mark.parametrize("which", ["panda", "arm"])
+def test_blend_equals_the_numpy_reference(which, panda):
+    model = panda if which == "panda" else PaperArm3()
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        q0, q1, v0, v1, tau, x = _random_state(model, rng)
+        qm, vm = 0.5 * (q0 + q1), 0.5 * (v0 + v1)
+        m = model.mass(qm)
+        h = model.coriolis(qm, vm) @ vm + model.gravity(qm)
+        y = rng.uniform(5.0, 200.0, model.n)
+        dt = float(rng.choice([1e-4, 1e-3, 4e-3, 0.05]))  # gain x dt from << 1 to >> 2
+        mu0, out = _kernel_step(m, h, tau, v0, v1, x, dt, y)
+        x_ref, r_ref = _reference_step(m, h, tau, v0, v1, x, dt, y)
+        scale = 1.0 + np.abs(r_ref).max() + np.abs(x).max()
+        np.testing.assert_allclose(out[1], r_ref, rtol=0, atol=1e-10 * scale)
+        np.testing.assert_allclose(out[0], x_ref, rtol=0, atol=1e-10 * scale)
+        isy = 1.0 / np.sqrt(y)
+        b = m * np.outer(isy, isy)
+        np.testing.assert_allclose(out[2], np.linalg.eigvalsh(b), rtol=1e-12, atol=0)
+        assert mu0 == out[2, 0] > 0.0
+
+
+def test_midpoint_is_the_filter_and_the_average():
+    rng = np.random.default_rng(4)
+    s0 = rng.normal(size=(2, 7))
+    q, dq = rng.normal(size=(2, 7))
+    e = np.exp(-rng.uniform(1, 500, 7) * DT)
+    c = (1.0 - e) / DT
+    s1, mid = np.empty((2, 7)), np.empty((2, 7))
+    kernels.ndob_midpoint(s0, q, q, e, c, True, s1, mid)
+    np.testing.assert_array_equal(s1[1], e * s0[1] + c * (q - s0[0]))  # same arithmetic
+    np.testing.assert_array_equal(mid, 0.5 * (s0 + s1))
+    kernels.ndob_midpoint(s0, q, dq, e, c, False, s1, mid)
+    np.testing.assert_array_equal(s1, [q, dq])
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    n=st.integers(1, 8),
+    seed=st.integers(0, 2**32 - 1),
+    kind=st.sampled_from(["random", "repeated", "rank-deficient", "graded"]),
+)
+def test_sym_eig_decomposes_symmetric_matrices(n, seed, kind):
+    rng = np.random.default_rng(seed)
+    u0, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    if kind == "random":
+        a = rng.normal(size=(n, n))
+        a = a + a.T
+    else:
+        w = {
+            "repeated": rng.choice([1.0, 2.0], n),
+            "rank-deficient": rng.choice([0.0, 3.0], n),
+            "graded": 10.0 ** rng.uniform(-8, 3, n),
+        }[kind]
+        a = (u0 * w) @ u0.T
+        a = 0.5 * (a + a.T)
+    w, u = kernels.sym_eig(a)
+    scale = max(np.abs(a).max(), 1e-300)
+    assert np.all(np.diff(w) >= 0.0)
+    np.testing.assert_allclose(w, np.linalg.eigvalsh(a), rtol=0, atol=1e-13 * scale)
+    np.testing.assert_allclose((u * w) @ u.T, a, rtol=0, atol=1e-13 * scale)
+    np.testing.assert_allclose(u.T @ u, np.eye(n), rtol=0, atol=1e-13)
+
+
+def test_sym_eig_of_zero_and_huge_matrices():
+    w, u = kernels.sym_eig(np.zeros((3, 3)))
+    assert np.array_equal(w, np.zeros(3)) and np.array_equal(u, np.eye(3))
+    a = np.diag([1e300, 2e300, 3e300]) + 1e299
+    w, _ = kernels.sym_eig(a)  # scaled, so no square overflows
+    np.testing.assert_allclose(w, np.linalg.eigvalsh(a), rtol=1e-13)
+
+
+def test_contact_solve_equals_the_stack_solver():
+    from ndob.contact import solve_contact
+
+    rng = np.random.default_rng(5)
+    for cond_max in (1e3, 20.0):
+        for _ in range(30):
+            jac = rng.normal(size=(6, 7)) * rng.uniform(0.1, 2.0, 7)
+            jac[rng.integers(6)] *= rng.choice([1.0, 1e-3])  # some near-singular
+            tau_e = rng.normal(size=7)
+            w = np.empty(6)
+            cond = kernels.contact_solve(jac, tau_e, cond_max, 1e-12, w)
+            ref = solve_contact(jac[None], tau_e[None], cond_max)
+            np.testing.assert_allclose(w, ref.values[0], rtol=1e-9, atol=1e-9)
+            # s_min^2 of J J^T is known to ~eps cond^2 relative (any eigensolver)
+            assert cond == pytest.approx(ref.cond[0], rel=1e-15 * ref.cond[0] ** 2)
+    w = np.full(6, 7.0)
+    assert kernels.contact_solve(np.zeros((6, 7)), np.ones(7), 1e3, 1e-12, w) == np.inf
+    assert np.array_equal(w, np.zeros(6))
+
+
+def test_non_positive_definite_and_non_finite_give_clear_errors():
+    rho = list(Arm3Params().rho)
+    rho[12] = -0.5
+    bad = PaperArm3(Arm3Params(rho=tuple(rho)))
+    q0 = np.array([0.3, -0.5, 0.8])
+    for obs in (ProposedNDOB(bad, 10.0, 50.0, DT), MohammadiNDOB(bad, 10.0, DT)):
+        est = Estimator(obs)
+        est.reset(q0)
+        with pytest.raises(ndob.ModelError, match="positive definite"):
+            est.tick(q0, np.zeros(3), np.zeros(3))
+        obs.reset(q0, np.zeros(3))
+        with pytest.raises(ndob.ModelError, match="positive definite"):
+            obs.step(q0, np.zeros(3), dq=np.zeros(3))
+    good = PaperArm3()
+    est = Estimator(ProposedNDOB(good, 10.0, 50.0, DT))
+    est.reset(q0)
+    with pytest.raises(ndob.NonFiniteError, match="non-finite estimate"):
+        est.tick(q0, np.array([np.inf, 0.0, 0.0]))
+    with pytest.raises(ndob.NonFiniteError, match="non-finite M"):
+        est.tick(np.array([0.3, np.nan, 0.8]), np.zeros(3))
+    # the failed ticks left the state alone
+    assert est.tick(q0, np.zeros(3)).t == pytest.approx(DT)
+    n = 3
+    m = np.full((n, n), np.nan)
+    assert np.isnan(kernels.ndob_blend(m, *np.zeros((5, n)), DT, np.ones(n), np.empty((6, 3))))
+
+
+def test_kernels_take_read_only_arrays_and_reject_other_types(panda):
+    est = Estimator(ProposedNDOB(panda, 40.0, 300.0, DT), frame="panda_link8")
+    q = np.full(7, 0.2)
+    q.flags.writeable = False
+    est.reset(q)
+    tick = est.tick(q, q)
+    assert np.isfinite(tick.wrench).all()
+    with pytest.raises(ndob.InputError, match=r"shape \(7,\)|float arrays"):
+        est.tick(np.zeros(7, dtype=int), np.zeros(7))
+    with pytest.raises(ValueError, match="one entry per joint"):
+        kernels.ndob_midpoint(np.zeros((2, 7)), np.zeros(6), np.zeros(6), q, q, True,
+                              np.zeros((2, 7)), np.zeros((2, 7)))  # fmt: skip
+
+
+def test_import_ndob_does_not_load_numba():
+    import subprocess
+    import sys
+
+    code = "import sys, ndob; print('numba' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
