@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     alone = {
         "kernel_midpoint_us": loop(kernels.ndob_midpoint, s0, qs[1], qs[1], e7, c7, True, s1,
                                    mid),
-        "kernel_blend_us": loop(kernels.ndob_blend, m7, h7, taus[0], s0[1], s1[1], a7, dt,
+        "kernel_blend_us": loop(kernels.ndob_blend, m7, h7, taus[0], s0, s1, a7, dt,
                                 isy, out),
         "kernel_eig7_us": loop(kernels.sym_eig, m7),
         "lapack_dsyev7_us": loop(dsyev, m7),

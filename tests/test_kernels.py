@@ -38,7 +38,8 @@ def _random_state(model, rng):
 def _kernel_step(m, h, tau, v0, v1, x, dt, y):
     n = len(x)
     out = np.empty((n + 3, n))
-    mu0 = kernels.ndob_blend(m, h, tau, v0, v1, x, dt, 1.0 / np.sqrt(y), out)
+    s0, s1 = np.array([np.zeros(n), v0]), np.array([np.zeros(n), v1])
+    mu0 = kernels.ndob_blend(m, h, tau, s0, s1, x, dt, 1.0 / np.sqrt(y), out)
     return mu0, out
 
 
@@ -158,7 +159,8 @@ def test_non_positive_definite_and_non_finite_give_clear_errors():
     assert est.tick(q0, np.zeros(3)).t == pytest.approx(DT)
     n = 3
     m = np.full((n, n), np.nan)
-    assert np.isnan(kernels.ndob_blend(m, *np.zeros((5, n)), DT, np.ones(n), np.empty((6, 3))))
+    z, z2 = np.zeros(n), np.zeros((2, n))
+    assert np.isnan(kernels.ndob_blend(m, z, z, z2, z2, z, DT, np.ones(n), np.empty((6, 3))))
 
 
 def test_kernels_take_read_only_arrays_and_reject_other_types(panda):

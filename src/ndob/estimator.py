@@ -4,9 +4,11 @@
 construction; ``tick(q, tau)`` then runs one control period on a lean path: for the
 proposed (velocity-free) and Mohammadi observers it evaluates the observer's update itself
 from the model's unchecked kernel (for Pinocchio models :meth:`ndob.models.urdf.UrdfModel.kernel`:
-``crba``, ``nonLinearEffects``, ``computeFrameJacobian`` called directly), with the same
-arithmetic as the observer's ``step`` (equal to ~1e-12). Other observers are stepped
-through their own ``step``.
+``crba``, ``nonLinearEffects``, ``computeFrameJacobian`` called directly) and the compiled
+NDOB kernel of :mod:`ndob.kernels`, the one the observer's ``step`` runs too (equal to
+~1e-12); the wrench solve and the detector rule are compiled as well. Other observers are
+stepped through their own ``step``. The first Estimator of a process loads the compiled
+kernels (about 1-2 s; the first use after an install compiles them, about 10 s).
 
 Discretization: exactly the observer's (see :mod:`ndob.observers.base`): the dirty
 derivative of the proposed observer discretized for a first-order hold of q, the NDOB
@@ -158,9 +160,13 @@ class Estimator:
             self._c_nominal = (1.0 - self._e_nominal) / self.dt
             self._add_friction = self.modified and self._k.has_friction
             self._has_friction = self._k.has_friction
+            self._mass, self._bias = self._k.mass, self._k.bias
         else:
             self._has_friction = True
             self._step = observer.step
+        # per-tick decisions taken once here
+        self._minus_x = self.modified or not self._has_friction  # tau_ext = -x
+        self._detector_dq = detector is not None and detector.needs_velocity
         self._started = False
 
     def _frame_model(self, frame: str | None) -> Any:
@@ -238,21 +244,20 @@ class Estimator:
             dt = positive(dt, "dt")
             e = np.exp(-self._a_v * dt)
             c1 = (1.0 - e) / dt
-        if self.needs_velocity:
-            if dq is None:
-                raise InputError(f"dq: the {self.kind} observer needs the measured velocity")
-        else:
+        measured = self.needs_velocity
+        if not measured:
             dq = q  # not read: the velocity is the filter's (20)
+        elif dq is None:
+            raise InputError(f"dq: the {self.kind} observer needs the measured velocity")
         s0, s1, mid = self._s, self._s_next, self._mid
-        self._midpoint(s0, q, dq, e, c1, not self.needs_velocity, s1, mid)
-        k = self._k
+        self._midpoint(s0, q, dq, e, c1, not measured, s1, mid)
         qm = mid[0]
-        m = k.mass(qm)
-        h = k.bias(qm, mid[1])
+        m = self._mass(qm)
+        h = self._bias(qm, mid[1])
         if self._add_friction:
-            h = h + k.friction(mid[1])
+            h = h + self._k.friction(mid[1])
         out = self._out_next
-        mu0 = self._blend(m, h, tau, s0[1], s1[1], self._x, dt, self._isy, out)
+        mu0 = self._blend(m, h, tau, s0, s1, self._x, dt, self._isy, out)
         if not mu0 > 0.0:
             self._raise_step(m, qm, mu0, dt)
         self._s, self._s_next = s1, s0
@@ -282,7 +287,7 @@ class Estimator:
     def _finish(self, q: np.ndarray, t: float) -> Tick:
         x = self._x
         v = self._s[1] if self._lean else self._v
-        if self.modified or not self._has_friction:
+        if self._minus_x:
             tau_ext = -x
         else:
             tau_ext = -x - self._friction(v)
@@ -298,7 +303,7 @@ class Estimator:
                 wrench = contact_force(self._force_model, q, tau_ext, self.cond_max).force
         contact, link = False, 0
         if self.detector is not None:
-            st = self.detector.update_fast(t, tau_ext, v if self.detector.needs_velocity else None)
+            st = self.detector.update_fast(t, tau_ext, v if self._detector_dq else None)
             contact, link = st.contact, st.link
         return Tick(t, tau_ext, x.copy(), v.copy(), wrench, contact, link)
 

@@ -250,13 +250,13 @@ def ndob_midpoint(s0, q, dq, e, c, velocity_free, s1, mid):  # pragma: no cover 
         mid[1, i] = (s0[1, i] + s1[1, i]) * 0.5
 
 
-@_compile(_f8(_in2, _in1, _in1, _in1, _in1, _in1, _f8, _in1, _out2))
-def ndob_blend(m, h, tau, v0, v1, x, dt, isy, out):  # pragma: no cover - compiled
+@_compile(_f8(_in2, _in1, _in1, _in2, _in2, _in1, _f8, _in1, _out2))
+def ndob_blend(m, h, tau, s0, s1, x, dt, isy, out):  # pragma: no cover - compiled
     """One exact zero-order-hold NDOB step from the midpoint dynamics; returns mu[0].
 
     ``m`` (n, n) M(qm) (its upper triangle makes B), ``h`` (n,) the known bias at the
-    midpoint, ``tau`` (n,) the held torque, ``v0``/``v1`` the velocities at the step's ends,
-    ``x`` the estimate at its start, ``dt`` s, ``isy`` = Y^-1/2 as a vector.
+    midpoint, ``tau`` (n,) the held torque, ``s0``/``s1`` (2, n) rows [q; v] at the step's
+    ends (the velocities v0 = s0[1], v1 = s1[1] are read), ``x`` the estimate at its start, ``dt`` s, ``isy`` = Y^-1/2 as a vector.
 
     Residual r = M (v1 - v0)/dt + h - tau; with B = Y^-1/2 M Y^-1/2 = U diag(mu) U^T,
     x_new = r + Y^1/2 U diag(exp(-dt/mu)) U^T Y^-1/2 (x - r) (= r + Phi (x - r),
@@ -268,8 +268,8 @@ def ndob_blend(m, h, tau, v0, v1, x, dt, isy, out):  # pragma: no cover - compil
     n = x.shape[0]
     if m.shape != (n, n) or h.shape[0] != n or tau.shape[0] != n:
         raise ValueError("ndob_blend: M, h and tau must match the size of x")
-    if v0.shape[0] != n or v1.shape[0] != n or isy.shape[0] != n or out.shape != (n + 3, n):
-        raise ValueError("ndob_blend: v0, v1, isy and out (n + 3, n) must match x")
+    if s0.shape != (2, n) or s1.shape != (2, n) or isy.shape[0] != n or out.shape != (n + 3, n):
+        raise ValueError("ndob_blend: s0, s1 (2, n), isy and out (n + 3, n) must match x")
     b = np.empty((n, n))
     inv_dt = 1.0 / dt
     for i in range(n):
@@ -277,7 +277,7 @@ def ndob_blend(m, h, tau, v0, v1, x, dt, isy, out):  # pragma: no cover - compil
         for j in range(n):
             if not math.isfinite(m[i, j]):
                 return math.nan
-            acc += m[i, j] * ((v1[j] - v0[j]) * inv_dt)
+            acc += m[i, j] * ((s1[1, j] - s0[1, j]) * inv_dt)
             if j >= i:
                 b[i, j] = m[i, j] * isy[i] * isy[j]
                 b[j, i] = b[i, j]

@@ -524,7 +524,7 @@ def ndob_update(
     check_symmetric(m, qm, model.name)
     isy = 1.0 / np.sqrt(y)
     out = np.empty((n + 3, n))
-    mu0 = ndob_blend(m, np.asarray(h, dtype=float), tau, s0[1], s1[1], x, dt, isy, out)
+    mu0 = ndob_blend(m, np.asarray(h, dtype=float), tau, s0, s1, x, dt, isy, out)
     if mu0 <= 0.0:
         raise_not_pd(m, qm, model.name)
     # a NaN mu0 here is a non-finite estimate (M was checked finite): _result raises
