@@ -184,3 +184,23 @@ def test_import_ndob_does_not_load_numba():
     code = "import sys, ndob; print('numba' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_no_writable_cache_directory_compiles_in_memory(tmp_path):
+    """Where neither the source's __pycache__ nor a user cache can be written (a read-only
+    install), the kernels' decorator compiles without the on-disk cache instead of failing."""
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "__pycache__").write_text("a file where numba wants a directory")
+    (tmp_path / "tiny.py").write_text(
+        "from ndob.kernels import _compile\n\n@_compile()\ndef twice(x):\n    return 2 * x\n"
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    env.update(HOME="/proc/no-home", XDG_CACHE_HOME="/proc/no-cache")
+    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), env.get("PYTHONPATH", "")])
+    code = "import tiny; print(tiny.twice(21))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "42"
