@@ -185,9 +185,9 @@ def sym_eig(a):  # pragma: no cover - compiled
 
     Householder tridiagonalization and implicit QL (the classical dense symmetric
     eigensolver): for 7 x 7, 4.0 us against LAPACK's 8.4 us (numba's np.linalg.eigh),
-    whose per-call setup dominates at this size. ``a`` is scaled by a power of two to max |a_ij| in [0.5, 1)
-    (exact) so no square can overflow; LAPACK (numpy.linalg.eigh) takes over in the
-    (never observed) case that QL does not converge.
+    whose per-call setup dominates at this size. ``a`` is scaled by a power of two to
+    max |a_ij| in [0.5, 1) (exact), so no square can overflow; LAPACK (numpy.linalg.eigh)
+    takes over in the (never observed) case that QL does not converge.
     """
     n = a.shape[0]
     amax = 0.0
@@ -256,13 +256,14 @@ def ndob_blend(m, h, tau, s0, s1, x, dt, isy, out):  # pragma: no cover - compil
 
     ``m`` (n, n) M(qm) (its upper triangle makes B), ``h`` (n,) the known bias at the
     midpoint, ``tau`` (n,) the held torque, ``s0``/``s1`` (2, n) rows [q; v] at the step's
-    ends (the velocities v0 = s0[1], v1 = s1[1] are read), ``x`` the estimate at its start, ``dt`` s, ``isy`` = Y^-1/2 as a vector.
+    ends (the velocities v0 = s0[1], v1 = s1[1] are read), ``x`` the estimate at its
+    start, ``dt`` s, ``isy`` = Y^-1/2 as a vector.
 
     Residual r = M (v1 - v0)/dt + h - tau; with B = Y^-1/2 M Y^-1/2 = U diag(mu) U^T,
     x_new = r + Y^1/2 U diag(exp(-dt/mu)) U^T Y^-1/2 (x - r) (= r + Phi (x - r),
     Phi = expm(-Y M^-1 dt)). Written to ``out`` (n + 3, n): row 0 x_new, row 1 r, row 2 mu
     (ascending), rows 3.. U. Returns mu[0] (> 0 iff M is positive definite); NaN for a
-    non-finite M (not decomposed, ``out`` not written) or, with mu[0] > 0, a non-finite
+    non-finite M (not decomposed, ``out`` incomplete) or, with mu[0] > 0, a non-finite
     x_new (non-finite inputs).
     """
     n = x.shape[0]
