@@ -108,7 +108,9 @@ def test_learn_constant_envelope_and_no_false_alarm_on_held_out_noise():
     t = np.arange(20000) * DT
     offset = np.array([3.0, -2.0, 0.5])
     tau = offset + rng.standard_normal((len(t), 3)) * [0.1, 0.2, 0.05]
-    th = DetectionThresholds.learn(t[:10000], tau[:10000], quantile=0.999, margin=1.5)
+    th = DetectionThresholds.learn(
+        t[:10000], tau[:10000], quantile=0.999, margin=1.5, min_duration=0.0
+    )
     np.testing.assert_allclose(th.offset, offset, atol=0.01)
     expected = 1.5 * np.quantile(np.abs(tau[:10000] - np.median(tau[:10000], 0)), 0.999, 0)
     np.testing.assert_allclose(th.high, expected, rtol=1e-12)
@@ -204,7 +206,9 @@ def test_learn_runs_pools_several_runs():
     t = np.arange(5000) * DT
     a = rng.standard_normal((5000, 2)) * 0.1
     b = rng.standard_normal((5000, 2)) * 0.3
-    th = DetectionThresholds.learn_runs([(t, a), (t + 100.0, b)], offset=False)
+    th = DetectionThresholds.learn_runs(
+        [(t, a), (t + 100.0, b)], offset=False, quantile=0.999, min_duration=0.0, margin=1.5
+    )
     pooled = np.quantile(np.abs(np.vstack([a, b])), 0.999, axis=0)
     np.testing.assert_allclose(th.high, 1.5 * pooled, rtol=1e-12)
     assert th.info["runs"] == 2

@@ -67,6 +67,11 @@ def _same_rows(t: np.ndarray, a: np.ndarray, name: str) -> None:
         raise ShapeError(f"{name}: expected {len(t)} rows (one per t), got {len(a)}")
 
 
+def sticking(speed: np.ndarray, v_s: float) -> np.ndarray:
+    """1 - tanh(|dq| / v_s): 1 for a joint at rest, -> 0 once it moves faster than v_s."""
+    return 1.0 - np.tanh(np.abs(speed) / v_s)
+
+
 def _accel_gain(dt: float, tc: float) -> float:
     return 1.0 - math.exp(-dt / tc)
 
@@ -203,16 +208,55 @@ def _quantile_regression(x: np.ndarray, y: np.ndarray, q: float) -> np.ndarray:
     return np.asarray(res.x[:p])
 
 
+def sustained(ratio: np.ndarray, t: np.ndarray, run: np.ndarray, min_duration: float) -> np.ndarray:
+    """Per sample k, the smallest ``ratio`` over the samples a joint must stay above its
+    entry threshold for to become active at k (the detector's rule: from the last sample at
+    least ``min_duration`` before t_k through k, within one run). ``ratio`` (N,) or (N, n).
+
+    A joint of a detector with these thresholds enters at sample k exactly when this value
+    exceeds 1, so learning the height from it makes the learning statistic the one the
+    detector tests: a one-sample spike (a sampled current, a controller's sudden stop) that
+    the minimum duration rejects does not raise the thresholds."""
+    out = np.array(ratio, dtype=float, copy=True)
+    if min_duration <= 0.0 or len(out) < 2:
+        return out
+    nrow = len(out)
+    for lag in range(1, nrow):
+        # lag L is in the window when the sample L - 1 back is less than min_duration
+        # before t_k (so the window reaches back to the last sample at t_k - min_duration)
+        reach = (t[lag:] - t[1 : nrow - lag + 1] < min_duration - 1e-12) & (run[lag:] == run[:-lag])
+        if not reach.any():
+            break
+        if out.ndim == 2:
+            reach = reach[:, None]
+        tail = out[lag:]
+        np.minimum(tail, np.where(reach, ratio[:-lag], np.inf), out=tail)
+    return out
+
+
 def fit_envelope(
     res: np.ndarray,
     speed: np.ndarray | None,
     acc: np.ndarray | None,
     quantile: float,
     max_fit: int,
+    t: np.ndarray | None = None,
+    run: np.ndarray | None = None,
+    min_duration: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-joint envelope (c, s, a) with quantile(|r| / (c + s|dq| + a|ddq|)) = 1."""
+    """Per-joint envelope (c, s, a) with quantile(sustained |r| / (c + s|dq| + a|ddq|)) = 1.
+
+    The shape is the 0.99 quantile regression of |r| on the features; the height is set
+    from :func:`sustained` (with ``t``, ``run`` and ``min_duration``; without them from
+    |r| / e itself)."""
     n_rows, n = res.shape
-    c = np.quantile(res, quantile, axis=0)
+    if t is None or run is None:
+        t, run, min_duration = np.arange(n_rows, dtype=float), np.zeros(n_rows, int), 0.0
+
+    def held(x: np.ndarray) -> np.ndarray:
+        return sustained(x, t, run, min_duration)
+
+    c = np.quantile(held(res), quantile, axis=0)
     s = np.zeros(n)
     a = np.zeros(n)
     pick = np.unique(np.linspace(0, n_rows - 1, min(max(int(max_fit), 50), n_rows)).astype(int))
@@ -227,7 +271,7 @@ def fit_envelope(
         b = _quantile_regression(x[pick], res[pick, j], SHAPE_QUANTILE)
         b[0] = max(b[0], 0.1 * c[j], 1e-12)
         env = x @ b
-        k = float(np.quantile(res[:, j] / env, quantile))
+        k = float(np.quantile(held(res[:, j] / env), quantile))
         if not (k > 0 and math.isfinite(k)) or np.mean(k * env) > (1 - MIN_GAIN) * c[j]:
             continue  # the residual does not grow with speed/acceleration here
         c[j] = k * b[0]
@@ -309,10 +353,26 @@ def timeline_figure(result: DetectionResult, title: str | None):
     return fig
 
 
-def pool_runs(runs, skip: float, accel_filter: float):
-    """(tau (N, n), |dq| or None, |ddq| or None, total duration) of several contact-free
-    runs ``(t, tau_ext[, dq[, ddq]])``, features per run, ``skip`` s dropped from each."""
+@dataclass(frozen=True)
+class Pooled:
+    """Contact-free runs pooled for learning: tau (N, n) N m, speed |dq| and acc |ddq|
+    (N, n) or None, t (N,) s and run (N,) index (the windows of :func:`sustained` stay in
+    one run), duration (s, total) and step (s, the median sampling step)."""
+
+    tau: np.ndarray
+    speed: np.ndarray | None
+    acc: np.ndarray | None
+    t: np.ndarray
+    run: np.ndarray
+    duration: float
+    step: float
+
+
+def pool_runs(runs, skip: float, accel_filter: float) -> Pooled:
+    """Several contact-free runs ``(t, tau_ext[, dq[, ddq]])`` pooled: features per run,
+    ``skip`` s dropped from each."""
     taus, speeds, accs, duration = [], [], [], 0.0
+    times, ids, steps = [], [], []
     if not isinstance(runs, Sequence) or not runs:
         raise InputError(f"runs: expected a non-empty list of (t, tau_ext, ...), got {runs!r}")
     for run in runs:
@@ -324,6 +384,9 @@ def pool_runs(runs, skip: float, accel_filter: float):
         speed, acc = _features(t_a, n, dq, ddq, accel_filter)
         keep = t_a >= t_a[0] + skip
         taus.append(tau[keep])
+        times.append(t_a[keep])
+        ids.append(np.full(int(keep.sum()), len(ids)))
+        steps.append(np.diff(t_a))
         speeds.append(None if speed is None else speed[keep])
         accs.append(None if acc is None else acc[keep])
         duration += float(t_a[-1] - t_a[0]) if keep.any() else 0.0
@@ -334,7 +397,9 @@ def pool_runs(runs, skip: float, accel_filter: float):
         )
     speed = None if any(x is None for x in speeds) else np.concatenate(speeds)
     acc = None if any(x is None for x in accs) else np.concatenate(accs)
-    return tau, speed, acc, duration
+    d = np.concatenate(steps)
+    step = float(np.median(d)) if len(d) else 0.0
+    return Pooled(tau, speed, acc, np.concatenate(times), np.concatenate(ids), duration, step)
 
 
 def thresholds_from_mapping(cls, mapping, version_expected: int):

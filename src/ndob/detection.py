@@ -47,6 +47,7 @@ from ._detection import (
     _same_rows,
     _time,
     _tuple,
+    sticking,
 )
 from ._validation import series, vector
 from .errors import InputError, NonFiniteError
@@ -57,11 +58,15 @@ __all__ = [
     "DetectionResult",
     "DetectionThresholds",
     "DetectorState",
+    "friction_band",
     "load_thresholds",
 ]
 
 #: Version of the plain-JSON mapping written by :meth:`DetectionThresholds.to_dict`.
 FORMAT_VERSION = 1
+#: Default minimum duration of learned thresholds, in median sampling steps: a joint is
+#: active after three consecutive samples above its entry threshold.
+MIN_SAMPLES_STEPS = 2.0
 
 
 @dataclass(frozen=True)
@@ -73,6 +78,13 @@ class DetectionThresholds:
         model error such as a gravity or torque-sensor offset; 0 when given by hand)
     speed : (n,) N m / (rad/s), growth of the envelope with |dq_i|
     accel : (n,) N m / (rad/s^2), growth with |ddq_i|
+    stiction : (n,) N m, the friction band of a joint at rest, added as
+        stiction_i (1 - tanh(|dq_i| / stiction_velocity)): a geared joint at rest sticks
+        anywhere in +-its breakaway torque, which a friction model (smooth in v) cannot
+        know, so an observer with friction in its known dynamics (``modified``) reads up to
+        that much at rest (0 for observers whose disturbance holds the friction: their
+        learned envelope covers it)
+    stiction_velocity : rad/s, the speed below which a joint counts as sticking
     min_duration : s, how long |r_i| must stay above thr_high_i before joint i is active
     accel_filter : s, time constant of the low-pass on the differenced velocity
     isolation_dwell : s, how long |r_i| must have stayed above thr_high_i (in one run)
@@ -91,6 +103,8 @@ class DetectionThresholds:
     offset: tuple[float, ...] = ()
     speed: tuple[float, ...] = ()
     accel: tuple[float, ...] = ()
+    stiction: tuple[float, ...] = ()
+    stiction_velocity: float = 0.01
     min_duration: float = 0.0
     accel_filter: float = 0.01
     isolation_dwell: float = 0.0
@@ -114,7 +128,7 @@ class DetectionThresholds:
                 f"low: expected low <= high on every joint (hysteresis), got low > high on "
                 f"joints {bad}: low {list(low)}, high {list(high)}"
             )
-        for name in ("offset", "speed", "accel"):
+        for name in ("offset", "speed", "accel", "stiction"):
             value = getattr(self, name)
             value = 0.0 if value is None or np.size(value) == 0 else value
             object.__setattr__(self, name, _tuple(value, n, name, nonneg=name != "offset"))
@@ -123,6 +137,11 @@ class DetectionThresholds:
         object.__setattr__(self, "min_duration", _number(self.min_duration, "min_duration", 0.0))
         object.__setattr__(
             self, "accel_filter", _number(self.accel_filter, "accel_filter", 0.0, lo_open=True)
+        )
+        object.__setattr__(
+            self,
+            "stiction_velocity",
+            _number(self.stiction_velocity, "stiction_velocity", 0.0, lo_open=True),
         )
         for name in ("isolation_dwell", "isolation_window"):
             object.__setattr__(self, name, _number(getattr(self, name), name, 0.0))
@@ -139,6 +158,10 @@ class DetectionThresholds:
     @property
     def uses_accel(self) -> bool:
         return any(self.accel)
+
+    @property
+    def uses_stiction(self) -> bool:
+        return any(self.stiction)
 
     @classmethod
     def constant(
@@ -159,16 +182,18 @@ class DetectionThresholds:
         dq: object = None,
         ddq: object = None,
         *,
-        quantile: float = 0.999,
-        margin: float = 1.5,
+        quantile: float = 1.0,
+        margin: float = 2.0,
         low_ratio: float = 0.5,
-        min_duration: float = 0.004,
+        min_duration: float | None = None,
         skip: float = 0.0,
         offset: bool = True,
         accel_filter: float = 0.01,
         max_fit_samples: int = 4000,
         isolation_dwell: float = 0.0,
         isolation_window: float = 0.0,
+        stiction: object = None,
+        stiction_velocity: float = 0.01,
     ) -> DetectionThresholds:
         """Learn thresholds from a contact-free (free-motion or quiet) run.
 
@@ -176,9 +201,19 @@ class DetectionThresholds:
         e(x) = c + s |dq| + a |ddq| is the ``0.99`` quantile regression of |r| on |dq| and
         |ddq| (a linear program on at most ``max_fit_samples`` evenly spaced samples,
         s, a >= 0; with no dq only the constant), so it grows only where the residual does;
-        then high = ``margin`` x k x e with k the ``quantile`` of |r| / e over all samples
-        (so without speed terms, high = margin x that quantile of |r|); low = ``low_ratio``
-        x high. ``skip`` seconds at the start are ignored (the observer's start transient).
+        then high = ``margin`` x k x e with k the ``quantile`` of the *sustained* |r| / e:
+        per sample, its smallest value over the ``min_duration`` window the detector
+        requires before a joint is active (so k is the level the detector's rule sees, and
+        a spike shorter than the minimum duration does not raise the thresholds; without
+        speed terms, high = margin x that quantile of the sustained |r|); low =
+        ``low_ratio`` x high. ``min_duration`` (s) defaults to two median sampling steps
+        of the runs (three consecutive samples: 2 ms at 1 kHz, 20 ms at 100 Hz).
+        ``skip`` seconds at the start are ignored (the observer's start transient).
+        ``stiction`` (n,) N m: the friction band at rest of an observer with friction in
+        its known dynamics (:func:`friction_band` of the model), subtracted from |r| as
+        stiction (1 - tanh(|dq| / stiction_velocity)) before the fit and added back,
+        times ``margin`` like the rest (a law identified from motion knows the Coulomb
+        level; the breakaway torque at rest is typically up to 1.5x that); needs dq.
         """
         return cls.learn_runs(
             [(t, tau_ext, dq, ddq)],
@@ -192,6 +227,8 @@ class DetectionThresholds:
             max_fit_samples=max_fit_samples,
             isolation_dwell=isolation_dwell,
             isolation_window=isolation_window,
+            stiction=stiction,
+            stiction_velocity=stiction_velocity,
         )
 
     @classmethod
@@ -199,34 +236,48 @@ class DetectionThresholds:
         cls,
         runs: Sequence[Sequence[object]],
         *,
-        quantile: float = 0.999,
-        margin: float = 1.5,
+        quantile: float = 1.0,
+        margin: float = 2.0,
         low_ratio: float = 0.5,
-        min_duration: float = 0.004,
+        min_duration: float | None = None,
         skip: float = 0.0,
         offset: bool = True,
         accel_filter: float = 0.01,
         max_fit_samples: int = 4000,
         isolation_dwell: float = 0.0,
         isolation_window: float = 0.0,
+        stiction: object = None,
+        stiction_velocity: float = 0.01,
     ) -> DetectionThresholds:
         """:meth:`learn` from several contact-free runs, each ``(t, tau_ext[, dq[, ddq]])``
         (features computed per run, ``skip`` applied to each, residuals pooled)."""
         from ._detection import fit_envelope, pool_runs
 
         q_hi = _number(quantile, "quantile", 0.5)
-        if q_hi >= 1.0:
-            raise InputError(f"quantile: expected a number in [0.5, 1), got {quantile!r}")
+        if q_hi > 1.0:
+            raise InputError(f"quantile: expected a number in [0.5, 1], got {quantile!r}")
         margin_v = _number(margin, "margin", 1.0)
         ratio = _number(low_ratio, "low_ratio", 0.0)
         if ratio > 1.0:
             raise InputError(f"low_ratio: expected a number in [0, 1], got {low_ratio!r}")
         skip_v = _number(skip, "skip", 0.0)
-        tau, speed, acc, duration = pool_runs(runs, skip_v, accel_filter)
+        pool = pool_runs(runs, skip_v, accel_filter)
+        tau, duration = pool.tau, pool.duration
+        if min_duration is None:
+            min_duration = MIN_SAMPLES_STEPS * pool.step
+        md = _number(min_duration, "min_duration", 0.0)
         n = tau.shape[1]
         off = np.median(tau, axis=0) if offset else np.zeros(n)
         res = np.abs(tau - off)
-        c, s, a = fit_envelope(res, speed, acc, q_hi, max_fit_samples)
+        band = None if stiction is None else np.array(_tuple(stiction, n, "stiction"))
+        v_s = _number(stiction_velocity, "stiction_velocity", 0.0, lo_open=True)
+        if band is not None and band.any():
+            if pool.speed is None:
+                raise InputError("stiction: needs the runs' joint velocity dq")
+            res = np.maximum(res - band * sticking(pool.speed, v_s), 0.0)
+        c, s, a = fit_envelope(
+            res, pool.speed, pool.acc, q_hi, max_fit_samples, pool.t, pool.run, md
+        )
         high = margin_v * c
         high = np.maximum(high, 1e-9 * max(1.0, float(np.max(high))))
         info = {
@@ -238,6 +289,7 @@ class DetectionThresholds:
             "margin": margin_v,
             "low_ratio": ratio,
             "max_abs_residual": res.max(axis=0).tolist(),
+            "median_step_s": pool.step,
         }
         return cls(
             tuple(high),
@@ -245,7 +297,9 @@ class DetectionThresholds:
             offset=tuple(off),
             speed=tuple(margin_v * s),
             accel=tuple(margin_v * a),
-            min_duration=min_duration,
+            stiction=() if band is None else tuple(margin_v * band),
+            stiction_velocity=v_s,
+            min_duration=md,
             accel_filter=accel_filter,
             isolation_dwell=isolation_dwell,
             isolation_window=isolation_window,
@@ -262,6 +316,8 @@ class DetectionThresholds:
             "offset": list(self.offset),
             "speed": list(self.speed),
             "accel": list(self.accel),
+            "stiction": list(self.stiction),
+            "stiction_velocity": self.stiction_velocity,
             "min_duration": self.min_duration,
             "accel_filter": self.accel_filter,
             "isolation_dwell": self.isolation_dwell,
@@ -275,6 +331,18 @@ class DetectionThresholds:
         from ._detection import thresholds_from_mapping
 
         return thresholds_from_mapping(cls, mapping, FORMAT_VERSION)
+
+
+def friction_band(model: Any) -> np.ndarray | None:
+    """(n,) N m, the breakaway friction of each joint of ``model``'s friction law (the band
+    a joint at rest sticks in, ``DetectionThresholds.stiction``), or None if the model has
+    no friction law that states it."""
+    law = getattr(model, "friction_params", None)
+    band = getattr(law, "breakaway", None)
+    if not callable(band):
+        return None
+    out = np.asarray(band(), dtype=float)
+    return out if out.shape == (int(model.n),) and out.any() else None
 
 
 def load_thresholds(mapping: Mapping[str, Any], observer: str | None = None) -> DetectionThresholds:
@@ -326,7 +394,8 @@ class CollisionDetector:
         self._offset = np.array(th.offset)
         self._speed = np.array(th.speed) if th.uses_speed else None
         self._accel = np.array(th.accel) if th.uses_accel else None
-        self._needs_dq = th.uses_speed or th.uses_accel
+        self._stiction = np.array(th.stiction) if th.uses_stiction else None
+        self._needs_dq = th.uses_speed or th.uses_accel or th.uses_stiction
         self._idx = np.arange(1, self.n + 1)
         self.reset()
 
@@ -436,6 +505,8 @@ class CollisionDetector:
                 self._last_dq = np.array(dq)
                 ddq = self._acc
             extra = extra + self._accel * np.abs(ddq)
+        if self._stiction is not None:
+            extra = extra + self._stiction * sticking(dq, self.thresholds.stiction_velocity)
         return extra
 
     def _transition(self, t: float, r: np.ndarray, above: np.ndarray, lo: np.ndarray) -> None:

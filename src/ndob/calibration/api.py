@@ -339,10 +339,12 @@ def _detection_thresholds(model, gains, clean, vel, response_time) -> dict[str, 
     """Thresholds per observer learned from the contact-free training logs: the residual
     of the modified observer with the chosen gains on the calibrated model
     (:meth:`ndob.DetectionThresholds.learn_runs`, its defaults; the first 5 response times
-    of every log, the observer's start transient, are skipped)."""
-    from ..detection import DetectionThresholds
+    of every log, the observer's start transient, are skipped), with the calibrated
+    friction's breakaway band as the stiction at rest (:func:`ndob.detection.friction_band`)."""
+    from ..detection import DetectionThresholds, friction_band
     from ..replay import replay
 
+    band = friction_band(model)
     out: dict[str, Any] = {}
     for name, g in gains.items():
         runs = []
@@ -351,7 +353,9 @@ def _detection_thresholds(model, gains, clean, vel, response_time) -> dict[str, 
             frame = CleanLog(c.t, c.q, c.tau, dq, len(c.t), 0).to_frame()
             res = replay(frame, model, name, gains=g, modified=True, contact=False, warn=False)
             runs.append((res.t, res.tau_ext, res.velocity))
-        out[name] = DetectionThresholds.learn_runs(runs, skip=5.0 * float(response_time))
+        out[name] = DetectionThresholds.learn_runs(
+            runs, skip=5.0 * float(response_time), stiction=band
+        )
     return out
 
 

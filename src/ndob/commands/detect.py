@@ -10,6 +10,8 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..errors import InputError
 from ..observers import observer_names
 from ._common import floats, load_cli_model, named_gains
@@ -48,7 +50,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--learn-from", nargs="+", metavar="LOG", help="learn the thresholds from contact-free logs"
     )
     d.add_argument("--low-ratio", type=float, default=0.5, help="leave/enter ratio (0.5)")
-    d.add_argument("--min-duration", type=float, default=0.004, help="s above thr (0.004)")
+    d.add_argument(
+        "--min-duration",
+        type=float,
+        default=None,
+        help="s above thr before a joint is active (default: learned or stored thresholds "
+        "keep theirs; otherwise two median sampling steps, i.e. three samples)",
+    )
     d.add_argument(
         "--isolation-dwell",
         type=float,
@@ -62,8 +70,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="s after the detection at which the link is decided, from the joints active "
         "then (0: the highest joint active during the event)",
     )
-    d.add_argument("--margin", type=float, default=1.5, help="learned: x envelope (1.5)")
-    d.add_argument("--quantile", type=float, default=0.999, help="learned: quantile (0.999)")
+    d.add_argument("--margin", type=float, default=2.0, help="learned: x envelope (2)")
+    d.add_argument(
+        "--quantile",
+        type=float,
+        default=1.0,
+        help="learned: quantile of the sustained residual / envelope (1: its maximum)",
+    )
     d.add_argument(
         "--settle",
         type=float,
@@ -155,15 +168,13 @@ def _replay(log: str, model, args: argparse.Namespace):
 
 
 def _thresholds(args: argparse.Namespace, model, stored: dict | None):
-    from ..detection import DetectionThresholds, load_thresholds
+    from ..detection import DetectionThresholds, friction_band, load_thresholds
 
     chosen = [x for x in ("--threshold", "--learn-from") if getattr(args, x[2:].replace("-", "_"))]
     if len(chosen) > 1:
         raise InputError("give --threshold or --learn-from, not both")
     if args.threshold is not None:
-        th = DetectionThresholds.constant(
-            _one(args.threshold), model.n, low_ratio=args.low_ratio, min_duration=args.min_duration
-        )
+        th = DetectionThresholds.constant(_one(args.threshold), model.n, low_ratio=args.low_ratio)
         th = dataclasses.replace(
             th, isolation_dwell=args.isolation_dwell, isolation_window=args.isolation_window
         )
@@ -182,6 +193,7 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
             skip=args.settle,
             isolation_dwell=args.isolation_dwell,
             isolation_window=args.isolation_window,
+            stiction=friction_band(model) if args.modified and not args.no_speed else None,
         )
         return th, f"learned from {len(runs)} log(s)"
     if stored is not None:
@@ -198,7 +210,7 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..detection import CollisionDetector
+    from ..detection import MIN_SAMPLES_STEPS, CollisionDetector
     from ..io.logs import atomic_path, write_log
 
     _check_paths(args)
@@ -209,6 +221,12 @@ def run(args: argparse.Namespace) -> int:
             f"thresholds: {thresholds.n} joints, the model {model.name!r} has {model.n}"
         )
     res = _replay(args.log, model, args)
+    if args.min_duration is not None:
+        thresholds = dataclasses.replace(thresholds, min_duration=args.min_duration)
+    elif source == "given" and len(res.t) > 1:
+        thresholds = dataclasses.replace(
+            thresholds, min_duration=MIN_SAMPLES_STEPS * float(np.median(np.diff(res.t)))
+        )
     det = CollisionDetector(thresholds)
     if not args.settle >= 0.0:
         raise InputError(f"--settle: expected a number of seconds >= 0, got {args.settle}")

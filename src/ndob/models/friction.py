@@ -159,6 +159,14 @@ class Friction:
         a = self._arrays  # type: ignore[attr-defined]
         return not any(np.any(a[f]) for f in ("offset", "stribeck", "phi1"))
 
+    def breakaway(self) -> np.ndarray:
+        """(n,) N m: the torque the law switches through at v = 0 (coulomb + stribeck).
+
+        A joint at rest sticks: its real friction is anywhere in +-this band while the law
+        gives its smooth value near 0, so this bounds the law's error at rest."""
+        a = self._arrays  # type: ignore[attr-defined]
+        return a["coulomb"] + a["stribeck"]
+
     # --- evaluation -----------------------------------------------------------------------
     def _check(self, v: object) -> np.ndarray:
         try:

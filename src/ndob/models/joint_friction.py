@@ -62,6 +62,11 @@ class JointFriction:
     def replace(self, **changes: object) -> JointFriction:
         return dataclasses.replace(self, **changes)
 
+    def breakaway(self) -> np.ndarray:
+        """(n,) N m: the Coulomb level the law switches through at v = 0 (a joint at rest
+        sticks anywhere in +-this band)."""
+        return self.coulomb_array.copy()
+
     def torque(self, v: np.ndarray) -> np.ndarray:
         """f(v) = viscous v + coulomb tanh(sharpness v), N m, for v of shape (n,) or (K, n)
         (unvalidated: the caller passes float arrays with n columns)."""

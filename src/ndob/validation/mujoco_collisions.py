@@ -76,8 +76,9 @@ class CollisionConfig:
     observer: str = "proposed"
     gmob_gain: float = 60.0
     margin: float = 1.5
-    min_duration: float = 0.002  # s: three consecutive samples above thr_high at 1 kHz (1 ms
-    # gave a false alarm before a contact with seed 2; see docs/detection.md)
+    # s: two consecutive samples above thr_high at 1 kHz; the thresholds are learned for it
+    # (the sustained residual over this window), see docs/detection.md
+    min_duration: float = 0.001
     # s above thr_high before a joint counts for the isolated link (see docs/detection.md:
     # 12 and 30 ms were tried and isolate worse than 0 here)
     isolation_dwell: float = 0.0
