@@ -370,10 +370,11 @@ def contact_solve(jac, tau_e, cond_max, zero_jacobian, w):  # pragma: no cover -
 # collision detector (see ndob.detection for the rule)
 # ----------------------------------------------------------------------------------------
 
-#: rows of the detector's parameter array ``par`` (5, n)
-HIGH, LOW, OFFSET, SPEED, ACCEL = range(5)
-#: entries of its configuration ``cfg``
-MIN_DURATION, ACCEL_FILTER, DWELL, WINDOW, USE_SPEED, USE_ACCEL = range(6)
+#: rows of the detector's parameter array ``par`` (6, n)
+HIGH, LOW, OFFSET, SPEED, ACCEL, STICTION = range(6)
+#: entries of its configuration ``cfg`` (8,)
+MIN_DURATION, ACCEL_FILTER, DWELL, WINDOW, USE_SPEED, USE_ACCEL, USE_STICTION = range(7)
+STICTION_VELOCITY = 7
 #: rows of its per-joint state ``rows`` (6, n)
 R, HI, LO, SINCE, ACC, LAST_DQ = range(6)
 #: entries of its scalar state ``sc``
@@ -437,21 +438,22 @@ def detector_update(t, tau, dq, ddq, mode, par, cfg, rows, active, sc):  # pragm
     """One sample of :class:`ndob.CollisionDetector`; returns 1 with contact, else 0.
 
     ``mode``: 0 no velocity, 1 ``dq`` given, 2 ``dq`` and ``ddq`` given (arrays not given
-    are not read). ``par`` (5, n): high, low, offset, speed, accel; ``cfg``: min_duration,
-    accel_filter, isolation_dwell, isolation_window, uses speed, uses accel; ``rows``
-    (5, n): |r|, thr_high of the sample, onset of the run above thr_high (NaN: none), the
-    filtered acceleration, the last dq; ``active`` (n,) bool; ``sc``: last t, link, the
+    are not read). ``par`` (6, n): high, low, offset, speed, accel, stiction; ``cfg``:
+    min_duration, accel_filter, isolation_dwell, isolation_window, uses speed, uses accel,
+    uses stiction, stiction_velocity; ``rows`` (6, n): |r|, thr_high and thr_low of the
+    sample, onset of the run above thr_high (NaN: none), the filtered acceleration, the
+    last dq; ``active`` (n,) bool; ``sc``: last t, link, the
     highest dwelled joint, detection time, link decided, contact, onset, pending (some joint
     above thr_high, not yet active), whether a last dq is kept. Updated in place.
     """
     n = par.shape[1]
     if tau.shape[0] != n or (mode > 0 and dq.shape[0] != n) or (mode == 2 and ddq.shape[0] != n):
         raise ValueError("detector_update: tau_ext, dq and ddq must have one entry per joint")
-    if par.shape[0] != 5 or cfg.shape[0] != 6 or rows.shape != (6, n):
-        raise ValueError("detector_update: par (5, n), cfg (6,), rows (6, n) expected")
+    if par.shape[0] != 6 or cfg.shape[0] != 8 or rows.shape != (6, n):
+        raise ValueError("detector_update: par (6, n), cfg (8,), rows (6, n) expected")
     if active.shape[0] != n or sc.shape[0] != 9:
         raise ValueError("detector_update: active (n,) and sc (9,) expected")
-    needs_dq = cfg[USE_SPEED] != 0.0 or cfg[USE_ACCEL] != 0.0
+    needs_dq = cfg[USE_SPEED] != 0.0 or cfg[USE_ACCEL] != 0.0 or cfg[USE_STICTION] != 0.0
     g = 0.0
     gain = False
     if needs_dq and cfg[USE_ACCEL] != 0.0 and mode != 2 and sc[HAS_LAST_DQ] != 0.0:
@@ -477,6 +479,9 @@ def detector_update(t, tau, dq, ddq, mode, par, cfg, rows, active, sc):  # pragm
                     rows[LAST_DQ, i] = dq[i]
                     a = rows[ACC, i]
                 extra = extra + par[ACCEL, i] * abs(a)
+            if cfg[USE_STICTION] != 0.0:  # a joint at rest sticks in its friction band
+                sticking = 1.0 - math.tanh(abs(dq[i]) / cfg[STICTION_VELOCITY])
+                extra = extra + par[STICTION, i] * sticking
             hi = hi + extra
             lo = lo + extra
         rows[HI, i] = hi
