@@ -204,3 +204,83 @@ def test_no_writable_cache_directory_compiles_in_memory(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == "42"
+
+
+def _reference_detector(th, t, tau, dq):
+    """The detector's rule (ndob.detection's module docstring) written out plainly per
+    sample and joint: returns (contact, link) per sample."""
+    n = th.n
+    active, since = [False] * n, [np.nan] * n
+    acc, last_dq, last_t = [0.0] * n, None, -np.inf
+    contact, link, iso, decided, t_detect, pending = False, 0, 0, False, np.nan, False
+    flags, links = [], []
+    for k, tk in enumerate(t):
+        r = [abs(tau[k, i] - th.offset[i]) for i in range(n)]
+        extra = [th.speed[i] * abs(dq[k, i]) for i in range(n)]
+        if th.uses_accel:
+            if last_dq is not None:
+                g = 1.0 - np.exp(-(tk - last_t) / th.accel_filter)
+                for i in range(n):
+                    acc[i] += g * ((dq[k, i] - last_dq[i]) / (tk - last_t) - acc[i])
+            last_dq = dq[k].copy()
+            extra = [extra[i] + th.accel[i] * abs(acc[i]) for i in range(n)]
+        if th.uses_stiction:
+            s = [1.0 - np.tanh(abs(dq[k, i]) / th.stiction_velocity) for i in range(n)]
+            extra = [extra[i] + th.stiction[i] * s[i] for i in range(n)]
+        hi = [th.high[i] + extra[i] for i in range(n)]
+        lo = [th.low[i] + extra[i] for i in range(n)]
+        last_t = tk
+        above = [r[i] > hi[i] for i in range(n)]
+        if contact or pending or any(above):
+            for i in range(n):
+                since[i] = (since[i] if not np.isnan(since[i]) else tk) if above[i] else np.nan
+            entered = False
+            for i in range(n):
+                if above[i] and not active[i] and tk - since[i] >= th.min_duration - 1e-12:
+                    active[i], entered = True, True
+                elif active[i] and r[i] < lo[i]:
+                    active[i] = False
+            if entered and not contact:
+                t_detect = tk
+            top = max([i + 1 for i in range(n) if active[i]], default=0)
+            if top == 0:
+                link, iso, decided = 0, 0, False
+            elif decided:
+                pass
+            elif th.isolation_window > 0 and tk - t_detect >= th.isolation_window - 1e-12:
+                link, decided = top, True
+            else:
+                for i in range(n):
+                    if active[i] and above[i] and tk - since[i] >= th.isolation_dwell - 1e-12:
+                        iso = max(iso, i + 1)
+                link = iso or top
+            contact = top > 0
+            pending = any(above[i] and not active[i] for i in range(n))
+        flags.append(contact)
+        links.append(link if contact else 0)
+    return np.array(flags), np.array(links)
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        {"min_duration": 0.003, "speed": (0.5,) * 4, "accel": (0.01,) * 4},
+        {"stiction": (1.0, 0.0, 2.0, 0.5), "stiction_velocity": 0.02, "isolation_dwell": 0.004},
+        {"speed": (0.2,) * 4, "isolation_window": 0.02, "offset": (0.1, -0.2, 0.0, 0.3)},
+    ],
+)
+def test_compiled_detector_rule_equals_the_written_out_rule(extra):
+    rng = np.random.default_rng(7)
+    n_rows, n = 2500, 4
+    t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, n_rows))  # jittered steps
+    dq = np.cumsum(rng.normal(0.0, 0.05, (n_rows, n)), axis=0)
+    dq[rng.random((n_rows, n)) < 0.2] = 0.0  # joints at rest now and then
+    tau = rng.normal(0.0, 1.0, (n_rows, n))
+    for k0 in range(100, n_rows, 300):  # pushes of random length on joints 1..j
+        tau[k0 : k0 + rng.integers(3, 150), : rng.integers(1, n + 1)] += rng.uniform(3.0, 8.0)
+    th = ndob.DetectionThresholds((3.0,) * n, (1.5,) * n, **extra)
+    res = ndob.CollisionDetector(th).detect(t, tau, dq=dq)
+    flags, links = _reference_detector(th, t, tau, dq)
+    assert 0 < flags.sum() < n_rows  # contacts and free stretches both occur
+    np.testing.assert_array_equal(res.contact, flags)
+    np.testing.assert_array_equal(res.link, links)
