@@ -16,7 +16,7 @@ from ..errors import GainError, InputError, ModelError
 from ..models.calibrated import FORMAT, VERSION, CalibratedModel
 from ..models.urdf import UrdfModel
 from .gains import LN10, GainChoice, choose_gains, false_torque_rms
-from .identify import Identification, identify, residuals
+from .identify import Identification, check_ridge, identify, residuals
 from .payload import identify_payload
 from .signals import CleanLog, Prepared, clean_log, prepare
 
@@ -78,6 +78,7 @@ class CalibrationResult:
             left = ident["left_at_prior"]
             lines.append(f"  left at the prior ({len(left)}): {', '.join(left[:8])}"
                          + (" ..." if len(left) > 8 else ""))  # fmt: skip
+            lines.append(_ridge_text(ident))
         for split, res in r.get("residual_rms", {}).items():
             b = np.round(res["before"], 3).tolist()
             a = np.round(res["after"], 3).tolist()
@@ -139,6 +140,21 @@ class CalibrationResult:
         ax2.legend(fontsize=7)
         fig.tight_layout()
         return save_figure(fig, path)
+
+
+def _ridge_text(ident: dict) -> str:
+    cv = ident.get("ridge_cv")
+    head = f"  prior weight (ridge) {ident['ridge']:.3g}"
+    if not cv:
+        return f"{head} ({ident.get('ridge_rule', 'given')})"
+    curve = ", ".join(
+        f"{g:.3g}{'*' if g == cv['ridge'] else ''}: {c:.4g}"
+        for g, c in zip(cv["grid"], cv["cost"], strict=True)
+    )
+    return (
+        f"{head}: {cv['rule']}, leave-one-block-out over {cv['blocks']} blocks (minimum at "
+        f"{cv['minimum']:.3g})\n    held-out cost per sample (ridge: cost): {curve}"
+    )
 
 
 def _gains_text(gains: dict) -> str:
@@ -237,7 +253,7 @@ def calibrate(
     frame: str | None = None,
     *,
     observers: Sequence[str] = ("proposed", "mohammadi", "gmob"),
-    ridge: float = 1.0,
+    ridge: float | str = "auto",
     window: float = 0.04,
     gain_samples: int = 5000,
 ) -> CalibrationResult:
@@ -259,8 +275,9 @@ def calibrate(
     payload, frame
         Identify a payload at ``frame`` from logs recorded with it, on a calibrated model.
     ridge, window, gain_samples
-        Prior weight (see :mod:`ndob.calibration.identify`), Savitzky-Golay window (s), rows
-        replayed per gain evaluation.
+        Prior weight (see :mod:`ndob.calibration.identify`; ``"auto"``: chosen by blocked
+        cross-validation on the training logs, :mod:`ndob.calibration.ridge`),
+        Savitzky-Golay window (s), rows replayed per gain evaluation.
     """
     from threadpoolctl import threadpool_limits
 
@@ -274,6 +291,7 @@ def calibrate(
 def _calibrate(logs, model, validate, torque, response_time, payload, frame, observers,
                ridge, window, gain_samples) -> CalibrationResult:  # fmt: skip
     start = time.perf_counter()
+    ridge = check_ridge(ridge)
     base, calibrated = _base_model(model)
     train = _logs(logs, "logs")
     val = _logs(validate, "validate")

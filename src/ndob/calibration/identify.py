@@ -52,9 +52,10 @@ from ..models.calibrated import (
 )
 from ..models.friction import Friction
 from ..models.urdf import UrdfModel
+from .ridge import Pieces, RidgeSelection, choose_ridge, pieces
 from .signals import Prepared
 
-__all__ = ["Identification", "NormalEquations", "identify", "residuals"]
+__all__ = ["Identification", "NormalEquations", "check_ridge", "identify", "residuals"]
 
 BODY_PARAMS = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
 #: candidate Stribeck velocities (rad/s); the one that fits the training logs best is kept
@@ -108,6 +109,14 @@ class NormalEquations:
         self.c += np.einsum("kj,kj->j", tau, tau)
         self.count += len(tau)
 
+    def __add__(self, other: NormalEquations) -> NormalEquations:
+        out = NormalEquations(*self.b.shape)
+        out.g = self.g + other.g
+        out.b = self.b + other.b
+        out.c = self.c + other.c
+        out.count = self.count + other.count
+        return out
+
     def subset(self, idx: np.ndarray) -> NormalEquations:
         """The normal equations of the columns ``idx`` only."""
         out = NormalEquations(self.g.shape[0], len(idx))
@@ -143,13 +152,19 @@ class Identification:
     consistency: str
     samples: int
     stribeck_velocity: float | None = None  # rad/s, None: no Stribeck term kept
+    #: the cross-validation that chose ``ridge`` (None: given, or too few blocks)
+    ridge_selection: RidgeSelection | None = None
+    ridge_rule: str = "given"
 
     def summary(self) -> dict:
+        sel = self.ridge_selection
         return {
             "parameters": len(self.names),
             "base_parameters": self.rank,
             "condition_number": self.condition_number,
             "ridge": self.ridge,
+            "ridge_rule": self.ridge_rule,
+            "ridge_cv": None if sel is None else sel.to_dict(),
             "consistency": self.consistency,
             "samples": self.samples,
             "stribeck_velocity": self.stribeck_velocity,
@@ -176,14 +191,20 @@ def _prior(base: UrdfModel, stribeck: bool = False) -> tuple[np.ndarray, np.ndar
 
 def _accumulate(
     model: UrdfModel, logs: Sequence[Prepared], sharpness: float, vs: Sequence[float]
-) -> NormalEquations:
+) -> tuple[list[NormalEquations], Pieces]:
+    """Normal equations of every block and guard of every log (:func:`.ridge.pieces`);
+    their sum is the whole data's."""
     n = model.n
-    ne = NormalEquations(n, (14 + len(vs)) * n)
-    for p in logs:
-        for s in range(0, p.n_samples, _CHUNK):
-            sl = slice(s, s + _CHUNK)
+    layout = pieces([p.n_samples for p in logs], max(p.window for p in logs))
+    parts = []
+    for log, start, stop in layout.spans:
+        p = logs[log]
+        ne = NormalEquations(n, (14 + len(vs)) * n)
+        for s in range(start, stop, _CHUNK):
+            sl = slice(s, min(s + _CHUNK, stop))
             ne.add(regressor(model, p.q[sl], p.dq[sl], p.ddq[sl], sharpness, vs), p.tau[sl])
-    return ne
+        parts.append(ne)
+    return parts, layout
 
 
 def _base_columns(gn: np.ndarray, tol: float = 1e-8) -> tuple[np.ndarray, float]:
@@ -255,6 +276,10 @@ def _consistent(
     )
 
 
+def _consistent_theta(theta, h, rhs, *, n, prior, scale) -> np.ndarray:
+    return _consistent(theta, n, h, rhs, prior, scale)[0]
+
+
 def _project(phi: np.ndarray) -> np.ndarray:
     j = pseudo_inertia(phi)
     w, v = np.linalg.eigh(j)
@@ -266,7 +291,7 @@ def identify(
     logs: Sequence[Prepared],
     base: UrdfModel,
     *,
-    ridge: float = 1.0,
+    ridge: float | str = "auto",
     sharpness: float = 100.0,
     rotor_inertia: bool = True,
     stribeck: bool = True,
@@ -274,7 +299,9 @@ def identify(
 ) -> Identification:
     """Identify a :class:`CalibratedModel` of ``base`` from prepared free-motion logs.
 
-    ``ridge``: weight of the prior (see the module docstring); ``sharpness`` (s/rad): of the
+    ``ridge``: weight of the prior (see the module docstring), or ``"auto"``: chosen by
+    leave-one-block-out cross-validation on the training logs (:mod:`.ridge`; the ridge 1
+    when a log is too short for two blocks); ``sharpness`` (s/rad): of the
     identified Coulomb law tanh(sharpness v); ``rotor_inertia=False`` keeps it at zero;
     ``stribeck``: also fit a Stribeck dip exp(-(v / v_s)^2) tanh(sharpness v) per joint, with
     v_s the one of :data:`STRIBECK_VELOCITIES` that fits the logs best (kept only if it
@@ -284,8 +311,7 @@ def identify(
         raise ModelError(
             f"identification needs a Pinocchio (URDF) model, got {type(base).__name__}"
         )
-    if not (np.isfinite(ridge) and ridge > 0):
-        raise InputError(f"ridge: expected a finite weight > 0, got {ridge!r}")
+    ridge = check_ridge(ridge)
     if not logs:
         raise InputError("logs: expected at least one free-motion log")
     from threadpoolctl import threadpool_limits
@@ -295,20 +321,53 @@ def identify(
         return _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name)
 
 
+def check_ridge(ridge: object) -> float | str:
+    """``"auto"`` or a finite float > 0; anything else is an :class:`InputError`."""
+    if isinstance(ridge, str):
+        if ridge.strip().lower() == "auto":
+            return "auto"
+        try:
+            ridge = float(ridge)
+        except ValueError:
+            raise InputError(
+                f'ridge: expected "auto" or a finite weight > 0, got {ridge!r}'
+            ) from None
+    if isinstance(ridge, bool) or not isinstance(ridge, int | float | np.integer | np.floating):
+        raise InputError(
+            f'ridge: expected "auto" or a finite weight > 0, got {type(ridge).__name__} {ridge!r}'
+        )
+    if not (np.isfinite(ridge) and ridge > 0):
+        raise InputError(f'ridge: expected "auto" or a finite weight > 0, got {ridge!r}')
+    return float(ridge)
+
+
 def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name) -> Identification:
     n = base.n
     candidates = STRIBECK_VELOCITIES if stribeck else ()
-    full = _accumulate(base, logs, sharpness, candidates)
-    ne = full.subset(np.arange(14 * n))
+    parts, layout = _accumulate(base, logs, sharpness, candidates)
+    full = parts[0]
+    for part in parts[1:]:
+        full = full + part
+    core = np.arange(14 * n)
+    ne = full.subset(core)
     prior, scale = _prior(base)
     if not rotor_inertia:
         scale[10 * n : 11 * n] = 1e-9
     window = max(p.window for p in logs)
     # pass 1: joints weighted by their torque's mean square; pass 2: by the residual
     w = 1.0 / np.maximum(ne.c / ne.count, 1e-12)
-    theta, _, _, _ = _solve(ne, w, prior, scale, ridge)
+    theta, _, _, _ = _solve(ne, w, prior, scale, 1.0 if ridge == "auto" else ridge)
     sigma = np.maximum(ne.rms(theta), 1e-6)
     w = 1.0 / (window * sigma**2)
+    # the ridge is chosen with the pass-2 weights; the Stribeck candidates below use it too
+    selection, rule = None, "given"
+    if ridge == "auto":
+        fix = partial(_consistent_theta, n=n, prior=prior, scale=scale)
+        selection = choose_ridge(
+            [x.subset(core) for x in parts], layout.folds, w, prior, scale, consistent=fix
+        )
+        ridge = 1.0 if selection is None else selection.ridge
+        rule = "too few samples for two blocks: ridge 1" if selection is None else selection.rule
     theta, h, rhs, gs = _solve(ne, w, prior, scale, ridge)
     linear = theta.copy()
     theta, how = _consistent(theta.copy(), n, h, rhs, prior, scale)
@@ -365,6 +424,8 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name) -> Id
         consistency=how,
         samples=ne.count,
         stribeck_velocity=vs_best,
+        ridge_selection=selection,
+        ridge_rule=rule,
     )
 
 

@@ -29,6 +29,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--payload", action="store_true", help="identify a payload (needs --frame)")
     p.add_argument("--frame", help="frame the payload is fixed to")
+    p.add_argument(
+        "--ridge",
+        default="auto",
+        metavar="auto|NUMBER",
+        help="weight of the URDF prior: a number > 0 (1: the prior counts as one measurement "
+        "of each parameter) or auto (chosen by blocked cross-validation; the default)",
+    )
     p.add_argument("--plot", help="also write a figure (.png, .pdf or .svg)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     add_log_arguments(p, joints=False)  # --columns, units, --no-header, --torque, ...
@@ -37,6 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..calibration import calibrate
+    from ..calibration.identify import check_ridge
     from ..errors import InputError
     from ..io.logs import check_output_file
     from ._common import load_cli_model
@@ -44,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.out.lower().endswith(".json"):
         raise InputError(f"--out: expected a .json path, got {args.out!r}")
     check_output_file(args.out)
+    ridge = check_ridge(args.ridge)
     if args.plot and not args.plot.lower().endswith((".png", ".pdf", ".svg")):
         raise InputError(f"--plot: expected a .png, .pdf or .svg path, got {args.plot!r}")
     model = load_cli_model(args.model)
@@ -58,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
         response_time=args.response_time,
         payload=args.payload,
         frame=args.frame,
+        ridge=ridge,
     )
     res.save(args.out)
     if args.plot:
