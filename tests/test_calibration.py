@@ -379,3 +379,74 @@ def test_calibrate_payload_on_a_calibrated_model(setup):
         calibrate(frame, "ur5", payload=True, frame="tool0", observers=("gmob",))
     with pytest.raises(InputError, match="frame"):
         calibrate(frame, ident.model, payload=True, observers=("gmob",))
+
+
+# --------------------------------------------------------------------------------------
+# The prior weight chosen by blocked cross-validation
+# --------------------------------------------------------------------------------------
+
+
+def _total(a):
+    return float(np.sqrt(np.mean(a**2)))
+
+
+@pytest.mark.parametrize(("duration", "amplitude"), [(3.0, 0.2), (2.0, 0.1)])
+def test_auto_ridge_on_a_short_log_generalizes(setup, duration, amplitude):
+    base, truth, *_ = setup
+    # a short log of small motions: many directions barely excited
+    short = prepare(_log(truth, duration, 11, amplitude=amplitude), 6, torque="sampled")
+    held = prepare(_log(truth, 6.0, 2, amplitude=0.8, frequency=0.1), 6, torque="sampled")
+    auto = identify([short], base)
+    fixed = identify([short], base, ridge=1.0)
+    r_auto = _total(_rms(residuals(auto.model, held)))
+    r_fixed = _total(_rms(residuals(fixed.model, held)))
+    r_prior = _total(_rms(residuals(base, held)))
+    # measured: 0.35 vs 0.54 (3 s), 1.12 vs 1.55 N m (2 s); the URDF 4.2 N m
+    assert r_auto < 1.05 * r_fixed and r_auto < 0.5 * r_prior, (r_auto, r_fixed, r_prior)
+    sel = auto.ridge_selection
+    assert sel is not None and sel.blocks == 5 and auto.ridge == sel.ridge > 1.0
+    assert len(sel.cost) == len(sel.grid) == len(sel.se) and auto.summary()["ridge_cv"]
+
+
+def test_auto_ridge_large_on_noise_around_the_prior_small_on_a_long_log(setup):
+    base, *_, ident = setup
+    # the robot is the URDF itself: the data are noise around the prior
+    noise = prepare(_log(base, 2.0, 12, amplitude=0.8), 6, torque="sampled")
+    assert identify([noise], base).ridge >= 1e3
+    # 20 s of exciting motion (the fixture): the data outweigh the prior
+    assert ident.ridge <= 10.0
+    sel = ident.ridge_selection
+    assert sel.ridge >= sel.minimum and min(sel.cost) == sel.cost[sel.grid.index(sel.minimum)]
+
+
+def test_ridge_blocks_and_guards_cover_every_sample_once():
+    from ndob.calibration.ridge import MAX_BLOCKS, pieces
+
+    layout = pieces([1000, 60, 180], window=20)
+    cover = {0: np.zeros(1000, int), 1: np.zeros(60, int), 2: np.zeros(180, int)}
+    for log, a, b in layout.spans:
+        cover[log][a:b] += 1
+    assert all(np.all(c == 1) for c in cover.values())
+    # 5 blocks of the long log, none of the 60-sample one (< 2 blocks), 1 of 180 -> no fold
+    assert len(layout.folds) == MAX_BLOCKS
+    for test, out in layout.folds:
+        assert test in out and layout.spans[test][0] == 0
+        # the guards next to the held-out block are left out of its training set
+        assert len(out) == (2 if test in (layout.folds[0][0], layout.folds[-1][0]) else 3)
+
+
+def test_bad_ridge_is_a_clear_error(setup, tmp_path):
+    base, _, train, _, ptr, *_ = setup
+    for bad in (-1, 0.0, float("nan"), "x", True, [1.0]):
+        with pytest.raises(InputError, match="ridge: expected"):
+            identify([ptr], base, ridge=bad)
+    with pytest.raises(InputError, match="ridge"):
+        calibrate(train.iloc[:600], "ur5", torque="sampled", ridge="x")
+    from ndob.cli import main
+
+    log = tmp_path / "free.csv"
+    train.iloc[:600].to_csv(log, index=False)
+    args = ["calibrate", str(log), "--model", "ur5", "--out", str(tmp_path / "c.json")]
+    assert main([*args, "--ridge", "-1"]) == 2
+    assert main([*args, "--ridge", "x"]) == 2
+    assert not (tmp_path / "c.json").exists()
