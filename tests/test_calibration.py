@@ -338,7 +338,7 @@ def test_calibrate_save_and_load(setup, tmp_path):
         ndob.load_model(str(bad))
 
 
-def test_calibrate_cli(setup, tmp_path):
+def test_calibrate_cli(setup, tmp_path, capsys):
     from ndob.cli import main
 
     train = setup[2]
@@ -361,6 +361,10 @@ def test_calibrate_cli(setup, tmp_path):
         ]
     )
     assert code == 0 and ndob.load_model(str(out)).n == 6
+    ident = json.loads(capsys.readouterr().out)["identification"]
+    cv = ident["ridge_cv"]  # --ridge auto by default: the cross-validation is reported
+    assert cv["blocks"] >= 2 and ident["ridge"] == cv["ridge"] in cv["grid"]
+    assert len(cv["cost"]) == len(cv["grid"])
     assert (tmp_path / "cal.png").stat().st_size > 1000
     assert main(["calibrate", str(log), "--model", "ur5", "--out", str(tmp_path / "x.txt")]) == 2
     assert main(["calibrate", str(log), "--model", "paper-arm3", "--out", str(out)]) == 2
@@ -401,7 +405,7 @@ def test_auto_ridge_on_a_short_log_generalizes(setup, duration, amplitude):
     r_auto = _total(_rms(residuals(auto.model, held)))
     r_fixed = _total(_rms(residuals(fixed.model, held)))
     r_prior = _total(_rms(residuals(base, held)))
-    # measured: 0.35 vs 0.54 (3 s), 1.12 vs 1.55 N m (2 s); the URDF 4.2 N m
+    # measured: 0.345 vs 0.541 (3 s), 1.12 vs 1.55 N m (2 s); the URDF 4.2 N m
     assert r_auto < 1.05 * r_fixed and r_auto < 0.5 * r_prior, (r_auto, r_fixed, r_prior)
     sel = auto.ridge_selection
     assert sel is not None and sel.blocks == 5 and auto.ridge == sel.ridge > 1.0

@@ -61,6 +61,8 @@ BODY_PARAMS = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz
 #: candidate Stribeck velocities (rad/s); the one that fits the training logs best is kept
 STRIBECK_VELOCITIES = (0.02, 0.05, 0.1, 0.2)
 _CHUNK = 4096
+#: a body's pseudo-inertia is projected to eigenvalues >= this x its largest
+_FLOOR = 1e-3
 
 
 def parameter_names(model: UrdfModel, stribeck: bool = False) -> tuple[str, ...]:
@@ -224,14 +226,21 @@ def _base_columns(gn: np.ndarray, tol: float = 1e-8) -> tuple[np.ndarray, float]
     return cols, float(sv[0] / sv[-1])
 
 
-def _infeasible(theta: np.ndarray, n: int, lo: np.ndarray) -> tuple[list[int], np.ndarray]:
-    bodies = [b for b in range(n) if not _body_ok(theta[10 * b : 10 * b + 10])]
+def _infeasible(
+    theta: np.ndarray, n: int, lo: np.ndarray, margin: np.ndarray
+) -> tuple[list[int], np.ndarray]:
+    bodies = [b for b in range(n) if not _body_ok(theta[10 * b : 10 * b + 10], margin[b])]
     rest = np.flatnonzero(theta[10 * n :] < lo) + 10 * n
     return bodies, rest
 
 
-def _body_ok(phi: np.ndarray) -> bool:
-    return bool(np.linalg.eigvalsh(pseudo_inertia(phi)).min() > 0)
+def _ratio(phi: np.ndarray) -> float:
+    w = np.linalg.eigvalsh(pseudo_inertia(phi))
+    return float(w[0] / max(abs(w[-1]), 1e-300))
+
+
+def _body_ok(phi: np.ndarray, margin: float) -> bool:
+    return _ratio(phi) > margin
 
 
 def _consistent(
@@ -240,15 +249,22 @@ def _consistent(
     """A physically consistent solution near the minimizer of the ridge objective
     (delta - delta0)^T h (delta - delta0), delta = (theta - prior) / scale.
 
-    Projection with re-fit: every infeasible body's pseudo-inertia is projected onto the
-    positive-definite cone (eigenvalues raised to 1e-3 x the largest), every negative rotor
+    Projection with re-fit: every infeasible body's pseudo-inertia (smallest eigenvalue
+    below half of 1e-3, or of the prior body's ratio if lower, x the largest) is projected
+    onto the positive-definite cone (eigenvalues raised to 1e-3 x the largest), every negative rotor
     inertia / viscous / Coulomb coefficient is set to 0; those parameters are then held and
     all others re-fitted at their conditional optimum (Schur complement of h). Repeated
     while the re-fit makes other bodies infeasible (at most n + 1 rounds).
     """
     lo = np.zeros(len(theta) - 10 * n)
     lo[3 * n : 4 * n] = -np.inf  # rotor inertia, viscous, Coulomb, Stribeck >= 0; offset free
-    bodies, rest = _infeasible(theta, n, lo)
+    # positive definite with a margin: half the floor of _project, or of the prior body's
+    # smallest / largest eigenvalue if lower. A body accepted just above 0 is nearly singular
+    # and the others' re-fit tipped it over in a later round: the order of the rounds then
+    # decided the result (measured on the UR5 of tests/test_calibration.py at ridges < 0.4)
+    margin = 0.5 * np.array([min(_FLOOR, _ratio(prior[10 * b : 10 * b + 10])) for b in range(n)])
+    margin = np.maximum(margin, 0.0)
+    bodies, rest = _infeasible(theta, n, lo, margin)
     if not bodies and not rest.size:
         return theta, "ridge solution already physically consistent"
     delta0 = np.linalg.solve(h, rhs)
@@ -267,7 +283,7 @@ def _consistent(
             theta[b_idx] = prior[b_idx] + scale[b_idx] * (
                 delta0[b_idx] - np.linalg.solve(hbb, hba @ da)
             )
-        bodies, rest = _infeasible(theta, n, lo)
+        bodies, rest = _infeasible(theta, n, lo, margin)
         if not bodies and not rest.size:
             break
     return theta, (
@@ -283,7 +299,7 @@ def _consistent_theta(theta, h, rhs, *, n, prior, scale) -> np.ndarray:
 def _project(phi: np.ndarray) -> np.ndarray:
     j = pseudo_inertia(phi)
     w, v = np.linalg.eigh(j)
-    floor = 1e-3 * max(float(np.abs(w).max()), 1e-9)
+    floor = _FLOOR * max(float(np.abs(w).max()), 1e-9)
     return parameters_from_pseudo_inertia((v * np.maximum(w, floor)) @ v.T)
 
 

@@ -19,15 +19,20 @@ therefore chosen from the training logs themselves:
    once), and its held-out cost is the held-out block's weighted squared residual, from the
    block's normal equations (no pass over the samples);
 4. the chosen ridge is the **largest within one standard error of the minimum** of the total
-   held-out cost per sample (the one-standard-error rule), the standard error being that of
-   the mean over the blocks of their held-out cost at the minimum. Why not the minimum
-   itself: measured on a known-truth UR5 (tests/test_calibration.py), 20 s of a periodic
-   excitation make every block look like the others, the curve is flat below the ridge 1
-   (0.5 % from 0.1 to 1) and its minimum (0.1-0.3) gives a held-out *trajectory* a 10 %
-   larger residual than the ridge 1, while the one-standard-error choice (10) gives it a 4 %
-   smaller one. Why not the standard error of the paired difference to the minimum: it is
-   small exactly when the blocks repeat each other, and picked the minimum there too. The
-   spread of the cost from block to block is how much a new stretch of motion can differ.
+   held-out cost per sample (walking up the grid from the minimum while the cost stays
+   within one standard error), the standard error being that of the mean over the blocks of
+   the *paired* difference of each block's cost to its cost at the minimum.
+
+Why not the minimum itself: with five blocks the curve is flat and noisy near its minimum,
+and of the ridges the blocks cannot tell apart, the one closer to the prior is the safer on
+poses no block holds. Why paired: a block holding motion the others lack costs much more
+than the others at every ridge (measured: 20 against 0.3 on a 2 s UR5 log); the unpaired
+spread of the block costs then spans the whole curve and the rule walks up to 1e3 (held-out
+trajectory 1.0 N m against 0.38 N m for the paired choice, 31.6, and 0.63 for the ridge 1).
+Measured on eight simulated UR5 logs of 1.5-20 s and the three UR10e splits (a held-out
+trajectory or part, docs/calibration.md) the paired rule was at most 5.4 % worse than
+the ridge 1 and up to 4.9x better; the plain minimum was up to 1.8x worse than the ridge 1
+(measured before the margin of the consistency step below).
 
 Every fold's solution is made physically consistent (the projection of
 :func:`ndob.calibration.identify.identify`) before it is scored: the model scored is the kind
@@ -62,7 +67,8 @@ class RidgeSelection:
 
     ``cost[i]``: held-out weighted squared residual per sample (sum over joints of
     residual^2 / (window sigma_j^2)) at ``grid[i]``, all blocks; ``se[i]``: standard error
-    of that mean over the blocks; ``per_block[b][i]``: block b's; ``ridge``: the chosen
+    of the mean paired difference ``per_block[:, i] - per_block[:, minimum]`` over the
+    blocks; ``per_block[b][i]``: block b's; ``ridge``: the chosen
     one; ``rule``: how.
     """
 
@@ -190,12 +196,12 @@ def choose_ridge(
     per_block = sse / counts[:, None]
     best = int(np.argmin(cost))
     nb = len(folds)
-    # standard error of the mean held-out cost over the blocks (the block sizes are about
-    # equal): the spread from one stretch of motion to another
-    se = per_block.std(axis=0, ddof=1) / np.sqrt(nb)
+    # standard error of the mean over the blocks of the paired difference to the minimum
+    # (the block sizes are about equal)
+    se = (per_block - per_block[:, [best]]).std(axis=0, ddof=1) / np.sqrt(nb)
     pick = best
     if one_se:  # walk up from the minimum while within one standard error of it
-        while pick + 1 < len(grid) and cost[pick + 1] <= cost[best] + se[best]:
+        while pick + 1 < len(grid) and cost[pick + 1] - cost[best] <= se[pick + 1]:
             pick += 1
     return RidgeSelection(
         grid=tuple(grid.tolist()),
@@ -204,7 +210,8 @@ def choose_ridge(
         ridge=float(grid[pick]),
         blocks=nb,
         per_block=tuple(tuple(r) for r in per_block.tolist()),
-        rule="largest ridge within one standard error of the minimum held-out cost"
+        rule="largest ridge within one standard error (paired over the blocks) of the minimum "
+        "held-out cost"
         if one_se
         else "minimum held-out cost",
     )
