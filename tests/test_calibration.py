@@ -410,6 +410,9 @@ def test_auto_ridge_on_a_short_log_generalizes(setup, duration, amplitude):
     sel = auto.ridge_selection
     assert sel is not None and sel.blocks == 5 and auto.ridge == sel.ridge > 1.0
     assert len(sel.cost) == len(sel.grid) == len(sel.se) and auto.summary()["ridge_cv"]
+    # the chosen ridge given is the same fit
+    again = identify([short], base, ridge=auto.ridge)
+    np.testing.assert_allclose(again.theta, auto.theta, rtol=1e-9, atol=1e-12)
 
 
 def test_auto_ridge_large_on_noise_around_the_prior_small_on_a_long_log(setup):

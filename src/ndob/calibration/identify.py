@@ -370,9 +370,11 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name) -> Id
     if not rotor_inertia:
         scale[10 * n : 11 * n] = 1e-9
     window = max(p.window for p in logs)
-    # pass 1: joints weighted by their torque's mean square; pass 2: by the residual
+    # pass 1: joints weighted by their torque's mean square; pass 2: by the residual of pass
+    # 1 at the ridge 1 whatever the ridge, so that a ridge given is the same fit as that
+    # ridge chosen
     w = 1.0 / np.maximum(ne.c / ne.count, 1e-12)
-    theta, _, _, _ = _solve(ne, w, prior, scale, 1.0 if ridge == "auto" else ridge)
+    theta, _, _, _ = _solve(ne, w, prior, scale, 1.0)
     sigma = np.maximum(ne.rms(theta), 1e-6)
     w = 1.0 / (window * sigma**2)
     # the ridge is chosen with the pass-2 weights; the Stribeck candidates below use it too
