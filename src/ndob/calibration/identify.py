@@ -19,10 +19,12 @@ Stribeck velocities, or no Stribeck term when none lowers the residual). :func:`
    regressor and its condition number;
 4. solves ridge-regularized least squares toward the prior (the base model's URDF values,
    zero rotor inertia and offset, the base's friction): in units of the prior scale s_i of
-   each parameter, the prior term is ``ridge * sum(((theta_i - prior_i) / s_i)^2)``. With the
-   default ridge = 1 the prior counts as one independent measurement of each parameter with
+   each parameter, the prior term is ``ridge * sum(((theta_i - prior_i) / s_i)^2)``. With
+   ridge = 1 the prior counts as one independent measurement of each parameter with
    standard deviation s_i: a direction the log excites well is set by the data, one it does
-   not excite stays at the prior. The data-resolution diagonal
+   not excite stays at the prior. By default (``ridge="auto"``) the ridge is chosen by
+   leave-one-block-out cross-validation of the training logs (:mod:`.ridge`), with the
+   pass-2 weights; the Stribeck candidates are then fitted with it. The data-resolution diagonal
    diag((G + ridge I)^-1 G) in [0, 1] says how much of each parameter comes from the data;
    those below 0.5 are reported as left at the prior;
 5. makes the solution physically consistent (positive masses, positive-definite pseudo-
@@ -380,12 +382,8 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name) -> Id
     # the ridge is chosen with the pass-2 weights; the Stribeck candidates below use it too
     selection, rule = None, "given"
     if ridge == "auto":
-        fix = partial(_consistent_theta, n=n, prior=prior, scale=scale)
-        selection = choose_ridge(
-            [x.subset(core) for x in parts], layout.folds, w, prior, scale, consistent=fix
-        )
-        ridge = 1.0 if selection is None else selection.ridge
-        rule = "too few samples for two blocks: ridge 1" if selection is None else selection.rule
+        ridge, selection, rule = _cross_validated([x.subset(core) for x in parts], layout.folds,
+                                                  w, prior, scale)  # fmt: skip
     theta, h, rhs, gs = _solve(ne, w, prior, scale, ridge)
     linear = theta.copy()
     theta, how = _consistent(theta.copy(), n, h, rhs, prior, scale)
@@ -411,22 +409,8 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name) -> Id
     gn = np.zeros_like(gw)
     gn[np.ix_(active, active)] = gw[np.ix_(active, active)] / np.outer(d[active], d[active])
     cols, cond = _base_columns(gn)
-    phi = theta[: 10 * n].reshape(n, 10)
-    rotor, fv, fc, off = (theta[(10 + i) * n : (11 + i) * n] for i in range(4))
-    fs = theta[14 * n : 15 * n] if vs_best is not None else np.zeros(n)
-    law = Friction(
-        viscous=tuple(np.maximum(fv, 0.0)),
-        coulomb=tuple(np.maximum(fc, 0.0)),
-        offset=tuple(off),
-        stribeck=tuple(np.maximum(fs, 0.0)),
-        stribeck_velocity=(vs_best or 0.1,) * n,
-        sharpness=sharpness,
-    )
-    model = CalibratedModel(
-        base, inertial=phi, rotor_inertia=np.maximum(rotor, 0.0), friction=law, name=name
-    )
     return Identification(
-        model=model,
+        model=_model(base, theta, vs_best, sharpness, name),
         names=names,
         theta=theta,
         prior=prior,
@@ -444,6 +428,34 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name) -> Id
         stribeck_velocity=vs_best,
         ridge_selection=selection,
         ridge_rule=rule,
+    )
+
+
+def _cross_validated(parts, folds, w, prior, scale) -> tuple[float, RidgeSelection | None, str]:
+    """(ridge, selection, rule) of :func:`.ridge.choose_ridge`; the ridge 1 with no fold."""
+    n = parts[0].g.shape[0]
+    fix = partial(_consistent_theta, n=n, prior=prior, scale=scale)
+    selection = choose_ridge(parts, folds, w, prior, scale, consistent=fix)
+    if selection is None:
+        return 1.0, None, "too few samples for two blocks: ridge 1"
+    return selection.ridge, selection, selection.rule
+
+
+def _model(base: UrdfModel, theta: np.ndarray, vs_best, sharpness: float, name):
+    n = base.n
+    phi = theta[: 10 * n].reshape(n, 10)
+    rotor, fv, fc, off = (theta[(10 + i) * n : (11 + i) * n] for i in range(4))
+    fs = theta[14 * n : 15 * n] if vs_best is not None else np.zeros(n)
+    law = Friction(
+        viscous=tuple(np.maximum(fv, 0.0)),
+        coulomb=tuple(np.maximum(fc, 0.0)),
+        offset=tuple(off),
+        stribeck=tuple(np.maximum(fs, 0.0)),
+        stribeck_velocity=(vs_best or 0.1,) * n,
+        sharpness=sharpness,
+    )
+    return CalibratedModel(
+        base, inertial=phi, rotor_inertia=np.maximum(rotor, 0.0), friction=law, name=name
     )
 
 
