@@ -163,3 +163,22 @@ def test_absurd_values_give_no_numpy_warning():
         rep = timing_report(t, q, dq)
         text = json.dumps(rep.summary(), allow_nan=False)  # valid JSON: no Infinity
     assert rep.dq_rms_error[0] == np.inf and "null" in text
+
+
+def test_clean_log_says_when_a_row_is_out_of_order():
+    t = np.arange(200) * 0.01
+    q = np.column_stack([np.sin(t), np.cos(t)])
+    tau = np.zeros((200, 2))
+    t_bad = t.copy()
+    t_bad[50] = t[48]  # one row stamped before its predecessor
+    notes: list[str] = []
+    with pytest.warns(LogNoteWarning):
+        clean = clean_log(make_log(t_bad, q, tau), notes=notes)
+    assert len(clean) == 199 and np.all(np.diff(clean["t"].to_numpy()) > 0)
+    assert any("1 of the repeated timestamps are earlier than the previous row" in n for n in notes)
+    quiet: list[str] = []
+    t_tie = t.copy()
+    t_tie[50] = t[49]  # a plain repeat: no out-of-order note
+    with pytest.warns(LogNoteWarning):
+        clean_log(make_log(t_tie, q, tau), notes=quiet)
+    assert not any("earlier than the previous" in n for n in quiet)

@@ -317,6 +317,13 @@ def clean_log(frame, *, stale: bool = True, notes: list[str] | None = None):
     if drop.any():
         counts = int(masks["repeated_t"].sum()), int(masks["stale"].sum()) if stale else None
         note(dropped_note(int(drop.sum()), len(t), *counts), notes)
+        back = int((np.diff(t) < 0).sum())
+        if back:
+            note(
+                f"{back} of the repeated timestamps are earlier than the previous row's "
+                "(rows out of order, or the clock stepped back): check the log's time column",
+                notes,
+            )
     return frame.loc[~drop].reset_index(drop=True)
 
 
