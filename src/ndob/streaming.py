@@ -48,6 +48,7 @@ from .io.timing import (
     TimingReport,
     dropped_note,
     encoder_counts,
+    out_of_order_note,
     positive_median,
     repeated_rows,
 )
@@ -212,6 +213,9 @@ def replay_to_file(
     kept = scan.t if drop is None else scan.t[~drop]
     if drop is not None and drop.any():
         log_notes.append(dropped_note(int(drop.sum()), len(scan.t), scan.ties, scan.stale))
+        back = out_of_order_note(scan.t)
+        if back:
+            log_notes.append(back)
     _check_order(kept, drop, keep_repeated)
     gaps, dt_median = find_gaps(kept, gap_factor, warn)
     shortcuts = {"y": y, "a_v": a_v, "gain": gain, "beta": beta, "alpha_v": alpha_v,

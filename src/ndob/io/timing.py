@@ -35,6 +35,7 @@ __all__ = [
     "clean_log",
     "dq_mismatch_terms",
     "dropped_note",
+    "out_of_order_note",
     "encoder_counts",
     "positive_median",
     "repeated_rows",
@@ -317,14 +318,22 @@ def clean_log(frame, *, stale: bool = True, notes: list[str] | None = None):
     if drop.any():
         counts = int(masks["repeated_t"].sum()), int(masks["stale"].sum()) if stale else None
         note(dropped_note(int(drop.sum()), len(t), *counts), notes)
-        back = int((np.diff(t) < 0).sum())
+        back = out_of_order_note(t)
         if back:
-            note(
-                f"{back} of the repeated timestamps are earlier than the previous row's "
-                "(rows out of order, or the clock stepped back): check the log's time column",
-                notes,
-            )
+            note(back, notes)
     return frame.loc[~drop].reset_index(drop=True)
+
+
+def out_of_order_note(t: np.ndarray) -> str | None:
+    """The note for rows stamped earlier than their predecessor (dropped with the repeated
+    timestamps), or None if there are none."""
+    back = int((np.diff(t) < 0).sum())
+    if not back:
+        return None
+    return (
+        f"{back} of the repeated timestamps are earlier than the previous row's "
+        "(rows out of order, or the clock stepped back): check the log's time column"
+    )
 
 
 def dropped_note(dropped: int, rows: int, repeated_t: int, stale: int | None) -> str:
