@@ -23,13 +23,13 @@ take one velocity vector (n,) or a stack (K, n) and are vectorized.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..errors import InputError, NonFiniteError, ShapeError
-from .joint_friction import sharpness_value
 
 __all__ = ["Friction"]
 
@@ -43,6 +43,17 @@ _FIELDS = (
     "phi2",
     "phi3",
 )
+
+
+def sharpness_value(value: object, owner: str) -> float:
+    """The tanh sharpness (s/rad) as a finite float > 0, or an InputError naming ``owner``."""
+    try:
+        sharp = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        sharp = math.nan
+    if not math.isfinite(sharp) or sharp <= 0.0:
+        raise InputError(f"{owner}.sharpness: expected a finite number > 0, got {value!r}")
+    return sharp
 
 
 def _per_joint(values: object, label: str, n: int | None) -> tuple[float, ...]:
@@ -147,6 +158,21 @@ class Friction:
     @property
     def n(self) -> int:
         return len(self.viscous)
+
+    @property
+    def active(self) -> bool:
+        """Whether any term is non-zero."""
+        return not self.is_zero
+
+    @property
+    def viscous_array(self) -> np.ndarray:
+        """``viscous`` as an (n,) array (read-only use)."""
+        return self._arrays["viscous"]  # type: ignore[attr-defined]
+
+    @property
+    def coulomb_array(self) -> np.ndarray:
+        """``coulomb`` as an (n,) array (read-only use)."""
+        return self._arrays["coulomb"]  # type: ignore[attr-defined]
 
     @property
     def is_zero(self) -> bool:

@@ -1,96 +1,54 @@
-"""The joint friction law of URDF models: viscous plus smoothed Coulomb friction."""
+"""The joint friction law of URDF models: viscous plus smoothed Coulomb friction.
+
+:class:`JointFriction` is :class:`~ndob.models.friction.Friction` with only those two
+terms (one law, one evaluation): it exists for its short constructor and its name in the
+URDF loader's API.
+"""
 
 from __future__ import annotations
 
-import dataclasses
-import math
-from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from ..errors import InputError
+from .friction import Friction, sharpness_value
 
-__all__ = ["JointFriction"]
+__all__ = ["JointFriction", "sharpness_value"]
 
 
-@dataclass(frozen=True)
-class JointFriction:
+class JointFriction(Friction):
     """Per-joint friction f_i(v) = viscous_i v_i + coulomb_i tanh(sharpness v_i).
 
     ``viscous`` in N m s/rad (N s/m for prismatic joints), ``coulomb`` in N m (N), and
     ``sharpness`` in s/rad: the tanh is a smooth stand-in for sign(v); 1e4 is the value of
-    the paper (Sec. 4.4). Both tuples must have one entry per (unlocked) joint.
+    the paper (Sec. 4.4). Both tuples must have one entry per (unlocked) joint. The other
+    terms of :class:`~ndob.models.friction.Friction` are zero (``replace`` may set them).
     """
 
-    viscous: tuple[float, ...]
-    coulomb: tuple[float, ...]
-    sharpness: float = 1.0e4
-    #: ``viscous`` and ``coulomb`` as arrays, shape (n,) (set from them; read-only use)
-    viscous_array: np.ndarray = field(init=False, repr=False, compare=False)
-    coulomb_array: np.ndarray = field(init=False, repr=False, compare=False)
-    #: whether any coefficient is non-zero
-    active: bool = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        visc = _coefficients(self.viscous, "viscous")
-        coul = _coefficients(self.coulomb, "coulomb")
+    def __init__(
+        self,
+        viscous: object,
+        coulomb: object = (),
+        sharpness: float = 1.0e4,
+        **terms: Any,
+    ) -> None:
+        visc = _coefficients(viscous, "viscous")
+        coul = _coefficients(coulomb, "coulomb") if np.size(coulomb) else (0.0,) * len(visc)
         if len(visc) != len(coul):
             raise InputError(
                 f"JointFriction: viscous and coulomb need one entry per joint, got "
                 f"{len(visc)} and {len(coul)} entries"
             )
         for label, vals in (("viscous", visc), ("coulomb", coul)):
-            if not all(math.isfinite(x) and x >= 0.0 for x in vals):
+            if any(x < 0.0 for x in vals):
                 raise InputError(f"JointFriction.{label}: expected finite values >= 0, got {vals}")
-        sharp = sharpness_value(self.sharpness, "JointFriction")
-        object.__setattr__(self, "viscous", visc)
-        object.__setattr__(self, "coulomb", coul)
-        object.__setattr__(self, "sharpness", sharp)
-        object.__setattr__(self, "viscous_array", np.array(visc))
-        object.__setattr__(self, "coulomb_array", np.array(coul))
-        object.__setattr__(self, "active", bool(any(visc) or any(coul)))
+        super().__init__(visc, coul, sharpness=sharpness_value(sharpness, "JointFriction"), **terms)
 
     @classmethod
     def zeros(cls, n: int) -> JointFriction:
         """No friction on ``n`` joints."""
-        return cls((0.0,) * n, (0.0,) * n)
-
-    @property
-    def n(self) -> int:
-        return len(self.viscous)
-
-    def replace(self, **changes: object) -> JointFriction:
-        return dataclasses.replace(self, **changes)
-
-    def breakaway(self) -> np.ndarray:
-        """(n,) N m: the Coulomb level the law switches through at v = 0 (a joint at rest
-        sticks anywhere in +-this band)."""
-        return self.coulomb_array.copy()
-
-    def torque(self, v: np.ndarray) -> np.ndarray:
-        """f(v) = viscous v + coulomb tanh(sharpness v), N m, for v of shape (n,) or (K, n)
-        (unvalidated: the caller passes float arrays with n columns)."""
-        if not self.active:
-            return np.zeros(np.shape(v))
-        return self.viscous_array * v + self.coulomb_array * np.tanh(self.sharpness * v)
-
-    def slope(self, v: np.ndarray) -> np.ndarray:
-        """df/dv per joint (the diagonal of the Jacobian), same shape as ``v``."""
-        if not self.active:
-            return np.zeros(np.shape(v))
-        t = np.tanh(self.sharpness * v)
-        return self.viscous_array + self.coulomb_array * self.sharpness * (1.0 - t * t)
-
-
-def sharpness_value(value: object, owner: str) -> float:
-    """The tanh sharpness (s/rad) as a finite float > 0, or an InputError naming ``owner``."""
-    try:
-        sharp = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        sharp = math.nan
-    if not math.isfinite(sharp) or sharp <= 0.0:
-        raise InputError(f"{owner}.sharpness: expected a finite number > 0, got {value!r}")
-    return sharp
+        return cls((0.0,) * int(n), (0.0,) * int(n))
 
 
 def _coefficients(values: object, label: str) -> tuple[float, ...]:
@@ -98,8 +56,9 @@ def _coefficients(values: object, label: str) -> tuple[float, ...]:
         a = np.atleast_1d(np.asarray(values, dtype=float))
     except (TypeError, ValueError):
         a = None
-    if a is None or a.ndim != 1:
+    if a is None or a.ndim != 1 or not np.all(np.isfinite(a)):
         raise InputError(
-            f"JointFriction.{label}: expected a number or one number per joint, got {values!r}"
+            f"JointFriction.{label}: expected a number or one number per joint (finite), got "
+            f"{values!r}"
         )
     return tuple(float(x) for x in a)
