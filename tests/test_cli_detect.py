@@ -169,3 +169,12 @@ def test_detect_reads_thresholds_from_a_calibration_file(tmp_path, capsys):
     ev = pd.read_csv(out)
     assert list(ev["link"]) == [2]
     assert 0.3 < ev["t_start"][0] < 0.33
+
+
+def test_detect_without_gains_points_to_the_calibration(logs, capsys):
+    root, free, pushed = logs
+    args = ["detect", str(pushed), "--model", "paper-arm3", "--observer", "mohammadi"]
+    rc = main([*args, "--threshold", "1.0", "--out", str(root / "no-gains.csv")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no gains" in err and "ndob calibrate" in err and "--model cal.json" in err
+    assert not (root / "no-gains.csv").exists()

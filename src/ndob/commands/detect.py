@@ -152,19 +152,32 @@ def _replay(log: str, model, args: argparse.Namespace):
     frame = load_log(argparse.Namespace(**{**vars(args), "log": log}), model, n=model.n).frame
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return replay(
-            frame,
-            model,
-            args.observer,
-            gains=named_gains(args.gains),
-            modified=args.modified,
-            y=_one(args.y),
-            a_v=_one(args.a_v),
-            gain=_one(args.gain),
-            beta=args.beta,
-            alpha_v=args.alpha_v,
-            contact=hasattr(model, "jacobian"),
-        )
+        try:
+            return _replay_frame(frame, model, args, replay)
+        except InputError as exc:
+            if "no gain" not in str(exc):
+                raise
+            raise InputError(
+                f"{exc}; or calibrate the model on free-motion logs first (`ndob calibrate "
+                f"FREE.csv --model {args.model} --out cal.json`) and pass --model cal.json: it "
+                "carries gains and thresholds chosen from the data"
+            ) from None
+
+
+def _replay_frame(frame, model, args: argparse.Namespace, replay):
+    return replay(
+        frame,
+        model,
+        args.observer,
+        gains=named_gains(args.gains),
+        modified=args.modified,
+        y=_one(args.y),
+        a_v=_one(args.a_v),
+        gain=_one(args.gain),
+        beta=args.beta,
+        alpha_v=args.alpha_v,
+        contact=hasattr(model, "jacobian"),
+    )
 
 
 def _thresholds(args: argparse.Namespace, model, stored: dict | None):
