@@ -67,7 +67,7 @@ def test_gains_round_trip_and_step_signature(arm, name):
     assert res.tau_d.shape == (3,) and np.isfinite(res.tau_d).all()
 
 
-@pytest.mark.parametrize("name", ["proposed", "mohammadi", "gmob"])
+@pytest.mark.parametrize("name", ["proposed", "mohammadi", "gmob", "kalman"])
 @pytest.mark.parametrize("modified", [False, True])
 def test_batch_run_equals_stepping(arm, data, name, modified):
     """The specification of every batch form: the numbers of stepping the class (also over
@@ -214,3 +214,13 @@ def test_replay_takes_any_registered_or_user_observer(arm, data):
     for name in ("sliding-mode", "kalman"):
         res = ndob.replay(frame, arm, name, gains=GAINS[name], contact=False)
         assert res.observer == name.replace("-", "-") and np.isfinite(res.tau_d).all()
+
+
+def test_kalman_batch_leaves_the_stepped_covariance(arm, data):
+    obs = ndob.make_observer("kalman", arm, GAINS["kalman"], 1e-3)
+    obs.run(data["t"], data["q"], data["tau_rows"], data["qd"], method="step")
+    cov_step, p_step = obs.covariance, obs.internals["p_hat"]
+    obs.run(data["t"], data["q"], data["tau_rows"], data["qd"], method="batch", chunk=50)
+    np.testing.assert_allclose(obs.covariance, cov_step, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(obs.internals["p_hat"], p_step, rtol=1e-12, atol=1e-12)
+    assert obs.run(data["t"], data["q"], data["tau_rows"], data["qd"]).method == "batch"

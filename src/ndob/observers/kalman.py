@@ -6,7 +6,7 @@ import numpy as np
 
 from .._validation import gain_vector
 from ..models.base import RobotModel
-from .base import DisturbanceObserver, momentum, momentum_known
+from .base import DisturbanceObserver, momentum, momentum_known, segments
 
 
 class KalmanObserver(DisturbanceObserver):
@@ -37,6 +37,10 @@ class KalmanObserver(DisturbanceObserver):
     off-diagonal O(dt^2) terms. The filter decouples per joint (all matrices diagonal per
     joint), so each step updates n 2x2 covariances; P(0) = 0, p_hat(0) = p(0). A Kalman
     filter of a detectable system is stable for every dt.
+
+    Batch form (``run(..., method="batch")``): the model terms of every step at once
+    (momentum at the rows, the known part of pdot at the midpoints) and the recursion in
+    one compiled loop (:func:`ndob.kernels.kalman_scan`, the arithmetic of ``step``).
     """
 
     kind = "kalman"
@@ -58,6 +62,7 @@ class KalmanObserver(DisturbanceObserver):
         self.r = gain_vector(r, self.n, "r")
         self._p_hat = np.zeros(self.n)
         self._cov = np.zeros((3, self.n))  # P11, P12, P22 per joint
+        self._batch_state: tuple[np.ndarray, ...] | None = None
 
     @property
     def covariance(self) -> np.ndarray:
@@ -68,6 +73,7 @@ class KalmanObserver(DisturbanceObserver):
     def _reset(self) -> None:
         self._p_hat = momentum(self.model, self._q, self._v)
         self._cov = np.zeros((3, self.n))
+        self._batch_state = None
         self.internals = {"p_hat": self._p_hat.copy()}
 
     def _update(self, q, dq, tau, dt) -> np.ndarray:
@@ -94,3 +100,29 @@ class KalmanObserver(DisturbanceObserver):
             "innovation": innov,
         }
         return dq
+
+    def _run_batch(self, t, q, tau, dq, chunk):
+        from ..kernels import kalman_scan
+        from .batch import BatchDynamics
+
+        dyn = BatchDynamics(self.model)
+        x = np.zeros((len(t), self.n))
+        x[0] = self._x
+        state = (self._p_hat.copy(), self._x.copy(), self._cov.copy())
+        for s, e in segments(len(t), chunk):
+            dtk = np.ascontiguousarray(t[s:e] - t[s - 1 : e - 1])
+            v0, v1 = dq[s - 1 : e - 1], dq[s:e]
+            qm = 0.5 * (q[s - 1 : e - 1] + q[s:e])
+            p = np.einsum("kij,kj->ki", dyn.mass(q[s:e]), v1)
+            known = tau[s - 1 : e - 1] + dyn.momentum_terms(qm, 0.5 * (v0 + v1), self.modified)
+            kalman_scan(dtk, self.dt, known, p, self.q_momentum, self.q_disturbance, self.r,
+                        *state, x[s:e])  # fmt: skip
+        self._batch_state = state
+        return x, np.array(dq)
+
+    def _finish_batch(self, q, tau_d, vel, dq) -> None:
+        if self._batch_state is None:  # a stepped run: the state is already the last row's
+            return
+        self._p_hat, _, self._cov = self._batch_state
+        self._batch_state = None
+        self.internals = {"p_hat": self._p_hat.copy()}
