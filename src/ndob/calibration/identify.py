@@ -341,6 +341,7 @@ def identify(
 
 def check_ridge(ridge: object) -> float | str:
     """``"auto"`` or a finite float > 0; anything else is an :class:`InputError`."""
+    given = ridge
     if isinstance(ridge, str):
         if ridge.strip().lower() == "auto":
             return "auto"
@@ -355,7 +356,7 @@ def check_ridge(ridge: object) -> float | str:
             f'ridge: expected "auto" or a finite weight > 0, got {type(ridge).__name__} {ridge!r}'
         )
     if not (np.isfinite(ridge) and ridge > 0):
-        raise InputError(f'ridge: expected "auto" or a finite weight > 0, got {ridge!r}')
+        raise InputError(f'ridge: expected "auto" or a finite weight > 0, got {given!r}')
     return float(ridge)
 
 
