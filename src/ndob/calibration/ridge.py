@@ -94,6 +94,7 @@ class RidgeSelection:
             "grid": list(self.grid),
             "cost": list(self.cost),
             "se": list(self.se),
+            "per_block": [list(r) for r in self.per_block],
         }
 
 
