@@ -317,6 +317,8 @@ def test_calibrate_save_and_load(setup, tmp_path):
     from ndob.detection import CollisionDetector, load_thresholds
 
     assert set(d["detection"]) == {"gmob"}
+    line = [x for x in res.summary().splitlines() if x.strip().startswith("detection gmob")]
+    assert line and "at rest" in line[0] and "minimum duration" in line[0]
     th = load_thresholds(d, "gmob_modified")
     free = ndob.replay(val.iloc[:1500], m, "gmob", modified=True, contact=False)
     skip = free.t >= free.t[0] + 0.25

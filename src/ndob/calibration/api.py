@@ -106,6 +106,13 @@ class CalibrationResult:
                 lines.append(
                     f"  false torque RMS {split} {name}: {v['base']:.3g} -> {v['calibrated']:.3g} N m"
                 )
+        for name, th in self.detection.items():
+            rest = np.array(th.high) + np.array(th.stiction or np.zeros(th.n))
+            lines.append(
+                f"  detection {name}: entry threshold in motion {np.round(th.high, 2).tolist()}, "
+                f"at rest {np.round(rest, 2).tolist()} N m (+ speed/acceleration terms), "
+                f"minimum duration {1e3 * th.min_duration:.3g} ms"
+            )
         return "\n".join(lines)
 
     def plot(self, path: str | os.PathLike[str]) -> Path:
