@@ -3,11 +3,13 @@
 A contact is declared when the residual r_i = tau_ext_i - offset_i of some joint leaves its
 envelope. Per joint i and sample k the two thresholds are
 
-    thr_high_i = high_i + speed_i |dq_i| + accel_i |ddq_i|     (enter)
-    thr_low_i  = low_i  + speed_i |dq_i| + accel_i |ddq_i|     (leave, low_i <= high_i)
+    thr_high_i = high_i + g_i     (enter)
+    thr_low_i  = low_i  + g_i     (leave, low_i <= high_i)
+    g_i = speed_i |dq_i| + accel_i |ddq_i| + stiction_i (1 - tanh(|dq_i| / stiction_velocity))
 
 so the envelope widens where the model error grows with the joint's speed (friction) and
-acceleration (inertia errors). Joint i becomes *active* once |r_i| > thr_high_i has held on
+acceleration (inertia errors), and at rest by the band a sticking joint's friction can hold
+(for observers with friction in their known dynamics). Joint i becomes *active* once |r_i| > thr_high_i has held on
 consecutive samples for at least ``min_duration`` seconds (the minimum duration applies on
 entry only: it rejects short spikes and adds at most ``min_duration`` of delay), and stays
 active until |r_i| < thr_low_i (the hysteresis keeps one push from flickering into several
