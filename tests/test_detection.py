@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -271,3 +272,19 @@ def test_isolation_window_waits_out_the_coupled_observer_transient():
     assert load_thresholds(th.to_dict()).isolation_window == pytest.approx(window)
     with pytest.raises(ValueError, match="isolation_window"):
         DetectionThresholds((1.0,), (0.5,), isolation_window=-1.0)
+
+
+def test_isolation_ratio_ignores_a_small_coupled_margin_beyond_the_contact_link():
+    # a contact on link 2 (joints 1-2 at 10x their threshold) while joint 3 carries a coupled
+    # transient at 1.3x its threshold: with the window, the ratio rule keeps link 2
+    t = np.arange(300) * DT
+    tau = np.zeros((300, 3))
+    tau[50:250, :2] = 10.0
+    tau[50:250, 2] = 1.3
+    base = DetectionThresholds.constant(1.0, 3)
+    for ratio, link in ((0.15, 2), (0.0, 3)):
+        th = dataclasses.replace(base, isolation_window=0.02, isolation_ratio=ratio)
+        ev = CollisionDetector(th).detect(t, tau).events
+        assert len(ev) == 1 and ev[0].link == link
+    with pytest.raises(ndob.InputError, match="isolation_ratio"):
+        DetectionThresholds((1.0,), (0.5,), isolation_ratio=1.5)

@@ -248,7 +248,12 @@ def _reference_detector(th, t, tau, dq):
             elif decided:
                 pass
             elif th.isolation_window > 0 and tk - t_detect >= th.isolation_window - 1e-12:
-                link, decided = top, True
+                margin = [r[i] / hi[i] if active[i] else 0.0 for i in range(n)]
+                best = max(margin)
+                keep = [
+                    i + 1 for i in range(n) if active[i] and margin[i] >= th.isolation_ratio * best
+                ]
+                link, decided = max(keep), True
             else:
                 for i in range(n):
                     if active[i] and above[i] and tk - since[i] >= th.isolation_dwell - 1e-12:
@@ -267,6 +272,8 @@ def _reference_detector(th, t, tau, dq):
         {"min_duration": 0.003, "speed": (0.5,) * 4, "accel": (0.01,) * 4},
         {"stiction": (1.0, 0.0, 2.0, 0.5), "stiction_velocity": 0.02, "isolation_dwell": 0.004},
         {"speed": (0.2,) * 4, "isolation_window": 0.02, "offset": (0.1, -0.2, 0.0, 0.3)},
+        {"isolation_window": 0.01, "isolation_ratio": 0.6},
+        {"isolation_window": 0.01, "isolation_ratio": 0.0},
     ],
 )
 def test_compiled_detector_rule_equals_the_written_out_rule(extra):

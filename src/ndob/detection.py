@@ -93,9 +93,12 @@ class DetectionThresholds:
         error dynamics are coupled (L = Y M^-1) puts on joints beyond the contact link;
         until some joint has dwelled, the link reported is the highest active joint
     isolation_window : s, if > 0 the event's link is decided once, this long after the
-        detection, as the highest joint active at that sample (the coupled observers'
-        transient beyond the contact link has decayed by then); 0: the highest joint ever
+        detection, as the highest joint active at that sample whose margin |r_i| / thr_high_i
+        is at least ``isolation_ratio`` x the largest active margin (the coupled observers'
+        transient beyond the contact link has decayed by then, or is small beside the
+        loaded joints: it grows with the force as they do); 0: the highest joint ever
         active in the event
+    isolation_ratio : in [0, 1], see ``isolation_window`` (0: the highest active joint)
     info : how the thresholds were obtained (plain JSON values), e.g. the learning quantile
     """
 
@@ -110,6 +113,7 @@ class DetectionThresholds:
     accel_filter: float = 0.01
     isolation_dwell: float = 0.0
     isolation_window: float = 0.0
+    isolation_ratio: float = 0.15
     info: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -146,6 +150,10 @@ class DetectionThresholds:
         )
         for name in ("isolation_dwell", "isolation_window"):
             object.__setattr__(self, name, _number(getattr(self, name), name, 0.0))
+        ratio = _number(self.isolation_ratio, "isolation_ratio", 0.0)
+        if ratio > 1.0:
+            raise InputError(f"isolation_ratio: expected a number in [0, 1], got {ratio!r}")
+        object.__setattr__(self, "isolation_ratio", ratio)
         object.__setattr__(self, "info", dict(self.info or {}))
 
     @property
@@ -323,6 +331,7 @@ class DetectionThresholds:
             "accel_filter": self.accel_filter,
             "isolation_dwell": self.isolation_dwell,
             "isolation_window": self.isolation_window,
+            "isolation_ratio": self.isolation_ratio,
             "info": dict(self.info),
         }
 
@@ -398,7 +407,7 @@ class CollisionDetector:
         self._par = np.array(
             [th.high, th.low, th.offset, th.speed, th.accel, th.stiction], dtype=float
         )
-        cfg = np.zeros(8)
+        cfg = np.zeros(9)
         cfg[[kernels.MIN_DURATION, kernels.ACCEL_FILTER, kernels.DWELL, kernels.WINDOW]] = (
             th.min_duration, th.accel_filter, th.isolation_dwell, th.isolation_window,
         )  # fmt: skip
@@ -406,6 +415,7 @@ class CollisionDetector:
         cfg[kernels.USE_ACCEL] = float(th.uses_accel)
         cfg[kernels.USE_STICTION] = float(th.uses_stiction)
         cfg[kernels.STICTION_VELOCITY] = th.stiction_velocity
+        cfg[kernels.ISO_RATIO] = th.isolation_ratio
         self._cfg = cfg
         self._needs_dq = th.uses_speed or th.uses_accel or th.uses_stiction
         self.reset()

@@ -372,9 +372,9 @@ def contact_solve(jac, tau_e, cond_max, zero_jacobian, w):  # pragma: no cover -
 
 #: rows of the detector's parameter array ``par`` (6, n)
 HIGH, LOW, OFFSET, SPEED, ACCEL, STICTION = range(6)
-#: entries of its configuration ``cfg`` (8,)
+#: entries of its configuration ``cfg`` (9,)
 MIN_DURATION, ACCEL_FILTER, DWELL, WINDOW, USE_SPEED, USE_ACCEL, USE_STICTION = range(7)
-STICTION_VELOCITY = 7
+STICTION_VELOCITY, ISO_RATIO = 7, 8
 #: rows of its per-joint state ``rows`` (6, n)
 R, HI, LO, SINCE, ACC, LAST_DQ = range(6)
 #: entries of its scalar state ``sc``
@@ -415,7 +415,18 @@ def _detector_transition(t, cfg, rows, active, sc):  # pragma: no cover - compil
     elif sc[DECIDED] != 0.0:
         pass
     elif cfg[WINDOW] > 0.0 and t - sc[T_DETECT] >= cfg[WINDOW] - 1e-12:
-        sc[LINK] = top
+        # the highest active joint whose margin |r| / thr_high is at least ISO_RATIO of the
+        # largest active margin (a coupled transient beyond the contact link is small
+        # beside the loaded joints, and grows with the force as they do)
+        best = 0.0
+        for i in range(n):
+            if active[i]:
+                best = max(best, rows[R, i] / rows[HI, i])
+        pick = 0
+        for i in range(n):
+            if active[i] and rows[R, i] / rows[HI, i] >= cfg[ISO_RATIO] * best:
+                pick = i + 1
+        sc[LINK] = pick
         sc[DECIDED] = 1.0
     else:
         for i in range(n):
@@ -449,8 +460,8 @@ def detector_update(t, tau, dq, ddq, mode, par, cfg, rows, active, sc):  # pragm
     n = par.shape[1]
     if tau.shape[0] != n or (mode > 0 and dq.shape[0] != n) or (mode == 2 and ddq.shape[0] != n):
         raise ValueError("detector_update: tau_ext, dq and ddq must have one entry per joint")
-    if par.shape[0] != 6 or cfg.shape[0] != 8 or rows.shape != (6, n):
-        raise ValueError("detector_update: par (6, n), cfg (8,), rows (6, n) expected")
+    if par.shape[0] != 6 or cfg.shape[0] != 9 or rows.shape != (6, n):
+        raise ValueError("detector_update: par (6, n), cfg (9,), rows (6, n) expected")
     if active.shape[0] != n or sc.shape[0] != 9:
         raise ValueError("detector_update: active (n,) and sc (9,) expected")
     needs_dq = cfg[USE_SPEED] != 0.0 or cfg[USE_ACCEL] != 0.0 or cfg[USE_STICTION] != 0.0

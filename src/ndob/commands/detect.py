@@ -70,6 +70,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="s after the detection at which the link is decided, from the joints active "
         "then (0: the highest joint active during the event)",
     )
+    d.add_argument(
+        "--isolation-ratio",
+        type=float,
+        default=0.15,
+        help="with --isolation-window: a joint counts for the link if its margin is at least "
+        "this fraction of the largest active margin (0.15)",
+    )
     d.add_argument("--margin", type=float, default=2.0, help="learned: x envelope (2)")
     d.add_argument(
         "--quantile",
@@ -189,7 +196,10 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
     if args.threshold is not None:
         th = DetectionThresholds.constant(_one(args.threshold), model.n, low_ratio=args.low_ratio)
         th = dataclasses.replace(
-            th, isolation_dwell=args.isolation_dwell, isolation_window=args.isolation_window
+            th,
+            isolation_dwell=args.isolation_dwell,
+            isolation_window=args.isolation_window,
+            isolation_ratio=args.isolation_ratio,
         )
         return th, "given"
     if args.learn_from:
@@ -208,6 +218,7 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
             isolation_window=args.isolation_window,
             stiction=friction_band(model) if args.modified and not args.no_speed else None,
         )
+        th = dataclasses.replace(th, isolation_ratio=args.isolation_ratio)
         return th, f"learned from {len(runs)} log(s)"
     if stored is not None:
         return load_thresholds(stored, args.observer), f"calibration {args.model}"
