@@ -56,21 +56,23 @@ def sharpness_value(value: object, owner: str) -> float:
     return sharp
 
 
-def _per_joint(values: object, label: str, n: int | None) -> tuple[float, ...]:
+def _per_joint(values: object, label: str, n: int | None, owner: str) -> tuple[float, ...]:
     try:
         a = np.atleast_1d(np.asarray(values, dtype=float))
     except (TypeError, ValueError):
         a = None
     if a is None or a.ndim != 1:
-        raise InputError(f"Friction.{label}: expected one number per joint, got {values!r}")
+        raise InputError(
+            f"{owner}.{label}: expected a number or one number per joint, got {values!r}"
+        )
     if n is not None and a.size == 1 and n != 1:
         a = np.full(n, float(a[0]))
     if n is not None and a.size != n:
         raise InputError(
-            f"Friction.{label}: expected {n} entries (one per joint), got {a.size}: {values!r}"
+            f"{owner}.{label}: expected {n} entries (one per joint), got {a.size}: {values!r}"
         )
     if not np.all(np.isfinite(a)):
-        raise InputError(f"Friction.{label}: expected finite numbers, got {a.tolist()}")
+        raise InputError(f"{owner}.{label}: expected finite numbers, got {a.tolist()}")
     return tuple(float(x) for x in a)
 
 
@@ -103,6 +105,7 @@ class Friction:
     sharpness: float = 1.0e4
 
     def __post_init__(self) -> None:
+        owner = type(self).__name__  # Friction, or JointFriction for its errors
         raw = {f: getattr(self, f) for f in _FIELDS}
         # the joint count: viscous's length, else the longest other per-joint argument
         sizes = [np.size(v) for v in raw.values() if np.size(v) > 1]
@@ -112,16 +115,16 @@ class Friction:
         for f, v in raw.items():
             if isinstance(v, tuple) and len(v) == 0:
                 v = defaults.get(f, 0.0)
-            object.__setattr__(self, f, _per_joint(v, f, n))
+            object.__setattr__(self, f, _per_joint(v, f, n, owner))
         for f in ("viscous", "coulomb", "stribeck", "phi2"):
             vals = getattr(self, f)
             if any(x < 0.0 for x in vals):
-                raise InputError(f"Friction.{f}: expected values >= 0, got {list(vals)}")
+                raise InputError(f"{owner}.{f}: expected values >= 0, got {list(vals)}")
         if any(x <= 0.0 for x in self.stribeck_velocity):
             raise InputError(
                 f"Friction.stribeck_velocity: expected values > 0, got {list(self.stribeck_velocity)}"
             )
-        sharp = sharpness_value(self.sharpness, "Friction")
+        sharp = sharpness_value(self.sharpness, owner)
         object.__setattr__(self, "sharpness", sharp)
         object.__setattr__(self, "_arrays", {f: np.array(getattr(self, f)) for f in _FIELDS})
 

@@ -12,9 +12,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from .friction import Friction, sharpness_value
+from .friction import Friction
 
-__all__ = ["JointFriction", "sharpness_value"]
+__all__ = ["JointFriction"]
 
 
 class JointFriction(Friction):
@@ -33,32 +33,17 @@ class JointFriction(Friction):
         sharpness: float = 1.0e4,
         **terms: Any,
     ) -> None:
-        visc = _coefficients(viscous, "viscous")
-        coul = _coefficients(coulomb, "coulomb") if np.size(coulomb) else (0.0,) * len(visc)
-        if len(visc) != len(coul):
+        # Friction checks and converts every coefficient (its errors name JointFriction);
+        # this law only asks that coulomb, when given, has viscous's length
+        nv, nc = np.size(viscous), np.size(coulomb)
+        if nc and nc != nv:
             raise InputError(
-                f"JointFriction: viscous and coulomb need one entry per joint, got "
-                f"{len(visc)} and {len(coul)} entries"
+                f"JointFriction: viscous and coulomb need one entry per joint, got {nv} and "
+                f"{nc} entries"
             )
-        for label, vals in (("viscous", visc), ("coulomb", coul)):
-            if any(x < 0.0 for x in vals):
-                raise InputError(f"JointFriction.{label}: expected finite values >= 0, got {vals}")
-        super().__init__(visc, coul, sharpness=sharpness_value(sharpness, "JointFriction"), **terms)
+        super().__init__(viscous, coulomb, sharpness=sharpness, **terms)
 
     @classmethod
     def zeros(cls, n: int) -> JointFriction:
         """No friction on ``n`` joints."""
         return cls((0.0,) * int(n), (0.0,) * int(n))
-
-
-def _coefficients(values: object, label: str) -> tuple[float, ...]:
-    try:
-        a = np.atleast_1d(np.asarray(values, dtype=float))
-    except (TypeError, ValueError):
-        a = None
-    if a is None or a.ndim != 1 or not np.all(np.isfinite(a)):
-        raise InputError(
-            f"JointFriction.{label}: expected a number or one number per joint (finite), got "
-            f"{values!r}"
-        )
-    return tuple(float(x) for x in a)
