@@ -251,7 +251,7 @@ def fit_envelope(
     |r| / e itself)."""
     n_rows, n = res.shape
     if t is None or run is None:
-        t, run, min_duration = np.arange(n_rows, dtype=float), np.zeros(n_rows, int), 0.0
+        min_duration = 0.0  # sustained() then returns its input, never reading t or run
 
     def held(x: np.ndarray) -> np.ndarray:
         return sustained(x, t, run, min_duration)

@@ -190,6 +190,17 @@ class DetectionThresholds:
         tau_ext: object,
         dq: object = None,
         ddq: object = None,
+        **options: Any,
+    ) -> DetectionThresholds:
+        """Learn thresholds from a contact-free (free-motion or quiet) run:
+        :meth:`learn_runs` with the one run ``(t, tau_ext, dq, ddq)`` and the same
+        keyword options."""
+        return cls.learn_runs([(t, tau_ext, dq, ddq)], **options)
+
+    @classmethod
+    def learn_runs(
+        cls,
+        runs: Sequence[Sequence[object]],
         *,
         quantile: float = 1.0,
         margin: float = 2.0,
@@ -201,10 +212,13 @@ class DetectionThresholds:
         max_fit_samples: int = 4000,
         isolation_dwell: float = 0.0,
         isolation_window: float = 0.0,
+        isolation_ratio: float = 0.15,
         stiction: object = None,
         stiction_velocity: float = 0.01,
     ) -> DetectionThresholds:
-        """Learn thresholds from a contact-free (free-motion or quiet) run.
+        """Learn thresholds from contact-free (free-motion or quiet) runs, each
+        ``(t, tau_ext[, dq[, ddq]])``: features computed per run, ``skip`` applied to each,
+        residuals pooled.
 
         Per joint: the offset is the median of tau_ext (``offset=True``); the envelope shape
         e(x) = c + s |dq| + a |ddq| is the ``0.99`` quantile regression of |r| on |dq| and
@@ -223,43 +237,9 @@ class DetectionThresholds:
         stiction (1 - tanh(|dq| / stiction_velocity)) before the fit and added back,
         times ``margin`` like the rest (a law identified from motion knows the Coulomb
         level; the breakaway torque at rest is typically up to 1.5x that); needs dq.
+        ``isolation_dwell``, ``isolation_window``, ``isolation_ratio``: the isolation
+        settings stored with the thresholds (see the class).
         """
-        return cls.learn_runs(
-            [(t, tau_ext, dq, ddq)],
-            quantile=quantile,
-            margin=margin,
-            low_ratio=low_ratio,
-            min_duration=min_duration,
-            skip=skip,
-            offset=offset,
-            accel_filter=accel_filter,
-            max_fit_samples=max_fit_samples,
-            isolation_dwell=isolation_dwell,
-            isolation_window=isolation_window,
-            stiction=stiction,
-            stiction_velocity=stiction_velocity,
-        )
-
-    @classmethod
-    def learn_runs(
-        cls,
-        runs: Sequence[Sequence[object]],
-        *,
-        quantile: float = 1.0,
-        margin: float = 2.0,
-        low_ratio: float = 0.5,
-        min_duration: float | None = None,
-        skip: float = 0.0,
-        offset: bool = True,
-        accel_filter: float = 0.01,
-        max_fit_samples: int = 4000,
-        isolation_dwell: float = 0.0,
-        isolation_window: float = 0.0,
-        stiction: object = None,
-        stiction_velocity: float = 0.01,
-    ) -> DetectionThresholds:
-        """:meth:`learn` from several contact-free runs, each ``(t, tau_ext[, dq[, ddq]])``
-        (features computed per run, ``skip`` applied to each, residuals pooled)."""
         from ._detection import fit_envelope, pool_runs
 
         q_hi = _number(quantile, "quantile", 0.5)
@@ -312,6 +292,7 @@ class DetectionThresholds:
             accel_filter=accel_filter,
             isolation_dwell=isolation_dwell,
             isolation_window=isolation_window,
+            isolation_ratio=isolation_ratio,
             info=info,
         )
 

@@ -154,13 +154,11 @@ def _calibration(spec: str) -> tuple[Any, dict | None]:
 
 def _replay(log: str, model, args: argparse.Namespace):
     """The observer over one log, read with the log options (--columns, --torque, ...)."""
-    from ..replay import replay
-
     frame = load_log(argparse.Namespace(**{**vars(args), "log": log}), model, n=model.n).frame
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
-            return _replay_frame(frame, model, args, replay)
+            return _replay_frame(frame, model, args)
         except InputError as exc:
             if "no gain" not in str(exc):
                 raise
@@ -171,7 +169,9 @@ def _replay(log: str, model, args: argparse.Namespace):
             ) from None
 
 
-def _replay_frame(frame, model, args: argparse.Namespace, replay):
+def _replay_frame(frame, model, args: argparse.Namespace):
+    from ..replay import replay
+
     return replay(
         frame,
         model,
@@ -216,9 +216,9 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
             skip=args.settle,
             isolation_dwell=args.isolation_dwell,
             isolation_window=args.isolation_window,
+            isolation_ratio=args.isolation_ratio,
             stiction=friction_band(model) if args.modified and not args.no_speed else None,
         )
-        th = dataclasses.replace(th, isolation_ratio=args.isolation_ratio)
         return th, f"learned from {len(runs)} log(s)"
     if stored is not None:
         return load_thresholds(stored, args.observer), f"calibration {args.model}"
