@@ -71,6 +71,25 @@ def named_gains(items: list[str] | None) -> dict[str, object] | None:
             raise InputError(
                 f"--gains: expected NAME=VALUES (e.g. y=41 or y=40,40,30), got {item!r}"
             )
-        values = floats(text)
-        out[name.strip()] = values[0] if len(values) == 1 else values
+        out[name.strip()] = one_or_many(floats(text))
     return out
+
+
+def one_or_many(values: list[float] | None):
+    """A parsed comma list as one number when it holds one (None stays None)."""
+    if values is None:
+        return None
+    return values[0] if len(values) == 1 else values
+
+
+def gain_options(args) -> dict[str, object]:
+    """The observer-gain options shared by `ndob replay` and `ndob detect` (--gains, --y,
+    --a-v, --gain, --beta, --alpha-v) as keywords of :func:`ndob.replay`."""
+    return {
+        "gains": named_gains(args.gains),
+        "y": one_or_many(args.y),
+        "a_v": one_or_many(args.a_v),
+        "gain": one_or_many(args.gain),
+        "beta": args.beta,
+        "alpha_v": args.alpha_v,
+    }

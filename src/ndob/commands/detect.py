@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..observers import observer_names
-from ._common import floats, load_cli_model, named_gains
+from ._common import floats, gain_options, load_cli_model, one_or_many
 from ._logopts import add_log_arguments, is_bag_input, load_log
 
 
@@ -100,12 +100,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run)
 
 
-def _one(values: list[float] | None):
-    if values is None:
-        return None
-    return values[0] if len(values) == 1 else values
-
-
 def _check_paths(args: argparse.Namespace) -> None:
     from ..io.logs import check_log_path, check_output_file
 
@@ -176,13 +170,8 @@ def _replay_frame(frame, model, args: argparse.Namespace):
         frame,
         model,
         args.observer,
-        gains=named_gains(args.gains),
         modified=args.modified,
-        y=_one(args.y),
-        a_v=_one(args.a_v),
-        gain=_one(args.gain),
-        beta=args.beta,
-        alpha_v=args.alpha_v,
+        **gain_options(args),
         contact=hasattr(model, "jacobian"),
     )
 
@@ -194,7 +183,9 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
     if len(chosen) > 1:
         raise InputError("give --threshold or --learn-from, not both")
     if args.threshold is not None:
-        th = DetectionThresholds.constant(_one(args.threshold), model.n, low_ratio=args.low_ratio)
+        th = DetectionThresholds.constant(
+            one_or_many(args.threshold), model.n, low_ratio=args.low_ratio
+        )
         th = dataclasses.replace(
             th,
             isolation_dwell=args.isolation_dwell,

@@ -9,7 +9,7 @@ import warnings
 
 from ..errors import InputError
 from ..observers import observer_names
-from ._common import floats, load_cli_model, named_gains
+from ._common import floats, gain_options, load_cli_model
 from ._logopts import add_log_arguments, is_bag_input, load_log
 
 
@@ -169,13 +169,8 @@ def run(args: argparse.Namespace) -> int:
             frame,
             model,
             args.observer,
-            gains=named_gains(args.gains),
             modified=args.modified,
-            y=_scalar(args.y),
-            a_v=_scalar(args.a_v),
-            gain=_scalar(args.gain),
-            beta=args.beta,
-            alpha_v=args.alpha_v,
+            **gain_options(args),
             qd_max=args.qd_max,
             qdd_max=args.qdd_max,
             contact=not args.no_force,
@@ -274,10 +269,8 @@ def _run_streamed(args: argparse.Namespace, model) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", LogGapWarning)
         res = replay_to_file(
-            args.log, model, args.observer, args.out, gains=named_gains(args.gains),
-            modified=args.modified, y=_scalar(args.y), a_v=_scalar(args.a_v),
-            gain=_scalar(args.gain), beta=args.beta, alpha_v=args.alpha_v,
-            qd_max=args.qd_max, qdd_max=args.qdd_max, contact=not args.no_force,
+            args.log, model, args.observer, args.out, modified=args.modified,
+            **gain_options(args), qd_max=args.qd_max, qdd_max=args.qdd_max, contact=not args.no_force,
             cond_max=DEFAULT_COND_MAX if args.cond_max is None else args.cond_max,
             wrench=args.wrench, frame=args.frame, expressed_in=args.expressed_in or "world",
             torque=args.torque, keep_repeated=args.keep_repeated, columns=args.columns,
@@ -293,12 +286,6 @@ def _run_streamed(args: argparse.Namespace, model) -> int:
     for note in res.notes:
         print(f"ndob replay: note: {note}", file=sys.stderr)
     return _report(args, res.summary(), res.timing, res.gaps, res.log_notes)
-
-
-def _scalar(values: list[float] | None):
-    if values is None:
-        return None
-    return values[0] if len(values) == 1 else values
 
 
 def _fmt(value: object) -> str:
