@@ -38,7 +38,7 @@ except ImportError as exc:  # a declared dependency: a broken install
         "ndob's control-loop kernels need numba (a dependency of ndob): pip install numba"
     ) from exc
 
-__all__ = ["contact_solve", "detector_update", "kalman_scan", "ndob_blend", "ndob_midpoint"]
+__all__ = ["contact_solve", "detector_update", "ndob_blend", "ndob_midpoint"]
 
 
 def _compile(signature=None):
@@ -506,38 +506,3 @@ def detector_update(t, tau, dq, ddq, mode, par, cfg, rows, active, sc):  # pragm
         return 0
     _detector_transition(t, cfg, rows, active, sc)
     return 1 if sc[CONTACT] != 0.0 else 0
-
-
-# ----------------------------------------------------------------------------------------
-# the Kalman observer's recursion over a whole segment (its batch form)
-# ----------------------------------------------------------------------------------------
-
-
-@_compile()
-def kalman_scan(dt, dt0, u, p, qp, qd, r, p_hat, x, cov, out):  # pragma: no cover - compiled
-    """The :class:`ndob.KalmanObserver` update over K steps, per joint (the same arithmetic
-    as its ``_update``): dt (K,) s, dt0 the constructor's step, u (K, n) the known part of
-    pdot at each step's midpoint, p (K, n) the measured momentum at each step's end, qp /
-    qd / r (n,) the per-step variances. p_hat, x (n,) and cov (3, n) [P11, P12, P22] are
-    the state before the first step, updated in place to the state after the last; out
-    (K, n) receives the disturbance estimates."""
-    steps, n = u.shape
-    for k in range(steps):
-        h = dt[k]
-        scale = h / dt0
-        for i in range(n):
-            vp, vd = qp[i] * scale, qd[i] * scale
-            p11, p12, p22 = cov[0, i], cov[1, i], cov[2, i]
-            p_pred = p_hat[i] + h * (u[k, i] + x[i])
-            m11 = p11 + 2.0 * h * p12 + h * h * p22 + vp + vd * h * h / 3.0
-            m12 = p12 + h * p22 + vd * h / 2.0
-            m22 = p22 + vd
-            s = m11 + r[i]
-            k1, k2 = m11 / s, m12 / s
-            innov = p[k, i] - p_pred
-            p_hat[i] = p_pred + k1 * innov
-            x[i] = x[i] + k2 * innov
-            cov[0, i] = (1.0 - k1) * m11
-            cov[1, i] = (1.0 - k1) * m12
-            cov[2, i] = m22 - k2 * m12
-            out[k, i] = x[i]

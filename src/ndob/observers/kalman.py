@@ -39,8 +39,8 @@ class KalmanObserver(DisturbanceObserver):
     filter of a detectable system is stable for every dt.
 
     Batch form (``run(..., method="batch")``): the model terms of every step at once
-    (momentum at the rows, the known part of pdot at the midpoints) and the recursion in
-    one compiled loop (:func:`ndob.kernels.kalman_scan`, the arithmetic of ``step``).
+    (momentum at the rows, the known part of pdot at the midpoints), then the filter's own
+    update (``_filter``, the one ``step`` runs) row by row.
     """
 
     kind = "kalman"
@@ -62,7 +62,6 @@ class KalmanObserver(DisturbanceObserver):
         self.r = gain_vector(r, self.n, "r")
         self._p_hat = np.zeros(self.n)
         self._cov = np.zeros((3, self.n))  # P11, P12, P22 per joint
-        self._batch_state: tuple[np.ndarray, ...] | None = None
 
     @property
     def covariance(self) -> np.ndarray:
@@ -73,27 +72,11 @@ class KalmanObserver(DisturbanceObserver):
     def _reset(self) -> None:
         self._p_hat = momentum(self.model, self._q, self._v)
         self._cov = np.zeros((3, self.n))
-        self._batch_state = None
         self.internals = {"p_hat": self._p_hat.copy()}
 
     def _update(self, q, dq, tau, dt) -> np.ndarray:
         u = momentum_known(self.model, self._q, q, self._v, dq, tau, self.modified)
-        # predict
-        scale = dt / self.dt
-        qp, qd = self.q_momentum * scale, self.q_disturbance * scale
-        p11, p12, p22 = self._cov
-        p_pred = self._p_hat + dt * (u + self._x)
-        m11 = p11 + 2.0 * dt * p12 + dt * dt * p22 + qp + qd * dt * dt / 3.0
-        m12 = p12 + dt * p22 + qd * dt / 2.0
-        m22 = p22 + qd
-        # update with the measured momentum
-        p = momentum(self.model, q, dq)
-        s = m11 + self.r
-        k1, k2 = m11 / s, m12 / s
-        innov = p - p_pred
-        self._p_hat = p_pred + k1 * innov
-        self._x = self._x + k2 * innov
-        self._cov = np.array([(1.0 - k1) * m11, (1.0 - k1) * m12, m22 - k2 * m12])
+        k1, k2, innov = self._filter(u, momentum(self.model, q, dq), dt)
         self.internals = {
             "p_hat": self._p_hat.copy(),
             "gain": np.array([k1, k2]),
@@ -101,28 +84,41 @@ class KalmanObserver(DisturbanceObserver):
         }
         return dq
 
+    def _filter(self, u: np.ndarray, p: np.ndarray, dt: float):
+        """One predict (input u, the known part of pdot at the step midpoint) and update (the
+        measured momentum p at the step's end) of the state (p_hat, x, covariance);
+        returns the gains k1, k2 and the innovation."""
+        scale = dt / self.dt
+        qp, qd = self.q_momentum * scale, self.q_disturbance * scale
+        p11, p12, p22 = self._cov
+        p_pred = self._p_hat + dt * (u + self._x)
+        m11 = p11 + 2.0 * dt * p12 + dt * dt * p22 + qp + qd * dt * dt / 3.0
+        m12 = p12 + dt * p22 + qd * dt / 2.0
+        m22 = p22 + qd
+        s = m11 + self.r
+        k1, k2 = m11 / s, m12 / s
+        innov = p - p_pred
+        self._p_hat = p_pred + k1 * innov
+        self._x = self._x + k2 * innov
+        self._cov = np.array([(1.0 - k1) * m11, (1.0 - k1) * m12, m22 - k2 * m12])
+        return k1, k2, innov
+
     def _run_batch(self, t, q, tau, dq, chunk):
-        from ..kernels import kalman_scan
         from .batch import BatchDynamics
 
         dyn = BatchDynamics(self.model)
         x = np.zeros((len(t), self.n))
         x[0] = self._x
-        state = (self._p_hat.copy(), self._x.copy(), self._cov.copy())
         for s, e in segments(len(t), chunk):
-            dtk = np.ascontiguousarray(t[s:e] - t[s - 1 : e - 1])
+            dtk = t[s:e] - t[s - 1 : e - 1]
             v0, v1 = dq[s - 1 : e - 1], dq[s:e]
             qm = 0.5 * (q[s - 1 : e - 1] + q[s:e])
             p = np.einsum("kij,kj->ki", dyn.mass(q[s:e]), v1)
             known = tau[s - 1 : e - 1] + dyn.momentum_terms(qm, 0.5 * (v0 + v1), self.modified)
-            kalman_scan(dtk, self.dt, known, p, self.q_momentum, self.q_disturbance, self.r,
-                        *state, x[s:e])  # fmt: skip
-        self._batch_state = state
+            for k in range(e - s):  # the filter itself, as stepped
+                self._filter(known[k], p[k], float(dtk[k]))
+                x[s + k] = self._x
         return x, np.array(dq)
 
     def _finish_batch(self, q, tau_d, vel, dq) -> None:
-        if self._batch_state is None:  # a stepped run: the state is already the last row's
-            return
-        self._p_hat, _, self._cov = self._batch_state
-        self._batch_state = None
         self.internals = {"p_hat": self._p_hat.copy()}
