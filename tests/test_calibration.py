@@ -459,3 +459,30 @@ def test_bad_ridge_is_a_clear_error(setup, tmp_path):
     assert main([*args, "--ridge", "-1"]) == 2
     assert main([*args, "--ridge", "x"]) == 2
     assert not (tmp_path / "c.json").exists()
+
+
+def test_calibration_file_of_a_urdf_with_locked_joints_loads_the_same_model(tmp_path):
+    """A URDF loaded with locked joints and another gravity: the calibration file must
+    record them, or loading it again gives another robot (here: <mimic> fingers refused)."""
+    import shutil
+
+    from ndob.models.robots import PANDA_FINGERS, builtin_urdf_path
+    from ndob.models.urdf import from_urdf
+
+    src = builtin_urdf_path("panda_description/urdf/panda.urdf")
+    urdf = tmp_path / "arm.urdf"
+    shutil.copy(src, urdf)
+    g = (0.0, 9.81 * math.sin(0.2), -9.81 * math.cos(0.2))  # a tilted base
+    base = from_urdf(urdf, ee_frame="panda_hand_tcp", locked_joints=PANDA_FINGERS, gravity=g,
+                     lock_q={"panda_finger_joint1": 0.02})  # fmt: skip
+    assert base.load_options["locked_joints"] == list(PANDA_FINGERS)
+    cal = CalibratedModel(base, rotor_inertia=np.full(7, 0.1))
+    path = tmp_path / "CAL.json"
+    path.write_text(json.dumps({"format": "ndob-calibration", "version": 1,
+                                "model": cal.to_dict()}))  # fmt: skip
+    again = ndob.load_model(str(path))
+    q = np.linspace(-0.4, 0.4, 7)
+    assert again.n == 7
+    np.testing.assert_allclose(again.mass(q), cal.mass(q), rtol=1e-12)
+    np.testing.assert_allclose(again.gravity(q), cal.gravity(q), rtol=1e-12)
+    assert not np.allclose(cal.gravity(q), CalibratedModel(ndob.load_model("panda")).gravity(q))

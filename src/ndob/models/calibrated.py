@@ -238,6 +238,7 @@ class CalibratedModel(UrdfModel):
             qdd_max=base.qdd_max,
             tau_max=base.tau_max,
             urdf_path=base.urdf_path,
+            load_options=base.load_options,
         )
         self._base = base
 
@@ -257,6 +258,7 @@ class CalibratedModel(UrdfModel):
             qdd_max=self.qdd_max,
             tau_max=self.tau_max,
             urdf_path=self.urdf_path,
+            load_options=self.load_options,
         )
 
     def copy(self, **changes: object) -> CalibratedModel:  # type: ignore[override]
@@ -363,6 +365,7 @@ def _default_spec(base: UrdfModel) -> dict[str, Any]:
         )
     if base.urdf_path is not None:
         spec["sha256"] = file_sha256(base.urdf_path)
+    spec.update(base.load_options)  # locked joints, gravity: the same model when loaded again
     return spec
 
 

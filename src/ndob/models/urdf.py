@@ -60,6 +60,9 @@ from .urdf_loading import (
     resolve_frame,
 )
 
+#: m/s^2, the default of :func:`from_urdf` (z up)
+DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
+
 __all__ = [
     "PANDA_FINGERS",
     "PANDA_QDD_MAX",
@@ -109,6 +112,10 @@ class UrdfModel:
         The n actuated joints, in the order of q.
     friction_params : JointFriction or Friction
     urdf_path : pathlib.Path or None
+    load_options : dict
+        The :func:`from_urdf` options that shaped the model from its URDF (``locked_joints``,
+        ``lock_q``, ``gravity``; only those given), so that a calibration file can load the
+        same model again.
     """
 
     def __init__(
@@ -122,6 +129,7 @@ class UrdfModel:
         qdd_max: object = None,
         tau_max: object = None,
         urdf_path: Path | None = None,
+        load_options: Mapping[str, Any] | None = None,
     ) -> None:
         pin = _pinocchio()
         self._pin = pin
@@ -133,6 +141,7 @@ class UrdfModel:
             raise InputError(f"name: expected a string, got {name!r}")
         self.name = name or pin_model.name or (urdf_path.stem if urdf_path else "urdf")
         self.urdf_path = urdf_path
+        self.load_options: dict[str, Any] = dict(load_options or {})
         self.joint_names = tuple(pin_model.names[1:])
 
         self.ee_frame, self._fid = resolve_frame(pin_model, ee_frame)
@@ -208,7 +217,9 @@ class UrdfModel:
             "tau_max": self.tau_max,
         }
         kwargs.update(changes)
-        return UrdfModel(self._model.copy(), urdf_path=self.urdf_path, **kwargs)
+        return UrdfModel(
+            self._model.copy(), urdf_path=self.urdf_path, load_options=self.load_options, **kwargs
+        )
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -494,7 +505,7 @@ def from_urdf(
     ee_frame: str | None = None,
     friction: JointFriction | Friction | str | None = None,
     locked_joints: Iterable[str] = (),
-    gravity: object = (0.0, 0.0, -9.81),
+    gravity: object = DEFAULT_GRAVITY,
     name: str | None = None,
     *,
     lock_q: Mapping[str, float] | None = None,
@@ -555,7 +566,20 @@ def from_urdf(
         qdd_max=qdd_max,
         tau_max=tau_max,
         urdf_path=p,
+        load_options=_load_options(locked_joints, lock_q, g),
     )
+
+
+def _load_options(locked_joints: Any, lock_q: Any, gravity: np.ndarray) -> dict[str, Any]:
+    """The shaping options of :func:`from_urdf` that differ from its defaults, JSON-ready."""
+    out: dict[str, Any] = {}
+    if locked_joints:
+        out["locked_joints"] = [str(j) for j in locked_joints]
+    if lock_q:
+        out["lock_q"] = {str(k): float(v) for k, v in dict(lock_q).items()}
+    if not np.array_equal(gravity, DEFAULT_GRAVITY):
+        out["gravity"] = [float(x) for x in gravity]
+    return out
 
 
 def _per_sample(fn: Callable[..., np.ndarray], *rows: np.ndarray) -> np.ndarray:
