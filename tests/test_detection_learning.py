@@ -18,8 +18,11 @@ def _jittered(n_rows: int, step: float, seed: int) -> np.ndarray:
     return np.cumsum(step * rng.uniform(0.8, 1.2, n_rows))
 
 
-@pytest.mark.parametrize("min_duration", [0.0, 0.002, 0.0035, 0.02])
-def test_learned_max_is_exactly_the_level_the_detector_rule_sees(min_duration):
+@pytest.mark.parametrize(
+    ("min_duration", "smoothing"), [(0.0, 0.0), (0.002, 0.0), (0.0035, 0.0), (0.02, 0.0),
+                                    (0.001, 0.003), (0.0, 0.02)]
+)  # fmt: skip
+def test_learned_max_is_exactly_the_level_the_detector_rule_sees(min_duration, smoothing):
     # quantile 1 and margin 1: the detector over the training run raises nothing, and the
     # same thresholds 1 % lower raise at least one event (the statistic is the rule's own)
     rng = np.random.default_rng(3)
@@ -27,16 +30,47 @@ def test_learned_max_is_exactly_the_level_the_detector_rule_sees(min_duration):
     tau = rng.standard_normal((4000, 3)) * [0.1, 0.3, 1.0]
     tau[1000, 0] += 5.0  # a one-sample spike
     th = DetectionThresholds.learn(
-        t, tau, quantile=1.0, margin=1.0, min_duration=min_duration, low_ratio=0.99
-    )
+        t, tau, quantile=1.0, margin=1.0, min_duration=min_duration, low_ratio=0.99,
+        smoothing=smoothing,
+    )  # fmt: skip
+    assert th.smoothing == smoothing
     assert CollisionDetector(th).detect(t, tau).n_events == 0
     lower = DetectionThresholds(
         tuple(0.99 * np.array(th.high)),
         tuple(0.98 * np.array(th.high)),
         offset=th.offset,
         min_duration=th.min_duration,
+        smoothing=th.smoothing,
     )
     assert CollisionDetector(lower).detect(t, tau).n_events >= 1
+
+
+def test_smoothing_lowers_white_noise_thresholds_and_finds_a_step_with_its_delay():
+    """White residual noise at 1 kHz: a 3 ms low-pass divides its standard deviation by 2.46
+    (sqrt((2 - g) / g), g = 1 - exp(-dt / T)) and the learned thresholds by less (1.77 here:
+    the two-sample minimum duration already rejects more of white noise's peaks than of the
+    smoothed, correlated one's); a step of
+    1.3x the unsmoothed threshold is then found sooner than without it, although the filter
+    delays it, when the observer's own response is slow (a 20 ms first-order rise)."""
+    dt, sigma = 0.001, 0.27
+    rng = np.random.default_rng(11)
+    t = np.arange(60000) * dt
+    noise = sigma * rng.standard_normal((60000, 1))
+    plain = DetectionThresholds.learn(t, noise, margin=1.5, min_duration=0.001)
+    smooth = DetectionThresholds.learn(t, noise, margin=1.5, min_duration=0.001, smoothing=0.003)
+    ratio = plain.high[0] / smooth.high[0]
+    assert 1.5 < ratio < 2.46, ratio
+    t2 = np.arange(3000) * dt
+    step = np.where(t2 >= 1.0, 1.3 * plain.high[0] * (1 - np.exp(-(t2 - 1.0) / 0.02)), 0.0)
+    tau = step[:, None] + sigma * np.random.default_rng(12).standard_normal((3000, 1))
+    found = {}
+    for name, th in (("plain", plain), ("smooth", smooth)):
+        res = CollisionDetector(th).detect(t2, tau)
+        after = [e for e in res.events if e.t_detect >= 1.0]
+        assert after, name
+        found[name] = after[0].t_detect - 1.0
+    assert found["smooth"] < found["plain"], found
+    assert found["smooth"] < 0.02, found
 
 
 def test_spikes_shorter_than_the_minimum_duration_do_not_raise_the_thresholds():

@@ -214,8 +214,14 @@ def _reference_detector(th, t, tau, dq):
     acc, last_dq, last_t = [0.0] * n, None, -np.inf
     contact, link, iso, decided, t_detect, pending = False, 0, 0, False, np.nan, False
     flags, links = [], []
+    x = tau[0].copy()  # the smoothed tau_ext (smoothing > 0)
     for k, tk in enumerate(t):
-        r = [abs(tau[k, i] - th.offset[i]) for i in range(n)]
+        if th.smoothing > 0 and k > 0:
+            x = x + (1.0 - np.exp(-(tk - last_t) / th.smoothing)) * (tau[k] - x)
+        source = x if th.smoothing > 0 else tau[k]
+        r = [abs(source[i] - th.offset[i]) for i in range(n)]
+        if th.smoothing > 0 and tk - t[0] < 3.0 * th.smoothing - 1e-12:
+            r = [0.0] * n  # the filter warms up: nothing is tested
         extra = [th.speed[i] * abs(dq[k, i]) for i in range(n)]
         if th.uses_accel:
             if last_dq is not None:
@@ -274,6 +280,8 @@ def _reference_detector(th, t, tau, dq):
         {"speed": (0.2,) * 4, "isolation_window": 0.02, "offset": (0.1, -0.2, 0.0, 0.3)},
         {"isolation_window": 0.01, "isolation_ratio": 0.6},
         {"isolation_window": 0.01, "isolation_ratio": 0.0},
+        {"smoothing": 0.003, "min_duration": 0.001, "speed": (0.2,) * 4},
+        {"smoothing": 0.02, "offset": (0.5, -0.5, 0.0, 0.2), "isolation_window": 0.01},
     ],
 )
 def test_compiled_detector_rule_equals_the_written_out_rule(extra):

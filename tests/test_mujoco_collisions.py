@@ -33,8 +33,29 @@ def test_a_strike_on_link_7_is_found_and_isolated():
     s = res.summary()
     assert s["false_alarms_free_motion"] == 0 and s["false_alarms_before_contact"] == 0
     assert math.isfinite(s["delay_median_ms"])
+    # the observers ran on the perturbed URDF calibrated on the learning run: the
+    # calibration removed most of the inverse-dynamics residual of the perturbed model
+    rms = res.info["calibration_residual_rms"]
+    assert sum(rms["after"]) < 0.3 * sum(rms["before"]), rms
+    assert res.thresholds["smoothing"] == cfg.smoothing > 0
 
 
 def test_bad_config():
     with pytest.raises(ValueError, match="links"):
         run_collision_validation(CollisionConfig(links=(9,)))
+    with pytest.raises(ValueError, match="'calibrated' or 'exact'"):
+        run_collision_validation(CollisionConfig(model="urdf"))
+
+
+def test_perturbed_urdf_is_off_by_the_error_asked(tmp_path):
+    import numpy as np
+
+    from ndob.models.robots import panda
+    from ndob.validation.mujoco_collisions import perturbed_urdf
+
+    nominal = panda()
+    off = perturbed_urdf(0.2, np.random.default_rng(0), tmp_path / "p.urdf")
+    for j in range(1, 7):  # link 7 carries the locked hand too (several links' masses)
+        m0, m1 = nominal.pin_model.inertias[j].mass, off.pin_model.inertias[j].mass
+        assert 0.1 - 1e-9 <= abs(m1 / m0 - 1) <= 0.2 + 1e-9
+    assert off.n == 7 and off.friction_params.breakaway().max() == 0.0

@@ -368,9 +368,28 @@ class Pooled:
     step: float
 
 
-def pool_runs(runs, skip: float, accel_filter: float) -> Pooled:
+def _warmup(tc: float) -> float:
+    from .kernels import WARMUP
+
+    return WARMUP * tc - 1e-12
+
+
+def smooth(t: np.ndarray, tau: np.ndarray, tc: float) -> np.ndarray:
+    """tau (N, n) through the detector's first-order low-pass of time constant ``tc`` s
+    (:func:`ndob.kernels.smooth_series`, the detector's own arithmetic); tc = 0: tau."""
+    if tc <= 0.0:
+        return tau
+    from . import kernels
+
+    out = np.empty(tau.shape)
+    kernels.smooth_series(np.ascontiguousarray(t, dtype=float), np.asarray(tau, dtype=float),
+                          float(tc), out)  # fmt: skip
+    return out
+
+
+def pool_runs(runs, skip: float, accel_filter: float, smoothing: float = 0.0) -> Pooled:
     """Several contact-free runs ``(t, tau_ext[, dq[, ddq]])`` pooled: features per run,
-    ``skip`` s dropped from each."""
+    tau_ext smoothed per run (the detector's ``smoothing``), ``skip`` s dropped from each."""
     taus, speeds, accs, duration = [], [], [], 0.0
     times, ids, steps = [], [], []
     if not isinstance(runs, Sequence) or not runs:
@@ -381,8 +400,11 @@ def pool_runs(runs, skip: float, accel_filter: float) -> Pooled:
         n = _ncols(tau_ext, "tau_ext") if not taus else taus[0].shape[1]
         tau = series(tau_ext, n, "tau_ext")
         _same_rows(t_a, tau, "tau_ext")
+        tau = smooth(t_a, tau, smoothing)
         speed, acc = _features(t_a, n, dq, ddq, accel_filter)
-        keep = t_a >= t_a[0] + skip
+        # a smoothed detector tests nothing while its filter warms up
+        warmup = 0.0 if smoothing <= 0.0 else _warmup(smoothing)
+        keep = t_a >= t_a[0] + max(skip, warmup)
         taus.append(tau[keep])
         times.append(t_a[keep])
         ids.append(np.full(int(keep.sum()), len(ids)))

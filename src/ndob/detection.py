@@ -24,6 +24,16 @@ contact link while the estimate settles (for 1-3 time constants of its slowest e
 with ``isolation_window`` = W > 0 the link is decided once, W after the detection, as the
 highest joint active *then* (until then the highest joint active so far is reported).
 
+With ``smoothing`` = T > 0 the residual is taken from tau_ext through a first-order
+low-pass of time constant T (exact for an input held over the step, x <- x + (1 - exp(-dt/T))
+(tau_ext - x), stable for every dt, x = tau_ext at the first sample): the residual of a
+velocity-free observer on quantized encoders is white noise at the sampling rate, which a
+T of a few samples divides by about sqrt(2 T / dt) while a contact's torque, a step the
+observer itself follows with a time constant of tens of ms, is delayed by about T. The
+detector tests nothing for the first 3 T after its first sample (the filter starts from
+one raw sample). The same filter and warm-up run in :meth:`DetectionThresholds.learn_runs`
+(per run, from its first sample) and in the detector.
+
 When ``accel`` is non-zero and no acceleration is given, |ddq| is the backward difference
 of dq through a first-order low-pass of time constant ``accel_filter`` (exact discretization
 for a constant input over the step, stable for every dt): the same recursion in
@@ -99,6 +109,8 @@ class DetectionThresholds:
         loaded joints: it grows with the force as they do); 0: the highest joint ever
         active in the event
     isolation_ratio : in [0, 1], see ``isolation_window`` (0: the highest active joint)
+    smoothing : s, time constant of the first-order low-pass on tau_ext before the test
+        (0: none); see the module docstring
     info : how the thresholds were obtained (plain JSON values), e.g. the learning quantile
     """
 
@@ -114,6 +126,7 @@ class DetectionThresholds:
     isolation_dwell: float = 0.0
     isolation_window: float = 0.0
     isolation_ratio: float = 0.15
+    smoothing: float = 0.0
     info: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -148,7 +161,7 @@ class DetectionThresholds:
             "stiction_velocity",
             _number(self.stiction_velocity, "stiction_velocity", 0.0, lo_open=True),
         )
-        for name in ("isolation_dwell", "isolation_window"):
+        for name in ("isolation_dwell", "isolation_window", "smoothing"):
             object.__setattr__(self, name, _number(getattr(self, name), name, 0.0))
         ratio = _number(self.isolation_ratio, "isolation_ratio", 0.0)
         if ratio > 1.0:
@@ -215,6 +228,7 @@ class DetectionThresholds:
         isolation_ratio: float = 0.15,
         stiction: object = None,
         stiction_velocity: float = 0.01,
+        smoothing: float = 0.0,
     ) -> DetectionThresholds:
         """Learn thresholds from contact-free (free-motion or quiet) runs, each
         ``(t, tau_ext[, dq[, ddq]])``: features computed per run, ``skip`` applied to each,
@@ -238,7 +252,10 @@ class DetectionThresholds:
         times ``margin`` like the rest (a law identified from motion knows the Coulomb
         level; the breakaway torque at rest is typically up to 1.5x that); needs dq.
         ``isolation_dwell``, ``isolation_window``, ``isolation_ratio``: the isolation
-        settings stored with the thresholds (see the class).
+        settings stored with the thresholds (see the class). ``smoothing`` (s): the
+        detector's low-pass on tau_ext (module docstring), applied to each run from its
+        first sample before anything is learned, so the thresholds are those of the
+        smoothed residual the detector tests.
         """
         from ._detection import fit_envelope, pool_runs
 
@@ -250,7 +267,8 @@ class DetectionThresholds:
         if ratio > 1.0:
             raise InputError(f"low_ratio: expected a number in [0, 1], got {low_ratio!r}")
         skip_v = _number(skip, "skip", 0.0)
-        pool = pool_runs(runs, skip_v, accel_filter)
+        smooth = _number(smoothing, "smoothing", 0.0)
+        pool = pool_runs(runs, skip_v, accel_filter, smooth)
         tau, duration = pool.tau, pool.duration
         if min_duration is None:
             min_duration = MIN_SAMPLES_STEPS * pool.step
@@ -278,6 +296,7 @@ class DetectionThresholds:
             "margin": margin_v,
             "low_ratio": ratio,
             "max_abs_residual": res.max(axis=0).tolist(),
+            "smoothing_s": smooth,
             "median_step_s": pool.step,
         }
         return cls(
@@ -293,6 +312,7 @@ class DetectionThresholds:
             isolation_dwell=isolation_dwell,
             isolation_window=isolation_window,
             isolation_ratio=isolation_ratio,
+            smoothing=smooth,
             info=info,
         )
 
@@ -313,6 +333,7 @@ class DetectionThresholds:
             "isolation_dwell": self.isolation_dwell,
             "isolation_window": self.isolation_window,
             "isolation_ratio": self.isolation_ratio,
+            "smoothing": self.smoothing,
             "info": dict(self.info),
         }
 
@@ -388,7 +409,7 @@ class CollisionDetector:
         self._par = np.array(
             [th.high, th.low, th.offset, th.speed, th.accel, th.stiction], dtype=float
         )
-        cfg = np.zeros(9)
+        cfg = np.zeros(kernels.N_CFG)
         cfg[[kernels.MIN_DURATION, kernels.ACCEL_FILTER, kernels.DWELL, kernels.WINDOW]] = (
             th.min_duration, th.accel_filter, th.isolation_dwell, th.isolation_window,
         )  # fmt: skip
@@ -397,6 +418,7 @@ class CollisionDetector:
         cfg[kernels.USE_STICTION] = float(th.uses_stiction)
         cfg[kernels.STICTION_VELOCITY] = th.stiction_velocity
         cfg[kernels.ISO_RATIO] = th.isolation_ratio
+        cfg[kernels.SMOOTHING] = th.smoothing
         self._cfg = cfg
         self._needs_dq = th.uses_speed or th.uses_accel or th.uses_stiction
         self.reset()
@@ -410,14 +432,16 @@ class CollisionDetector:
         n, k = self.n, self._k
         self._active = np.zeros(n, dtype=bool)
         # per joint: |tau_ext - offset|, thr_high, thr_low of the last sample, onset of the
-        # current run above thr_high (NaN: none), filtered acceleration, last dq
-        self._rows = np.zeros((6, n))
+        # current run above thr_high (NaN: none), filtered acceleration, last dq, smoothed
+        # tau_ext
+        self._rows = np.zeros((k.N_ROWS, n))
         self._rows[k.HI] = self._par[k.HIGH]
         self._rows[k.LO] = self._par[k.LOW]
         self._rows[k.SINCE] = np.nan
         # last t, link, highest dwelled joint, detection time, link decided, contact, onset,
-        # pending (some joint above thr_high, not yet active), a last dq is kept
-        self._sc = np.zeros(9)
+        # pending (some joint above thr_high, not yet active), a last dq is kept, a smoothed
+        # tau_ext is kept
+        self._sc = np.zeros(k.N_SC)
         self._sc[[k.LAST_T, k.T_DETECT, k.ONSET]] = (-math.inf, math.nan, math.nan)
         self._state = self._idle = DetectorState(False, 0, (False,) * n)
 

@@ -38,7 +38,7 @@ except ImportError as exc:  # a declared dependency: a broken install
         "ndob's control-loop kernels need numba (a dependency of ndob): pip install numba"
     ) from exc
 
-__all__ = ["contact_solve", "detector_update", "ndob_blend", "ndob_midpoint"]
+__all__ = ["contact_solve", "detector_update", "ndob_blend", "ndob_midpoint", "smooth_series"]
 
 
 def _compile(signature=None):
@@ -372,13 +372,49 @@ def contact_solve(jac, tau_e, cond_max, zero_jacobian, w):  # pragma: no cover -
 
 #: rows of the detector's parameter array ``par`` (6, n)
 HIGH, LOW, OFFSET, SPEED, ACCEL, STICTION = range(6)
-#: entries of its configuration ``cfg`` (9,)
+#: entries of its configuration ``cfg`` (10,)
 MIN_DURATION, ACCEL_FILTER, DWELL, WINDOW, USE_SPEED, USE_ACCEL, USE_STICTION = range(7)
-STICTION_VELOCITY, ISO_RATIO = 7, 8
-#: rows of its per-joint state ``rows`` (6, n)
-R, HI, LO, SINCE, ACC, LAST_DQ = range(6)
+STICTION_VELOCITY, ISO_RATIO, SMOOTHING = 7, 8, 9
+N_CFG = 10
+#: rows of its per-joint state ``rows`` (7, n)
+R, HI, LO, SINCE, ACC, LAST_DQ, FILT = range(7)
+N_ROWS = 7
 #: entries of its scalar state ``sc``
-LAST_T, LINK, ISO, T_DETECT, DECIDED, CONTACT, ONSET, PENDING, HAS_LAST_DQ = range(9)
+LAST_T, LINK, ISO, T_DETECT, DECIDED, CONTACT, ONSET, PENDING, HAS_LAST_DQ, HAS_FILT = range(10)
+T_FIRST = 10
+N_SC = 11
+#: a smoothed detector tests |r| only from this many smoothing time constants after its first
+#: sample (the filter starts from one raw sample; its weight has decayed to e^-3 by then)
+WARMUP = 3.0
+
+
+@_compile()
+def _smooth_gain(step, tc):  # pragma: no cover - compiled
+    """Gain of the detector's first-order low-pass over a step (exact for a held input)."""
+    return 1.0 - math.exp(-step / tc)
+
+
+@_compile()
+def _smooth_step(x, u, g):  # pragma: no cover - compiled
+    return x + g * (u - x)
+
+
+@_compile(numba.types.void(_in1, _in2, _f8, _out2))
+def smooth_series(t, tau, tc, out):  # pragma: no cover - compiled
+    """tau (N, n) through the detector's low-pass of time constant ``tc`` s into ``out``
+    (x_0 = tau_0): the arithmetic of :func:`detector_update` with ``smoothing`` = tc, in
+    the same compiled helpers, so a run smoothed here equals the detector's, bit for bit."""
+    n_rows, n = tau.shape
+    if t.shape[0] != n_rows or out.shape[0] != n_rows or out.shape[1] != n:
+        raise ValueError("smooth_series: t (N,), tau (N, n) and out (N, n) expected")
+    if n_rows == 0:
+        return
+    for i in range(n):
+        out[0, i] = tau[0, i]
+    for k in range(1, n_rows):
+        g = _smooth_gain(t[k] - t[k - 1], tc)
+        for i in range(n):
+            out[k, i] = _smooth_step(out[k - 1, i], tau[k, i], g)
 
 
 @_compile()
@@ -449,21 +485,34 @@ def detector_update(t, tau, dq, ddq, mode, par, cfg, rows, active, sc):  # pragm
     """One sample of :class:`ndob.CollisionDetector`; returns 1 with contact, else 0.
 
     ``mode``: 0 no velocity, 1 ``dq`` given, 2 ``dq`` and ``ddq`` given (arrays not given
-    are not read). ``par`` (6, n): high, low, offset, speed, accel, stiction; ``cfg``:
+    are not read). ``par`` (6, n): high, low, offset, speed, accel, stiction; ``cfg`` (10,):
     min_duration, accel_filter, isolation_dwell, isolation_window, uses speed, uses accel,
-    uses stiction, stiction_velocity; ``rows`` (6, n): |r|, thr_high and thr_low of the
-    sample, onset of the run above thr_high (NaN: none), the filtered acceleration, the
-    last dq; ``active`` (n,) bool; ``sc``: last t, link, the
-    highest dwelled joint, detection time, link decided, contact, onset, pending (some joint
-    above thr_high, not yet active), whether a last dq is kept. Updated in place.
+    uses stiction, stiction_velocity, isolation_ratio, smoothing; ``rows`` (7, n): |r|,
+    thr_high and thr_low of the sample, onset of the run above thr_high (NaN: none), the
+    filtered acceleration, the last dq, the smoothed tau_ext; ``active`` (n,) bool; ``sc``
+    (10,): last t, link, the highest dwelled joint, detection time, link decided, contact,
+    onset, pending (some joint above thr_high, not yet active), whether a last dq is kept,
+    whether a smoothed tau_ext is kept, the first sample's time. Updated in place.
+
+    With ``smoothing`` = T > 0, r is tau_ext through a first-order low-pass of time
+    constant T (exact for an input held over the step: x <- x + (1 - exp(-dt/T)) (tau - x),
+    stable for every dt; x = tau at the first sample) minus the offset, and |r| reads 0
+    (nothing is tested) for the first ``WARMUP`` x T after the first sample.
     """
     n = par.shape[1]
     if tau.shape[0] != n or (mode > 0 and dq.shape[0] != n) or (mode == 2 and ddq.shape[0] != n):
         raise ValueError("detector_update: tau_ext, dq and ddq must have one entry per joint")
-    if par.shape[0] != 6 or cfg.shape[0] != 9 or rows.shape != (6, n):
-        raise ValueError("detector_update: par (6, n), cfg (9,), rows (6, n) expected")
-    if active.shape[0] != n or sc.shape[0] != 9:
-        raise ValueError("detector_update: active (n,) and sc (9,) expected")
+    if par.shape[0] != 6 or cfg.shape[0] != N_CFG or rows.shape != (N_ROWS, n):
+        raise ValueError("detector_update: par (6, n), cfg (10,), rows (7, n) expected")
+    if active.shape[0] != n or sc.shape[0] != N_SC:
+        raise ValueError("detector_update: active (n,) and sc (11,) expected")
+    smooth = cfg[SMOOTHING] > 0.0
+    gs = 1.0
+    if smooth and sc[HAS_FILT] != 0.0:
+        gs = _smooth_gain(t - sc[LAST_T], cfg[SMOOTHING])
+    elif smooth:
+        sc[T_FIRST] = t
+    warming = smooth and t - sc[T_FIRST] < WARMUP * cfg[SMOOTHING] - 1e-12
     needs_dq = cfg[USE_SPEED] != 0.0 or cfg[USE_ACCEL] != 0.0 or cfg[USE_STICTION] != 0.0
     g = 0.0
     gain = False
@@ -473,7 +522,11 @@ def detector_update(t, tau, dq, ddq, mode, par, cfg, rows, active, sc):  # pragm
         gain = True
     any_above = False
     for i in range(n):
-        rows[R, i] = abs(tau[i] - par[OFFSET, i])
+        if smooth:
+            rows[FILT, i] = _smooth_step(rows[FILT, i], tau[i], gs)
+            rows[R, i] = 0.0 if warming else abs(rows[FILT, i] - par[OFFSET, i])
+        else:
+            rows[R, i] = abs(tau[i] - par[OFFSET, i])
         hi = par[HIGH, i]
         lo = par[LOW, i]
         if needs_dq:
@@ -501,6 +554,8 @@ def detector_update(t, tau, dq, ddq, mode, par, cfg, rows, active, sc):  # pragm
             any_above = True
     if needs_dq and cfg[USE_ACCEL] != 0.0 and mode != 2:
         sc[HAS_LAST_DQ] = 1.0
+    if smooth:
+        sc[HAS_FILT] = 1.0
     sc[LAST_T] = t
     if not (sc[CONTACT] != 0.0 or sc[PENDING] != 0.0 or any_above):
         return 0

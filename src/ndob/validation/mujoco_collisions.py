@@ -15,11 +15,20 @@ The contacts
     magnitude ramps from 0 to ``force`` over ``ramp`` s (a strike: 2 ms, a push: 20 ms),
     holds for ``hold`` s and ramps back down. The observers never see it.
 
+The observers' model (``model``)
+    ``"calibrated"`` (default), what a user has: the Panda URDF with every link's mass and
+    rotational inertia off by ``model_error`` x U(0.5, 1) (random sign) and its centre of mass
+    moved by up to ``model_error`` x 10 cm per axis, without friction (as URDFs ship), then
+    calibrated by :func:`ndob.calibrate` on the learning runs (inertial parameters, rotor
+    inertia, friction). The observer is the modified form (the calibrated friction in the
+    known dynamics) and the thresholds take the calibrated friction's breakaway band at rest.
+    ``"exact"``: the plant's own URDF and smooth friction, friction left in the disturbance.
+
 The estimator
     The velocity-free NDOB (``proposed``, Y = ``observer_bandwidth`` x diag M(q_ready)) replayed
     over the sampled log, and a :class:`ndob.CollisionDetector` whose thresholds are learned
-    from one free-motion run (``learn_duration``, its own random trajectory) and then
-    checked on another (``free_duration``, the false-alarm run).
+    from free-motion runs (``learn_duration`` split over the ``speeds``, each its own random
+    trajectory) and then checked on another (``free_duration``, the false-alarm run).
 
 Reported: detection delay (median and 95th percentile over the trials) measured three ways:
 from the force onset; from the instant the force reaches 10 N (the issue's "contacts of 10 N
@@ -62,7 +71,11 @@ class CollisionConfig:
     contact_time: float = 1.0
     learn_duration: float = 20.0
     free_duration: float = 60.0
-    settle: float = 0.5  # s ignored at the start of every run
+    settle: float = 0.5  # s, the motion's fade-in from rest at the start of every run
+    # s after the fade-in before the estimates are used (the learning, the false alarms
+    # before a contact): the fade-in's accelerations are up to 5x the steady motion's, and
+    # the observer's response to them decays over its slower error modes
+    observer_settle: float = 0.1
     control_dt: float = 1.0e-3
     sim_dt: float = 1.0e-4
     amplitude: float = 0.3  # rad, of every joint's sinusoid
@@ -75,7 +88,14 @@ class CollisionConfig:
     #: fed the controller's filtered-difference velocity) with gain ``gmob_gain`` (1/s)
     observer: str = "proposed"
     gmob_gain: float = 60.0
+    #: "calibrated" (a perturbed URDF calibrated on the learning runs) or "exact"
+    model: str = "calibrated"
+    model_error: float = 0.2  # relative error of the perturbed URDF's inertial parameters
     margin: float = 1.5
+    # s, the detector's low-pass on tau_ext (DetectionThresholds.smoothing): the residual's
+    # noise here is white at 1 kHz (encoder quantization through the velocity filter), see
+    # docs/detection.md for the sweep
+    smoothing: float = 0.003
     # s: two consecutive samples above thr_high at 1 kHz; the thresholds are learned for it
     # (the sustained residual over this window), see docs/detection.md
     min_duration: float = 0.001
@@ -95,7 +115,8 @@ class CollisionConfig:
 @dataclass
 class CollisionValidation:
     """Per trial: link, speed, kind, force, detected, delay_s (from the onset),
-    delay_10N_s, delay_visible_s, link_found, events_before_contact; and the false alarms
+    delay_10N_s, delay_visible_s, link_found, events_before_contact (the first one's time
+    first_false_alarm_s and link false_alarm_link); and the false alarms
     of the free-motion run (events) and before the trials' contacts."""
 
     trials: list[dict[str, Any]]
@@ -155,6 +176,7 @@ class _Plant:
         w = cfg.bandwidth
         self.kp, self.kd = w * w * np.diag(m), 2.0 * w * np.diag(m)
         self.y = cfg.observer_bandwidth * np.diag(m)
+        self.est_model = self.obs_model  # the observers' model (replaced when calibrated)
 
     def run(self, duration: float, rng, speed: float, contact: dict | None = None):
         """(t, q measured, tau commanded, applied force norm) of one closed-loop run."""
@@ -240,18 +262,69 @@ class _Plant:
 def _estimate(plant: _Plant, t, q, tau):
     import ndob
 
-    cfg = plant.cfg
+    cfg, model = plant.cfg, plant.est_model
+    modified = cfg.model == "calibrated"  # the calibrated friction in the known dynamics
     if cfg.observer == "gmob":  # with the controller's velocity (filtered difference)
-        obs = ndob.GMOB(plant.obs_model, cfg.gmob_gain, cfg.control_dt)
+        obs = ndob.GMOB(model, cfg.gmob_gain, cfg.control_dt, modified)
         log = ndob.io.make_log(t, q, tau, dq=plant.last_dq)
     else:
-        obs = ndob.ProposedNDOB(plant.obs_model, plant.y, cfg.a_v, cfg.control_dt)
+        obs = ndob.ProposedNDOB(model, plant.y, cfg.a_v, cfg.control_dt, modified)
         log = ndob.io.make_log(t, q, tau)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = ndob.replay(log, plant.obs_model, obs, contact=False)
-    keep = res.t >= plant.cfg.settle
+        res = ndob.replay(log, model, obs, contact=False)
+    keep = res.t >= cfg.settle + cfg.observer_settle
     return res.t[keep], res.tau_ext[keep], res.velocity[keep]
+
+
+def perturbed_urdf(error: float, rng: np.random.Generator, out) -> Any:
+    """Write the Panda URDF with every link's mass and rotational inertia scaled by
+    1 +- error x U(0.5, 1) (random signs) and its centre of mass moved by U(-0.1, 0.1) x error
+    m per axis to ``out``; return the model loaded from it (fingers locked, no friction)."""
+    import xml.etree.ElementTree as ET
+
+    from ..models.robots import PANDA_FINGERS, builtin_urdf_path
+    from ..models.urdf import from_urdf
+
+    tree = ET.parse(builtin_urdf_path("panda_description/urdf/panda.urdf"))
+    for inertial in tree.getroot().iter("inertial"):
+        sign = [float(x) for x in rng.choice([-1.0, 1.0], size=2)]
+        mass = inertial.find("mass")
+        mass.set(
+            "value",
+            repr(float(mass.get("value")) * (1 + sign[0] * float(rng.uniform(0.5, 1)) * error)),
+        )
+        origin = inertial.find("origin")
+        xyz = (
+            np.array(origin.get("xyz", "0 0 0").split(), float) + rng.uniform(-0.1, 0.1, 3) * error
+        )
+        origin.set("xyz", " ".join(repr(float(x)) for x in xyz))
+        inertia = inertial.find("inertia")
+        scale = 1 + sign[1] * float(rng.uniform(0.5, 1)) * error
+        for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+            inertia.set(k, repr(float(inertia.get(k)) * scale))
+    tree.write(out)
+    return from_urdf(out, ee_frame="panda_hand_tcp", locked_joints=PANDA_FINGERS,
+                     name="panda-perturbed")  # fmt: skip
+
+
+def _calibrated_model(plant: _Plant, runs, rng: np.random.Generator):
+    """The perturbed URDF calibrated on the learning ``runs`` ((t, q, tau) each), the
+    calibration's report."""
+    import os
+    import tempfile
+
+    import ndob
+
+    with tempfile.TemporaryDirectory() as tmp:
+        nominal = perturbed_urdf(plant.cfg.model_error, rng, os.path.join(tmp, "panda.urdf"))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cal = ndob.calibrate(
+                [ndob.io.make_log(*run) for run in runs], nominal, torque="held",
+                observers=("proposed",),
+            )  # fmt: skip
+    return cal.model, cal.report
 
 
 def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
@@ -267,16 +340,31 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
             f"kinds {list(cfg.kinds)} / links {list(cfg.links)}: expected kinds in "
             "('strike', 'push') and links in 1..7"
         )
+    if cfg.model not in ("calibrated", "exact"):
+        raise InputError(f"model: expected 'calibrated' or 'exact', got {cfg.model!r}")
     start = time.perf_counter()
     plant = _Plant(cfg)
     rng = np.random.default_rng(cfg.seed)
-    learn = _estimate(plant, *plant.run(cfg.learn_duration, rng, max(cfg.speeds))[:3])
-    th = ndob.DetectionThresholds.learn(
-        *learn,
+    per_speed = cfg.learn_duration / len(cfg.speeds)
+    runs = [plant.run(per_speed, rng, speed)[:3] for speed in cfg.speeds]
+    info: dict[str, Any] = {"learned_on_s": cfg.learn_duration}
+    band = None
+    if cfg.model == "calibrated":
+        plant.est_model, report = _calibrated_model(
+            plant, runs, np.random.default_rng([cfg.seed, 7])
+        )
+        band = ndob.detection.friction_band(plant.est_model)
+        rms = report["residual_rms"]["train"]
+        info["calibration_residual_rms"] = {k: [round(x, 4) for x in v] for k, v in rms.items()}
+    learn = [_estimate(plant, *run) for run in runs]
+    th = ndob.DetectionThresholds.learn_runs(
+        learn,
         margin=cfg.margin,
         min_duration=cfg.min_duration,
         isolation_dwell=cfg.isolation_dwell,
         isolation_window=cfg.isolation_window,
+        stiction=band,
+        smoothing=cfg.smoothing,
     )
     det = ndob.CollisionDetector(th)
     free = _estimate(plant, *plant.run(cfg.free_duration, rng, max(cfg.speeds))[:3])
@@ -296,7 +384,8 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
                 # the force reaches min(10 N, force) on the ramp
                 t10 = cfg.contact_time + contact["ramp"] * min(1.0, 10.0 / cfg.force)
                 te, tau_ext, vel = _estimate(plant, t, q, tau)
-                t_vis = _visible(det, te, plant.last_tau_ext[t >= cfg.settle], vel, cfg)
+                used = t >= cfg.settle + cfg.observer_settle  # the rows _estimate keeps
+                t_vis = _visible(det, te, plant.last_tau_ext[used], vel, cfg)
                 res = det.detect(te, tau_ext, dq=vel)
                 before = [e for e in res.events if e.t_detect < cfg.contact_time]
                 after = [e for e in res.events if e.t_detect >= cfg.contact_time]
@@ -314,13 +403,20 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
                         "delay_visible_s": math.nan if hit is None else hit.t_detect - t_vis,
                         "link_found": 0 if hit is None else hit.link,
                         "events_before_contact": len(before),
+                        "first_false_alarm_s": before[0].t_detect if before else math.nan,
+                        "false_alarm_link": before[0].link if before else 0,
                     }
                 )
                 if progress:
                     progress(trials[-1])
-    info = {"wall_s": time.perf_counter() - start, "learned_on_s": cfg.learn_duration}
+    info["wall_s"] = time.perf_counter() - start
     return CollisionValidation(
-        trials, free_events, cfg.free_duration - cfg.settle, pre, th.to_dict(), info
+        trials,
+        free_events,
+        cfg.free_duration - cfg.settle - cfg.observer_settle,
+        pre,
+        th.to_dict(),
+        info,
     )
 
 
