@@ -297,7 +297,7 @@ def test_calibrate_save_and_load(setup, tmp_path):
     base, truth, train, val, *_ = setup
     short = train.iloc[:2500]
     res = calibrate(short, "ur5", validate=val.iloc[:1500], torque="sampled",
-                    observers=("gmob",), gain_samples=800)  # fmt: skip
+                    observers=("gmob",), gain_samples=800, smoothing=0.004)  # fmt: skip
     assert set(res.gains) == {"gmob"}
     rep = res.report
     assert len(rep["residual_rms"]["validate"]["after"]) == 6
@@ -317,6 +317,7 @@ def test_calibrate_save_and_load(setup, tmp_path):
     from ndob.detection import CollisionDetector, load_thresholds
 
     assert set(d["detection"]) == {"gmob"}
+    assert d["detection"]["gmob"]["smoothing"] == 0.004  # the detector's filter, learned with
     line = [x for x in res.summary().splitlines() if x.strip().startswith("detection gmob")]
     assert line and "at rest" in line[0] and "minimum duration" in line[0]
     th = load_thresholds(d, "gmob_modified")
@@ -324,6 +325,8 @@ def test_calibrate_save_and_load(setup, tmp_path):
     skip = free.t >= free.t[0] + 0.25
     events = CollisionDetector(th).detect(free.t[skip], free.tau_ext[skip], free.velocity[skip])
     assert len(events.events) == 0
+    with pytest.raises(InputError, match="smoothing: expected a number of seconds >= 0"):
+        calibrate(short, "ur5", smoothing=-0.01)
     with pytest.raises(InputError, match=r"stored for the observers \['gmob'\]"):
         load_thresholds(d, "kalman")
     # replay without gains takes the calibration's

@@ -178,3 +178,27 @@ def test_detect_without_gains_points_to_the_calibration(logs, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and "no gains" in err and "ndob calibrate" in err and "--model cal.json" in err
     assert not (root / "no-gains.csv").exists()
+
+
+def test_detect_with_smoothing_learns_it_stores_it_and_keeps_it(logs, capsys):
+    root, free, pushed = logs
+    out, th = root / "ev_s.csv", root / "th_s.json"
+    args = ["detect", str(pushed), "--model", "paper-arm3", *GAINS, "--learn-from", str(free),
+            "--isolation-window", "0.05"]  # fmt: skip
+    # (the smoothed residual's lower thresholds see the coupled observer's transient on
+    # joint 3 during the link-2 push: the window decides the link once it has decayed)
+    rc = main([*args, "--smoothing", "0.004", "--out", str(out), "--save-thresholds", str(th)])
+    assert rc == 0, capsys.readouterr().err
+    saved = json.loads(th.read_text())
+    assert saved["detection"]["smoothing"] == 0.004
+    ev = pd.read_csv(out)
+    assert list(ev["link"]) == [2, 3]
+    np.testing.assert_allclose(ev["t_start"], [1.5, 2.8], atol=0.04)
+    # thresholds learned with the filter are used with it; another filter is refused
+    cal = root / "CAL_s.json"
+    cal.write_text(json.dumps({"model": "paper-arm3", **saved}))
+    rc = main(["detect", str(pushed), "--model", str(cal), *GAINS, "--smoothing", "0.002",
+               "--out", str(root / "ev_s2.csv")])  # fmt: skip
+    err = capsys.readouterr().err
+    assert rc == 2 and "learned with smoothing 0.004 s" in err
+    assert not (root / "ev_s2.csv").exists()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from collections.abc import Sequence
@@ -112,6 +113,7 @@ class CalibrationResult:
                 f"  detection {name}: entry threshold in motion {np.round(th.high, 2).tolist()}, "
                 f"at rest {np.round(rest, 2).tolist()} N m (+ speed/acceleration terms), "
                 f"minimum duration {1e3 * th.min_duration:.3g} ms"
+                + (f", smoothing {1e3 * th.smoothing:.3g} ms" if th.smoothing else "")
             )
         return "\n".join(lines)
 
@@ -263,6 +265,7 @@ def calibrate(
     ridge: float | str = "auto",
     window: float = 0.04,
     gain_samples: int = 5000,
+    smoothing: float = 0.0,
 ) -> CalibrationResult:
     """Calibrate ``model`` to the robot that recorded the free-motion ``logs``.
 
@@ -285,6 +288,9 @@ def calibrate(
         Prior weight (see :mod:`ndob.calibration.identify`; ``"auto"``: chosen by blocked
         cross-validation on the training logs, :mod:`ndob.calibration.ridge`),
         Savitzky-Golay window (s), rows replayed per gain evaluation.
+    smoothing
+        s, the collision detector's low-pass on tau_ext for the stored detection thresholds
+        (:attr:`ndob.DetectionThresholds.smoothing`; 0: none).
     """
     from threadpoolctl import threadpool_limits
 
@@ -292,13 +298,14 @@ def calibrate(
     # contention
     with threadpool_limits(limits=1, user_api="blas"):
         return _calibrate(logs, model, validate, torque, response_time, payload, frame,
-                          observers, ridge, window, gain_samples)  # fmt: skip
+                          observers, ridge, window, gain_samples, smoothing)  # fmt: skip
 
 
 def _calibrate(logs, model, validate, torque, response_time, payload, frame, observers,
-               ridge, window, gain_samples) -> CalibrationResult:  # fmt: skip
+               ridge, window, gain_samples, smoothing) -> CalibrationResult:  # fmt: skip
     start = time.perf_counter()
     ridge = check_ridge(ridge)
+    smoothing = _smoothing(smoothing)
     base, calibrated = _base_model(model)
     train = _logs(logs, "logs")
     val = _logs(validate, "validate")
@@ -353,14 +360,24 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
         before, new, gains, clean, vclean, vel, gain_samples, response_time
     )
     stages["evaluation"] = time.perf_counter() - start - sum(stages.values())
-    detection = _detection_thresholds(new, gains, clean, vel, response_time)
+    detection = _detection_thresholds(new, gains, clean, vel, response_time, smoothing)
     stages["detection"] = time.perf_counter() - start - sum(stages.values())
     report["stages_s"] = stages
     report["elapsed_s"] = time.perf_counter() - start
     return CalibrationResult(new, gains, report, choices, ident, detection)
 
 
-def _detection_thresholds(model, gains, clean, vel, response_time) -> dict[str, Any]:
+def _smoothing(value: object) -> float:
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        v = math.nan
+    if isinstance(value, bool) or not (math.isfinite(v) and v >= 0.0):
+        raise InputError(f"smoothing: expected a number of seconds >= 0, got {value!r}")
+    return v
+
+
+def _detection_thresholds(model, gains, clean, vel, response_time, smoothing) -> dict[str, Any]:
     """Thresholds per observer learned from the contact-free training logs: the residual
     of the modified observer with the chosen gains on the calibrated model
     (:meth:`ndob.DetectionThresholds.learn_runs`, its defaults; the first 5 response times
@@ -379,7 +396,7 @@ def _detection_thresholds(model, gains, clean, vel, response_time) -> dict[str, 
             res = replay(frame, model, name, gains=g, modified=True, contact=False, warn=False)
             runs.append((res.t, res.tau_ext, res.velocity))
         out[name] = DetectionThresholds.learn_runs(
-            runs, skip=5.0 * float(response_time), stiction=band
+            runs, skip=5.0 * float(response_time), stiction=band, smoothing=smoothing
         )
     return out
 

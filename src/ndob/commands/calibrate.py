@@ -36,6 +36,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="weight of the URDF prior: a number > 0 (1: the prior counts as one measurement "
         "of each parameter) or auto (chosen by blocked cross-validation; the default)",
     )
+    p.add_argument(
+        "--smoothing",
+        type=float,
+        default=0.0,
+        help="s, the collision detector's low-pass on the estimate, for the detection "
+        "thresholds stored in the file (0: none)",
+    )
     p.add_argument("--plot", help="also write a figure (.png, .pdf or .svg)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     add_log_arguments(p, joints=False)  # --columns, units, --no-header, --torque, ...
@@ -68,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
         payload=args.payload,
         frame=args.frame,
         ridge=ridge,
+        smoothing=args.smoothing,
     )
     res.save(args.out)
     if args.plot:

@@ -77,6 +77,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="with --isolation-window: a joint counts for the link if its margin is at least "
         "this fraction of the largest active margin (0.15)",
     )
+    d.add_argument(
+        "--smoothing",
+        type=float,
+        default=None,
+        help="s, time constant of a first-order low-pass on the estimate before the test, for "
+        "--threshold and --learn-from (default 0: none; thresholds of a calibration keep "
+        "theirs). A few sampling steps lower the thresholds where the residual is white noise",
+    )
     d.add_argument("--margin", type=float, default=2.0, help="learned: x envelope (2)")
     d.add_argument(
         "--quantile",
@@ -191,6 +199,7 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
             isolation_dwell=args.isolation_dwell,
             isolation_window=args.isolation_window,
             isolation_ratio=args.isolation_ratio,
+            smoothing=0.0 if args.smoothing is None else args.smoothing,
         )
         return th, "given"
     if args.learn_from:
@@ -209,10 +218,18 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
             isolation_window=args.isolation_window,
             isolation_ratio=args.isolation_ratio,
             stiction=friction_band(model) if args.modified and not args.no_speed else None,
+            smoothing=0.0 if args.smoothing is None else args.smoothing,
         )
         return th, f"learned from {len(runs)} log(s)"
     if stored is not None:
-        return load_thresholds(stored, args.observer), f"calibration {args.model}"
+        th = load_thresholds(stored, args.observer)
+        if args.smoothing is not None and args.smoothing != th.smoothing:
+            raise InputError(
+                f"--smoothing {args.smoothing}: the thresholds of {args.model} were learned with "
+                f"smoothing {th.smoothing} s; learn others (--learn-from, or `ndob calibrate "
+                "--smoothing`) instead of changing the filter they were learned for"
+            )
+        return th, f"calibration {args.model}"
     where = (
         f"{args.model!r} has no 'detection' entry"
         if args.model.lower().endswith(".json")
