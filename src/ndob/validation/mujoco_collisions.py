@@ -102,10 +102,12 @@ class CollisionConfig:
     # s above thr_high before a joint counts for the isolated link (see docs/detection.md:
     # 12 and 30 ms were tried and isolate worse than 0 here)
     isolation_dwell: float = 0.0
-    # s after the detection at which the link is decided (the highest joint active then):
-    # about 1.5 time constants of the observer's slowest error mode (Y M^-1 at q_ready:
-    # 30.7 1/s), by which the coupled transient beyond the contact link has decayed
-    isolation_window: float = 0.05
+    # s after the detection at which the link is decided (the highest joint active then
+    # within isolation_ratio of the largest margin): about 2.5 time constants of the
+    # observer's slowest error mode (Y M^-1 at q_ready: 30.7 1/s), by which the coupled
+    # transient beyond the contact link has decayed; 50 ms isolated 18-19/20 at 20-40 N
+    # with the calibrated model's low thresholds on joints 5-7 (docs/detection.md)
+    isolation_window: float = 0.08
     seed: int = 0
 
     def replace(self, **changes: Any) -> CollisionConfig:
@@ -465,6 +467,21 @@ def collision_command(out: str | None, as_json: bool, cfg: CollisionConfig | Non
         f"{', '.join(map(str, cfg.links))} ({', '.join(cfg.kinds)}; speeds "
         f"{', '.join(f'{v:g}' for v in cfg.speeds)}), physics {cfg.sim_dt * 1e3:g} ms, "
         f"observer {cfg.control_dt * 1e3:g} ms, {res.info['wall_s']:.0f} s wall"
+    )
+    rms = res.info.get("calibration_residual_rms")
+    if rms:
+        print(
+            f"  observers' model: the Panda URDF with its inertial parameters "
+            f"{100 * cfg.model_error:g} % off, calibrated on the {cfg.learn_duration:g} s of "
+            f"learning runs: inverse-dynamics residual RMS per joint "
+            f"{[round(x, 3) for x in rms['before']]} -> {[round(x, 3) for x in rms['after']]} N m"
+        )
+    else:
+        print("  observers' model: the plant's own URDF and friction (model='exact')")
+    print(
+        f"  detector: thresholds learned (margin {cfg.margin:g}, minimum duration "
+        f"{cfg.min_duration * 1e3:g} ms, smoothing {cfg.smoothing * 1e3:g} ms): entry "
+        f"{[round(x, 3) for x in res.thresholds['high']]} N m (+ speed/acceleration terms)"
     )
     print(
         f"  {'link':>4s} {'speed':>5s} {'kind':>6s} {'from onset':>10s} {'from 10 N':>9s} "
