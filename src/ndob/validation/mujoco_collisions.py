@@ -472,7 +472,7 @@ def collision_command(out: str | None, as_json: bool, cfg: CollisionConfig | Non
     if rms:
         print(
             f"  observers' model: the Panda URDF with its inertial parameters "
-            f"{100 * cfg.model_error:g} % off, calibrated on the {cfg.learn_duration:g} s of "
+            f"{50 * cfg.model_error:g}-{100 * cfg.model_error:g} % off, calibrated on the {cfg.learn_duration:g} s of "
             f"learning runs: inverse-dynamics residual RMS per joint "
             f"{[round(x, 3) for x in rms['before']]} -> {[round(x, 3) for x in rms['after']]} N m"
         )
