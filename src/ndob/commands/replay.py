@@ -24,7 +24,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "fx, fy, fz at the end-effector frame (base axes) with cond(J).",
     )
     p.add_argument("log", metavar="LOG", help="the log, .csv or .parquet, or a ROS bag")
-    p.add_argument("--model", required=True, help="built-in model name, URDF path or calibration CAL.json")
+    p.add_argument(
+        "--model", required=True, help="built-in model name, URDF path or calibration CAL.json"
+    )
     p.add_argument(
         "--observer",
         required=True,
