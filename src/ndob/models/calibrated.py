@@ -250,16 +250,7 @@ class CalibratedModel(UrdfModel):
     def rigid(self) -> UrdfModel:
         """The calibrated rigid-body part (inertias, rotor inertia, payload) as a plain
         :class:`UrdfModel` without friction."""
-        return UrdfModel(
-            self.pin_model.copy(),
-            ee_frame=self.ee_frame,
-            name=self.name,
-            qd_max=self.qd_max,
-            qdd_max=self.qdd_max,
-            tau_max=self.tau_max,
-            urdf_path=self.urdf_path,
-            load_options=self.load_options,
-        )
+        return UrdfModel.copy(self, friction=None)
 
     def copy(self, **changes: object) -> CalibratedModel:  # type: ignore[override]
         """An independent instance; ``friction``, ``payload`` or ``name`` may be changed."""
