@@ -439,10 +439,15 @@ class CollisionDetector:
         self._rows[k.LO] = self._par[k.LOW]
         self._rows[k.SINCE] = np.nan
         # last t, link, highest dwelled joint, detection time, link decided, contact, onset,
-        # pending (some joint above thr_high, not yet active), a last dq is kept, a smoothed
-        # tau_ext is kept
+        # pending (some joint above thr_high, not yet active), a last dq is kept, time of the
+        # first smoothed sample (NaN: none yet)
         self._sc = np.zeros(k.N_SC)
-        self._sc[[k.LAST_T, k.T_DETECT, k.ONSET]] = (-math.inf, math.nan, math.nan)
+        self._sc[[k.LAST_T, k.T_DETECT, k.ONSET, k.T_FIRST]] = (
+            -math.inf,
+            math.nan,
+            math.nan,
+            math.nan,
+        )
         self._state = self._idle = DetectorState(False, 0, (False,) * n)
 
     @property

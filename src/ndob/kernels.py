@@ -380,9 +380,8 @@ N_CFG = 10
 R, HI, LO, SINCE, ACC, LAST_DQ, FILT = range(7)
 N_ROWS = 7
 #: entries of its scalar state ``sc``
-LAST_T, LINK, ISO, T_DETECT, DECIDED, CONTACT, ONSET, PENDING, HAS_LAST_DQ, HAS_FILT = range(10)
-T_FIRST = 10
-N_SC = 11
+LAST_T, LINK, ISO, T_DETECT, DECIDED, CONTACT, ONSET, PENDING, HAS_LAST_DQ, T_FIRST = range(10)
+N_SC = 10
 #: a smoothed detector tests |r| only from this many smoothing time constants after its first
 #: sample (the filter starts from one raw sample; its weight has decayed to e^-3 by then)
 WARMUP = 3.0
@@ -492,7 +491,7 @@ def detector_update(t, tau, dq, ddq, mode, par, cfg, rows, active, sc):  # pragm
     filtered acceleration, the last dq, the smoothed tau_ext; ``active`` (n,) bool; ``sc``
     (10,): last t, link, the highest dwelled joint, detection time, link decided, contact,
     onset, pending (some joint above thr_high, not yet active), whether a last dq is kept,
-    whether a smoothed tau_ext is kept, the first sample's time. Updated in place.
+    the first smoothed sample's time (NaN: the filter holds no value yet). Updated in place.
 
     With ``smoothing`` = T > 0, r is tau_ext through a first-order low-pass of time
     constant T (exact for an input held over the step: x <- x + (1 - exp(-dt/T)) (tau - x),
@@ -505,10 +504,10 @@ def detector_update(t, tau, dq, ddq, mode, par, cfg, rows, active, sc):  # pragm
     if par.shape[0] != 6 or cfg.shape[0] != N_CFG or rows.shape != (N_ROWS, n):
         raise ValueError("detector_update: par (6, n), cfg (10,), rows (7, n) expected")
     if active.shape[0] != n or sc.shape[0] != N_SC:
-        raise ValueError("detector_update: active (n,) and sc (11,) expected")
+        raise ValueError("detector_update: active (n,) and sc (10,) expected")
     smooth = cfg[SMOOTHING] > 0.0
     gs = 1.0
-    if smooth and sc[HAS_FILT] != 0.0:
+    if smooth and not math.isnan(sc[T_FIRST]):  # the filter holds a value
         gs = _smooth_gain(t - sc[LAST_T], cfg[SMOOTHING])
     elif smooth:
         sc[T_FIRST] = t
@@ -554,8 +553,6 @@ def detector_update(t, tau, dq, ddq, mode, par, cfg, rows, active, sc):  # pragm
             any_above = True
     if needs_dq and cfg[USE_ACCEL] != 0.0 and mode != 2:
         sc[HAS_LAST_DQ] = 1.0
-    if smooth:
-        sc[HAS_FILT] = 1.0
     sc[LAST_T] = t
     if not (sc[CONTACT] != 0.0 or sc[PENDING] != 0.0 or any_above):
         return 0
