@@ -325,7 +325,7 @@ def test_calibrate_save_and_load(setup, tmp_path):
     skip = free.t >= free.t[0] + 0.25
     events = CollisionDetector(th).detect(free.t[skip], free.tau_ext[skip], free.velocity[skip])
     assert len(events.events) == 0
-    with pytest.raises(InputError, match="smoothing: expected a number of seconds >= 0"):
+    with pytest.raises(InputError, match="smoothing: expected a finite number >= 0, got -0.01"):
         calibrate(short, "ur5", smoothing=-0.01)
     with pytest.raises(InputError, match=r"stored for the observers \['gmob'\]"):
         load_thresholds(d, "kalman")

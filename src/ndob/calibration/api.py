@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import time
 from collections.abc import Sequence
@@ -13,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from .._detection import _number
 from ..errors import GainError, InputError, ModelError
 from ..models.calibrated import FORMAT, VERSION, CalibratedModel
 from ..models.urdf import UrdfModel
@@ -305,7 +305,7 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
                ridge, window, gain_samples, smoothing) -> CalibrationResult:  # fmt: skip
     start = time.perf_counter()
     ridge = check_ridge(ridge)
-    smoothing = _smoothing(smoothing)
+    smoothing = _number(smoothing, "smoothing", 0.0)  # checked before the long stages
     base, calibrated = _base_model(model)
     train = _logs(logs, "logs")
     val = _logs(validate, "validate")
@@ -365,16 +365,6 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
     report["stages_s"] = stages
     report["elapsed_s"] = time.perf_counter() - start
     return CalibrationResult(new, gains, report, choices, ident, detection)
-
-
-def _smoothing(value: object) -> float:
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        v = math.nan
-    if isinstance(value, bool) or not (math.isfinite(v) and v >= 0.0):
-        raise InputError(f"smoothing: expected a number of seconds >= 0, got {value!r}")
-    return v
 
 
 def _detection_thresholds(model, gains, clean, vel, response_time, smoothing) -> dict[str, Any]:
