@@ -113,6 +113,12 @@ class CollisionConfig:
     def replace(self, **changes: Any) -> CollisionConfig:
         return replace(self, **changes)
 
+    @property
+    def first_used(self) -> float:
+        """s, the start of every run's estimates that are used: the fade-in, then the
+        observer's settling after it."""
+        return self.settle + self.observer_settle
+
 
 @dataclass
 class CollisionValidation:
@@ -275,7 +281,7 @@ def _estimate(plant: _Plant, t, q, tau):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = ndob.replay(log, model, obs, contact=False)
-    keep = res.t >= cfg.settle + cfg.observer_settle
+    keep = res.t >= cfg.first_used
     return res.t[keep], res.tau_ext[keep], res.velocity[keep]
 
 
@@ -386,8 +392,7 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
                 # the force reaches min(10 N, force) on the ramp
                 t10 = cfg.contact_time + contact["ramp"] * min(1.0, 10.0 / cfg.force)
                 te, tau_ext, vel = _estimate(plant, t, q, tau)
-                used = t >= cfg.settle + cfg.observer_settle  # the rows _estimate keeps
-                t_vis = _visible(det, te, plant.last_tau_ext[used], vel, cfg)
+                t_vis = _visible(det, te, plant.last_tau_ext[t >= cfg.first_used], vel, cfg)
                 res = det.detect(te, tau_ext, dq=vel)
                 before = [e for e in res.events if e.t_detect < cfg.contact_time]
                 after = [e for e in res.events if e.t_detect >= cfg.contact_time]
@@ -415,7 +420,7 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
     return CollisionValidation(
         trials,
         free_events,
-        cfg.free_duration - cfg.settle - cfg.observer_settle,
+        cfg.free_duration - cfg.first_used,
         pre,
         th.to_dict(),
         info,
