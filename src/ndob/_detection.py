@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._validation import series, vector
+from ._checks import series, vector
 from .errors import InputError, ShapeError
 
 if TYPE_CHECKING:

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validation import positive, series, vector
+from ._checks import positive, series, vector
 from .errors import InputError, ShapeError
 from .models.base import RobotModel, check_expressed_in, frame_jacobian, frame_jacobians
 

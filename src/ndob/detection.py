@@ -50,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from ._checks import series, vector
 from ._detection import (
     CollisionEvent,
     DetectionResult,
@@ -60,7 +61,6 @@ from ._detection import (
     _tuple,
     sticking,
 )
-from ._validation import series, vector
 from .errors import InputError, NonFiniteError
 
 __all__ = [

@@ -23,7 +23,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ._validation import positive, vector
+from ._checks import positive, vector
 from .contact import (
     DEFAULT_COND_MAX,
     check_cond_max,

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import positive
+from ._checks import positive
 from .contact import (
     DEFAULT_COND_MAX,
     ContactSeries,

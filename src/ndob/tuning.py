@@ -24,8 +24,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from ._checks import as_float, positive, vector
 from ._json import dumps
-from ._validation import as_float, positive, vector
 from .errors import GainError, InputError, ModelError
 from .models.base import RobotModel, check_mass_matrix, is_robot_model
 

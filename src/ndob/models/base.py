@@ -18,7 +18,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .._validation import vector
+from .._checks import vector
 from ..errors import InputError, ModelError
 
 

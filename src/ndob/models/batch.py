@@ -12,7 +12,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .._validation import series
+from .._checks import series
 from ..errors import ShapeError
 from .base import RobotModel
 

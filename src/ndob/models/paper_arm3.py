@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import vector
+from .._checks import vector
 from ..errors import InputError, UnknownNameError
 from .base import AnalyticModel, check_expressed_in, check_parameters
 

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import series, vector
+from .._checks import series, vector
 from ..errors import InputError, MissingDependencyError, UnknownNameError
 from .base import check_expressed_in
 from .friction import Friction

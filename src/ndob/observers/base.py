@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import positive, vector
+from .._checks import positive, vector
 from ..errors import InputError, NonFiniteError, ShapeError, TimeStepError
 from ..models.base import (
     RobotModel,
@@ -372,7 +372,7 @@ def friction_rows(model: RobotModel, v: np.ndarray) -> np.ndarray:
 
 def run_inputs(obs: DisturbanceObserver, t: object, q: object, tau: object, dq: object):
     """Validated (t, q, tau, dq) for :meth:`DisturbanceObserver.run`."""
-    from .._validation import series
+    from .._checks import series
 
     n = obs.n
     try:

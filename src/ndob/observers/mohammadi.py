@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import gain_vector
+from .._checks import gain_vector
 from ..models.base import RobotModel
 from .base import DisturbanceObserver, ndob_batch, ndob_update, segments
 

@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .._validation import as_float, vector
+from .._checks import as_float, vector
 from ..errors import InputError
 from ..models.base import RobotModel, unchecked
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import as_float, positive, vector
+from .._checks import as_float, positive, vector
 from ..errors import InputError
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validation import positive
+from .._checks import positive
 from ..errors import InputError
 
 __all__ = ["SLIDING_LAWS", "Actuators", "StickSlipFriction"]

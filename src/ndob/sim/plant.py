@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import get_lapack_funcs
 
-from .._validation import positive, vector
+from .._checks import positive, vector
 from ..errors import InputError, NdobError, SimulationError
 from ..models.base import FastPath, RobotModel, fast_path
 from ..observers import make_observer

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import get_lapack_funcs
 
-from .._validation import positive, vector
+from .._checks import positive, vector
 from ..errors import InputError, ModelError
 from ..models.base import RobotModel, fast_path
 from .joints import SLIDING_LAWS, Actuators, StickSlipFriction

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import positive
+from .._checks import positive
 from ..errors import InputError
 
 ROUNDING = ("floor", "round")

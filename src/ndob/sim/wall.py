@@ -28,7 +28,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .._validation import vector
+from .._checks import vector
 from ..errors import InputError
 from .environment import HalfSpace
 

@@ -1,4 +1,4 @@
-"""Input validation helpers shared by the whole package (internal)."""
+"""Argument checks shared by the whole package (internal): numbers, vectors, series, gains."""
 
 from __future__ import annotations
 
