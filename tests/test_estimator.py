@@ -41,7 +41,7 @@ def panda():
     "kind", ["proposed", "proposed_modified", "mohammadi", "gmob", "kalman", "sliding-mode"]
 )
 def test_ticks_equal_the_observer_steps(panda, kind):
-    model = panda.copy(friction=ndob.models.urdf.JointFriction((0.5,) * 7, (0.8,) * 7, 100.0))
+    model = panda.copy(friction=ndob.models.JointFriction((0.5,) * 7, (0.8,) * 7, 100.0))
     modified = kind.endswith("_modified")
     if kind.startswith("proposed"):
         make = lambda: ProposedNDOB(model, y=40.0, a_v=300.0, dt=DT, modified=modified)  # noqa: E731

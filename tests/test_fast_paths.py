@@ -17,7 +17,7 @@ from ndob.models.batch import (
     mass_batch,
     rnea_batch,
 )
-from ndob.models.joint_friction import JointFriction
+from ndob.models.friction import JointFriction
 from ndob.sim.controller import StiffnessController
 from ndob.sim.environment import InclinedPlane
 from ndob.sim.wall import Wall
@@ -62,7 +62,7 @@ def test_default_loop_equals_per_sample_methods():
 
 def test_urdf_batch_equals_per_sample_methods():
     pytest.importorskip("pinocchio")
-    from ndob.models.urdf import panda
+    from ndob.models.robots import panda
 
     model = panda(friction=JointFriction((0.4,) * 7, (0.8,) * 7))
     assert model.mass_batch_symmetric
@@ -74,7 +74,8 @@ def test_urdf_batch_equals_per_sample_methods():
 
 def test_urdf_subclass_override_is_used_by_its_batch():
     pytest.importorskip("pinocchio")
-    from ndob.models.urdf import UrdfModel, ur5
+    from ndob.models.robots import ur5
+    from ndob.models.urdf import UrdfModel
 
     base = ur5()
 

@@ -81,7 +81,8 @@ def test_validation_and_round_trip():
 
 def test_urdf_model_accepts_friction():
     import ndob
-    from ndob.models.urdf import JointFriction, UrdfModel
+    from ndob.models.friction import JointFriction
+    from ndob.models.urdf import UrdfModel
 
     base = ndob.load_model("ur5")
     n = base.n

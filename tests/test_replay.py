@@ -368,7 +368,7 @@ def test_cli_reports_gaps(tmp_path, capsys, arm_log):
 
 
 def test_cli_replay_urdf_path(tmp_path, panda_log):
-    from ndob.models.urdf import builtin_urdf_path
+    from ndob.models.robots import builtin_urdf_path
 
     log, _ = panda_log
     src = tmp_path / "log.parquet"

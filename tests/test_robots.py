@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import ndob
-from ndob.models.arms import ARMS
+from ndob.models.robots import ARMS
 
 
 @pytest.mark.parametrize("name", [*sorted(ARMS), "panda", "ur5"])

@@ -22,8 +22,10 @@ from ndob.errors import (
     UnknownNameError,
 )
 from ndob.models import RobotModel, load_model
+from ndob.models import robots as robots_mod
 from ndob.models import urdf as urdf_mod
-from ndob.models.urdf import JointFriction, UrdfModel, from_urdf
+from ndob.models.friction import JointFriction
+from ndob.models.urdf import UrdfModel, from_urdf
 
 # --------------------------------------------------------------------------------------
 # A planar two-link arm (joints about z, arm in the x-y plane, gravity along -y)
@@ -445,15 +447,15 @@ def test_registration_is_lazy(monkeypatch):
     def boom(*args, **kwargs):
         raise AssertionError("parsed at registration time")
 
-    monkeypatch.setattr(urdf_mod, "from_urdf", boom)
+    monkeypatch.setattr(robots_mod, "from_urdf", boom)
     monkeypatch.setattr(urdf_mod, "_pinocchio", boom)
     seen = {}
-    urdf_mod.register_builtin_robots(lambda name, factory: seen.__setitem__(name, factory))
-    assert {"panda", "ur5"} <= set(seen) and all(callable(f) for f in seen.values())
+    robots_mod.register_builtin_robots(lambda name, factory: seen.__setitem__(name, factory))
+    assert {"panda", "ur5", "ur10"} <= set(seen) and all(callable(f) for f in seen.values())
     code = (
         "import sys; import ndob.models.urdf as u; import ndob.models as m; "
-        "assert m.from_urdf is u.from_urdf and m.JointFriction is u.JointFriction; "
-        "u.register_builtin_robots(lambda name, factory: None); "
+        "assert m.from_urdf is u.from_urdf and m.UrdfModel is u.UrdfModel; "
+        "assert m.available_models(); "
         "assert 'pinocchio' not in sys.modules, 'pinocchio imported'"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)

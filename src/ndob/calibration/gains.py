@@ -215,7 +215,6 @@ def choose_gains(
         raise InputError(f"observers: unknown {unknown}; expected some of {list(OBSERVER_GAINS)}")
     rigid = model.rigid() if hasattr(model, "rigid") else model.copy(friction=None)
     law = model.friction_params
-    law = law if isinstance(law, Friction) else Friction.from_joint_friction(law)
     frames = _compensated(logs, law, velocities, max_samples)
     dt = float(np.median(np.diff(logs[0].t)))
     q_all = np.concatenate([c.q for c in logs])

@@ -479,7 +479,6 @@ def residuals(model, p: Prepared) -> np.ndarray:
         rnea = partial(pin.rnea, model.pin_model, model.pin_data)
         pred = np.array([np.array(rnea(a, b, c)) for a, b, c in zip(p.q, p.dq, p.ddq, strict=True)])
         law = model.friction_params
-        law = law if isinstance(law, Friction) else Friction.from_joint_friction(law)
         pred = pred.reshape(p.tau.shape) + law.evaluate(p.dq)
     else:
         pred = np.array(

@@ -33,6 +33,7 @@ import numpy as np
 
 from ..errors import InputError, LogFormatError, ModelError
 from .friction import Friction
+from .registry import available_models, load_model
 from .urdf import UrdfModel
 
 __all__ = [
@@ -342,8 +343,6 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
 
 
 def _default_spec(base: UrdfModel) -> dict[str, Any]:
-    from .registry import available_models
-
     spec: dict[str, Any] = {"ee_frame": base.ee_frame}
     if base.name in available_models():
         spec["name"] = base.name
@@ -361,8 +360,6 @@ def _default_spec(base: UrdfModel) -> dict[str, Any]:
 
 
 def _load_base(spec: dict[str, Any], where: str) -> UrdfModel:
-    from .registry import load_model
-
     opts = {k: v for k, v in spec.items() if k not in ("name", "urdf", "sha256")}
     target = spec.get("name") or spec.get("urdf")
     if target is None:

@@ -16,6 +16,9 @@ zero at v = 0 and, with phi3 != 0, asymmetric. ``offset`` (N m) is a constant: p
 friction but a bias of the torque measurement, which every observer would otherwise report
 as an external torque. ``tanh(sharpness v)`` is a smooth sign(v) (sharpness in s/rad).
 
+:class:`JointFriction` is the same law with only the viscous and Coulomb terms (the law
+of URDF models, Table 3 of the paper): a short constructor, not a second law.
+
 Every coefficient is a per-joint tuple; :meth:`Friction.__call__` and :meth:`Friction.slope`
 take one velocity vector (n,) or a stack (K, n) and are vectorized.
 """
@@ -31,7 +34,7 @@ import numpy as np
 
 from ..errors import InputError, NonFiniteError, ShapeError
 
-__all__ = ["Friction"]
+__all__ = ["Friction", "JointFriction"]
 
 _FIELDS = (
     "viscous",
@@ -133,11 +136,6 @@ class Friction:
     def zeros(cls, n: int) -> Friction:
         """No friction on ``n`` joints."""
         return cls((0.0,) * int(n))
-
-    @classmethod
-    def from_joint_friction(cls, jf: Any) -> Friction:
-        """The same law as a :class:`~ndob.models.urdf.JointFriction` (viscous + Coulomb)."""
-        return cls(tuple(jf.viscous), tuple(jf.coulomb), sharpness=jf.sharpness)
 
     @classmethod
     def from_dict(cls, d: dict) -> Friction:
@@ -262,3 +260,35 @@ class Friction:
 def _sigmoid(x: np.ndarray) -> np.ndarray:
     # 1 / (1 + exp(-x)) without overflow for large |x|
     return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+class JointFriction(Friction):
+    """Per-joint friction f_i(v) = viscous_i v_i + coulomb_i tanh(sharpness v_i).
+
+    ``viscous`` in N m s/rad (N s/m for prismatic joints), ``coulomb`` in N m (N), and
+    ``sharpness`` in s/rad: the tanh is a smooth stand-in for sign(v); 1e4 is the value of
+    the paper (Sec. 4.4). Both tuples must have one entry per (unlocked) joint. The other
+    terms of :class:`~ndob.models.friction.Friction` are zero (``replace`` may set them).
+    """
+
+    def __init__(
+        self,
+        viscous: object,
+        coulomb: object = (),
+        sharpness: float = 1.0e4,
+        **terms: Any,
+    ) -> None:
+        # Friction checks and converts every coefficient (its errors name JointFriction);
+        # this law only asks that coulomb, when given, has viscous's length
+        nv, nc = np.size(viscous), np.size(coulomb)
+        if nc and nc != nv:
+            raise InputError(
+                f"JointFriction: viscous and coulomb need one entry per joint, got {nv} and "
+                f"{nc} entries"
+            )
+        super().__init__(viscous, coulomb, sharpness=sharpness, **terms)
+
+    @classmethod
+    def zeros(cls, n: int) -> JointFriction:
+        """No friction on ``n`` joints."""
+        return cls((0.0,) * int(n), (0.0,) * int(n))

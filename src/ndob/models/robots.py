@@ -1,8 +1,17 @@
-"""Built-in URDF robots from the ``example-robot-data`` package: Franka Panda and UR5.
+"""The built-in URDF robots: the arms that the ``example-robot-data`` package ships, by name.
 
-:func:`register_builtin_robots` adds ``panda`` and ``ur5`` to the model registry. The
-registration is lazy: nothing is imported or parsed until a model is requested
-(:mod:`ndob.models.urdf`, and with it Pinocchio, is imported by the factories).
+``panda`` and ``ur5`` have their own factories (they carry published limits); the other arms
+are one table, :data:`ARMS`: name -> (URDF path inside example-robot-data's ``robots``
+directory, end-effector frame, joints locked, description). :func:`register_builtin_robots`
+adds all of them to the model registry. The registration is lazy: no URDF is parsed and
+Pinocchio is not imported until a model is loaded.
+
+Left out: the Kinova Jaco 2 (``kinova_description``), whose three ``continuous`` joints
+Pinocchio turns into 2-coordinate joints (unsupported; load a copy of its URDF with those
+joints declared ``revolute`` and limits); the multi-arm and legged robots (Baxter, PR2,
+TIAGo, humanoids, quadrupeds), which are not fixed-base single arms. The SO-100/101 keep
+their gripper as joint 6, as LeRobot records them (Pinocchio cannot lock the SO-100's
+``gripper`` joint, which shares its name with a link).
 """
 
 from __future__ import annotations
@@ -10,18 +19,19 @@ from __future__ import annotations
 import importlib.metadata
 import sys
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from ..errors import MissingDependencyError
-
-if TYPE_CHECKING:
-    from .urdf import UrdfModel
+from .urdf import UrdfModel, from_urdf
 
 __all__ = [
+    "ARMS",
     "PANDA_FINGERS",
     "PANDA_QDD_MAX",
     "builtin_urdf_path",
+    "load_arm",
     "panda",
     "register_builtin_robots",
     "robots_dir",
@@ -95,8 +105,6 @@ def panda(**kwargs: Any) -> UrdfModel:
         if not set(PANDA_FINGERS) <= set(locked):
             opts["qdd_max"] = None
     opts.update(kwargs)
-    from .urdf import from_urdf
-
     return from_urdf(builtin_urdf_path("panda_description/urdf/panda.urdf"), **opts)
 
 
@@ -108,12 +116,91 @@ def ur5(**kwargs: Any) -> UrdfModel:
     """
     opts: dict[str, Any] = {"ee_frame": "tool0", "name": "ur5"}
     opts.update(kwargs)
-    from .urdf import from_urdf
-
     return from_urdf(builtin_urdf_path("ur_description/urdf/ur5_robot.urdf"), **opts)
 
 
+# name: (urdf, ee_frame, locked_joints, description)
+ARMS: dict[str, tuple[str, str, tuple[str, ...], str]] = {
+    "ur3": ("ur_description/urdf/ur3_robot.urdf", "tool0", (), "Universal Robots UR3, 6 DOF"),
+    "ur10": ("ur_description/urdf/ur10_robot.urdf", "tool0", (), "Universal Robots UR10, 6 DOF"),
+    "xarm7": ("xarm_description/urdf/xarm7.urdf", "link_eef", (), "UFACTORY xArm 7, 7 DOF"),
+    "z1": (
+        "z1_description/urdf/z1.urdf",
+        "link06",
+        ("jointGripper",),
+        "Unitree Z1, 6 DOF, gripper locked, ee frame = flange link06",
+    ),
+    "so100": (
+        "so_arm_description/urdf/so100.urdf",
+        "wrist_roll",
+        (),
+        "SO-ARM100, 5 DOF + gripper jaw (joint 6), ee frame = gripper body origin",
+    ),
+    "so101": (
+        "so_arm_description/urdf/so101.urdf",
+        "gripper_frame_link",
+        (),
+        "SO-ARM101, 5 DOF + gripper jaw (joint 6), ee frame = gripper_frame_link",
+    ),
+    "asr-twodof": (
+        "asr_twodof_description/urdf/TwoDofs.urdf",
+        "Tip",
+        (),
+        "ASR planar two-link arm, 2 DOF, ee frame = Tip",
+    ),
+}
+
+
+def load_arm(name: str, **kwargs: Any) -> UrdfModel:
+    """Load arm ``name`` of :data:`ARMS`.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`ARMS`, e.g. ``"ur10"``.
+    **kwargs
+        Any :func:`ndob.models.urdf.from_urdf` option; overrides the table's (e.g.
+        ``ee_frame=``, ``locked_joints=``, ``qdd_max=``). No acceleration limits are
+        published in these URDFs: ``qdd_max`` (rad/s^2) is None unless given.
+
+    Returns
+    -------
+    UrdfModel
+        The arm's model.
+
+    Raises
+    ------
+    KeyError
+        ``name`` is not in :data:`ARMS` (``ndob.load_model`` reports the names it knows).
+    MissingDependencyError
+        example-robot-data, or the arm's URDF in it, is not installed.
+    """
+    urdf, ee_frame, locked, _ = ARMS[name]
+    opts: dict[str, Any] = {"ee_frame": ee_frame, "locked_joints": locked, "name": name}
+    opts.update(kwargs)
+    return from_urdf(builtin_urdf_path(urdf), **opts)
+
+
+def _factory(name: str) -> Callable[..., Any]:
+    fn = partial(load_arm, name)
+    fn.__doc__ = ARMS[name][3]  # type: ignore[attr-defined]
+    return fn
+
+
 def register_builtin_robots(register: Callable[[str, Callable[..., Any]], None]) -> None:
-    """Register ``panda`` and ``ur5``; nothing is imported or parsed until they are loaded."""
+    """Register ``panda``, ``ur5`` and every arm of :data:`ARMS` under its name.
+
+    Parameters
+    ----------
+    register : callable
+        ``register(name, factory)``, e.g. :func:`ndob.models.registry.register`.
+
+    Returns
+    -------
+    None
+        Nothing is imported or parsed: the factories load their URDF when called.
+    """
     register("panda", panda)
     register("ur5", ur5)
+    for name in ARMS:
+        register(name, _factory(name))

@@ -15,8 +15,8 @@ URDF ``continuous`` joints into 2-coordinate (cos, sin) joints, so those must ei
 locked or declared ``revolute`` with limits.
 
 The URDF reading helpers (parsing, joint checks, limits, locking) are in
-:mod:`ndob.models.urdf_loading`, the friction law in :mod:`ndob.models.joint_friction` and
-the built-in robots (``panda``, ``ur5``, re-exported here) in
+:mod:`ndob.models.urdf_loading`, the friction law in :mod:`ndob.models.friction` and
+the built-in robots (``panda``, ``ur5``, the other example-robot-data arms) in
 :mod:`ndob.models.robots`.
 """
 
@@ -35,17 +35,7 @@ import numpy as np
 from .._checks import series, vector
 from ..errors import InputError, MissingDependencyError, UnknownNameError
 from .base import check_expressed_in
-from .friction import Friction
-from .joint_friction import JointFriction
-from .robots import (
-    PANDA_FINGERS,
-    PANDA_QDD_MAX,
-    builtin_urdf_path,
-    panda,
-    register_builtin_robots,
-    robots_dir,
-    ur5,
-)
+from .friction import Friction, JointFriction
 from .urdf_checks import check_urdf_joints, urdf_file
 from .urdf_loading import (
     check_inertia,
@@ -63,19 +53,7 @@ from .urdf_loading import (
 #: m/s^2, the default of :func:`from_urdf` (z up)
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 
-__all__ = [
-    "PANDA_FINGERS",
-    "PANDA_QDD_MAX",
-    "JointFriction",
-    "PinocchioKernel",
-    "UrdfModel",
-    "builtin_urdf_path",
-    "from_urdf",
-    "panda",
-    "register_builtin_robots",
-    "robots_dir",
-    "ur5",
-]
+__all__ = ["PinocchioKernel", "UrdfModel", "from_urdf"]
 
 
 def _pinocchio() -> Any:

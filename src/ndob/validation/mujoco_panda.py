@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError, MissingDependencyError, ModelError, SimulationError
-from ..models.urdf import PANDA_FINGERS
+from ..models.robots import PANDA_FINGERS
 
 __all__ = [
     "SimulationLog",
@@ -133,7 +133,7 @@ def _mujoco():
 
 
 def panda_urdf() -> Path:
-    from ..models.urdf import builtin_urdf_path
+    from ..models.robots import builtin_urdf_path
 
     return builtin_urdf_path("panda_description/urdf/panda.urdf")
 
@@ -210,7 +210,9 @@ def build_observer_model(cfg: ValidationConfig):
     fingertip's lowest point and the plant's friction in smooth form."""
     import pinocchio as pin
 
-    from ..models.urdf import JointFriction, UrdfModel, panda
+    from ..models.friction import JointFriction
+    from ..models.robots import panda
+    from ..models.urdf import UrdfModel
 
     base = panda(ee_frame="panda_hand_tcp")
     pm = base.pin_model.copy()
