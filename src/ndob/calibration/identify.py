@@ -54,10 +54,10 @@ from ..models.calibrated import (
 )
 from ..models.friction import Friction
 from ..models.urdf import UrdfModel
-from .ridge import Pieces, RidgeSelection, choose_ridge, pieces
+from .ridge import NormalEquations, Pieces, RidgeSelection, choose_ridge, pieces
 from .signals import Prepared
 
-__all__ = ["Identification", "NormalEquations", "check_ridge", "identify", "residuals"]
+__all__ = ["Identification", "check_ridge", "identify", "residuals"]
 
 BODY_PARAMS = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
 #: candidate Stribeck velocities (rad/s); the one that fits the training logs best is kept
@@ -94,46 +94,6 @@ def regressor(
     for c, vs in enumerate(stribeck_velocities):
         y[:, idx, (14 + c) * n + idx] = np.exp(-((dq / vs) ** 2)) * np.tanh(sharpness * dq)
     return y
-
-
-class NormalEquations:
-    """Per-joint sums G_j = Y_j^T Y_j, b_j = Y_j^T tau_j, c_j = tau_j^T tau_j over samples."""
-
-    def __init__(self, n: int, p: int) -> None:
-        self.g = np.zeros((n, p, p))
-        self.b = np.zeros((n, p))
-        self.c = np.zeros(n)
-        self.count = 0
-
-    def add(self, y: np.ndarray, tau: np.ndarray) -> None:
-        for j in range(y.shape[1]):
-            yj = y[:, j, :]
-            self.g[j] += yj.T @ yj
-            self.b[j] += yj.T @ tau[:, j]
-        self.c += np.einsum("kj,kj->j", tau, tau)
-        self.count += len(tau)
-
-    def __add__(self, other: NormalEquations) -> NormalEquations:
-        out = NormalEquations(*self.b.shape)
-        out.g = self.g + other.g
-        out.b = self.b + other.b
-        out.c = self.c + other.c
-        out.count = self.count + other.count
-        return out
-
-    def subset(self, idx: np.ndarray) -> NormalEquations:
-        """The normal equations of the columns ``idx`` only."""
-        out = NormalEquations(self.g.shape[0], len(idx))
-        out.g = self.g[:, idx][:, :, idx]
-        out.b = self.b[:, idx]
-        out.c = self.c.copy()
-        out.count = self.count
-        return out
-
-    def rms(self, theta: np.ndarray) -> np.ndarray:
-        """Per-joint RMS of tau - Y theta, shape (n,)."""
-        sq = np.einsum("p,jpq,q->j", theta, self.g, theta) - 2 * self.b @ theta + self.c
-        return np.sqrt(np.maximum(sq, 0.0) / max(self.count, 1))
 
 
 @dataclass(frozen=True)

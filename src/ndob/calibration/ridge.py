@@ -43,14 +43,17 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from .identify import NormalEquations
-
-__all__ = ["MAX_BLOCKS", "MIN_BLOCK_WINDOWS", "RIDGE_GRID", "RidgeSelection", "choose_ridge"]
+__all__ = [
+    "MAX_BLOCKS",
+    "MIN_BLOCK_WINDOWS",
+    "RIDGE_GRID",
+    "NormalEquations",
+    "RidgeSelection",
+    "choose_ridge",
+]
 
 #: candidate prior weights, log-spaced from 0.1 to 1e4 (1 = the prior counts as one
 #: independent measurement of every parameter)
@@ -59,6 +62,59 @@ RIDGE_GRID = tuple(float(x) for x in np.logspace(-1.0, 4.0, 11))
 MAX_BLOCKS = 5
 #: a block is at least this many filter windows long (fewer blocks for short logs)
 MIN_BLOCK_WINDOWS = 5
+
+
+class NormalEquations:
+    """Per-joint sums G_j = Y_j^T Y_j, b_j = Y_j^T tau_j, c_j = tau_j^T tau_j over samples.
+
+    Parameters
+    ----------
+    n : int
+        Number of joints.
+    p : int
+        Number of parameters (columns of the regressor Y_j).
+
+    Raises
+    ------
+    ValueError
+        From numpy, for a negative ``n`` or ``p``.
+    """
+
+    def __init__(self, n: int, p: int) -> None:
+        self.g = np.zeros((n, p, p))
+        self.b = np.zeros((n, p))
+        self.c = np.zeros(n)
+        self.count = 0
+
+    def add(self, y: np.ndarray, tau: np.ndarray) -> None:
+        for j in range(y.shape[1]):
+            yj = y[:, j, :]
+            self.g[j] += yj.T @ yj
+            self.b[j] += yj.T @ tau[:, j]
+        self.c += np.einsum("kj,kj->j", tau, tau)
+        self.count += len(tau)
+
+    def __add__(self, other: NormalEquations) -> NormalEquations:
+        out = NormalEquations(*self.b.shape)
+        out.g = self.g + other.g
+        out.b = self.b + other.b
+        out.c = self.c + other.c
+        out.count = self.count + other.count
+        return out
+
+    def subset(self, idx: np.ndarray) -> NormalEquations:
+        """The normal equations of the columns ``idx`` only."""
+        out = NormalEquations(self.g.shape[0], len(idx))
+        out.g = self.g[:, idx][:, :, idx]
+        out.b = self.b[:, idx]
+        out.c = self.c.copy()
+        out.count = self.count
+        return out
+
+    def rms(self, theta: np.ndarray) -> np.ndarray:
+        """Per-joint RMS of tau - Y theta, shape (n,)."""
+        sq = np.einsum("p,jpq,q->j", theta, self.g, theta) - 2 * self.b @ theta + self.c
+        return np.sqrt(np.maximum(sq, 0.0) / max(self.count, 1))
 
 
 @dataclass(frozen=True)

@@ -72,8 +72,9 @@ from .report import (
     timeseries_csv,
     write_outputs,
 )
+from .run import Table4Run
 from .sensitivity import seed_sweep, sensitivity, sensitivity_markdown, sensitivity_variants
-from .twin import Table4Run, drive_noise, place_wall, simulate, true_plant
+from .twin import drive_noise, place_wall, simulate, true_plant
 
 __all__ = [
     "CHATTER_LIMITS",

@@ -3,17 +3,13 @@ force signals (functions of a run's arrays)."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from ...sim.loop import LoopResult
 from ...sim.sensors import Encoder
 from ...sim.wall import Wall
 from .config import OBSERVERS
-
-if TYPE_CHECKING:
-    from .twin import Table4Run
+from .run import Table4Run
 
 
 def rms(e: np.ndarray) -> float:

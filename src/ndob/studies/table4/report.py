@@ -24,7 +24,7 @@ from ...plots import (
 )
 from .config import OBSERVERS, PAPER_TABLE4
 from .metrics import CHATTER_LIMITS, FREE_FROM, FREE_GUARD, phase_rms, smoothness
-from .twin import Table4Run
+from .run import Table4Run
 
 
 def summary(run: Table4Run) -> dict:

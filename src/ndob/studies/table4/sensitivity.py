@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from .config import OBSERVERS, Table4Config
-from .twin import Table4Run, simulate
+from .run import Table4Run
+from .twin import simulate
 
 
 def sensitivity_variants(base: Table4Config) -> list[tuple[str, Table4Config]]:

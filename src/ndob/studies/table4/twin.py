@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -15,13 +14,14 @@ from ...models.paper_scara2 import PaperScara2, Scara2Params, paper_scara2
 from ...observers import make_observer
 from ...observers.batch import contact_forces_batch
 from ...sim.controller import StiffnessController
-from ...sim.loop import LoopResult, run_closed_loop
+from ...sim.loop import run_closed_loop
 from ...sim.sampled import Actuators, SampledPlant, StickSlipFriction
 from ...sim.sensors import Encoder, FTSensor, resonance_noise
 from ...sim.wall import Wall
 from ...tuning import tune
 from .config import OBSERVERS, PERTURBED, PRESLIDING_DAMPING_RATIO, Table4Config
 from .metrics import SETTLE, chatter_check, gap_bounds, rms
+from .run import Table4Run
 
 
 def true_plant(
@@ -75,28 +75,6 @@ def true_plant(
         }
         params = params.replace(fc1=0.0, fc2=0.0)
     return paper_scara2(params), act, friction, info
-
-
-@dataclass
-class Table4Run:
-    """Everything one run produced (arrays one row per 2 ms sample)."""
-
-    config: Table4Config
-    loop: LoopResult
-    wall: Wall
-    f_meas: np.ndarray
-    f_hat: dict[str, np.ndarray]
-    tau_d: dict[str, np.ndarray]
-    rms_true: dict[str, float]
-    rms_meas: dict[str, float]
-    rms_true_axes: dict[str, list[float]]
-    sensor_rms: float
-    gap_bound: dict[str, float]
-    contact_start: float | None
-    chatter: dict[str, float]
-    plant_info: dict
-    gains: dict[str, object]
-    elapsed: float
 
 
 def _gains(model: PaperScara2, config: Table4Config) -> dict[str, object]:
