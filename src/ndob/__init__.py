@@ -3,6 +3,24 @@
 A virtual force/torque sensor from joint encoders and commanded torques, after
 "A nonlinear disturbance observer for robotic manipulators without velocity and
 acceleration measurements" (see docs/paper-notes.md).
+
+Layout
+------
+The core is what ``import ndob`` loads: the robot models (:mod:`ndob.models`), the observers
+(:mod:`ndob.observers`), the online :class:`Estimator`, log replay, contact forces,
+detection, calibration and tuning, and the log readers and writers (:mod:`ndob.io`).
+
+The paper's apparatus is a part of the package that the core never imports:
+
+* :mod:`ndob.sim`: the simulated plants, sensors, controllers and closed loop of the studies;
+* :mod:`ndob.studies`: the paper's simulation studies (Table 2, Table 4);
+* :mod:`ndob.validation`: the MuJoCo validation of the Panda (needs ``mujoco``).
+
+They import the core, never the other way round; only their command-line drivers
+(``ndob reproduce``, ``ndob validate``) import them. ``import ndob`` loads neither them nor
+``mujoco``, ``matplotlib`` (loaded by the ``plot()`` methods) or ``numba`` (loaded by the
+compiled kernels on first use). ``tests/test_layout.py`` checks this, and that ndob's modules
+import each other without cycles.
 """
 
 from __future__ import annotations
