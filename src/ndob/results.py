@@ -9,9 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
 from .io.logs import log_columns, write_log
-from .plots import check_figure_path, save_figure
+from .plots import check_figure_path, replay_figure, save_figure
 
 __all__ = ["ObserverRun"]
 
@@ -131,56 +130,30 @@ class ObserverRun:
         force_true: np.ndarray | None = None,
         title: str | None = None,
     ):
-        """Figure of tau_d, the velocity (proposed) and the contact force against t.
+        """Figure of the external torque tau_ext per joint, the velocity (proposed) and the
+        contact force (N) and moment (N m) against t (:func:`ndob.plots.replay_figure`).
 
-        ``force_true`` (N, m) adds a reference force (e.g. a sensor) to the force panel.
-        With ``path`` (.png, .pdf or .svg) the figure is also written, atomically.
-        Returns the matplotlib Figure.
+        Parameters
+        ----------
+        path : str or path-like, optional
+            Also write the figure there (.png, .pdf or .svg), atomically.
+        force_true : (N, m) array, optional
+            A reference force (e.g. a sensor), drawn dashed beside the estimate.
+        title : str, optional
+            The figure's title.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+
+        Raises
+        ------
+        InputError
+            A bad ``path``, or ``force_true`` without a force or of another shape.
         """
-        from matplotlib.figure import Figure
-
         if path is not None:
             check_figure_path(path)
-        if force_true is not None and self.force is None:
-            raise InputError(
-                "force_true: this replay has no contact force to compare it with (replay "
-                "with contact=True on a model that has an end-effector Jacobian)"
-            )
-        if force_true is not None:
-            force_true = np.asarray(force_true, dtype=float)
-            if force_true.shape != self.force.shape:
-                raise InputError(
-                    f"force_true: expected shape {self.force.shape} (one row per sample, one "
-                    f"column per force component), got shape {force_true.shape}"
-                )
-        panels = ["tau_d"]
-        if self.kind == "proposed":
-            panels.append("v")
-        if self.force is not None:
-            panels.append("f")
-        fig = Figure(figsize=(9, 2.6 * len(panels) + 0.6), layout="constrained")
-        axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
-        for ax, what in zip(axes, panels, strict=True):
-            if what == "tau_d":
-                for i in range(self.n):
-                    ax.plot(self.t, self.tau_d[:, i], lw=0.9, label=f"$\\hat\\tau_{{d{i + 1}}}$")
-                ax.set_ylabel("tau_d (N m)")
-            elif what == "v":
-                for i in range(self.n):
-                    ax.plot(self.t, self.velocity[:, i], lw=0.9, label=f"$v_{i + 1}$")
-                ax.set_ylabel("v (rad/s)")
-            else:
-                names = _force_columns(self.force.shape[1])
-                for i, c in enumerate(names):
-                    (line,) = ax.plot(self.t, self.force[:, i], lw=1.0, label=f"{c} estimated")
-                    if force_true is not None:
-                        ax.plot(self.t, force_true[:, i], lw=1.6, ls="--", color=line.get_color(),
-                                alpha=0.7, label=f"{c} true")  # fmt: skip
-                ax.set_ylabel("contact force (N)")
-            ax.grid(True, alpha=0.3)
-            ax.legend(loc="upper right", fontsize=7, ncols=min(self.n, 7))
-        axes[-1].set_xlabel("t (s)")
-        fig.suptitle(title or f"ndob replay: {self.observer} observer, model {self.model}")
+        fig = replay_figure(self, force_true=force_true, title=title)
         if path is not None:
             save_figure(fig, path)
         return fig

@@ -118,37 +118,28 @@ class CalibrationResult:
         return "\n".join(lines)
 
     def plot(self, path: str | os.PathLike[str]) -> Path:
-        """Residual RMS per joint before/after and the gain trade-off curves."""
-        import matplotlib
+        """Write the calibration figure (:func:`ndob.plots.calibration_figure`): residual RMS
+        per joint before/after, and the gain trade-off curves with the chosen gains marked.
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        Parameters
+        ----------
+        path : str or path-like
+            The figure file (.png, .pdf or .svg), written atomically.
 
-        from ..plots import save_figure
+        Returns
+        -------
+        pathlib.Path
+            ``path``.
 
-        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
-        res = self.report.get("residual_rms", {})
-        width = 0.2
-        for i, (split, d) in enumerate(res.items()):
-            n = len(d["before"])
-            x = np.arange(1, n + 1)
-            ax1.bar(x + (2 * i) * width, d["before"], width, label=f"{split} before")
-            ax1.bar(x + (2 * i + 1) * width, d["after"], width, label=f"{split} after")
-        ax1.set_xlabel("joint")
-        ax1.set_ylabel("residual RMS (N m)")
-        ax1.legend(fontsize=7)
-        for name, ch in self.choices.items():
-            ts = [1e3 * p.response_time for p in ch.curve]
-            ax2.plot(ts, [p.rms for p in ch.curve], "o-", label=name)
-            ax2.plot([1e3 * ch.response_time], [ch.rms], "k*", ms=10)
-        bound = self.report.get("response_time", float("nan"))
-        ax2.axvline(1e3 * bound, color="gray", ls="--")
-        ax2.set_xlabel("90 % response time (ms)")
-        ax2.set_ylabel("false external torque RMS (N m)")
-        ax2.set_xscale("log")
-        ax2.legend(fontsize=7)
-        fig.tight_layout()
-        return save_figure(fig, path)
+        Raises
+        ------
+        InputError
+            A bad figure path, or nothing to draw.
+        """
+        from ..plots import calibration_figure, check_figure_path, save_figure
+
+        check_figure_path(path)
+        return save_figure(calibration_figure(self), path)
 
 
 def _ridge_text(ident: dict) -> str:
