@@ -10,12 +10,11 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from ndob import GMOB, MohammadiNDOB, ProposedNDOB
-from ndob.errors import InputError, NdobError
+from ndob.errors import InputError, NdobError, SimulationError
 from ndob.sim import (
     FreeSpace,
     HalfSpace,
     InclinedPlane,
-    SimulationError,
     StiffnessController,
     replay_observers,
     rotation_from_angles,

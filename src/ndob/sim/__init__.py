@@ -4,15 +4,13 @@ from __future__ import annotations
 
 from .controller import StiffnessController
 from .environment import Environment, FreeSpace, HalfSpace, InclinedPlane, rotation_from_angles
-from .plant import ObserverRun, SimulationError, Trajectory, replay_observers, simulate
+from .plant import Trajectory, replay_observers, simulate
 
 __all__ = [
     "Environment",
     "FreeSpace",
     "HalfSpace",
     "InclinedPlane",
-    "ObserverRun",
-    "SimulationError",
     "StiffnessController",
     "Trajectory",
     "replay_observers",
