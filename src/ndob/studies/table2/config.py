@@ -11,6 +11,7 @@ from ...errors import InputError
 from ...models.paper_arm3 import paper_arm3
 from ...sim.controller import StiffnessController
 from ...sim.environment import InclinedPlane
+from ...tuning import tune
 
 #: Table 2 of the paper (N m for e_d, N for e_fe); "_modified" rows are the starred ones.
 PAPER_TABLE2: dict[str, dict[str, float]] = {
@@ -107,8 +108,6 @@ class Setup:
 
 def build(config: Table2Config | None = None) -> Setup:
     """Model, controller, environment and gains (Y and A_v from :func:`ndob.tune`)."""
-    from ...tuning import tune
-
     cfg = config or Table2Config()
     model = paper_arm3()
     controller = StiffnessController(model, cfg.kp, cfg.kv, cfg.x_d)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from ...errors import InputError
+from ...plots import OBSERVER_STYLES as S
+from ...plots import Line, Panel, component_panels, merge_panels, overlay_panel, plot_panels
 from .study import Table2Run
 
 FIGURES = {
@@ -23,9 +25,6 @@ def figure(run_: Table2Run, name: str):
     Legend conventions of the paper: no subscript = proposed NDOB, subscript m =
     Mohammadi's NDOB, subscript g = GMOB; an asterisk marks the modified observers.
     """
-    from ...plots import OBSERVER_STYLES as S
-    from ...plots import Line, Panel, component_panels, merge_panels, overlay_panel, plot_panels
-
     if name not in FIGURES:
         raise InputError(f"figure: expected one of {sorted(FIGURES)}, got {name!r}")
     tr, obs, err = run_.traj, run_.observers, run_.errors

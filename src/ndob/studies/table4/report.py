@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..._json import dumps
+from ...io.atomic import atomic_outputs
 from ...models.base import fast_path
 from ...models.paper_scara2 import paper_scara2
 from ...plots import (
@@ -183,8 +184,6 @@ def write_outputs(
     """Write table4.json (``doc``, default :func:`summary`), table4_timeseries.csv,
     fig13-16.png and the ``extra`` text files {name: text}, all or none
     (:func:`ndob.io.atomic.atomic_outputs`). Returns the paths written."""
-    from ...io.atomic import atomic_outputs
-
     out_dir = output_dir(out_dir)
     extra = dict(extra or {})
     paths = output_paths(out_dir, with_figures, extra)
