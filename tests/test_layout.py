@@ -209,6 +209,27 @@ def test_import_ndob_loads_neither_the_apparatus_nor_heavy_optional_packages():
     assert "ndob.models" in loaded and "ndob.observers" in loaded  # the check sees ndob's modules
 
 
+def test_the_core_commands_load_no_apparatus():
+    """``ndob replay|detect|calibrate|convert`` do not import the studies or MuJoCo (only
+    ``ndob reproduce`` and ``ndob validate`` do)."""
+    code = (
+        "import contextlib, io, json, sys\n"
+        "from ndob.cli import main\n"
+        "for cmd in ('replay', 'detect', 'calibrate', 'convert'):\n"
+        "    with contextlib.suppress(SystemExit), contextlib.redirect_stdout(io.StringIO()):\n"
+        "        main([cmd, '--help'])\n"
+        "print(json.dumps(sorted(sys.modules)))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+    ).stdout
+    loaded = json.loads(out.splitlines()[-1])
+    apparatus = ("ndob.sim", "ndob.studies", "ndob.validation", "mujoco")
+    bad = [m for m in loaded if any(m == p or m.startswith(p + ".") for p in apparatus)]
+    assert not bad, f"the core commands loaded {bad}"
+    assert "ndob.commands.replay" in loaded and "ndob.commands.convert" in loaded
+
+
 def test_core_never_imports_the_apparatus():
     """No module outside sim/, studies/, validation/ (and the CLI commands that run them)
     imports those packages, at module level or inside a function."""

@@ -27,7 +27,24 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The ``ndob`` argument parser.
+
+    Parameters
+    ----------
+    only : str, optional
+        Register only this subcommand (``main`` passes the one on the command line, so that
+        ``ndob replay`` does not import the studies behind ``ndob reproduce``); default all.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+
+    Raises
+    ------
+    ImportError
+        A subcommand's module fails to import (a missing module of its own is skipped).
+    """
     from . import __version__
 
     parser = _Parser(
@@ -37,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"ndob {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in COMMANDS:
+    for name in COMMANDS if only not in COMMANDS else (only,):
         module = optional_module(f"ndob.commands.{name}")
         if module is not None:
             module.register(sub)
@@ -67,7 +84,8 @@ def _sigterm_as_exception():
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
     with _sigterm_as_exception():
         return _run(args)
