@@ -265,10 +265,24 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
 class JointFriction(Friction):
     """Per-joint friction f_i(v) = viscous_i v_i + coulomb_i tanh(sharpness v_i).
 
-    ``viscous`` in N m s/rad (N s/m for prismatic joints), ``coulomb`` in N m (N), and
-    ``sharpness`` in s/rad: the tanh is a smooth stand-in for sign(v); 1e4 is the value of
-    the paper (Sec. 4.4). Both tuples must have one entry per (unlocked) joint. The other
-    terms of :class:`~ndob.models.friction.Friction` are zero (``replace`` may set them).
+    :class:`Friction` with only those two terms; the other terms are zero (``replace`` may
+    set them).
+
+    Parameters
+    ----------
+    viscous : sequence of float
+        N m s/rad (N s/m for prismatic joints), >= 0, one entry per (unlocked) joint.
+    coulomb : sequence of float, optional
+        N m (N), >= 0, as many entries as ``viscous``; zero when omitted.
+    sharpness : float
+        s/rad, > 0: the tanh is a smooth stand-in for sign(v); 1e4 is the paper's (Sec. 4.4).
+    **terms
+        Other :class:`Friction` coefficients (``offset``, ``stribeck``, ...).
+
+    Raises
+    ------
+    InputError
+        Lengths that differ, negative or non-finite coefficients, a bad ``sharpness``.
     """
 
     def __init__(
