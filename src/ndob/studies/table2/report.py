@@ -9,8 +9,6 @@ import numpy as np
 
 from ..._json import dumps
 from ...errors import InputError
-from ...io.atomic import atomic_outputs
-from ...plots import atomic_write_bytes, output_dir, save_figure, save_frame
 from .config import COLUMN_LABELS, COLUMNS, PAPER_TABLE2, ROW_LABELS, ROW_UNITS, ROWS, VELOCITY_TOL
 from .figures import FIGURES, figure
 from .study import Table2Run
@@ -103,6 +101,9 @@ def write_outputs(
 ) -> list[Path]:
     """Write the figures (PNG), the time series (Parquet or CSV) and table2.json, all or
     none (:func:`ndob.io.atomic.atomic_outputs`); returns the paths written."""
+    from ...io.atomic import atomic_outputs
+    from ...plots import atomic_write_bytes, output_dir, save_figure, save_frame
+
     out = output_dir(out_dir)
     paths = output_paths(out, fmt, with_figures)
     tick = progress if callable(progress) else (lambda fraction: None)
