@@ -45,9 +45,6 @@ def as_float(x: object, name: str, expected: str) -> np.ndarray:
         raise ShapeError(f"{name}: expected {expected}, got {x!r}") from exc
 
 
-_as_float = as_float  # the former name
-
-
 def vector(x: object, n: int, name: str) -> np.ndarray:
     """Return ``x`` as a finite float vector of length ``n`` or raise a clear error.
 
