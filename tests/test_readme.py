@@ -1,18 +1,69 @@
-"""The README's commands and example are the ones that work."""
+"""The README's commands and examples are the ones that work, run from the clone."""
 
 from __future__ import annotations
 
+import os
 import re
+import shlex
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+WALKTHROUGH = "## Your robot in five steps"
+#: the pushes of ur-static.csv, s after its first sample (examples/data/ur10e/README.md)
+PUSHES = [(3.2, 5.9), (11.7, 16.0), (25.6, 31.0), (38.4, 43.2)]
+
+
+def section(title: str) -> str:
+    """The README's text from the heading ``title`` to the next level-2 heading."""
+    start = README.index(title)
+    end = README.find("\n## ", start + len(title))
+    return README[start : len(README) if end < 0 else end]
+
+
+def blocks(text: str, lang: str) -> list[str]:
+    return re.findall(rf"```{lang}\n(.*?)```", text, re.S)
+
+
+def run_env() -> dict[str, str]:
+    env = dict(os.environ, MPLBACKEND="Agg")
+    env["PYTHONPATH"] = os.pathsep.join(
+        [str(ROOT / "src"), *filter(None, [os.environ.get("PYTHONPATH")])]
+    )
+    return env
+
+
+def test_readme_starts_with_the_main_job_and_the_test_command():
+    fenced = re.findall(r"```(\w*)\n(.*?)```", README, re.S)
+    assert [lang for lang, _ in fenced[:2]] == ["bash", "bash"]
+    main_job, tests = (body.strip() for _, body in fenced[:2])
+    assert "ndob reproduce table2" in main_job
+    assert tests == 'python -m pip install -e ".[test]" && ruff check . && python -m pytest'
+    # nothing but the title comes before the two commands
+    assert README.index("```bash") < README.index("\n## ")
+
+
+def test_ci_runs_the_readme_test_command_verbatim():
+    test_command = blocks(README, "bash")[1].strip()
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert test_command in ci.splitlines()
+    assert 'python -m pip install -e ".[docs]"' in ci and "mkdocs build --strict" in ci
+
+
+def test_readme_has_no_dates_or_measured_history():
+    assert not re.search(r"\b20\d\d-\d\d-\d\d\b", README), "dates belong in docs/results.md"
+    for word in ("before/after", "changelog", "samples/s", "rows/s"):
+        assert word not in README.lower()
 
 
 def test_readme_api_example_runs(capsys):
-    text = (ROOT / "README.md").read_text()
-    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    code = blocks(section("## The API in ten lines"), "python")[0]
     scope: dict = {}
     exec(compile(code, "README.md", "exec"), scope)  # noqa: S102 - our own README
     est, f_e = scope["est"], scope["f_e"]
@@ -22,11 +73,89 @@ def test_readme_api_example_runs(capsys):
     assert capsys.readouterr().out.strip()
 
 
-def test_ci_runs_the_readme_test_command_verbatim():
-    readme = (ROOT / "README.md").read_text()
-    blocks = re.findall(r"```bash\n(.*?)```", readme, re.S)
-    assert len(blocks) >= 2, "README must start with the main-job and the test commands"
-    test_command = blocks[1].strip()
-    ci = (ROOT / ".ci" / "run").read_text()
-    assert test_command in ci.splitlines()
-    assert "ndob reproduce table2" in blocks[0]
+def claimed_outputs(commands: str) -> list[str]:
+    """Every file a command of the walkthrough says it writes (--out, --plot)."""
+    words = shlex.split(commands.replace("\\\n", " "))
+    return [words[i + 1] for i, w in enumerate(words[:-1]) if w in ("--out", "--plot")]
+
+
+@pytest.fixture(scope="module")
+def walkthrough(tmp_path_factory) -> tuple[Path, str, str]:
+    """Run the walkthrough's shell blocks, then its Python block, in a fresh directory that
+    sees the clone's ``examples/`` (the commands' relative paths)."""
+    work = tmp_path_factory.mktemp("walkthrough")
+    (work / "examples").symlink_to(ROOT / "examples", target_is_directory=True)
+    text = section(WALKTHROUGH)
+    shell = blocks(text, "bash")
+    assert len(shell) == 4, "convert, calibrate, replay, detect"
+    # `ndob` is this clone's CLI, whatever is installed
+    script = (
+        "set -euo pipefail\n"
+        f'ndob() {{ {shlex.quote(sys.executable)} -m ndob.cli "$@"; }}\n' + "\n".join(shell)
+    )
+    env = run_env()
+    done = subprocess.run(
+        ["bash", "-c", script], cwd=work, env=env, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    (python,) = blocks(text, "python")
+    (work / "loop.py").write_text(python)
+    loop = subprocess.run(
+        [sys.executable, "loop.py"], cwd=work, env=env, capture_output=True, text=True, timeout=120
+    )
+    assert loop.returncode == 0, loop.stdout + loop.stderr
+    return work, "\n".join(shell), loop.stdout
+
+
+def test_walkthrough_writes_what_it_claims(walkthrough):
+    work, shell, _ = walkthrough
+    claimed = claimed_outputs(shell)
+    assert {"free.csv", "static.csv", "cal.json", "est.csv", "events.csv"} <= set(claimed)
+    for name in claimed:
+        assert (work / name).is_file() and (work / name).stat().st_size > 0, name
+
+
+def test_walkthrough_outputs_hold_what_the_readme_says(walkthrough):
+    work, _, _ = walkthrough
+    log = pd.read_csv(work / "static.csv")
+    assert list(log.columns) == ["t"] + [f"{c}{i}" for c in ("q", "dq", "tau") for i in range(1, 7)]
+    est = pd.read_csv(work / "est.csv")
+    for col in [f"tau_ext{i}" for i in range(1, 7)] + ["fx", "fy", "fz", "mx", "my", "mz"]:
+        assert col in est.columns and np.isfinite(est[col]).all(), col
+    assert len(est) == len(log)
+    # the replay's external torque is the one the README's sign table describes: tau_ext = -tau_d
+    # for a modified observer
+    tau_d = est[[f"tau_d{i}" for i in range(1, 7)]].to_numpy()
+    tau_ext = est[[f"tau_ext{i}" for i in range(1, 7)]].to_numpy()
+    np.testing.assert_allclose(tau_ext, -tau_d, atol=1e-9)
+    events = pd.read_csv(work / "events.csv")
+    assert len(events) >= 1
+    t0 = float(log["t"].iloc[0])
+    for start in events["t_start"] - t0:  # every event starts inside a push (0.5 s slack)
+        assert any(a - 0.5 <= start <= b + 0.5 for a, b in PUSHES), start
+
+
+def test_walkthrough_online_loop_sees_the_first_push(walkthrough):
+    _, _, out = walkthrough
+    match = re.search(r"contact at t = ([\d.]+) s, link (\d)", out)
+    assert match, out
+    a, b = PUSHES[0]
+    assert a - 0.5 <= float(match.group(1)) <= b
+
+
+def test_readme_figure_command_runs_on_the_walkthrough(walkthrough, tmp_path):
+    work, _, _ = walkthrough
+    cmd = re.search(r"`(python scripts/readme_figure\.py [^`]+)`", README).group(1)
+    args = shlex.split(cmd)
+    args[args.index("--out") + 1] = str(tmp_path / "fig.png")
+    done = subprocess.run(
+        [sys.executable, str(ROOT / args[1]), *args[2:]],
+        cwd=work,
+        env=run_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "fig.png").stat().st_size > 1000
+    assert (ROOT / "docs" / "ur10e-pushes.png").stat().st_size < 200_000
