@@ -44,12 +44,18 @@ from ..models.base import (
 class StepResult:
     """What an observer reports after one step.
 
-    tau_d : estimate of the lumped disturbance in M qdd + h = tau + tau_d (N m), eq. (9)/(21)
-    tau_ext : estimated external torque tau_e = J^T f_e (N m): -tau_d - f(velocity) for the
-        original observers, -tau_d for the modified ones (Sec. 4.4)
-    velocity : the joint velocity the observer used (its own estimate for the proposed
-        observer, the measured one otherwise), rad/s
-    t : time of the estimate (s), counted from the last reset
+    Attributes
+    ----------
+    t : float
+        Time of the estimate (s), counted from the last reset.
+    tau_d : ndarray, shape (n,)
+        Estimate of the lumped disturbance in M qdd + h = tau + tau_d (N m), eq. (9)/(21).
+    tau_ext : ndarray, shape (n,)
+        Estimated external torque tau_e = J^T f_e (N m): -tau_d - f(velocity) for the
+        original observers, -tau_d for the modified ones (Sec. 4.4).
+    velocity : ndarray, shape (n,)
+        The joint velocity the observer used (its own estimate for the proposed observer,
+        the measured one otherwise), rad/s.
     """
 
     t: float
@@ -88,6 +94,22 @@ class DisturbanceObserver(ABC):
     implements ``_reset(tau_d0)`` and ``_update(q, dq, tau, dt) -> velocity``: the state
     kept by the base is ``_q``, ``_v`` (the velocity used), ``_x`` (the estimate of tau_d)
     and ``_t``.
+
+    Parameters
+    ----------
+    model : RobotModel
+        Nominal model of the robot (M, C, g and, if modified, the friction f).
+    dt : float
+        Default time step of ``step``, s (> 0).
+    modified : bool
+        Put the model's friction into the known dynamics (Sec. 4.4): the estimate is then
+        the external torque alone.
+
+    Raises
+    ------
+    InputError
+        If ``model`` is not a robot model, ``dt`` is not positive or ``modified`` is not a
+        bool.
     """
 
     #: registry name, used in tables and files
@@ -124,7 +146,30 @@ class DisturbanceObserver(ABC):
     def from_gains(
         cls, model: RobotModel, gains: Mapping[str, object], dt: float, modified: bool = False
     ) -> DisturbanceObserver:
-        """Build from a mapping of the constructor's gain parameters (``cls.gain_names``)."""
+        """Build from a mapping of the constructor's gain parameters (``cls.gain_names``).
+
+        Parameters
+        ----------
+        model : RobotModel
+            Nominal model.
+        gains : mapping
+            ``{name: value}`` for exactly the names of ``cls.gain_names`` (scalars or one
+            value per joint, in the units of the constructor).
+        dt : float
+            Default time step, s.
+        modified : bool
+            Put the model's friction into the known dynamics.
+
+        Returns
+        -------
+        DisturbanceObserver
+            A new observer of this class.
+
+        Raises
+        ------
+        InputError
+            If ``gains`` is not a mapping, or names unknown gains or misses some.
+        """
         if not isinstance(gains, Mapping):
             raise InputError(
                 f"gains: expected a mapping {{name: value}} with {list(cls.gain_names)}, got "
@@ -162,8 +207,21 @@ class DisturbanceObserver(ABC):
         return self._last
 
     def tau_ext_of(self, tau_d: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-        """External torque from the disturbance estimate: -tau_d for the modified observers,
-        -tau_d - f(velocity) for the original ones (Sec. 4.4); rows of arrays or vectors."""
+        """External torque from the disturbance estimate (Sec. 4.4).
+
+        Parameters
+        ----------
+        tau_d : ndarray, shape (n,) or (N, n)
+            Disturbance estimate, N m (a vector or rows of a run).
+        velocity : ndarray, shape (n,) or (N, n)
+            The velocity the observer used, rad/s.
+
+        Returns
+        -------
+        ndarray
+            tau_ext, N m, the shape of ``tau_d``: -tau_d for the modified observers,
+            -tau_d - f(velocity) for the original ones.
+        """
         if self.modified:
             return -tau_d
         if tau_d.ndim == 1:
@@ -187,9 +245,23 @@ class DisturbanceObserver(ABC):
     def reset(
         self, q0: object, dq0: object | None = None, tau_d0: object | None = None
     ) -> StepResult:
-        """Start at the first sample q0 (rad). ``dq0`` (rad/s): the measured velocity there
-        (observers that need one), or where a velocity estimate starts (default 0);
-        ``tau_d0`` (N m): the initial disturbance estimate (default 0)."""
+        """Start at the first sample.
+
+        Parameters
+        ----------
+        q0 : array_like, shape (n,)
+            Joint positions of the first sample, rad.
+        dq0 : array_like, shape (n,), optional
+            The measured velocity there (observers that need one), or where a velocity
+            estimate starts, rad/s (default 0).
+        tau_d0 : array_like, shape (n,), optional
+            The initial disturbance estimate, N m (default 0).
+
+        Returns
+        -------
+        StepResult
+            The estimate at the first sample (``t`` = 0).
+        """
         self._q = as_vector(q0, self.n, "q0")
         self._v = np.zeros(self.n) if dq0 is None else as_vector(dq0, self.n, "dq0")
         self._x = np.zeros(self.n) if tau_d0 is None else as_vector(tau_d0, self.n, "tau_d0")
@@ -207,9 +279,33 @@ class DisturbanceObserver(ABC):
         dq: object | None = None,
         dt: float | None = None,
     ) -> StepResult:
-        """Advance by dt (default: the constructor's): ``q`` (rad) measured at the end of the
-        step, ``tau`` (N m) applied during it, ``dq`` (rad/s) the measured velocity at the
-        end of the step (required by observers with ``needs_velocity``)."""
+        """Advance by one step.
+
+        Parameters
+        ----------
+        q : array_like, shape (n,)
+            Joint positions measured at the end of the step, rad.
+        tau : array_like, shape (n,)
+            Joint torque applied during the step (zero-order hold), N m.
+        dq : array_like, shape (n,), optional
+            The measured velocity at the end of the step, rad/s (required by observers with
+            ``needs_velocity``, ignored by the others).
+        dt : float, optional
+            Step length, s (default: the constructor's).
+
+        Returns
+        -------
+        StepResult
+            The estimate at the end of the step.
+
+        Raises
+        ------
+        InputError
+            If ``dq`` or ``dt`` are passed by position, ``reset`` was not called, or ``dq``
+            is missing for an observer that needs it.
+        NonFiniteError
+            If the update gives a non-finite estimate (inputs far outside the robot's range).
+        """
         if args:
             raise InputError(
                 f"{self.name}.step: expected step(q, tau, dq=..., dt=...) with dq and dt by "
@@ -250,19 +346,43 @@ class DisturbanceObserver(ABC):
         """Evaluate a whole log: reset at row 0, then step row k with ``tau[k - 1]`` and
         ``dt = t[k] - t[k - 1]``.
 
-        ``t`` (N,) s, strictly increasing; ``q`` (N, n) rad; ``tau`` (N, n) N m, row k the
-        torque applied from t_k to t_{k+1} (the last row is not used); ``dq`` (N, n) rad/s,
-        required by observers with ``needs_velocity``. ``method``: ``"step"`` steps the
-        class, ``"batch"`` uses its batch form (an error if it has none), ``"auto"`` the
-        batch form where there is one. ``chunk``: samples per batch segment (memory).
         Afterwards the observer's state is the one at the last row, as after stepping.
 
-        ``resume=True`` continues from the observer's current state instead of resetting:
-        row 0 is then the current sample (the last row of the previous call, bit-identical:
-        q, and dq where used), its estimate is the current one, and the observer's time
-        keeps accumulating. A log evaluated in chunks that overlap by that one row gives
-        the numbers of one whole run (to rounding), in bounded memory.
-        Returns an :class:`ndob.ObserverRun`.
+        Parameters
+        ----------
+        t : array_like, shape (N,)
+            Sample times, s, strictly increasing.
+        q : array_like, shape (N, n)
+            Joint positions, rad.
+        tau : array_like, shape (N, n)
+            Row k the torque applied from t_k to t_{k+1}, N m (the last row is not used).
+        dq : array_like, shape (N, n), optional
+            Measured joint velocities, rad/s; required by observers with
+            ``needs_velocity``.
+        method : {"auto", "batch", "step"}
+            ``"step"`` steps the class, ``"batch"`` uses its batch form (an error if it has
+            none), ``"auto"`` the batch form where there is one.
+        chunk : int
+            Samples per batch segment (bounds the memory), >= 2.
+        resume : bool
+            Continue from the observer's current state instead of resetting: row 0 is then
+            the current sample (the last row of the previous call, bit-identical: q, and dq
+            where used), its estimate is the current one, and the observer's time keeps
+            accumulating. A log evaluated in chunks that overlap by that one row gives the
+            numbers of one whole run (to rounding), in bounded memory.
+
+        Returns
+        -------
+        ObserverRun
+            The estimates at every row.
+
+        Raises
+        ------
+        InputError
+            If ``method`` or ``chunk`` is not one of the allowed values, or ``method="batch"``
+            for an observer without a batch form (and for malformed inputs).
+        NonFiniteError
+            If an estimate is not finite (naming the row).
         """
         from ..results import ObserverRun
 

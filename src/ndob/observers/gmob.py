@@ -21,9 +21,18 @@ class GMOB(DisturbanceObserver):
 
     Parameters
     ----------
+    model : RobotModel
+        Nominal model (M, C, g and, if modified, f).
     gain : float or array (n,)
         L = diag(gain), 1/s (the paper uses 28.003).
+    dt : float
+        Control period, s.
+    modified : bool
+        Put the model's friction f into the known dynamics (Sec. 4.4): the estimate is then
+        the external torque alone.
 
+    Notes
+    -----
     Discretization: exact zero-order hold of the estimate's dynamics, Phi = exp(-L dt) per
     joint, with the residual r = (p_{k+1} - p_k)/dt - (tau + C^T qd - g [- f])(midpoint):
     stable for every dt > 0 and exact for a disturbance constant over the step. ``run``

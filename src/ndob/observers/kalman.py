@@ -20,13 +20,24 @@ class KalmanObserver(DisturbanceObserver):
 
     Parameters
     ----------
-    q_momentum : float or (n,) array, (kg m^2/s)^2: process noise variance of the momentum
-        per step of the constructor's dt
-    q_disturbance : float or (n,) array, (N m)^2: process noise variance of the
-        disturbance per step of the constructor's dt (larger: faster, noisier)
-    r : float or (n,) array, (kg m^2/s)^2: variance of the momentum measurement
-    dt : float, s
+    model : RobotModel
+        Nominal model (M, C, g and, if modified, f).
+    q_momentum : float or array (n,)
+        Process noise variance of the momentum per step of the constructor's dt,
+        (kg m^2/s)^2.
+    q_disturbance : float or array (n,)
+        Process noise variance of the disturbance per step of the constructor's dt,
+        (N m)^2 (larger: faster, noisier).
+    r : float or array (n,)
+        Variance of the momentum measurement, (kg m^2/s)^2.
+    dt : float
+        Control period, s.
+    modified : bool
+        Put the model's friction f into the known dynamics (Sec. 4.4): the estimate is then
+        the external torque alone.
 
+    Notes
+    -----
     Discretization: exact. The transition F = [[1, dt], [0, 1]] is the exact exponential of
     the nilpotent state matrix and the input enters exactly as dt u (u held over the step,
     evaluated at the step's midpoint). The noise variances are given per step of the

@@ -24,7 +24,12 @@ class MohammadiNDOB(DisturbanceObserver):
         Y = X^{-1} = diag(y), kg m^2/s (Y_optimal of eq. 53 from :func:`ndob.tune`).
     dt : float
         Control period, s.
+    modified : bool
+        Put the model's friction f into the known dynamics (Sec. 4.4): the estimate is then
+        the external torque alone.
 
+    Notes
+    -----
     Discretization: exact zero-order hold of the estimate's error dynamics with L frozen
     at the step midpoint (see :mod:`ndob.observers.base`); stable for every dt > 0.
     ``run`` evaluates a whole log in batch (:func:`ndob.observers.base.ndob_batch`) with
@@ -44,7 +49,29 @@ class MohammadiNDOB(DisturbanceObserver):
         cls, model: RobotModel, tuning, dt: float, modified: bool = False
     ) -> MohammadiNDOB:
         """Build from a :class:`ndob.TuningResult` (Y_Moptimal = Y_optimal, Sec. 4.3) after
-        checking that (18) admits Gamma > 0 (raises :class:`ndob.GainError` otherwise)."""
+        checking that (18) admits Gamma > 0.
+
+        Parameters
+        ----------
+        model : RobotModel
+            Nominal model.
+        tuning : TuningResult
+            The output of :func:`ndob.tune`.
+        dt : float
+            Sampling period, s.
+        modified : bool
+            Put the model's friction into the known dynamics.
+
+        Returns
+        -------
+        MohammadiNDOB
+            The observer with the tuning's gains.
+
+        Raises
+        ------
+        GainError
+            If the tuning's gains break the paper's stability conditions (naming each).
+        """
         from ..tuning import check_gains
 
         check_gains(tuning)

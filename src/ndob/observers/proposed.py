@@ -28,7 +28,12 @@ class ProposedNDOB(DisturbanceObserver):
         A_v = diag(a_v), 1/s (Sec. 3.3.1).
     dt : float
         Sampling period, s.
+    modified : bool
+        Put the model's friction f into the known dynamics (Sec. 4.4): the estimate is then
+        the external torque alone.
 
+    Notes
+    -----
     Discretization: the velocity filter is discretized exactly for positions that vary
     linearly between samples (first-order hold): v_{k+1} = e^{-a dt} v_k + (1 - e^{-a dt})
     (q_{k+1} - q_k)/dt, so it is stable and has unit DC gain for any a dt (at a dt >> 1 it
@@ -63,8 +68,29 @@ class ProposedNDOB(DisturbanceObserver):
     def from_tuning(
         cls, model: RobotModel, tuning, dt: float, modified: bool = False
     ) -> ProposedNDOB:
-        """Build from a :class:`ndob.TuningResult` after checking its stability conditions
-        (raises :class:`ndob.GainError` naming any that fails)."""
+        """Build from a :class:`ndob.TuningResult` after checking its stability conditions.
+
+        Parameters
+        ----------
+        model : RobotModel
+            Nominal model.
+        tuning : TuningResult
+            The output of :func:`ndob.tune`.
+        dt : float
+            Sampling period, s.
+        modified : bool
+            Put the model's friction into the known dynamics.
+
+        Returns
+        -------
+        ProposedNDOB
+            The observer with the tuning's gains.
+
+        Raises
+        ------
+        GainError
+            If the tuning's gains break the paper's stability conditions (naming each).
+        """
         from ..tuning import check_gains
 
         check_gains(tuning)

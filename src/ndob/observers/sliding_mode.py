@@ -27,12 +27,24 @@ class SlidingModeObserver(DisturbanceObserver):
 
     Parameters
     ----------
-    t1 : float or (n,) array, (N m)^(1/2) (kg m^2/s)^(-1/2) / s-ish: the |e|^(1/2) gain
-    s1 : float or (n,) array, N m / s: the sign gain of sigma
-    t2 : float or (n,) array, 1/s: the linear momentum gain
-    s2 : float or (n,) array, 1/s^2: the linear gain of sigma
-    dt : float, s
+    model : RobotModel
+        Nominal model (M, C, g and, if modified, f).
+    t1 : float or array (n,)
+        The |e|^(1/2) gain, N m / (kg m^2/s)^(1/2).
+    s1 : float or array (n,)
+        The sign gain of sigma, N m / s.
+    t2 : float or array (n,)
+        The linear momentum gain, 1/s.
+    s2 : float or array (n,)
+        The linear gain of sigma, 1/s^2.
+    dt : float
+        Control period, s.
+    modified : bool
+        Put the model's friction f into the known dynamics (Sec. 4.4): the estimate is then
+        the external torque alone.
 
+    Notes
+    -----
     Discretization: implicit Euler in (e, sigma), solved in closed form per joint. Writing
     w = p_hat_k - p_{k+1} + dt (known + sigma_k), the step is
     e (1 + dt T2 + dt^2 S2) + (dt T1 |e|^(1/2) + dt^2 S1) sgn(e) = w, whose left side is
