@@ -28,7 +28,7 @@ import pytest
 import ndob
 
 ROOT = Path(__file__).resolve().parents[1]
-SKIP_PARAMS = {"self", "cls"}
+SKIP_PARAMS = {"self"}
 #: sections whose entries name parameters
 PARAM_SECTIONS = ("Parameters", "Other Parameters", "Attributes")
 SECTIONS = (
@@ -151,6 +151,14 @@ def signature_params(func, skip_first: bool = False) -> list[str]:
     ]
 
 
+def all_names(func) -> set[str]:
+    """Every parameter name of the signature, ``self``, ``*args`` and ``**kwargs`` included."""
+    try:
+        return set(inspect.signature(func).parameters)
+    except (TypeError, ValueError):
+        return set()
+
+
 def check(name: str, func, doc: str | None, params: list[str], is_init: bool = False) -> list:
     """The problems of one callable's docstring."""
     if not doc or not doc.strip():
@@ -165,7 +173,7 @@ def check(name: str, func, doc: str | None, params: list[str], is_init: bool = F
             missing = [p for p in params if p not in documented]
             if missing:
                 problems.append(f"{name}: Parameters do not name {missing}")
-    extra = entry_names(secs.get("Parameters", [])) - set(params)
+    extra = entry_names(secs.get("Parameters", [])) - set(params) - all_names(func)
     if extra and func is not None:
         problems.append(f"{name}: Parameters names {sorted(extra)}, not in the signature")
     fn = _source_tree(func) if func is not None else None

@@ -123,8 +123,24 @@ class CollisionEvent:
 
 @dataclass(frozen=True)
 class DetectionResult:
-    """Detector output over a run: per-sample ``contact`` (N,) bool, ``link`` (N,) int
-    (0 = none), ``margin`` (N, n) = |tau_ext - offset| / thr_high, and the ``events``."""
+    """Detector output over a run.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+        Sample times, s.
+    contact : ndarray of bool, shape (N,)
+        Whether the detector flags a contact at each sample.
+    link : ndarray of int, shape (N,)
+        The isolated link at each sample (1-based: the link moved by joint k; 0 = none).
+    margin : ndarray, shape (N, n)
+        |tau_ext - offset| / thr_high per joint (> 1: above the entry threshold).
+    events : tuple of CollisionEvent
+        One per contact: t_start, t_detect, t_end (s), link, peak_torque (N m),
+        peak_force (N) and whether it is still open at the end of the run.
+    thresholds : DetectionThresholds
+        The thresholds used.
+    """
 
     t: np.ndarray
     contact: np.ndarray
@@ -138,8 +154,14 @@ class DetectionResult:
         return len(self.events)
 
     def to_frame(self):
-        """One row per event: event, t_start, t_detect, t_end, duration, link, open,
-        peak_tau1..n (N m) and peak_force (N, when a force was given)."""
+        """The events as a table, as ``ndob detect`` writes it.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per event: event, t_start, t_detect, t_end, duration (s), link, open,
+            peak_tau1..n (N m) and peak_force (N, when a force was given).
+        """
         import pandas as pd
 
         n = self.thresholds.n
@@ -165,7 +187,25 @@ class DetectionResult:
 
     def plot(self, path: str | os.PathLike[str] | None = None, *, title: str | None = None):
         """Timeline: each joint's |r| / thr_high (1 = entry threshold), the events shaded
-        and labelled with their link. With ``path`` (.png) the figure is written atomically."""
+        and labelled with their link.
+
+        Parameters
+        ----------
+        path : str or path, optional
+            A ``.png`` file to write the figure to, atomically.
+        title : str, optional
+            The figure's title.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure.
+
+        Raises
+        ------
+        InputError
+            If ``path`` is not a ``.png`` file name or cannot be written.
+        """
         if path is not None:
             from .io.logs import check_output_file
 

@@ -65,15 +65,24 @@ _WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
 class ContactForce:
     """f_e at the end-effector point with its diagnostics.
 
-    force : (m,) N, the force the end effector exerts on the environment, base frame
-    cond : condition number of J(q) (inf at a singularity)
-    method : "solve" (square, well conditioned), "lstsq" (redundant arm, well conditioned),
-        "minnorm" (fewer joints than components) or "damped" (ill conditioned: damped
-        least squares)
-    damping : the damping lambda used (0 unless method == "damped"), N m / N
-    residual : ||J^T f - tau_e||, N m (nonzero for redundant arms or when damped)
-    rank : numerical rank of J (see ``RANK_RTOL``); m when every component is determined
-    underdetermined : rank < m: only the minimum-norm part of the force is determined
+    Attributes
+    ----------
+    force : ndarray, shape (m,)
+        The force the end effector exerts on the environment, N, base frame axes.
+    cond : float
+        Condition number of J(q) (inf at a singularity).
+    method : str
+        "solve" (square, well conditioned), "lstsq" (redundant arm, well conditioned),
+        "minnorm" (fewer joints than components) or "damped" (ill conditioned: damped least
+        squares).
+    damping : float
+        The damping lambda used (0 unless method == "damped"), N m / N.
+    residual : float
+        ||J^T f - tau_e||, N m (nonzero for redundant arms or when damped).
+    rank : int
+        Numerical rank of J (see ``RANK_RTOL``); m when every component is determined.
+    underdetermined : bool
+        rank < m: only the minimum-norm part of the force is determined.
     """
 
     force: np.ndarray
@@ -89,10 +98,30 @@ class ContactForce:
 class ContactWrench:
     """The wrench [force; moment] the robot exerts on the environment at a frame.
 
-    force : (3,) N; moment : (3,) N m about the frame origin; both in the axes named by
-    ``expressed_in`` ("world": the base frame's axes, "local": the frame's own axes).
-    frame : the frame's name. cond, method, damping, residual, rank, underdetermined: as in
-    :class:`ContactForce`, for the (6, n) frame Jacobian.
+    Attributes
+    ----------
+    force : ndarray, shape (3,)
+        Force, N, in the axes named by ``expressed_in``.
+    moment : ndarray, shape (3,)
+        Moment about the frame origin, N m, in the same axes.
+    frame : str
+        The frame's name.
+    expressed_in : str
+        "world" (the base frame's axes) or "local" (the frame's own axes).
+    cond : float
+        Condition number of the (6, n) frame Jacobian (inf at a singularity).
+    method : str
+        "solve" (square, well conditioned), "lstsq" (redundant arm, well conditioned),
+        "minnorm" (fewer joints than components) or "damped" (ill conditioned: damped least
+        squares).
+    damping : float
+        The damping lambda used (0 unless method == "damped"), N m / N.
+    residual : float
+        ||J^T f - tau_e||, N m (nonzero for redundant arms or when damped).
+    rank : int
+        Numerical rank of J (see ``RANK_RTOL``); m when every component is determined.
+    underdetermined : bool
+        rank < m: only the minimum-norm part of the wrench is determined.
     """
 
     force: np.ndarray
@@ -160,8 +189,34 @@ def contact_force(
     ``frame`` the linear rows of the model's frame Jacobian (force at that frame's origin,
     in world or local axes). The cases (exact, least squares, damped, minimum norm) are
     those of the module docstring; ``method``, ``cond`` and ``rank`` report which applied,
-    so a singularity never blows up silently. ``allow_underdetermined=False`` raises
-    :class:`InputError` when rank(J) < m instead of returning the minimum-norm force.
+    so a singularity never blows up silently.
+
+    Parameters
+    ----------
+    model : RobotModel
+        The model (its ``jacobian``, or its frame Jacobians with ``frame``).
+    q : array_like, shape (n,)
+        Joint positions, rad.
+    tau_e : array_like, shape (n,)
+        External joint torque, N m (an observer's ``tau_ext``).
+    cond_max : float
+        Above this cond(J) the solve is damped.
+    frame : str, optional
+        A frame of the model: the force at its origin (default: the end-effector point).
+    expressed_in : {"world", "local"}
+        Axes of the force: the base frame's or the frame's own.
+    allow_underdetermined : bool
+        If False, raise when rank(J) < m instead of returning the minimum-norm force.
+
+    Returns
+    -------
+    ContactForce
+        The force the robot exerts on the environment (N) and the solve's diagnostics.
+
+    Raises
+    ------
+    InputError
+        If rank(J) < m with ``allow_underdetermined=False``, or for malformed inputs.
     """
     cond_max = check_cond_max(cond_max)
     q = vector(q, model.n, "q")
@@ -187,14 +242,43 @@ def contact_wrench(
     *,
     allow_underdetermined: bool = True,
 ) -> ContactWrench:
-    """Solve J6(q)^T [f; m] = tau_ext for the wrench at ``frame`` (default: the model's
-    end-effector frame), with J6 the model's (6, n) frame Jacobian in ``expressed_in`` axes.
+    """Solve J6(q)^T [f; m] = tau_ext for the wrench at ``frame``, with J6 the model's
+    (6, n) frame Jacobian in ``expressed_in`` axes.
 
-    Needs a model with ``frame_jacobian`` (URDF models; others raise ModelError). With fewer
-    than 6 joints the wrench is underdetermined: the minimum-norm solution (the part of the
-    wrench the joints feel) is returned and flagged. The norm is taken on [f (N); m (N m)]
-    as they stand, so the split of an unfelt component between force and moment depends on
-    the unit of length (metres here).
+    With fewer than 6 joints the wrench is underdetermined: the minimum-norm solution (the
+    part of the wrench the joints feel) is returned and flagged. The norm is taken on
+    [f (N); m (N m)] as they stand, so the split of an unfelt component between force and
+    moment depends on the unit of length (metres here).
+
+    Parameters
+    ----------
+    model : RobotModel
+        A model with ``frame_jacobian`` (URDF models).
+    q : array_like, shape (n,)
+        Joint positions, rad.
+    tau_ext : array_like, shape (n,)
+        External joint torque, N m.
+    frame : str, optional
+        A frame of the model (default: its end-effector frame).
+    expressed_in : {"world", "local"}
+        Axes of the wrench: the base frame's or the frame's own.
+    cond_max : float
+        Above this cond(J6) the solve is damped.
+    allow_underdetermined : bool
+        If False, raise when rank(J6) < 6 instead of returning the minimum-norm wrench.
+
+    Returns
+    -------
+    ContactWrench
+        The wrench the robot exerts on the environment (N, N m) at the frame's origin, with
+        the solve's diagnostics.
+
+    Raises
+    ------
+    ModelError
+        If the model has no frame Jacobians.
+    InputError
+        If rank(J6) < 6 with ``allow_underdetermined=False``, or for malformed inputs.
     """
     cond_max = check_cond_max(cond_max)
     expressed_in = check_expressed_in(expressed_in)
@@ -545,7 +629,31 @@ def _frame_series(model, q, tau_e, frame, expressed_in, cond_max, kind: str) -> 
 def contact_forces(
     model: RobotModel, q: np.ndarray, tau_e: np.ndarray, cond_max: float = DEFAULT_COND_MAX
 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`contact_force` sample by sample over a time series: (forces (N, m), cond (N,))."""
+    """:func:`contact_force` sample by sample over a time series.
+
+    Parameters
+    ----------
+    model : RobotModel
+        The model.
+    q : array_like, shape (N, n)
+        Joint positions, rad.
+    tau_e : array_like, shape (N, n)
+        External joint torques, N m.
+    cond_max : float
+        Above this cond(J) the solve is damped.
+
+    Returns
+    -------
+    forces : ndarray, shape (N, m)
+        The force at the end-effector point, N, per row.
+    cond : ndarray, shape (N,)
+        cond(J) per row.
+
+    Raises
+    ------
+    InputError
+        If q and tau_e have different numbers of rows, or for malformed inputs.
+    """
     cond_max = check_cond_max(cond_max)
     q = series(q, model.n, "q")
     tau_e = series(tau_e, model.n, "tau_e")

@@ -84,34 +84,55 @@ MIN_SAMPLES_STEPS = 2.0
 class DetectionThresholds:
     """Per-joint detection envelope (see the module docstring for the rule).
 
-    high, low : (n,) N m, enter and leave thresholds at zero speed and acceleration
-    offset : (n,) N m, constant bias removed from tau_ext before the comparison (a learned
-        model error such as a gravity or torque-sensor offset; 0 when given by hand)
-    speed : (n,) N m / (rad/s), growth of the envelope with |dq_i|
-    accel : (n,) N m / (rad/s^2), growth with |ddq_i|
-    stiction : (n,) N m, the friction band of a joint at rest, added as
+    Parameters
+    ----------
+    high, low : tuple of float, shape (n,)
+        Enter and leave thresholds at zero speed and acceleration, N m (0 < low <= high).
+    offset : tuple of float, shape (n,)
+        Constant bias removed from tau_ext before the comparison, N m (a learned model
+        error such as a gravity or torque-sensor offset; 0 when given by hand).
+    speed : tuple of float, shape (n,)
+        Growth of the envelope with |dq_i|, N m / (rad/s).
+    accel : tuple of float, shape (n,)
+        Growth with |ddq_i|, N m / (rad/s^2).
+    stiction : tuple of float, shape (n,)
+        The friction band of a joint at rest, N m, added as
         stiction_i (1 - tanh(|dq_i| / stiction_velocity)): a geared joint at rest sticks
         anywhere in +-its breakaway torque, which a friction model (smooth in v) cannot
         know, so an observer with friction in its known dynamics (``modified``) reads up to
         that much at rest (0 for observers whose disturbance holds the friction: their
-        learned envelope covers it)
-    stiction_velocity : rad/s, the speed below which a joint counts as sticking
-    min_duration : s, how long |r_i| must stay above thr_high_i before joint i is active
-    accel_filter : s, time constant of the low-pass on the differenced velocity
-    isolation_dwell : s, how long |r_i| must have stayed above thr_high_i (in one run)
-        before joint i counts for the isolated link (0: as soon as it is active). It rejects the short overshoot that an observer whose
-        error dynamics are coupled (L = Y M^-1) puts on joints beyond the contact link;
-        until some joint has dwelled, the link reported is the highest active joint
-    isolation_window : s, if > 0 the event's link is decided once, this long after the
-        detection, as the highest joint active at that sample whose margin |r_i| / thr_high_i
-        is at least ``isolation_ratio`` x the largest active margin (the coupled observers'
-        transient beyond the contact link has decayed by then, or is small beside the
-        loaded joints: it grows with the force as they do); 0: the highest joint ever
-        active in the event
-    isolation_ratio : in [0, 1], see ``isolation_window`` (0: the highest active joint)
-    smoothing : s, time constant of the first-order low-pass on tau_ext before the test
-        (0: none); see the module docstring
-    info : how the thresholds were obtained (plain JSON values), e.g. the learning quantile
+        learned envelope covers it).
+    stiction_velocity : float
+        The speed below which a joint counts as sticking, rad/s.
+    min_duration : float
+        How long |r_i| must stay above thr_high_i before joint i is active, s.
+    accel_filter : float
+        Time constant of the low-pass on the differenced velocity, s.
+    isolation_dwell : float
+        How long |r_i| must have stayed above thr_high_i (in one run) before joint i counts
+        for the isolated link, s (0: as soon as it is active). It rejects the short
+        overshoot that an observer whose error dynamics are coupled (L = Y M^-1) puts on
+        joints beyond the contact link; until some joint has dwelled, the link reported is
+        the highest active joint.
+    isolation_window : float
+        If > 0, s: the event's link is decided once, this long after the detection, as the
+        highest joint active at that sample whose margin |r_i| / thr_high_i is at least
+        ``isolation_ratio`` x the largest active margin (the coupled observers' transient
+        beyond the contact link has decayed by then, or is small beside the loaded joints:
+        it grows with the force as they do); 0: the highest joint ever active in the event.
+    isolation_ratio : float
+        In [0, 1], see ``isolation_window`` (0: the highest active joint).
+    smoothing : float
+        Time constant of the first-order low-pass on tau_ext before the test, s (0: none);
+        see the module docstring.
+    info : mapping
+        How the thresholds were obtained (plain JSON values), e.g. the learning quantile.
+
+    Raises
+    ------
+    InputError
+        If a threshold is not positive, low > high on a joint, or a setting is out of its
+        range.
     """
 
     high: tuple[float, ...]
@@ -189,7 +210,29 @@ class DetectionThresholds:
     def constant(
         cls, high: object, n: int, *, low_ratio: float = 0.5, min_duration: float = 0.0
     ) -> DetectionThresholds:
-        """Thresholds given by hand: ``high`` (a scalar or n values, N m), low = low_ratio x high."""
+        """Thresholds given by hand.
+
+        Parameters
+        ----------
+        high : float or sequence of float
+            Entry threshold, N m: a scalar or n values.
+        n : int
+            Number of joints.
+        low_ratio : float
+            low = low_ratio x high, in [0, 1].
+        min_duration : float
+            How long the residual must stay above ``high`` before a joint is active, s.
+
+        Returns
+        -------
+        DetectionThresholds
+            Constant thresholds (no speed, acceleration or stiction terms).
+
+        Raises
+        ------
+        InputError
+            If ``low_ratio`` is outside [0, 1] or ``high`` is malformed.
+        """
         h = np.array(_tuple(high, n, "threshold"))
         ratio = _number(low_ratio, "low_ratio", 0.0)
         if ratio > 1.0:
@@ -205,9 +248,26 @@ class DetectionThresholds:
         ddq: object = None,
         **options: Any,
     ) -> DetectionThresholds:
-        """Learn thresholds from a contact-free (free-motion or quiet) run:
-        :meth:`learn_runs` with the one run ``(t, tau_ext, dq, ddq)`` and the same
-        keyword options."""
+        """Learn thresholds from one contact-free (free-motion or quiet) run.
+
+        Parameters
+        ----------
+        t : array_like, shape (N,)
+            Sample times, s.
+        tau_ext : array_like, shape (N, n)
+            The observer's external-torque estimate, N m.
+        dq : array_like, shape (N, n), optional
+            Joint velocity, rad/s (for the speed terms and the stiction band).
+        ddq : array_like, shape (N, n), optional
+            Joint acceleration, rad/s^2 (default: differenced from dq).
+        **options
+            The keyword options of :meth:`learn_runs`.
+
+        Returns
+        -------
+        DetectionThresholds
+            The learned thresholds.
+        """
         return cls.learn_runs([(t, tau_ext, dq, ddq)], **options)
 
     @classmethod
@@ -230,9 +290,9 @@ class DetectionThresholds:
         stiction_velocity: float = 0.01,
         smoothing: float = 0.0,
     ) -> DetectionThresholds:
-        """Learn thresholds from contact-free (free-motion or quiet) runs, each
-        ``(t, tau_ext[, dq[, ddq]])``: features computed per run, ``skip`` applied to each,
-        residuals pooled.
+        """Learn thresholds from contact-free (free-motion or quiet) runs.
+
+        Features are computed per run, ``skip`` applied to each, the residuals pooled.
 
         Per joint: the offset is the median of tau_ext (``offset=True``); the envelope shape
         e(x) = c + s |dq| + a |ddq| is the ``0.99`` quantile regression of |r| on |dq| and
@@ -243,19 +303,54 @@ class DetectionThresholds:
         requires before a joint is active (so k is the level the detector's rule sees, and
         a spike shorter than the minimum duration does not raise the thresholds; without
         speed terms, high = margin x that quantile of the sustained |r|); low =
-        ``low_ratio`` x high. ``min_duration`` (s) defaults to two median sampling steps
-        of the runs (three consecutive samples: 2 ms at 1 kHz, 20 ms at 100 Hz).
-        ``skip`` seconds at the start are ignored (the observer's start transient).
-        ``stiction`` (n,) N m: the friction band at rest of an observer with friction in
-        its known dynamics (:func:`friction_band` of the model), subtracted from |r| as
-        stiction (1 - tanh(|dq| / stiction_velocity)) before the fit and added back,
-        times ``margin`` like the rest (a law identified from motion knows the Coulomb
-        level; the breakaway torque at rest is typically up to 1.5x that); needs dq.
-        ``isolation_dwell``, ``isolation_window``, ``isolation_ratio``: the isolation
-        settings stored with the thresholds (see the class). ``smoothing`` (s): the
-        detector's low-pass on tau_ext (module docstring), applied to each run from its
-        first sample before anything is learned, so the thresholds are those of the
-        smoothed residual the detector tests.
+        ``low_ratio`` x high.
+
+        Parameters
+        ----------
+        runs : sequence of tuples
+            Each ``(t, tau_ext[, dq[, ddq]])``: times (s), external torque (N m), joint
+            velocity (rad/s) and acceleration (rad/s^2).
+        quantile : float
+            In [0.5, 1]: the quantile k of the sustained |r| / e (1: its maximum).
+        margin : float
+            Factor >= 1 on the envelope.
+        low_ratio : float
+            low = low_ratio x high, in [0, 1].
+        min_duration : float, optional
+            s; defaults to two median sampling steps of the runs (three consecutive
+            samples).
+        skip : float
+            Seconds ignored at the start of each run (the observer's start transient).
+        offset : bool
+            Learn the per-joint median of tau_ext as an offset.
+        accel_filter : float
+            Time constant of the low-pass on the differenced velocity, s.
+        max_fit_samples : int
+            Samples used by the quantile regression of the envelope shape.
+        isolation_dwell, isolation_window, isolation_ratio : float
+            The isolation settings stored with the thresholds (see the class).
+        stiction : array_like, shape (n,), optional
+            The friction band at rest of an observer with friction in its known dynamics
+            (:func:`friction_band` of the model), N m, subtracted from |r| as
+            stiction (1 - tanh(|dq| / stiction_velocity)) before the fit and added back,
+            times ``margin`` like the rest (a law identified from motion knows the Coulomb
+            level; the breakaway torque at rest is typically up to 1.5x that); needs dq.
+        stiction_velocity : float
+            The speed below which a joint counts as sticking, rad/s.
+        smoothing : float
+            The detector's low-pass on tau_ext, s (module docstring), applied to each run
+            from its first sample before anything is learned, so the thresholds are those
+            of the smoothed residual the detector tests.
+
+        Returns
+        -------
+        DetectionThresholds
+            The learned thresholds, with how they were learned in ``info``.
+
+        Raises
+        ------
+        InputError
+            If a setting is out of its range, or ``stiction`` is given without dq.
         """
         from ._detection import fit_envelope, pool_runs
 
@@ -318,7 +413,13 @@ class DetectionThresholds:
 
     # -- plain JSON --------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        """A plain-JSON mapping (lists and numbers), e.g. for CAL.json under "detection"."""
+        """The thresholds as plain JSON data, e.g. for CAL.json under "detection".
+
+        Returns
+        -------
+        dict
+            Lists and numbers, with a format ``version``.
+        """
         return {
             "version": FORMAT_VERSION,
             "high": list(self.high),
@@ -339,7 +440,23 @@ class DetectionThresholds:
 
     @classmethod
     def from_dict(cls, mapping: Mapping[str, Any]) -> DetectionThresholds:
-        """Inverse of :meth:`to_dict` (clear errors for missing or malformed entries)."""
+        """Inverse of :meth:`to_dict`.
+
+        Parameters
+        ----------
+        mapping : mapping
+            The output of :meth:`to_dict` (e.g. read from JSON).
+
+        Returns
+        -------
+        DetectionThresholds
+            The thresholds.
+
+        Raises
+        ------
+        InputError
+            For missing or malformed entries, or another format version.
+        """
         from ._detection import thresholds_from_mapping
 
         return thresholds_from_mapping(cls, mapping, FORMAT_VERSION)
@@ -358,10 +475,28 @@ def friction_band(model: Any) -> np.ndarray | None:
 
 
 def load_thresholds(mapping: Mapping[str, Any], observer: str | None = None) -> DetectionThresholds:
-    """Thresholds from a plain mapping: :meth:`DetectionThresholds.to_dict`'s output, or a
-    calibration mapping (CAL.json) holding it under the key ``"detection"``, where
-    ``ndob calibrate`` stores one per observer (``{"gmob": {...}, "proposed": {...}}``):
-    ``observer`` (a registry name, ``_modified`` allowed) picks one."""
+    """Thresholds from a plain mapping.
+
+    Parameters
+    ----------
+    mapping : mapping
+        :meth:`DetectionThresholds.to_dict`'s output, or a calibration mapping (CAL.json)
+        holding it under the key ``"detection"``, where ``ndob calibrate`` stores one per
+        observer (``{"gmob": {...}, "proposed": {...}}``).
+    observer : str, optional
+        Picks the observer's entry of a calibration mapping (a registry name, ``_modified``
+        allowed).
+
+    Returns
+    -------
+    DetectionThresholds
+        The thresholds.
+
+    Raises
+    ------
+    InputError
+        If the mapping holds no thresholds (for that observer) or malformed ones.
+    """
     from ._detection import observer_mapping
 
     return DetectionThresholds.from_dict(observer_mapping(mapping, observer))
@@ -389,6 +524,17 @@ class CollisionDetector:
     ``detect(t, tau_ext, ...)`` over a whole run (batch; the same state machine, so the two
     give identical flags, links and events). Inputs are validated on every call of
     ``update``; :class:`ndob.Estimator` calls the unvalidated :meth:`update_fast`.
+
+    Parameters
+    ----------
+    thresholds : DetectionThresholds or mapping
+        The thresholds, or their :meth:`DetectionThresholds.to_dict` mapping (or a
+        calibration mapping, see :func:`load_thresholds`).
+
+    Raises
+    ------
+    InputError
+        If ``thresholds`` is neither.
     """
 
     def __init__(self, thresholds: DetectionThresholds | Mapping[str, Any]) -> None:
@@ -429,6 +575,7 @@ class CollisionDetector:
         return self._needs_dq
 
     def reset(self) -> None:
+        """Forget every sample: no contact, no joint active (as after construction)."""
         n, k = self.n, self._k
         self._active = np.zeros(n, dtype=bool)
         # per joint: |tau_ext - offset|, thr_high, thr_low of the last sample, onset of the
@@ -464,8 +611,34 @@ class CollisionDetector:
     def update(
         self, t: float, tau_ext: object, dq: object = None, ddq: object = None
     ) -> DetectorState:
-        """Process one sample: t (s, increasing), tau_ext (n,) N m, dq (n,) rad/s if the
-        envelope uses speed or acceleration, ddq (n,) rad/s^2 optional."""
+        """Process one sample.
+
+        Parameters
+        ----------
+        t : float
+            Time, s, after the last sample's.
+        tau_ext : array_like, shape (n,)
+            External joint torque, N m.
+        dq : array_like, shape (n,), optional
+            Joint velocity, rad/s; required if the envelope uses speed, acceleration or
+            stiction (:attr:`needs_velocity`).
+        ddq : array_like, shape (n,), optional
+            Joint acceleration, rad/s^2 (default: the filtered difference of dq).
+
+        Returns
+        -------
+        DetectorState
+            Whether there is a contact, the isolated link (1-based, 0 = none) and the
+            active joints.
+
+        Raises
+        ------
+        NonFiniteError
+            If ``t`` is not finite.
+        InputError
+            If ``t`` does not increase, ``dq`` is missing where needed, or a vector is
+            malformed.
+        """
         t = float(t)
         if not math.isfinite(t):
             raise NonFiniteError(f"t: expected a finite time, got {t!r}")
@@ -488,8 +661,25 @@ class CollisionDetector:
         dq: np.ndarray | None = None,
         ddq: np.ndarray | None = None,
     ) -> DetectorState:
-        """:meth:`update` without input checks (finite float64 arrays of shape (n,)); the
-        rule runs compiled (:func:`ndob.kernels.detector_update`)."""
+        """:meth:`update` without input checks; the rule runs compiled
+        (:func:`ndob.kernels.detector_update`).
+
+        Parameters
+        ----------
+        t : float
+            Time, s, after the last sample's.
+        tau : ndarray, shape (n,)
+            External joint torque, N m (finite float64).
+        dq : ndarray, shape (n,), optional
+            Joint velocity, rad/s (finite float64), where the thresholds need it.
+        ddq : ndarray, shape (n,), optional
+            Joint acceleration, rad/s^2.
+
+        Returns
+        -------
+        DetectorState
+            The state after this sample.
+        """
         if not self._needs_dq:
             mode, dq, ddq = 0, tau, tau  # not read
         elif ddq is None:
@@ -518,9 +708,31 @@ class CollisionDetector:
         ddq: object = None,
         force: object = None,
     ) -> DetectionResult:
-        """Run the detector (from a reset) over a whole run: t (N,) s, tau_ext (N, n) N m,
-        optional dq (N, n) rad/s, ddq (N, n) rad/s^2 and force (N, m) N for the events'
-        peak force. Returns a :class:`DetectionResult`."""
+        """Run the detector (from a reset) over a whole run.
+
+        Parameters
+        ----------
+        t : array_like, shape (N,)
+            Sample times, s, increasing.
+        tau_ext : array_like, shape (N, n)
+            External joint torque, N m.
+        dq : array_like, shape (N, n), optional
+            Joint velocity, rad/s (required where :attr:`needs_velocity`).
+        ddq : array_like, shape (N, n), optional
+            Joint acceleration, rad/s^2.
+        force : array_like, shape (N, m), optional
+            Contact force, N, for the events' peak force.
+
+        Returns
+        -------
+        DetectionResult
+            Per-sample flags, links and margins, and the events.
+
+        Raises
+        ------
+        InputError
+            For malformed or mismatched inputs, or dq missing where needed.
+        """
         from ._detection import run_batch
 
         t_a = _time(t)

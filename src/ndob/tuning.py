@@ -62,8 +62,38 @@ class ModelBounds:
 class TuningResult:
     """Observer gains from the paper's procedure, with the bounds they came from.
 
-    Units: sigma_M, sigma_m in kg m^2; Mbar, gamma in kg m^2/rad; zeta in kg m^2/s;
-    y in kg m^2/s (Y = y I_n); gamma_o, beta, rate in 1/s; k_a, a_v in 1/s.
+    Attributes
+    ----------
+    model : str
+        The model's name.
+    beta : float
+        Convergence rate asked for, 1/s.
+    alpha_v : float
+        Velocity-filter factor (> 1).
+    qd_max, qdd_max : tuple of float
+        Joint speed (rad/s) and acceleration (rad/s^2) limits used.
+    sigma_M, sigma_m : float
+        Largest and smallest eigenvalue of M(q) over the joint space, kg m^2.
+    Mbar : tuple of float
+        max ||dM/dq_i|| per joint, kg m^2/rad.
+    gamma : float
+        1.5 sum(Mbar), kg m^2/rad.
+    zeta : float
+        2 gamma ||qd_max||, kg m^2/s.
+    y : float
+        Y = y I_n, kg m^2/s (eq. 53).
+    gamma_o : float
+        The observer's rate, 1/s (= beta).
+    gamma_min : float
+        Smallest admissible Gamma for this y, 1/s.
+    k_a : float
+        ||qdd_max|| / (2 ||qd_max||), 1/s (assumption 31).
+    a_v : float
+        A_v = a_v I_n, 1/s.
+    rate : float
+        The guaranteed convergence rate (2 y - zeta) / (2 sigma_M), 1/s.
+    conditions : tuple of Condition
+        The paper's stability conditions, each with its two sides and whether it holds.
     """
 
     model: str
@@ -89,16 +119,36 @@ class TuningResult:
         return all(c.ok for c in self.conditions)
 
     def to_dict(self) -> dict:
+        """Every field as plain data.
+
+        Returns
+        -------
+        dict
+            The fields, ``conditions`` as a list of dicts.
+        """
         d = asdict(self)
         d["conditions"] = [asdict(c) for c in self.conditions]
         return d
 
     def summary(self) -> dict[str, float]:
-        """The CLI's --json object."""
+        """The main numbers, as the CLI's ``--json`` prints them.
+
+        Returns
+        -------
+        dict of str to float
+            sigma_M, zeta, gamma, y, gamma_o, k_a, a_v, beta and alpha_v.
+        """
         keys = ("sigma_M", "zeta", "gamma", "y", "gamma_o", "k_a", "a_v", "beta", "alpha_v")
         return {k: float(getattr(self, k)) for k in keys}
 
     def to_json(self) -> str:
+        """:meth:`summary` as strict JSON.
+
+        Returns
+        -------
+        str
+            One JSON object.
+        """
         return dumps(self.summary())
 
 
@@ -163,7 +213,30 @@ def model_bounds(model: RobotModel, seed: int = 0, starts: int = 6) -> ModelBoun
 
     A joint on which M depends by less than 1e-9 (relative to the largest ||dM/dq_i||, or
     absolute below 1) at eight random probes is held at mid-range during the search; its
-    Mbar_i is the largest ||dM/dq_i|| seen (exactly 0 when M does not depend on it)."""
+    Mbar_i is the largest ||dM/dq_i|| seen (exactly 0 when M does not depend on it).
+
+    Parameters
+    ----------
+    model : RobotModel or str
+        The model (or a built-in name or URDF path), with joint limits.
+    seed : int
+        Seed of the random probes and the Sobol sequence.
+    starts : int
+        Nelder-Mead refinements per quantity (>= 1).
+
+    Returns
+    -------
+    ModelBounds
+        sigma_M, sigma_m (kg m^2), Mbar (kg m^2/rad) and the pose of sigma_M (rad).
+
+    Raises
+    ------
+    InputError
+        If ``seed`` or ``starts`` is not an integer of the allowed range, or the model is
+        not a model.
+    ModelError
+        If M(q) is not positive definite somewhere in the joint box.
+    """
     model = _model(model)
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
         raise InputError(f"seed: expected an integer, got {seed!r}")
@@ -302,11 +375,34 @@ def tune(
     qdd_max: object = None,
     bounds: ModelBounds | None = None,
 ) -> TuningResult:
-    """Gains of the proposed NDOB (and Mohammadi's, Y_Moptimal = Y_optimal) for a
-    convergence rate ``beta`` (1/s) and velocity-filter factor ``alpha_v`` (> 1).
+    """Gains of the proposed NDOB (and Mohammadi's, Y_Moptimal = Y_optimal), Sec. 3.3.
 
-    ``model`` is a RobotModel, a built-in model name or a URDF path. Raises
-    :class:`GainError` naming the condition that the choice breaks.
+    Parameters
+    ----------
+    model : RobotModel or str
+        The model, a built-in model name or a URDF path.
+    beta : float
+        Convergence rate, 1/s (> 0).
+    alpha_v : float
+        Velocity-filter factor (> 1).
+    qd_max : float or sequence of float, optional
+        Joint speed limits, rad/s (default: the model's).
+    qdd_max : float or sequence of float, optional
+        Joint acceleration limits, rad/s^2 (default: the model's).
+    bounds : ModelBounds, optional
+        Precomputed :func:`model_bounds` (default: searched now).
+
+    Returns
+    -------
+    TuningResult
+        The gains y (kg m^2/s) and a_v (1/s), the bounds and the stability conditions.
+
+    Raises
+    ------
+    GainError
+        If ``beta`` or ``alpha_v`` breaks a condition (naming it).
+    InputError
+        For malformed numbers, limits or bounds.
     """
     model = _model(model)
     n = model.n
@@ -376,8 +472,29 @@ def tune(
 def check_gains(
     tuning: TuningResult, y: float | None = None, a_v: float | None = None
 ) -> tuple[Condition, ...]:
-    """Re-evaluate the stability conditions for user-chosen ``y``/``a_v`` and raise
-    :class:`GainError` naming every condition that fails."""
+    """Re-evaluate the paper's stability conditions for user-chosen gains.
+
+    Parameters
+    ----------
+    tuning : TuningResult
+        The tuning whose bounds the conditions use (:func:`tune`).
+    y : float, optional
+        Y = y I_n, kg m^2/s (default: the tuning's).
+    a_v : float, optional
+        A_v = a_v I_n, 1/s (default: the tuning's).
+
+    Returns
+    -------
+    tuple of Condition
+        Every condition, all holding.
+
+    Raises
+    ------
+    GainError
+        Naming every condition that fails.
+    InputError
+        If ``tuning`` is not a TuningResult or a gain is not positive.
+    """
     if not isinstance(tuning, TuningResult):
         raise InputError(f"tuning: expected a TuningResult, got {type(tuning).__name__}")
     y = tuning.y if y is None else positive(y, "y")

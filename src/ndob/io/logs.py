@@ -167,8 +167,42 @@ def read_log(
     With ``columns`` (text form, mapping, :class:`~ndob.io.schema.LogSchema` or a
     .json/.toml schema file) or any unit option, the result is the canonical frame
     t, q1..qn, dq1..dqn (when logged), tau1..taun in SI units, see
-    :mod:`ndob.io.schema`. ``n`` is the model's joint count (None: as found); ``notes``
-    collects what the reader changed (also issued as LogNoteWarning).
+    :mod:`ndob.io.schema`.
+
+    Parameters
+    ----------
+    path : str or path
+        The log, ``.csv`` (optionally compressed) or ``.parquet``.
+    columns : str, mapping, LogSchema or path, optional
+        Column mapping, e.g. ``"t=0,q=1:7,tau=13:19"`` (0-based positions of a header-less
+        file), ``"q=position_{i},tau=effort_{i},t=time"``, or a .json/.toml schema file.
+    n : int, optional
+        The model's joint count (None: as found in the file).
+    angle_unit : {"rad", "deg"}, optional
+        Unit of q and dq in the file (default rad).
+    time_unit : {"s", "ms", "us", "ns"}, optional
+        Unit of t in the file (default s).
+    torque_scale : float or sequence of float, optional
+        tau = scale x column (+ offset): one value or one per joint, e.g. drive gains in
+        N m/A for motor currents.
+    torque_offset : float or sequence of float, optional
+        Torque offset(s), N m.
+    header : bool, optional
+        Whether the CSV has a header line (default: detected).
+    notes : list of str, optional
+        Collects what the reader changed (also issued as LogNoteWarning).
+
+    Returns
+    -------
+    pandas.DataFrame
+        The table as written, or with mapping options the canonical frame.
+
+    Raises
+    ------
+    LogFormatError
+        If the file cannot be read as a log or the mapping does not fit its columns.
+    InputError
+        If the path or an option is malformed.
     """
     from .schema import read_mapped
     from .tables import read_table
@@ -187,10 +221,30 @@ def read_log(
 
 
 def write_log(frame, path: str | os.PathLike[str]) -> Path:
-    """Write a DataFrame as CSV or Parquet (by extension), atomically. Returns the path.
+    """Write a DataFrame as CSV or Parquet (by extension), atomically.
 
     CSV keeps every float exactly (shortest round-trip representation), so a log written
     and read back gives bit-identical arrays in both formats.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        The table to write (e.g. a canonical log or :meth:`ndob.ObserverRun.to_frame`).
+    path : str or path
+        The output, ``.csv`` (optionally ``.gz``, ``.bz2``, ``.xz``, ``.zst``) or
+        ``.parquet``; written to a temporary file and renamed, never half-written.
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+
+    Raises
+    ------
+    LogFormatError
+        If the path has another extension.
+    InputError
+        If the path cannot be written.
     """
     p = check_log_path(path, for_writing=True, probe=False)  # atomic_path creates the file
     fmt = log_format(p)

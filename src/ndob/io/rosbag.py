@@ -90,11 +90,38 @@ def read_bag(
     model: object = None,
     notes: list[str] | None = None,
 ):
-    """Read sensor_msgs/JointState messages of ``topic`` into the canonical frame
-    t (s from the first message), q1..qn (rad), dq1..dqn (rad/s, when logged), tau1..taun
-    (N m), joint i being ``joint_names[i-1]`` (default: the model's joint names, see
-    :func:`model_joint_names`; without a model, the joints of the first message in its
-    order). See the module docstring for the matching and the time base."""
+    """Read sensor_msgs/JointState messages of ``topic`` into the canonical frame.
+
+    See the module docstring for the matching of joint names and the time base.
+
+    Parameters
+    ----------
+    path : str or path
+        A ROS 1 ``.bag``, a ROS 2 bag directory, a ``.db3`` or an ``.mcap`` file.
+    topic : str
+        The JointState topic.
+    joint_names : sequence of str, optional
+        Joint i of the log is ``joint_names[i-1]`` (default: the model's joint names, see
+        :func:`model_joint_names`; without a model, the joints of the first message in its
+        order).
+    model : RobotModel or str, optional
+        The model whose joint names to take.
+    notes : list of str, optional
+        Collects what the reader changed or skipped (also issued as warnings).
+
+    Returns
+    -------
+    pandas.DataFrame
+        t (s from the first message), q1..qn (rad), dq1..dqn (rad/s, when logged),
+        tau1..taun (N m, the ``effort`` field).
+
+    Raises
+    ------
+    InputError
+        If the path does not exist or the joint names are not distinct.
+    LogFormatError
+        If the bag has no such topic, the topic is not JointState, or the bag cannot be read.
+    """
     if joint_names is None and model is not None:
         joint_names = model_joint_names(model)
     if joint_names is not None:

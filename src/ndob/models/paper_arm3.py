@@ -202,5 +202,17 @@ class PaperArm3(AnalyticModel):
 
 
 def paper_arm3(params: Arm3Params | None = None) -> PaperArm3:
-    """The paper's 3-DOF simulation arm with the nominal parameters of Table 1."""
+    """The paper's 3-DOF simulation arm with the nominal parameters of Table 1.
+
+    Parameters
+    ----------
+    params : Arm3Params, optional
+        Other parameters: Table 1's rho terms (inertia kg m^2, gravity N m, friction) and
+        the link lengths (m); default Table 1's.
+
+    Returns
+    -------
+    PaperArm3
+        The closed-form model (end-effector point ``"tip"``).
+    """
     return PaperArm3(params)

@@ -112,5 +112,17 @@ class PaperScara2(AnalyticModel):
 
 
 def paper_scara2(params: Scara2Params | None = None) -> PaperScara2:
-    """The paper's experimental SCARA with the nominal parameters of Table 3."""
+    """The paper's experimental SCARA with the nominal parameters of Table 3.
+
+    Parameters
+    ----------
+    params : Scara2Params, optional
+        Other parameters: Table 3's inertia terms (kg m^2), friction and link lengths (m);
+        default Table 3's.
+
+    Returns
+    -------
+    PaperScara2
+        The closed-form planar model.
+    """
     return PaperScara2(params)

@@ -24,10 +24,31 @@ def available_models() -> list[str]:
 
 
 def load_model(spec: str | RobotModel, **kwargs: object) -> RobotModel:
-    """Return a model from a built-in name, a URDF path or a calibration file (``.json``,
-    written by ``ndob calibrate``; str or path object), or pass a
-    model object through. ``kwargs`` go to the model's factory (``from_urdf`` options for
-    URDF robots)."""
+    """Return a model from a built-in name, a URDF path or a calibration file.
+
+    Parameters
+    ----------
+    spec : str, path or RobotModel
+        A built-in name (:func:`ndob.models.registry.available_models`), a ``.urdf`` path,
+        a calibration file (``.json``, written by ``ndob calibrate``), or a model object,
+        passed through.
+    **kwargs
+        Options of the model's factory (``from_urdf`` options for URDF robots, e.g.
+        ``ee_frame``, ``locked_joints``).
+
+    Returns
+    -------
+    RobotModel
+        The model.
+
+    Raises
+    ------
+    UnknownNameError
+        If ``spec`` is neither a known name, a ``.urdf``/``.json`` path nor a model.
+    InputError
+        If options are given with a model object or a calibration file, or do not apply to
+        the factory.
+    """
     if isinstance(spec, os.PathLike):
         spec = os.fspath(spec)
     if not isinstance(spec, str):

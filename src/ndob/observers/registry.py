@@ -32,7 +32,22 @@ def _key(name: str) -> str:
 
 
 def register_observer(name: str, cls: type[DisturbanceObserver]) -> None:
-    """Register ``cls`` under ``name`` (replacing an earlier registration of that name)."""
+    """Register an observer class under a name, for ``--observer`` and :func:`make_observer`.
+
+    Replaces an earlier registration of that name.
+
+    Parameters
+    ----------
+    name : str
+        The name (case-insensitive, ``-`` and ``_`` alike; not ending in ``_modified``).
+    cls : type
+        A subclass of :class:`ndob.DisturbanceObserver`.
+
+    Raises
+    ------
+    InputError
+        If ``name`` is empty or ends in ``_modified``, or ``cls`` is not an observer class.
+    """
     if not isinstance(name, str) or not name.strip() or _key(name).endswith(_MODIFIED):
         raise InputError(
             f"name: expected a non-empty observer name without '_modified', got {name!r}"
@@ -43,7 +58,13 @@ def register_observer(name: str, cls: type[DisturbanceObserver]) -> None:
 
 
 def observer_names() -> list[str]:
-    """The registered observer names (as the CLI shows them: with ``-``)."""
+    """The registered observer names.
+
+    Returns
+    -------
+    list of str
+        The names as the CLI shows them (with ``-``), in registration order.
+    """
     return [k.replace("_", "-") for k in _REGISTRY]
 
 
@@ -80,7 +101,36 @@ def make_observer(
     dt: float,
     modified: bool | None = None,
 ) -> DisturbanceObserver:
-    """Build the observer registered under ``name`` from its constructor's gain parameters,
-    e.g. ``make_observer("proposed", model, {"y": 41.0, "a_v": 200.0}, dt=0.001)``."""
+    """Build the observer registered under ``name`` from its constructor's gain parameters.
+
+    E.g. ``make_observer("proposed", model, {"y": 41.0, "a_v": 200.0}, dt=0.001)``.
+
+    Parameters
+    ----------
+    name : str
+        A registered name (:func:`observer_names`), optionally with ``_modified``.
+    model : RobotModel
+        Nominal model.
+    gains : mapping
+        The constructor's gain parameters by name (the class's ``gain_names``), in their
+        units (e.g. ``y`` kg m^2/s, ``a_v`` and ``gain`` 1/s).
+    dt : float
+        Control period, s.
+    modified : bool, optional
+        Put the model's friction into the known dynamics (default: as the name says).
+
+    Returns
+    -------
+    DisturbanceObserver
+        The new observer.
+
+    Raises
+    ------
+    UnknownNameError
+        If no observer is registered under ``name``.
+    InputError
+        If the gains do not match the class's gain names, or ``modified=False`` contradicts
+        a ``_modified`` name.
+    """
     key, mod = parse_observer_name(name, modified)
     return _REGISTRY[key].from_gains(model, gains, dt, modified=mod)
