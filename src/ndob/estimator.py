@@ -43,13 +43,25 @@ __all__ = ["Estimator", "Tick"]
 class Tick(NamedTuple):
     """One control period's estimate.
 
-    t : s since reset; tau_ext : (n,) N m external joint torque; tau_d : (n,) N m lumped
-    disturbance; velocity : (n,) rad/s the observer's velocity; wrench : the contact force
-    [fx, fy, fz, mx, my, mz] (N, N m) at ``frame``'s origin in ``expressed_in`` axes
-    (:func:`ndob.contact_wrench`; for a model without frame Jacobians the end-effector
-    force (m,) N of :func:`ndob.contact_force`), None without ``frame``; contact : whether the
-    detector flags a contact (False without detector); link : the isolated link (1-based,
-    0 = none).
+    Attributes
+    ----------
+    t : float
+        Time since reset, s.
+    tau_ext : ndarray, shape (n,)
+        External joint torque, N m (the sign of :class:`ndob.StepResult`).
+    tau_d : ndarray, shape (n,)
+        Lumped disturbance, N m.
+    velocity : ndarray, shape (n,)
+        The observer's velocity, rad/s.
+    wrench : ndarray or None
+        The wrench the robot exerts on the environment, [fx, fy, fz, mx, my, mz] (N, N m),
+        at ``frame``'s origin in ``expressed_in`` axes (:func:`ndob.contact_wrench`; for a
+        model without frame Jacobians the end-effector force (m,) N of
+        :func:`ndob.contact_force`); None without ``frame``.
+    contact : bool
+        Whether the detector flags a contact (False without detector).
+    link : int
+        The isolated link (1-based, 0 = none).
     """
 
     t: float
@@ -99,8 +111,18 @@ class Estimator:
     expressed_in : "world" or "local"
         Axes of the wrench (URDF models).
     detector : CollisionDetector, DetectionThresholds, mapping or None
+        The collision detector run on tau_ext every tick (thresholds or their mapping are
+        wrapped in a :class:`ndob.CollisionDetector`); None: no detection.
     cond_max : float
         Condition number above which the wrench solve is damped.
+
+    Raises
+    ------
+    InputError
+        If ``observer`` is not an observer, or ``frame`` or ``expressed_in`` is not one of
+        the model's.
+    ShapeError
+        If the detector's thresholds are for another number of joints.
     """
 
     def __init__(
@@ -189,8 +211,21 @@ class Estimator:
 
     # -- state -------------------------------------------------------------------------
     def reset(self, q0: object, dq0: object = None) -> Tick:
-        """Start at the first sample q0 (rad); dq0 (rad/s) the initial velocity (default 0,
-        the measured velocity for observers that need one)."""
+        """Start at the first sample.
+
+        Parameters
+        ----------
+        q0 : array_like, shape (n,)
+            Joint positions, rad.
+        dq0 : array_like, shape (n,), optional
+            The initial velocity, rad/s (default 0; the measured velocity for observers
+            that need one).
+
+        Returns
+        -------
+        Tick
+            The estimate at the first sample (zero disturbance).
+        """
         q0 = np.array(vector(q0, self.n, "q0"))
         v0 = np.zeros(self.n) if dq0 is None else np.array(vector(dq0, self.n, "dq0"))
         self._t = 0.0
@@ -220,8 +255,35 @@ class Estimator:
         *,
         dt: float | None = None,
     ) -> Tick:
-        """One control period: q (rad) and dq (rad/s, observers that need it) measured at
-        its end, tau (N m) applied during it; dt (s) if not the observer's."""
+        """One control period.
+
+        Parameters
+        ----------
+        q : ndarray, shape (n,)
+            Joint positions measured at the end of the period, rad.
+        tau : ndarray, shape (n,)
+            Joint torque applied during the period, N m.
+        dq : ndarray, shape (n,), optional
+            Joint velocity measured at the end of the period, rad/s (observers that need
+            it).
+        dt : float, optional
+            The period's length, s (default: the observer's dt).
+
+        Returns
+        -------
+        Tick
+            The estimate at the end of the period.
+
+        Raises
+        ------
+        InputError
+            If ``reset`` was not called, ``dq`` is missing for an observer that needs it,
+            or the inputs are malformed.
+        ModelError
+            If M(q) is not positive definite.
+        NonFiniteError
+            If the estimate is not finite (non-finite inputs).
+        """
         if not self._started:
             raise InputError("Estimator: call reset(q0) before tick()")
         try:

@@ -311,7 +311,9 @@ def replay(
         Shortcuts for the paper's observers, see :func:`observer_gains`.
     contact
         Also estimate the contact force at the model's end-effector point (needs
-        ``model.jacobian``); ``cond_max`` as in :func:`ndob.contact_force`.
+        ``model.jacobian``).
+    cond_max
+        Above this cond(J) the force solve is damped, as in :func:`ndob.contact_force`.
     wrench, frame, expressed_in
         ``wrench=True``: the 6-D wrench (force fx fy fz and moment mx my mz) instead of the
         force; ``frame``: at this frame of the model instead of its end-effector point;
@@ -326,11 +328,28 @@ def replay(
         :class:`LogGapWarning` unless ``warn=False``).
     chunk
         Samples per batch segment (bounds the memory: ~ chunk n^2 doubles a few times).
+    warn
+        Issue a :class:`LogGapWarning` for long steps.
 
-    Raises :class:`ndob.LogFormatError` for a log that cannot be replayed (missing columns,
-    NaN/inf, non-increasing t, joint positions outside the model's range by more than
-    :data:`ndob.io.checks.DEFAULT_MARGIN`: the message names the row), :class:`ndob.UnknownNameError`
-    for an unknown observer, :class:`ndob.InputError`/:class:`ndob.GainError` for gains.
+    Returns
+    -------
+    ObserverRun
+        One row per sample of the log: tau_d, tau_ext (N m), the velocity (rad/s) and, with
+        ``contact``, the force (N) or wrench (N, N m) with cond(J).
+
+    Raises
+    ------
+    LogFormatError
+        For a log that cannot be replayed (missing columns, NaN/inf, non-increasing t,
+        joint positions outside the model's range by more than
+        :data:`ndob.io.checks.DEFAULT_MARGIN`: the message names the row).
+    UnknownNameError
+        For an unknown observer name.
+    InputError
+        For malformed options.
+    GainError
+        For gains that are missing, not positive, or break the paper's conditions (with
+        ``beta``/``alpha_v``).
     """
     model = resolve_model(model, observer)
     n = int(model.n)

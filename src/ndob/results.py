@@ -24,19 +24,40 @@ class ObserverRun:
 
     Attributes
     ----------
-    t : (N,) s
-    tau_d : (N, n) N m, estimate of the lumped disturbance in M qdd + h = tau + tau_d
-    tau_ext : (N, n) N m, estimated external torque tau_e = J^T f_e (-tau_d - f(velocity)
-        for the original observers, -tau_d for the modified ones)
-    velocity : (N, n) rad/s, the velocity the observer used (its own estimate for the
-        proposed observer, the log's dq otherwise)
-    force : (N, m) N or None, contact force f_e at the end-effector frame, base axes
-        (from J(q)^T f_e = tau_e, damped near singularities); None without contact output
-    cond : (N,) or None, condition number of J(q) at each row
-    damped : (N,) bool or None, rows where the force solve was damped (cond > cond_max)
-    observer, model : names; gains : the gains used; gaps : steps > gap_factor x median dt
-    method : "batch" or "step"; elapsed_s : wall time of the evaluation
-    notes : what was done to the input on the way (repeated rows dropped, units, ...)
+    observer : str
+        The observer's name (``"<kind>_modified"`` for a modified observer).
+    model : str
+        The model's name.
+    t : ndarray, shape (N,)
+        Sample times, s.
+    tau_d : ndarray, shape (N, n)
+        Estimate of the lumped disturbance in M qdd + h = tau + tau_d, N m.
+    tau_ext : ndarray, shape (N, n)
+        Estimated external torque tau_e = J^T f_e, N m (-tau_d - f(velocity) for the
+        original observers, -tau_d for the modified ones).
+    velocity : ndarray, shape (N, n)
+        The velocity the observer used, rad/s (its own estimate for the proposed observer,
+        the log's dq otherwise).
+    force : ndarray, shape (N, m), or None
+        Contact force f_e the robot exerts on the environment at the end-effector frame,
+        N, base axes (from J(q)^T f_e = tau_e, damped near singularities); with a wrench
+        (m = 6) also the moments, N m; None without contact output.
+    cond : ndarray, shape (N,), or None
+        Condition number of J(q) at each row.
+    damped : ndarray of bool, shape (N,), or None
+        Rows where the force solve was damped (cond > cond_max).
+    gains : dict
+        The gains used, by name.
+    gaps : list
+        Steps longer than gap_factor x the median dt.
+    dt_median : float
+        The median time step, s.
+    method : str
+        "batch" or "step".
+    elapsed_s : float
+        Wall time of the evaluation, s.
+    notes : list of str
+        What was done to the input on the way (repeated rows dropped, units, ...).
     """
 
     observer: str
@@ -80,8 +101,21 @@ class ObserverRun:
         return self.n_samples / self.elapsed_s if self.elapsed_s > 0 else float("inf")
 
     def to_frame(self, *, tau_ext: bool = True, velocity: bool | None = None):
-        """A DataFrame: ``t``, ``tau_d1..n``, ``v1..n`` (proposed observer, or ``velocity=True``),
-        ``tau_ext1..n``, and with contact output ``fx, fy, fz`` (base frame) and ``cond``."""
+        """The run as a table, one row per sample.
+
+        Parameters
+        ----------
+        tau_ext : bool
+            Include the ``tau_ext1..n`` columns.
+        velocity : bool, optional
+            Include the ``v1..n`` columns (default: for the proposed observer only).
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``t``, ``tau_d1..n``, ``v1..n``, ``tau_ext1..n``, and with contact output
+            ``fx, fy, fz`` (N; with a wrench also ``mx, my, mz``, N m) and ``cond``.
+        """
         import pandas as pd
 
         n = self.n
@@ -98,11 +132,31 @@ class ObserverRun:
         return pd.DataFrame(cols)
 
     def write(self, path: str | os.PathLike[str]) -> Path:
-        """Write :meth:`to_frame` as CSV or Parquet (by extension), atomically."""
+        """Write :meth:`to_frame` as CSV or Parquet (by extension), atomically.
+
+        Parameters
+        ----------
+        path : str or path
+            The output file, ``.csv`` or ``.parquet``.
+
+        Returns
+        -------
+        pathlib.Path
+            The path written.
+        """
         return write_log(self.to_frame(), path)
 
     def summary(self) -> dict[str, Any]:
-        """Plain numbers for printing or JSON."""
+        """Plain numbers for printing or JSON.
+
+        Returns
+        -------
+        dict
+            observer, model, samples, duration (s), median dt (s), gaps, notes, gains,
+            method, elapsed time (s), samples per second, the largest |tau_d| per joint
+            (N m) and, with contact output, the largest force (N), cond(J) and the number
+            of damped rows.
+        """
         out: dict[str, Any] = {
             "observer": self.observer,
             "model": self.model,
@@ -133,9 +187,25 @@ class ObserverRun:
     ):
         """Figure of tau_d, the velocity (proposed) and the contact force against t.
 
-        ``force_true`` (N, m) adds a reference force (e.g. a sensor) to the force panel.
-        With ``path`` (.png, .pdf or .svg) the figure is also written, atomically.
-        Returns the matplotlib Figure.
+        Parameters
+        ----------
+        path : str or path, optional
+            Also write the figure (.png, .pdf or .svg), atomically.
+        force_true : ndarray, shape (N, m), optional
+            A reference force (e.g. a sensor), N, added to the force panel.
+        title : str, optional
+            The figure's title.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure.
+
+        Raises
+        ------
+        InputError
+            If ``force_true`` is given without contact output or with another shape, or
+            ``path`` has another extension.
         """
         from matplotlib.figure import Figure
 

@@ -80,13 +80,43 @@ STREAM_ROWS = 1_000_000
 class StreamedReplay:
     """What :func:`replay_to_file` did (the estimates are in the file ``out``).
 
-    n_samples : rows written; t_first, t_last : s; dt_median : s, of the replayed rows;
-    gaps : steps > gap_factor x dt_median; notes : about the estimates (undetermined
-    force rows); log_notes : what was done to the log (repeated rows dropped, units);
-    timing : the timing report of the replayed rows; max_abs_tau_d : per joint, N m;
-    max_force_N, max_cond, damped_rows : of the contact force (None without it);
-    elapsed_s : time in the observer and the force solve; wall_s : the whole call;
-    chunks : chunks replayed.
+    Attributes
+    ----------
+    observer, model : str
+        The observer's and the model's names.
+    out : str
+        The output file.
+    n_samples : int
+        Rows written.
+    t_first, t_last : float
+        Times of the first and last row, s.
+    dt_median : float
+        Median time step of the replayed rows, s.
+    gains : dict
+        The gains used, by name.
+    method : str
+        "batch" or "step".
+    max_abs_tau_d : tuple of float
+        The largest |tau_d| per joint, N m.
+    timing : TimingReport
+        The timing report of the replayed rows.
+    gaps : tuple of Gap
+        Steps longer than gap_factor x dt_median.
+    notes : tuple of str
+        About the estimates (undetermined force rows).
+    log_notes : tuple of str
+        What was done to the log (repeated rows dropped, units).
+    max_force_N, max_cond, damped_rows : float, float, int or None
+        Of the contact force: the largest |f| (N), the largest cond(J), the rows damped
+        (None without a force).
+    elapsed_s : float
+        Time in the observer and the force solve, s.
+    wall_s : float
+        Time of the whole call, s.
+    chunks : int
+        Chunks replayed.
+    columns : tuple of str
+        The columns written.
     """
 
     observer: str
@@ -116,7 +146,13 @@ class StreamedReplay:
         return self.n_samples / self.elapsed_s if self.elapsed_s > 0 else float("inf")
 
     def summary(self) -> dict[str, Any]:
-        """The keys of :meth:`ndob.ObserverRun.summary` (plain numbers), plus ``wall_s``."""
+        """Plain numbers for printing or JSON.
+
+        Returns
+        -------
+        dict
+            The keys of :meth:`ndob.ObserverRun.summary`, plus ``wall_s``.
+        """
         out: dict[str, Any] = {
             "observer": self.observer,
             "model": self.model,
@@ -177,14 +213,44 @@ def replay_to_file(
     """Replay the log file ``log`` (.csv[.gz|.bz2|.xz|.zst] or .parquet) into the file
     ``out`` (.csv or .parquet), holding ``chunk_rows`` rows at a time.
 
-    The options are those of :func:`ndob.replay` (observer, gains, contact force or wrench,
-    method, gap_factor, chunk = batch segment) and of reading a log (:func:`ndob.io.read_log`:
-    ``columns`` mapping and the unit options; ``torque``: ``"held"`` or ``"sampled"``, see
-    :mod:`ndob.io.torque`; repeated rows are dropped unless ``keep_repeated``, as
-    :func:`ndob.io.clean_log` does). The file holds the columns of
-    :meth:`ndob.ObserverRun.to_frame` and equals what ``ndob.replay(...).write(out)`` writes
-    to rounding (1e-12). Raises the errors of :func:`ndob.replay`; the output is written
-    all-or-none. Returns a :class:`StreamedReplay`.
+    The file holds the columns of :meth:`ndob.ObserverRun.to_frame` and equals what
+    ``ndob.replay(...).write(out)`` writes, to rounding; it is written all-or-none.
+
+    Parameters
+    ----------
+    log : str or path
+        The log file (.csv[.gz|.bz2|.xz|.zst] or .parquet).
+    model : RobotModel, str or None
+        As for :func:`ndob.replay`.
+    observer : str or DisturbanceObserver
+        As for :func:`ndob.replay`.
+    out : str or path
+        The output file (.csv or .parquet); required.
+    gains, modified, y, a_v, gain, beta, alpha_v, qd_max, qdd_max
+        The observer's gains, as for :func:`ndob.replay`.
+    contact, cond_max, wrench, frame, expressed_in
+        The contact force or wrench, as for :func:`ndob.replay`.
+    method, gap_factor, chunk, warn
+        As for :func:`ndob.replay` (``chunk``: samples per batch segment).
+    chunk_rows : int
+        Rows read, replayed and written at a time (>= 2; bounds the memory).
+    torque : {"held", "sampled"}
+        The log's torque convention (see :mod:`ndob.io.torque`).
+    keep_repeated : bool
+        Keep repeated rows (by default they are dropped, as :func:`ndob.io.clean_log` does).
+    columns, angle_unit, time_unit, torque_scale, torque_offset, header
+        Reading the log, as for :func:`ndob.read_log`.
+
+    Returns
+    -------
+    StreamedReplay
+        What was replayed and written, with the summary numbers.
+
+    Raises
+    ------
+    InputError
+        If ``out`` is missing or is the input log, or ``torque`` or ``chunk_rows`` is
+        malformed (and the errors of :func:`ndob.replay`).
     """
     wall = time.perf_counter()
     if out is None:

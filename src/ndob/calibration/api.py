@@ -28,8 +28,22 @@ __all__ = ["CalibrationResult", "calibrate"]
 class CalibrationResult:
     """The calibrated model, the chosen gains per observer and the report.
 
-    ``gains[name]`` is the dict to pass to ``ndob.replay(..., observer=name + "_modified")``
-    (the calibrated friction belongs in the known dynamics); ``report`` is JSON-ready.
+    Attributes
+    ----------
+    model : CalibratedModel
+        The calibrated model (inertial parameters, rotor inertia, friction, payload).
+    gains : dict of str to dict
+        ``gains[name]`` is the dict to pass to ``ndob.replay(..., observer=name +
+        "_modified")`` (the calibrated friction belongs in the known dynamics).
+    report : dict
+        What was identified and how well, JSON-ready.
+    choices : dict of str to GainChoice
+        Each observer's gain choice with its trade-off curve.
+    identification : Identification or None
+        The identification's details.
+    detection : dict of str to DetectionThresholds
+        Collision-detection thresholds per observer, learned from the training logs'
+        residual with the chosen gains (modified observers).
     """
 
     model: CalibratedModel
@@ -42,6 +56,14 @@ class CalibrationResult:
     detection: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
+        """The calibration file's content.
+
+        Returns
+        -------
+        dict
+            format, version, model, gains, observer variant, report and the detection
+            thresholds, as plain JSON data.
+        """
         out = {
             "format": FORMAT,
             "version": VERSION,
@@ -55,7 +77,23 @@ class CalibrationResult:
         return out
 
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the calibration file (JSON, atomically); ``ndob.load_model(path)`` reads it."""
+        """Write the calibration file (JSON, atomically); ``ndob.load_model(path)`` reads it.
+
+        Parameters
+        ----------
+        path : str or path
+            A ``.json`` file name.
+
+        Returns
+        -------
+        pathlib.Path
+            The path written.
+
+        Raises
+        ------
+        InputError
+            If ``path`` is not a ``.json`` file name.
+        """
         from ..io.logs import atomic_path
 
         p = Path(path)
@@ -67,7 +105,13 @@ class CalibrationResult:
         return p
 
     def summary(self) -> str:
-        """A few lines for the terminal."""
+        """A few lines for the terminal.
+
+        Returns
+        -------
+        str
+            The identification, residuals before and after, gains and thresholds.
+        """
         r = self.report
         lines = [f"calibrated {self.model.base_name} -> {self.model.name}"]
         ident = r.get("identification", {})
@@ -118,7 +162,18 @@ class CalibrationResult:
         return "\n".join(lines)
 
     def plot(self, path: str | os.PathLike[str]) -> Path:
-        """Residual RMS per joint before/after and the gain trade-off curves."""
+        """Residual RMS per joint before/after and the gain trade-off curves.
+
+        Parameters
+        ----------
+        path : str or path
+            The figure to write (.png, .pdf or .svg).
+
+        Returns
+        -------
+        pathlib.Path
+            The path written.
+        """
         import matplotlib
 
         matplotlib.use("Agg")
@@ -284,6 +339,8 @@ def calibrate(
         Bound on the 90 % time of an external-torque step (s) for the gains.
     payload, frame
         Identify a payload at ``frame`` from logs recorded with it, on a calibrated model.
+    observers
+        The observers whose gains and thresholds are chosen (registry names).
     ridge, window, gain_samples
         Prior weight (see :mod:`ndob.calibration.identify`; ``"auto"``: chosen by blocked
         cross-validation on the training logs, :mod:`ndob.calibration.ridge`),
@@ -291,6 +348,12 @@ def calibrate(
     smoothing
         s, the collision detector's low-pass on tau_ext for the stored detection thresholds
         (:attr:`ndob.DetectionThresholds.smoothing`; 0: none).
+
+    Returns
+    -------
+    CalibrationResult
+        The calibrated model, the gains and thresholds per observer, and the report;
+        ``save`` writes it as CAL.json.
     """
     from threadpoolctl import threadpool_limits
 

@@ -48,27 +48,95 @@ class RobotModel(Protocol):
     q_max: np.ndarray | None
 
     def mass(self, q: np.ndarray) -> np.ndarray:
-        """Inertia matrix M(q), shape (n, n), kg m^2."""
+        """Inertia matrix M(q).
+
+        Parameters
+        ----------
+        q : ndarray, shape (n,)
+            Joint positions, rad.
+
+        Returns
+        -------
+        ndarray
+            M(q), shape (n, n), kg m^2 (symmetric positive definite).
+        """
         ...
 
     def coriolis(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Coriolis/centrifugal matrix C(q, v), shape (n, n), with Mdot = C + C^T."""
+        """Coriolis/centrifugal matrix C(q, v), with Mdot = C + C^T.
+
+        Parameters
+        ----------
+        q : ndarray, shape (n,)
+            Joint positions, rad.
+        v : ndarray, shape (n,)
+            Joint velocities, rad/s.
+
+        Returns
+        -------
+        ndarray
+            C(q, v), shape (n, n), kg m^2/s (C v in N m).
+        """
         ...
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
-        """Gravity torque g(q), shape (n,), N m."""
+        """Gravity torque g(q).
+
+        Parameters
+        ----------
+        q : ndarray, shape (n,)
+            Joint positions, rad.
+
+        Returns
+        -------
+        ndarray
+            g(q), shape (n,), N m.
+        """
         ...
 
     def friction(self, v: np.ndarray) -> np.ndarray:
-        """Joint friction torque f(v), shape (n,), N m."""
+        """Joint friction torque f(v).
+
+        Parameters
+        ----------
+        v : ndarray, shape (n,)
+            Joint velocities, rad/s.
+
+        Returns
+        -------
+        ndarray
+            f(v), shape (n,), N m.
+        """
         ...
 
     def fk(self, q: np.ndarray) -> np.ndarray:
-        """End-effector position x(q) in the base frame, shape (m,), m."""
+        """End-effector position x(q) in the base frame.
+
+        Parameters
+        ----------
+        q : ndarray, shape (n,)
+            Joint positions, rad.
+
+        Returns
+        -------
+        ndarray
+            x(q), shape (m,), m.
+        """
         ...
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
-        """Analytic Jacobian dx/dq, shape (m, n)."""
+        """Analytic Jacobian dx/dq of the end-effector position.
+
+        Parameters
+        ----------
+        q : ndarray, shape (n,)
+            Joint positions, rad.
+
+        Returns
+        -------
+        ndarray
+            dx/dq, shape (m, n), m/rad.
+        """
         ...
 
 
