@@ -45,6 +45,8 @@ plugins:
             show_signature_annotations: true
             separate_signature: true
             show_if_no_docstring: false
+            show_symbol_type_heading: true
+            show_symbol_type_toc: true
 validation:
   omitted_files: warn
   absolute_links: warn

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import importlib
+import importlib.util
 import inspect
 import re
 import textwrap
@@ -257,9 +259,7 @@ def _defined_in_ndob_init(cls) -> bool:
 
 def _is_generated(func) -> bool:
     """A dataclass's generated __init__ (no source file of its own)."""
-    return getattr(func, "__code__", None) is not None and func.__code__.co_filename.startswith(
-        "<"
-    )
+    return getattr(func, "__code__", None) is not None and func.__code__.co_filename.startswith("<")
 
 
 def test_the_parser_sees_sections_and_names():
@@ -298,9 +298,31 @@ def test_the_parser_sees_sections_and_names():
     assert any("no Raises" in p for p in problems)
 
 
+def resolve(path: str) -> object:
+    """The object a ``::: a.b.c`` entry shows: the reference's loader takes a submodule
+    where one has the name (``ndob.replay`` is the module, not the function), else the
+    attribute."""
+    parts = path.split(".")
+    obj = importlib.import_module(parts[0])
+    prefix = parts[0]
+    for part in parts[1:]:
+        sub = f"{prefix}.{part}"
+        if hasattr(obj, "__path__") and importlib.util.find_spec(sub) is not None:
+            obj = importlib.import_module(sub)
+        else:
+            obj = getattr(obj, part)
+        prefix = sub
+    return obj
+
+
 def test_api_reference_has_every_public_name():
     api = (ROOT / "docs" / "api.md").read_text()
-    entries = set(re.findall(r"^::: ndob\.([A-Za-z_][A-Za-z0-9_]*)\s*$", api, re.M))
-    missing = sorted(set(ndob.__all__) - entries)
-    assert not missing, f"docs/api.md has no '::: ndob.NAME' entry for {missing}"
-    assert not entries - set(ndob.__all__), "docs/api.md documents names ndob does not export"
+    paths = re.findall(r"^::: (ndob(?:\.[A-Za-z_][A-Za-z0-9_]*)+)\s*$", api, re.M)
+    shown = {}
+    for path in paths:
+        name = path.rsplit(".", 1)[1]
+        if name in ndob.__all__ and resolve(path) is getattr(ndob, name):
+            shown[name] = path
+    missing = sorted(set(ndob.__all__) - set(shown))
+    assert not missing, f"docs/api.md has no '::: ndob.NAME' entry showing {missing}"
+    assert len(paths) == len(shown), "docs/api.md documents names ndob does not export"
