@@ -539,7 +539,7 @@ def unchecked_solver(m: int, n: int, cond_max: float = DEFAULT_COND_MAX):
     :func:`solve_contact` (normal equations, damped above ``cond_max``) and no input checks:
     ``solve(jac (m, n), tau_e (n,)) -> (w (m,), cond)``. For m <= n one LAPACK symmetric
     eigendecomposition of J J^T gives cond(J) and the (damped) solve at once, compiled
-    (:func:`ndob.kernels.contact_solve`, ~5 us per call for a 6 x 7 J); for m > n the stack solver
+    (:func:`ndob.kernels.contact_solve`); for m > n the stack solver
     is called (rare in a control loop). Inputs must be finite float64 arrays (validated
     once by the caller)."""
     cond_max = check_cond_max(cond_max)

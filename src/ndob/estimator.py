@@ -8,7 +8,7 @@ from the model's unchecked kernel (for Pinocchio models :meth:`ndob.models.urdf.
 NDOB kernel of :mod:`ndob.kernels`, the one the observer's ``step`` runs too (equal to
 ~1e-12); the wrench solve and the detector rule are compiled as well. Other observers are
 stepped through their own ``step``. The first Estimator of a process loads the compiled
-kernels (about 1-2 s; the first use after an install compiles them, about 10 s).
+kernels; the first use after an install compiles them (docs/detection.md).
 
 Discretization: exactly the observer's (see :mod:`ndob.observers.base`): the dirty
 derivative of the proposed observer discretized for a first-order hold of q, the NDOB

@@ -12,7 +12,7 @@ does not load numba; the first use of a step does):
   :meth:`ndob.CollisionDetector.update_fast`: :func:`detector_update`.
 
 Why compiled: each of these is a dozen operations on 7-vectors plus one 7x7 symmetric
-eigendecomposition. From Python every numpy call costs ~1 us of dispatch, more than its
+eigendecomposition. From Python every numpy call costs more in dispatch than its
 arithmetic; compiled, a whole step is one call. The kernels take preallocated output
 buffers (a freshly allocated array returned from compiled code costs several us).
 
@@ -184,8 +184,8 @@ def sym_eig(a):  # pragma: no cover - compiled
     """(w ascending, U) with a = U diag(w) U^T for a finite symmetric ``a`` (n, n).
 
     Householder tridiagonalization and implicit QL (the classical dense symmetric
-    eigensolver): for 7 x 7, 4.0 us against LAPACK's 8.4 us (numba's np.linalg.eigh),
-    whose per-call setup dominates at this size. ``a`` is scaled by a power of two to
+    eigensolver): at 7 x 7 faster than LAPACK through numba's np.linalg.eigh, whose
+    per-call setup dominates at this size (docs/results.md). ``a`` is scaled by a power of two to
     max |a_ij| in [0.5, 1) (exact), so no square can overflow; LAPACK (numpy.linalg.eigh)
     takes over in the (never observed) case that QL does not converge.
     """

@@ -10,8 +10,8 @@ holds ``t``, ``q1..qn``, ``tau1..taun`` and, for the observers that need a measu
 The observer is any :class:`ndob.DisturbanceObserver`: an object, or a name from the
 registry (:func:`ndob.observer_names`) with its constructor's gains. Its
 :meth:`~ndob.DisturbanceObserver.run` evaluates the log; the paper's three observers do that
-in batch (:mod:`ndob.observers.batch`), with the numbers of stepping them to rounding, at
-~10^5 samples/s for a 7-DOF Pinocchio model; ``method="step"`` steps the class itself.
+in batch (:mod:`ndob.observers.batch`), with the numbers of stepping them to rounding
+(speed: docs/results.md); ``method="step"`` steps the class itself.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ first of the next, so the numbers are those of one whole run, to rounding), solv
 contact force per chunk (:mod:`ndob.contact`) and appends the rows to the output file,
 which is staged and moved into place only once complete (:mod:`ndob.io.atomic`). Memory
 stays bounded by the chunk size plus about 30 bytes per row (the time column and its steps,
-the row mask, the force rank): 590 MiB peak for 3.6 million rows of the 7-joint Panda
+the row mask, the force rank); the peak memory of an hour-long log is in docs/results.md
 (``python benchmarks/bench_replay.py --memory``).
 
 The log is read three times: the first pass checks every cell (finite values, the joint

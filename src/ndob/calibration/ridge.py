@@ -26,13 +26,10 @@ therefore chosen from the training logs themselves:
 Why not the minimum itself: with five blocks the curve is flat and noisy near its minimum,
 and of the ridges the blocks cannot tell apart, the one closer to the prior is the safer on
 poses no block holds. Why paired: a block holding motion the others lack costs much more
-than the others at every ridge (measured: 20 against 0.3 on a 2 s UR5 log); the unpaired
-spread of the block costs then spans the whole curve and the rule walks up to 1e3 (held-out
-trajectory 1.0 N m against 0.38 N m for the paired choice, 31.6, and 0.63 for the ridge 1).
-Measured on eight simulated UR5 logs of 1.5-20 s and the three UR10e splits (a held-out
-trajectory or part) the paired rule was at most 5.4 % worse than
-the ridge 1 and up to 4.9x better; the plain minimum was up to 1.8x worse than the ridge 1
-(``scripts/ridge_cv_study.py``).
+than the others at every ridge; the unpaired spread of the block costs then spans the whole
+curve and the rule walks up to the largest ridge of the grid. The comparison of the paired
+rule, the unpaired one, the plain minimum and the fixed ridge 1 on simulated UR5 logs and
+the UR10e splits is in docs/results.md (``scripts/ridge_cv_study.py``).
 
 Every fold's solution is made physically consistent (the projection of
 :func:`ndob.calibration.identify.identify`) before it is scored: the model scored is the kind

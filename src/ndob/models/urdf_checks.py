@@ -7,8 +7,8 @@
   is refused rather than silently treated as independent: lock it (e.g. the second finger
   of a gripper) or remove the tag.
 * :func:`check_joint_count`: at most :data:`MAX_JOINTS` moving joints, checked before
-  Pinocchio allocates its per-model scratch data, whose size grows as n^3 (measured with
-  Pinocchio 3: 21 MB for a 64-joint chain, 141 MB for 128, 1.7 GB for 300).
+  Pinocchio allocates its per-model scratch data, whose size grows as n^3 (sizes in
+  docs/results.md).
 """
 
 from __future__ import annotations
