@@ -1,6 +1,6 @@
 """Calibrate the real UR10e free-motion log (docs/calibration.md).
 
-    python scripts/calibrate_ur10e.py [--data ../shared/data/ur10e] [--split 0.7]
+    python scripts/calibrate_ur10e.py [--data examples/data/ur10e] [--split 0.7]
                                       [--out ur10e-CAL.json] [--plot ur10e-cal.png]
 
 ``no_torque.csv`` (header-less, 100 Hz; torque = drive gain x motor current, sampled) is the
@@ -22,7 +22,7 @@ DRIVE_GAINS = (10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232)  # N m/A, from the 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
-        "--data", default=str(Path(__file__).resolve().parents[3] / "shared/data/ur10e")
+        "--data", default=str(Path(__file__).resolve().parents[1] / "examples/data/ur10e")
     )
     ap.add_argument("--split", type=float, default=0.7)
     ap.add_argument("--out", default="ur10e-CAL.json")

@@ -1,6 +1,6 @@
 """The prior weight's cross-validation against held-out data (docs/calibration.md).
 
-    python scripts/ridge_cv_study.py [--data ../shared/data/ur10e]
+    python scripts/ridge_cv_study.py [--data examples/data/ur10e]
 
 For simulated UR5 logs (the known truth of tests/test_calibration.py, short and long) and the
 UR10e's free-motion log split in time, the held-out residual RMS over all joints with the
@@ -66,7 +66,7 @@ def _cases(data: Path):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
-        "--data", default=str(Path(__file__).resolve().parents[3] / "shared/data/ur10e")
+        "--data", default=str(Path(__file__).resolve().parents[1] / "examples/data/ur10e")
     )
     args = ap.parse_args()
     warnings.simplefilter("ignore", ndob.io.LogNoteWarning)

@@ -1,6 +1,6 @@
 """Collision detection on the real UR10e logs (development check, not a test).
 
-    PYTHONPATH=src python scripts/ur10e_detection.py [--data /work/shared/data/ur10e] [--out DIR]
+    PYTHONPATH=src python scripts/ur10e_detection.py [--data examples/data/ur10e] [--out DIR]
 
 Reads the header-less CSVs (README of the data: t, q1..6, dq1..6, actual currents 1..6,
 ...; torque = drive gain x current), writes them as ndob logs (t, q, dq, tau) in --out,
@@ -19,6 +19,7 @@ import json
 import os
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -76,7 +77,9 @@ def score(evs) -> tuple[int, int]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default="/work/shared/data/ur10e")
+    ap.add_argument(
+        "--data", default=str(Path(__file__).resolve().parents[1] / "examples/data/ur10e")
+    )
     ap.add_argument("--out", default="results/ur10e-detection")
     ap.add_argument("--margin", type=float, default=1.5, help="envelope margin (1.5)")
     args = ap.parse_args()
