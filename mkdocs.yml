@@ -48,6 +48,6 @@ plugins:
             show_symbol_type_heading: true
             show_symbol_type_toc: true
 validation:
-  omitted_files: warn
+  omitted_files: info
   absolute_links: warn
   unrecognized_links: warn
