@@ -73,6 +73,29 @@ def test_readme_api_example_runs(capsys):
     assert capsys.readouterr().out.strip()
 
 
+def test_readme_signs_hold_for_a_known_push():
+    """The sign table: a push F on the tool of an arm held still reads tau_d = J^T F,
+    tau_ext = -tau_d = J^T f_e and f = -F (the force the robot exerts on its environment)."""
+    sign_text = section("## What the outputs mean, and their signs")
+    assert "A person pushing the tool with a force F reads f = -F" in sign_text
+    assert "tau_ext = -tau_d - f(v)" in sign_text and "or -tau_d (modified)" in sign_text
+    import ndob
+
+    model = ndob.paper_arm3()
+    q = np.deg2rad([-10.0, 110.0, -75.0])
+    push = np.array([3.0, -2.0, 5.0])  # N, the environment on the robot's tool
+    jac = model.jacobian(q)
+    tau = model.gravity(q) - jac.T @ push  # the torque that holds the arm still against it
+    obs = ndob.ProposedNDOB(model, 50.0, 200.0, dt=0.002)
+    obs.reset(q)
+    for _ in range(1500):  # 3 s, many time constants of the estimate
+        est = obs.step(q, tau)
+    np.testing.assert_allclose(est.tau_d, jac.T @ push, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(est.tau_ext, -est.tau_d - model.friction(est.velocity), atol=1e-9)
+    force = ndob.contact_force(model, q, est.tau_ext).force
+    np.testing.assert_allclose(force, -push, rtol=1e-5, atol=1e-6)
+
+
 def claimed_outputs(commands: str) -> list[str]:
     """Every file a command of the walkthrough says it writes (--out, --plot)."""
     words = shlex.split(commands.replace("\\\n", " "))
