@@ -62,6 +62,19 @@ def test_readme_has_no_dates_or_measured_history():
         assert word not in README.lower()
 
 
+def test_readme_paths_exist():
+    """Every file or directory of the clone the README names (docs, scripts, example data,
+    benchmarks) is there."""
+    named = set(
+        re.findall(r"\b((?:docs|scripts|examples|benchmarks|src|tests)/[\w./-]*\w)", README)
+    )
+    assert {"docs/results.md", "examples/data/ur10e", "docs/ur10e-pushes.png"} <= {
+        p.rstrip("/") for p in named
+    }
+    missing = sorted(p for p in named if "<" not in p and not (ROOT / p).exists())
+    assert not missing, f"the README names paths the clone does not have: {missing}"
+
+
 def test_readme_api_example_runs(capsys):
     code = blocks(section("## The API in ten lines"), "python")[0]
     scope: dict = {}
