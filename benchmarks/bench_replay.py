@@ -105,11 +105,11 @@ def periodic_panda_log(rows: int, rate: float = 1000.0, period: float = 60.0):
 # and the parent held the generated log), which is not the replay's memory.
 _CHILD = """
 import resource, sys, time
-import ndob.streaming
+import ndob.commands.replay
 from ndob.cli import main
 argv = sys.argv[1:]
 if argv[0] == "--in-memory":  # the in-memory path even above the streaming threshold
-    ndob.streaming.STREAM_ROWS, argv = float("inf"), argv[1:]
+    ndob.commands.replay.STREAM_ROWS, argv = float("inf"), argv[1:]
 start = time.perf_counter()
 code = main(argv)
 elapsed = time.perf_counter() - start

@@ -9,7 +9,7 @@ import ndob
 from ndob.errors import InputError
 from ndob.io import log_arrays, make_log
 from ndob.io.tables import LogNoteWarning
-from ndob.io.timing import clean_log, repeated_rows, resample, timing_report
+from ndob.io.timing import drop_repeated_rows, repeated_rows, resample, timing_report
 from ndob.io.torque import tau_held_from_sampled, to_held
 
 RES = 2 * np.pi / 2**20  # a 20-bit encoder count, rad
@@ -82,7 +82,7 @@ def test_clean_log_drops_repeats_and_says_so():
         log_arrays(frame, 3, need_velocity=True)
     notes: list[str] = []
     with pytest.warns(LogNoteWarning, match=f"dropped {len(stale) + len(tie)} repeated rows"):
-        clean = clean_log(frame, notes=notes)
+        clean = drop_repeated_rows(frame, notes=notes)
     assert len(clean) == len(t) - len(stale) - len(tie) and notes
     data = log_arrays(clean, 3, need_velocity=True)  # replayable now
     after = timing_report(data.t, data.q, data.dq)
@@ -173,12 +173,12 @@ def test_clean_log_says_when_a_row_is_out_of_order():
     t_bad[50] = t[48]  # one row stamped before its predecessor
     notes: list[str] = []
     with pytest.warns(LogNoteWarning):
-        clean = clean_log(make_log(t_bad, q, tau), notes=notes)
+        clean = drop_repeated_rows(make_log(t_bad, q, tau), notes=notes)
     assert len(clean) == 199 and np.all(np.diff(clean["t"].to_numpy()) > 0)
     assert any("1 of the repeated timestamps are earlier than the previous row" in n for n in notes)
     quiet: list[str] = []
     t_tie = t.copy()
     t_tie[50] = t[49]  # a plain repeat: no out-of-order note
     with pytest.warns(LogNoteWarning):
-        clean_log(make_log(t_tie, q, tau), notes=quiet)
+        drop_repeated_rows(make_log(t_tie, q, tau), notes=quiet)
     assert not any("earlier than the previous" in n for n in quiet)

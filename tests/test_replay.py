@@ -213,8 +213,13 @@ def test_errors(arm, arm_log):
         replay(bad, arm, "proposed", **GAINS_ARM["proposed"])
     bad = log.copy()
     bad.loc[444, "t"] = bad.loc[443, "t"]
-    with pytest.raises(LogFormatError, match="log row 444: t = .* is not after"):
-        replay(bad, arm, "proposed", **GAINS_ARM["proposed"])
+    with pytest.raises(LogFormatError, match="log row 444: t = .* is not after.*dropped"):
+        replay(bad, arm, "proposed", **GAINS_ARM["proposed"], keep_repeated=True)
+    with pytest.warns(UserWarning, match="dropped 1 repeated rows"):  # as `ndob replay` does
+        kept = replay(bad, arm, "proposed", **GAINS_ARM["proposed"])
+    assert len(kept.t) == len(log) - 1 and "dropped 1 repeated rows" in kept.notes[0]
+    with pytest.raises(InputError, match="unknown option 'keep_repeat'.*keep_repeated"):
+        replay(log, arm, "proposed", **GAINS_ARM["proposed"], keep_repeat=True)
     with pytest.raises(InputError, match="do not apply"):
         replay(log, arm, "proposed", gain=3.0)
     with pytest.raises(InputError, match="not both"):

@@ -220,13 +220,13 @@ def test_replay_refuses_positions_in_degrees(long_log):
 
 def test_cli_chooses_the_stream_for_large_logs_and_says_why_not(long_log, tmp_path, capsys,
                                                                 monkeypatch):  # fmt: skip
-    import ndob.streaming
+    import ndob.commands.replay
     from ndob.cli import main
     from ndob.io import write_log
 
     src = tmp_path / "log.parquet"
     write_log(long_log, src)
-    monkeypatch.setattr(ndob.streaming, "STREAM_ROWS", 1000)  # "large" for the test
+    monkeypatch.setattr(ndob.commands.replay, "STREAM_ROWS", 1000)  # "large" for the test
     base = ["replay", str(src), "--model", "paper-arm3", "--observer", "proposed", "--y", "40",
             "--a-v", "200", "--out", str(tmp_path / "o.parquet")]  # fmt: skip
     assert main([*base, "--json"]) == 0

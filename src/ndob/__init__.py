@@ -38,9 +38,8 @@ from .observers import (
     observer_names,
     register_observer,
 )
-from .replay import LogGapWarning, ReplayResult, replay
+from .replay import LogGapWarning, ReplayResult, StreamedReplay, replay, replay_to_file
 from .results import ObserverRun
-from .streaming import StreamedReplay, replay_to_file
 from .tuning import TuningResult, check_gains, model_bounds, tune
 
 __version__ = "0.1.0"

@@ -6,7 +6,7 @@ step, and no accelerations are logged. :func:`clean_log` and :func:`prepare` tur
 into smooth, time-aligned q, dq, ddq and tau on a uniform grid:
 
 1. repeated rows are dropped (repeated timestamps and stale rows, the rule of
-   :func:`ndob.io.timing.clean_log`), and rows whose timestamp is out of order;
+   :func:`ndob.io.timing.drop_repeated_rows`), and rows whose timestamp is out of order;
 2. the log is cut at gaps (a step longer than ``gap_factor`` x the median dt) into segments;
 3. each segment is linearly interpolated onto a uniform grid of the median dt. A held torque
    (``torque="held"``: tau_k applied from t_k to t_k+1, the observers' convention) is placed
@@ -118,9 +118,9 @@ def _columns(frame, names: list[str], what: str) -> np.ndarray:
 
 def clean_log(log: Any, n: int) -> CleanLog:
     """Read a log for an ``n``-joint robot and drop its repeated rows (the rule of
-    :func:`ndob.io.timing.clean_log`: repeated timestamps and stale rows), and rows whose
+    :func:`ndob.io.timing.drop_repeated_rows`: repeated timestamps and stale rows), and rows whose
     timestamp is not above every earlier one."""
-    from ..io.timing import clean_log as drop_repeated
+    from ..io.timing import drop_repeated_rows as drop_repeated
 
     frame = _frame(log)
     t = _columns(frame, ["t"], "time")[:, 0]

@@ -4,13 +4,9 @@ units, ROS bags, repeated rows, the torque convention and resampling."""
 from __future__ import annotations
 
 import argparse
-import warnings
-from dataclasses import dataclass
 from typing import Any
 
 from ._common import floats
-
-_TABLE_OPTIONS = ("columns", "angle_unit", "time_unit", "torque_scale", "torque_offset")
 
 
 def add_log_arguments(p: argparse.ArgumentParser, *, joints: bool) -> None:
@@ -54,92 +50,35 @@ def add_log_arguments(p: argparse.ArgumentParser, *, joints: bool) -> None:
     t.add_argument("--resample", type=float, metavar="HZ", help="resample to a uniform grid")
 
 
-@dataclass(frozen=True)
-class LoadedLog:
-    """A log read through the options: the canonical (or as-written) frame, the notes of
-    what was changed, and its timing report."""
+def log_options(args: argparse.Namespace):
+    """The :class:`ndob.pipeline.LogOptions` of the flags of :func:`add_log_arguments`."""
+    from ..pipeline import LogOptions
 
-    frame: Any
-    notes: tuple[str, ...]
-    timing: Any  # ndob.io.TimingReport
+    joints = getattr(args, "joints", None)
+    names = tuple(j.strip() for j in joints.split(",") if j.strip()) if joints else None
+    return LogOptions(
+        columns=args.columns, angle_unit=args.angle_unit, time_unit=args.time_unit,
+        torque_scale=args.torque_scale, torque_offset=args.torque_offset,
+        header=False if args.no_header else None, topic=args.topic, joints=names or None,
+        torque=args.torque, keep_repeated=args.keep_repeated, resample=args.resample,
+    )  # fmt: skip
 
 
 def is_bag_input(path: str) -> bool:
+    """Whether ``path`` is a ROS bag (a file or a ROS 2 bag directory)."""
     from ..io.rosbag import is_bag
 
     return is_bag(path)
 
 
-def load_log(args: argparse.Namespace, model: Any = None, n: int | None = None) -> LoadedLog:
-    """Read ``args.log``/``args.input`` with the options of :func:`add_log_arguments`.
+def load_log(args: argparse.Namespace, model: Any = None, n: int | None = None):
+    """``args.log``/``args.input`` read whole with the options of :func:`add_log_arguments`
+    (a :class:`ndob.pipeline.LoadedLog`: the frame, the notes, the timing report).
 
     n : the model's joint count (None: as found). Without mapping options a table is read
     as written, so that the replay checks name its columns as they are.
     """
-    from ..errors import InputError
-    from ..io import read_bag, read_log, resample, timing_report, to_held
-    from ..io.tables import LogNoteWarning
+    from ..pipeline import LogSource
 
     path = getattr(args, "log", None) or args.input
-    notes: list[str] = []
-    given = [a for a in _TABLE_OPTIONS if getattr(args, a) is not None]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", LogNoteWarning)  # collected in notes
-        if is_bag_input(path):
-            if given or args.no_header:
-                flag = given[0].replace("_", "-") if given else "no-header"
-                raise InputError(f"--{flag} applies to CSV/Parquet logs, not to ROS bags")
-            names = getattr(args, "joints", None)
-            names = [j.strip() for j in names.split(",") if j.strip()] if names else None
-            frame = read_bag(path, args.topic, names, model=model, notes=notes)
-        elif given or args.no_header:
-            opts = {a: getattr(args, a) for a in _TABLE_OPTIONS[1:]}
-            header = False if args.no_header else None
-            frame = read_log(path, args.columns, n=n, header=header, notes=notes, **opts)
-        else:
-            frame = read_log(path, notes=notes)
-        frame, data = _cleaned(frame, n, args.keep_repeated, notes)
-        if args.torque != "held":
-            frame = to_held(frame, args.torque)
-            data = _checked(frame, n, args.keep_repeated)
-        if args.resample is not None:
-            frame = resample(frame, args.resample, torque="held", notes=notes)
-            data = _checked(frame, n, args.keep_repeated)
-    timing = timing_report(data.t, data.q, data.dq, tau=data.tau)
-    return LoadedLog(frame=frame, notes=tuple(notes), timing=timing)
-
-
-def _cleaned(frame, n: int | None, keep: bool, notes: list[str]):
-    """Drop repeated rows (unless ``keep``) and return the frame and its checked arrays."""
-    from ..errors import LogFormatError
-    from ..io import clean_log
-
-    try:
-        data = _checked(frame, n, keep)
-    except LogFormatError as exc:
-        if keep or "strictly increasing" not in str(exc):
-            raise
-        data = None
-    if keep:
-        return frame, data
-    cleaned = clean_log(frame, notes=notes)
-    if data is None or len(cleaned) != len(frame):
-        data = _checked(cleaned, n, keep)
-    return cleaned, data
-
-
-def _checked(frame, n: int | None, keep: bool):
-    """The arrays of a frame with the checks replay makes (non-finite cells, time order,
-    naming the row); a repeated timestamp kept by --keep-repeated gets a hint."""
-    from ..errors import LogFormatError
-    from ..io import log_arrays
-
-    if n is None:
-        n = sum(1 for c in frame.columns if str(c)[:1] == "q" and str(c)[1:].isdigit())
-    has_dq = all(f"dq{i}" in frame.columns for i in range(1, n + 1))
-    try:
-        return log_arrays(frame, n, need_velocity=has_dq)
-    except LogFormatError as exc:
-        if "strictly increasing" in str(exc) and keep:
-            raise LogFormatError(f"{exc}; without --keep-repeated they are dropped") from None
-        raise
+    return LogSource(path, log_options(args), n=n, model=model).load()

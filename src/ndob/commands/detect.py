@@ -14,8 +14,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..observers import observer_names
-from ._common import floats, gain_options, load_cli_model, one_or_many
-from ._logopts import add_log_arguments, is_bag_input, load_log
+from ._common import floats, load_cli_model, one_or_many, replay_options
+from ._logopts import add_log_arguments, is_bag_input
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -155,12 +155,17 @@ def _calibration(spec: str) -> tuple[Any, dict | None]:
 
 
 def _replay(log: str, model, args: argparse.Namespace):
-    """The observer over one log, read with the log options (--columns, --torque, ...)."""
-    frame = load_log(argparse.Namespace(**{**vars(args), "log": log}), model, n=model.n).frame
+    """The observer over one log, read with the log options (--columns, --torque, ...):
+    the replay of `ndob replay` with these options (:func:`ndob.pipeline.run_replay`)."""
+    from ..pipeline import ContactOptions, MemorySink, RunOptions, run_replay
+
+    spec, log_opts, _, _ = replay_options(args)
+    contact = ContactOptions(contact=hasattr(model, "jacobian"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
-            return _replay_frame(frame, model, args)
+            done = run_replay(log, model, spec, log_opts, contact, RunOptions(warn=False),
+                              MemorySink())  # fmt: skip
         except InputError as exc:
             if "no gain" not in str(exc):
                 raise
@@ -169,19 +174,7 @@ def _replay(log: str, model, args: argparse.Namespace):
                 f"FREE.csv --model {args.model} --out cal.json`) and pass --model cal.json: it "
                 "carries gains and thresholds chosen from the data"
             ) from None
-
-
-def _replay_frame(frame, model, args: argparse.Namespace):
-    from ..replay import replay
-
-    return replay(
-        frame,
-        model,
-        args.observer,
-        modified=args.modified,
-        **gain_options(args),
-        contact=hasattr(model, "jacobian"),
-    )
+    return done.result
 
 
 def _thresholds(args: argparse.Namespace, model, stored: dict | None):

@@ -9,8 +9,11 @@ import warnings
 
 from ..errors import InputError
 from ..observers import observer_names
-from ._common import floats, gain_options, load_cli_model
-from ._logopts import add_log_arguments, is_bag_input, load_log
+from ._common import floats, load_cli_model, replay_options
+from ._logopts import add_log_arguments, is_bag_input
+
+#: ``ndob replay`` streams a log with more rows than this (unless it plots)
+STREAM_ROWS = 1_000_000
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -124,12 +127,10 @@ def _add_output_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..contact import DEFAULT_COND_MAX
-    from ..errors import InputError
     from ..io.atomic import atomic_outputs, check_outputs
     from ..io.logs import check_log_path
+    from ..pipeline import FileSink, LogGapWarning, MemorySink, run_replay
     from ..plots import check_figure_path
-    from ..replay import LogGapWarning, replay
 
     # check every path before any work, so that a bad argument writes nothing
     if not is_bag_input(args.log):
@@ -161,26 +162,14 @@ def run(args: argparse.Namespace) -> int:
     at_frame = args.wrench or args.frame is not None or args.expressed_in is not None
     if args.no_force and at_frame:
         raise InputError("--no-force contradicts --wrench/--frame/--expressed-in: give one")
-    if _streamed(args):
-        return _run_streamed(args, model)
-    log = load_log(args, model, n=model.n)
-    frame = log.frame
+    streamed = _streamed(args)
+    spec, log_opts, contact, run_opts = replay_options(args)
+    sink = FileSink(args.out) if streamed else MemorySink()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", LogGapWarning)
-        res = replay(
-            frame,
-            model,
-            args.observer,
-            modified=args.modified,
-            **gain_options(args),
-            qd_max=args.qd_max,
-            qdd_max=args.qdd_max,
-            contact=not args.no_force,
-            cond_max=DEFAULT_COND_MAX if args.cond_max is None else args.cond_max,
-            wrench=args.wrench,
-            frame=args.frame,
-            expressed_in=args.expressed_in or "world",
-        )
+        done = run_replay(args.log, model, spec, log_opts, contact, run_opts, sink,
+                          chunk_rows=args.chunk_rows if streamed else None)  # fmt: skip
+    res = done.result
     for w in caught:
         if issubclass(w.category, LogGapWarning):
             print(f"ndob replay: note: {w.message}", file=sys.stderr)
@@ -190,11 +179,12 @@ def run(args: argparse.Namespace) -> int:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     for note in res.notes:
         print(f"ndob replay: note: {note}", file=sys.stderr)
-    with atomic_outputs(outputs) as staged:  # both files or neither
-        res.write(staged[args.out])
-        if args.plot:
-            res.plot(staged[args.plot])
-    return _report(args, res.summary(), log.timing, res.gaps, log.notes)
+    if not streamed:
+        with atomic_outputs(outputs) as staged:  # both files or neither
+            res.write(staged[args.out])
+            if args.plot:
+                res.plot(staged[args.plot])
+    return _report(args, res.summary(), done.timing(), res.gaps, done.log_notes)
 
 
 def _report(args: argparse.Namespace, summary: dict, timing, gaps, log_notes) -> int:
@@ -231,10 +221,9 @@ def _report(args: argparse.Namespace, summary: dict, timing, gaps, log_notes) ->
 
 def _streamed(args: argparse.Namespace) -> bool:
     """Whether to replay in chunks: with --stream, or for a log of more than
-    ndob.streaming.STREAM_ROWS rows; not for ROS bags, --resample or --plot (which need
-    every row in memory: said in a note, or an error with --stream and --plot)."""
-    from ..io.stream_io import estimate_rows
-    from ..streaming import STREAM_ROWS
+    STREAM_ROWS rows; not for ROS bags, --resample or --plot (which need every row in
+    memory: said in a note, or an error with --stream and --plot)."""
+    from ..io.chunks import estimate_rows
 
     whole = None
     if is_bag_input(args.log):
@@ -260,34 +249,6 @@ def _streamed(args: argparse.Namespace) -> bool:
             )
         return False
     return bool(args.stream) or estimate_rows(args.log) > STREAM_ROWS
-
-
-def _run_streamed(args: argparse.Namespace, model) -> int:
-    """The replay of :func:`ndob.replay_to_file`: the log in chunks, the same outputs."""
-    from ..contact import DEFAULT_COND_MAX
-    from ..replay import LogGapWarning
-    from ..streaming import replay_to_file
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", LogGapWarning)
-        res = replay_to_file(
-            args.log, model, args.observer, args.out, modified=args.modified,
-            **gain_options(args), qd_max=args.qd_max, qdd_max=args.qdd_max, contact=not args.no_force,
-            cond_max=DEFAULT_COND_MAX if args.cond_max is None else args.cond_max,
-            wrench=args.wrench, frame=args.frame, expressed_in=args.expressed_in or "world",
-            torque=args.torque, keep_repeated=args.keep_repeated, columns=args.columns,
-            angle_unit=args.angle_unit, time_unit=args.time_unit,
-            torque_scale=args.torque_scale, torque_offset=args.torque_offset,
-            header=False if args.no_header else None, chunk_rows=args.chunk_rows,
-        )  # fmt: skip
-    for w in caught:
-        if issubclass(w.category, LogGapWarning):
-            print(f"ndob replay: note: {w.message}", file=sys.stderr)
-        elif str(w.message) not in res.notes:  # pragma: no cover - passed through
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    for note in res.notes:
-        print(f"ndob replay: note: {note}", file=sys.stderr)
-    return _report(args, res.summary(), res.timing, res.gaps, res.log_notes)
 
 
 def _fmt(value: object) -> str:

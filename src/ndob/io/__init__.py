@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from .formats import log_format
 from .logs import (
     LogData,
     atomic_path,
@@ -9,7 +10,6 @@ from .logs import (
     check_output_file,
     log_arrays,
     log_columns,
-    log_format,
     make_log,
     read_log,
     write_log,
@@ -17,7 +17,7 @@ from .logs import (
 from .rosbag import read_bag
 from .schema import LogSchema, load_schema
 from .tables import LogNoteWarning
-from .timing import TimingReport, clean_log, resample, timing_report
+from .timing import TimingReport, drop_repeated_rows, resample, timing_report
 from .torque import tau_held_from_sampled, to_held
 
 __all__ = [
@@ -28,7 +28,7 @@ __all__ = [
     "atomic_path",
     "check_log_path",
     "check_output_file",
-    "clean_log",
+    "drop_repeated_rows",
     "load_schema",
     "log_arrays",
     "log_columns",

@@ -28,8 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, LogFormatError, MissingDependencyError, ShapeError
-from .tables import csv_compression as _csv_compression
-from .tables import write_table
+from .formats import csv_compression, log_format
+from .schema import read_mapped
+from .tables import read_table, write_table
 
 __all__ = [
     "LogData",
@@ -38,32 +39,15 @@ __all__ = [
     "check_output_file",
     "log_arrays",
     "log_columns",
-    "log_format",
+    "log_frame",
     "make_log",
     "read_log",
     "write_log",
 ]
 
-_CSV_SUFFIXES = (".csv", ".csv.gz", ".csv.bz2", ".csv.xz", ".csv.zst")
-_PARQUET_SUFFIXES = (".parquet", ".pq")
-
-
 # --------------------------------------------------------------------------------------
 # Formats and atomic writes
 # --------------------------------------------------------------------------------------
-
-
-def log_format(path: str | os.PathLike[str]) -> str:
-    """``"csv"`` or ``"parquet"`` from the file name, or :class:`LogFormatError`."""
-    name = Path(path).name.lower()
-    if name.endswith(_CSV_SUFFIXES):
-        return "csv"
-    if name.endswith(_PARQUET_SUFFIXES):
-        return "parquet"
-    raise LogFormatError(
-        f"{os.fspath(path)!r}: expected a .csv or .parquet file name (the format follows "
-        f"the extension; also accepted: {', '.join(_CSV_SUFFIXES[1:] + _PARQUET_SUFFIXES[1:])})"
-    )
 
 
 def check_log_path(path: str | os.PathLike[str], *, for_writing: bool, probe: bool = True) -> Path:
@@ -71,7 +55,7 @@ def check_log_path(path: str | os.PathLike[str], *, for_writing: bool, probe: bo
     compression needs); for reading an existing file, for writing an existing directory."""
     p = Path(path)
     log_format(p)
-    if _csv_compression(p) == "zstd" and importlib.util.find_spec("zstandard") is None:
+    if csv_compression(p) == "zstd" and importlib.util.find_spec("zstandard") is None:
         raise MissingDependencyError(
             f"{os.fspath(path)!r}: .zst compression needs the zstandard package, which is not "
             "installed: pip install zstandard (or use .csv.gz / .parquet)"
@@ -170,9 +154,6 @@ def read_log(
     :mod:`ndob.io.schema`. ``n`` is the model's joint count (None: as found); ``notes``
     collects what the reader changed (also issued as LogNoteWarning).
     """
-    from .schema import read_mapped
-    from .tables import read_table
-
     p = check_log_path(path, for_writing=False)
     options = {
         "angle_unit": angle_unit,
@@ -196,7 +177,7 @@ def write_log(frame, path: str | os.PathLike[str]) -> Path:
     fmt = log_format(p)
     with atomic_path(p) as tmp:
         if fmt == "csv":
-            write_table(frame, tmp, _csv_compression(p))
+            write_table(frame, tmp, csv_compression(p))
         else:
             frame.to_parquet(tmp, index=False)
     return p
@@ -223,7 +204,91 @@ class LogData:
 
     @property
     def n_samples(self) -> int:
+        """Rows (samples)."""
         return len(self.t)
+
+    def rows(self, a: int, b: int) -> LogData:
+        """Rows ``a:b`` (views of these arrays).
+
+        Parameters
+        ----------
+        a, b : int
+            First row and the row after the last (Python slice bounds).
+
+        Returns
+        -------
+        LogData
+            The rows.
+
+        Raises
+        ------
+        None
+        """
+        return LogData(t=self.t[a:b], q=self.q[a:b], tau=self.tau[a:b],
+                       dq=None if self.dq is None else self.dq[a:b])  # fmt: skip
+
+    def row(self, k: int) -> LogData:
+        """Row ``k`` (negative: from the end) as one-row copies, so that a row kept does
+        not keep its chunk's memory.
+
+        Parameters
+        ----------
+        k : int
+            The row.
+
+        Returns
+        -------
+        LogData
+            One row.
+
+        Raises
+        ------
+        None
+        """
+        k = k if k >= 0 else len(self.t) + k
+        part = self.rows(k, k + 1)
+        return LogData(t=part.t.copy(), q=part.q.copy(), tau=part.tau.copy(),
+                       dq=None if part.dq is None else part.dq.copy())  # fmt: skip
+
+    def then(self, other: LogData) -> LogData:
+        """These rows followed by those of ``other``.
+
+        Parameters
+        ----------
+        other : LogData
+            The rows to append (dq is kept only when both have it).
+
+        Returns
+        -------
+        LogData
+            New arrays.
+
+        Raises
+        ------
+        None
+        """
+        dq = None if self.dq is None or other.dq is None else np.vstack([self.dq, other.dq])
+        return LogData(t=np.concatenate([self.t, other.t]), q=np.vstack([self.q, other.q]),
+                       tau=np.vstack([self.tau, other.tau]), dq=dq)  # fmt: skip
+
+    def where(self, keep: np.ndarray) -> LogData:
+        """The rows where the boolean mask ``keep`` is True.
+
+        Parameters
+        ----------
+        keep : (N,) bool array
+
+        Returns
+        -------
+        LogData
+            New arrays.
+
+        Raises
+        ------
+        None
+        """
+        return LogData(t=self.t[keep], q=self.q[keep], tau=self.tau[keep],
+                       dq=None if self.dq is None else self.dq[keep])  # fmt: skip
 
 
 def _indexed_columns(names: list[str], prefix: str) -> list[int]:
@@ -277,7 +342,7 @@ def log_arrays(
     ``min_rows`` is the fewest rows accepted, ``first_row`` the log row of the chunk's
     first row (for the messages).
     """
-    frame = _log_frame(frame)
+    frame = log_frame(frame)
     _check_columns(frame, n, need_velocity, observer)
     if len(frame) < min_rows:
         raise LogFormatError(f"log: expected at least 2 rows (samples), got {len(frame)}")
@@ -290,9 +355,25 @@ def log_arrays(
     return LogData(t=t, q=q, tau=tau, dq=dq)
 
 
-def _log_frame(frame):
-    """A DataFrame of the log (a mapping of columns is converted) with string column names,
-    or a clear error."""
+def log_frame(frame):
+    """A log table as a DataFrame with string column names.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame or mapping
+        A table, or a mapping of equally long columns.
+
+    Returns
+    -------
+    pandas.DataFrame
+
+    Raises
+    ------
+    LogFormatError
+        For columns of different lengths or duplicate column names.
+    InputError
+        For anything that is not a table.
+    """
     if isinstance(frame, Mapping):
         import pandas as pd
 

@@ -43,7 +43,15 @@ import numpy as np
 from ..errors import InputError, LogFormatError, ShapeError
 from .tables import note, read_table, time_to_seconds
 
-__all__ = ["ANGLE_UNITS", "TIME_UNITS", "LogSchema", "load_schema", "parse_columns", "read_mapped"]
+__all__ = [
+    "ANGLE_UNITS",
+    "TIME_UNITS",
+    "LogSchema",
+    "load_schema",
+    "make_schema",
+    "parse_columns",
+    "read_mapped",
+]
 
 ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
@@ -422,6 +430,36 @@ def _from_mapping(data: dict, where: str) -> LogSchema:
     return LogSchema(**fields)  # type: ignore[arg-type]
 
 
+def make_schema(columns: object = None, **options: object) -> LogSchema | None:
+    """The schema of ``columns`` with the unit options given here overriding its own, or
+    None when neither is given (the table is read as written).
+
+    Parameters
+    ----------
+    columns : str, mapping, LogSchema, os.PathLike or None
+        As for :func:`load_schema`.
+    **options
+        angle_unit, time_unit, torque_scale, torque_offset, header (None: not given).
+
+    Returns
+    -------
+    LogSchema or None
+
+    Raises
+    ------
+    InputError
+        For an unknown option or a bad value.
+    """
+    changes = {k: v for k, v in options.items() if v is not None}
+    unknown = sorted(set(changes) - set(_OPTIONS))
+    if unknown:
+        raise InputError(f"read_log: unknown options {unknown}; expected {list(_OPTIONS)}")
+    if columns is None and not changes:
+        return None
+    schema = LogSchema() if columns is None else load_schema(columns)  # type: ignore[arg-type]
+    return schema.replace(**changes) if changes else schema
+
+
 def read_mapped(
     path: str | os.PathLike[str],
     columns: object = None,
@@ -430,14 +468,32 @@ def read_mapped(
     notes: list[str] | None = None,
     **options: object,
 ):
-    """Read a log file through a schema (``columns`` as for :func:`load_schema`; the unit
-    options given here override the schema's) and return its canonical frame."""
-    schema = LogSchema() if columns is None else load_schema(columns)  # type: ignore[arg-type]
-    changes = {k: v for k, v in options.items() if v is not None}
-    unknown = sorted(set(changes) - set(_OPTIONS))
-    if unknown:
-        raise InputError(f"read_log: unknown options {unknown}; expected {list(_OPTIONS)}")
-    if changes:
-        schema = schema.replace(**changes)
+    """Read a log file through a schema and return its canonical frame.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A CSV or Parquet file.
+    columns : str, mapping, LogSchema, os.PathLike or None
+        As for :func:`load_schema` (None: the default names).
+    n : int, optional
+        The model's joint count (None: as found).
+    notes : list of str, optional
+        Collects what the reader changed.
+    **options
+        The unit options (angle_unit, time_unit, torque_scale, torque_offset, header),
+        overriding the schema's.
+
+    Returns
+    -------
+    pandas.DataFrame
+        t, q1..qn, dq1..dqn (when logged), tau1..taun in SI units.
+
+    Raises
+    ------
+    InputError, LogFormatError
+        For bad options, missing columns or cells that are not numbers.
+    """
+    schema = make_schema(columns, **options) or LogSchema()
     frame = read_table(path, header=schema.has_header, notes=notes)
     return schema.apply(frame, n=n, notes=notes)

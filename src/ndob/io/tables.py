@@ -32,10 +32,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogFormatError
+from .formats import csv_compression, log_format
 
 __all__ = [
     "LogNoteWarning",
-    "csv_compression",
     "csv_layout",
     "detect_separator",
     "note",
@@ -74,15 +74,6 @@ def _open_text(path: Path):
         raw = zstandard.ZstdDecompressor().stream_reader(open(path, "rb"), closefd=True)
         return io.TextIOWrapper(raw, encoding="utf-8-sig", errors="replace", newline="")
     return open(path, encoding="utf-8-sig", errors="replace", newline="")
-
-
-def csv_compression(path: str | os.PathLike[str]) -> str | None:
-    """The compression of a CSV file from its name: gzip, bz2, xz, zstd or None."""
-    name = Path(path).name.lower()
-    for suffix, kind in ((".gz", "gzip"), (".bz2", "bz2"), (".xz", "xz"), (".zst", "zstd")):
-        if name.endswith(suffix):
-            return kind
-    return None
 
 
 def _first_lines(path: Path, count: int = 2) -> list[str]:
@@ -125,8 +116,6 @@ def read_table(
     """Read a CSV or Parquet file into a pandas DataFrame with the checks listed in the
     module docstring. Without a header, columns are named ``"0", "1", ...`` (their
     zero-based positions)."""
-    from .logs import log_format
-
     p = Path(path)
     fmt = log_format(p)
     try:

@@ -6,7 +6,7 @@ typical), and when the logger runs faster than the robot publishes, or a packet 
 twice, rows repeat. ndob's observers integrate over the logged dt, and the velocity-free
 observer differentiates q over t, so both matter.
 
-What counts as a repeated row (:func:`timing_report`, dropped by :func:`clean_log`):
+What counts as a repeated row (:func:`timing_report`, dropped by :func:`drop_repeated_rows`):
 
 * a *repeated timestamp*: t equal to the previous row's t (dt <= 1e-6 x the median dt).
   Those rows cannot be replayed (dt = 0). Counted as *duplicates* when q (and tau, dq)
@@ -28,11 +28,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError, ShapeError
+from .logs import LogData
 from .tables import note
 
 __all__ = [
+    "ChunkedTiming",
     "TimingReport",
-    "clean_log",
+    "drop_repeated_rows",
     "dq_mismatch_terms",
     "dropped_note",
     "out_of_order_note",
@@ -115,7 +117,7 @@ class TimingReport:
             f"q differentiated over t differs from the logged dq by {rel:.0%} RMS ({err:.2g} "
             "rad/s): the timestamps do not fit the sample instants (PC-side stamps, repeated or stale "
             "rows); the velocity-free observer, which differentiates q over t, will show "
-            "that as false torque: drop repeated rows (clean_log) or use an observer fed dq"
+            "that as false torque: drop repeated rows (drop_repeated_rows) or use an observer fed dq"
         )
 
     def summary(self) -> dict[str, object]:
@@ -307,11 +309,34 @@ def _frame_arrays(frame):
     return frame, frame["t"].to_numpy(dtype=float), block("q"), block("dq"), block("tau")
 
 
-def clean_log(frame, *, stale: bool = True, notes: list[str] | None = None):
-    """Drop the repeated rows of a canonical log frame (t, q1..qn, ...): every row whose
-    timestamp repeats the previous one (the first of each run is kept) and, with
-    ``stale``, every stale row (q unchanged while the arm moves: the robot's sample was
-    logged twice under a new timestamp). A note says how many rows were dropped."""
+def drop_repeated_rows(frame, *, stale: bool = True, notes: list[str] | None = None):
+    """Drop the repeated rows of a canonical log frame (t, q1..qn, ...).
+
+    Every row whose timestamp repeats the previous one (the first of each run is kept)
+    and, with ``stale``, every stale row (q unchanged while the arm moves: the robot's
+    sample was logged twice under a new timestamp), see the module docstring. A note says
+    how many rows were dropped (a :class:`~ndob.io.LogNoteWarning`, and in ``notes``).
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame or mapping
+        Columns ``t`` (s), ``q1..qn`` (rad), optional ``dq1..dqn`` (rad/s) and ``tau1..taun``
+        (N m); other columns are kept.
+    stale : bool
+        Also drop the stale rows (default True).
+    notes : list of str, optional
+        Collects the notes.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The kept rows, re-indexed from 0.
+
+    Raises
+    ------
+    InputError
+        Without a ``t`` or ``q1`` column, or with non-finite values.
+    """
     frame, t, q, dq, tau = _frame_arrays(frame)
     masks = repeated_rows(t, q, dq, tau)
     drop = masks["repeated_t"] | (masks["stale"] if stale else False)
@@ -337,7 +362,7 @@ def out_of_order_note(t: np.ndarray) -> str | None:
 
 
 def dropped_note(dropped: int, rows: int, repeated_t: int, stale: int | None) -> str:
-    """The note of :func:`clean_log`: ``dropped`` of ``rows`` rows, of which ``repeated_t``
+    """The note of :func:`drop_repeated_rows`: ``dropped`` of ``rows`` rows, of which ``repeated_t``
     repeated timestamps and ``stale`` stale rows (None: stale rows were kept)."""
     text = (
         f"dropped {dropped} repeated rows of {rows} ({dropped / rows:.1%}): "
@@ -387,3 +412,102 @@ def resample(frame, rate_hz: float, *, torque: str = "held", notes: list[str] | 
             out[name] = np.interp(grid, t, values)
     note(f"resampled {len(t)} rows to {count} at {rate:g} Hz ({torque} torque)", notes)
     return pd.DataFrame(out)
+
+
+class ChunkedTiming:
+    """The :class:`TimingReport` of rows given chunk by chunk (:meth:`add`): the step
+    statistics from their t column (known before), the repeated-row counts and the q/dq
+    mismatch from windows of rows (a row's stale test needs the next row, so the last rows
+    of each chunk wait for the next one).
+
+    Parameters
+    ----------
+    t : (N,) array
+        s, the times of every row that will be added.
+    counts : (n,) array
+        The encoder counts (:func:`encoder_counts`) to test stale rows with.
+
+    Raises
+    ------
+    None
+    """
+
+    def __init__(self, t: np.ndarray, counts: np.ndarray) -> None:
+        self.dt = np.diff(t)
+        self.n_rows = len(t)
+        self.stats, self.big = step_statistics(self.dt)
+        self.median = positive_median(self.dt)
+        self.counts = counts
+        self.ties = self.dups = self.stale = self.counted = 0
+        self.err2: np.ndarray | None = None
+        self.dq2: np.ndarray | None = None
+        self.pairs = 0
+        self.pending: LogData | None = None
+
+    def add(self, rows: LogData) -> None:
+        """Count the next rows.
+
+        Parameters
+        ----------
+        rows : LogData
+            The rows after those added before.
+
+        Returns
+        -------
+        None
+
+        Raises
+        ------
+        None
+        """
+        w = rows if self.pending is None else self.pending.then(rows)
+        lo = 0 if self.counted == 0 or self.pending is None else len(self.pending.t) - 1
+        if len(w.t) >= 2:
+            self._count(w, lo, len(w.t) - 1)
+        self.pending = w if len(w.t) < 2 else w.row(-2).then(w.row(-1))
+
+    def _count(self, w: LogData, lo: int, hi: int) -> None:
+        masks = repeated_rows(w.t, w.q, w.dq, w.tau, dt_median=self.median, counts=self.counts)
+        self.ties += int(masks["repeated_t"][lo:hi].sum())
+        self.dups += int(masks["duplicates"][lo:hi].sum())
+        self.stale += int(masks["stale"][lo:hi].sum())
+        self.counted += hi - lo
+        if w.dq is None or np.isnan(self.stats[0]):
+            return
+        a = max(lo, 1)
+        terms = dq_mismatch_terms(w.q[a - 1 : hi], w.dq[a - 1 : hi], np.diff(w.t[a - 1 : hi]),
+                                  self.stats[0])  # fmt: skip
+        sq = np.square(w.dq[lo:hi]).sum(axis=0)
+        self.dq2 = sq if self.dq2 is None else self.dq2 + sq
+        if len(terms):
+            e2 = np.square(terms).sum(axis=0)
+            self.err2 = e2 if self.err2 is None else self.err2 + e2
+            self.pairs += len(terms)
+
+    def report(self) -> TimingReport:
+        """The report of every row added.
+
+        Returns
+        -------
+        TimingReport
+
+        Raises
+        ------
+        None
+        """
+        w = self.pending
+        if w is not None and len(w.t) >= 2:
+            self._count(w, len(w.t) - 1, len(w.t))
+            self.pending = None
+        err = rms = None
+        if self.err2 is not None and self.dq2 is not None and self.pairs:
+            with np.errstate(over="ignore", invalid="ignore"):
+                err = tuple(float(x) for x in np.sqrt(self.err2 / self.pairs))
+                rms = tuple(float(x) for x in np.sqrt(self.dq2 / self.n_rows))
+        s = self.stats
+        return TimingReport(
+            n_rows=self.n_rows, repeated_t=self.ties, duplicates=self.dups, stale=self.stale,
+            dt_median=s[0], dt_min=s[1], dt_max=s[2], dt_p1=s[3], dt_p99=s[4], jitter=s[5],
+            n_gaps=len(self.big), gaps=tuple((int(k) + 1, float(self.dt[k])) for k in self.big[:20]),
+            dq_rms_error=err, dq_rms=rms,
+        )  # fmt: skip

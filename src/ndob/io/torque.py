@@ -57,7 +57,7 @@ def tau_held_from_sampled(t: object, tau: object) -> np.ndarray:
         row = int(np.flatnonzero(~(np.diff(t) > 0))[0]) + 1
         raise InputError(
             f"tau_held_from_sampled: t must be strictly increasing; row {row} is not after "
-            f"row {row - 1} (drop repeated rows first: ndob.io.clean_log)"
+            f"row {row - 1} (drop repeated rows first: ndob.io.drop_repeated_rows)"
         )
     out = a.copy()
     out[:-1] = 0.5 * (a[:-1] + a[1:])

@@ -1,11 +1,11 @@
-"""Logs read and estimates written in chunks, for :func:`ndob.replay_to_file`.
+"""Logs read and tables written in chunks (bounded memory), for :mod:`ndob.pipeline`.
 
 :class:`LogChunks` reads a CSV or Parquet log ``chunk_rows`` rows at a time (Parquet row
 batches; pyarrow's streaming CSV reader, or pandas' chunked reader for the compressions
 pyarrow lacks), maps its columns and units like :func:`ndob.io.read_log` (a datetime or
 timedelta ``t`` and integer times in ms/us/ns are counted from the log's first sample,
 not the chunk's) and checks each chunk like :func:`ndob.io.log_arrays` (row numbers count
-from the log's first row). :class:`OutputWriter` appends DataFrames to a CSV or Parquet
+from the log's first row). :class:`ChunkWriter` appends DataFrames to a CSV or Parquet
 file with the formatting of :func:`ndob.io.write_log` (shortest round-trip floats).
 :func:`estimate_rows` is a cheap row count (Parquet metadata, or the size of a CSV file
 over the length of its first lines).
@@ -25,25 +25,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogFormatError
-from .logs import LogData, log_arrays, log_columns, log_format
-from .tables import LogNoteWarning, csv_compression, csv_layout, time_to_seconds
-from .timing import (
-    TimingReport,
-    dq_mismatch_terms,
-    positive_median,
-    repeated_rows,
-    step_statistics,
-)
+from .formats import csv_compression, log_format
+from .logs import LogData, log_arrays, log_columns
+from .schema import make_schema
+from .tables import LogNoteWarning, csv_layout, time_to_seconds
 
-__all__ = [
-    "ChunkedTiming",
-    "LogChunks",
-    "OutputWriter",
-    "estimate_rows",
-    "row_of",
-    "rows_of",
-    "stack_rows",
-]
+__all__ = ["ChunkWriter", "LogChunks", "estimate_rows"]
 
 _CODECS = {"gzip": "gzip", "bz2": "bz2", "zstd": "zstd"}
 
@@ -80,16 +67,10 @@ class LogChunks:
 
     def __init__(self, path: Path, n: int, chunk_rows: int, columns: object, options: dict,
                  need_velocity: bool, observer: str) -> None:  # fmt: skip
-        from .schema import LogSchema, load_schema
-
         self.path, self.n, self.rows = Path(path), int(n), int(chunk_rows)
         self.need_velocity, self.observer = need_velocity, observer
         self.notes: list[str] = []
-        given = {k: v for k, v in options.items() if v is not None}
-        self.schema = None
-        if columns is not None or given:
-            schema = LogSchema() if columns is None else load_schema(columns)  # type: ignore[arg-type]
-            self.schema = schema.replace(**given) if given else schema
+        self.schema = make_schema(columns, **options)
         self.header = True if self.schema is None else self.schema.has_header
         self.format = log_format(self.path)
         with warnings.catch_warnings():
@@ -228,9 +209,7 @@ class LogChunks:
                 frame = raw
             data = self._checked(frame, offset)
             if drop is not None:
-                keep = ~drop[offset : offset + len(data.t)]
-                data = LogData(t=data.t[keep], q=data.q[keep], tau=data.tau[keep],
-                               dq=None if data.dq is None else data.dq[keep])  # fmt: skip
+                data = data.where(~drop[offset : offset + len(data.t)])
             yield offset, data
             offset += len(frame)
 
@@ -270,7 +249,7 @@ def _is_time(frame) -> bool:
     )
 
 
-class OutputWriter:
+class ChunkWriter:
     """Append DataFrames to a CSV or Parquet file (``fmt``), opened on the first write;
     a context manager that closes the file (and writes an empty table when nothing came)."""
 
@@ -280,7 +259,7 @@ class OutputWriter:
         self._stream = None
         self._text = None
 
-    def __enter__(self) -> OutputWriter:
+    def __enter__(self) -> ChunkWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -336,87 +315,3 @@ class OutputWriter:
             if obj is not None:
                 obj.close()
         self._writer = self._stream = self._text = None
-
-
-def row_of(data: LogData, k: int) -> LogData:
-    """Row ``k`` (negative: from the end) of ``data`` as one-row arrays (copies, so that
-    a row kept does not keep its chunk's memory)."""
-    sl = slice(k, k + 1) if k >= 0 else slice(len(data.t) + k, len(data.t) + k + 1)
-    dq = None if data.dq is None else data.dq[sl].copy()
-    return LogData(t=data.t[sl].copy(), q=data.q[sl].copy(), tau=data.tau[sl].copy(), dq=dq)
-
-
-def rows_of(data: LogData, a: int, b: int) -> LogData:
-    """Rows ``a:b`` of ``data``."""
-    dq = None if data.dq is None else data.dq[a:b]
-    return LogData(t=data.t[a:b], q=data.q[a:b], tau=data.tau[a:b], dq=dq)
-
-
-def stack_rows(a: LogData, b: LogData) -> LogData:
-    """The rows of ``a`` followed by those of ``b``."""
-    dq = None if a.dq is None or b.dq is None else np.vstack([a.dq, b.dq])
-    return LogData(
-        t=np.concatenate([a.t, b.t]), q=np.vstack([a.q, b.q]), tau=np.vstack([a.tau, b.tau]), dq=dq
-    )
-
-
-class ChunkedTiming:
-    """The :class:`~ndob.io.TimingReport` of rows given chunk by chunk (:meth:`add`): the step
-    statistics from their t column (known before), the repeated-row counts and the q/dq
-    mismatch from windows of rows (a row's stale test needs the next row, so the last rows
-    of each chunk wait for the next one)."""
-
-    def __init__(self, t: np.ndarray, counts: np.ndarray) -> None:
-        self.dt = np.diff(t)
-        self.n_rows = len(t)
-        self.stats, self.big = step_statistics(self.dt)
-        self.median = positive_median(self.dt)
-        self.counts = counts
-        self.ties = self.dups = self.stale = self.counted = 0
-        self.err2: np.ndarray | None = None
-        self.dq2: np.ndarray | None = None
-        self.pairs = 0
-        self.pending: LogData | None = None
-
-    def add(self, rows: LogData) -> None:
-        w = rows if self.pending is None else stack_rows(self.pending, rows)
-        lo = 0 if self.counted == 0 or self.pending is None else len(self.pending.t) - 1
-        if len(w.t) >= 2:
-            self._count(w, lo, len(w.t) - 1)
-        self.pending = w if len(w.t) < 2 else stack_rows(row_of(w, -2), row_of(w, -1))
-
-    def _count(self, w: LogData, lo: int, hi: int) -> None:
-        masks = repeated_rows(w.t, w.q, w.dq, w.tau, dt_median=self.median, counts=self.counts)
-        self.ties += int(masks["repeated_t"][lo:hi].sum())
-        self.dups += int(masks["duplicates"][lo:hi].sum())
-        self.stale += int(masks["stale"][lo:hi].sum())
-        self.counted += hi - lo
-        if w.dq is None or np.isnan(self.stats[0]):
-            return
-        a = max(lo, 1)
-        terms = dq_mismatch_terms(w.q[a - 1 : hi], w.dq[a - 1 : hi], np.diff(w.t[a - 1 : hi]),
-                                  self.stats[0])  # fmt: skip
-        sq = np.square(w.dq[lo:hi]).sum(axis=0)
-        self.dq2 = sq if self.dq2 is None else self.dq2 + sq
-        if len(terms):
-            e2 = np.square(terms).sum(axis=0)
-            self.err2 = e2 if self.err2 is None else self.err2 + e2
-            self.pairs += len(terms)
-
-    def report(self) -> TimingReport:
-        w = self.pending
-        if w is not None and len(w.t) >= 2:
-            self._count(w, len(w.t) - 1, len(w.t))
-            self.pending = None
-        err = rms = None
-        if self.err2 is not None and self.dq2 is not None and self.pairs:
-            with np.errstate(over="ignore", invalid="ignore"):
-                err = tuple(float(x) for x in np.sqrt(self.err2 / self.pairs))
-                rms = tuple(float(x) for x in np.sqrt(self.dq2 / self.n_rows))
-        s = self.stats
-        return TimingReport(
-            n_rows=self.n_rows, repeated_t=self.ties, duplicates=self.dups, stale=self.stale,
-            dt_median=s[0], dt_min=s[1], dt_max=s[2], dt_p1=s[3], dt_p99=s[4], jitter=s[5],
-            n_gaps=len(self.big), gaps=tuple((int(k) + 1, float(self.dt[k])) for k in self.big[:20]),
-            dq_rms_error=err, dq_rms=rms,
-        )  # fmt: skip

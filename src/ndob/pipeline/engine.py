@@ -1,0 +1,371 @@
+"""The replay itself: an observer over blocks of log rows, into a sink.
+
+:func:`run_replay` is the one path from a log to estimates: the source's rows
+(:mod:`ndob.pipeline.source`), the gaps and the median step, the observer built from its
+spec (:mod:`ndob.pipeline.spec`) at that step, the contact force planned at the first
+configuration, then the observer over the rows block by block into a sink
+(:mod:`ndob.pipeline.sinks`). A log held whole is one block. A log read in chunks is
+replayed in blocks that end at rows whose index is a multiple of the batch segment
+length, where the segments of one whole run end, each block resuming from the last row
+of the one before (:meth:`ndob.DisturbanceObserver.run` with ``resume=True``), so that
+every segment is evaluated as in one run: the numbers of the whole log, not only to
+rounding.
+
+Row k is the sample at t_k with the torque applied from t_k to t_{k+1} (zero-order hold):
+the observer is reset at row 0 and, for each later row k, stepped with
+``(q_k, tau_{k-1}, dt = t_k - t_{k-1})``.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import NonFiniteError
+from ..io.logs import LogData
+from ..results import ObserverRun
+from .options import ContactOptions, LogOptions, RunOptions
+from .spec import ObserverSpec, compact_gain
+
+__all__ = ["Gap", "LogGapWarning", "Replayed", "contact_series", "find_gaps", "run_replay"]
+
+
+class LogGapWarning(UserWarning):
+    """A log has steps much longer than its median sampling period."""
+
+
+@dataclass(frozen=True)
+class Gap:
+    """A step from row ``row - 1`` to ``row`` longer than gap_factor x the median dt.
+
+    Parameters
+    ----------
+    row : int
+        The row after the gap (of the replayed rows).
+    t_before, t : float
+        s, the times of the two rows.
+    dt : float
+        s, the step.
+
+    Raises
+    ------
+    None
+    """
+
+    row: int
+    t_before: float
+    t: float
+    dt: float
+
+    def __str__(self) -> str:
+        return f"row {self.row} (t = {self.t_before:.6g} -> {self.t:.6g} s, dt = {self.dt:.6g} s)"
+
+
+def find_gaps(t: np.ndarray, gap_factor: float, warn: bool) -> tuple[list[Gap], float]:
+    """The steps of ``t`` longer than ``gap_factor`` x the median step, and that median.
+
+    Parameters
+    ----------
+    t : (N,) array
+        s, strictly increasing.
+    gap_factor : float
+        The multiple of the median step above which a step is a gap.
+    warn : bool
+        Issue a :class:`LogGapWarning` listing the first three gaps.
+
+    Returns
+    -------
+    tuple of (list of Gap, float)
+        The gaps and the median step (s).
+
+    Raises
+    ------
+    None
+    """
+    dt = np.diff(t)
+    dt_median = float(np.median(dt))
+    gaps = [
+        Gap(int(i) + 1, float(t[i]), float(t[i + 1]), float(dt[i]))
+        for i in np.flatnonzero(dt > gap_factor * dt_median)
+    ]
+    if gaps and warn:
+        shown = "; ".join(str(g) for g in gaps[:3]) + (" ..." if len(gaps) > 3 else "")
+        warnings.warn(
+            f"log has {len(gaps)} step(s) longer than {gap_factor:g} x the median dt "
+            f"({dt_median:.6g} s): {shown}",
+            LogGapWarning,
+            stacklevel=4,
+        )
+    return gaps, dt_median
+
+
+@dataclass
+class Replayed:
+    """What :func:`run_replay` did.
+
+    Parameters
+    ----------
+    result : ObserverRun or StreamedReplay
+        The sink's result.
+    log_notes : list of str
+        What was done to the log (units, repeated rows dropped, resampling).
+    rows : Any
+        The source's rows (for their timing report, :meth:`timing`).
+
+    Raises
+    ------
+    None
+    """
+
+    result: Any
+    log_notes: list[str]
+    rows: Any = field(repr=False)
+
+    def timing(self):
+        """The timing report of the replayed rows (:class:`ndob.io.TimingReport`)."""
+        return self.rows.timing()
+
+
+def run_replay(
+    log: Any,
+    model: Any,
+    spec: ObserverSpec,
+    log_options: LogOptions,
+    contact: ContactOptions,
+    run: RunOptions,
+    sink: Any,
+    *,
+    chunk_rows: int | None = None,
+) -> Replayed:
+    """Replay ``log`` through the observer of ``spec`` into ``sink``.
+
+    Parameters
+    ----------
+    log : str, os.PathLike, pandas.DataFrame or mapping
+        The log (see :class:`ndob.pipeline.LogSource`).
+    model : RobotModel, str, os.PathLike or None
+        The model (a name or path is loaded; None with an observer object: its model).
+    spec : ObserverSpec
+    log_options : LogOptions
+    contact : ContactOptions
+    run : RunOptions
+    sink : MemorySink or FileSink
+        Where the estimates go.
+    chunk_rows : int, optional
+        Read a CSV/Parquet file this many rows at a time (None: hold the log whole).
+
+    Returns
+    -------
+    Replayed
+
+    Raises
+    ------
+    LogFormatError
+        For a log that cannot be replayed (naming the row).
+    InputError, GainError, UnknownNameError
+        For bad options or gains.
+    NonFiniteError
+        When the estimate is not finite (values outside the robot's range).
+    """
+    from .source import LogSource
+
+    model = spec.resolve_model(model)
+    source = LogSource(log, log_options, n=int(model.n), model=model,
+                       need_velocity=spec.needs_velocity, observer=spec.kind)  # fmt: skip
+    rows = source.whole() if chunk_rows is None else source.chunked(chunk_rows)
+    gaps, dt_median = find_gaps(rows.t, run.gap_factor, run.warn)
+    obs, record = spec.build(model, dt_median)
+    with_force, expressed_in = contact.plan(model, rows.q0)
+    solve = None
+    if with_force:
+
+        def solve(q: np.ndarray, tau_ext: np.ndarray):
+            return contact_series(model, q, tau_ext, contact.cond_max, run.chunk,
+                                contact.wrench, contact.frame, expressed_in)  # fmt: skip
+
+    engine = _Engine(obs, run, solve, sink)
+    with sink:
+        for block in rows.blocks():
+            engine.feed(block, whole=rows.whole)
+        engine.finish()
+        notes = engine.notes(run.warn)
+        used = dict(record) | {k: compact_gain(v) for k, v in obs.gains.items()}
+        result = sink.result(obs=obs, model=model, gains=used, gaps=gaps, dt_median=dt_median,
+                             notes=notes, log_notes=rows.notes, method=engine.method,
+                             elapsed=engine.elapsed, timing=rows.timing)  # fmt: skip
+    return Replayed(result=result, log_notes=list(rows.notes), rows=rows)
+
+
+class _Engine:
+    """The observer over the replayed rows, block by block, carrying the last row."""
+
+    def __init__(self, obs, run: RunOptions, solve, sink) -> None:
+        self.obs, self.method, self.chunk, self.solve, self.sink = (
+            obs, run.method, run.chunk, solve, sink)  # fmt: skip
+        self.carry: LogData | None = None
+        self.buffer: LogData | None = None
+        self.seen = 0
+        self.started = False
+        self.rows = 0
+        self.elapsed = 0.0
+        self.ranks: list[np.ndarray] = []
+        self.contact_kind: tuple[int, str | None, str] | None = None
+
+    def feed(self, data: LogData, whole: bool = False) -> None:
+        """Take the next rows; replay up to the last batch-segment boundary (all of them
+        for a log held whole, at :meth:`finish`)."""
+        if len(data.t) == 0:
+            return
+        self.buffer = data if self.buffer is None else self.buffer.then(data)
+        first = self.seen  # index of the buffer's first row
+        self.seen += len(data.t)
+        if whole:
+            return
+        end = (self.seen - 1) // self.chunk * self.chunk  # last boundary in the buffer
+        if end <= max(first - 1, 0) or end < 1:
+            return
+        take = end - first + 1
+        head = self.buffer.rows(0, take)
+        rest = len(self.buffer.t) - take
+        self.buffer = self.buffer.rows(take, len(self.buffer.t)) if rest else None
+        self._block(head)
+
+    def finish(self) -> None:
+        if self.buffer is not None:
+            self._block(self.buffer)
+            self.buffer = None
+        if not self.started:  # pragma: no cover - the sources refuse logs of < 2 rows
+            from ..errors import LogFormatError
+
+            raise LogFormatError("log: expected at least 2 rows (samples) to replay")
+
+    def _block(self, rows: LogData) -> None:
+        block = rows if self.carry is None else self.carry.then(rows)
+        if len(block.t) < 2:
+            self.carry = block
+            return
+        self._replay(block)
+        self.carry = block.row(-1)
+
+    def _replay(self, block: LogData) -> None:
+        start = time.perf_counter()
+        resume = self.started
+        skip = 1 if resume else 0
+        first = self.rows - skip  # the log row of the block's first row
+        try:
+            run = self.obs.run(block.t, block.q, block.tau, block.dq, method=self.method,
+                               chunk=self.chunk, resume=resume)  # fmt: skip
+        except NonFiniteError as exc:
+            if exc.row is None:
+                raise
+            _raise_non_finite(block, exc.row, first)
+        t = block.t[skip:]
+        tau_ext = run.tau_ext[skip:]
+        series = None
+        if self.solve is not None:
+            series = self.solve(block.q[skip:], tau_ext)
+            if not np.isfinite(series.values).all():
+                row = int(np.argmax(~np.isfinite(series.values).all(axis=1)))
+                _raise_non_finite(block, row + skip, first)
+            self.ranks.append(np.asarray(series.rank, dtype=np.int8))
+            self.contact_kind = (series.m, series.frame, series.kind)
+        self.elapsed += time.perf_counter() - start
+        self.method = run.method
+        self.started = True
+        part = run if not skip else ObserverRun(
+            observer=run.observer, model=run.model, t=t, tau_d=run.tau_d[skip:],
+            tau_ext=tau_ext, velocity=run.velocity[skip:],
+        )  # fmt: skip
+        self.sink.add(part, series)
+        self.rows += len(t)
+
+    def notes(self, warn: bool) -> list[str]:
+        """The notes about the estimates: rows whose force is not (fully) determined."""
+        from ..contact import undetermined_note
+
+        if not self.ranks:
+            return []
+        m, frame, kind = self.contact_kind  # type: ignore[misc]
+        rank = np.concatenate(self.ranks) if len(self.ranks) > 1 else self.ranks[0]
+        note = undetermined_note(rank, m, frame, kind)
+        if note is None:
+            return []
+        if warn and 2 * int(np.count_nonzero(rank == 0)) > len(rank):
+            warnings.warn(note, UserWarning, stacklevel=4)
+        return [note]
+
+
+def _raise_non_finite(block: LogData, row: int, first_row: int) -> None:
+    """The NonFiniteError for an estimate that is not finite from ``row`` of ``block`` on
+    (the log's values there are finite, as the source checked, but too large for the
+    model)."""
+    parts = [f"|q| {np.abs(block.q[: row + 1]).max():.3g}"]
+    if block.dq is not None:
+        parts.append(f"|dq| {np.abs(block.dq[: row + 1]).max():.3g}")
+    parts.append(f"|tau| {np.abs(block.tau[: row + 1]).max():.3g}")
+    raise NonFiniteError(
+        f"log row {first_row + row} (t = {block.t[row]:.9g} s): the estimate is not finite "
+        f"(largest {', '.join(parts)} up to there: outside the robot's range, or not in SI "
+        "units and radians?); nothing written"
+    )
+
+
+def contact_series(
+    model: Any, q: np.ndarray, tau_ext: np.ndarray, cond_max: float, chunk: int,
+    wrench: bool, frame: str | None, expressed_in: str,
+) -> Any:  # fmt: skip
+    """The contact force (or wrench) with cond(J), damped and rank for every row.
+
+    Parameters
+    ----------
+    model : RobotModel
+    q : (K, n) array
+        rad, the configurations.
+    tau_ext : (K, n) array
+        N m, the external-torque estimate.
+    cond_max : float
+        Damp the solve above this cond(J).
+    chunk : int
+        Rows per Jacobian batch (the end-effector force).
+    wrench : bool
+        The 6-D wrench instead of the force.
+    frame : str or None
+        A frame of the model instead of its end-effector point.
+    expressed_in : {"world", "local"}
+        Axes of the result.
+
+    Returns
+    -------
+    ContactSeries
+
+    Raises
+    ------
+    ModelError
+        For an unknown frame.
+    """
+    from ..contact import ContactSeries, contact_wrenches, frame_forces, solve_contact
+    from ..observers.batch import BatchDynamics
+
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        if wrench:
+            return contact_wrenches(model, q, tau_ext, frame, expressed_in, cond_max)
+        if frame is not None or expressed_in != "world":
+            return frame_forces(model, q, tau_ext, frame, expressed_in, cond_max)
+        dyn = BatchDynamics(model)
+        name = getattr(model, "ee_frame", None)
+        return ContactSeries.concat(
+            [
+                solve_contact(
+                    dyn.jacobian(q[s : s + chunk]),
+                    tau_ext[s : s + chunk],
+                    cond_max,
+                    kind="force",
+                    frame=name,
+                )  # fmt: skip
+                for s in range(0, max(len(q), 1), chunk)
+            ]
+        )

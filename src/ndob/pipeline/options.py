@@ -1,0 +1,380 @@
+"""The options of a replay, one dataclass per part of the pipeline.
+
+:class:`LogOptions` (how the log is read and cleaned), :class:`ContactOptions` (the contact
+force or wrench) and :class:`RunOptions` (how the observer is evaluated), with the observer
+itself in :class:`ndob.pipeline.ObserverSpec`. :func:`ndob.replay`, :func:`ndob.replay_to_file`
+and the commands (``ndob replay``, ``ndob detect``, ``ndob convert``, ``ndob calibrate``) all
+map their keywords or flags onto these classes, so that one option means one thing
+everywhere. :func:`split_options` turns keywords into the four objects.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import inspect
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from ..contact import DEFAULT_COND_MAX, check_cond_max
+from ..errors import InputError
+from ..io.torque import TORQUE_CONVENTIONS
+
+__all__ = [
+    "OPTION_DOCS",
+    "ContactOptions",
+    "LogOptions",
+    "RunOptions",
+    "option_signature",
+    "options_doc",
+    "split_options",
+]
+
+
+@dataclass(frozen=True, eq=False)
+class LogOptions:
+    """How a log is read, converted and cleaned (the log options of the CLI).
+
+    Parameters
+    ----------
+    columns : str, mapping, LogSchema, path or None
+        Column mapping (:mod:`ndob.io.schema`), e.g. ``"t=0,q=1:7,dq=7:13,tau=13:19"``;
+        None: the canonical names t, q1..qn, dq1..dqn, tau1..taun.
+    angle_unit : {"rad", "deg"} or None
+        Unit of q (and dq, per s); None: rad.
+    time_unit : {"s", "ms", "us", "ns"} or None
+        Unit of t; None: s.
+    torque_scale, torque_offset : float, sequence of float or None
+        tau (N m) = scale x column + offset, one value or one per joint (drive gains in
+        N m/A for motor currents).
+    header : bool or None
+        Whether a CSV file has a header line (None: unless every column is given by
+        position); ``--no-header`` is ``header=False``.
+    topic : str
+        The JointState topic of a ROS bag.
+    joints : sequence of str or None
+        A ROS bag's joint names in the model's order (None: the model's or the bag's).
+    torque : {"held", "sampled"}
+        The torque convention (:mod:`ndob.io.torque`): held over each step (commands), or a
+        sample at t_k (measured torques, currents: averaged trapezoidally over each step).
+    keep_repeated : bool
+        Keep the repeated rows (repeated timestamps, stale rows) instead of dropping them
+        with a note (:func:`ndob.io.drop_repeated_rows`).
+    resample : float or None
+        Hz: resample the log to a uniform grid (:func:`ndob.io.resample`) after cleaning.
+
+    Raises
+    ------
+    InputError
+        For a value that is not one of the accepted ones.
+    """
+
+    columns: object = None
+    angle_unit: str | None = None
+    time_unit: str | None = None
+    torque_scale: object = None
+    torque_offset: object = None
+    header: bool | None = None
+    topic: str = "/joint_states"
+    joints: tuple[str, ...] | None = None
+    torque: str = "held"
+    keep_repeated: bool = False
+    resample: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.torque not in TORQUE_CONVENTIONS:
+            raise InputError(
+                f"torque: expected one of {list(TORQUE_CONVENTIONS)}, got {self.torque!r}"
+            )
+        if not isinstance(self.keep_repeated, bool):
+            raise InputError(f"keep_repeated: expected True or False, got {self.keep_repeated!r}")
+        if self.header is not None and not isinstance(self.header, bool):
+            raise InputError(f"header: expected True, False or None, got {self.header!r}")
+        if self.resample is not None:
+            try:
+                rate = float(self.resample)  # type: ignore[arg-type]
+            except (TypeError, ValueError):
+                rate = float("nan")
+            if isinstance(self.resample, bool) or not (math.isfinite(rate) and rate > 0):
+                raise InputError(f"resample: expected a rate in Hz > 0, got {self.resample!r}")
+        if self.joints is not None:
+            names = (self.joints,) if isinstance(self.joints, str) else tuple(self.joints)
+            if not names or not all(isinstance(j, str) for j in names):
+                raise InputError(f"joints: expected joint names, got {self.joints!r}")
+            object.__setattr__(self, "joints", names)
+        if not isinstance(self.topic, str) or not self.topic:
+            raise InputError(f"topic: expected a topic name, got {self.topic!r}")
+
+    @property
+    def table_options(self) -> dict[str, Any]:
+        """The unit options of :func:`ndob.io.read_log` (None where not given)."""
+        return {k: getattr(self, k) for k in _TABLE_UNITS}
+
+    @property
+    def mapped(self) -> bool:
+        """Whether a column mapping or a unit option is given (else a table is read as
+        written)."""
+        return self.columns is not None or any(v is not None for v in self.table_options.values())
+
+    @property
+    def whole(self) -> str | None:
+        """Why the log must be held whole (resampling), or None."""
+        return "--resample needs the whole log" if self.resample is not None else None
+
+
+_TABLE_UNITS = ("angle_unit", "time_unit", "torque_scale", "torque_offset", "header")
+
+
+@dataclass(frozen=True, eq=False)
+class ContactOptions:
+    """The contact force or wrench solved from the external-torque estimate.
+
+    Parameters
+    ----------
+    contact : bool
+        Estimate the contact force (default True; needs ``model.jacobian`` or a frame).
+    cond_max : float
+        Damp the solve above this condition number of J (see :func:`ndob.contact_force`).
+    wrench : bool
+        The 6-D wrench (fx fy fz in N, mx my mz in N m) instead of the force.
+    frame : str or None
+        A frame of the model instead of its end-effector point.
+    expressed_in : {"world", "local"}
+        Axes of the force/wrench: the base frame's or the frame's own.
+
+    Raises
+    ------
+    InputError
+        For a cond_max that is not a finite number > 0.
+    """
+
+    contact: bool = True
+    cond_max: float = DEFAULT_COND_MAX
+    wrench: bool = False
+    frame: str | None = None
+    expressed_in: str = "world"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "cond_max", check_cond_max(self.cond_max))
+
+    def plan(self, model: Any, q0: Any) -> tuple[bool, str]:
+        """(whether a force or wrench is solved, the checked ``expressed_in``), with the
+        frame and the Jacobian's shape checked at ``q0`` before any work.
+
+        Parameters
+        ----------
+        model : RobotModel
+        q0 : (n,) array
+            rad, the first replayed configuration.
+
+        Returns
+        -------
+        tuple of (bool, str)
+
+        Raises
+        ------
+        InputError, ModelError
+            For an unknown frame or a Jacobian of the wrong shape.
+        """
+        import numpy as np
+
+        from ..contact import check_force_dimension
+        from ..models.base import check_expressed_in, frame_jacobian
+
+        expressed_in = check_expressed_in(self.expressed_in)
+        at_frame = bool(self.wrench) or self.frame is not None or expressed_in != "world"
+        with_force = bool(self.contact) and (at_frame or hasattr(model, "jacobian"))
+        if with_force and at_frame:
+            frame_jacobian(model, q0, self.frame, expressed_in)
+        elif with_force:
+            check_force_dimension(np.shape(model.jacobian(q0)))
+        return with_force, expressed_in
+
+
+@dataclass(frozen=True, eq=False)
+class RunOptions:
+    """How the observer is evaluated.
+
+    Parameters
+    ----------
+    method : {"auto", "batch", "step"}
+        The observer's batch form where it has one (auto), only that (batch), or stepping
+        the observer class (step).
+    gap_factor : float
+        Steps longer than this times the median dt are reported as gaps (5).
+    chunk : int
+        Samples per batch segment (bounds the memory: ~ chunk n^2 doubles a few times).
+    warn : bool
+        Issue the gaps, the log's notes and an undetermined force as warnings.
+
+    Raises
+    ------
+    InputError
+        For an unknown method, a chunk that is not an integer >= 2 or a gap_factor that is
+        not a number > 0.
+    """
+
+    method: str = "auto"
+    gap_factor: float = 5.0
+    chunk: int = 2048
+    warn: bool = True
+
+    def __post_init__(self) -> None:
+        from .._validation import positive
+
+        if self.method not in ("auto", "batch", "step"):
+            raise InputError(f"method: expected 'auto', 'batch' or 'step', got {self.method!r}")
+        c = self.chunk
+        if isinstance(c, bool) or not isinstance(c, int) and not _is_int(c) or int(c) < 2:
+            raise InputError(f"chunk: expected an integer >= 2, got {c!r}")
+        object.__setattr__(self, "chunk", int(c))
+        object.__setattr__(self, "gap_factor", positive(self.gap_factor, "gap_factor"))
+
+
+def _is_int(value: object) -> bool:
+    import numpy as np
+
+    return isinstance(value, np.integer)
+
+
+def _observer_fields() -> list[str]:
+    from .spec import ObserverSpec
+
+    return [f.name for f in dataclasses.fields(ObserverSpec) if f.name != "observer"]
+
+
+_GROUPS = (LogOptions, ContactOptions, RunOptions)
+
+
+def split_options(
+    keywords: Mapping[str, Any], *, where: str = "replay"
+) -> tuple[dict[str, Any], LogOptions, ContactOptions, RunOptions]:
+    """Keywords by the part of the pipeline they belong to.
+
+    Parameters
+    ----------
+    keywords : mapping
+        Any fields of :class:`ndob.pipeline.ObserverSpec` (but ``observer``),
+        :class:`LogOptions`, :class:`ContactOptions` and :class:`RunOptions`.
+    where : str
+        The function named in the error message.
+
+    Returns
+    -------
+    tuple
+        (the ObserverSpec keywords as a dict, LogOptions, ContactOptions, RunOptions).
+
+    Raises
+    ------
+    InputError
+        For a keyword of none of them (with the near matches), or a bad value.
+    """
+    spec_names = _observer_fields()
+    parts: list[dict[str, Any]] = [{}, {}, {}, {}]
+    names = [spec_names, *([f.name for f in dataclasses.fields(g)] for g in _GROUPS)]
+    for key, value in keywords.items():
+        for i, group in enumerate(names):
+            if key in group:
+                parts[i][key] = value
+                break
+        else:
+            known = [k for group in names for k in group]
+            near = difflib.get_close_matches(key, known, n=3)
+            hint = f" (did you mean {', '.join(near)}?)" if near else ""
+            raise InputError(f"{where}: unknown option {key!r}{hint}; expected one of {known}")
+    return parts[0], LogOptions(**parts[1]), ContactOptions(**parts[2]), RunOptions(**parts[3])
+
+
+#: one line per option, for the docstrings of the drivers (name: (type, meaning))
+OPTION_DOCS: dict[str, tuple[str, str]] = {
+    "gains": ("mapping, optional", "The observer's constructor gains by name, e.g. "
+              "``{'y': 41, 'a_v': 200}`` (:func:`ndob.observer_names` for the observers)."),
+    "modified": ("bool, optional", "Put the model's friction into the known dynamics "
+                 "(Sec. 4.4); also given by an observer name ending in ``_modified``."),
+    "y": ("float or sequence, optional", "Y = diag(y), kg m^2/s (proposed, mohammadi)."),
+    "a_v": ("float or sequence, optional", "A_v = diag(a_v), 1/s (proposed)."),
+    "gain": ("float or sequence, optional", "The GMOB's gain L, 1/s."),
+    "beta": ("float, optional", "Convergence rate, 1/s, for the tuned gains (:func:`ndob.tune`)."),
+    "alpha_v": ("float, optional", "Velocity-filter factor > 1 for the tuned gains (proposed)."),
+    "qd_max": ("float or sequence, optional", "Speed limits for the tuning, rad/s."),
+    "qdd_max": ("float or sequence, optional", "Acceleration limits for the tuning, rad/s^2."),
+    "contact": ("bool", "Also estimate the contact force (default True)."),
+    "cond_max": ("float", "Damp the force solve above this cond(J)."),
+    "wrench": ("bool", "The 6-D wrench (N, N m) instead of the force."),
+    "frame": ("str, optional", "The frame of the force/wrench (default: the end effector)."),
+    "expressed_in": ("str", "'world' (base axes, default) or 'local' (the frame's axes)."),
+    "columns": ("str, mapping or path, optional", "Column mapping of the log "
+                "(:mod:`ndob.io.schema`), e.g. ``'t=0,q=1:7,dq=7:13,tau=13:19'``."),
+    "angle_unit": ("str, optional", "'rad' or 'deg', of q and dq."),
+    "time_unit": ("str, optional", "'s', 'ms', 'us' or 'ns', of t."),
+    "torque_scale": ("float or sequence, optional", "tau = scale x column + offset (e.g. "
+                     "drive gains, N m/A)."),
+    "torque_offset": ("float or sequence, optional", "Torque offset(s), N m."),
+    "header": ("bool, optional", "Whether the CSV has a header line (False: ``--no-header``)."),
+    "topic": ("str", "JointState topic of a ROS bag (``/joint_states``)."),
+    "joints": ("sequence of str, optional", "A ROS bag's joint names in the model's order."),
+    "torque": ("str", "'held' (default) or 'sampled': the log's torque convention."),
+    "keep_repeated": ("bool", "Keep repeated/stale rows instead of dropping them (False)."),
+    "resample": ("float, optional", "Hz: resample to a uniform grid after cleaning."),
+    "method": ("str", "'auto', 'batch' or 'step'."),
+    "gap_factor": ("float", "Steps longer than this x the median dt are gaps (5)."),
+    "chunk": ("int", "Samples per batch segment (2048)."),
+    "warn": ("bool", "Issue gaps, log notes and an undetermined force as warnings (True)."),
+}  # fmt: skip
+
+
+def options_doc(indent: str = "    ") -> str:
+    """The numpydoc entries of every option (for the drivers' docstrings).
+
+    Parameters
+    ----------
+    indent : str
+        The docstring's indentation.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    None
+    """
+    lines = []
+    for name, (kind, text) in OPTION_DOCS.items():
+        lines += [f"{indent}{name} : {kind}", f"{indent}    {text}"]
+    return "\n".join(lines)
+
+
+def option_signature(func: Any, skip: tuple[str, ...] = ()) -> inspect.Signature:
+    """``func``'s signature with ``**options`` spelled out as keyword-only parameters.
+
+    Parameters
+    ----------
+    func : callable
+        A driver taking ``**options``.
+    skip : tuple of str
+        Options it does not take.
+
+    Returns
+    -------
+    inspect.Signature
+
+    Raises
+    ------
+    None
+    """
+    from .spec import ObserverSpec
+
+    sig = inspect.signature(func)
+    params = [p for p in sig.parameters.values() if p.kind is not p.VAR_KEYWORD]
+    have = {p.name for p in params}
+    for cls in (ObserverSpec, LogOptions, ContactOptions, RunOptions):
+        for f in dataclasses.fields(cls):
+            if f.name in have or f.name in skip or f.name == "observer":
+                continue
+            params.append(inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY,
+                                            default=f.default, annotation=f.type))  # fmt: skip
+            have.add(f.name)
+    return sig.replace(parameters=params)
