@@ -2,6 +2,7 @@
 
     python benchmarks/bench_replay.py [--duration 60] [--rate 1000] [--observer proposed]
                                       [--repeat 3] [--all] [--step-seconds 2] [--json]
+    python benchmarks/bench_replay.py --end-to-end [--duration 60] [--repeat 3] [--json]
     python benchmarks/bench_replay.py --memory [--rows 3600000] [--stream | --in-memory] [--json]
 
 Builds a synthetic log of the 7-DOF Panda (smooth joint motion inside the limits, torques
@@ -14,6 +15,12 @@ from exact inverse dynamics with a known disturbance), replays it, and prints
   i.e. the least any per-sample Python implementation of the observer must pay;
 * the ratio of the two (overhead of the whole replay over the bare model calls);
 * optionally (``--step-seconds``) the speed of stepping the observer class, for scale.
+
+``--end-to-end`` times the whole command ``ndob replay LOG --model panda --observer proposed
+... --out OUT`` in a child process (start-up, imports, reading the log, the checks, the
+observer, the force, writing the estimates) on the ``--duration`` s log written as CSV and as
+Parquet, beside the in-process :func:`ndob.replay` of the same file with the same options in
+the same run, and prints rows/s of both and their ratio (best of ``--repeat``).
 
 ``--memory`` instead writes a ``--rows``-row Parquet log of the Panda at 1 kHz (default
 3.6 million rows: one hour; a 60 s motion of periods dividing 60 s, repeated) and replays it
@@ -181,6 +188,68 @@ def memory_benchmark(rows: int, as_json: bool, stream: bool | None = None) -> in
     return 0
 
 
+def end_to_end(duration: float, rate: float, repeat: int, as_json: bool) -> int:
+    """rows/s of `ndob replay` end to end (a child process) beside ndob.replay in process."""
+    import os
+    import resource
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    from ndob.io import write_log
+    from ndob.replay import replay
+
+    model, log, _ = synthetic_panda_log(duration, rate)
+    rows = len(log)
+    gains = GAINS["proposed"]
+    results = []
+    with tempfile.TemporaryDirectory(prefix="ndob-bench-") as tmp:
+        for ext in ("csv", "parquet"):
+            src = write_log(log, Path(tmp) / f"panda.{ext}")
+            out = Path(tmp) / f"est.{ext}"
+            cmd = [sys.executable, "-m", "ndob", "replay", str(src), "--model", "panda",
+                   "--observer", "proposed", "--y", str(gains["y"]), "--a-v", str(gains["a_v"]),
+                   "--out", str(out)]  # fmt: skip
+            env = dict(os.environ)
+            subprocess.run(cmd, check=True, capture_output=True, env=env)  # warm caches
+            cli, cli_cpu = [], []
+            for _ in range(max(1, repeat)):
+                before = resource.getrusage(resource.RUSAGE_CHILDREN)
+                start = time.perf_counter()
+                subprocess.run(cmd, check=True, capture_output=True, env=env)
+                cli.append(time.perf_counter() - start)
+                after = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cli_cpu.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+            replay(src, model, "proposed", **gains)  # warm-up
+            api, api_cpu = [], []
+            for _ in range(max(1, repeat)):
+                start, cpu = time.perf_counter(), time.process_time()
+                replay(src, model, "proposed", **gains).write(out)
+                api.append(time.perf_counter() - start)
+                api_cpu.append(time.process_time() - cpu)
+            results.append({"format": ext, "rows": rows, "command_s": min(cli),
+                            "command_rows_per_s": rows / min(cli),
+                            "command_cpu_rows_per_s": rows / min(cli_cpu),
+                            "in_process_s": min(api), "in_process_rows_per_s": rows / min(api),
+                            "in_process_cpu_rows_per_s": rows / min(api_cpu),
+                            "ratio": min(api) / min(cli),
+                            "cpu_ratio": min(api_cpu) / min(cli_cpu)})  # fmt: skip
+    if as_json:
+        print(json.dumps({"model": "panda", "observer": "proposed", "runs": results}))
+        return 0
+    print(f"ndob replay end to end, panda (7 joints), {rows} rows ({duration:g} s at {rate:g} Hz), "
+          f"proposed observer with the force, best of {repeat}:")  # fmt: skip
+    print("  (wall clock; CPU time of the process in brackets, steadier on a shared machine)")
+    for r in results:
+        print(
+            f"  {r['format']:8s} command {r['command_rows_per_s']:8,.0f} rows/s "
+            f"({r['command_cpu_rows_per_s']:,.0f}) | in process, ndob.replay(path) + write "
+            f"{r['in_process_rows_per_s']:8,.0f} rows/s ({r['in_process_cpu_rows_per_s']:,.0f}) "
+            f"| command / in process {r['ratio']:.2f} ({r['cpu_ratio']:.2f})"
+        )
+    return 0
+
+
 def bare_pinocchio(model, q: np.ndarray, v: np.ndarray) -> float:
     """Seconds for one crba + computeCoriolisMatrix + computeGeneralizedGravity per sample."""
     import pinocchio as pin
@@ -222,7 +291,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="with --memory: replay with --stream (streaming even small logs)")  # fmt: skip
     p.add_argument("--in-memory", action="store_true",
                    help="with --memory: replay in memory even above 10^6 rows")  # fmt: skip
+    p.add_argument("--end-to-end", action="store_true",
+                   help="the whole `ndob replay` command beside the in-process replay")  # fmt: skip
     args = p.parse_args(argv)
+    if args.end_to_end:
+        return end_to_end(args.duration, args.rate, args.repeat, args.json)
     if args.memory:
         mode = True if args.stream else (False if args.in_memory else None)
         return memory_benchmark(args.rows, args.json, mode)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from ._common import floats
+from ._common import floats, gain_options
 
 
 def add_log_arguments(p: argparse.ArgumentParser, *, joints: bool) -> None:
@@ -82,3 +82,22 @@ def load_log(args: argparse.Namespace, model: Any = None, n: int | None = None):
 
     path = getattr(args, "log", None) or args.input
     return LogSource(path, log_options(args), n=n, model=model).load()
+
+
+def replay_options(args: argparse.Namespace):
+    """(ObserverSpec, LogOptions, ContactOptions, RunOptions) of the flags of `ndob replay`
+    (and of `ndob detect`, which has no contact flags)."""
+    from ..contact import DEFAULT_COND_MAX
+    from ..pipeline import ContactOptions, ObserverSpec, RunOptions
+
+    spec = ObserverSpec(args.observer, modified=args.modified, **gain_options(args),
+                        qd_max=getattr(args, "qd_max", None),
+                        qdd_max=getattr(args, "qdd_max", None))  # fmt: skip
+    cond_max = getattr(args, "cond_max", None)
+    contact = ContactOptions(
+        contact=not getattr(args, "no_force", False),
+        cond_max=DEFAULT_COND_MAX if cond_max is None else cond_max,
+        wrench=getattr(args, "wrench", False), frame=getattr(args, "frame", None),
+        expressed_in=getattr(args, "expressed_in", None) or "world",
+    )  # fmt: skip
+    return spec, log_options(args), contact, RunOptions()

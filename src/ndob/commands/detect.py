@@ -14,8 +14,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..observers import observer_names
-from ._common import floats, load_cli_model, one_or_many, replay_options
-from ._logopts import add_log_arguments, is_bag_input
+from ._common import floats, load_cli_model, one_or_many
+from ._logopts import add_log_arguments, is_bag_input, replay_options
 
 
 def register(sub: argparse._SubParsersAction) -> None:

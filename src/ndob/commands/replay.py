@@ -9,8 +9,8 @@ import warnings
 
 from ..errors import InputError
 from ..observers import observer_names
-from ._common import floats, load_cli_model, replay_options
-from ._logopts import add_log_arguments, is_bag_input
+from ._common import floats, load_cli_model
+from ._logopts import add_log_arguments, is_bag_input, replay_options
 
 #: ``ndob replay`` streams a log with more rows than this (unless it plots)
 STREAM_ROWS = 1_000_000
