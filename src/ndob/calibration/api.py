@@ -383,7 +383,8 @@ def _detection_thresholds(model, gains, clean, vel, response_time, smoothing) ->
         for c in clean:
             dq = _prepared_for(c, clean, vel)
             frame = CleanLog(c.t, c.q, c.tau, dq, len(c.t), 0).to_frame()
-            res = replay(frame, model, name, gains=g, modified=True, contact=False, warn=False)
+            res = replay(frame, model, name, gains=g, modified=True, contact=False, warn=False,
+                         keep_repeated=True)  # fmt: skip
             runs.append((res.t, res.tau_ext, res.velocity))
         out[name] = DetectionThresholds.learn_runs(
             runs, skip=5.0 * float(response_time), stiction=band, smoothing=smoothing

@@ -98,8 +98,10 @@ def _replay(frame, model, observer: str, gains: dict[str, float]):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         if "gains" in params:
-            return ndob.replay(frame, model, observer=observer, gains=gains, contact=False)
-        return ndob.replay(frame, model, observer, contact=False, warn=False, **gains)
+            return ndob.replay(frame, model, observer=observer, gains=gains, contact=False,
+                               keep_repeated=True)  # fmt: skip
+        return ndob.replay(frame, model, observer, contact=False, warn=False,
+                           keep_repeated=True, **gains)  # fmt: skip
 
 
 def false_torque_rms(frame, model, observer: str, gains: dict[str, float], skip: float) -> float:

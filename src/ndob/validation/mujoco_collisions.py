@@ -280,7 +280,7 @@ def _estimate(plant: _Plant, t, q, tau):
         log = ndob.io.make_log(t, q, tau)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = ndob.replay(log, model, obs, contact=False)
+        res = ndob.replay(log, model, obs, contact=False, keep_repeated=True)
     keep = res.t >= cfg.first_used
     return res.t[keep], res.tau_ext[keep], res.velocity[keep]
 

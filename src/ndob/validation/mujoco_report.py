@@ -164,7 +164,7 @@ def evaluate(log: SimulationLog, cfg: ValidationConfig, model=None) -> Validatio
     estimates: dict[str, np.ndarray] = {}
     gains = observer_gains(cfg)
     for kind, mod in OBSERVER_RUNS:
-        res = replay(frame, model, kind, gains=gains[kind], modified=mod)
+        res = replay(frame, model, kind, gains=gains[kind], modified=mod, keep_repeated=True)
         estimates[res.observer] = res.force
     norm = np.linalg.norm(log.f_true, axis=1)
     peak = float(norm.max())
