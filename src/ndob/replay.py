@@ -67,44 +67,47 @@ def replay(
 ) -> ObserverRun:
     """Run an observer over a recorded log, in memory.
 
-        Parameters
-        ----------
-        log : str, os.PathLike, pandas.DataFrame or mapping
-            A CSV/Parquet file or ROS bag, or a table with ``t``, ``q1..qn``, ``tau1..taun``
-            (and ``dq1..dqn`` for observers that need a measured velocity), or columns mapped
-            onto them with ``columns=``; SI units and radians unless the unit options say
-            otherwise.
-        model : RobotModel, str or None
-            A model, or a name/URDF/CAL.json path for :func:`ndob.load_model` (with an
-            observer object: its model, or None).
-        observer : str or DisturbanceObserver
-            A registered name (:func:`ndob.observer_names`; ``"<name>_modified"`` =
-            ``modified=True``), or an observer object, whose gains and ``modified`` flag are used.
-        **options
-            The keyword options below (every log option of ``ndob replay``; see
-            :class:`ndob.pipeline.LogOptions`, :class:`ndob.pipeline.ObserverSpec`,
-            :class:`ndob.pipeline.ContactOptions`, :class:`ndob.pipeline.RunOptions`).
-    {options}
+    Parameters
+    ----------
+    log : str, os.PathLike, pandas.DataFrame or mapping
+        A CSV/Parquet file or ROS bag, or a table with ``t``, ``q1..qn``, ``tau1..taun``
+        (and ``dq1..dqn`` for observers that need a measured velocity), or columns mapped
+        onto them with ``columns=``; SI units and radians unless the unit options say
+        otherwise.
+    model : RobotModel, str or None
+        A model, or a name/URDF/CAL.json path for :func:`ndob.load_model` (with an
+        observer object: its model, or None).
+    observer : str or DisturbanceObserver
+        A registered name (:func:`ndob.observer_names`; ``"<name>_modified"`` =
+        ``modified=True``), or an observer object, whose gains and ``modified`` flag are used.
+    **options
+        Keyword options, each a field of :class:`ndob.pipeline.ObserverSpec` (gains,
+        modified, y, a_v, gain, beta, alpha_v, qd_max, qdd_max),
+        :class:`ndob.pipeline.LogOptions` (every log option of ``ndob replay``: columns,
+        angle_unit, time_unit, torque_scale, torque_offset, header, topic, joints, torque,
+        keep_repeated, resample), :class:`ndob.pipeline.ContactOptions` (contact, cond_max,
+        wrench, frame, expressed_in) or :class:`ndob.pipeline.RunOptions` (method,
+        gap_factor, chunk, warn), whose docstrings give each one's meaning and units.
 
-        Returns
-        -------
-        ObserverRun
-            t, tau_d, tau_ext, velocity, the force or wrench with cond(J); ``notes`` says what
-            was done to the log (first) and about the force (rows undetermined), ``gaps`` the
-            long steps, ``gains`` the gains used and their source.
+    Returns
+    -------
+    ObserverRun
+        t, tau_d, tau_ext, velocity, the force or wrench with cond(J); ``notes`` says what
+        was done to the log (first) and about the force (rows undetermined), ``gaps`` the
+        long steps, ``gains`` the gains used and their source.
 
-        Raises
-        ------
-        LogFormatError
-            For a log that cannot be replayed (missing columns, NaN/inf, non-increasing t,
-            joint positions outside the model's range by more than
-            :data:`ndob.io.checks.DEFAULT_MARGIN`: the message names the row).
-        UnknownNameError
-            For an unknown observer.
-        InputError, GainError
-            For an unknown option, bad values or gains.
-        NonFiniteError
-            When the estimate is not finite (a log outside the robot's range or units).
+    Raises
+    ------
+    LogFormatError
+        For a log that cannot be replayed (missing columns, NaN/inf, non-increasing t,
+        joint positions outside the model's range by more than
+        :data:`ndob.io.checks.DEFAULT_MARGIN`: the message names the row).
+    UnknownNameError
+        For an unknown observer.
+    InputError, GainError
+        For an unknown option, bad values or gains.
+    NonFiniteError
+        When the estimate is not finite (a log outside the robot's range or units).
     """
     spec, log_opts, contact, run = _options(observer, options, "replay")
     done = run_replay(log, model, spec, log_opts, contact, run, MemorySink())
@@ -127,40 +130,39 @@ def replay_to_file(
     **options: Any,
 ) -> StreamedReplay:
     """Replay a log into the file ``out`` (.csv[.gz|.bz2|.xz|.zst] or .parquet), holding
-        ``chunk_rows`` rows of a CSV/Parquet log at a time.
+    ``chunk_rows`` rows of a CSV/Parquet log at a time.
 
-        The file holds the columns of :meth:`ndob.ObserverRun.to_frame` and equals what
-        ``ndob.replay(log, ...).write(out)`` writes with the same options to rounding (1e-12);
-        it is written all or nothing.
+    The file holds the columns of :meth:`ndob.ObserverRun.to_frame` and equals what
+    ``ndob.replay(log, ...).write(out)`` writes with the same options to rounding (1e-12);
+    it is written all or nothing.
 
-        Parameters
-        ----------
-        log : str, os.PathLike, pandas.DataFrame or mapping
-            As for :func:`replay` (a table in memory, a ROS bag or ``resample=`` are held
-            whole).
-        model : RobotModel, str or None
-            As for :func:`replay`.
-        observer : str or DisturbanceObserver
-            As for :func:`replay`.
-        out : str or os.PathLike
-            The output file (required).
-        chunk_rows : int
-            Rows per chunk read (65,536: about 100 MB for 7 joints).
-        **options
-            The keyword options of :func:`replay`:
-    {options}
+    Parameters
+    ----------
+    log : str, os.PathLike, pandas.DataFrame or mapping
+        As for :func:`replay` (a table in memory, a ROS bag or ``resample=`` are held
+        whole).
+    model : RobotModel, str or None
+        As for :func:`replay`.
+    observer : str or DisturbanceObserver
+        As for :func:`replay`.
+    out : str or os.PathLike
+        The output file (required).
+    chunk_rows : int
+        Rows per chunk read (65,536: about 100 MB for 7 joints).
+    **options
+        The keyword options of :func:`replay` (one set of options for both).
 
-        Returns
-        -------
-        StreamedReplay
-            The summary (rows, gaps, notes, the timing report, peaks); the estimates are in
-            ``out``.
+    Returns
+    -------
+    StreamedReplay
+        The summary (rows, gaps, notes, the timing report, peaks); the estimates are in
+        ``out``.
 
-        Raises
-        ------
-        LogFormatError, UnknownNameError, InputError, GainError, NonFiniteError
-            As :func:`replay`, and InputError for a missing or unwritable ``out`` or one that
-            is the input log.
+    Raises
+    ------
+    LogFormatError, UnknownNameError, InputError, GainError, NonFiniteError
+        As :func:`replay`, and InputError for a missing or unwritable ``out`` or one that
+        is the input log.
     """
     from .io.logs import check_log_path
 
@@ -185,7 +187,10 @@ def _options(observer: Any, options: dict[str, Any], where: str):
     return ObserverSpec(observer, **spec_kw), log_opts, contact, run
 
 
-replay.__doc__ = replay.__doc__.replace("{options}", options_doc("    "))  # type: ignore[union-attr]
-replay_to_file.__doc__ = replay_to_file.__doc__.replace("{options}", options_doc("    "))  # type: ignore[union-attr]
+# the options one by one in the docstrings (as inspect.signature shows them), from one table
+for _driver in (replay, replay_to_file):
+    _doc = _driver.__doc__ or ""
+    _at = _doc.index("\n\n    Returns\n")
+    _driver.__doc__ = _doc[:_at] + "\n" + options_doc("    ") + _doc[_at:]
 replay.__signature__ = option_signature(replay)  # type: ignore[attr-defined]
 replay_to_file.__signature__ = option_signature(replay_to_file)  # type: ignore[attr-defined]

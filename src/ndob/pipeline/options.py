@@ -348,7 +348,8 @@ def options_doc(indent: str = "    ") -> str:
 
 
 def option_signature(func: Any, skip: tuple[str, ...] = ()) -> inspect.Signature:
-    """``func``'s signature with ``**options`` spelled out as keyword-only parameters.
+    """``func``'s signature with the options spelled out as keyword-only parameters (before
+    its ``**options``).
 
     Parameters
     ----------
@@ -369,6 +370,7 @@ def option_signature(func: Any, skip: tuple[str, ...] = ()) -> inspect.Signature
 
     sig = inspect.signature(func)
     params = [p for p in sig.parameters.values() if p.kind is not p.VAR_KEYWORD]
+    rest = [p for p in sig.parameters.values() if p.kind is p.VAR_KEYWORD]
     have = {p.name for p in params}
     for cls in (ObserverSpec, LogOptions, ContactOptions, RunOptions):
         for f in dataclasses.fields(cls):
@@ -377,4 +379,4 @@ def option_signature(func: Any, skip: tuple[str, ...] = ()) -> inspect.Signature
             params.append(inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY,
                                             default=f.default, annotation=f.type))  # fmt: skip
             have.add(f.name)
-    return sig.replace(parameters=params)
+    return sig.replace(parameters=params + rest)
