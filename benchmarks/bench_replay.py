@@ -3,6 +3,7 @@
     python benchmarks/bench_replay.py [--duration 60] [--rate 1000] [--observer proposed]
                                       [--repeat 3] [--all] [--step-seconds 2] [--json]
     python benchmarks/bench_replay.py --end-to-end [--duration 60] [--repeat 3] [--json]
+    python benchmarks/bench_replay.py --phases [--duration 60]
     python benchmarks/bench_replay.py --memory [--rows 3600000] [--stream | --in-memory] [--json]
 
 Builds a synthetic log of the 7-DOF Panda (smooth joint motion inside the limits, torques
@@ -21,6 +22,9 @@ from exact inverse dynamics with a known disturbance), replays it, and prints
 observer, the force, writing the estimates) on the ``--duration`` s log written as CSV and as
 Parquet, beside the in-process :func:`ndob.replay` of the same file with the same options in
 the same run, and prints rows/s of both and their ratio (best of ``--repeat``).
+
+``--phases`` prints the CPU time of each phase of that command in a fresh process (imports,
+the model, reading and cleaning the log, the timing report, the observer, the force, writing).
 
 ``--memory`` instead writes a ``--rows``-row Parquet log of the Panda at 1 kHz (default
 3.6 million rows: one hour; a 60 s motion of periods dividing 60 s, repeated) and replays it
@@ -250,6 +254,58 @@ def end_to_end(duration: float, rate: float, repeat: int, as_json: bool) -> int:
     return 0
 
 
+_PHASES = """
+import time, sys
+laps, c0 = [], [time.process_time()]
+def lap(name):
+    c = time.process_time(); laps.append((name, c - c0[0])); c0[0] = c
+import ndob, ndob.cli; lap("import ndob and its CLI")
+import pandas, pyarrow.csv; lap("import pandas, pyarrow")
+ndob.cli.build_parser("replay"); lap("the replay command's parser")
+from ndob.pipeline import LogOptions, LogSource, ObserverSpec
+from ndob.pipeline.engine import contact_series
+log, out, y, a_v = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
+model = ndob.load_model("panda"); lap("load the model (Pinocchio)")
+rows = LogSource(log, LogOptions(), n=model.n, model=model, observer="proposed").whole()
+lap("read the log, checks, cleaning")
+rows.timing(); lap("timing report")
+obs, _ = ObserverSpec("proposed", y=y, a_v=a_v).build(model, 1e-3)
+d = rows.loaded.data
+run = obs.run(d.t, d.q, d.tau); lap("observer (its batch form)")
+f = contact_series(model, d.q, run.tau_ext, 1e3, 2048, False, None, "world"); lap("contact force")
+import dataclasses
+dataclasses.replace(run, force=f.values, cond=f.cond).write(out); lap("write the estimates")
+print(repr(laps))
+"""
+
+
+def phases(duration: float, rate: float) -> int:
+    """CPU time per phase of what `ndob replay LOG.csv ... --out OUT.csv` does, in a fresh
+    process (imports included), on the --duration s Panda log."""
+    import ast
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    from ndob.io import write_log
+
+    _, log, _ = synthetic_panda_log(duration, rate)
+    gains = GAINS["proposed"]
+    with tempfile.TemporaryDirectory(prefix="ndob-bench-") as tmp:
+        src = write_log(log, Path(tmp) / "panda.csv")
+        cmd = [sys.executable, "-c", _PHASES, str(src), str(Path(tmp) / "est.csv"),
+               str(gains["y"]), str(gains["a_v"])]  # fmt: skip
+        subprocess.run(cmd, check=True, capture_output=True)  # warm caches
+        r = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    laps = ast.literal_eval(r.stdout.strip().splitlines()[-1])
+    total = sum(v for _, v in laps)
+    print(f"ndob replay's phases, panda, {len(log)} rows, CSV in and out (CPU time, one process):")
+    for name, v in laps:
+        print(f"  {name:34s} {v:6.3f} s  {100 * v / total:5.1f} %")
+    print(f"  {'total':34s} {total:6.3f} s  ({len(log) / total:,.0f} rows/s)")
+    return 0
+
+
 def bare_pinocchio(model, q: np.ndarray, v: np.ndarray) -> float:
     """Seconds for one crba + computeCoriolisMatrix + computeGeneralizedGravity per sample."""
     import pinocchio as pin
@@ -293,7 +349,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="with --memory: replay in memory even above 10^6 rows")  # fmt: skip
     p.add_argument("--end-to-end", action="store_true",
                    help="the whole `ndob replay` command beside the in-process replay")  # fmt: skip
+    p.add_argument("--phases", action="store_true",
+                   help="CPU time per phase of the command (imports, read, observer, ...)")  # fmt: skip
     args = p.parse_args(argv)
+    if args.phases:
+        return phases(args.duration, args.rate)
     if args.end_to_end:
         return end_to_end(args.duration, args.rate, args.repeat, args.json)
     if args.memory:
