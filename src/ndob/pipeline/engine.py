@@ -126,7 +126,16 @@ class Replayed:
     rows: Any = field(repr=False)
 
     def timing(self):
-        """The timing report of the replayed rows (:class:`ndob.io.TimingReport`)."""
+        """The timing report of the replayed rows.
+
+        Returns
+        -------
+        TimingReport
+
+        Raises
+        ------
+        None
+        """
         return self.rows.timing()
 
 

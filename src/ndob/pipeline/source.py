@@ -226,7 +226,18 @@ class LogSource:
 
     # -- the log in chunks -----------------------------------------------------------------
     def can_chunk(self) -> str | None:
-        """Why this log must be held whole (None: it can be read in chunks)."""
+        """Why this log must be held whole.
+
+        Returns
+        -------
+        str or None
+            The reason (a table in memory, a ROS bag, resampling), or None when the log can
+            be read in chunks.
+
+        Raises
+        ------
+        None
+        """
         if self.path is None:
             return "a table in memory is replayed whole"
         if self.bag:
