@@ -2,6 +2,8 @@
 
     python benchmarks/bench_replay.py [--duration 60] [--rate 1000] [--observer proposed]
                                       [--repeat 3] [--all] [--step-seconds 2] [--json]
+    python benchmarks/bench_replay.py --end-to-end [--duration 60] [--repeat 3] [--json]
+    python benchmarks/bench_replay.py --phases [--duration 60]
     python benchmarks/bench_replay.py --memory [--rows 3600000] [--stream | --in-memory] [--json]
 
 Builds a synthetic log of the 7-DOF Panda (smooth joint motion inside the limits, torques
@@ -14,6 +16,15 @@ from exact inverse dynamics with a known disturbance), replays it, and prints
   i.e. the least any per-sample Python implementation of the observer must pay;
 * the ratio of the two (overhead of the whole replay over the bare model calls);
 * optionally (``--step-seconds``) the speed of stepping the observer class, for scale.
+
+``--end-to-end`` times the whole command ``ndob replay LOG --model panda --observer proposed
+... --out OUT`` in a child process (start-up, imports, reading the log, the checks, the
+observer, the force, writing the estimates) on the ``--duration`` s log written as CSV and as
+Parquet, beside the in-process :func:`ndob.replay` of the same file with the same options in
+the same run, and prints rows/s of both and their ratio (best of ``--repeat``).
+
+``--phases`` prints the CPU time of each phase of that command in a fresh process (imports,
+the model, reading and cleaning the log, the timing report, the observer, the force, writing).
 
 ``--memory`` instead writes a ``--rows``-row Parquet log of the Panda at 1 kHz (default
 3.6 million rows: one hour; a 60 s motion of periods dividing 60 s, repeated) and replays it
@@ -105,11 +116,11 @@ def periodic_panda_log(rows: int, rate: float = 1000.0, period: float = 60.0):
 # and the parent held the generated log), which is not the replay's memory.
 _CHILD = """
 import resource, sys, time
-import ndob.streaming
+import ndob.commands.replay
 from ndob.cli import main
 argv = sys.argv[1:]
 if argv[0] == "--in-memory":  # the in-memory path even above the streaming threshold
-    ndob.streaming.STREAM_ROWS, argv = float("inf"), argv[1:]
+    ndob.commands.replay.STREAM_ROWS, argv = float("inf"), argv[1:]
 start = time.perf_counter()
 code = main(argv)
 elapsed = time.perf_counter() - start
@@ -181,6 +192,120 @@ def memory_benchmark(rows: int, as_json: bool, stream: bool | None = None) -> in
     return 0
 
 
+def end_to_end(duration: float, rate: float, repeat: int, as_json: bool) -> int:
+    """rows/s of `ndob replay` end to end (a child process) beside ndob.replay in process."""
+    import os
+    import resource
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    from ndob.io import write_log
+    from ndob.replay import replay
+
+    model, log, _ = synthetic_panda_log(duration, rate)
+    rows = len(log)
+    gains = GAINS["proposed"]
+    results = []
+    with tempfile.TemporaryDirectory(prefix="ndob-bench-") as tmp:
+        for ext in ("csv", "parquet"):
+            src = write_log(log, Path(tmp) / f"panda.{ext}")
+            out = Path(tmp) / f"est.{ext}"
+            cmd = [sys.executable, "-m", "ndob", "replay", str(src), "--model", "panda",
+                   "--observer", "proposed", "--y", str(gains["y"]), "--a-v", str(gains["a_v"]),
+                   "--out", str(out)]  # fmt: skip
+            env = dict(os.environ)
+            subprocess.run(cmd, check=True, capture_output=True, env=env)  # warm caches
+            cli, cli_cpu = [], []
+            for _ in range(max(1, repeat)):
+                before = resource.getrusage(resource.RUSAGE_CHILDREN)
+                start = time.perf_counter()
+                subprocess.run(cmd, check=True, capture_output=True, env=env)
+                cli.append(time.perf_counter() - start)
+                after = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cli_cpu.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+            replay(src, model, "proposed", **gains)  # warm-up
+            api, api_cpu = [], []
+            for _ in range(max(1, repeat)):
+                start, cpu = time.perf_counter(), time.process_time()
+                replay(src, model, "proposed", **gains).write(out)
+                api.append(time.perf_counter() - start)
+                api_cpu.append(time.process_time() - cpu)
+            results.append({"format": ext, "rows": rows, "command_s": min(cli),
+                            "command_rows_per_s": rows / min(cli),
+                            "command_cpu_rows_per_s": rows / min(cli_cpu),
+                            "in_process_s": min(api), "in_process_rows_per_s": rows / min(api),
+                            "in_process_cpu_rows_per_s": rows / min(api_cpu),
+                            "ratio": min(api) / min(cli),
+                            "cpu_ratio": min(api_cpu) / min(cli_cpu)})  # fmt: skip
+    if as_json:
+        print(json.dumps({"model": "panda", "observer": "proposed", "runs": results}))
+        return 0
+    print(f"ndob replay end to end, panda (7 joints), {rows} rows ({duration:g} s at {rate:g} Hz), "
+          f"proposed observer with the force, best of {repeat}:")  # fmt: skip
+    print("  (wall clock; CPU time of the process in brackets, steadier on a shared machine)")
+    for r in results:
+        print(
+            f"  {r['format']:8s} command {r['command_rows_per_s']:8,.0f} rows/s "
+            f"({r['command_cpu_rows_per_s']:,.0f}) | in process, ndob.replay(path) + write "
+            f"{r['in_process_rows_per_s']:8,.0f} rows/s ({r['in_process_cpu_rows_per_s']:,.0f}) "
+            f"| command / in process {r['ratio']:.2f} ({r['cpu_ratio']:.2f})"
+        )
+    return 0
+
+
+_PHASES = """
+import time, sys
+laps, c0 = [], [time.process_time()]
+def lap(name):
+    c = time.process_time(); laps.append((name, c - c0[0])); c0[0] = c
+import ndob, ndob.cli; lap("import ndob and its CLI")
+import pandas, pyarrow.csv; lap("import pandas, pyarrow")
+ndob.cli.build_parser("replay"); lap("the replay command's parser")
+from ndob.pipeline import LogOptions, LogSource, ObserverSpec
+from ndob.pipeline.engine import contact_series
+log, out, y, a_v = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
+model = ndob.load_model("panda"); lap("load the model (Pinocchio)")
+rows = LogSource(log, LogOptions(), n=model.n, model=model, observer="proposed").whole()
+lap("read the log, checks, cleaning")
+rows.timing(); lap("timing report")
+obs, _ = ObserverSpec("proposed", y=y, a_v=a_v).build(model, 1e-3)
+d = rows.loaded.data
+run = obs.run(d.t, d.q, d.tau); lap("observer (its batch form)")
+f = contact_series(model, d.q, run.tau_ext, 1e3, 2048, False, None, "world"); lap("contact force")
+import dataclasses
+dataclasses.replace(run, force=f.values, cond=f.cond).write(out); lap("write the estimates")
+print(repr(laps))
+"""
+
+
+def phases(duration: float, rate: float) -> int:
+    """CPU time per phase of what `ndob replay LOG.csv ... --out OUT.csv` does, in a fresh
+    process (imports included), on the --duration s Panda log."""
+    import ast
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    from ndob.io import write_log
+
+    _, log, _ = synthetic_panda_log(duration, rate)
+    gains = GAINS["proposed"]
+    with tempfile.TemporaryDirectory(prefix="ndob-bench-") as tmp:
+        src = write_log(log, Path(tmp) / "panda.csv")
+        cmd = [sys.executable, "-c", _PHASES, str(src), str(Path(tmp) / "est.csv"),
+               str(gains["y"]), str(gains["a_v"])]  # fmt: skip
+        subprocess.run(cmd, check=True, capture_output=True)  # warm caches
+        r = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    laps = ast.literal_eval(r.stdout.strip().splitlines()[-1])
+    total = sum(v for _, v in laps)
+    print(f"ndob replay's phases, panda, {len(log)} rows, CSV in and out (CPU time, one process):")
+    for name, v in laps:
+        print(f"  {name:34s} {v:6.3f} s  {100 * v / total:5.1f} %")
+    print(f"  {'total':34s} {total:6.3f} s  ({len(log) / total:,.0f} rows/s)")
+    return 0
+
+
 def bare_pinocchio(model, q: np.ndarray, v: np.ndarray) -> float:
     """Seconds for one crba + computeCoriolisMatrix + computeGeneralizedGravity per sample."""
     import pinocchio as pin
@@ -222,7 +347,15 @@ def main(argv: list[str] | None = None) -> int:
                    help="with --memory: replay with --stream (streaming even small logs)")  # fmt: skip
     p.add_argument("--in-memory", action="store_true",
                    help="with --memory: replay in memory even above 10^6 rows")  # fmt: skip
+    p.add_argument("--end-to-end", action="store_true",
+                   help="the whole `ndob replay` command beside the in-process replay")  # fmt: skip
+    p.add_argument("--phases", action="store_true",
+                   help="CPU time per phase of the command (imports, read, observer, ...)")  # fmt: skip
     args = p.parse_args(argv)
+    if args.phases:
+        return phases(args.duration, args.rate)
+    if args.end_to_end:
+        return end_to_end(args.duration, args.rate, args.repeat, args.json)
     if args.memory:
         mode = True if args.stream else (False if args.in_memory else None)
         return memory_benchmark(args.rows, args.json, mode)

@@ -36,7 +36,6 @@ NOT_LOADED_BY_IMPORT = (
 #
 # (importer, imported) import edges allowed to close a cycle through a function-level import
 ALLOWED_DEFERRED_CYCLE_EDGES = {
-    ("ndob.io.tables", "ndob.io.logs"),  # io: tables.read_table -> logs.log_format (pipeline)
     ("ndob.calibration.gains", "ndob"),  # calibration.gains._replay imports ndob (calib)
 }
 # (importer, module, name): private names imported from another module
