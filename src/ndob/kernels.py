@@ -5,7 +5,7 @@ does not load numba; the first use of a step does):
 
 * the NDOB step: :func:`ndob_midpoint` (the proposed observer's velocity filter and the
   step midpoint) and :func:`ndob_blend` (residual, eigendecomposition, exact zero-order
-  hold blend), used by :func:`ndob.observers.base.ndob_update` (the observers' ``step``)
+  hold blend), used by :class:`ndob.observers.base.NdobStep` (the observers' ``step``)
   and by :class:`ndob.Estimator`;
 * the wrench solve of :func:`ndob.contact.unchecked_solver`: :func:`contact_solve`;
 * the collision detector's per-sample rule of
@@ -38,7 +38,15 @@ except ImportError as exc:  # a declared dependency: a broken install
         "ndob's control-loop kernels need numba (a dependency of ndob): pip install numba"
     ) from exc
 
-__all__ = ["contact_solve", "detector_update", "ndob_blend", "ndob_midpoint", "smooth_series"]
+__all__ = [
+    "contact_solve",
+    "detector_update",
+    "momentum_scan",
+    "momentum_step",
+    "ndob_blend",
+    "ndob_midpoint",
+    "smooth_series",
+]
 
 
 def _compile(signature=None):
@@ -305,6 +313,202 @@ def ndob_blend(m, h, tau, s0, s1, x, dt, isy, out):  # pragma: no cover - compil
     if mu[0] <= 0.0 or finite:
         return mu[0]
     return math.nan
+
+
+# ----------------------------------------------------------------------------------------
+# momentum observers (GMOB, sliding-mode, Kalman; see ndob.observers.base)
+# ----------------------------------------------------------------------------------------
+
+#: status codes of the momentum observers' step kernels
+OK, NOT_PD, NONFINITE_M, NONFINITE_X, ASYMMETRIC_M = range(5)
+
+
+@_compile()
+def _momentum_inputs(m1, c, g, f, tau, mid, s1, p1, known):  # pragma: no cover - compiled
+    """p1 = M(q1) v1 and known = tau + C(qm, vm)^T vm - g(qm) - f (Property 3 at the step
+    midpoint, ``f`` = f(vm) or zeros) after checking M(q1): finite, symmetric (to 1e-9 of its
+    largest entry, as :func:`ndob.models.base.check_symmetric`) and positive definite (a
+    Cholesky factorization, as :func:`ndob.models.base.check_mass_matrix`). Returns a
+    status code (``OK`` when p1 and known were written)."""
+    n = p1.shape[0]
+    amax = 0.0
+    for i in range(n):
+        for j in range(n):
+            if not math.isfinite(m1[i, j]):
+                return NONFINITE_M
+            amax = max(amax, abs(m1[i, j]))
+    tol = 1e-9 * max(1.0, amax)
+    low = np.empty((n, n))
+    for j in range(n):
+        for i in range(j, n):
+            if abs(m1[i, j] - m1[j, i]) > tol:
+                return ASYMMETRIC_M
+            acc = m1[i, j]
+            for k in range(j):
+                acc -= low[i, k] * low[j, k]
+            if i == j:
+                if not acc > 0.0:
+                    return NOT_PD
+                low[j, j] = math.sqrt(acc)
+            else:
+                low[i, j] = acc / low[j, j]
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += m1[i, j] * s1[1, j]
+        p1[i] = acc
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += c[j, i] * mid[1, j]
+        known[i] = tau[i] + acc - g[i] - f[i]
+    return OK
+
+
+@_compile()
+def _all_finite(a):  # pragma: no cover - compiled
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if not math.isfinite(a[i, j]):
+                return False
+    return True
+
+
+@_compile()
+def _gmob_update(p1, known, state, dt, gain, out):  # pragma: no cover - compiled
+    """GMOB: r = (p1 - p0)/dt - known, x <- r + exp(-L dt) (x - r), per joint.
+    ``state``/``out`` rows: x, p, r (the step residual)."""
+    for i in range(p1.shape[0]):
+        r = (p1[i] - state[1, i]) / dt - known[i]
+        phi = math.exp(-gain[i] * dt)
+        out[0, i] = r + phi * (state[0, i] - r)
+        out[1, i] = p1[i]
+        out[2, i] = r
+
+
+@_compile()
+def _sliding_mode_update(p1, known, state, dt, gains, out):  # pragma: no cover - compiled
+    """Super-twisting momentum observer, implicit Euler solved in closed form per joint
+    (see :class:`ndob.SlidingModeObserver`). ``gains`` rows t1, s1, t2, s2; ``state``/``out``
+    rows: sigma (the estimate), p_hat, e, sliding (1.0 on the surface)."""
+    for i in range(p1.shape[0]):
+        t1, s1, t2, s2 = gains[0, i], gains[1, i], gains[2, i], gains[3, i]
+        w = state[1, i] - p1[i] + dt * (known[i] + state[0, i])
+        a = 1.0 + dt * t2 + dt * dt * s2
+        b = dt * t1
+        c0 = dt * dt * s1
+        excess = abs(w) - c0
+        sign_w = 0.0 if w == 0.0 else math.copysign(1.0, w)
+        if excess <= 0.0:
+            e = 0.0
+            sgn = w / c0
+            out[3, i] = 1.0
+        else:
+            root = (-b + math.sqrt(b * b + 4.0 * a * excess)) / (2.0 * a)
+            e = sign_w * root * root
+            sgn = sign_w
+            out[3, i] = 0.0
+        out[0, i] = state[0, i] - dt * (s1 * sgn + s2 * e)
+        out[1, i] = p1[i] + e
+        out[2, i] = e
+
+
+@_compile()
+def _kalman_update(p1, known, state, dt, gains, out):  # pragma: no cover - compiled
+    """One predict (input ``known``) and update (measured momentum p1) of the per-joint
+    momentum + constant-disturbance Kalman filter (see :class:`ndob.KalmanObserver`).
+    ``gains`` rows q_momentum, q_disturbance, r (per step of the nominal dt), and
+    dt / dt_nominal in row 3; ``state``/``out`` rows: x (the disturbance), p_hat, P11, P12,
+    P22, the gains k1, k2 and the innovation."""
+    scale = dt / gains[3, 0]
+    for i in range(p1.shape[0]):
+        qp = gains[0, i] * scale
+        qd = gains[1, i] * scale
+        p11, p12, p22 = state[2, i], state[3, i], state[4, i]
+        p_pred = state[1, i] + dt * (known[i] + state[0, i])
+        m11 = p11 + 2.0 * dt * p12 + dt * dt * p22 + qp + qd * dt * dt / 3.0
+        m12 = p12 + dt * p22 + qd * dt / 2.0
+        m22 = p22 + qd
+        s = m11 + gains[2, i]
+        k1 = m11 / s
+        k2 = m12 / s
+        innov = p1[i] - p_pred
+        out[1, i] = p_pred + k1 * innov
+        out[0, i] = state[0, i] + k2 * innov
+        out[2, i] = (1.0 - k1) * m11
+        out[3, i] = (1.0 - k1) * m12
+        out[4, i] = m22 - k2 * m12
+        out[5, i] = k1
+        out[6, i] = k2
+        out[7, i] = innov
+
+
+#: the observers of :func:`momentum_step` and :func:`momentum_scan`
+GMOB, SLIDING_MODE, KALMAN = range(3)
+
+
+@_compile()
+def _momentum_update(kind, p1, known, state, dt, gains, out):  # pragma: no cover - compiled
+    if kind == GMOB:
+        _gmob_update(p1, known, state, dt, gains[0], out)
+    elif kind == SLIDING_MODE:
+        _sliding_mode_update(p1, known, state, dt, gains, out)
+    else:
+        _kalman_update(p1, known, state, dt, gains, out)
+
+
+@_compile(
+    numba.types.int64(
+        numba.types.int64, _in2, _in2, _in1, _in1, _in1, _in2, _in2, _in2, _f8, _in2, _out2,
+        _out1, _out1,
+    )
+)  # fmt: skip
+def momentum_step(kind, m1, c, g, f, tau, mid, s1, state, dt, gains, out, p1, known):  # pragma: no cover
+    """One step of the momentum observer ``kind`` (``GMOB``, ``SLIDING_MODE``, ``KALMAN``)
+    from the model terms; returns a status code.
+
+    ``m1`` M(q1) at the step's end; ``c`` C(qm, vm), ``g`` g(qm) and ``f`` (f(vm) or zeros)
+    at its midpoint; ``mid``, ``s1`` (2, n) rows [q; v] at the midpoint and the end (as
+    :func:`ndob_midpoint` writes them); ``state`` the state at the start (rows: the
+    estimate x first, then the observer's own, see its update); ``gains`` the observer's
+    gain rows. Writes the new state to ``out`` (the shape of ``state``), the momentum
+    M(q1) v1 to ``p1`` and the known part of pdot to ``known``. Returns ``OK``, or
+    ``NOT_PD``, ``NONFINITE_M``, ``ASYMMETRIC_M`` (M(q1) rejected, ``out`` not written) or
+    ``NONFINITE_X`` (the new state is not finite).
+    """
+    n = p1.shape[0]
+    if m1.shape != (n, n) or c.shape != (n, n) or g.shape[0] != n or f.shape[0] != n:
+        raise ValueError("momentum_step: M, C (n, n), g and f (n,) must match p1")
+    if tau.shape[0] != n or known.shape[0] != n or out.shape != state.shape:
+        raise ValueError("momentum_step: tau, known (n,) and out (the state's shape) expected")
+    if mid.shape != (2, n) or s1.shape != (2, n) or state.shape[1] != n:
+        raise ValueError("momentum_step: mid, s1 (2, n) and state (rows, n) expected")
+    status = _momentum_inputs(m1, c, g, f, tau, mid, s1, p1, known)
+    if status != OK:
+        return status
+    _momentum_update(kind, p1, known, state, dt, gains, out)
+    return OK if _all_finite(out) else NONFINITE_X
+
+
+@_compile(numba.void(numba.types.int64, _in2, _in2, _in1, _in2, _out2, _out2))
+def momentum_scan(kind, p, known, dt, gains, state, xs):  # pragma: no cover - compiled
+    """The batch form of :func:`momentum_step`: the same update over K steps whose momenta
+    ``p`` (K, n) and known parts ``known`` (K, n) are given (``dt`` (K,)); the estimates go
+    to ``xs`` (K, n), the state after the last step to ``state`` (updated in place)."""
+    if known.shape != p.shape or xs.shape != p.shape or dt.shape[0] != p.shape[0]:
+        raise ValueError("momentum_scan: p, known, xs (K, n) and dt (K,) expected")
+    if state.shape[1] != p.shape[1]:
+        raise ValueError("momentum_scan: state (rows, n) expected")
+    cur = state.copy()
+    nxt = np.empty_like(cur)
+    for k in range(p.shape[0]):
+        _momentum_update(kind, p[k], known[k], cur, dt[k], gains, nxt)
+        for i in range(p.shape[1]):
+            xs[k, i] = nxt[0, i]
+        cur, nxt = nxt, cur
+    for r in range(state.shape[0]):
+        for i in range(state.shape[1]):
+            state[r, i] = cur[r, i]
 
 
 # ----------------------------------------------------------------------------------------

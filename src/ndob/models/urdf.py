@@ -478,9 +478,16 @@ class PinocchioKernel:
         self._crba = pin.crba
         self._nle = pin.nonLinearEffects
         self._jac = pin.computeFrameJacobian
+        self._cor = pin.computeCoriolisMatrix
+        self._grav = pin.computeGeneralizedGravity
         self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         self.has_friction = bool(model.friction_params.active)
         self.friction = model.friction_params.torque  # f(v), (n,), unvalidated
+        if model._overridden("friction"):  # a subclass's own law
+            self.friction, self.has_friction = model.friction, True
+        if model._overridden("mass", "coriolis", "gravity"):  # a subclass's own dynamics
+            self.mass, self.coriolis, self.gravity = model.mass, model.coriolis, model.gravity
+            self.bias = lambda q, v: self.coriolis(q, v) @ v + self.gravity(q)
 
     def mass(self, q: np.ndarray) -> np.ndarray:
         """M(q), (n, n), symmetric (CRBA)."""
@@ -493,6 +500,14 @@ class PinocchioKernel:
     def jacobian6(self, q: np.ndarray) -> np.ndarray:
         """(6, n) Jacobian of ``frame``, rows [linear; angular], LOCAL_WORLD_ALIGNED."""
         return self._jac(self._model, self._data, q, self.frame_id, self._lwa)
+
+    def coriolis(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """C(q, v), (n, n), with Mdot = C + C^T (Pinocchio's computeCoriolisMatrix)."""
+        return self._cor(self._model, self._data, q, v)
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """g(q), (n,) (Pinocchio's computeGeneralizedGravity)."""
+        return self._grav(self._model, self._data, q)
 
 
 # --------------------------------------------------------------------------------------

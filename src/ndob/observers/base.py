@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -85,9 +86,23 @@ class DisturbanceObserver(ABC):
 
     A subclass sets ``kind`` (its registry name), ``needs_velocity``, ``gain_names`` (the
     constructor's gain parameters, which :attr:`gains` and :meth:`from_gains` use) and
-    implements ``_reset(tau_d0)`` and ``_update(q, dq, tau, dt) -> velocity``: the state
-    kept by the base is ``_q``, ``_v`` (the velocity used), ``_x`` (the estimate of tau_d)
-    and ``_t``.
+    implements ``_reset()`` and one of
+
+    * ``_update(q, dq, tau, dt) -> velocity`` (the documented minimum): one step from the
+      state at the last sample; it sets ``self._x`` (and its own state);
+    * ``_fast_step(q, dq, tau, dt) -> (tau_d, velocity)``: the same step without input
+      checks, for float64 arrays of shape (n,) and a dt > 0 (``dq`` None for observers
+      without ``needs_velocity``). It advances the whole state (``_q``, ``_v``, ``_x``,
+      ``_t`` and its own) and returns the new estimate and velocity (arrays it owns, valid
+      until its next step); it raises :class:`ndob.NonFiniteError` (or
+      :class:`ndob.ModelError` for an inertia matrix that is not positive definite) and then
+      leaves the state as it was.
+
+    ``step`` validates its inputs and runs ``_fast_step``; :class:`ndob.Estimator` runs
+    ``_fast_step`` directly, so both give the same numbers. The default ``_fast_step``
+    runs ``_update`` (and a subclass of an observer that overrides ``_update`` gets it, so
+    its own update is the one that runs). The state kept by the base is ``_q``, ``_v`` (the
+    velocity used), ``_x`` (the estimate of tau_d) and ``_t``.
     """
 
     #: registry name, used in tables and files
@@ -98,6 +113,11 @@ class DisturbanceObserver(ABC):
     gain_names: tuple[str, ...] = ()
 
     def __init__(self, model: RobotModel, dt: float, modified: bool = False) -> None:
+        cls = type(self)
+        if cls._fast_step is DisturbanceObserver._fast_step and (
+            cls._update is DisturbanceObserver._update
+        ):
+            raise TypeError(f"{cls.__name__}: an observer implements _update or _fast_step")
         if not is_robot_model(model):
             raise InputError(f"model: expected a RobotModel, got {type(model).__name__}")
         self.model = model
@@ -112,7 +132,46 @@ class DisturbanceObserver(ABC):
         self._v = np.zeros(self.n)
         self._x = np.zeros(self.n)
         self._last: StepResult | None = None
-        self.internals: dict[str, np.ndarray] = {}
+        self._internals: dict[str, np.ndarray] = {}
+        self._dyn = None  # the unchecked dynamics (dynamics_kernel), made at first use
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        super().__init_subclass__(**kwargs)
+        fast = next(c for c in cls.__mro__ if "_fast_step" in vars(c))
+        update = next((c for c in cls.__mro__ if "_update" in vars(c)), None)
+        if update is not None and update is not fast and issubclass(update, fast):
+            # a subclass of an observer with a fast step overrides its _update: step with it
+            cls._fast_step = DisturbanceObserver._fast_step
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_dyn"] = None  # Pinocchio data and compiled code: made again at first use
+        return state
+
+    @property
+    def dynamics(self):
+        """The model's unchecked dynamics the fast step evaluates
+        (:func:`ndob.observers.dynamics.dynamics_kernel`), made at first use."""
+        if self._dyn is None:
+            from .dynamics import dynamics_kernel
+
+            self._dyn = dynamics_kernel(self.model)
+        return self._dyn
+
+    @property
+    def internals(self) -> dict[str, np.ndarray]:
+        """Quantities of the last step for inspection (e.g. the residual, the transition
+        matrix ``phi``), per observer; formed when read."""
+        return self._inspect()
+
+    @internals.setter
+    def internals(self, value: Mapping[str, np.ndarray]) -> None:
+        self._internals = dict(value)
+
+    def _inspect(self) -> dict[str, np.ndarray]:
+        """The ``internals`` of the last step (observers with a fast step form them here
+        from their state, only when read)."""
+        return self._internals
 
     # -- gains ---------------------------------------------------------------------------
     @property
@@ -157,8 +216,13 @@ class DisturbanceObserver(ABC):
 
     @property
     def last(self) -> StepResult:
+        """The estimate at the last sample (a :class:`StepResult`)."""
         if self._last is None:
             raise InputError(f"{self.name}: call reset(q0, ...) before reading results")
+        if self._last.t != self._t:  # stepped by ndob.Estimator since
+            self._last = StepResult(
+                self._t, self._x.copy(), self.tau_ext_of(self._x, self._v), self._v.copy()
+            )
         return self._last
 
     def tau_ext_of(self, tau_d: np.ndarray, velocity: np.ndarray) -> np.ndarray:
@@ -219,22 +283,57 @@ class DisturbanceObserver(ABC):
         if not self._started:
             raise InputError(f"{self.name}: call reset(q0, ...) before step()")
         dt = self.dt if dt is None else positive(dt, "dt")
-        q = as_vector(q, self.n, "q")
+        q = vector(q, self.n, "q")
         if self.needs_velocity:
             if dq is None:
                 raise InputError(
                     f"{self.name}: this observer needs the measured joint velocity; call "
                     "step(q, tau, dq=...)"
                 )
-            dq = as_vector(dq, self.n, "dq")
+            dq = vector(dq, self.n, "dq")
         else:
             dq = None
-        tau = as_vector(tau, self.n, "tau")
-        v = self._update(q, dq, tau, dt)
+        tau = vector(tau, self.n, "tau")
+        try:
+            x, v = self._fast_step(q, dq, tau, dt)
+        except NonFiniteError:
+            self._started = False
+            inputs = {"q": q, "tau": tau} if dq is None else {"q": q, "dq": dq, "tau": tau}
+            largest = ", ".join(f"|{k}| {abs(a).max():.3g}" for k, a in inputs.items())
+            raise NonFiniteError(
+                f"{self.name}: the update gave a non-finite estimate at t = {self._t + dt:.6g} "
+                f"s (largest {largest}: far outside the robot's range?); call reset() to "
+                "start again"
+            ) from None
+        if self.modified:
+            tau_ext = -x
+        else:
+            dyn = self._dyn if self._dyn is not None else self.dynamics
+            tau_ext = -x - dyn.friction(v)
+        if not np.isfinite(tau_ext).all():
+            self._started = False
+            raise NonFiniteError(
+                f"{self.name}: the external torque is not finite at t = {self._t:.6g} s "
+                f"(velocity {v.tolist()}); call reset() to start again"
+            )
+        self._last = StepResult(self._t, x.copy(), tau_ext, v.copy())
+        return self._last
+
+    def _fast_step(
+        self, q: np.ndarray, dq: np.ndarray | None, tau: np.ndarray, dt: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One step without input checks (see the class docstring); this default runs
+        ``_update`` on private copies of the inputs."""
+        q = np.array(q, dtype=float)
+        dq = None if dq is None else np.array(dq, dtype=float)
+        x_before, q_before, v_before, t_before = self._x, self._q, self._v, self._t
+        v = np.array(self._update(q, dq, np.array(tau, dtype=float), dt), dtype=float)
+        if not np.isfinite(self._x).all():
+            self._x, self._q, self._v, self._t = x_before, q_before, v_before, t_before
+            raise NonFiniteError(f"{self.name}: non-finite estimate at t = {self._t + dt:.6g} s")
         self._q, self._v = q, v
         self._t += dt
-        inputs = {"q": q, "tau": tau} if dq is None else {"q": q, "dq": dq, "tau": tau}
-        return self._result(v, **inputs)
+        return self._x, v
 
     def run(
         self,
@@ -355,12 +454,13 @@ class DisturbanceObserver(ABC):
     def _reset(self) -> None:
         """Initialise the subclass's own state after the base set _q, _v, _x, _t."""
 
-    @abstractmethod
     def _update(
         self, q: np.ndarray, dq: np.ndarray | None, tau: np.ndarray, dt: float
     ) -> np.ndarray:
         """One step from the state at the last sample: set ``self._x`` (and the subclass's
-        own state and ``internals``) and return the velocity used at the new sample."""
+        own state and ``internals``) and return the velocity used at the new sample
+        (observers that implement ``_fast_step`` instead need not define it)."""
+        raise NotImplementedError(f"{type(self).__name__} implements neither _update nor _fast_step")
 
 
 def friction_rows(model: RobotModel, v: np.ndarray) -> np.ndarray:
@@ -430,24 +530,6 @@ def momentum(model: RobotModel, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
     return m @ dq
 
 
-def momentum_known(
-    model: RobotModel,
-    q0: np.ndarray,
-    q1: np.ndarray,
-    v0: np.ndarray,
-    v1: np.ndarray,
-    tau: np.ndarray,
-    modified: bool,
-) -> np.ndarray:
-    """The known part of pdot = tau + C^T(q, v) v - g(q) [- f(v)] + tau_d (Property 3) at
-    the step midpoint: what the momentum observers (GMOB, sliding-mode, Kalman) integrate."""
-    qm, vm = 0.5 * (q0 + q1), 0.5 * (v0 + v1)
-    known = tau + model.coriolis(qm, vm).T @ vm - model.gravity(qm)
-    if modified:
-        known = known - model.friction(vm)
-    return known
-
-
 def ndob_transition(
     m: np.ndarray, y: np.ndarray, dt: float, q: np.ndarray, name: str
 ) -> np.ndarray:
@@ -476,59 +558,201 @@ def as_vector(x: object, n: int, name: str) -> np.ndarray:
     return np.array(vector(x, n, name))
 
 
-def ndob_update(
-    model: RobotModel,
-    x: np.ndarray,
-    q0: np.ndarray,
-    v0: np.ndarray,
-    q1: np.ndarray,
-    tau: np.ndarray,
-    dt: float,
-    y: np.ndarray,
-    modified: bool,
-    *,
-    dq: np.ndarray | None = None,
-    a_v: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """One exact-ZOH step of Mohammadi's NDOB structure (13)-(17), also used by (22)-(24).
+def raise_step_failure(
+    name: str, model_name: str, t: float, m: np.ndarray, q: np.ndarray, mu0: float
+) -> None:
+    """The error of a fast step whose inertia matrix or estimate failed: ``mu0`` the
+    smallest (scaled) eigenvalue of M, <= 0 for a matrix not positive definite, NaN for a
+    non-finite one or a non-finite estimate."""
+    if mu0 <= 0.0:
+        raise_not_pd(m, q, model_name)
+    if not np.isfinite(m).all():
+        raise NonFiniteError(
+            f"{name}: non-finite M(q) at t = {t:.6g} s (non-finite q or dq?); expected "
+            "finite inputs"
+        )
+    raise NonFiniteError(
+        f"{name}: non-finite estimate at t = {t:.6g} s (non-finite q, tau or dq?); call "
+        "reset() to start again"
+    )
+
+
+class _RowState:
+    """Rows [q; v] at the start and end of a step and at its midpoint, double-buffered, and
+    the observer's own state rows (row 0: the estimate x), double-buffered: a fast step
+    writes the next buffers and swaps them in only when it succeeded."""
+
+    _out: np.ndarray | None = None  # None until the first reset
+    _stepped: float | None = None
+    _kern = None
+
+    def _bind(self, state: np.ndarray) -> None:
+        """Take ``state`` (rows, n) and the base's _q, _v as the current buffers."""
+        self._s = np.array([self._q, self._v], dtype=float)
+        self._s_next = np.empty_like(self._s)
+        self._mid = np.empty_like(self._s)
+        self._out = np.array(state, dtype=float)
+        self._out_next = np.empty_like(self._out)
+        self._q, self._v, self._x = self._s[0], self._s[1], self._out[0]
+        self._stepped = None  # the dt of the last fast step (None after reset or a batch run)
+        self._kern = None
+
+    def _commit(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        s1, out = self._s_next, self._out_next
+        self._s, self._s_next = s1, self._s
+        self._out, self._out_next = out, self._out
+        self._q, self._v, self._x = s1[0], s1[1], out[0]
+        self._t += dt
+        self._stepped = dt
+        return out[0], s1[1]
+
+
+class NdobStep(_RowState):
+    """The fast step of Mohammadi's NDOB structure (13)-(17), also the proposed observer's
+    (22)-(24): one exact zero-order-hold step.
 
     In the estimate's own coordinates, (13)-(14) read d/dt tau_d_hat = L(q) (tau_d - tau_d_hat)
     with tau_d = M(q) vdot + h(q, v) - tau (eq. 9 / 21); L = Y M^{-1} (15), p = Y v (16).
-    The velocity at the end of the step is the measured ``dq`` (Mohammadi) or, given the
-    filter gains ``a_v`` (1/s), the proposed observer's filter (20) discretized for a
-    first-order hold of q: v1 = e v0 + (1 - e)/dt (q1 - q0), e = exp(-a_v dt). Over the step
-    the residual is averaged: r = M(qm) (v1 - v0)/dt + h(qm, vm) - tau with midpoint qm, vm
-    (second-order accurate), and x <- r + Phi (x - r), Phi = expm(-Y M^-1 dt) from the
-    eigendecomposition of Y^-1/2 M Y^-1/2. The arithmetic is the compiled kernel of
-    :mod:`ndob.kernels` (:func:`~ndob.kernels.ndob_midpoint`,
-    :func:`~ndob.kernels.ndob_blend`), the one :class:`ndob.Estimator` runs.
-
-    Returns (x_new, v1, r, Phi).
+    The velocity at the end of the step is the measured ``dq`` (Mohammadi) or, for the
+    proposed observer (``velocity_free``, filter gains ``a_v``, 1/s), its filter (20)
+    discretized for a first-order hold of q: v1 = e v0 + (1 - e)/dt (q1 - q0),
+    e = exp(-a_v dt). Over the step the residual is averaged: r = M(qm) (v1 - v0)/dt +
+    h(qm, vm) - tau with midpoint qm, vm (second-order accurate), and x <- r + Phi (x - r),
+    Phi = expm(-Y M^-1 dt) from the eigendecomposition of Y^-1/2 M Y^-1/2. The arithmetic
+    is the compiled kernel of :mod:`ndob.kernels` (:func:`~ndob.kernels.ndob_midpoint`,
+    :func:`~ndob.kernels.ndob_blend`); the model terms come from the model's unchecked
+    kernel (:attr:`DisturbanceObserver.dynamics`). The kernel's eigenvalues also check
+    that M(qm) is positive definite.
     """
-    from ..kernels import ndob_blend, ndob_midpoint
 
-    n = len(x)
-    s0 = np.array([q0, v0], dtype=float)
-    s1 = np.empty((2, n))
-    mid = np.empty((2, n))
-    if a_v is None:
-        ndob_midpoint(s0, q1, np.asarray(dq, dtype=float), s0[1], s0[1], False, s1, mid)
-    else:
-        e = np.exp(-a_v * dt)
-        ndob_midpoint(s0, q1, q1, e, (1.0 - e) / dt, True, s1, mid)
-    qm, vm = mid
-    m = np.asarray(model.mass(qm), dtype=float)
-    h = model.coriolis(qm, vm) @ vm + model.gravity(qm)
-    if modified:
-        h = h + model.friction(vm)
-    check_symmetric(m, qm, model.name)
-    isy = 1.0 / np.sqrt(y)
-    out = np.empty((n + 3, n))
-    mu0 = ndob_blend(m, np.asarray(h, dtype=float), tau, s0, s1, x, dt, isy, out)
-    if mu0 <= 0.0:
-        raise_not_pd(m, qm, model.name)
-    # a NaN mu0 here is a non-finite estimate (M was checked finite): _result raises
-    return out[0].copy(), s1[1].copy(), out[1].copy(), transition_from_eig(out[2], out[3:], isy, dt)
+    velocity_free = False
+
+    def _bind_ndob(self) -> None:
+        n = self.n
+        state = np.zeros((n + 3, n))  # x, the residual, mu, U (ndob_blend's output)
+        state[0] = self._x
+        self._bind(state)
+
+    def _prepare(self):
+        from ..kernels import ndob_blend, ndob_midpoint
+
+        dyn = self.dynamics
+        self._add_friction = bool(self.modified and dyn.has_friction)
+        self._isy = 1.0 / np.sqrt(np.asarray(self.y, dtype=float))
+        self._a_v = np.asarray(getattr(self, "a_v", np.ones(self.n)), dtype=float)
+        self._e_nominal = np.exp(-self._a_v * self.dt)
+        self._c_nominal = (1.0 - self._e_nominal) / self.dt
+        self._kern = (ndob_midpoint, ndob_blend)
+        return self._kern
+
+    def _fast_step(self, q, dq, tau, dt):
+        kern = self._kern if self._kern is not None else self._prepare()
+        if dt == self.dt:
+            e, c = self._e_nominal, self._c_nominal
+        else:
+            e = np.exp(-self._a_v * dt)
+            c = (1.0 - e) / dt
+        s0, s1, mid = self._s, self._s_next, self._mid
+        free = self.velocity_free
+        kern[0](s0, q, q if free else dq, e, c, free, s1, mid)
+        dyn = self._dyn
+        qm = mid[0]
+        m = dyn.mass(qm)
+        h = dyn.bias(qm, mid[1])
+        if self._add_friction:
+            h = h + dyn.friction(mid[1])
+        mu0 = kern[1](m, h, tau, s0, s1, self._x, dt, self._isy, self._out_next)
+        if not mu0 > 0.0:
+            raise_step_failure(self.name, self.model.name, self._t + dt, m, qm, mu0)
+        return self._commit(dt)
+
+    def _ndob_internals(self) -> dict[str, np.ndarray]:
+        """z of (13)-(14) (z = x - Y v), and after a step its residual and transition matrix."""
+        out = {"z": self._x - self.y * self._v}
+        if self._stepped is not None:
+            isy = 1.0 / np.sqrt(self.y)
+            out["residual"] = self._out[1].copy()
+            out["phi"] = transition_from_eig(self._out[2], self._out[3:], isy, self._stepped)
+        return out
+
+
+class MomentumStep(_RowState):
+    """The fast step of the momentum observers (GMOB, sliding-mode, Kalman).
+
+    From (1) and Property 3 the momentum p = M(q) qd obeys pdot = tau + C^T(q, qd) qd -
+    g(q) [- f(qd) if modified] + tau_d. Each step takes p1 = M(q1) dq1 at the step's end
+    (M(q1) checked symmetric positive definite) and the known part of pdot at the step
+    midpoint (qm, vm) = ((q0 + q1)/2, (dq0 + dq1)/2), then the observer's own update, all in
+    the compiled :func:`ndob.kernels.momentum_step`; the batch form runs the same update
+    over a segment (:func:`ndob.kernels.momentum_scan`). Subclasses set
+    ``_momentum_kind`` and implement ``_kernel_gains()``.
+    """
+
+    _momentum_kind = -1
+
+    def _kernel_gains(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _prepare(self):
+        from ..kernels import momentum_step, ndob_midpoint
+
+        dyn = self.dynamics
+        self._add_friction = bool(self.modified and dyn.has_friction)
+        self._zeros = np.zeros(self.n)
+        self._p1, self._known = np.empty(self.n), np.empty(self.n)
+        self._gains = np.ascontiguousarray(self._kernel_gains(), dtype=float)
+        self._kern = (ndob_midpoint, momentum_step)
+        return self._kern
+
+    def _fast_step(self, q, dq, tau, dt):
+        kern = self._kern if self._kern is not None else self._prepare()
+        s0, s1, mid = self._s, self._s_next, self._mid
+        kern[0](s0, q, dq, s0[1], s0[1], False, s1, mid)
+        dyn = self._dyn
+        qm, vm = mid[0], mid[1]
+        m1 = dyn.mass(s1[0])
+        c = dyn.coriolis(qm, vm)
+        g = dyn.gravity(qm)
+        f = dyn.friction(vm) if self._add_friction else self._zeros
+        status = kern[1](self._momentum_kind, m1, c, g, f, tau, mid, s1, self._out, dt,
+                         self._gains, self._out_next, self._p1, self._known)  # fmt: skip
+        if status:
+            self._raise_momentum(status, m1, s1[0], dt)
+        return self._commit(dt)
+
+    def _raise_momentum(self, status: int, m: np.ndarray, q: np.ndarray, dt: float) -> None:
+        from ..kernels import ASYMMETRIC_M, NOT_PD
+
+        if status == ASYMMETRIC_M:
+            check_symmetric(m, q, self.model.name)
+        mu0 = -1.0 if status == NOT_PD else math.nan
+        raise_step_failure(self.name, self.model.name, self._t + dt, m, q, mu0)
+
+    def _run_batch(self, t, q, tau, dq, chunk):
+        from ..kernels import momentum_scan
+        from .batch import BatchDynamics
+
+        dyn = BatchDynamics(self.model)
+        gains = np.ascontiguousarray(self._kernel_gains(), dtype=float)
+        x = np.zeros((len(t), self.n))
+        x[0] = self._x
+        state = self._out.copy()
+        for s, e in segments(len(t), chunk):
+            dtk = t[s:e] - t[s - 1 : e - 1]
+            v0, v1 = dq[s - 1 : e - 1], dq[s:e]
+            qm = 0.5 * (q[s - 1 : e - 1] + q[s:e])
+            p = np.einsum("kij,kj->ki", dyn.mass(q[s:e]), v1)
+            known = tau[s - 1 : e - 1] + dyn.momentum_terms(qm, 0.5 * (v0 + v1), self.modified)
+            momentum_scan(self._momentum_kind, p, known, dtk, gains, state, x[s:e])
+        self._batch_state = state
+        return x, np.array(dq)
+
+    def _finish_batch(self, q, tau_d, vel, dq) -> None:
+        state = getattr(self, "_batch_state", None)
+        state = self._out.copy() if state is None else state
+        self._batch_state = None
+        state[0] = self._x
+        self._bind(state)
 
 
 def ndob_batch(
@@ -541,7 +765,7 @@ def ndob_batch(
     modified: bool,
     x0: np.ndarray,
 ) -> np.ndarray:
-    """Batch form of :func:`ndob_update` over one segment: the estimates x_1..x_K.
+    """Batch form of :class:`NdobStep` over one segment: the estimates x_1..x_K.
 
     ``q``, ``vel``: (K + 1, n) samples (the segment's first row is the state carried in);
     ``tau``: (K, n) the torque held over each step; ``dt``: (K,). The residuals at the step

@@ -16,7 +16,7 @@ overhead. For a recorded log every input is known in advance, so the work splits
 
 Every function works on a segment of the log and takes the state carried in from the
 previous one, so memory stays bounded for long logs. The discretization is the one of
-:func:`ndob.observers.base.ndob_update` and :class:`ndob.observers.gmob.GMOB`; the results
+:class:`ndob.observers.base.NdobStep` and :class:`ndob.observers.gmob.GMOB`; the results
 agree with stepping the observer classes to rounding (tests check < 1e-9 relative).
 """
 

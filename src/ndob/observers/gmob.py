@@ -6,10 +6,10 @@ import numpy as np
 
 from .._validation import gain_vector
 from ..models.base import RobotModel
-from .base import DisturbanceObserver, momentum, momentum_known, segments
+from .base import DisturbanceObserver, MomentumStep, momentum
 
 
-class GMOB(DisturbanceObserver):
+class GMOB(MomentumStep, DisturbanceObserver):
     """Momentum-based disturbance observer; needs measured velocity, no M^{-1}.
 
     From (1) and Property 3, the momentum p = M(q) qd obeys
@@ -26,9 +26,9 @@ class GMOB(DisturbanceObserver):
 
     Discretization: exact zero-order hold of the estimate's dynamics, Phi = exp(-L dt) per
     joint, with the residual r = (p_{k+1} - p_k)/dt - (tau + C^T qd - g [- f])(midpoint):
-    stable for every dt > 0 and exact for a disturbance constant over the step. ``run``
-    evaluates a whole log in batch (a per-joint linear recursion) with the numbers of
-    stepping.
+    stable for every dt > 0 and exact for a disturbance constant over the step. The step
+    is compiled (:class:`ndob.observers.base.MomentumStep`); ``run`` evaluates a whole log
+    in batch (the model terms of all steps at once, then the same compiled update).
     """
 
     kind = "gmob"
@@ -40,49 +40,24 @@ class GMOB(DisturbanceObserver):
     ) -> None:
         super().__init__(model, dt, modified)
         self.gain = gain_vector(gain, self.n, "gain")
-        self._p = np.zeros(self.n)
         self._p0 = np.zeros(self.n)
-        self._p_last = self._p
+
+    _momentum_kind = 0  # ndob.kernels.GMOB
+
+    def _kernel_gains(self) -> np.ndarray:
+        return self.gain[None, :]
 
     def _reset(self) -> None:
-        self._p = momentum(self.model, self._q, self._v)
-        self._p0 = self._p.copy()
-        self.internals = {"p": self._p.copy(), "Gamma": self._p - self._p0 - self._x / self.gain}
+        p = momentum(self.model, self._q, self._v)
+        self._p0 = p.copy()
+        self._bind(np.array([self._x, p, np.zeros(self.n)]))  # x, p, the step residual
 
-    def _update(self, q, dq, tau, dt) -> np.ndarray:
-        p = momentum(self.model, q, dq)
-        known = momentum_known(self.model, self._q, q, self._v, dq, tau, self.modified)
-        r = (p - self._p) / dt - known
-        phi = np.exp(-self.gain * dt)
-        self._x = r + phi * (self._x - r)
-        self._p = self._p_last = p  # _p_last: what _finish_batch keeps after a stepped run
-        self.internals = {
-            "p": p.copy(), "Gamma": p - self._p0 - self._x / self.gain, "residual": r,
-            "phi": phi,
-        }  # fmt: skip
-        return dq
-
-    def _run_batch(self, t, q, tau, dq, chunk):
-        from .batch import BatchDynamics, linear_scan
-
-        dyn = BatchDynamics(self.model)
-        x = np.zeros((len(t), self.n))
-        x[0] = self._x
-        p_prev = self._p
-        for s, e in segments(len(t), chunk):
-            dtk = (t[s:e] - t[s - 1 : e - 1])[:, None]
-            v0, v1 = dq[s - 1 : e - 1], dq[s:e]
-            qm = 0.5 * (q[s - 1 : e - 1] + q[s:e])
-            p = np.einsum("kij,kj->ki", dyn.mass(q[s:e]), v1)
-            p_before = np.concatenate([p_prev[None, :], p[:-1]])
-            known = tau[s - 1 : e - 1] + dyn.momentum_terms(qm, 0.5 * (v0 + v1), self.modified)
-            r = (p - p_before) / dtk - known
-            phi = np.exp(-self.gain * dtk)
-            x[s:e] = linear_scan(phi, (1.0 - phi) * r, x[s - 1])
-            p_prev = p[-1]
-        self._p_last = p_prev
-        return x, np.array(dq)
-
-    def _finish_batch(self, q, tau_d, vel, dq) -> None:
-        self._p = self._p_last
-        self.internals = {"p": self._p.copy(), "Gamma": self._p - self._p0 - tau_d[-1] / self.gain}
+    def _inspect(self) -> dict[str, np.ndarray]:
+        if self._out is None:
+            return {}
+        p = self._out[1].copy()
+        out = {"p": p, "Gamma": p - self._p0 - self._x / self.gain}
+        if self._stepped is not None:
+            out["residual"] = self._out[2].copy()
+            out["phi"] = np.exp(-self.gain * self._stepped)
+        return out

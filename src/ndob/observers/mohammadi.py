@@ -6,10 +6,10 @@ import numpy as np
 
 from .._validation import gain_vector
 from ..models.base import RobotModel
-from .base import DisturbanceObserver, ndob_batch, ndob_update, segments
+from .base import DisturbanceObserver, NdobStep, ndob_batch, segments
 
 
-class MohammadiNDOB(DisturbanceObserver):
+class MohammadiNDOB(NdobStep, DisturbanceObserver):
     """Nonlinear disturbance observer with measured velocity.
 
     Continuous form (13)-(17): z' = -L z + L (h(q, qd) - tau - p), tau_d_hat = z + p,
@@ -26,7 +26,8 @@ class MohammadiNDOB(DisturbanceObserver):
         Control period, s.
 
     Discretization: exact zero-order hold of the estimate's error dynamics with L frozen
-    at the step midpoint (see :mod:`ndob.observers.base`); stable for every dt > 0.
+    at the step midpoint (:class:`ndob.observers.base.NdobStep`, compiled); stable for
+    every dt > 0.
     ``run`` evaluates a whole log in batch (:func:`ndob.observers.base.ndob_batch`) with
     the numbers of stepping.
     """
@@ -51,15 +52,11 @@ class MohammadiNDOB(DisturbanceObserver):
         return cls(model, tuning.y, dt, modified=modified)
 
     def _reset(self) -> None:
-        self.internals = {}
+        self._bind_ndob()
 
-    def _update(self, q, dq, tau, dt) -> np.ndarray:
-        self._x, _, r, phi = ndob_update(
-            self.model, self._x, self._q, self._v, q, tau, dt, self.y, self.modified, dq=dq
-        )
+    def _inspect(self) -> dict[str, np.ndarray]:
         # z of (13)-(14), the step residual and the transition matrix, for inspection
-        self.internals = {"z": self._x - self.y * dq, "residual": r, "phi": phi}
-        return dq
+        return {} if self._out is None else self._ndob_internals()
 
     def _run_batch(self, t, q, tau, dq, chunk):
         from .batch import BatchDynamics
@@ -76,4 +73,4 @@ class MohammadiNDOB(DisturbanceObserver):
         return x, np.array(dq)
 
     def _finish_batch(self, q, tau_d, vel, dq) -> None:
-        self.internals = {"z": tau_d[-1] - self.y * vel[-1]}
+        self._bind_ndob()

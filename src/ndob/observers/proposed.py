@@ -6,10 +6,10 @@ import numpy as np
 
 from .._validation import gain_vector
 from ..models.base import RobotModel
-from .base import DisturbanceObserver, ndob_batch, ndob_update, segments
+from .base import DisturbanceObserver, NdobStep, ndob_batch, segments
 
 
-class ProposedNDOB(DisturbanceObserver):
+class ProposedNDOB(NdobStep, DisturbanceObserver):
     """Disturbance observer that needs only joint positions and applied torques.
 
     Velocity estimator (20): v_c' = -A_v (v_c + A_v q), v = v_c + A_v q, i.e. each joint's
@@ -33,7 +33,7 @@ class ProposedNDOB(DisturbanceObserver):
     linearly between samples (first-order hold): v_{k+1} = e^{-a dt} v_k + (1 - e^{-a dt})
     (q_{k+1} - q_k)/dt, so it is stable and has unit DC gain for any a dt (at a dt >> 1 it
     becomes the backward difference). The NDOB part uses the exact zero-order-hold update
-    of :func:`ndob.observers.base.ndob_update`, which also runs the filter step (both
+    of :class:`ndob.observers.base.NdobStep`, which also runs the filter step (both
     compiled, :mod:`ndob.kernels`). Forward Euler would diverge for a dt > 2, which the
     paper's own gains reach at 2 ms (a_v dt = 2.7). ``run`` evaluates a whole
     log in batch: the filter as a linear recursion, the NDOB by
@@ -45,6 +45,7 @@ class ProposedNDOB(DisturbanceObserver):
 
     kind = "proposed"
     needs_velocity = False
+    velocity_free = True
     gain_names = ("y", "a_v")
 
     def __init__(
@@ -76,17 +77,12 @@ class ProposedNDOB(DisturbanceObserver):
         return self._v - self.a_v * self._q
 
     def _reset(self) -> None:
-        self.internals = {"v_c": self.v_c}
+        self._bind_ndob()
 
-    def _update(self, q, dq, tau, dt) -> np.ndarray:
-        self._x, v, r, phi = ndob_update(
-            self.model, self._x, self._q, self._v, q, tau, dt, self.y, self.modified,
-            a_v=self.a_v,
-        )  # fmt: skip
-        self.internals = {
-            "v_c": v - self.a_v * q, "z": self._x - self.y * v, "residual": r, "phi": phi,
-        }  # fmt: skip
-        return v
+    def _inspect(self) -> dict[str, np.ndarray]:
+        if self._out is None:
+            return {}
+        return {"v_c": self.v_c} | self._ndob_internals()
 
     def _run_batch(self, t, q, tau, dq, chunk):
         from .batch import BatchDynamics, linear_scan
@@ -108,4 +104,4 @@ class ProposedNDOB(DisturbanceObserver):
         return x, vel
 
     def _finish_batch(self, q, tau_d, vel, dq) -> None:
-        self.internals = {"v_c": self.v_c, "z": tau_d[-1] - self.y * vel[-1]}
+        self._bind_ndob()

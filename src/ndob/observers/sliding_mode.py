@@ -6,10 +6,10 @@ import numpy as np
 
 from .._validation import gain_vector
 from ..models.base import RobotModel
-from .base import DisturbanceObserver, momentum, momentum_known
+from .base import DisturbanceObserver, MomentumStep, momentum
 
 
-class SlidingModeObserver(DisturbanceObserver):
+class SlidingModeObserver(MomentumStep, DisturbanceObserver):
     """Super-twisting momentum observer; needs measured velocity.
 
     G. Garofalo, N. Mansfeld, J. Jankowski, C. Ott, "Sliding mode momentum observers for
@@ -43,7 +43,9 @@ class SlidingModeObserver(DisturbanceObserver):
     constant, and stable for every dt, where the explicit Euler of ext_observer
     (``sliding_mode_observer.h``, with tanh(50 e) in place of sgn) chatters or diverges
     once dt T2 or dt^2 S2 grows. For small dt both approximate the same continuous
-    observer (a test compares them).
+    observer (a test compares them). The step is compiled
+    (:class:`ndob.observers.base.MomentumStep`); ``run`` evaluates a whole log in batch
+    (the model terms of all steps at once, then the same compiled update).
     """
 
     kind = "sliding-mode"
@@ -65,25 +67,22 @@ class SlidingModeObserver(DisturbanceObserver):
         self.s1 = gain_vector(s1, self.n, "s1")
         self.t2 = gain_vector(t2, self.n, "t2")
         self.s2 = gain_vector(s2, self.n, "s2")
-        self._p_hat = np.zeros(self.n)
+
+    _momentum_kind = 1  # ndob.kernels.SLIDING_MODE
+
+    def _kernel_gains(self) -> np.ndarray:
+        return np.array([self.t1, self.s1, self.t2, self.s2])
 
     def _reset(self) -> None:
-        self._p_hat = momentum(self.model, self._q, self._v)
-        self.internals = {"p_hat": self._p_hat.copy(), "e": np.zeros(self.n)}
+        # rows: sigma (the estimate), p_hat, e, sliding (1.0 on the surface)
+        state = np.zeros((4, self.n))
+        state[0], state[1] = self._x, momentum(self.model, self._q, self._v)
+        self._bind(state)
 
-    def _update(self, q, dq, tau, dt) -> np.ndarray:
-        p = momentum(self.model, q, dq)
-        known = momentum_known(self.model, self._q, q, self._v, dq, tau, self.modified)
-        w = self._p_hat - p + dt * (known + self._x)
-        a = 1.0 + dt * self.t2 + dt * dt * self.s2
-        b = dt * self.t1
-        c0 = dt * dt * self.s1
-        excess = np.abs(w) - c0
-        sliding = excess <= 0.0
-        root = (-b + np.sqrt(b * b + 4.0 * a * np.maximum(excess, 0.0))) / (2.0 * a)
-        e = np.where(sliding, 0.0, np.sign(w) * root * root)
-        sgn = np.where(sliding, w / c0, np.sign(w))
-        self._x = self._x - dt * (self.s1 * sgn + self.s2 * e)
-        self._p_hat = p + e
-        self.internals = {"p_hat": self._p_hat.copy(), "e": e, "sliding": sliding}
-        return dq
+    def _inspect(self) -> dict[str, np.ndarray]:
+        if self._out is None:
+            return {}
+        out = {"p_hat": self._out[1].copy(), "e": self._out[2].copy()}
+        if self._stepped is not None:
+            out["sliding"] = self._out[3] == 1.0
+        return out
