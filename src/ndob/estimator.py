@@ -1,19 +1,20 @@
 """An online estimator for control loops: observer + contact wrench + collision detector.
 
 ``Estimator(observer, frame=None, detector=None)`` validates everything once at
-construction; ``tick(q, tau)`` then runs one control period on a lean path: for the
-proposed (velocity-free) and Mohammadi observers it evaluates the observer's update itself
-from the model's unchecked kernel (for Pinocchio models :meth:`ndob.models.urdf.UrdfModel.kernel`:
-``crba``, ``nonLinearEffects``, ``computeFrameJacobian`` called directly) and the compiled
-NDOB kernel of :mod:`ndob.kernels`, the one the observer's ``step`` runs too (equal to
-~1e-12); the wrench solve and the detector rule are compiled as well. Other observers are
-stepped through their own ``step``. The first Estimator of a process loads the compiled
-kernels (about 1-2 s; the first use after an install compiles them, about 10 s).
+construction; ``tick(q, tau)`` then runs one control period on a lean path: the
+observer's own fast step (the hook ``_fast_step`` of the observer contract,
+:class:`ndob.observers.base.DisturbanceObserver`), the one its ``step`` runs after
+validating its inputs, so a tick and a step give the same numbers. The built-in observers'
+fast steps evaluate the model's unchecked kernel (for Pinocchio models
+:meth:`ndob.models.urdf.UrdfModel.kernel`: ``crba``, ``nonLinearEffects``,
+``computeCoriolisMatrix``, ... called directly) and compiled arithmetic
+(:mod:`ndob.kernels`); any other observer runs its own. The wrench solve and the detector
+rule are compiled as well. The first Estimator of a process loads the compiled kernels
+(about 1-2 s; the first use after an install compiles them, about 10 s).
 
-Discretization: exactly the observer's (see :mod:`ndob.observers.base`): the dirty
-derivative of the proposed observer discretized for a first-order hold of q, the NDOB
-estimate by the exact zero-order hold x <- r + Phi (x - r), Phi = expm(-Y M^-1 dt) at the
-step midpoint, unconditionally stable for every gain x dt.
+Discretization: exactly the observer's (see :mod:`ndob.observers.base`), e.g. the exact
+zero-order hold x <- r + Phi (x - r) of the NDOBs and the GMOB, unconditionally stable
+for every gain x dt.
 """
 
 from __future__ import annotations
@@ -32,9 +33,7 @@ from .contact import (
     unchecked_solver,
 )
 from .detection import CollisionDetector, DetectionThresholds
-from .errors import InputError, ModelError, NdobError, NonFiniteError, ShapeError
-from .models.base import unchecked
-from .observers import MohammadiNDOB, ProposedNDOB
+from .errors import InputError, NdobError, ShapeError
 from .observers.base import DisturbanceObserver
 
 __all__ = ["Estimator", "Tick"]
@@ -61,37 +60,15 @@ class Tick(NamedTuple):
     link: int
 
 
-class _GenericKernel:
-    """Unchecked dynamics from any RobotModel's API (closed-form models' ``_mass`` etc.)."""
-
-    def __init__(self, model: Any) -> None:
-        self.n = int(model.n)
-        self._mass = unchecked(model, "mass")
-        self._coriolis = unchecked(model, "coriolis")
-        self._gravity = unchecked(model, "gravity")
-        self.friction = unchecked(model, "friction")
-        self.has_friction = True
-
-    def mass(self, q: np.ndarray) -> np.ndarray:
-        return self._mass(q)
-
-    def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return self._coriolis(q, v) @ v + self._gravity(q)
-
-
-def _kernel(model: Any) -> Any:
-    make = getattr(model, "kernel", None)
-    return make() if callable(make) else _GenericKernel(model)
-
-
 class Estimator:
     """Observer, contact force at ``frame`` and collision detector, one ``tick`` per period.
 
     Parameters
     ----------
     observer : DisturbanceObserver
-        A constructed observer (its model, gains, dt and ``modified`` are used; its own
-        state is not touched on the lean path).
+        A constructed observer (its model, gains, dt and ``modified`` are used). The
+        Estimator drives it: ``reset`` resets it and every tick steps it, so its state
+        (``tau_d``, ``velocity``, ``last``) is the Estimator's.
     frame : str or None
         Frame of the contact wrench (default none): a frame of the model (URDF frames, or
         a closed-form model's ``"tip"``); a model without ``frame_jacobian`` takes
@@ -145,27 +122,11 @@ class Estimator:
                 f"{detector.n}"
             )
         self.detector = detector
-        # the lean path evaluates these two classes' update itself (not subclasses, whose
-        # update may differ); every other observer is stepped through its own step()
-        self._lean = type(observer) in (ProposedNDOB, MohammadiNDOB)
-        if self._lean:
-            from .kernels import ndob_blend, ndob_midpoint
-
-            self._midpoint, self._blend = ndob_midpoint, ndob_blend
-            self._k = _kernel(self.model)
-            gains = observer.gains
-            self._isy = 1.0 / np.sqrt(np.array(gains["y"], dtype=float))
-            self._a_v = np.array(gains.get("a_v", np.ones(n)), dtype=float)
-            self._e_nominal = np.exp(-self._a_v * self.dt)
-            self._c_nominal = (1.0 - self._e_nominal) / self.dt
-            self._add_friction = self.modified and self._k.has_friction
-            self._has_friction = self._k.has_friction
-            self._mass, self._bias = self._k.mass, self._k.bias
-        else:
-            self._has_friction = True
-            self._step = observer.step
-        # per-tick decisions taken once here
-        self._minus_x = self.modified or not self._has_friction  # tau_ext = -x
+        # every observer through its own fast step (the hook of the observer contract)
+        self._fast_step = observer._fast_step
+        self._dyn = observer.dynamics
+        # per-tick decisions taken once here: tau_ext = -x, or -x - f(v)
+        self._minus_x = self.modified or not self._dyn.has_friction
         self._detector_dq = detector is not None and detector.needs_velocity
         self._started = False
 
@@ -196,19 +157,8 @@ class Estimator:
         self._t = 0.0
         if self.detector is not None:
             self.detector.reset()
-        if self._lean:
-            # rows [q; v] at the start and end of the step and at its midpoint; the kernel's
-            # output (x, residual, mu, U) of the last step and the one being computed
-            self._s = np.array([q0, v0])
-            self._s_next = np.empty_like(self._s)
-            self._mid = np.empty_like(self._s)
-            self._out = np.zeros((self.n + 3, self.n))
-            self._out_next = np.empty_like(self._out)
-            self._x = self._out[0]
-        else:
-            self.observer.reset(q0, v0)
-            self._x = np.zeros(self.n)
-            self._v = v0
+        first = self.observer.reset(q0, v0)
+        self._x, self._v = first.tau_d, first.velocity
         self._started = True
         return self._finish(q0, self._t)
 
@@ -233,64 +183,22 @@ class Estimator:
             raise
 
     def _tick(self, q, tau, dq, dt) -> Tick:
-        if not self._lean:
-            res = self._step(q, tau, dq=dq, dt=dt)
-            self._x, self._v = res.tau_d, res.velocity
-            self._t = res.t
-            return self._finish(q, res.t)
-        if dt == self.dt:
-            e, c1 = self._e_nominal, self._c_nominal
-        else:
+        if dt != self.dt:
             dt = positive(dt, "dt")
-            e = np.exp(-self._a_v * dt)
-            c1 = (1.0 - e) / dt
-        measured = self.needs_velocity
-        if not measured:
-            dq = q  # not read: the velocity is the filter's (20)
+        if not self.needs_velocity:
+            dq = None
         elif dq is None:
             raise InputError(f"dq: the {self.kind} observer needs the measured velocity")
-        s0, s1, mid = self._s, self._s_next, self._mid
-        self._midpoint(s0, q, dq, e, c1, not measured, s1, mid)
-        qm = mid[0]
-        m = self._mass(qm)
-        h = self._bias(qm, mid[1])
-        if self._add_friction:
-            h = h + self._k.friction(mid[1])
-        out = self._out_next
-        mu0 = self._blend(m, h, tau, s0, s1, self._x, dt, self._isy, out)
-        if not mu0 > 0.0:
-            self._raise_step(m, qm, mu0, dt)
-        self._s, self._s_next = s1, s0
-        self._out, self._out_next = out, self._out
-        self._x = out[0]
+        self._x, self._v = self._fast_step(q, dq, tau, dt)
         self._t += dt
-        return self._finish(s1[0], self._t)
-
-    def _raise_step(self, m: np.ndarray, qm: np.ndarray, mu0: float, dt: float) -> None:
-        """The error of a step whose kernel returned mu0 <= 0 or NaN."""
-        t = self._t + dt
-        if mu0 <= 0.0:
-            raise ModelError(
-                f"{self.model.name}: inertia matrix M(q) must be positive definite, got "
-                f"smallest scaled eigenvalue {mu0:.3g} at q={np.round(qm, 6).tolist()}"
-            )
-        if not np.isfinite(m).all():
-            raise NonFiniteError(
-                f"Estimator: non-finite M(q) at t = {t:.6g} s (non-finite q or dq?); "
-                "expected finite inputs"
-            )
-        raise NonFiniteError(
-            f"Estimator: non-finite estimate at t = {t:.6g} s (non-finite q, tau or dq?); "
-            "call reset() to start again"
-        )
+        return self._finish(q, self._t)
 
     def _finish(self, q: np.ndarray, t: float) -> Tick:
-        x = self._x
-        v = self._s[1] if self._lean else self._v
+        x, v = self._x, self._v
         if self._minus_x:
             tau_ext = -x
         else:
-            tau_ext = -x - self._friction(v)
+            tau_ext = -x - self._dyn.friction(v)
         wrench = None
         if self._fast_wrench is not None:
             wrench = self._solve(self._fast_wrench(q), tau_ext)[0]
@@ -306,11 +214,6 @@ class Estimator:
             st = self.detector.update_fast(t, tau_ext, v if self._detector_dq else None)
             contact, link = st.contact, st.link
         return Tick(t, tau_ext, x.copy(), v.copy(), wrench, contact, link)
-
-    def _friction(self, v: np.ndarray) -> np.ndarray:
-        if self._lean:
-            return self._k.friction(v)
-        return self.model.friction(v)
 
     def _explain(self, q, tau, dq, dt, exc: Exception) -> None:
         """Turn a low-level error from malformed tick inputs into a clear one."""

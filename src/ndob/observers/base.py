@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validation import positive, vector
-from ..errors import InputError, NonFiniteError, ShapeError, TimeStepError
+from ..errors import InputError, NdobError, NonFiniteError, ShapeError, TimeStepError
 from ..models.base import (
     RobotModel,
     check_mass_matrix,
@@ -142,6 +142,7 @@ class DisturbanceObserver(ABC):
         if update is not None and update is not fast and issubclass(update, fast):
             # a subclass of an observer with a fast step overrides its _update: step with it
             cls._fast_step = DisturbanceObserver._fast_step
+            cls._fast_step_checks_finite = False
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
@@ -283,41 +284,61 @@ class DisturbanceObserver(ABC):
         if not self._started:
             raise InputError(f"{self.name}: call reset(q0, ...) before step()")
         dt = self.dt if dt is None else positive(dt, "dt")
-        q = vector(q, self.n, "q")
+        n = self.n
+        # float64 vectors of the right shape go to the fast step as they are; a fast step
+        # that detects non-finite inputs itself (``_fast_step_checks_finite``: its estimate
+        # is then not finite and it leaves the state alone) spares the check up front
+        full = not self._fast_step_checks_finite
+        q = q if _plain(q, n) and not full else vector(q, n, "q")
         if self.needs_velocity:
             if dq is None:
                 raise InputError(
                     f"{self.name}: this observer needs the measured joint velocity; call "
                     "step(q, tau, dq=...)"
                 )
-            dq = vector(dq, self.n, "dq")
+            dq = dq if _plain(dq, n) and not full else vector(dq, n, "dq")
         else:
             dq = None
-        tau = vector(tau, self.n, "tau")
+        tau = tau if _plain(tau, n) and not full else vector(tau, n, "tau")
         try:
             x, v = self._fast_step(q, dq, tau, dt)
         except NonFiniteError:
             self._started = False
             inputs = {"q": q, "tau": tau} if dq is None else {"q": q, "dq": dq, "tau": tau}
+            for k, a in inputs.items():
+                vector(a, n, k)  # names a non-finite input
             largest = ", ".join(f"|{k}| {abs(a).max():.3g}" for k, a in inputs.items())
             raise NonFiniteError(
                 f"{self.name}: the update gave a non-finite estimate at t = {self._t + dt:.6g} "
                 f"s (largest {largest}: far outside the robot's range?); call reset() to "
                 "start again"
             ) from None
-        if self.modified:
-            tau_ext = -x
+        except NdobError:
+            raise
+        except (ValueError, ArithmeticError, TypeError):
+            # e.g. math.sin(inf) in a closed-form model: name the input that is not finite
+            for k, a in (("q", q), ("dq", dq), ("tau", tau)):
+                if a is not None:
+                    vector(a, n, k)
+            raise
+        dyn = self._dyn if self._dyn is not None else self.dynamics
+        if self.modified or not dyn.has_friction:
+            tau_ext = -x  # (-x - f(v) with f = 0 is -x, bit for bit)
         else:
-            dyn = self._dyn if self._dyn is not None else self.dynamics
             tau_ext = -x - dyn.friction(v)
-        if not np.isfinite(tau_ext).all():
-            self._started = False
-            raise NonFiniteError(
-                f"{self.name}: the external torque is not finite at t = {self._t:.6g} s "
-                f"(velocity {v.tolist()}); call reset() to start again"
-            )
+            if not np.isfinite(tau_ext).all():
+                self._started = False
+                raise NonFiniteError(
+                    f"{self.name}: the external torque -tau_d - f(v) is not finite at t = "
+                    f"{self._t:.6g} s (velocity {v.tolist()}); call reset() to start again"
+                )
         self._last = StepResult(self._t, x.copy(), tau_ext, v.copy())
         return self._last
+
+    #: whether ``_fast_step`` itself detects non-finite inputs (its estimate is then not
+    #: finite: it raises NonFiniteError and leaves the state alone), so ``step`` need not
+    #: check them first; the default ``_fast_step`` (``_update``) does not
+    _fast_step_checks_finite = False
 
     def _fast_step(
         self, q: np.ndarray, dq: np.ndarray | None, tau: np.ndarray, dt: float
@@ -553,6 +574,11 @@ def transition_from_eig(mu: np.ndarray, u: np.ndarray, isy: np.ndarray, dt: floa
     return (u / isy[:, None]) @ (np.exp(-dt / mu)[:, None] * u.T) * isy[None, :]
 
 
+def _plain(x: object, n: int) -> bool:
+    """Whether ``x`` is a float64 array of shape (n,) (its values not checked)."""
+    return type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (n,)
+
+
 def as_vector(x: object, n: int, name: str) -> np.ndarray:
     """A validated private copy (observers keep their inputs as state)."""
     return np.array(vector(x, n, name))
@@ -585,6 +611,9 @@ class _RowState:
     _out: np.ndarray | None = None  # None until the first reset
     _stepped: float | None = None
     _kern = None
+    # a non-finite input gives a non-finite M, residual or estimate, which the compiled
+    # kernels report before anything is committed
+    _fast_step_checks_finite = True
 
     def _bind(self, state: np.ndarray) -> None:
         """Take ``state`` (rows, n) and the base's _q, _v as the current buffers."""
