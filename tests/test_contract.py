@@ -67,7 +67,7 @@ def test_gains_round_trip_and_step_signature(arm, name):
     assert res.tau_d.shape == (3,) and np.isfinite(res.tau_d).all()
 
 
-@pytest.mark.parametrize("name", ["proposed", "mohammadi", "gmob", "kalman"])
+@pytest.mark.parametrize("name", ["proposed", "mohammadi", "gmob", "sliding-mode", "kalman"])
 @pytest.mark.parametrize("modified", [False, True])
 def test_batch_run_equals_stepping(arm, data, name, modified):
     """The specification of every batch form: the numbers of stepping the class (also over

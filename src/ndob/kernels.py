@@ -324,12 +324,13 @@ OK, NOT_PD, NONFINITE_M, NONFINITE_X, ASYMMETRIC_M = range(5)
 
 
 @_compile()
-def _momentum_inputs(m1, c, g, f, tau, mid, s1, p1, known):  # pragma: no cover - compiled
+def _momentum_inputs(m1, c, g, f, tau, v0, v1, p1, known):  # pragma: no cover - compiled
     """p1 = M(q1) v1 and known = tau + C(qm, vm)^T vm - g(qm) - f (Property 3 at the step
-    midpoint, ``f`` = f(vm) or zeros) after checking M(q1): finite, symmetric (to 1e-9 of its
-    largest entry, as :func:`ndob.models.base.check_symmetric`) and positive definite (a
-    Cholesky factorization, as :func:`ndob.models.base.check_mass_matrix`). Returns a
-    status code (``OK`` when p1 and known were written)."""
+    midpoint, vm = (v0 + v1)/2, ``f`` = f(vm) or zeros) after checking M(q1): finite,
+    symmetric (to 1e-9 of its largest entry, as :func:`ndob.models.base.check_symmetric`)
+    and positive definite (a Cholesky factorization, as
+    :func:`ndob.models.base.check_mass_matrix`). Returns a status code (``OK`` when p1 and
+    known were written)."""
     n = p1.shape[0]
     amax = 0.0
     for i in range(n):
@@ -355,12 +356,12 @@ def _momentum_inputs(m1, c, g, f, tau, mid, s1, p1, known):  # pragma: no cover 
     for i in range(n):
         acc = 0.0
         for j in range(n):
-            acc += m1[i, j] * s1[1, j]
+            acc += m1[i, j] * v1[j]
         p1[i] = acc
     for i in range(n):
         acc = 0.0
         for j in range(n):
-            acc += c[j, i] * mid[1, j]
+            acc += c[j, i] * ((v0[j] + v1[j]) * 0.5)
         known[i] = tau[i] + acc - g[i] - f[i]
     return OK
 
@@ -460,55 +461,80 @@ def _momentum_update(kind, p1, known, state, dt, gains, out):  # pragma: no cove
 @_compile(
     numba.types.int64(
         numba.types.int64, _in2, _in2, _in1, _in1, _in1, _in2, _in2, _in2, _f8, _in2, _out2,
-        _out1, _out1,
+        _out2,
     )
 )  # fmt: skip
-def momentum_step(kind, m1, c, g, f, tau, mid, s1, state, dt, gains, out, p1, known):  # pragma: no cover
+def momentum_step(kind, m1, c, g, f, tau, s0, s1, state, dt, gains, out, work):  # pragma: no cover
     """One step of the momentum observer ``kind`` (``GMOB``, ``SLIDING_MODE``, ``KALMAN``)
     from the model terms; returns a status code.
 
     ``m1`` M(q1) at the step's end; ``c`` C(qm, vm), ``g`` g(qm) and ``f`` (f(vm) or zeros)
-    at its midpoint; ``mid``, ``s1`` (2, n) rows [q; v] at the midpoint and the end (as
-    :func:`ndob_midpoint` writes them); ``state`` the state at the start (rows: the
-    estimate x first, then the observer's own, see its update); ``gains`` the observer's
-    gain rows. Writes the new state to ``out`` (the shape of ``state``), the momentum
-    M(q1) v1 to ``p1`` and the known part of pdot to ``known``. Returns ``OK``, or
-    ``NOT_PD``, ``NONFINITE_M``, ``ASYMMETRIC_M`` (M(q1) rejected, ``out`` not written) or
-    ``NONFINITE_X`` (the new state is not finite).
+    at its midpoint; ``s0``, ``s1`` (2, n) rows [q; v] at the step's start and end (the
+    velocities are read); ``state`` the state at the start (rows: the estimate x first,
+    then the observer's own, see its update); ``gains`` the observer's gain rows. Writes
+    the new state to ``out`` (the shape of ``state``) and, to ``work`` (2, n), the momentum
+    M(q1) v1 and the known part of pdot. Returns ``OK``, or ``NOT_PD``, ``NONFINITE_M``,
+    ``ASYMMETRIC_M`` (M(q1) rejected, ``out`` not written) or ``NONFINITE_X`` (the new
+    state is not finite).
     """
-    n = p1.shape[0]
+    n = s0.shape[1]
     if m1.shape != (n, n) or c.shape != (n, n) or g.shape[0] != n or f.shape[0] != n:
-        raise ValueError("momentum_step: M, C (n, n), g and f (n,) must match p1")
-    if tau.shape[0] != n or known.shape[0] != n or out.shape != state.shape:
-        raise ValueError("momentum_step: tau, known (n,) and out (the state's shape) expected")
-    if mid.shape != (2, n) or s1.shape != (2, n) or state.shape[1] != n:
-        raise ValueError("momentum_step: mid, s1 (2, n) and state (rows, n) expected")
-    status = _momentum_inputs(m1, c, g, f, tau, mid, s1, p1, known)
+        raise ValueError("momentum_step: M, C (n, n), g and f (n,) must match the state")
+    if tau.shape[0] != n or work.shape != (2, n) or out.shape != state.shape:
+        raise ValueError("momentum_step: tau (n,), work (2, n) and out (the state's shape)")
+    if s0.shape[0] != 2 or s1.shape != (2, n) or state.shape[1] != n:
+        raise ValueError("momentum_step: s0, s1 (2, n) and state (rows, n) expected")
+    status = _momentum_inputs(m1, c, g, f, tau, s0[1], s1[1], work[0], work[1])
     if status != OK:
         return status
-    _momentum_update(kind, p1, known, state, dt, gains, out)
+    _momentum_update(kind, work[0], work[1], state, dt, gains, out)
     return OK if _all_finite(out) else NONFINITE_X
 
 
-@_compile(numba.void(numba.types.int64, _in2, _in2, _in1, _in2, _out2, _out2))
-def momentum_scan(kind, p, known, dt, gains, state, xs):  # pragma: no cover - compiled
-    """The batch form of :func:`momentum_step`: the same update over K steps whose momenta
-    ``p`` (K, n) and known parts ``known`` (K, n) are given (``dt`` (K,)); the estimates go
-    to ``xs`` (K, n), the state after the last step to ``state`` (updated in place)."""
-    if known.shape != p.shape or xs.shape != p.shape or dt.shape[0] != p.shape[0]:
-        raise ValueError("momentum_scan: p, known, xs (K, n) and dt (K,) expected")
-    if state.shape[1] != p.shape[1]:
-        raise ValueError("momentum_scan: state (rows, n) expected")
+_in3 = numba.types.Array(_f8, 3, "A", readonly=True)
+
+
+@_compile(
+    numba.types.int64(
+        numba.types.int64, _in3, _in3, _in2, _in2, _in2, _in2, _in1, _in2, _out2, _out2
+    )
+)
+def momentum_scan(kind, m1, c, g, f, tau, v, dt, gains, state, xs):  # pragma: no cover
+    """The batch form of :func:`momentum_step`: its arithmetic over K steps, row by row.
+
+    ``m1`` (K, n, n) M(q_k) at each step's end; ``c`` (K, n, n), ``g``, ``f`` (K, n) at the
+    midpoints; ``tau`` (K, n); ``v`` (K + 1, n) the velocities at the samples, the first
+    the one carried in; ``dt`` (K,). The estimates go to ``xs`` (K, n), the state after the
+    last step to ``state`` (updated in place). Returns -1, or for the first step whose
+    M(q1) is rejected (not positive definite or asymmetric) 8 k + its status; from a step
+    with a non-finite M or estimate on, ``xs`` is NaN.
+    """
+    k_steps, n = tau.shape
+    if m1.shape != (k_steps, n, n) or c.shape != (k_steps, n, n) or xs.shape != (k_steps, n):
+        raise ValueError("momentum_scan: m1, c (K, n, n) and xs (K, n) expected")
+    if g.shape != (k_steps, n) or f.shape != (k_steps, n) or v.shape != (k_steps + 1, n):
+        raise ValueError("momentum_scan: g, f (K, n) and v (K + 1, n) expected")
+    if dt.shape[0] != k_steps or state.shape[1] != n:
+        raise ValueError("momentum_scan: dt (K,) and state (rows, n) expected")
     cur = state.copy()
     nxt = np.empty_like(cur)
-    for k in range(p.shape[0]):
-        _momentum_update(kind, p[k], known[k], cur, dt[k], gains, nxt)
-        for i in range(p.shape[1]):
+    p1 = np.empty(n)
+    known = np.empty(n)
+    for k in range(k_steps):
+        status = _momentum_inputs(m1[k], c[k], g[k], f[k], tau[k], v[k], v[k + 1], p1, known)
+        if status == NOT_PD or status == ASYMMETRIC_M:
+            return 8 * k + status
+        if status != OK:
+            xs[k:, :] = math.nan
+            break
+        _momentum_update(kind, p1, known, cur, dt[k], gains, nxt)
+        for i in range(n):
             xs[k, i] = nxt[0, i]
         cur, nxt = nxt, cur
     for r in range(state.shape[0]):
-        for i in range(state.shape[1]):
+        for i in range(n):
             state[r, i] = cur[r, i]
+    return -1
 
 
 # ----------------------------------------------------------------------------------------

@@ -146,7 +146,9 @@ class DisturbanceObserver(ABC):
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
-        state["_dyn"] = None  # Pinocchio data and compiled code: made again at first use
+        # the model's kernel (Pinocchio data) and the compiled code: made again at first use
+        state["_dyn"] = None
+        state.pop("_kern", None)
         return state
 
     @property
@@ -481,7 +483,9 @@ class DisturbanceObserver(ABC):
         """One step from the state at the last sample: set ``self._x`` (and the subclass's
         own state and ``internals``) and return the velocity used at the new sample
         (observers that implement ``_fast_step`` instead need not define it)."""
-        raise NotImplementedError(f"{type(self).__name__} implements neither _update nor _fast_step")
+        raise NotImplementedError(
+            f"{type(self).__name__} implements neither _update nor _fast_step"
+        )
 
 
 def friction_rows(model: RobotModel, v: np.ndarray) -> np.ndarray:
@@ -728,7 +732,7 @@ class MomentumStep(_RowState):
         dyn = self.dynamics
         self._add_friction = bool(self.modified and dyn.has_friction)
         self._zeros = np.zeros(self.n)
-        self._p1, self._known = np.empty(self.n), np.empty(self.n)
+        self._work = np.empty((2, self.n))  # the momentum and the known part of pdot
         self._gains = np.ascontiguousarray(self._kernel_gains(), dtype=float)
         self._kern = (ndob_midpoint, momentum_step)
         return self._kern
@@ -743,8 +747,8 @@ class MomentumStep(_RowState):
         c = dyn.coriolis(qm, vm)
         g = dyn.gravity(qm)
         f = dyn.friction(vm) if self._add_friction else self._zeros
-        status = kern[1](self._momentum_kind, m1, c, g, f, tau, mid, s1, self._out, dt,
-                         self._gains, self._out_next, self._p1, self._known)  # fmt: skip
+        status = kern[1](self._momentum_kind, m1, c, g, f, tau, s0, s1, self._out, dt,
+                         self._gains, self._out_next, self._work)  # fmt: skip
         if status:
             self._raise_momentum(status, m1, s1[0], dt)
         return self._commit(dt)
@@ -766,13 +770,22 @@ class MomentumStep(_RowState):
         x = np.zeros((len(t), self.n))
         x[0] = self._x
         state = self._out.copy()
+        friction = self.modified
         for s, e in segments(len(t), chunk):
             dtk = t[s:e] - t[s - 1 : e - 1]
-            v0, v1 = dq[s - 1 : e - 1], dq[s:e]
+            # the model terms of the steps at once, at the points the step evaluates them
             qm = 0.5 * (q[s - 1 : e - 1] + q[s:e])
-            p = np.einsum("kij,kj->ki", dyn.mass(q[s:e]), v1)
-            known = tau[s - 1 : e - 1] + dyn.momentum_terms(qm, 0.5 * (v0 + v1), self.modified)
-            momentum_scan(self._momentum_kind, p, known, dtk, gains, state, x[s:e])
+            vm = 0.5 * (dq[s - 1 : e - 1] + dq[s:e])
+            m1 = dyn.mass(q[s:e])
+            c = dyn.coriolis(qm, vm)
+            g = dyn.gravity(qm)
+            f = dyn.friction(vm) if friction else np.zeros_like(vm)
+            failed = momentum_scan(self._momentum_kind, m1, c, g, f, tau[s - 1 : e - 1],
+                                   dq[s - 1 : e], dtk, gains, state, x[s:e])  # fmt: skip
+            if failed >= 0:
+                k = s + failed // 8
+                check_symmetric(m1[k - s], q[k], self.model.name)
+                raise_not_pd(m1[k - s], q[k], self.model.name)
         self._batch_state = state
         return x, np.array(dq)
 

@@ -93,6 +93,14 @@ class BatchDynamics:
             out -= friction_batch(self.model, vm)
         return out
 
+    def coriolis(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """C(q_k, v_k), shape (K, n, n)."""
+        return coriolis_batch(self.model, q, v)
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """g(q_k), shape (K, n)."""
+        return gravity_batch(self.model, q)
+
     def friction(self, v: np.ndarray) -> np.ndarray:
         """f(v_k), shape (K, n)."""
         return friction_batch(self.model, v)
