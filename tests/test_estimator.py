@@ -230,9 +230,9 @@ def _jittered(model, steps, seed):
 @pytest.mark.parametrize("kind", list(ALL_GAINS))
 @pytest.mark.parametrize("modified", [False, True])
 def test_step_tick_batch_and_the_old_update_agree(panda, scara, which, kind, modified):
-    """300 jittered steps of every observer: step() and Estimator.tick run the same fast
-    step (equal bit for bit), the old numpy update agrees to 1e-10 of the estimate's size,
-    the batch form bit for bit (1e-9 for the NDOBs' batch transition by Taylor series)."""
+    """300 jittered steps of every observer: step(), Estimator.tick and the batch form run
+    the same arithmetic (equal bit for bit); the old numpy update (validated model calls,
+    scipy's expm) agrees to 1e-10 of the estimate's size."""
     friction = ndob.models.JointFriction((0.5,) * 7, (0.8,) * 7, 100.0)
     model = panda.copy(friction=friction) if which == "panda" else scara
     t, q, dq, tau = _jittered(model, 300, seed=hash((which, kind)) % 1000)
@@ -255,11 +255,11 @@ def test_step_tick_batch_and_the_old_update_agree(panda, scara, which, kind, mod
     np.testing.assert_allclose(tau_d, old, rtol=0, atol=1e-10 * scale)
     rows = np.concatenate([tau, tau[-1:]])
     batch = make().run(t, q, rows, dq, method="batch", chunk=97)
-    # the momentum observers' batch form runs the step's compiled arithmetic on the same
-    # model terms: the same numbers, bit for bit
-    tol = 1e-9 if kind in ("proposed", "mohammadi") else 0.0
-    np.testing.assert_allclose(batch.tau_d, tau_d, rtol=0, atol=tol * scale)
-    np.testing.assert_allclose(batch.tau_ext, [s.tau_ext for s in steps], rtol=0, atol=tol * scale)
+    # the batch form runs the step's compiled arithmetic on the same model terms: the same
+    # numbers, bit for bit
+    np.testing.assert_array_equal(batch.tau_d, tau_d)
+    np.testing.assert_array_equal(batch.velocity, [s.velocity for s in steps])
+    np.testing.assert_array_equal(batch.tau_ext, [s.tau_ext for s in steps])
     # the observer driven by the Estimator reports the Estimator's state
     np.testing.assert_array_equal(est.observer.last.tau_d, ticks[-1].tau_d)
 

@@ -45,7 +45,9 @@ __all__ = [
     "momentum_step",
     "ndob_blend",
     "ndob_midpoint",
+    "ndob_scan",
     "smooth_series",
+    "velocity_filter_scan",
 ]
 
 
@@ -71,9 +73,13 @@ def _compile(signature=None):
 _f8 = numba.types.float64
 _in1 = numba.types.Array(_f8, 1, "A", readonly=True)
 _in2 = numba.types.Array(_f8, 2, "A", readonly=True)
+_in3 = numba.types.Array(_f8, 3, "A", readonly=True)
 _out1 = numba.types.Array(_f8, 1, "A")
 _out2 = numba.types.Array(_f8, 2, "A")
 _bool1 = numba.types.Array(numba.types.boolean, 1, "A")
+
+#: status codes of the observers' step and scan kernels
+OK, NOT_PD, NONFINITE_M, NONFINITE_X, ASYMMETRIC_M = range(5)
 
 
 # ----------------------------------------------------------------------------------------
@@ -231,6 +237,13 @@ def sym_eig(a):  # pragma: no cover - compiled
 # ----------------------------------------------------------------------------------------
 
 
+@_compile()
+def _filter_step(e, c, v0, q1, q0):  # pragma: no cover - compiled
+    """The proposed observer's velocity filter (20) over one step, for a first-order hold
+    of q: v1 = e v0 + c (q1 - q0), e = exp(-a_v dt), c = (1 - e)/dt."""
+    return e * v0 + c * (q1 - q0)
+
+
 @_compile(numba.void(_in2, _in1, _in1, _in1, _in1, numba.types.boolean, _out2, _out2))
 def ndob_midpoint(s0, q, dq, e, c, velocity_free, s1, mid):  # pragma: no cover - compiled
     """The state at the end of the step and the step midpoint.
@@ -251,34 +264,17 @@ def ndob_midpoint(s0, q, dq, e, c, velocity_free, s1, mid):  # pragma: no cover 
     for i in range(n):
         s1[0, i] = q[i]
         if velocity_free:
-            s1[1, i] = e[i] * s0[1, i] + c[i] * (q[i] - s0[0, i])
+            s1[1, i] = _filter_step(e[i], c[i], s0[1, i], q[i], s0[0, i])
         else:
             s1[1, i] = dq[i]
         mid[0, i] = (s0[0, i] + s1[0, i]) * 0.5
         mid[1, i] = (s0[1, i] + s1[1, i]) * 0.5
 
 
-@_compile(_f8(_in2, _in1, _in1, _in2, _in2, _in1, _f8, _in1, _out2))
-def ndob_blend(m, h, tau, s0, s1, x, dt, isy, out):  # pragma: no cover - compiled
-    """One exact zero-order-hold NDOB step from the midpoint dynamics; returns mu[0].
-
-    ``m`` (n, n) M(qm) (its upper triangle makes B), ``h`` (n,) the known bias at the
-    midpoint, ``tau`` (n,) the held torque, ``s0``/``s1`` (2, n) rows [q; v] at the step's
-    ends (the velocities v0 = s0[1], v1 = s1[1] are read), ``x`` the estimate at its
-    start, ``dt`` s, ``isy`` = Y^-1/2 as a vector.
-
-    Residual r = M (v1 - v0)/dt + h - tau; with B = Y^-1/2 M Y^-1/2 = U diag(mu) U^T,
-    x_new = r + Y^1/2 U diag(exp(-dt/mu)) U^T Y^-1/2 (x - r) (= r + Phi (x - r),
-    Phi = expm(-Y M^-1 dt)). Written to ``out`` (n + 3, n): row 0 x_new, row 1 r, row 2 mu
-    (ascending), rows 3.. U. Returns mu[0] (> 0 iff M is positive definite); NaN for a
-    non-finite M (not decomposed, ``out`` incomplete) or, with mu[0] > 0, a non-finite
-    x_new (non-finite inputs).
-    """
+@_compile()
+def _ndob_blend_core(m, h, tau, v0, v1, x, dt, isy, out):  # pragma: no cover - compiled
+    """:func:`ndob_blend` with the velocities v0, v1 (n,) given."""
     n = x.shape[0]
-    if m.shape != (n, n) or h.shape[0] != n or tau.shape[0] != n:
-        raise ValueError("ndob_blend: M, h and tau must match the size of x")
-    if s0.shape != (2, n) or s1.shape != (2, n) or isy.shape[0] != n or out.shape != (n + 3, n):
-        raise ValueError("ndob_blend: s0, s1 (2, n), isy and out (n + 3, n) must match x")
     b = np.empty((n, n))
     inv_dt = 1.0 / dt
     for i in range(n):
@@ -286,7 +282,7 @@ def ndob_blend(m, h, tau, s0, s1, x, dt, isy, out):  # pragma: no cover - compil
         for j in range(n):
             if not math.isfinite(m[i, j]):
                 return math.nan
-            acc += m[i, j] * ((s1[1, j] - s0[1, j]) * inv_dt)
+            acc += m[i, j] * ((v1[j] - v0[j]) * inv_dt)
             if j >= i:
                 b[i, j] = m[i, j] * isy[i] * isy[j]
                 b[j, i] = b[i, j]
@@ -315,12 +311,76 @@ def ndob_blend(m, h, tau, s0, s1, x, dt, isy, out):  # pragma: no cover - compil
     return math.nan
 
 
+@_compile(_f8(_in2, _in1, _in1, _in2, _in2, _in1, _f8, _in1, _out2))
+def ndob_blend(m, h, tau, s0, s1, x, dt, isy, out):  # pragma: no cover - compiled
+    """One exact zero-order-hold NDOB step from the midpoint dynamics; returns mu[0].
+
+    ``m`` (n, n) M(qm) (its upper triangle makes B), ``h`` (n,) the known bias at the
+    midpoint, ``tau`` (n,) the held torque, ``s0``/``s1`` (2, n) rows [q; v] at the step's
+    ends (the velocities v0 = s0[1], v1 = s1[1] are read), ``x`` the estimate at its
+    start, ``dt`` s, ``isy`` = Y^-1/2 as a vector.
+
+    Residual r = M (v1 - v0)/dt + h - tau; with B = Y^-1/2 M Y^-1/2 = U diag(mu) U^T,
+    x_new = r + Y^1/2 U diag(exp(-dt/mu)) U^T Y^-1/2 (x - r) (= r + Phi (x - r),
+    Phi = expm(-Y M^-1 dt)). Written to ``out`` (n + 3, n): row 0 x_new, row 1 r, row 2 mu
+    (ascending), rows 3.. U. Returns mu[0] (> 0 iff M is positive definite); NaN for a
+    non-finite M (not decomposed, ``out`` incomplete) or, with mu[0] > 0, a non-finite
+    x_new (non-finite inputs).
+    """
+    n = x.shape[0]
+    if m.shape != (n, n) or h.shape[0] != n or tau.shape[0] != n:
+        raise ValueError("ndob_blend: M, h and tau must match the size of x")
+    if s0.shape != (2, n) or s1.shape != (2, n) or isy.shape[0] != n or out.shape != (n + 3, n):
+        raise ValueError("ndob_blend: s0, s1 (2, n), isy and out (n + 3, n) must match x")
+    return _ndob_blend_core(m, h, tau, s0[1], s1[1], x, dt, isy, out)
+
+
+@_compile(numba.void(_in2, _in2, _in2, _out2))
+def velocity_filter_scan(q, e, c, v):  # pragma: no cover - compiled
+    """The proposed observer's velocity filter over a segment (the batch form of the one
+    :func:`ndob_midpoint` runs): v[k + 1] = e[k] v[k] + c[k] (q[k + 1] - q[k]) for q, v
+    (K + 1, n) (v[0] given, the rest written) and e, c (K, n)."""
+    k_steps, n = e.shape
+    if q.shape != (k_steps + 1, n) or v.shape != q.shape or c.shape != e.shape:
+        raise ValueError("velocity_filter_scan: q, v (K + 1, n) and e, c (K, n) expected")
+    for k in range(k_steps):
+        for i in range(n):
+            v[k + 1, i] = _filter_step(e[k, i], c[k, i], v[k, i], q[k + 1, i], q[k, i])
+
+
+@_compile(numba.types.int64(_in3, _in2, _in2, _in2, _in1, _in1, _in1, _out2))
+def ndob_scan(m, h, tau, v, dt, isy, x0, xs):  # pragma: no cover - compiled
+    """The batch form of :func:`ndob_blend`: its arithmetic over K steps, row by row.
+
+    ``m`` (K, n, n) M at the step midpoints, ``h`` (K, n) the known bias there, ``tau``
+    (K, n), ``v`` (K + 1, n) the velocities at the samples (the first carried in), ``dt``
+    (K,), ``isy`` = Y^-1/2, ``x0`` the estimate carried in; the estimates go to ``xs``
+    (K, n). Returns -1, or for the first step whose M is not positive definite 8 k +
+    ``NOT_PD``; from a step with a non-finite M or estimate on, ``xs`` is NaN.
+    """
+    k_steps, n = h.shape
+    if m.shape != (k_steps, n, n) or tau.shape != (k_steps, n) or xs.shape != (k_steps, n):
+        raise ValueError("ndob_scan: m (K, n, n), h, tau and xs (K, n) expected")
+    if v.shape != (k_steps + 1, n) or dt.shape[0] != k_steps or x0.shape[0] != n:
+        raise ValueError("ndob_scan: v (K + 1, n), dt (K,) and x0 (n,) expected")
+    out = np.empty((n + 3, n))
+    x = x0.copy()
+    for k in range(k_steps):
+        mu0 = _ndob_blend_core(m[k], h[k], tau[k], v[k], v[k + 1], x, dt[k], isy, out)
+        if mu0 <= 0.0:
+            return 8 * k + NOT_PD
+        if not mu0 > 0.0:
+            xs[k:, :] = math.nan
+            break
+        for i in range(n):
+            x[i] = out[0, i]
+            xs[k, i] = out[0, i]
+    return -1
+
+
 # ----------------------------------------------------------------------------------------
 # momentum observers (GMOB, sliding-mode, Kalman; see ndob.observers.base)
 # ----------------------------------------------------------------------------------------
-
-#: status codes of the momentum observers' step kernels
-OK, NOT_PD, NONFINITE_M, NONFINITE_X, ASYMMETRIC_M = range(5)
 
 
 @_compile()
@@ -489,9 +549,6 @@ def momentum_step(kind, m1, c, g, f, tau, s0, s1, state, dt, gains, out, work): 
         return status
     _momentum_update(kind, work[0], work[1], state, dt, gains, out)
     return OK if _all_finite(out) else NONFINITE_X
-
-
-_in3 = numba.types.Array(_f8, 3, "A", readonly=True)
 
 
 @_compile(

@@ -699,6 +699,41 @@ class NdobStep(_RowState):
             raise_step_failure(self.name, self.model.name, self._t + dt, m, qm, mu0)
         return self._commit(dt)
 
+    def _run_batch(self, t, q, tau, dq, chunk):
+        """The batch form: the model terms of a segment's steps at once (at the points the
+        step evaluates them), then the step's compiled arithmetic row by row
+        (:func:`ndob.kernels.velocity_filter_scan`, :func:`ndob.kernels.ndob_scan`)."""
+        from ..kernels import ndob_scan, velocity_filter_scan
+        from .batch import BatchDynamics
+
+        dyn = BatchDynamics(self.model)
+        n, free = self.n, self.velocity_free
+        isy = 1.0 / np.sqrt(np.asarray(self.y, dtype=float))
+        a_v = np.asarray(getattr(self, "a_v", np.ones(n)), dtype=float)
+        x = np.zeros((len(t), n))
+        x[0] = self._x
+        vel = np.zeros((len(t), n)) if free else np.array(dq)
+        vel[0] = self._v
+        for s, e in segments(len(t), chunk):
+            dtk = t[s:e] - t[s - 1 : e - 1]
+            if free:
+                ek = np.exp(-a_v * dtk[:, None])
+                velocity_filter_scan(q[s - 1 : e], ek, (1.0 - ek) / dtk[:, None], vel[s - 1 : e])
+            qm = 0.5 * (q[s - 1 : e - 1] + q[s:e])
+            vm = 0.5 * (vel[s - 1 : e - 1] + vel[s:e])
+            m = dyn.mass(qm)
+            h = dyn.bias(qm, vm)
+            if self.modified:
+                h = h + dyn.friction(vm)
+            failed = ndob_scan(m, h, tau[s - 1 : e - 1], vel[s - 1 : e], dtk, isy, x[s - 1],
+                               x[s:e])  # fmt: skip
+            if failed >= 0:
+                raise_not_pd(m[failed // 8], qm[failed // 8], self.model.name)
+        return x, vel
+
+    def _finish_batch(self, q, tau_d, vel, dq) -> None:
+        self._bind_ndob()
+
     def _ndob_internals(self) -> dict[str, np.ndarray]:
         """z of (13)-(14) (z = x - Y v), and after a step its residual and transition matrix."""
         out = {"z": self._x - self.y * self._v}
@@ -795,37 +830,6 @@ class MomentumStep(_RowState):
         self._batch_state = None
         state[0] = self._x
         self._bind(state)
-
-
-def ndob_batch(
-    dyn,
-    q: np.ndarray,
-    vel: np.ndarray,
-    tau: np.ndarray,
-    dt: np.ndarray,
-    y: np.ndarray,
-    modified: bool,
-    x0: np.ndarray,
-) -> np.ndarray:
-    """Batch form of :class:`NdobStep` over one segment: the estimates x_1..x_K.
-
-    ``q``, ``vel``: (K + 1, n) samples (the segment's first row is the state carried in);
-    ``tau``: (K, n) the torque held over each step; ``dt``: (K,). The residuals at the step
-    midpoints come from ``dyn`` (:class:`ndob.observers.batch.BatchDynamics`), the
-    transition matrices from :func:`ndob.observers.batch.ndob_transitions`, and the
-    recursion x_k = Phi_k x_{k-1} + (I - Phi_k) r_k from
-    :func:`ndob.observers.batch.affine_scan`.
-    """
-    from .batch import affine_scan, ndob_transitions
-
-    v0, v1 = vel[:-1], vel[1:]
-    qm = 0.5 * (q[:-1] + q[1:])
-    vm = 0.5 * (v0 + v1)
-    m, h = dyn.ndob_terms(qm, vm, (v1 - v0) / dt[:, None], modified)
-    r = h - tau
-    phi = ndob_transitions(m, y, dt, qm, str(dyn.model.name), symmetric=dyn.pinocchio)
-    c = r - np.einsum("kij,kj->ki", phi, r)
-    return affine_scan(phi, c, x0)
 
 
 def segments(nrow: int, chunk: int):

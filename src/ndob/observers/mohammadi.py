@@ -6,7 +6,7 @@ import numpy as np
 
 from .._validation import gain_vector
 from ..models.base import RobotModel
-from .base import DisturbanceObserver, NdobStep, ndob_batch, segments
+from .base import DisturbanceObserver, NdobStep
 
 
 class MohammadiNDOB(NdobStep, DisturbanceObserver):
@@ -28,8 +28,8 @@ class MohammadiNDOB(NdobStep, DisturbanceObserver):
     Discretization: exact zero-order hold of the estimate's error dynamics with L frozen
     at the step midpoint (:class:`ndob.observers.base.NdobStep`, compiled); stable for
     every dt > 0.
-    ``run`` evaluates a whole log in batch (:func:`ndob.observers.base.ndob_batch`) with
-    the numbers of stepping.
+    ``run`` evaluates a whole log in batch (the model terms of all steps at once, then the
+    step's compiled arithmetic), with the numbers of stepping.
     """
 
     kind = "mohammadi"
@@ -57,20 +57,3 @@ class MohammadiNDOB(NdobStep, DisturbanceObserver):
     def _inspect(self) -> dict[str, np.ndarray]:
         # z of (13)-(14), the step residual and the transition matrix, for inspection
         return {} if self._out is None else self._ndob_internals()
-
-    def _run_batch(self, t, q, tau, dq, chunk):
-        from .batch import BatchDynamics
-
-        dyn = BatchDynamics(self.model)
-        x = np.zeros((len(t), self.n))
-        x[0] = self._x
-        for s, e in segments(len(t), chunk):
-            dtk = t[s:e] - t[s - 1 : e - 1]
-            x[s:e] = ndob_batch(
-                dyn, q[s - 1 : e], dq[s - 1 : e], tau[s - 1 : e - 1], dtk, self.y,
-                self.modified, x[s - 1],
-            )  # fmt: skip
-        return x, np.array(dq)
-
-    def _finish_batch(self, q, tau_d, vel, dq) -> None:
-        self._bind_ndob()

@@ -6,7 +6,7 @@ import numpy as np
 
 from .._validation import gain_vector
 from ..models.base import RobotModel
-from .base import DisturbanceObserver, NdobStep, ndob_batch, segments
+from .base import DisturbanceObserver, NdobStep
 
 
 class ProposedNDOB(NdobStep, DisturbanceObserver):
@@ -36,8 +36,8 @@ class ProposedNDOB(NdobStep, DisturbanceObserver):
     of :class:`ndob.observers.base.NdobStep`, which also runs the filter step (both
     compiled, :mod:`ndob.kernels`). Forward Euler would diverge for a dt > 2, which the
     paper's own gains reach at 2 ms (a_v dt = 2.7). ``run`` evaluates a whole
-    log in batch: the filter as a linear recursion, the NDOB by
-    :func:`ndob.observers.base.ndob_batch`.
+    log in batch (the model terms of all steps at once, then the step's compiled
+    arithmetic), with the numbers of stepping.
 
     ``step`` ignores a ``dq`` it is given; ``reset(q0, dq0)`` starts the velocity estimate
     at dq0 (default 0, i.e. v_c(0) = -A_v q(0), Sec. 4.3).
@@ -83,25 +83,3 @@ class ProposedNDOB(NdobStep, DisturbanceObserver):
         if self._out is None:
             return {}
         return {"v_c": self.v_c} | self._ndob_internals()
-
-    def _run_batch(self, t, q, tau, dq, chunk):
-        from .batch import BatchDynamics, linear_scan
-
-        dyn = BatchDynamics(self.model)
-        nrow = len(t)
-        x = np.zeros((nrow, self.n))
-        vel = np.zeros((nrow, self.n))
-        x[0], vel[0] = self._x, self._v
-        for s, e in segments(nrow, chunk):
-            dtk = t[s:e] - t[s - 1 : e - 1]
-            ek = np.exp(-self.a_v * dtk[:, None])
-            b = (1.0 - ek) * (q[s:e] - q[s - 1 : e - 1]) / dtk[:, None]
-            vel[s:e] = linear_scan(ek, b, vel[s - 1])
-            x[s:e] = ndob_batch(
-                dyn, q[s - 1 : e], vel[s - 1 : e], tau[s - 1 : e - 1], dtk, self.y,
-                self.modified, x[s - 1],
-            )  # fmt: skip
-        return x, vel
-
-    def _finish_batch(self, q, tau_d, vel, dq) -> None:
-        self._bind_ndob()
