@@ -73,11 +73,21 @@ class Estimator:
         Frame of the contact wrench (default none): a frame of the model (URDF frames, or
         a closed-form model's ``"tip"``); a model without ``frame_jacobian`` takes
         ``frame="ee"``, its end-effector point (a force).
+    detector : CollisionDetector, DetectionThresholds, mapping or None
+        The collision detector run on tau_ext every tick (default none).
     expressed_in : "world" or "local"
         Axes of the wrench (URDF models).
-    detector : CollisionDetector, DetectionThresholds, mapping or None
     cond_max : float
         Condition number above which the wrench solve is damped.
+
+    Raises
+    ------
+    InputError
+        If ``observer`` is not an observer or ``frame`` is not a name.
+    UnknownNameError
+        If the model has no frame ``frame``.
+    ShapeError
+        If the detector's thresholds are not for the model's joints.
     """
 
     def __init__(
@@ -150,8 +160,26 @@ class Estimator:
 
     # -- state -------------------------------------------------------------------------
     def reset(self, q0: object, dq0: object = None) -> Tick:
-        """Start at the first sample q0 (rad); dq0 (rad/s) the initial velocity (default 0,
-        the measured velocity for observers that need one)."""
+        """Start at the first sample: reset the observer and the detector.
+
+        Parameters
+        ----------
+        q0 : array (n,)
+            Joint positions at the first sample, rad.
+        dq0 : array (n,), optional
+            The initial velocity, rad/s (default 0; the measured velocity for observers
+            that need one).
+
+        Returns
+        -------
+        Tick
+            The estimate at the first sample (t = 0).
+
+        Raises
+        ------
+        ShapeError, NonFiniteError
+            For inputs of the wrong shape or non-finite inputs.
+        """
         q0 = np.array(vector(q0, self.n, "q0"))
         v0 = np.zeros(self.n) if dq0 is None else np.array(vector(dq0, self.n, "dq0"))
         self._t = 0.0
@@ -170,8 +198,35 @@ class Estimator:
         *,
         dt: float | None = None,
     ) -> Tick:
-        """One control period: q (rad) and dq (rad/s, observers that need it) measured at
-        its end, tau (N m) applied during it; dt (s) if not the observer's."""
+        """One control period: the observer's fast step, the wrench and the detector.
+
+        Parameters
+        ----------
+        q : float64 array (n,)
+            Joint positions measured at the end of the period, rad.
+        tau : float64 array (n,)
+            Joint torque applied during the period, N m.
+        dq : float64 array (n,), optional
+            Joint velocity measured at the end of the period, rad/s (observers that need
+            it).
+        dt : float, optional
+            Length of the period, s (default: the observer's ``dt``).
+
+        Returns
+        -------
+        Tick
+            The estimate, the wrench and the detector's state at the end of the period.
+
+        Raises
+        ------
+        InputError
+            Before ``reset``, without a needed ``dq``, or for inputs that are not float
+            arrays of shape (n,).
+        NonFiniteError
+            For non-finite inputs or a non-finite estimate (the state is left as it was).
+        ModelError
+            When the inertia matrix is not positive definite.
+        """
         if not self._started:
             raise InputError("Estimator: call reset(q0) before tick()")
         try:

@@ -338,8 +338,26 @@ def ndob_blend(m, h, tau, s0, s1, x, dt, isy, out):  # pragma: no cover - compil
 @_compile(numba.void(_in2, _in2, _in2, _out2))
 def velocity_filter_scan(q, e, c, v):  # pragma: no cover - compiled
     """The proposed observer's velocity filter over a segment (the batch form of the one
-    :func:`ndob_midpoint` runs): v[k + 1] = e[k] v[k] + c[k] (q[k + 1] - q[k]) for q, v
-    (K + 1, n) (v[0] given, the rest written) and e, c (K, n)."""
+    :func:`ndob_midpoint` runs): v[k + 1] = e[k] v[k] + c[k] (q[k + 1] - q[k]).
+
+    Parameters
+    ----------
+    q : (K + 1, n) rad
+        The positions.
+    e, c : (K, n)
+        exp(-a_v dt_k) and (1 - e)/dt_k (1/s) per step.
+    v : (K + 1, n) rad/s
+        v[0] the velocity carried in; the rest is written.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    ValueError
+        For arrays of other shapes.
+    """
     k_steps, n = e.shape
     if q.shape != (k_steps + 1, n) or v.shape != q.shape or c.shape != e.shape:
         raise ValueError("velocity_filter_scan: q, v (K + 1, n) and e, c (K, n) expected")
@@ -352,11 +370,34 @@ def velocity_filter_scan(q, e, c, v):  # pragma: no cover - compiled
 def ndob_scan(m, h, tau, v, dt, isy, x0, xs):  # pragma: no cover - compiled
     """The batch form of :func:`ndob_blend`: its arithmetic over K steps, row by row.
 
-    ``m`` (K, n, n) M at the step midpoints, ``h`` (K, n) the known bias there, ``tau``
-    (K, n), ``v`` (K + 1, n) the velocities at the samples (the first carried in), ``dt``
-    (K,), ``isy`` = Y^-1/2, ``x0`` the estimate carried in; the estimates go to ``xs``
-    (K, n). Returns -1, or for the first step whose M is not positive definite 8 k +
-    ``NOT_PD``; from a step with a non-finite M or estimate on, ``xs`` is NaN.
+    Parameters
+    ----------
+    m : (K, n, n) kg m^2
+        M at the step midpoints.
+    h : (K, n) N m
+        The known bias there.
+    tau : (K, n) N m
+        The torque held over each step.
+    v : (K + 1, n) rad/s
+        The velocities at the samples (the first carried in).
+    dt : (K,) s
+        The steps.
+    isy : (n,)
+        Y^-1/2.
+    x0 : (n,) N m
+        The estimate carried in.
+    xs : (K, n) N m
+        The estimates (written); NaN from a step with a non-finite M or estimate on.
+
+    Returns
+    -------
+    int
+        -1, or 8 k + ``NOT_PD`` for the first step k whose M is not positive definite.
+
+    Raises
+    ------
+    ValueError
+        For arrays of other shapes.
     """
     k_steps, n = h.shape
     if m.shape != (k_steps, n, n) or tau.shape != (k_steps, n) or xs.shape != (k_steps, n):
@@ -525,17 +566,43 @@ def _momentum_update(kind, p1, known, state, dt, gains, out):  # pragma: no cove
     )
 )  # fmt: skip
 def momentum_step(kind, m1, c, g, f, tau, s0, s1, state, dt, gains, out, work):  # pragma: no cover
-    """One step of the momentum observer ``kind`` (``GMOB``, ``SLIDING_MODE``, ``KALMAN``)
-    from the model terms; returns a status code.
+    """One step of a momentum observer from the model terms.
 
-    ``m1`` M(q1) at the step's end; ``c`` C(qm, vm), ``g`` g(qm) and ``f`` (f(vm) or zeros)
-    at its midpoint; ``s0``, ``s1`` (2, n) rows [q; v] at the step's start and end (the
-    velocities are read); ``state`` the state at the start (rows: the estimate x first,
-    then the observer's own, see its update); ``gains`` the observer's gain rows. Writes
-    the new state to ``out`` (the shape of ``state``) and, to ``work`` (2, n), the momentum
-    M(q1) v1 and the known part of pdot. Returns ``OK``, or ``NOT_PD``, ``NONFINITE_M``,
-    ``ASYMMETRIC_M`` (M(q1) rejected, ``out`` not written) or ``NONFINITE_X`` (the new
-    state is not finite).
+    Parameters
+    ----------
+    kind : int
+        ``GMOB``, ``SLIDING_MODE`` or ``KALMAN``.
+    m1 : (n, n) kg m^2
+        M(q1) at the step's end.
+    c : (n, n)
+        C(qm, vm) at the step midpoint, kg m^2/s.
+    g, f : (n,) N m
+        g(qm) and f(vm) (or zeros) at the midpoint.
+    tau : (n,) N m
+        The torque held over the step.
+    s0, s1 : (2, n)
+        Rows [q; v] at the step's start and end (rad, rad/s; the velocities are read).
+    state : (rows, n)
+        The state at the start (the estimate x first, then the observer's own rows).
+    dt : float, s
+        The step.
+    gains : (rows, n)
+        The observer's gain rows (see its update).
+    out : (rows, n)
+        The new state (written).
+    work : (2, n)
+        Written: the momentum M(q1) v1 (kg m^2/s) and the known part of pdot (N m).
+
+    Returns
+    -------
+    int
+        ``OK``; ``NOT_PD``, ``NONFINITE_M``, ``ASYMMETRIC_M`` (M(q1) rejected, ``out`` not
+        written); ``NONFINITE_X`` (the new state is not finite).
+
+    Raises
+    ------
+    ValueError
+        For arrays of other shapes.
     """
     n = s0.shape[1]
     if m1.shape != (n, n) or c.shape != (n, n) or g.shape[0] != n or f.shape[0] != n:
@@ -559,12 +626,39 @@ def momentum_step(kind, m1, c, g, f, tau, s0, s1, state, dt, gains, out, work): 
 def momentum_scan(kind, m1, c, g, f, tau, v, dt, gains, state, xs):  # pragma: no cover
     """The batch form of :func:`momentum_step`: its arithmetic over K steps, row by row.
 
-    ``m1`` (K, n, n) M(q_k) at each step's end; ``c`` (K, n, n), ``g``, ``f`` (K, n) at the
-    midpoints; ``tau`` (K, n); ``v`` (K + 1, n) the velocities at the samples, the first
-    the one carried in; ``dt`` (K,). The estimates go to ``xs`` (K, n), the state after the
-    last step to ``state`` (updated in place). Returns -1, or for the first step whose
-    M(q1) is rejected (not positive definite or asymmetric) 8 k + its status; from a step
-    with a non-finite M or estimate on, ``xs`` is NaN.
+    Parameters
+    ----------
+    kind : int
+        ``GMOB``, ``SLIDING_MODE`` or ``KALMAN``.
+    m1 : (K, n, n)
+        M(q_k) at each step's end.
+    c : (K, n, n)
+        C at the step midpoints.
+    g, f : (K, n)
+        g and f (or zeros) at the midpoints.
+    tau : (K, n)
+        The torque held over each step.
+    v : (K + 1, n)
+        The velocities at the samples, the first the one carried in.
+    dt : (K,)
+        The steps, s.
+    gains : (rows, n)
+        The observer's gain rows.
+    state : (rows, n)
+        The state carried in; updated in place to the state after the last step.
+    xs : (K, n)
+        The estimates (written); NaN from a step with a non-finite M or estimate on.
+
+    Returns
+    -------
+    int
+        -1, or 8 k + the status of the first step k whose M(q1) is rejected (not positive
+        definite or asymmetric).
+
+    Raises
+    ------
+    ValueError
+        For arrays of other shapes.
     """
     k_steps, n = tau.shape
     if m1.shape != (k_steps, n, n) or c.shape != (k_steps, n, n) or xs.shape != (k_steps, n):

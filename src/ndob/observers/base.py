@@ -27,6 +27,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -152,9 +153,19 @@ class DisturbanceObserver(ABC):
         return state
 
     @property
-    def dynamics(self):
-        """The model's unchecked dynamics the fast step evaluates
-        (:func:`ndob.observers.dynamics.dynamics_kernel`), made at first use."""
+    def dynamics(self) -> Any:
+        """The model's unchecked dynamics the fast step evaluates, made at first use.
+
+        Returns
+        -------
+        object
+            :func:`ndob.observers.dynamics.dynamics_kernel` of the observer's model.
+
+        Raises
+        ------
+        ModelError
+            If the model lacks a term the observers need.
+        """
         if self._dyn is None:
             from .dynamics import dynamics_kernel
 
@@ -274,9 +285,38 @@ class DisturbanceObserver(ABC):
         dq: object | None = None,
         dt: float | None = None,
     ) -> StepResult:
-        """Advance by dt (default: the constructor's): ``q`` (rad) measured at the end of the
-        step, ``tau`` (N m) applied during it, ``dq`` (rad/s) the measured velocity at the
-        end of the step (required by observers with ``needs_velocity``)."""
+        """Advance by one step: validate the inputs, then run the observer's fast step.
+
+        Parameters
+        ----------
+        q : array (n,)
+            Joint positions measured at the end of the step, rad.
+        tau : array (n,)
+            Joint torque applied during the step (held constant), N m.
+        *args
+            Not accepted: ``dq`` and ``dt`` go by keyword (an error names the old order).
+        dq : array (n,), optional
+            Joint velocity measured at the end of the step, rad/s; required by observers
+            with ``needs_velocity``, ignored by the others.
+        dt : float, optional
+            Length of the step, s (default: the constructor's ``dt``).
+
+        Returns
+        -------
+        StepResult
+            The estimate at the end of the step (also :attr:`last`).
+
+        Raises
+        ------
+        InputError
+            Before ``reset``, with positional ``dq``/``dt`` or a missing ``dq``.
+        ShapeError, NonFiniteError, TimeStepError
+            For inputs of the wrong shape, non-finite inputs or a dt that is not > 0.
+        NonFiniteError
+            When the update gives a non-finite estimate (the observer must be reset then).
+        ModelError
+            When the inertia matrix is not symmetric positive definite.
+        """
         if args:
             raise InputError(
                 f"{self.name}.step: expected step(q, tau, dq=..., dt=...) with dq and dt by "
@@ -591,9 +631,36 @@ def as_vector(x: object, n: int, name: str) -> np.ndarray:
 def raise_step_failure(
     name: str, model_name: str, t: float, m: np.ndarray, q: np.ndarray, mu0: float
 ) -> None:
-    """The error of a fast step whose inertia matrix or estimate failed: ``mu0`` the
-    smallest (scaled) eigenvalue of M, <= 0 for a matrix not positive definite, NaN for a
-    non-finite one or a non-finite estimate."""
+    """Raise the error of a fast step whose inertia matrix or estimate failed.
+
+    Parameters
+    ----------
+    name : str
+        The observer's name.
+    model_name : str
+        The model's name.
+    t : float
+        Time of the failed step, s.
+    m : (n, n)
+        The inertia matrix of the step.
+    q : (n,) rad
+        Where it was evaluated.
+    mu0 : float
+        Its smallest (scaled) eigenvalue: <= 0 for a matrix not positive definite, NaN for
+        a non-finite one or a non-finite estimate.
+
+    Returns
+    -------
+    None
+        Never returns.
+
+    Raises
+    ------
+    ModelError
+        For an inertia matrix that is not positive definite.
+    NonFiniteError
+        For a non-finite inertia matrix or estimate.
+    """
     if mu0 <= 0.0:
         raise_not_pd(m, q, model_name)
     if not np.isfinite(m).all():

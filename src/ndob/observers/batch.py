@@ -63,8 +63,26 @@ class BatchDynamics:
         return mass_batch(self.model, q)
 
     def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """C(q_k, v_k) v_k + g(q_k) per sample, shape (K, n), by the call an observer's
-        step makes (:attr:`ndob.observers.base.DisturbanceObserver.dynamics`)."""
+        """C(q_k, v_k) v_k + g(q_k) per sample by the call an observer's step makes
+        (:attr:`ndob.observers.base.DisturbanceObserver.dynamics`), so the numbers are its.
+
+        Parameters
+        ----------
+        q : (K, n) rad
+            Validated positions.
+        v : (K, n) rad/s
+            Validated velocities.
+
+        Returns
+        -------
+        ndarray (K, n)
+            The bias torques, N m.
+
+        Raises
+        ------
+        ModelError
+            If the model lacks a term the observers need.
+        """
         if self._kernel is None:
             from .dynamics import dynamics_kernel
 
@@ -73,11 +91,45 @@ class BatchDynamics:
         return out.reshape(len(q), self.n)
 
     def coriolis(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """C(q_k, v_k), shape (K, n, n)."""
+        """C(q_k, v_k) per sample.
+
+        Parameters
+        ----------
+        q : (K, n) rad
+            Positions.
+        v : (K, n) rad/s
+            Velocities.
+
+        Returns
+        -------
+        ndarray (K, n, n)
+            The Coriolis matrices, kg m^2/s.
+
+        Raises
+        ------
+        InputError
+            For inputs that are not finite (K, n) arrays.
+        """
         return coriolis_batch(self.model, q, v)
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
-        """g(q_k), shape (K, n)."""
+        """g(q_k) per sample.
+
+        Parameters
+        ----------
+        q : (K, n) rad
+            Positions.
+
+        Returns
+        -------
+        ndarray (K, n)
+            The gravity torques, N m.
+
+        Raises
+        ------
+        InputError
+            For inputs that are not finite (K, n) arrays.
+        """
         return gravity_batch(self.model, q)
 
     def friction(self, v: np.ndarray) -> np.ndarray:
