@@ -151,9 +151,7 @@ ALL_GAINS = {
 
 def _reference_run(kind, model, gains, modified, t, q, dq, tau, dt0):
     """The observers' updates as they were written before the fast steps (plain numpy,
-    validated model calls, scipy's expm for the NDOB transition): tau_d per row."""
-    import scipy.linalg
-
+    validated model calls, numpy's eigh for the NDOB transition): tau_d per row."""
     n = model.n
     x = np.zeros(n)
     v = np.zeros(n) if kind == "proposed" else dq[0].copy()  # as run() starts
@@ -179,7 +177,10 @@ def _reference_run(kind, model, gains, modified, t, q, dq, tau, dt0):
                 + f
                 - tau[k - 1]
             )
-            phi = scipy.linalg.expm(-np.diag(np.full(n, gains["y"])) @ np.linalg.inv(m) * dt)
+            # expm(-Y M^-1 dt) = Y^1/2 expm(-dt B^-1) Y^-1/2, B = Y^-1/2 M Y^-1/2 (numpy's eigh)
+            sy = np.sqrt(np.full(n, gains["y"]))
+            mu, u = np.linalg.eigh(m / np.outer(sy, sy))
+            phi = sy[:, None] * ((u * np.exp(-dt / mu)) @ u.T) / sy[None, :]
             x = r + phi @ (x - r)
         else:
             p1 = model.mass(q1) @ v1
@@ -232,7 +233,7 @@ def _jittered(model, steps, seed):
 def test_step_tick_batch_and_the_old_update_agree(panda, scara, which, kind, modified):
     """300 jittered steps of every observer: step(), Estimator.tick and the batch form run
     the same arithmetic (equal bit for bit); the old numpy update (validated model calls,
-    scipy's expm) agrees to 1e-10 of the estimate's size."""
+    numpy's eigh) agrees to 1e-10 of the estimate's size."""
     friction = ndob.models.JointFriction((0.5,) * 7, (0.8,) * 7, 100.0)
     model = panda.copy(friction=friction) if which == "panda" else scara
     t, q, dq, tau = _jittered(model, 300, seed=hash((which, kind)) % 1000)
