@@ -62,7 +62,7 @@ class StepResult:
 
 def quiet_step(step: Callable) -> Callable:
     """Run an observer's ``step`` with NumPy's floating-point warnings off: an overflow
-    shows up as a non-finite estimate, which ``_result`` turns into a NonFiniteError."""
+    shows up as a non-finite estimate, which ``step`` turns into a NonFiniteError."""
 
     @functools.wraps(step)
     def wrapper(*args, **kwargs):
