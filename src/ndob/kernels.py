@@ -5,7 +5,7 @@ does not load numba; the first use of a step does):
 
 * the NDOB step: :func:`ndob_midpoint` (the proposed observer's velocity filter and the
   step midpoint) and :func:`ndob_blend` (residual, eigendecomposition, exact zero-order
-  hold blend), used by :func:`ndob.observers.base.ndob_update` (the observers' ``step``)
+  hold blend), used by :class:`ndob.observers.base.NdobStep` (the observers' ``step``)
   and by :class:`ndob.Estimator`;
 * the wrench solve of :func:`ndob.contact.unchecked_solver`: :func:`contact_solve`;
 * the collision detector's per-sample rule of
@@ -38,7 +38,17 @@ except ImportError as exc:  # a declared dependency: a broken install
         "ndob's control-loop kernels need numba (a dependency of ndob): pip install numba"
     ) from exc
 
-__all__ = ["contact_solve", "detector_update", "ndob_blend", "ndob_midpoint", "smooth_series"]
+__all__ = [
+    "contact_solve",
+    "detector_update",
+    "momentum_scan",
+    "momentum_step",
+    "ndob_blend",
+    "ndob_midpoint",
+    "ndob_scan",
+    "smooth_series",
+    "velocity_filter_scan",
+]
 
 
 def _compile(signature=None):
@@ -63,9 +73,13 @@ def _compile(signature=None):
 _f8 = numba.types.float64
 _in1 = numba.types.Array(_f8, 1, "A", readonly=True)
 _in2 = numba.types.Array(_f8, 2, "A", readonly=True)
+_in3 = numba.types.Array(_f8, 3, "A", readonly=True)
 _out1 = numba.types.Array(_f8, 1, "A")
 _out2 = numba.types.Array(_f8, 2, "A")
 _bool1 = numba.types.Array(numba.types.boolean, 1, "A")
+
+#: status codes of the observers' step and scan kernels
+OK, NOT_PD, NONFINITE_M, NONFINITE_X, ASYMMETRIC_M = range(5)
 
 
 # ----------------------------------------------------------------------------------------
@@ -223,6 +237,13 @@ def sym_eig(a):  # pragma: no cover - compiled
 # ----------------------------------------------------------------------------------------
 
 
+@_compile()
+def _filter_step(e, c, v0, q1, q0):  # pragma: no cover - compiled
+    """The proposed observer's velocity filter (20) over one step, for a first-order hold
+    of q: v1 = e v0 + c (q1 - q0), e = exp(-a_v dt), c = (1 - e)/dt."""
+    return e * v0 + c * (q1 - q0)
+
+
 @_compile(numba.void(_in2, _in1, _in1, _in1, _in1, numba.types.boolean, _out2, _out2))
 def ndob_midpoint(s0, q, dq, e, c, velocity_free, s1, mid):  # pragma: no cover - compiled
     """The state at the end of the step and the step midpoint.
@@ -243,34 +264,17 @@ def ndob_midpoint(s0, q, dq, e, c, velocity_free, s1, mid):  # pragma: no cover 
     for i in range(n):
         s1[0, i] = q[i]
         if velocity_free:
-            s1[1, i] = e[i] * s0[1, i] + c[i] * (q[i] - s0[0, i])
+            s1[1, i] = _filter_step(e[i], c[i], s0[1, i], q[i], s0[0, i])
         else:
             s1[1, i] = dq[i]
         mid[0, i] = (s0[0, i] + s1[0, i]) * 0.5
         mid[1, i] = (s0[1, i] + s1[1, i]) * 0.5
 
 
-@_compile(_f8(_in2, _in1, _in1, _in2, _in2, _in1, _f8, _in1, _out2))
-def ndob_blend(m, h, tau, s0, s1, x, dt, isy, out):  # pragma: no cover - compiled
-    """One exact zero-order-hold NDOB step from the midpoint dynamics; returns mu[0].
-
-    ``m`` (n, n) M(qm) (its upper triangle makes B), ``h`` (n,) the known bias at the
-    midpoint, ``tau`` (n,) the held torque, ``s0``/``s1`` (2, n) rows [q; v] at the step's
-    ends (the velocities v0 = s0[1], v1 = s1[1] are read), ``x`` the estimate at its
-    start, ``dt`` s, ``isy`` = Y^-1/2 as a vector.
-
-    Residual r = M (v1 - v0)/dt + h - tau; with B = Y^-1/2 M Y^-1/2 = U diag(mu) U^T,
-    x_new = r + Y^1/2 U diag(exp(-dt/mu)) U^T Y^-1/2 (x - r) (= r + Phi (x - r),
-    Phi = expm(-Y M^-1 dt)). Written to ``out`` (n + 3, n): row 0 x_new, row 1 r, row 2 mu
-    (ascending), rows 3.. U. Returns mu[0] (> 0 iff M is positive definite); NaN for a
-    non-finite M (not decomposed, ``out`` incomplete) or, with mu[0] > 0, a non-finite
-    x_new (non-finite inputs).
-    """
+@_compile()
+def _ndob_blend_core(m, h, tau, v0, v1, x, dt, isy, out):  # pragma: no cover - compiled
+    """:func:`ndob_blend` with the velocities v0, v1 (n,) given."""
     n = x.shape[0]
-    if m.shape != (n, n) or h.shape[0] != n or tau.shape[0] != n:
-        raise ValueError("ndob_blend: M, h and tau must match the size of x")
-    if s0.shape != (2, n) or s1.shape != (2, n) or isy.shape[0] != n or out.shape != (n + 3, n):
-        raise ValueError("ndob_blend: s0, s1 (2, n), isy and out (n + 3, n) must match x")
     b = np.empty((n, n))
     inv_dt = 1.0 / dt
     for i in range(n):
@@ -278,7 +282,7 @@ def ndob_blend(m, h, tau, s0, s1, x, dt, isy, out):  # pragma: no cover - compil
         for j in range(n):
             if not math.isfinite(m[i, j]):
                 return math.nan
-            acc += m[i, j] * ((s1[1, j] - s0[1, j]) * inv_dt)
+            acc += m[i, j] * ((v1[j] - v0[j]) * inv_dt)
             if j >= i:
                 b[i, j] = m[i, j] * isy[i] * isy[j]
                 b[j, i] = b[i, j]
@@ -305,6 +309,383 @@ def ndob_blend(m, h, tau, s0, s1, x, dt, isy, out):  # pragma: no cover - compil
     if mu[0] <= 0.0 or finite:
         return mu[0]
     return math.nan
+
+
+@_compile(_f8(_in2, _in1, _in1, _in2, _in2, _in1, _f8, _in1, _out2))
+def ndob_blend(m, h, tau, s0, s1, x, dt, isy, out):  # pragma: no cover - compiled
+    """One exact zero-order-hold NDOB step from the midpoint dynamics; returns mu[0].
+
+    ``m`` (n, n) M(qm) (its upper triangle makes B), ``h`` (n,) the known bias at the
+    midpoint, ``tau`` (n,) the held torque, ``s0``/``s1`` (2, n) rows [q; v] at the step's
+    ends (the velocities v0 = s0[1], v1 = s1[1] are read), ``x`` the estimate at its
+    start, ``dt`` s, ``isy`` = Y^-1/2 as a vector.
+
+    Residual r = M (v1 - v0)/dt + h - tau; with B = Y^-1/2 M Y^-1/2 = U diag(mu) U^T,
+    x_new = r + Y^1/2 U diag(exp(-dt/mu)) U^T Y^-1/2 (x - r) (= r + Phi (x - r),
+    Phi = expm(-Y M^-1 dt)). Written to ``out`` (n + 3, n): row 0 x_new, row 1 r, row 2 mu
+    (ascending), rows 3.. U. Returns mu[0] (> 0 iff M is positive definite); NaN for a
+    non-finite M (not decomposed, ``out`` incomplete) or, with mu[0] > 0, a non-finite
+    x_new (non-finite inputs).
+    """
+    n = x.shape[0]
+    if m.shape != (n, n) or h.shape[0] != n or tau.shape[0] != n:
+        raise ValueError("ndob_blend: M, h and tau must match the size of x")
+    if s0.shape != (2, n) or s1.shape != (2, n) or isy.shape[0] != n or out.shape != (n + 3, n):
+        raise ValueError("ndob_blend: s0, s1 (2, n), isy and out (n + 3, n) must match x")
+    return _ndob_blend_core(m, h, tau, s0[1], s1[1], x, dt, isy, out)
+
+
+@_compile(numba.void(_in2, _in2, _in2, _out2))
+def velocity_filter_scan(q, e, c, v):  # pragma: no cover - compiled
+    """The proposed observer's velocity filter over a segment (the batch form of the one
+    :func:`ndob_midpoint` runs): v[k + 1] = e[k] v[k] + c[k] (q[k + 1] - q[k]).
+
+    Parameters
+    ----------
+    q : (K + 1, n) rad
+        The positions.
+    e, c : (K, n)
+        exp(-a_v dt_k) and (1 - e)/dt_k (1/s) per step.
+    v : (K + 1, n) rad/s
+        v[0] the velocity carried in; the rest is written.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    ValueError
+        For arrays of other shapes.
+    """
+    k_steps, n = e.shape
+    if q.shape != (k_steps + 1, n) or v.shape != q.shape or c.shape != e.shape:
+        raise ValueError("velocity_filter_scan: q, v (K + 1, n) and e, c (K, n) expected")
+    for k in range(k_steps):
+        for i in range(n):
+            v[k + 1, i] = _filter_step(e[k, i], c[k, i], v[k, i], q[k + 1, i], q[k, i])
+
+
+@_compile(numba.types.int64(_in3, _in2, _in2, _in2, _in1, _in1, _in1, _out2))
+def ndob_scan(m, h, tau, v, dt, isy, x0, xs):  # pragma: no cover - compiled
+    """The batch form of :func:`ndob_blend`: its arithmetic over K steps, row by row.
+
+    Parameters
+    ----------
+    m : (K, n, n) kg m^2
+        M at the step midpoints.
+    h : (K, n) N m
+        The known bias there.
+    tau : (K, n) N m
+        The torque held over each step.
+    v : (K + 1, n) rad/s
+        The velocities at the samples (the first carried in).
+    dt : (K,) s
+        The steps.
+    isy : (n,)
+        Y^-1/2.
+    x0 : (n,) N m
+        The estimate carried in.
+    xs : (K, n) N m
+        The estimates (written); NaN from a step with a non-finite M or estimate on.
+
+    Returns
+    -------
+    int
+        -1, or 8 k + ``NOT_PD`` for the first step k whose M is not positive definite.
+
+    Raises
+    ------
+    ValueError
+        For arrays of other shapes.
+    """
+    k_steps, n = h.shape
+    if m.shape != (k_steps, n, n) or tau.shape != (k_steps, n) or xs.shape != (k_steps, n):
+        raise ValueError("ndob_scan: m (K, n, n), h, tau and xs (K, n) expected")
+    if v.shape != (k_steps + 1, n) or dt.shape[0] != k_steps or x0.shape[0] != n:
+        raise ValueError("ndob_scan: v (K + 1, n), dt (K,) and x0 (n,) expected")
+    out = np.empty((n + 3, n))
+    x = x0.copy()
+    for k in range(k_steps):
+        mu0 = _ndob_blend_core(m[k], h[k], tau[k], v[k], v[k + 1], x, dt[k], isy, out)
+        if mu0 <= 0.0:
+            return 8 * k + NOT_PD
+        if not mu0 > 0.0:
+            xs[k:, :] = math.nan
+            break
+        for i in range(n):
+            x[i] = out[0, i]
+            xs[k, i] = out[0, i]
+    return -1
+
+
+# ----------------------------------------------------------------------------------------
+# momentum observers (GMOB, sliding-mode, Kalman; see ndob.observers.base)
+# ----------------------------------------------------------------------------------------
+
+
+@_compile()
+def _momentum_inputs(m1, c, g, f, tau, v0, v1, p1, known):  # pragma: no cover - compiled
+    """p1 = M(q1) v1 and known = tau + C(qm, vm)^T vm - g(qm) - f (Property 3 at the step
+    midpoint, vm = (v0 + v1)/2, ``f`` = f(vm) or zeros) after checking M(q1): finite,
+    symmetric (to 1e-9 of its largest entry, as :func:`ndob.models.base.check_symmetric`)
+    and positive definite (a Cholesky factorization, as
+    :func:`ndob.models.base.check_mass_matrix`). Returns a status code (``OK`` when p1 and
+    known were written)."""
+    n = p1.shape[0]
+    amax = 0.0
+    for i in range(n):
+        for j in range(n):
+            if not math.isfinite(m1[i, j]):
+                return NONFINITE_M
+            amax = max(amax, abs(m1[i, j]))
+    tol = 1e-9 * max(1.0, amax)
+    low = np.empty((n, n))
+    for j in range(n):
+        for i in range(j, n):
+            if abs(m1[i, j] - m1[j, i]) > tol:
+                return ASYMMETRIC_M
+            acc = m1[i, j]
+            for k in range(j):
+                acc -= low[i, k] * low[j, k]
+            if i == j:
+                if not acc > 0.0:
+                    return NOT_PD
+                low[j, j] = math.sqrt(acc)
+            else:
+                low[i, j] = acc / low[j, j]
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += m1[i, j] * v1[j]
+        p1[i] = acc
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += c[j, i] * ((v0[j] + v1[j]) * 0.5)
+        known[i] = tau[i] + acc - g[i] - f[i]
+    return OK
+
+
+@_compile()
+def _all_finite(a):  # pragma: no cover - compiled
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if not math.isfinite(a[i, j]):
+                return False
+    return True
+
+
+@_compile()
+def _gmob_update(p1, known, state, dt, gain, out):  # pragma: no cover - compiled
+    """GMOB: r = (p1 - p0)/dt - known, x <- r + exp(-L dt) (x - r), per joint.
+    ``state``/``out`` rows: x, p, r (the step residual)."""
+    for i in range(p1.shape[0]):
+        r = (p1[i] - state[1, i]) / dt - known[i]
+        phi = math.exp(-gain[i] * dt)
+        out[0, i] = r + phi * (state[0, i] - r)
+        out[1, i] = p1[i]
+        out[2, i] = r
+
+
+@_compile()
+def _sliding_mode_update(p1, known, state, dt, gains, out):  # pragma: no cover - compiled
+    """Super-twisting momentum observer, implicit Euler solved in closed form per joint
+    (see :class:`ndob.SlidingModeObserver`). ``gains`` rows t1, s1, t2, s2; ``state``/``out``
+    rows: sigma (the estimate), p_hat, e, sliding (1.0 on the surface)."""
+    for i in range(p1.shape[0]):
+        t1, s1, t2, s2 = gains[0, i], gains[1, i], gains[2, i], gains[3, i]
+        w = state[1, i] - p1[i] + dt * (known[i] + state[0, i])
+        a = 1.0 + dt * t2 + dt * dt * s2
+        b = dt * t1
+        c0 = dt * dt * s1
+        excess = abs(w) - c0
+        sign_w = 0.0 if w == 0.0 else math.copysign(1.0, w)
+        if excess <= 0.0:
+            e = 0.0
+            sgn = w / c0
+            out[3, i] = 1.0
+        else:
+            root = (-b + math.sqrt(b * b + 4.0 * a * excess)) / (2.0 * a)
+            e = sign_w * root * root
+            sgn = sign_w
+            out[3, i] = 0.0
+        out[0, i] = state[0, i] - dt * (s1 * sgn + s2 * e)
+        out[1, i] = p1[i] + e
+        out[2, i] = e
+
+
+@_compile()
+def _kalman_update(p1, known, state, dt, gains, out):  # pragma: no cover - compiled
+    """One predict (input ``known``) and update (measured momentum p1) of the per-joint
+    momentum + constant-disturbance Kalman filter (see :class:`ndob.KalmanObserver`).
+    ``gains`` rows q_momentum, q_disturbance, r (per step of the nominal dt), and
+    dt / dt_nominal in row 3; ``state``/``out`` rows: x (the disturbance), p_hat, P11, P12,
+    P22, the gains k1, k2 and the innovation."""
+    scale = dt / gains[3, 0]
+    for i in range(p1.shape[0]):
+        qp = gains[0, i] * scale
+        qd = gains[1, i] * scale
+        p11, p12, p22 = state[2, i], state[3, i], state[4, i]
+        p_pred = state[1, i] + dt * (known[i] + state[0, i])
+        m11 = p11 + 2.0 * dt * p12 + dt * dt * p22 + qp + qd * dt * dt / 3.0
+        m12 = p12 + dt * p22 + qd * dt / 2.0
+        m22 = p22 + qd
+        s = m11 + gains[2, i]
+        k1 = m11 / s
+        k2 = m12 / s
+        innov = p1[i] - p_pred
+        out[1, i] = p_pred + k1 * innov
+        out[0, i] = state[0, i] + k2 * innov
+        out[2, i] = (1.0 - k1) * m11
+        out[3, i] = (1.0 - k1) * m12
+        out[4, i] = m22 - k2 * m12
+        out[5, i] = k1
+        out[6, i] = k2
+        out[7, i] = innov
+
+
+#: the observers of :func:`momentum_step` and :func:`momentum_scan`
+GMOB, SLIDING_MODE, KALMAN = range(3)
+
+
+@_compile()
+def _momentum_update(kind, p1, known, state, dt, gains, out):  # pragma: no cover - compiled
+    if kind == GMOB:
+        _gmob_update(p1, known, state, dt, gains[0], out)
+    elif kind == SLIDING_MODE:
+        _sliding_mode_update(p1, known, state, dt, gains, out)
+    else:
+        _kalman_update(p1, known, state, dt, gains, out)
+
+
+@_compile(
+    numba.types.int64(
+        numba.types.int64, _in2, _in2, _in1, _in1, _in1, _in2, _in2, _in2, _f8, _in2, _out2,
+        _out2,
+    )
+)  # fmt: skip
+def momentum_step(kind, m1, c, g, f, tau, s0, s1, state, dt, gains, out, work):  # pragma: no cover
+    """One step of a momentum observer from the model terms.
+
+    Parameters
+    ----------
+    kind : int
+        ``GMOB``, ``SLIDING_MODE`` or ``KALMAN``.
+    m1 : (n, n) kg m^2
+        M(q1) at the step's end.
+    c : (n, n)
+        C(qm, vm) at the step midpoint, kg m^2/s.
+    g, f : (n,) N m
+        g(qm) and f(vm) (or zeros) at the midpoint.
+    tau : (n,) N m
+        The torque held over the step.
+    s0, s1 : (2, n)
+        Rows [q; v] at the step's start and end (rad, rad/s; the velocities are read).
+    state : (rows, n)
+        The state at the start (the estimate x first, then the observer's own rows).
+    dt : float, s
+        The step.
+    gains : (rows, n)
+        The observer's gain rows (see its update).
+    out : (rows, n)
+        The new state (written).
+    work : (2, n)
+        Written: the momentum M(q1) v1 (kg m^2/s) and the known part of pdot (N m).
+
+    Returns
+    -------
+    int
+        ``OK``; ``NOT_PD``, ``NONFINITE_M``, ``ASYMMETRIC_M`` (M(q1) rejected, ``out`` not
+        written); ``NONFINITE_X`` (the new state is not finite).
+
+    Raises
+    ------
+    ValueError
+        For arrays of other shapes.
+    """
+    n = s0.shape[1]
+    if m1.shape != (n, n) or c.shape != (n, n) or g.shape[0] != n or f.shape[0] != n:
+        raise ValueError("momentum_step: M, C (n, n), g and f (n,) must match the state")
+    if tau.shape[0] != n or work.shape != (2, n) or out.shape != state.shape:
+        raise ValueError("momentum_step: tau (n,), work (2, n) and out (the state's shape)")
+    if s0.shape[0] != 2 or s1.shape != (2, n) or state.shape[1] != n:
+        raise ValueError("momentum_step: s0, s1 (2, n) and state (rows, n) expected")
+    status = _momentum_inputs(m1, c, g, f, tau, s0[1], s1[1], work[0], work[1])
+    if status != OK:
+        return status
+    _momentum_update(kind, work[0], work[1], state, dt, gains, out)
+    return OK if _all_finite(out) else NONFINITE_X
+
+
+@_compile(
+    numba.types.int64(
+        numba.types.int64, _in3, _in3, _in2, _in2, _in2, _in2, _in1, _in2, _out2, _out2
+    )
+)
+def momentum_scan(kind, m1, c, g, f, tau, v, dt, gains, state, xs):  # pragma: no cover
+    """The batch form of :func:`momentum_step`: its arithmetic over K steps, row by row.
+
+    Parameters
+    ----------
+    kind : int
+        ``GMOB``, ``SLIDING_MODE`` or ``KALMAN``.
+    m1 : (K, n, n)
+        M(q_k) at each step's end.
+    c : (K, n, n)
+        C at the step midpoints.
+    g, f : (K, n)
+        g and f (or zeros) at the midpoints.
+    tau : (K, n)
+        The torque held over each step.
+    v : (K + 1, n)
+        The velocities at the samples, the first the one carried in.
+    dt : (K,)
+        The steps, s.
+    gains : (rows, n)
+        The observer's gain rows.
+    state : (rows, n)
+        The state carried in; updated in place to the state after the last step.
+    xs : (K, n)
+        The estimates (written); NaN from a step with a non-finite M or estimate on.
+
+    Returns
+    -------
+    int
+        -1, or 8 k + the status of the first step k whose M(q1) is rejected (not positive
+        definite or asymmetric).
+
+    Raises
+    ------
+    ValueError
+        For arrays of other shapes.
+    """
+    k_steps, n = tau.shape
+    if m1.shape != (k_steps, n, n) or c.shape != (k_steps, n, n) or xs.shape != (k_steps, n):
+        raise ValueError("momentum_scan: m1, c (K, n, n) and xs (K, n) expected")
+    if g.shape != (k_steps, n) or f.shape != (k_steps, n) or v.shape != (k_steps + 1, n):
+        raise ValueError("momentum_scan: g, f (K, n) and v (K + 1, n) expected")
+    if dt.shape[0] != k_steps or state.shape[1] != n:
+        raise ValueError("momentum_scan: dt (K,) and state (rows, n) expected")
+    cur = state.copy()
+    nxt = np.empty_like(cur)
+    p1 = np.empty(n)
+    known = np.empty(n)
+    for k in range(k_steps):
+        status = _momentum_inputs(m1[k], c[k], g[k], f[k], tau[k], v[k], v[k + 1], p1, known)
+        if status == NOT_PD or status == ASYMMETRIC_M:
+            return 8 * k + status
+        if status != OK:
+            xs[k:, :] = math.nan
+            break
+        _momentum_update(kind, p1, known, cur, dt[k], gains, nxt)
+        for i in range(n):
+            xs[k, i] = nxt[0, i]
+        cur, nxt = nxt, cur
+    for r in range(state.shape[0]):
+        for i in range(n):
+            state[r, i] = cur[r, i]
+    return -1
 
 
 # ----------------------------------------------------------------------------------------

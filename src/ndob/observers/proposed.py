@@ -6,10 +6,10 @@ import numpy as np
 
 from .._checks import gain_vector
 from ..models.base import RobotModel
-from .base import DisturbanceObserver, ndob_batch, ndob_update, segments
+from .base import DisturbanceObserver, NdobStep
 
 
-class ProposedNDOB(DisturbanceObserver):
+class ProposedNDOB(NdobStep, DisturbanceObserver):
     """Disturbance observer that needs only joint positions and applied torques.
 
     Velocity estimator (20): v_c' = -A_v (v_c + A_v q), v = v_c + A_v q, i.e. each joint's
@@ -38,11 +38,11 @@ class ProposedNDOB(DisturbanceObserver):
     linearly between samples (first-order hold): v_{k+1} = e^{-a dt} v_k + (1 - e^{-a dt})
     (q_{k+1} - q_k)/dt, so it is stable and has unit DC gain for any a dt (at a dt >> 1 it
     becomes the backward difference). The NDOB part uses the exact zero-order-hold update
-    of :func:`ndob.observers.base.ndob_update`, which also runs the filter step (both
+    of :class:`ndob.observers.base.NdobStep`, which also runs the filter step (both
     compiled, :mod:`ndob.kernels`). Forward Euler would diverge for a dt > 2, which the
     paper's own gains reach at 2 ms (a_v dt = 2.7). ``run`` evaluates a whole
-    log in batch: the filter as a linear recursion, the NDOB by
-    :func:`ndob.observers.base.ndob_batch`.
+    log in batch (the model terms of all steps at once, then the step's compiled
+    arithmetic), with the numbers of stepping.
 
     ``step`` ignores a ``dq`` it is given; ``reset(q0, dq0)`` starts the velocity estimate
     at dq0 (default 0, i.e. v_c(0) = -A_v q(0), Sec. 4.3).
@@ -50,6 +50,7 @@ class ProposedNDOB(DisturbanceObserver):
 
     kind = "proposed"
     needs_velocity = False
+    velocity_free = True
     gain_names = ("y", "a_v")
 
     def __init__(
@@ -102,36 +103,9 @@ class ProposedNDOB(DisturbanceObserver):
         return self._v - self.a_v * self._q
 
     def _reset(self) -> None:
-        self.internals = {"v_c": self.v_c}
+        self._bind_ndob()
 
-    def _update(self, q, dq, tau, dt) -> np.ndarray:
-        self._x, v, r, phi = ndob_update(
-            self.model, self._x, self._q, self._v, q, tau, dt, self.y, self.modified,
-            a_v=self.a_v,
-        )  # fmt: skip
-        self.internals = {
-            "v_c": v - self.a_v * q, "z": self._x - self.y * v, "residual": r, "phi": phi,
-        }  # fmt: skip
-        return v
-
-    def _run_batch(self, t, q, tau, dq, chunk):
-        from .batch import BatchDynamics, linear_scan
-
-        dyn = BatchDynamics(self.model)
-        nrow = len(t)
-        x = np.zeros((nrow, self.n))
-        vel = np.zeros((nrow, self.n))
-        x[0], vel[0] = self._x, self._v
-        for s, e in segments(nrow, chunk):
-            dtk = t[s:e] - t[s - 1 : e - 1]
-            ek = np.exp(-self.a_v * dtk[:, None])
-            b = (1.0 - ek) * (q[s:e] - q[s - 1 : e - 1]) / dtk[:, None]
-            vel[s:e] = linear_scan(ek, b, vel[s - 1])
-            x[s:e] = ndob_batch(
-                dyn, q[s - 1 : e], vel[s - 1 : e], tau[s - 1 : e - 1], dtk, self.y,
-                self.modified, x[s - 1],
-            )  # fmt: skip
-        return x, vel
-
-    def _finish_batch(self, q, tau_d, vel, dq) -> None:
-        self.internals = {"v_c": self.v_c, "z": tau_d[-1] - self.y * vel[-1]}
+    def _inspect(self) -> dict[str, np.ndarray]:
+        if self._out is None:
+            return {}
+        return {"v_c": self.v_c} | self._ndob_internals()
