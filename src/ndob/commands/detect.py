@@ -128,6 +128,20 @@ def _check_paths(args: argparse.Namespace) -> None:
         raise InputError(f"--plot: expected a .png file name, got {args.plot!r}")
 
 
+def _joined(parts: list):
+    """One DetectionResult of the per-segment results (rows and events in time order)."""
+    if len(parts) == 1:
+        return parts[0]
+    return dataclasses.replace(
+        parts[0],
+        t=np.concatenate([p.t for p in parts]),
+        contact=np.concatenate([p.contact for p in parts]),
+        link=np.concatenate([p.link for p in parts]),
+        margin=np.concatenate([p.margin for p in parts]),
+        events=tuple(e for p in parts for e in p.events),
+    )
+
+
 def _calibration(spec: str) -> tuple[Any, dict | None]:
     """(model, the 'detection' mapping or None) for --model; CAL.json is read as JSON."""
     if not spec.lower().endswith(".json"):
@@ -154,13 +168,22 @@ def _calibration(spec: str) -> tuple[Any, dict | None]:
     return model, cal.get("detection")
 
 
-def _replay(log: str, model, args: argparse.Namespace):
-    """The observer over one log, read with the log options (--columns, --torque, ...)."""
+def _replay(log: str, model, args: argparse.Namespace, notes: list[str] | None = None):
+    """The observer over one log, read with the log options (--columns, --torque, ...):
+    one run per segment between gaps (each gap is a log start, :mod:`ndob._gaps`)."""
+    from .._gaps import gap_text, segment_slices
+
     frame = load_log(argparse.Namespace(**{**vars(args), "log": log}), model, n=model.n).frame
+    t = frame["t"].to_numpy(dtype=float)
+    text = gap_text(t, os.path.basename(log))
+    if text and notes is not None:
+        notes.append(text)
+    parts = [frame.iloc[s].reset_index(drop=True) for s in segment_slices(t)]
+    parts = [p for p in parts if len(p) >= 3] or [frame]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
-            return _replay_frame(frame, model, args)
+            return [_replay_frame(p, model, args) for p in parts]
         except InputError as exc:
             if "no gain" not in str(exc):
                 raise
@@ -184,7 +207,7 @@ def _replay_frame(frame, model, args: argparse.Namespace):
     )
 
 
-def _thresholds(args: argparse.Namespace, model, stored: dict | None):
+def _thresholds(args: argparse.Namespace, model, stored: dict | None, notes: list[str]):
     from ..detection import DetectionThresholds, friction_band, load_thresholds
 
     chosen = [x for x in ("--threshold", "--learn-from") if getattr(args, x[2:].replace("-", "_"))]
@@ -205,8 +228,8 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
     if args.learn_from:
         runs = []
         for log in args.learn_from:
-            res = _replay(log, model, args)
-            runs.append((res.t, res.tau_ext, None if args.no_speed else res.velocity))
+            for res in _replay(log, model, args, notes):
+                runs.append((res.t, res.tau_ext, None if args.no_speed else res.velocity))
         th = DetectionThresholds.learn_runs(
             runs,
             quantile=args.quantile,
@@ -220,7 +243,7 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
             stiction=friction_band(model) if args.modified and not args.no_speed else None,
             smoothing=0.0 if args.smoothing is None else args.smoothing,
         )
-        return th, f"learned from {len(runs)} log(s)"
+        return th, f"learned from {len(args.learn_from)} log(s)"
     if stored is not None:
         th = load_thresholds(stored, args.observer)
         if args.smoothing is not None and args.smoothing != th.smoothing:
@@ -243,42 +266,60 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
 
 def run(args: argparse.Namespace) -> int:
     from ..detection import MIN_SAMPLES_STEPS, CollisionDetector
-    from ..io.logs import atomic_path, write_log
+    from ..io.atomic import atomic_outputs
+    from ..io.logs import write_log
 
     _check_paths(args)
     model, stored = _calibration(args.model)
-    thresholds, source = _thresholds(args, model, stored)
+    notes: list[str] = []
+    thresholds, source = _thresholds(args, model, stored, notes)
     if thresholds.n != model.n:
         raise InputError(
             f"thresholds: {thresholds.n} joints, the model {model.name!r} has {model.n}"
         )
-    res = _replay(args.log, model, args)
-    if args.min_duration is not None:
-        thresholds = dataclasses.replace(thresholds, min_duration=args.min_duration)
-    elif source == "given" and len(res.t) > 1:
-        thresholds = dataclasses.replace(
-            thresholds, min_duration=MIN_SAMPLES_STEPS * float(np.median(np.diff(res.t)))
-        )
-    det = CollisionDetector(thresholds)
     if not args.settle >= 0.0:
         raise InputError(f"--settle: expected a number of seconds >= 0, got {args.settle}")
-    keep = res.t >= res.t[0] + args.settle
-    if not keep.any():
-        raise InputError(
-            f"--settle {args.settle} s: longer than the log ({res.t[-1] - res.t[0]:.6g} s)"
+    log_notes: list[str] = []
+    runs = _replay(args.log, model, args, log_notes)
+    notes += log_notes
+    t_all = np.concatenate([r.t for r in runs])
+    if args.min_duration is not None:
+        thresholds = dataclasses.replace(thresholds, min_duration=args.min_duration)
+    elif source == "given" and len(t_all) > 1:
+        thresholds = dataclasses.replace(
+            thresholds, min_duration=MIN_SAMPLES_STEPS * float(np.median(np.diff(t_all)))
         )
-    dq = res.velocity[keep] if det.needs_velocity else None
-    force = None if res.force is None else res.force[keep]
-    found = det.detect(res.t[keep], res.tau_ext[keep], dq=dq, force=force)
-    write_log(found.to_frame(), args.out)
-    if args.plot:
-        found.plot(args.plot, title=f"{os.path.basename(args.log)}: {found.n_events} events")
-    if args.save_thresholds:
-        with atomic_path(args.save_thresholds) as tmp:
-            tmp.write_text(json.dumps({"detection": thresholds.to_dict()}, indent=1) + "\n")
+    det = CollisionDetector(thresholds)
+    parts = []
+    for res in runs:  # every segment between gaps is a log start: --settle skipped in each
+        keep = res.t >= res.t[0] + args.settle
+        if not keep.any():
+            continue
+        dq = res.velocity[keep] if det.needs_velocity else None
+        force = None if res.force is None else res.force[keep]
+        parts.append(det.detect(res.t[keep], res.tau_ext[keep], dq=dq, force=force))
+    if not parts:
+        raise InputError(
+            f"--settle {args.settle} s: longer than the log ({t_all[-1] - t_all[0]:.6g} s)"
+            + (" and each of its segments between gaps" if len(runs) > 1 else "")
+        )
+    found = _joined(parts)
+    res = runs[0]
+    n_gaps = len(runs) - 1
+    outputs = [x for x in (args.out, args.plot, args.save_thresholds) if x]
+    with atomic_outputs(outputs) as staged:  # all or none, also on Ctrl-C during the plot
+        write_log(found.to_frame(), staged[args.out])
+        if args.plot:
+            title = f"{os.path.basename(args.log)}: {found.n_events} events"
+            found.plot(staged[args.plot], title=title)
+        if args.save_thresholds:
+            text = json.dumps({"detection": thresholds.to_dict()}, indent=1) + "\n"
+            staged[args.save_thresholds].write_text(text)
     summary = {
         "log": args.log,
-        "samples": int(len(res.t)),
+        "samples": int(len(t_all)),
+        "gaps": n_gaps,
+        "notes": notes,
         "events": found.n_events,
         "links": [e.link for e in found.events],
         "thresholds": source,
@@ -289,9 +330,11 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(summary))
         return 0
     print(
-        f"ndob detect: {found.n_events} event(s) in {len(res.t)} samples over "
-        f"{res.t[-1] - res.t[0]:.6g} s (observer {res.observer}, thresholds {source})"
+        f"ndob detect: {found.n_events} event(s) in {len(t_all)} samples over "
+        f"{t_all[-1] - t_all[0]:.6g} s (observer {res.observer}, thresholds {source})"
     )
+    for text in notes:
+        print(f"  note: {text}")
     for i, e in enumerate(found.events, start=1):
         force = "" if e.peak_force is None else f", peak |f| {e.peak_force:.3g} N"
         print(

@@ -1,0 +1,110 @@
+"""Reliability, second round: gaps treated like a log start, resampling bounded and within
+segments, thresholds of the variant run, outputs that differ from inputs, CAL.json
+hardening, bounded column specs, one-line errors for malformed files."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import cosine_trajectory, synthetic_run
+from ndob.cli import main
+from ndob.errors import InputError, LogFormatError, ModelError, NdobError
+from ndob.io import make_log
+from ndob.models import paper_arm3
+
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+DT = 0.002
+GAINS = ["--observer", "mohammadi", "--modified", "--y", "300"]
+
+
+def arm3_frame(duration: float, pushes=(), seed: int = 0) -> pd.DataFrame:
+    """paper-arm3 moving (with dq and the model's friction); pushes (t0, t1, link, N m)."""
+    model = paper_arm3()
+
+    def tau_d(t):
+        out = np.zeros(3)
+        for t0, t1, link, amp in pushes:
+            if t0 <= t < t1:
+                out[:link] -= amp
+        return out
+
+    traj = cosine_trajectory(
+        np.array([0.2, 0.4, -0.3]), np.array([0.3, 0.2, 0.4]), np.array([1.3, 0.9, 1.7])
+    )
+    d = synthetic_run(model, traj, tau_d, DT, duration)
+    vm = 0.5 * (d["qd"][1:] + d["qd"][:-1])
+    tau = d["tau"] + np.array([model.friction(v) for v in vm])
+    tau = np.vstack([tau, tau[-1:]])
+    tau += np.random.default_rng(seed).normal(0.0, 0.05, tau.shape)
+    return make_log(d["t"], d["q"], tau, dq=d["qd"])
+
+
+def with_gap(frame: pd.DataFrame, t0: float, t1: float) -> pd.DataFrame:
+    """The rows outside (t0, t1): a recording that lost that stretch."""
+    keep = (frame["t"] <= t0) | (frame["t"] >= t1)
+    return frame[keep].reset_index(drop=True)
+
+
+def run_cli(*args: str, **kwargs) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    return subprocess.run(
+        [sys.executable, "-m", "ndob", *args], capture_output=True, text=True, env=env, **kwargs
+    )
+
+
+def one_line_error(capsys, rc: int) -> str:
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return err
+
+
+@pytest.fixture(scope="module")
+def arm3(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rel2")
+    free = arm3_frame(4.0)
+    free.to_csv(root / "free.csv", index=False)
+    with_gap(free, 1.0, 2.0).to_csv(root / "free_gap.csv", index=False)
+    pushed = arm3_frame(4.0, ((2.8, 3.2, 3, 5.0),), seed=1)
+    with_gap(pushed, 1.0, 2.0).to_csv(root / "pushed_gap.csv", index=False)
+    return root
+
+
+# --------------------------------------------------------------------------------------
+# Item 1: a gap is a log start
+# --------------------------------------------------------------------------------------
+
+
+def test_detect_learns_nothing_from_a_gap_and_tests_nothing_in_its_transient(arm3, capsys):
+    root = arm3
+    th = {}
+    for name in ("free", "free_gap"):
+        out, saved = root / f"{name}_ev.csv", root / f"{name}_th.json"
+        rc = main(["detect", str(root / f"{name}.csv"), "--model", "paper-arm3", *GAINS,
+                   "--learn-from", str(root / f"{name}.csv"), "--out", str(out),
+                   "--save-thresholds", str(saved)])  # fmt: skip
+        assert rc == 0, capsys.readouterr().err
+        th[name] = np.array(json.loads(saved.read_text())["detection"]["high"])
+        assert len(pd.read_csv(out)) == 0
+    text = capsys.readouterr().out
+    assert "1 gap(s)" in text and "row 501" in text and "log start" in text
+    # the gap's transient is not learned: the thresholds stay those of the log without it
+    assert np.all(th["free_gap"] <= 1.3 * th["free"]), (th["free_gap"], th["free"])
+    # the push after the gap is found; the gap itself is no event
+    out = root / "pushed_ev.csv"
+    rc = main(["detect", str(root / "pushed_gap.csv"), "--model", "paper-arm3", *GAINS,
+               "--learn-from", str(root / "free.csv"), "--out", str(out), "--json"])  # fmt: skip
+    assert rc == 0, capsys.readouterr().err
+    summary = json.loads(capsys.readouterr().out)
+    ev = pd.read_csv(out)
+    assert list(ev["link"]) == [3]
+    np.testing.assert_allclose(ev["t_start"], [2.8], atol=0.03)
+    assert summary["gaps"] == 1
