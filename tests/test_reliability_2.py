@@ -108,3 +108,25 @@ def test_detect_learns_nothing_from_a_gap_and_tests_nothing_in_its_transient(arm
     assert list(ev["link"]) == [3]
     np.testing.assert_allclose(ev["t_start"], [2.8], atol=0.03)
     assert summary["gaps"] == 1
+
+
+def test_calibrate_learns_nothing_from_a_gap(tmp_path):
+    import warnings
+
+    import ndob
+    from ndob.calibration import calibrate
+    from test_calibration import _log, _truth
+
+    truth = _truth(ndob.load_model("ur5"))
+    train = _log(truth, 6.0, 1, repeat=0.0)
+    gap = with_gap(train, 2.5, 3.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = calibrate(gap, "ur5", torque="sampled", observers=("gmob",), gain_samples=2500)
+    # without the gap the largest residual per joint is <= 1.91 N m (measured); the
+    # observer's transient across the gap reached 12.6 N m on joint 5
+    worst = np.array(res.detection["gmob"].info["max_abs_residual"])
+    assert worst.max() < 2.5, worst
+    assert res.report["false_torque_rms"]["train"]["gmob"]["calibrated"] < 0.3
+    text = res.summary()
+    assert "1 gap(s)" in text and "log start" in text and "row 1250" in text

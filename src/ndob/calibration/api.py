@@ -107,6 +107,8 @@ class CalibrationResult:
                 lines.append(
                     f"  false torque RMS {split} {name}: {v['base']:.3g} -> {v['calibrated']:.3g} N m"
                 )
+        for text in r.get("gaps", ()):
+            lines.append(f"  note: {text}")
         for name, th in self.detection.items():
             rest = np.array(th.high) + np.array(th.stiction or np.zeros(th.n))
             lines.append(
@@ -342,6 +344,12 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
     if vprep:
         report["residual_rms"]["validate"] = _rms_pair(before, new, vprep)
     vel = [_velocities(c, p) for c, p in zip(clean, prep, strict=True)]
+    # every gap is a log start: the observers run per segment (their transient after a gap
+    # is skipped like the start's, nothing is learned from it)
+    clean, vel, notes = _split_at_gaps(clean, vel, "log")
+    vclean, _, vnotes = _split_at_gaps(vclean, [c.dq for c in vclean], "validation log")
+    if notes or vnotes:
+        report["gaps"] = notes + vnotes
     stages = {"identification": time.perf_counter() - start}
     choices = choose_gains(
         new, clean, vel, response_time_bound=response_time, observers=observers,
@@ -389,6 +397,30 @@ def _detection_thresholds(model, gains, clean, vel, response_time, smoothing) ->
             runs, skip=5.0 * float(response_time), stiction=band, smoothing=smoothing
         )
     return out
+
+
+def _split_at_gaps(logs: list[CleanLog], vel: list, what: str):
+    """The logs cut at their gaps (:mod:`ndob._gaps`) into segments of at least 20 rows,
+    their velocities cut alike, and one note per log with gaps."""
+    from .._gaps import gap_text, segment_slices
+
+    out, out_v, notes = [], [], []
+    for i, (c, v) in enumerate(zip(logs, vel, strict=True)):
+        cuts = segment_slices(c.t)
+        if len(cuts) == 1:
+            out.append(c)
+            out_v.append(v)
+            continue
+        notes.append(gap_text(c.t, f"{what} {i + 1}"))
+        for s in cuts:
+            if s.stop - s.start < 20:
+                continue
+            dq = None if c.dq is None else c.dq[s]
+            out.append(CleanLog(c.t[s], c.q[s], c.tau[s], dq, s.stop - s.start, 0))
+            out_v.append(None if v is None else v[s])
+    if logs and not out:
+        raise InputError(f"{what}s: no stretch of 20 rows or more between gaps")
+    return out, out_v, notes
 
 
 def _log_info(c: CleanLog, p: Prepared) -> dict[str, Any]:
