@@ -130,3 +130,23 @@ def test_calibrate_learns_nothing_from_a_gap(tmp_path):
     assert res.report["false_torque_rms"]["train"]["gmob"]["calibrated"] < 0.3
     text = res.summary()
     assert "1 gap(s)" in text and "log start" in text and "row 1250" in text
+
+
+# --------------------------------------------------------------------------------------
+# Items 2 and 9: --resample within the log's data, bounded by the log
+# --------------------------------------------------------------------------------------
+
+
+def test_resample_refuses_a_gap_and_a_grid_far_denser_than_the_log(arm3, capsys):
+    root = arm3
+    out = root / "resampled.csv"
+    rc = main(["convert", str(root / "free_gap.csv"), "--out", str(out), "--resample", "500"])
+    err = one_line_error(capsys, rc)
+    assert "gap" in err and "row 501" in err and "invent" in err and not out.exists()
+    for rate in ("1e7", "1e9", "1e300"):
+        rc = main(["convert", str(root / "free.csv"), "--out", str(out), "--resample", rate])
+        err = one_line_error(capsys, rc)
+        assert "at most 100 x its rows" in err and "choose a rate up to" in err
+    assert not out.exists()
+    rc = main(["convert", str(root / "free.csv"), "--out", str(out), "--resample", "1000"])
+    assert rc == 0 and len(pd.read_csv(out)) == 4001  # 2x the log's rate is fine

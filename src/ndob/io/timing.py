@@ -23,6 +23,8 @@ What counts as a repeated row (:func:`timing_report`, dropped by :func:`clean_lo
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -348,6 +350,35 @@ def dropped_note(dropped: int, rows: int, repeated_t: int, stale: int | None) ->
     return text
 
 
+#: a resampled log holds at most this many times the rows of the log
+RESAMPLE_MAX_FACTOR = 100
+
+
+def _check_resample(t: np.ndarray, rate: float) -> None:
+    """Refuse a grid that would invent data: across a gap (a step > 5 x the median dt), or
+    more than RESAMPLE_MAX_FACTOR x the log's rows (memory and time bounded by the log)."""
+    dt = np.diff(t)
+    med = positive_median(dt) if len(dt) else math.nan
+    big = np.flatnonzero(dt > _GAP * med) if len(dt) else np.zeros(0, dtype=int)
+    if big.size:
+        k = int(big[0]) + 1
+        raise InputError(
+            f"resample: the log has {big.size} gap(s) longer than {_GAP:g} x the median dt "
+            f"(first at row {k}, t = {t[k - 1]:.6g} -> {t[k]:.6g} s); a uniform grid would "
+            "invent the rows inside them: cut the log at its gaps and resample each part, or "
+            "do without resampling"
+        )
+    rows = (t[-1] - t[0]) * rate + 1.0
+    limit = RESAMPLE_MAX_FACTOR * len(t)
+    if not rows <= limit:
+        top = (limit - 1.0) / (t[-1] - t[0]) if t[-1] > t[0] else math.inf
+        raise InputError(
+            f"resample: {rate:g} Hz gives {rows:.3g} rows from the log's {len(t)} "
+            f"(at most {RESAMPLE_MAX_FACTOR} x its rows); choose a rate up to {top:.6g} Hz "
+            f"(the log's median rate is {1.0 / med:.6g} Hz)"
+        )
+
+
 def resample(frame, rate_hz: float, *, torque: str = "held", notes: list[str] | None = None):
     """The log on a uniform grid t0, t0 + 1/rate, ... <= t_end (s; rate in Hz).
 
@@ -368,6 +399,7 @@ def resample(frame, rate_hz: float, *, torque: str = "held", notes: list[str] | 
     frame, t, _, _, _ = _frame_arrays(frame)
     if not (np.diff(t) > 0).all():
         raise InputError("resample: t must be strictly increasing (drop repeated rows first)")
+    _check_resample(t, rate)
     count = int(np.floor((t[-1] - t[0]) * rate * (1 + 1e-12))) + 1
     if count < 2:
         raise InputError(
