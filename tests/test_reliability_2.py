@@ -150,3 +150,46 @@ def test_resample_refuses_a_gap_and_a_grid_far_denser_than_the_log(arm3, capsys)
     assert not out.exists()
     rc = main(["convert", str(root / "free.csv"), "--out", str(out), "--resample", "1000"])
     assert rc == 0 and len(pd.read_csv(out)) == 4001  # 2x the log's rate is fine
+
+
+# --------------------------------------------------------------------------------------
+# Item 3: the thresholds of the variant run
+# --------------------------------------------------------------------------------------
+
+
+def ur5_cal(tmp_path: Path, name: str = "CAL.json", **extra) -> Path:
+    """A CAL.json as `ndob calibrate` writes it (the UR5 uncalibrated, constant thresholds)."""
+    import ndob
+    from ndob.models.calibrated import FORMAT, VERSION, CalibratedModel
+
+    base = ndob.load_model("ur5")
+    th = ndob.DetectionThresholds.constant(1.0, base.n, min_duration=0.004)
+    cal = {"format": FORMAT, "version": VERSION, "model": CalibratedModel(base).to_dict(),
+           "gains": {"gmob": {"gain": 50.0}}, "observer_variant": "modified",
+           "detection": {"gmob": th.to_dict()}, **extra}  # fmt: skip
+    path = tmp_path / name
+    path.write_text(json.dumps(cal))
+    return path
+
+
+def static_ur5_log(path: Path, rows: int = 300) -> Path:
+    import ndob
+
+    base = ndob.load_model("ur5")
+    t = np.arange(rows) * DT
+    q = np.tile([0.1, -1.2, 1.4, -1.5, -1.6, 0.2], (rows, 1))
+    tau = np.tile(base.gravity(q[0]), (rows, 1))
+    make_log(t, q, tau, dq=np.zeros_like(q)).to_csv(path, index=False)
+    return path
+
+
+def test_detect_with_a_calibration_refuses_the_other_variant(tmp_path, capsys):
+    cal, log = ur5_cal(tmp_path), static_ur5_log(tmp_path / "static.csv")
+    out = tmp_path / "ev.csv"
+    base = ["detect", str(log), "--model", str(cal), "--observer", "gmob", "--out", str(out),
+            "--settle", "0.1"]  # fmt: skip
+    err = one_line_error(capsys, main(base))
+    assert "learned for the modified observers" in err and "add --modified" in err
+    assert not out.exists()
+    assert main([*base, "--modified"]) == 0, capsys.readouterr().err
+    assert len(pd.read_csv(out)) == 0

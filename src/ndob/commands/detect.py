@@ -155,7 +155,10 @@ def _calibration(spec: str) -> tuple[Any, dict | None]:
     if not isinstance(cal, dict):
         raise InputError(f"--model: {spec!r} must hold a JSON object")
     if "format" in cal:  # a calibration file of `ndob calibrate`: the model loader reads it
-        return load_cli_model(spec), cal.get("detection")
+        detection = cal.get("detection")
+        if isinstance(detection, dict):  # learned for this variant of the observers
+            detection = {**detection, "_variant": cal.get("observer_variant")}
+        return load_cli_model(spec), detection
     inner = cal.get("model")  # else a plain mapping {"model": NAME_OR_URDF, "detection": ...}
     if not isinstance(inner, str):
         raise InputError(
@@ -245,6 +248,15 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None, notes: lis
         )
         return th, f"learned from {len(args.learn_from)} log(s)"
     if stored is not None:
+        stored = dict(stored)
+        variant = stored.pop("_variant", None)
+        run = "modified" if args.modified or args.observer.endswith("_modified") else "plain"
+        if variant is not None and variant != run:
+            raise InputError(
+                f"--model {args.model}: its detection thresholds were learned for the "
+                f"{variant} observers (friction in the known dynamics), this run uses the "
+                f"{run} {args.observer}: add --modified, or give --threshold or --learn-from"
+            )
         th = load_thresholds(stored, args.observer)
         if args.smoothing is not None and args.smoothing != th.smoothing:
             raise InputError(
