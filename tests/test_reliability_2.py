@@ -193,3 +193,35 @@ def test_detect_with_a_calibration_refuses_the_other_variant(tmp_path, capsys):
     assert not out.exists()
     assert main([*base, "--modified"]) == 0, capsys.readouterr().err
     assert len(pd.read_csv(out)) == 0
+
+
+# --------------------------------------------------------------------------------------
+# Item 4: no output replaces an input
+# --------------------------------------------------------------------------------------
+
+
+def test_no_output_replaces_an_input(arm3, tmp_path, capsys):
+    root = arm3
+    cal, log = ur5_cal(tmp_path), static_ur5_log(tmp_path / "static.csv")
+    schema = tmp_path / "schema.json"
+    schema.write_text(json.dumps({"q": "q{i}", "tau": "tau{i}"}))
+    free = tmp_path / "free.csv"
+    free.write_bytes(log.read_bytes())
+    before = {p: p.read_bytes() for p in (cal, log, schema, free)}
+    det = ["detect", str(log), "--model", str(cal), "--observer", "gmob", "--modified"]
+    cases = [
+        ([*det, "--out", str(tmp_path / "e.csv"), "--save-thresholds", str(cal)], "--model"),
+        ([*det, "--out", str(tmp_path / "e.csv"), "--columns", str(schema),
+          "--save-thresholds", str(schema)], "--columns"),
+        ([*det, "--out", str(free), "--learn-from", str(free)], "--learn-from"),
+        (["calibrate", str(log), "--model", "ur5", "--out", str(schema), "--columns",
+          str(schema)], "--columns"),
+        (["calibrate", str(log), "--model", str(cal), "--out", str(cal)], "--model"),
+        (["calibrate", str(log), "--model", "ur5", "--out", str(tmp_path / "c.json"),
+          "--plot", str(log)], "LOG"),
+    ]  # fmt: skip
+    for argv, flag in cases:
+        err = one_line_error(capsys, main(argv))
+        assert f"is also the {flag} input" in err, (argv, err)
+    assert {p: p.read_bytes() for p in before} == before
+    assert not (tmp_path / "e.csv").exists()

@@ -59,6 +59,12 @@ def run(args: argparse.Namespace) -> int:
     if not args.out.lower().endswith(".json"):
         raise InputError(f"--out: expected a .json path, got {args.out!r}")
     check_output_file(args.out)
+    from ._distinct import check_distinct, file_inputs
+
+    check_distinct(
+        {"--out": args.out, "--plot": args.plot},
+        {"LOG": args.logs, **file_inputs(args, "validate", "model", "columns")},
+    )
     ridge = check_ridge(args.ridge)
     if args.plot and not args.plot.lower().endswith((".png", ".pdf", ".svg")):
         raise InputError(f"--plot: expected a .png, .pdf or .svg path, got {args.plot!r}")

@@ -37,6 +37,9 @@ def run(args: argparse.Namespace) -> int:
     check_log_path(args.out, for_writing=True)
     if os.path.exists(args.input) and os.path.realpath(args.input) == os.path.realpath(args.out):
         raise InputError(f"--out {args.out!r} is the input: choose another file name")
+    from ._distinct import check_distinct, file_inputs
+
+    check_distinct({"--out": args.out}, {"LOG": args.input, **file_inputs(args, "model", "columns")})
     model = None
     if args.model and not args.joints:
         from ._common import load_cli_model

@@ -120,6 +120,12 @@ def _check_paths(args: argparse.Namespace) -> None:
         if extra:
             check_output_file(extra)
             outputs.append(extra)
+    from ._distinct import check_distinct, file_inputs
+
+    check_distinct(
+        {"--out": args.out, "--plot": args.plot, "--save-thresholds": args.save_thresholds},
+        {"LOG": args.log, **file_inputs(args, "learn_from", "model", "columns")},
+    )
     real = [os.path.realpath(x) for x in outputs]
     inputs = {os.path.realpath(x) for x in [args.log, *(args.learn_from or [])]}
     if len(set(real)) != len(real) or inputs & set(real):

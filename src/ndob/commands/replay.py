@@ -138,6 +138,12 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         check_figure_path(args.plot)
     _check_distinct(args.log, args.out, args.plot)
+    from ._distinct import check_distinct, file_inputs
+
+    check_distinct(
+        {"--out": args.out, "--plot": args.plot},
+        {"LOG": args.log, **file_inputs(args, "model", "columns")},
+    )
     outputs = [args.out, args.plot] if args.plot else [args.out]
     check_outputs(outputs)  # an existing output that cannot be replaced: say so now
 
