@@ -225,3 +225,55 @@ def test_no_output_replaces_an_input(arm3, tmp_path, capsys):
         assert f"is also the {flag} input" in err, (argv, err)
     assert {p: p.read_bytes() for p in before} == before
     assert not (tmp_path / "e.csv").exists()
+
+
+# --------------------------------------------------------------------------------------
+# Item 6: all or none
+# --------------------------------------------------------------------------------------
+
+
+def test_calibrate_checks_its_figure_first_and_writes_all_or_none(tmp_path, capsys, monkeypatch):
+    log = static_ur5_log(tmp_path / "static.csv")
+    out = tmp_path / "cal.json"
+    rc = main(["calibrate", str(log), "--model", "ur5", "--out", str(out),
+               "--plot", str(tmp_path / "nodir" / "x.png")])  # fmt: skip
+    err = one_line_error(capsys, rc)
+    assert "does not exist" in err and not out.exists()
+    # Ctrl-C while the figure is drawn: no calibration file either
+    from ndob.calibration import api
+
+    def interrupted(self, path):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(api.CalibrationResult, "plot", interrupted)
+    import ndob.calibration
+
+    monkeypatch.setattr(ndob.calibration, "calibrate", lambda *a, **k: _fake_result())
+    rc = main(["calibrate", str(log), "--model", "ur5", "--out", str(out),
+               "--plot", str(tmp_path / "x.png")])  # fmt: skip
+    assert rc == 130  # the CLI's code for an interrupted command
+    assert not out.exists() and not (tmp_path / "x.png").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["static.csv"]
+
+
+def _fake_result():
+    import ndob
+    from ndob.calibration.api import CalibrationResult
+    from ndob.models.calibrated import CalibratedModel
+
+    return CalibrationResult(CalibratedModel(ndob.load_model("ur5")), {}, {})
+
+
+def test_detect_writes_all_or_none_when_interrupted_in_the_plot(arm3, tmp_path, monkeypatch):
+    from ndob import _detection
+
+    def interrupted(self, path=None, *, title=None):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(_detection.DetectionResult, "plot", interrupted)
+    out, plot, th = tmp_path / "e.csv", tmp_path / "e.png", tmp_path / "th.json"
+    rc = main(["detect", str(arm3 / "free.csv"), "--model", "paper-arm3", *GAINS,
+               "--threshold", "5", "--out", str(out), "--plot", str(plot),
+               "--save-thresholds", str(th)])  # fmt: skip
+    assert rc == 130
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

@@ -68,6 +68,10 @@ def run(args: argparse.Namespace) -> int:
     ridge = check_ridge(args.ridge)
     if args.plot and not args.plot.lower().endswith((".png", ".pdf", ".svg")):
         raise InputError(f"--plot: expected a .png, .pdf or .svg path, got {args.plot!r}")
+    from ..io.atomic import atomic_outputs, check_outputs
+
+    outputs = [args.out, *([args.plot] if args.plot else [])]
+    check_outputs(outputs)  # a figure that cannot be written fails now, not after the work
     model = load_cli_model(args.model)
     # every log read like `ndob replay` reads it; a sampled torque becomes held there
     logs = [_read(args, path, model) for path in args.logs]
@@ -83,9 +87,10 @@ def run(args: argparse.Namespace) -> int:
         ridge=ridge,
         smoothing=args.smoothing,
     )
-    res.save(args.out)
-    if args.plot:
-        res.plot(args.plot)
+    with atomic_outputs(outputs) as staged:  # all or none, also on Ctrl-C during the plot
+        res.save(staged[args.out])
+        if args.plot:
+            res.plot(staged[args.plot])
     if args.json:
         print(json.dumps(res.report, default=float))
     else:
