@@ -16,7 +16,7 @@ import pytest
 
 from conftest import cosine_trajectory, synthetic_run
 from ndob.cli import main
-from ndob.errors import InputError, LogFormatError, ModelError, NdobError
+from ndob.errors import LogFormatError, ModelError, NdobError
 from ndob.io import make_log
 from ndob.models import paper_arm3
 
@@ -200,8 +200,7 @@ def test_detect_with_a_calibration_refuses_the_other_variant(tmp_path, capsys):
 # --------------------------------------------------------------------------------------
 
 
-def test_no_output_replaces_an_input(arm3, tmp_path, capsys):
-    root = arm3
+def test_no_output_replaces_an_input(tmp_path, capsys):
     cal, log = ur5_cal(tmp_path), static_ur5_log(tmp_path / "static.csv")
     schema = tmp_path / "schema.json"
     schema.write_text(json.dumps({"q": "q{i}", "tau": "tau{i}"}))
@@ -277,3 +276,135 @@ def test_detect_writes_all_or_none_when_interrupted_in_the_plot(arm3, tmp_path, 
                "--save-thresholds", str(th)])  # fmt: skip
     assert rc == 130
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+# --------------------------------------------------------------------------------------
+# Items 5, 7, 11, 19, 21 ("version"): CAL.json
+# --------------------------------------------------------------------------------------
+
+
+def save_cal(base, path: Path) -> Path:
+    from ndob.calibration.api import CalibrationResult
+    from ndob.models.calibrated import CalibratedModel
+
+    return CalibrationResult(CalibratedModel(base), {}, {}).save(path)
+
+
+def test_calibration_of_a_user_urdf_named_like_a_builtin_records_the_file(tmp_path):
+    import ndob
+
+    src = Path(ndob.load_model("ur5").urdf_path).read_text()
+    robots = tmp_path / "project" / "robots"
+    robots.mkdir(parents=True)
+    urdf = robots / "my_ur5.urdf"
+    urdf.write_text(src.replace('<mass value="3.7"/>', '<mass value="4.0"/>', 1))
+    base = ndob.load_model(str(urdf))
+    assert base.name == "ur5"  # the user's file keeps the built-in's <robot name>
+    cal = save_cal(base, tmp_path / "project" / "CAL.json")
+    spec = json.loads(cal.read_text())["model"]["base"]
+    assert "name" not in spec and spec["urdf"] == os.path.join("robots", "my_ur5.urdf")
+    m = ndob.load_model(str(cal))
+    q = np.linspace(-0.5, 0.5, 6)
+    np.testing.assert_allclose(m.mass(q), base.mass(q), rtol=1e-12)
+    # the project moved as a whole loads from anywhere (paths relative to the CAL.json)
+    moved = tmp_path / "moved"
+    (tmp_path / "project").rename(moved)
+    cwd = os.getcwd()
+    try:
+        os.chdir(tmp_path)
+        np.testing.assert_allclose(ndob.load_model(str(moved / "CAL.json")).mass(q),
+                                   base.mass(q), rtol=1e-12)  # fmt: skip
+    finally:
+        os.chdir(cwd)
+    # the CAL.json without its URDF: the error names the calibration file
+    (moved / "robots" / "my_ur5.urdf").unlink()
+    with pytest.raises(ModelError, match=r"CAL\.json: base model .*my_ur5\.urdf"):
+        ndob.load_model(str(moved / "CAL.json"))
+
+
+def edited(tmp_path: Path, change, name: str = "edited.json") -> Path:
+    """The UR5's CAL.json with ``change(d)`` applied to its JSON."""
+    import ndob
+
+    good = tmp_path / "good.json"
+    if not good.exists():
+        save_cal(ndob.load_model("ur5"), good)
+    d = json.loads(good.read_text())
+    change(d)
+    path = tmp_path / name
+    path.write_text(json.dumps(d))
+    return path
+
+
+def test_a_hand_edited_calibration_never_loads_onto_another_robot(tmp_path):
+    import ndob
+
+    def other_robot(d):
+        d["model"]["base"]["name"] = "ur10"
+        del d["model"]["base"]["sha256"]
+
+    with pytest.raises(ModelError, match="kinematics"):
+        ndob.load_model(str(edited(tmp_path, other_robot)))
+
+    def fewer(d):
+        d["model"]["inertial"] = d["model"]["inertial"][:5]
+
+    with pytest.raises(LogFormatError, match=r'"inertial": expected 6 finite rows of 10'):
+        ndob.load_model(str(edited(tmp_path, fewer)))
+
+    def renamed(d):
+        d["model"]["joint_names"][0] = "base_joint"
+        del d["model"]["base"]["sha256"]
+
+    with pytest.raises(ModelError, match="are not the calibrated ones"):
+        ndob.load_model(str(edited(tmp_path, renamed)))
+
+
+def _set(*keys_value):
+    *keys, value = keys_value
+
+    def change(d):
+        for k in keys[:-1]:
+            d = d[k]
+        d[keys[-1]] = value
+
+    return change
+
+
+@pytest.mark.parametrize(
+    "change, gist",
+    [
+        (_set("model", "base", "ur5"), '"base": expected an object'),
+        (_set("model", "base", ["ur5"]), '"base": expected an object'),
+        (_set("model", "inertial", "abc"), '"inertial": expected 6 finite rows'),
+        (_set("model", "inertial", [[1.0] * 10] * 5 + [[1.0] * 9]), '"inertial": expected'),
+        (_set("model", "payload", {"mass": 1.0, "com": [0, 0, 0], "frame": "tool0",
+                                   "inertia": [-1, 0, 1, 0, 0, 1]}), "positive semi-definite"),
+        (_set("gains", "abc"), '"gains": expected'),
+        (_set("version", True), "version True, expected 1"),
+        (_set("model", "base", {"urdf": "SELF"}), "expected a built-in model name or a .urdf"),
+        (_set("model", "rotor_inertia", None), '"rotor_inertia": expected 6 finite numbers'),
+    ],
+)  # fmt: skip
+def test_hand_edited_calibration_values_are_one_line_errors(tmp_path, change, gist):
+    import ndob
+
+    path = edited(tmp_path, change)
+    if "SELF" in path.read_text():
+        path.write_text(path.read_text().replace("SELF", str(path)))
+    with pytest.raises(NdobError) as info:
+        ndob.load_model(str(path))
+    assert gist in str(info.value) and "\n" not in str(info.value)
+    assert str(path) in str(info.value)
+
+
+def test_a_deeply_nested_calibration_file_is_one_line(tmp_path, capsys):
+    deep = tmp_path / "deep.json"
+    deep.write_text('{"format": "ndob-calibration", "x": ' + "[" * 100_000 + "]" * 100_000 + "}")
+    log = static_ur5_log(tmp_path / "static.csv")
+    for argv in (["replay", str(log), "--model", str(deep), "--observer", "gmob", "--gain",
+                  "50", "--out", str(tmp_path / "e.csv")],
+                 ["detect", str(log), "--model", str(deep), "--observer", "gmob", "--gain", "50",
+                  "--threshold", "5", "--out", str(tmp_path / "e.csv")]):  # fmt: skip
+        err = one_line_error(capsys, main(argv))
+        assert "nested too deeply" in err

@@ -61,7 +61,11 @@ class CalibrationResult:
         p = Path(path)
         if p.suffix.lower() != ".json":
             raise InputError(f"calibration file: expected a .json path, got {os.fspath(path)!r}")
-        text = json.dumps(self.to_dict(), indent=1, default=_plain)
+        from ..models.calibrated import relative_spec
+
+        d = self.to_dict()
+        d["model"]["base"] = relative_spec(d["model"]["base"], p)  # moves with the project
+        text = json.dumps(d, indent=1, default=_plain)
         with atomic_path(p) as tmp:
             Path(tmp).write_text(text)
         return p

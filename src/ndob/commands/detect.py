@@ -158,6 +158,10 @@ def _calibration(spec: str) -> tuple[Any, dict | None]:
         raise InputError(f"--model: calibration file {spec!r} does not exist") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputError(f"--model: could not read {spec!r} as JSON ({exc})") from None
+    except RecursionError:
+        raise InputError(
+            f"--model: {spec!r} is not a calibration file (JSON nested too deeply)"
+        ) from None
     if not isinstance(cal, dict):
         raise InputError(f"--model: {spec!r} must hold a JSON object")
     if "format" in cal:  # a calibration file of `ndob calibrate`: the model loader reads it
@@ -171,7 +175,7 @@ def _calibration(spec: str) -> tuple[Any, dict | None]:
             f"--model: {spec!r} is neither a calibration file (`ndob calibrate --out`) nor names "
             "a model (expected a 'model' entry with a model name or URDF path)"
         )
-    if not os.path.isabs(inner) and inner.lower().endswith(".urdf"):
+    if not os.path.isabs(inner) and inner.lower().endswith((".urdf", ".json")):
         inner = os.path.join(os.path.dirname(spec), inner)
     model = load_cli_model(inner)
     return model, cal.get("detection")

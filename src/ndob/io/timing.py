@@ -24,7 +24,6 @@ What counts as a repeated row (:func:`timing_report`, dropped by :func:`clean_lo
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass, field
 
 import numpy as np

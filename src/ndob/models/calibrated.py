@@ -127,6 +127,13 @@ class Payload:
             raise InputError(
                 f"Payload.inertia: expected 6 finite numbers (kg m^2), got {self.inertia!r}"
             )
+        ixx, ixy, iyy, ixz, iyz, izz = inertia
+        eig = np.linalg.eigvalsh(np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]))
+        if eig[0] < -1e-12 * max(1.0, float(np.abs(eig).max())):
+            raise InputError(
+                f"Payload.inertia: expected a positive semi-definite inertia about the CoM "
+                f"(kg m^2), got {self.inertia!r} (eigenvalues {np.round(eig, 9).tolist()})"
+            )
         if not isinstance(self.frame, str):
             raise InputError(f"Payload.frame: expected a frame name, got {self.frame!r}")
         object.__setattr__(self, "mass", m)
@@ -143,6 +150,8 @@ class Payload:
 
     @classmethod
     def from_dict(cls, d: dict) -> Payload:
+        if not isinstance(d, dict):
+            raise InputError(f"payload: expected an object with mass, com, frame, got {d!r}")
         return cls(d["mass"], tuple(d["com"]), d["frame"], tuple(d.get("inertia", (0.0,) * 6)))
 
 
@@ -280,6 +289,7 @@ class CalibratedModel(UrdfModel):
         return {
             "base": self.base_spec,
             "joint_names": list(self.joint_names),
+            "kinematics": kinematics_fingerprint(self._base),
             "name": self.name,
             "inertial": self.inertial.tolist(),
             "rotor_inertia": self.rotor_inertia.tolist(),
@@ -290,26 +300,107 @@ class CalibratedModel(UrdfModel):
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "calibration") -> CalibratedModel:
         """Rebuild from :meth:`to_dict` (loads and checks the base model)."""
+        from ..errors import NdobError
+
+        if not isinstance(d, dict):
+            raise LogFormatError(f'{where}: "model": expected an object, got {_short(d)}')
         try:
             spec = d["base"]
+            if not isinstance(spec, dict):
+                raise LogFormatError(
+                    f'{where}: "base": expected an object with "name" or "urdf", got {_short(spec)}'
+                )
             base = _load_base(spec, where)
-            if list(base.joint_names) != list(d["joint_names"]):
+            names = d["joint_names"]
+            if not isinstance(names, list) or list(base.joint_names) != names:
                 raise ModelError(
                     f"{where}: the base model's joints {list(base.joint_names)} are not the "
-                    f"calibrated ones {d['joint_names']}"
+                    f"calibrated ones {_short(names)}"
                 )
+            _check_kinematics(base, d.get("kinematics"), where)
+            phi = _array(d["inertial"], (base.n, 10), "inertial", where)
+            rotor = _array(d["rotor_inertia"], (base.n,), "rotor_inertia", where)
             payload = d.get("payload")
+            name = d.get("name")
+            if name is not None and not isinstance(name, str):
+                raise LogFormatError(f'{where}: "name": expected a string, got {_short(name)}')
             return cls(
                 base,
-                inertial=np.array(d["inertial"], dtype=float),
-                rotor_inertia=np.array(d["rotor_inertia"], dtype=float),
+                inertial=phi,
+                rotor_inertia=rotor,
                 friction=Friction.from_dict(d["friction"]),
                 payload=None if payload is None else Payload.from_dict(payload),
                 base_spec=spec,
-                name=d.get("name"),
+                name=name,
             )
-        except (KeyError, TypeError) as exc:
+        except NdobError as exc:
+            if str(exc).startswith(where):
+                raise
+            raise type(exc)(f"{where}: {exc}") from None
+        except KeyError as exc:
             raise LogFormatError(f"{where}: not a valid calibration model: missing {exc}") from None
+        except (TypeError, ValueError, AttributeError, RuntimeError) as exc:
+            raise LogFormatError(f"{where}: not a valid calibration model: {exc}") from None
+
+
+def _short(value: object, limit: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _array(value: object, shape: tuple[int, ...], key: str, where: str) -> np.ndarray:
+    """A finite float array of ``shape`` from a hand-editable JSON value, or one line."""
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.shape != shape or not np.all(np.isfinite(a)):
+        got = _short(value) if a is None else f"shape {a.shape}"
+        raise LogFormatError(
+            f'{where}: "{key}": expected {shape[0]} finite '
+            + (f"rows of {shape[1]} numbers" if len(shape) == 2 else "numbers")
+            + f" (one per joint of the base model), got {got}"
+        )
+    return a
+
+
+def kinematics_fingerprint(model: UrdfModel) -> str:
+    """sha256 of a model's kinematic tree (joint types, parents, placements to 1e-9 m/rad),
+    stored in CAL.json so that inertias identified on one robot never load onto another's
+    kinematics, with or without the URDF's file hash.
+
+    Parameters
+    ----------
+    model : UrdfModel
+        The base model.
+
+    Returns
+    -------
+    str
+        64 hex digits.
+
+    Raises
+    ------
+    None
+    """
+    pm = model.pin_model
+    rows = []
+    for j in range(1, pm.njoints):
+        m = pm.jointPlacements[j]
+        place = np.round(np.r_[m.translation, m.rotation.reshape(-1)], 9) + 0.0
+        rows.append([pm.joints[j].shortname(), int(pm.parents[j]), place.tolist()])
+    return hashlib.sha256(json.dumps(rows).encode()).hexdigest()
+
+
+def _check_kinematics(base: UrdfModel, want: object, where: str) -> None:
+    if want is None:  # a file written before the fingerprint existed
+        return
+    if not isinstance(want, str) or want != kinematics_fingerprint(base):
+        raise ModelError(
+            f"{where}: the base model {base.name!r} does not have the kinematics the "
+            "calibration was identified on (joint placements differ): its inertias belong "
+            "to another robot; calibrate this one instead"
+        )
 
 
 def _frame_joint(pm: Any, frame: str) -> tuple[int, int]:
@@ -345,7 +436,7 @@ def _default_spec(base: UrdfModel) -> dict[str, Any]:
     from .registry import available_models
 
     spec: dict[str, Any] = {"ee_frame": base.ee_frame}
-    if base.name in available_models():
+    if base.name in available_models() and _is_builtin_file(base):
         spec["name"] = base.name
     elif base.urdf_path is not None:
         spec["urdf"] = str(Path(base.urdf_path).resolve())
@@ -360,14 +451,37 @@ def _default_spec(base: UrdfModel) -> dict[str, Any]:
     return spec
 
 
+def _is_builtin_file(base: UrdfModel) -> bool:
+    """Whether ``base`` was loaded from the URDF file of the built-in robot of its name (a
+    user's URDF whose <robot name> is a built-in's, "ur5", is not that robot)."""
+    from .registry import load_model
+
+    if base.urdf_path is None:
+        return True
+    try:
+        builtin = load_model(base.name)
+    except Exception:  # the built-in cannot be loaded here: record the user's file
+        return False
+    path = getattr(builtin, "urdf_path", None)
+    return path is not None and Path(path).resolve() == Path(base.urdf_path).resolve()
+
+
 def _load_base(spec: dict[str, Any], where: str) -> UrdfModel:
+    from ..errors import NdobError
     from .registry import load_model
 
     opts = {k: v for k, v in spec.items() if k not in ("name", "urdf", "sha256")}
     target = spec.get("name") or spec.get("urdf")
     if target is None:
         raise LogFormatError(f"{where}: the base model has neither a name nor a URDF path")
-    base = load_model(target, **opts)
+    if not isinstance(target, str) or (spec.get("urdf") and not target.lower().endswith(".urdf")):
+        raise LogFormatError(
+            f'{where}: "base": expected a built-in model name or a .urdf path, got {_short(target)}'
+        )
+    try:
+        base = load_model(target, **opts)
+    except (NdobError, OSError) as exc:
+        raise ModelError(f"{where}: base model {target!r}: {exc}") from None
     if not isinstance(base, UrdfModel):
         raise ModelError(f"{where}: base model {target!r} is not a URDF model")
     want = spec.get("sha256")
@@ -397,16 +511,75 @@ def read_calibration(path: str | os.PathLike[str]) -> CalibrationFile:
         d = json.loads(p.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise LogFormatError(f"{p}: not a JSON calibration file: {exc}") from None
+    except RecursionError:
+        raise LogFormatError(f"{p}: not a calibration file (JSON nested too deeply)") from None
     if not isinstance(d, dict) or d.get("format") != FORMAT:
         raise LogFormatError(f'{p}: not an ndob calibration file (no "format": "{FORMAT}")')
-    if d.get("version") != VERSION:
-        raise LogFormatError(
-            f"{p}: calibration file version {d.get('version')!r}, expected {VERSION}"
-        )
-    model = CalibratedModel.from_dict(d.get("model", {}), where=str(p))
-    gains = dict(d.get("gains", {}))
+    version = d.get("version")
+    if type(version) is not int or version != VERSION:
+        raise LogFormatError(f"{p}: calibration file version {version!r}, expected {VERSION}")
+    model_d = d.get("model", {})
+    if isinstance(model_d, dict) and isinstance(model_d.get("base"), dict):
+        model_d = {**model_d, "base": _resolved(model_d["base"], p)}
+    model = CalibratedModel.from_dict(model_d, where=str(p))
+    gains = _gains(d.get("gains", {}), p)
     model.gains = {str(k): dict(v) for k, v in gains.items()}
     return CalibrationFile(model, gains, dict(d.get("report", {})))
+
+
+def _resolved(spec: dict[str, Any], path: Path) -> dict[str, Any]:
+    """The base spec with a relative URDF path resolved against the CAL.json's directory
+    (where :meth:`ndob.calibration.CalibrationResult.save` writes it relative to)."""
+    urdf = spec.get("urdf")
+    if isinstance(urdf, str) and not os.path.isabs(urdf):
+        return {**spec, "urdf": os.path.normpath(os.path.join(path.resolve().parent, urdf))}
+    return spec
+
+
+def relative_spec(spec: dict[str, Any], path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The base spec with its URDF path relative to the directory of the CAL.json ``path``
+    (so a project moved as a whole still loads).
+
+    Parameters
+    ----------
+    spec : dict
+        A base spec (:attr:`CalibratedModel.base_spec`).
+    path : str or path
+        Where the calibration file is written.
+
+    Returns
+    -------
+    dict
+        A copy with "urdf" relative to ``path``'s directory (unchanged without "urdf", or
+        on another drive).
+
+    Raises
+    ------
+    None
+    """
+    urdf = spec.get("urdf")
+    if not isinstance(urdf, str):
+        return dict(spec)
+    try:
+        rel = os.path.relpath(os.path.abspath(urdf), Path(path).resolve().parent)
+    except ValueError:  # another drive (Windows)
+        return dict(spec)
+    return {**spec, "urdf": rel}
+
+
+def _gains(value: object, p: Path) -> dict[str, dict[str, float]]:
+    """The "gains" entry: {observer: {gain name: number or list of numbers}}."""
+    ok = isinstance(value, dict) and all(
+        isinstance(k, str)
+        and isinstance(g, dict)
+        and all(isinstance(x, int | float | list) and not isinstance(x, bool) for x in g.values())
+        for k, g in value.items()
+    )
+    if not ok:
+        raise LogFormatError(
+            f'{p}: "gains": expected {{observer: {{gain: number, ...}}, ...}}, got {_short(value)}'
+        )
+    return dict(value)  # type: ignore[arg-type]
 
 
 def load_calibration(path: str | os.PathLike[str]) -> CalibratedModel:
