@@ -408,3 +408,63 @@ def test_a_deeply_nested_calibration_file_is_one_line(tmp_path, capsys):
                   "--threshold", "5", "--out", str(tmp_path / "e.csv")]):  # fmt: skip
         err = one_line_error(capsys, main(argv))
         assert "nested too deeply" in err
+
+
+# --------------------------------------------------------------------------------------
+# Items 10, 12, 16, 8 (torque_scale 0): column specs and schema files
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "spec, gist",
+    [
+        ("q=q{i}{i0:>500000000}", "field width 500000000"),
+        ("q=q{i}{", "not a name pattern"),
+        ("q=q{i}{0}", "may hold only {i}"),
+        ("q=0:100000000", "at most 1024"),
+        ("t=²", "no column '²'"),
+        ("q=q{i},tau=1|" + "|".join(["2"] * 2000), "at most 1024"),
+    ],
+)
+def test_column_specs_are_bounded_and_checked(arm3, capsys, spec, gist):
+    import time
+
+    start = time.perf_counter()
+    rc = main(["convert", str(arm3 / "free.csv"), "--out", str(arm3 / "spec.csv"),
+               "--columns", spec])  # fmt: skip
+    err = one_line_error(capsys, rc)
+    assert gist in err, err
+    assert time.perf_counter() - start < 5.0  # no allocation or scan sized by the spec
+
+
+@pytest.mark.parametrize(
+    "doc, gist",
+    [
+        ({"angle_unit": ["deg"]}, "angle_unit: expected one of"),
+        ({"time_unit": {"ms": 1}}, "time_unit: expected one of"),
+        ({"q": "0:100000000"}, "at most 1024"),
+        ({"q": list(range(5000))}, "at most 1024"),
+        ({"torque_scale": 0}, "a scale of 0"),
+        ({"q": "q{i}{0}"}, "may hold only"),
+        (None, "nested too deeply"),
+    ],
+)
+def test_schema_files_are_one_line_errors(arm3, tmp_path, capsys, doc, gist):
+    schema = tmp_path / "schema.json"
+    text = '{"q": ' + "[" * 100_000 + "]" * 100_000 + "}" if doc is None else json.dumps(doc)
+    schema.write_text(text)
+    rc = main(["convert", str(arm3 / "free.csv"), "--out", str(tmp_path / "o.csv"),
+               "--columns", str(schema)])  # fmt: skip
+    assert gist in one_line_error(capsys, rc)
+
+
+def test_one_torque_scale_value_applies_to_every_joint(arm3, tmp_path, capsys):
+    out = tmp_path / "o.csv"
+    rc = main(["convert", str(arm3 / "free.csv"), "--out", str(out), "--torque-scale", "2",
+               "--torque-offset", "0.5"])  # fmt: skip
+    assert rc == 0, capsys.readouterr().err
+    raw, got = pd.read_csv(arm3 / "free.csv"), pd.read_csv(out)
+    for j in (1, 2, 3):
+        np.testing.assert_allclose(got[f"tau{j}"], 2 * raw[f"tau{j}"] + 0.5, rtol=1e-12)
+    rc = main(["convert", str(arm3 / "free.csv"), "--out", str(out), "--torque-scale", "0"])
+    assert "a scale of 0" in one_line_error(capsys, rc)

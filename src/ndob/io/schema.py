@@ -84,11 +84,11 @@ class LogSchema:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        if self.angle_unit not in ANGLE_UNITS:
+        if not isinstance(self.angle_unit, str) or self.angle_unit not in ANGLE_UNITS:
             raise InputError(
                 f"angle_unit: expected one of {list(ANGLE_UNITS)}, got {self.angle_unit!r}"
             )
-        if self.time_unit not in TIME_UNITS:
+        if not isinstance(self.time_unit, str) or self.time_unit not in TIME_UNITS:
             raise InputError(
                 f"time_unit: expected one of {list(TIME_UNITS)}, got {self.time_unit!r}"
             )
@@ -174,9 +174,49 @@ class LogSchema:
         return _numeric(col, str(col.name)) * unit
 
 
+#: at most this many columns in one group (q, dq or tau): one per joint
+MAX_GROUP = 1024
+#: the widest field a name pattern may format ({i:>3} is 3 characters)
+MAX_FIELD_WIDTH = 64
+
+
+def _check_pattern(spec: str, key: str) -> None:
+    """A name pattern formats only {i} and {i0}, with a bounded width, and formats."""
+    import string
+
+    try:
+        fields = list(string.Formatter().parse(spec))
+    except ValueError as exc:
+        raise InputError(f"{key}={spec}: not a name pattern ({exc}); use {{i}} or {{i0}}") from None
+    for _, name, spec_text, conversion in fields:
+        if name is None:
+            continue
+        if name not in ("i", "i0") or conversion is not None:
+            raise InputError(
+                f"{key}={spec}: a name pattern may hold only {{i}} (1, 2, ...) and {{i0}} "
+                f"(0, 1, ...), got {{{name}{'!' + conversion if conversion else ''}}}"
+            )
+        widths = [int(w) for w in re.findall(r"\d+", spec_text or "")]
+        if any(w > MAX_FIELD_WIDTH for w in widths) or "{" in (spec_text or ""):
+            raise InputError(
+                f"{key}={spec}: field width {max(widths, default=0)} is over "
+                f"{MAX_FIELD_WIDTH} characters (a column name pattern such as q{{i:02d}})"
+            )
+    try:
+        spec.format(i=1, i0=0)
+    except (ValueError, IndexError, KeyError) as exc:
+        raise InputError(f"{key}={spec}: not a name pattern ({exc}); use {{i}} or {{i0}}") from None
+
+
 def _group(value: object, key: str) -> Group:
     if isinstance(value, str):
+        if _is_pattern(value):
+            _check_pattern(value, key)
         return value
+    if isinstance(value, Sequence) and not isinstance(value, str) and len(value) > MAX_GROUP:
+        raise InputError(
+            f"{key}: {len(value)} columns; a group holds at most {MAX_GROUP} (one per joint)"
+        )
     if isinstance(value, range):
         value = tuple(value)
     if (
@@ -198,8 +238,13 @@ def _numbers(value: object, key: str) -> float | tuple[float, ...]:
         raise InputError(
             f"{key}: expected a number or one number per joint, got {value!r}"
         ) from None
-    if a.ndim > 1 or a.size == 0 or not np.isfinite(a).all():
+    if a.ndim > 1 or a.size == 0 or a.size > MAX_GROUP or not np.isfinite(a).all():
         raise InputError(f"{key}: expected finite numbers (one, or one per joint), got {value!r}")
+    if key == "torque_scale" and np.any(a == 0.0):
+        raise InputError(
+            f"torque_scale: a scale of 0 makes the torque of that joint 0 whatever the log "
+            f"holds, got {value!r}; expected the drive gains (N m per unit of the column)"
+        )
     return float(a) if a.ndim == 0 else tuple(float(x) for x in a)
 
 
@@ -207,6 +252,8 @@ def _per_joint(value: float | tuple[float, ...], n: int, key: str) -> np.ndarray
     a = np.broadcast_to(np.asarray(value, dtype=float), (n,)) if np.ndim(value) == 0 else None
     if a is None:
         a = np.asarray(value, dtype=float)
+        if a.shape == (1,):  # one value for every joint
+            return np.broadcast_to(a, (n,))
         if a.shape != (n,):
             raise ShapeError(f"{key}: expected 1 or {n} values (one per joint), got {a.size}")
     return a
@@ -360,18 +407,32 @@ def parse_columns(text: str) -> dict[str, object]:
     return out
 
 
+def _digits(text: str) -> bool:
+    return text.isascii() and text.isdigit()  # "²".isdigit() is True, int("²") fails
+
+
 def _parse_value(key: str, value: str) -> object:
     if key == "t":
-        return int(value) if value.isdigit() else value
-    m = _RANGE.match(value)
+        return int(value) if _digits(value) else value
+    m = _RANGE.match(value) if value.isascii() else None
     if m:
         a, b = int(m.group(1)), int(m.group(2))
         if b <= a:
             raise InputError(f"columns: {key}={value}: expected start:end with end > start")
+        if b - a > MAX_GROUP:
+            raise InputError(
+                f"columns: {key}={value}: {b - a} columns; a group holds at most {MAX_GROUP} "
+                "(one per joint)"
+            )
         return tuple(range(a, b))
     if "|" in value:
-        return tuple(int(v) if v.strip().isdigit() else v.strip() for v in value.split("|"))
-    if value.isdigit():
+        parts = value.split("|")
+        if len(parts) > MAX_GROUP:
+            raise InputError(
+                f"columns: {key}: {len(parts)} columns; a group holds at most {MAX_GROUP}"
+            )
+        return tuple(int(v) if _digits(v.strip()) else v.strip() for v in parts)
+    if _digits(value):
         return (int(value),)
     return value if _is_pattern(value) else (value,)
 
@@ -399,6 +460,8 @@ def load_schema(source: str | os.PathLike[str] | Mapping | LogSchema) -> LogSche
                 data = tomllib.loads(path.read_text(encoding="utf-8"))
         except (ValueError, UnicodeDecodeError) as exc:
             raise LogFormatError(f"schema file {text!r}: could not parse it: {exc}") from exc
+        except RecursionError:
+            raise LogFormatError(f"schema file {text!r}: nested too deeply") from None
         if not isinstance(data, dict):
             raise LogFormatError(f"schema file {text!r}: expected a table of keys, got {data!r}")
         return _from_mapping(data, f"schema file {text!r}")
