@@ -468,3 +468,53 @@ def test_one_torque_scale_value_applies_to_every_joint(arm3, tmp_path, capsys):
         np.testing.assert_allclose(got[f"tau{j}"], 2 * raw[f"tau{j}"] + 0.5, rtol=1e-12)
     rc = main(["convert", str(arm3 / "free.csv"), "--out", str(out), "--torque-scale", "0"])
     assert "a scale of 0" in one_line_error(capsys, rc)
+
+
+# --------------------------------------------------------------------------------------
+# Items 13 and 20: bags and wide CSV headers
+# --------------------------------------------------------------------------------------
+
+
+def test_random_bytes_named_bag_and_a_wide_csv_header(tmp_path, capsys):
+    bag = tmp_path / "random.bag"
+    bag.write_bytes(np.random.default_rng(0).bytes(5000))
+    rc = main(["convert", str(bag), "--out", str(tmp_path / "o.csv")])
+    assert "could not read the bag" in one_line_error(capsys, rc)
+    wide = tmp_path / "wide.csv"  # a 200 KiB header line: over the csv module's field limit
+    extra = [f"c{i}_" + "x" * 20 for i in range(7000)]
+    t = np.arange(5) * 1e-3
+    frame = pd.DataFrame({"t": t, "q1": t, "tau1": 1.0 + t, **{c: 0.0 for c in extra}})
+    frame.to_csv(wide, index=False)
+    rc = main(["convert", str(wide), "--out", str(tmp_path / "o.csv"), "--columns", "q=q{i}"])
+    assert rc == 0, capsys.readouterr().err
+    np.testing.assert_allclose(pd.read_csv(tmp_path / "o.csv")["tau1"], 1.0 + t)
+
+
+def test_a_second_publisher_on_joint_states_is_skipped_with_a_count(tmp_path, capsys):
+    pytest.importorskip("rosbags")
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC)
+    js = store.types["sensor_msgs/msg/JointState"]
+    header, stamp = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    arm, grip = ["j1", "j2"], ["finger_1"]
+    path = tmp_path / "two.bag"
+    with Writer(path) as writer:
+        conn = writer.add_connection("/joint_states", js.__msgtype__, typestore=store)
+        for k in range(40):
+            for names in (arm, grip) if k % 2 else (arm,):
+                ns = 10**9 + k * 1_000_000 + (500_000 if names is grip else 0)
+                sec, nsec = divmod(ns, 10**9)
+                x = np.full(len(names), 0.01 * k)
+                msg = js(header=header(seq=k, stamp=stamp(sec=sec, nanosec=nsec), frame_id=""),
+                         name=names, position=x, velocity=x, effort=x)  # fmt: skip
+                writer.write(conn, ns, store.serialize_ros1(msg, js.__msgtype__))
+    out = tmp_path / "o.csv"
+    rc = main(["convert", str(path), "--out", str(out)])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    assert "skipped 20 messages without any of the joints ['j1', 'j2']" in captured.err
+    got = pd.read_csv(out)
+    assert len(got) == 40
+    np.testing.assert_allclose(got["q1"], 0.01 * np.arange(40))

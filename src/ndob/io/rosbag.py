@@ -121,6 +121,12 @@ def read_bag(
             rows = _collect(reader, conns, joint_names, where, notes)
     except (LogFormatError, InputError, MissingDependencyError):
         raise
+    except (UnicodeDecodeError, EOFError, OSError, ValueError, KeyError, IndexError) as exc:
+        # a file that is not a bag at all (random bytes named .bag) fails in the decoding
+        raise LogFormatError(
+            f"{where!r}: could not read the bag (not a ROS bag, or corrupt): "
+            f"{type(exc).__name__}: {str(exc)[:120]}"
+        ) from None
     except Exception as exc:  # rosbags' reader errors (corrupt or unknown storage)
         if type(exc).__module__.split(".")[0] == "rosbags":
             raise LogFormatError(f"{where!r}: could not read the bag: {exc}") from exc
@@ -132,6 +138,7 @@ def _collect(reader, conns, joint_names, where: str, notes: list[str] | None) ->
     stamps, received, pos, vel, eff = [], [], [], [], []
     index: dict[tuple[str, ...], np.ndarray] = {}
     ignored: set[str] = set()
+    foreign: dict[tuple[str, ...], int] = {}  # messages without any of the model's joints
     for k, (conn, log_time, raw) in enumerate(reader.messages(connections=conns)):
         msg = reader.deserialize(raw, conn.msgtype)
         names = tuple(msg.name)
@@ -139,8 +146,14 @@ def _collect(reader, conns, joint_names, where: str, notes: list[str] | None) ->
             joint_names = list(names)
             note(f"{where!r}: joints taken from the first message: {joint_names}", notes)
         idx = index.get(names)
+        if idx is None and names in foreign:
+            foreign[names] += 1
+            continue
         if idx is None:
             missing = [j for j in joint_names if j not in names]
+            if len(missing) == len(joint_names):  # another publisher (a gripper) on the topic
+                foreign[names] = 1
+                continue
             if missing:
                 raise LogFormatError(
                     f"{where!r}: message {k}: no joints {missing}; the message has {list(names)} "
@@ -167,6 +180,13 @@ def _collect(reader, conns, joint_names, where: str, notes: list[str] | None) ->
         vel.append(v[idx] if v.size == n_msg else None)
     if ignored:
         note(f"{where!r}: ignored joints not in the model: {sorted(ignored)}", notes)
+    if foreign:
+        shown = "; ".join(f"{c} with {list(n)}" for n, c in list(foreign.items())[:3])
+        note(
+            f"{where!r}: skipped {sum(foreign.values())} messages without any of the joints "
+            f"{list(joint_names or [])} (another publisher on the topic): {shown}",
+            notes,
+        )
     return {
         "names": joint_names,
         "stamps": stamps,

@@ -105,7 +105,10 @@ def detect_separator(lines: list[str]) -> str:
     none splits)."""
     best, best_fields = ",", 1
     for sep in SEPARATORS:
-        counts = [len(next(csv.reader([line], delimiter=sep))) for line in lines]
+        try:
+            counts = [len(next(csv.reader([line], delimiter=sep))) for line in lines]
+        except csv.Error:  # a field over the csv module's limit (128 KiB): not this one
+            continue
         if counts and counts[0] > best_fields and len(set(counts)) == 1:
             best, best_fields = sep, counts[0]
     return best
@@ -184,7 +187,12 @@ def csv_layout(p: Path, header: bool, notes: list[str] | None = None) -> tuple[s
     if not lines:
         raise LogFormatError(f"{os.fspath(p)!r}: the file is empty (expected a csv table)")
     sep = detect_separator(lines)
-    first = next(csv.reader([lines[0]], delimiter=sep))
+    try:
+        first = next(csv.reader([lines[0]], delimiter=sep))
+    except csv.Error as exc:
+        raise LogFormatError(
+            f"{os.fspath(p)!r}: could not read the header line ({len(lines[0])} characters): {exc}"
+        ) from None
     if header and len(first) > 1 and all(_is_number(c) for c in first):
         raise LogFormatError(
             f"{os.fspath(p)!r}: the first line is all numbers ({lines[0][:60]!r}...), not a "
