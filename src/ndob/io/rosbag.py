@@ -180,6 +180,12 @@ def _collect(reader, conns, joint_names, where: str, notes: list[str] | None) ->
         vel.append(v[idx] if v.size == n_msg else None)
     if ignored:
         note(f"{where!r}: ignored joints not in the model: {sorted(ignored)}", notes)
+    if foreign and not pos:  # no message has the model's joints: name what they have
+        names = next(iter(foreign))
+        raise LogFormatError(
+            f"{where!r}: message 0: no joints {list(joint_names or [])}; the message has "
+            f"{list(names)} (expected {list(joint_names or [])})"
+        )
     if foreign:
         shown = "; ".join(f"{c} with {list(n)}" for n, c in list(foreign.items())[:3])
         note(
