@@ -518,3 +518,41 @@ def test_a_second_publisher_on_joint_states_is_skipped_with_a_count(tmp_path, ca
     got = pd.read_csv(out)
     assert len(got) == 40
     np.testing.assert_allclose(got["q1"], 0.01 * np.arange(40))
+
+
+# --------------------------------------------------------------------------------------
+# Item 14: a corrupt numba cache file is recompiled
+# --------------------------------------------------------------------------------------
+
+
+def test_a_corrupt_kernel_cache_file_is_recompiled(tmp_path):
+    import shutil
+
+    import numba.core.caching as caching
+
+    from ndob import kernels
+
+    kernels.detector_update  # noqa: B018 - compiled (or loaded) here: the cache exists
+    source = Path(kernels.__file__)
+    sub = tmp_path / caching._CacheLocator.get_suitable_cache_subpath(str(source))
+    sub.mkdir()
+    for f in (source.parent / "__pycache__").glob("kernels.*.nb[ic]"):
+        shutil.copy(f, sub)
+    line = kernels.detector_update.py_func.__code__.co_firstlineno
+    data = sorted(sub.glob(f"kernels.detector_update-{line}.*.nbc"))
+    if not data:
+        pytest.skip("no on-disk kernel cache here (read-only install)")
+    for f in data:
+        f.write_bytes(b"\x80\x04corrupt")  # an UnpicklingError for numba's loader
+    code = (
+        "import numpy as np\n"
+        "from ndob.detection import CollisionDetector, DetectionThresholds\n"
+        "d = CollisionDetector(DetectionThresholds.constant(1.0, 2))\n"
+        "print(d.update(0.0, np.full(2, 3.0)).contact, d.update(1.0, np.full(2, 3.0)).contact)\n"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path),
+           "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}  # fmt: skip
+    for _ in range(2):  # recompiled and rewritten, then loaded from the new file
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+        assert r.returncode == 0 and r.stdout.split() == ["True", "True"], r.stderr[-500:]
+    assert all(f.read_bytes() != b"\x80\x04corrupt" for f in data)

@@ -51,13 +51,45 @@ def _compile(signature=None):
     (e.g. from pandas) are accepted too."""
 
     def decorate(fn):
-        args = () if signature is None else (signature,)
         try:
-            return numba.njit(*args, cache=True, nogil=True)(fn)
+            disp = numba.njit(cache=True, nogil=True)(fn)
         except RuntimeError:  # "cannot cache function ...: no locator available"
-            return numba.njit(*args, nogil=True)(fn)
+            disp = numba.njit(nogil=True)(fn)
+        _tolerate_corrupt_cache(disp)
+        if signature is not None:  # what njit(signature) does: compile it, only it
+            disp.compile(signature)
+            disp.disable_compile()
+        return disp
 
     return decorate
+
+
+def _tolerate_corrupt_cache(disp) -> None:
+    """A cache file that cannot be read (truncated, overwritten, from another numba) means
+    "not cached": the kernel is compiled again and the file rewritten, never an
+    UnpicklingError in every later run."""
+    cache = getattr(disp, "_cache", None)
+    if cache is None or not hasattr(cache, "load_overload"):
+        return
+    load, save = cache.load_overload, cache.save_overload
+
+    def load_or_none(sig, target_context):
+        try:
+            return load(sig, target_context)
+        except Exception:  # noqa: BLE001 - any unreadable cache entry: recompile
+            return None
+
+    def save_fresh(sig, data):
+        try:
+            save(sig, data)
+        except Exception:  # noqa: BLE001 - a corrupt index: start it again
+            try:
+                cache.flush()  # removes the index: the next save starts a new one
+                save(sig, data)
+            except Exception:  # noqa: BLE001 - compiled in memory for this process only
+                pass
+
+    cache.load_overload, cache.save_overload = load_or_none, save_fresh
 
 
 _f8 = numba.types.float64
