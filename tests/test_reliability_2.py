@@ -556,3 +556,25 @@ def test_a_corrupt_kernel_cache_file_is_recompiled(tmp_path):
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
         assert r.returncode == 0 and r.stdout.split() == ["True", "True"], r.stderr[-500:]
     assert all(f.read_bytes() != b"\x80\x04corrupt" for f in data)
+
+
+# --------------------------------------------------------------------------------------
+# Item 15: a step below the time's resolution
+# --------------------------------------------------------------------------------------
+
+
+def test_estimator_tick_below_the_time_resolution_is_a_time_step_error():
+    import ndob
+    from ndob.errors import TimeStepError
+
+    model = paper_arm3()
+    det = ndob.DetectionThresholds((1.0,) * 3, (0.5,) * 3, accel=(0.1,) * 3, smoothing=0.01)
+    est = ndob.Estimator(ndob.ProposedNDOB(model, y=40.0, a_v=300.0, dt=1e-3), detector=det)
+    q0 = np.array([0.2, 0.4, -0.3])
+    tau = model.gravity(q0)
+    est.reset(q0)
+    est.tick(q0, tau, dt=1e6)  # t = 1e6 s
+    with pytest.raises(TimeStepError, match=r"below the resolution of the time t = 1000000"):
+        est.tick(q0, tau, dt=1e-11)
+    est.reset(q0)
+    assert est.tick(q0, tau, dt=1e-11).t == pytest.approx(1e-11)  # fine near t = 0

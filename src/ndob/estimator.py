@@ -228,7 +228,7 @@ class Estimator:
             return self._tick(q, tau, dq, self.dt if dt is None else dt)
         except NdobError:
             raise
-        except (ValueError, TypeError, RuntimeError, IndexError) as exc:
+        except (ValueError, TypeError, RuntimeError, IndexError, ZeroDivisionError) as exc:
             self._explain(q, tau, dq, dt, exc)
             raise
 
@@ -322,6 +322,14 @@ class Estimator:
             vector(dq, self.n, "dq")
         if dt is not None:
             positive(dt, "dt")
+            if self._t + float(dt) == self._t or isinstance(exc, ZeroDivisionError):
+                from .errors import TimeStepError
+
+                raise TimeStepError(
+                    f"dt: {float(dt)!r} s is below the resolution of the time t = {self._t!r} s "
+                    "(t + dt == t in double precision); give dt of at least "
+                    f"{np.spacing(self._t) * 2:.3g} s, or reset() to start the time at 0"
+                ) from None
         raise InputError(
             f"Estimator.tick: expected float arrays of shape ({self.n},) for q, tau (and dq); "
             f"could not process them ({exc})"
