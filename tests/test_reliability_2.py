@@ -578,3 +578,18 @@ def test_estimator_tick_below_the_time_resolution_is_a_time_step_error():
         est.tick(q0, tau, dt=1e-11)
     est.reset(q0)
     assert est.tick(q0, tau, dt=1e-11).t == pytest.approx(1e-11)  # fine near t = 0
+
+
+# --------------------------------------------------------------------------------------
+# Item 17: a log in reverse time order
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("stream", [False, True])
+def test_a_log_in_reverse_time_order_is_named(arm3, tmp_path, capsys, stream):
+    rev = tmp_path / "rev.csv"
+    pd.read_csv(arm3 / "free.csv").iloc[::-1].to_csv(rev, index=False)
+    argv = ["replay", str(rev), "--model", "paper-arm3", "--observer", "gmob", "--gain", "50",
+            "--out", str(tmp_path / "o.csv"), *(["--stream"] if stream else [])]  # fmt: skip
+    err = one_line_error(capsys, main(argv))
+    assert "t decreases on 2000 of 2000 steps" in err and "reverse time order" in err

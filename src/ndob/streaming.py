@@ -46,6 +46,7 @@ from .io.stream_io import (
 )
 from .io.timing import (
     TimingReport,
+    check_not_reversed,
     dropped_note,
     encoder_counts,
     out_of_order_note,
@@ -208,6 +209,7 @@ def replay_to_file(
                "torque_offset": torque_offset, "header": header}  # fmt: skip
     source = LogChunks(src, int(model.n), chunk_rows, columns, options, needs_velocity, label)
     scan = _scan(source, model)
+    check_not_reversed(scan.t)  # before its rows are dropped as repeated time stamps
     drop = None if keep_repeated else _repeated(source, scan)
     log_notes = list(source.notes)
     kept = scan.t if drop is None else scan.t[~drop]

@@ -314,6 +314,7 @@ def clean_log(frame, *, stale: bool = True, notes: list[str] | None = None):
     ``stale``, every stale row (q unchanged while the arm moves: the robot's sample was
     logged twice under a new timestamp). A note says how many rows were dropped."""
     frame, t, q, dq, tau = _frame_arrays(frame)
+    check_not_reversed(t)
     masks = repeated_rows(t, q, dq, tau)
     drop = masks["repeated_t"] | (masks["stale"] if stale else False)
     if drop.any():
@@ -323,6 +324,35 @@ def clean_log(frame, *, stale: bool = True, notes: list[str] | None = None):
         if back:
             note(back, notes)
     return frame.loc[~drop].reset_index(drop=True)
+
+
+def check_not_reversed(t: np.ndarray) -> None:
+    """Refuse a log whose time runs backwards on most steps (written in reverse order, or
+    a count-down column taken as the time): dropping every such row as a repeated time
+    stamp would leave a row or two and a message about row counts.
+
+    Parameters
+    ----------
+    t : (N,) the log's time column (any unit).
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    LogFormatError
+        Naming how many steps go back and what to do.
+    """
+    from ..errors import LogFormatError
+
+    dt = np.diff(np.asarray(t, dtype=float))
+    back = int((dt < 0).sum())
+    if len(dt) >= 2 and back > len(dt) // 2:
+        raise LogFormatError(
+            f"log: t decreases on {back} of {len(dt)} steps: the rows are in reverse time "
+            "order (or the time column counts down); sort the log by t"
+        )
 
 
 def out_of_order_note(t: np.ndarray) -> str | None:
