@@ -209,7 +209,9 @@ def test_replay_takes_any_registered_or_user_observer(arm, data):
     named = ndob.replay(frame, arm, "luenberger_test", gains={"k": 28.003}, contact=False)
     np.testing.assert_allclose(named.tau_d, ref.tau_d, rtol=0, atol=1e-9)
     assert named.method == "step" and ref.method == "batch"
-    with pytest.raises(InputError, match=r"give its gains as gains=\{\.\.\.\} with \['k'\]"):
+    with pytest.raises(
+        InputError, match=r"give its gains \['k'\] \(on the command line --gains k=VALUE"
+    ):
         ndob.replay(frame, arm, "luenberger-test", contact=False)
     for name in ("sliding-mode", "kalman"):
         res = ndob.replay(frame, arm, name, gains=GAINS[name], contact=False)

@@ -593,3 +593,45 @@ def test_a_log_in_reverse_time_order_is_named(arm3, tmp_path, capsys, stream):
             "--out", str(tmp_path / "o.csv"), *(["--stream"] if stream else [])]  # fmt: skip
     err = one_line_error(capsys, main(argv))
     assert "t decreases on 2000 of 2000 steps" in err and "reverse time order" in err
+
+
+# --------------------------------------------------------------------------------------
+# Item 21: settings that cannot work, CLI syntax in the messages
+# --------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def ur5_free(tmp_path_factory):
+    import ndob
+    from test_calibration import _log, _truth
+
+    path = tmp_path_factory.mktemp("ur5") / "free.csv"
+    _log(_truth(ndob.load_model("ur5")), 3.0, 1, repeat=0.0).to_csv(path, index=False)
+    return path
+
+
+@pytest.mark.parametrize(
+    "option, gist",
+    [
+        (["--smoothing", "100"], "warm-up, 3 x --smoothing 100 s = 300 s"),
+        (["--response-time", "100"], "5 response times (--response-time 100 s) = 500 s"),
+        (["--response-time", "-1"], "response_time (--response-time): expected a finite"),
+    ],
+)
+def test_calibrate_settings_that_cannot_work_fail_first(ur5_free, tmp_path, capsys, option, gist):
+    import time
+
+    start = time.perf_counter()
+    out = tmp_path / "cal.json"
+    rc = main(["calibrate", str(ur5_free), "--model", "ur5", "--out", str(out), *option])
+    err = one_line_error(capsys, rc)
+    assert gist in err and "longest stretch" in err or "expected a finite" in err, err
+    assert time.perf_counter() - start < 20.0 and not out.exists()  # before the long stages
+
+
+def test_gain_errors_on_the_command_line_use_its_syntax(arm3, capsys):
+    for observer, names in (("kalman", "q_momentum=VALUE"), ("sliding-mode", "t1=VALUE")):
+        rc = main(["replay", str(arm3 / "free.csv"), "--model", "paper-arm3", "--observer",
+                   observer, "--out", str(arm3 / "o.csv")])  # fmt: skip
+        err = one_line_error(capsys, rc)
+        assert f"--gains {names}" in err, err

@@ -220,8 +220,10 @@ def build_observer(
         obs = cls.from_gains(model, stored[kind], dt, modified=mod)
         return obs, {"source": "calibration"}
     if kind not in PAPER_OBSERVERS:
+        example = " ".join(f"{g}=VALUE" for g in cls.gain_names)
         raise InputError(
-            f"{kind} observer: give its gains as gains={{...}} with {list(cls.gain_names)}"
+            f"{kind} observer: give its gains {list(cls.gain_names)} (on the command line "
+            f"--gains {example}; in Python gains={{...}})"
         )
     record = observer_gains(model, kind, **shortcuts)
     values = {k: record[k] for k in cls.gain_names}

@@ -317,6 +317,7 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
     val = _logs(validate, "validate")
     n = base.n
     clean = [clean_log(x, n) for x in train]
+    _check_settings(clean, response_time, smoothing)  # before the long stages
     prep = [prepare(c, n, torque=torque, window=window) for c in clean]
     vclean = [clean_log(x, n) for x in val]
     vprep = [prepare(c, n, torque=torque, window=window) for c in vclean]
@@ -401,6 +402,30 @@ def _detection_thresholds(model, gains, clean, vel, response_time, smoothing) ->
             runs, skip=5.0 * float(response_time), stiction=band, smoothing=smoothing
         )
     return out
+
+
+def _check_settings(clean: list[CleanLog], response_time: object, smoothing: float) -> None:
+    """Settings that cannot work on these logs fail before the long stages: the detection
+    thresholds are learned after 5 response times and the smoothing filter's warm-up of
+    every stretch between gaps, so some stretch must be longer than that."""
+    from .._gaps import segment_slices
+    from ..kernels import WARMUP
+
+    bound = _number(response_time, "response_time (--response-time)", 0.0, lo_open=True)
+    skip = max(5.0 * bound, WARMUP * smoothing)
+    longest = max(float(c.t[s.stop - 1] - c.t[s.start]) for c in clean for s in segment_slices(c.t))
+    if longest <= skip:
+        what = (
+            f"5 response times (--response-time {bound:g} s)"
+            if 5.0 * bound >= WARMUP * smoothing
+            else f"the smoothing filter's warm-up, {WARMUP:g} x --smoothing {smoothing:g} s"
+        )
+        raise InputError(
+            f"calibrate: the detection thresholds are learned after {what} = {skip:g} s of "
+            f"every log, and the longest stretch of the logs between gaps is {longest:.4g} s; "
+            f"choose --response-time below {longest / 5:.3g} s and --smoothing below "
+            f"{longest / WARMUP:.3g} s, or record longer logs"
+        )
 
 
 def _split_at_gaps(logs: list[CleanLog], vel: list, what: str):
