@@ -73,6 +73,7 @@ def arm3(tmp_path_factory):
     free = arm3_frame(4.0)
     free.to_csv(root / "free.csv", index=False)
     with_gap(free, 1.0, 2.0).to_csv(root / "free_gap.csv", index=False)
+    arm3_frame(4.0, seed=3).to_csv(root / "free_b.csv", index=False)
     pushed = arm3_frame(4.0, ((2.8, 3.2, 3, 5.0),), seed=1)
     with_gap(pushed, 1.0, 2.0).to_csv(root / "pushed_gap.csv", index=False)
     return root
@@ -88,7 +89,7 @@ def test_detect_learns_nothing_from_a_gap_and_tests_nothing_in_its_transient(arm
     th = {}
     for name in ("free", "free_gap"):
         out, saved = root / f"{name}_ev.csv", root / f"{name}_th.json"
-        rc = main(["detect", str(root / f"{name}.csv"), "--model", "paper-arm3", *GAINS,
+        rc = main(["detect", str(root / "free_b.csv"), "--model", "paper-arm3", *GAINS,
                    "--learn-from", str(root / f"{name}.csv"), "--out", str(out),
                    "--save-thresholds", str(saved)])  # fmt: skip
         assert rc == 0, capsys.readouterr().err
@@ -635,3 +636,30 @@ def test_gain_errors_on_the_command_line_use_its_syntax(arm3, capsys):
                    observer, "--out", str(arm3 / "o.csv")])  # fmt: skip
         err = one_line_error(capsys, rc)
         assert f"--gains {names}" in err, err
+
+
+# --------------------------------------------------------------------------------------
+# Item 8: weaker cases
+# --------------------------------------------------------------------------------------
+
+
+def test_learning_from_the_log_itself_and_tau_on_the_q_columns_are_refused(arm3, capsys):
+    log = str(arm3 / "free.csv")
+    rc = main(["detect", log, "--model", "paper-arm3", *GAINS, "--learn-from", log,
+               "--out", str(arm3 / "e.csv")])  # fmt: skip
+    assert "is LOG itself" in one_line_error(capsys, rc)
+    rc = main(["convert", log, "--out", str(arm3 / "o.csv"), "--columns", "q=q{i},tau=q{i}"])
+    assert "'q1' is mapped to both q and tau" in one_line_error(capsys, rc)
+
+
+def test_integer_nanosecond_stamps_read_as_seconds_get_a_hint(arm3, tmp_path, capsys):
+    frame = pd.read_csv(arm3 / "free.csv")
+    frame["t"] = 1_700_000_000_000_000_000 + np.arange(len(frame)) * 2_000_000
+    frame.to_csv(tmp_path / "ns.csv", index=False)
+    rc = main(["convert", str(tmp_path / "ns.csv"), "--out", str(tmp_path / "o.csv")])
+    assert rc == 0
+    assert "integer time stamps in ns? give --time-unit ns" in capsys.readouterr().err
+    rc = main(["convert", str(tmp_path / "ns.csv"), "--out", str(tmp_path / "o.csv"),
+               "--time-unit", "ns"])  # fmt: skip
+    assert rc == 0 and "--time-unit" not in capsys.readouterr().err
+    np.testing.assert_allclose(np.diff(pd.read_csv(tmp_path / "o.csv")["t"]), 2e-3, rtol=1e-9)

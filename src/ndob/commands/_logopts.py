@@ -106,7 +106,27 @@ def load_log(args: argparse.Namespace, model: Any = None, n: int | None = None) 
             frame = resample(frame, args.resample, torque="held", notes=notes)
             data = _checked(frame, n, args.keep_repeated)
     timing = timing_report(data.t, data.q, data.dq, tau=data.tau)
+    hint = _time_unit_hint(data.t, getattr(args, "time_unit", None))
+    if hint:
+        notes.append(hint)
     return LoadedLog(frame=frame, notes=tuple(notes), timing=timing)
+
+
+def _time_unit_hint(t, time_unit: str | None) -> str | None:
+    """A note for whole-number time stamps whose median step is 1000 or more (integer ns,
+    us or ms read as seconds), like the joint range check's "degrees?"."""
+    import numpy as np
+
+    if time_unit is not None or len(t) < 2:
+        return None
+    step = float(np.median(np.diff(t)))
+    if step < 1000.0 or not np.all(t == np.round(t)):
+        return None
+    unit = "ns" if step >= 1e5 else "us" if step >= 1e3 else "ms"
+    return (
+        f"t steps by a median of {step:.6g} in whole numbers, read as seconds: integer "
+        f"time stamps in {unit}? give --time-unit {unit}"
+    )
 
 
 def _cleaned(frame, n: int | None, keep: bool, notes: list[str]):

@@ -126,6 +126,13 @@ def _check_paths(args: argparse.Namespace) -> None:
         {"--out": args.out, "--plot": args.plot, "--save-thresholds": args.save_thresholds},
         {"LOG": args.log, **file_inputs(args, "learn_from", "model", "columns")},
     )
+    for log in args.learn_from or ():
+        if os.path.realpath(log) == os.path.realpath(args.log):
+            raise InputError(
+                f"--learn-from {log!r} is LOG itself: thresholds learned from the log they test "
+                "are above every residual in it, so nothing in it is ever found; learn from a "
+                "contact-free log of the same robot"
+            )
     real = [os.path.realpath(x) for x in outputs]
     inputs = {os.path.realpath(x) for x in [args.log, *(args.learn_from or [])]}
     if len(set(real)) != len(real) or inputs & set(real):

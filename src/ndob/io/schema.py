@@ -148,6 +148,7 @@ class LogSchema:
                 if self.dq_required or _any_present(self.dq, names):
                     raise
         t_col = _resolve_one(self.t, "t", names)
+        _check_disjoint({"t": [t_col], "q": q_cols, "dq": dq_cols or [], "tau": tau_cols})
         out: dict[str, np.ndarray] = {"t": self._time(frame[t_col], notes)}
         angle = ANGLE_UNITS[self.angle_unit]
         for i, c in enumerate(q_cols, 1):
@@ -206,6 +207,20 @@ def _check_pattern(spec: str, key: str) -> None:
         spec.format(i=1, i0=0)
     except (ValueError, IndexError, KeyError) as exc:
         raise InputError(f"{key}={spec}: not a name pattern ({exc}); use {{i}} or {{i0}}") from None
+
+
+def _check_disjoint(groups: dict[str, list[str]]) -> None:
+    """No column feeds two signals (tau mapped onto the q columns reads positions as
+    torques)."""
+    owner: dict[str, str] = {}
+    for key, cols in groups.items():
+        for c in cols:
+            if c in owner and owner[c] != key:
+                raise LogFormatError(
+                    f"log: column {c!r} is mapped to both {owner[c]} and {key}; each column "
+                    "holds one signal: check the column mapping"
+                )
+            owner.setdefault(c, key)
 
 
 def _group(value: object, key: str) -> Group:
