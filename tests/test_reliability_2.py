@@ -663,3 +663,21 @@ def test_integer_nanosecond_stamps_read_as_seconds_get_a_hint(arm3, tmp_path, ca
                "--time-unit", "ns"])  # fmt: skip
     assert rc == 0 and "--time-unit" not in capsys.readouterr().err
     np.testing.assert_allclose(np.diff(pd.read_csv(tmp_path / "o.csv")["t"]), 2e-3, rtol=1e-9)
+
+
+def test_a_wrench_at_a_frame_no_joint_moves_is_refused(tmp_path, capsys):
+    log = static_ur5_log(tmp_path / "static.csv")
+    out = tmp_path / "o.csv"
+    base = ["replay", str(log), "--model", "ur5", "--observer", "gmob", "--gain", "50",
+            "--out", str(out), "--wrench"]  # fmt: skip
+    for stream in ([], ["--stream"]):
+        err = one_line_error(capsys, main([*base, "--frame", "world", *stream]))
+        assert "frame 'world': no joint moves it" in err and not out.exists()
+    assert main([*base, "--frame", "tool0"]) == 0, capsys.readouterr().err
+
+
+def test_calibrating_on_a_constant_pose_is_refused(tmp_path, capsys):
+    log = static_ur5_log(tmp_path / "static.csv", rows=2000)
+    rc = main(["calibrate", str(log), "--model", "ur5", "--out", str(tmp_path / "c.json")])
+    assert "the logs hold the arm still" in one_line_error(capsys, rc)
+    assert not (tmp_path / "c.json").exists()

@@ -240,7 +240,12 @@ def contact_plan(
     at_frame = bool(wrench) or frame is not None or expressed_in != "world"
     with_force = bool(contact) and (at_frame or hasattr(model, "jacobian"))
     if with_force and at_frame:
-        frame_jacobian(model, q0, frame, expressed_in)
+        jac = frame_jacobian(model, q0, frame, expressed_in)
+        if frame is not None and not np.any(jac):
+            raise InputError(
+                f"frame {frame!r}: no joint moves it (its Jacobian is zero at the first "
+                "sample), so a wrench there is always zero; choose a frame on a moving link"
+            )
     elif with_force:
         check_force_dimension(np.shape(model.jacobian(q0)))
     return with_force, expressed_in

@@ -318,6 +318,14 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
     n = base.n
     clean = [clean_log(x, n) for x in train]
     _check_settings(clean, response_time, smoothing)  # before the long stages
+    travel = max(float(np.ptp(c.q, axis=0).max()) for c in clean)
+    if not payload and travel < STILL_RAD:
+        raise InputError(
+            f"calibrate: the logs hold the arm still (largest joint travel {travel:.3g} rad, "
+            f"below {STILL_RAD:g}): nothing can be identified from one pose, and thresholds "
+            "learned at rest flag all of free motion; record free motion that moves every "
+            "joint (an excitation trajectory)"
+        )
     prep = [prepare(c, n, torque=torque, window=window) for c in clean]
     vclean = [clean_log(x, n) for x in val]
     vprep = [prepare(c, n, torque=torque, window=window) for c in vclean]
@@ -402,6 +410,10 @@ def _detection_thresholds(model, gains, clean, vel, response_time, smoothing) ->
             runs, skip=5.0 * float(response_time), stiction=band, smoothing=smoothing
         )
     return out
+
+
+#: rad, a log whose every joint travels less than this holds the arm still
+STILL_RAD = 0.01
 
 
 def _check_settings(clean: list[CleanLog], response_time: object, smoothing: float) -> None:
