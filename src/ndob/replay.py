@@ -241,7 +241,7 @@ def contact_plan(
     with_force = bool(contact) and (at_frame or hasattr(model, "jacobian"))
     if with_force and at_frame:
         jac = frame_jacobian(model, q0, frame, expressed_in)
-        if frame is not None and not np.any(jac):
+        if wrench and frame is not None and not np.any(jac):  # the force path notes it
             raise InputError(
                 f"frame {frame!r}: no joint moves it (its Jacobian is zero at the first "
                 "sample), so a wrench there is always zero; choose a frame on a moving link"
