@@ -681,3 +681,16 @@ def test_calibrating_on_a_constant_pose_is_refused(tmp_path, capsys):
     rc = main(["calibrate", str(log), "--model", "ur5", "--out", str(tmp_path / "c.json")])
     assert "the logs hold the arm still" in one_line_error(capsys, rc)
     assert not (tmp_path / "c.json").exists()
+
+
+def test_a_push_in_a_log_learned_as_free_motion_is_named(arm3, tmp_path, capsys):
+    pushed = tmp_path / "pushed.csv"
+    arm3_frame(4.0, ((2.8, 2.9, 2, 2.0),), seed=1).to_csv(pushed, index=False)
+    for learn, named in ((arm3 / "free.csv", False), (pushed, True)):
+        rc = main(["detect", str(arm3 / "free_b.csv"), "--model", "paper-arm3", *GAINS,
+                   "--learn-from", str(learn), "--out", str(tmp_path / "e.csv")])  # fmt: skip
+        out = capsys.readouterr().out
+        assert rc == 0
+        assert ("a contact in a log learned as contact-free?" in out) == named, out
+        if named:
+            assert "pushed.csv: joint" in out and "around t = 2.8" in out

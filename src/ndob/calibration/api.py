@@ -111,7 +111,7 @@ class CalibrationResult:
                 lines.append(
                     f"  false torque RMS {split} {name}: {v['base']:.3g} -> {v['calibrated']:.3g} N m"
                 )
-        for text in r.get("gaps", ()):
+        for text in [*r.get("gaps", ()), *r.get("contacts_suspected", ())]:
             lines.append(f"  note: {text}")
         for name, th in self.detection.items():
             rest = np.array(th.high) + np.array(th.stiction or np.zeros(th.n))
@@ -381,14 +381,19 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
         before, new, gains, clean, vclean, vel, gain_samples, response_time
     )
     stages["evaluation"] = time.perf_counter() - start - sum(stages.values())
-    detection = _detection_thresholds(new, gains, clean, vel, response_time, smoothing)
+    suspects: list[str] = []
+    detection = _detection_thresholds(new, gains, clean, vel, response_time, smoothing, suspects)
+    if suspects:
+        report["contacts_suspected"] = suspects
     stages["detection"] = time.perf_counter() - start - sum(stages.values())
     report["stages_s"] = stages
     report["elapsed_s"] = time.perf_counter() - start
     return CalibrationResult(new, gains, report, choices, ident, detection)
 
 
-def _detection_thresholds(model, gains, clean, vel, response_time, smoothing) -> dict[str, Any]:
+def _detection_thresholds(
+    model, gains, clean, vel, response_time, smoothing, warnings: list[str]
+) -> dict[str, Any]:
     """Thresholds per observer learned from the contact-free training logs: the residual
     of the modified observer with the chosen gains on the calibrated model
     (:meth:`ndob.DetectionThresholds.learn_runs`, its defaults; the first 5 response times
@@ -396,6 +401,8 @@ def _detection_thresholds(model, gains, clean, vel, response_time, smoothing) ->
     friction's breakaway band as the stiction at rest (:func:`ndob.detection.friction_band`)."""
     from ..detection import DetectionThresholds, friction_band
     from ..replay import replay
+
+    from .._contact_check import suspect_contacts
 
     band = friction_band(model)
     out: dict[str, Any] = {}
@@ -409,6 +416,9 @@ def _detection_thresholds(model, gains, clean, vel, response_time, smoothing) ->
         out[name] = DetectionThresholds.learn_runs(
             runs, skip=5.0 * float(response_time), stiction=band, smoothing=smoothing
         )
+        labels = [f"log {i + 1}" for i in range(len(runs))]
+        for text in suspect_contacts(runs, labels, skip=5.0 * float(response_time)):
+            warnings.append(f"{name}: {text}")
     return out
 
 

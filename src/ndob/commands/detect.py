@@ -246,10 +246,14 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None, notes: lis
         )
         return th, "given"
     if args.learn_from:
-        runs = []
+        from .._contact_check import suspect_contacts
+
+        runs, labels = [], []
         for log in args.learn_from:
             for res in _replay(log, model, args, notes):
                 runs.append((res.t, res.tau_ext, None if args.no_speed else res.velocity))
+                labels.append(os.path.basename(log))
+        notes += suspect_contacts(runs, labels, skip=max(args.settle, 0.0))
         th = DetectionThresholds.learn_runs(
             runs,
             quantile=args.quantile,
