@@ -399,10 +399,9 @@ def _detection_thresholds(
     (:meth:`ndob.DetectionThresholds.learn_runs`, its defaults; the first 5 response times
     of every log, the observer's start transient, are skipped), with the calibrated
     friction's breakaway band as the stiction at rest (:func:`ndob.detection.friction_band`)."""
+    from .._contact_check import suspect_contacts
     from ..detection import DetectionThresholds, friction_band
     from ..replay import replay
-
-    from .._contact_check import suspect_contacts
 
     band = friction_band(model)
     out: dict[str, Any] = {}
