@@ -694,3 +694,21 @@ def test_a_push_in_a_log_learned_as_free_motion_is_named(arm3, tmp_path, capsys)
         assert ("a contact in a log learned as contact-free?" in out) == named, out
         if named:
             assert "pushed.csv: joint" in out and "around t = 2.8" in out
+
+
+# --------------------------------------------------------------------------------------
+# Item 18: row numbers are the file's
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("stream", [False, True])
+def test_the_joint_range_error_names_the_file_row(arm3, tmp_path, capsys, stream):
+    frame = pd.read_csv(arm3 / "free.csv")
+    rep = frame.index[1:60:2]  # 30 repeated time stamps before the bad row: dropped
+    frame.loc[rep, "t"] = frame.loc[rep - 1, "t"].to_numpy()
+    frame.loc[501, "q2"] = 40.0  # far outside the joint's range
+    frame.to_csv(tmp_path / "bad.csv", index=False)
+    argv = ["replay", str(tmp_path / "bad.csv"), "--model", "paper-arm3", "--observer", "gmob",
+            "--gain", "50", "--out", str(tmp_path / "o.csv"), *(["--stream"] if stream else [])]  # fmt: skip
+    err = one_line_error(capsys, main(argv))
+    assert "log column 'q2', row 501 " in err, err

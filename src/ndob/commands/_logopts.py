@@ -98,6 +98,8 @@ def load_log(args: argparse.Namespace, model: Any = None, n: int | None = None) 
             frame = read_log(path, args.columns, n=n, header=header, notes=notes, **opts)
         else:
             frame = read_log(path, notes=notes)
+        if model is not None:
+            _check_range_as_read(frame, model)  # rows counted in the file, before any drop
         frame, data = _cleaned(frame, n, args.keep_repeated, notes)
         if args.torque != "held":
             frame = to_held(frame, args.torque)
@@ -110,6 +112,25 @@ def load_log(args: argparse.Namespace, model: Any = None, n: int | None = None) 
     if hint:
         notes.append(hint)
     return LoadedLog(frame=frame, notes=tuple(notes), timing=timing)
+
+
+def _check_range_as_read(frame, model: Any) -> None:
+    """The joint-range check of replay on the rows as read (so that its message names the
+    file's row, as the streaming path does, not the row of the cleaned table)."""
+    import numpy as np
+
+    from ..io.checks import check_joint_range
+
+    cols = [f"q{i}" for i in range(1, int(model.n) + 1)]
+    if "t" not in frame.columns or not all(c in frame.columns for c in cols):
+        return  # replay names what is missing
+    try:
+        q = frame[cols].to_numpy(dtype=float)
+        t = frame["t"].to_numpy(dtype=float)
+    except (TypeError, ValueError):
+        return  # not numbers: the log checks say which cell
+    with np.errstate(invalid="ignore"):
+        check_joint_range(np.where(np.isfinite(q), q, 0.0), model, t=t)
 
 
 def _time_unit_hint(t, time_unit: str | None) -> str | None:
