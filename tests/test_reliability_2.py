@@ -712,3 +712,20 @@ def test_the_joint_range_error_names_the_file_row(arm3, tmp_path, capsys, stream
             "--gain", "50", "--out", str(tmp_path / "o.csv"), *(["--stream"] if stream else [])]  # fmt: skip
     err = one_line_error(capsys, main(argv))
     assert "log column 'q2', row 501 " in err, err
+
+
+def test_detect_resolves_a_json_model_of_a_mapping_next_to_it(tmp_path, capsys, monkeypatch):
+    import ndob
+
+    project = tmp_path / "project"
+    project.mkdir()
+    save_cal(ndob.load_model("ur5"), project / "CAL.json")
+    th = ndob.DetectionThresholds.constant(5.0, 6, min_duration=0.004)
+    (project / "thresholds.json").write_text(
+        json.dumps({"model": "CAL.json", "detection": th.to_dict()})
+    )
+    log = static_ur5_log(tmp_path / "static.csv")
+    monkeypatch.chdir(tmp_path)  # CAL.json is not in the current directory
+    rc = main(["detect", str(log), "--model", str(project / "thresholds.json"), "--observer",
+               "gmob", "--gain", "50", "--out", str(tmp_path / "e.csv")])  # fmt: skip
+    assert rc == 0, capsys.readouterr().err
