@@ -729,3 +729,10 @@ def test_detect_resolves_a_json_model_of_a_mapping_next_to_it(tmp_path, capsys, 
     rc = main(["detect", str(log), "--model", str(project / "thresholds.json"), "--observer",
                "gmob", "--gain", "50", "--out", str(tmp_path / "e.csv")])  # fmt: skip
     assert rc == 0, capsys.readouterr().err
+
+
+def test_replay_says_what_a_gap_does_to_its_estimate(arm3, tmp_path, capsys):
+    rc = main(["replay", str(arm3 / "free_gap.csv"), "--model", "paper-arm3", "--observer",
+               "gmob", "--gain", "50", "--out", str(tmp_path / "o.csv")])  # fmt: skip
+    assert rc == 0
+    assert "the estimate just after each holds a start transient" in capsys.readouterr().out

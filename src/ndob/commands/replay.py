@@ -225,7 +225,11 @@ def _report(args: argparse.Namespace, summary: dict, timing, gaps, log_notes) ->
     for line in str(timing).splitlines()[1:]:  # repeated rows, the q/dq reading
         print(f"  {line}")
     if gaps:
-        print(f"  {len(gaps)} gap(s) longer than 5 x the median dt, first: {gaps[0]}")
+        print(
+            f"  {len(gaps)} gap(s) longer than 5 x the median dt, first: {gaps[0]}; the "
+            "observer runs across them, so the estimate just after each holds a start "
+            "transient (`ndob detect` and `ndob calibrate` treat a gap as a log start)"
+        )
     if "max_force_N" in summary:
         print(
             f"  max |f_e| = {summary['max_force_N']:.4g} N, max cond(J) = "
