@@ -59,9 +59,7 @@ def file_inputs(args: object, *names: str) -> dict[str, object]:
         value = getattr(args, name, None)
         if value is None:
             continue
-        if name in ("model", "columns") and not (
-            isinstance(value, str) and os.path.isfile(value)
-        ):
+        if name in ("model", "columns") and not (isinstance(value, str) and os.path.isfile(value)):
             continue
         out["--" + name.replace("_", "-")] = value
     return out

@@ -39,7 +39,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--out {args.out!r} is the input: choose another file name")
     from ._distinct import check_distinct, file_inputs
 
-    check_distinct({"--out": args.out}, {"LOG": args.input, **file_inputs(args, "model", "columns")})
+    check_distinct(
+        {"--out": args.out}, {"LOG": args.input, **file_inputs(args, "model", "columns")}
+    )
     model = None
     if args.model and not args.joints:
         from ._common import load_cli_model
