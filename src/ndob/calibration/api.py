@@ -99,7 +99,11 @@ class CalibrationResult:
         p = Path(path)
         if p.suffix.lower() != ".json":
             raise InputError(f"calibration file: expected a .json path, got {os.fspath(path)!r}")
-        text = json.dumps(self.to_dict(), indent=1, default=_plain)
+        from ..models.calibrated import relative_spec
+
+        d = self.to_dict()
+        d["model"]["base"] = relative_spec(d["model"]["base"], p)  # moves with the project
+        text = json.dumps(d, indent=1, default=_plain)
         with atomic_path(p) as tmp:
             Path(tmp).write_text(text)
         return p
@@ -151,6 +155,8 @@ class CalibrationResult:
                 lines.append(
                     f"  false torque RMS {split} {name}: {v['base']:.3g} -> {v['calibrated']:.3g} N m"
                 )
+        for text in [*r.get("gaps", ()), *r.get("contacts_suspected", ())]:
+            lines.append(f"  note: {text}")
         for name, th in self.detection.items():
             rest = np.array(th.high) + np.array(th.stiction or np.zeros(th.n))
             lines.append(
@@ -354,6 +360,15 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
     val = _logs(validate, "validate")
     n = base.n
     clean = [clean_log(x, n) for x in train]
+    _check_settings(clean, response_time, smoothing)  # before the long stages
+    travel = max(float(np.ptp(c.q, axis=0).max()) for c in clean)
+    if not payload and travel < STILL_RAD:
+        raise InputError(
+            f"calibrate: the logs hold the arm still (largest joint travel {travel:.3g} rad, "
+            f"below {STILL_RAD:g}): nothing can be identified from one pose, and thresholds "
+            "learned at rest flag all of free motion; record free motion that moves every "
+            "joint (an excitation trajectory)"
+        )
     prep = [prepare(c, n, torque=torque, window=window) for c in clean]
     vclean = [clean_log(x, n) for x in val]
     vprep = [prepare(c, n, torque=torque, window=window) for c in vclean]
@@ -385,6 +400,12 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
     if vprep:
         report["residual_rms"]["validate"] = _rms_pair(before, new, vprep)
     vel = [_velocities(c, p) for c, p in zip(clean, prep, strict=True)]
+    # every gap is a log start: the observers run per segment (their transient after a gap
+    # is skipped like the start's, nothing is learned from it)
+    clean, vel, notes = _split_at_gaps(clean, vel, "log")
+    vclean, _, vnotes = _split_at_gaps(vclean, [c.dq for c in vclean], "validation log")
+    if notes or vnotes:
+        report["gaps"] = notes + vnotes
     stages = {"identification": time.perf_counter() - start}
     choices = choose_gains(
         new, clean, vel, response_time_bound=response_time, observers=observers,
@@ -403,19 +424,25 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
         before, new, gains, clean, vclean, vel, gain_samples, response_time
     )
     stages["evaluation"] = time.perf_counter() - start - sum(stages.values())
-    detection = _detection_thresholds(new, gains, clean, vel, response_time, smoothing)
+    suspects: list[str] = []
+    detection = _detection_thresholds(new, gains, clean, vel, response_time, smoothing, suspects)
+    if suspects:
+        report["contacts_suspected"] = suspects
     stages["detection"] = time.perf_counter() - start - sum(stages.values())
     report["stages_s"] = stages
     report["elapsed_s"] = time.perf_counter() - start
     return CalibrationResult(new, gains, report, choices, ident, detection)
 
 
-def _detection_thresholds(model, gains, clean, vel, response_time, smoothing) -> dict[str, Any]:
+def _detection_thresholds(
+    model, gains, clean, vel, response_time, smoothing, warnings: list[str]
+) -> dict[str, Any]:
     """Thresholds per observer learned from the contact-free training logs: the residual
     of the modified observer with the chosen gains on the calibrated model
     (:meth:`ndob.DetectionThresholds.learn_runs`, its defaults; the first 5 response times
     of every log, the observer's start transient, are skipped), with the calibrated
     friction's breakaway band as the stiction at rest (:func:`ndob.detection.friction_band`)."""
+    from .._contact_check import suspect_contacts
     from ..detection import DetectionThresholds, friction_band
     from ..replay import replay
 
@@ -432,7 +459,62 @@ def _detection_thresholds(model, gains, clean, vel, response_time, smoothing) ->
         out[name] = DetectionThresholds.learn_runs(
             runs, skip=5.0 * float(response_time), stiction=band, smoothing=smoothing
         )
+        labels = [f"log {i + 1}" for i in range(len(runs))]
+        for text in suspect_contacts(runs, labels, skip=5.0 * float(response_time)):
+            warnings.append(f"{name}: {text}")
     return out
+
+
+#: rad, a log whose every joint travels less than this holds the arm still
+STILL_RAD = 0.01
+
+
+def _check_settings(clean: list[CleanLog], response_time: object, smoothing: float) -> None:
+    """Settings that cannot work on these logs fail before the long stages: the detection
+    thresholds are learned after 5 response times and the smoothing filter's warm-up of
+    every stretch between gaps, so some stretch must be longer than that."""
+    from .._gaps import segment_slices
+    from ..kernels import WARMUP
+
+    bound = _number(response_time, "response_time (--response-time)", 0.0, lo_open=True)
+    skip = max(5.0 * bound, WARMUP * smoothing)
+    longest = max(float(c.t[s.stop - 1] - c.t[s.start]) for c in clean for s in segment_slices(c.t))
+    if longest <= skip:
+        what = (
+            f"5 response times (--response-time {bound:g} s)"
+            if 5.0 * bound >= WARMUP * smoothing
+            else f"the smoothing filter's warm-up, {WARMUP:g} x --smoothing {smoothing:g} s"
+        )
+        raise InputError(
+            f"calibrate: the detection thresholds are learned after {what} = {skip:g} s of "
+            f"every log, and the longest stretch of the logs between gaps is {longest:.4g} s; "
+            f"choose --response-time below {longest / 5:.3g} s and --smoothing below "
+            f"{longest / WARMUP:.3g} s, or record longer logs"
+        )
+
+
+def _split_at_gaps(logs: list[CleanLog], vel: list, what: str):
+    """The logs cut at their gaps (:mod:`ndob._gaps`) into segments of at least 20 rows,
+    their velocities cut alike, and one note per log with gaps."""
+    from .._gaps import gap_text, segment_slices
+
+    out, out_v, notes = [], [], []
+    for i, (c, v) in enumerate(zip(logs, vel, strict=True)):
+        cuts = segment_slices(c.t)
+        if len(cuts) == 1:
+            out.append(c)
+            out_v.append(v)
+            continue
+        notes.append(gap_text(c.t, f"{what} {i + 1}"))
+        for s in cuts:
+            if s.stop - s.start < 20:
+                continue
+            dq = None if c.dq is None else c.dq[s]
+            out.append(CleanLog(c.t[s], c.q[s], c.tau[s], dq, s.stop - s.start, 0))
+            out_v.append(None if v is None else v[s])
+    if logs and not out:
+        raise InputError(f"{what}s: no stretch of 20 rows or more between gaps")
+    return out, out_v, notes
 
 
 def _log_info(c: CleanLog, p: Prepared) -> dict[str, Any]:

@@ -139,6 +139,12 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         check_figure_path(args.plot)
     _check_distinct(args.log, args.out, args.plot)
+    from ._distinct import check_distinct, file_inputs
+
+    check_distinct(
+        {"--out": args.out, "--plot": args.plot},
+        {"LOG": args.log, **file_inputs(args, "model", "columns")},
+    )
     outputs = [args.out, args.plot] if args.plot else [args.out]
     check_outputs(outputs)  # an existing output that cannot be replaced: say so now
 
@@ -209,7 +215,11 @@ def _report(args: argparse.Namespace, summary: dict, timing, gaps, log_notes) ->
     for line in str(timing).splitlines()[1:]:  # repeated rows, the q/dq reading
         print(f"  {line}")
     if gaps:
-        print(f"  {len(gaps)} gap(s) longer than 5 x the median dt, first: {gaps[0]}")
+        print(
+            f"  {len(gaps)} gap(s) longer than 5 x the median dt, first: {gaps[0]}; the "
+            "observer runs across them, so the estimate just after each holds a start "
+            "transient (`ndob detect` and `ndob calibrate` treat a gap as a log start)"
+        )
     if "max_force_N" in summary:
         print(
             f"  max |f_e| = {summary['max_force_N']:.4g} N, max cond(J) = "

@@ -187,7 +187,14 @@ class ContactOptions:
         at_frame = bool(self.wrench) or self.frame is not None or expressed_in != "world"
         with_force = bool(self.contact) and (at_frame or hasattr(model, "jacobian"))
         if with_force and at_frame:
-            frame_jacobian(model, q0, self.frame, expressed_in)
+            jac = frame_jacobian(model, q0, self.frame, expressed_in)
+            if self.wrench and self.frame is not None and not np.any(jac):
+                # (a force at such a frame is noted by the force path instead)
+                raise InputError(
+                    f"frame {self.frame!r}: no joint moves it (its Jacobian is zero at the "
+                    "first sample), so a wrench there is always zero; choose a frame on a "
+                    "moving link"
+                )
         elif with_force:
             check_force_dimension(np.shape(model.jacobian(q0)))
         return with_force, expressed_in

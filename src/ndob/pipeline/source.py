@@ -157,6 +157,8 @@ class LogSource:
                     frame = read_log(self.path, notes=notes)
             else:
                 frame = self._mapped_frame(notes)
+            if self.model is not None:
+                _check_range_as_read(frame, self.model)  # rows counted as read, before drops
             frame, data = self._cleaned(frame, notes)
             if opts.torque != "held":
                 frame = to_held(frame, opts.torque)
@@ -164,6 +166,9 @@ class LogSource:
             if opts.resample is not None:
                 frame = resample(frame, opts.resample, torque="held", notes=notes)
                 data = self._checked(frame)
+        hint = _time_unit_hint(data.t, opts.time_unit)
+        if hint:
+            notes.append(hint)
         return LoadedLog(frame=frame, notes=tuple(notes), data=data)
 
     def _mapped_frame(self, notes: list[str]):
@@ -340,6 +345,7 @@ class ChunkedLog:
 
     def __init__(self, source: LogSource, chunk_rows: int) -> None:
         from ..io.chunks import LogChunks
+        from ..io.timing import check_not_reversed
 
         opts = source.options
         self.source, self.torque = source, opts.torque
@@ -347,6 +353,7 @@ class ChunkedLog:
                                 opts.table_options, source.need_velocity,
                                 source.observer)  # fmt: skip
         t, counts, q0 = self._scan()
+        check_not_reversed(t)  # before its rows are dropped as repeated time stamps
         self.drop = None if opts.keep_repeated else self._repeated(t, counts)
         self.notes = list(self.chunks.notes)
         self.t = t if self.drop is None else t[~self.drop]
@@ -469,3 +476,33 @@ class ChunkedLog:
         None
         """
         return self._timing.report()
+
+
+def _check_range_as_read(frame, model: Any) -> None:
+    """The joint-range check of replay on the rows as read (so that its message names the
+    file's row, as the streaming path does, not the row of the cleaned table)."""
+    cols = [f"q{i}" for i in range(1, int(model.n) + 1)]
+    if "t" not in frame.columns or not all(c in frame.columns for c in cols):
+        return  # replay names what is missing
+    try:
+        q = frame[cols].to_numpy(dtype=float)
+        t = frame["t"].to_numpy(dtype=float)
+    except (TypeError, ValueError):
+        return  # not numbers: the log checks say which cell
+    with np.errstate(invalid="ignore"):
+        check_joint_range(np.where(np.isfinite(q), q, 0.0), model, t=t)
+
+
+def _time_unit_hint(t: np.ndarray, time_unit: str | None) -> str | None:
+    """A note for whole-number time stamps whose median step is 1000 or more (integer ns,
+    us or ms read as seconds), like the joint range check's "degrees?"."""
+    if time_unit is not None or len(t) < 2:
+        return None
+    step = float(np.median(np.diff(t)))
+    if step < 1000.0 or not np.all(t == np.round(t)):
+        return None
+    unit = "ns" if step >= 1e5 else "us" if step >= 1e3 else "ms"
+    return (
+        f"t steps by a median of {step:.6g} in whole numbers, read as seconds: integer "
+        f"time stamps in {unit}? give --time-unit {unit}"
+    )

@@ -147,8 +147,10 @@ class ObserverSpec:
             # a calibrated model (CAL.json) carries the gains chosen from its logs
             return cls.from_gains(model, stored[kind], dt, modified=mod), {"source": "calibration"}
         if kind not in PAPER_OBSERVERS:
+            example = " ".join(f"{g}=VALUE" for g in cls.gain_names)
             raise InputError(
-                f"{kind} observer: give its gains as gains={{...}} with {list(cls.gain_names)}"
+                f"{kind} observer: give its gains {list(cls.gain_names)} (on the command line "
+                f"--gains {example}; in Python gains={{...}})"
             )
         record = observer_gains(
             model, kind, y=self.y, a_v=self.a_v, gain=self.gain, beta=self.beta,
