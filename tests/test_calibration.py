@@ -267,6 +267,36 @@ def test_gains_meet_the_response_time_and_trade_off(setup):
     assert out["mohammadi"].response_time <= bound
 
 
+def test_proposed_gains_held_within_the_paper_conditions(setup):
+    """The data alone choose an a_v below the paper's bound alpha_v (k_a + gamma_o); with the
+    limits the choice meets every condition (``check_gains`` of the tuning accepts it), the
+    data's best is reported beside it and costs no more RMS."""
+    from ndob.calibration.api import _tuning
+    from ndob.calibration.gains import StabilityLimits
+    from ndob.tuning import check_gains
+
+    _, _, train, _, ptr, _, ident = setup
+    c = clean_log(train.iloc[:1500], 6)
+    kw = dict(response_time_bound=0.05, observers=("proposed",), max_samples=1500, a_v_evals=5)
+    data = choose_gains(ident.model, [c], [c.dq], **kw)["proposed"]
+    tuning = _tuning(ident.model.rigid(), 0.05, [ptr])
+    # a gamma_o that puts the bound above the data's a_v (here the data's is near it)
+    limits = StabilityLimits(tuning.k_a, 1.5 * data.gains["a_v"], tuning.zeta, tuning.sigma_M)
+    held = choose_gains(ident.model, [c], [c.dq], limits=limits, **kw)["proposed"]
+    assert held.gains["a_v"] >= limits.a_v_min * (1 - 1e-12) > data.gains["a_v"]
+    assert held.stability["chosen_ok"] and not held.stability["data"]["ok"]
+    assert held.unconstrained.gains == data.gains
+    assert held.rms >= data.rms - 1e-12 and held.stability["cost_rms"] >= -1e-12
+    broken = [x["name"] for x in held.stability["data"]["conditions"] if not x["ok"]]
+    assert broken == ["lambda_min(A_v) - k_a > lambda_min(Gamma)"]
+    # the real tuning's limits: check_gains accepts the choice
+    real = StabilityLimits.from_tuning(tuning)
+    ch = choose_gains(ident.model, [c], [c.dq], limits=real, **kw)["proposed"]
+    check_gains(tuning, y=ch.gains["y"], a_v=ch.gains["a_v"])
+    same = choose_gains(ident.model, [c], [c.dq], limits=limits, stability="data", **kw)
+    assert same["proposed"].gains == data.gains
+
+
 def test_contact_torque_error_lower_with_calibration(setup):
     base, truth, _, _, _, _, ident = setup
 

@@ -16,7 +16,8 @@ from .._detection import _number
 from ..errors import GainError, InputError, ModelError
 from ..models.calibrated import FORMAT, VERSION, CalibratedModel
 from ..models.urdf import UrdfModel
-from .gains import LN10, GainChoice, choose_gains, false_torque_rms
+from .advice import advise, log_timing
+from .gains import LN10, GainChoice, StabilityLimits, choose_gains, false_torque_rms
 from .identify import Identification, check_ridge, identify, residuals
 from .payload import identify_payload
 from .signals import CleanLog, Prepared, clean_log, prepare
@@ -102,6 +103,7 @@ class CalibrationResult:
                 f"{1e3 * p['response_time']:.0f} ms: {p['rms']:.3g}" for p in g["curve"]
             )
             lines.append(f"    trade-off (90 % time: RMS N m): {curve}")
+            lines.extend(_stability_text(name, g.get("stability") or {}))
         for split, d in r.get("false_torque_rms", {}).items():
             for name, v in d.items():
                 lines.append(
@@ -115,6 +117,10 @@ class CalibrationResult:
                 f"minimum duration {1e3 * th.min_duration:.3g} ms"
                 + (f", smoothing {1e3 * th.smoothing:.3g} ms" if th.smoothing else "")
             )
+        adv = r.get("advice")
+        if adv:
+            lines.append(f"  observer for this robot and log: {adv['observer']}_modified")
+            lines.extend(f"    - {w}" for w in adv["why"])
         return "\n".join(lines)
 
     def plot(self, path: str | os.PathLike[str]) -> Path:
@@ -164,6 +170,34 @@ def _ridge_text(ident: dict) -> str:
         f"{head}: {cv['rule']}, leave-one-block-out over {cv['blocks']} blocks (minimum at "
         f"{cv['minimum']:.3g})\n    held-out cost per sample (ridge: cost): {curve}"
     )
+
+
+def _stability_text(name: str, st: dict) -> list[str]:
+    """The paper's conditions for the chosen gains and, if the data's best breaks them,
+    each broken condition with the nearest admissible gain and the cost."""
+    if not st:
+        return []
+    head = (f"    stability (paper Sec. 3.3; k_a = {st['k_a']:.3g}, gamma_o = {st['gamma_o']:.3g}"
+            f"/s, zeta = {st['zeta']:.3g}, sigma_M = {st['sigma_M']:.3g}): chosen gains "
+            + ("meet every condition" if st["chosen_ok"] else "break: " + "; ".join(
+                c["name"] for c in st["chosen"] if not c["ok"])))  # fmt: skip
+    out = [head]
+    data = st.get("data")
+    if data and not data["ok"]:
+        for c in data["conditions"]:
+            if not c["ok"]:
+                out.append(
+                    f"    the data's best {_gains_text(data['gains'])} (RMS {data['rms']:.3g} N m) "
+                    f"breaks {c['name']} ({c['lhs']:.4g} vs {c['rhs']:.4g}, {c['source']}); "
+                    f"nearest admissible {c['gain']} = {c['nearest_admissible']:.4g}"
+                )
+        if st["rule"] == "paper":
+            out.append(
+                f"    cost of holding the conditions: RMS {st['cost_rms']:+.3g} N m "
+                f'({100 * (st["cost_ratio"] - 1):+.1f} %); `stability="data"` / '
+                "`--stability data` keeps the data's gains"
+            )
+    return out
 
 
 def _gains_text(gains: dict) -> str:
@@ -227,14 +261,20 @@ def _log_bounds(model: UrdfModel, q: np.ndarray, samples: int = 60):
     return ModelBounds(float(hi), float(lo), tuple(mbar.tolist()), tuple(best_q.tolist()))
 
 
-def _paper(model: UrdfModel, bound: float, prepared: list[Prepared], choice: GainChoice) -> dict:
-    from ..tuning import check_gains, tune
+def _tuning(model: UrdfModel, bound: float, prepared: list[Prepared]):
+    """The paper's tuning (beta = ln 10 / T, alpha_v = 20) with the log's bounds."""
+    from ..tuning import tune
 
     q = np.concatenate([p.q for p in prepared])
     qd = 1.1 * np.concatenate([np.abs(p.dq) for p in prepared]).max(axis=0) + 1e-3
     qdd = 1.1 * np.concatenate([np.abs(p.ddq) for p in prepared]).max(axis=0) + 1e-3
-    beta = LN10 / bound
-    res = tune(model, beta, 20.0, qd_max=qd, qdd_max=qdd, bounds=_log_bounds(model, q))
+    return tune(model, LN10 / bound, 20.0, qd_max=qd, qdd_max=qdd, bounds=_log_bounds(model, q))
+
+
+def _paper(res: Any, choice: GainChoice) -> dict:
+    from ..tuning import check_gains
+
+    beta = res.beta
     out: dict[str, Any] = {
         "beta": beta,
         "alpha_v": 20.0,
@@ -266,6 +306,7 @@ def calibrate(
     window: float = 0.04,
     gain_samples: int = 5000,
     smoothing: float = 0.0,
+    stability: str = "paper",
 ) -> CalibrationResult:
     """Calibrate ``model`` to the robot that recorded the free-motion ``logs``.
 
@@ -291,6 +332,25 @@ def calibrate(
     smoothing
         s, the collision detector's low-pass on tau_ext for the stored detection thresholds
         (:attr:`ndob.DetectionThresholds.smoothing`; 0: none).
+    stability
+        ``"paper"`` (default): the velocity-free observer's (y, a_v) and Mohammadi's y are
+        chosen within the paper's stability conditions (Sec. 3.3,
+        :class:`~ndob.calibration.gains.StabilityLimits`), the data's unconstrained best
+        reported beside them with the conditions it breaks and the cost; ``"data"``: the
+        data's best, the conditions only reported.
+
+    Returns
+    -------
+    CalibrationResult
+
+    Raises
+    ------
+    InputError
+        On bad logs or options.
+    ModelError
+        If the model is not a Pinocchio (URDF) model, or a payload run lacks a calibration.
+    GainError
+        If no evaluated gains meet the response time.
     """
     from threadpoolctl import threadpool_limits
 
@@ -298,13 +358,16 @@ def calibrate(
     # contention
     with threadpool_limits(limits=1, user_api="blas"):
         return _calibrate(logs, model, validate, torque, response_time, payload, frame,
-                          observers, ridge, window, gain_samples, smoothing)  # fmt: skip
+                          observers, ridge, window, gain_samples, smoothing,
+                          stability)  # fmt: skip
 
 
 def _calibrate(logs, model, validate, torque, response_time, payload, frame, observers,
-               ridge, window, gain_samples, smoothing) -> CalibrationResult:  # fmt: skip
+               ridge, window, gain_samples, smoothing, stability) -> CalibrationResult:  # fmt: skip
     start = time.perf_counter()
     ridge = check_ridge(ridge)
+    if stability not in ("paper", "data"):
+        raise InputError(f'stability: expected "paper" or "data", got {stability!r}')
     smoothing = _number(smoothing, "smoothing", 0.0)  # checked before the long stages
     base, calibrated = _base_model(model)
     train = _logs(logs, "logs")
@@ -343,15 +406,17 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
         report["residual_rms"]["validate"] = _rms_pair(before, new, vprep)
     vel = [_velocities(c, p) for c, p in zip(clean, prep, strict=True)]
     stages = {"identification": time.perf_counter() - start}
+    tuning = _tuning(new.rigid(), float(response_time), prep)
     choices = choose_gains(
         new, clean, vel, response_time_bound=response_time, observers=observers,
-        max_samples=gain_samples,
+        max_samples=gain_samples, limits=StabilityLimits.from_tuning(tuning),
+        stability=stability,
     )  # fmt: skip
     stages["gain_search"] = time.perf_counter() - start - sum(stages.values())
     report["gains"] = {}
     for name, ch in choices.items():
         d = ch.to_dict()
-        d["paper"] = _paper(new.rigid(), float(response_time), prep, ch)
+        d["paper"] = _paper(tuning, ch)
         report["gains"][name] = d
     gains = {name: dict(ch.gains) for name, ch in choices.items()}
     new = new.copy(gains=gains)
@@ -360,6 +425,8 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
         before, new, gains, clean, vclean, vel, gain_samples, response_time
     )
     stages["evaluation"] = time.perf_counter() - start - sum(stages.values())
+    report["timing"] = log_timing(clean)
+    report["advice"] = advise(report["timing"], report["false_torque_rms"], report["gains"])
     detection = _detection_thresholds(new, gains, clean, vel, response_time, smoothing)
     stages["detection"] = time.perf_counter() - start - sum(stages.values())
     report["stages_s"] = stages

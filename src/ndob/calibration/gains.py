@@ -18,6 +18,22 @@ The search runs in log space: a grid of the main gain from half to 2.4x its boun
 points below the bound are reported as the trade-off curve but cannot be chosen) and, for the
 proposed observer, a golden-section search of a_v for each y.
 
+Stability (``limits``, :class:`StabilityLimits`): the paper's conditions for the proposed
+observer (Sec. 3.3; eq. (18), (34), (39)/(46)) bound the gains from below,
+
+* a_v > k_a and a_v - k_a > lambda_min(Gamma) = gamma_o (= beta = ln 10 / T, eq. (51)):
+  a_v >= alpha_v (k_a + gamma_o), alpha_v = 1.05 by default (the paper's a_v with the
+  smallest alpha_v > 1 that leaves a margin);
+* 2 y - zeta > 0 and sigma_M / y^2 < 1/2: y > max(zeta / 2, sqrt(2 sigma_M)),
+
+with k_a = ||qdd_max|| / (2 ||qd_max||) and zeta, sigma_M from the log's motion and poses.
+The false torque RMS usually falls with a_v (a slower velocity filter passes less noise),
+so the data alone pick an a_v below that bound. With ``stability="paper"`` (the default)
+the choice is the best admissible point; the data's unconstrained optimum is reported
+beside it (``GainChoice.unconstrained``) with the conditions it breaks and the cost of the
+admissible one. The RMS is unimodal in a_v along the golden-section search, so for each y
+the admissible a_v is max(the data's a_v, the bound).
+
 Fast evaluation: the observers run in batch (``ndob.replay``) on the calibrated *rigid* model
 (no friction) with the calibrated friction f(dq) subtracted from the logged torque. For the
 observers that use the measured velocity this equals putting the friction into the known
@@ -42,7 +58,14 @@ from ..models.friction import Friction
 from ..models.urdf import UrdfModel
 from .signals import CleanLog
 
-__all__ = ["GainChoice", "GainPoint", "choose_gains", "false_torque_rms", "response_time"]
+__all__ = [
+    "GainChoice",
+    "GainPoint",
+    "StabilityLimits",
+    "choose_gains",
+    "false_torque_rms",
+    "response_time",
+]
 
 OBSERVER_GAINS = {"proposed": ("y", "a_v"), "mohammadi": ("y",), "gmob": ("gain",)}
 LN10 = math.log(10.0)
@@ -73,8 +96,14 @@ class GainChoice:
     bound: float
     curve: tuple[GainPoint, ...]
     paper: dict[str, Any] = field(default_factory=dict)
+    #: the data's best gains meeting the response time with no stability condition (None:
+    #: no limits given, or the same as the choice)
+    unconstrained: GainPoint | None = None
+    #: the stability conditions of the chosen and the unconstrained gains (plain dicts)
+    stability: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON mapping of the choice (gains, RMS N m, times s, curve, stability)."""
         return {
             "observer": self.observer,
             "gains": dict(self.gains),
@@ -83,7 +112,114 @@ class GainChoice:
             "response_time_bound": self.bound,
             "curve": [p.to_dict() for p in self.curve],
             "paper": self.paper,
+            "unconstrained": None if self.unconstrained is None else self.unconstrained.to_dict(),
+            "stability": self.stability,
         }
+
+
+@dataclass(frozen=True)
+class StabilityLimits:
+    """The paper's stability conditions (Sec. 3.3) as lower bounds on the proposed
+    observer's gains (see the module docstring).
+
+    k_a, gamma_o in 1/s; zeta in kg m^2/s; sigma_M in kg m^2; alpha_v (> 1) the factor on
+    k_a + gamma_o for the smallest admissible a_v (1/s).
+    """
+
+    k_a: float
+    gamma_o: float
+    zeta: float
+    sigma_M: float
+    alpha_v: float = 1.05
+
+    @classmethod
+    def from_tuning(cls, tuning: Any, alpha_v: float = 1.05) -> StabilityLimits:
+        """The limits of a :class:`ndob.tuning.TuningResult` (its k_a, gamma_o, zeta, sigma_M).
+
+        Parameters
+        ----------
+        tuning
+            The paper's tuning for the response-time bound (``gamma_o = beta``).
+        alpha_v
+            Factor > 1 on k_a + gamma_o for the smallest admissible a_v.
+
+        Returns
+        -------
+        StabilityLimits
+
+        Raises
+        ------
+        InputError
+            If ``alpha_v`` is not a number > 1.
+        """
+        if not (isinstance(alpha_v, int | float) and math.isfinite(alpha_v) and alpha_v > 1):
+            raise InputError(f"alpha_v: expected a number > 1, got {alpha_v!r}")
+        return cls(float(tuning.k_a), float(tuning.gamma_o), float(tuning.zeta),
+                   float(tuning.sigma_M), float(alpha_v))  # fmt: skip
+
+    @property
+    def a_v_min(self) -> float:
+        """Smallest admissible a_v, 1/s: alpha_v (k_a + gamma_o)."""
+        return self.alpha_v * (self.k_a + self.gamma_o)
+
+    @property
+    def y_min(self) -> float:
+        """y must exceed this, kg m^2/s: max(zeta / 2, sqrt(2 sigma_M))."""
+        return max(0.5 * self.zeta, math.sqrt(2.0 * self.sigma_M))
+
+    def conditions(self, y: float, a_v: float | None) -> list[dict[str, Any]]:
+        """Each condition for (y, a_v): name, lhs, rhs, ok, source and the nearest
+        admissible value of the gain it bounds.
+
+        Parameters
+        ----------
+        y
+            kg m^2/s, Y = y I.
+        a_v
+            1/s, A_v = a_v I; None (Mohammadi's observer): only the y conditions.
+
+        Returns
+        -------
+        list of dict
+
+        Raises
+        ------
+        None
+        """
+        from ..tuning import ModelBounds, conditions
+
+        b = ModelBounds(self.sigma_M, self.sigma_M, (), ())
+        conds = conditions(b, self.zeta, self.k_a, y, self.a_v_min if a_v is None else a_v,
+                           self.gamma_o)  # fmt: skip
+        out = []
+        for i, c in enumerate(conds):
+            if a_v is None and i < 2:
+                continue
+            gain, nearest = ("a_v", self.a_v_min) if i < 2 else ("y", self.y_min)
+            out.append({"name": c.name, "lhs": float(c.lhs), "rhs": float(c.rhs),
+                        "ok": bool(c.ok), "source": c.source, "gain": gain,
+                        "nearest_admissible": nearest})  # fmt: skip
+        return out
+
+    def admissible(self, gains: dict[str, float]) -> bool:
+        """Whether every condition holds for ``gains`` ({"y": ..[, "a_v": ..]}).
+
+        Parameters
+        ----------
+        gains
+            The observer's gains; a GMOB's ({"gain": ...}) always pass.
+
+        Returns
+        -------
+        bool
+
+        Raises
+        ------
+        None
+        """
+        if "y" not in gains:
+            return True
+        return all(c["ok"] for c in self.conditions(gains["y"], gains.get("a_v")))
 
 
 # --------------------------------------------------------------------------------------
@@ -199,14 +335,47 @@ def choose_gains(
     max_samples: int = 5000,
     factors: Sequence[float] = (0.5, 0.75, 1.1, 1.6, 2.4),
     a_v_evals: int = 7,
+    limits: StabilityLimits | None = None,
+    stability: str = "paper",
 ) -> dict[str, GainChoice]:
     """Gains per observer (see the module docstring).
 
-    ``model`` is a :class:`~ndob.models.calibrated.CalibratedModel` (or a :class:`UrdfModel`:
-    its friction is used), ``logs`` the cleaned free-motion logs and ``velocities`` their
-    joint velocities at the log rows (the logged dq, or the filtered one). At most
-    ``max_samples`` rows (from the start of the logs) are replayed per evaluation.
+    Parameters
+    ----------
+    model
+        A :class:`~ndob.models.calibrated.CalibratedModel` (or a :class:`UrdfModel`: its
+        friction is used).
+    logs, velocities
+        The cleaned free-motion logs and their joint velocities at the log rows (rad/s: the
+        logged dq, or the filtered one).
+    response_time_bound
+        s, the 90 % time a step of external torque must be tracked within.
+    observers
+        Some of "proposed", "mohammadi", "gmob".
+    max_samples
+        Rows (from the start of the logs) replayed per evaluation.
+    factors, a_v_evals
+        The grid of the main gain (multiples of its bound) and the golden-section
+        evaluations of a_v per y.
+    limits
+        The paper's stability conditions (:class:`StabilityLimits`); None: none applied.
+    stability
+        ``"paper"``: choose among the gains that meet ``limits``; ``"data"``: the data's
+        best, the conditions only reported.
+
+    Returns
+    -------
+    dict of str to GainChoice
+
+    Raises
+    ------
+    InputError
+        On a bad bound, an unknown observer or ``stability``.
+    GainError
+        If no evaluated gains meet the response time (and the conditions).
     """
+    if stability not in ("paper", "data"):
+        raise InputError(f'stability: expected "paper" or "data", got {stability!r}')
     bound = float(response_time_bound)
     if not (math.isfinite(bound) and bound > 0):
         raise InputError(f"response_time: expected a duration > 0 s, got {response_time_bound!r}")
@@ -230,10 +399,13 @@ def choose_gains(
     def t90(kind: str, gains: dict[str, float]) -> float:
         return response_time(rigid, kind, gains, q0, dt, horizon)
 
+    def fast(p: GainPoint) -> bool:
+        return p.response_time <= bound * (1 + 1e-9)  # float rounding
+
     out: dict[str, GainChoice] = {}
     for kind in observers:
         main = LN10 / bound if kind == "gmob" else LN10 * sigma / bound
-        points = []
+        free, held = [], []  # the data's points, and the admissible ones
         for fct in factors:
             g = main * fct
             if kind == "gmob":
@@ -244,13 +416,59 @@ def choose_gains(
                 a_v, _ = _golden(lambda a, g=g: rms("proposed", {"y": g, "a_v": a}),
                                  0.5 / bound, 400.0 / bound, a_v_evals)  # fmt: skip
                 gains = {"y": g, "a_v": a_v}
-            points.append(GainPoint(gains, rms(kind, gains), t90(kind, gains)))
-        ok = [p for p in points if p.response_time <= bound * (1 + 1e-9)]  # float rounding
+            point = GainPoint(gains, rms(kind, gains), t90(kind, gains))
+            free.append(point)
+            if limits is None or kind == "gmob":
+                held.append(point)
+            elif kind == "proposed" and gains["a_v"] < limits.a_v_min:
+                g2 = {"y": g, "a_v": limits.a_v_min}
+                held.append(GainPoint(g2, rms(kind, g2), t90(kind, g2)))
+            else:
+                held.append(point)
+        best_free = min((p for p in free if fast(p)), key=lambda p: p.rms, default=None)
+        use = held if stability == "paper" else free
+        ok = [p for p in use if fast(p)]
+        if stability == "paper" and limits is not None:
+            ok = [p for p in ok if limits.admissible(p.gains)]
         if not ok:
+            what = "the response time" + (" and the stability conditions" if limits else "")
             raise GainError(
-                f"{kind}: no evaluated gains meet the response time {bound:g} s "
-                f"(measured {[round(p.response_time, 4) for p in points]})"
+                f"{kind}: no evaluated gains meet {what} ({bound:g} s; measured "
+                f"{[round(p.response_time, 4) for p in use]})"
             )
         best = min(ok, key=lambda p: p.rms)
-        out[kind] = GainChoice(kind, best.gains, best.rms, best.response_time, bound, tuple(points))
+        report: dict[str, Any] = {}
+        unconstrained = None
+        if limits is not None and kind != "gmob":
+            report = _stability_report(limits, best, best_free, stability)
+            if best_free is not None and best_free.gains != best.gains:
+                unconstrained = best_free
+        out[kind] = GainChoice(kind, best.gains, best.rms, best.response_time, bound,
+                               tuple(use), unconstrained=unconstrained,
+                               stability=report)  # fmt: skip
+    return out
+
+
+def _stability_report(
+    limits: StabilityLimits, best: GainPoint, free: GainPoint | None, rule: str
+) -> dict[str, Any]:
+    """The conditions of the chosen and the data's gains and the cost of holding them."""
+    out: dict[str, Any] = {
+        "rule": rule,
+        "k_a": limits.k_a,
+        "gamma_o": limits.gamma_o,
+        "zeta": limits.zeta,
+        "sigma_M": limits.sigma_M,
+        "alpha_v": limits.alpha_v,
+        "a_v_min": limits.a_v_min,
+        "y_min": limits.y_min,
+        "chosen": limits.conditions(best.gains["y"], best.gains.get("a_v")),
+        "chosen_ok": limits.admissible(best.gains),
+    }
+    if free is not None:
+        out["data"] = {"gains": dict(free.gains), "rms": free.rms,
+                       "conditions": limits.conditions(free.gains["y"], free.gains.get("a_v")),
+                       "ok": limits.admissible(free.gains)}  # fmt: skip
+        out["cost_rms"] = best.rms - free.rms
+        out["cost_ratio"] = best.rms / free.rms if free.rms > 0 else float("nan")
     return out

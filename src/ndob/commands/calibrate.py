@@ -43,6 +43,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="s, the collision detector's low-pass on the estimate, for the detection "
         "thresholds stored in the file (0: none)",
     )
+    p.add_argument(
+        "--stability",
+        choices=("paper", "data"),
+        default="paper",
+        help="paper: the velocity-free observer's (y, a_v) and Mohammadi's y within the "
+        "paper's stability conditions (Sec. 3.3), the data's best and the cost reported; "
+        "data: the data's best gains, the conditions only reported (paper)",
+    )
     p.add_argument("--plot", help="also write a figure (.png, .pdf or .svg)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     add_log_arguments(p, joints=False)  # --columns, units, --no-header, --torque, ...
@@ -76,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
         frame=args.frame,
         ridge=ridge,
         smoothing=args.smoothing,
+        stability=args.stability,
     )
     res.save(args.out)
     if args.plot:

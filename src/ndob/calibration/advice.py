@@ -1,0 +1,138 @@
+"""Which observer suits this robot and these logs, and why.
+
+The three observers differ in what they need from the log:
+
+* the GMOB and Mohammadi's observer use the logged joint velocity; without one, the
+  velocity would have to be differentiated from the positions online (a filter of its own);
+* the proposed observer needs positions only: its velocity filter v' = a_v (dq - v) works
+  on the positions over the logged time steps, so a time stamp off by a fraction e of the
+  step reads as a velocity error of e |dq| in that step (the momentum observers see the
+  logged velocity whatever the step);
+* every observer's discrete update must stay stable at the log's rate (a_v dt, L dt,
+  y dt / sigma_m: the explicit step is stable for g dt < 2; ndob's updates are exact or
+  implicit, but a g dt near or above 2 means the gain asks for faster dynamics than the
+  rate resolves).
+
+:func:`advise` weighs these with the false external torque each observer reported on the
+held-out logs (the training logs when none are given) and the paper's stability
+conditions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .signals import CleanLog
+
+__all__ = ["advise", "log_timing"]
+
+#: a step deviation above this fraction of the median step counts as jitter worth naming
+JITTER_NOTE = 0.05
+
+
+def log_timing(logs: Sequence[CleanLog]) -> dict[str, Any]:
+    """Rate and time-stamp jitter of cleaned logs.
+
+    Parameters
+    ----------
+    logs
+        Cleaned logs (:func:`ndob.calibration.clean_log`).
+
+    Returns
+    -------
+    dict
+        ``rate_hz`` (1 / the median step), ``dt_s``, ``jitter`` (RMS deviation of the steps
+        from the median, as a fraction of it), ``jitter_max`` (largest), ``velocity_logged``
+        (every log has dq).
+
+    Raises
+    ------
+    None
+    """
+    steps = np.concatenate([np.diff(c.t) for c in logs if len(c.t) > 1])
+    dt = float(np.median(steps))
+    dev = np.abs(steps - dt) / dt
+    return {
+        "rate_hz": 1.0 / dt,
+        "dt_s": dt,
+        "jitter": float(np.sqrt(np.mean(dev**2))),
+        "jitter_max": float(dev.max()),
+        "velocity_logged": all(c.dq is not None for c in logs),
+    }
+
+
+def advise(
+    timing: dict[str, Any], false_torque: dict[str, Any], gains: dict[str, Any]
+) -> dict[str, Any]:
+    """The observer to use on this robot and log, with the reasons.
+
+    Parameters
+    ----------
+    timing
+        :func:`log_timing` of the training logs.
+    false_torque
+        The report's ``false_torque_rms`` ({"train": {name: {"calibrated": N m}}, optional
+        "validate": ...}).
+    gains
+        The report's ``gains`` per observer (``gains``, ``stability``).
+
+    Returns
+    -------
+    dict
+        ``observer`` (a name of ``gains``, to be used as ``<name>_modified``), ``on`` (the
+        split the false torque comes from), ``false_torque`` (N m per observer) and ``why``
+        (sentences).
+
+    Raises
+    ------
+    None
+    """
+    split = "validate" if "validate" in false_torque else "train"
+    ft = {k: float(v["calibrated"]) for k, v in false_torque.get(split, {}).items()}
+    dt = float(timing["dt_s"])
+    why: list[str] = []
+    names = [k for k in ft if k in gains]
+    if not timing["velocity_logged"]:
+        pick = "proposed" if "proposed" in names else min(names, key=ft.get)
+        why.append(
+            "no joint velocity in the log: the velocity-free observer needs positions only; "
+            "the others would need a velocity differentiated online"
+        )
+    else:
+        pick = min(names, key=ft.get)
+        why.append(
+            f"joint velocity logged: the lowest {split} false torque is {pick}'s "
+            f"({ft[pick]:.3g} N m; "
+            + ", ".join(f"{k} {v:.3g}" for k, v in sorted(ft.items(), key=lambda kv: kv[1]))
+            + ")"
+        )
+        if pick != "proposed" and "proposed" in ft:
+            why.append(
+                "the velocity-free observer discards the logged velocity and filters the "
+                "positions instead; it is the one for a robot that logs no velocity"
+            )
+    jit = float(timing["jitter"])
+    if jit > JITTER_NOTE:
+        why.append(
+            f"time-stamp jitter {100 * jit:.1f} % of the step (largest "
+            f"{100 * timing['jitter_max']:.0f} %): the velocity-free observer's filter reads "
+            "it as velocity error; the momentum observers use the logged velocity"
+        )
+    else:
+        why.append(f"time stamps regular (jitter {100 * jit:.2g} % of the step)")
+    rates = []
+    for name, g in gains.items():
+        gg = g.get("gains", {})
+        fast = gg.get("a_v", gg.get("gain"))
+        if fast is not None:
+            rates.append(f"{name} {'a_v' if 'a_v' in gg else 'L'} dt = {float(fast) * dt:.2g}")
+    why.append(f"rate {timing['rate_hz']:.4g} Hz: " + ", ".join(rates) + " (stable below 2)")
+    st = gains.get(pick, {}).get("stability") or {}
+    if st and not st.get("chosen_ok", True):
+        why.append(f"{pick}'s gains break a stability condition of the paper (see above)")
+    elif st:
+        why.append(f"{pick}'s gains meet the paper's stability conditions")
+    return {"observer": pick, "on": split, "false_torque": ft, "why": why}
