@@ -519,3 +519,30 @@ def test_calibration_file_of_a_urdf_with_locked_joints_loads_the_same_model(tmp_
     np.testing.assert_allclose(again.mass(q), cal.mass(q), rtol=1e-12)
     np.testing.assert_allclose(again.gravity(q), cal.gravity(q), rtol=1e-12)
     assert not np.allclose(cal.gravity(q), CalibratedModel(ndob.load_model("panda")).gravity(q))
+
+
+def test_threshold_margin_from_held_out_blocks_covers_a_new_log():
+    """A residual 3x larger in one block of the training log than in the others: the
+    held-out block needs ~3x thresholds learned without it, so the margin becomes ~1.25 x 3
+    (the plain margin 2 would raise events on a new log reaching 2.2x the training
+    maximum); on uniform residual the margin stays the default 2."""
+    from ndob.calibration.thresholds import learn_thresholds
+    from ndob.detection import CollisionDetector, DetectionThresholds
+
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 20.0, 0.01)
+    amp = np.where(t > 16.0, 3.0, 1.0)
+    tau = amp[:, None] * np.sin(
+        2 * np.pi * np.array([0.7, 1.3]) * t[:, None] + rng.uniform(0, 6, 2)
+    )
+    tau += 0.01 * rng.normal(size=tau.shape)
+    th = learn_thresholds([(t, tau)], blocks=5)
+    ho = th.info["held_out"]
+    assert ho["blocks"] == 5 and 3.0 * 1.25 * 0.95 < ho["margin"] < 3.0 * 1.25 * 1.1
+    plain = DetectionThresholds.learn_runs([(t, tau)])
+    t2 = np.arange(0.0, 10.0, 0.01)
+    new = 2.2 * 3.0 * np.sin(2 * np.pi * np.array([0.9, 1.1]) * t2[:, None])
+    assert CollisionDetector(plain).detect(t2, new).n_events > 0
+    assert CollisionDetector(th).detect(t2, new).n_events == 0
+    flat = np.sin(2 * np.pi * np.array([0.7, 1.3]) * t[:, None])
+    assert learn_thresholds([(t, flat)], blocks=5).info["held_out"]["margin"] == 2.0

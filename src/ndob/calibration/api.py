@@ -117,6 +117,12 @@ class CalibrationResult:
                 f"minimum duration {1e3 * th.min_duration:.3g} ms"
                 + (f", smoothing {1e3 * th.smoothing:.3g} ms" if th.smoothing else "")
             )
+            ho = th.info.get("held_out")
+            if ho:
+                lines.append(
+                    f"    margin {ho['margin']:.3g}: {ho['rule']} (factors "
+                    f"{np.round(ho['factors'], 2).tolist()})"
+                )
         adv = r.get("advice")
         if adv:
             lines.append(f"  observer for this robot and log: {adv['observer']}_modified")
@@ -439,9 +445,11 @@ def _detection_thresholds(model, gains, clean, vel, response_time, smoothing) ->
     of the modified observer with the chosen gains on the calibrated model
     (:meth:`ndob.DetectionThresholds.learn_runs`, its defaults; the first 5 response times
     of every log, the observer's start transient, are skipped), with the calibrated
-    friction's breakaway band as the stiction at rest (:func:`ndob.detection.friction_band`)."""
-    from ..detection import DetectionThresholds, friction_band
+    friction's breakaway band as the stiction at rest (:func:`ndob.detection.friction_band`),
+    the margin from held-out blocks of the logs (:func:`.thresholds.learn_thresholds`)."""
+    from ..detection import friction_band
     from ..replay import replay
+    from .thresholds import learn_thresholds
 
     band = friction_band(model)
     out: dict[str, Any] = {}
@@ -452,7 +460,7 @@ def _detection_thresholds(model, gains, clean, vel, response_time, smoothing) ->
             frame = CleanLog(c.t, c.q, c.tau, dq, len(c.t), 0).to_frame()
             res = replay(frame, model, name, gains=g, modified=True, contact=False, warn=False)
             runs.append((res.t, res.tau_ext, res.velocity))
-        out[name] = DetectionThresholds.learn_runs(
+        out[name] = learn_thresholds(
             runs, skip=5.0 * float(response_time), stiction=band, smoothing=smoothing
         )
     return out

@@ -1,0 +1,180 @@
+"""Detection thresholds whose margin is learned on held-out blocks of the training logs.
+
+:meth:`ndob.DetectionThresholds.learn_runs` sets the thresholds to ``margin`` x the
+envelope of the contact-free residual it is given; a fixed margin (2) holds on the data it
+was learned from but not necessarily on a new log of the same robot: the residual of a
+calibrated model is larger away from the training motion (poses, speeds it did not see).
+:func:`learn_thresholds` measures how much larger:
+
+1. every training run is cut (after its start transient ``skip``) into ``blocks``
+   contiguous time blocks, pooled over the logs;
+2. for each block, thresholds are learned with margin 1 on all other blocks, and the
+   smallest factor k_b that leaves the held-out block without an event (the detector run
+   over the block, bisection on k: every threshold term scales with the margin) is found;
+3. the margin is ``max(margin, safety x max_b k_b)``, and the thresholds are learned on all
+   blocks with it.
+
+A held-out block holds motion the others may not, as a new log does, so max_b k_b is what
+a new log of similar motion needs; ``safety`` (1.25) covers that the largest of a few
+blocks is an estimate. The factors per block, the margin and the rule go to the
+thresholds' ``info``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["learn_thresholds", "required_factor"]
+
+
+def _scaled(th: Any, k: float) -> Any:
+    return replace(
+        th,
+        high=tuple(k * np.asarray(th.high)),
+        low=tuple(k * np.asarray(th.low)),
+        speed=tuple(k * np.asarray(th.speed)),
+        accel=tuple(k * np.asarray(th.accel)),
+        stiction=tuple(k * np.asarray(th.stiction)) if th.stiction else (),
+    )
+
+
+def _events(th: Any, run: Sequence[Any]) -> int:
+    from ..detection import CollisionDetector
+
+    t, tau, dq = run[0], run[1], run[2] if len(run) > 2 else None
+    return CollisionDetector(th).detect(t, tau, dq).n_events
+
+
+def required_factor(th: Any, run: Sequence[Any], hi: float = 1e3, iters: int = 24) -> float:
+    """Smallest factor k on every threshold term of ``th`` with no event on ``run``.
+
+    Parameters
+    ----------
+    th
+        :class:`ndob.DetectionThresholds` (e.g. learned with margin 1).
+    run
+        ``(t, tau_ext, dq)``: s, N m, rad/s; a contact-free run.
+    hi
+        Largest factor tried; returned when even it raises an event.
+    iters
+        Bisection steps (relative precision about 2^-iters of the bracket in log space).
+
+    Returns
+    -------
+    float
+        k (1 or less when the thresholds already hold).
+
+    Raises
+    ------
+    InputError
+        From the detector on a malformed run.
+    """
+    lo_k, hi_k = 1e-3, float(hi)
+    if _events(_scaled(th, lo_k), run) == 0:
+        return lo_k
+    if _events(_scaled(th, hi_k), run) > 0:
+        return hi_k
+    for _ in range(iters):
+        mid = float(np.sqrt(lo_k * hi_k))
+        if _events(_scaled(th, mid), run) > 0:
+            lo_k = mid
+        else:
+            hi_k = mid
+    return hi_k
+
+
+def _blocks(runs, skip: float, blocks: int, min_samples: int) -> list[tuple]:
+    """Contiguous pieces of the runs after ``skip`` s; about ``blocks`` in all, longer
+    runs cut into more of them."""
+    kept = []
+    for run in runs:
+        t = np.asarray(run[0], float)
+        keep = t >= t[0] + skip
+        kept.append(tuple(None if x is None else np.asarray(x)[keep] for x in run))
+    sizes = np.array([len(r[0]) for r in kept], float)
+    share = np.maximum(np.round(blocks * sizes / max(sizes.sum(), 1.0)), 1).astype(int)
+    out = []
+    for r, k in zip(kept, share, strict=True):
+        k = int(min(k, max(len(r[0]) // min_samples, 1)))
+        for idx in np.array_split(np.arange(len(r[0])), k):
+            if len(idx) >= min_samples:
+                out.append(tuple(None if x is None else x[idx] for x in r))
+    return out
+
+
+def learn_thresholds(
+    runs: Sequence[Sequence[Any]],
+    *,
+    skip: float = 0.0,
+    blocks: int = 5,
+    margin: float = 2.0,
+    safety: float = 1.25,
+    min_samples: int = 40,
+    **options: Any,
+) -> Any:
+    """Thresholds learned from contact-free runs with a margin from held-out blocks.
+
+    Parameters
+    ----------
+    runs
+        ``(t, tau_ext, dq)`` per training log: s, N m, rad/s.
+    skip
+        s dropped at the start of every run (the observer's start transient).
+    blocks
+        About how many held-out blocks (over all runs).
+    margin
+        The smallest margin used (the learning's default, 2).
+    safety
+        Factor on the largest held-out block's requirement.
+    min_samples
+        Fewest samples in a block; runs too short for two blocks give the plain margin.
+    **options
+        Passed on to :meth:`ndob.DetectionThresholds.learn_runs` (``stiction``,
+        ``smoothing``, ...).
+
+    Returns
+    -------
+    DetectionThresholds
+        ``info`` holds ``held_out``: the factor of every block, the margin and the rule.
+
+    Raises
+    ------
+    InputError
+        On a bad ``blocks``, ``margin`` or ``safety`` (and from the learning).
+    """
+    from ..detection import DetectionThresholds
+
+    if isinstance(blocks, bool) or not isinstance(blocks, int) or blocks < 2:
+        raise InputError(f"blocks: expected an integer >= 2, got {blocks!r}")
+    for name, v in (("margin", margin), ("safety", safety)):
+        if not (isinstance(v, int | float) and np.isfinite(v) and v >= 1):
+            raise InputError(f"{name}: expected a number >= 1, got {v!r}")
+    pieces = _blocks(runs, float(skip), blocks, min_samples)
+    factors: list[float] = []
+    if len(pieces) >= 2:
+        for b, held in enumerate(pieces):
+            rest = [p for i, p in enumerate(pieces) if i != b]
+            th1 = DetectionThresholds.learn_runs(rest, margin=1.0, **options)
+            factors.append(required_factor(th1, held))
+    need = safety * max(factors) if factors else 0.0
+    m = max(float(margin), need)
+    th = DetectionThresholds.learn_runs(runs, skip=skip, margin=m, **options)
+    info = dict(th.info)
+    info["held_out"] = {
+        "blocks": len(factors),
+        "factors": factors,
+        "margin": m,
+        "rule": (
+            f"max({margin:g}, {safety:g} x the largest factor a held-out block needs for no "
+            "event with thresholds learned on the other blocks)"
+            if factors
+            else f"too few samples for two blocks: margin {margin:g}"
+        ),
+    }
+    return replace(th, info=info)
