@@ -53,6 +53,20 @@ def main() -> None:
         print("viscous (N m s/rad):", [round(x, 2) for x in f.viscous])
         print("coulomb (N m):", [round(x, 2) for x in f.coulomb])
         print("offset (N m):", [round(x, 2) for x in f.offset])
+        # held-out free motion: every observer with the file's gains and thresholds, after
+        # the 0.5 s `ndob detect` leaves for the observer to settle
+        for name, th in res.detection.items():
+            run = ndob.replay(val, m, f"{name}_modified", gains=res.gains[name],
+                              contact=False, warn=False)  # fmt: skip
+            keep = run.t >= run.t[0] + 0.5  # `ndob detect`'s default --settle
+            det = ndob.CollisionDetector(th).detect(
+                run.t[keep], run.tau_ext[keep], run.velocity[keep]
+            )
+            peak = max((max(map(abs, e.peak_torque)) for e in det.events), default=0.0)
+            starts = [round(float(e.t_start - run.t[0]), 3) for e in det.events]
+            print(
+                f"held-out events, {name}: {det.n_events} (largest peak {peak:.3g} N m, at {starts} s)"
+            )
         print(f"wrote {args.out}")
 
 

@@ -546,3 +546,18 @@ def test_threshold_margin_from_held_out_blocks_covers_a_new_log():
     assert CollisionDetector(th).detect(t2, new).n_events == 0
     flat = np.sin(2 * np.pi * np.array([0.7, 1.3]) * t[:, None])
     assert learn_thresholds([(t, flat)], blocks=5).info["held_out"]["margin"] == 2.0
+
+
+def test_fold_models_are_fitted_without_their_block(setup):
+    """Each cross-validation fold's model did not see its block: its residual there is
+    above the final model's (which saw it), and below the URDF's."""
+    base, _, _, _, ptr, _, ident = setup
+    assert len(ident.folds) == 5
+    r_full = residuals(ident.model, ptr)
+    r_base = residuals(base, ptr)
+    for i, (log, t0, t1, _) in enumerate(ident.folds):
+        assert log == 0 and ptr.t[0] <= t0 < t1 <= ptr.t[-1]
+        sel = (ptr.t >= t0) & (ptr.t <= t1)
+        r_fold = residuals(ident.fold_model(i), ptr)[sel]
+        rms = [float(np.sqrt(np.mean(r**2))) for r in (r_full[sel], r_fold, r_base[sel])]
+        assert rms[0] < rms[1] < 0.5 * rms[2], rms

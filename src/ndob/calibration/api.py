@@ -433,36 +433,59 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
     stages["evaluation"] = time.perf_counter() - start - sum(stages.values())
     report["timing"] = log_timing(clean)
     report["advice"] = advise(report["timing"], report["false_torque_rms"], report["gains"])
-    detection = _detection_thresholds(new, gains, clean, vel, response_time, smoothing)
+    detection = _detection_thresholds(new, gains, clean, vel, response_time, smoothing, ident)
     stages["detection"] = time.perf_counter() - start - sum(stages.values())
     report["stages_s"] = stages
     report["elapsed_s"] = time.perf_counter() - start
     return CalibrationResult(new, gains, report, choices, ident, detection)
 
 
-def _detection_thresholds(model, gains, clean, vel, response_time, smoothing) -> dict[str, Any]:
+def _detection_thresholds(model, gains, clean, vel, response_time, smoothing,
+                          ident=None) -> dict[str, Any]:  # fmt: skip
     """Thresholds per observer learned from the contact-free training logs: the residual
     of the modified observer with the chosen gains on the calibrated model
     (:meth:`ndob.DetectionThresholds.learn_runs`, its defaults; the first 5 response times
     of every log, the observer's start transient, are skipped), with the calibrated
     friction's breakaway band as the stiction at rest (:func:`ndob.detection.friction_band`),
-    the margin from held-out blocks of the logs (:func:`.thresholds.learn_thresholds`)."""
+    the margin from held-out blocks of the logs (:func:`.thresholds.learn_thresholds`): with
+    ``ident``'s cross-validation folds, each block's residual is that of the model fitted
+    without it."""
     from ..detection import friction_band
     from ..replay import replay
     from .thresholds import learn_thresholds
 
     band = friction_band(model)
+    skip = 5.0 * float(response_time)
+    frames = [CleanLog(c.t, c.q, c.tau, _prepared_for(c, clean, vel), len(c.t), 0) for c in clean]
+    fold_models = [ident.fold_model(i) for i in range(len(ident.folds))] if ident else []
     out: dict[str, Any] = {}
     for name, g in gains.items():
-        runs = []
-        for c in clean:
-            dq = _prepared_for(c, clean, vel)
-            frame = CleanLog(c.t, c.q, c.tau, dq, len(c.t), 0).to_frame()
-            res = replay(frame, model, name, gains=g, modified=True, contact=False, warn=False)
-            runs.append((res.t, res.tau_ext, res.velocity))
-        out[name] = learn_thresholds(
-            runs, skip=5.0 * float(response_time), stiction=band, smoothing=smoothing
-        )
+
+        def run(m, c, lo=-np.inf, hi=np.inf, g=g, name=name):
+            sel = (c.t >= lo - skip) & (c.t <= hi)
+            f = CleanLog(c.t[sel], c.q[sel], c.tau[sel], c.dq[sel], int(sel.sum()), 0)
+            res = replay(f.to_frame(), m, name, gains=g, modified=True, contact=False,
+                         warn=False)  # fmt: skip
+            keep = res.t >= res.t[0] + skip
+            return res.t[keep], res.tau_ext[keep], res.velocity[keep]
+
+        runs = [run(model, c) for c in frames]
+        folds = None
+        if fold_models:
+            folds = []
+            for (log, t0, t1, _), fm in zip(ident.folds, fold_models, strict=True):
+                rest = []
+                for i, r in enumerate(runs):
+                    if i != log:
+                        rest.append(r)
+                        continue
+                    for sel in (r[0] < t0, r[0] > t1):
+                        if sel.any():
+                            rest.append(tuple(x[sel] for x in r))
+                held = run(fm, frames[log], t0, t1)
+                inside = held[0] >= t0
+                folds.append((rest, tuple(x[inside] for x in held)))
+        out[name] = learn_thresholds(runs, stiction=band, smoothing=smoothing, folds=folds)
     return out
 
 

@@ -159,6 +159,30 @@ class Identification:
     #: the cross-validation that chose ``ridge`` (None: given, or too few blocks)
     ridge_selection: RidgeSelection | None = None
     ridge_rule: str = "given"
+    #: per held-out block of the cross-validation: (log index, t_start s, t_stop s, theta
+    #: of the fit on the other blocks at the chosen ridge, made consistent; no Stribeck term)
+    folds: tuple[tuple[int, float, float, np.ndarray], ...] = ()
+    sharpness: float = 100.0
+
+    def fold_model(self, i: int) -> CalibratedModel:
+        """The model fitted without held-out block ``i`` (see :attr:`folds`).
+
+        Parameters
+        ----------
+        i
+            Index into :attr:`folds`.
+
+        Returns
+        -------
+        CalibratedModel
+
+        Raises
+        ------
+        IndexError
+            If there is no such fold.
+        """
+        theta = self.folds[i][3]
+        return _model(self.model.base, theta, None, self.sharpness, None)
 
     def summary(self) -> dict:
         sel = self.ridge_selection
@@ -388,6 +412,7 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name) -> Id
     theta, h, rhs, gs = _solve(ne, w, prior, scale, ridge)
     linear = theta.copy()
     theta, how = _consistent(theta.copy(), n, h, rhs, prior, scale)
+    folds = _fold_fits([x.subset(core) for x in parts], layout, logs, w, prior, scale, ridge)
     # a Stribeck term is kept when, after the consistency step, it lowers the weighted residual
     cost = float(w @ ne.rms(theta) ** 2)
     vs_best = None
@@ -429,7 +454,32 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name) -> Id
         stribeck_velocity=vs_best,
         ridge_selection=selection,
         ridge_rule=rule,
+        folds=folds,
+        sharpness=sharpness,
     )
+
+
+def _fold_fits(parts, layout, logs, w, prior, scale, ridge):
+    """(log, t_start, t_stop, consistent theta) of the fit without each held-out block."""
+    if len(layout.folds) < 2:
+        return ()
+    n = parts[0].g.shape[0]
+    total = parts[0]
+    for part in parts[1:]:
+        total = total + part
+    out = []
+    for test, left_out in layout.folds:
+        ne = NormalEquations(*total.b.shape)
+        ne.g = total.g - sum(parts[i].g for i in left_out)
+        ne.b = total.b - sum(parts[i].b for i in left_out)
+        ne.c = total.c - sum(parts[i].c for i in left_out)
+        ne.count = total.count - sum(parts[i].count for i in left_out)
+        theta, h, rhs, _ = _solve(ne, w, prior, scale, ridge)
+        theta = _consistent(theta.copy(), n, h, rhs, prior, scale)[0]
+        log, start, stop = layout.spans[test]
+        t = logs[log].t
+        out.append((log, float(t[start]), float(t[stop - 1]), theta))
+    return tuple(out)
 
 
 def _cross_validated(parts, folds, w, prior, scale) -> tuple[float, RidgeSelection | None, str]:

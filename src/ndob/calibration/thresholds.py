@@ -18,6 +18,13 @@ A held-out block holds motion the others may not, as a new log does, so max_b k_
 a new log of similar motion needs; ``safety`` (1.25) covers that the largest of a few
 blocks is an estimate. The factors per block, the margin and the rule go to the
 thresholds' ``info``.
+
+The residual of a held-out block is only honest if the *model* did not see the block
+either: ``ndob.calibrate`` passes ``folds``, each (the training runs' residual outside the
+block, with the model fitted on all data; the block's residual with the model fitted
+without it: :meth:`ndob.calibration.Identification.fold_model`, the cross-validation of
+the prior weight). Without ``folds`` the blocks are cut from ``runs`` (the observer's
+residual with one model on all blocks: only the observer's part is held out).
 """
 
 from __future__ import annotations
@@ -116,6 +123,7 @@ def learn_thresholds(
     margin: float = 2.0,
     safety: float = 1.25,
     min_samples: int = 40,
+    folds: Sequence[tuple[Sequence[Sequence[Any]], Sequence[Any]]] | None = None,
     **options: Any,
 ) -> Any:
     """Thresholds learned from contact-free runs with a margin from held-out blocks.
@@ -134,6 +142,9 @@ def learn_thresholds(
         Factor on the largest held-out block's requirement.
     min_samples
         Fewest samples in a block; runs too short for two blocks give the plain margin.
+    folds
+        (training runs, held-out run) per held-out block, instead of blocks cut from
+        ``runs``; ``skip`` is not applied to them (cut the transients beforehand).
     **options
         Passed on to :meth:`ndob.DetectionThresholds.learn_runs` (``stiction``,
         ``smoothing``, ...).
@@ -155,13 +166,17 @@ def learn_thresholds(
     for name, v in (("margin", margin), ("safety", safety)):
         if not (isinstance(v, int | float) and np.isfinite(v) and v >= 1):
             raise InputError(f"{name}: expected a number >= 1, got {v!r}")
-    pieces = _blocks(runs, float(skip), blocks, min_samples)
+    if folds is None:
+        pieces = _blocks(runs, float(skip), blocks, min_samples)
+        folds = [([p for i, p in enumerate(pieces) if i != b], held)
+                 for b, held in enumerate(pieces)] if len(pieces) >= 2 else []  # fmt: skip
     factors: list[float] = []
-    if len(pieces) >= 2:
-        for b, held in enumerate(pieces):
-            rest = [p for i, p in enumerate(pieces) if i != b]
-            th1 = DetectionThresholds.learn_runs(rest, margin=1.0, **options)
-            factors.append(required_factor(th1, held))
+    for rest, held in folds:
+        rest = [r for r in rest if len(r[0]) >= min_samples]
+        if not rest or len(held[0]) < min_samples:
+            continue
+        th1 = DetectionThresholds.learn_runs(rest, margin=1.0, **options)
+        factors.append(required_factor(th1, held))
     need = safety * max(factors) if factors else 0.0
     m = max(float(margin), need)
     th = DetectionThresholds.learn_runs(runs, skip=skip, margin=m, **options)
