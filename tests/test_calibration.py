@@ -561,3 +561,51 @@ def test_fold_models_are_fitted_without_their_block(setup):
         r_fold = residuals(ident.fold_model(i), ptr)[sel]
         rms = [float(np.sqrt(np.mean(r**2))) for r in (r_full[sel], r_fold, r_base[sel])]
         assert rms[0] < rms[1] < 0.5 * rms[2], rms
+
+
+S_TRUE = np.array([1.08, 0.93, 1.05, 0.9, 1.12, 0.95])  # true torque / logged torque
+
+
+def _drive_scaled(frame):
+    out = frame.copy()
+    for j in range(6):
+        out[f"tau{j + 1}"] = out[f"tau{j + 1}"] / S_TRUE[j]
+    return out
+
+
+def test_drive_gains_identified_and_pinned_by_a_known_payload(setup):
+    """A robot whose drives' gains are 7-12 % off: the URDF's inertial parameters (10-30 %
+    off the truth here) fix the common scale to within 15 %; a second log carrying a known
+    3 kg payload (CoM unknown) fixes joints 2-4, the ones it loads by gravity, within 2 %
+    and shrinks their uncertainty; the reported standard deviations cover the errors."""
+    from ndob.calibration import identify as ident_fn
+
+    base, truth, train, *_ = setup
+    ptr = prepare(_drive_scaled(train), 6, torque="sampled")
+    free = ident_fn([ptr], base, torque_scale=True, stribeck=False)
+    err = free.torque_scale / S_TRUE - 1
+    assert np.all(np.abs(err) < 0.15), err
+    assert np.all(np.abs(err) < 4 * free.torque_scale_std + 0.01), (err, free.torque_scale_std)
+    loaded = truth.copy(payload=Payload(3.0, (0.01, -0.02, 0.05), "tool0"))
+    pl = prepare(_drive_scaled(_log(loaded, 10.0, 5, amplitude=0.8, frequency=0.15)), 6,
+                 torque="sampled")  # fmt: skip
+    both = ident_fn([ptr], base, torque_scale=True, stribeck=False, payload_logs=[pl],
+                    payload_mass=3.0, payload_frame="tool0")  # fmt: skip
+    err2 = both.torque_scale / S_TRUE - 1
+    assert np.all(np.abs(err2[1:4]) < 0.02) and np.all(np.abs(err2) < 0.12), err2
+    assert np.all(both.torque_scale_std[1:3] < 0.3 * free.torque_scale_std[1:3])
+    np.testing.assert_allclose(both.payload_com, (0.01, -0.02, 0.05), atol=0.015)
+    # the correction travels with the model: replaying the logged torque with it equals
+    # replaying the corrected torque without it
+    m = free.model
+    assert np.allclose(m.torque_scale, free.torque_scale)
+    again = CalibratedModel.from_dict(json.loads(json.dumps(m.to_dict())))
+    assert np.allclose(again.torque_scale, m.torque_scale)
+    short = _drive_scaled(train.iloc[:600])
+    fixed = short.copy()
+    for j in range(6):
+        fixed[f"tau{j + 1}"] *= m.torque_scale[j]
+    a = ndob.replay(short, m, "gmob_modified", gain=40.0, contact=False, warn=False)
+    b = ndob.replay(fixed, m.copy(torque_scale=None), "gmob_modified", gain=40.0,
+                    contact=False, warn=False)  # fmt: skip
+    np.testing.assert_allclose(a.tau_ext, b.tau_ext, atol=1e-9)

@@ -344,6 +344,8 @@ def replay(
     if isinstance(log, (str, os.PathLike)):
         log = read_log(log)
     data = log_arrays(log, n, need_velocity=needs_velocity, observer=label)
+    if getattr(model, "torque_scale", None) is not None:  # a calibration's drive-gain correction
+        data = dataclasses.replace(data, tau=data.tau * model.torque_scale)
     check_joint_range(data.q, model, t=data.t)
     gaps, dt_median = find_gaps(data.t, gap_factor, warn)
     shortcuts = {"y": y, "a_v": a_v, "gain": gain, "beta": beta, "alpha_v": alpha_v,

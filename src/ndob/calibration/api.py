@@ -81,6 +81,20 @@ class CalibrationResult:
             lines.append(f"  left at the prior ({len(left)}): {', '.join(left[:8])}"
                          + (" ..." if len(left) > 8 else ""))  # fmt: skip
             lines.append(_ridge_text(ident))
+            if ident.get("torque_scale") is not None:
+                ts, sd = ident["torque_scale"], ident["torque_scale_std"]
+                lines.append(
+                    "  drive-gain correction (multiplies the torque as read, i.e. after any "
+                    "--torque-scale): " + ", ".join(
+                        f"{a:.4g} +- {b:.2g}" for a, b in zip(ts, sd, strict=True))
+                    + (" (scale fixed by the known payload)" if ident.get("known_payload_com")
+                       is not None else " (scale fixed by the URDF's inertial parameters)")
+                )  # fmt: skip
+            if ident.get("known_payload_com") is not None:
+                lines.append(
+                    "  known payload's CoM (identified with the robot): "
+                    f"{np.round(ident['known_payload_com'], 4).tolist()} m"
+                )
         for split, res in r.get("residual_rms", {}).items():
             b = np.round(res["before"], 3).tolist()
             a = np.round(res["after"], 3).tolist()
@@ -313,6 +327,9 @@ def calibrate(
     gain_samples: int = 5000,
     smoothing: float = 0.0,
     stability: str = "paper",
+    torque_scale: bool = False,
+    payload_logs: Any = None,
+    known_payload: float | None = None,
 ) -> CalibrationResult:
     """Calibrate ``model`` to the robot that recorded the free-motion ``logs``.
 
@@ -338,6 +355,14 @@ def calibrate(
     smoothing
         s, the collision detector's low-pass on tau_ext for the stored detection thresholds
         (:attr:`ndob.DetectionThresholds.smoothing`; 0: none).
+    torque_scale
+        Also identify a per-joint drive-gain correction s (the joint torque is s x the
+        log's torque as read, after any ``torque_scale`` of the reader): see
+        :func:`ndob.calibration.identify`; stored in CAL.json and applied by every replay
+        with the calibrated model.
+    payload_logs, known_payload
+        Logs of the robot carrying a payload of ``known_payload`` kg at ``frame`` (CoM
+        unknown): identified with the robot, they fix the drive gains' scale.
     stability
         ``"paper"`` (default): the velocity-free observer's (y, a_v) and Mohammadi's y are
         chosen within the paper's stability conditions (Sec. 3.3,
@@ -365,11 +390,12 @@ def calibrate(
     with threadpool_limits(limits=1, user_api="blas"):
         return _calibrate(logs, model, validate, torque, response_time, payload, frame,
                           observers, ridge, window, gain_samples, smoothing,
-                          stability)  # fmt: skip
+                          stability, torque_scale, payload_logs, known_payload)  # fmt: skip
 
 
 def _calibrate(logs, model, validate, torque, response_time, payload, frame, observers,
-               ridge, window, gain_samples, smoothing, stability) -> CalibrationResult:  # fmt: skip
+               ridge, window, gain_samples, smoothing, stability, torque_scale=False,
+               payload_logs=None, known_payload=None) -> CalibrationResult:  # fmt: skip
     start = time.perf_counter()
     ridge = check_ridge(ridge)
     if stability not in ("paper", "data"):
@@ -381,6 +407,13 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
     n = base.n
     clean = [clean_log(x, n) for x in train]
     prep = [prepare(c, n, torque=torque, window=window) for c in clean]
+    loaded = _logs(payload_logs, "payload_logs")
+    if bool(loaded) != (known_payload is not None):
+        raise InputError("payload_logs and known_payload (kg) go together")
+    if loaded and (payload or frame is None):
+        raise InputError("known_payload: needs frame= (where the payload is) and payload=False")
+    lclean = [clean_log(x, n) for x in loaded]
+    lprep = [prepare(c, n, torque=torque, window=window) for c in lclean]
     vclean = [clean_log(x, n) for x in val]
     vprep = [prepare(c, n, torque=torque, window=window) for c in vclean]
     report: dict[str, Any] = {
@@ -400,9 +433,11 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
         before = calibrated
         report["payload"] = info
     else:
-        if frame is not None:
-            raise InputError("frame= applies to payload=True only")
-        ident = identify(prep, base, ridge=ridge)
+        if frame is not None and not loaded:
+            raise InputError("frame= applies to payload=True or a known_payload only")
+        ident = identify(prep, base, ridge=ridge, torque_scale=torque_scale,
+                         payload_logs=lprep, payload_mass=known_payload,
+                         payload_frame=frame)  # fmt: skip
         new = ident.model
         before = base
         report["identification"] = ident.summary()
@@ -413,8 +448,13 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
     vel = [_velocities(c, p) for c, p in zip(clean, prep, strict=True)]
     stages = {"identification": time.perf_counter() - start}
     tuning = _tuning(new.rigid(), float(response_time), prep)
+    # the gain search replays the rigid model (no correction of its own): scaled torques
+    scaled = clean
+    if new.torque_scale is not None:
+        scaled = [CleanLog(c.t, c.q, c.tau * new.torque_scale, c.dq, c.rows_in, c.rows_dropped)
+                  for c in clean]  # fmt: skip
     choices = choose_gains(
-        new, clean, vel, response_time_bound=response_time, observers=observers,
+        new, scaled, vel, response_time_bound=response_time, observers=observers,
         max_samples=gain_samples, limits=StabilityLimits.from_tuning(tuning),
         stability=stability,
     )  # fmt: skip

@@ -163,6 +163,13 @@ class Identification:
     #: of the fit on the other blocks at the chosen ridge, made consistent; no Stribeck term)
     folds: tuple[tuple[int, float, float, np.ndarray], ...] = ()
     sharpness: float = 100.0
+    #: (n,) identified drive-gain corrections and their standard deviations (None: not
+    #: identified)
+    torque_scale: np.ndarray | None = None
+    torque_scale_std: np.ndarray | None = None
+    #: m, the known payload's CoM in its frame (None: no known payload)
+    payload_com: np.ndarray | None = None
+    drive_rounds: int = 0
 
     def fold_model(self, i: int) -> CalibratedModel:
         """The model fitted without held-out block ``i`` (see :attr:`folds`).
@@ -182,7 +189,8 @@ class Identification:
             If there is no such fold.
         """
         theta = self.folds[i][3]
-        return _model(self.model.base, theta, None, self.sharpness, None)
+        return _model(self.model.base, theta, None, self.sharpness, None,
+                      self.model.torque_scale)  # fmt: skip
 
     def summary(self) -> dict:
         sel = self.ridge_selection
@@ -197,6 +205,11 @@ class Identification:
             "samples": self.samples,
             "stribeck_velocity": self.stribeck_velocity,
             "left_at_prior": list(self.unexcited),
+            "torque_scale": None if self.torque_scale is None else self.torque_scale.tolist(),
+            "torque_scale_std": (
+                None if self.torque_scale_std is None else self.torque_scale_std.tolist()
+            ),
+            "known_payload_com": None if self.payload_com is None else self.payload_com.tolist(),
         }
 
 
@@ -218,21 +231,78 @@ def _prior(base: UrdfModel, stribeck: bool = False) -> tuple[np.ndarray, np.ndar
 
 
 def _accumulate(
-    model: UrdfModel, logs: Sequence[Prepared], sharpness: float, vs: Sequence[float]
-) -> tuple[list[NormalEquations], Pieces]:
+    model: UrdfModel, logs: Sequence[Prepared], sharpness: float, vs: Sequence[float],
+    extra: _Extra | None = None,
+) -> tuple[list[NormalEquations], Pieces]:  # fmt: skip
     """Normal equations of every block and guard of every log (:func:`.ridge.pieces`);
-    their sum is the whole data's."""
+    their sum is the whole data's. With a known payload (``extra``): 4 more columns, the
+    payload's first-moment columns and its mass column (the regressor columns of the body
+    that carries it), on the logs with the payload only."""
     n = model.n
+    e = 0 if extra is None else extra.columns
     layout = pieces([p.n_samples for p in logs], max(p.window for p in logs))
     parts = []
     for log, start, stop in layout.spans:
         p = logs[log]
-        ne = NormalEquations(n, (14 + len(vs)) * n)
+        ne = NormalEquations(n, (14 + len(vs)) * n + e)
         for s in range(start, stop, _CHUNK):
             sl = slice(s, min(s + _CHUNK, stop))
-            ne.add(regressor(model, p.q[sl], p.dq[sl], p.ddq[sl], sharpness, vs), p.tau[sl])
+            y = regressor(model, p.q[sl], p.dq[sl], p.ddq[sl], sharpness, vs)
+            if e:
+                y = np.concatenate([y, np.zeros((len(y), n, e))], axis=2)
+                if log in extra.payload_logs:
+                    b = 10 * (extra.payload_body - 1)
+                    y[:, :, -4:-1] = y[:, :, b + 1 : b + 4]
+                    y[:, :, -1] = y[:, :, b]
+            ne.add(y, p.tau[sl])
         parts.append(ne)
     return parts, layout
+
+
+@dataclass(frozen=True)
+class _Extra:
+    """A payload of known mass ``payload_mass`` (kg) on body ``payload_body`` (1-based
+    joint) in the logs ``payload_logs``: its 3 first moments m c are parameters (after the
+    model's), its mass column is known (:func:`_reduce`)."""
+
+    payload_body: int
+    payload_mass: float
+    payload_logs: tuple[int, ...]
+    columns: int = 4
+    parameters: int = 3
+
+
+def _reduce(ne: NormalEquations, g: np.ndarray, extra: _Extra | None) -> NormalEquations:
+    """Normal equations of tau_j = g_j (Y_j theta + m a_j) in theta: the regressor rows of
+    joint j times its drive factor g_j, the known mass column a moved to the target."""
+    out = NormalEquations(*ne.b.shape)
+    g2 = (g**2)[:, None, None]
+    if extra is None:
+        out.g, out.b, out.c = ne.g * g2, ne.b * g[:, None], ne.c.copy()
+    else:
+        m = extra.payload_mass
+        keep = np.arange(ne.b.shape[1] - 1)
+        ga = ne.g[:, keep, -1]
+        out = NormalEquations(ne.b.shape[0], len(keep))
+        out.g = ne.g[:, keep][:, :, keep] * g2
+        out.b = g[:, None] * (ne.b[:, keep] - g[:, None] * m * ga)
+        out.c = ne.c - 2 * g * m * ne.b[:, -1] + g**2 * m**2 * ne.g[:, -1, -1]
+    out.count = ne.count
+    return out
+
+
+def _drive_factors(ne: NormalEquations, theta: np.ndarray, extra: _Extra | None) -> np.ndarray:
+    """Per joint the g_j minimizing ||tau_j - g_j p_j||^2, p_j = Y_j theta (+ m a_j)."""
+    if extra is None:
+        pt = ne.b @ theta
+        pp = np.einsum("p,jpq,q->j", theta, ne.g, theta)
+    else:
+        m = extra.payload_mass
+        k = len(theta)
+        pt = ne.b[:, :k] @ theta + m * ne.b[:, -1]
+        pp = (np.einsum("p,jpq,q->j", theta, ne.g[:, :k, :k], theta)
+              + 2 * m * ne.g[:, :k, -1] @ theta + m**2 * ne.g[:, -1, -1])  # fmt: skip
+    return pt / np.maximum(pp, 1e-300)
 
 
 def _base_columns(gn: np.ndarray, tol: float = 1e-8) -> tuple[np.ndarray, float]:
@@ -270,8 +340,9 @@ def _body_ok(phi: np.ndarray, margin: float) -> bool:
 
 
 def _consistent(
-    theta: np.ndarray, n: int, h: np.ndarray, rhs: np.ndarray, prior: np.ndarray, scale: np.ndarray
-) -> tuple[np.ndarray, str]:
+    theta: np.ndarray, n: int, h: np.ndarray, rhs: np.ndarray, prior: np.ndarray,
+    scale: np.ndarray, free: int = 0,
+) -> tuple[np.ndarray, str]:  # fmt: skip
     """A physically consistent solution near the minimizer of the ridge objective
     (delta - delta0)^T h (delta - delta0), delta = (theta - prior) / scale.
 
@@ -284,6 +355,8 @@ def _consistent(
     """
     lo = np.zeros(len(theta) - 10 * n)
     lo[3 * n : 4 * n] = -np.inf  # rotor inertia, viscous, Coulomb, Stribeck >= 0; offset free
+    if free:
+        lo[len(lo) - free :] = -np.inf  # drive-gain corrections, payload first moments
     # positive definite with a margin: half the floor of _project, or of the prior body's
     # smallest / largest eigenvalue if lower. A body accepted just above 0 is nearly singular
     # and the others' re-fit tipped it over in a later round: the order of the rounds then
@@ -318,8 +391,8 @@ def _consistent(
     )
 
 
-def _consistent_theta(theta, h, rhs, *, n, prior, scale) -> np.ndarray:
-    return _consistent(theta, n, h, rhs, prior, scale)[0]
+def _consistent_theta(theta, h, rhs, *, n, prior, scale, free=0) -> np.ndarray:
+    return _consistent(theta, n, h, rhs, prior, scale, free)[0]
 
 
 def _project(phi: np.ndarray) -> np.ndarray:
@@ -338,16 +411,53 @@ def identify(
     rotor_inertia: bool = True,
     stribeck: bool = True,
     name: str | None = None,
+    torque_scale: bool = False,
+    payload_logs: Sequence[Prepared] = (),
+    payload_mass: float | None = None,
+    payload_frame: str | None = None,
 ) -> Identification:
     """Identify a :class:`CalibratedModel` of ``base`` from prepared free-motion logs.
 
-    ``ridge``: weight of the prior (see the module docstring), or ``"auto"``: chosen by
-    leave-one-block-out cross-validation on the training logs (:mod:`.ridge`; the ridge 1
-    when a log is too short for two blocks); ``sharpness`` (s/rad): of the
-    identified Coulomb law tanh(sharpness v); ``rotor_inertia=False`` keeps it at zero;
-    ``stribeck``: also fit a Stribeck dip exp(-(v / v_s)^2) tanh(sharpness v) per joint, with
-    v_s the one of :data:`STRIBECK_VELOCITIES` that fits the logs best (kept only if it
-    lowers the weighted residual).
+    Parameters
+    ----------
+    logs
+        Prepared free-motion logs (:func:`ndob.calibration.prepare`).
+    base
+        The URDF model whose parameters are the prior.
+    ridge
+        Weight of the prior (see the module docstring), or ``"auto"``: chosen by
+        leave-one-block-out cross-validation on the training logs (:mod:`.ridge`; the ridge
+        1 when a log is too short for two blocks).
+    sharpness
+        s/rad, of the identified Coulomb law tanh(sharpness v).
+    rotor_inertia
+        False keeps it at zero.
+    stribeck
+        Also fit a Stribeck dip exp(-(v / v_s)^2) tanh(sharpness v) per joint, with v_s the
+        one of :data:`STRIBECK_VELOCITIES` that fits the logs best (kept only if it lowers
+        the weighted residual).
+    name
+        The calibrated model's name.
+    torque_scale
+        Also identify a per-joint drive-gain correction s_j (tau_true = s_j x the logged
+        torque, prior 1 +- 1): the data fix the ratios between joints, the prior on the
+        URDF's inertial parameters the common scale (the friction and rotor-inertia
+        priors, 0 for most URDFs, are widened 20x so that they do not pull the scale
+        down), a known payload (``payload_logs``) fixes it absolutely on the joints it loads.
+    payload_logs, payload_mass, payload_frame
+        Logs of the same robot carrying a payload of known mass (kg) at the frame: the
+        payload's first moments (a point mass) are fitted with the robot's parameters.
+
+    Returns
+    -------
+    Identification
+
+    Raises
+    ------
+    ModelError
+        If ``base`` is not a Pinocchio (URDF) model.
+    InputError
+        On no logs, a bad ridge or payload option.
     """
     if not isinstance(base, UrdfModel):
         raise ModelError(
@@ -359,8 +469,24 @@ def identify(
     from threadpoolctl import threadpool_limits
 
     # the matrices are small (~14 n columns): threaded BLAS only adds contention
+    extra = None
+    if payload_logs:
+        if payload_mass is None or payload_frame is None:
+            raise InputError("payload_logs: needs payload_mass (kg) and payload_frame")
+        mass = float(payload_mass)
+        if not (np.isfinite(mass) and mass > 0):
+            raise InputError(f"payload_mass: expected a mass > 0 kg, got {payload_mass!r}")
+        pm = base.pin_model
+        if not isinstance(payload_frame, str) or not pm.existFrame(payload_frame):
+            raise InputError(f"payload_frame: {payload_frame!r} is not a frame of {base.name!r}")
+        body = int(pm.frames[int(pm.getFrameId(payload_frame))].parentJoint)
+        if body == 0:
+            raise InputError(f"payload_frame {payload_frame!r} is fixed to the base")
+        extra = _Extra(body, mass, tuple(range(len(logs), len(logs) + len(payload_logs))))
     with threadpool_limits(limits=1, user_api="blas"):
-        return _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name)
+        return _identify(list(logs) + list(payload_logs), base, ridge, sharpness,
+                         rotor_inertia, stribeck, name, extra, payload_frame,
+                         bool(torque_scale))  # fmt: skip
 
 
 def check_ridge(ridge: object) -> float | str:
@@ -384,16 +510,41 @@ def check_ridge(ridge: object) -> float | str:
     return float(ridge)
 
 
-def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name) -> Identification:
+def _extend(base: UrdfModel, prior, scale, extra: _Extra | None, drive: bool):
+    """The prior and scale with the payload's first moments (prior 0, scale 0.1 m x its
+    mass) and, for drive factors, the friction and rotor-inertia prior widened 20x."""
+    n = base.n
+    scale = scale.copy()
+    if drive:
+        scale[10 * n :] *= 20.0
+    if extra is None:
+        return prior, scale
+    return (np.concatenate([prior, np.zeros(3)]),
+            np.concatenate([scale, np.full(3, 0.1 * extra.payload_mass)]))  # fmt: skip
+
+
+#: alternations of the drive-factor and parameter fits at most, and their tolerance
+_DRIVE_ROUNDS = 60
+_DRIVE_TOL = 1e-6
+
+
+def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name, extra=None,
+              payload_frame=None, drive=False) -> Identification:  # fmt: skip
     n = base.n
     candidates = STRIBECK_VELOCITIES if stribeck else ()
-    parts, layout = _accumulate(base, logs, sharpness, candidates)
+    parts, layout = _accumulate(base, logs, sharpness, candidates, extra)
     full = parts[0]
     for part in parts[1:]:
         full = full + part
-    core = np.arange(14 * n)
-    ne = full.subset(core)
-    prior, scale = _prior(base)
+    ec = 0 if extra is None else extra.columns
+    ep = 0 if extra is None else extra.parameters
+    total = full.b.shape[1]
+    tail = np.arange(total - ec, total)
+    core = np.r_[np.arange(14 * n), tail]
+    ones = np.ones(n)
+    raw = full.subset(core)
+    ne = _reduce(raw, ones, extra)
+    prior, scale = _extend(base, *_prior(base), extra, drive)
     if not rotor_inertia:
         scale[10 * n : 11 * n] = 1e-9
     window = max(p.window for p in logs)
@@ -407,28 +558,55 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name) -> Id
     # the ridge is chosen with the pass-2 weights; the Stribeck candidates below use it too
     selection, rule = None, "given"
     if ridge == "auto":
-        ridge, selection, rule = _cross_validated([x.subset(core) for x in parts], layout.folds,
-                                                  w, prior, scale)  # fmt: skip
+        ridge, selection, rule = _cross_validated(
+            [_reduce(x.subset(core), ones, extra) for x in parts], layout.folds, w, prior,
+            scale, ep,
+        )  # fmt: skip
     theta, h, rhs, gs = _solve(ne, w, prior, scale, ridge)
-    linear = theta.copy()
-    theta, how = _consistent(theta.copy(), n, h, rhs, prior, scale)
-    folds = _fold_fits([x.subset(core) for x in parts], layout, logs, w, prior, scale, ridge)
+    theta, how = _consistent(theta.copy(), n, h, rhs, prior, scale, ep)
+    g = ones
+    rounds = 0
+    step = np.inf
+    # alternate: drive factors given the parameters, parameters given the factors
+    while drive and rounds < _DRIVE_ROUNDS and step >= _DRIVE_TOL:
+        rounds += 1
+        g_new = _drive_factors(raw, theta, extra)
+        ne = _reduce(raw, g_new, extra)
+        theta, h, rhs, gs = _solve(ne, w, prior, scale, ridge)
+        theta, how = _consistent(theta.copy(), n, h, rhs, prior, scale, ep)
+        step = float(np.max(np.abs(g_new - g)))
+        g = g_new
+    linear = _solve(ne, w, prior, scale, ridge)[0]
+    folds = _fold_fits([_reduce(x.subset(core), g, extra) for x in parts], layout, logs, w,
+                       prior, scale, ridge, ep)  # fmt: skip
     # a Stribeck term is kept when, after the consistency step, it lowers the weighted residual
     cost = float(w @ ne.rms(theta) ** 2)
     vs_best = None
     scale0 = scale
     for c, vs in enumerate(candidates):
-        sub = full.subset(np.r_[np.arange(14 * n), np.arange((14 + c) * n, (15 + c) * n)])
-        pr, sc = _prior(base, stribeck=True)
-        sc[: 14 * n] = scale0
+        idx = np.r_[np.arange(14 * n), np.arange((14 + c) * n, (15 + c) * n), tail]
+        sub = _reduce(full.subset(idx), g, extra)
+        pr, sc = _extend(base, *_prior(base, stribeck=True), extra, drive)
+        sc[: 14 * n] = scale0[: 14 * n]
         sol = _solve(sub, w, pr, sc, ridge)
-        fixed, how_c = _consistent(sol[0].copy(), n, sol[1], sol[2], pr, sc)
+        fixed, how_c = _consistent(sol[0].copy(), n, sol[1], sol[2], pr, sc, ep)
         c_cost = float(w @ sub.rms(fixed) ** 2)
-        if c_cost < cost and np.any(fixed[14 * n :] > 0):
+        if c_cost < cost and np.any(fixed[14 * n : 15 * n] > 0):
             cost, vs_best, ne, prior, scale, how = c_cost, vs, sub, pr, sc, how_c
+            raw = full.subset(idx)
             (linear, h, rhs, gs), theta = sol, fixed
     resolution = np.diag(np.linalg.solve(h, gs))
     names = parameter_names(base, stribeck=vs_best is not None)
+    if extra is not None:
+        names += ("payload.mcx", "payload.mcy", "payload.mcz")
+    ts = ts_std = com = None
+    if drive:
+        ts, ts_std = 1.0 / g, _drive_std(raw, theta, g, w, scale, h, extra)
+    if extra is not None:
+        pm = base.pin_model
+        place = pm.frames[int(pm.getFrameId(payload_frame))].placement
+        c_joint = theta[-3:] / extra.payload_mass
+        com = np.array(place.rotation).T @ (c_joint - np.array(place.translation))
     gw = np.einsum("j,jpq->pq", w, ne.g)
     d = np.sqrt(np.diag(gw))
     active = d > 0
@@ -436,7 +614,7 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name) -> Id
     gn[np.ix_(active, active)] = gw[np.ix_(active, active)] / np.outer(d[active], d[active])
     cols, cond = _base_columns(gn)
     return Identification(
-        model=_model(base, theta, vs_best, sharpness, name),
+        model=_model(base, theta, vs_best, sharpness, name, ts),
         names=names,
         theta=theta,
         prior=prior,
@@ -456,10 +634,39 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name) -> Id
         ridge_rule=rule,
         folds=folds,
         sharpness=sharpness,
+        torque_scale=ts,
+        torque_scale_std=ts_std,
+        payload_com=com,
+        drive_rounds=rounds,
     )
 
 
-def _fold_fits(parts, layout, logs, w, prior, scale, ridge):
+def _drive_std(raw, theta, g, w, scale, h, extra) -> np.ndarray:
+    """Standard deviation of the corrections 1 / g_j from the Gauss-Newton normal matrix of
+    (prior-scaled parameters, g) at the solution (samples of unit variance per independent
+    sample, the prior as measurements)."""
+    n = len(g)
+    k = len(theta)
+    if extra is None:
+        gt = raw.g @ theta  # (n, p)
+        pp = np.einsum("p,jpq,q->j", theta, raw.g, theta)
+    else:
+        m = extra.payload_mass
+        gt = raw.g[:, :k, :k] @ theta + m * raw.g[:, :k, -1]
+        pp = (np.einsum("p,jpq,q->j", theta, raw.g[:, :k, :k], theta)
+              + 2 * m * raw.g[:, :k, -1] @ theta + m**2 * raw.g[:, -1, -1])  # fmt: skip
+    a = np.zeros((k + n, k + n))
+    a[:k, :k] = h
+    cross = (w * g)[:, None] * gt * scale[None, :]  # (n, p): d^2 / (d delta d g_j)
+    a[:k, k:] = cross.T
+    a[k:, :k] = cross
+    a[k:, k:] = np.diag(w * pp)
+    cov = np.linalg.inv(a)
+    std_g = np.sqrt(np.maximum(np.diag(cov)[k:], 0.0))
+    return std_g / g**2
+
+
+def _fold_fits(parts, layout, logs, w, prior, scale, ridge, free=0):
     """(log, t_start, t_stop, consistent theta) of the fit without each held-out block."""
     if len(layout.folds) < 2:
         return ()
@@ -475,24 +682,26 @@ def _fold_fits(parts, layout, logs, w, prior, scale, ridge):
         ne.c = total.c - sum(parts[i].c for i in left_out)
         ne.count = total.count - sum(parts[i].count for i in left_out)
         theta, h, rhs, _ = _solve(ne, w, prior, scale, ridge)
-        theta = _consistent(theta.copy(), n, h, rhs, prior, scale)[0]
+        theta = _consistent(theta.copy(), n, h, rhs, prior, scale, free)[0]
         log, start, stop = layout.spans[test]
         t = logs[log].t
         out.append((log, float(t[start]), float(t[stop - 1]), theta))
     return tuple(out)
 
 
-def _cross_validated(parts, folds, w, prior, scale) -> tuple[float, RidgeSelection | None, str]:
+def _cross_validated(
+    parts, folds, w, prior, scale, free=0
+) -> tuple[float, RidgeSelection | None, str]:
     """(ridge, selection, rule) of :func:`.ridge.choose_ridge`; the ridge 1 with no fold."""
     n = parts[0].g.shape[0]
-    fix = partial(_consistent_theta, n=n, prior=prior, scale=scale)
+    fix = partial(_consistent_theta, n=n, prior=prior, scale=scale, free=free)
     selection = choose_ridge(parts, folds, w, prior, scale, consistent=fix)
     if selection is None:
         return 1.0, None, "too few samples for two blocks: ridge 1"
     return selection.ridge, selection, selection.rule
 
 
-def _model(base: UrdfModel, theta: np.ndarray, vs_best, sharpness: float, name):
+def _model(base: UrdfModel, theta: np.ndarray, vs_best, sharpness: float, name, ts=None):
     n = base.n
     phi = theta[: 10 * n].reshape(n, 10)
     rotor, fv, fc, off = (theta[(10 + i) * n : (11 + i) * n] for i in range(4))
@@ -506,8 +715,9 @@ def _model(base: UrdfModel, theta: np.ndarray, vs_best, sharpness: float, name):
         sharpness=sharpness,
     )
     return CalibratedModel(
-        base, inertial=phi, rotor_inertia=np.maximum(rotor, 0.0), friction=law, name=name
-    )
+        base, inertial=phi, rotor_inertia=np.maximum(rotor, 0.0), friction=law, name=name,
+        torque_scale=ts,
+    )  # fmt: skip
 
 
 def _solve(ne: NormalEquations, w: np.ndarray, prior, scale, ridge: float):
@@ -538,4 +748,6 @@ def residuals(model, p: Prepared) -> np.ndarray:
                 for a, b, c in zip(p.q, p.dq, p.ddq, strict=True)
             ]
         )
-    return p.tau - pred.reshape(p.tau.shape)
+    scale = getattr(model, "torque_scale", None)  # a calibration's drive-gain correction
+    tau = p.tau if scale is None else p.tau * scale
+    return tau - pred.reshape(p.tau.shape)

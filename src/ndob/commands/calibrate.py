@@ -30,6 +30,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--payload", action="store_true", help="identify a payload (needs --frame)")
     p.add_argument("--frame", help="frame the payload is fixed to")
     p.add_argument(
+        "--drive-gains",
+        action="store_true",
+        help="also identify a per-joint drive-gain correction (torque = correction x the "
+        "torque as read, after --torque-scale); stored in the file and applied by every "
+        "replay with it",
+    )
+    p.add_argument(
+        "--known-payload",
+        type=float,
+        metavar="KG",
+        help="mass of a payload at --frame carried in the --payload-log logs (CoM unknown): "
+        "fixes the drive gains' scale",
+    )
+    p.add_argument("--payload-log", nargs="+", metavar="LOG", help="logs with the known payload")
+    p.add_argument(
         "--ridge",
         default="auto",
         metavar="auto|NUMBER",
@@ -74,6 +89,9 @@ def run(args: argparse.Namespace) -> int:
     # every log read like `ndob replay` reads it; a sampled torque becomes held there
     logs = [_read(args, path, model) for path in args.logs]
     validate = [_read(args, path, model) for path in args.validate or ()]
+    if (args.known_payload is None) != (not args.payload_log):
+        raise InputError("--known-payload KG and --payload-log LOG go together (with --frame)")
+    loaded = [_read(args, path, model) for path in args.payload_log or ()]
     res = calibrate(
         logs,
         model,
@@ -85,6 +103,9 @@ def run(args: argparse.Namespace) -> int:
         ridge=ridge,
         smoothing=args.smoothing,
         stability=args.stability,
+        torque_scale=args.drive_gains,
+        payload_logs=loaded or None,
+        known_payload=args.known_payload,
     )
     res.save(args.out)
     if args.plot:
@@ -93,6 +114,11 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(res.report, default=float))
     else:
         print(res.summary())
+        ts = res.model.torque_scale
+        if ts is not None and args.torque_scale is not None:
+            given = list(args.torque_scale) * (len(ts) if len(args.torque_scale) == 1 else 1)
+            eff = [round(float(a * b), 5) for a, b in zip(given, ts, strict=True)]
+            print(f"  effective drive gains = --torque-scale x correction: {eff}")
         print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
     return 0
 

@@ -172,6 +172,11 @@ class CalibratedModel(UrdfModel):
     gains
         Observer gains chosen with this calibration, by observer name (``{"gmob": {"gain":
         50.7}, ...}``, for the modified observers); kept as ``model.gains`` for replay.
+    torque_scale
+        (n,) identified drive-gain correction (> 0) or None (1): the joint torque is
+        torque_scale x the log's torque column as read (after the user's own
+        ``--torque-scale``); ``ndob.replay`` applies it to every log it replays with this
+        model.
     """
 
     def __init__(
@@ -185,6 +190,7 @@ class CalibratedModel(UrdfModel):
         base_spec: dict[str, Any] | None = None,
         name: str | None = None,
         gains: dict[str, dict[str, float]] | None = None,
+        torque_scale: object = None,
     ) -> None:
         import pinocchio as pin
 
@@ -229,6 +235,14 @@ class CalibratedModel(UrdfModel):
         self.rotor_inertia = rotor.copy()
         self.payload = payload
         self.gains = {str(k): dict(v) for k, v in (gains or {}).items()}
+        if torque_scale is not None:
+            ts = np.asarray(torque_scale, float)
+            if ts.shape != (n,) or not np.all(np.isfinite(ts)) or np.any(ts <= 0):
+                raise InputError(
+                    f"torque_scale: expected {n} finite factors > 0, got {np.ravel(ts).tolist()}"
+                )
+            torque_scale = ts.copy()
+        self.torque_scale = torque_scale
         super().__init__(
             pm,
             ee_frame=base.ee_frame,
@@ -254,7 +268,8 @@ class CalibratedModel(UrdfModel):
 
     def copy(self, **changes: object) -> CalibratedModel:  # type: ignore[override]
         """An independent instance; ``friction``, ``payload`` or ``name`` may be changed."""
-        allowed = {"friction", "payload", "name", "inertial", "rotor_inertia", "gains"}
+        allowed = {"friction", "payload", "name", "inertial", "rotor_inertia", "gains",
+                   "torque_scale"}  # fmt: skip
         unknown = set(changes) - allowed
         if unknown:
             raise InputError(
@@ -267,6 +282,7 @@ class CalibratedModel(UrdfModel):
             "payload": self.payload,
             "name": self.name,
             "gains": self.gains,
+            "torque_scale": self.torque_scale,
         }
         kw.update(changes)
         return CalibratedModel(self._base, base_spec=self.base_spec, **kw)
@@ -285,6 +301,7 @@ class CalibratedModel(UrdfModel):
             "rotor_inertia": self.rotor_inertia.tolist(),
             "friction": self.friction_params.to_dict(),
             "payload": None if self.payload is None else self.payload.to_dict(),
+            "torque_scale": None if self.torque_scale is None else self.torque_scale.tolist(),
         }
 
     @classmethod
@@ -307,6 +324,7 @@ class CalibratedModel(UrdfModel):
                 payload=None if payload is None else Payload.from_dict(payload),
                 base_spec=spec,
                 name=d.get("name"),
+                torque_scale=d.get("torque_scale"),
             )
         except (KeyError, TypeError) as exc:
             raise LogFormatError(f"{where}: not a valid calibration model: missing {exc}") from None
