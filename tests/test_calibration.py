@@ -609,3 +609,31 @@ def test_drive_gains_identified_and_pinned_by_a_known_payload(setup):
     b = ndob.replay(fixed, m.copy(torque_scale=None), "gmob_modified", gain=40.0,
                     contact=False, warn=False)  # fmt: skip
     np.testing.assert_allclose(a.tau_ext, b.tau_ext, atol=1e-9)
+
+
+def test_static_payload_estimate_from_a_few_poses(setup):
+    """Five poses held 1 s each (0.2 N m torque noise, the calibrated friction offset in
+    the torque): the gravity-only estimate gives the 2.5 kg payload within 5 % and its CoM
+    within 2 cm; one pose alone is refused."""
+    from ndob.calibration.payload import identify_payload_static
+
+    base, truth, *_, ident = setup
+    loaded = truth.copy(payload=Payload(2.5, (0.03, 0.0, 0.06), "tool0"))
+    poses = Q0 + np.array([[0, 0, 0, 0, 0, 0], [0, 0.3, -0.4, 0.8, 0, 0],
+                           [0, -0.2, 0.3, -0.6, 1.2, 0], [0, 0.1, 0, 0.4, -0.9, 1.5],
+                           [0, 0.4, -0.5, 1.4, 0.6, -1.0]])  # fmt: skip
+    t = np.arange(0.0, 5.0, 0.01)
+    q = poses[np.minimum((t // 1.0).astype(int), 4)]
+    z = np.zeros_like(q)
+    frame = simulate_free_motion(loaded, t, q, z, z, torque_noise=NOISE, seed=3)
+    # between the poses the robot moves: a speed above the static threshold
+    moving = (t % 1.0) > 0.95
+    for j in range(6):
+        frame.loc[moving, f"dq{j + 1}"] = 0.5
+    c = clean_log(frame, 6)
+    pl, info = identify_payload_static([c], ident.model, "tool0")
+    assert len(info["poses"]) == 5 and info["rank"] == 4
+    assert abs(pl.mass - 2.5) < 0.125, pl.mass
+    np.testing.assert_allclose(pl.com, (0.03, 0.0, 0.06), atol=0.02)
+    with pytest.raises(InputError, match="at least 2 poses"):
+        identify_payload_static([clean_log(frame.iloc[:100], 6)], ident.model, "tool0")

@@ -19,7 +19,7 @@ from ..models.urdf import UrdfModel
 from .advice import advise, log_timing
 from .gains import LN10, GainChoice, StabilityLimits, choose_gains, false_torque_rms
 from .identify import Identification, check_ridge, identify, residuals
-from .payload import identify_payload
+from .payload import identify_payload, identify_payload_static
 from .signals import CleanLog, Prepared, clean_log, prepare
 
 __all__ = ["CalibrationResult", "calibrate"]
@@ -92,7 +92,8 @@ class CalibrationResult:
                 )  # fmt: skip
             if ident.get("known_payload_com") is not None:
                 lines.append(
-                    "  known payload's CoM (identified with the robot): "
+                    f"  payload of the payload logs (identified with the robot): "
+                    f"{ident['payload_log_mass']:.4g} kg, CoM "
                     f"{np.round(ident['known_payload_com'], 4).tolist()} m"
                 )
         for split, res in r.get("residual_rms", {}).items():
@@ -103,6 +104,7 @@ class CalibrationResult:
             pl = r["payload"]
             lines.append(
                 f"  payload at {pl['frame']}: {pl['mass']:.4g} kg, CoM {np.round(pl['com'], 4).tolist()} m"
+                + (f" ({pl['method']}, {len(pl['poses'])} poses)" if "method" in pl else "")
             )
         for name, g in r.get("gains", {}).items():
             paper = g["paper"]
@@ -330,6 +332,7 @@ def calibrate(
     torque_scale: bool = False,
     payload_logs: Any = None,
     known_payload: float | None = None,
+    payload_method: str = "dynamic",
 ) -> CalibrationResult:
     """Calibrate ``model`` to the robot that recorded the free-motion ``logs``.
 
@@ -361,8 +364,14 @@ def calibrate(
         :func:`ndob.calibration.identify`; stored in CAL.json and applied by every replay
         with the calibrated model.
     payload_logs, known_payload
-        Logs of the robot carrying a payload of ``known_payload`` kg at ``frame`` (CoM
-        unknown): identified with the robot, they fix the drive gains' scale.
+        Logs of the robot carrying a payload at ``frame``, identified with the robot: with
+        ``known_payload`` (kg; CoM unknown) they fix the drive gains' scale, without it the
+        payload's mass and CoM are identified with the robot's parameters (report
+        ``identification.payload_log_mass``).
+    payload_method
+        With ``payload=True``: ``"dynamic"`` (the payload's regressor columns over the
+        whole logs) or ``"static"`` (a quick estimate from the poses the logs hold still,
+        gravity only: :func:`~ndob.calibration.payload.identify_payload_static`).
     stability
         ``"paper"`` (default): the velocity-free observer's (y, a_v) and Mohammadi's y are
         chosen within the paper's stability conditions (Sec. 3.3,
@@ -390,12 +399,14 @@ def calibrate(
     with threadpool_limits(limits=1, user_api="blas"):
         return _calibrate(logs, model, validate, torque, response_time, payload, frame,
                           observers, ridge, window, gain_samples, smoothing,
-                          stability, torque_scale, payload_logs, known_payload)  # fmt: skip
+                          stability, torque_scale, payload_logs, known_payload,
+                          payload_method)  # fmt: skip
 
 
 def _calibrate(logs, model, validate, torque, response_time, payload, frame, observers,
                ridge, window, gain_samples, smoothing, stability, torque_scale=False,
-               payload_logs=None, known_payload=None) -> CalibrationResult:  # fmt: skip
+               payload_logs=None, known_payload=None,
+               payload_method="dynamic") -> CalibrationResult:  # fmt: skip
     start = time.perf_counter()
     ridge = check_ridge(ridge)
     if stability not in ("paper", "data"):
@@ -408,8 +419,8 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
     clean = [clean_log(x, n) for x in train]
     prep = [prepare(c, n, torque=torque, window=window) for c in clean]
     loaded = _logs(payload_logs, "payload_logs")
-    if bool(loaded) != (known_payload is not None):
-        raise InputError("payload_logs and known_payload (kg) go together")
+    if known_payload is not None and not loaded:
+        raise InputError("known_payload (kg): needs payload_logs (the logs with the payload)")
     if loaded and (payload or frame is None):
         raise InputError("known_payload: needs frame= (where the payload is) and payload=False")
     lclean = [clean_log(x, n) for x in loaded]
@@ -428,7 +439,14 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
             raise ModelError("payload=True needs a calibrated model (a CAL.json from a first run)")
         if frame is None:
             raise InputError("payload=True needs frame= (the frame the payload is fixed to)")
-        pl, info = identify_payload(prep, calibrated, frame)
+        if payload_method == "static":
+            pl, info = identify_payload_static(clean, calibrated, frame)
+        elif payload_method == "dynamic":
+            pl, info = identify_payload(prep, calibrated, frame)
+        else:
+            raise InputError(
+                f'payload_method: expected "dynamic" or "static", got {payload_method!r}'
+            )
         new = calibrated.copy(payload=pl)
         before = calibrated
         report["payload"] = info

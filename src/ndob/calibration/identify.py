@@ -169,6 +169,8 @@ class Identification:
     torque_scale_std: np.ndarray | None = None
     #: m, the known payload's CoM in its frame (None: no known payload)
     payload_com: np.ndarray | None = None
+    #: kg, the payload's mass: the known one, or identified with the robot (None: no payload)
+    payload_mass: float | None = None
     drive_rounds: int = 0
 
     def fold_model(self, i: int) -> CalibratedModel:
@@ -210,6 +212,7 @@ class Identification:
                 None if self.torque_scale_std is None else self.torque_scale_std.tolist()
             ),
             "known_payload_com": None if self.payload_com is None else self.payload_com.tolist(),
+            "payload_log_mass": self.payload_mass,
         }
 
 
@@ -261,15 +264,19 @@ def _accumulate(
 
 @dataclass(frozen=True)
 class _Extra:
-    """A payload of known mass ``payload_mass`` (kg) on body ``payload_body`` (1-based
-    joint) in the logs ``payload_logs``: its 3 first moments m c are parameters (after the
-    model's), its mass column is known (:func:`_reduce`)."""
+    """A payload on body ``payload_body`` (1-based joint) in the logs ``payload_logs``: its
+    first moments m c are parameters (after the model's); its mass column is known
+    (``payload_mass`` kg, moved to the target by :func:`_reduce`) or, with
+    ``payload_mass=None``, the mass is a parameter too (last)."""
 
     payload_body: int
-    payload_mass: float
+    payload_mass: float | None
     payload_logs: tuple[int, ...]
     columns: int = 4
-    parameters: int = 3
+
+    @property
+    def parameters(self) -> int:
+        return 3 if self.payload_mass is not None else 4
 
 
 def _reduce(ne: NormalEquations, g: np.ndarray, extra: _Extra | None) -> NormalEquations:
@@ -277,7 +284,7 @@ def _reduce(ne: NormalEquations, g: np.ndarray, extra: _Extra | None) -> NormalE
     joint j times its drive factor g_j, the known mass column a moved to the target."""
     out = NormalEquations(*ne.b.shape)
     g2 = (g**2)[:, None, None]
-    if extra is None:
+    if extra is None or extra.payload_mass is None:
         out.g, out.b, out.c = ne.g * g2, ne.b * g[:, None], ne.c.copy()
     else:
         m = extra.payload_mass
@@ -293,7 +300,7 @@ def _reduce(ne: NormalEquations, g: np.ndarray, extra: _Extra | None) -> NormalE
 
 def _drive_factors(ne: NormalEquations, theta: np.ndarray, extra: _Extra | None) -> np.ndarray:
     """Per joint the g_j minimizing ||tau_j - g_j p_j||^2, p_j = Y_j theta (+ m a_j)."""
-    if extra is None:
+    if extra is None or extra.payload_mass is None:
         pt = ne.b @ theta
         pp = np.einsum("p,jpq,q->j", theta, ne.g, theta)
     else:
@@ -445,8 +452,10 @@ def identify(
         priors, 0 for most URDFs, are widened 20x so that they do not pull the scale
         down), a known payload (``payload_logs``) fixes it absolutely on the joints it loads.
     payload_logs, payload_mass, payload_frame
-        Logs of the same robot carrying a payload of known mass (kg) at the frame: the
-        payload's first moments (a point mass) are fitted with the robot's parameters.
+        Logs of the same robot carrying a payload at the frame: the payload's first moments
+        (a point mass) and, when ``payload_mass`` (kg) is None, its mass are fitted with
+        the robot's parameters (the robot's error on poses the free-motion logs did not
+        hold is then shared by both logs instead of read as payload).
 
     Returns
     -------
@@ -471,10 +480,10 @@ def identify(
     # the matrices are small (~14 n columns): threaded BLAS only adds contention
     extra = None
     if payload_logs:
-        if payload_mass is None or payload_frame is None:
-            raise InputError("payload_logs: needs payload_mass (kg) and payload_frame")
-        mass = float(payload_mass)
-        if not (np.isfinite(mass) and mass > 0):
+        if payload_frame is None:
+            raise InputError("payload_logs: needs payload_frame (and payload_mass if known)")
+        mass = None if payload_mass is None else float(payload_mass)
+        if mass is not None and not (np.isfinite(mass) and mass > 0):
             raise InputError(f"payload_mass: expected a mass > 0 kg, got {payload_mass!r}")
         pm = base.pin_model
         if not isinstance(payload_frame, str) or not pm.existFrame(payload_frame):
@@ -519,6 +528,9 @@ def _extend(base: UrdfModel, prior, scale, extra: _Extra | None, drive: bool):
         scale[10 * n :] *= 20.0
     if extra is None:
         return prior, scale
+    if extra.payload_mass is None:  # mass unknown: a weak prior (10 kg, 1 kg m) at no payload
+        return (np.concatenate([prior, np.zeros(4)]),
+                np.concatenate([scale, np.ones(3), [10.0]]))  # fmt: skip
     return (np.concatenate([prior, np.zeros(3)]),
             np.concatenate([scale, np.full(3, 0.1 * extra.payload_mass)]))  # fmt: skip
 
@@ -599,13 +611,19 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name, extra
     names = parameter_names(base, stribeck=vs_best is not None)
     if extra is not None:
         names += ("payload.mcx", "payload.mcy", "payload.mcz")
+        names += ("payload.m",) if extra.payload_mass is None else ()
     ts = ts_std = com = None
     if drive:
         ts, ts_std = 1.0 / g, _drive_std(raw, theta, g, w, scale, h, extra)
+    mass = None
     if extra is not None:
         pm = base.pin_model
         place = pm.frames[int(pm.getFrameId(payload_frame))].placement
-        c_joint = theta[-3:] / extra.payload_mass
+        if extra.payload_mass is None:
+            mass, h1 = float(theta[-1]), theta[-4:-1]
+        else:
+            mass, h1 = extra.payload_mass, theta[-3:]
+        c_joint = h1 / mass if mass > 0 else np.zeros(3)
         com = np.array(place.rotation).T @ (c_joint - np.array(place.translation))
     gw = np.einsum("j,jpq->pq", w, ne.g)
     d = np.sqrt(np.diag(gw))
@@ -637,6 +655,7 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name, extra
         torque_scale=ts,
         torque_scale_std=ts_std,
         payload_com=com,
+        payload_mass=mass,
         drive_rounds=rounds,
     )
 
@@ -647,7 +666,7 @@ def _drive_std(raw, theta, g, w, scale, h, extra) -> np.ndarray:
     sample, the prior as measurements)."""
     n = len(g)
     k = len(theta)
-    if extra is None:
+    if extra is None or extra.payload_mass is None:
         gt = raw.g @ theta  # (n, p)
         pp = np.einsum("p,jpq,q->j", theta, raw.g, theta)
     else:

@@ -43,7 +43,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="mass of a payload at --frame carried in the --payload-log logs (CoM unknown): "
         "fixes the drive gains' scale",
     )
-    p.add_argument("--payload-log", nargs="+", metavar="LOG", help="logs with the known payload")
+    p.add_argument(
+        "--payload-log",
+        nargs="+",
+        metavar="LOG",
+        help="logs of the robot with a payload at --frame, identified with the robot (its "
+        "mass too, unless --known-payload gives it)",
+    )
+    p.add_argument(
+        "--static",
+        action="store_true",
+        help="with --payload: a quick estimate from the poses the logs hold still (gravity only)",
+    )
     p.add_argument(
         "--ridge",
         default="auto",
@@ -89,8 +100,10 @@ def run(args: argparse.Namespace) -> int:
     # every log read like `ndob replay` reads it; a sampled torque becomes held there
     logs = [_read(args, path, model) for path in args.logs]
     validate = [_read(args, path, model) for path in args.validate or ()]
-    if (args.known_payload is None) != (not args.payload_log):
-        raise InputError("--known-payload KG and --payload-log LOG go together (with --frame)")
+    if args.known_payload is not None and not args.payload_log:
+        raise InputError("--known-payload KG needs --payload-log LOG (and --frame)")
+    if args.static and not args.payload:
+        raise InputError("--static applies to --payload (a payload on a calibrated model)")
     loaded = [_read(args, path, model) for path in args.payload_log or ()]
     res = calibrate(
         logs,
@@ -106,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
         torque_scale=args.drive_gains,
         payload_logs=loaded or None,
         known_payload=args.known_payload,
+        payload_method="static" if args.static else "dynamic",
     )
     res.save(args.out)
     if args.plot:
