@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from .commands import optional_module
 from .errors import NdobError
 
-COMMANDS = ("tune", "reproduce", "replay", "validate", "convert", "calibrate", "detect")
+COMMANDS = ("tune", "reproduce", "replay", "validate", "convert", "calibrate", "detect", "excite")
 
 
 class _Parser(argparse.ArgumentParser):

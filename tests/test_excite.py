@@ -1,0 +1,64 @@
+"""The excitation trajectory: inside its limits, at rest at both ends, better conditioned
+than a plain multi-sine of the same length."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import ndob
+from ndob.calibration.excitation import base_condition, optimize_excitation
+from ndob.cli import main
+from ndob.errors import InputError
+
+POSE = [0.0, -1.2, 1.0, -1.4, -1.5, 0.0]
+
+
+@pytest.fixture(scope="module")
+def excitation():
+    model = ndob.load_model("ur5")
+    ex = optimize_excitation(model, 6.0, pose=POSE, harmonics=3, qdd_max=5.0, amplitude=1.0,
+                             max_iter=8)  # fmt: skip
+    return model, ex
+
+
+def test_excitation_inside_limits_at_rest_and_better_conditioned(excitation):
+    model, ex = excitation
+    lim = ex.limits
+    t = np.arange(0.0, 6.0 + 5e-4, 1e-3)
+    q, dq, ddq = ex.sample(t)
+    assert np.all(q >= np.array(lim["q_min"]) - 1e-9) and np.all(q <= np.array(lim["q_max"]) + 1e-9)
+    assert np.all(np.abs(q - POSE) <= 1.0 + 1e-9)  # the amplitude
+    assert np.all(np.abs(dq) <= np.array(lim["qd_max"]) * (1 + 1e-9))
+    assert np.all(np.abs(ddq) <= np.array(lim["qdd_max"]) * (1 + 1e-9))
+    np.testing.assert_allclose(lim["qd_max"], 0.9 * np.asarray(model.qd_max))  # the margin
+    for k in (0, -1):  # starts and ends at rest at the pose
+        np.testing.assert_allclose(q[k], POSE, atol=1e-9)
+        np.testing.assert_allclose(dq[k], 0.0, atol=1e-9)
+        np.testing.assert_allclose(ddq[k], 0.0, atol=1e-9)
+    assert ex.cond < 0.8 * ex.cond_multisine
+    # dq and ddq are the derivatives of q (central differences)
+    np.testing.assert_allclose(np.gradient(q, t, axis=0)[1:-1], dq[1:-1], atol=1e-5)
+    np.testing.assert_allclose(np.gradient(dq, t, axis=0)[1:-1], ddq[1:-1], atol=1e-4)
+    # the reported number is the condition number of the trajectory's base regressor
+    ts = np.linspace(0.0, 6.0, 120, endpoint=False)
+    c, _ = base_condition(model, *ex.sample(ts), cols=np.array(ex.columns))
+    assert c == pytest.approx(ex.cond, rel=1e-6)
+
+
+def test_excite_cli_writes_the_trajectory(tmp_path, capsys):
+    out = tmp_path / "traj.csv"
+    args = ["excite", "--model", "ur5", "--duration", "3", "--out", str(out), "--harmonics",
+            "2", "--qdd-max", "4", "--pose", ",".join(map(str, POSE)), "--iterations", "2",
+            "--rate", "200"]  # fmt: skip
+    assert main(args) == 0
+    frame = pd.read_csv(out)
+    assert list(frame.columns[:7]) == ["t", "q1", "q2", "q3", "q4", "q5", "q6"]
+    assert frame.shape == (601, 19) and frame["t"].iloc[-1] == pytest.approx(3.0)
+    text = capsys.readouterr().out
+    assert "condition number" in text and "multi-sine" in text
+    # outputs are checked before the work
+    assert main([*args[:-2], "--plot", str(tmp_path / "x.txt")]) == 2
+    with pytest.raises(InputError, match="position limits"):
+        optimize_excitation(ndob.load_model("panda"), 2.0, pose=[0, 0, 0, 0, 0, 0, 0])
