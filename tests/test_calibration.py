@@ -405,6 +405,36 @@ def test_calibrate_cli(setup, tmp_path, capsys):
     assert main(["calibrate", str(log), "--model", "paper-arm3", "--out", str(out)]) == 2
 
 
+def test_calibrate_cli_crop_exclude_and_outputs_checked_first(setup, tmp_path, capsys):
+    """--start/--end crop every log, --exclude cuts it into parts that start like new
+    logs; a bad --plot path is refused before any work; warnings print as one-line notes."""
+    import time
+
+    from ndob.cli import main
+
+    log = tmp_path / "free.csv"
+    setup[2].iloc[:700].to_csv(log, index=False)
+    out = tmp_path / "c.json"
+    args = ["calibrate", str(log), "--model", "ur5", "--out", str(out), "--torque", "sampled"]
+    start = time.perf_counter()
+    assert main([*args, "--plot", str(tmp_path / "no" / "dir.png")]) == 2
+    assert time.perf_counter() - start < 2.0 and not out.exists()
+    assert main([*args, "--exclude", "0.8:0.6"]) == 2
+    capsys.readouterr()
+    code = main([*args, "--start", "0.1", "--end", "1.3", "--exclude", "0.6:0.7", "--json"])
+    captured = capsys.readouterr()
+    assert code == 0
+    logs = json.loads(captured.out)["logs"]
+    # 0.1-0.6 s and 0.7-1.3 s of a 2 ms log (repeated rows dropped inside each part)
+    assert len(logs) == 2 and 200 <= logs[0]["rows"] <= 251 and 250 <= logs[1]["rows"] <= 301
+    assert all(line.startswith("note: ") for line in captured.err.splitlines())
+    # a slice of a log names the log's row, not its position in the slice
+    part = setup[2].iloc[300:700].copy()
+    part.loc[350, "q3"] = np.nan
+    with pytest.raises(ndob.errors.NonFiniteError, match="row 350 "):
+        clean_log(part, 6)
+
+
 def test_calibrate_payload_on_a_calibrated_model(setup):
     _, truth, *_, ident = setup
     frame = _log(truth.copy(payload=Payload(1.5, (0.0, 0.02, 0.05), "tool0")), 4.0, 6)

@@ -112,7 +112,12 @@ def _columns(frame, names: list[str], what: str) -> np.ndarray:
     bad = np.argwhere(~np.isfinite(a))
     if bad.size:
         r, c = bad[0]
-        raise NonFiniteError(f"log: row {r}, column {names[c]!r} is {a[r, c]} (expected finite)")
+        # the frame's own row label: a slice of a log (log.iloc[300:]) keeps the log's
+        # row numbers, which its position in the slice would not
+        label = frame.index[r]
+        row = int(label) if isinstance(label, int | np.integer) else int(r)
+        where = f"row {row}" + (f" (t = {frame['t'].iloc[r]:.6g} s)" if "t" in frame else "")
+        raise NonFiniteError(f"log: {where}, column {names[c]!r} is {a[r, c]} (expected finite)")
     return a
 
 

@@ -77,6 +77,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         "paper's stability conditions (Sec. 3.3), the data's best and the cost reported; "
         "data: the data's best gains, the conditions only reported (paper)",
     )
+    p.add_argument(
+        "--start", type=float, help="use every log from this time on, s after its first sample"
+    )
+    p.add_argument(
+        "--end", type=float, help="use every log up to this time, s after its first sample"
+    )
+    p.add_argument(
+        "--exclude",
+        action="append",
+        metavar="T0:T1",
+        default=[],
+        help="leave out this window of every log, s after its first sample (repeatable); the "
+        "log is cut there: each part starts like a new log (the filters and observers restart)",
+    )
     p.add_argument("--plot", help="also write a figure (.png, .pdf or .svg)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     add_log_arguments(p, joints=False)  # --columns, units, --no-header, --torque, ...
@@ -84,6 +98,53 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import warnings
+
+    # warnings (dropped rows, gaps, ...) as one-line notes, not Python's source lines
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            return _run(args)
+        finally:
+            _notes(caught)
+
+
+def _notes(caught) -> None:
+    import sys
+
+    seen = set()
+    for w in caught:
+        text = " ".join(str(w.message).split())
+        if text not in seen:
+            seen.add(text)
+            print(f"note: {text}", file=sys.stderr)
+
+
+def _windows(args: argparse.Namespace) -> list[tuple[float, float]]:
+    """The --exclude windows, checked (s after each log's first sample)."""
+    import numpy as np
+
+    from ..errors import InputError
+
+    out = []
+    for text in args.exclude:
+        try:
+            a, b = (float(x) for x in text.split(":"))
+        except ValueError:
+            raise InputError(f"--exclude: expected T0:T1 in seconds, got {text!r}") from None
+        if not (np.isfinite(a) and np.isfinite(b) and b > a):
+            raise InputError(f"--exclude: expected T0 < T1 (s), got {text!r}")
+        out.append((a, b))
+    for name in ("start", "end"):
+        v = getattr(args, name)
+        if v is not None and not np.isfinite(v):
+            raise InputError(f"--{name}: expected a time in seconds, got {v}")
+    if args.start is not None and args.end is not None and not args.end > args.start:
+        raise InputError(f"--end {args.end} s: expected more than --start {args.start} s")
+    return out
+
+
+def _run(args: argparse.Namespace) -> int:
     from ..calibration import calibrate
     from ..calibration.identify import check_ridge
     from ..errors import InputError
@@ -94,17 +155,22 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--out: expected a .json path, got {args.out!r}")
     check_output_file(args.out)
     ridge = check_ridge(args.ridge)
-    if args.plot and not args.plot.lower().endswith((".png", ".pdf", ".svg")):
-        raise InputError(f"--plot: expected a .png, .pdf or .svg path, got {args.plot!r}")
-    model = load_cli_model(args.model)
-    # every log read like `ndob replay` reads it; a sampled torque becomes held there
-    logs = [_read(args, path, model) for path in args.logs]
-    validate = [_read(args, path, model) for path in args.validate or ()]
-    if args.known_payload is not None and not args.payload_log:
-        raise InputError("--known-payload KG needs --payload-log LOG (and --frame)")
+    if args.plot:
+        if not args.plot.lower().endswith((".png", ".pdf", ".svg")):
+            raise InputError(f"--plot: expected a .png, .pdf or .svg path, got {args.plot!r}")
+        check_output_file(args.plot)
     if args.static and not args.payload:
         raise InputError("--static applies to --payload (a payload on a calibrated model)")
-    loaded = [_read(args, path, model) for path in args.payload_log or ()]
+    if args.known_payload is not None and not args.payload_log:
+        raise InputError("--known-payload KG needs --payload-log LOG (and --frame)")
+    windows = _windows(args)
+    model = load_cli_model(args.model)
+    # every log read like `ndob replay` reads it; a sampled torque becomes held there
+    logs = [p for path in args.logs for p in _parts(_read(args, path, model), args, windows, path)]
+    validate = [p for path in args.validate or ()
+                for p in _parts(_read(args, path, model), args, windows, path)]  # fmt: skip
+    loaded = [p for path in args.payload_log or ()
+              for p in _parts(_read(args, path, model), args, windows, path)]  # fmt: skip
     res = calibrate(
         logs,
         model,
@@ -135,6 +201,44 @@ def run(args: argparse.Namespace) -> int:
             print(f"  effective drive gains = --torque-scale x correction: {eff}")
         print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
     return 0
+
+
+def _parts(frame, args: argparse.Namespace, windows, path: str) -> list:
+    """The log cropped to --start/--end and cut at the --exclude windows (each part keeps
+    the log's row numbers)."""
+    import numpy as np
+
+    from ..errors import InputError
+
+    if args.start is None and args.end is None and not windows:
+        return [frame]
+    rel = frame["t"].to_numpy(dtype=float) - float(frame["t"].iloc[0])
+    keep = np.ones(len(rel), dtype=bool)
+    if args.start is not None:
+        keep &= rel >= args.start
+    if args.end is not None:
+        keep &= rel <= args.end
+    cut = np.zeros(len(rel), dtype=bool)
+    for a, b in windows:
+        cut |= (rel >= a) & (rel <= b)
+    keep &= ~cut
+    parts, k = [], 0
+    while k < len(rel):
+        if not keep[k]:
+            k += 1
+            continue
+        e = k
+        while e + 1 < len(rel) and keep[e + 1]:
+            e += 1
+        if e - k + 1 >= 20:
+            parts.append(frame.iloc[k : e + 1])
+        k = e + 1
+    if not parts:
+        raise InputError(
+            f"{path}: no stretch of at least 20 rows left after --start/--end/--exclude "
+            f"(the log spans {rel[-1]:.6g} s)"
+        )
+    return parts
 
 
 def _read(args: argparse.Namespace, path: str, model):
