@@ -58,8 +58,13 @@ def _events(th: Any, run: Sequence[Any]) -> int:
     return CollisionDetector(th).detect(t, tau, dq).n_events
 
 
-def required_factor(th: Any, run: Sequence[Any], hi: float = 1e3, iters: int = 24) -> float:
+def required_factor(th: Any, run: Sequence[Any], iters: int = 6) -> float:
     """Smallest factor k on every threshold term of ``th`` with no event on ``run``.
+
+    Every term of the envelope scales with k, so the detector's margin |r| / thr_high at
+    k is the margin at 1 over k: k lies between the largest margin held over the minimum
+    duration and the largest margin, and a bisection of the detector's rule in that bracket
+    finds it (one detector run per step).
 
     Parameters
     ----------
@@ -67,26 +72,40 @@ def required_factor(th: Any, run: Sequence[Any], hi: float = 1e3, iters: int = 2
         :class:`ndob.DetectionThresholds` (e.g. learned with margin 1).
     run
         ``(t, tau_ext, dq)``: s, N m, rad/s; a contact-free run.
-    hi
-        Largest factor tried; returned when even it raises an event.
     iters
-        Bisection steps (relative precision about 2^-iters of the bracket in log space).
+        Bisection steps in the bracket (relative precision about 2^-iters of its width).
 
     Returns
     -------
     float
-        k (1 or less when the thresholds already hold).
+        k (the bracket's top when the run raises no event at k = 1 either, i.e. <= 1).
 
     Raises
     ------
     InputError
         From the detector on a malformed run.
     """
-    lo_k, hi_k = 1e-3, float(hi)
-    if _events(_scaled(th, lo_k), run) == 0:
-        return lo_k
-    if _events(_scaled(th, hi_k), run) > 0:
-        return hi_k
+    from ..detection import CollisionDetector
+
+    t, tau, dq = run[0], run[1], run[2] if len(run) > 2 else None
+    first = CollisionDetector(th).detect(t, tau, dq)
+    margin = np.nan_to_num(np.asarray(first.margin, float), nan=0.0)
+    hi_k = float(margin.max()) * (1 + 1e-9)
+    if hi_k <= 0:
+        return 0.0
+    # the largest margin held over min_duration (a lower end of the bracket)
+    steps = max(int(np.ceil(th.min_duration / max(float(np.median(np.diff(t))), 1e-12))), 1)
+    held = margin
+    for s in range(1, min(steps, len(margin) - 1) + 1):
+        held = np.minimum(held[:-1], margin[s:])
+    lo_k = float(held.max()) * (1 - 1e-9) if held.size else 0.0
+    if _events(_scaled(th, hi_k), run) > 0:  # not the tested quantity: widen
+        while _events(_scaled(th, hi_k), run) > 0 and hi_k < 1e6:
+            hi_k *= 2.0
+    if lo_k <= 0 or _events(_scaled(th, lo_k), run) == 0:
+        lo_k = hi_k / 1e3
+        if _events(_scaled(th, lo_k), run) == 0:
+            return lo_k
     for _ in range(iters):
         mid = float(np.sqrt(lo_k * hi_k))
         if _events(_scaled(th, mid), run) > 0:
@@ -175,7 +194,10 @@ def learn_thresholds(
         rest = [r for r in rest if len(r[0]) >= min_samples]
         if not rest or len(held[0]) < min_samples:
             continue
-        th1 = DetectionThresholds.learn_runs(rest, margin=1.0, **options)
+        # fewer samples for the envelope's linear program than the final learning (its
+        # cost grows faster than linearly; one per joint, block and observer)
+        fold_options = {"max_fit_samples": 600, **options}
+        th1 = DetectionThresholds.learn_runs(rest, margin=1.0, **fold_options)
         factors.append(required_factor(th1, held))
     need = safety * max(factors) if factors else 0.0
     m = max(float(margin), need)
