@@ -5,7 +5,8 @@
 The plant is the MuJoCo Panda of :mod:`ndob.validation.mujoco_panda` (table far below, its
 joint friction: viscous damping and dry frictionloss, 0.1 ms physics); the model given to the
 calibration is the Panda URDF with every link's mass and inertia 10-20 % off and its CoM moved
-(:func:`ndob.validation.mujoco_collisions.perturbed_urdf`, error 0.2), no friction. The arm
+(:func:`ndob.validation.mujoco_collisions.perturbed_urdf`, error 0.2), no friction; contacts
+are switched off (the excitation keeps joint limits, not clear of the links' geometry). The arm
 tracks each trajectory with computed torque on that perturbed model plus a joint PD (1 kHz,
 2^17-count encoders, velocity from filtered differences), and the commanded torque is logged.
 Both trajectories have the same length, harmonics, start pose and limits (the multi-sine is the
@@ -78,6 +79,10 @@ def main() -> None:
     args = ap.parse_args()
     cfg = ValidationConfig(table_height=-1.0)
     mj_model, _ = build_mujoco_model(cfg)
+    # free motion only: the excitation knows joint limits, not the links' geometry (a run
+    # of the default multi-sine folds the hand into the upper arm for 1 s otherwise)
+    mj_model.geom_contype[:] = 0
+    mj_model.geom_conaffinity[:] = 0
     plant = (mj_model, round(cfg.control_dt / cfg.sim_dt))
     rng = np.random.default_rng(args.seed)
     with tempfile.TemporaryDirectory() as tmp:  # the URDF must stay while it is used
