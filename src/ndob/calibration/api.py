@@ -532,6 +532,8 @@ def _detection_thresholds(model, gains, clean, vel, response_time, smoothing,
         if fold_models:
             folds = []
             for (log, t0, t1, _), fm in zip(ident.folds, fold_models, strict=True):
+                if log >= len(frames):  # a block of a payload log: not a free-motion run
+                    continue
                 rest = []
                 for i, r in enumerate(runs):
                     if i != log:
