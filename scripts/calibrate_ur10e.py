@@ -1,11 +1,13 @@
 """Calibrate the real UR10e free-motion log (docs/calibration.md).
 
-    python scripts/calibrate_ur10e.py [--data ../shared/data/ur10e] [--split 0.7]
+    python scripts/calibrate_ur10e.py [--data ../shared/data/ur10e] [--split 0.7] [--reverse]
                                       [--out ur10e-CAL.json] [--plot ur10e-cal.png]
 
 ``no_torque.csv`` (header-less, 100 Hz; torque = drive gain x motor current, sampled) is the
 only free-motion log of the set, so it is split in time: the first ``--split`` of it
-trains, the rest validates. Prints the report of :func:`ndob.calibrate`.
+trains, the rest validates (``--reverse``: the other way round). The held-out part is then
+replayed with every observer, the file's gains and detection thresholds, and its false events
+counted. Prints the report of :func:`ndob.calibrate`.
 """
 
 from __future__ import annotations
@@ -25,6 +27,9 @@ def main() -> None:
         "--data", default=str(Path(__file__).resolve().parents[3] / "shared/data/ur10e")
     )
     ap.add_argument("--split", type=float, default=0.7)
+    ap.add_argument(
+        "--reverse", action="store_true", help="train on the part after the split instead"
+    )
     ap.add_argument("--out", default="ur10e-CAL.json")
     ap.add_argument("--plot")
     ap.add_argument("--json", action="store_true")
@@ -38,6 +43,8 @@ def main() -> None:
     )
     k = int(args.split * len(log))
     train, val = log.iloc[:k].reset_index(drop=True), log.iloc[k:].reset_index(drop=True)
+    if args.reverse:
+        train, val = val, train
     res = ndob.calibrate(train, str(data / "ur10e.urdf"), validate=val, torque="sampled")
     res.save(args.out)
     if args.plot:
