@@ -267,6 +267,36 @@ def test_gains_meet_the_response_time_and_trade_off(setup):
     assert out["mohammadi"].response_time <= bound
 
 
+def test_proposed_gains_held_within_the_paper_conditions(setup):
+    """The data alone choose an a_v below the paper's bound alpha_v (k_a + gamma_o); with the
+    limits the choice meets every condition (``check_gains`` of the tuning accepts it), the
+    data's best is reported beside it and costs no more RMS."""
+    from ndob.calibration.api import _tuning
+    from ndob.calibration.gains import StabilityLimits
+    from ndob.tuning import check_gains
+
+    _, _, train, _, ptr, _, ident = setup
+    c = clean_log(train.iloc[:1500], 6)
+    kw = dict(response_time_bound=0.05, observers=("proposed",), max_samples=1500, a_v_evals=5)
+    data = choose_gains(ident.model, [c], [c.dq], **kw)["proposed"]
+    tuning = _tuning(ident.model.rigid(), 0.05, [ptr])
+    # a gamma_o that puts the bound above the data's a_v (here the data's is near it)
+    limits = StabilityLimits(tuning.k_a, 1.5 * data.gains["a_v"], tuning.zeta, tuning.sigma_M)
+    held = choose_gains(ident.model, [c], [c.dq], limits=limits, **kw)["proposed"]
+    assert held.gains["a_v"] >= limits.a_v_min * (1 - 1e-12) > data.gains["a_v"]
+    assert held.stability["chosen_ok"] and not held.stability["data"]["ok"]
+    assert held.unconstrained.gains == data.gains
+    assert held.rms >= data.rms - 1e-12 and held.stability["cost_rms"] >= -1e-12
+    broken = [x["name"] for x in held.stability["data"]["conditions"] if not x["ok"]]
+    assert broken == ["lambda_min(A_v) - k_a > lambda_min(Gamma)"]
+    # the real tuning's limits: check_gains accepts the choice
+    real = StabilityLimits.from_tuning(tuning)
+    ch = choose_gains(ident.model, [c], [c.dq], limits=real, **kw)["proposed"]
+    check_gains(tuning, y=ch.gains["y"], a_v=ch.gains["a_v"])
+    same = choose_gains(ident.model, [c], [c.dq], limits=limits, stability="data", **kw)
+    assert same["proposed"].gains == data.gains
+
+
 def test_contact_torque_error_lower_with_calibration(setup):
     base, truth, _, _, _, _, ident = setup
 
@@ -373,6 +403,36 @@ def test_calibrate_cli(setup, tmp_path, capsys):
     assert (tmp_path / "cal.png").stat().st_size > 1000
     assert main(["calibrate", str(log), "--model", "ur5", "--out", str(tmp_path / "x.txt")]) == 2
     assert main(["calibrate", str(log), "--model", "paper-arm3", "--out", str(out)]) == 2
+
+
+def test_calibrate_cli_crop_exclude_and_outputs_checked_first(setup, tmp_path, capsys):
+    """--start/--end crop every log, --exclude cuts it into parts that start like new
+    logs; a bad --plot path is refused before any work; warnings print as one-line notes."""
+    import time
+
+    from ndob.cli import main
+
+    log = tmp_path / "free.csv"
+    setup[2].iloc[:700].to_csv(log, index=False)
+    out = tmp_path / "c.json"
+    args = ["calibrate", str(log), "--model", "ur5", "--out", str(out), "--torque", "sampled"]
+    start = time.perf_counter()
+    assert main([*args, "--plot", str(tmp_path / "no" / "dir.png")]) == 2
+    assert time.perf_counter() - start < 2.0 and not out.exists()
+    assert main([*args, "--exclude", "0.8:0.6"]) == 2
+    capsys.readouterr()
+    code = main([*args, "--start", "0.1", "--end", "1.3", "--exclude", "0.6:0.7", "--json"])
+    captured = capsys.readouterr()
+    assert code == 0
+    logs = json.loads(captured.out)["logs"]
+    # 0.1-0.6 s and 0.7-1.3 s of a 2 ms log (repeated rows dropped inside each part)
+    assert len(logs) == 2 and 200 <= logs[0]["rows"] <= 251 and 250 <= logs[1]["rows"] <= 301
+    assert all(line.startswith("note: ") for line in captured.err.splitlines())
+    # a slice of a log names the log's row, not its position in the slice
+    part = setup[2].iloc[300:700].copy()
+    part.loc[350, "q3"] = np.nan
+    with pytest.raises(ndob.errors.NonFiniteError, match="row 350 "):
+        clean_log(part, 6)
 
 
 def test_calibrate_payload_on_a_calibrated_model(setup):
@@ -489,3 +549,121 @@ def test_calibration_file_of_a_urdf_with_locked_joints_loads_the_same_model(tmp_
     np.testing.assert_allclose(again.mass(q), cal.mass(q), rtol=1e-12)
     np.testing.assert_allclose(again.gravity(q), cal.gravity(q), rtol=1e-12)
     assert not np.allclose(cal.gravity(q), CalibratedModel(ndob.load_model("panda")).gravity(q))
+
+
+def test_threshold_margin_from_held_out_blocks_covers_a_new_log():
+    """A residual 3x larger in one block of the training log than in the others: the
+    held-out block needs ~3x thresholds learned without it, so the margin becomes ~1.25 x 3
+    (the plain margin 2 would raise events on a new log reaching 2.2x the training
+    maximum); on uniform residual the margin stays the default 2."""
+    from ndob.calibration.thresholds import learn_thresholds
+    from ndob.detection import CollisionDetector, DetectionThresholds
+
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 20.0, 0.01)
+    amp = np.where(t > 16.0, 3.0, 1.0)
+    tau = amp[:, None] * np.sin(
+        2 * np.pi * np.array([0.7, 1.3]) * t[:, None] + rng.uniform(0, 6, 2)
+    )
+    tau += 0.01 * rng.normal(size=tau.shape)
+    th = learn_thresholds([(t, tau)], blocks=5)
+    ho = th.info["held_out"]
+    assert ho["blocks"] == 5 and 3.0 * 1.25 * 0.95 < ho["margin"] < 3.0 * 1.25 * 1.1
+    plain = DetectionThresholds.learn_runs([(t, tau)])
+    t2 = np.arange(0.0, 10.0, 0.01)
+    new = 2.2 * 3.0 * np.sin(2 * np.pi * np.array([0.9, 1.1]) * t2[:, None])
+    assert CollisionDetector(plain).detect(t2, new).n_events > 0
+    assert CollisionDetector(th).detect(t2, new).n_events == 0
+    flat = np.sin(2 * np.pi * np.array([0.7, 1.3]) * t[:, None])
+    assert learn_thresholds([(t, flat)], blocks=5).info["held_out"]["margin"] == 2.0
+
+
+def test_fold_models_are_fitted_without_their_block(setup):
+    """Each cross-validation fold's model did not see its block: its residual there is
+    above the final model's (which saw it), and below the URDF's."""
+    base, _, _, _, ptr, _, ident = setup
+    assert len(ident.folds) == 5
+    r_full = residuals(ident.model, ptr)
+    r_base = residuals(base, ptr)
+    for i, (log, t0, t1, _) in enumerate(ident.folds):
+        assert log == 0 and ptr.t[0] <= t0 < t1 <= ptr.t[-1]
+        sel = (ptr.t >= t0) & (ptr.t <= t1)
+        r_fold = residuals(ident.fold_model(i), ptr)[sel]
+        rms = [float(np.sqrt(np.mean(r**2))) for r in (r_full[sel], r_fold, r_base[sel])]
+        assert rms[0] < rms[1] < 0.5 * rms[2], rms
+
+
+S_TRUE = np.array([1.08, 0.93, 1.05, 0.9, 1.12, 0.95])  # true torque / logged torque
+
+
+def _drive_scaled(frame):
+    out = frame.copy()
+    for j in range(6):
+        out[f"tau{j + 1}"] = out[f"tau{j + 1}"] / S_TRUE[j]
+    return out
+
+
+def test_drive_gains_identified_and_pinned_by_a_known_payload(setup):
+    """A robot whose drives' gains are 7-12 % off: the URDF's inertial parameters (10-30 %
+    off the truth here) fix the common scale to within 15 %; a second log carrying a known
+    3 kg payload (CoM unknown) fixes joints 2-4, the ones it loads by gravity, within 2 %
+    and shrinks their uncertainty; the reported standard deviations cover the errors."""
+    from ndob.calibration import identify as ident_fn
+
+    base, truth, train, *_ = setup
+    ptr = prepare(_drive_scaled(train), 6, torque="sampled")
+    free = ident_fn([ptr], base, torque_scale=True, stribeck=False)
+    err = free.torque_scale / S_TRUE - 1
+    assert np.all(np.abs(err) < 0.15), err
+    assert np.all(np.abs(err) < 4 * free.torque_scale_std + 0.01), (err, free.torque_scale_std)
+    loaded = truth.copy(payload=Payload(3.0, (0.01, -0.02, 0.05), "tool0"))
+    pl = prepare(_drive_scaled(_log(loaded, 10.0, 5, amplitude=0.8, frequency=0.15)), 6,
+                 torque="sampled")  # fmt: skip
+    both = ident_fn([ptr], base, torque_scale=True, stribeck=False, payload_logs=[pl],
+                    payload_mass=3.0, payload_frame="tool0")  # fmt: skip
+    err2 = both.torque_scale / S_TRUE - 1
+    assert np.all(np.abs(err2[1:4]) < 0.02) and np.all(np.abs(err2) < 0.12), err2
+    assert np.all(both.torque_scale_std[1:3] < 0.3 * free.torque_scale_std[1:3])
+    np.testing.assert_allclose(both.payload_com, (0.01, -0.02, 0.05), atol=0.015)
+    # the correction travels with the model: replaying the logged torque with it equals
+    # replaying the corrected torque without it
+    m = free.model
+    assert np.allclose(m.torque_scale, free.torque_scale)
+    again = CalibratedModel.from_dict(json.loads(json.dumps(m.to_dict())))
+    assert np.allclose(again.torque_scale, m.torque_scale)
+    short = _drive_scaled(train.iloc[:600])
+    fixed = short.copy()
+    for j in range(6):
+        fixed[f"tau{j + 1}"] *= m.torque_scale[j]
+    a = ndob.replay(short, m, "gmob_modified", gain=40.0, contact=False, warn=False)
+    b = ndob.replay(fixed, m.copy(torque_scale=None), "gmob_modified", gain=40.0,
+                    contact=False, warn=False)  # fmt: skip
+    np.testing.assert_allclose(a.tau_ext, b.tau_ext, atol=1e-9)
+
+
+def test_static_payload_estimate_from_a_few_poses(setup):
+    """Five poses held 1 s each (0.2 N m torque noise, the calibrated friction offset in
+    the torque): the gravity-only estimate gives the 2.5 kg payload within 5 % and its CoM
+    within 2 cm; one pose alone is refused."""
+    from ndob.calibration.payload import identify_payload_static
+
+    base, truth, *_, ident = setup
+    loaded = truth.copy(payload=Payload(2.5, (0.03, 0.0, 0.06), "tool0"))
+    poses = Q0 + np.array([[0, 0, 0, 0, 0, 0], [0, 0.3, -0.4, 0.8, 0, 0],
+                           [0, -0.2, 0.3, -0.6, 1.2, 0], [0, 0.1, 0, 0.4, -0.9, 1.5],
+                           [0, 0.4, -0.5, 1.4, 0.6, -1.0]])  # fmt: skip
+    t = np.arange(0.0, 5.0, 0.01)
+    q = poses[np.minimum((t // 1.0).astype(int), 4)]
+    z = np.zeros_like(q)
+    frame = simulate_free_motion(loaded, t, q, z, z, torque_noise=NOISE, seed=3)
+    # between the poses the robot moves: a speed above the static threshold
+    moving = (t % 1.0) > 0.95
+    for j in range(6):
+        frame.loc[moving, f"dq{j + 1}"] = 0.5
+    c = clean_log(frame, 6)
+    pl, info = identify_payload_static([c], ident.model, "tool0")
+    assert len(info["poses"]) == 5 and info["rank"] == 4
+    assert abs(pl.mass - 2.5) < 0.125, pl.mass
+    np.testing.assert_allclose(pl.com, (0.03, 0.0, 0.06), atol=0.02)
+    with pytest.raises(InputError, match="at least 2 poses"):
+        identify_payload_static([clean_log(frame.iloc[:100], 6)], ident.model, "tool0")

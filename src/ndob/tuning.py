@@ -294,9 +294,37 @@ def model_bounds(model: RobotModel, seed: int = 0, starts: int = 6) -> ModelBoun
 # --------------------------------------------------------------------------------------
 
 
-def _limit(
+def joint_limits(
     value: object, default: np.ndarray | None, n: int, name: str, model_name: str = "model"
 ) -> np.ndarray:
+    """Per-joint positive limits (e.g. ``qd_max`` rad/s, ``qdd_max`` rad/s^2) given by the
+    user, or the model's own.
+
+    Parameters
+    ----------
+    value : float, array_like (n,) or None
+        The user's limits: one value for every joint, or one per joint; None: ``default``.
+    default : (n,) array or None
+        The model's limits (None: the model has none).
+    n : int
+        The number of joints.
+    name : str
+        The option's name, for messages (``"qd_max"``).
+    model_name : str
+        The model's name, for messages.
+
+    Returns
+    -------
+    (n,) array
+        The limits.
+
+    Raises
+    ------
+    InputError
+        With neither ``value`` nor ``default``, or limits that are not positive.
+    ShapeError
+        For another number of values than 1 or n.
+    """
     if value is None:
         if default is None:
             flag = "--" + name.replace("_", "-")
@@ -418,8 +446,8 @@ def tune(
             "alpha_v: must be > 1 so that lambda_min(A_v) - k_a > lambda_min(Gamma) "
             f"(Sec. 3.3.1), got {alpha_v}"
         )
-    qd = _limit(qd_max, model.qd_max, n, "qd_max", model.name)
-    qdd = _limit(qdd_max, model.qdd_max, n, "qdd_max", model.name)
+    qd = joint_limits(qd_max, model.qd_max, n, "qd_max", model.name)
+    qdd = joint_limits(qdd_max, model.qdd_max, n, "qdd_max", model.name)
     if bounds is not None and not isinstance(bounds, ModelBounds):
         raise InputError(f"bounds: expected ModelBounds or None, got {type(bounds).__name__}")
     with np.errstate(over="ignore", under="ignore"):

@@ -16,9 +16,10 @@ from .._detection import _number
 from ..errors import GainError, InputError, ModelError
 from ..models.calibrated import FORMAT, VERSION, CalibratedModel
 from ..models.urdf import UrdfModel
-from .gains import LN10, GainChoice, choose_gains, false_torque_rms
+from .advice import advise, log_timing
+from .gains import LN10, GainChoice, StabilityLimits, choose_gains, false_torque_rms
 from .identify import Identification, check_ridge, identify, residuals
-from .payload import identify_payload
+from .payload import identify_payload, identify_payload_static
 from .signals import CleanLog, Prepared, clean_log, prepare
 
 __all__ = ["CalibrationResult", "calibrate"]
@@ -128,6 +129,21 @@ class CalibrationResult:
             lines.append(f"  left at the prior ({len(left)}): {', '.join(left[:8])}"
                          + (" ..." if len(left) > 8 else ""))  # fmt: skip
             lines.append(_ridge_text(ident))
+            if ident.get("torque_scale") is not None:
+                ts, sd = ident["torque_scale"], ident["torque_scale_std"]
+                lines.append(
+                    "  drive-gain correction (multiplies the torque as read, i.e. after any "
+                    "--torque-scale): " + ", ".join(
+                        f"{a:.4g} +- {b:.2g}" for a, b in zip(ts, sd, strict=True))
+                    + (" (scale fixed by the known payload)" if ident.get("known_payload_com")
+                       is not None else " (scale fixed by the URDF's inertial parameters)")
+                )  # fmt: skip
+            if ident.get("known_payload_com") is not None:
+                lines.append(
+                    f"  payload of the payload logs (identified with the robot): "
+                    f"{ident['payload_log_mass']:.4g} kg, CoM "
+                    f"{np.round(ident['known_payload_com'], 4).tolist()} m"
+                )
         for split, res in r.get("residual_rms", {}).items():
             b = np.round(res["before"], 3).tolist()
             a = np.round(res["after"], 3).tolist()
@@ -136,6 +152,7 @@ class CalibrationResult:
             pl = r["payload"]
             lines.append(
                 f"  payload at {pl['frame']}: {pl['mass']:.4g} kg, CoM {np.round(pl['com'], 4).tolist()} m"
+                + (f" ({pl['method']}, {len(pl['poses'])} poses)" if "method" in pl else "")
             )
         for name, g in r.get("gains", {}).items():
             paper = g["paper"]
@@ -150,6 +167,7 @@ class CalibrationResult:
                 f"{1e3 * p['response_time']:.0f} ms: {p['rms']:.3g}" for p in g["curve"]
             )
             lines.append(f"    trade-off (90 % time: RMS N m): {curve}")
+            lines.extend(_stability_text(name, g.get("stability") or {}))
         for split, d in r.get("false_torque_rms", {}).items():
             for name, v in d.items():
                 lines.append(
@@ -165,6 +183,16 @@ class CalibrationResult:
                 f"minimum duration {1e3 * th.min_duration:.3g} ms"
                 + (f", smoothing {1e3 * th.smoothing:.3g} ms" if th.smoothing else "")
             )
+            ho = th.info.get("held_out")
+            if ho:
+                lines.append(
+                    f"    margin {ho['margin']:.3g}: {ho['rule']} (factors "
+                    f"{np.round(ho['factors'], 2).tolist()})"
+                )
+        adv = r.get("advice")
+        if adv:
+            lines.append(f"  observer for this robot and log: {adv['observer']}_modified")
+            lines.extend(f"    - {w}" for w in adv["why"])
         return "\n".join(lines)
 
     def plot(self, path: str | os.PathLike[str]) -> Path:
@@ -205,6 +233,34 @@ def _ridge_text(ident: dict) -> str:
         f"{head}: {cv['rule']}, leave-one-block-out over {cv['blocks']} blocks (minimum at "
         f"{cv['minimum']:.3g})\n    held-out cost per sample (ridge: cost): {curve}"
     )
+
+
+def _stability_text(name: str, st: dict) -> list[str]:
+    """The paper's conditions for the chosen gains and, if the data's best breaks them,
+    each broken condition with the nearest admissible gain and the cost."""
+    if not st:
+        return []
+    head = (f"    stability (paper Sec. 3.3; k_a = {st['k_a']:.3g}, gamma_o = {st['gamma_o']:.3g}"
+            f"/s, zeta = {st['zeta']:.3g}, sigma_M = {st['sigma_M']:.3g}): chosen gains "
+            + ("meet every condition" if st["chosen_ok"] else "break: " + "; ".join(
+                c["name"] for c in st["chosen"] if not c["ok"])))  # fmt: skip
+    out = [head]
+    data = st.get("data")
+    if data and not data["ok"]:
+        for c in data["conditions"]:
+            if not c["ok"]:
+                out.append(
+                    f"    the data's best {_gains_text(data['gains'])} (RMS {data['rms']:.3g} N m) "
+                    f"breaks {c['name']} ({c['lhs']:.4g} vs {c['rhs']:.4g}, {c['source']}); "
+                    f"nearest admissible {c['gain']} = {c['nearest_admissible']:.4g}"
+                )
+        if st["rule"] == "paper":
+            out.append(
+                f"    cost of holding the conditions: RMS {st['cost_rms']:+.3g} N m "
+                f'({100 * (st["cost_ratio"] - 1):+.1f} %); `stability="data"` / '
+                "`--stability data` keeps the data's gains"
+            )
+    return out
 
 
 def _gains_text(gains: dict) -> str:
@@ -268,14 +324,20 @@ def _log_bounds(model: UrdfModel, q: np.ndarray, samples: int = 60):
     return ModelBounds(float(hi), float(lo), tuple(mbar.tolist()), tuple(best_q.tolist()))
 
 
-def _paper(model: UrdfModel, bound: float, prepared: list[Prepared], choice: GainChoice) -> dict:
-    from ..tuning import check_gains, tune
+def _tuning(model: UrdfModel, bound: float, prepared: list[Prepared]):
+    """The paper's tuning (beta = ln 10 / T, alpha_v = 20) with the log's bounds."""
+    from ..tuning import tune
 
     q = np.concatenate([p.q for p in prepared])
     qd = 1.1 * np.concatenate([np.abs(p.dq) for p in prepared]).max(axis=0) + 1e-3
     qdd = 1.1 * np.concatenate([np.abs(p.ddq) for p in prepared]).max(axis=0) + 1e-3
-    beta = LN10 / bound
-    res = tune(model, beta, 20.0, qd_max=qd, qdd_max=qdd, bounds=_log_bounds(model, q))
+    return tune(model, LN10 / bound, 20.0, qd_max=qd, qdd_max=qdd, bounds=_log_bounds(model, q))
+
+
+def _paper(res: Any, choice: GainChoice) -> dict:
+    from ..tuning import check_gains
+
+    beta = res.beta
     out: dict[str, Any] = {
         "beta": beta,
         "alpha_v": 20.0,
@@ -307,6 +369,11 @@ def calibrate(
     window: float = 0.04,
     gain_samples: int = 5000,
     smoothing: float = 0.0,
+    stability: str = "paper",
+    torque_scale: bool = False,
+    payload_logs: Any = None,
+    known_payload: float | None = None,
+    payload_method: str = "dynamic",
 ) -> CalibrationResult:
     """Calibrate ``model`` to the robot that recorded the free-motion ``logs``.
 
@@ -334,12 +401,41 @@ def calibrate(
     smoothing
         s, the collision detector's low-pass on tau_ext for the stored detection thresholds
         (:attr:`ndob.DetectionThresholds.smoothing`; 0: none).
+    torque_scale
+        Also identify a per-joint drive-gain correction s (the joint torque is s x the
+        log's torque as read, after any ``torque_scale`` of the reader): see
+        :func:`ndob.calibration.identify`; stored in CAL.json and applied by every replay
+        with the calibrated model.
+    payload_logs, known_payload
+        Logs of the robot carrying a payload at ``frame``, identified with the robot: with
+        ``known_payload`` (kg; CoM unknown) they fix the drive gains' scale, without it the
+        payload's mass and CoM are identified with the robot's parameters (report
+        ``identification.payload_log_mass``).
+    payload_method
+        With ``payload=True``: ``"dynamic"`` (the payload's regressor columns over the
+        whole logs) or ``"static"`` (a quick estimate from the poses the logs hold still,
+        gravity only: :func:`~ndob.calibration.payload.identify_payload_static`).
+    stability
+        ``"paper"`` (default): the velocity-free observer's (y, a_v) and Mohammadi's y are
+        chosen within the paper's stability conditions (Sec. 3.3,
+        :class:`~ndob.calibration.gains.StabilityLimits`), the data's unconstrained best
+        reported beside them with the conditions it breaks and the cost; ``"data"``: the
+        data's best, the conditions only reported.
 
     Returns
     -------
     CalibrationResult
         The calibrated model, the gains and thresholds per observer, and the report;
         ``save`` writes it as CAL.json.
+
+    Raises
+    ------
+    InputError
+        On bad logs or options.
+    ModelError
+        If the model is not a Pinocchio (URDF) model, or a payload run lacks a calibration.
+    GainError
+        If no evaluated gains meet the response time.
     """
     from threadpoolctl import threadpool_limits
 
@@ -347,13 +443,19 @@ def calibrate(
     # contention
     with threadpool_limits(limits=1, user_api="blas"):
         return _calibrate(logs, model, validate, torque, response_time, payload, frame,
-                          observers, ridge, window, gain_samples, smoothing)  # fmt: skip
+                          observers, ridge, window, gain_samples, smoothing,
+                          stability, torque_scale, payload_logs, known_payload,
+                          payload_method)  # fmt: skip
 
 
 def _calibrate(logs, model, validate, torque, response_time, payload, frame, observers,
-               ridge, window, gain_samples, smoothing) -> CalibrationResult:  # fmt: skip
+               ridge, window, gain_samples, smoothing, stability, torque_scale=False,
+               payload_logs=None, known_payload=None,
+               payload_method="dynamic") -> CalibrationResult:  # fmt: skip
     start = time.perf_counter()
     ridge = check_ridge(ridge)
+    if stability not in ("paper", "data"):
+        raise InputError(f'stability: expected "paper" or "data", got {stability!r}')
     smoothing = _number(smoothing, "smoothing", 0.0)  # checked before the long stages
     base, calibrated = _base_model(model)
     train = _logs(logs, "logs")
@@ -370,6 +472,13 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
             "joint (an excitation trajectory)"
         )
     prep = [prepare(c, n, torque=torque, window=window) for c in clean]
+    loaded = _logs(payload_logs, "payload_logs")
+    if known_payload is not None and not loaded:
+        raise InputError("known_payload (kg): needs payload_logs (the logs with the payload)")
+    if loaded and (payload or frame is None):
+        raise InputError("known_payload: needs frame= (where the payload is) and payload=False")
+    lclean = [clean_log(x, n) for x in loaded]
+    lprep = [prepare(c, n, torque=torque, window=window) for c in lclean]
     vclean = [clean_log(x, n) for x in val]
     vprep = [prepare(c, n, torque=torque, window=window) for c in vclean]
     report: dict[str, Any] = {
@@ -384,14 +493,23 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
             raise ModelError("payload=True needs a calibrated model (a CAL.json from a first run)")
         if frame is None:
             raise InputError("payload=True needs frame= (the frame the payload is fixed to)")
-        pl, info = identify_payload(prep, calibrated, frame)
+        if payload_method == "static":
+            pl, info = identify_payload_static(clean, calibrated, frame)
+        elif payload_method == "dynamic":
+            pl, info = identify_payload(prep, calibrated, frame)
+        else:
+            raise InputError(
+                f'payload_method: expected "dynamic" or "static", got {payload_method!r}'
+            )
         new = calibrated.copy(payload=pl)
         before = calibrated
         report["payload"] = info
     else:
-        if frame is not None:
-            raise InputError("frame= applies to payload=True only")
-        ident = identify(prep, base, ridge=ridge)
+        if frame is not None and not loaded:
+            raise InputError("frame= applies to payload=True or a known_payload only")
+        ident = identify(prep, base, ridge=ridge, torque_scale=torque_scale,
+                         payload_logs=lprep, payload_mass=known_payload,
+                         payload_frame=frame)  # fmt: skip
         new = ident.model
         before = base
         report["identification"] = ident.summary()
@@ -407,15 +525,22 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
     if notes or vnotes:
         report["gaps"] = notes + vnotes
     stages = {"identification": time.perf_counter() - start}
+    tuning = _tuning(new.rigid(), float(response_time), prep)
+    # the gain search replays the rigid model (no correction of its own): scaled torques
+    scaled = clean
+    if new.torque_scale is not None:
+        scaled = [CleanLog(c.t, c.q, c.tau * new.torque_scale, c.dq, c.rows_in, c.rows_dropped)
+                  for c in clean]  # fmt: skip
     choices = choose_gains(
-        new, clean, vel, response_time_bound=response_time, observers=observers,
-        max_samples=gain_samples,
+        new, scaled, vel, response_time_bound=response_time, observers=observers,
+        max_samples=gain_samples, limits=StabilityLimits.from_tuning(tuning),
+        stability=stability,
     )  # fmt: skip
     stages["gain_search"] = time.perf_counter() - start - sum(stages.values())
     report["gains"] = {}
     for name, ch in choices.items():
         d = ch.to_dict()
-        d["paper"] = _paper(new.rigid(), float(response_time), prep, ch)
+        d["paper"] = _paper(tuning, ch)
         report["gains"][name] = d
     gains = {name: dict(ch.gains) for name, ch in choices.items()}
     new = new.copy(gains=gains)
@@ -424,8 +549,15 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
         before, new, gains, clean, vclean, vel, gain_samples, response_time
     )
     stages["evaluation"] = time.perf_counter() - start - sum(stages.values())
+    report["timing"] = log_timing(clean)
+    report["advice"] = advise(report["timing"], report["false_torque_rms"], report["gains"])
     suspects: list[str] = []
-    detection = _detection_thresholds(new, gains, clean, vel, response_time, smoothing, suspects)
+    # the held-out blocks of the cross-validation index the logs as given: with gaps the
+    # logs were split into segments, and the margin comes from blocks cut from the runs
+    folds_of = None if notes else ident
+    detection = _detection_thresholds(
+        new, gains, clean, vel, response_time, smoothing, suspects, folds_of
+    )
     if suspects:
         report["contacts_suspected"] = suspects
     stages["detection"] = time.perf_counter() - start - sum(stages.values())
@@ -435,32 +567,57 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
 
 
 def _detection_thresholds(
-    model, gains, clean, vel, response_time, smoothing, warnings: list[str]
+    model, gains, clean, vel, response_time, smoothing, warnings: list[str], ident=None
 ) -> dict[str, Any]:
     """Thresholds per observer learned from the contact-free training logs: the residual
     of the modified observer with the chosen gains on the calibrated model
     (:meth:`ndob.DetectionThresholds.learn_runs`, its defaults; the first 5 response times
     of every log, the observer's start transient, are skipped), with the calibrated
-    friction's breakaway band as the stiction at rest (:func:`ndob.detection.friction_band`)."""
+    friction's breakaway band as the stiction at rest (:func:`ndob.detection.friction_band`),
+    the margin from held-out blocks of the logs (:func:`.thresholds.learn_thresholds`): with
+    ``ident``'s cross-validation folds, each block's residual is that of the model fitted
+    without it."""
     from .._contact_check import suspect_contacts
-    from ..detection import DetectionThresholds, friction_band
+    from ..detection import friction_band
     from ..replay import replay
+    from .thresholds import learn_thresholds
 
     band = friction_band(model)
+    skip = 5.0 * float(response_time)
+    frames = [CleanLog(c.t, c.q, c.tau, _prepared_for(c, clean, vel), len(c.t), 0) for c in clean]
+    fold_models = [ident.fold_model(i) for i in range(len(ident.folds))] if ident else []
     out: dict[str, Any] = {}
     for name, g in gains.items():
-        runs = []
-        for c in clean:
-            dq = _prepared_for(c, clean, vel)
-            frame = CleanLog(c.t, c.q, c.tau, dq, len(c.t), 0).to_frame()
-            res = replay(frame, model, name, gains=g, modified=True, contact=False, warn=False,
-                         keep_repeated=True)  # fmt: skip
-            runs.append((res.t, res.tau_ext, res.velocity))
-        out[name] = DetectionThresholds.learn_runs(
-            runs, skip=5.0 * float(response_time), stiction=band, smoothing=smoothing
-        )
+
+        def run(m, c, lo=-np.inf, hi=np.inf, g=g, name=name):
+            sel = (c.t >= lo - skip) & (c.t <= hi)
+            f = CleanLog(c.t[sel], c.q[sel], c.tau[sel], c.dq[sel], int(sel.sum()), 0)
+            res = replay(f.to_frame(), m, name, gains=g, modified=True, contact=False,
+                         warn=False, keep_repeated=True)  # fmt: skip
+            keep = res.t >= res.t[0] + skip
+            return res.t[keep], res.tau_ext[keep], res.velocity[keep]
+
+        runs = [run(model, c) for c in frames]
+        folds = None
+        if fold_models:
+            folds = []
+            for (log, t0, t1, _), fm in zip(ident.folds, fold_models, strict=True):
+                if log >= len(frames):  # a block of a payload log: not a free-motion run
+                    continue
+                rest = []
+                for i, r in enumerate(runs):
+                    if i != log:
+                        rest.append(r)
+                        continue
+                    for sel in (r[0] < t0, r[0] > t1):
+                        if sel.any():
+                            rest.append(tuple(x[sel] for x in r))
+                held = run(fm, frames[log], t0, t1)
+                inside = held[0] >= t0
+                folds.append((rest, tuple(x[inside] for x in held)))
+        out[name] = learn_thresholds(runs, stiction=band, smoothing=smoothing, folds=folds)
         labels = [f"log {i + 1}" for i in range(len(runs))]
-        for text in suspect_contacts(runs, labels, skip=5.0 * float(response_time)):
+        for text in suspect_contacts(runs, labels, skip=0.0):  # runs start after the skip
             warnings.append(f"{name}: {text}")
     return out
 

@@ -182,6 +182,11 @@ class CalibratedModel(UrdfModel):
     gains
         Observer gains chosen with this calibration, by observer name (``{"gmob": {"gain":
         50.7}, ...}``, for the modified observers); kept as ``model.gains`` for replay.
+    torque_scale
+        (n,) identified drive-gain correction (> 0) or None (1): the joint torque is
+        torque_scale x the log's torque column as read (after the user's own
+        ``--torque-scale``); ``ndob.replay`` applies it to every log it replays with this
+        model.
     """
 
     def __init__(
@@ -195,6 +200,7 @@ class CalibratedModel(UrdfModel):
         base_spec: dict[str, Any] | None = None,
         name: str | None = None,
         gains: dict[str, dict[str, float]] | None = None,
+        torque_scale: object = None,
     ) -> None:
         import pinocchio as pin
 
@@ -239,6 +245,14 @@ class CalibratedModel(UrdfModel):
         self.rotor_inertia = rotor.copy()
         self.payload = payload
         self.gains = {str(k): dict(v) for k, v in (gains or {}).items()}
+        if torque_scale is not None:
+            ts = np.asarray(torque_scale, float)
+            if ts.shape != (n,) or not np.all(np.isfinite(ts)) or np.any(ts <= 0):
+                raise InputError(
+                    f"torque_scale: expected {n} finite factors > 0, got {np.ravel(ts).tolist()}"
+                )
+            torque_scale = ts.copy()
+        self.torque_scale = torque_scale
         super().__init__(
             pm,
             ee_frame=base.ee_frame,
@@ -264,7 +278,8 @@ class CalibratedModel(UrdfModel):
 
     def copy(self, **changes: object) -> CalibratedModel:  # type: ignore[override]
         """An independent instance; ``friction``, ``payload`` or ``name`` may be changed."""
-        allowed = {"friction", "payload", "name", "inertial", "rotor_inertia", "gains"}
+        allowed = {"friction", "payload", "name", "inertial", "rotor_inertia", "gains",
+                   "torque_scale"}  # fmt: skip
         unknown = set(changes) - allowed
         if unknown:
             raise InputError(
@@ -277,6 +292,7 @@ class CalibratedModel(UrdfModel):
             "payload": self.payload,
             "name": self.name,
             "gains": self.gains,
+            "torque_scale": self.torque_scale,
         }
         kw.update(changes)
         return CalibratedModel(self._base, base_spec=self.base_spec, **kw)
@@ -296,6 +312,7 @@ class CalibratedModel(UrdfModel):
             "rotor_inertia": self.rotor_inertia.tolist(),
             "friction": self.friction_params.to_dict(),
             "payload": None if self.payload is None else self.payload.to_dict(),
+            "torque_scale": None if self.torque_scale is None else self.torque_scale.tolist(),
         }
 
     @classmethod
@@ -324,6 +341,14 @@ class CalibratedModel(UrdfModel):
             name = d.get("name")
             if name is not None and not isinstance(name, str):
                 raise LogFormatError(f'{where}: "name": expected a string, got {_short(name)}')
+            scale = d.get("torque_scale")
+            if scale is not None:
+                scale = _array(scale, (base.n,), "torque_scale", where)
+                if np.any(scale <= 0):
+                    raise LogFormatError(
+                        f'{where}: "torque_scale": expected positive drive-gain corrections, '
+                        f"got {_short(d['torque_scale'])}"
+                    )
             return cls(
                 base,
                 inertial=phi,
@@ -332,6 +357,7 @@ class CalibratedModel(UrdfModel):
                 payload=None if payload is None else Payload.from_dict(payload),
                 base_spec=spec,
                 name=name,
+                torque_scale=scale,
             )
         except NdobError as exc:
             if str(exc).startswith(where):

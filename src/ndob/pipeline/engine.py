@@ -196,12 +196,19 @@ def run_replay(
             return contact_series(model, q, tau_ext, contact.cond_max, run.chunk,
                                 contact.wrench, contact.frame, expressed_in)  # fmt: skip
 
-    engine = _Engine(obs, run, solve, sink)
+    engine = _Engine(obs, run, solve, sink, getattr(model, "torque_scale", None))
     with sink:
         for block in rows.blocks():
             engine.feed(block, whole=rows.whole)
         engine.finish()
         notes = engine.notes(run.warn)
+        if engine.scale is not None:
+            notes.insert(
+                0,
+                "torque x the calibration's drive-gain correction "
+                + ", ".join(f"{x:.4g}" for x in engine.scale)
+                + " (after the log's own --torque-scale)",
+            )
         used = dict(record) | {k: compact_gain(v) for k, v in obs.gains.items()}
         result = sink.result(obs=obs, model=model, gains=used, gaps=gaps, dt_median=dt_median,
                              notes=notes, log_notes=rows.notes, method=engine.method,
@@ -212,9 +219,11 @@ def run_replay(
 class _Engine:
     """The observer over the replayed rows, block by block, carrying the last row."""
 
-    def __init__(self, obs, run: RunOptions, solve, sink) -> None:
+    def __init__(self, obs, run: RunOptions, solve, sink, scale=None) -> None:
         self.obs, self.method, self.chunk, self.solve, self.sink = (
             obs, run.method, run.chunk, solve, sink)  # fmt: skip
+        #: a calibration's per-joint drive-gain correction of the torque as read (or None)
+        self.scale = None if scale is None else np.asarray(scale, dtype=float)
         self.carry: LogData | None = None
         self.buffer: LogData | None = None
         self.seen = 0
@@ -266,7 +275,8 @@ class _Engine:
         skip = 1 if resume else 0
         first = self.rows - skip  # the log row of the block's first row
         try:
-            run = self.obs.run(block.t, block.q, block.tau, block.dq, method=self.method,
+            tau = block.tau if self.scale is None else block.tau * self.scale
+            run = self.obs.run(block.t, block.q, tau, block.dq, method=self.method,
                                chunk=self.chunk, resume=resume)  # fmt: skip
         except NonFiniteError as exc:
             if exc.row is None:
