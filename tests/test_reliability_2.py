@@ -736,3 +736,27 @@ def test_replay_says_what_a_gap_does_to_its_estimate(arm3, tmp_path, capsys):
                "gmob", "--gain", "50", "--out", str(tmp_path / "o.csv")])  # fmt: skip
     assert rc == 0
     assert "the estimate just after each holds a start transient" in capsys.readouterr().out
+
+
+def test_calibration_written_through_a_staging_file_points_at_the_urdf(tmp_path):
+    """`ndob calibrate` writes CAL.json at a staging path and moves it onto --out (all or
+    none): the URDF's relative path is taken from --out's directory, not the staging one."""
+    import ndob
+    from ndob.io.atomic import atomic_outputs
+
+    src = Path(ndob.load_model("ur5").urdf_path).read_text()
+    (tmp_path / "robots").mkdir()
+    urdf = tmp_path / "robots" / "arm.urdf"
+    urdf.write_text(src)
+    out = tmp_path / "runs" / "today" / "CAL.json"
+    out.parent.mkdir(parents=True)
+    base = ndob.load_model(str(urdf))
+    from ndob.calibration.api import CalibrationResult
+    from ndob.models.calibrated import CalibratedModel
+
+    with atomic_outputs([str(out)]) as staged:
+        CalibrationResult(CalibratedModel(base), {}, {}).save(staged[str(out)], location=out)
+    spec = json.loads(out.read_text())["model"]["base"]
+    assert spec["urdf"] == os.path.join("..", "..", "robots", "arm.urdf")
+    q = np.linspace(-0.5, 0.5, 6)
+    np.testing.assert_allclose(ndob.load_model(str(out)).mass(q), base.mass(q), rtol=1e-12)

@@ -77,13 +77,19 @@ class CalibrationResult:
             out["detection"] = {k: v.to_dict() for k, v in self.detection.items()}
         return out
 
-    def save(self, path: str | os.PathLike[str]) -> Path:
+    def save(
+        self, path: str | os.PathLike[str], *, location: str | os.PathLike[str] | None = None
+    ) -> Path:
         """Write the calibration file (JSON, atomically); ``ndob.load_model(path)`` reads it.
 
         Parameters
         ----------
         path : str or path
             A ``.json`` file name.
+        location : str or path, optional
+            Where the file will be used from, when ``path`` is a staging file moved there
+            afterwards: the base URDF's path is stored relative to that file's directory
+            (default: ``path``'s).
 
         Returns
         -------
@@ -103,7 +109,8 @@ class CalibrationResult:
         from ..models.calibrated import relative_spec
 
         d = self.to_dict()
-        d["model"]["base"] = relative_spec(d["model"]["base"], p)  # moves with the project
+        # the URDF's path relative to the file, so that the calibration moves with the project
+        d["model"]["base"] = relative_spec(d["model"]["base"], p if location is None else location)
         text = json.dumps(d, indent=1, default=_plain)
         with atomic_path(p) as tmp:
             Path(tmp).write_text(text)

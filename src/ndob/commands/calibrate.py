@@ -196,7 +196,7 @@ def _run(args: argparse.Namespace) -> int:
         payload_method="static" if args.static else "dynamic",
     )
     with atomic_outputs(outputs) as staged:  # all or none, also on Ctrl-C during the plot
-        res.save(staged[args.out])
+        res.save(staged[args.out], location=args.out)
         if args.plot:
             res.plot(staged[args.plot])
     if args.json:
