@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from .._detection import _number
+from ..detection.inputs import check_number
 from ..errors import GainError, InputError, ModelError
 from ..models.calibrated import FORMAT, VERSION, CalibratedModel
 from ..models.urdf import UrdfModel
@@ -305,7 +305,7 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
                ridge, window, gain_samples, smoothing) -> CalibrationResult:  # fmt: skip
     start = time.perf_counter()
     ridge = check_ridge(ridge)
-    smoothing = _number(smoothing, "smoothing", 0.0)  # checked before the long stages
+    smoothing = check_number(smoothing, "smoothing", 0.0)  # checked before the long stages
     base, calibrated = _base_model(model)
     train = _logs(logs, "logs")
     val = _logs(validate, "validate")

@@ -1,74 +1,22 @@
-"""Collision detection and isolation from an external-torque estimate.
-
-A contact is declared when the residual r_i = tau_ext_i - offset_i of some joint leaves its
-envelope. Per joint i and sample k the two thresholds are
-
-    thr_high_i = high_i + g_i     (enter)
-    thr_low_i  = low_i  + g_i     (leave, low_i <= high_i)
-    g_i = speed_i |dq_i| + accel_i |ddq_i| + stiction_i (1 - tanh(|dq_i| / stiction_velocity))
-
-so the envelope widens where the model error grows with the joint's speed (friction) and
-acceleration (inertia errors), and at rest by the band a sticking joint's friction can hold
-(for observers with friction in their known dynamics). Joint i becomes *active* once |r_i| > thr_high_i has held on
-consecutive samples for at least ``min_duration`` seconds (the minimum duration applies on
-entry only: it rejects short spikes and adds at most ``min_duration`` of delay), and stays
-active until |r_i| < thr_low_i (the hysteresis keeps one push from flickering into several
-events). The contact flag is "any joint active"; an *event* is a maximal run of samples
-with the flag raised.
-
-Isolation: a contact on link k (the link moved by joint k, 1-based) produces external
-torque on joints 1..k only (tau_ext = J_k^T f with J_k's columns k+1..n zero), so the
-contact link is the highest-index joint that has been active during the event. An observer
-whose error dynamics are coupled (L = Y M^-1) also moves the estimate on joints beyond the
-contact link while the estimate settles (for 1-3 time constants of its slowest error mode);
-with ``isolation_window`` = W > 0 the link is decided once, W after the detection, as the
-highest joint active *then* (until then the highest joint active so far is reported).
-
-With ``smoothing`` = T > 0 the residual is taken from tau_ext through a first-order
-low-pass of time constant T (exact for an input held over the step, x <- x + (1 - exp(-dt/T))
-(tau_ext - x), stable for every dt, x = tau_ext at the first sample): the residual of a
-velocity-free observer on quantized encoders is white noise at the sampling rate, which a
-T of a few samples divides by about sqrt(2 T / dt) while a contact's torque, a step the
-observer itself follows with a time constant of tens of ms, is delayed by about T. The
-detector tests nothing for the first 3 T after its first sample (the filter starts from
-one raw sample). The same filter and warm-up run in :meth:`DetectionThresholds.learn_runs`
-(per run, from its first sample) and in the detector.
-
-When ``accel`` is non-zero and no acceleration is given, |ddq| is the backward difference
-of dq through a first-order low-pass of time constant ``accel_filter`` (exact discretization
-for a constant input over the step, stable for every dt): the same recursion in
-:meth:`DetectionThresholds.learn`, :meth:`CollisionDetector.update` and
-:meth:`CollisionDetector.detect`, so learned envelopes and detection see the same feature.
-"""
+"""Per-joint detection thresholds: given, learned from contact-free runs, or read from a
+calibration mapping (see :mod:`ndob.detection` for the rule)."""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from ._detection import (
-    CollisionEvent,
-    DetectionResult,
-    _ncols,
-    _number,
-    _same_rows,
-    _time,
-    _tuple,
-    sticking,
-)
-from ._validation import series, vector
-from .errors import InputError, NonFiniteError
+from ..errors import InputError
+from .inputs import as_tuple, check_number, sticking
+from .learning import fit_envelope, observer_mapping, pool_runs, thresholds_from_mapping
 
 __all__ = [
-    "CollisionDetector",
-    "CollisionEvent",
-    "DetectionResult",
+    "FORMAT_VERSION",
+    "MIN_SAMPLES_STEPS",
     "DetectionThresholds",
-    "DetectorState",
     "friction_band",
     "load_thresholds",
 ]
@@ -136,8 +84,8 @@ class DetectionThresholds:
             n = 0
         if n == 0:
             raise InputError(f"high: expected one threshold per joint, got {self.high!r}")
-        high = _tuple(self.high, n, "high")
-        low = _tuple(self.low, n, "low")
+        high = as_tuple(self.high, n, "high")
+        low = as_tuple(self.low, n, "low")
         if any(h <= 0.0 for h in high):
             raise InputError(f"high: expected thresholds > 0 N m, got {list(high)}")
         bad = [i + 1 for i in range(n) if low[i] > high[i]]
@@ -149,21 +97,23 @@ class DetectionThresholds:
         for name in ("offset", "speed", "accel", "stiction"):
             value = getattr(self, name)
             value = 0.0 if value is None or np.size(value) == 0 else value
-            object.__setattr__(self, name, _tuple(value, n, name, nonneg=name != "offset"))
+            object.__setattr__(self, name, as_tuple(value, n, name, nonneg=name != "offset"))
         object.__setattr__(self, "high", high)
         object.__setattr__(self, "low", low)
-        object.__setattr__(self, "min_duration", _number(self.min_duration, "min_duration", 0.0))
         object.__setattr__(
-            self, "accel_filter", _number(self.accel_filter, "accel_filter", 0.0, lo_open=True)
+            self, "min_duration", check_number(self.min_duration, "min_duration", 0.0)
+        )
+        object.__setattr__(
+            self, "accel_filter", check_number(self.accel_filter, "accel_filter", 0.0, lo_open=True)
         )
         object.__setattr__(
             self,
             "stiction_velocity",
-            _number(self.stiction_velocity, "stiction_velocity", 0.0, lo_open=True),
+            check_number(self.stiction_velocity, "stiction_velocity", 0.0, lo_open=True),
         )
         for name in ("isolation_dwell", "isolation_window", "smoothing"):
-            object.__setattr__(self, name, _number(getattr(self, name), name, 0.0))
-        ratio = _number(self.isolation_ratio, "isolation_ratio", 0.0)
+            object.__setattr__(self, name, check_number(getattr(self, name), name, 0.0))
+        ratio = check_number(self.isolation_ratio, "isolation_ratio", 0.0)
         if ratio > 1.0:
             raise InputError(f"isolation_ratio: expected a number in [0, 1], got {ratio!r}")
         object.__setattr__(self, "isolation_ratio", ratio)
@@ -190,8 +140,8 @@ class DetectionThresholds:
         cls, high: object, n: int, *, low_ratio: float = 0.5, min_duration: float = 0.0
     ) -> DetectionThresholds:
         """Thresholds given by hand: ``high`` (a scalar or n values, N m), low = low_ratio x high."""
-        h = np.array(_tuple(high, n, "threshold"))
-        ratio = _number(low_ratio, "low_ratio", 0.0)
+        h = np.array(as_tuple(high, n, "threshold"))
+        ratio = check_number(low_ratio, "low_ratio", 0.0)
         if ratio > 1.0:
             raise InputError(f"low_ratio: expected a number in [0, 1], got {low_ratio!r}")
         return cls(tuple(h), tuple(ratio * h), min_duration=min_duration, info={"source": "given"})
@@ -257,27 +207,25 @@ class DetectionThresholds:
         first sample before anything is learned, so the thresholds are those of the
         smoothed residual the detector tests.
         """
-        from ._detection import fit_envelope, pool_runs
-
-        q_hi = _number(quantile, "quantile", 0.5)
+        q_hi = check_number(quantile, "quantile", 0.5)
         if q_hi > 1.0:
             raise InputError(f"quantile: expected a number in [0.5, 1], got {quantile!r}")
-        margin_v = _number(margin, "margin", 1.0)
-        ratio = _number(low_ratio, "low_ratio", 0.0)
+        margin_v = check_number(margin, "margin", 1.0)
+        ratio = check_number(low_ratio, "low_ratio", 0.0)
         if ratio > 1.0:
             raise InputError(f"low_ratio: expected a number in [0, 1], got {low_ratio!r}")
-        skip_v = _number(skip, "skip", 0.0)
-        smooth = _number(smoothing, "smoothing", 0.0)
+        skip_v = check_number(skip, "skip", 0.0)
+        smooth = check_number(smoothing, "smoothing", 0.0)
         pool = pool_runs(runs, skip_v, accel_filter, smooth)
         tau, duration = pool.tau, pool.duration
         if min_duration is None:
             min_duration = MIN_SAMPLES_STEPS * pool.step
-        md = _number(min_duration, "min_duration", 0.0)
+        md = check_number(min_duration, "min_duration", 0.0)
         n = tau.shape[1]
         off = np.median(tau, axis=0) if offset else np.zeros(n)
         res = np.abs(tau - off)
-        band = None if stiction is None else np.array(_tuple(stiction, n, "stiction"))
-        v_s = _number(stiction_velocity, "stiction_velocity", 0.0, lo_open=True)
+        band = None if stiction is None else np.array(as_tuple(stiction, n, "stiction"))
+        v_s = check_number(stiction_velocity, "stiction_velocity", 0.0, lo_open=True)
         if band is not None and band.any():
             if pool.speed is None:
                 raise InputError("stiction: needs the runs' joint velocity dq")
@@ -340,8 +288,6 @@ class DetectionThresholds:
     @classmethod
     def from_dict(cls, mapping: Mapping[str, Any]) -> DetectionThresholds:
         """Inverse of :meth:`to_dict` (clear errors for missing or malformed entries)."""
-        from ._detection import thresholds_from_mapping
-
         return thresholds_from_mapping(cls, mapping, FORMAT_VERSION)
 
 
@@ -362,182 +308,4 @@ def load_thresholds(mapping: Mapping[str, Any], observer: str | None = None) -> 
     calibration mapping (CAL.json) holding it under the key ``"detection"``, where
     ``ndob calibrate`` stores one per observer (``{"gmob": {...}, "proposed": {...}}``):
     ``observer`` (a registry name, ``_modified`` allowed) picks one."""
-    from ._detection import observer_mapping
-
     return DetectionThresholds.from_dict(observer_mapping(mapping, observer))
-
-
-# ----------------------------------------------------------------------------------------
-# Streaming detector
-# ----------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class DetectorState:
-    """The detector after one sample: ``contact`` (any joint active), ``link`` (1-based
-    index of the isolated link, 0 without contact), ``active`` (per joint)."""
-
-    contact: bool
-    link: int
-    active: tuple[bool, ...]
-
-
-class CollisionDetector:
-    """Threshold detector with hysteresis, minimum duration and link isolation.
-
-    ``update(t, tau_ext, dq=None, ddq=None)`` once per sample (streaming), or
-    ``detect(t, tau_ext, ...)`` over a whole run (batch; the same state machine, so the two
-    give identical flags, links and events). Inputs are validated on every call of
-    ``update``; :class:`ndob.Estimator` calls the unvalidated :meth:`update_fast`.
-    """
-
-    def __init__(self, thresholds: DetectionThresholds | Mapping[str, Any]) -> None:
-        if isinstance(thresholds, Mapping):
-            thresholds = load_thresholds(thresholds)
-        if not isinstance(thresholds, DetectionThresholds):
-            raise InputError(
-                f"thresholds: expected DetectionThresholds or its mapping, got {thresholds!r}"
-            )
-        self.thresholds = thresholds
-        self.n = thresholds.n
-        th = thresholds
-        from . import kernels
-
-        self._k = kernels
-        self._update = kernels.detector_update
-        # the rule's constants, in the compiled kernel's layout (ndob.kernels.detector_update)
-        self._par = np.array(
-            [th.high, th.low, th.offset, th.speed, th.accel, th.stiction], dtype=float
-        )
-        cfg = np.zeros(kernels.N_CFG)
-        cfg[[kernels.MIN_DURATION, kernels.ACCEL_FILTER, kernels.DWELL, kernels.WINDOW]] = (
-            th.min_duration, th.accel_filter, th.isolation_dwell, th.isolation_window,
-        )  # fmt: skip
-        cfg[kernels.USE_SPEED] = float(th.uses_speed)
-        cfg[kernels.USE_ACCEL] = float(th.uses_accel)
-        cfg[kernels.USE_STICTION] = float(th.uses_stiction)
-        cfg[kernels.STICTION_VELOCITY] = th.stiction_velocity
-        cfg[kernels.ISO_RATIO] = th.isolation_ratio
-        cfg[kernels.SMOOTHING] = th.smoothing
-        self._cfg = cfg
-        self._needs_dq = th.uses_speed or th.uses_accel or th.uses_stiction
-        self.reset()
-
-    @property
-    def needs_velocity(self) -> bool:
-        """Whether ``update`` needs dq (the envelope grows with speed or acceleration)."""
-        return self._needs_dq
-
-    def reset(self) -> None:
-        n, k = self.n, self._k
-        self._active = np.zeros(n, dtype=bool)
-        # per joint: |tau_ext - offset|, thr_high, thr_low of the last sample, onset of the
-        # current run above thr_high (NaN: none), filtered acceleration, last dq, smoothed
-        # tau_ext
-        self._rows = np.zeros((k.N_ROWS, n))
-        self._rows[k.HI] = self._par[k.HIGH]
-        self._rows[k.LO] = self._par[k.LOW]
-        self._rows[k.SINCE] = np.nan
-        # last t, link, highest dwelled joint, detection time, link decided, contact, onset,
-        # pending (some joint above thr_high, not yet active), a last dq is kept, time of the
-        # first smoothed sample (NaN: none yet)
-        self._sc = np.zeros(k.N_SC)
-        self._sc[[k.LAST_T, k.T_DETECT, k.ONSET, k.T_FIRST]] = (
-            -math.inf,
-            math.nan,
-            math.nan,
-            math.nan,
-        )
-        self._state = self._idle = DetectorState(False, 0, (False,) * n)
-
-    @property
-    def margin(self) -> np.ndarray:
-        """|tau_ext - offset| / thr_high per joint at the last sample (> 1: above)."""
-        return self._rows[self._k.R] / self._rows[self._k.HI]
-
-    @property
-    def state(self) -> DetectorState:
-        """The state after the last sample."""
-        return self._state
-
-    # -- one sample --------------------------------------------------------------------
-    def update(
-        self, t: float, tau_ext: object, dq: object = None, ddq: object = None
-    ) -> DetectorState:
-        """Process one sample: t (s, increasing), tau_ext (n,) N m, dq (n,) rad/s if the
-        envelope uses speed or acceleration, ddq (n,) rad/s^2 optional."""
-        t = float(t)
-        if not math.isfinite(t):
-            raise NonFiniteError(f"t: expected a finite time, got {t!r}")
-        last_t = float(self._sc[self._k.LAST_T])
-        if not t > last_t:
-            raise InputError(f"t: expected times after {last_t!r}, got {t!r}")
-        tau = vector(tau_ext, self.n, "tau_ext")
-        if self._needs_dq and dq is None:
-            raise InputError(
-                "dq: these thresholds grow with joint speed/acceleration; pass dq (rad/s)"
-            )
-        dq = None if dq is None else vector(dq, self.n, "dq")
-        ddq = None if ddq is None else vector(ddq, self.n, "ddq")
-        return self.update_fast(t, tau, dq, ddq)
-
-    def update_fast(
-        self,
-        t: float,
-        tau: np.ndarray,
-        dq: np.ndarray | None = None,
-        ddq: np.ndarray | None = None,
-    ) -> DetectorState:
-        """:meth:`update` without input checks (finite float64 arrays of shape (n,)); the
-        rule runs compiled (:func:`ndob.kernels.detector_update`)."""
-        if not self._needs_dq:
-            mode, dq, ddq = 0, tau, tau  # not read
-        elif ddq is None:
-            mode, ddq = 1, tau
-        else:
-            mode = 2
-        if self._update(t, tau, dq, ddq, mode, self._par, self._cfg, self._rows, self._active,
-                        self._sc):  # fmt: skip
-            link = int(self._sc[self._k.LINK])
-            self._state = DetectorState(True, link, tuple(self._active.tolist()))
-        else:
-            self._state = self._idle
-        return self._state
-
-    @property
-    def onset(self) -> float:
-        """t_start of the current event (nan without contact)."""
-        return float(self._sc[self._k.ONSET]) if self._state.contact else math.nan
-
-    # -- batch -------------------------------------------------------------------------
-    def detect(
-        self,
-        t: object,
-        tau_ext: object,
-        dq: object = None,
-        ddq: object = None,
-        force: object = None,
-    ) -> DetectionResult:
-        """Run the detector (from a reset) over a whole run: t (N,) s, tau_ext (N, n) N m,
-        optional dq (N, n) rad/s, ddq (N, n) rad/s^2 and force (N, m) N for the events'
-        peak force. Returns a :class:`DetectionResult`."""
-        from ._detection import run_batch
-
-        t_a = _time(t)
-        tau = series(tau_ext, self.n, "tau_ext")
-        _same_rows(t_a, tau, "tau_ext")
-        if self._needs_dq and dq is None:
-            raise InputError(
-                "dq: these thresholds grow with joint speed/acceleration; pass dq (rad/s)"
-            )
-        dq_a = None if dq is None else series(dq, self.n, "dq")
-        ddq_a = None if ddq is None else series(ddq, self.n, "ddq")
-        for a, name in ((dq_a, "dq"), (ddq_a, "ddq")):
-            if a is not None:
-                _same_rows(t_a, a, name)
-        f_norm = None
-        if force is not None:
-            f = series(force, _ncols(force, "force"), "force")
-            _same_rows(t_a, f, "force")
-            f_norm = np.linalg.norm(f, axis=1)
-        return run_batch(self, t_a, tau, dq_a, ddq_a, f_norm)

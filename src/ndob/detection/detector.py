@@ -1,0 +1,229 @@
+"""The streaming collision detector (hysteresis, minimum duration, link isolation) and its
+batch run over a whole log."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .._validation import series, vector
+from ..errors import InputError, NonFiniteError
+from .events import CollisionEvent, DetectionResult
+from .inputs import check_rows, check_time, column_count
+from .thresholds import DetectionThresholds, load_thresholds
+
+__all__ = ["CollisionDetector", "DetectorState", "run_batch"]
+
+
+@dataclass(frozen=True)
+class DetectorState:
+    """The detector after one sample: ``contact`` (any joint active), ``link`` (1-based
+    index of the isolated link, 0 without contact), ``active`` (per joint)."""
+
+    contact: bool
+    link: int
+    active: tuple[bool, ...]
+
+
+class CollisionDetector:
+    """Threshold detector with hysteresis, minimum duration and link isolation.
+
+    ``update(t, tau_ext, dq=None, ddq=None)`` once per sample (streaming), or
+    ``detect(t, tau_ext, ...)`` over a whole run (batch; the same state machine, so the two
+    give identical flags, links and events). Inputs are validated on every call of
+    ``update``; :class:`ndob.Estimator` calls the unvalidated :meth:`update_fast`.
+    """
+
+    def __init__(self, thresholds: DetectionThresholds | Mapping[str, Any]) -> None:
+        if isinstance(thresholds, Mapping):
+            thresholds = load_thresholds(thresholds)
+        if not isinstance(thresholds, DetectionThresholds):
+            raise InputError(
+                f"thresholds: expected DetectionThresholds or its mapping, got {thresholds!r}"
+            )
+        self.thresholds = thresholds
+        self.n = thresholds.n
+        th = thresholds
+        from .. import kernels
+
+        self._k = kernels
+        self._update = kernels.detector_update
+        # the rule's constants, in the compiled kernel's layout (ndob.kernels.detector_update)
+        self._par = np.array(
+            [th.high, th.low, th.offset, th.speed, th.accel, th.stiction], dtype=float
+        )
+        cfg = np.zeros(kernels.N_CFG)
+        cfg[[kernels.MIN_DURATION, kernels.ACCEL_FILTER, kernels.DWELL, kernels.WINDOW]] = (
+            th.min_duration, th.accel_filter, th.isolation_dwell, th.isolation_window,
+        )  # fmt: skip
+        cfg[kernels.USE_SPEED] = float(th.uses_speed)
+        cfg[kernels.USE_ACCEL] = float(th.uses_accel)
+        cfg[kernels.USE_STICTION] = float(th.uses_stiction)
+        cfg[kernels.STICTION_VELOCITY] = th.stiction_velocity
+        cfg[kernels.ISO_RATIO] = th.isolation_ratio
+        cfg[kernels.SMOOTHING] = th.smoothing
+        self._cfg = cfg
+        self._needs_dq = th.uses_speed or th.uses_accel or th.uses_stiction
+        self.reset()
+
+    @property
+    def needs_velocity(self) -> bool:
+        """Whether ``update`` needs dq (the envelope grows with speed or acceleration)."""
+        return self._needs_dq
+
+    def reset(self) -> None:
+        n, k = self.n, self._k
+        self._active = np.zeros(n, dtype=bool)
+        # per joint: |tau_ext - offset|, thr_high, thr_low of the last sample, onset of the
+        # current run above thr_high (NaN: none), filtered acceleration, last dq, smoothed
+        # tau_ext
+        self._rows = np.zeros((k.N_ROWS, n))
+        self._rows[k.HI] = self._par[k.HIGH]
+        self._rows[k.LO] = self._par[k.LOW]
+        self._rows[k.SINCE] = np.nan
+        # last t, link, highest dwelled joint, detection time, link decided, contact, onset,
+        # pending (some joint above thr_high, not yet active), a last dq is kept, time of the
+        # first smoothed sample (NaN: none yet)
+        self._sc = np.zeros(k.N_SC)
+        self._sc[[k.LAST_T, k.T_DETECT, k.ONSET, k.T_FIRST]] = (
+            -math.inf,
+            math.nan,
+            math.nan,
+            math.nan,
+        )
+        self._state = self._idle = DetectorState(False, 0, (False,) * n)
+
+    @property
+    def margin(self) -> np.ndarray:
+        """|tau_ext - offset| / thr_high per joint at the last sample (> 1: above)."""
+        return self._rows[self._k.R] / self._rows[self._k.HI]
+
+    @property
+    def state(self) -> DetectorState:
+        """The state after the last sample."""
+        return self._state
+
+    # -- one sample --------------------------------------------------------------------
+    def update(
+        self, t: float, tau_ext: object, dq: object = None, ddq: object = None
+    ) -> DetectorState:
+        """Process one sample: t (s, increasing), tau_ext (n,) N m, dq (n,) rad/s if the
+        envelope uses speed or acceleration, ddq (n,) rad/s^2 optional."""
+        t = float(t)
+        if not math.isfinite(t):
+            raise NonFiniteError(f"t: expected a finite time, got {t!r}")
+        last_t = float(self._sc[self._k.LAST_T])
+        if not t > last_t:
+            raise InputError(f"t: expected times after {last_t!r}, got {t!r}")
+        tau = vector(tau_ext, self.n, "tau_ext")
+        if self._needs_dq and dq is None:
+            raise InputError(
+                "dq: these thresholds grow with joint speed/acceleration; pass dq (rad/s)"
+            )
+        dq = None if dq is None else vector(dq, self.n, "dq")
+        ddq = None if ddq is None else vector(ddq, self.n, "ddq")
+        return self.update_fast(t, tau, dq, ddq)
+
+    def update_fast(
+        self,
+        t: float,
+        tau: np.ndarray,
+        dq: np.ndarray | None = None,
+        ddq: np.ndarray | None = None,
+    ) -> DetectorState:
+        """:meth:`update` without input checks (finite float64 arrays of shape (n,)); the
+        rule runs compiled (:func:`ndob.kernels.detector_update`)."""
+        if not self._needs_dq:
+            mode, dq, ddq = 0, tau, tau  # not read
+        elif ddq is None:
+            mode, ddq = 1, tau
+        else:
+            mode = 2
+        if self._update(t, tau, dq, ddq, mode, self._par, self._cfg, self._rows, self._active,
+                        self._sc):  # fmt: skip
+            link = int(self._sc[self._k.LINK])
+            self._state = DetectorState(True, link, tuple(self._active.tolist()))
+        else:
+            self._state = self._idle
+        return self._state
+
+    @property
+    def onset(self) -> float:
+        """t_start of the current event (nan without contact)."""
+        return float(self._sc[self._k.ONSET]) if self._state.contact else math.nan
+
+    # -- batch -------------------------------------------------------------------------
+    def detect(
+        self,
+        t: object,
+        tau_ext: object,
+        dq: object = None,
+        ddq: object = None,
+        force: object = None,
+    ) -> DetectionResult:
+        """Run the detector (from a reset) over a whole run: t (N,) s, tau_ext (N, n) N m,
+        optional dq (N, n) rad/s, ddq (N, n) rad/s^2 and force (N, m) N for the events'
+        peak force. Returns a :class:`DetectionResult`."""
+        t_a = check_time(t)
+        tau = series(tau_ext, self.n, "tau_ext")
+        check_rows(t_a, tau, "tau_ext")
+        if self._needs_dq and dq is None:
+            raise InputError(
+                "dq: these thresholds grow with joint speed/acceleration; pass dq (rad/s)"
+            )
+        dq_a = None if dq is None else series(dq, self.n, "dq")
+        ddq_a = None if ddq is None else series(ddq, self.n, "ddq")
+        for a, name in ((dq_a, "dq"), (ddq_a, "ddq")):
+            if a is not None:
+                check_rows(t_a, a, name)
+        f_norm = None
+        if force is not None:
+            f = series(force, column_count(force, "force"), "force")
+            check_rows(t_a, f, "force")
+            f_norm = np.linalg.norm(f, axis=1)
+        return run_batch(self, t_a, tau, dq_a, ddq_a, f_norm)
+
+
+def run_batch(
+    det: CollisionDetector,
+    t: np.ndarray,
+    tau: np.ndarray,
+    dq: np.ndarray | None,
+    ddq: np.ndarray | None,
+    f_norm: np.ndarray | None,
+) -> DetectionResult:
+    """Reset ``det`` and feed it every row (the streaming path itself, so batch == streaming)."""
+    det.reset()
+    n_rows = len(t)
+    contact = np.zeros(n_rows, dtype=bool)
+    link = np.zeros(n_rows, dtype=int)
+    margin = np.empty((n_rows, det.n))
+    spans: list[list] = []  # [onset, detect row, end row, link]
+    for k in range(n_rows):
+        st = det.update_fast(
+            float(t[k]), tau[k], None if dq is None else dq[k], None if ddq is None else ddq[k]
+        )
+        contact[k] = st.contact
+        link[k] = st.link
+        margin[k] = det.margin
+        if st.contact and (k == 0 or not contact[k - 1]):
+            spans.append([det.onset, k, n_rows, 0])
+        if st.contact:
+            spans[-1][3] = st.link
+        elif k > 0 and contact[k - 1]:
+            spans[-1][2] = k
+    events = []
+    for onset, k0, k1, lk in spans:
+        i0 = int(np.searchsorted(t, onset))
+        seg = tau[i0:k1] - np.array(det.thresholds.offset)
+        peak_idx = np.abs(seg).argmax(axis=0)
+        peak = tuple(float(tau[i0 + i, j]) for j, i in enumerate(peak_idx))
+        pf = None if f_norm is None else float(f_norm[i0:k1].max())
+        is_open = k1 >= n_rows
+        t_end = float(t[-1]) if is_open else float(t[k1])
+        events.append(CollisionEvent(float(onset), float(t[k0]), t_end, lk, peak, pf, is_open))
+    return DetectionResult(t, contact, link, margin, tuple(events), det.thresholds)
