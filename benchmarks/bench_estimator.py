@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     from scipy.linalg.lapack import dsyev
 
     from ndob import kernels
-    from ndob.contact import unchecked_solver
+    from ndob.contact.solve import unchecked_solver
 
     kern = model.kernel("panda_link8")
     m7 = np.ascontiguousarray(model.mass(q[0]) / 40.0)

@@ -6,8 +6,8 @@ For ``--rows`` random configurations inside the joint limits and random external
 prints the best-of-``--repeat`` time (the cases interleaved) and rows/s of
 
 * force: the path replay uses for fx fy fz (the end-effector Jacobian of every row by
-  ``BatchDynamics.jacobian``, then ``contact_forces_batch``), in replay's 2048-row chunks;
-* wrench: ``ndob.contact.contact_wrenches`` (frame Jacobians through the model's batch
+  ``BatchDynamics.jacobian``, then ``contact_forces(..., jacobian=J)``), in 2048-row chunks;
+* wrench: ``ndob.contact_forces(..., wrench=True)`` (frame Jacobians through the model's batch
   path, the 6 x 6 solve), world axes and local axes;
 
 and the ratio wrench / force, by wall-clock and by CPU time (steadier on a shared machine;
@@ -42,8 +42,8 @@ def main() -> None:
     args = p.parse_args()
 
     import ndob
-    from ndob.contact import contact_wrenches
-    from ndob.observers.batch import BatchDynamics, contact_forces_batch
+    from ndob.contact import contact_forces
+    from ndob.observers.batch import BatchDynamics
 
     model = ndob.load_model("panda")
     rng = np.random.default_rng(0)
@@ -54,11 +54,13 @@ def main() -> None:
 
     def force():
         for s in range(0, args.rows, chunk):
-            contact_forces_batch(dyn.jacobian(q[s : s + chunk]), tau[s : s + chunk], 1e3)
+            contact_forces(None, None, tau[s : s + chunk], jacobian=dyn.jacobian(q[s : s + chunk]))
 
     cases = {"force (replay path)": force}
     for axes in ("world", "local"):
-        cases[f"wrench ({axes})"] = lambda a=axes: contact_wrenches(model, q, tau, args.frame, a)
+        cases[f"wrench ({axes})"] = lambda a=axes: contact_forces(
+            model, q, tau, args.frame, a, wrench=True
+        )
     wall = best_of(args.repeat, cases)
     cpu = best_of(args.repeat, cases, time.process_time)
     w0, c0 = wall["force (replay path)"], cpu["force (replay path)"]

@@ -20,8 +20,7 @@ import argparse
 import numpy as np
 
 from ndob import ProposedNDOB, paper_scara2
-from ndob.contact import DEFAULT_COND_MAX
-from ndob.observers.batch import contact_forces_batch
+from ndob.contact import DEFAULT_COND_MAX, contact_forces
 from ndob.sim.sensors import Encoder, resonance_noise
 from ndob.studies import table4
 
@@ -56,7 +55,7 @@ def main() -> None:
             tau_ext = [obs.reset(q_meas[0]).tau_ext]
             for k in range(len(loop.t) - 1):
                 tau_ext.append(obs.step(q_meas[k + 1], loop.tau[k]).tau_ext)
-            f, _, _ = contact_forces_batch(jac, np.array(tau_ext), DEFAULT_COND_MAX)
+            f = contact_forces(None, None, np.array(tau_ext), cond_max=DEFAULT_COND_MAX, jacobian=jac).values
             forces.append(f)
         tool = np.einsum("kij,kj->ki", jac, delta)
         tool_rms = float(np.sqrt(np.mean(np.sum(tool**2, axis=1))))

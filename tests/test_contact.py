@@ -11,15 +11,7 @@ import pytest
 
 import ndob
 from ndob._json import dumps, json_safe
-from ndob.contact import (
-    DEFAULT_COND_MAX,
-    contact_force,
-    contact_forces_batch,
-    contact_wrench,
-    contact_wrenches,
-    solve_contact,
-    undetermined_note,
-)
+from ndob.contact import DEFAULT_COND_MAX, Contact, contact_force, contact_forces
 from ndob.errors import InputError, ModelError, ShapeError, UnknownNameError
 from ndob.io import make_log
 from ndob.models.base import frame_jacobians
@@ -130,7 +122,7 @@ def test_known_wrench_is_recovered(panda, frame, expressed_in):
     rng = np.random.default_rng(2 * FRAMES.index(frame) + (expressed_in == "local"))
     w_true = rng.normal(scale=[20, 20, 20, 3, 3, 3])
     tau = panda.frame_jacobian(Q_PANDA, frame, expressed_in).T @ w_true
-    res = ndob.contact_wrench(panda, Q_PANDA, tau, frame=frame, expressed_in=expressed_in)
+    res = ndob.contact_force(panda, Q_PANDA, tau, frame, expressed_in, wrench=True)
     np.testing.assert_allclose(res.wrench, w_true, rtol=0, atol=1e-9)
     assert (res.frame, res.expressed_in, res.method, res.rank) == (frame, expressed_in, "lstsq", 6)
     assert not res.underdetermined and res.damping == 0.0 and res.residual < 1e-9
@@ -139,8 +131,8 @@ def test_known_wrench_is_recovered(panda, frame, expressed_in):
 def test_local_and_world_wrenches_differ_by_the_frame_rotation(panda):
     tau = np.random.default_rng(3).normal(size=7)
     for frame in FRAMES:
-        world = contact_wrench(panda, Q_PANDA, tau, frame, "world")
-        local = contact_wrench(panda, Q_PANDA, tau, frame, "local")
+        world = contact_force(panda, Q_PANDA, tau, frame, "world", wrench=True)
+        local = contact_force(panda, Q_PANDA, tau, frame, "local", wrench=True)
         rot = panda.frame_pose(Q_PANDA, frame)[:3, :3]
         np.testing.assert_allclose(local.force, rot.T @ world.force, atol=1e-9)
         np.testing.assert_allclose(local.moment, rot.T @ world.moment, atol=1e-9)
@@ -156,10 +148,10 @@ def test_batch_wrenches_match_single_samples(panda):
     q[:3] = 0.0  # the zero pose: J6 loses rank (joints 1, 3, 5, 7 pairwise aligned)
     tau = rng.normal(size=(40, 7))
     for expressed_in in ("world", "local"):
-        batch = contact_wrenches(panda, q, tau, "panda_hand_tcp", expressed_in)
+        batch = contact_forces(panda, q, tau, "panda_hand_tcp", expressed_in, wrench=True)
         assert batch.values.shape == (40, 6) and batch.kind == "wrench"
         for k in range(40):
-            one = contact_wrench(panda, q[k], tau[k], "panda_hand_tcp", expressed_in)
+            one = contact_force(panda, q[k], tau[k], "panda_hand_tcp", expressed_in, wrench=True)
             scale = max(1.0, float(np.abs(one.wrench).max()))
             np.testing.assert_allclose(batch.values[k], one.wrench, rtol=0, atol=1e-9 * scale)
             assert batch.damped[k] == (one.method == "damped")
@@ -176,11 +168,11 @@ def test_batch_wrenches_match_single_samples(panda):
 def test_series_plot_and_moment_of_a_force_series(panda, tmp_path):
     rng = np.random.default_rng(7)
     q, tau = Q_PANDA + rng.normal(scale=0.2, size=(30, 7)), rng.normal(size=(30, 7))
-    res = contact_wrenches(panda, q, tau)
+    res = contact_forces(panda, q, tau, wrench=True)
     assert res.frame == "panda_link8"
     fig = res.plot(np.arange(30) * 1e-3, tmp_path / "wrench.png")
     assert len(fig.axes) == 2 and (tmp_path / "wrench.png").stat().st_size > 0
-    forces = solve_contact(panda.frame_jacobians(q)[:, :3], tau)
+    forces = contact_forces(None, None, tau, jacobian=panda.frame_jacobians(q)[:, :3])
     assert forces.kind == "force" and forces.to_frame().shape == (30, 6)
     with pytest.raises(InputError, match="forces only"):
         _ = forces.moment
@@ -189,7 +181,7 @@ def test_series_plot_and_moment_of_a_force_series(panda, tmp_path):
 def test_damped_wrench_is_bounded_and_matches_the_damped_formula(panda):
     q = np.zeros(7)
     tau = np.random.default_rng(5).normal(size=7)
-    res = contact_wrench(panda, q, tau)
+    res = contact_force(panda, q, tau, wrench=True)
     jac = panda.frame_jacobian(q)
     s = np.linalg.svd(jac, compute_uv=False)
     lam = s[0] / DEFAULT_COND_MAX
@@ -210,9 +202,9 @@ def test_force_numbers_are_unchanged_in_the_damped_case():
     np.testing.assert_allclose(
         res.force, np.linalg.solve(jac @ jac.T + lam**2 * np.eye(3), jac @ tau), rtol=1e-9
     )
-    f, cond, damped = contact_forces_batch(jac[None], tau[None], DEFAULT_COND_MAX)
-    np.testing.assert_allclose(f[0], res.force, rtol=1e-9)
-    assert damped[0] and res.method == "damped" and res.rank == 1 and res.underdetermined
+    batch = contact_forces(None, None, tau[None], jacobian=jac[None])
+    np.testing.assert_allclose(batch.values[0], res.force, rtol=1e-9)
+    assert batch.damped[0] and res.method == "damped" and res.rank == 1 and res.underdetermined
 
 
 # --------------------------------------------------------------------------------------
@@ -236,10 +228,10 @@ def test_planar_arm_force_and_wrench_are_minimum_norm(planar):
     _check_minimum_norm(planar.jacobian(q), tau, force.force)
     assert abs(force.force[2]) < 1e-12  # no joint feels a force along the joint axes
     for expressed_in in ("world", "local"):
-        wrench = contact_wrench(planar, q, tau, expressed_in=expressed_in)
+        wrench = contact_force(planar, q, tau, expressed_in=expressed_in, wrench=True)
         assert wrench.underdetermined and wrench.rank == 2 and wrench.method == "minnorm"
         _check_minimum_norm(planar.frame_jacobian(q, None, expressed_in), tau, wrench.wrench)
-        batch = contact_wrenches(planar, np.stack([q, q]), np.stack([tau, tau]), None, expressed_in)
+        batch = contact_forces(planar, np.stack([q, q]), np.stack([tau, tau]), None, expressed_in, wrench=True)
         np.testing.assert_allclose(batch.values[1], wrench.wrench, rtol=0, atol=1e-10)
         assert batch.underdetermined.all() and batch.undetermined_rows == 0
         assert "underdetermined in 100 % of rows (rank 2 of 6" in batch.note()
@@ -253,7 +245,7 @@ def test_link_moved_by_five_joints_gives_a_rank_five_wrench(panda):
     leaves a residual of about (sigma_max / (cond_max sigma_i))^2 of tau along each
     direction i (here 2e-5 of |tau|)."""
     tau = np.array([1.0, -2.0, 0.5, 1.5, -0.3, 0.0, 0.0])
-    res = contact_wrench(panda, Q_PANDA, tau, "panda_link5", "local")
+    res = contact_force(panda, Q_PANDA, tau, "panda_link5", "local", wrench=True)
     assert res.rank == 5 and res.underdetermined and res.method == "damped"  # cond = inf
     jac = panda.frame_jacobian(Q_PANDA, "panda_link5", "local")
     assert res.residual == pytest.approx(np.linalg.norm(jac.T @ res.wrench - tau), rel=1e-9)
@@ -263,7 +255,7 @@ def test_link_moved_by_five_joints_gives_a_rank_five_wrench(panda):
 def test_closed_form_arms_wrench_and_force():
     arm = ndob.paper_arm3()
     q, tau = np.array([0.4, 0.9, -0.6]), np.array([2.0, -1.0, 0.5])
-    res = contact_wrench(arm, q, tau)
+    res = contact_force(arm, q, tau, wrench=True)
     assert res.frame == "tip" and res.rank == 3 and res.underdetermined
     _check_minimum_norm(arm.frame_jacobian(q), tau, res.wrench)
     scara = ndob.paper_scara2()
@@ -273,7 +265,7 @@ def test_closed_form_arms_wrench_and_force():
     np.testing.assert_allclose(force.force, f_true, rtol=1e-10)
     assert force.method == "solve" and force.rank == 2 and not force.underdetermined
     with pytest.raises(ModelError, match="no frame_jacobian.*force at its end-effector point"):
-        contact_wrench(scara, q2, np.zeros(2))
+        contact_force(scara, q2, np.zeros(2), wrench=True)
     with pytest.raises(ModelError, match="no frame_jacobian"):
         frame_jacobians(scara, np.zeros((2, 2)))
 
@@ -291,8 +283,8 @@ def test_planar_arm_replays_with_its_in_plane_force(planar):
     res = replay(log, planar, "mohammadi", gains={"y": 60.0})
     np.testing.assert_allclose(res.force[-1], f_true, rtol=0, atol=1e-6)
     assert any("underdetermined in 100 % of rows (rank 2 of 3" in n for n in res.notes)
-    note = solve_contact(
-        np.tile(planar.jacobian(q0), (3, 1, 1)), np.tile(tau_e, (3, 1)), kind="force"
+    note = contact_forces(
+        None, None, np.tile(tau_e, (3, 1)), jacobian=np.tile(planar.jacobian(q0), (3, 1, 1))
     ).note()
     assert "rank 2 of 3" in note
 
@@ -306,7 +298,7 @@ def test_base_frame_is_reported_undetermined(panda):
     rng = np.random.default_rng(6)
     q = Q_PANDA + rng.normal(scale=0.3, size=(20, 7))
     tau = rng.normal(size=(20, 7))
-    res = contact_wrenches(panda, q, tau, "panda_link0")
+    res = contact_forces(panda, q, tau, "panda_link0", wrench=True)
     assert np.all(res.values == 0.0) and np.all(res.rank == 0) and np.all(np.isinf(res.cond))
     assert res.undetermined_rows == 20
     assert res.note() == (
@@ -322,8 +314,8 @@ def test_base_frame_is_reported_undetermined(panda):
     # one row of ten undetermined
     rank = np.full(10, 3)
     rank[4] = 0
-    assert undetermined_note(rank, 3, "x").startswith("force undetermined in 10 % of rows")
-    assert undetermined_note(np.full(10, 3), 3) is None
+    assert Contact.rank_note(rank, 3, "x").startswith("force undetermined in 10 % of rows")
+    assert Contact.rank_note(np.full(10, 3), 3) is None
 
 
 def test_json_safe_maps_non_finite_values_and_numpy_types():
@@ -336,15 +328,17 @@ def test_json_safe_maps_non_finite_values_and_numpy_types():
 
 def test_solver_input_errors():
     with pytest.raises(ShapeError, match="expected shape \\(K, m, n\\)"):
-        solve_contact(np.zeros((3, 3)), np.zeros((3, 3)))
-    with pytest.raises(ShapeError, match="tau_e: expected shape \\(2, 4\\)"):
-        solve_contact(np.ones((2, 3, 4)), np.zeros((2, 3)))
+        contact_forces(None, None, np.zeros((3, 3)), jacobian=np.zeros((3, 3)))
+    with pytest.raises(ShapeError, match="tau_ext: expected shape \\(2, 4\\)"):
+        contact_forces(None, None, np.zeros((2, 3)), jacobian=np.ones((2, 3, 4)))
     with pytest.raises(ShapeError, match="1 <= m <= 6"):
-        solve_contact(np.ones((2, 7, 4)), np.zeros((2, 4)))
+        contact_forces(None, None, np.zeros((2, 4)), jacobian=np.ones((2, 7, 4)))
     with pytest.raises(InputError, match="cond_max"):
-        solve_contact(np.ones((2, 3, 4)), np.zeros((2, 4)), cond_max=0.5)
-    empty = contact_forces_batch(np.zeros((0, 3, 7)), np.zeros((0, 7)), 1e3)
-    assert empty[0].shape == (0, 3) and empty[1].shape == (0,)
+        contact_forces(None, None, np.zeros((2, 4)), cond_max=0.5, jacobian=np.ones((2, 3, 4)))
+    with pytest.raises(InputError, match="expected a model and q"):
+        contact_forces(None, None, np.zeros((2, 4)))
+    empty = contact_forces(None, None, np.zeros((0, 7)), jacobian=np.zeros((0, 3, 7)))
+    assert empty.values.shape == (0, 3) and empty.cond.shape == (0,)
 
 
 # --------------------------------------------------------------------------------------
@@ -415,9 +409,9 @@ def test_cli_wrench_and_the_base_frame(tmp_path, capsys, panda):
 
 
 def test_unchecked_solver_gives_the_numbers_of_the_stack_solver():
-    """The per-sample control-loop solver equals solve_contact (well conditioned, damped,
+    """The per-sample control-loop solver equals contact_forces (well conditioned, damped,
     m > n and a zero Jacobian) to 1e-9 relative (cond to 1e-15 cond^2: both square sigma)."""
-    from ndob.contact import solve_contact, unchecked_solver
+    from ndob.contact.solve import unchecked_solver
 
     rng = np.random.default_rng(7)
     for m, n in ((6, 7), (3, 7), (6, 6), (3, 2)):
@@ -430,7 +424,7 @@ def test_unchecked_solver_gives_the_numbers_of_the_stack_solver():
                 jac[:] = 0.0
             tau = rng.normal(size=n)
             w, cond = solve(jac, tau)
-            ref = solve_contact(jac[None], tau[None], 50.0)
+            ref = contact_forces(None, None, tau[None], cond_max=50.0, jacobian=jac[None])
             scale = max(1.0, float(np.abs(ref.values).max()))
             np.testing.assert_allclose(w, ref.values[0], rtol=0, atol=1e-9 * scale)
             assert cond == pytest.approx(float(ref.cond[0]), rel=max(1e-9, 1e-15 * cond**2)) or (

@@ -62,7 +62,7 @@ def test_ticks_equal_the_observer_steps(panda, kind):
         np.testing.assert_allclose(b.tau_ext, a.tau_ext, rtol=0, atol=1e-9)
         np.testing.assert_allclose(b.velocity, a.velocity, rtol=0, atol=1e-9)
     assert b.t == pytest.approx(a.t, abs=1e-12)
-    w = ndob.contact_wrench(model, q[-1], a.tau_ext, frame="panda_link8").wrench
+    w = ndob.contact_force(model, q[-1], a.tau_ext, "panda_link8", wrench=True).wrench
     assert b.wrench.shape == (6,)
     np.testing.assert_allclose(b.wrench, w, rtol=0, atol=1e-9)
 
@@ -78,7 +78,7 @@ def test_closed_form_model_and_jittered_dt(arm):
         a = ref.step(q[k + 1], tau[k], dt=dts[k])
         b = est.tick(q[k + 1], tau[k], dt=dts[k])
         np.testing.assert_allclose(b.tau_ext, a.tau_ext, rtol=0, atol=1e-9)
-    w = ndob.contact_wrench(arm, q[-1], a.tau_ext, frame="tip").wrench
+    w = ndob.contact_force(arm, q[-1], a.tau_ext, "tip", wrench=True).wrench
     np.testing.assert_allclose(b.wrench, w, rtol=0, atol=1e-9)
 
 

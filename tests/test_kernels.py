@@ -116,7 +116,7 @@ def test_sym_eig_of_zero_and_huge_matrices():
 
 
 def test_contact_solve_equals_the_stack_solver():
-    from ndob.contact import solve_contact
+    from ndob.contact import contact_forces
 
     rng = np.random.default_rng(5)
     for cond_max in (1e3, 20.0):
@@ -126,7 +126,7 @@ def test_contact_solve_equals_the_stack_solver():
             tau_e = rng.normal(size=7)
             w = np.empty(6)
             cond = kernels.contact_solve(jac, tau_e, cond_max, 1e-12, w)
-            ref = solve_contact(jac[None], tau_e[None], cond_max)
+            ref = contact_forces(None, None, tau_e[None], cond_max=cond_max, jacobian=jac[None])
             np.testing.assert_allclose(w, ref.values[0], rtol=1e-9, atol=1e-9)
             # s_min^2 of J J^T is known to ~eps cond^2 relative (any eigensolver)
             assert cond == pytest.approx(ref.cond[0], rel=1e-15 * ref.cond[0] ** 2)

@@ -143,7 +143,8 @@ def test_force_matches_contact_forces(panda, panda_log):
     log, _ = panda_log
     res = replay(log.iloc[:300], panda, "mohammadi", **GAINS_PANDA["mohammadi"])
     q = log[[f"q{i}" for i in range(1, 8)]].to_numpy()[:300]
-    f, cond = ndob.contact_forces(panda, q, res.tau_ext)
+    forces = ndob.contact_forces(panda, q, res.tau_ext)
+    f, cond = forces.values, forces.cond
     np.testing.assert_allclose(res.force, f, rtol=1e-9, atol=1e-9 * np.abs(f).max())
     np.testing.assert_allclose(res.cond, cond, rtol=1e-9)
 

@@ -8,7 +8,7 @@ acceleration measurements" (see docs/paper-notes.md).
 from __future__ import annotations
 
 from .calibration import CalibrationResult, calibrate
-from .contact import ContactForce, ContactWrench, contact_force, contact_forces, contact_wrench
+from .contact import Contact, contact_force, contact_forces
 from .detection import CollisionDetector, DetectionResult, DetectionThresholds, load_thresholds
 from .errors import (
     GainError,
@@ -53,8 +53,7 @@ __all__ = [
     "load_thresholds",
     "CalibrationResult",
     "calibrate",
-    "ContactForce",
-    "ContactWrench",
+    "Contact",
     "LogGapWarning",
     "ObserverRun",
     "make_observer",
@@ -74,7 +73,6 @@ __all__ = [
     "StepResult",
     "contact_force",
     "contact_forces",
-    "contact_wrench",
     "GainError",
     "InputError",
     "LogFormatError",

@@ -24,13 +24,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ._validation import positive, vector
-from .contact import (
-    DEFAULT_COND_MAX,
-    check_cond_max,
-    contact_force,
-    contact_wrench,
-    unchecked_solver,
-)
+from .contact import DEFAULT_COND_MAX, contact_force
+from .contact.solve import check_cond_max, unchecked_solver
 from .detection import CollisionDetector, DetectionThresholds
 from .errors import InputError, ModelError, NdobError, NonFiniteError, ShapeError
 from .models.base import unchecked
@@ -46,7 +41,7 @@ class Tick(NamedTuple):
     t : s since reset; tau_ext : (n,) N m external joint torque; tau_d : (n,) N m lumped
     disturbance; velocity : (n,) rad/s the observer's velocity; wrench : the contact force
     [fx, fy, fz, mx, my, mz] (N, N m) at ``frame``'s origin in ``expressed_in`` axes
-    (:func:`ndob.contact_wrench`; for a model without frame Jacobians the end-effector
+    (:func:`ndob.contact_force`; for a model without frame Jacobians the end-effector
     force (m,) N of :func:`ndob.contact_force`), None without ``frame``; contact : whether the
     detector flags a contact (False without detector); link : the isolated link (1-based,
     0 = none).
@@ -125,13 +120,13 @@ class Estimator:
         self.needs_velocity = bool(observer.needs_velocity)
         self.kind = observer.kind
         self.cond_max = check_cond_max(cond_max)
-        from .contact import check_expressed_in
+        from .models.base import check_expressed_in
 
         self.expressed_in = check_expressed_in(expressed_in)
         self._force_model = self._frame_model(frame)
         self.frame = frame
         # the wrench of a Pinocchio model in world axes: the model's kernel Jacobian and the
-        # per-sample solver of ndob.contact (the numbers of contact_wrench); else contact_wrench
+        # per-sample solver of ndob.contact (the numbers of contact_force); else contact_force
         self._fast_wrench = None
         make_kernel = getattr(self.model, "kernel", None)
         if frame is not None and self._six and expressed_in == "world" and callable(make_kernel):
@@ -296,11 +291,12 @@ class Estimator:
             wrench = self._solve(self._fast_wrench(q), tau_ext)[0]
         elif self._force_model is not None:
             if self._six:
-                wrench = contact_wrench(
-                    self._force_model, q, tau_ext, self.frame, self.expressed_in, self.cond_max
+                wrench = contact_force(
+                    self._force_model, q, tau_ext, self.frame, self.expressed_in, self.cond_max,
+                    wrench=True,
                 ).wrench
             else:
-                wrench = contact_force(self._force_model, q, tau_ext, self.cond_max).force
+                wrench = contact_force(self._force_model, q, tau_ext, cond_max=self.cond_max).force
         contact, link = False, 0
         if self.detector is not None:
             st = self.detector.update_fast(t, tau_ext, v if self._detector_dq else None)

@@ -7,7 +7,7 @@ does not load numba; the first use of a step does):
   step midpoint) and :func:`ndob_blend` (residual, eigendecomposition, exact zero-order
   hold blend), used by :func:`ndob.observers.base.ndob_update` (the observers' ``step``)
   and by :class:`ndob.Estimator`;
-* the wrench solve of :func:`ndob.contact.unchecked_solver`: :func:`contact_solve`;
+* the wrench solve of :func:`ndob.contact.solve.unchecked_solver`: :func:`contact_solve`;
 * the collision detector's per-sample rule of
   :meth:`ndob.CollisionDetector.update_fast`: :func:`detector_update`.
 
@@ -308,7 +308,7 @@ def ndob_blend(m, h, tau, s0, s1, x, dt, isy, out):  # pragma: no cover - compil
 
 
 # ----------------------------------------------------------------------------------------
-# wrench solve (see ndob.contact.unchecked_solver)
+# wrench solve (see ndob.contact.solve.unchecked_solver)
 # ----------------------------------------------------------------------------------------
 
 

@@ -27,21 +27,13 @@ from typing import Any
 import numpy as np
 
 from ._validation import positive
-from .contact import (
-    DEFAULT_COND_MAX,
-    ContactSeries,
-    check_cond_max,
-    check_force_dimension,
-    contact_wrenches,
-    frame_forces,
-    solve_contact,
-)
+from .contact import DEFAULT_COND_MAX, Contact, contact_forces
+from .contact.solve import check_cond_max, check_force_dimension
 from .errors import InputError, NonFiniteError
 from .io.checks import check_joint_range
 from .io.logs import LogData, log_arrays, read_log
 from .models.base import RobotModel, check_expressed_in, frame_jacobian, is_robot_model
 from .observers import DisturbanceObserver, observer_class, parse_observer_name
-from .observers.batch import BatchDynamics
 from .results import ObserverRun
 
 __all__ = [
@@ -316,7 +308,7 @@ def replay(
         ``wrench=True``: the 6-D wrench (force fx fy fz and moment mx my mz) instead of the
         force; ``frame``: at this frame of the model instead of its end-effector point;
         ``expressed_in``: "world" (base axes) or "local" (the frame's axes). See
-        :func:`ndob.contact_wrench`. Rows where the force is undetermined or only its
+        :func:`ndob.contact_force`. Rows where the force is undetermined or only its
         minimum-norm part is (fewer joints than components) are reported in ``notes``.
     method
         ``"auto"`` (the observer's batch form where it has one), ``"batch"`` or ``"step"``
@@ -396,24 +388,13 @@ def check_options(method: object, chunk: object, cond_max: object, gap_factor: o
 def contact_series(
     model: RobotModel, q: np.ndarray, tau_ext: np.ndarray, cond_max: float, chunk: int,
     wrench: bool, frame: str | None, expressed_in: str,
-) -> ContactSeries:  # fmt: skip
+) -> Contact:  # fmt: skip
     """Contact force (or wrench) with cond(J), damped and rank for every row, in segments."""
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        if wrench:
-            return contact_wrenches(model, q, tau_ext, frame, expressed_in, cond_max)
-        if frame is not None or expressed_in != "world":
-            return frame_forces(model, q, tau_ext, frame, expressed_in, cond_max)
-        dyn = BatchDynamics(model)
-        name = getattr(model, "ee_frame", None)
-        return ContactSeries.concat(
+        return Contact.concat(
             [
-                solve_contact(
-                    dyn.jacobian(q[s : s + chunk]),
-                    tau_ext[s : s + chunk],
-                    cond_max,
-                    kind="force",
-                    frame=name,
-                )  # fmt: skip
+                contact_forces(model, q[s : s + chunk], tau_ext[s : s + chunk], frame,
+                               expressed_in, cond_max, wrench=wrench)  # fmt: skip
                 for s in range(0, max(len(q), 1), chunk)
             ]
         )

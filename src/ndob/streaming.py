@@ -426,11 +426,11 @@ class _Pipeline:
         self.m, self.kind, self.frame = series.m, series.kind, series.frame
 
     def result(self, obs, model, out, gains, gaps, dt_median, log_notes, wall) -> StreamedReplay:
-        from .contact import undetermined_note
+        from .contact import Contact
 
         notes = []
         if self.ranks:
-            note = undetermined_note(np.concatenate(self.ranks), self.m, self.frame, self.kind)
+            note = Contact.rank_note(np.concatenate(self.ranks), self.m, self.frame, self.kind)
             if note:
                 notes.append(note)
         with_force = self.solve is not None

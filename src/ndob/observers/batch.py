@@ -26,7 +26,6 @@ import math
 
 import numpy as np
 
-from ..contact import contact_forces_batch  # noqa: F401  (moved to ndob.contact)
 from ..models.base import RobotModel, check_symmetric, raise_not_pd
 from ..models.batch import (
     coriolis_batch,

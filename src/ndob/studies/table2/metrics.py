@@ -7,9 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...contact import DEFAULT_COND_MAX
+from ...contact import DEFAULT_COND_MAX, contact_forces
 from ...errors import InputError, ShapeError
-from ...observers.batch import contact_forces_batch as _contact_forces
 from .config import COLUMNS, PAPER_TABLE2, ROWS, VELOCITY_TOL
 
 
@@ -27,8 +26,8 @@ def contact_forces_batch(
     jacobian: np.ndarray, tau_ext: np.ndarray, cond_max: float = DEFAULT_COND_MAX
 ) -> np.ndarray:
     """f_e_hat solving J^T f = tau_ext for every sample, (N, m): the numbers of
-    :func:`ndob.contact.contact_force` (damped near singularities), computed for all
-    samples at once by :func:`ndob.observers.batch.contact_forces_batch`."""
+    :func:`ndob.contact_force` (damped near singularities), computed for all
+    samples at once by :func:`ndob.contact_forces`."""
     jac = np.asarray(jacobian, dtype=float)
     tau = np.asarray(tau_ext, dtype=float)
     if jac.ndim != 3 or tau.shape != (jac.shape[0], jac.shape[2]):
@@ -36,8 +35,7 @@ def contact_forces_batch(
             f"jacobian, tau_ext: expected shapes (N, m, n) and (N, n), got {jac.shape} and "
             f"{tau.shape}"
         )
-    force, _, _ = _contact_forces(jac, tau, cond_max)
-    return force
+    return contact_forces(None, None, tau, cond_max=cond_max, jacobian=jac).values
 
 
 @dataclass

@@ -8,12 +8,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...contact import DEFAULT_COND_MAX
+from ...contact import DEFAULT_COND_MAX, contact_forces
 from ...errors import InputError
 from ...models.base import fast_path
 from ...models.paper_scara2 import PaperScara2, Scara2Params, paper_scara2
 from ...observers import make_observer
-from ...observers.batch import contact_forces_batch
 from ...sim.controller import StiffnessController
 from ...sim.loop import LoopResult, run_closed_loop
 from ...sim.sampled import Actuators, SampledPlant, StickSlipFriction
@@ -202,7 +201,7 @@ def simulate(config: Table4Config | None = None) -> Table4Run:
     jac = np.array([jacobian(q) for q in loop.q_meas])  # the same for every observer
     for name in OBSERVERS:
         o = loop.observers[name]
-        f, _, _ = contact_forces_batch(jac, o.tau_ext, DEFAULT_COND_MAX)
+        f = contact_forces(None, None, o.tau_ext, cond_max=DEFAULT_COND_MAX, jacobian=jac).values
         f_hat[name] = f
         tau_d[name] = o.tau_d
         rms_true[name] = rms(f - loop.f_e)

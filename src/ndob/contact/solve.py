@@ -1,0 +1,556 @@
+"""Contact force and wrench from an estimated external joint torque (Sec. 4.4 of the paper).
+
+One solver for every case: J(q)^T w = tau_e with J of shape (m, n), m = 3 (the force at a
+point) or 6 (the wrench [force; moment] at a frame), n joints, tau_e in N m.
+:func:`contact_force` solves one sample, :func:`contact_forces` a stack of rows; both return
+a :class:`Contact`.
+
+* n >= m, cond(J) <= cond_max: the exact solve (n == m) or the least-squares solution
+  (n > m: a redundant arm; the part of tau_e no contact at this frame can cause is left in
+  ``residual``).
+* cond(J) > cond_max (near a singularity): damped least squares,
+  w = (J J^T + lambda^2 I)^-1 J tau_e with lambda = sigma_max / cond_max, which bounds the
+  gain from tau_e to w by cond_max / (2 sigma_max).
+* n < m (fewer joints than components, e.g. a planar arm): the joints feel only the
+  components of w in the row space of J^T (the span of J's columns); the other components
+  do no work on any joint and cannot be estimated. The minimum-norm solution
+  w = pinv(J^T) tau_e = J (J^T J)^-1 tau_e reports exactly the part the arm can feel and
+  resists, with zero in the directions it cannot; flagged by ``underdetermined`` and
+  ``rank``. The same damping applies to its nonzero singular values.
+
+``cond`` is sigma_max / sigma_min over the min(m, n) singular values of J (inf when J is
+zero or loses rank exactly); ``rank`` counts the singular values above
+``RANK_RTOL * sigma_max`` (0 when sigma_max <= ``ZERO_JACOBIAN``: the frame origin is not
+moved by any joint, e.g. the robot's base link, and the force is undetermined, reported as
+0). Force components are in N, moments in N m, for the force/wrench the robot exerts on the
+environment.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validation import positive, series, vector
+from ..errors import InputError, ShapeError
+from ..models.base import RobotModel, check_expressed_in, frame_jacobian, frame_jacobians
+from ..models.batch import jacobian_batch
+
+__all__ = [
+    "DEFAULT_COND_MAX",
+    "Contact",
+    "contact_force",
+    "contact_forces",
+]
+
+#: Above this condition number of J, the solve is damped (Tikhonov / damped least squares).
+DEFAULT_COND_MAX = 1.0e3
+#: Singular values of J below this fraction of the largest do not count towards ``rank``.
+RANK_RTOL = 1.0e-6
+#: A Jacobian whose largest singular value is at most this (m/rad, or 1 for angular rows)
+#: is treated as zero: no joint moves the frame, the force there is undetermined.
+ZERO_JACOBIAN = 1.0e-12
+
+_FORCE_COLUMNS = ("fx", "fy", "fz")
+_WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
+
+
+@dataclass(frozen=True)
+class Contact:
+    """The contact force or wrench the robot exerts on the environment, for one sample
+    (from :func:`contact_force`) or K rows (from :func:`contact_forces`).
+
+    values : (m,) or (K, m): [fx, fy, fz] (m = 3, N) or [fx, fy, fz, mx, my, mz] (m = 6, N
+        and N m, moments about the frame origin); the planar SCARA's force has m = 2
+    cond : condition number of J per sample (inf where J is zero or loses rank exactly)
+    damped : damped least squares used (cond > cond_max)
+    rank : numerical rank of J (see ``RANK_RTOL``); m when every component is determined
+    residual : ||J^T w - tau_e||, N m (nonzero for redundant arms or when damped)
+    damping : the damping lambda used (0 where not damped), N m / N
+    kind : "force" or "wrench"; frame : frame name or None (the model's end-effector point);
+    expressed_in : "world" (base axes) or "local" (the frame's own axes); cond_max : the
+        damping threshold used; joints : n, the number of joints
+    """
+
+    values: np.ndarray
+    cond: np.ndarray | float
+    damped: np.ndarray | bool
+    rank: np.ndarray | int
+    residual: np.ndarray | float
+    damping: np.ndarray | float
+    kind: str = "force"
+    frame: str | None = None
+    expressed_in: str = "world"
+    cond_max: float = DEFAULT_COND_MAX
+    joints: int = 0
+
+    @property
+    def single(self) -> bool:
+        """True for one sample (``values`` of shape (m,)), False for a stack of rows."""
+        return np.ndim(self.values) == 1
+
+    @property
+    def m(self) -> int:
+        """The number of components (2, 3 or 6)."""
+        return int(np.shape(self.values)[-1])
+
+    @property
+    def force(self) -> np.ndarray:
+        """The force components, (3,) or (K, 3) N ((m,) / (K, m) for a force)."""
+        return self.values[..., :3]
+
+    @property
+    def moment(self) -> np.ndarray:
+        """The moment components, (3,) or (K, 3) N m (wrenches only)."""
+        if self.kind != "wrench":
+            raise InputError("moment: this result holds forces only; use wrench=True")
+        return self.values[..., 3:6]
+
+    @property
+    def wrench(self) -> np.ndarray:
+        """[fx, fy, fz, mx, my, mz], shape (6,) or (K, 6) (wrenches only)."""
+        if self.kind != "wrench":
+            raise InputError("wrench: this result holds forces only; use wrench=True")
+        return self.values
+
+    @property
+    def method(self) -> str | np.ndarray:
+        """ "solve" (square, well conditioned), "lstsq" (redundant arm), "minnorm" (fewer
+        joints than components) or "damped" (ill conditioned), per sample."""
+        free = (
+            "solve" if self.joints == self.m else ("lstsq" if self.joints > self.m else "minnorm")
+        )
+        out = np.where(np.asarray(self.damped) | (np.asarray(self.rank) == 0), "damped", free)
+        return str(out) if self.single else out
+
+    @property
+    def underdetermined(self) -> np.ndarray | bool:
+        """Samples where only the minimum-norm part is determined (rank < m)."""
+        low = np.asarray(self.rank) < self.m
+        return bool(low) if self.single else low
+
+    @property
+    def undetermined_rows(self) -> int:
+        """Rows where J is zero (rank 0): nothing is determined, the value is reported as 0."""
+        return int(np.count_nonzero(np.asarray(self.rank) == 0))
+
+    def note(self) -> str | None:
+        """A one-line message about undetermined or underdetermined rows, or None."""
+        return self.rank_note(np.atleast_1d(self.rank), self.m, self.frame, self.kind)
+
+    @staticmethod
+    def rank_note(
+        rank: np.ndarray, m: int, frame: str | None = None, kind: str = "force"
+    ) -> str | None:
+        """A one-line message for rows whose contact force/wrench is not (fully) determined.
+
+        Parameters
+        ----------
+        rank : (K,) ranks of J per row.
+        m : the number of components (3 or 6).
+        frame : the frame's name, for the message (None: the end-effector frame).
+        kind : "force" or "wrench", for the message.
+
+        Returns
+        -------
+        str or None
+            Rows of rank 0 (J = 0: reported as 0) first, then rows of rank < m (minimum
+            norm); None when every row is determined.
+        """
+        rank = np.asarray(rank)
+        k = len(rank)
+        if k == 0:
+            return None
+        where = f"frame {frame!r}" if frame else "the end-effector frame"
+        zero = int(np.count_nonzero(rank == 0))
+        if zero:
+            return (
+                f"{kind} undetermined in {100.0 * zero / k:.3g} % of rows (reported as 0; "
+                f"{where} is not moved by any joint?)"
+            )
+        low = rank < m
+        if low.any():
+            return (
+                f"{kind} underdetermined in {100.0 * np.count_nonzero(low) / k:.3g} % of rows "
+                f"(rank {int(rank[low].min())} of {m} at {where}: fewer joints than components "
+                "or a singular pose): the minimum-norm solution, the part the joints feel"
+            )
+        return None
+
+    def summary(self) -> dict:
+        """Counts for a run summary (plain Python values; max_cond may be inf: write JSON
+        through :func:`ndob._json.json_safe`)."""
+        cond = np.atleast_1d(self.cond)
+        rank = np.atleast_1d(self.rank)
+        k = len(cond)
+        return {
+            "kind": self.kind,
+            "frame": self.frame,
+            "expressed_in": self.expressed_in,
+            "rows": k,
+            "damped_rows": int(np.count_nonzero(self.damped)),
+            "underdetermined_rows": int(np.count_nonzero(rank < self.m)),
+            "undetermined_rows": self.undetermined_rows,
+            "min_rank": int(rank.min()) if k else self.m,
+            "max_cond": float(cond.max()) if k else float("nan"),
+        }
+
+    def to_frame(self):
+        """A DataFrame, one row per sample: fx fy fz (and mx my mz for wrenches), cond,
+        damped, rank."""
+        import pandas as pd
+
+        values = np.atleast_2d(self.values)
+        names = _WRENCH_COLUMNS if self.m == 6 else _FORCE_COLUMNS[: self.m]
+        cols = {c: values[:, i] for i, c in enumerate(names)}
+        cols.update(
+            {
+                "cond": np.atleast_1d(self.cond),
+                "damped": np.atleast_1d(self.damped),
+                "rank": np.atleast_1d(self.rank),
+            }
+        )
+        return pd.DataFrame(cols)
+
+    def plot(self, t: np.ndarray, path=None, *, title: str | None = None):
+        """Figure of the force (and moment) against ``t`` (K,); written atomically to
+        ``path`` (.png/.pdf/.svg) if given. Returns the matplotlib Figure."""
+        from ..plots import overlay_panel, plot_panels, save_figure
+
+        values = np.atleast_2d(self.values)
+        panels = [overlay_panel(values[:, :3], "$f_%d$", "Force [N]")]
+        if self.kind == "wrench":
+            panels.append(overlay_panel(values[:, 3:6], "$m_%d$", "Moment [N m]"))
+        where = self.frame or "end effector"
+        fig = plot_panels(t, panels, title=title or f"Contact {self.kind} at {where}")
+        if path is not None:
+            save_figure(fig, path)
+        return fig
+
+    @classmethod
+    def concat(cls, parts: list[Contact]) -> Contact:
+        """One result of K rows from consecutive segments (as solved chunk by chunk)."""
+        if not parts:
+            raise InputError("concat: expected at least one Contact")
+        first = parts[0]
+
+        def cat(name: str) -> np.ndarray:
+            return np.concatenate([np.atleast_1d(getattr(p, name)) for p in parts])
+
+        values = np.concatenate([np.atleast_2d(p.values) for p in parts])
+        return cls(
+            values, cat("cond"), cat("damped"), cat("rank"), cat("residual"), cat("damping"),
+            first.kind, first.frame, first.expressed_in, first.cond_max, first.joints,
+        )  # fmt: skip
+
+
+def check_cond_max(cond_max: object) -> float:
+    """``cond_max`` as a float >= 1 (a condition number), or a clear error."""
+    value = positive(cond_max, "cond_max")
+    if value < 1.0:
+        raise InputError(f"cond_max: expected a condition number >= 1, got {value:g}")
+    return value
+
+
+def check_force_dimension(jac_shape: tuple[int, ...]) -> None:
+    """Raise :class:`ShapeError` unless ``jac_shape`` is that of a Jacobian (m, n) with
+    1 <= m <= 6 and n >= 1. Fewer joints than components (m > n) is accepted: the solver
+    returns the minimum-norm solution and flags it."""
+    shape = tuple(jac_shape)
+    if len(shape) != 2 or not 1 <= shape[0] <= 6 or shape[1] < 1:
+        raise ShapeError(
+            f"contact force: expected a Jacobian of shape (m, n) with 1 <= m <= 6 rows, got "
+            f"shape {shape}"
+        )
+
+
+def _solve_one(jt: np.ndarray, tau_e: np.ndarray, cond_max: float) -> tuple:
+    """(w, cond, damped, rank, residual, damping) of J^T w = tau_e, jt = J^T (n, m), by SVD."""
+    n, m = jt.shape
+    u, s, vt = np.linalg.svd(jt, full_matrices=False)
+    smax = float(s[0]) if s.size else 0.0
+    smin = float(s[-1]) if s.size else 0.0
+    cond = smax / smin if smin > 0 else float("inf")
+    if smax <= ZERO_JACOBIAN:
+        return np.zeros(m), float("inf"), True, 0, float(np.linalg.norm(tau_e)), 0.0
+    rank = int(np.count_nonzero(s > RANK_RTOL * smax))
+    ut = u.T @ tau_e
+    damped = not cond <= cond_max
+    lam = smax / cond_max if damped else 0.0
+    w = vt.T @ (ut * s / (s * s + lam * lam)) if damped else vt.T @ (ut / s)
+    res = float(np.linalg.norm(jt @ w - tau_e))
+    return w, cond, damped, rank, res, lam
+
+
+def _solve_stack(jac: np.ndarray, tau_e: np.ndarray, cond_max: float) -> tuple:
+    """(w (K, m), cond, damped, rank, residual, damping (K,)) of J_k^T w_k = tau_e,k.
+
+    Through the normal equations of the smaller side, whose eigenvalues give sigma(J)^2:
+    (J J^T + lambda^2 I) w = J tau_e for m <= n, w = J (J^T J + lambda^2 I)^-1 tau_e for
+    m > n (the minimum-norm solution). For cond(J) <= 10^3 this loses at most ~10^-10
+    relative against the SVD of the one-sample solve.
+    """
+    k, m, n = jac.shape
+    p = min(m, n)
+    jt = jac.transpose(0, 2, 1)
+    gram = jac @ jt if m <= n else jt @ jac
+    lam2 = np.linalg.eigvalsh(gram)
+    sig = np.sqrt(np.maximum(lam2, 0.0))
+    smax = sig[:, -1]
+    smin = sig[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = np.where(smin > 0, smax / np.where(smin > 0, smin, 1.0), np.inf)
+    zero = smax <= ZERO_JACOBIAN
+    cond[zero] = np.inf
+    rank = np.count_nonzero(sig > RANK_RTOL * smax[:, None], axis=1)
+    rank[zero] = 0
+    damped = ~(cond <= cond_max)
+    damp = np.where(damped & ~zero, smax / cond_max, 0.0)
+    system = gram + (damp * damp)[:, None, None] * np.eye(p)
+    system[zero] = np.eye(p)
+    if m <= n:
+        rhs = np.einsum("kij,kj->ki", jac, tau_e)
+        w = np.linalg.solve(system, rhs[:, :, None])[:, :, 0]
+    else:
+        y = np.linalg.solve(system, tau_e[:, :, None])[:, :, 0]
+        w = np.einsum("kij,kj->ki", jac, y)
+    w[zero] = 0.0
+    res = np.linalg.norm(np.einsum("kji,kj->ki", jac, w) - tau_e, axis=1)
+    return w, cond, damped, rank, res, damp
+
+
+def _strict(rank: int, m: int, allow_underdetermined: bool) -> None:
+    if rank < m and not allow_underdetermined:
+        raise InputError(
+            f"contact_force: J^T w = tau_e determines only {rank} of the {m} components here "
+            "(fewer joints than components, a singular pose, or a frame no joint moves); "
+            "allow_underdetermined=True gives the minimum-norm solution"
+        )
+
+
+def _kind(wrench: object) -> str:
+    if not isinstance(wrench, bool | np.bool_):
+        raise InputError(f"wrench: expected True or False, got {wrench!r}")
+    return "wrench" if wrench else "force"
+
+
+def contact_force(
+    model: RobotModel,
+    q: np.ndarray,
+    tau_ext: np.ndarray,
+    frame: str | None = None,
+    expressed_in: str = "world",
+    cond_max: float = DEFAULT_COND_MAX,
+    *,
+    wrench: bool = False,
+    allow_underdetermined: bool = True,
+) -> Contact:
+    """Solve J(q)^T w = tau_ext for the contact force (or wrench) at one sample.
+
+    Parameters
+    ----------
+    model : RobotModel
+        The robot; a wrench or a named frame needs ``frame_jacobian`` (URDF models; others
+        raise ModelError).
+    q : (n,) array
+        Joint positions, rad.
+    tau_ext : (n,) array
+        External joint torque, N m (ndob's sign: the torque the contact puts on the joints).
+    frame : str, optional
+        The frame whose origin the force (or wrench) acts at; None: the model's end-effector
+        point (``model.jacobian``, m = 3 for URDF models, 2 for the planar SCARA).
+    expressed_in : {"world", "local"}
+        Axes of the result: the base frame's or the frame's own.
+    cond_max : float
+        Above this condition number of J the solve is damped (module docstring).
+    wrench : bool
+        False: the 3-D force (the linear rows of J); True: the 6-D wrench [f; m] (moments
+        about the frame origin, N m).
+    allow_underdetermined : bool
+        False: raise when rank(J) < m instead of returning the minimum-norm solution.
+
+    Returns
+    -------
+    Contact
+        ``values`` (m,), ``cond``, ``damped``, ``rank``, ``residual`` and ``damping`` as
+        scalars, ``method`` saying which case applied.
+
+    Raises
+    ------
+    InputError
+        Bad cond_max, expressed_in or wrench, q or tau_ext of the wrong size, or an
+        underdetermined solve with ``allow_underdetermined=False``.
+    ModelError
+        A wrench or frame asked of a model without frame Jacobians.
+    """
+    cond_max = check_cond_max(cond_max)
+    kind = _kind(wrench)
+    expressed_in = check_expressed_in(expressed_in)
+    q = vector(q, model.n, "q")
+    tau_ext = vector(tau_ext, model.n, "tau_ext")
+    if kind == "force" and frame is None and expressed_in == "world":
+        jac = np.asarray(model.jacobian(q), dtype=float)
+        name = getattr(model, "ee_frame", None)
+    else:
+        jac = frame_jacobian(model, q, frame, expressed_in)
+        jac = jac if kind == "wrench" else jac[:3]
+        name = frame if frame is not None else getattr(model, "ee_frame", None)
+    check_force_dimension(jac.shape)
+    w, cond, damped, rank, res, lam = _solve_one(jac.T, tau_ext, cond_max)
+    m = jac.shape[0]
+    _strict(rank, m, allow_underdetermined)
+    return Contact(
+        w, cond, damped, rank, res, lam, kind, name, expressed_in, cond_max, int(model.n)
+    )
+
+
+#: Rows per segment in :func:`contact_forces` (bounds the temporary arrays).
+_CHUNK = 8192
+
+
+def contact_forces(
+    model: RobotModel | None,
+    q: np.ndarray | None,
+    tau_ext: np.ndarray,
+    frame: str | None = None,
+    expressed_in: str = "world",
+    cond_max: float = DEFAULT_COND_MAX,
+    *,
+    wrench: bool = False,
+    jacobian: np.ndarray | None = None,
+) -> Contact:
+    """Solve J(q_k)^T w_k = tau_ext,k for every row of a stack (the batch form of
+    :func:`contact_force`: the same cases and damping, to ~1e-10).
+
+    Parameters
+    ----------
+    model : RobotModel or None
+        The robot (frame Jacobians from its batch path); None when ``jacobian`` is given.
+    q : (K, n) array or None
+        Joint positions per row, rad; None when ``jacobian`` is given.
+    tau_ext : (K, n) array
+        External joint torque per row, N m.
+    frame : str, optional
+        As in :func:`contact_force`; with ``jacobian`` it only labels the result.
+    expressed_in : {"world", "local"}
+        As in :func:`contact_force`; with ``jacobian`` it only labels the result.
+    cond_max : float
+        Above this condition number of J the solve is damped.
+    wrench : bool
+        False: the 3-D force; True: the 6-D wrench (ignored with ``jacobian``: m = 6 is a
+        wrench).
+    jacobian : (K, m, n) array, optional
+        Any stack of Jacobians to solve with instead of the model's (1 <= m <= 6).
+
+    Returns
+    -------
+    Contact
+        ``values`` (K, m), and ``cond``, ``damped``, ``rank``, ``residual``, ``damping``
+        as (K,) arrays.
+
+    Raises
+    ------
+    InputError
+        Bad options, rows that do not match, or neither a model nor ``jacobian``.
+    ShapeError
+        A Jacobian stack or torques of the wrong shape.
+    """
+    cond_max = check_cond_max(cond_max)
+    kind = _kind(wrench)
+    expressed_in = check_expressed_in(expressed_in)
+    if jacobian is not None:
+        jac, tau = _check_stack(jacobian, tau_ext)
+        kind = "wrench" if jac.shape[1] == 6 else "force"
+        if len(jac) == 0:
+            m = jac.shape[1]
+            z = np.zeros(0)
+            return Contact(np.zeros((0, m)), z, z.astype(bool), z.astype(int), z, z, kind,
+                           frame, expressed_in, cond_max, jac.shape[2])  # fmt: skip
+        w, cond, damped, rank, res, lam = _solve_stack(jac, tau, cond_max)
+        return Contact(w, cond, damped, rank, res, lam, kind, frame, expressed_in, cond_max,
+                       jac.shape[2])  # fmt: skip
+    if model is None or q is None:
+        raise InputError("contact_forces: expected a model and q, or jacobian=(K, m, n)")
+    q = series(q, model.n, "q")
+    tau = series(tau_ext, model.n, "tau_ext")
+    if len(q) != len(tau):
+        raise InputError(
+            f"q and tau_ext: expected the same number of rows, got {len(q)} and {len(tau)}"
+        )
+    point = kind == "force" and frame is None and expressed_in == "world"
+    name = frame if frame is not None else getattr(model, "ee_frame", None)
+    parts = []
+    for s in range(0, max(len(q), 1), _CHUNK):
+        if point:
+            jac = jacobian_batch(model, q[s : s + _CHUNK])
+            if len(jac) == 0:
+                jac = np.zeros((0, 3, model.n))
+        else:
+            jac = frame_jacobians(model, q[s : s + _CHUNK], frame, expressed_in)
+            if jac.shape[1:] != (6, model.n):
+                raise ShapeError(f"frame_jacobians: expected (K, 6, {model.n}), got {jac.shape}")
+            jac = jac if kind == "wrench" else jac[:, :3]
+        part = contact_forces(None, None, tau[s : s + _CHUNK], name, expressed_in, cond_max,
+                              jacobian=jac)  # fmt: skip
+        parts.append(part)
+    return Contact.concat(parts)
+
+
+def _check_stack(jac: object, tau_e: object) -> tuple[np.ndarray, np.ndarray]:
+    jac = np.asarray(jac, dtype=float)
+    tau_e = np.asarray(tau_e, dtype=float)
+    if jac.ndim != 3:
+        raise ShapeError(f"jacobian: expected shape (K, m, n), got shape {jac.shape}")
+    check_force_dimension(jac.shape[1:])
+    k, _, n = jac.shape
+    if tau_e.shape != (k, n):
+        raise ShapeError(f"tau_ext: expected shape ({k}, {n}) to match J, got {tau_e.shape}")
+    return jac, tau_e
+
+
+def unchecked_solver(m: int, n: int, cond_max: float = DEFAULT_COND_MAX):
+    """A per-sample J^T w = tau_e solver for control loops, with the numbers of
+    :func:`contact_forces` (normal equations, damped above ``cond_max``) and no input checks.
+
+    Parameters
+    ----------
+    m : int
+        Components (3 or 6).
+    n : int
+        Joints.
+    cond_max : float
+        The damping threshold.
+
+    Returns
+    -------
+    callable
+        ``solve(jac (m, n), tau_e (n,)) -> (w (m,), cond)``. For m <= n one compiled
+        symmetric eigendecomposition of J J^T gives cond(J) and the (damped) solve at once
+        (:func:`ndob.kernels.contact_solve`, ~5 us per call for a 6 x 7 J); for m > n the
+        stack solver. Inputs must be finite float64 arrays (validated once by the caller).
+
+    Raises
+    ------
+    InputError
+        A bad ``cond_max``.
+    """
+    cond_max = check_cond_max(cond_max)
+    if m > n:
+
+        def solve_stack(jac: np.ndarray, tau_e: np.ndarray) -> tuple[np.ndarray, float]:
+            w, cond, *_ = _solve_stack(jac[None], tau_e[None], cond_max)
+            return w[0], float(cond[0])
+
+        return solve_stack
+    from ..kernels import contact_solve
+
+    def solve(jac: np.ndarray, tau_e: np.ndarray) -> tuple[np.ndarray, float]:
+        w = np.empty(m)
+        cond = contact_solve(jac, tau_e, cond_max, ZERO_JACOBIAN, w)
+        if cond != cond:  # NaN: a non-finite J, through the stack solver's handling
+            w, cond_a, *_ = _solve_stack(jac[None], tau_e[None], cond_max)
+            return w[0], float(cond_a[0])
+        return w, cond
+
+    return solve
