@@ -231,7 +231,9 @@ def test_planar_arm_force_and_wrench_are_minimum_norm(planar):
         wrench = contact_force(planar, q, tau, expressed_in=expressed_in, wrench=True)
         assert wrench.underdetermined and wrench.rank == 2 and wrench.method == "minnorm"
         _check_minimum_norm(planar.frame_jacobian(q, None, expressed_in), tau, wrench.wrench)
-        batch = contact_forces(planar, np.stack([q, q]), np.stack([tau, tau]), None, expressed_in, wrench=True)
+        batch = contact_forces(
+            planar, np.stack([q, q]), np.stack([tau, tau]), None, expressed_in, wrench=True
+        )
         np.testing.assert_allclose(batch.values[1], wrench.wrench, rtol=0, atol=1e-10)
         assert batch.underdetermined.all() and batch.undetermined_rows == 0
         assert "underdetermined in 100 % of rows (rank 2 of 6" in batch.note()

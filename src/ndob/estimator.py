@@ -291,9 +291,9 @@ class Estimator:
             wrench = self._solve(self._fast_wrench(q), tau_ext)[0]
         elif self._force_model is not None:
             if self._six:
+                force_model, frame, axes = self._force_model, self.frame, self.expressed_in
                 wrench = contact_force(
-                    self._force_model, q, tau_ext, self.frame, self.expressed_in, self.cond_max,
-                    wrench=True,
+                    force_model, q, tau_ext, frame, axes, self.cond_max, wrench=True
                 ).wrench
             else:
                 wrench = contact_force(self._force_model, q, tau_ext, cond_max=self.cond_max).force
