@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Replay LOG (columns t, q1..qn, tau1..taun, and dq1..dqn for mohammadi/gmob) "
         "through an observer, run the collision detector over its external-torque estimate "
         "and write one row per event (t_start, t_detect, t_end, duration, link, peak_tau1..n, "
-        "peak_force). Thresholds: --threshold, learned from contact-free logs with "
+        "peak_force, at_rest). Thresholds: --threshold, learned from contact-free logs with "
         "--learn-from, or the 'detection' entry of a calibration file given as --model CAL.json. "
         "The log options (--columns, --torque, ...) apply to LOG and to every --learn-from log.",
     )
@@ -99,6 +99,25 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="s ignored at the start of every log while the observer converges (0.5)",
     )
     d.add_argument("--no-speed", action="store_true", help="learned: constant envelope only")
+    d.add_argument(
+        "--no-rest",
+        action="store_true",
+        help="learned: no rule at rest (by default, when the --learn-from logs hold samples "
+        "with the arm still, the residual at rest is tested against its own baseline with "
+        "thresholds from its noise at rest; a short log at rest can be one of them)",
+    )
+    d.add_argument(
+        "--rest-margin",
+        type=float,
+        default=10.0,
+        help="learned: thresholds at rest = this x the residual's noise at rest (10)",
+    )
+    d.add_argument(
+        "--rest-velocity",
+        type=float,
+        default=0.05,
+        help="rad/s: the arm stands still while every |dq| is below this (0.05)",
+    )
     d.add_argument("--save-thresholds", help="write the thresholds used as JSON")
     add_log_arguments(p, joints=False)
     o = p.add_argument_group("output")
@@ -219,6 +238,9 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
             isolation_ratio=args.isolation_ratio,
             stiction=friction_band(model) if args.modified and not args.no_speed else None,
             smoothing=0.0 if args.smoothing is None else args.smoothing,
+            rest=False if args.no_rest or args.no_speed else None,
+            rest_margin=args.rest_margin,
+            rest_velocity=args.rest_velocity,
         )
         return th, f"learned from {len(runs)} log(s)"
     if stored is not None:
@@ -296,6 +318,7 @@ def run(args: argparse.Namespace) -> int:
         force = "" if e.peak_force is None else f", peak |f| {e.peak_force:.3g} N"
         print(
             f"  {i:3d}  t {e.t_start:10.4f} - {e.t_end:10.4f} s  link {e.link}{force}"
+            + ("  (at rest)" if e.at_rest else "")
             + ("  (open at the end of the log)" if e.open else "")
         )
     print(f"  wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))

@@ -67,7 +67,32 @@ class CollisionDetector:
         cfg[kernels.ISO_RATIO] = th.isolation_ratio
         cfg[kernels.SMOOTHING] = th.smoothing
         self._cfg = cfg
-        self._needs_dq = th.uses_speed or th.uses_accel or th.uses_stiction
+        self._needs_dq = th.uses_speed or th.uses_accel or th.uses_stiction or th.uses_rest
+        self._rest = None
+        if th.uses_rest:
+            from . import rest
+
+            self._rest = rest
+            # the rule at rest: the same per-joint kernel with the rest thresholds, no
+            # envelope terms and the baseline as its offset (written before every sample)
+            self._par_rest = np.zeros_like(self._par)
+            self._par_rest[kernels.HIGH] = th.rest_high
+            self._par_rest[kernels.LOW] = th.rest_low
+            self._cfg_rest = cfg.copy()
+            self._cfg_rest[[kernels.USE_SPEED, kernels.USE_ACCEL, kernels.USE_STICTION]] = 0.0
+            self._cfg_rest[kernels.MIN_DURATION] = max(th.min_duration, th.rest_confirm)
+            # against noise-level thresholds every joint a push loads a little is active:
+            # the link is decided by the margins (isolation_ratio), rest_confirm after the
+            # detection at the latest
+            self._cfg_rest[kernels.WINDOW] = max(th.isolation_window, th.rest_confirm)
+            self._rpar = np.array([th.rest_high, th.rest_low], dtype=float)
+            self._rcfg = np.zeros(rest.N_REST_CFG)
+            self._rcfg[[rest.VELOCITY, rest.SETTLE, rest.DRIFT_TIME, rest.FOLLOW]] = (
+                th.rest_velocity, th.rest_settle, th.rest_drift_time, th.rest_follow,
+            )  # fmt: skip
+            self._rcfg[rest.SETTLE_FILTER] = th.rest_settle_filter
+            self._rcfg[rest.RELEASE] = th.rest_release
+            self._zeros = np.zeros(self.n)
         self.reset()
 
     @property
@@ -96,6 +121,22 @@ class CollisionDetector:
             math.nan,
         )
         self._state = self._idle = DetectorState(False, 0, (False,) * n)
+        if self._rest is not None:
+            self._baseline = np.zeros(n)
+            self._rs = np.zeros(self._rest.N_REST_STATE)
+            self._rest.rest_reset(self._rs)
+
+    @property
+    def at_rest(self) -> bool:
+        """Whether the last sample was tested by the rule at rest (the arm still, its
+        baseline armed)."""
+        return self._rest is not None and self._rs[self._rest.APPLIED] != 0.0
+
+    @property
+    def baseline(self) -> np.ndarray | None:
+        """(n,) N m, the residual's baseline at rest after the last sample (what tau_ext
+        reads with nothing touching the still arm), or None when not armed."""
+        return self._baseline.copy() if self.at_rest else None
 
     @property
     def margin(self) -> np.ndarray:
@@ -143,13 +184,37 @@ class CollisionDetector:
             mode, ddq = 1, tau
         else:
             mode = 2
-        if self._update(t, tau, dq, ddq, mode, self._par, self._cfg, self._rows, self._active,
-                        self._sc):  # fmt: skip
+        if self._rest is not None:
+            hit = self._update_rest(t, tau, dq, ddq, mode)
+        else:
+            hit = self._update(t, tau, dq, ddq, mode, self._par, self._cfg, self._rows,
+                               self._active, self._sc)  # fmt: skip
+        if hit:
             link = int(self._sc[self._k.LINK])
             self._state = DetectorState(True, link, tuple(self._active.tolist()))
         else:
             self._state = self._idle
         return self._state
+
+    def _update_rest(self, t, tau, dq, ddq, mode) -> int:
+        rest, k, rs = self._rest, self._k, self._rs
+        now = rest.rest_before(t, tau, dq, self._rpar, self._rcfg, self._baseline, rs,
+                               self._sc[k.CONTACT])  # fmt: skip
+        if now != rs[rest.APPLIED]:
+            rest.switch_rule(self._rows, self._sc, bool(now))
+            rs[rest.APPLIED] = float(now)
+        if not now:
+            if rs[rest.HAS_B] != 0.0:  # still, settling: the joints stick, whatever they creep
+                dq = ddq = self._zeros
+            return self._update(t, tau, dq, ddq, mode, self._par, self._cfg, self._rows,
+                                self._active, self._sc)  # fmt: skip
+        self._par_rest[k.OFFSET] = self._baseline
+        hit = self._update(t, tau, tau, tau, 0, self._par_rest, self._cfg_rest, self._rows,
+                           self._active, self._sc)  # fmt: skip
+        if hit and rest.rest_after(t, tau, self._rpar, self._rcfg, self._baseline, rs,
+                                   self._active, self._sc, self._rows):  # fmt: skip
+            hit = 0
+        return hit
 
     @property
     def onset(self) -> float:
@@ -202,7 +267,7 @@ def run_batch(
     contact = np.zeros(n_rows, dtype=bool)
     link = np.zeros(n_rows, dtype=int)
     margin = np.empty((n_rows, det.n))
-    spans: list[list] = []  # [onset, detect row, end row, link]
+    spans: list[list] = []  # [onset, detect row, end row, link, at rest]
     for k in range(n_rows):
         st = det.update_fast(
             float(t[k]), tau[k], None if dq is None else dq[k], None if ddq is None else ddq[k]
@@ -211,13 +276,13 @@ def run_batch(
         link[k] = st.link
         margin[k] = det.margin
         if st.contact and (k == 0 or not contact[k - 1]):
-            spans.append([det.onset, k, n_rows, 0])
+            spans.append([det.onset, k, n_rows, 0, det.at_rest])
         if st.contact:
             spans[-1][3] = st.link
         elif k > 0 and contact[k - 1]:
             spans[-1][2] = k
     events = []
-    for onset, k0, k1, lk in spans:
+    for onset, k0, k1, lk, rest in spans:
         i0 = int(np.searchsorted(t, onset))
         seg = tau[i0:k1] - np.array(det.thresholds.offset)
         peak_idx = np.abs(seg).argmax(axis=0)
@@ -225,5 +290,7 @@ def run_batch(
         pf = None if f_norm is None else float(f_norm[i0:k1].max())
         is_open = k1 >= n_rows
         t_end = float(t[-1]) if is_open else float(t[k1])
-        events.append(CollisionEvent(float(onset), float(t[k0]), t_end, lk, peak, pf, is_open))
+        events.append(
+            CollisionEvent(float(onset), float(t[k0]), t_end, lk, peak, pf, is_open, rest)
+        )
     return DetectionResult(t, contact, link, margin, tuple(events), det.thresholds)

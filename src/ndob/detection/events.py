@@ -22,7 +22,9 @@ class CollisionEvent:
     """One contact: t_start (first sample above thr_high of the joint that raised the
     flag), t_detect (when the flag was raised), t_end (first sample with the flag down, or
     the last sample if ``open``), link (1-based), peak_torque (n,) N m (signed value of the
-    largest |tau_ext_i| in the event), peak_force (N, norm, or None)."""
+    largest |tau_ext_i| in the event), peak_force (N, norm, or None), open (the event runs
+    to the end of the log), at_rest (detected by the rule at rest: against the residual's
+    baseline while the arm stood still)."""
 
     t_start: float
     t_detect: float
@@ -31,6 +33,7 @@ class CollisionEvent:
     peak_torque: tuple[float, ...]
     peak_force: float | None = None
     open: bool = False
+    at_rest: bool = False
 
     @property
     def duration(self) -> float:
@@ -70,12 +73,13 @@ class DetectionResult:
                 "duration": e.duration,
                 "link": e.link,
                 "open": e.open,
+                "at_rest": e.at_rest,
             }
             row.update({f"peak_tau{j + 1}": e.peak_torque[j] for j in range(n)})
             if has_force:
                 row["peak_force"] = e.peak_force
             rows.append(row)
-        cols = ["event", "t_start", "t_detect", "t_end", "duration", "link", "open"]
+        cols = ["event", "t_start", "t_detect", "t_end", "duration", "link", "open", "at_rest"]
         cols += [f"peak_tau{j + 1}" for j in range(n)] + (["peak_force"] if has_force else [])
         return pd.DataFrame(rows, columns=cols)
 

@@ -15,11 +15,13 @@ from .inputs import check_rows, check_time, column_count, joint_features
 
 __all__ = [
     "MIN_GAIN",
+    "MIN_REST_SAMPLES",
     "SHAPE_QUANTILE",
     "Pooled",
     "fit_envelope",
     "observer_mapping",
     "pool_runs",
+    "rest_noise",
     "smooth",
     "sustained",
     "thresholds_from_mapping",
@@ -243,3 +245,42 @@ def observer_mapping(mapping, observer: str | None):
             )
         mapping = mapping[names[key]]
     return mapping
+
+
+#: Fewest samples at rest from which the noise at rest is learned.
+MIN_REST_SAMPLES = 20
+#: s after the arm comes to rest before its samples count for the noise at rest.
+REST_SKIP = 0.2
+#: s, half width of the local linear trend the noise at rest is taken about.
+REST_HALF_WIDTH = 0.1
+
+
+def rest_noise(pool: Pooled, velocity: float) -> tuple[np.ndarray | None, int]:
+    """(sigma (n,) N m or None, samples used): the noise of tau_ext at rest in the pooled
+    runs (see :meth:`DetectionThresholds.learn_runs`); None with fewer than
+    ``MIN_REST_SAMPLES`` samples at rest."""
+    still = pool.speed.max(axis=1) < velocity
+    devs = []
+    k, rows = 0, len(still)
+    while k < rows:
+        if not still[k]:
+            k += 1
+            continue
+        j = k
+        while j < rows and still[j] and pool.run[j] == pool.run[k]:
+            j += 1
+        t, tau = pool.t[k:j], pool.tau[k:j]
+        use = t >= t[0] + REST_SKIP - 1e-12
+        for i in np.flatnonzero(use):
+            near = use & (np.abs(t - t[i]) <= REST_HALF_WIDTH + 1e-12)
+            if np.count_nonzero(near) < 3:
+                continue
+            x = t[near] - t[i]
+            design = np.column_stack([np.ones(len(x)), x])
+            coef = np.linalg.lstsq(design, tau[near], rcond=None)[0]
+            devs.append(tau[i] - coef[0])
+        k = j
+    if len(devs) < MIN_REST_SAMPLES:
+        return None, len(devs)
+    dev = np.array(devs)
+    return 1.4826 * np.median(np.abs(dev - np.median(dev, axis=0)), axis=0), len(devs)

@@ -11,7 +11,14 @@ import numpy as np
 
 from ..errors import InputError
 from .inputs import as_tuple, check_number, sticking
-from .learning import fit_envelope, observer_mapping, pool_runs, thresholds_from_mapping
+from .learning import (
+    MIN_REST_SAMPLES,
+    fit_envelope,
+    observer_mapping,
+    pool_runs,
+    rest_noise,
+    thresholds_from_mapping,
+)
 
 __all__ = [
     "FORMAT_VERSION",
@@ -59,6 +66,23 @@ class DetectionThresholds:
     isolation_ratio : in [0, 1], see ``isolation_window`` (0: the highest active joint)
     smoothing : s, time constant of the first-order low-pass on tau_ext before the test
         (0: none); see the module docstring
+    rest_high, rest_low : (n,) N m, enter and leave thresholds of the rule at rest (the
+        residual against its baseline while the arm stands still; :mod:`ndob.detection.rest`);
+        empty: no rule at rest
+    rest_velocity : rad/s, the arm stands still while every |dq_i| is below this
+    rest_settle : s, how long the residual must stay flat (within rest_low of the settling
+        baseline) with the arm still before the baseline is armed
+    rest_drift_time : s, the armed baseline follows a drift of at most rest_high per this
+        time; a push rising faster is not absorbed
+    rest_follow : s, time constant of the armed baseline's low-pass
+    rest_settle_filter : s, time constant of the baseline's low-pass while settling
+    rest_release : in (0, 1), an event at rest ends when ||(tau_ext - b) / rest_high|| falls
+        below this fraction of its peak in the event (the push released, friction holding
+        the rest)
+    rest_confirm : s, the rule at rest's minimum duration (at least ``min_duration``): a
+        commanded motion releases the joints' stuck friction while the arm is still slow,
+        and leaves the still band within this time for accelerations above
+        rest_velocity / rest_confirm
     info : how the thresholds were obtained (plain JSON values), e.g. the learning quantile
     """
 
@@ -75,6 +99,15 @@ class DetectionThresholds:
     isolation_window: float = 0.0
     isolation_ratio: float = 0.15
     smoothing: float = 0.0
+    rest_high: tuple[float, ...] = ()
+    rest_low: tuple[float, ...] = ()
+    rest_velocity: float = 0.05
+    rest_settle: float = 0.5
+    rest_drift_time: float = 0.5
+    rest_follow: float = 0.5
+    rest_settle_filter: float = 0.25
+    rest_release: float = 0.5
+    rest_confirm: float = 0.1
     info: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -117,7 +150,38 @@ class DetectionThresholds:
         if ratio > 1.0:
             raise InputError(f"isolation_ratio: expected a number in [0, 1], got {ratio!r}")
         object.__setattr__(self, "isolation_ratio", ratio)
+        self._check_rest(n)
         object.__setattr__(self, "info", dict(self.info or {}))
+
+    def _check_rest(self, n: int) -> None:
+        empty = self.rest_high is None or np.size(self.rest_high) == 0
+        if empty:
+            if self.rest_low is not None and np.size(self.rest_low) != 0:
+                raise InputError("rest_low: given without rest_high")
+            object.__setattr__(self, "rest_high", ())
+            object.__setattr__(self, "rest_low", ())
+        else:
+            high = as_tuple(self.rest_high, n, "rest_high")
+            if any(h <= 0.0 for h in high):
+                raise InputError(f"rest_high: expected thresholds > 0 N m, got {list(high)}")
+            no_low = self.rest_low is None or np.size(self.rest_low) == 0
+            low = tuple(0.5 * h for h in high) if no_low else as_tuple(self.rest_low, n, "rest_low")
+            bad = [i + 1 for i in range(n) if low[i] > high[i]]
+            if bad:
+                raise InputError(
+                    f"rest_low: expected rest_low <= rest_high on every joint, got rest_low > "
+                    f"rest_high on joints {bad}"
+                )
+            object.__setattr__(self, "rest_high", high)
+            object.__setattr__(self, "rest_low", low)
+        for name in ("rest_velocity", "rest_drift_time", "rest_follow", "rest_settle_filter"):
+            object.__setattr__(self, name, check_number(getattr(self, name), name, 0.0, True))
+        for name in ("rest_settle", "rest_confirm"):
+            object.__setattr__(self, name, check_number(getattr(self, name), name, 0.0))
+        release = check_number(self.rest_release, "rest_release", 0.0, lo_open=True)
+        if release >= 1.0:
+            raise InputError(f"rest_release: expected a number in (0, 1), got {release!r}")
+        object.__setattr__(self, "rest_release", release)
 
     @property
     def n(self) -> int:
@@ -134,6 +198,11 @@ class DetectionThresholds:
     @property
     def uses_stiction(self) -> bool:
         return any(self.stiction)
+
+    @property
+    def uses_rest(self) -> bool:
+        """Whether the thresholds have a rule at rest (``rest_high`` given)."""
+        return bool(self.rest_high)
 
     @classmethod
     def constant(
@@ -179,6 +248,9 @@ class DetectionThresholds:
         stiction: object = None,
         stiction_velocity: float = 0.01,
         smoothing: float = 0.0,
+        rest: bool | None = None,
+        rest_margin: float = 10.0,
+        rest_velocity: float = 0.05,
     ) -> DetectionThresholds:
         """Learn thresholds from contact-free (free-motion or quiet) runs, each
         ``(t, tau_ext[, dq[, ddq]])``: features computed per run, ``skip`` applied to each,
@@ -206,6 +278,59 @@ class DetectionThresholds:
         detector's low-pass on tau_ext (module docstring), applied to each run from its
         first sample before anything is learned, so the thresholds are those of the
         smoothed residual the detector tests.
+
+        The rule at rest (``rest``: None learns it when the runs hold at least
+        ``MIN_REST_SAMPLES`` samples with the arm still, True requires it, False leaves it
+        out): the noise at rest sigma_i is the robust spread (1.4826 x the median absolute
+        value) of tau_ext about its local linear trend over +-0.1 s, over the samples with
+        every |dq_i| < ``rest_velocity`` from 0.2 s after the arm came to rest (the
+        free-motion runs' stops, or a short log at rest); rest_high = ``rest_margin`` x
+        sigma, rest_low = ``low_ratio`` x rest_high; needs dq.
+
+        Parameters
+        ----------
+        runs : sequence of (t, tau_ext[, dq[, ddq]])
+            Contact-free runs: t (N,) s, tau_ext (N, n) N m, dq (N, n) rad/s, ddq (N, n)
+            rad/s^2.
+        quantile : float
+            In [0.5, 1], the quantile of the sustained |r| / envelope set to 1.
+        margin : float
+            >= 1, the factor on the envelope.
+        low_ratio : float
+            In [0, 1], leave / enter threshold.
+        min_duration : float, optional
+            s above the entry threshold before a joint is active.
+        skip : float
+            s ignored at the start of every run.
+        offset : bool
+            Learn the offset (median of tau_ext) or use 0.
+        accel_filter : float
+            s, time constant of the acceleration filter.
+        max_fit_samples : int
+            Samples in the quantile regression.
+        isolation_dwell, isolation_window, isolation_ratio : float
+            Isolation settings stored with the thresholds.
+        stiction : (n,) array, optional
+            N m, the friction band at rest.
+        stiction_velocity : float
+            rad/s.
+        smoothing : float
+            s, the detector's low-pass on tau_ext.
+        rest : bool or None
+            Learn the rule at rest: None if possible, True required, False not.
+        rest_margin : float
+            >= 1, rest_high / sigma at rest.
+        rest_velocity : float
+            rad/s, the arm counts as still below this on every joint.
+
+        Returns
+        -------
+        DetectionThresholds
+
+        Raises
+        ------
+        InputError
+            Bad options or runs, or ``rest=True`` without samples at rest.
         """
         q_hi = check_number(quantile, "quantile", 0.5)
         if q_hi > 1.0:
@@ -247,6 +372,28 @@ class DetectionThresholds:
             "smoothing_s": smooth,
             "median_step_s": pool.step,
         }
+        rest_kw: dict[str, Any] = {}
+        if rest is None or rest:
+            v_rest = check_number(rest_velocity, "rest_velocity", 0.0, lo_open=True)
+            r_margin = check_number(rest_margin, "rest_margin", 1.0)
+            sigma, count = (None, 0) if pool.speed is None else rest_noise(pool, v_rest)
+            info["rest_samples"] = count
+            if sigma is None and rest:
+                raise InputError(
+                    f"rest: the runs hold {count} samples with the arm still (every |dq| < "
+                    f"{v_rest:g} rad/s, 0.2 s after it stopped), expected at least "
+                    f"{MIN_REST_SAMPLES}; give a short log at rest, with dq"
+                )
+            if sigma is not None:
+                rh = r_margin * sigma
+                rh = np.maximum(rh, 1e-9 * max(1.0, float(np.max(rh))))
+                info["rest_sigma"] = sigma.tolist()
+                info["rest_margin"] = r_margin
+                rest_kw = {
+                    "rest_high": tuple(rh),
+                    "rest_low": tuple(ratio * rh),
+                    "rest_velocity": v_rest,
+                }
         return cls(
             tuple(high),
             tuple(ratio * high),
@@ -262,6 +409,7 @@ class DetectionThresholds:
             isolation_ratio=isolation_ratio,
             smoothing=smooth,
             info=info,
+            **rest_kw,
         )
 
     # -- plain JSON --------------------------------------------------------------------
@@ -282,6 +430,15 @@ class DetectionThresholds:
             "isolation_window": self.isolation_window,
             "isolation_ratio": self.isolation_ratio,
             "smoothing": self.smoothing,
+            "rest_high": list(self.rest_high),
+            "rest_low": list(self.rest_low),
+            "rest_velocity": self.rest_velocity,
+            "rest_settle": self.rest_settle,
+            "rest_drift_time": self.rest_drift_time,
+            "rest_follow": self.rest_follow,
+            "rest_settle_filter": self.rest_settle_filter,
+            "rest_release": self.rest_release,
+            "rest_confirm": self.rest_confirm,
             "info": dict(self.info),
         }
 
