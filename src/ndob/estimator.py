@@ -189,6 +189,7 @@ class Estimator:
         q0 = np.array(vector(q0, self.n, "q0"))
         v0 = np.zeros(self.n) if dq0 is None else np.array(vector(dq0, self.n, "dq0"))
         self._t = 0.0
+        self._offset = self._raw = None  # the tare (see tare())
         if self.detector is not None:
             self.detector.reset()
         if self._lean:
@@ -286,6 +287,9 @@ class Estimator:
             tau_ext = -x
         else:
             tau_ext = -x - self._friction(v)
+        self._raw = raw = tau_ext  # the detector tests the estimate before the tare
+        if self._offset is not None:
+            tau_ext = tau_ext - self._offset
         wrench = None
         if self._fast_wrench is not None:
             wrench = self._solve(self._fast_wrench(q), tau_ext)[0]
@@ -299,9 +303,39 @@ class Estimator:
                 wrench = contact_force(self._force_model, q, tau_ext, cond_max=self.cond_max).force
         contact, link = False, 0
         if self.detector is not None:
-            st = self.detector.update_fast(t, tau_ext, v if self._detector_dq else None)
+            st = self.detector.update_fast(t, raw, v if self._detector_dq else None)
             contact, link = st.contact, st.link
         return Tick(t, tau_ext, x.copy(), v.copy(), wrench, contact, link)
+
+    def tare(self, offset: object = None) -> np.ndarray:
+        """Re-zero tau_ext (and the wrench from it) from the next tick on.
+
+        Parameters
+        ----------
+        offset : (n,) array, optional
+            N m, subtracted from every later tau_ext; default: the last tick's tau_ext
+            before any tare (call it while the arm stands still with nothing touching it).
+            Zeros undo the tare; :meth:`reset` clears it. The detector keeps testing the
+            estimate before the tare.
+
+        Returns
+        -------
+        numpy.ndarray
+            (n,) N m, the offset now in use.
+
+        Raises
+        ------
+        InputError
+            Before :meth:`reset`, or an offset of the wrong size or not finite.
+        """
+        if offset is None:
+            if not self._started or self._raw is None:
+                raise InputError("Estimator.tare: call reset(q0) (and tick) before tare()")
+            value = np.array(self._raw, dtype=float)
+        else:
+            value = np.array(vector(offset, self.n, "offset"), dtype=float)
+        self._offset = value
+        return value.copy()
 
     def _friction(self, v: np.ndarray) -> np.ndarray:
         if self._lean:

@@ -11,6 +11,7 @@ from ..errors import InputError
 from ..observers import observer_names
 from ._common import floats, gain_options, load_cli_model
 from ._logopts import add_log_arguments, is_bag_input, load_log
+from .contact_options import add_contact_arguments, apply_contact_options, wants_memory
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -39,6 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_gain_arguments(p)
     _add_model_arguments(p)
     _add_output_arguments(p)
+    add_contact_arguments(p)
     add_log_arguments(p, joints=False)
     p.set_defaults(handler=run)
 
@@ -161,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
     at_frame = args.wrench or args.frame is not None or args.expressed_in is not None
     if args.no_force and at_frame:
         raise InputError("--no-force contradicts --wrench/--frame/--expressed-in: give one")
-    if _streamed(args):
+    if not wants_memory(args) and _streamed(args):
         return _run_streamed(args, model)
     log = load_log(args, model, n=model.n)
     frame = log.frame
@@ -188,13 +190,14 @@ def run(args: argparse.Namespace) -> int:
             continue
         else:  # pragma: no cover - passed through
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    res, extra = apply_contact_options(args, res, frame, model)
     for note in res.notes:
         print(f"ndob replay: note: {note}", file=sys.stderr)
     with atomic_outputs(outputs) as staged:  # both files or neither
         res.write(staged[args.out])
         if args.plot:
             res.plot(staged[args.plot])
-    return _report(args, res.summary(), log.timing, res.gaps, log.notes)
+    return _report(args, {**res.summary(), **extra}, log.timing, res.gaps, log.notes)
 
 
 def _report(args: argparse.Namespace, summary: dict, timing, gaps, log_notes) -> int:
@@ -220,6 +223,11 @@ def _report(args: argparse.Namespace, summary: dict, timing, gaps, log_notes) ->
         print(f"  {line}")
     if gaps:
         print(f"  {len(gaps)} gap(s) longer than 5 x the median dt, first: {gaps[0]}")
+    if summary.get("rms_tau_ext_outside_events") is not None:
+        events = summary.get("events") is not None
+        where = "outside events" if events else "(no thresholds: all rows)"
+        rms = ", ".join(f"{x:.3g}" for x in summary["rms_tau_ext_outside_events"])
+        print(f"  RMS tau_ext per joint {where}: [{rms}] N m")
     if "max_force_N" in summary:
         print(
             f"  max |f_e| = {summary['max_force_N']:.4g} N, max cond(J) = "

@@ -135,8 +135,11 @@ class CollisionDetector:
     @property
     def baseline(self) -> np.ndarray | None:
         """(n,) N m, the residual's baseline at rest after the last sample (what tau_ext
-        reads with nothing touching the still arm), or None when not armed."""
-        return self._baseline.copy() if self.at_rest else None
+        reads with nothing touching the still arm: armed, or settling after the arm stopped
+        or a push was released), or None while the arm moves (or without a rule at rest)."""
+        if self._rest is None or self._rs[self._rest.HAS_B] == 0.0:
+            return None
+        return self._baseline.copy()
 
     @property
     def margin(self) -> np.ndarray:

@@ -1,0 +1,183 @@
+"""`ndob replay` options on contact: --tare and --thresholds, and the RMS of tau_ext per joint
+outside the detected events in the summary."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["add_contact_arguments", "apply_contact_options", "wants_memory"]
+
+
+def add_contact_arguments(p: argparse.ArgumentParser) -> None:
+    """Register --tare and --thresholds on ``p``.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The replay command's parser.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    None
+    """
+    c = p.add_argument_group("contact")
+    c.add_argument(
+        "--tare",
+        metavar="auto|T0:T1",
+        help="re-zero tau_ext (and the force/wrench from it): 'auto' while the arm stands still "
+        "and no contact is detected (follows slow drift; needs detection thresholds with a "
+        "rule at rest: --model CAL.json or --thresholds), or T0:T1, a window in seconds on the "
+        "log's clock known to be contact-free",
+    )
+    c.add_argument(
+        "--thresholds",
+        help="detection thresholds (JSON: `ndob detect --save-thresholds`, or a CAL.json) for "
+        "--tare auto and the summary's RMS of tau_ext outside contact events (default: the "
+        "'detection' entry of --model CAL.json, if any)",
+    )
+
+
+def wants_memory(args: argparse.Namespace) -> bool:
+    """Whether the options need the whole log in memory (--tare, --thresholds).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed replay arguments.
+
+    Returns
+    -------
+    bool
+
+    Raises
+    ------
+    None
+    """
+    return bool(getattr(args, "tare", None) or getattr(args, "thresholds", None))
+
+
+def _thresholds(args: argparse.Namespace):
+    from ..detection import load_thresholds
+
+    source = args.thresholds
+    if source is None and str(args.model).lower().endswith(".json"):
+        source = args.model
+    if source is None:
+        return None
+    try:
+        mapping = json.loads(Path(source).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"--thresholds: {source!r} does not exist") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"--thresholds: could not read {source!r} as JSON ({exc})") from None
+    if source is args.model and not (isinstance(mapping, dict) and "detection" in mapping):
+        return None
+    return load_thresholds(mapping, args.observer)
+
+
+def apply_contact_options(args: argparse.Namespace, res, log_frame, model):
+    """The replay's run with --tare applied (tau_ext and the force or wrench re-solved from
+    it) and the summary's extra entries (tare, RMS of tau_ext outside events).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed replay arguments.
+    res : ndob.ObserverRun
+        The replay's run.
+    log_frame : pandas.DataFrame
+        The log as read (t, q1..qn, ...), for the joint positions of the run's rows.
+    model : RobotModel
+        The replay's model.
+
+    Returns
+    -------
+    tuple
+        (the run, a dict of summary entries).
+
+    Raises
+    ------
+    InputError
+        A bad --tare or --thresholds, or --tare auto without thresholds at rest.
+    """
+    from ..detection import CollisionDetector
+    from ..detection.tare import parse_tare, tare_offsets
+
+    th = _thresholds(args)
+    extra: dict[str, Any] = {}
+    tau = res.tau_ext
+    detection = None
+    if args.tare:
+        spec = parse_tare(args.tare)
+        if spec == "auto" and th is None:
+            raise InputError(
+                "--tare auto: needs detection thresholds with a rule at rest: --model CAL.json "
+                "(`ndob calibrate`) or --thresholds FILE (`ndob detect --save-thresholds`); or "
+                "give a contact-free window --tare T0:T1"
+            )
+        if th is not None and th.n != res.n:
+            raise InputError(f"--thresholds: {th.n} joints, the model has {res.n}")
+        tare = (
+            tare_offsets(res.t, tau, res.velocity, thresholds=th)
+            if spec == "auto"
+            else tare_offsets(res.t, tau, window=spec)
+        )
+        tau = tare.apply(tau)
+        detection = tare.detection
+        extra["tare"] = tare.summary()
+        res = dataclasses.replace(res, tau_ext=tau, notes=[*res.notes, _note(tare)])
+        if res.force is not None:
+            res = _resolve_force(args, res, log_frame, model)
+    if th is not None and detection is None:
+        if th.n != res.n:
+            raise InputError(f"--thresholds: {th.n} joints, the model has {res.n}")
+        det = CollisionDetector(th)
+        detection = det.detect(res.t, res.tau_ext, dq=res.velocity if det.needs_velocity else None)
+    outside = np.ones(len(res.t), dtype=bool) if detection is None else ~detection.contact
+    rms = np.sqrt(np.mean(tau[outside] ** 2, axis=0)) if outside.any() else np.full(res.n, np.nan)
+    extra["rms_tau_ext_outside_events"] = rms.tolist()
+    extra["events"] = None if detection is None else detection.n_events
+    return res, extra
+
+
+def _note(tare) -> str:
+    if tare.mode == "window":
+        t0, t1 = tare.window
+        return (
+            f"tare: tau_ext re-zeroed by its mean over {t0:g}-{t1:g} s ({tare.rows_at_rest} rows)"
+        )
+    return (
+        f"tare auto: tau_ext re-zeroed while at rest with no contact ({tare.rows_at_rest} of "
+        f"{len(tare.offset)} rows; {tare.detection.n_events} contact events held)"
+    )
+
+
+def _resolve_force(args: argparse.Namespace, res, log_frame, model):
+    """The run's force or wrench solved again from its tared tau_ext."""
+    from ..contact import DEFAULT_COND_MAX
+    from ..replay import contact_series
+
+    t_log = log_frame["t"].to_numpy(dtype=float)
+    rows = np.searchsorted(t_log, res.t)
+    rows = np.minimum(rows, len(t_log) - 1)
+    if not np.array_equal(t_log[rows], res.t):
+        raise InputError("--tare: the replay's rows could not be matched to the log's")
+    q = log_frame[[f"q{i + 1}" for i in range(res.n)]].to_numpy(dtype=float)[rows]
+    cond_max = DEFAULT_COND_MAX if args.cond_max is None else args.cond_max
+    sol = contact_series(
+        model, q, res.tau_ext, cond_max, 2048, bool(args.wrench), args.frame,
+        args.expressed_in or "world",
+    )  # fmt: skip
+    return dataclasses.replace(res, force=sol.values, cond=sol.cond, damped=sol.damped)
