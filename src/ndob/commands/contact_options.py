@@ -82,8 +82,13 @@ def _thresholds(args: argparse.Namespace):
         raise InputError(f"--thresholds: {source!r} does not exist") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputError(f"--thresholds: could not read {source!r} as JSON ({exc})") from None
-    if source is args.model and not (isinstance(mapping, dict) and "detection" in mapping):
-        return None
+    if source is args.model:  # implicit: only if the calibration holds this observer's
+        if not (isinstance(mapping, dict) and "detection" in mapping):
+            return None
+        try:
+            return load_thresholds(mapping, args.observer)
+        except InputError:
+            return None
     return load_thresholds(mapping, args.observer)
 
 
