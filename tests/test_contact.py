@@ -432,3 +432,41 @@ def test_unchecked_solver_gives_the_numbers_of_the_stack_solver():
             assert cond == pytest.approx(float(ref.cond[0]), rel=max(1e-9, 1e-15 * cond**2)) or (
                 np.isinf(cond) and np.isinf(ref.cond[0])
             )
+
+
+# --------------------------------------------------------------------------------------
+# Damping from the residual's noise near singular poses
+# --------------------------------------------------------------------------------------
+
+
+def test_noise_floor_bounds_the_force_through_a_singular_pose():
+    """The 3-DOF arm moving through its stretched-elbow singularity with 0.4 N m of
+    residual noise: cond_max lets hundreds of N through, the noise floor keeps the force
+    under 60 N (20 N at the 99th percentile); single samples give the batch numbers."""
+    arm = ndob.paper_arm3()
+    rng = np.random.default_rng(0)
+    t = np.arange(4000) * 0.002
+    q = np.column_stack([0.5 * np.sin(0.7 * t), 0.6 + 0.3 * np.sin(t), 0.03 * np.sin(1.3 * t)])
+    tau = 0.4 * rng.standard_normal((len(t), 3))
+    plain = np.linalg.norm(contact_forces(arm, q, tau).force, axis=1)
+    assert plain.max() > 200.0
+    res = contact_forces(arm, q, tau, noise=0.4)
+    force = np.linalg.norm(res.force, axis=1)
+    assert force.max() <= 60.0 and np.percentile(force, 99) <= 20.0
+    assert res.damped.mean() > 0.5
+    for k in (0, 777, 3999):
+        one = contact_force(arm, q[k], tau[k], noise=0.4)
+        np.testing.assert_allclose(one.force, res.values[k], rtol=1e-8, atol=1e-9)
+        assert one.damped == res.damped[k]
+
+
+def test_noise_floor_leaves_well_determined_forces_exact(panda):
+    f_true = np.array([10.0, -5.0, 3.0, 0.5, -0.2, 0.3])
+    jac = panda.frame_jacobian(Q_PANDA, "panda_link8")
+    one = contact_force(panda, Q_PANDA, jac.T @ f_true, "panda_link8", wrench=True, noise=0.05)
+    assert not one.damped
+    np.testing.assert_allclose(one.wrench, f_true, atol=1e-9)
+    with pytest.raises(InputError, match="noise"):
+        contact_force(panda, Q_PANDA, jac.T @ f_true, noise=[-1.0] * 7)
+    with pytest.raises(InputError, match="force_noise"):
+        contact_force(panda, Q_PANDA, jac.T @ f_true, noise=0.1, force_noise=0.0)

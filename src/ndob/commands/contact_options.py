@@ -42,6 +42,19 @@ def add_contact_arguments(p: argparse.ArgumentParser) -> None:
         "log's clock known to be contact-free",
     )
     c.add_argument(
+        "--noise",
+        metavar="auto|N_M",
+        help="damp the force/wrench solve to the noise level near singular poses: directions "
+        "of J with a singular value under NOISE / --force-noise are scaled down (N m, one value "
+        "or one per joint; 'auto': the RMS of tau_ext per joint outside the detected events)",
+    )
+    c.add_argument(
+        "--force-noise",
+        type=float,
+        default=5.0,
+        help="N, the force noise --noise allows along any direction (5)",
+    )
+    c.add_argument(
         "--thresholds",
         help="detection thresholds (JSON: `ndob detect --save-thresholds`, or a CAL.json) for "
         "--tare auto and the summary's RMS of tau_ext outside contact events (default: the "
@@ -65,7 +78,8 @@ def wants_memory(args: argparse.Namespace) -> bool:
     ------
     None
     """
-    return bool(getattr(args, "tare", None) or getattr(args, "thresholds", None))
+    keys = ("tare", "thresholds", "noise")
+    return any(getattr(args, k, None) for k in keys)
 
 
 def _thresholds(args: argparse.Namespace):
@@ -143,8 +157,6 @@ def apply_contact_options(args: argparse.Namespace, res, log_frame, model):
         detection = tare.detection
         extra["tare"] = tare.summary()
         res = dataclasses.replace(res, tau_ext=tau, notes=[*res.notes, _note(tare)])
-        if res.force is not None:
-            res = _resolve_force(args, res, log_frame, model)
     if th is not None and detection is None:
         if th.n != res.n:
             raise InputError(f"--thresholds: {th.n} joints, the model has {res.n}")
@@ -154,7 +166,31 @@ def apply_contact_options(args: argparse.Namespace, res, log_frame, model):
     rms = np.sqrt(np.mean(tau[outside] ** 2, axis=0)) if outside.any() else np.full(res.n, np.nan)
     extra["rms_tau_ext_outside_events"] = rms.tolist()
     extra["events"] = None if detection is None else detection.n_events
+    noise = _noise(args, rms, res.n)
+    if noise is not None:
+        extra["noise_N_m"] = np.broadcast_to(noise, (res.n,)).tolist()
+    if res.force is not None and (args.tare or noise is not None):
+        res = _resolve_force(args, res, log_frame, model, noise)
     return res, extra
+
+
+def _noise(args: argparse.Namespace, rms: np.ndarray, n: int):
+    from ._common import floats
+
+    spec = getattr(args, "noise", None)
+    if not spec:
+        return None
+    if str(spec).strip().lower() == "auto":
+        if not np.isfinite(rms).all():
+            raise InputError("--noise auto: no rows outside the events to take the RMS over")
+        return rms
+    try:
+        values = np.asarray(floats(spec), dtype=float)
+    except (argparse.ArgumentTypeError, ValueError):
+        raise InputError(f"--noise: expected 'auto' or N m values, got {spec!r}") from None
+    if values.size not in (1, n):
+        raise InputError(f"--noise: expected one value or {n}, got {values.size}")
+    return values if values.size == n else float(values[0])
 
 
 def _note(tare) -> str:
@@ -169,10 +205,10 @@ def _note(tare) -> str:
     )
 
 
-def _resolve_force(args: argparse.Namespace, res, log_frame, model):
-    """The run's force or wrench solved again from its tared tau_ext."""
-    from ..contact import DEFAULT_COND_MAX
-    from ..replay import contact_series
+def _resolve_force(args: argparse.Namespace, res, log_frame, model, noise):
+    """The run's force or wrench solved again from its (tared) tau_ext, with the noise
+    floor when ``noise`` is given."""
+    from ..contact import DEFAULT_COND_MAX, Contact, contact_forces
 
     t_log = log_frame["t"].to_numpy(dtype=float)
     rows = np.searchsorted(t_log, res.t)
@@ -181,8 +217,22 @@ def _resolve_force(args: argparse.Namespace, res, log_frame, model):
         raise InputError("--tare: the replay's rows could not be matched to the log's")
     q = log_frame[[f"q{i + 1}" for i in range(res.n)]].to_numpy(dtype=float)[rows]
     cond_max = DEFAULT_COND_MAX if args.cond_max is None else args.cond_max
-    sol = contact_series(
-        model, q, res.tau_ext, cond_max, 2048, bool(args.wrench), args.frame,
-        args.expressed_in or "world",
-    )  # fmt: skip
+    axes = args.expressed_in or "world"
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        sol = Contact.concat(
+            [
+                contact_forces(
+                    model,
+                    q[s : s + 4096],
+                    res.tau_ext[s : s + 4096],
+                    args.frame,
+                    axes,
+                    cond_max,
+                    wrench=bool(args.wrench),
+                    noise=noise,
+                    force_noise=args.force_noise,
+                )  # fmt: skip
+                for s in range(0, max(len(q), 1), 4096)
+            ]
+        )
     return dataclasses.replace(res, force=sol.values, cond=sol.cond, damped=sol.damped)

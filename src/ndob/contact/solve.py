@@ -11,6 +11,9 @@ a :class:`Contact`.
 * cond(J) > cond_max (near a singularity): damped least squares,
   w = (J J^T + lambda^2 I)^-1 J tau_e with lambda = sigma_max / cond_max, which bounds the
   gain from tau_e to w by cond_max / (2 sigma_max).
+* with ``noise`` (N m, the residual's noise): directions whose singular value s_i is under
+  s_c = RMS(noise) / force_noise are damped to the noise level (gain s_i / s_c^2 instead
+  of 1 / s_i), so a force the joint torques cannot determine stays at about force_noise N.
 * n < m (fewer joints than components, e.g. a planar arm): the joints feel only the
   components of w in the row space of J^T (the span of J's columns); the other components
   do no work on any joint and cannot be estimated. The minimum-norm solution
@@ -51,6 +54,27 @@ RANK_RTOL = 1.0e-6
 #: A Jacobian whose largest singular value is at most this (m/rad, or 1 for angular rows)
 #: is treated as zero: no joint moves the frame, the force there is undetermined.
 ZERO_JACOBIAN = 1.0e-12
+#: Default ``force_noise`` of the noise damping, N.
+DEFAULT_FORCE_NOISE = 5.0
+
+
+def noise_floor(noise: object, force_noise: object, n: int) -> float:
+    """s_c = sigma / force_noise, the singular value under which J's directions are damped
+    to the noise level: sigma the RMS over joints of ``noise`` (N m, a scalar or (n,)); 0
+    without noise. Along a direction of singular value s_i the solution's gain is 1 / s_i
+    for s_i >= s_c and s_i / s_c^2 below (the eigenvalues s_i^2 of the normal equations
+    raised to s_c^2), at most 1 / s_c: noise of sigma per joint gives at most about
+    ``force_noise`` N on any component however singular J is, and the directions the joints
+    feel well are solved exactly."""
+    if noise is None:
+        return 0.0
+    a = np.asarray(noise, dtype=float)
+    a = np.full(n, float(a)) if a.ndim == 0 else vector(a, n, "noise")
+    if not (np.isfinite(a).all() and (a >= 0).all()):
+        raise InputError(f"noise: expected finite values >= 0 N m, got {a.tolist()}")
+    f = positive(force_noise, "force_noise")
+    return float(np.sqrt(np.mean(a * a))) / f
+
 
 _FORCE_COLUMNS = ("fx", "fy", "fz")
 _WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
@@ -64,7 +88,8 @@ class Contact:
     values : (m,) or (K, m): [fx, fy, fz] (m = 3, N) or [fx, fy, fz, mx, my, mz] (m = 6, N
         and N m, moments about the frame origin); the planar SCARA's force has m = 2
     cond : condition number of J per sample (inf where J is zero or loses rank exactly)
-    damped : damped least squares used (cond > cond_max)
+    damped : damped least squares used (cond > cond_max), or with ``noise`` a singular
+        value under the noise floor
     rank : numerical rank of J (see ``RANK_RTOL``); m when every component is determined
     residual : ||J^T w - tau_e||, N m (nonzero for redundant arms or when damped)
     damping : the damping lambda used (0 where not damped), N m / N
@@ -265,7 +290,7 @@ def check_force_dimension(jac_shape: tuple[int, ...]) -> None:
         )
 
 
-def _solve_one(jt: np.ndarray, tau_e: np.ndarray, cond_max: float) -> tuple:
+def _solve_one(jt: np.ndarray, tau_e: np.ndarray, cond_max: float, floor: float = 0.0) -> tuple:
     """(w, cond, damped, rank, residual, damping) of J^T w = tau_e, jt = J^T (n, m), by SVD."""
     n, m = jt.shape
     u, s, vt = np.linalg.svd(jt, full_matrices=False)
@@ -276,14 +301,17 @@ def _solve_one(jt: np.ndarray, tau_e: np.ndarray, cond_max: float) -> tuple:
         return np.zeros(m), float("inf"), True, 0, float(np.linalg.norm(tau_e)), 0.0
     rank = int(np.count_nonzero(s > RANK_RTOL * smax))
     ut = u.T @ tau_e
-    damped = not cond <= cond_max
-    lam = smax / cond_max if damped else 0.0
-    w = vt.T @ (ut * s / (s * s + lam * lam)) if damped else vt.T @ (ut / s)
+    lam = smax / cond_max if not cond <= cond_max else 0.0
+    damped = lam > 0.0 or smin < floor
+    if damped:  # gain s / max(s^2 + lambda^2, floor^2) per direction
+        w = vt.T @ (ut * s / np.maximum(s * s + lam * lam, floor * floor))
+    else:
+        w = vt.T @ (ut / s)
     res = float(np.linalg.norm(jt @ w - tau_e))
     return w, cond, damped, rank, res, lam
 
 
-def _solve_stack(jac: np.ndarray, tau_e: np.ndarray, cond_max: float) -> tuple:
+def _solve_stack(jac: np.ndarray, tau_e: np.ndarray, cond_max: float, floor: float = 0.0) -> tuple:
     """(w (K, m), cond, damped, rank, residual, damping (K,)) of J_k^T w_k = tau_e,k.
 
     Through the normal equations of the smaller side, whose eigenvalues give sigma(J)^2:
@@ -305,9 +333,14 @@ def _solve_stack(jac: np.ndarray, tau_e: np.ndarray, cond_max: float) -> tuple:
     cond[zero] = np.inf
     rank = np.count_nonzero(sig > RANK_RTOL * smax[:, None], axis=1)
     rank[zero] = 0
-    damped = ~(cond <= cond_max)
-    damp = np.where(damped & ~zero, smax / cond_max, 0.0)
+    damped = ~(cond <= cond_max) | (smin < floor)
+    damp = np.where(~(cond <= cond_max) & ~zero, smax / cond_max, 0.0)
     system = gram + (damp * damp)[:, None, None] * np.eye(p)
+    limited = (smin < floor) & ~zero
+    if limited.any():  # the noise floor: eigenvalues of the system raised to floor^2
+        ev, vec = np.linalg.eigh(system[limited])
+        ev = np.maximum(ev, floor * floor)
+        system[limited] = np.einsum("kij,kj,klj->kil", vec, ev, vec)
     system[zero] = np.eye(p)
     if m <= n:
         rhs = np.einsum("kij,kj->ki", jac, tau_e)
@@ -345,6 +378,8 @@ def contact_force(
     *,
     wrench: bool = False,
     allow_underdetermined: bool = True,
+    noise: object = None,
+    force_noise: float = DEFAULT_FORCE_NOISE,
 ) -> Contact:
     """Solve J(q)^T w = tau_ext for the contact force (or wrench) at one sample.
 
@@ -369,6 +404,13 @@ def contact_force(
         about the frame origin, N m).
     allow_underdetermined : bool
         False: raise when rank(J) < m instead of returning the minimum-norm solution.
+    noise : float or (n,) array, optional
+        N m, the residual's noise (e.g. the RMS of tau_ext in free motion, outside
+        contacts): directions of J with a singular value under RMS(noise) / force_noise
+        are damped to the noise level (:func:`noise_floor`), so near a singular pose a
+        force the joint torques cannot determine stays at about ``force_noise``.
+    force_noise : float
+        N, the force noise the damping allows along any direction (with ``noise``).
 
     Returns
     -------
@@ -397,7 +439,8 @@ def contact_force(
         jac = jac if kind == "wrench" else jac[:3]
         name = frame if frame is not None else getattr(model, "ee_frame", None)
     check_force_dimension(jac.shape)
-    w, cond, damped, rank, res, lam = _solve_one(jac.T, tau_ext, cond_max)
+    floor = noise_floor(noise, force_noise, int(model.n))
+    w, cond, damped, rank, res, lam = _solve_one(jac.T, tau_ext, cond_max, floor)
     m = jac.shape[0]
     _strict(rank, m, allow_underdetermined)
     return Contact(
@@ -419,6 +462,8 @@ def contact_forces(
     *,
     wrench: bool = False,
     jacobian: np.ndarray | None = None,
+    noise: object = None,
+    force_noise: float = DEFAULT_FORCE_NOISE,
 ) -> Contact:
     """Solve J(q_k)^T w_k = tau_ext,k for every row of a stack (the batch form of
     :func:`contact_force`: the same cases and damping, to ~1e-10).
@@ -442,6 +487,10 @@ def contact_forces(
         wrench).
     jacobian : (K, m, n) array, optional
         Any stack of Jacobians to solve with instead of the model's (1 <= m <= 6).
+    noise : float or (n,) array, optional
+        N m, the residual's noise: damping from it as in :func:`contact_force`.
+    force_noise : float
+        N, the force noise the damping allows along any direction (with ``noise``).
 
     Returns
     -------
@@ -467,7 +516,8 @@ def contact_forces(
             z = np.zeros(0)
             return Contact(np.zeros((0, m)), z, z.astype(bool), z.astype(int), z, z, kind,
                            frame, expressed_in, cond_max, jac.shape[2])  # fmt: skip
-        w, cond, damped, rank, res, lam = _solve_stack(jac, tau, cond_max)
+        floor = noise_floor(noise, force_noise, jac.shape[2])
+        w, cond, damped, rank, res, lam = _solve_stack(jac, tau, cond_max, floor)
         return Contact(w, cond, damped, rank, res, lam, kind, frame, expressed_in, cond_max,
                        jac.shape[2])  # fmt: skip
     if model is None or q is None:
@@ -492,7 +542,7 @@ def contact_forces(
                 raise ShapeError(f"frame_jacobians: expected (K, 6, {model.n}), got {jac.shape}")
             jac = jac if kind == "wrench" else jac[:, :3]
         part = contact_forces(None, None, tau[s : s + _CHUNK], name, expressed_in, cond_max,
-                              jacobian=jac)  # fmt: skip
+                              jacobian=jac, noise=noise, force_noise=force_noise)  # fmt: skip
         parts.append(part)
     return Contact.concat(parts)
 
