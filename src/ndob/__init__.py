@@ -8,7 +8,7 @@ acceleration measurements" (see docs/paper-notes.md).
 from __future__ import annotations
 
 from .calibration import CalibrationResult, calibrate
-from .contact import Contact, contact_force, contact_forces
+from .contact import Contact, ContactLocation, contact_force, contact_forces, localize_contact
 from .detection import CollisionDetector, DetectionResult, DetectionThresholds, load_thresholds
 from .errors import (
     GainError,
@@ -54,6 +54,7 @@ __all__ = [
     "CalibrationResult",
     "calibrate",
     "Contact",
+    "ContactLocation",
     "LogGapWarning",
     "ObserverRun",
     "make_observer",
@@ -73,6 +74,7 @@ __all__ = [
     "StepResult",
     "contact_force",
     "contact_forces",
+    "localize_contact",
     "GainError",
     "InputError",
     "LogFormatError",

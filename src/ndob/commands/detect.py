@@ -124,6 +124,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     o.add_argument("--out", required=True, help="events file, .csv or .parquet")
     o.add_argument("--plot", help="timeline figure (.png)")
     o.add_argument("--json", action="store_true", help="print a JSON summary")
+    o.add_argument(
+        "--localize",
+        action="store_true",
+        help="locate each event's contact at its peak: link, point on the link's collision "
+        "surface (URDF collision meshes), force there and the fit's residual (columns "
+        "contact_link t_peak px py pz lx ly lz fx fy fz residual localized)",
+    )
     p.set_defaults(handler=run)
 
 
@@ -173,13 +180,15 @@ def _calibration(spec: str) -> tuple[Any, dict | None]:
     return model, cal.get("detection")
 
 
-def _replay(log: str, model, args: argparse.Namespace):
-    """The observer over one log, read with the log options (--columns, --torque, ...)."""
+def _replay(log: str, model, args: argparse.Namespace, with_frame: bool = False):
+    """The observer over one log, read with the log options (--columns, --torque, ...);
+    with ``with_frame``, (run, the log's frame)."""
     frame = load_log(argparse.Namespace(**{**vars(args), "log": log}), model, n=model.n).frame
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
-            return _replay_frame(frame, model, args)
+            res = _replay_frame(frame, model, args)
+            return (res, frame) if with_frame else res
         except InputError as exc:
             if "no gain" not in str(exc):
                 raise
@@ -263,6 +272,24 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None):
     )
 
 
+def _localized(table, found, res, log_frame, model, thresholds, keep):
+    """The events table with the localization columns (ndob.contact.localize)."""
+    import pandas as pd
+
+    from ..contact.localize import event_columns, localize_events
+
+    t_log = log_frame["t"].to_numpy(dtype=float)
+    rows = np.minimum(np.searchsorted(t_log, res.t), len(t_log) - 1)
+    if not np.array_equal(t_log[rows], res.t):
+        raise InputError("--localize: the replay's rows could not be matched to the log's")
+    q = log_frame[[f"q{i + 1}" for i in range(model.n)]].to_numpy(dtype=float)[rows][keep]
+    sigma = thresholds.info.get("rest_sigma") if isinstance(thresholds.info, dict) else None
+    noise = np.array(sigma) if sigma else np.array(thresholds.high) / 6.0
+    located = localize_events(model, res.t[keep], q, res.tau_ext[keep], found.events, noise=noise)
+    extra = pd.DataFrame(located, columns=list(event_columns()))
+    return pd.concat([table.reset_index(drop=True), extra], axis=1)
+
+
 def run(args: argparse.Namespace) -> int:
     from ..detection import MIN_SAMPLES_STEPS, CollisionDetector
     from ..io.logs import atomic_path, write_log
@@ -274,7 +301,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             f"thresholds: {thresholds.n} joints, the model {model.name!r} has {model.n}"
         )
-    res = _replay(args.log, model, args)
+    res, log_frame = _replay(args.log, model, args, with_frame=True)
     if args.min_duration is not None:
         thresholds = dataclasses.replace(thresholds, min_duration=args.min_duration)
     elif source == "given" and len(res.t) > 1:
@@ -292,7 +319,10 @@ def run(args: argparse.Namespace) -> int:
     dq = res.velocity[keep] if det.needs_velocity else None
     force = None if res.force is None else res.force[keep]
     found = det.detect(res.t[keep], res.tau_ext[keep], dq=dq, force=force)
-    write_log(found.to_frame(), args.out)
+    table = found.to_frame()
+    if args.localize:
+        table = _localized(table, found, res, log_frame, model, thresholds, keep)
+    write_log(table, args.out)
     if args.plot:
         found.plot(args.plot, title=f"{os.path.basename(args.log)}: {found.n_events} events")
     if args.save_thresholds:

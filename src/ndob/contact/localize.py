@@ -1,0 +1,573 @@
+"""Where a single contact is: the link, the point on its collision surface and the force there,
+from the external joint torque.
+
+A force f (N, the force the robot exerts on the environment, world axes) at a point p of link
+L gives tau_ext = J_p(q)^T f with J_p = J_v - [p - o]x J_w the linear Jacobian of the point
+(J_v, J_w: the linear and angular rows of L's frame Jacobian at its origin o, world axes). The
+link is the body moved by the highest joint whose torque stands out of the noise (or the one
+given); for every sampled point of its collision surface (the URDF's collision meshes and
+primitives, loaded with trimesh, cached per URDF) the force is the least-squares solution of
+J_p^T f = tau_ext and the fit's residual ||J_p^T f - tau_ext|| says how well a force there
+explains the torques. A point counts only where the force pushes into the surface (f within
+~80 degrees of the outward normal: the robot pushes the environment outwards). The point of
+smallest residual is the contact; a poor fit means several contacts or model error.
+
+Identifiability: a point on a surface and its force are 5 unknowns, the torques of a link with
+k joints upstream k equations. With k < 5 the point is not determined: the result gives the set
+of consistent points (residual within the noise of the best) and no single point. With k >= 6
+the force's line of action is determined from the wrench at the link's origin; without
+collision geometry (a URDF whose meshes are missing) only the link and that line are given,
+with the reason.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .._validation import vector
+from ..errors import InputError, ModelError
+from ..models.base import RobotModel
+
+__all__ = [
+    "ContactLocation",
+    "LinkSurface",
+    "event_columns",
+    "link_surfaces",
+    "localize_contact",
+    "localize_events",
+]
+
+#: Points sampled on each link's collision surface.
+DEFAULT_SAMPLES = 600
+#: cos of the largest angle between the force and the outward normal at the contact.
+PUSH_COS = 0.17
+#: m, consistent points farther than this from the best fit make the answer ambiguous.
+AMBIGUOUS = 0.03
+#: Why a link (a frame such as a flange or TCP) has no surface.
+NO_COLLISION = "no <collision> element"
+#: Unknowns of a point contact on a surface: 3 force components, 2 surface coordinates.
+UNKNOWNS = 5
+
+
+@dataclass(frozen=True)
+class LinkSurface:
+    """Points sampled on one link's collision surface, in the link's frame.
+
+    link : URDF link name; joint : the model joint (1-based) that moves it (0: none);
+    points, normals : (P, 3) m and unit outward normals, link frame (empty without
+    geometry); reason : why there is no geometry, or None.
+    """
+
+    link: str
+    joint: int
+    points: np.ndarray
+    normals: np.ndarray
+    reason: str | None = None
+    mesh: object = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True)
+class ContactLocation:
+    """A single contact located from tau_ext.
+
+    link : URDF link name (None if no joint's torque stands out); joint : the joint that
+    moves it (1-based); point : (3,) m, world frame, the best fit (NaN with fewer than 5
+    joints upstream: a set, no point);
+    point_local : (3,) m, the same in the link's frame; force : (3,) N, world axes, the force
+    the robot exerts on the environment at the point; residual : N m, ||J_p^T f - tau_ext||;
+    determined : whether the torques fix one point (at least 5 joints upstream, geometry,
+        and every consistent point within ``AMBIGUOUS`` of the best fit);
+    consistent : (M, 3) m world points that explain the torques as well within the noise
+    (the set when not determined); line : (point, unit direction) of the force's line of
+    action when the link has 6 or more joints upstream, else None; reason : what limits the
+    answer, or None.
+    """
+
+    link: str | None
+    joint: int
+    point: np.ndarray
+    point_local: np.ndarray
+    force: np.ndarray
+    residual: float
+    determined: bool
+    consistent: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    line: tuple[np.ndarray, np.ndarray] | None = None
+    reason: str | None = None
+
+
+def _rpy(r: float, p: float, y: float) -> np.ndarray:
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def _origin(el) -> tuple[np.ndarray, np.ndarray]:
+    o = el.find("origin") if el is not None else None
+    xyz = np.zeros(3) if o is None else np.array([float(v) for v in o.get("xyz", "0 0 0").split()])
+    rpy = [0.0, 0.0, 0.0] if o is None else [float(v) for v in o.get("rpy", "0 0 0").split()]
+    return _rpy(*rpy), xyz
+
+
+def _resolve(filename: str, urdf: Path) -> Path | None:
+    """A mesh file name of the URDF (relative, file:// or package://PKG/...) as a path."""
+    if filename.startswith("file://"):
+        filename = filename[len("file://") :]
+    if filename.startswith("package://"):
+        pkg, _, rest = filename[len("package://") :].partition("/")
+        roots = [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
+        roots += list(urdf.resolve().parents)
+        for root in roots:
+            for cand in (root / pkg / rest, root / rest):
+                if cand.is_file():
+                    return cand
+        return None
+    path = Path(filename)
+    path = path if path.is_absolute() else urdf.parent / path
+    return path if path.is_file() else None
+
+
+def _trimesh():
+    try:
+        import trimesh
+    except ImportError:  # pragma: no cover - an install without the extra
+        raise ModelError(
+            "localize_contact: needs the collision-mesh library trimesh: pip install "
+            "'ndob[localize]'"
+        ) from None
+    return trimesh
+
+
+def _geometry_mesh(geom, urdf: Path):
+    """(trimesh.Trimesh or None, reason) for a URDF <geometry>."""
+    trimesh = _trimesh()
+
+    child = next(iter(geom), None)
+    if child is None:
+        return None, "an empty <geometry>"
+    tag = child.tag
+    if tag == "box":
+        return trimesh.creation.box([float(v) for v in child.get("size").split()]), None
+    if tag == "cylinder":
+        r, h = float(child.get("radius")), float(child.get("length"))
+        return trimesh.creation.cylinder(radius=r, height=h), None
+    if tag == "sphere":
+        return trimesh.creation.icosphere(radius=float(child.get("radius"))), None
+    if tag == "mesh":
+        name = child.get("filename", "")
+        path = _resolve(name, urdf)
+        if path is None:
+            return None, f"collision mesh {name!r} not found"
+        try:
+            mesh = trimesh.load(path, force="mesh")
+        except Exception as exc:  # noqa: BLE001 - any reader error: say which file
+            return None, f"collision mesh {path} could not be read ({exc})"
+        scale = child.get("scale")
+        if scale:
+            mesh.apply_scale([float(v) for v in scale.split()])
+        return mesh, None
+    return None, f"collision geometry <{tag}> not supported"
+
+
+_CACHE: dict[tuple, dict[str, LinkSurface]] = {}
+
+
+def link_surfaces(model: RobotModel, samples: int = DEFAULT_SAMPLES) -> dict[str, LinkSurface]:
+    """The collision surfaces of the model's links, sampled (cached per URDF and count).
+
+    Parameters
+    ----------
+    model : RobotModel
+        A URDF model (``urdf_path``, ``joint_names``, ``frame_pose``, ``frame_jacobian``).
+    samples : int
+        Points per link (spread evenly over its collision surface).
+
+    Returns
+    -------
+    dict
+        URDF link name -> :class:`LinkSurface`, for every link moved by a joint.
+
+    Raises
+    ------
+    ModelError
+        A model without a URDF.
+    """
+    urdf = getattr(model, "urdf_path", None)
+    if urdf is None:
+        raise ModelError(f"localize_contact: model {model.name!r} has no URDF to take links from")
+    urdf = Path(urdf)
+    key = (str(urdf.resolve()), int(samples), tuple(model.joint_names))
+    if key in _CACHE:
+        return _CACHE[key]
+    root = ET.parse(urdf).getroot()
+    parent_of: dict[str, tuple[str, str, str]] = {}  # child link -> (parent, joint, type)
+    for j in root.findall("joint"):
+        parent_of[j.find("child").get("link")] = (
+            j.find("parent").get("link"),
+            j.get("name"),
+            j.get("type"),
+        )
+    index = {name: k + 1 for k, name in enumerate(model.joint_names)}
+
+    def moving_joint(link: str) -> int:
+        while link in parent_of:
+            parent, joint, _ = parent_of[link]
+            if joint in index:
+                return index[joint]
+            link = parent
+        return 0
+
+    out: dict[str, LinkSurface] = {}
+    rng = np.random.default_rng(0)
+    for link in root.findall("link"):
+        name = link.get("name")
+        k = moving_joint(name)
+        if k == 0:
+            continue
+        meshes, reasons = [], []
+        for col in link.findall("collision"):
+            geom = col.find("geometry")
+            mesh, why = (None, "no <geometry>") if geom is None else _geometry_mesh(geom, urdf)
+            if mesh is None:
+                reasons.append(why)
+                continue
+            rot, xyz = _origin(col)
+            tf = np.eye(4)
+            tf[:3, :3], tf[:3, 3] = rot, xyz
+            mesh.apply_transform(tf)
+            meshes.append(mesh)
+        if not meshes:
+            reason = "; ".join(reasons) or NO_COLLISION
+            out[name] = LinkSurface(name, k, np.zeros((0, 3)), np.zeros((0, 3)), reason)
+            continue
+        trimesh = _trimesh()
+        mesh = trimesh.util.concatenate(meshes) if len(meshes) > 1 else meshes[0]
+        pts, faces = trimesh.sample.sample_surface_even(
+            mesh, int(samples), seed=int(rng.integers(1 << 30))
+        )
+        normals = np.asarray(mesh.face_normals[faces])
+        out[name] = LinkSurface(name, k, np.asarray(pts), normals, None, mesh)
+    _CACHE[key] = out
+    return out
+
+
+def _skew_batch(r: np.ndarray) -> np.ndarray:
+    out = np.zeros((len(r), 3, 3))
+    out[:, 0, 1], out[:, 0, 2] = -r[:, 2], r[:, 1]
+    out[:, 1, 0], out[:, 1, 2] = r[:, 2], -r[:, 0]
+    out[:, 2, 0], out[:, 2, 1] = -r[:, 1], r[:, 0]
+    return out
+
+
+def _fit_points(j6: np.ndarray, origin: np.ndarray, pts: np.ndarray, tau: np.ndarray):
+    """(forces (P, 3), residuals (P,)) of J_p^T f = tau at world points ``pts``."""
+    jp = j6[None, :3] - _skew_batch(pts - origin) @ j6[None, 3:]  # (P, 3, n)
+    a = jp @ jp.transpose(0, 2, 1)
+    a += 1e-12 * (np.trace(a, axis1=1, axis2=2)[:, None, None] + 1e-12) * np.eye(3)
+    f = np.linalg.solve(a, (jp @ tau)[:, :, None])[:, :, 0]
+    res = np.linalg.norm(np.einsum("pin,pi->pn", jp, f) - tau, axis=1)
+    return f, res
+
+
+def localize_contact(
+    model: RobotModel,
+    q: np.ndarray,
+    tau_ext: np.ndarray,
+    *,
+    link: str | None = None,
+    joint: int | None = None,
+    noise: object = None,
+    samples: int = DEFAULT_SAMPLES,
+) -> ContactLocation:
+    """Locate a single contact from the external joint torque (module docstring).
+
+    Parameters
+    ----------
+    model : RobotModel
+        A URDF model.
+    q : (n,) array
+        Joint positions, rad.
+    tau_ext : (n,) array
+        External joint torque, N m (ndob's sign).
+    link : str, optional
+        The URDF link known to be touched; default: the body that explains the torques
+        best (the most proximal within the noise of the best fit; among bodies with 6 or
+        more joints upstream, the first surface on the force's line of action).
+    joint : int, optional
+        1-based, the joint isolated by a detector (:attr:`CollisionEvent.link`): the bodies
+        it moves and the more distal ones are the candidates (instead of the joints that
+        stand out of ``noise``).
+    noise : float or (n,) array, optional
+        N m, the residual's noise: which joints stand out, and how close to the best fit a
+        point must be to count as consistent.
+    samples : int
+        Points sampled per link surface.
+
+    Returns
+    -------
+    ContactLocation
+
+    Raises
+    ------
+    InputError
+        Bad q, tau_ext, noise or an unknown link.
+    ModelError
+        A model without a URDF.
+    """
+    n = int(model.n)
+    q = vector(q, n, "q")
+    tau = vector(tau_ext, n, "tau_ext")
+    sig = np.zeros(n) if noise is None else np.broadcast_to(np.asarray(noise, dtype=float), (n,))
+    if not (np.isfinite(sig).all() and (sig >= 0).all()):
+        raise InputError(f"noise: expected finite values >= 0 N m, got {sig.tolist()}")
+    surfaces = link_surfaces(model, samples)
+    nan3 = np.full(3, np.nan)
+    if link is not None:
+        if link not in surfaces:
+            raise InputError(
+                f"link: expected a link moved by a joint, one of {sorted(surfaces)}, got {link!r}"
+            )
+        joint = ref = surfaces[link].joint
+    elif joint is not None:
+        if not 1 <= int(joint) <= n:
+            raise InputError(f"joint: expected 1..{n}, got {joint!r}")
+        joint = ref = int(joint)
+    else:
+        floor = 3.0 * sig if noise is not None else np.full(n, 0.05 * float(np.abs(tau).max()))
+        loaded = np.flatnonzero(np.abs(tau) > np.maximum(floor, 1e-9))
+        if loaded.size == 0:
+            return ContactLocation(None, 0, nan3, nan3, nan3, float(np.linalg.norm(tau)), False,
+                                   reason="no joint's torque stands out of the noise")  # fmt: skip
+        ref = int(loaded[-1]) + 1  # the highest joint standing out
+        joint = 1  # every body: one that cannot explain a joint's torque fits worse
+    if link is None:  # the isolated joint's bodies and the more distal ones (a line of
+        # force through a distal joint's axis leaves that joint's torque in the noise)
+        bodies = [s for s in surfaces.values() if s.joint >= joint]
+    else:
+        bodies = [surfaces[link]]
+    tol = max(3.0 * float(np.linalg.norm(sig)), 1e-3 * float(np.linalg.norm(tau)))
+    fits = [_fit_body(model, q, tau, body) for body in bodies]
+    with_pts = [f for f in fits if f["pts"] is not None]
+    # the bodies of the reference joint (given, or the highest joint standing out of the
+    # noise) count; any other only where it explains the torques within the noise, and
+    # none where a body of the reference joint has no geometry to compare with
+    blind = any(f["pts"] is None and f["body"].reason != NO_COLLISION for f in fits
+                if f["body"].joint == ref)  # fmt: skip
+    with_pts = [f for f in with_pts if (f["body"].joint == ref and not blind) or f["best"] <= tol]
+    if not with_pts:
+        group = [f for f in fits if f["body"].joint == ref] or fits
+        fit = min(group, key=lambda f: f["body"].reason == NO_COLLISION)
+        body, line = fit["body"], fit["line"]
+        why = f"{body.reason}: the link and the force's line of action only"
+        if line is None:
+            why = f"{body.reason}; fewer than 6 joints upstream: no line of action either"
+        return ContactLocation(body.link, body.joint, nan3, nan3, nan3, math.nan, False,
+                               line=line, reason=why)  # fmt: skip
+    low = min(f["best"] for f in with_pts)
+    margin = max(float(np.linalg.norm(sig)), 1e-6 * float(np.linalg.norm(tau)))
+    fit = min((f for f in with_pts if f["best"] <= low + margin), key=lambda f: f["best"])
+    if fit["body"].joint >= 6:  # the line of action is fixed: its first surface on it
+        ray = _ray_contact(model, q, tau, [f for f in with_pts if f["body"].joint >= 6])
+        if ray is not None and ray["best"] <= fit["best"] + tol:
+            fit = ray
+    body, pts, score, i = fit["body"], fit["pts"], fit["score"], fit["i"]
+    joint = body.joint
+    fin = np.isfinite(score)
+    res_i = float(fit["res"][i])
+    # every candidate body's points that explain the torques as well, within the noise
+    consistent = np.concatenate(
+        [f["pts"][np.isfinite(f["score"]) & (f["score"] <= res_i + tol)] for f in with_pts]
+    )
+    single = joint >= UNKNOWNS and bool(fin.any())
+    point = pts[i] if single else nan3
+    local = fit["rot"].T @ (point - fit["origin"]) if single else nan3
+    force = fit["f"][i] if single else nan3
+    spread = float(np.max(np.linalg.norm(consistent - pts[i], axis=1))) if len(consistent) else 0.0
+    reason = None
+    if not fin.any():
+        reason = "no point where the force pushes into the surface explains the torques"
+    elif joint < UNKNOWNS:
+        reason = (f"{joint} joint(s) upstream of {body.link!r} for {UNKNOWNS} unknowns: "
+                  f"{len(consistent)} consistent points, no single one")  # fmt: skip
+    elif spread > AMBIGUOUS:
+        reason = (f"ambiguous: {len(consistent)} consistent points up to {100 * spread:.0f} cm "
+                  "from the best fit (a force through a joint's axis leaves its torque in the "
+                  "noise); the point given is the best fit")  # fmt: skip
+    determined = single and reason is None
+    return ContactLocation(body.link, joint, point, local, force, res_i, determined,
+                           consistent, fit["line"], reason)  # fmt: skip
+
+
+def _ray_contact(model, q, tau, fits: list[dict]) -> dict | None:
+    """Where the 6-D wrench fixes the force's line of action (bodies with 6 or more joints
+    upstream): the contact is the first surface point of the candidate bodies that the line
+    meets coming from the side the force points to (the environment's side of the contact),
+    as a one-point fit, or None."""
+    lines = [f["line"] for f in fits if f["line"] is not None and f["body"].joint >= 6]
+    if not lines:
+        return None
+    p0, d = lines[0]
+    best = None
+    for f in fits:
+        body = f["body"]
+        if body.mesh is None or body.joint < 6:
+            continue
+        rot, origin = f["rot"], f["origin"]
+        start = rot.T @ (p0 + 10.0 * d - origin)
+        hits, _, tri = body.mesh.ray.intersects_location([start], [-(rot.T @ d)])
+        if len(hits) == 0:
+            continue
+        world = np.asarray(hits) @ rot.T + origin
+        k = int(np.argmax(world @ d))  # the first hit coming from +d
+        if best is None or world[k] @ d > best[0]:
+            best = (float(world[k] @ d), f, world[k], body.mesh.face_normals[tri[k]] @ rot.T)
+    if best is None:
+        return None
+    _, f, point, normal = best
+    j6 = np.asarray(model.frame_jacobian(q, f["body"].link, "world"))
+    force, res = _fit_points(j6, f["origin"], point[None], tau)
+    push = float(force[0] @ normal) >= PUSH_COS * float(np.linalg.norm(force[0]))
+    score = np.array([res[0] if push else np.inf])
+    return {**f, "pts": point[None], "f": force, "res": res, "score": score, "i": 0,
+            "best": float(score[0]) if push else math.inf}  # fmt: skip
+
+
+def _fit_body(model, q, tau, body: LinkSurface) -> dict:
+    """The fit of a force at every sampled point of ``body``: points, forces, residuals,
+    the score (residual where the force pushes into the surface, else inf), the best."""
+    pose = np.asarray(model.frame_pose(q, body.link))
+    rot, origin = pose[:3, :3], pose[:3, 3]
+    j6 = np.asarray(model.frame_jacobian(q, body.link, "world"))
+    out = {"body": body, "rot": rot, "origin": origin, "line": _line(j6, origin, tau)}
+    if len(body.points) == 0:
+        out.update(pts=None, best=math.inf)
+        return out
+    pts = body.points @ rot.T + origin
+    nrm = body.normals @ rot.T
+    f, res = _fit_points(j6, origin, pts, tau)
+    push = np.einsum("pi,pi->p", f, nrm) >= PUSH_COS * np.linalg.norm(f, axis=1)
+    score = np.where(push, res, np.inf)
+    i = int(np.argmin(score)) if push.any() else int(np.argmin(res))
+    best = float(score[i]) if push.any() else float(res[i]) + 1e9
+    out.update(pts=pts, f=f, res=res, score=score, i=i, best=best)
+    return out
+
+
+def _line(j6: np.ndarray, origin: np.ndarray, tau: np.ndarray):
+    """(point closest to the link origin, unit direction) of the force's line of action from
+    the wrench at the link origin, or None unless the 6-D wrench is determined."""
+    s = np.linalg.svd(j6, compute_uv=False)
+    if s[-1] <= 1e-6 * s[0]:
+        return None
+    w = np.linalg.lstsq(j6.T, tau, rcond=None)[0]
+    force, moment = w[:3], w[3:]
+    fn = float(force @ force)
+    if fn <= 0.0:
+        return None
+    return origin + np.cross(force, moment) / fn, force / math.sqrt(fn)
+
+
+#: Columns :func:`localize_events` adds to the events table.
+EVENT_COLUMNS = (
+    "contact_link", "t_peak", "px", "py", "pz", "lx", "ly", "lz", "fx", "fy", "fz",
+    "residual", "localized",
+)  # fmt: skip
+
+
+def event_columns() -> tuple[str, ...]:
+    """The columns :func:`localize_events` adds to an events table.
+
+    Returns
+    -------
+    tuple of str
+        contact_link, t_peak (s), px py pz (m, world), lx ly lz (m, link frame), fx fy fz
+        (N, world, the force the robot exerts), residual (N m), localized ("point", or why
+        not).
+
+    Raises
+    ------
+    None
+    """
+    return EVENT_COLUMNS
+
+
+def localize_events(model, t, q, tau_ext, events, *, noise=None, samples=DEFAULT_SAMPLES):
+    """One row of localization per detected event, at its peak (for :func:`event_columns`).
+
+    The contact's torque is tau_ext minus its level just before the event (the baseline a
+    joint stuck at, or the model error there), t_peak the sample where its norm is largest,
+    and the candidate bodies those of the event's isolated joint and the more distal ones.
+
+    Parameters
+    ----------
+    model : RobotModel
+        A URDF model.
+    t : (N,) array
+        s, the rows' times.
+    q : (N, n) array
+        rad, joint positions per row.
+    tau_ext : (N, n) array
+        N m, the estimate per row.
+    events : sequence of CollisionEvent
+        From :class:`ndob.CollisionDetector`.
+    noise : float or (n,) array, optional
+        N m, the residual's noise (see :func:`localize_contact`).
+    samples : int
+        Points per link surface.
+
+    Returns
+    -------
+    list of dict
+        One mapping of :func:`event_columns` per event.
+
+    Raises
+    ------
+    InputError
+        Inputs that do not match.
+    """
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    tau = np.asarray(tau_ext, dtype=float)
+    if not (len(t) == len(q) == len(tau)):
+        raise InputError("localize_events: t, q and tau_ext need the same rows")
+    n = tau.shape[1]
+    rows = []
+    for e in events:
+        i0 = int(np.searchsorted(t, e.t_start))
+        i1 = max(int(np.searchsorted(t, e.t_end)), i0 + 1)
+        before = tau[max(i0 - 3, 0) : i0] if i0 > 0 else tau[:1]
+        contact = tau[i0:i1] - before.mean(axis=0)
+        k = int(np.argmax(np.linalg.norm(contact, axis=1)))
+        hint = int(e.link) if 1 <= int(e.link) <= n else None
+        loc = localize_contact(
+            model, q[i0 + k], contact[k], joint=hint, noise=noise, samples=samples
+        )
+        rows.append(
+            {
+                "contact_link": loc.link,
+                "t_peak": float(t[i0 + k]),
+                **dict(zip(("px", "py", "pz"), loc.point.tolist(), strict=True)),
+                **dict(zip(("lx", "ly", "lz"), loc.point_local.tolist(), strict=True)),
+                **dict(zip(("fx", "fy", "fz"), loc.force.tolist(), strict=True)),
+                "residual": loc.residual,
+                "localized": "point" if loc.determined else (loc.reason or "not determined"),
+            }
+        )
+    return rows

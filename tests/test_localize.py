@@ -1,0 +1,104 @@
+"""ndob.localize_contact: the link, the point on its collision surface and the force, from the
+joint torques of a force at known points of the Panda's links 3-7 and hand; the set of
+consistent points where the torques cannot fix one; a URDF without its meshes."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+import ndob
+from ndob.contact.localize import link_surfaces
+from ndob.errors import InputError
+from ndob.models.urdf import from_urdf
+
+LINKS = ("panda_link3", "panda_link4", "panda_link5", "panda_link6", "panda_link7", "panda_hand")
+#: bodies moved by joint 7 (the hand and fingers are fixed to link 7)
+JOINT7 = {"panda_link7", "panda_link8", "panda_hand", "panda_leftfinger", "panda_rightfinger"}
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return ndob.load_model("panda")
+
+
+def _point_force(model, q, link, surf, rng):
+    """A 10 N push at a random surface point of ``link`` (within 45 degrees of the normal):
+    (world point, force, tau_ext)."""
+    i = rng.integers(len(surf.points))
+    pose = model.frame_pose(q, link)
+    rot, origin = pose[:3, :3], pose[:3, 3]
+    p, normal = rot @ surf.points[i] + origin, rot @ surf.normals[i]
+    f = normal + 0.4 * rng.standard_normal(3)
+    f = 10.0 * f / np.linalg.norm(f)
+    j6 = model.frame_jacobian(q, link, "world")
+    r = p - origin
+    skew = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
+    return p, f, (j6[:3] - skew @ j6[3:]).T @ f
+
+
+def test_points_and_forces_on_each_link(panda):
+    surfaces = link_surfaces(panda)
+    rng = np.random.default_rng(0)
+    errors = {link: [] for link in LINKS}
+    for _ in range(8):
+        q = np.array([0.3, -0.5, 0.4, -2.1, 0.2, 1.7, 0.6]) + 0.25 * rng.standard_normal(7)
+        q = np.clip(q, panda.q_min + 0.05, panda.q_max - 0.05)
+        for link in LINKS:
+            p, f, tau = _point_force(panda, q, link, surfaces[link], rng)
+            tau = tau + 0.02 * rng.standard_normal(7)
+            loc = ndob.localize_contact(panda, q, tau, noise=0.02)
+            joint = surfaces[link].joint
+            same_body = loc.link == link or (joint == 7 and loc.link in JOINT7)
+            if joint < 5:  # 3 or 4 torques for 5 unknowns: a set, with the true point in it
+                assert not loc.determined and "consistent points" in loc.reason
+                assert np.min(np.linalg.norm(loc.consistent - p, axis=1)) < 0.02
+                continue
+            # a push through a joint's own axis leaves that joint's torque in the noise: the
+            # point may then be reported on the neighbouring body it also fits
+            ok = bool(np.isfinite(loc.point).all())
+            err = np.linalg.norm(loc.point - p) if ok else np.inf
+            ferr = np.linalg.norm(loc.force - f) / 10.0 if ok else np.inf
+            errors[link].append((err, ferr, same_body))
+            if ok:
+                pose = panda.frame_pose(q, loc.link)
+                local = pose[:3, :3].T @ (loc.point - pose[:3, 3])
+                np.testing.assert_allclose(loc.point_local, local, atol=1e-12)
+    for link in LINKS[2:]:
+        e = np.array(errors[link])
+        assert np.median(e[:, 0]) <= 0.03, (link, e[:, 0])
+        assert np.median(e[:, 1]) <= 0.2, (link, e[:, 1])
+        assert np.mean(e[:, 2]) >= 0.6, (link, e[:, 2])
+
+
+def test_urdf_without_meshes_gives_the_link_and_the_line_of_action(panda, tmp_path):
+    text = open(panda.urdf_path, encoding="utf-8").read()
+    text = re.sub(r'filename="[^"]*"', 'filename="package://nowhere/missing.stl"', text)
+    urdf = tmp_path / "panda_nomesh.urdf"
+    urdf.write_text(text, encoding="utf-8")
+    model = from_urdf(urdf, ee_frame="panda_link8", **panda.load_options)
+    q = np.array([0.3, -0.5, 0.4, -2.1, 0.2, 1.7, 0.6])
+    surf = link_surfaces(panda)["panda_link7"]
+    p, f, tau = _point_force(panda, q, "panda_link7", surf, np.random.default_rng(3))
+    loc = ndob.localize_contact(model, q, tau)
+    assert loc.link in JOINT7 and not loc.determined
+    assert "not found" in loc.reason and "line of action" in loc.reason
+    point, direction = loc.line
+    # the true point lies on the line, along the force
+    off = p - point
+    assert np.linalg.norm(off - (off @ direction) * direction) < 1e-6
+    np.testing.assert_allclose(direction, f / np.linalg.norm(f), atol=1e-6)
+
+
+def test_errors_and_no_contact(panda):
+    q = np.zeros(7)
+    loc = ndob.localize_contact(panda, q, np.zeros(7) + 1e-3, noise=0.1)
+    assert loc.link is None and "stands out" in loc.reason
+    with pytest.raises(InputError, match="link"):
+        ndob.localize_contact(panda, q, np.ones(7), link="nope")
+    with pytest.raises(InputError, match="joint"):
+        ndob.localize_contact(panda, q, np.ones(7), joint=9)
+    with pytest.raises(ndob.errors.ModelError, match="no URDF"):
+        ndob.localize_contact(ndob.paper_arm3(), np.zeros(3), np.ones(3))
