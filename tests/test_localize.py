@@ -102,3 +102,36 @@ def test_errors_and_no_contact(panda):
         ndob.localize_contact(panda, q, np.ones(7), joint=9)
     with pytest.raises(ndob.errors.ModelError, match="no URDF"):
         ndob.localize_contact(ndob.paper_arm3(), np.zeros(3), np.ones(3))
+
+
+def test_detect_localize_writes_the_point_and_force(panda, tmp_path, capsys):
+    """A Panda held still, pushed with 15 N at a known point of its hand: `ndob detect
+    --localize` finds the point within 3 cm and the force within 20 %."""
+    import pandas as pd
+
+    from ndob.cli import main
+    from ndob.io import make_log
+
+    q0 = np.array([0.3, -0.5, 0.4, -2.1, 0.2, 1.7, 0.6])
+    surf = link_surfaces(panda)["panda_hand"]
+    p, f, tau_c = _point_force(panda, q0, "panda_hand", surf, np.random.default_rng(5))
+    f, tau_c = 1.5 * f, 1.5 * tau_c
+    t = np.arange(1500) * 0.002
+    ramp = np.clip(np.minimum((t - 1.0) / 0.05, (2.2 - t) / 0.05), 0.0, 1.0)
+    q = np.tile(q0, (len(t), 1))
+    tau = panda.gravity(q0) + ramp[:, None] * tau_c
+    tau = tau + 0.005 * np.random.default_rng(1).standard_normal(tau.shape)
+    make_log(t, q, tau, dq=np.zeros_like(q)).to_csv(tmp_path / "held.csv", index=False)
+    out = tmp_path / "ev.csv"
+    rc = main(["detect", str(tmp_path / "held.csv"), "--model", "panda", "--observer", "gmob",
+               "--gain", "50", "--threshold", "0.3", "--settle", "0.2", "--localize",
+               "--out", str(out)])  # fmt: skip
+    assert rc == 0, capsys.readouterr().err
+    ev = pd.read_csv(out)
+    assert len(ev) == 1 and ev["contact_link"][0] in JOINT7
+    assert 1.0 <= ev["t_peak"][0] <= 2.25
+    point = ev[["px", "py", "pz"]].to_numpy()[0]
+    force = ev[["fx", "fy", "fz"]].to_numpy()[0]
+    assert np.linalg.norm(point - p) < 0.03
+    assert np.linalg.norm(force - f) < 0.2 * np.linalg.norm(f)
+    assert ev["localized"][0] == "point" and ev["residual"][0] < 0.5

@@ -48,7 +48,7 @@ DEFAULT_SAMPLES = 600
 #: cos of the largest angle between the force and the outward normal at the contact.
 PUSH_COS = 0.17
 #: m, consistent points farther than this from the best fit make the answer ambiguous.
-AMBIGUOUS = 0.03
+AMBIGUOUS = 0.05
 #: Why a link (a frame such as a flange or TCP) has no surface.
 NO_COLLISION = "no <collision> element"
 #: Unknowns of a point contact on a surface: 3 force components, 2 surface coordinates.
