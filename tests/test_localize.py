@@ -135,3 +135,18 @@ def test_detect_localize_writes_the_point_and_force(panda, tmp_path, capsys):
     assert np.linalg.norm(point - p) < 0.03
     assert np.linalg.norm(force - f) < 0.2 * np.linalg.norm(f)
     assert ev["localized"][0] == "point" and ev["residual"][0] < 0.5
+    # the wrench at the contact point: the force there, no moment; NaN outside the event
+    import json
+
+    th = ndob.DetectionThresholds.constant(0.3, 7, min_duration=0.004)
+    (tmp_path / "th.json").write_text(json.dumps({"detection": th.to_dict()}))
+    out = tmp_path / "w.csv"
+    rc = main(["replay", str(tmp_path / "held.csv"), "--model", "panda", "--observer", "gmob",
+               "--gain", "50", "--wrench", "--frame", "contact", "--thresholds",
+               str(tmp_path / "th.json"), "--out", str(out)])  # fmt: skip
+    assert rc == 0, capsys.readouterr().err
+    w = pd.read_csv(out)
+    hold = (w["t"] > 1.5) & (w["t"] < 2.1)
+    np.testing.assert_allclose(w.loc[hold, ["fx", "fy", "fz"]].median(), f, atol=0.2 * 15)
+    assert np.abs(w.loc[hold, ["mx", "my", "mz"]].to_numpy()).max() < 0.5
+    assert w.loc[w["t"] < 0.9, "fx"].isna().all() and set(w.loc[hold, "contact_link"]) <= JOINT7

@@ -132,5 +132,8 @@ def test_replay_tare_auto_and_window(tmp_path, capsys):
     assert summary["tare"]["mode"] == "auto" and summary["events"] == 1
     rms = summary["rms_tau_ext_outside_events"]
     assert len(rms) == 6 and rms[0] < 1.0 < out["raw"][1]["rms_tau_ext_outside_events"][0]
+    # the push loads joints 1-2: upstream of tool0 (moved by joint 6), the rows say so
+    assert auto["upstream"][(t > 3.2) & (t < 4.5)].all() and not auto["upstream"][quiet].any()
+    assert "upstream of 'tool0'" in summary["upstream_events"]
     rc = main([*base_args, "--tare", "auto", "--out", str(tmp_path / "x.csv")])
     assert rc == 2 and "needs detection thresholds" in capsys.readouterr().err

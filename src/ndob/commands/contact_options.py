@@ -13,7 +13,65 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["add_contact_arguments", "apply_contact_options", "wants_memory"]
+__all__ = [
+    "add_contact_arguments",
+    "apply_contact_options",
+    "solve_frame",
+    "wants_memory",
+    "write_run",
+]
+
+#: --frame value for the wrench at each event's localized contact point.
+CONTACT_FRAME = "contact"
+
+
+def solve_frame(args: argparse.Namespace) -> str | None:
+    """The frame replay solves the force at: --frame, or the end-effector frame for
+    ``--frame contact`` (solved again at the contact points afterwards).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed replay arguments.
+
+    Returns
+    -------
+    str or None
+
+    Raises
+    ------
+    None
+    """
+    return None if args.frame == CONTACT_FRAME else args.frame
+
+
+def write_run(res, extra: dict, path) -> None:
+    """Write the run's table with the contact columns of ``extra["columns"]`` (if any).
+
+    Parameters
+    ----------
+    res : ndob.ObserverRun
+        The run.
+    extra : dict
+        From :func:`apply_contact_options`.
+    path : path-like
+        The output file (.csv or .parquet).
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    InputError
+        A bad output path.
+    """
+    from ..io.logs import write_log
+
+    frame = res.to_frame()
+    for name, values in extra.pop("columns", {}).items():
+        frame[name] = values
+    write_log(frame, path)
 
 
 def add_contact_arguments(p: argparse.ArgumentParser) -> None:
@@ -79,7 +137,7 @@ def wants_memory(args: argparse.Namespace) -> bool:
     None
     """
     keys = ("tare", "thresholds", "noise")
-    return any(getattr(args, k, None) for k in keys)
+    return any(getattr(args, k, None) for k in keys) or args.frame == CONTACT_FRAME
 
 
 def _thresholds(args: argparse.Namespace):
@@ -169,9 +227,103 @@ def apply_contact_options(args: argparse.Namespace, res, log_frame, model):
     noise = _noise(args, rms, res.n)
     if noise is not None:
         extra["noise_N_m"] = np.broadcast_to(noise, (res.n,)).tolist()
+    if args.frame == CONTACT_FRAME:
+        if detection is None or not args.wrench:
+            raise InputError(
+                "--frame contact: needs --wrench and detection thresholds (--model CAL.json or "
+                "--thresholds): the wrench is solved at each event's localized contact point"
+            )
+        res, extra["columns"], extra["contact_frame"] = _at_contacts(
+            args, res, log_frame, model, detection, th, noise
+        )
+        return res, extra
     if res.force is not None and (args.tare or noise is not None):
         res = _resolve_force(args, res, log_frame, model, noise)
+    if res.force is not None and detection is not None and detection.n_events:
+        flags, note = _upstream(args, res, model, detection, log_frame)
+        if flags is not None:
+            extra["columns"] = {"upstream": flags}
+            extra["upstream_events"] = note
+            res = dataclasses.replace(res, notes=[*res.notes, note])
     return res, extra
+
+
+def _joint_q(res, log_frame, n: int) -> np.ndarray:
+    t_log = log_frame["t"].to_numpy(dtype=float)
+    rows = np.minimum(np.searchsorted(t_log, res.t), len(t_log) - 1)
+    if not np.array_equal(t_log[rows], res.t):
+        raise InputError("the replay's rows could not be matched to the log's")
+    return log_frame[[f"q{i + 1}" for i in range(n)]].to_numpy(dtype=float)[rows]
+
+
+def _event_rows(t: np.ndarray, e) -> slice:
+    return slice(int(np.searchsorted(t, e.t_start)), int(np.searchsorted(t, e.t_end)))
+
+
+def _upstream(args, res, model, detection, log_frame):
+    """Rows of events whose isolated link is upstream of the force's frame (the wrench there
+    is not the contact's), and a note; (None, None) if none."""
+    from ..models.base import frame_jacobian
+
+    q = _joint_q(res, log_frame, res.n)
+    jac = frame_jacobian(model, q[0], args.frame, args.expressed_in or "world")
+    moved = np.flatnonzero(np.linalg.norm(jac, axis=0) > 1e-9)
+    frame_joint = int(moved[-1]) + 1 if moved.size else 0
+    flags = np.zeros(len(res.t), dtype=bool)
+    upstream = [e for e in detection.events if 0 < e.link < frame_joint]
+    for e in upstream:
+        flags[_event_rows(res.t, e)] = True
+    if not upstream:
+        return None, None
+    where = args.frame or getattr(model, "ee_frame", "the end effector")
+    note = (
+        f"{len(upstream)} of {detection.n_events} contact events are upstream of {where!r} "
+        f"(links {sorted({e.link for e in upstream})} < joint {frame_joint}, rows flagged in "
+        "'upstream'): the force there is not the contact's; --wrench --frame contact solves "
+        "it at the contact"
+    )
+    return flags, note
+
+
+def _at_contacts(args, res, log_frame, model, detection, th, noise):
+    """The wrench at each event's localized point (NaN outside events, and in events whose
+    point is not determined), with the link and point columns."""
+    from ..contact import DEFAULT_COND_MAX, contact_forces
+    from ..contact.localize import localize_events
+
+    q = _joint_q(res, log_frame, res.n)
+    sigma = th.info.get("rest_sigma") if isinstance(th.info, dict) else None
+    located = localize_events(
+        model, res.t, q, res.tau_ext, detection.events,
+        noise=np.array(sigma) if sigma else np.array(th.high) / 6.0,
+    )  # fmt: skip
+    values = np.full((len(res.t), 6), np.nan)
+    cond = np.full(len(res.t), np.nan)
+    damped = np.zeros(len(res.t), dtype=bool)
+    link = np.full(len(res.t), "", dtype=object)
+    cond_max = DEFAULT_COND_MAX if args.cond_max is None else args.cond_max
+    for e, loc in zip(detection.events, located, strict=True):
+        rows = _event_rows(res.t, e)
+        local = np.array([loc["lx"], loc["ly"], loc["lz"]])
+        if loc["contact_link"] is None or not np.isfinite(local).all():
+            continue
+        jac = []
+        for qk in q[rows]:
+            pose = np.asarray(model.frame_pose(qk, loc["contact_link"]))
+            j6 = np.asarray(model.frame_jacobian(qk, loc["contact_link"], "world"))
+            r = pose[:3, :3] @ local
+            skew = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
+            jac.append(np.vstack([j6[:3] - skew @ j6[3:], j6[3:]]))
+        if not jac:
+            continue
+        sol = contact_forces(None, None, res.tau_ext[rows], cond_max=cond_max,
+                             jacobian=np.array(jac), noise=noise)  # fmt: skip
+        values[rows], cond[rows], damped[rows] = sol.values, sol.cond, sol.damped
+        link[rows] = loc["contact_link"]
+    res = dataclasses.replace(res, force=values, cond=cond, damped=damped)
+    summary = [{k: loc[k] for k in ("contact_link", "t_peak", "px", "py", "pz", "localized")}
+               for loc in located]  # fmt: skip
+    return res, {"contact_link": link}, summary
 
 
 def _noise(args: argparse.Namespace, rms: np.ndarray, n: int):

@@ -11,7 +11,13 @@ from ..errors import InputError
 from ..observers import observer_names
 from ._common import floats, gain_options, load_cli_model
 from ._logopts import add_log_arguments, is_bag_input, load_log
-from .contact_options import add_contact_arguments, apply_contact_options, wants_memory
+from .contact_options import (
+    add_contact_arguments,
+    apply_contact_options,
+    solve_frame,
+    wants_memory,
+    write_run,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -180,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
             contact=not args.no_force,
             cond_max=DEFAULT_COND_MAX if args.cond_max is None else args.cond_max,
             wrench=args.wrench,
-            frame=args.frame,
+            frame=solve_frame(args),
             expressed_in=args.expressed_in or "world",
         )
     for w in caught:
@@ -194,7 +200,7 @@ def run(args: argparse.Namespace) -> int:
     for note in res.notes:
         print(f"ndob replay: note: {note}", file=sys.stderr)
     with atomic_outputs(outputs) as staged:  # both files or neither
-        res.write(staged[args.out])
+        write_run(res, extra, staged[args.out])
         if args.plot:
             res.plot(staged[args.plot])
     return _report(args, {**res.summary(), **extra}, log.timing, res.gaps, log.notes)
