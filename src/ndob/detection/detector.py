@@ -16,7 +16,11 @@ from .events import CollisionEvent, DetectionResult
 from .inputs import check_rows, check_time, column_count
 from .thresholds import DetectionThresholds, load_thresholds
 
-__all__ = ["CollisionDetector", "DetectorState", "run_batch"]
+__all__ = ["RELEASE_SPEED", "CollisionDetector", "DetectorState", "run_batch"]
+
+#: For ``rest_settle`` s after a release at rest the envelope is not tested while every
+#: |dq_i| stays under this many times ``rest_velocity``.
+RELEASE_SPEED = 4.0
 
 
 @dataclass(frozen=True)
@@ -204,9 +208,20 @@ class CollisionDetector:
         now = rest.rest_before(t, tau, dq, self._rpar, self._rcfg, self._baseline, rs,
                                self._sc[k.CONTACT])  # fmt: skip
         if now != rs[rest.APPLIED]:
+            if not now and self._sc[k.CONTACT]:  # a push at rest ends as the arm moves
+                self._active[:] = False  # (a release springing it back, or a motion)
+                self._sc[[k.CONTACT, k.LINK, k.ISO, k.DECIDED, k.PENDING]] = 0.0
+                rs[rest.RELEASED] = t
             rest.switch_rule(self._rows, self._sc, bool(now))
             rs[rest.APPLIED] = float(now)
         if not now:
+            th = self.thresholds
+            if t - rs[rest.RELEASED] < th.rest_settle and not self._sc[k.CONTACT]:
+                # a release's own transient (the joints spring back at up to a few times the
+                # still band's speed) is not a new contact; a commanded motion is tested
+                if float(np.max(np.abs(dq))) < RELEASE_SPEED * th.rest_velocity:
+                    self._sc[k.LAST_T] = t
+                    return 0
             if rs[rest.HAS_B] != 0.0:  # still, settling: the joints stick, whatever they creep
                 dq = ddq = self._zeros
             return self._update(t, tau, dq, ddq, mode, self._par, self._cfg, self._rows,

@@ -14,11 +14,14 @@ the rule at rest applies (the arm still and the baseline armed); the detector th
 * armed: tau_ext is tested against b. Without contact b follows slow drift (the same
   low-pass with time constant ``follow``, each step limited to rest_high x dt /
   ``drift_time``: a drift slower than one threshold per ``drift_time`` is followed, a push
-  rising faster is not); during a contact b is held. A contact ends when every joint is
+  rising faster is not); while some joint is past rest_high, and during a contact, b is
+  held. A contact ends when every joint is
   back under rest_low (the baseline's level), or when the deviation's norm
   ||(tau_ext - b) / rest_high|| falls below ``release`` x its peak in the event (the push
   let go and friction holds the rest): the detector returns to settling and the level
-  friction holds becomes the new baseline once flat.
+  friction holds becomes the new baseline once flat. For ``settle`` s after a release,
+  while the arm stays still, the envelope is not tested either (the release's own
+  transient is not a new contact).
 
 Imported by the detector only when its thresholds have a rule at rest (numba loads here).
 """
@@ -45,9 +48,9 @@ VELOCITY, SETTLE, DRIFT_TIME, FOLLOW, SETTLE_FILTER, RELEASE = range(6)
 N_REST_CFG = 6
 #: entries of its state ``rs``: armed, a baseline is held, the time the residual was last
 #: not flat (settling), the peak normalized deviation of the current event, last t, the
-#: rule applied at the last sample
-ARMED, HAS_B, NOT_FLAT, PEAK, LAST, APPLIED = range(6)
-N_REST_STATE = 6
+#: rule applied at the last sample, the time of the last release (-inf: none)
+ARMED, HAS_B, NOT_FLAT, PEAK, LAST, APPLIED, RELEASED = range(7)
+N_REST_STATE = 7
 
 
 def _jit(signature):
@@ -70,6 +73,7 @@ def rest_reset(rs: np.ndarray) -> None:
     rs[:] = 0.0
     rs[LAST] = -math.inf
     rs[NOT_FLAT] = math.nan
+    rs[RELEASED] = -math.inf
 
 
 @_jit(numba.types.int64(_f8, _in1, _in1, _in2, _in1, _out1, _out1, _f8))
@@ -112,7 +116,11 @@ def rest_before(t, tau, dq, rpar, rcfg, b, rs, contact):  # pragma: no cover - c
             rs[ARMED] = 1.0
             rs[PEAK] = 0.0
         return 1 if rs[ARMED] != 0.0 else 0
-    if contact == 0.0:
+    above = False  # a joint past its entry threshold: a push may be starting, hold b
+    for i in range(n):
+        if abs(tau[i] - b[i]) > rpar[0, i]:
+            above = True
+    if contact == 0.0 and not above:
         g = 1.0 - math.exp(-dt / rcfg[FOLLOW])
         for i in range(n):
             step = g * (tau[i] - b[i])
@@ -151,6 +159,7 @@ def rest_after(t, tau, rpar, rcfg, b, rs, active, sc, rows):  # pragma: no cover
     rs[ARMED] = 0.0
     rs[PEAK] = 0.0
     rs[NOT_FLAT] = t
+    rs[RELEASED] = t
     return 1
 
 

@@ -103,7 +103,7 @@ class DetectionThresholds:
     rest_low: tuple[float, ...] = ()
     rest_velocity: float = 0.05
     rest_settle: float = 0.5
-    rest_drift_time: float = 0.5
+    rest_drift_time: float = 0.2
     rest_follow: float = 0.5
     rest_settle_filter: float = 0.25
     rest_release: float = 0.5
