@@ -38,6 +38,26 @@ def test_a_strike_on_link_7_is_found_and_isolated():
     rms = res.info["calibration_residual_rms"]
     assert sum(rms["after"]) < 0.3 * sum(rms["before"]), rms
     assert res.thresholds["smoothing"] == cfg.smoothing > 0
+    # localization at mid-hold: the body moved by joint 7, the applied point's distance off
+    # the collision surface bounding most of the point error
+    assert trial["loc_link"] in (
+        "panda_link7",
+        "panda_hand",
+        "panda_leftfinger",
+        "panda_rightfinger",
+    )
+    assert trial["loc_point_error_m"] < trial["point_off_surface_m"] + 0.03
+
+
+def test_localization_on_surface_points_of_a_moving_arm():
+    cfg = CollisionConfig(
+        links=(5,), speeds=(1.0,), kinds=("push",), learn_duration=2.5, free_duration=1.5,
+        trial_duration=1.2, sim_dt=1e-3, margin=2.0, surface_points=True,
+    )  # fmt: skip
+    (trial,) = run_collision_validation(cfg).trials
+    assert trial["detected"] and trial["point_off_surface_m"] < 1e-9
+    assert trial["loc_link"] == "panda_link5"
+    assert trial["loc_point_error_m"] < 0.03 and trial["loc_force_error"] < 0.2
 
 
 def test_bad_config():

@@ -133,7 +133,7 @@ def _resolve(filename: str, urdf: Path) -> Path | None:
     if filename.startswith("package://"):
         pkg, _, rest = filename[len("package://") :].partition("/")
         roots = [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
-        roots += list(urdf.resolve().parents)
+        roots += list(urdf.resolve().parents) + _share_dirs()
         for root in roots:
             for cand in (root / pkg / rest, root / rest):
                 if cand.is_file():
@@ -153,6 +153,18 @@ def _trimesh():
             "'ndob[localize]'"
         ) from None
     return trimesh
+
+
+def _share_dirs() -> list[Path]:
+    """Installed robot-description trees (the interpreter's share/, and cmeel's, where pip
+    puts example-robot-data) for package:// names."""
+    import sys
+    import sysconfig
+
+    out = [Path(sys.prefix) / "share"]
+    purelib = Path(sysconfig.get_paths()["purelib"])
+    out.append(purelib / "cmeel.prefix" / "share")
+    return [p for p in out if p.is_dir()]
 
 
 def _geometry_mesh(geom, urdf: Path):
@@ -295,6 +307,7 @@ def localize_contact(
     joint: int | None = None,
     noise: object = None,
     samples: int = DEFAULT_SAMPLES,
+    surfaces: dict[str, LinkSurface] | None = None,
 ) -> ContactLocation:
     """Locate a single contact from the external joint torque (module docstring).
 
@@ -319,6 +332,9 @@ def localize_contact(
         point must be to count as consistent.
     samples : int
         Points sampled per link surface.
+    surfaces : dict, optional
+        :func:`link_surfaces` of a model with the same links (e.g. the URDF a calibrated
+        or perturbed copy was made from); default: the model's own.
 
     Returns
     -------
@@ -337,7 +353,7 @@ def localize_contact(
     sig = np.zeros(n) if noise is None else np.broadcast_to(np.asarray(noise, dtype=float), (n,))
     if not (np.isfinite(sig).all() and (sig >= 0).all()):
         raise InputError(f"noise: expected finite values >= 0 N m, got {sig.tolist()}")
-    surfaces = link_surfaces(model, samples)
+    surfaces = link_surfaces(model, samples) if surfaces is None else surfaces
     nan3 = np.full(3, np.nan)
     if link is not None:
         if link not in surfaces:

@@ -66,6 +66,10 @@ class CollisionConfig:
     kinds: tuple[str, ...] = ("strike", "push")
     force: float = 10.0  # N
     arm: float = 0.10  # m, contact point's distance from the joint axis
+    # True: the point is the collision-surface point nearest to the one ``arm`` off the
+    # axis and the force pushes into the surface (within 27 degrees of the inward normal),
+    # as localization assumes; False: the point in free space of the detection validation
+    surface_points: bool = False
     hold: float = 0.15  # s
     trial_duration: float = 1.6  # s, contact at 1.0 s
     contact_time: float = 1.0
@@ -263,6 +267,11 @@ class _Plant:
         tangent = np.cross(axis, radial)
         a = contact["angle"]
         f = contact["force"] * level * (math.cos(a) * tangent + math.sin(a) * radial)
+        if "surface" in contact:  # a collision-surface point, pushed into the surface
+            p_local, n_local = contact["surface"]
+            point = origin + rot @ p_local
+            d = -(rot @ n_local) + 0.5 * math.sin(a) * tangent
+            f = contact["force"] * level * d / np.linalg.norm(d)
         self.mujoco.mj_applyFT(self.model, data, f, np.zeros(3), point, body, qfrc)
         return float(np.linalg.norm(f))
 
@@ -388,6 +397,8 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
                     "ramp": 0.002 if kind == "strike" else 0.02,
                     "angle": float(rng.uniform(-math.pi / 4, math.pi / 4)),
                 }
+                if cfg.surface_points:
+                    contact["surface"] = _surface_point(link, cfg.arm)
                 t, q, tau, f = plant.run(cfg.trial_duration, rng, speed, contact)
                 # the force reaches min(10 N, force) on the ramp
                 t10 = cfg.contact_time + contact["ramp"] * min(1.0, 10.0 / cfg.force)
@@ -414,6 +425,7 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
                         "false_alarm_link": before[0].link if before else 0,
                     }
                 )
+                trials[-1].update(_localized(plant, cfg, contact, link, t, q, te, tau_ext))
                 if progress:
                     progress(trials[-1])
     info["wall_s"] = time.perf_counter() - start
@@ -425,6 +437,61 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
         th.to_dict(),
         info,
     )
+
+
+def _surface_point(link: int, arm: float) -> tuple[np.ndarray, np.ndarray]:
+    """(point, outward normal) in panda_link<link>'s frame: the sampled collision-surface
+    point nearest to the one ``arm`` m along the link's x axis."""
+    import ndob
+    from ndob.contact.localize import link_surfaces
+
+    surf = link_surfaces(ndob.load_model("panda"))[f"panda_link{link}"]
+    i = int(np.argmin(np.linalg.norm(surf.points - np.array([arm, 0.0, 0.0]), axis=1)))
+    return surf.points[i], surf.normals[i]
+
+
+def _localized(plant, cfg: CollisionConfig, contact: dict, link: int, t, q, te, tau_ext) -> dict:
+    """ndob.localize_contact at the middle of the hold against the applied point and force
+    (the force the robot exerts is minus the one applied to it): link, point error (m),
+    relative force error, and the applied point's distance from the collision surface."""
+    import ndob
+    from ndob.contact.localize import link_surfaces
+
+    model = plant.est_model
+    mid = cfg.contact_time + contact["ramp"] + 0.5 * cfg.hold
+    k = int(np.argmin(np.abs(te - mid)))
+    qk = q[int(np.argmin(np.abs(t - te[k])))]
+    name = f"panda_link{link}"
+    pose = np.asarray(model.frame_pose(qk, name))
+    rot, origin = pose[:3, :3], pose[:3, 3]
+    axis, radial = rot[:, 2], rot[:, 0]
+    a = contact["angle"]
+    f_true = -contact["force"] * (math.cos(a) * np.cross(axis, radial) + math.sin(a) * radial)
+    p_true = origin + cfg.arm * radial
+    if "surface" in contact:
+        p_local, n_local = contact["surface"]
+        p_true = origin + rot @ p_local
+        d = -(rot @ n_local) + 0.5 * math.sin(a) * np.cross(axis, radial)
+        f_true = -contact["force"] * d / np.linalg.norm(d)
+    before = tau_ext[max(int(np.searchsorted(te, cfg.contact_time)) - 3, 0)]
+    surfaces = link_surfaces(ndob.load_model("panda"))  # the plant's URDF: the same links
+    loc = ndob.localize_contact(
+        model, qk, tau_ext[k] - before, joint=link, noise=0.02, surfaces=surfaces
+    )
+    surf = surfaces[name]
+    off = np.min(np.linalg.norm(surf.points @ rot.T + origin - p_true, axis=1)) if len(
+        surf.points
+    ) else math.nan  # fmt: skip
+    found = np.isfinite(loc.point).all()
+    return {
+        "loc_link": loc.link or "",
+        "loc_point_error_m": float(np.linalg.norm(loc.point - p_true)) if found else math.nan,
+        "loc_force_error": float(np.linalg.norm(loc.force - f_true) / np.linalg.norm(f_true))
+        if found
+        else math.nan,
+        "loc_determined": bool(loc.determined),
+        "point_off_surface_m": float(off),
+    }
 
 
 def _visible(det, t, tau_true, vel, cfg: CollisionConfig) -> float:
@@ -515,4 +582,29 @@ def collision_command(out: str | None, as_json: bool, cfg: CollisionConfig | Non
         f"  targets (p95 delay from 10 N <= 10 ms, isolation right, no false alarm): "
         f"{'met' if ok else 'NOT met'}"
     )
+    _print_localization(res)
     return 0 if ok else 1
+
+
+def _print_localization(res: CollisionValidation) -> None:
+    """Per link: ndob.localize_contact's median point and force errors at mid-hold."""
+    print("  localization at mid-hold (ndob.localize_contact, the observer's model):")
+    print(
+        f"  {'link':>4s} {'joints':>6s} {'point err':>10s} {'force err':>9s} {'link ok':>7s} "
+        f"{'one point':>9s} {'applied point off the surface':>30s}"
+    )
+    for link in sorted({t["link"] for t in res.trials}):
+        rows = [t for t in res.trials if t["link"] == link and "loc_link" in t]
+        if not rows:
+            continue
+        pe = np.array([r["loc_point_error_m"] for r in rows])
+        fe = np.array([r["loc_force_error"] for r in rows])
+        ok = sum(r["loc_link"] == f"panda_link{link}" for r in rows)
+        one = sum(r["loc_determined"] for r in rows)
+        off = np.nanmedian([r["point_off_surface_m"] for r in rows])
+        pe_s = f"{100 * np.nanmedian(pe):.1f} cm" if np.isfinite(pe).any() else "set"
+        fe_s = f"{100 * np.nanmedian(fe):.0f} %" if np.isfinite(fe).any() else "-"
+        print(
+            f"  {link:4d} {link:6d} {pe_s:>10s} {fe_s:>9s} {ok:4d}/{len(rows)} "
+            f"{one:6d}/{len(rows)} {100 * off:27.1f} cm"
+        )
