@@ -65,7 +65,27 @@ def noise_floor(noise: object, force_noise: object, n: int) -> float:
     for s_i >= s_c and s_i / s_c^2 below (the eigenvalues s_i^2 of the normal equations
     raised to s_c^2), at most 1 / s_c: noise of sigma per joint gives at most about
     ``force_noise`` N on any component however singular J is, and the directions the joints
-    feel well are solved exactly."""
+    feel well are solved exactly.
+
+    Parameters
+    ----------
+    noise : float or (n,) array or None
+        N m, the residual's noise.
+    force_noise : float
+        N, > 0.
+    n : int
+        Joints.
+
+    Returns
+    -------
+    float
+        s_c (units of J), 0 without noise.
+
+    Raises
+    ------
+    InputError
+        Negative or non-finite noise, a bad force_noise.
+    """
     if noise is None:
         return 0.0
     a = np.asarray(noise, dtype=float)
