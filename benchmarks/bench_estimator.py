@@ -168,7 +168,7 @@ def _profile(model, ns: int, dt: float, repeat: int) -> dict:
 
     import ndob
     from ndob import kernels
-    from ndob.contact import unchecked_solver
+    from ndob.contact.solve import unchecked_solver
 
     qs, vs, taus = _samples(model, ns, dt)
     n = model.n

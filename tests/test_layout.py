@@ -39,17 +39,9 @@ ALLOWED_DEFERRED_CYCLE_EDGES = {
     ("ndob.calibration.gains", "ndob"),  # calibration.gains._replay imports ndob (calib)
 }
 # (importer, module, name): private names imported from another module
-ALLOWED_PRIVATE_IMPORTS = {
-    # detection.py and calibration/api.py reach into _detection.py (contacts: detection package)
-    ("ndob.calibration.api", "ndob._detection", "_number"),
-    ("ndob.detection", "ndob._detection", "_ncols"),
-    ("ndob.detection", "ndob._detection", "_number"),
-    ("ndob.detection", "ndob._detection", "_same_rows"),
-    ("ndob.detection", "ndob._detection", "_time"),
-    ("ndob.detection", "ndob._detection", "_tuple"),
-}
+ALLOWED_PRIVATE_IMPORTS: set[tuple[str, str, str]] = set()
 # (package, name): a module ``_name`` beside a module or package ``name``
-ALLOWED_NAME_COLLISIONS = {("ndob", "detection")}  # detection.py + _detection.py (contacts)
+ALLOWED_NAME_COLLISIONS: set[tuple[str, str]] = set()
 
 
 @dataclass(frozen=True)

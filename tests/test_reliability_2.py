@@ -265,12 +265,12 @@ def _fake_result():
 
 
 def test_detect_writes_all_or_none_when_interrupted_in_the_plot(arm3, tmp_path, monkeypatch):
-    from ndob import _detection
+    from ndob.detection import events
 
     def interrupted(self, path=None, *, title=None):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(_detection.DetectionResult, "plot", interrupted)
+    monkeypatch.setattr(events.DetectionResult, "plot", interrupted)
     out, plot, th = tmp_path / "e.csv", tmp_path / "e.png", tmp_path / "th.json"
     rc = main(["detect", str(arm3 / "free.csv"), "--model", "paper-arm3", *GAINS,
                "--threshold", "5", "--out", str(out), "--plot", str(plot),

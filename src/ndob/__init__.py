@@ -26,7 +26,7 @@ import each other without cycles.
 from __future__ import annotations
 
 from .calibration import CalibrationResult, calibrate
-from .contact import ContactForce, ContactWrench, contact_force, contact_forces, contact_wrench
+from .contact import Contact, ContactLocation, contact_force, contact_forces, localize_contact
 from .detection import CollisionDetector, DetectionResult, DetectionThresholds, load_thresholds
 from .errors import (
     GainError,
@@ -70,8 +70,8 @@ __all__ = [
     "load_thresholds",
     "CalibrationResult",
     "calibrate",
-    "ContactForce",
-    "ContactWrench",
+    "Contact",
+    "ContactLocation",
     "LogGapWarning",
     "ObserverRun",
     "make_observer",
@@ -91,7 +91,7 @@ __all__ = [
     "StepResult",
     "contact_force",
     "contact_forces",
-    "contact_wrench",
+    "localize_contact",
     "GainError",
     "InputError",
     "LogFormatError",

@@ -25,13 +25,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ._checks import positive, vector
-from .contact import (
-    DEFAULT_COND_MAX,
-    check_cond_max,
-    contact_force,
-    contact_wrench,
-    unchecked_solver,
-)
+from .contact import DEFAULT_COND_MAX, contact_force
+from .contact.solve import check_cond_max, unchecked_solver
 from .detection import CollisionDetector, DetectionThresholds
 from .errors import InputError, NdobError, ShapeError
 from .observers.base import DisturbanceObserver
@@ -54,7 +49,7 @@ class Tick(NamedTuple):
         The observer's velocity, rad/s.
     wrench : ndarray or None
         The wrench the robot exerts on the environment, [fx, fy, fz, mx, my, mz] (N, N m),
-        at ``frame``'s origin in ``expressed_in`` axes (:func:`ndob.contact_wrench`; for a
+        at ``frame``'s origin in ``expressed_in`` axes (:func:`ndob.contact_force`; for a
         model without frame Jacobians the end-effector force (m,) N of
         :func:`ndob.contact_force`); None without ``frame``.
     contact : bool
@@ -124,13 +119,13 @@ class Estimator:
         self.needs_velocity = bool(observer.needs_velocity)
         self.kind = observer.kind
         self.cond_max = check_cond_max(cond_max)
-        from .contact import check_expressed_in
+        from .models.base import check_expressed_in
 
         self.expressed_in = check_expressed_in(expressed_in)
         self._force_model = self._frame_model(frame)
         self.frame = frame
         # the wrench of a Pinocchio model in world axes: the model's kernel Jacobian and the
-        # per-sample solver of ndob.contact (the numbers of contact_wrench); else contact_wrench
+        # per-sample solver of ndob.contact (the numbers of contact_force); else contact_force
         self._fast_wrench = None
         make_kernel = getattr(self.model, "kernel", None)
         if frame is not None and self._six and expressed_in == "world" and callable(make_kernel):
@@ -195,6 +190,7 @@ class Estimator:
         q0 = np.array(vector(q0, self.n, "q0"))
         v0 = np.zeros(self.n) if dq0 is None else np.array(vector(dq0, self.n, "dq0"))
         self._t = 0.0
+        self._offset = self._raw = None  # the tare (see tare())
         if self.detector is not None:
             self.detector.reset()
         first = self.observer.reset(q0, v0)
@@ -266,21 +262,55 @@ class Estimator:
             tau_ext = -x
         else:
             tau_ext = -x - self._dyn.friction(v)
+        self._raw = raw = tau_ext  # the detector tests the estimate before the tare
+        if self._offset is not None:
+            tau_ext = tau_ext - self._offset
         wrench = None
         if self._fast_wrench is not None:
             wrench = self._solve(self._fast_wrench(q), tau_ext)[0]
         elif self._force_model is not None:
             if self._six:
-                wrench = contact_wrench(
-                    self._force_model, q, tau_ext, self.frame, self.expressed_in, self.cond_max
+                force_model, frame, axes = self._force_model, self.frame, self.expressed_in
+                wrench = contact_force(
+                    force_model, q, tau_ext, frame, axes, self.cond_max, wrench=True
                 ).wrench
             else:
-                wrench = contact_force(self._force_model, q, tau_ext, self.cond_max).force
+                wrench = contact_force(self._force_model, q, tau_ext, cond_max=self.cond_max).force
         contact, link = False, 0
         if self.detector is not None:
-            st = self.detector.update_fast(t, tau_ext, v if self._detector_dq else None)
+            st = self.detector.update_fast(t, raw, v if self._detector_dq else None)
             contact, link = st.contact, st.link
         return Tick(t, tau_ext, x.copy(), v.copy(), wrench, contact, link)
+
+    def tare(self, offset: object = None) -> np.ndarray:
+        """Re-zero tau_ext (and the wrench from it) from the next tick on.
+
+        Parameters
+        ----------
+        offset : (n,) array, optional
+            N m, subtracted from every later tau_ext; default: the last tick's tau_ext
+            before any tare (call it while the arm stands still with nothing touching it).
+            Zeros undo the tare; :meth:`reset` clears it. The detector keeps testing the
+            estimate before the tare.
+
+        Returns
+        -------
+        numpy.ndarray
+            (n,) N m, the offset now in use.
+
+        Raises
+        ------
+        InputError
+            Before :meth:`reset`, or an offset of the wrong size or not finite.
+        """
+        if offset is None:
+            if not self._started or self._raw is None:
+                raise InputError("Estimator.tare: call reset(q0) (and tick) before tare()")
+            value = np.array(self._raw, dtype=float)
+        else:
+            value = np.array(vector(offset, self.n, "offset"), dtype=float)
+        self._offset = value
+        return value.copy()
 
     def _explain(self, q, tau, dq, dt, exc: Exception) -> None:
         """Turn a low-level error from malformed tick inputs into a clear one."""

@@ -7,7 +7,7 @@ does not load numba; the first use of a step does):
   step midpoint) and :func:`ndob_blend` (residual, eigendecomposition, exact zero-order
   hold blend), used by :class:`ndob.observers.base.NdobStep` (the observers' ``step``)
   and by :class:`ndob.Estimator`;
-* the wrench solve of :func:`ndob.contact.unchecked_solver`: :func:`contact_solve`;
+* the wrench solve of :func:`ndob.contact.solve.unchecked_solver`: :func:`contact_solve`;
 * the collision detector's per-sample rule of
   :meth:`ndob.CollisionDetector.update_fast`: :func:`detector_update`.
 
@@ -721,7 +721,7 @@ def momentum_scan(kind, m1, c, g, f, tau, v, dt, gains, state, xs):  # pragma: n
 
 
 # ----------------------------------------------------------------------------------------
-# wrench solve (see ndob.contact.unchecked_solver)
+# wrench solve (see ndob.contact.solve.unchecked_solver)
 # ----------------------------------------------------------------------------------------
 
 

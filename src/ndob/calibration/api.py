@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from .._detection import _number
+from ..detection.inputs import check_number
 from ..errors import GainError, InputError, ModelError
 from ..models.calibrated import FORMAT, VERSION, CalibratedModel
 from ..models.urdf import UrdfModel
@@ -463,7 +463,7 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
     ridge = check_ridge(ridge)
     if stability not in ("paper", "data"):
         raise InputError(f'stability: expected "paper" or "data", got {stability!r}')
-    smoothing = _number(smoothing, "smoothing", 0.0)  # checked before the long stages
+    smoothing = check_number(smoothing, "smoothing", 0.0)  # checked before the long stages
     base, calibrated = _base_model(model)
     train = _logs(logs, "logs")
     val = _logs(validate, "validate")
@@ -640,7 +640,7 @@ def _check_settings(clean: list[CleanLog], response_time: object, smoothing: flo
     from .._gaps import segment_slices
     from ..kernels import WARMUP
 
-    bound = _number(response_time, "response_time (--response-time)", 0.0, lo_open=True)
+    bound = check_number(response_time, "response_time (--response-time)", 0.0, lo_open=True)
     skip = max(5.0 * bound, WARMUP * smoothing)
     longest = max(float(c.t[s.stop - 1] - c.t[s.start]) for c in clean for s in segment_slices(c.t))
     if longest <= skip:

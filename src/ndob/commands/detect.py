@@ -8,6 +8,7 @@ import json
 import os
 import warnings
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -25,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Replay LOG (columns t, q1..qn, tau1..taun, and dq1..dqn for mohammadi/gmob) "
         "through an observer, run the collision detector over its external-torque estimate "
         "and write one row per event (t_start, t_detect, t_end, duration, link, peak_tau1..n, "
-        "peak_force). Thresholds: --threshold, learned from contact-free logs with "
+        "peak_force, at_rest). Thresholds: --threshold, learned from contact-free logs with "
         "--learn-from, or the 'detection' entry of a calibration file given as --model CAL.json. "
         "The log options (--columns, --torque, ...) apply to LOG and to every --learn-from log.",
     )
@@ -99,12 +100,38 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="s ignored at the start of every log while the observer converges (0.5)",
     )
     d.add_argument("--no-speed", action="store_true", help="learned: constant envelope only")
+    d.add_argument(
+        "--no-rest",
+        action="store_true",
+        help="learned: no rule at rest (by default, when the --learn-from logs hold samples "
+        "with the arm still, the residual at rest is tested against its own baseline with "
+        "thresholds from its noise at rest; a short log at rest can be one of them)",
+    )
+    d.add_argument(
+        "--rest-margin",
+        type=float,
+        default=10.0,
+        help="learned: thresholds at rest = this x the residual's noise at rest (10)",
+    )
+    d.add_argument(
+        "--rest-velocity",
+        type=float,
+        default=0.05,
+        help="rad/s: the arm stands still while every |dq| is below this (0.05)",
+    )
     d.add_argument("--save-thresholds", help="write the thresholds used as JSON")
     add_log_arguments(p, joints=False)
     o = p.add_argument_group("output")
     o.add_argument("--out", required=True, help="events file, .csv or .parquet")
     o.add_argument("--plot", help="timeline figure (.png)")
     o.add_argument("--json", action="store_true", help="print a JSON summary")
+    o.add_argument(
+        "--localize",
+        action="store_true",
+        help="locate each event's contact at its peak: link, point on the link's collision "
+        "surface (URDF collision meshes), force there and the fit's residual (columns "
+        "contact_link t_peak px py pz lx ly lz fx fy fz residual localized)",
+    )
     p.set_defaults(handler=run)
 
 
@@ -188,10 +215,13 @@ def _calibration(spec: str) -> tuple[Any, dict | None]:
     return model, cal.get("detection")
 
 
-def _replay(log: str, model, args: argparse.Namespace, notes: list[str] | None = None):
+def _replay(
+    log: str, model, args: argparse.Namespace, notes: list[str] | None = None
+) -> tuple[list, Any]:
     """The observer over one log, read with the log options (--columns, --torque, ...):
     the replay of `ndob replay` with these options (:func:`ndob.pipeline.run_replay`), one
-    run per segment between gaps (each gap is a log start, :mod:`ndob._gaps`)."""
+    run per segment between gaps (each gap is a log start, :mod:`ndob._gaps`): (the runs, the
+    log's frame as read)."""
     from .._gaps import gap_text, segment_slices
     from ..pipeline import ContactOptions, LogOptions, MemorySink, RunOptions, run_replay
 
@@ -209,11 +239,12 @@ def _replay(log: str, model, args: argparse.Namespace, notes: list[str] | None =
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
-            return [
+            runs = [
                 run_replay(p, model, spec, as_read, contact, RunOptions(warn=False),
                            MemorySink()).result  # fmt: skip
                 for p in parts
             ]
+            return runs, frame
         except InputError as exc:
             if "no gain" not in str(exc):
                 raise
@@ -247,7 +278,7 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None, notes: lis
 
         runs, labels = [], []
         for log in args.learn_from:
-            for res in _replay(log, model, args, notes):
+            for res in _replay(log, model, args, notes)[0]:
                 runs.append((res.t, res.tau_ext, None if args.no_speed else res.velocity))
                 labels.append(os.path.basename(log))
         notes += suspect_contacts(runs, labels, skip=max(args.settle, 0.0))
@@ -263,6 +294,9 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None, notes: lis
             isolation_ratio=args.isolation_ratio,
             stiction=friction_band(model) if args.modified and not args.no_speed else None,
             smoothing=0.0 if args.smoothing is None else args.smoothing,
+            rest=False if args.no_rest or args.no_speed else None,
+            rest_margin=args.rest_margin,
+            rest_velocity=args.rest_velocity,
         )
         return th, f"learned from {len(args.learn_from)} log(s)"
     if stored is not None:
@@ -294,6 +328,24 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None, notes: lis
     )
 
 
+def _localized(table, found, res, log_frame, model, thresholds, keep):
+    """The events table with the localization columns (ndob.contact.localize)."""
+    import pandas as pd
+
+    from ..contact.localize import event_columns, localize_events
+
+    t_log = log_frame["t"].to_numpy(dtype=float)
+    rows = np.minimum(np.searchsorted(t_log, res.t), len(t_log) - 1)
+    if not np.array_equal(t_log[rows], res.t):
+        raise InputError("--localize: the replay's rows could not be matched to the log's")
+    q = log_frame[[f"q{i + 1}" for i in range(model.n)]].to_numpy(dtype=float)[rows][keep]
+    sigma = thresholds.info.get("rest_sigma") if isinstance(thresholds.info, dict) else None
+    noise = np.array(sigma) if sigma else np.array(thresholds.high) / 6.0
+    located = localize_events(model, res.t[keep], q, res.tau_ext[keep], found.events, noise=noise)
+    extra = pd.DataFrame(located, columns=list(event_columns()))
+    return pd.concat([table.reset_index(drop=True), extra], axis=1)
+
+
 def run(args: argparse.Namespace) -> int:
     from ..detection import MIN_SAMPLES_STEPS, CollisionDetector
     from ..io.atomic import atomic_outputs
@@ -310,7 +362,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.settle >= 0.0:
         raise InputError(f"--settle: expected a number of seconds >= 0, got {args.settle}")
     log_notes: list[str] = []
-    runs = _replay(args.log, model, args, log_notes)
+    runs, log_frame = _replay(args.log, model, args, log_notes)
     notes += log_notes
     t_all = np.concatenate([r.t for r in runs])
     if args.min_duration is not None:
@@ -320,7 +372,7 @@ def run(args: argparse.Namespace) -> int:
             thresholds, min_duration=MIN_SAMPLES_STEPS * float(np.median(np.diff(t_all)))
         )
     det = CollisionDetector(thresholds)
-    parts = []
+    parts, tested = [], []
     for res in runs:  # every segment between gaps is a log start: --settle skipped in each
         keep = res.t >= res.t[0] + args.settle
         if not keep.any():
@@ -328,6 +380,7 @@ def run(args: argparse.Namespace) -> int:
         dq = res.velocity[keep] if det.needs_velocity else None
         force = None if res.force is None else res.force[keep]
         parts.append(det.detect(res.t[keep], res.tau_ext[keep], dq=dq, force=force))
+        tested.append((res.t[keep], res.tau_ext[keep]))
     if not parts:
         raise InputError(
             f"--settle {args.settle} s: longer than the log ({t_all[-1] - t_all[0]:.6g} s)"
@@ -336,9 +389,15 @@ def run(args: argparse.Namespace) -> int:
     found = _joined(parts)
     res = runs[0]
     n_gaps = len(runs) - 1
+    table = found.to_frame()
+    if args.localize:
+        t_tested = np.concatenate([x[0] for x in tested])
+        tested_run = SimpleNamespace(t=t_tested, tau_ext=np.concatenate([x[1] for x in tested]))
+        every = np.ones(len(t_tested), dtype=bool)
+        table = _localized(table, found, tested_run, log_frame, model, thresholds, every)
     outputs = [x for x in (args.out, args.plot, args.save_thresholds) if x]
     with atomic_outputs(outputs) as staged:  # all or none, also on Ctrl-C during the plot
-        write_log(found.to_frame(), staged[args.out])
+        write_log(table, staged[args.out])
         if args.plot:
             title = f"{os.path.basename(args.log)}: {found.n_events} events"
             found.plot(staged[args.plot], title=title)
@@ -369,6 +428,7 @@ def run(args: argparse.Namespace) -> int:
         force = "" if e.peak_force is None else f", peak |f| {e.peak_force:.3g} N"
         print(
             f"  {i:3d}  t {e.t_start:10.4f} - {e.t_end:10.4f} s  link {e.link}{force}"
+            + ("  (at rest)" if e.at_rest else "")
             + ("  (open at the end of the log)" if e.open else "")
         )
     print(f"  wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import warnings
@@ -11,6 +12,13 @@ from ..errors import InputError
 from ..observers import observer_names
 from ._common import floats, load_cli_model
 from ._logopts import add_log_arguments, is_bag_input, replay_options
+from .contact_options import (
+    add_contact_arguments,
+    apply_contact_options,
+    solve_frame,
+    wants_memory,
+    write_run,
+)
 
 #: ``ndob replay`` streams a log with more rows than this (unless it plots)
 STREAM_ROWS = 1_000_000
@@ -42,6 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_gain_arguments(p)
     _add_model_arguments(p)
     _add_output_arguments(p)
+    add_contact_arguments(p)
     add_log_arguments(p, joints=False)
     p.set_defaults(handler=run)
 
@@ -168,8 +177,11 @@ def run(args: argparse.Namespace) -> int:
     at_frame = args.wrench or args.frame is not None or args.expressed_in is not None
     if args.no_force and at_frame:
         raise InputError("--no-force contradicts --wrench/--frame/--expressed-in: give one")
-    streamed = _streamed(args)
+    # --tare, --noise and --frame contact work on the whole run: held in memory
+    streamed = not wants_memory(args) and _streamed(args)
     spec, log_opts, contact, run_opts = replay_options(args)
+    if contact.frame != solve_frame(args):
+        contact = dataclasses.replace(contact, frame=solve_frame(args))
     sink = FileSink(args.out) if streamed else MemorySink()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", LogGapWarning)
@@ -183,14 +195,17 @@ def run(args: argparse.Namespace) -> int:
             continue
         else:  # pragma: no cover - passed through
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    extra: dict = {}
+    if not streamed:
+        res, extra = apply_contact_options(args, res, done.rows.loaded.frame, model)
     for note in res.notes:
         print(f"ndob replay: note: {note}", file=sys.stderr)
     if not streamed:
         with atomic_outputs(outputs) as staged:  # both files or neither
-            res.write(staged[args.out])
+            write_run(res, extra, staged[args.out])
             if args.plot:
                 res.plot(staged[args.plot])
-    return _report(args, res.summary(), done.timing(), res.gaps, done.log_notes)
+    return _report(args, {**res.summary(), **extra}, done.timing(), res.gaps, done.log_notes)
 
 
 def _report(args: argparse.Namespace, summary: dict, timing, gaps, log_notes) -> int:
@@ -220,6 +235,11 @@ def _report(args: argparse.Namespace, summary: dict, timing, gaps, log_notes) ->
             "observer runs across them, so the estimate just after each holds a start "
             "transient (`ndob detect` and `ndob calibrate` treat a gap as a log start)"
         )
+    if summary.get("rms_tau_ext_outside_events") is not None:
+        events = summary.get("events") is not None
+        where = "outside events" if events else "(no thresholds: all rows)"
+        rms = ", ".join(f"{x:.3g}" for x in summary["rms_tau_ext_outside_events"])
+        print(f"  RMS tau_ext per joint {where}: [{rms}] N m")
     if "max_force_N" in summary:
         print(
             f"  max |f_e| = {summary['max_force_N']:.4g} N, max cond(J) = "

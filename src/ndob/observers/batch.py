@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..contact import contact_forces_batch  # noqa: F401  (moved to ndob.contact)
 from ..models.base import RobotModel
 from ..models.batch import (
     coriolis_batch,

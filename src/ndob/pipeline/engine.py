@@ -304,13 +304,13 @@ class _Engine:
 
     def notes(self, warn: bool) -> list[str]:
         """The notes about the estimates: rows whose force is not (fully) determined."""
-        from ..contact import undetermined_note
+        from ..contact import Contact
 
         if not self.ranks:
             return []
         m, frame, kind = self.contact_kind  # type: ignore[misc]
         rank = np.concatenate(self.ranks) if len(self.ranks) > 1 else self.ranks[0]
-        note = undetermined_note(rank, m, frame, kind)
+        note = Contact.rank_note(rank, m, frame, kind)
         if note is None:
             return []
         if warn and 2 * int(np.count_nonzero(rank == 0)) > len(rank):
@@ -359,32 +359,20 @@ def contact_series(
 
     Returns
     -------
-    ContactSeries
+    Contact
 
     Raises
     ------
     ModelError
         For an unknown frame.
     """
-    from ..contact import ContactSeries, contact_wrenches, frame_forces, solve_contact
-    from ..observers.batch import BatchDynamics
+    from ..contact import Contact, contact_forces
 
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        if wrench:
-            return contact_wrenches(model, q, tau_ext, frame, expressed_in, cond_max)
-        if frame is not None or expressed_in != "world":
-            return frame_forces(model, q, tau_ext, frame, expressed_in, cond_max)
-        dyn = BatchDynamics(model)
-        name = getattr(model, "ee_frame", None)
-        return ContactSeries.concat(
+        return Contact.concat(
             [
-                solve_contact(
-                    dyn.jacobian(q[s : s + chunk]),
-                    tau_ext[s : s + chunk],
-                    cond_max,
-                    kind="force",
-                    frame=name,
-                )  # fmt: skip
+                contact_forces(model, q[s : s + chunk], tau_ext[s : s + chunk], frame,
+                               expressed_in, cond_max, wrench=wrench)  # fmt: skip
                 for s in range(0, max(len(q), 1), chunk)
             ]
         )

@@ -18,7 +18,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from ..contact import DEFAULT_COND_MAX, check_cond_max
+from ..contact import DEFAULT_COND_MAX
+from ..contact.solve import check_cond_max
 from ..errors import InputError
 from ..io.torque import TORQUE_CONVENTIONS
 
@@ -180,7 +181,7 @@ class ContactOptions:
         """
         import numpy as np
 
-        from ..contact import check_force_dimension
+        from ..contact.solve import check_force_dimension
         from ..models.base import check_expressed_in, frame_jacobian
 
         expressed_in = check_expressed_in(self.expressed_in)

@@ -1,0 +1,314 @@
+"""The streaming collision detector (hysteresis, minimum duration, link isolation) and its
+batch run over a whole log."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .._checks import series, vector
+from ..errors import InputError, NonFiniteError
+from .events import CollisionEvent, DetectionResult
+from .inputs import check_rows, check_time, column_count
+from .thresholds import DetectionThresholds, load_thresholds
+
+__all__ = ["RELEASE_SPEED", "CollisionDetector", "DetectorState", "run_batch"]
+
+#: For ``rest_settle`` s after a release at rest the envelope is not tested while every
+#: |dq_i| stays under this many times ``rest_velocity``.
+RELEASE_SPEED = 4.0
+
+
+@dataclass(frozen=True)
+class DetectorState:
+    """The detector after one sample: ``contact`` (any joint active), ``link`` (1-based
+    index of the isolated link, 0 without contact), ``active`` (per joint)."""
+
+    contact: bool
+    link: int
+    active: tuple[bool, ...]
+
+
+class CollisionDetector:
+    """Threshold detector with hysteresis, minimum duration and link isolation.
+
+    ``update(t, tau_ext, dq=None, ddq=None)`` once per sample (streaming), or
+    ``detect(t, tau_ext, ...)`` over a whole run (batch; the same state machine, so the two
+    give identical flags, links and events). Inputs are validated on every call of
+    ``update``; :class:`ndob.Estimator` calls the unvalidated :meth:`update_fast`.
+    """
+
+    def __init__(self, thresholds: DetectionThresholds | Mapping[str, Any]) -> None:
+        if isinstance(thresholds, Mapping):
+            thresholds = load_thresholds(thresholds)
+        if not isinstance(thresholds, DetectionThresholds):
+            raise InputError(
+                f"thresholds: expected DetectionThresholds or its mapping, got {thresholds!r}"
+            )
+        self.thresholds = thresholds
+        self.n = thresholds.n
+        th = thresholds
+        from .. import kernels
+
+        self._k = kernels
+        self._update = kernels.detector_update
+        # the rule's constants, in the compiled kernel's layout (ndob.kernels.detector_update)
+        self._par = np.array(
+            [th.high, th.low, th.offset, th.speed, th.accel, th.stiction], dtype=float
+        )
+        cfg = np.zeros(kernels.N_CFG)
+        cfg[[kernels.MIN_DURATION, kernels.ACCEL_FILTER, kernels.DWELL, kernels.WINDOW]] = (
+            th.min_duration, th.accel_filter, th.isolation_dwell, th.isolation_window,
+        )  # fmt: skip
+        cfg[kernels.USE_SPEED] = float(th.uses_speed)
+        cfg[kernels.USE_ACCEL] = float(th.uses_accel)
+        cfg[kernels.USE_STICTION] = float(th.uses_stiction)
+        cfg[kernels.STICTION_VELOCITY] = th.stiction_velocity
+        cfg[kernels.ISO_RATIO] = th.isolation_ratio
+        cfg[kernels.SMOOTHING] = th.smoothing
+        self._cfg = cfg
+        self._needs_dq = th.uses_speed or th.uses_accel or th.uses_stiction or th.uses_rest
+        self._rest = None
+        if th.uses_rest:
+            from . import rest
+
+            self._rest = rest
+            # the rule at rest: the same per-joint kernel with the rest thresholds, no
+            # envelope terms and the baseline as its offset (written before every sample)
+            self._par_rest = np.zeros_like(self._par)
+            self._par_rest[kernels.HIGH] = th.rest_high
+            self._par_rest[kernels.LOW] = th.rest_low
+            self._cfg_rest = cfg.copy()
+            self._cfg_rest[[kernels.USE_SPEED, kernels.USE_ACCEL, kernels.USE_STICTION]] = 0.0
+            self._cfg_rest[kernels.MIN_DURATION] = max(th.min_duration, th.rest_confirm)
+            # against noise-level thresholds every joint a push loads a little is active:
+            # the link is decided by the margins (isolation_ratio), rest_confirm after the
+            # detection at the latest
+            self._cfg_rest[kernels.WINDOW] = max(th.isolation_window, th.rest_confirm)
+            self._rpar = np.array([th.rest_high, th.rest_low], dtype=float)
+            self._rcfg = np.zeros(rest.N_REST_CFG)
+            self._rcfg[[rest.VELOCITY, rest.SETTLE, rest.DRIFT_TIME, rest.FOLLOW]] = (
+                th.rest_velocity, th.rest_settle, th.rest_drift_time, th.rest_follow,
+            )  # fmt: skip
+            self._rcfg[rest.SETTLE_FILTER] = th.rest_settle_filter
+            self._rcfg[rest.RELEASE] = th.rest_release
+            self._zeros = np.zeros(self.n)
+        self.reset()
+
+    @property
+    def needs_velocity(self) -> bool:
+        """Whether ``update`` needs dq (the envelope grows with speed or acceleration)."""
+        return self._needs_dq
+
+    def reset(self) -> None:
+        n, k = self.n, self._k
+        self._active = np.zeros(n, dtype=bool)
+        # per joint: |tau_ext - offset|, thr_high, thr_low of the last sample, onset of the
+        # current run above thr_high (NaN: none), filtered acceleration, last dq, smoothed
+        # tau_ext
+        self._rows = np.zeros((k.N_ROWS, n))
+        self._rows[k.HI] = self._par[k.HIGH]
+        self._rows[k.LO] = self._par[k.LOW]
+        self._rows[k.SINCE] = np.nan
+        # last t, link, highest dwelled joint, detection time, link decided, contact, onset,
+        # pending (some joint above thr_high, not yet active), a last dq is kept, time of the
+        # first smoothed sample (NaN: none yet)
+        self._sc = np.zeros(k.N_SC)
+        self._sc[[k.LAST_T, k.T_DETECT, k.ONSET, k.T_FIRST]] = (
+            -math.inf,
+            math.nan,
+            math.nan,
+            math.nan,
+        )
+        self._state = self._idle = DetectorState(False, 0, (False,) * n)
+        if self._rest is not None:
+            self._baseline = np.zeros(n)
+            self._rs = np.zeros(self._rest.N_REST_STATE)
+            self._rest.rest_reset(self._rs)
+
+    @property
+    def at_rest(self) -> bool:
+        """Whether the last sample was tested by the rule at rest (the arm still, its
+        baseline armed)."""
+        return self._rest is not None and self._rs[self._rest.APPLIED] != 0.0
+
+    @property
+    def baseline(self) -> np.ndarray | None:
+        """(n,) N m, the residual's baseline at rest after the last sample (what tau_ext
+        reads with nothing touching the still arm: armed, or settling after the arm stopped
+        or a push was released), or None while the arm moves (or without a rule at rest)."""
+        if self._rest is None or self._rs[self._rest.HAS_B] == 0.0:
+            return None
+        return self._baseline.copy()
+
+    @property
+    def margin(self) -> np.ndarray:
+        """|tau_ext - offset| / thr_high per joint at the last sample (> 1: above)."""
+        return self._rows[self._k.R] / self._rows[self._k.HI]
+
+    @property
+    def state(self) -> DetectorState:
+        """The state after the last sample."""
+        return self._state
+
+    # -- one sample --------------------------------------------------------------------
+    def update(
+        self, t: float, tau_ext: object, dq: object = None, ddq: object = None
+    ) -> DetectorState:
+        """Process one sample: t (s, increasing), tau_ext (n,) N m, dq (n,) rad/s if the
+        envelope uses speed or acceleration, ddq (n,) rad/s^2 optional."""
+        t = float(t)
+        if not math.isfinite(t):
+            raise NonFiniteError(f"t: expected a finite time, got {t!r}")
+        last_t = float(self._sc[self._k.LAST_T])
+        if not t > last_t:
+            raise InputError(f"t: expected times after {last_t!r}, got {t!r}")
+        tau = vector(tau_ext, self.n, "tau_ext")
+        if self._needs_dq and dq is None:
+            raise InputError(
+                "dq: these thresholds grow with joint speed/acceleration; pass dq (rad/s)"
+            )
+        dq = None if dq is None else vector(dq, self.n, "dq")
+        ddq = None if ddq is None else vector(ddq, self.n, "ddq")
+        return self.update_fast(t, tau, dq, ddq)
+
+    def update_fast(
+        self,
+        t: float,
+        tau: np.ndarray,
+        dq: np.ndarray | None = None,
+        ddq: np.ndarray | None = None,
+    ) -> DetectorState:
+        """:meth:`update` without input checks (finite float64 arrays of shape (n,)); the
+        rule runs compiled (:func:`ndob.kernels.detector_update`)."""
+        if not self._needs_dq:
+            mode, dq, ddq = 0, tau, tau  # not read
+        elif ddq is None:
+            mode, ddq = 1, tau
+        else:
+            mode = 2
+        if self._rest is not None:
+            hit = self._update_rest(t, tau, dq, ddq, mode)
+        else:
+            hit = self._update(t, tau, dq, ddq, mode, self._par, self._cfg, self._rows,
+                               self._active, self._sc)  # fmt: skip
+        if hit:
+            link = int(self._sc[self._k.LINK])
+            self._state = DetectorState(True, link, tuple(self._active.tolist()))
+        else:
+            self._state = self._idle
+        return self._state
+
+    def _update_rest(self, t, tau, dq, ddq, mode) -> int:
+        rest, k, rs = self._rest, self._k, self._rs
+        now = rest.rest_before(t, tau, dq, self._rpar, self._rcfg, self._baseline, rs,
+                               self._sc[k.CONTACT])  # fmt: skip
+        if now != rs[rest.APPLIED]:
+            if not now and self._sc[k.CONTACT]:  # a push at rest ends as the arm moves
+                self._active[:] = False  # (a release springing it back, or a motion)
+                self._sc[[k.CONTACT, k.LINK, k.ISO, k.DECIDED, k.PENDING]] = 0.0
+                rs[rest.RELEASED] = t
+            rest.switch_rule(self._rows, self._sc, bool(now))
+            rs[rest.APPLIED] = float(now)
+        if not now:
+            th = self.thresholds
+            if t - rs[rest.RELEASED] < th.rest_settle and not self._sc[k.CONTACT]:
+                # a release's own transient (the joints spring back at up to a few times the
+                # still band's speed) is not a new contact; a commanded motion is tested
+                if float(np.max(np.abs(dq))) < RELEASE_SPEED * th.rest_velocity:
+                    self._sc[k.LAST_T] = t
+                    return 0
+            if rs[rest.HAS_B] != 0.0:  # still, settling: the joints stick, whatever they creep
+                dq = ddq = self._zeros
+            return self._update(t, tau, dq, ddq, mode, self._par, self._cfg, self._rows,
+                                self._active, self._sc)  # fmt: skip
+        self._par_rest[k.OFFSET] = self._baseline
+        hit = self._update(t, tau, tau, tau, 0, self._par_rest, self._cfg_rest, self._rows,
+                           self._active, self._sc)  # fmt: skip
+        if hit and rest.rest_after(t, tau, self._rpar, self._rcfg, self._baseline, rs,
+                                   self._active, self._sc, self._rows):  # fmt: skip
+            hit = 0
+        return hit
+
+    @property
+    def onset(self) -> float:
+        """t_start of the current event (nan without contact)."""
+        return float(self._sc[self._k.ONSET]) if self._state.contact else math.nan
+
+    # -- batch -------------------------------------------------------------------------
+    def detect(
+        self,
+        t: object,
+        tau_ext: object,
+        dq: object = None,
+        ddq: object = None,
+        force: object = None,
+    ) -> DetectionResult:
+        """Run the detector (from a reset) over a whole run: t (N,) s, tau_ext (N, n) N m,
+        optional dq (N, n) rad/s, ddq (N, n) rad/s^2 and force (N, m) N for the events'
+        peak force. Returns a :class:`DetectionResult`."""
+        t_a = check_time(t)
+        tau = series(tau_ext, self.n, "tau_ext")
+        check_rows(t_a, tau, "tau_ext")
+        if self._needs_dq and dq is None:
+            raise InputError(
+                "dq: these thresholds grow with joint speed/acceleration; pass dq (rad/s)"
+            )
+        dq_a = None if dq is None else series(dq, self.n, "dq")
+        ddq_a = None if ddq is None else series(ddq, self.n, "ddq")
+        for a, name in ((dq_a, "dq"), (ddq_a, "ddq")):
+            if a is not None:
+                check_rows(t_a, a, name)
+        f_norm = None
+        if force is not None:
+            f = series(force, column_count(force, "force"), "force")
+            check_rows(t_a, f, "force")
+            f_norm = np.linalg.norm(f, axis=1)
+        return run_batch(self, t_a, tau, dq_a, ddq_a, f_norm)
+
+
+def run_batch(
+    det: CollisionDetector,
+    t: np.ndarray,
+    tau: np.ndarray,
+    dq: np.ndarray | None,
+    ddq: np.ndarray | None,
+    f_norm: np.ndarray | None,
+) -> DetectionResult:
+    """Reset ``det`` and feed it every row (the streaming path itself, so batch == streaming)."""
+    det.reset()
+    n_rows = len(t)
+    contact = np.zeros(n_rows, dtype=bool)
+    link = np.zeros(n_rows, dtype=int)
+    margin = np.empty((n_rows, det.n))
+    spans: list[list] = []  # [onset, detect row, end row, link, at rest]
+    for k in range(n_rows):
+        st = det.update_fast(
+            float(t[k]), tau[k], None if dq is None else dq[k], None if ddq is None else ddq[k]
+        )
+        contact[k] = st.contact
+        link[k] = st.link
+        margin[k] = det.margin
+        if st.contact and (k == 0 or not contact[k - 1]):
+            spans.append([det.onset, k, n_rows, 0, det.at_rest])
+        if st.contact:
+            spans[-1][3] = st.link
+        elif k > 0 and contact[k - 1]:
+            spans[-1][2] = k
+    events = []
+    for onset, k0, k1, lk, rest in spans:
+        i0 = int(np.searchsorted(t, onset))
+        seg = tau[i0:k1] - np.array(det.thresholds.offset)
+        peak_idx = np.abs(seg).argmax(axis=0)
+        peak = tuple(float(tau[i0 + i, j]) for j, i in enumerate(peak_idx))
+        pf = None if f_norm is None else float(f_norm[i0:k1].max())
+        is_open = k1 >= n_rows
+        t_end = float(t[-1]) if is_open else float(t[k1])
+        events.append(
+            CollisionEvent(float(onset), float(t[k0]), t_end, lk, peak, pf, is_open, rest)
+        )
+    return DetectionResult(t, contact, link, margin, tuple(events), det.thresholds)
