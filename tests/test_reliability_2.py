@@ -735,4 +735,5 @@ def test_replay_says_what_a_gap_does_to_its_estimate(arm3, tmp_path, capsys):
     rc = main(["replay", str(arm3 / "free_gap.csv"), "--model", "paper-arm3", "--observer",
                "gmob", "--gain", "50", "--out", str(tmp_path / "o.csv")])  # fmt: skip
     assert rc == 0
-    assert "the estimate just after each holds a start transient" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "the observer restarted after each" in out and "row 501" in out

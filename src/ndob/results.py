@@ -57,6 +57,12 @@ class ObserverRun:
         Wall time of the evaluation, s.
     notes : list of str
         What was done to the input on the way (repeated rows dropped, units, ...).
+    segment : ndarray of int, shape (N,), or None
+        For a replayed log with gaps: the index (0, 1, ...) of the stretch between gaps each
+        row belongs to. At a gap the observer restarts (it is reset at the first row after
+        the gap, as at row 0), so every segment is an observer run of its own and its first
+        ``settle`` seconds hold the observer's start transient (:meth:`segments`). None:
+        one segment (no gap).
     """
 
     observer: str
@@ -74,6 +80,7 @@ class ObserverRun:
     method: str = "batch"
     elapsed_s: float = float("nan")
     notes: list[str] = field(default_factory=list)
+    segment: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -99,6 +106,46 @@ class ObserverRun:
     def samples_per_s(self) -> float:
         return self.n_samples / self.elapsed_s if self.elapsed_s > 0 else float("inf")
 
+    @property
+    def restarts(self) -> np.ndarray:
+        """Rows at which the observer restarted after a gap (row 0 not included)."""
+        if self.segment is None:
+            return np.zeros(0, dtype=int)
+        return np.flatnonzero(np.diff(self.segment)) + 1
+
+    def segments(self) -> list[ObserverRun]:
+        """The run cut at its restarts: one run per stretch between gaps, each starting
+        with the observer's reset (``[self]`` without gaps).
+
+        Returns
+        -------
+        list of ObserverRun
+            In time order; each has ``segment`` None, the force/cond/damped rows of its
+            stretch and this run's gains, gaps, dt_median, method and notes.
+
+        Raises
+        ------
+        None
+        """
+        import dataclasses
+
+        cuts = self.restarts
+        if not cuts.size:
+            return [self]
+        edges = [0, *cuts.tolist(), self.n_samples]
+
+        def part(a: int, b: int) -> ObserverRun:
+            def cut(x: np.ndarray | None) -> np.ndarray | None:
+                return None if x is None else x[a:b]
+
+            return dataclasses.replace(
+                self, t=self.t[a:b], tau_d=self.tau_d[a:b], tau_ext=self.tau_ext[a:b],
+                velocity=self.velocity[a:b], force=cut(self.force), cond=cut(self.cond),
+                damped=cut(self.damped), segment=None,
+            )  # fmt: skip
+
+        return [part(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+
     def to_frame(self, *, tau_ext: bool = True, velocity: bool | None = None):
         """The run as a table, one row per sample.
 
@@ -113,7 +160,9 @@ class ObserverRun:
         -------
         pandas.DataFrame
             ``t``, ``tau_d1..n``, ``v1..n``, ``tau_ext1..n``, and with contact output
-            ``fx, fy, fz`` (N; with a wrench also ``mx, my, mz``, N m) and ``cond``.
+            ``fx, fy, fz`` (N; with a wrench also ``mx, my, mz``, N m) and ``cond``; for a
+            log with gaps last ``segment`` (:attr:`segment`: the observer restarted where
+            it changes).
         """
         import pandas as pd
 
@@ -128,6 +177,8 @@ class ObserverRun:
             for i, c in enumerate(_force_columns(self.force.shape[1])):
                 cols[c] = self.force[:, i]
             cols["cond"] = self.cond
+        if self.segment is not None:
+            cols["segment"] = self.segment
         return pd.DataFrame(cols)
 
     def write(self, path: str | os.PathLike[str]) -> Path:

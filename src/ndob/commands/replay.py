@@ -177,8 +177,8 @@ def run(args: argparse.Namespace) -> int:
                           chunk_rows=args.chunk_rows if streamed else None)  # fmt: skip
     res = done.result
     for w in caught:
-        if issubclass(w.category, LogGapWarning):
-            print(f"ndob replay: note: {w.message}", file=sys.stderr)
+        if issubclass(w.category, LogGapWarning):  # the gap note of res.notes says more
+            continue
         elif str(w.message) in res.notes:  # printed with the notes below
             continue
         else:  # pragma: no cover - passed through
@@ -195,6 +195,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _report(args: argparse.Namespace, summary: dict, timing, gaps, log_notes) -> int:
     """Print the summary (JSON, or the lines below) of either replay path."""
+    from .._gaps import GAP_FACTOR
     from .._json import dumps
 
     summary["out"] = args.out
@@ -216,9 +217,9 @@ def _report(args: argparse.Namespace, summary: dict, timing, gaps, log_notes) ->
         print(f"  {line}")
     if gaps:
         print(
-            f"  {len(gaps)} gap(s) longer than 5 x the median dt, first: {gaps[0]}; the "
-            "observer runs across them, so the estimate just after each holds a start "
-            "transient (`ndob detect` and `ndob calibrate` treat a gap as a log start)"
+            f"  {len(gaps)} gap(s) longer than {GAP_FACTOR:g} x the median dt, first: "
+            f"{gaps[0]}; the observer restarted after each (a log start; the 'segment' "
+            "column counts them), so its start transient follows each gap"
         )
     if "max_force_N" in summary:
         print(

@@ -14,6 +14,16 @@ rounding.
 Row k is the sample at t_k with the torque applied from t_k to t_{k+1} (zero-order hold):
 the observer is reset at row 0 and, for each later row k, stepped with
 ``(q_k, tau_{k-1}, dt = t_k - t_{k-1})``.
+
+A gap (a step longer than ``gap_factor`` x the median dt, :func:`ndob._gaps.gap_rows`) is a
+log start: nothing is known about the robot while it lasts, so the observer is not stepped
+across it but reset at the first row after it, as at row 0, and the rows from there to the
+next gap are replayed as a log of their own (in blocks whose boundaries are multiples of the
+batch segment length from the segment's first row, so that streamed and whole replays still
+agree). The estimates mark the segments (:attr:`ndob.ObserverRun.segment`, the ``segment``
+column of the output of a log with gaps) and a note names each gap. A consumer's ``settle``
+(the seconds of the observer's start transient it skips, e.g. ``ndob detect --settle``)
+applies after every restart, not only at row 0.
 """
 
 from __future__ import annotations
@@ -86,12 +96,12 @@ def find_gaps(t: np.ndarray, gap_factor: float, warn: bool) -> tuple[list[Gap], 
     ------
     None
     """
+    from .._gaps import gap_rows
+
     dt = np.diff(t)
     dt_median = float(np.median(dt))
-    gaps = [
-        Gap(int(i) + 1, float(t[i]), float(t[i + 1]), float(dt[i]))
-        for i in np.flatnonzero(dt > gap_factor * dt_median)
-    ]
+    gaps = [Gap(int(k), float(t[k - 1]), float(t[k]), float(dt[k - 1]))
+            for k in gap_rows(t, gap_factor)]  # fmt: skip
     if gaps and warn:
         shown = "; ".join(str(g) for g in gaps[:3]) + (" ..." if len(gaps) > 3 else "")
         warnings.warn(
@@ -196,12 +206,12 @@ def run_replay(
             return contact_series(model, q, tau_ext, contact.cond_max, run.chunk,
                                 contact.wrench, contact.frame, expressed_in)  # fmt: skip
 
-    engine = _Engine(obs, run, solve, sink)
+    engine = _Engine(obs, run, solve, sink, [g.row for g in gaps], dt_median)
     with sink:
         for block in rows.blocks():
             engine.feed(block, whole=rows.whole)
         engine.finish()
-        notes = engine.notes(run.warn)
+        notes = [*_gap_notes(gaps, run.gap_factor, dt_median), *engine.notes(run.warn)]
         used = dict(record) | {k: compact_gain(v) for k, v in obs.gains.items()}
         result = sink.result(obs=obs, model=model, gains=used, gaps=gaps, dt_median=dt_median,
                              notes=notes, log_notes=rows.notes, method=engine.method,
@@ -210,61 +220,81 @@ def run_replay(
 
 
 class _Engine:
-    """The observer over the replayed rows, block by block, carrying the last row."""
+    """The observer over the replayed rows, block by block, carrying the last row; reset
+    at the first row after every gap (``cuts``: those rows)."""
 
-    def __init__(self, obs, run: RunOptions, solve, sink) -> None:
+    def __init__(self, obs, run: RunOptions, solve, sink, cuts: list[int], dt: float) -> None:
         self.obs, self.method, self.chunk, self.solve, self.sink = (
             obs, run.method, run.chunk, solve, sink)  # fmt: skip
-        self.carry: LogData | None = None
-        self.buffer: LogData | None = None
+        self.cuts, self.dt = list(cuts), dt
+        self.carry: LogData | None = None  # the last replayed row of the current segment
+        self.buffer: LogData | None = None  # the rows from self.rows to self.seen
         self.seen = 0
         self.started = False
         self.rows = 0
+        self.segment = 0  # index of the current segment; it starts at row self.seg_start
+        self.seg_start = 0
         self.elapsed = 0.0
         self.ranks: list[np.ndarray] = []
         self.contact_kind: tuple[int, str | None, str] | None = None
 
     def feed(self, data: LogData, whole: bool = False) -> None:
-        """Take the next rows; replay up to the last batch-segment boundary (all of them
-        for a log held whole, at :meth:`finish`)."""
+        """Take the next rows; replay each segment ended by a gap in them, then up to the
+        last batch-segment boundary of the current segment (all of them for a log held
+        whole, at :meth:`finish`)."""
         if len(data.t) == 0:
             return
         self.buffer = data if self.buffer is None else self.buffer.then(data)
-        first = self.seen  # index of the buffer's first row
         self.seen += len(data.t)
-        if whole:
-            return
-        end = (self.seen - 1) // self.chunk * self.chunk  # last boundary in the buffer
-        if end <= max(first - 1, 0) or end < 1:
-            return
-        take = end - first + 1
-        head = self.buffer.rows(0, take)
-        rest = len(self.buffer.t) - take
-        self.buffer = self.buffer.rows(take, len(self.buffer.t)) if rest else None
-        self._block(head)
+        if not whole:
+            self._drain(final=False)
 
     def finish(self) -> None:
-        if self.buffer is not None:
-            self._block(self.buffer)
-            self.buffer = None
+        self._drain(final=True)
         if not self.started:  # pragma: no cover - the sources refuse logs of < 2 rows
             from ..errors import LogFormatError
 
             raise LogFormatError("log: expected at least 2 rows (samples) to replay")
 
+    def _drain(self, final: bool) -> None:
+        while self.buffer is not None:
+            cut = self.cuts[self.segment] if self.segment < len(self.cuts) else None
+            if cut is not None and cut <= self.seen:  # the segment ends in the buffer
+                self._take(cut - self.rows)
+                self.carry, self.segment, self.seg_start = None, self.segment + 1, cut
+                continue
+            if final:
+                self._take(len(self.buffer.t))
+                return
+            # the last batch-segment boundary in the buffer, counted from the segment start
+            end = self.seg_start + (self.seen - 1 - self.seg_start) // self.chunk * self.chunk
+            if end < self.rows or end <= self.seg_start:
+                return
+            self._take(end - self.rows + 1)
+            return
+
+    def _take(self, count: int) -> None:
+        """Replay the buffer's first ``count`` rows (after the carried row)."""
+        assert self.buffer is not None
+        rest = len(self.buffer.t) - count
+        head = self.buffer if not rest else self.buffer.rows(0, count)
+        self.buffer = self.buffer.rows(count, len(self.buffer.t)) if rest else None
+        if count:
+            self._block(head)
+
     def _block(self, rows: LogData) -> None:
         block = rows if self.carry is None else self.carry.then(rows)
-        if len(block.t) < 2:
-            self.carry = block
-            return
-        self._replay(block)
+        self._replay(block, resume=self.carry is not None)
         self.carry = block.row(-1)
 
-    def _replay(self, block: LogData) -> None:
+    def _replay(self, block: LogData, resume: bool) -> None:
         start = time.perf_counter()
-        resume = self.started
         skip = 1 if resume else 0
         first = self.rows - skip  # the log row of the block's first row
+        single = len(block.t) == 1  # a segment of one row (between two gaps): its reset
+        if single:  # row 0 of a run is its reset, whatever follows: run it on a copy
+            block = block.then(block)
+            block.t[1] = block.t[0] + self.dt
         try:
             run = self.obs.run(block.t, block.q, block.tau, block.dq, method=self.method,
                                chunk=self.chunk, resume=resume)  # fmt: skip
@@ -272,11 +302,12 @@ class _Engine:
             if exc.row is None:
                 raise
             _raise_non_finite(block, exc.row, first)
-        t = block.t[skip:]
-        tau_ext = run.tau_ext[skip:]
+        stop = 1 if single else len(block.t)
+        t = block.t[skip:stop]
+        tau_ext = run.tau_ext[skip:stop]
         series = None
         if self.solve is not None:
-            series = self.solve(block.q[skip:], tau_ext)
+            series = self.solve(block.q[skip:stop], tau_ext)
             if not np.isfinite(series.values).all():
                 row = int(np.argmax(~np.isfinite(series.values).all(axis=1)))
                 _raise_non_finite(block, row + skip, first)
@@ -285,9 +316,10 @@ class _Engine:
         self.elapsed += time.perf_counter() - start
         self.method = run.method
         self.started = True
-        part = run if not skip else ObserverRun(
-            observer=run.observer, model=run.model, t=t, tau_d=run.tau_d[skip:],
-            tau_ext=tau_ext, velocity=run.velocity[skip:],
+        segment = np.full(len(t), self.segment, dtype=np.int64) if self.cuts else None
+        part = run if not (skip or single or self.cuts) else ObserverRun(
+            observer=run.observer, model=run.model, t=t, tau_d=run.tau_d[skip:stop],
+            tau_ext=tau_ext, velocity=run.velocity[skip:stop], segment=segment,
         )  # fmt: skip
         self.sink.add(part, series)
         self.rows += len(t)
@@ -306,6 +338,20 @@ class _Engine:
         if warn and 2 * int(np.count_nonzero(rank == 0)) > len(rank):
             warnings.warn(note, UserWarning, stacklevel=4)
         return [note]
+
+
+def _gap_notes(gaps: list[Gap], factor: float, dt_median: float) -> list[str]:
+    """The note naming the gaps, at which the observer restarted (none without gaps)."""
+    if not gaps:
+        return []
+    more = f"; and {len(gaps) - 3} more" if len(gaps) > 3 else ""
+    shown = "; ".join(str(g) for g in gaps[:3]) + more
+    return [
+        f"{len(gaps)} gap(s) longer than {factor:g} x the median dt ({dt_median:.6g} s): "
+        f"{shown}; the observer restarted at each (reset at the first row after the gap, as "
+        "at row 0, column 'segment'), so the estimate there carries no transient of a step "
+        "across the gap, and the observer's start transient follows each restart"
+    ]
 
 
 def _raise_non_finite(block: LogData, row: int, first_row: int) -> None:

@@ -18,6 +18,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from .._gaps import GAP_FACTOR
 from ..contact import DEFAULT_COND_MAX, check_cond_max
 from ..errors import InputError
 from ..io.torque import TORQUE_CONVENTIONS
@@ -210,7 +211,8 @@ class RunOptions:
         The observer's batch form where it has one (auto), only that (batch), or stepping
         the observer class (step).
     gap_factor : float
-        Steps longer than this times the median dt are reported as gaps (5).
+        Steps longer than this times the median dt are gaps (5, :data:`ndob._gaps.GAP_FACTOR`):
+        the observer restarts after each, as at a log start.
     chunk : int
         Samples per batch segment (bounds the memory: ~ chunk n^2 doubles a few times).
     warn : bool
@@ -224,7 +226,7 @@ class RunOptions:
     """
 
     method: str = "auto"
-    gap_factor: float = 5.0
+    gap_factor: float = GAP_FACTOR
     chunk: int = 2048
     warn: bool = True
 
@@ -326,7 +328,10 @@ OPTION_DOCS: dict[str, tuple[str, str]] = {
     "keep_repeated": ("bool", "Keep repeated/stale rows instead of dropping them (False)."),
     "resample": ("float, optional", "Hz: resample to a uniform grid after cleaning."),
     "method": ("str", "'auto', 'batch' or 'step'."),
-    "gap_factor": ("float", "Steps longer than this x the median dt are gaps (5)."),
+    "gap_factor": (
+        "float",
+        "Steps longer than this x the median dt are gaps (5): the observer restarts after each.",
+    ),
     "chunk": ("int", "Samples per batch segment (2048)."),
     "warn": ("bool", "Issue gaps, log notes and an undetermined force as warnings (True)."),
 }  # fmt: skip

@@ -107,11 +107,12 @@ class MemorySink:
                 return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
 
             force, cond, damped = cat_s("values"), cat_s("cond"), cat_s("damped")
+        segment = cat("segment") if p[0].segment is not None else None
         return ObserverRun(
             observer=p[0].observer, model=p[0].model, t=cat("t"), tau_d=cat("tau_d"),
             tau_ext=cat("tau_ext"), velocity=cat("velocity"), force=force, cond=cond,
             damped=damped, gains=gains, gaps=list(gaps), dt_median=dt_median, method=method,
-            elapsed_s=elapsed, notes=list(notes),
+            elapsed_s=elapsed, notes=list(notes), segment=segment,
         )  # fmt: skip
 
 
