@@ -96,7 +96,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--settle",
         type=float,
         default=0.5,
-        help="s ignored at the start of every log while the observer converges (0.5)",
+        help="s ignored at the start of every log and after every gap in it (where the "
+        "observer restarts) while the observer converges (0.5)",
     )
     d.add_argument("--no-speed", action="store_true", help="learned: constant envelope only")
     d.add_argument("--save-thresholds", help="write the thresholds used as JSON")
@@ -190,30 +191,22 @@ def _calibration(spec: str) -> tuple[Any, dict | None]:
 
 def _replay(log: str, model, args: argparse.Namespace, notes: list[str] | None = None):
     """The observer over one log, read with the log options (--columns, --torque, ...):
-    the replay of `ndob replay` with these options (:func:`ndob.pipeline.run_replay`), one
-    run per segment between gaps (each gap is a log start, :mod:`ndob._gaps`)."""
-    from .._gaps import gap_text, segment_slices
+    the replay of `ndob replay` with these options (:func:`ndob.pipeline.run_replay`),
+    which restarts the observer after every gap (a log start); one run per segment between
+    gaps (:meth:`ndob.ObserverRun.segments`, those of fewer than 3 rows left out)."""
+    from .._gaps import gap_text
     from ..pipeline import ContactOptions, LogOptions, MemorySink, RunOptions, run_replay
 
     spec, _, _, _ = replay_options(args)
     frame = load_log(argparse.Namespace(**{**vars(args), "log": log}), model, n=model.n).frame
-    t = frame["t"].to_numpy(dtype=float)
-    text = gap_text(t, os.path.basename(log))
-    if text and notes is not None:
-        notes.append(text)
-    parts = [frame.iloc[s].reset_index(drop=True) for s in segment_slices(t)]
-    parts = [p for p in parts if len(p) >= 3] or [frame]
     contact = ContactOptions(contact=hasattr(model, "jacobian"))
-    # the parts are read, mapped and cleaned already: replayed as they are
+    # the log is read, mapped and cleaned already: replayed as it is
     as_read = LogOptions(keep_repeated=True)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
-            return [
-                run_replay(p, model, spec, as_read, contact, RunOptions(warn=False),
-                           MemorySink()).result  # fmt: skip
-                for p in parts
-            ]
+            res = run_replay(frame, model, spec, as_read, contact, RunOptions(warn=False),
+                             MemorySink()).result  # fmt: skip
         except InputError as exc:
             if "no gain" not in str(exc):
                 raise
@@ -222,6 +215,10 @@ def _replay(log: str, model, args: argparse.Namespace, notes: list[str] | None =
                 f"FREE.csv --model {args.model} --out cal.json`) and pass --model cal.json: it "
                 "carries gains and thresholds chosen from the data"
             ) from None
+    text = gap_text(res.t, os.path.basename(log)) if res.gaps else None
+    if text and notes is not None:
+        notes.append(text)
+    return [p for p in res.segments() if p.n_samples >= 3] or [res]
 
 
 def _thresholds(args: argparse.Namespace, model, stored: dict | None, notes: list[str]):
