@@ -13,8 +13,14 @@ The log (a DataFrame, a mapping of columns, a CSV/Parquet path or a ROS bag) hol
 ``q1..qn``, ``tau1..taun`` and, for the observers that need a measured velocity,
 ``dq1..dqn`` (or columns mapped onto them). Row k is the sample at t_k with the torque
 applied from t_k to t_{k+1} (zero-order hold); repeated timestamps and stale rows are
-dropped with a note unless ``keep_repeated=True``; every step uses its own dt, and a step
-longer than ``gap_factor`` (5) times the median dt is reported as a gap.
+dropped with a note unless ``keep_repeated=True``; every step uses its own dt. A step
+longer than ``gap_factor`` (5) times the median dt is a gap, treated as a log start: the
+observer restarts at the first row after it (reset as at row 0), the rows carry the index of
+their segment between gaps (:attr:`ndob.ObserverRun.segment`, a ``segment`` column in the
+file; absent for a log without gaps) and a note names each gap. A consumer that skips the
+observer's start transient (``settle`` seconds) skips it after every restart too
+(:meth:`ndob.ObserverRun.segments`). ``resample=`` refuses a log with gaps (a uniform grid
+would invent the rows inside them), as ``--resample`` does.
 """
 
 from __future__ import annotations
@@ -93,8 +99,9 @@ def replay(
     -------
     ObserverRun
         t, tau_d, tau_ext, velocity, the force or wrench with cond(J); ``notes`` says what
-        was done to the log (first) and about the force (rows undetermined), ``gaps`` the
-        long steps, ``gains`` the gains used and their source.
+        was done to the log (first), the gaps (where the observer restarted) and about the
+        force (rows undetermined), ``gaps`` the long steps, ``segment`` the segment of each
+        row for a log with gaps (else None), ``gains`` the gains used and their source.
 
     Raises
     ------

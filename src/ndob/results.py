@@ -48,7 +48,8 @@ class ObserverRun:
     gains : dict
         The gains used, by name.
     gaps : list
-        Steps longer than gap_factor x the median dt.
+        Steps longer than gap_factor x the median dt (a replay restarts the observer after
+        each: :attr:`segment`).
     dt_median : float
         The median time step, s.
     method : str

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._gaps import GAP_FACTOR
 from ..errors import InputError, ShapeError
 from .logs import LogData
 from .tables import note
@@ -48,7 +49,7 @@ __all__ = [
 ]
 
 _TIE = 1e-6  # dt below this fraction of the median dt is a repeated timestamp
-_GAP = 5.0  # dt above this multiple of the median dt is a gap
+_GAP = GAP_FACTOR  # dt above this multiple of the median dt is a gap (:mod:`ndob._gaps`)
 _STILL = 0.05  # rad/s: below this RMS joint speed the q/dq comparison measures noise only
 
 
