@@ -45,7 +45,8 @@ __all__ = ["Gap", "LogGapWarning", "Replayed", "contact_series", "find_gaps", "r
 
 
 class LogGapWarning(UserWarning):
-    """A log has steps much longer than its median sampling period."""
+    """A log has steps much longer than its median sampling period (gaps: the observer
+    restarts after each)."""
 
 
 @dataclass(frozen=True)
@@ -106,7 +107,7 @@ def find_gaps(t: np.ndarray, gap_factor: float, warn: bool) -> tuple[list[Gap], 
         shown = "; ".join(str(g) for g in gaps[:3]) + (" ..." if len(gaps) > 3 else "")
         warnings.warn(
             f"log has {len(gaps)} step(s) longer than {gap_factor:g} x the median dt "
-            f"({dt_median:.6g} s): {shown}",
+            f"({dt_median:.6g} s): {shown}; the observer restarts after each (a log start)",
             LogGapWarning,
             stacklevel=4,
         )
