@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from .calibration import CalibrationResult, calibrate
 from .contact import Contact, ContactLocation, contact_force, contact_forces, localize_contact
+from .dask_fleet import FleetResult, fleet
 from .detection import CollisionDetector, DetectionResult, DetectionThresholds, load_thresholds
 from .errors import (
     GainError,
@@ -72,6 +73,8 @@ __all__ = [
     "calibrate",
     "Contact",
     "ContactLocation",
+    "FleetResult",
+    "fleet",
     "LogGapWarning",
     "ObserverRun",
     "make_observer",

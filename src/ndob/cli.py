@@ -17,7 +17,9 @@ from collections.abc import Sequence
 from .commands import optional_module
 from .errors import NdobError
 
-COMMANDS = ("tune", "reproduce", "replay", "validate", "convert", "calibrate", "detect", "excite")
+COMMANDS = (
+    "tune", "reproduce", "replay", "validate", "convert", "calibrate", "detect", "excite", "fleet",
+)  # fmt: skip
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1,0 +1,833 @@
+"""Many logs at once on Dask (dask.distributed): :func:`fleet` and ``ndob fleet``.
+
+A manifest (CSV, one row per log) names each log, its model and its observer, and
+optionally any log, model, gain or threshold option of ``ndob replay``/``ndob detect`` by its
+long name with underscores (``columns``, ``torque``, ``torque_scale``, ``gain``,
+``threshold``, ...). Every log is replayed and run through the collision detector on a
+Dask worker with the library functions the two commands use (:func:`ndob.io.read_log`,
+:func:`ndob.io.clean_log`, :func:`ndob.replay`, :class:`ndob.CollisionDetector`), so each
+log's estimates and events equal those of ``ndob replay`` and ``ndob detect`` on it alone.
+
+Outputs in ``out``: ``estimates/<key>.parquet`` per log (``<key>``: the log's path in the
+manifest without its suffix, or its file stem for a path outside the manifest's
+directory) with a ``<key>.json`` record beside it (the summary row, the events and the
+fingerprint of the inputs: written together with the Parquet file, all or none),
+``summary.csv`` (one row per log) and ``events.csv`` (every event, with a ``log`` column).
+A log that cannot be read or replayed is a row with status ``error`` and its message;
+the others finish. A worker lost mid-run is handled by the scheduler, which runs its
+tasks again elsewhere. ``resume=True`` skips the logs whose outputs are complete and
+match their inputs.
+
+Paths in the manifest are relative to the manifest's directory and are resolved on the
+client, before the work is sent: on a cluster, the logs, the models and ``out`` must be
+reachable under the same absolute paths from every worker (a shared file system).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+import warnings
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError, MissingDependencyError, NdobError
+
+__all__ = ["FleetResult", "LogTask", "fleet", "read_manifest", "run_log", "start_client"]
+
+#: the manifest's required columns
+REQUIRED = ("log", "model", "observer")
+
+_FLAG_TRUE = {"1", "true", "yes", "y", "on"}
+_FLAG_FALSE = {"", "0", "false", "no", "n", "off"}
+
+
+def _text(value: str) -> str:
+    return value
+
+
+def _float(value: str) -> float:
+    try:
+        return float(value)
+    except ValueError:
+        raise InputError(f"expected a number, got {value!r}") from None
+
+
+def _floats(value: str):
+    import argparse
+
+    from .commands._common import floats, one_or_many
+
+    try:
+        return one_or_many(floats(value))
+    except argparse.ArgumentTypeError as exc:
+        raise InputError(str(exc)) from None
+
+
+def _flag(value: str) -> bool:
+    v = value.strip().lower()
+    if v in _FLAG_TRUE:
+        return True
+    if v in _FLAG_FALSE:
+        return False
+    raise InputError(f"expected true or false, got {value!r}")
+
+
+def _choice(*allowed: str) -> Callable[[str], str]:
+    def parse(value: str) -> str:
+        if value not in allowed:
+            raise InputError(f"expected one of {list(allowed)}, got {value!r}")
+        return value
+
+    return parse
+
+
+def _gains(value: str) -> dict[str, object]:
+    from .commands._common import named_gains
+
+    return named_gains(value.split())
+
+
+#: the options a manifest row may give (CLI long names with underscores) and their parsers
+OPTIONS: dict[str, Callable[[str], Any]] = {
+    # log reading (as `ndob replay`, see docs/logs.md)
+    "columns": _text,
+    "angle_unit": _choice("rad", "deg"),
+    "time_unit": _choice("s", "ms", "us", "ns"),
+    "torque_scale": _floats,
+    "torque_offset": _floats,
+    "no_header": _flag,
+    "topic": _text,
+    "torque": _choice("held", "sampled"),
+    "keep_repeated": _flag,
+    "resample": _float,
+    # URDF model options
+    "ee_frame": _text,
+    "locked_joints": _text,
+    "friction": _choice("none", "urdf"),
+    # observer and gains
+    "modified": _flag,
+    "beta": _float,
+    "alpha_v": _float,
+    "y": _floats,
+    "a_v": _floats,
+    "gain": _floats,
+    "gains": _gains,
+    # detection (as `ndob detect`)
+    "threshold": _floats,
+    "low_ratio": _float,
+    "min_duration": _float,
+    "isolation_dwell": _float,
+    "isolation_window": _float,
+    "isolation_ratio": _float,
+    "smoothing": _float,
+    "settle": _float,
+}
+
+#: `ndob detect`'s defaults for the detection options
+_DETECT_DEFAULTS = {
+    "low_ratio": 0.5,
+    "isolation_dwell": 0.0,
+    "isolation_window": 0.0,
+    "isolation_ratio": 0.15,
+    "settle": 0.5,
+}
+
+
+@dataclass(frozen=True)
+class LogTask:
+    """One log's work, with every path absolute (resolved on the client).
+
+    Attributes
+    ----------
+    log : the log's path as written in the manifest (the ``log`` column of the outputs)
+    path : its absolute path
+    model : built-in model name, or the absolute path of a URDF or CAL.json
+    observer : registry name of the observer
+    options : the row's other options as text cells (parsed on the worker by :data:`OPTIONS`)
+    estimates : absolute path of the estimates' Parquet file
+    record : absolute path of the JSON record written beside it
+    """
+
+    log: str
+    path: str
+    model: str
+    observer: str
+    options: Mapping[str, str]
+    estimates: str
+    record: str
+
+    def fingerprint(self) -> dict[str, Any]:
+        """What the outputs depend on: the task and the size and modification time of the
+        log and of the model file (a resumed run redoes a log when any of them changed)."""
+        return {
+            "log": self.log,
+            "path": self.path,
+            "log_stat": _stat(self.path),
+            "model": self.model,
+            "model_stat": _stat(self.model) if os.path.sep in self.model else None,
+            "observer": self.observer,
+            "options": dict(sorted(self.options.items())),
+        }
+
+
+def _stat(path: str) -> list[int] | None:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return [int(st.st_size), int(st.st_mtime_ns)]
+
+
+# --------------------------------------------------------------------------------------
+# The manifest
+# --------------------------------------------------------------------------------------
+
+
+def read_manifest(manifest: Any, out: str | os.PathLike[str]) -> list[LogTask]:
+    """The tasks of a manifest, paths resolved.
+
+    Parameters
+    ----------
+    manifest : str, path or pandas.DataFrame
+        A CSV file with the columns ``log``, ``model``, ``observer`` and optionally any of
+        :data:`OPTIONS` (an empty cell: the option's default), or a DataFrame of them (its
+        relative paths are then relative to the current directory).
+    out : str or path
+        The output directory; the estimates go to ``out/estimates``.
+
+    Returns
+    -------
+    list of LogTask
+        One per row, in the manifest's order.
+
+    Raises
+    ------
+    InputError
+        The manifest does not exist or cannot be read, lacks a required column, has an
+        unknown column, an empty log/model/observer cell, or names one log twice, or two
+        logs would write the same estimates file.
+    """
+    import pandas as pd
+
+    if isinstance(manifest, pd.DataFrame):
+        table, base = manifest.astype(str), Path.cwd()
+        table = table.where(manifest.notna(), "")
+        name = "manifest"
+    else:
+        path = Path(os.fspath(manifest))
+        name = os.fspath(manifest)
+        if not path.is_file():
+            raise InputError(f"manifest {name!r}: no such file")
+        try:
+            table = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
+        except (OSError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+            raise InputError(f"manifest {name!r}: cannot be read as CSV ({exc})") from None
+        except pd.errors.EmptyDataError:
+            raise InputError(f"manifest {name!r}: the file is empty") from None
+        base = path.resolve().parent
+    table.columns = [str(c).strip() for c in table.columns]
+    missing = [c for c in REQUIRED if c not in table.columns]
+    if missing:
+        raise InputError(
+            f"{name}: expected the columns {list(REQUIRED)} (and options), missing {missing}; "
+            f"got {list(table.columns)}"
+        )
+    unknown = [c for c in table.columns if c not in REQUIRED and c not in OPTIONS]
+    if unknown:
+        raise InputError(
+            f"{name}: unknown column(s) {unknown}; the options are the long names of "
+            f"`ndob replay`/`ndob detect` with underscores: {sorted(OPTIONS)}"
+        )
+    if table.empty:
+        raise InputError(f"{name}: no logs (the manifest has a header and no rows)")
+    est = Path(os.path.abspath(os.fspath(out))) / "estimates"
+    tasks: list[LogTask] = []
+    seen: dict[str, int] = {}
+    keys: dict[str, str] = {}
+    for i, row in enumerate(table.to_dict(orient="records"), start=2):
+        cells = {k: str(v).strip() for k, v in row.items()}
+        for c in REQUIRED:
+            if not cells[c]:
+                raise InputError(f"{name}, line {i}: the {c!r} cell is empty")
+        log = cells["log"]
+        if log in seen:
+            raise InputError(f"{name}, line {i}: log {log!r} is also on line {seen[log]}")
+        seen[log] = i
+        key = _key(log)
+        if key in keys:
+            raise InputError(
+                f"{name}, line {i}: logs {keys[key]!r} and {log!r} would both write "
+                f"estimates/{key}.parquet; give them distinct file names"
+            )
+        keys[key] = log
+        options = {k: v for k, v in cells.items() if k not in REQUIRED and v != ""}
+        tasks.append(
+            LogTask(
+                log=log,
+                path=str((base / log).resolve()),
+                model=_model_spec(cells["model"], base),
+                observer=cells["observer"],
+                options=options,
+                estimates=str(est / f"{key}.parquet"),
+                record=str(est / f"{key}.json"),
+            )
+        )
+    return tasks
+
+
+def _key(log: str) -> str:
+    """The name of a log's outputs: its relative path without the suffix (folders kept),
+    or its stem for an absolute path or one that leaves the manifest's directory."""
+    p = Path(log)
+    parts = p.with_suffix("").parts
+    if p.is_absolute() or ".." in parts or not parts:
+        return p.stem
+    return "/".join(parts)
+
+
+def _model_spec(spec: str, base: Path) -> str:
+    """A model cell: a built-in name as given, a file (URDF, CAL.json) made absolute."""
+    if spec.lower().endswith((".urdf", ".json", ".xml")) or os.path.sep in spec:
+        return str((base / spec).resolve())
+    return spec
+
+
+# --------------------------------------------------------------------------------------
+# One log (on a worker)
+# --------------------------------------------------------------------------------------
+
+
+def run_log(task: LogTask) -> dict[str, Any]:
+    """Replay and detection of one log; writes its estimates and record (all or none).
+
+    BLAS runs on one thread inside (the workers are the parallelism). Any
+    :class:`ndob.NdobError` or OS error is returned as an error record, not raised.
+
+    Parameters
+    ----------
+    task : LogTask
+        The log, its model, observer and options, and where to write.
+
+    Returns
+    -------
+    dict
+        The record: ``summary`` (the summary row: log, rows, duration_s, dt_median_s,
+        events, false_tau_rms1..n in N m, max_force_N, wall_s, status, error, notes),
+        ``events`` (the events table as ``columns`` and ``data``) and ``fingerprint``.
+
+    Raises
+    ------
+    Exception
+        Only errors that are not ndob's or the file system's (a bug, MemoryError).
+    """
+    from threadpoolctl import threadpool_limits
+
+    start = time.perf_counter()
+    with threadpool_limits(limits=1):
+        try:
+            summary, events = _replay_and_detect(task)
+        except (NdobError, OSError) as exc:
+            msg = str(exc) if isinstance(exc, NdobError) else f"{exc.strerror or exc}"
+            if isinstance(exc, OSError) and getattr(exc, "filename", None):
+                msg += f" ({exc.filename})"
+            summary = {"log": task.log, "status": "error", "error": msg}
+            summary["wall_s"] = time.perf_counter() - start
+            return {"summary": summary, "events": None, "fingerprint": task.fingerprint()}
+    summary["wall_s"] = time.perf_counter() - start
+    record = {"summary": summary, "events": events, "fingerprint": task.fingerprint()}
+    return record
+
+
+def _options(task: LogTask) -> dict[str, Any]:
+    parsed: dict[str, Any] = {}
+    for k, v in task.options.items():
+        try:
+            parsed[k] = OPTIONS[k](v)
+        except InputError as exc:
+            raise InputError(f"option {k}: {exc}") from None
+    return parsed
+
+
+def _load_model(task: LogTask, opts: dict[str, Any]):
+    """(model, the 'detection' mapping of a CAL.json or None), as `ndob detect` reads --model
+    (and `ndob replay` with the URDF options)."""
+    from .commands._common import load_cli_model
+
+    kwargs: dict[str, Any] = {}
+    if "ee_frame" in opts:
+        kwargs["ee_frame"] = opts["ee_frame"]
+    if "locked_joints" in opts:
+        kwargs["locked_joints"] = tuple(
+            j.strip() for j in opts["locked_joints"].split(",") if j.strip()
+        )
+    if "friction" in opts:
+        kwargs["friction"] = None if opts["friction"] == "none" else "urdf"
+    spec = task.model
+    stored = None
+    if spec.lower().endswith(".json"):
+        try:
+            cal = json.loads(Path(spec).read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise InputError(f"model: calibration file {spec!r} does not exist") from None
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise InputError(f"model: could not read {spec!r} as JSON ({exc})") from None
+        if not isinstance(cal, dict):
+            raise InputError(f"model: {spec!r} must hold a JSON object")
+        stored = cal.get("detection")
+        if "format" not in cal:  # {"model": NAME_OR_URDF, "detection": {...}}
+            inner = cal.get("model")
+            if not isinstance(inner, str):
+                raise InputError(
+                    f"model: {spec!r} is neither a calibration file (`ndob calibrate --out`) "
+                    "nor names a model (expected a 'model' entry)"
+                )
+            if not os.path.isabs(inner) and inner.lower().endswith(".urdf"):
+                inner = os.path.join(os.path.dirname(spec), inner)
+            spec = inner
+    try:
+        return load_cli_model(spec, **kwargs), stored
+    except TypeError as exc:
+        raise InputError(
+            f"ee_frame/friction/locked_joints apply to URDF models; {task.model!r} does not "
+            f"take them ({exc})"
+        ) from exc
+
+
+def _read(task: LogTask, opts: dict[str, Any], model) -> tuple[Any, list[str]]:
+    """The log frame as `ndob replay` reads it with the same options, and the notes."""
+    from .io import clean_log, read_bag, read_log, resample, to_held
+    from .io.rosbag import is_bag
+    from .io.tables import LogNoteWarning
+
+    notes: list[str] = []
+    table = {k: opts.get(k) for k in ("angle_unit", "time_unit", "torque_scale", "torque_offset")}
+    mapped = opts.get("columns") is not None or any(v is not None for v in table.values())
+    no_header = opts.get("no_header", False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LogNoteWarning)  # collected in notes
+        if is_bag(task.path):
+            if mapped or no_header:
+                raise InputError("columns, units and no_header apply to CSV/Parquet logs")
+            frame = read_bag(task.path, opts.get("topic", "/joint_states"), None, model=model,
+                             notes=notes)  # fmt: skip
+        elif mapped or no_header:
+            frame = read_log(task.path, opts.get("columns"), n=model.n,
+                             header=False if no_header else None, notes=notes, **table)  # fmt: skip
+        else:
+            frame = read_log(task.path, notes=notes)
+        if not opts.get("keep_repeated", False):
+            frame = clean_log(frame, notes=notes)
+        if opts.get("torque", "held") != "held":
+            frame = to_held(frame, opts["torque"])
+        if opts.get("resample") is not None:
+            frame = resample(frame, opts["resample"], torque="held", notes=notes)
+    return frame, notes
+
+
+def _thresholds(opts: dict[str, Any], model, stored: dict | None, task: LogTask):
+    """(thresholds, source) as `ndob detect` chooses them: ``threshold`` given, else the
+    'detection' entry of a CAL.json model."""
+    from .detection import DetectionThresholds, load_thresholds
+
+    o = {**_DETECT_DEFAULTS, **opts}
+    if "threshold" in opts:
+        th = DetectionThresholds.constant(opts["threshold"], model.n, low_ratio=o["low_ratio"])
+        th = dataclasses.replace(
+            th,
+            isolation_dwell=o["isolation_dwell"],
+            isolation_window=o["isolation_window"],
+            isolation_ratio=o["isolation_ratio"],
+            smoothing=o.get("smoothing", 0.0),
+        )
+        return th, "given"
+    if stored is not None:
+        th = load_thresholds(stored, task.observer)
+        if "smoothing" in opts and opts["smoothing"] != th.smoothing:
+            raise InputError(
+                f"smoothing {opts['smoothing']}: the thresholds of {task.model} were learned "
+                f"with smoothing {th.smoothing} s; learn others instead"
+            )
+        return th, "calibration"
+    raise InputError(
+        "no thresholds: give a 'threshold' column (N m, one value or one per joint) or a "
+        "calibration CAL.json with a 'detection' entry as the model"
+    )
+
+
+def _replay_and_detect(task: LogTask) -> tuple[dict[str, Any], dict[str, Any]]:
+    from .detection import MIN_SAMPLES_STEPS, CollisionDetector
+    from .io.atomic import atomic_outputs
+    from .io.logs import write_log
+    from .replay import replay
+
+    opts = _options(task)
+    model, stored = _load_model(task, opts)
+    thresholds, source = _thresholds(opts, model, stored, task)
+    if thresholds.n != model.n:
+        raise InputError(
+            f"thresholds: {thresholds.n} joints, the model {model.name!r} has {model.n}"
+        )
+    frame, notes = _read(task, opts, model)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = replay(
+            frame,
+            model,
+            task.observer,
+            modified=opts.get("modified", False),
+            gains=opts.get("gains"),
+            y=opts.get("y"),
+            a_v=opts.get("a_v"),
+            gain=opts.get("gain"),
+            beta=opts.get("beta"),
+            alpha_v=opts.get("alpha_v"),
+        )
+    notes += list(res.notes)
+    if "min_duration" in opts:
+        thresholds = dataclasses.replace(thresholds, min_duration=opts["min_duration"])
+    elif source == "given" and len(res.t) > 1:
+        thresholds = dataclasses.replace(
+            thresholds, min_duration=MIN_SAMPLES_STEPS * float(np.median(np.diff(res.t)))
+        )
+    det = CollisionDetector(thresholds)
+    settle = opts.get("settle", _DETECT_DEFAULTS["settle"])
+    if not settle >= 0.0:
+        raise InputError(f"settle: expected a number of seconds >= 0, got {settle}")
+    keep = res.t >= res.t[0] + settle
+    if not keep.any():
+        raise InputError(f"settle {settle} s: longer than the log ({res.t[-1] - res.t[0]:.6g} s)")
+    dq = res.velocity[keep] if det.needs_velocity else None
+    force = None if res.force is None else res.force[keep]
+    found = det.detect(res.t[keep], res.tau_ext[keep], dq=dq, force=force)
+    events = found.to_frame()
+    events.insert(0, "log", task.log)
+
+    t_kept = res.t[keep]
+    quiet = np.ones(len(t_kept), dtype=bool)
+    for e in found.events:
+        quiet &= ~((t_kept >= e.t_start) & (t_kept <= e.t_end))
+    tau = res.tau_ext[keep][quiet]
+    rms = np.sqrt(np.mean(tau**2, axis=0)) if len(tau) else np.full(model.n, np.nan)
+    summary: dict[str, Any] = {
+        "log": task.log,
+        "rows": int(res.n_samples),
+        "duration_s": float(res.t[-1] - res.t[0]),
+        "dt_median_s": float(res.dt_median),
+        "events": int(found.n_events),
+    }
+    summary.update({f"false_tau_rms{j + 1}": float(v) for j, v in enumerate(rms)})
+    summary["max_force_N"] = (
+        float(np.linalg.norm(res.force[:, :3], axis=1).max()) if res.force is not None else math.nan
+    )
+    summary.update({"status": "ok", "error": "", "notes": "; ".join(notes)})
+    table = {"columns": list(events.columns), "data": events.to_numpy(object).tolist()}
+    record = {"summary": summary, "events": table, "fingerprint": task.fingerprint()}
+    os.makedirs(os.path.dirname(task.estimates), exist_ok=True)
+    with atomic_outputs([task.estimates, task.record]) as staged:  # both or neither
+        write_log(res.to_frame(), staged[task.estimates])
+        staged[task.record].write_text(_dumps(record), encoding="utf-8")
+    return summary, table
+
+
+def _dumps(record: dict[str, Any]) -> str:
+    from ._json import json_safe
+
+    return json.dumps(json_safe(record), indent=1) + "\n"
+
+
+def _complete(task: LogTask) -> dict[str, Any] | None:
+    """The record of a log whose outputs are complete and match its inputs, else None."""
+    import pyarrow.parquet as pq
+
+    try:
+        record = json.loads(Path(task.record).read_text(encoding="utf-8"))
+        rows = pq.read_metadata(task.estimates).num_rows
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    if not isinstance(record, dict) or record.get("fingerprint") != json.loads(
+        json.dumps(task.fingerprint())
+    ):
+        return None
+    summary = record.get("summary") or {}
+    if summary.get("status") != "ok" or summary.get("rows") != rows:
+        return None
+    return record
+
+
+# --------------------------------------------------------------------------------------
+# The fleet (on the client)
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class FleetResult:
+    """The outcome of :func:`fleet`.
+
+    Attributes
+    ----------
+    summary : pandas.DataFrame, one row per log in the manifest's order (see :func:`run_log`)
+    events : pandas.DataFrame, every event with its ``log``
+    out : the output directory
+    wall_s : s, wall time of the whole run (cluster start included)
+    rows_per_s : rows of the logs processed in this run per second of ``wall_s``
+    resumed : logs whose complete outputs were kept (``resume=True``)
+    workers : number of workers of the cluster
+    """
+
+    summary: Any
+    events: Any
+    out: str
+    wall_s: float
+    rows_per_s: float
+    resumed: int = 0
+    workers: int = 0
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def failed(self) -> int:
+        """Number of logs with status ``error``."""
+        return int((self.summary["status"] == "error").sum())
+
+
+def start_client(scheduler: str | None = None, workers: int | None = None):
+    """A Dask client: connected to ``scheduler`` (``tcp://host:port``), or to a new local
+    cluster of ``workers`` processes (default: the cores) with one thread each.
+
+    Parameters
+    ----------
+    scheduler : str or None
+        Address of a running Dask scheduler; None for a local cluster.
+    workers : int or None
+        Worker processes of the local cluster (None: ``os.cpu_count()``); not allowed
+        with ``scheduler``.
+
+    Returns
+    -------
+    distributed.Client
+        The client; closing it also closes its local cluster.
+
+    Raises
+    ------
+    MissingDependencyError
+        dask.distributed is not installed (``pip install 'ndob[fleet]'``).
+    InputError
+        ``workers`` below 1 or given with ``scheduler``, or the scheduler cannot be reached.
+    """
+    try:
+        import distributed
+    except ImportError:
+        raise MissingDependencyError(
+            "ndob fleet needs dask.distributed: pip install 'ndob[fleet]'"
+        ) from None
+    if scheduler is not None:
+        if workers is not None:
+            raise InputError("workers: the cluster at the scheduler address has its own workers")
+        try:
+            return distributed.Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise InputError(f"scheduler {scheduler!r}: cannot connect ({exc})") from None
+    n = (os.cpu_count() or 1) if workers is None else workers
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise InputError(f"workers: expected an integer >= 1, got {workers!r}")
+    cluster = distributed.LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=40,  # logging.ERROR
+        env={"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"},
+    )
+    client = distributed.Client(cluster)
+    client._ndob_owns_cluster = cluster  # closed with the client by fleet()
+    return client
+
+
+def fleet(
+    manifest: Any,
+    client: Any = None,
+    *,
+    out: str | os.PathLike[str],
+    resume: bool = False,
+    workers: int | None = None,
+    progress: Callable[[int, int, int, float], None] | None = None,
+) -> FleetResult:
+    """Replay and detection of every log of a manifest on Dask.
+
+    Parameters
+    ----------
+    manifest : str, path or pandas.DataFrame
+        See :func:`read_manifest`: columns ``log``, ``model``, ``observer`` and options.
+    client : distributed.Client or None
+        The cluster to run on; None: a local cluster of ``workers`` processes, closed at the end.
+    out : str or path
+        Output directory (created if missing): summary.csv, events.csv, estimates/.
+    resume : bool
+        Skip the logs whose outputs in ``out`` are complete and match their inputs.
+    workers : int or None
+        Worker processes of the local cluster (None: the cores); only without ``client``.
+    progress : callable or None
+        Called after every finished log with (logs done, logs in all, rows done in this
+        run, seconds since the start).
+
+    Returns
+    -------
+    FleetResult
+        The summary and events tables (also written to ``out``), the wall time and rows/s.
+
+    Raises
+    ------
+    InputError
+        A bad manifest (:func:`read_manifest`), ``out`` not a directory, ``workers`` with
+        ``client``. A bad log is an error row, not an exception.
+    MissingDependencyError
+        dask.distributed is missing.
+    """
+
+    from .io.atomic import atomic_outputs
+    from .io.logs import write_log
+
+    start = time.perf_counter()
+    outdir = Path(os.path.abspath(os.fspath(out)))
+    if outdir.exists() and not outdir.is_dir():
+        raise InputError(f"out {os.fspath(out)!r}: exists and is not a directory")
+    tasks = read_manifest(manifest, outdir)
+    if client is not None and workers is not None:
+        raise InputError("workers: give a client or a number of workers for a local cluster")
+    outdir.mkdir(parents=True, exist_ok=True)
+    summary_path, events_path = outdir / "summary.csv", outdir / "events.csv"
+    records: dict[int, dict[str, Any]] = {}
+    if resume:
+        for i, task in enumerate(tasks):
+            rec = _complete(task)
+            if rec is not None:
+                records[i] = rec
+    resumed = {i: True for i in records}
+    todo = [i for i in range(len(tasks)) if i not in records]
+    rows_done = 0
+    if progress:
+        progress(len(records), len(tasks), 0, time.perf_counter() - start)
+    n_workers = 0
+    if todo:
+        own = client is None
+        if own:
+            client = start_client(None, workers)
+        try:
+            from distributed import as_completed
+
+            n_workers = len(client.scheduler_info().get("workers", {}))
+            futures = client.map(run_log, [tasks[i] for i in todo], pure=False)
+            index = {f.key: i for f, i in zip(futures, todo, strict=True)}
+            for fut in as_completed(futures):
+                i = index[fut.key]
+                try:
+                    rec = fut.result()
+                except Exception as exc:  # a worker died too often, or an unexpected error
+                    rec = {
+                        "summary": {
+                            "log": tasks[i].log,
+                            "status": "error",
+                            "error": f"{type(exc).__name__}: {exc}",
+                        },
+                        "events": None,
+                    }
+                records[i] = rec
+                rows_done += int(rec["summary"].get("rows") or 0)
+                if progress:
+                    progress(len(records), len(tasks), rows_done, time.perf_counter() - start)
+        finally:
+            if own:
+                cluster = getattr(client, "_ndob_owns_cluster", None)
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+    summary = _summary_frame([records[i]["summary"] for i in range(len(tasks))])
+    summary.insert(
+        len(summary.columns), "resumed", [resumed.get(i, False) for i in range(len(tasks))]
+    )
+    events = _events_frame([records[i].get("events") for i in range(len(tasks))])
+    with atomic_outputs([summary_path, events_path]) as staged:
+        write_log(summary, staged[summary_path])
+        write_log(events, staged[events_path])
+    wall = time.perf_counter() - start
+    return FleetResult(
+        summary=summary,
+        events=events,
+        out=str(outdir),
+        wall_s=wall,
+        rows_per_s=rows_done / wall if wall > 0 else math.nan,
+        resumed=len(resumed),
+        workers=n_workers,
+    )
+
+
+def _summary_frame(rows: list[dict[str, Any]]):
+    import pandas as pd
+
+    n = max(
+        (int(k[len("false_tau_rms") :]) for r in rows for k in r if k.startswith("false_tau_rms")),
+        default=0,
+    )
+    cols = ["log", "rows", "duration_s", "dt_median_s", "events"]
+    cols += [f"false_tau_rms{j}" for j in range(1, n + 1)]
+    cols += ["max_force_N", "wall_s", "status", "error", "notes"]
+    frame = pd.DataFrame([{c: r.get(c) for c in cols} for r in rows], columns=cols)
+    for c in cols:
+        if c not in ("log", "status", "error", "notes"):
+            frame[c] = pd.to_numeric(frame[c], errors="coerce")
+    for c in ("rows", "events"):
+        frame[c] = frame[c].astype("Int64")
+    frame["error"] = frame["error"].fillna("")
+    frame["notes"] = frame["notes"].fillna("")
+    return frame
+
+
+def _events_frame(tables: list[dict[str, Any] | None]):
+    import pandas as pd
+
+    frames = [
+        pd.DataFrame(t["data"], columns=t["columns"]) for t in tables if t and t.get("columns")
+    ]
+    frames = [f for f in frames if len(f)]
+    if not frames:
+        return pd.DataFrame(columns=["log", "event", "t_start", "t_detect", "t_end", "duration",
+                                     "link", "open"])  # fmt: skip
+    out = pd.concat(frames, ignore_index=True)
+    lead = ["log", "event", "t_start", "t_detect", "t_end", "duration", "link", "open"]
+    rest = sorted(
+        (c for c in out.columns if c not in lead and c != "peak_force"),
+        key=lambda c: int(c[len("peak_tau") :]) if c[len("peak_tau") :].isdigit() else 0,
+    )
+    tail = ["peak_force"] if "peak_force" in out.columns else []
+    return out[lead + rest + tail]
+
+
+class ProgressLine:
+    """Progress on a stream (stderr): a bar redrawn in place on a terminal, else one line
+    per finished log; logs done of all and rows per second of this run."""
+
+    def __init__(self, stream=None, width: int = 24) -> None:
+        self.stream = stream if stream is not None else sys.stderr
+        self.width = width
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+
+    def __call__(self, done: int, total: int, rows: int, seconds: float) -> None:
+        filled = self.width * done // max(total, 1)
+        bar = "#" * filled + "." * (self.width - filled)
+        rate = rows / seconds if seconds > 0 else 0.0
+        text = f"ndob fleet [{bar}] {done}/{total} logs, {rows:,} rows, {rate:,.0f} rows/s"
+        if self.tty:
+            self.stream.write("\r" + text + ("\n" if done == total else ""))
+        else:
+            self.stream.write(text + "\n")
+        with contextlib.suppress(OSError, ValueError):
+            self.stream.flush()
