@@ -211,3 +211,27 @@ def test_manifest_errors(tmp_path):
         read_manifest(tmp_path / "m.csv", tmp_path / "out")
     with pytest.raises(ndob.InputError, match="no such file"):
         read_manifest(tmp_path / "none.csv", tmp_path / "out")
+
+
+def test_collision_seeds_pool_the_per_seed_runs(client):
+    """`ndob validate mujoco --collisions --seeds 0:2`: each seed's trials are those of the
+    per-seed validation run alone; counts and times add up over the seeds."""
+    pytest.importorskip("mujoco")
+    from ndob.dask_fleet import collision_seeds
+    from ndob.validation.mujoco_collisions import CollisionConfig, run_collision_validation
+
+    cfg = CollisionConfig(links=(4,), speeds=(1.0,), kinds=("strike",), learn_duration=1.5,
+                          free_duration=1.0, model="exact")  # fmt: skip
+    pooled = collision_seeds(cfg, range(0, 2), client)
+    alone = run_collision_validation(cfg.replace(seed=1))
+    table = pooled.to_frame()
+    assert list(table["seed"]) == [0, 1]
+    got = table[table["seed"] == 1].drop(columns="seed").reset_index(drop=True)
+    pd.testing.assert_frame_equal(got, alone.to_frame(), check_exact=True)
+    assert pooled.thresholds["seed_1"] == alone.thresholds
+    per = pooled.info["per_seed"]
+    assert pooled.free_motion_events == sum(p["false_alarms_free_motion"] for p in per.values())
+    assert pooled.free_motion_s == pytest.approx(2 * alone.free_motion_s, rel=1e-12)
+    assert pooled.summary()["trials"] == 2
+    with pytest.raises(ndob.InputError, match="distinct"):
+        collision_seeds(cfg, [1, 1], client)

@@ -42,7 +42,15 @@ import numpy as np
 
 from .errors import InputError, MissingDependencyError, NdobError
 
-__all__ = ["FleetResult", "LogTask", "fleet", "read_manifest", "run_log", "start_client"]
+__all__ = [
+    "FleetResult",
+    "LogTask",
+    "collision_seeds",
+    "fleet",
+    "read_manifest",
+    "run_log",
+    "start_client",
+]
 
 #: the manifest's required columns
 REQUIRED = ("log", "model", "observer")
@@ -643,7 +651,7 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
         n_workers=n,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address=":0",  # a free port: never a clash with another cluster
         silence_logs=40,  # logging.ERROR
         env={"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"},
     )
@@ -831,3 +839,109 @@ class ProgressLine:
             self.stream.write(text + "\n")
         with contextlib.suppress(OSError, ValueError):
             self.stream.flush()
+
+
+# --------------------------------------------------------------------------------------
+# Validation seeds on the same engine
+# --------------------------------------------------------------------------------------
+
+
+def _pinned(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)`` with BLAS on one thread (the workers are the parallelism)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return fn(*args)
+
+
+def collision_seeds(
+    cfg: Any,
+    seeds: range | list[int],
+    client: Any = None,
+    *,
+    progress: Callable[[int, int], None] | None = None,
+):
+    """The MuJoCo collision validation of every seed on Dask, pooled into one table.
+
+    Each seed runs :func:`ndob.validation.mujoco_collisions.run_collision_validation` with
+    ``cfg.replace(seed=s)`` on a worker; the pooled result has every seed's trials (with a
+    ``seed`` entry), the free-motion time and false alarms summed over the seeds, the
+    thresholds per seed and, for a calibrated model, the mean calibration residual.
+
+    Parameters
+    ----------
+    cfg : CollisionConfig or None
+        The validation (None: the default one); its ``seed`` is replaced.
+    seeds : range or list of int
+        The seeds, at least one, no repeats.
+    client : distributed.Client or None
+        The cluster; None: a local cluster with one worker per core, closed at the end.
+    progress : callable or None
+        Called with (seeds done, seeds in all) after each seed.
+
+    Returns
+    -------
+    CollisionValidation
+        The pooled validation; ``info["seeds"]`` lists the seeds, ``info["wall_s"]`` is the
+        wall time of the whole run (s), ``info["per_seed"]`` each seed's summary.
+
+    Raises
+    ------
+    InputError
+        No seeds, or a seed repeated.
+    MissingDependencyError
+        dask.distributed is missing.
+    """
+    from .validation.mujoco_collisions import (
+        CollisionConfig,
+        CollisionValidation,
+        run_collision_validation,
+    )
+
+    seeds = [int(s) for s in seeds]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise InputError(f"seeds: expected distinct seeds, at least one, got {seeds}")
+    cfg = cfg or CollisionConfig()
+    start = time.perf_counter()
+    own = client is None
+    if own:
+        client = start_client(None, min(len(seeds), os.cpu_count() or 1))
+    try:
+        from distributed import as_completed
+
+        futures = [
+            client.submit(_pinned, run_collision_validation, cfg.replace(seed=s), pure=False)
+            for s in seeds
+        ]
+        done = 0
+        for _ in as_completed(futures):
+            done += 1
+            if progress:
+                progress(done, len(seeds))
+        runs = [f.result() for f in futures]
+    finally:
+        if own:
+            cluster = getattr(client, "_ndob_owns_cluster", None)
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    trials = [{"seed": s, **t} for s, r in zip(seeds, runs, strict=True) for t in r.trials]
+    info: dict[str, Any] = {
+        "seeds": seeds,
+        "learned_on_s": runs[0].info.get("learned_on_s"),
+        "per_seed": {str(s): r.summary() for s, r in zip(seeds, runs, strict=True)},
+    }
+    rms = [r.info["calibration_residual_rms"] for r in runs if "calibration_residual_rms" in r.info]
+    if rms:
+        info["calibration_residual_rms"] = {
+            k: [round(float(x), 4) for x in np.mean([r[k] for r in rms], axis=0)] for k in rms[0]
+        }
+    info["wall_s"] = time.perf_counter() - start
+    return CollisionValidation(
+        trials=trials,
+        free_motion_events=sum(r.free_motion_events for r in runs),
+        free_motion_s=sum(r.free_motion_s for r in runs),
+        pre_contact_events=sum(r.pre_contact_events for r in runs),
+        thresholds={f"seed_{s}": r.thresholds for s, r in zip(seeds, runs, strict=True)},
+        info=info,
+    )

@@ -43,6 +43,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="instead: collision detection and isolation, the moving Panda pushed on links 3-7",
     )
+    m.add_argument(
+        "--seeds",
+        metavar="A:B",
+        help="with --collisions: run seeds A, A+1, ..., B-1 in parallel on a local Dask "
+        "cluster (one worker per core) and pool their trials into one table",
+    )
     m.set_defaults(handler=run)
 
 
@@ -54,7 +60,10 @@ def run(args: argparse.Namespace) -> int:
     if args.collisions:
         from ..validation.mujoco_collisions import collision_command
 
-        return collision_command(None if args.no_files else args.out, args.json)
+        seeds = _seeds(args.seeds) if args.seeds is not None else None
+        return collision_command(None if args.no_files else args.out, args.json, seeds=seeds)
+    if args.seeds is not None:
+        raise InputError("--seeds applies to --collisions")
     if not args.duration > 0.5:
         raise InputError(
             f"--duration: expected more than 0.5 s of simulated time, got {args.duration}"
@@ -90,3 +99,17 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_files:
         print(f"  wrote {args.out}/force.png, log.parquet, estimates.parquet, summary.json")
     return 0 if target_ok else 1
+
+
+def _seeds(text: str) -> range:
+    """``"A:B"`` -> range(A, B), B > A >= 0."""
+    from ..errors import InputError
+
+    a, sep, b = text.partition(":")
+    try:
+        seeds = range(int(a), int(b)) if sep else None
+    except ValueError:
+        seeds = None
+    if seeds is None or len(seeds) == 0 or seeds.start < 0:
+        raise InputError(f"--seeds: expected A:B with integers 0 <= A < B, got {text!r}")
+    return seeds

@@ -506,14 +506,22 @@ def _visible(det, t, tau_true, vel, cfg: CollisionConfig) -> float:
 TARGET_DELAY_S = 0.010
 
 
-def collision_command(out: str | None, as_json: bool, cfg: CollisionConfig | None = None) -> int:
+def collision_command(
+    out: str | None, as_json: bool, cfg: CollisionConfig | None = None, seeds: range | None = None
+) -> int:
     """``ndob validate mujoco --collisions``: run, print, write trials.csv and summary.json
-    in ``out`` (unless None); exit code 0 when every target is met, else 1."""
+    in ``out`` (unless None); exit code 0 when every target is met, else 1. ``seeds``: run
+    these seeds on a local Dask cluster and pool them (:func:`ndob.dask_fleet.collision_seeds`)."""
     import json
     import os
 
     cfg = cfg or CollisionConfig()
-    res = run_collision_validation(cfg)
+    if seeds is None:
+        res = run_collision_validation(cfg)
+    else:
+        from ..dask_fleet import collision_seeds
+
+        res = collision_seeds(cfg, seeds)
     s = res.summary()
     ok = (
         s["detected"] == s["trials"]
@@ -539,6 +547,7 @@ def collision_command(out: str | None, as_json: bool, cfg: CollisionConfig | Non
         f"{', '.join(map(str, cfg.links))} ({', '.join(cfg.kinds)}; speeds "
         f"{', '.join(f'{v:g}' for v in cfg.speeds)}), physics {cfg.sim_dt * 1e3:g} ms, "
         f"observer {cfg.control_dt * 1e3:g} ms, {res.info['wall_s']:.0f} s wall"
+        + (f"; seeds {seeds.start}-{seeds.stop - 1} pooled" if seeds is not None else "")
     )
     rms = res.info.get("calibration_residual_rms")
     if rms:
@@ -547,13 +556,16 @@ def collision_command(out: str | None, as_json: bool, cfg: CollisionConfig | Non
             f"{50 * cfg.model_error:g}-{100 * cfg.model_error:g} % off, calibrated on the {cfg.learn_duration:g} s of "
             f"learning runs: inverse-dynamics residual RMS per joint "
             f"{[round(x, 3) for x in rms['before']]} -> {[round(x, 3) for x in rms['after']]} N m"
+            + (" (mean over the seeds)" if seeds is not None else "")
         )
     else:
         print("  observers' model: the plant's own URDF and friction (model='exact')")
+    high = res.thresholds["high"] if seeds is None else res.thresholds[f"seed_{seeds.start}"]["high"]
     print(
         f"  detector: thresholds learned (margin {cfg.margin:g}, minimum duration "
         f"{cfg.min_duration * 1e3:g} ms, smoothing {cfg.smoothing * 1e3:g} ms): entry "
-        f"{[round(x, 3) for x in res.thresholds['high']]} N m (+ speed/acceleration terms)"
+        f"{[round(x, 3) for x in high]} N m (+ speed/acceleration terms)"
+        + (f" for seed {seeds.start}, each seed its own" if seeds is not None else "")
     )
     print(
         f"  {'link':>4s} {'speed':>5s} {'kind':>6s} {'from onset':>10s} {'from 10 N':>9s} "
