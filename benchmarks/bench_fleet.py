@@ -8,8 +8,10 @@ and a manifest (proposed observer with the gains of ``ndob tune panda --beta 8
 --alpha-v 20``, a 5 N m detection threshold), then times the whole command
 ``ndob fleet MANIFEST --out DIR --workers W`` in a child process (cluster start, worker
 imports, every replay and detection, the outputs) for W = 1 and W = 2, alternating the two
-``--repeat`` times, and prints rows/s end to end of each (best run) and the speed-up of 2
-workers over 1 (target >= 1.5 on a 2-core machine). Each worker runs one thread with BLAS
+``--repeat`` times, and prints rows/s end to end of each (best run), the speed-up of 2
+workers over 1 (target >= 1.5 on a 2-core machine) and the cost per core: rows per CPU
+second of the whole command (its processes and worker processes, from getrusage), which
+unlike the wall time does not depend on what else the machine runs. Each worker runs one thread with BLAS
 pinned to one thread (threadpoolctl), so the two never oversubscribe the cores. The load
 average of the machine is printed with the figures: on a shared machine the speed-up can
 only be as large as the idle cores allow.
@@ -20,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -52,19 +55,23 @@ def write_inputs(d: Path, copies: int, duration: float) -> tuple[Path, int]:
     return manifest, copies * len(log)
 
 
-def time_fleet(manifest: Path, out: Path, workers: int) -> float:
-    """Wall time (s) of the whole command in a child process."""
+def time_fleet(manifest: Path, out: Path, workers: int) -> tuple[float, float]:
+    """(wall time, CPU time) in s of the whole command in a child process; the CPU time
+    is that of the command and of its worker processes (all reaped before it exits)."""
     cmd = [sys.executable, "-m", "ndob", "fleet", str(manifest), "--out", str(out),
            "--workers", str(workers), "--no-progress", "--json"]  # fmt: skip
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     if proc.returncode != 0:
         raise SystemExit(f"ndob fleet failed ({proc.returncode}): {proc.stderr or proc.stdout}")
     info = json.loads(proc.stdout)
     if info["ok"] != info["logs"]:
         raise SystemExit(f"ndob fleet: not every log ok: {info}")
-    return wall
+    return wall, cpu
 
 
 def main() -> int:
@@ -79,11 +86,14 @@ def main() -> int:
         manifest, rows = write_inputs(d, args.copies, args.duration)
         time_fleet(manifest, d / "warm", 1)  # numba's cache, the OS's file cache
         walls: dict[int, list[float]] = {1: [], 2: []}
+        cpus: dict[int, list[float]] = {1: [], 2: []}
         loads = []
         for r in range(args.repeat):
             for w in (1, 2) if r % 2 == 0 else (2, 1):
                 loads.append(os.getloadavg()[0])
-                walls[w].append(time_fleet(manifest, d / f"out{w}-{r}", w))
+                wall, cpu = time_fleet(manifest, d / f"out{w}-{r}", w)
+                walls[w].append(wall)
+                cpus[w].append(cpu)
     best = {w: min(v) for w, v in walls.items()}
     result = {
         "logs": args.copies,
@@ -93,6 +103,9 @@ def main() -> int:
         "wall_s_1_worker": walls[1],
         "wall_s_2_workers": walls[2],
         "speedup_2_over_1": best[1] / best[2],
+        "cpu_s_1_worker": cpus[1],
+        "cpu_s_2_workers": cpus[2],
+        "rows_per_cpu_s": rows / min(cpus[1] + cpus[2]),
         "load_average": loads,
         "cores": os.cpu_count(),
     }
@@ -105,7 +118,15 @@ def main() -> int:
     )
     for w in (1, 2):
         runs = ", ".join(f"{x:.1f}" for x in walls[w])
-        print(f"  {w} worker(s): {rows / best[w]:>9,.0f} rows/s end to end  (wall {runs} s)")
+        cpu = ", ".join(f"{x:.1f}" for x in cpus[w])
+        print(
+            f"  {w} worker(s): {rows / best[w]:>9,.0f} rows/s end to end  (wall {runs} s; "
+            f"CPU {cpu} s)"
+        )
+    print(
+        f"  cost per core: {result['rows_per_cpu_s']:,.0f} rows per CPU second of the whole "
+        "command (its least CPU time: cluster start, imports, replay, detection, outputs)"
+    )
     print(
         f"  speed-up 2 workers / 1: {result['speedup_2_over_1']:.2f}x (target 1.5x); "
         f"{os.cpu_count()} cores, load average during the runs "
