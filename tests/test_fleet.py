@@ -222,7 +222,7 @@ def test_collision_seeds_pool_the_per_seed_runs(client):
 
     cfg = CollisionConfig(links=(4,), speeds=(1.0,), kinds=("strike",), learn_duration=1.5,
                           free_duration=1.0, model="exact")  # fmt: skip
-    pooled = collision_seeds(cfg, range(0, 2), client)
+    pooled = collision_seeds(run_collision_validation, cfg, range(0, 2), client)
     alone = run_collision_validation(cfg.replace(seed=1))
     table = pooled.to_frame()
     assert list(table["seed"]) == [0, 1]
@@ -234,4 +234,4 @@ def test_collision_seeds_pool_the_per_seed_runs(client):
     assert pooled.free_motion_s == pytest.approx(2 * alone.free_motion_s, rel=1e-12)
     assert pooled.summary()["trials"] == 2
     with pytest.raises(ndob.InputError, match="distinct"):
-        collision_seeds(cfg, [1, 1], client)
+        collision_seeds(run_collision_validation, cfg, [1, 1], client)

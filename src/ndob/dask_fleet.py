@@ -175,8 +175,14 @@ class LogTask:
     record: str
 
     def fingerprint(self) -> dict[str, Any]:
-        """What the outputs depend on: the task and the size and modification time of the
-        log and of the model file (a resumed run redoes a log when any of them changed)."""
+        """What the outputs depend on.
+
+        Returns
+        -------
+        dict
+            The task and the size and modification time (ns) of the log and of the model
+            file: a resumed run redoes a log when any of them changed.
+        """
         return {
             "log": self.log,
             "path": self.path,
@@ -603,7 +609,12 @@ class FleetResult:
 
     @property
     def failed(self) -> int:
-        """Number of logs with status ``error``."""
+        """Number of logs with status ``error``.
+
+        Returns
+        -------
+        int
+        """
         return int((self.summary["status"] == "error").sum())
 
 
@@ -821,7 +832,15 @@ def _events_frame(tables: list[dict[str, Any] | None]):
 
 class ProgressLine:
     """Progress on a stream (stderr): a bar redrawn in place on a terminal, else one line
-    per finished log; logs done of all and rows per second of this run."""
+    per finished log; logs done of all and rows per second of this run.
+
+    Parameters
+    ----------
+    stream : file-like or None
+        Where to write (None: sys.stderr).
+    width : int
+        Characters of the bar.
+    """
 
     def __init__(self, stream=None, width: int = 24) -> None:
         self.stream = stream if stream is not None else sys.stderr
@@ -829,6 +848,25 @@ class ProgressLine:
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
 
     def __call__(self, done: int, total: int, rows: int, seconds: float) -> None:
+        """Draw the line for ``done`` of ``total`` logs and ``rows`` rows in ``seconds`` s.
+
+        Parameters
+        ----------
+        done, total : int
+            Logs finished, logs in all.
+        rows : int
+            Rows of the logs processed in this run.
+        seconds : float
+            s since the start.
+
+        Returns
+        -------
+        None
+
+        Raises
+        ------
+        Nothing: a closed stream is ignored.
+        """
         filled = self.width * done // max(total, 1)
         bar = "#" * filled + "." * (self.width - filled)
         rate = rows / seconds if seconds > 0 else 0.0
@@ -855,6 +893,7 @@ def _pinned(fn: Callable[..., Any], *args: Any) -> Any:
 
 
 def collision_seeds(
+    validate: Callable[[Any], Any],
     cfg: Any,
     seeds: range | list[int],
     client: Any = None,
@@ -863,15 +902,19 @@ def collision_seeds(
 ):
     """The MuJoCo collision validation of every seed on Dask, pooled into one table.
 
-    Each seed runs :func:`ndob.validation.mujoco_collisions.run_collision_validation` with
-    ``cfg.replace(seed=s)`` on a worker; the pooled result has every seed's trials (with a
-    ``seed`` entry), the free-motion time and false alarms summed over the seeds, the
-    thresholds per seed and, for a calibrated model, the mean calibration residual.
+    Each seed runs the per-seed validation ``validate(cfg.replace(seed=s))`` (that is
+    :func:`ndob.validation.mujoco_collisions.run_collision_validation`, passed in so that
+    this module does not import the validation) on a worker; the pooled result has every
+    seed's trials (with a ``seed`` entry), the free-motion time and false alarms summed
+    over the seeds, the thresholds per seed and, for a calibrated model, the mean
+    calibration residual.
 
     Parameters
     ----------
-    cfg : CollisionConfig or None
-        The validation (None: the default one); its ``seed`` is replaced.
+    validate : callable
+        The per-seed validation: a CollisionConfig -> a CollisionValidation.
+    cfg : CollisionConfig
+        The validation; its ``seed`` is replaced.
     seeds : range or list of int
         The seeds, at least one, no repeats.
     client : distributed.Client or None
@@ -892,16 +935,9 @@ def collision_seeds(
     MissingDependencyError
         dask.distributed is missing.
     """
-    from .validation.mujoco_collisions import (
-        CollisionConfig,
-        CollisionValidation,
-        run_collision_validation,
-    )
-
     seeds = [int(s) for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
         raise InputError(f"seeds: expected distinct seeds, at least one, got {seeds}")
-    cfg = cfg or CollisionConfig()
     start = time.perf_counter()
     own = client is None
     if own:
@@ -909,10 +945,7 @@ def collision_seeds(
     try:
         from distributed import as_completed
 
-        futures = [
-            client.submit(_pinned, run_collision_validation, cfg.replace(seed=s), pure=False)
-            for s in seeds
-        ]
+        futures = [client.submit(_pinned, validate, cfg.replace(seed=s), pure=False) for s in seeds]
         done = 0
         for _ in as_completed(futures):
             done += 1
@@ -937,7 +970,7 @@ def collision_seeds(
             k: [round(float(x), 4) for x in np.mean([r[k] for r in rms], axis=0)] for k in rms[0]
         }
     info["wall_s"] = time.perf_counter() - start
-    return CollisionValidation(
+    return type(runs[0])(
         trials=trials,
         free_motion_events=sum(r.free_motion_events for r in runs),
         free_motion_s=sum(r.free_motion_s for r in runs),

@@ -41,7 +41,25 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the fleet; exit code 0 when every log is ok, 1 when some failed."""
+    """Run `ndob fleet`.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed options (manifest, out, scheduler, workers, resume, no_progress, json).
+
+    Returns
+    -------
+    int
+        0 when every log is ok, 1 when some failed.
+
+    Raises
+    ------
+    InputError
+        A bad manifest or output directory, or a scheduler that cannot be reached.
+    MissingDependencyError
+        dask.distributed is missing.
+    """
     from .._json import dumps
     from ..dask_fleet import ProgressLine, fleet, read_manifest, start_client
 

@@ -510,8 +510,30 @@ def collision_command(
     out: str | None, as_json: bool, cfg: CollisionConfig | None = None, seeds: range | None = None
 ) -> int:
     """``ndob validate mujoco --collisions``: run, print, write trials.csv and summary.json
-    in ``out`` (unless None); exit code 0 when every target is met, else 1. ``seeds``: run
-    these seeds on a local Dask cluster and pool them (:func:`ndob.dask_fleet.collision_seeds`)."""
+    in ``out`` (unless None); exit code 0 when every target is met, else 1.
+
+    Parameters
+    ----------
+    out : str or None
+        Output directory, or None to write nothing.
+    as_json : bool
+        Print one JSON object instead of the table.
+    cfg : CollisionConfig or None
+        The validation (None: the default one).
+    seeds : range or None
+        Run these seeds on a local Dask cluster and pool their trials
+        (:func:`ndob.dask_fleet.collision_seeds`); None: the one run of ``cfg.seed``.
+
+    Returns
+    -------
+    int
+        0 when every target is met, else 1.
+
+    Raises
+    ------
+    InputError
+        A bad configuration (see :func:`run_collision_validation`).
+    """
     import json
     import os
 
@@ -521,7 +543,7 @@ def collision_command(
     else:
         from ..dask_fleet import collision_seeds
 
-        res = collision_seeds(cfg, seeds)
+        res = collision_seeds(run_collision_validation, cfg, seeds)
     s = res.summary()
     ok = (
         s["detected"] == s["trials"]
@@ -560,7 +582,9 @@ def collision_command(
         )
     else:
         print("  observers' model: the plant's own URDF and friction (model='exact')")
-    high = res.thresholds["high"] if seeds is None else res.thresholds[f"seed_{seeds.start}"]["high"]
+    high = (
+        res.thresholds["high"] if seeds is None else res.thresholds[f"seed_{seeds.start}"]["high"]
+    )
     print(
         f"  detector: thresholds learned (margin {cfg.margin:g}, minimum duration "
         f"{cfg.min_duration * 1e3:g} ms, smoothing {cfg.smoothing * 1e3:g} ms): entry "
