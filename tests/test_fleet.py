@@ -125,8 +125,12 @@ def test_resume_skips_complete_outputs(client, logs, tmp_path):
     assert list(again.summary["resumed"]) == [True, False, True, False, False]
     assert (est / "static_a.parquet").stat().st_mtime_ns == stamps["static_a.parquet"]
     assert (est / "moving.parquet").stat().st_mtime_ns != stamps["moving.parquet"]
-    cols = [c for c in first.summary.columns if c not in ("wall_s", "resumed")]
+    cols = [c for c in first.summary.columns if c not in ("wall_s", "cpu_s", "resumed")]
     pd.testing.assert_frame_equal(first.summary[cols], again.summary[cols])
+    kept = [0, 2]  # a resumed row keeps the times of the run that made it
+    pd.testing.assert_frame_equal(
+        first.summary.loc[kept, ["wall_s", "cpu_s"]], again.summary.loc[kept, ["wall_s", "cpu_s"]]
+    )
     pd.testing.assert_frame_equal(first.events, again.events)
     # a log that changed since its outputs were written is replayed again
     text = (logs / "static_a.csv").read_text().splitlines(keepends=True)
@@ -159,7 +163,7 @@ def test_cli_on_a_scheduler_address_and_a_lost_worker(client, logs, tmp_path, ca
     killed = []
 
     def kill_a_busy_worker(done, total, rows_done, seconds):
-        if done == 1 and not killed:
+        if done < total and not killed:
             busy = [w for w, keys in client.processing().items() if keys]
             pids = client.run(os.getpid, workers=busy[:1])
             for pid in pids.values():
@@ -168,7 +172,8 @@ def test_cli_on_a_scheduler_address_and_a_lost_worker(client, logs, tmp_path, ca
 
     res = ndob.fleet(tmp_path / "many.csv", client, out=tmp_path / "lib",
                      progress=kill_a_busy_worker)  # fmt: skip
-    assert killed, "no worker was busy after the first log"
+    assert killed, "no worker was busy while the logs ran"
+    client.wait_for_workers(2, timeout=60)  # the nanny restarts the killed worker
     assert list(res.summary["status"]) == ["ok"] * len(copies)
     for k in range(3):
         for name, *_ in SLICES:
@@ -220,8 +225,8 @@ def test_collision_seeds_pool_the_per_seed_runs(client):
     from ndob.dask_fleet import collision_seeds
     from ndob.validation.mujoco_collisions import CollisionConfig, run_collision_validation
 
-    cfg = CollisionConfig(links=(4,), speeds=(1.0,), kinds=("strike",), learn_duration=1.5,
-                          free_duration=1.0, model="exact")  # fmt: skip
+    cfg = CollisionConfig(links=(4,), speeds=(1.0,), kinds=("strike",), learn_duration=1.0,
+                          free_duration=0.8, model="exact")  # fmt: skip
     pooled = collision_seeds(run_collision_validation, cfg, range(0, 2), client)
     alone = run_collision_validation(cfg.replace(seed=1))
     table = pooled.to_frame()

@@ -34,7 +34,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -336,7 +336,8 @@ def run_log(task: LogTask) -> dict[str, Any]:
     -------
     dict
         The record: ``summary`` (the summary row: log, rows, duration_s, dt_median_s,
-        events, false_tau_rms1..n in N m, max_force_N, wall_s, status, error, notes),
+        events, false_tau_rms1..n in N m, max_force_N, wall_s and cpu_s (s: wall and CPU
+        time of the worker process on this log), status, error, notes),
         ``events`` (the events table as ``columns`` and ``data``) and ``fingerprint``.
 
     Raises
@@ -346,20 +347,19 @@ def run_log(task: LogTask) -> dict[str, Any]:
     """
     from threadpoolctl import threadpool_limits
 
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     with threadpool_limits(limits=1):
         try:
-            summary, events = _replay_and_detect(task)
+            summary, events = _replay_and_detect(task, start, cpu)
         except (NdobError, OSError) as exc:
             msg = str(exc) if isinstance(exc, NdobError) else f"{exc.strerror or exc}"
             if isinstance(exc, OSError) and getattr(exc, "filename", None):
                 msg += f" ({exc.filename})"
             summary = {"log": task.log, "status": "error", "error": msg}
             summary["wall_s"] = time.perf_counter() - start
+            summary["cpu_s"] = time.process_time() - cpu
             return {"summary": summary, "events": None, "fingerprint": task.fingerprint()}
-    summary["wall_s"] = time.perf_counter() - start
-    record = {"summary": summary, "events": events, "fingerprint": task.fingerprint()}
-    return record
+    return {"summary": summary, "events": events, "fingerprint": task.fingerprint()}
 
 
 def _options(task: LogTask) -> dict[str, Any]:
@@ -478,7 +478,9 @@ def _thresholds(opts: dict[str, Any], model, stored: dict | None, task: LogTask)
     )
 
 
-def _replay_and_detect(task: LogTask) -> tuple[dict[str, Any], dict[str, Any]]:
+def _replay_and_detect(
+    task: LogTask, start: float, cpu: float
+) -> tuple[dict[str, Any], dict[str, Any]]:
     from .detection import MIN_SAMPLES_STEPS, CollisionDetector
     from .io.atomic import atomic_outputs
     from .io.logs import write_log
@@ -543,12 +545,16 @@ def _replay_and_detect(task: LogTask) -> tuple[dict[str, Any], dict[str, Any]]:
     summary["max_force_N"] = (
         float(np.linalg.norm(res.force[:, :3], axis=1).max()) if res.force is not None else math.nan
     )
+    frame = res.to_frame()
+    # the times (s) since ``start``/``cpu`` on the worker, without the final write
+    summary["wall_s"] = time.perf_counter() - start
+    summary["cpu_s"] = time.process_time() - cpu
     summary.update({"status": "ok", "error": "", "notes": "; ".join(notes)})
     table = {"columns": list(events.columns), "data": events.to_numpy(object).tolist()}
     record = {"summary": summary, "events": table, "fingerprint": task.fingerprint()}
     os.makedirs(os.path.dirname(task.estimates), exist_ok=True)
     with atomic_outputs([task.estimates, task.record]) as staged:  # both or neither
-        write_log(res.to_frame(), staged[task.estimates])
+        write_log(frame, staged[task.estimates])
         staged[task.record].write_text(_dumps(record), encoding="utf-8")
     return summary, table
 
@@ -605,7 +611,6 @@ class FleetResult:
     rows_per_s: float
     resumed: int = 0
     workers: int = 0
-    info: dict[str, Any] = field(default_factory=dict)
 
     @property
     def failed(self) -> int:
@@ -798,7 +803,7 @@ def _summary_frame(rows: list[dict[str, Any]]):
     )
     cols = ["log", "rows", "duration_s", "dt_median_s", "events"]
     cols += [f"false_tau_rms{j}" for j in range(1, n + 1)]
-    cols += ["max_force_N", "wall_s", "status", "error", "notes"]
+    cols += ["max_force_N", "wall_s", "cpu_s", "status", "error", "notes"]
     frame = pd.DataFrame([{c: r.get(c) for c in cols} for r in rows], columns=cols)
     for c in cols:
         if c not in ("log", "status", "error", "notes"):
