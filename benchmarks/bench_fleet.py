@@ -11,7 +11,9 @@ imports, every replay and detection, the outputs) for W = 1 and W = 2, alternati
 ``--repeat`` times, and prints rows/s end to end of each (best run), the speed-up of 2
 workers over 1 (target >= 1.5 on a 2-core machine) and the cost per core: rows per CPU
 second of the whole command (its processes and worker processes, from getrusage), which
-unlike the wall time does not depend on what else the machine runs. Each worker runs one thread with BLAS
+unlike the wall time does not depend on what else the machine runs, and the cores the
+command got (CPU / wall): on a machine busy with other work the speed-up is bounded by the
+share of the cores left to it. Each worker runs one thread with BLAS
 pinned to one thread (threadpoolctl), so the two never oversubscribe the cores. The load
 average of the machine is printed with the figures: on a shared machine the speed-up can
 only be as large as the idle cores allow.
@@ -119,9 +121,10 @@ def main() -> int:
     for w in (1, 2):
         runs = ", ".join(f"{x:.1f}" for x in walls[w])
         cpu = ", ".join(f"{x:.1f}" for x in cpus[w])
+        used = ", ".join(f"{c / x:.2f}" for c, x in zip(cpus[w], walls[w], strict=True))
         print(
             f"  {w} worker(s): {rows / best[w]:>9,.0f} rows/s end to end  (wall {runs} s; "
-            f"CPU {cpu} s)"
+            f"CPU {cpu} s; cores used = CPU / wall {used})"
         )
     print(
         f"  cost per core: {result['rows_per_cpu_s']:,.0f} rows per CPU second of the whole "
