@@ -31,6 +31,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_replay import GAINS, periodic_panda_log  # noqa: E402
@@ -76,6 +78,13 @@ def time_fleet(manifest: Path, out: Path, workers: int) -> tuple[float, float]:
     return wall, cpu
 
 
+def task_cpu(out: Path) -> list[float]:
+    """The CPU seconds of every log on its worker (summary.csv's cpu_s)."""
+    import pandas as pd
+
+    return pd.read_csv(out / "summary.csv")["cpu_s"].tolist()
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--copies", type=int, default=8, help="copies of the log (8)")
@@ -90,12 +99,14 @@ def main() -> int:
         walls: dict[int, list[float]] = {1: [], 2: []}
         cpus: dict[int, list[float]] = {1: [], 2: []}
         loads = []
+        per_log: list[float] = []
         for r in range(args.repeat):
             for w in (1, 2) if r % 2 == 0 else (2, 1):
                 loads.append(os.getloadavg()[0])
                 wall, cpu = time_fleet(manifest, d / f"out{w}-{r}", w)
                 walls[w].append(wall)
                 cpus[w].append(cpu)
+                per_log += task_cpu(d / f"out{w}-{r}")
     best = {w: min(v) for w, v in walls.items()}
     result = {
         "logs": args.copies,
@@ -108,6 +119,8 @@ def main() -> int:
         "cpu_s_1_worker": cpus[1],
         "cpu_s_2_workers": cpus[2],
         "rows_per_cpu_s": rows / min(cpus[1] + cpus[2]),
+        "log_cpu_s_median": float(np.median(per_log)),
+        "log_rows_per_cpu_s": rows / args.copies / float(np.median(per_log)),
         "load_average": loads,
         "cores": os.cpu_count(),
     }
@@ -129,6 +142,11 @@ def main() -> int:
     print(
         f"  cost per core: {result['rows_per_cpu_s']:,.0f} rows per CPU second of the whole "
         "command (its least CPU time: cluster start, imports, replay, detection, outputs)"
+    )
+    print(
+        f"  one log on its worker: median {result['log_cpu_s_median']:.3f} CPU s for "
+        f"{rows // args.copies:,} rows, {result['log_rows_per_cpu_s']:,.0f} rows per CPU second "
+        "(summary.csv's cpu_s: reading, replay, detection; not the cluster start)"
     )
     print(
         f"  speed-up 2 workers / 1: {result['speedup_2_over_1']:.2f}x (target 1.5x); "
