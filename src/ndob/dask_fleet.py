@@ -4,9 +4,9 @@ A manifest (CSV, one row per log) names each log, its model and its observer, an
 optionally any log, model, gain or threshold option of ``ndob replay``/``ndob detect`` by its
 long name with underscores (``columns``, ``torque``, ``torque_scale``, ``gain``,
 ``threshold``, ...). Every log is replayed and run through the collision detector on a
-Dask worker with the library functions the two commands use (:func:`ndob.io.read_log`,
-:func:`ndob.io.clean_log`, :func:`ndob.replay`, :class:`ndob.CollisionDetector`), so each
-log's estimates and events equal those of ``ndob replay`` and ``ndob detect`` on it alone.
+Dask worker with the library functions the two commands drive (the replay pipeline,
+:func:`ndob.pipeline.run_replay`, and :class:`ndob.CollisionDetector`), so each log's
+estimates and events equal those of ``ndob replay`` and ``ndob detect`` on it alone.
 
 Outputs in ``out``: ``estimates/<key>.parquet`` per log (``<key>``: the log's path in the
 manifest without its suffix, or its file stem for a path outside the manifest's
@@ -417,35 +417,36 @@ def _load_model(task: LogTask, opts: dict[str, Any]):
         ) from exc
 
 
-def _read(task: LogTask, opts: dict[str, Any], model) -> tuple[Any, list[str]]:
-    """The log frame as `ndob replay` reads it with the same options, and the notes."""
-    from .io import clean_log, read_bag, read_log, resample, to_held
-    from .io.rosbag import is_bag
-    from .io.tables import LogNoteWarning
+#: the manifest's log and observer options, as keywords of the replay pipeline
+_LOG_KEYS = ("columns", "angle_unit", "time_unit", "torque_scale", "torque_offset", "topic",
+             "torque", "keep_repeated", "resample")  # fmt: skip
+_SPEC_KEYS = ("modified", "gains", "y", "a_v", "gain", "beta", "alpha_v")
 
-    notes: list[str] = []
-    table = {k: opts.get(k) for k in ("angle_unit", "time_unit", "torque_scale", "torque_offset")}
-    mapped = opts.get("columns") is not None or any(v is not None for v in table.values())
-    no_header = opts.get("no_header", False)
+
+def _replayed(task: LogTask, opts: dict[str, Any], model):
+    """The replay of `ndob detect` (and `ndob replay`) on the log with the row's options:
+    :func:`ndob.pipeline.run_replay` into memory. Returns (ObserverRun, notes)."""
+    from .pipeline import (
+        ContactOptions,
+        MemorySink,
+        ObserverSpec,
+        RunOptions,
+        run_replay,
+        split_options,
+    )
+
+    keywords = {k: opts[k] for k in (*_LOG_KEYS, *_SPEC_KEYS) if k in opts}
+    if opts.get("no_header"):
+        keywords["header"] = False
+    spec_kw, log_opts, _, _ = split_options(keywords, where="manifest")
+    spec = ObserverSpec(task.observer, **spec_kw)
+    contact = ContactOptions(contact=hasattr(model, "jacobian"))
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", LogNoteWarning)  # collected in notes
-        if is_bag(task.path):
-            if mapped or no_header:
-                raise InputError("columns, units and no_header apply to CSV/Parquet logs")
-            frame = read_bag(task.path, opts.get("topic", "/joint_states"), None, model=model,
-                             notes=notes)  # fmt: skip
-        elif mapped or no_header:
-            frame = read_log(task.path, opts.get("columns"), n=model.n,
-                             header=False if no_header else None, notes=notes, **table)  # fmt: skip
-        else:
-            frame = read_log(task.path, notes=notes)
-        if not opts.get("keep_repeated", False):
-            frame = clean_log(frame, notes=notes)
-        if opts.get("torque", "held") != "held":
-            frame = to_held(frame, opts["torque"])
-        if opts.get("resample") is not None:
-            frame = resample(frame, opts["resample"], torque="held", notes=notes)
-    return frame, notes
+        warnings.simplefilter("ignore")
+        done = run_replay(task.path, model, spec, log_opts, contact, RunOptions(warn=False),
+                          MemorySink())  # fmt: skip
+    res = done.result
+    return res, [*done.log_notes, *res.notes]
 
 
 def _thresholds(opts: dict[str, Any], model, stored: dict | None, task: LogTask):
@@ -484,7 +485,6 @@ def _replay_and_detect(
     from .detection import MIN_SAMPLES_STEPS, CollisionDetector
     from .io.atomic import atomic_outputs
     from .io.logs import write_log
-    from .replay import replay
 
     opts = _options(task)
     model, stored = _load_model(task, opts)
@@ -493,22 +493,7 @@ def _replay_and_detect(
         raise InputError(
             f"thresholds: {thresholds.n} joints, the model {model.name!r} has {model.n}"
         )
-    frame, notes = _read(task, opts, model)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = replay(
-            frame,
-            model,
-            task.observer,
-            modified=opts.get("modified", False),
-            gains=opts.get("gains"),
-            y=opts.get("y"),
-            a_v=opts.get("a_v"),
-            gain=opts.get("gain"),
-            beta=opts.get("beta"),
-            alpha_v=opts.get("alpha_v"),
-        )
-    notes += list(res.notes)
+    res, notes = _replayed(task, opts, model)
     if "min_duration" in opts:
         thresholds = dataclasses.replace(thresholds, min_duration=opts["min_duration"])
     elif source == "given" and len(res.t) > 1:
