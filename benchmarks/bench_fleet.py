@@ -1,6 +1,6 @@
 """Fleet throughput: rows/s of the whole `ndob fleet` command on 1 and on 2 workers.
 
-    python benchmarks/bench_fleet.py [--copies 8] [--duration 60] [--repeat 2] [--json]
+    python benchmarks/bench_fleet.py [--copies 16] [--duration 60] [--repeat 2] [--json]
 
 Writes ``--copies`` copies of a simulated 1 kHz Panda log of ``--duration`` s (the smooth
 motion of benchmarks/bench_replay.py, torques from exact inverse dynamics, as Parquet)
@@ -12,8 +12,9 @@ imports, every replay and detection, the outputs) for W = 1 and W = 2, alternati
 workers over 1 (target >= 1.5 on a 2-core machine) and the cost per core: rows per CPU
 second of the whole command (its processes and worker processes, from getrusage), which
 unlike the wall time does not depend on what else the machine runs, and the cores the
-command got (CPU / wall): on a machine busy with other work the speed-up is bounded by the
-share of the cores left to it. Each worker runs one thread with BLAS
+command got (CPU / wall), and a baseline in the same run: the speed-up of two plain
+CPU-bound Python processes at once over one, before and after the runs. On a machine busy
+with other work the fleet's speed-up is bounded by that baseline. Each worker runs one thread with BLAS
 pinned to one thread (threadpoolctl), so the two never oversubscribe the cores. The load
 average of the machine is printed with the figures: on a shared machine the speed-up can
 only be as large as the idle cores allow.
@@ -78,6 +79,25 @@ def time_fleet(manifest: Path, out: Path, workers: int) -> tuple[float, float]:
     return wall, cpu
 
 
+_SPIN = "s = 0\nfor i in range(30_000_000):\n    s += i * i\n"
+
+
+def machine_speedup() -> float:
+    """The speed-up that the machine gives two CPU-bound processes over one right now:
+    the wall time of one plain Python loop, then of two copies at once (the same loop)."""
+
+    def run(k: int) -> float:
+        start = time.perf_counter()
+        procs = [subprocess.Popen([sys.executable, "-c", _SPIN]) for _ in range(k)]
+        for proc in procs:
+            proc.wait()
+        return time.perf_counter() - start
+
+    one = run(1)
+    two = run(2)
+    return 2 * one / two
+
+
 def task_cpu(out: Path) -> list[float]:
     """The CPU seconds of every log on its worker (summary.csv's cpu_s)."""
     import pandas as pd
@@ -87,7 +107,7 @@ def task_cpu(out: Path) -> list[float]:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--copies", type=int, default=8, help="copies of the log (8)")
+    p.add_argument("--copies", type=int, default=16, help="copies of the log (16)")
     p.add_argument("--duration", type=float, default=60.0, help="s of 1 kHz log per copy (60)")
     p.add_argument("--repeat", type=int, default=2, help="runs per worker count (2)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -100,6 +120,7 @@ def main() -> int:
         cpus: dict[int, list[float]] = {1: [], 2: []}
         loads = []
         per_log: list[float] = []
+        machine = [machine_speedup()]
         for r in range(args.repeat):
             for w in (1, 2) if r % 2 == 0 else (2, 1):
                 loads.append(os.getloadavg()[0])
@@ -107,6 +128,7 @@ def main() -> int:
                 walls[w].append(wall)
                 cpus[w].append(cpu)
                 per_log += task_cpu(d / f"out{w}-{r}")
+        machine.append(machine_speedup())
     best = {w: min(v) for w, v in walls.items()}
     result = {
         "logs": args.copies,
@@ -122,6 +144,7 @@ def main() -> int:
         "log_cpu_s_median": float(np.median(per_log)),
         "log_rows_per_cpu_s": rows / args.copies / float(np.median(per_log)),
         "load_average": loads,
+        "machine_speedup_2_over_1": machine,
         "cores": os.cpu_count(),
     }
     if args.json:
@@ -152,6 +175,11 @@ def main() -> int:
         f"  speed-up 2 workers / 1: {result['speedup_2_over_1']:.2f}x (target 1.5x); "
         f"{os.cpu_count()} cores, load average during the runs "
         f"{min(loads):.1f}-{max(loads):.1f}"
+    )
+    print(
+        "  baseline, same run: two plain CPU-bound Python processes at once vs one, "
+        f"speed-up {' and '.join(f'{m:.2f}x' for m in machine)} (before and after): what "
+        "the machine's free cores allowed"
     )
     return 0
 
