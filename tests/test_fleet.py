@@ -1,7 +1,7 @@
 """ndob fleet: many logs on a real local Dask cluster of two worker processes.
 
-The logs are slices of the real UR10e logs (header-less CSVs of motor currents), written
-to a temporary directory; each log's outputs are compared with `ndob replay` and
+The logs are slices of the shipped real UR10e logs (examples/data/ur10e: header-less CSVs
+of motor currents), written to a temporary directory; each log's outputs are compared with `ndob replay` and
 `ndob detect` run on it alone.
 """
 
@@ -22,7 +22,7 @@ import ndob  # noqa: E402
 from ndob.cli import main  # noqa: E402
 from ndob.dask_fleet import read_manifest, start_client  # noqa: E402
 
-DATA = Path("/work/shared/data/ur10e")
+DATA = Path(__file__).resolve().parents[1] / "examples" / "data" / "ur10e"  # shipped
 pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason="UR10e logs not available")
 
 GAINS = "10.0,10.6956,8.4566,9.0029,9.48,10.1232"  # N m/A, the data's README
