@@ -52,7 +52,7 @@ def read_ur(path: str) -> pd.DataFrame:
     return make_log(t, a[:, 1:7], held, dq=a[:, 7:13])
 
 
-def run(log: pd.DataFrame, model) -> ndob.ReplayResult:
+def run(log: pd.DataFrame, model) -> ndob.ObserverRun:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return ndob.replay(log, model, "proposed", y=Y, a_v=A_V)

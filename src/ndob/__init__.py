@@ -57,7 +57,7 @@ from .observers import (
     observer_names,
     register_observer,
 )
-from .replay import LogGapWarning, ReplayResult, StreamedReplay, replay, replay_to_file
+from .replay import LogGapWarning, StreamedReplay, replay, replay_to_file
 from .results import ObserverRun
 from .tuning import TuningResult, check_gains, model_bounds, tune
 
@@ -80,7 +80,6 @@ __all__ = [
     "make_observer",
     "observer_names",
     "register_observer",
-    "ReplayResult",
     "replay",
     "replay_to_file",
     "StreamedReplay",

@@ -51,14 +51,11 @@ __all__ = [
     "Gap",
     "LogGapWarning",
     "ObserverRun",
-    "ReplayResult",
     "StreamedReplay",
     "replay",
     "replay_to_file",
 ]
 
-#: the result of :func:`replay` (the one result type for observer output over time)
-ReplayResult = ObserverRun
 
 #: rows per chunk of :func:`replay_to_file`: 65,536 rows of 7 joints keep the working set
 #: near 100 MB
