@@ -35,9 +35,7 @@ NOT_LOADED_BY_IMPORT = (
 # violation not listed here, and on an entry that no longer occurs (delete it then).
 #
 # (importer, imported) import edges allowed to close a cycle through a function-level import
-ALLOWED_DEFERRED_CYCLE_EDGES = {
-    ("ndob.calibration.gains", "ndob"),  # calibration.gains._replay imports ndob (calib)
-}
+ALLOWED_DEFERRED_CYCLE_EDGES: set[tuple[str, str]] = set()
 # (importer, module, name): private names imported from another module
 ALLOWED_PRIVATE_IMPORTS: set[tuple[str, str, str]] = set()
 # (package, name): a module ``_name`` beside a module or package ``name``

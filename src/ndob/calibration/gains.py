@@ -44,7 +44,6 @@ gains are re-evaluated exactly (modified observer, full calibrated model) for th
 
 from __future__ import annotations
 
-import inspect
 import math
 import warnings
 from collections.abc import Sequence
@@ -228,16 +227,12 @@ class StabilityLimits:
 
 
 def _replay(frame, model, observer: str, gains: dict[str, float]):
-    import ndob
+    from ..replay import replay
 
-    params = inspect.signature(ndob.replay).parameters
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        if "gains" in params:
-            return ndob.replay(frame, model, observer=observer, gains=gains, contact=False,
-                               keep_repeated=True)  # fmt: skip
-        return ndob.replay(frame, model, observer, contact=False, warn=False,
-                           keep_repeated=True, **gains)  # fmt: skip
+        return replay(frame, model, observer, gains=gains, contact=False, warn=False,
+                      keep_repeated=True)  # fmt: skip
 
 
 def false_torque_rms(frame, model, observer: str, gains: dict[str, float], skip: float) -> float:
