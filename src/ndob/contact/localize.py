@@ -76,17 +76,32 @@ class LinkSurface:
 class ContactLocation:
     """A single contact located from tau_ext.
 
-    link : URDF link name (None if no joint's torque stands out); joint : the joint that
-    moves it (1-based); point : (3,) m, world frame, the best fit (NaN with fewer than 5
-    joints upstream: a set, no point);
-    point_local : (3,) m, the same in the link's frame; force : (3,) N, world axes, the force
-    the robot exerts on the environment at the point; residual : N m, ||J_p^T f - tau_ext||;
-    determined : whether the torques fix one point (at least 5 joints upstream, geometry,
-        and every consistent point within ``AMBIGUOUS`` of the best fit);
-    consistent : (M, 3) m world points that explain the torques as well within the noise
-    (the set when not determined); line : (point, unit direction) of the force's line of
-    action when the link has 6 or more joints upstream, else None; reason : what limits the
-    answer, or None.
+    Attributes
+    ----------
+    link : str or None
+        URDF link name (None if no joint's torque stands out).
+    joint : int
+        The joint that moves the link (1-based).
+    point : numpy.ndarray, shape (3,)
+        The best fit, m, world frame (NaN with fewer than 5 joints upstream: a set, no
+        point).
+    point_local : numpy.ndarray, shape (3,)
+        The same point in the link's frame, m.
+    force : numpy.ndarray, shape (3,)
+        The force the robot exerts on the environment at the point, N, world axes.
+    residual : float
+        ||J_p^T f - tau_ext||, N m.
+    determined : bool
+        Whether the torques fix one point (at least 5 joints upstream, geometry, and every
+        consistent point within ``AMBIGUOUS`` of the best fit).
+    consistent : numpy.ndarray, shape (M, 3)
+        World points, m, that explain the torques as well within the noise (the set when
+        not determined).
+    line : tuple of numpy.ndarray or None
+        (point, unit direction) of the force's line of action when the link has 6 or more
+        joints upstream, else None.
+    reason : str or None
+        What limits the answer, or None.
     """
 
     link: str | None

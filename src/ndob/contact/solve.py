@@ -105,17 +105,32 @@ class Contact:
     """The contact force or wrench the robot exerts on the environment, for one sample
     (from :func:`contact_force`) or K rows (from :func:`contact_forces`).
 
-    values : (m,) or (K, m): [fx, fy, fz] (m = 3, N) or [fx, fy, fz, mx, my, mz] (m = 6, N
-        and N m, moments about the frame origin); the planar SCARA's force has m = 2
-    cond : condition number of J per sample (inf where J is zero or loses rank exactly)
-    damped : damped least squares used (cond > cond_max), or with ``noise`` a singular
-        value under the noise floor
-    rank : numerical rank of J (see ``RANK_RTOL``); m when every component is determined
-    residual : ||J^T w - tau_e||, N m (nonzero for redundant arms or when damped)
-    damping : the damping lambda used (0 where not damped), N m / N
-    kind : "force" or "wrench"; frame : frame name or None (the model's end-effector point);
-    expressed_in : "world" (base axes) or "local" (the frame's own axes); cond_max : the
-        damping threshold used; joints : n, the number of joints
+    Attributes
+    ----------
+    values : numpy.ndarray, shape (m,) or (K, m)
+        [fx, fy, fz] (m = 3, N) or [fx, fy, fz, mx, my, mz] (m = 6, N and N m, moments
+        about the frame origin); the planar SCARA's force has m = 2.
+    cond : float or numpy.ndarray, shape (K,)
+        Condition number of J per sample (inf where J is zero or loses rank exactly).
+    damped : bool or numpy.ndarray, shape (K,)
+        Damped least squares used (cond > cond_max), or with ``noise`` a singular value
+        under the noise floor.
+    rank : int or numpy.ndarray, shape (K,)
+        Numerical rank of J (see ``RANK_RTOL``); m when every component is determined.
+    residual : float or numpy.ndarray, shape (K,)
+        ||J^T w - tau_e||, N m (nonzero for redundant arms or when damped).
+    damping : float or numpy.ndarray, shape (K,)
+        The damping lambda used (0 where not damped), N m / N.
+    kind : str
+        "force" or "wrench".
+    frame : str or None
+        The frame's name, or None (the model's end-effector point).
+    expressed_in : str
+        "world" (base axes) or "local" (the frame's own axes).
+    cond_max : float
+        The damping threshold used (a condition number).
+    joints : int
+        n, the number of joints.
     """
 
     values: np.ndarray
@@ -181,7 +196,13 @@ class Contact:
         return int(np.count_nonzero(np.asarray(self.rank) == 0))
 
     def note(self) -> str | None:
-        """A one-line message about undetermined or underdetermined rows, or None."""
+        """A one-line message about undetermined or underdetermined rows.
+
+        Returns
+        -------
+        str or None
+            The message (see :meth:`rank_note`); None when every row is determined.
+        """
         return self.rank_note(np.atleast_1d(self.rank), self.m, self.frame, self.kind)
 
     @staticmethod
@@ -224,8 +245,15 @@ class Contact:
         return None
 
     def summary(self) -> dict:
-        """Counts for a run summary (plain Python values; max_cond may be inf: write JSON
-        through :func:`ndob._json.json_safe`)."""
+        """Counts for a run summary.
+
+        Returns
+        -------
+        dict
+            kind, frame, expressed_in, rows, damped_rows, underdetermined_rows,
+            undetermined_rows, min_rank and max_cond (plain Python values; max_cond may be
+            inf: write JSON through :func:`ndob._json.json_safe`).
+        """
         cond = np.atleast_1d(self.cond)
         rank = np.atleast_1d(self.rank)
         k = len(cond)
@@ -242,8 +270,14 @@ class Contact:
         }
 
     def to_frame(self):
-        """A DataFrame, one row per sample: fx fy fz (and mx my mz for wrenches), cond,
-        damped, rank."""
+        """The result as a table.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per sample: fx fy fz (N; and mx my mz, N m, for wrenches), cond,
+            damped, rank.
+        """
         import pandas as pd
 
         values = np.atleast_2d(self.values)
@@ -259,8 +293,23 @@ class Contact:
         return pd.DataFrame(cols)
 
     def plot(self, t: np.ndarray, path=None, *, title: str | None = None):
-        """Figure of the force (and moment) against ``t`` (K,); written atomically to
-        ``path`` (.png/.pdf/.svg) if given. Returns the matplotlib Figure."""
+        """Figure of the force (and moment) against time.
+
+        Parameters
+        ----------
+        t : numpy.ndarray, shape (K,)
+            The rows' times, s.
+        path : str or os.PathLike, optional
+            A .png, .pdf or .svg file to write the figure to (atomically); None: not
+            written.
+        title : str, optional
+            The figure's title (default: the kind and the frame).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure.
+        """
         from ..plots import overlay_panel, plot_panels, save_figure
 
         values = np.atleast_2d(self.values)
@@ -275,7 +324,23 @@ class Contact:
 
     @classmethod
     def concat(cls, parts: list[Contact]) -> Contact:
-        """One result of K rows from consecutive segments (as solved chunk by chunk)."""
+        """One result of K rows from consecutive segments (as solved chunk by chunk).
+
+        Parameters
+        ----------
+        parts : list of Contact
+            The segments' results, in order (kind, frame and settings of the first).
+
+        Returns
+        -------
+        Contact
+            The rows of every part, stacked.
+
+        Raises
+        ------
+        InputError
+            If ``parts`` is empty.
+        """
         if not parts:
             raise InputError("concat: expected at least one Contact")
         first = parts[0]

@@ -40,6 +40,17 @@ class CollisionDetector:
     ``detect(t, tau_ext, ...)`` over a whole run (batch; the same state machine, so the two
     give identical flags, links and events). Inputs are validated on every call of
     ``update``; :class:`ndob.Estimator` calls the unvalidated :meth:`update_fast`.
+
+    Parameters
+    ----------
+    thresholds : DetectionThresholds or mapping
+        The rule's thresholds (N m, per joint), or their mapping (as written by
+        :meth:`DetectionThresholds.to_dict` or read from a thresholds JSON file).
+
+    Raises
+    ------
+    InputError
+        If ``thresholds`` is neither a :class:`DetectionThresholds` nor its mapping.
     """
 
     def __init__(self, thresholds: DetectionThresholds | Mapping[str, Any]) -> None:
@@ -105,6 +116,7 @@ class CollisionDetector:
         return self._needs_dq
 
     def reset(self) -> None:
+        """Forget every sample seen: no contact, no event, the rule at rest unarmed."""
         n, k = self.n, self._k
         self._active = np.zeros(n, dtype=bool)
         # per joint: |tau_ext - offset|, thr_high, thr_low of the last sample, onset of the
@@ -159,8 +171,33 @@ class CollisionDetector:
     def update(
         self, t: float, tau_ext: object, dq: object = None, ddq: object = None
     ) -> DetectorState:
-        """Process one sample: t (s, increasing), tau_ext (n,) N m, dq (n,) rad/s if the
-        envelope uses speed or acceleration, ddq (n,) rad/s^2 optional."""
+        """Process one sample (inputs checked).
+
+        Parameters
+        ----------
+        t : float
+            Time, s; strictly after the previous sample's.
+        tau_ext : array_like, shape (n,)
+            External torque estimate, N m.
+        dq : array_like, shape (n,), optional
+            Joint velocity, rad/s; required if the envelope grows with speed or
+            acceleration, or the thresholds have a rule at rest.
+        ddq : array_like, shape (n,), optional
+            Joint acceleration, rad/s^2 (otherwise filtered from ``dq``).
+
+        Returns
+        -------
+        DetectorState
+            The detector after this sample (contact, isolated link, active joints).
+
+        Raises
+        ------
+        NonFiniteError
+            If ``t`` is not finite.
+        InputError
+            If ``t`` does not increase, an array has the wrong shape, or ``dq`` is
+            missing while the thresholds need it.
+        """
         t = float(t)
         if not math.isfinite(t):
             raise NonFiniteError(f"t: expected a finite time, got {t!r}")
@@ -183,8 +220,25 @@ class CollisionDetector:
         dq: np.ndarray | None = None,
         ddq: np.ndarray | None = None,
     ) -> DetectorState:
-        """:meth:`update` without input checks (finite float64 arrays of shape (n,)); the
-        rule runs compiled (:func:`ndob.kernels.detector_update`)."""
+        """:meth:`update` without input checks; the rule runs compiled
+        (:func:`ndob.kernels.detector_update`).
+
+        Parameters
+        ----------
+        t : float
+            Time, s; strictly after the previous sample's (not checked).
+        tau : numpy.ndarray, shape (n,)
+            External torque estimate, N m (finite float64, not checked).
+        dq : numpy.ndarray, shape (n,), optional
+            Joint velocity, rad/s, where the thresholds need it.
+        ddq : numpy.ndarray, shape (n,), optional
+            Joint acceleration, rad/s^2.
+
+        Returns
+        -------
+        DetectorState
+            The detector after this sample.
+        """
         if not self._needs_dq:
             mode, dq, ddq = 0, tau, tau  # not read
         elif ddq is None:
@@ -248,9 +302,32 @@ class CollisionDetector:
         ddq: object = None,
         force: object = None,
     ) -> DetectionResult:
-        """Run the detector (from a reset) over a whole run: t (N,) s, tau_ext (N, n) N m,
-        optional dq (N, n) rad/s, ddq (N, n) rad/s^2 and force (N, m) N for the events'
-        peak force. Returns a :class:`DetectionResult`."""
+        """Run the detector (from a reset) over a whole run.
+
+        Parameters
+        ----------
+        t : array_like, shape (N,)
+            Times, s, increasing.
+        tau_ext : array_like, shape (N, n)
+            External torque estimates, N m.
+        dq : array_like, shape (N, n), optional
+            Joint velocities, rad/s (required where the thresholds need them).
+        ddq : array_like, shape (N, n), optional
+            Joint accelerations, rad/s^2.
+        force : array_like, shape (N, m), optional
+            Contact force, N, for each event's peak force (its norm).
+
+        Returns
+        -------
+        DetectionResult
+            Per-row contact flags, links and margins, and the events.
+
+        Raises
+        ------
+        InputError
+            If an array has the wrong shape or row count, or ``dq`` is missing while the
+            thresholds need it.
+        """
         t_a = check_time(t)
         tau = series(tau_ext, self.n, "tau_ext")
         check_rows(t_a, tau, "tau_ext")

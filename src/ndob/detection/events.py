@@ -42,8 +42,23 @@ class CollisionEvent:
 
 @dataclass(frozen=True)
 class DetectionResult:
-    """Detector output over a run: per-sample ``contact`` (N,) bool, ``link`` (N,) int
-    (0 = none), ``margin`` (N, n) = |tau_ext - offset| / thr_high, and the ``events``."""
+    """Detector output over a run: per-sample flags and margins, and the events.
+
+    Attributes
+    ----------
+    t : numpy.ndarray, shape (N,)
+        Sample times, s.
+    contact : numpy.ndarray of bool, shape (N,)
+        Whether a contact is flagged at each sample.
+    link : numpy.ndarray of int, shape (N,)
+        Isolated link (1-based), 0 without contact.
+    margin : numpy.ndarray, shape (N, n)
+        |tau_ext - offset| / thr_high per joint (> 1: above the entry threshold).
+    events : tuple of CollisionEvent
+        The contacts, in time order.
+    thresholds : DetectionThresholds
+        The thresholds the detector ran with.
+    """
 
     t: np.ndarray
     contact: np.ndarray
@@ -57,8 +72,14 @@ class DetectionResult:
         return len(self.events)
 
     def to_frame(self):
-        """One row per event: event, t_start, t_detect, t_end, duration, link, open,
-        peak_tau1..n (N m) and peak_force (N, when a force was given)."""
+        """The events as a table.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per event: event, t_start, t_detect, t_end, duration (s), link, open,
+            at_rest, peak_tau1..n (N m) and peak_force (N, when a force was given).
+        """
         import pandas as pd
 
         n = self.thresholds.n
@@ -85,7 +106,25 @@ class DetectionResult:
 
     def plot(self, path: str | os.PathLike[str] | None = None, *, title: str | None = None):
         """Timeline: each joint's |r| / thr_high (1 = entry threshold), the events shaded
-        and labelled with their link. With ``path`` (.png) the figure is written atomically."""
+        and labelled with their link.
+
+        Parameters
+        ----------
+        path : str or os.PathLike, optional
+            A .png file to write the figure to (atomically); None: not written.
+        title : str, optional
+            The figure's title (default: the number of events).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The timeline figure.
+
+        Raises
+        ------
+        InputError
+            If ``path`` is not a .png file name or cannot be written.
+        """
         if path is not None:
             from ..io.logs import check_output_file
 

@@ -39,51 +39,81 @@ MIN_SAMPLES_STEPS = 2.0
 class DetectionThresholds:
     """Per-joint detection envelope (see the module docstring for the rule).
 
-    high, low : (n,) N m, enter and leave thresholds at zero speed and acceleration
-    offset : (n,) N m, constant bias removed from tau_ext before the comparison (a learned
-        model error such as a gravity or torque-sensor offset; 0 when given by hand)
-    speed : (n,) N m / (rad/s), growth of the envelope with |dq_i|
-    accel : (n,) N m / (rad/s^2), growth with |ddq_i|
-    stiction : (n,) N m, the friction band of a joint at rest, added as
+    Attributes
+    ----------
+    high, low : tuple of float, shape (n,)
+        Enter and leave thresholds at zero speed and acceleration, N m.
+    offset : tuple of float, shape (n,)
+        Constant bias removed from tau_ext before the comparison, N m (a learned model
+        error such as a gravity or torque-sensor offset; 0 when given by hand).
+    speed : tuple of float, shape (n,)
+        Growth of the envelope with |dq_i|, N m / (rad/s).
+    accel : tuple of float, shape (n,)
+        Growth of the envelope with |ddq_i|, N m / (rad/s^2).
+    stiction : tuple of float, shape (n,)
+        The friction band of a joint at rest, N m, added as
         stiction_i (1 - tanh(|dq_i| / stiction_velocity)): a geared joint at rest sticks
         anywhere in +-its breakaway torque, which a friction model (smooth in v) cannot
         know, so an observer with friction in its known dynamics (``modified``) reads up to
         that much at rest (0 for observers whose disturbance holds the friction: their
-        learned envelope covers it)
-    stiction_velocity : rad/s, the speed below which a joint counts as sticking
-    min_duration : s, how long |r_i| must stay above thr_high_i before joint i is active
-    accel_filter : s, time constant of the low-pass on the differenced velocity
-    isolation_dwell : s, how long |r_i| must have stayed above thr_high_i (in one run)
-        before joint i counts for the isolated link (0: as soon as it is active). It rejects the short overshoot that an observer whose
-        error dynamics are coupled (L = Y M^-1) puts on joints beyond the contact link;
-        until some joint has dwelled, the link reported is the highest active joint
-    isolation_window : s, if > 0 the event's link is decided once, this long after the
-        detection, as the highest joint active at that sample whose margin |r_i| / thr_high_i
-        is at least ``isolation_ratio`` x the largest active margin (the coupled observers'
+        learned envelope covers it).
+    stiction_velocity : float
+        The speed below which a joint counts as sticking, rad/s.
+    min_duration : float
+        How long |r_i| must stay above thr_high_i before joint i is active, s.
+    accel_filter : float
+        Time constant of the low-pass on the differenced velocity, s.
+    isolation_dwell : float
+        How long |r_i| must have stayed above thr_high_i (in one run) before joint i
+        counts for the isolated link, s (0: as soon as it is active). It rejects the short
+        overshoot that an observer whose error dynamics are coupled (L = Y M^-1) puts on
+        joints beyond the contact link; until some joint has dwelled, the link reported is
+        the highest active joint.
+    isolation_window : float
+        If > 0, s: the event's link is decided once, this long after the detection, as
+        the highest joint active at that sample whose margin |r_i| / thr_high_i is at
+        least ``isolation_ratio`` x the largest active margin (the coupled observers'
         transient beyond the contact link has decayed by then, or is small beside the
         loaded joints: it grows with the force as they do); 0: the highest joint ever
-        active in the event
-    isolation_ratio : in [0, 1], see ``isolation_window`` (0: the highest active joint)
-    smoothing : s, time constant of the first-order low-pass on tau_ext before the test
-        (0: none); see the module docstring
-    rest_high, rest_low : (n,) N m, enter and leave thresholds of the rule at rest (the
-        residual against its baseline while the arm stands still; :mod:`ndob.detection.rest`);
-        empty: no rule at rest
-    rest_velocity : rad/s, the arm stands still while every |dq_i| is below this
-    rest_settle : s, how long the residual must stay flat (within rest_low of the settling
-        baseline) with the arm still before the baseline is armed
-    rest_drift_time : s, the armed baseline follows a drift of at most rest_high per this
-        time; a push rising faster is not absorbed
-    rest_follow : s, time constant of the armed baseline's low-pass
-    rest_settle_filter : s, time constant of the baseline's low-pass while settling
-    rest_release : in (0, 1), an event at rest ends when ||(tau_ext - b) / rest_high|| falls
-        below this fraction of its peak in the event (the push released, friction holding
-        the rest)
-    rest_confirm : s, the rule at rest's minimum duration (at least ``min_duration``): a
-        commanded motion releases the joints' stuck friction while the arm is still slow,
-        and leaves the still band within this time for accelerations above
-        rest_velocity / rest_confirm
-    info : how the thresholds were obtained (plain JSON values), e.g. the learning quantile
+        active in the event.
+    isolation_ratio : float
+        In [0, 1], see ``isolation_window`` (0: the highest active joint).
+    smoothing : float
+        Time constant of the first-order low-pass on tau_ext before the test, s (0: none);
+        see the module docstring.
+    rest_high, rest_low : tuple of float, shape (n,) or empty
+        Enter and leave thresholds of the rule at rest, N m (the residual against its
+        baseline while the arm stands still; :mod:`ndob.detection.rest`); empty: no rule
+        at rest.
+    rest_velocity : float
+        The arm stands still while every |dq_i| is below this, rad/s.
+    rest_settle : float
+        How long the residual must stay flat (within rest_low of the settling baseline)
+        with the arm still before the baseline is armed, s.
+    rest_drift_time : float
+        The armed baseline follows a drift of at most rest_high per this time, s; a push
+        rising faster is not absorbed.
+    rest_follow : float
+        Time constant of the armed baseline's low-pass, s.
+    rest_settle_filter : float
+        Time constant of the baseline's low-pass while settling, s.
+    rest_release : float
+        In (0, 1): an event at rest ends when ||(tau_ext - b) / rest_high|| falls below
+        this fraction of its peak in the event (the push released, friction holding the
+        rest).
+    rest_confirm : float
+        The rule at rest's minimum duration, s (at least ``min_duration``): a commanded
+        motion releases the joints' stuck friction while the arm is still slow, and leaves
+        the still band within this time for accelerations above
+        rest_velocity / rest_confirm.
+    info : mapping
+        How the thresholds were obtained (plain JSON values), e.g. the learning quantile.
+
+    Raises
+    ------
+    InputError
+        On construction, if a field is malformed (no thresholds, a wrong length, high <= 0,
+        low > high, a negative time or rate).
     """
 
     high: tuple[float, ...]
@@ -208,7 +238,29 @@ class DetectionThresholds:
     def constant(
         cls, high: object, n: int, *, low_ratio: float = 0.5, min_duration: float = 0.0
     ) -> DetectionThresholds:
-        """Thresholds given by hand: ``high`` (a scalar or n values, N m), low = low_ratio x high."""
+        """Thresholds given by hand, low = low_ratio x high.
+
+        Parameters
+        ----------
+        high : float or array_like, shape (n,)
+            Entry threshold, N m: one for every joint, or one per joint.
+        n : int
+            Number of joints.
+        low_ratio : float, optional
+            Leave threshold as a fraction of ``high``, in [0, 1].
+        min_duration : float, optional
+            How long a joint must stay above ``high`` before it is active, s.
+
+        Returns
+        -------
+        DetectionThresholds
+            The thresholds (no offset, envelope growth or rule at rest).
+
+        Raises
+        ------
+        InputError
+            If ``high`` has the wrong length or ``low_ratio`` is outside [0, 1].
+        """
         h = np.array(as_tuple(high, n, "threshold"))
         ratio = check_number(low_ratio, "low_ratio", 0.0)
         if ratio > 1.0:
@@ -225,8 +277,26 @@ class DetectionThresholds:
         **options: Any,
     ) -> DetectionThresholds:
         """Learn thresholds from a contact-free (free-motion or quiet) run:
-        :meth:`learn_runs` with the one run ``(t, tau_ext, dq, ddq)`` and the same
-        keyword options."""
+        :meth:`learn_runs` with the one run ``(t, tau_ext, dq, ddq)``.
+
+        Parameters
+        ----------
+        t : array_like, shape (N,)
+            Times, s, increasing.
+        tau_ext : array_like, shape (N, n)
+            External torque estimates of the contact-free run, N m.
+        dq : array_like, shape (N, n), optional
+            Joint velocities, rad/s (needed for an envelope that grows with speed).
+        ddq : array_like, shape (N, n), optional
+            Joint accelerations, rad/s^2.
+        **options
+            The keyword options of :meth:`learn_runs`.
+
+        Returns
+        -------
+        DetectionThresholds
+            The learned thresholds.
+        """
         return cls.learn_runs([(t, tau_ext, dq, ddq)], **options)
 
     @classmethod
@@ -414,7 +484,13 @@ class DetectionThresholds:
 
     # -- plain JSON --------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        """A plain-JSON mapping (lists and numbers), e.g. for CAL.json under "detection"."""
+        """A plain-JSON mapping (lists and numbers), e.g. for CAL.json under "detection".
+
+        Returns
+        -------
+        dict
+            Every field, with a format ``version``; :meth:`from_dict` reads it back.
+        """
         return {
             "version": FORMAT_VERSION,
             "high": list(self.high),
@@ -444,7 +520,18 @@ class DetectionThresholds:
 
     @classmethod
     def from_dict(cls, mapping: Mapping[str, Any]) -> DetectionThresholds:
-        """Inverse of :meth:`to_dict` (clear errors for missing or malformed entries)."""
+        """Inverse of :meth:`to_dict` (clear errors for missing or malformed entries).
+
+        Parameters
+        ----------
+        mapping : mapping
+            A mapping written by :meth:`to_dict` (or read from its JSON).
+
+        Returns
+        -------
+        DetectionThresholds
+            The thresholds it holds.
+        """
         return thresholds_from_mapping(cls, mapping, FORMAT_VERSION)
 
 
@@ -464,5 +551,20 @@ def load_thresholds(mapping: Mapping[str, Any], observer: str | None = None) -> 
     """Thresholds from a plain mapping: :meth:`DetectionThresholds.to_dict`'s output, or a
     calibration mapping (CAL.json) holding it under the key ``"detection"``, where
     ``ndob calibrate`` stores one per observer (``{"gmob": {...}, "proposed": {...}}``):
-    ``observer`` (a registry name, ``_modified`` allowed) picks one."""
+    ``observer`` (a registry name, ``_modified`` allowed) picks one.
+
+    Parameters
+    ----------
+    mapping : mapping
+        The thresholds' mapping, or a calibration mapping holding them under
+        ``"detection"``.
+    observer : str, optional
+        The observer whose thresholds to take where the calibration holds one per
+        observer.
+
+    Returns
+    -------
+    DetectionThresholds
+        The thresholds.
+    """
     return DetectionThresholds.from_dict(observer_mapping(mapping, observer))
