@@ -16,8 +16,36 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 WALKTHROUGH = "## Your robot in five steps"
-#: the pushes of ur-static.csv, s after its first sample (examples/data/ur10e/README.md)
-PUSHES = [(3.2, 5.9), (11.7, 16.0), (25.6, 31.0), (38.4, 43.2)]
+#: the UR10e's drive gains, N m / A (the walkthrough's --torque-scale)
+DRIVE_GAINS = np.array([10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232])
+
+
+def measured_pushes() -> list[tuple[float, float]]:
+    """The pushes of ur-static.csv, (start, end) in s after its first sample, measured from
+    its joint torques (drive gain x motor current) and nothing the observers compute.
+
+    The torque of joints 1-3 (the ones a push on the arm loads) is averaged over 0.1 s; a
+    sample is "changing" where that mean moves by more than 5 N m (norm over the three
+    joints) within 0.2 s, against a noise of about 2 N m peak to peak at rest. The changing
+    samples fall into eight bursts, alternately a push's rise and its release: a push runs
+    from the start of its rise's burst to the end of its release's. On the shipped log:
+    (2.92, 6.10), (11.37, 16.40), (25.09, 31.27), (37.71, 43.74) s.
+    """
+    raw = np.loadtxt(ROOT / "examples" / "data" / "ur10e" / "ur-static.csv", delimiter=",")
+    t = raw[:, 0] - raw[0, 0]
+    tau = raw[:, 13:16] * DRIVE_GAINS[:3]
+    w, lag = 10, 20  # samples (100 Hz): the 0.1 s mean, the 0.2 s change
+    csum = np.cumsum(np.vstack([np.zeros(3), tau]), axis=0)
+    mean = (csum[w:] - csum[:-w]) / w  # row i: the mean of samples i .. i + w - 1
+    change = np.linalg.norm(mean[lag:] - mean[:-lag], axis=1)
+    idx = np.flatnonzero(change > 5.0)
+    bursts = np.split(idx, np.flatnonzero(np.diff(idx) > 30) + 1)  # apart by > 0.3 s
+    assert len(bursts) == 8, f"expected 4 pushes (rise, release) in ur-static.csv, got {bursts}"
+    edges = [(float(t[b[0]]), float(t[b[-1] + lag + w])) for b in bursts]
+    return [(edges[i][0], edges[i + 1][1]) for i in range(0, 8, 2)]
+
+
+PUSHES = measured_pushes()
 
 
 def section(title: str) -> str:
@@ -167,8 +195,11 @@ def test_walkthrough_outputs_hold_what_the_readme_says(walkthrough):
     events = pd.read_csv(work / "events.csv")
     assert len(events) >= 1
     t0 = float(log["t"].iloc[0])
-    for start in events["t_start"] - t0:  # every event starts inside a push (0.5 s slack)
-        assert any(a - 0.5 <= start <= b + 0.5 for a, b in PUSHES), start
+    starts = (events["t_start"] - t0).to_numpy()
+    for start in starts:  # every event starts inside a push (0.5 s slack)
+        assert any(a - 0.5 <= start <= b + 0.5 for a, b in PUSHES), (start, PUSHES)
+    for a, b in PUSHES:  # and every push is found
+        assert ((starts >= a - 0.5) & (starts <= b)).any(), ((a, b), starts)
 
 
 def test_walkthrough_online_loop_sees_the_first_push(walkthrough):
