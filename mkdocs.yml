@@ -15,6 +15,7 @@ nav:
   - Calibration: calibration.md
   - Collision detection: detection.md
   - URDF, replay and MuJoCo: urdf-replay-mujoco.md
+  - Checks on bad input: errors.md
   - Paper notes: paper-notes.md
   - API reference: api.md
 markdown_extensions:

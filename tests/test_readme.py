@@ -187,12 +187,28 @@ def test_walkthrough_outputs_hold_what_the_readme_says(walkthrough):
     for col in [f"tau_ext{i}" for i in range(1, 7)] + ["fx", "fy", "fz", "mx", "my", "mz"]:
         assert col in est.columns and np.isfinite(est[col]).all(), col
     assert len(est) == len(log)
-    # the replay's external torque is the one the README's sign table describes: tau_ext = -tau_d
-    # for a modified observer
+    # the replay's external torque is the one the README's sign table describes: tau_ext =
+    # -tau_d for a modified observer, less the tare's offset (--tare auto), which is held
+    # through every contact (the rows flagged upstream of tool0: all four pushes)
     tau_d = est[[f"tau_d{i}" for i in range(1, 7)]].to_numpy()
     tau_ext = est[[f"tau_ext{i}" for i in range(1, 7)]].to_numpy()
-    np.testing.assert_allclose(tau_ext, -tau_d, atol=1e-9)
+    offset = -tau_d - tau_ext
+    up = est["upstream"].to_numpy(dtype=bool)
+    runs = np.split(np.flatnonzero(up), np.flatnonzero(np.diff(np.flatnonzero(up)) > 1) + 1)
+    assert len(runs) == len(PUSHES), runs
+    for rows in runs:
+        np.testing.assert_allclose(offset[rows] - offset[rows[0]], 0.0, atol=1e-9)
+
+    # ... and it lowers tau_ext outside the contacts on the joints the pushes load (1-3)
+    def rms(a):
+        return np.sqrt(np.mean(a[~up, :3] ** 2, axis=0))
+
+    assert (rms(tau_ext) < 0.75 * rms(-tau_d)).all(), (rms(tau_ext), rms(-tau_d))
     events = pd.read_csv(work / "events.csv")
+    assert events["at_rest"].all()  # the arm is held still throughout
+    # --localize: the link of every event; no point without the URDF's meshes
+    assert events["contact_link"].isin(["forearm_link", "wrist_1_link", "wrist_2_link"]).all()
+    assert events["localized"].str.contains("not found").all()
     assert len(events) >= 1
     t0 = float(log["t"].iloc[0])
     starts = (events["t_start"] - t0).to_numpy()
