@@ -16,6 +16,7 @@ nav:
   - Collision detection: detection.md
   - URDF, replay and MuJoCo: urdf-replay-mujoco.md
   - Many logs (ndob fleet): fleet.md
+  - Checks on bad input: errors.md
   - Paper notes: paper-notes.md
   - API reference: api.md
 markdown_extensions:
