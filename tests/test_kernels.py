@@ -299,3 +299,28 @@ def test_compiled_detector_rule_equals_the_written_out_rule(extra):
     assert 0 < flags.sum() < n_rows  # contacts and free stretches both occur
     np.testing.assert_array_equal(res.contact, flags)
     np.testing.assert_array_equal(res.link, links)
+
+
+def test_a_kernel_loads_alone_without_scipy_and_numba_keeps_blas():
+    """The replay's kernels load without scipy.linalg or the other kernels (each signed
+    kernel is bound on first use); numba's own BLAS-backed np.dot still compiles after."""
+    import json
+    import subprocess
+    import sys
+
+    code = (
+        "import json, sys, numba, numpy as np\n"
+        "from ndob.kernels import ndob_scan\n"
+        "import ndob.kernels as k\n"
+        "before = 'scipy.linalg' in sys.modules\n"
+        "loaded = sorted(n for n in k._SIGNED if n in vars(k))\n"
+        "f = numba.njit(lambda a: np.dot(a, a))\n"
+        "print(json.dumps([before, loaded, f(np.ones(3))]))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    before, loaded, dot = json.loads(out.stdout.strip().splitlines()[-1])
+    assert before is False
+    assert loaded == ["ndob_scan"]
+    assert dot == 3.0
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        kernels.nope  # noqa: B018

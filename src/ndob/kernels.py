@@ -25,7 +25,10 @@ each process's first use instead (never an error).
 
 from __future__ import annotations
 
+import importlib.abc
 import math
+import sys
+import threading
 
 import numpy as np
 
@@ -37,6 +40,41 @@ except ImportError as exc:  # a declared dependency: a broken install
     raise MissingDependencyError(
         "ndob's control-loop kernels need numba (a dependency of ndob): pip install numba"
     ) from exc
+
+
+class _DeferScipyLinalg(importlib.abc.MetaPathFinder):
+    """Refuses ``scipy.linalg`` while numba's numpy support is first imported (see
+    :func:`_load_numba_numpy_support`)."""
+
+    def find_spec(self, name, path=None, target=None):  # noqa: ARG002 - the finder protocol
+        if name == "scipy.linalg":
+            raise ImportError("scipy.linalg is imported when a kernel needs BLAS")
+        return None
+
+
+def _load_numba_numpy_support() -> None:
+    """Import numba's numpy implementations (``numba.np.arraymath``) without scipy.linalg.
+
+    numba's first compilation or cache load imports ``numba.np.arraymath``, which probes
+    for BLAS by importing ``scipy.linalg`` (about 0.2-0.3 s of CPU, a sixth of
+    ``ndob replay`` on a one-minute log, docs/results.md). None of these kernels calls
+    BLAS. With the probe refused, numba's own ``np.dot``, ``np.linalg`` ... still import
+    scipy when they are first compiled (``numba.np.linalg.ensure_blas``); the one effect
+    is that ``np.convolve``/``np.correlate`` in nopython code use numba's plain loop
+    instead of BLAS' dot in this process. Nothing is refused if scipy.linalg or
+    numba's numpy support is already loaded.
+    """
+    if "numba.np.arraymath" in sys.modules or "scipy.linalg" in sys.modules:
+        return
+    finder = _DeferScipyLinalg()
+    sys.meta_path.insert(0, finder)
+    try:
+        import numba.np.arraymath  # noqa: F401
+    finally:
+        sys.meta_path.remove(finder)
+
+
+_load_numba_numpy_support()
 
 __all__ = [
     "contact_solve",
@@ -55,9 +93,9 @@ def _compile(signature=None):
     """``numba.njit(signature, cache=True)``, or without the on-disk cache where no cache
     directory can be written (numba refuses ``cache=True`` then).
 
-    An explicit signature compiles the one version at import (or loads it from the cache)
-    and makes a call with other types (a list, an int array) a TypeError instead of a new
-    compilation inside a control loop. Inputs are typed read-only, so read-only arrays
+    An explicit signature compiles the one version on the kernel's first use (or loads it
+    from the cache; see :func:`__getattr__`) and makes a call with other types (a list, an
+    int array) a TypeError instead of a new compilation inside a control loop. Inputs are typed read-only, so read-only arrays
     (e.g. from pandas) are accepted too."""
 
     def decorate(fn):
@@ -66,12 +104,52 @@ def _compile(signature=None):
         except RuntimeError:  # "cannot cache function ...: no locator available"
             disp = numba.njit(nogil=True)(fn)
         _tolerate_corrupt_cache(disp)
-        if signature is not None:  # what njit(signature) does: compile it, only it
-            disp.compile(signature)
-            disp.disable_compile()
+        if signature is not None:  # compiled (or loaded) on first use: module __getattr__
+            _SIGNED[fn.__name__] = (disp, signature)
         return disp
 
     return decorate
+
+
+#: public kernels with an explicit signature: name -> (dispatcher, signature), bound as a
+#: module attribute on first use (:func:`__getattr__`)
+_SIGNED: dict[str, tuple[object, object]] = {}
+_SIGNED_LOCK = threading.Lock()
+
+
+def __getattr__(name: str):
+    """A signed kernel, compiled or loaded from the cache on its first use.
+
+    ``from ndob.kernels import ndob_scan`` loads ``ndob_scan`` (and the kernels it calls)
+    only, not every kernel of the module: a replay never loads the detector's or the
+    momentum observers' code. What ``njit(signature)`` does happens here: the one version
+    is compiled and any other (a list, an int array) becomes a TypeError.
+
+    Parameters
+    ----------
+    name : str
+        The attribute.
+
+    Returns
+    -------
+    numba dispatcher
+        The kernel.
+
+    Raises
+    ------
+    AttributeError
+        For a name that is not a kernel of the module.
+    """
+    entry = _SIGNED.get(name)
+    if entry is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    disp, signature = entry
+    with _SIGNED_LOCK:
+        if name not in globals():
+            disp.compile(signature)
+            disp.disable_compile()
+            globals()[name] = disp
+    return disp
 
 
 def _tolerate_corrupt_cache(disp) -> None:
@@ -971,3 +1049,9 @@ def detector_update(t, tau, dq, ddq, mode, par, cfg, rows, active, sc):  # pragm
         return 0
     _detector_transition(t, cfg, rows, active, sc)
     return 1 if sc[CONTACT] != 0.0 else 0
+
+
+# the signed kernels are bound on first use (__getattr__), not at import
+for _name in _SIGNED:
+    del globals()[_name]
+del _name
