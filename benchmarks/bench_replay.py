@@ -24,7 +24,8 @@ Parquet, beside the in-process :func:`ndob.replay` of the same file with the sam
 the same run, and prints rows/s of both and their ratio (best of ``--repeat``).
 
 ``--phases`` prints the CPU time of each phase of that command in a fresh process (imports,
-the model, reading and cleaning the log, the timing report, the observer, the force, writing).
+the model, reading and cleaning the log, the timing report, numba and the compiled kernels'
+first load, the observer, the force, writing).
 
 ``--memory`` instead writes a ``--rows``-row Parquet log of the Panda at 1 kHz (default
 3.6 million rows: one hour; a 60 s motion of periods dividing 60 s, repeated) and replays it
@@ -192,9 +193,20 @@ def memory_benchmark(rows: int, as_json: bool, stream: bool | None = None) -> in
     return 0
 
 
+def child_env() -> dict[str, str]:
+    """The environment of a timed child process: this one's, but with Python's bytecode
+    cache on (an installed package has its .pyc files; with PYTHONDONTWRITEBYTECODE set,
+    as on some shared machines, every run would compile ndob's sources again, ~0.1 s)."""
+    import os
+
+    env = dict(os.environ)
+    if env.pop("PYTHONDONTWRITEBYTECODE", None):
+        print("(PYTHONDONTWRITEBYTECODE cleared for the timed commands)", file=sys.stderr)
+    return env
+
+
 def end_to_end(duration: float, rate: float, repeat: int, as_json: bool) -> int:
     """rows/s of `ndob replay` end to end (a child process) beside ndob.replay in process."""
-    import os
     import resource
     import subprocess
     import tempfile
@@ -214,7 +226,7 @@ def end_to_end(duration: float, rate: float, repeat: int, as_json: bool) -> int:
             cmd = [sys.executable, "-m", "ndob", "replay", str(src), "--model", "panda",
                    "--observer", "proposed", "--y", str(gains["y"]), "--a-v", str(gains["a_v"]),
                    "--out", str(out)]  # fmt: skip
-            env = dict(os.environ)
+            env = child_env()
             subprocess.run(cmd, check=True, capture_output=True, env=env)  # warm caches
             cli, cli_cpu = [], []
             for _ in range(max(1, repeat)):
@@ -271,6 +283,8 @@ lap("read the log, checks, cleaning")
 rows.timing(); lap("timing report")
 obs, _ = ObserverSpec("proposed", y=y, a_v=a_v).build(model, 1e-3)
 d = rows.loaded.data
+import numba; lap("import numba")
+from ndob.kernels import ndob_scan, velocity_filter_scan; lap("load the observer's kernels")
 run = obs.run(d.t, d.q, d.tau); lap("observer (its batch form)")
 f = contact_series(model, d.q, run.tau_ext, 1e3, 2048, False, None, "world"); lap("contact force")
 import dataclasses
@@ -295,8 +309,9 @@ def phases(duration: float, rate: float) -> int:
         src = write_log(log, Path(tmp) / "panda.csv")
         cmd = [sys.executable, "-c", _PHASES, str(src), str(Path(tmp) / "est.csv"),
                str(gains["y"]), str(gains["a_v"])]  # fmt: skip
-        subprocess.run(cmd, check=True, capture_output=True)  # warm caches
-        r = subprocess.run(cmd, check=True, capture_output=True, text=True)
+        env = child_env()
+        subprocess.run(cmd, check=True, capture_output=True, env=env)  # warm caches
+        r = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
     laps = ast.literal_eval(r.stdout.strip().splitlines()[-1])
     total = sum(v for _, v in laps)
     print(f"ndob replay's phases, panda, {len(log)} rows, CSV in and out (CPU time, one process):")
