@@ -21,7 +21,9 @@ from exact inverse dynamics with a known disturbance), replays it, and prints
 ... --out OUT`` in a child process (start-up, imports, reading the log, the checks, the
 observer, the force, writing the estimates) on the ``--duration`` s log written as CSV and as
 Parquet, beside the in-process :func:`ndob.replay` of the same file with the same options in
-the same run, and prints rows/s of both and their ratio (best of ``--repeat``).
+the same run, and prints rows/s of both and their ratio (best of ``--repeat``), with the CPU
+rows/s of the bare Pinocchio M, C, g calls for the same samples and the command's CPU time over
+theirs.
 
 ``--phases`` prints the CPU time of each phase of that command in a fresh process (imports,
 the model, reading and cleaning the log, the timing report, numba and the compiled kernels'
@@ -212,12 +214,20 @@ def end_to_end(duration: float, rate: float, repeat: int, as_json: bool) -> int:
     import tempfile
     from pathlib import Path
 
-    from ndob.io import write_log
+    from ndob.io import log_columns, write_log
     from ndob.replay import replay
 
     model, log, _ = synthetic_panda_log(duration, rate)
     rows = len(log)
     gains = GAINS["proposed"]
+    q = log[log_columns(model.n, "q")].to_numpy()
+    v = log[log_columns(model.n, "dq")].to_numpy()
+    bare_cpu = []
+    for _ in range(max(1, repeat)):
+        cpu = time.process_time()
+        bare_pinocchio(model, q, v)
+        bare_cpu.append(time.process_time() - cpu)
+    bare = {"bare_pinocchio_MCg_cpu_rows_per_s": rows / min(bare_cpu)}
     results = []
     with tempfile.TemporaryDirectory(prefix="ndob-bench-") as tmp:
         for ext in ("csv", "parquet"):
@@ -249,19 +259,23 @@ def end_to_end(duration: float, rate: float, repeat: int, as_json: bool) -> int:
                             "in_process_s": min(api), "in_process_rows_per_s": rows / min(api),
                             "in_process_cpu_rows_per_s": rows / min(api_cpu),
                             "ratio": min(api) / min(cli),
-                            "cpu_ratio": min(api_cpu) / min(cli_cpu)})  # fmt: skip
+                            "cpu_ratio": min(api_cpu) / min(cli_cpu),
+                            "command_cpu_over_bare": min(cli_cpu) / min(bare_cpu)})  # fmt: skip
     if as_json:
-        print(json.dumps({"model": "panda", "observer": "proposed", "runs": results}))
+        print(json.dumps({"model": "panda", "observer": "proposed", **bare, "runs": results}))
         return 0
     print(f"ndob replay end to end, panda (7 joints), {rows} rows ({duration:g} s at {rate:g} Hz), "
           f"proposed observer with the force, best of {repeat}:")  # fmt: skip
     print("  (wall clock; CPU time of the process in brackets, steadier on a shared machine)")
+    print(f"  bare Pinocchio M, C, g per sample (CPU): {bare['bare_pinocchio_MCg_cpu_rows_per_s']:,.0f}"
+          " rows/s")  # fmt: skip
     for r in results:
         print(
             f"  {r['format']:8s} command {r['command_rows_per_s']:8,.0f} rows/s "
             f"({r['command_cpu_rows_per_s']:,.0f}) | in process, ndob.replay(path) + write "
             f"{r['in_process_rows_per_s']:8,.0f} rows/s ({r['in_process_cpu_rows_per_s']:,.0f}) "
-            f"| command / in process {r['ratio']:.2f} ({r['cpu_ratio']:.2f})"
+            f"| command / in process {r['ratio']:.2f} ({r['cpu_ratio']:.2f}) "
+            f"| command CPU / bare calls {r['command_cpu_over_bare']:.2f}"
         )
     return 0
 
