@@ -21,10 +21,13 @@ from exact inverse dynamics with a known disturbance), replays it, and prints
 ... --out OUT`` in a child process (start-up, imports, reading the log, the checks, the
 observer, the force, writing the estimates) on the ``--duration`` s log written as CSV and as
 Parquet, beside the in-process :func:`ndob.replay` of the same file with the same options in
-the same run, and prints rows/s of both and their ratio (best of ``--repeat``).
+the same run, and prints rows/s of both and their ratio (best of ``--repeat``), with the CPU
+rows/s of the bare Pinocchio M, C, g calls for the same samples and the command's CPU time over
+theirs.
 
 ``--phases`` prints the CPU time of each phase of that command in a fresh process (imports,
-the model, reading and cleaning the log, the timing report, the observer, the force, writing).
+the model, reading and cleaning the log, the timing report, numba and the compiled kernels'
+first load, the observer, the force, writing).
 
 ``--memory`` instead writes a ``--rows``-row Parquet log of the Panda at 1 kHz (default
 3.6 million rows: one hour; a 60 s motion of periods dividing 60 s, repeated) and replays it
@@ -192,20 +195,39 @@ def memory_benchmark(rows: int, as_json: bool, stream: bool | None = None) -> in
     return 0
 
 
+def child_env() -> dict[str, str]:
+    """The environment of a timed child process: this one's, but with Python's bytecode
+    cache on (an installed package has its .pyc files; with PYTHONDONTWRITEBYTECODE set,
+    as on some shared machines, every run would compile ndob's sources again, ~0.1 s)."""
+    import os
+
+    env = dict(os.environ)
+    if env.pop("PYTHONDONTWRITEBYTECODE", None):
+        print("(PYTHONDONTWRITEBYTECODE cleared for the timed commands)", file=sys.stderr)
+    return env
+
+
 def end_to_end(duration: float, rate: float, repeat: int, as_json: bool) -> int:
     """rows/s of `ndob replay` end to end (a child process) beside ndob.replay in process."""
-    import os
     import resource
     import subprocess
     import tempfile
     from pathlib import Path
 
-    from ndob.io import write_log
+    from ndob.io import log_columns, write_log
     from ndob.replay import replay
 
     model, log, _ = synthetic_panda_log(duration, rate)
     rows = len(log)
     gains = GAINS["proposed"]
+    q = log[log_columns(model.n, "q")].to_numpy()
+    v = log[log_columns(model.n, "dq")].to_numpy()
+    bare_cpu = []
+    for _ in range(max(1, repeat)):
+        cpu = time.process_time()
+        bare_pinocchio(model, q, v)
+        bare_cpu.append(time.process_time() - cpu)
+    bare = {"bare_pinocchio_MCg_cpu_rows_per_s": rows / min(bare_cpu)}
     results = []
     with tempfile.TemporaryDirectory(prefix="ndob-bench-") as tmp:
         for ext in ("csv", "parquet"):
@@ -214,7 +236,7 @@ def end_to_end(duration: float, rate: float, repeat: int, as_json: bool) -> int:
             cmd = [sys.executable, "-m", "ndob", "replay", str(src), "--model", "panda",
                    "--observer", "proposed", "--y", str(gains["y"]), "--a-v", str(gains["a_v"]),
                    "--out", str(out)]  # fmt: skip
-            env = dict(os.environ)
+            env = child_env()
             subprocess.run(cmd, check=True, capture_output=True, env=env)  # warm caches
             cli, cli_cpu = [], []
             for _ in range(max(1, repeat)):
@@ -237,19 +259,23 @@ def end_to_end(duration: float, rate: float, repeat: int, as_json: bool) -> int:
                             "in_process_s": min(api), "in_process_rows_per_s": rows / min(api),
                             "in_process_cpu_rows_per_s": rows / min(api_cpu),
                             "ratio": min(api) / min(cli),
-                            "cpu_ratio": min(api_cpu) / min(cli_cpu)})  # fmt: skip
+                            "cpu_ratio": min(api_cpu) / min(cli_cpu),
+                            "command_cpu_over_bare": min(cli_cpu) / min(bare_cpu)})  # fmt: skip
     if as_json:
-        print(json.dumps({"model": "panda", "observer": "proposed", "runs": results}))
+        print(json.dumps({"model": "panda", "observer": "proposed", **bare, "runs": results}))
         return 0
     print(f"ndob replay end to end, panda (7 joints), {rows} rows ({duration:g} s at {rate:g} Hz), "
           f"proposed observer with the force, best of {repeat}:")  # fmt: skip
     print("  (wall clock; CPU time of the process in brackets, steadier on a shared machine)")
+    print(f"  bare Pinocchio M, C, g per sample (CPU): {bare['bare_pinocchio_MCg_cpu_rows_per_s']:,.0f}"
+          " rows/s")  # fmt: skip
     for r in results:
         print(
             f"  {r['format']:8s} command {r['command_rows_per_s']:8,.0f} rows/s "
             f"({r['command_cpu_rows_per_s']:,.0f}) | in process, ndob.replay(path) + write "
             f"{r['in_process_rows_per_s']:8,.0f} rows/s ({r['in_process_cpu_rows_per_s']:,.0f}) "
-            f"| command / in process {r['ratio']:.2f} ({r['cpu_ratio']:.2f})"
+            f"| command / in process {r['ratio']:.2f} ({r['cpu_ratio']:.2f}) "
+            f"| command CPU / bare calls {r['command_cpu_over_bare']:.2f}"
         )
     return 0
 
@@ -271,6 +297,8 @@ lap("read the log, checks, cleaning")
 rows.timing(); lap("timing report")
 obs, _ = ObserverSpec("proposed", y=y, a_v=a_v).build(model, 1e-3)
 d = rows.loaded.data
+import numba; lap("import numba")
+from ndob.kernels import ndob_scan, velocity_filter_scan; lap("load the observer's kernels")
 run = obs.run(d.t, d.q, d.tau); lap("observer (its batch form)")
 f = contact_series(model, d.q, run.tau_ext, 1e3, 2048, False, None, "world"); lap("contact force")
 import dataclasses
@@ -295,8 +323,9 @@ def phases(duration: float, rate: float) -> int:
         src = write_log(log, Path(tmp) / "panda.csv")
         cmd = [sys.executable, "-c", _PHASES, str(src), str(Path(tmp) / "est.csv"),
                str(gains["y"]), str(gains["a_v"])]  # fmt: skip
-        subprocess.run(cmd, check=True, capture_output=True)  # warm caches
-        r = subprocess.run(cmd, check=True, capture_output=True, text=True)
+        env = child_env()
+        subprocess.run(cmd, check=True, capture_output=True, env=env)  # warm caches
+        r = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
     laps = ast.literal_eval(r.stdout.strip().splitlines()[-1])
     total = sum(v for _, v in laps)
     print(f"ndob replay's phases, panda, {len(log)} rows, CSV in and out (CPU time, one process):")
