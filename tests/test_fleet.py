@@ -240,3 +240,14 @@ def test_collision_seeds_pool_the_per_seed_runs(client):
     assert pooled.summary()["trials"] == 2
     with pytest.raises(ndob.InputError, match="distinct"):
         collision_seeds(run_collision_validation, cfg, [1, 1], client)
+
+
+def test_the_readme_manifest_runs_on_the_shipped_logs(client, tmp_path):
+    """examples/fleet/manifest.csv, the README's example: every log ok, and the static log's
+    four pushes (the data's README) are its events."""
+    manifest = DATA.parents[1] / "fleet" / "manifest.csv"
+    res = ndob.fleet(manifest, client, out=tmp_path / "out")
+    summary = res.summary.set_index("log")
+    assert (summary["status"] == "ok").all(), summary[["status", "error"]]
+    assert int(summary.loc["../data/ur10e/ur-static.csv", "events"]) == 4
+    assert (tmp_path / "out" / "estimates" / "ur-static.parquet").is_file()
