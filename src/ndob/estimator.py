@@ -26,7 +26,7 @@ import numpy as np
 
 from ._checks import positive, vector
 from .contact import DEFAULT_COND_MAX, contact_force
-from .contact.solve import check_cond_max, unchecked_solver
+from .contact.solve import DEFAULT_FORCE_NOISE, check_cond_max, noise_floor, unchecked_solver
 from .detection import CollisionDetector, DetectionThresholds
 from .errors import InputError, NdobError, ShapeError
 from .observers.base import DisturbanceObserver
@@ -86,11 +86,21 @@ class Estimator:
         Axes of the wrench (URDF models).
     cond_max : float
         Condition number above which the wrench solve is damped.
+    noise : "auto", float, (n,) values or None
+        N m, the noise of tau_ext that damps the wrench near singular poses (directions of
+        J with a singular value under RMS(noise) / force_noise are scaled to the noise
+        level, :func:`ndob.contact_force`). "auto" (default): the detector's noise at rest
+        (its thresholds' info ``rest_sigma`` when learned, else ``high`` / 6), or none
+        without a detector; None: damped above ``cond_max`` only. The value used is
+        ``self.noise`` (None or (n,)); no cost per tick beyond the solve's own.
+    force_noise : float
+        N, the force noise the noise damping allows along any direction (20).
 
     Raises
     ------
     InputError
-        If ``observer`` is not an observer or ``frame`` is not a name.
+        If ``observer`` is not an observer, ``frame`` is not a name, or a bad noise or
+        force_noise.
     UnknownNameError
         If the model has no frame ``frame``.
     ShapeError
@@ -105,6 +115,8 @@ class Estimator:
         *,
         expressed_in: str = "world",
         cond_max: float = DEFAULT_COND_MAX,
+        noise: object = "auto",
+        force_noise: float = DEFAULT_FORCE_NOISE,
     ) -> None:
         if not isinstance(observer, DisturbanceObserver):
             raise InputError(
@@ -124,13 +136,6 @@ class Estimator:
         self.expressed_in = check_expressed_in(expressed_in)
         self._force_model = self._frame_model(frame)
         self.frame = frame
-        # the wrench of a Pinocchio model in world axes: the model's kernel Jacobian and the
-        # per-sample solver of ndob.contact (the numbers of contact_force); else contact_force
-        self._fast_wrench = None
-        make_kernel = getattr(self.model, "kernel", None)
-        if frame is not None and self._six and expressed_in == "world" and callable(make_kernel):
-            self._fast_wrench = make_kernel(frame).jacobian6
-            self._solve = unchecked_solver(6, n, self.cond_max)
         if detector is not None and not isinstance(detector, CollisionDetector):
             detector = CollisionDetector(detector)
         if detector is not None and detector.n != n:
@@ -138,6 +143,16 @@ class Estimator:
                 f"detector: expected thresholds for {n} joints (the observer's model), got "
                 f"{detector.n}"
             )
+        self.noise = self._noise(noise, detector)
+        self.force_noise = positive(force_noise, "force_noise")
+        self._floor = noise_floor(self.noise, self.force_noise, n)
+        # the wrench of a Pinocchio model in world axes: the model's kernel Jacobian and the
+        # per-sample solver of ndob.contact (the numbers of contact_force); else contact_force
+        self._fast_wrench = None
+        make_kernel = getattr(self.model, "kernel", None)
+        if frame is not None and self._six and expressed_in == "world" and callable(make_kernel):
+            self._fast_wrench = make_kernel(frame).jacobian6
+            self._solve = unchecked_solver(6, n, self.cond_max, self._floor)
         self.detector = detector
         # every observer through its own fast step (the hook of the observer contract)
         self._fast_step = observer._fast_step
@@ -146,6 +161,25 @@ class Estimator:
         self._minus_x = self.modified or not self._dyn.has_friction
         self._detector_dq = detector is not None and detector.needs_velocity
         self._started = False
+
+    def _noise(self, noise: object, detector: CollisionDetector | None) -> np.ndarray | None:
+        """The noise of the wrench's damping, (n,) N m or None (see the class docstring)."""
+        from .contact.solve import check_noise
+
+        noise = check_noise(noise)
+        if noise is None:
+            return None
+        if noise == "auto":
+            if detector is None:
+                return None
+            th = detector.thresholds
+            sigma = th.info.get("rest_sigma") if isinstance(th.info, dict) else None
+            values = np.array(sigma if sigma else np.asarray(th.high) / 6.0, dtype=float)
+        else:
+            values = np.broadcast_to(np.asarray(noise, dtype=float), (self.n,)).copy()
+        if values.shape != (self.n,) or not (np.isfinite(values).all() and (values >= 0).all()):
+            raise InputError(f"noise: expected {self.n} finite values >= 0 N m, got {noise!r}")
+        return values
 
     def _frame_model(self, frame: str | None) -> Any:
         """The model for the wrench (checked once here), or None without ``frame``."""
@@ -272,10 +306,12 @@ class Estimator:
             if self._six:
                 force_model, frame, axes = self._force_model, self.frame, self.expressed_in
                 wrench = contact_force(
-                    force_model, q, tau_ext, frame, axes, self.cond_max, wrench=True
-                ).wrench
+                    force_model, q, tau_ext, frame, axes, self.cond_max, wrench=True,
+                    noise=self.noise, force_noise=self.force_noise,
+                ).wrench  # fmt: skip
             else:
-                wrench = contact_force(self._force_model, q, tau_ext, cond_max=self.cond_max).force
+                wrench = contact_force(self._force_model, q, tau_ext, cond_max=self.cond_max,
+                                       noise=self.noise, force_noise=self.force_noise).force  # fmt: skip
         contact, link = False, 0
         if self.detector is not None:
             st = self.detector.update_fast(t, raw, v if self._detector_dq else None)

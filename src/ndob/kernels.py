@@ -78,6 +78,7 @@ _load_numba_numpy_support()
 
 __all__ = [
     "contact_solve",
+    "contact_solve_floor",
     "detector_update",
     "momentum_scan",
     "momentum_step",
@@ -803,13 +804,14 @@ def momentum_scan(kind, m1, c, g, f, tau, v, dt, gains, state, xs):  # pragma: n
 # ----------------------------------------------------------------------------------------
 
 
-@_compile(_f8(_in2, _in1, _f8, _f8, _out1))
-def contact_solve(jac, tau_e, cond_max, zero_jacobian, w):  # pragma: no cover - compiled
+@_compile()
+def _solve_floor(jac, tau_e, cond_max, zero_jacobian, floor, w):  # pragma: no cover
     """J^T w = tau_e for J (m, n), m <= n, by the normal equations; returns cond(J).
 
     J J^T = U diag(s^2) U^T (one symmetric eigendecomposition) gives cond(J) = s_max/s_min
-    and w = U (U^T J tau_e / (s^2 + lambda^2)), lambda = s_max/cond_max if
-    cond(J) > cond_max (damped least squares), else 0. J with s_max <= ``zero_jacobian``
+    and w = U (U^T J tau_e / max(s^2 + lambda^2, floor^2)), lambda = s_max/cond_max if
+    cond(J) > cond_max (damped least squares), else 0; ``floor`` the noise floor s_c of
+    :func:`ndob.contact.solve.noise_floor` (0: none). J with s_max <= ``zero_jacobian``
     gives w = 0 and cond = inf. Writes ``w`` (m,); returns NaN (``w`` not written) for
     a non-finite J J^T.
     """
@@ -848,13 +850,33 @@ def contact_solve(jac, tau_e, cond_max, zero_jacobian, w):  # pragma: no cover -
         acc = 0.0
         for i in range(m):
             acc += u[i, j] * b[i]
-        c[j] = acc / (lam2[j] + damp2)
+        c[j] = acc / max(lam2[j] + damp2, floor * floor)
     for i in range(m):
         acc = 0.0
         for j in range(m):
             acc += u[i, j] * c[j]
         w[i] = acc
     return cond
+
+
+@_compile(_f8(_in2, _in1, _f8, _f8, _out1))
+def contact_solve(jac, tau_e, cond_max, zero_jacobian, w):  # pragma: no cover - compiled
+    """:func:`contact_solve_floor` without a noise floor (damped above cond_max only)."""
+    return _solve_floor(jac, tau_e, cond_max, zero_jacobian, 0.0, w)
+
+
+@_compile(_f8(_in2, _in1, _f8, _f8, _f8, _out1))
+def contact_solve_floor(jac, tau_e, cond_max, zero_jacobian, floor, w):  # pragma: no cover
+    """J^T w = tau_e for J (m, n), m <= n, by the normal equations; returns cond(J).
+
+    J J^T = U diag(s^2) U^T (one symmetric eigendecomposition) gives cond(J) = s_max/s_min
+    and w = U (U^T J tau_e / max(s^2 + lambda^2, floor^2)), lambda = s_max/cond_max if
+    cond(J) > cond_max (damped least squares), else 0; ``floor`` the noise floor s_c of
+    :func:`ndob.contact.solve.noise_floor` (0: none). J with s_max <= ``zero_jacobian``
+    gives w = 0 and cond = inf. Writes ``w`` (m,); returns NaN (``w`` not written) for
+    a non-finite J J^T.
+    """
+    return _solve_floor(jac, tau_e, cond_max, zero_jacobian, floor, w)
 
 
 # ----------------------------------------------------------------------------------------

@@ -88,16 +88,38 @@ def replay_options(args: argparse.Namespace):
     """(ObserverSpec, LogOptions, ContactOptions, RunOptions) of the flags of `ndob replay`
     (and of `ndob detect`, which has no contact flags)."""
     from ..contact import DEFAULT_COND_MAX
+    from ..contact.solve import DEFAULT_FORCE_NOISE
     from ..pipeline import ContactOptions, ObserverSpec, RunOptions
 
     spec = ObserverSpec(args.observer, modified=args.modified, **gain_options(args),
                         qd_max=getattr(args, "qd_max", None),
                         qdd_max=getattr(args, "qdd_max", None))  # fmt: skip
     cond_max = getattr(args, "cond_max", None)
+    noise = _solve_noise(getattr(args, "noise", None))
     contact = ContactOptions(
         contact=not getattr(args, "no_force", False),
         cond_max=DEFAULT_COND_MAX if cond_max is None else cond_max,
         wrench=getattr(args, "wrench", False), frame=getattr(args, "frame", None),
         expressed_in=getattr(args, "expressed_in", None) or "world",
+        noise=noise,
+        force_noise=getattr(args, "force_noise", None) or DEFAULT_FORCE_NOISE,
     )  # fmt: skip
     return spec, log_options(args), contact, RunOptions()
+
+
+def _solve_noise(spec: object):
+    """The ContactOptions noise of --noise: the default and 'auto' -> "auto" (the run's
+    robust RMS; `ndob replay --noise auto` re-solves with the RMS outside events after the
+    run), 'none' -> None (cond_max only), N m values as given."""
+    import argparse
+
+    from ..errors import InputError
+
+    if spec is None or str(spec).strip().lower() == "auto":
+        return "auto"
+    if str(spec).strip().lower() == "none":
+        return None
+    try:
+        return floats(str(spec))
+    except (argparse.ArgumentTypeError, ValueError):
+        raise InputError(f"--noise: expected 'auto', 'none' or N m values, got {spec!r}") from None

@@ -101,16 +101,19 @@ def add_contact_arguments(p: argparse.ArgumentParser) -> None:
     )
     c.add_argument(
         "--noise",
-        metavar="auto|N_M",
+        metavar="auto|none|N_M",
         help="damp the force/wrench solve to the noise level near singular poses: directions "
         "of J with a singular value under NOISE / --force-noise are scaled down (N m, one value "
-        "or one per joint; 'auto': the RMS of tau_ext per joint outside the detected events)",
+        "or one per joint; default: the detection thresholds' noise at rest when there are "
+        "thresholds (--model CAL.json, --thresholds), else a robust RMS of the run's tau_ext "
+        "(median and MAD per joint); 'auto': the RMS of tau_ext per joint outside the detected "
+        "events; 'none': damp only above --cond-max, the numbers without noise damping)",
     )
     c.add_argument(
         "--force-noise",
         type=float,
-        default=5.0,
-        help="N, the force noise --noise allows along any direction (5)",
+        default=20.0,
+        help="N, the force noise the noise damping allows along any direction (20)",
     )
     c.add_argument(
         "--thresholds",
@@ -136,8 +139,16 @@ def wants_memory(args: argparse.Namespace) -> bool:
     ------
     None
     """
-    keys = ("tare", "thresholds", "noise")
-    return any(getattr(args, k, None) for k in keys) or args.frame == CONTACT_FRAME
+    keys = ("tare", "thresholds")
+    return (
+        any(getattr(args, k, None) for k in keys)
+        or _explicit_auto(args)
+        or args.frame == CONTACT_FRAME
+    )
+
+
+def _explicit_auto(args: argparse.Namespace) -> bool:
+    return str(getattr(args, "noise", None)).strip().lower() == "auto"
 
 
 def _thresholds(args: argparse.Namespace):
@@ -224,7 +235,8 @@ def apply_contact_options(args: argparse.Namespace, res, log_frame, model):
     rms = np.sqrt(np.mean(tau[outside] ** 2, axis=0)) if outside.any() else np.full(res.n, np.nan)
     extra["rms_tau_ext_outside_events"] = rms.tolist()
     extra["events"] = None if detection is None else detection.n_events
-    noise = _noise(args, rms, res.n)
+    noise = _noise(args, rms, res.n, th, tau)
+    resolve = bool(args.tare) or _explicit_auto(args) or (args.noise is None and th is not None)
     if noise is not None:
         extra["noise_N_m"] = np.broadcast_to(noise, (res.n,)).tolist()
     if args.frame == CONTACT_FRAME:
@@ -237,7 +249,7 @@ def apply_contact_options(args: argparse.Namespace, res, log_frame, model):
             args, res, log_frame, model, detection, th, noise
         )
         return res, extra
-    if res.force is not None and (args.tare or noise is not None):
+    if res.force is not None and resolve:
         res = _resolve_force(args, res, log_frame, model, noise)
     if res.force is not None and detection is not None and detection.n_events:
         flags, note = _upstream(args, res, model, detection, log_frame)
@@ -326,11 +338,19 @@ def _at_contacts(args, res, log_frame, model, detection, th, noise):
     return res, {"contact_link": link}, summary
 
 
-def _noise(args: argparse.Namespace, rms: np.ndarray, n: int):
+def _noise(args: argparse.Namespace, rms: np.ndarray, n: int, th=None, tau=None):
+    """The noise of the solve: --noise, or by default the thresholds' noise at rest (their
+    info 'rest_sigma', else high / 6) when there are thresholds, else the robust RMS of
+    ``tau`` (:func:`ndob.contact.solve.robust_noise`)."""
+    from ..contact.solve import robust_noise
     from ._common import floats
 
     spec = getattr(args, "noise", None)
-    if not spec:
+    if spec is None:
+        if th is not None and th.n == n:
+            return threshold_noise(th)
+        return robust_noise(tau)
+    if str(spec).strip().lower() == "none":
         return None
     if str(spec).strip().lower() == "auto":
         if not np.isfinite(rms).all():
@@ -339,10 +359,32 @@ def _noise(args: argparse.Namespace, rms: np.ndarray, n: int):
     try:
         values = np.asarray(floats(spec), dtype=float)
     except (argparse.ArgumentTypeError, ValueError):
-        raise InputError(f"--noise: expected 'auto' or N m values, got {spec!r}") from None
+        raise InputError(f"--noise: expected 'auto', 'none' or N m values, got {spec!r}") from None
     if values.size not in (1, n):
         raise InputError(f"--noise: expected one value or {n}, got {values.size}")
     return values if values.size == n else float(values[0])
+
+
+def threshold_noise(th) -> np.ndarray:
+    """The noise of tau_ext at rest per joint from detection thresholds: their info
+    'rest_sigma' (learned thresholds), else high / 6, N m.
+
+    Parameters
+    ----------
+    th : DetectionThresholds
+        The thresholds.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        N m.
+
+    Raises
+    ------
+    None
+    """
+    sigma = th.info.get("rest_sigma") if isinstance(th.info, dict) else None
+    return np.array(sigma, dtype=float) if sigma else np.array(th.high, dtype=float) / 6.0
 
 
 def _note(tare) -> str:

@@ -45,6 +45,7 @@ __all__ = [
     "Contact",
     "contact_force",
     "contact_forces",
+    "robust_noise",
 ]
 
 #: Above this condition number of J, the solve is damped (Tikhonov / damped least squares).
@@ -55,7 +56,106 @@ RANK_RTOL = 1.0e-6
 #: is treated as zero: no joint moves the frame, the force there is undetermined.
 ZERO_JACOBIAN = 1.0e-12
 #: Default ``force_noise`` of the noise damping, N.
-DEFAULT_FORCE_NOISE = 5.0
+DEFAULT_FORCE_NOISE = 20.0
+
+
+#: MAD -> standard deviation of a normal distribution.
+_MAD_SIGMA = 1.4826
+
+
+def robust_noise(tau_ext: np.ndarray) -> np.ndarray:
+    """The default noise of the noise damping, from a run's own residual: per joint
+    sqrt(median^2 + (1.4826 MAD)^2) of tau_ext over its rows, N m, a robust RMS (the offset
+    and the spread of tau_ext, insensitive to contact events that cover under half the
+    rows). Cost: one median and one MAD per joint, O(K n); a run of K x n values.
+
+    Parameters
+    ----------
+    tau_ext : (K, n) array
+        N m, the external-torque estimate of the run (or of the block solved together).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        N m, >= 0; zeros for no rows; non-finite rows are ignored.
+
+    Raises
+    ------
+    InputError
+        For an array that is not 2-D.
+    """
+    a = np.asarray(tau_ext, dtype=float)
+    if a.ndim != 2:
+        raise InputError(f"tau_ext: expected shape (K, n), got shape {a.shape}")
+    a = a[np.isfinite(a).all(axis=1)]
+    if len(a) == 0:
+        return np.zeros(a.shape[1])
+    med = np.median(a, axis=0)
+    mad = np.median(np.abs(a - med), axis=0)
+    return np.sqrt(med * med + (_MAD_SIGMA * mad) ** 2)
+
+
+def resolve_noise(noise: object, tau_ext: np.ndarray, n: int) -> object:
+    """``noise`` as :func:`contact_forces` takes it: "auto" -> :func:`robust_noise` of
+    ``tau_ext``; None, a float or (n,) values as given.
+
+    Parameters
+    ----------
+    noise : None, "auto", float or (n,) array
+        N m.
+    tau_ext : (K, n) array
+        N m, the rows the noise of "auto" comes from.
+    n : int
+        Joints.
+
+    Returns
+    -------
+    None, float or numpy.ndarray
+
+    Raises
+    ------
+    InputError
+        For a string other than "auto".
+    """
+    if isinstance(noise, str):
+        if noise.strip().lower() != "auto":
+            raise InputError(f"noise: expected 'auto', None or N m values, got {noise!r}")
+        return robust_noise(np.asarray(tau_ext, dtype=float).reshape(-1, n))
+    return noise
+
+
+def check_noise(noise: object) -> object:
+    """``noise`` checked: None, "auto", a float >= 0 or finite values >= 0 (N m).
+
+    Parameters
+    ----------
+    noise : object
+        The value to check.
+
+    Returns
+    -------
+    None, "auto", float or tuple of float
+
+    Raises
+    ------
+    InputError
+        For anything else.
+    """
+    if noise is None:
+        return None
+    if isinstance(noise, str):
+        if noise.strip().lower() in ("none", "off"):
+            return None
+        if noise.strip().lower() == "auto":
+            return "auto"
+        raise InputError(f"noise: expected 'auto', None or N m values, got {noise!r}")
+    try:
+        a = np.asarray(noise, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"noise: expected 'auto', None or N m values, got {noise!r}") from None
+    if a.ndim > 1 or not (np.isfinite(a).all() and (a >= 0).all()):
+        raise InputError(f"noise: expected finite values >= 0 N m, got {noise!r}")
+    return float(a) if a.ndim == 0 else tuple(float(x) for x in a)
 
 
 def noise_floor(noise: object, force_noise: object, n: int) -> float:
@@ -644,9 +744,10 @@ def _check_stack(jac: object, tau_e: object) -> tuple[np.ndarray, np.ndarray]:
     return jac, tau_e
 
 
-def unchecked_solver(m: int, n: int, cond_max: float = DEFAULT_COND_MAX):
+def unchecked_solver(m: int, n: int, cond_max: float = DEFAULT_COND_MAX, floor: float = 0.0):
     """A per-sample J^T w = tau_e solver for control loops, with the numbers of
-    :func:`contact_forces` (normal equations, damped above ``cond_max``) and no input checks.
+    :func:`contact_forces` (normal equations, damped above ``cond_max`` and below the noise
+    floor ``floor``) and no input checks.
 
     Parameters
     ----------
@@ -656,35 +757,40 @@ def unchecked_solver(m: int, n: int, cond_max: float = DEFAULT_COND_MAX):
         Joints.
     cond_max : float
         The damping threshold.
+    floor : float
+        The noise floor s_c of :func:`noise_floor` (units of J; 0: none).
 
     Returns
     -------
     callable
         ``solve(jac (m, n), tau_e (n,)) -> (w (m,), cond)``. For m <= n one compiled
         symmetric eigendecomposition of J J^T gives cond(J) and the (damped) solve at once
-        (:func:`ndob.kernels.contact_solve`, ~5 us per call for a 6 x 7 J); for m > n the
-        stack solver. Inputs must be finite float64 arrays (validated once by the caller).
+        (:func:`ndob.kernels.contact_solve_floor`, ~5 us per call for a 6 x 7 J); for m > n
+        the stack solver. Inputs must be finite float64 arrays (validated once by the caller).
 
     Raises
     ------
     InputError
-        A bad ``cond_max``.
+        A bad ``cond_max`` or ``floor``.
     """
     cond_max = check_cond_max(cond_max)
+    floor = float(floor)
+    if not (np.isfinite(floor) and floor >= 0.0):
+        raise InputError(f"floor: expected a finite value >= 0, got {floor!r}")
     if m > n:
 
         def solve_stack(jac: np.ndarray, tau_e: np.ndarray) -> tuple[np.ndarray, float]:
-            w, cond, *_ = _solve_stack(jac[None], tau_e[None], cond_max)
+            w, cond, *_ = _solve_stack(jac[None], tau_e[None], cond_max, floor)
             return w[0], float(cond[0])
 
         return solve_stack
-    from ..kernels import contact_solve
+    from ..kernels import contact_solve_floor
 
     def solve(jac: np.ndarray, tau_e: np.ndarray) -> tuple[np.ndarray, float]:
         w = np.empty(m)
-        cond = contact_solve(jac, tau_e, cond_max, ZERO_JACOBIAN, w)
+        cond = contact_solve_floor(jac, tau_e, cond_max, ZERO_JACOBIAN, floor, w)
         if cond != cond:  # NaN: a non-finite J, through the stack solver's handling
-            w, cond_a, *_ = _solve_stack(jac[None], tau_e[None], cond_max)
+            w, cond_a, *_ = _solve_stack(jac[None], tau_e[None], cond_max, floor)
             return w[0], float(cond_a[0])
         return w, cond
 

@@ -205,7 +205,8 @@ def run_replay(
 
         def solve(q: np.ndarray, tau_ext: np.ndarray):
             return contact_series(model, q, tau_ext, contact.cond_max, run.chunk,
-                                contact.wrench, contact.frame, expressed_in)  # fmt: skip
+                                contact.wrench, contact.frame, expressed_in,
+                                noise=contact.noise, force_noise=contact.force_noise)  # fmt: skip
 
     engine = _Engine(
         obs,
@@ -392,7 +393,8 @@ def _raise_non_finite(block: LogData, row: int, first_row: int) -> None:
 
 def contact_series(
     model: Any, q: np.ndarray, tau_ext: np.ndarray, cond_max: float, chunk: int,
-    wrench: bool, frame: str | None, expressed_in: str,
+    wrench: bool, frame: str | None, expressed_in: str, *, noise: Any = None,
+    force_noise: float = 5.0,
 ) -> Any:  # fmt: skip
     """The contact force (or wrench) with cond(J), damped and rank for every row.
 
@@ -413,6 +415,11 @@ def contact_series(
         A frame of the model instead of its end-effector point.
     expressed_in : {"world", "local"}
         Axes of the result.
+    noise : None, "auto", float or (n,) array
+        N m, the noise damping of the solve; "auto": the robust RMS of these rows'
+        tau_ext (:func:`ndob.contact.solve.robust_noise`), one value for all of them.
+    force_noise : float
+        N, the force noise the noise damping allows.
 
     Returns
     -------
@@ -424,7 +431,9 @@ def contact_series(
         For an unknown frame.
     """
     from ..contact import Contact, contact_forces
+    from ..contact.solve import resolve_noise
 
+    noise = resolve_noise(noise, tau_ext, int(model.n))
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         return Contact.concat(
             [
@@ -436,6 +445,8 @@ def contact_series(
                     expressed_in,
                     cond_max,
                     wrench=wrench,
+                    noise=noise,
+                    force_noise=force_noise,
                 )  # fmt: skip
                 for s in range(0, max(len(q), 1), chunk)
             ]

@@ -20,7 +20,7 @@ from typing import Any
 
 from .._gaps import GAP_FACTOR
 from ..contact import DEFAULT_COND_MAX
-from ..contact.solve import check_cond_max
+from ..contact.solve import DEFAULT_FORCE_NOISE, check_cond_max, check_noise
 from ..errors import InputError
 from ..io.torque import TORQUE_CONVENTIONS
 
@@ -145,11 +145,20 @@ class ContactOptions:
         A frame of the model instead of its end-effector point.
     expressed_in : {"world", "local"}
         Axes of the force/wrench: the base frame's or the frame's own.
+    noise : "auto", float, (n,) values or None
+        N m, the noise of tau_ext that damps the solve near singular poses (directions of
+        J with a singular value under RMS(noise) / force_noise are scaled down, see
+        :func:`ndob.contact_force`). "auto" (default): :func:`ndob.contact.solve.robust_noise`
+        of the rows solved together (the whole log in memory; each block of ``chunk_rows``
+        when streamed); None: only the cond_max damping (the numbers before the noise
+        damping).
+    force_noise : float
+        N, the force noise the damping allows along any direction (20).
 
     Raises
     ------
     InputError
-        For a cond_max that is not a finite number > 0.
+        For a cond_max that is not a finite number > 0, a bad noise or force_noise.
     """
 
     contact: bool = True
@@ -157,9 +166,15 @@ class ContactOptions:
     wrench: bool = False
     frame: str | None = None
     expressed_in: str = "world"
+    noise: Any = "auto"
+    force_noise: float = DEFAULT_FORCE_NOISE
 
     def __post_init__(self) -> None:
+        from .._checks import positive
+
         object.__setattr__(self, "cond_max", check_cond_max(self.cond_max))
+        object.__setattr__(self, "noise", check_noise(self.noise))
+        object.__setattr__(self, "force_noise", positive(self.force_noise, "force_noise"))
 
     def plan(self, model: Any, q0: Any) -> tuple[bool, str]:
         """(whether a force or wrench is solved, the checked ``expressed_in``), with the
@@ -312,6 +327,10 @@ OPTION_DOCS: dict[str, tuple[str, str]] = {
     "qdd_max": ("float or sequence, optional", "Acceleration limits for the tuning, rad/s^2."),
     "contact": ("bool", "Also estimate the contact force (default True)."),
     "cond_max": ("float", "Damp the force solve above this cond(J)."),
+    "noise": ("str, float or sequence, optional", "N m, the noise of tau_ext that damps the "
+              "force solve near singular poses: 'auto' (default, a robust RMS of the run's "
+              "tau_ext), values, or None (cond_max only)."),
+    "force_noise": ("float", "N, the force noise the noise damping allows (20)."),
     "wrench": ("bool", "The 6-D wrench (N, N m) instead of the force."),
     "frame": ("str, optional", "The frame of the force/wrench (default: the end effector)."),
     "expressed_in": ("str", "'world' (base axes, default) or 'local' (the frame's axes)."),
