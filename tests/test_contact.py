@@ -470,3 +470,53 @@ def test_noise_floor_leaves_well_determined_forces_exact(panda):
         contact_force(panda, Q_PANDA, jac.T @ f_true, noise=[-1.0] * 7)
     with pytest.raises(InputError, match="force_noise"):
         contact_force(panda, Q_PANDA, jac.T @ f_true, noise=0.1, force_noise=0.0)
+
+
+def _arm3_through_singularity(tau_ext=None, seed=0):
+    """The 3-DOF arm's free motion through its stretched-elbow singularity (q3 ~ 0), with
+    0.4 N m of torque noise: the log and the joint positions."""
+    from ndob.calibration.excitation import simulate_free_motion
+
+    arm = ndob.paper_arm3()
+    t = np.arange(3000) * 0.002
+    w = np.array([0.7, 1.0, 1.3])
+    a = np.array([0.5, 0.3, 0.03])
+    c = np.array([0.0, 0.6, 0.0])
+    q = c + a * np.sin(w * t[:, None])
+    dq = a * w * np.cos(w * t[:, None])
+    ddq = -a * w * w * np.sin(w * t[:, None])
+    log = simulate_free_motion(arm, t, q, dq, ddq, tau_ext=tau_ext, torque_noise=0.4, seed=seed)
+    return arm, log, q
+
+
+def test_default_replay_damps_the_noise_through_a_singular_pose():
+    """By default the replay's force through the singular pose stays at the noise level
+    (<= 60 N, p99 <= 20 N) where the cond_max damping alone (noise=None) lets hundreds
+    of N of noise through."""
+    arm, log, _ = _arm3_through_singularity()
+    gains = {"y": 20.0}
+    old = np.linalg.norm(replay(log, arm, "mohammadi", gains=gains, noise=None).force, axis=1)
+    assert old.max() > 60.0 or np.percentile(old, 99) > 20.0
+    res = replay(log, arm, "mohammadi", gains=gains)
+    force = np.linalg.norm(res.force, axis=1)
+    assert force.max() <= 60.0 and np.percentile(force, 99) <= 20.0
+    assert res.damped.mean() > 0.1
+
+
+def test_default_noise_damping_leaves_a_well_determined_push_unbiased(panda):
+    """A 30 N push on the Panda away from singularity, over a third of a noisy log held
+    still: the default (noise-damped) replay recovers it within 1 %, as noise=None does."""
+    f_true = np.array([12.0, -20.0, 18.0])
+    rows = 3000
+    rng = np.random.default_rng(1)
+    jac = panda.jacobian(Q_PANDA)
+    push = np.zeros(rows, dtype=bool)
+    push[1000:2000] = True
+    tau = np.tile(panda.gravity(Q_PANDA), (rows, 1)) + 0.3 * rng.standard_normal((rows, 7))
+    tau[push] += jac.T @ f_true
+    q = np.tile(Q_PANDA, (rows, 1))
+    log = make_log(np.arange(rows) * 1e-3, q, tau, dq=np.zeros_like(q))
+    for noise in ("auto", None):
+        res = replay(log, panda, "mohammadi", gains={"y": 200.0}, noise=noise)
+        mean = res.force[1500:2000].mean(axis=0)
+        assert np.linalg.norm(mean - f_true) <= 0.01 * np.linalg.norm(f_true)

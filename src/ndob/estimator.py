@@ -94,7 +94,7 @@ class Estimator:
         without a detector; None: damped above ``cond_max`` only. The value used is
         ``self.noise`` (None or (n,)); no cost per tick beyond the solve's own.
     force_noise : float
-        N, the force noise the noise damping allows along any direction (20).
+        N, the force noise the noise damping allows along any direction (10).
 
     Raises
     ------

@@ -109,7 +109,7 @@ def replay_options(args: argparse.Namespace):
 
 def _solve_noise(spec: object):
     """The ContactOptions noise of --noise: the default and 'auto' -> "auto" (the run's
-    robust RMS; `ndob replay --noise auto` re-solves with the RMS outside events after the
+    MAD-based noise; `ndob replay --noise auto` re-solves with the RMS outside events after the
     run), 'none' -> None (cond_max only), N m values as given."""
     import argparse
 

@@ -105,15 +105,15 @@ def add_contact_arguments(p: argparse.ArgumentParser) -> None:
         help="damp the force/wrench solve to the noise level near singular poses: directions "
         "of J with a singular value under NOISE / --force-noise are scaled down (N m, one value "
         "or one per joint; default: the detection thresholds' noise at rest when there are "
-        "thresholds (--model CAL.json, --thresholds), else a robust RMS of the run's tau_ext "
-        "(median and MAD per joint); 'auto': the RMS of tau_ext per joint outside the detected "
+        "thresholds (--model CAL.json, --thresholds), else 1.4826 x the MAD of the run's "
+        "tau_ext per joint; 'auto': the RMS of tau_ext per joint outside the detected "
         "events; 'none': damp only above --cond-max, the numbers without noise damping)",
     )
     c.add_argument(
         "--force-noise",
         type=float,
-        default=20.0,
-        help="N, the force noise the noise damping allows along any direction (20)",
+        default=10.0,
+        help="N, the force noise the noise damping allows along any direction (10)",
     )
     c.add_argument(
         "--thresholds",
@@ -340,7 +340,7 @@ def _at_contacts(args, res, log_frame, model, detection, th, noise):
 
 def _noise(args: argparse.Namespace, rms: np.ndarray, n: int, th=None, tau=None):
     """The noise of the solve: --noise, or by default the thresholds' noise at rest (their
-    info 'rest_sigma', else high / 6) when there are thresholds, else the robust RMS of
+    info 'rest_sigma', else high / 6) when there are thresholds, else the MAD-based noise of
     ``tau`` (:func:`ndob.contact.solve.robust_noise`)."""
     from ..contact.solve import robust_noise
     from ._common import floats

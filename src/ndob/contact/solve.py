@@ -56,7 +56,7 @@ RANK_RTOL = 1.0e-6
 #: is treated as zero: no joint moves the frame, the force there is undetermined.
 ZERO_JACOBIAN = 1.0e-12
 #: Default ``force_noise`` of the noise damping, N.
-DEFAULT_FORCE_NOISE = 20.0
+DEFAULT_FORCE_NOISE = 10.0
 
 
 #: MAD -> standard deviation of a normal distribution.
@@ -65,9 +65,10 @@ _MAD_SIGMA = 1.4826
 
 def robust_noise(tau_ext: np.ndarray) -> np.ndarray:
     """The default noise of the noise damping, from a run's own residual: per joint
-    sqrt(median^2 + (1.4826 MAD)^2) of tau_ext over its rows, N m, a robust RMS (the offset
-    and the spread of tau_ext, insensitive to contact events that cover under half the
-    rows). Cost: one median and one MAD per joint, O(K n); a run of K x n values.
+    1.4826 x the median absolute deviation of tau_ext about its median over the rows, N m
+    (the standard deviation for Gaussian noise; insensitive to contact events that cover
+    under half the rows, and to a constant offset, which a tare removes). Cost: two
+    medians per joint, O(K n) for K rows.
 
     Parameters
     ----------
@@ -77,7 +78,7 @@ def robust_noise(tau_ext: np.ndarray) -> np.ndarray:
     Returns
     -------
     numpy.ndarray, shape (n,)
-        N m, >= 0; zeros for no rows; non-finite rows are ignored.
+        N m, >= 0; zeros for no rows; rows with non-finite values are ignored.
 
     Raises
     ------
@@ -91,8 +92,7 @@ def robust_noise(tau_ext: np.ndarray) -> np.ndarray:
     if len(a) == 0:
         return np.zeros(a.shape[1])
     med = np.median(a, axis=0)
-    mad = np.median(np.abs(a - med), axis=0)
-    return np.sqrt(med * med + (_MAD_SIGMA * mad) ** 2)
+    return _MAD_SIGMA * np.median(np.abs(a - med), axis=0)
 
 
 def resolve_noise(noise: object, tau_ext: np.ndarray, n: int) -> object:

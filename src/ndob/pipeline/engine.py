@@ -416,7 +416,7 @@ def contact_series(
     expressed_in : {"world", "local"}
         Axes of the result.
     noise : None, "auto", float or (n,) array
-        N m, the noise damping of the solve; "auto": the robust RMS of these rows'
+        N m, the noise damping of the solve; "auto": 1.4826 x the MAD of these rows'
         tau_ext (:func:`ndob.contact.solve.robust_noise`), one value for all of them.
     force_noise : float
         N, the force noise the noise damping allows.

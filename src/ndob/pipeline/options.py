@@ -153,7 +153,7 @@ class ContactOptions:
         when streamed); None: only the cond_max damping (the numbers before the noise
         damping).
     force_noise : float
-        N, the force noise the damping allows along any direction (20).
+        N, the force noise the damping allows along any direction (10).
 
     Raises
     ------
@@ -328,9 +328,9 @@ OPTION_DOCS: dict[str, tuple[str, str]] = {
     "contact": ("bool", "Also estimate the contact force (default True)."),
     "cond_max": ("float", "Damp the force solve above this cond(J)."),
     "noise": ("str, float or sequence, optional", "N m, the noise of tau_ext that damps the "
-              "force solve near singular poses: 'auto' (default, a robust RMS of the run's "
-              "tau_ext), values, or None (cond_max only)."),
-    "force_noise": ("float", "N, the force noise the noise damping allows (20)."),
+              "force solve near singular poses: 'auto' (default, 1.4826 x the MAD of the "
+              "run's tau_ext), values, or None (cond_max only)."),
+    "force_noise": ("float", "N, the force noise the noise damping allows (10)."),
     "wrench": ("bool", "The 6-D wrench (N, N m) instead of the force."),
     "frame": ("str, optional", "The frame of the force/wrench (default: the end effector)."),
     "expressed_in": ("str", "'world' (base axes, default) or 'local' (the frame's axes)."),
