@@ -395,3 +395,37 @@ def test_momentum_kinds_match_the_kernels():
     assert ndob.GMOB._momentum_kind == kernels.GMOB
     assert ndob.SlidingModeObserver._momentum_kind == kernels.SLIDING_MODE
     assert ndob.KalmanObserver._momentum_kind == kernels.KALMAN
+
+
+def test_wrench_noise_damping_given_learned_or_off(panda):
+    """noise=: a given value or the detector's noise at rest damps the wrench near a
+    singular pose as contact_force(noise=...) does (the compiled path and the checked one);
+    without a detector, or noise=None, only cond_max (the old numbers)."""
+    q = np.array([0.0, 0.0, 0.0, -0.07, 0.0, 0.0, 0.0])  # stretched, axes aligned: s_min 0.04
+    tau = panda.gravity(q) + np.array([0.3, -0.2, 0.4, 0.5, -0.1, 0.2, 0.1])
+    sigma = (0.1, 0.1, 0.1, 0.1, 0.05, 0.05, 0.05)
+    base = ndob.DetectionThresholds.constant(1.0, 7)
+    import dataclasses
+
+    learned = dataclasses.replace(base, info={"rest_sigma": list(sigma)})
+    cases = [({"noise": 1.0}, 1.0), ({"detector": learned}, np.array(sigma)),
+             ({"detector": base}, np.array(base.high) / 6.0), ({}, None),
+             ({"noise": None, "detector": learned}, None)]  # fmt: skip
+    for frame, axes in (("panda_link8", "world"), ("panda_link8", "local")):
+        norms = []
+        for kwargs, noise in cases:
+            est = Estimator(ProposedNDOB(panda, y=40.0, a_v=300.0, dt=DT), frame=frame,
+                            expressed_in=axes, **kwargs)  # fmt: skip
+            est.reset(q)
+            for _ in range(300):  # tau_ext converges to the constant external torque
+                b = est.tick(q, tau)
+            ref = ndob.contact_force(panda, q, b.tau_ext, frame, axes, wrench=True, noise=noise)
+            np.testing.assert_allclose(b.wrench, ref.wrench, rtol=1e-8, atol=1e-9)
+            norms.append(np.linalg.norm(b.wrench))
+            if noise is None:
+                assert est.noise is None
+            else:
+                np.testing.assert_allclose(est.noise, np.broadcast_to(noise, (7,)))
+        assert norms[0] < 0.8 * norms[3]  # the damping acts at this pose
+    with pytest.raises(ndob.errors.InputError, match="noise"):
+        Estimator(ProposedNDOB(panda, y=40.0, a_v=300.0, dt=DT), frame="panda_link8", noise="loud")
