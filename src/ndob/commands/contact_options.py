@@ -341,15 +341,16 @@ def _at_contacts(args, res, log_frame, model, detection, th, noise):
 def _noise(args: argparse.Namespace, rms: np.ndarray, n: int, th=None, tau=None):
     """The noise of the solve: --noise, or by default the thresholds' noise at rest (their
     info 'rest_sigma', else high / 6) when there are thresholds, else the MAD-based noise of
-    ``tau`` (:func:`ndob.contact.solve.robust_noise`)."""
+    ``tau``'s first NOISE_ROWS rows (:func:`ndob.contact.solve.robust_noise`)."""
     from ..contact.solve import robust_noise
+    from ..pipeline.engine import NOISE_ROWS
     from ._common import floats
 
     spec = getattr(args, "noise", None)
     if spec is None:
         if th is not None and th.n == n:
             return threshold_noise(th)
-        return robust_noise(tau)
+        return robust_noise(tau[:NOISE_ROWS])  # as the replay pipeline learns it
     if str(spec).strip().lower() == "none":
         return None
     if str(spec).strip().lower() == "auto":

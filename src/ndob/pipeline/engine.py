@@ -203,10 +203,10 @@ def run_replay(
     solve = None
     if with_force:
 
-        def solve(q: np.ndarray, tau_ext: np.ndarray):
+        def solve(q: np.ndarray, tau_ext: np.ndarray, noise: Any):
             return contact_series(model, q, tau_ext, contact.cond_max, run.chunk,
                                 contact.wrench, contact.frame, expressed_in,
-                                noise=contact.noise, force_noise=contact.force_noise)  # fmt: skip
+                                noise=noise, force_noise=contact.force_noise)  # fmt: skip
 
     engine = _Engine(
         obs,
@@ -216,6 +216,7 @@ def run_replay(
         [g.row for g in gaps],
         dt_median,
         getattr(model, "torque_scale", None),
+        contact.noise,
     )
     with sink:
         for block in rows.blocks():
@@ -236,13 +237,20 @@ def run_replay(
     return Replayed(result=result, log_notes=list(rows.notes), rows=rows)
 
 
+#: rows of tau_ext the default ("auto") noise of the force solve is learned from: the first
+#: rows of the run, or of each segment after a gap (all of a shorter one), the same however
+#: the log is read in blocks.
+NOISE_ROWS = 65_536
+
+
 class _Engine:
     """The observer over the replayed rows, block by block, carrying the last row; reset
     at the first row after every gap (``cuts``: those rows)."""
 
     def __init__(
-        self, obs, run: RunOptions, solve, sink, cuts: list[int], dt: float, scale=None
-    ) -> None:
+        self, obs, run: RunOptions, solve, sink, cuts: list[int], dt: float, scale=None,
+        noise: Any = None,
+    ) -> None:  # fmt: skip
         self.obs, self.method, self.chunk, self.solve, self.sink = (
             obs, run.method, run.chunk, solve, sink)  # fmt: skip
         self.cuts, self.dt = list(cuts), dt
@@ -258,6 +266,11 @@ class _Engine:
         self.elapsed = 0.0
         self.ranks: list[np.ndarray] = []
         self.contact_kind: tuple[int, str | None, str] | None = None
+        #: the force solve's noise (None, values, or "auto": learned from the first
+        #: NOISE_ROWS rows of each segment, whose blocks wait in self.pending until then)
+        self.noise = self.noise_spec = noise
+        self.pending: list[tuple] = []
+        self.pending_rows = 0
 
     def feed(self, data: LogData, whole: bool = False) -> None:
         """Take the next rows; replay each segment ended by a gap in them, then up to the
@@ -272,6 +285,8 @@ class _Engine:
 
     def finish(self) -> None:
         self._drain(final=True)
+        if self.pending:
+            self._learn_noise()
         if not self.started:  # pragma: no cover - the sources refuse logs of < 2 rows
             from ..errors import LogFormatError
 
@@ -283,6 +298,9 @@ class _Engine:
             if cut is not None and cut <= self.seen:  # the segment ends in the buffer
                 self._take(cut - self.rows)
                 self.carry, self.segment, self.seg_start = None, self.segment + 1, cut
+                if self.pending:  # each segment (a restart) learns its own "auto" noise
+                    self._learn_noise()
+                self.noise = self.noise_spec
                 continue
             if final:
                 self._take(len(self.buffer.t))
@@ -327,14 +345,6 @@ class _Engine:
         stop = 1 if single else len(block.t)
         t = block.t[skip:stop]
         tau_ext = run.tau_ext[skip:stop]
-        series = None
-        if self.solve is not None:
-            series = self.solve(block.q[skip:stop], tau_ext)
-            if not np.isfinite(series.values).all():
-                row = int(np.argmax(~np.isfinite(series.values).all(axis=1)))
-                _raise_non_finite(block, row + skip, first)
-            self.ranks.append(np.asarray(series.rank, dtype=np.int8))
-            self.contact_kind = (series.m, series.frame, series.kind)
         self.elapsed += time.perf_counter() - start
         self.method = run.method
         self.started = True
@@ -343,8 +353,40 @@ class _Engine:
             observer=run.observer, model=run.model, t=t, tau_d=run.tau_d[skip:stop],
             tau_ext=tau_ext, velocity=run.velocity[skip:stop], segment=segment,
         )  # fmt: skip
-        self.sink.add(part, series)
         self.rows += len(t)
+        item = (part, block.q[skip:stop], tau_ext, block, skip, first)
+        if self.solve is None or not isinstance(self.noise, str):
+            self._emit(*item)
+            return
+        self.pending.append(item)  # "auto": wait for the rows the noise is learned from
+        self.pending_rows += len(t)
+        if self.pending_rows >= NOISE_ROWS:
+            self._learn_noise()
+
+    def _learn_noise(self) -> None:
+        """Fix the "auto" noise from the first NOISE_ROWS rows and emit the waiting blocks."""
+        from ..contact.solve import robust_noise
+
+        if not isinstance(self.noise, str):
+            return
+        tau = np.concatenate([item[2] for item in self.pending])[:NOISE_ROWS]
+        self.noise = robust_noise(tau)
+        pending, self.pending, self.pending_rows = self.pending, [], 0
+        for item in pending:
+            self._emit(*item)
+
+    def _emit(self, part, q, tau_ext, block, skip, first) -> None:
+        start = time.perf_counter()
+        series = None
+        if self.solve is not None:
+            series = self.solve(q, tau_ext, self.noise)
+            if not np.isfinite(series.values).all():
+                row = int(np.argmax(~np.isfinite(series.values).all(axis=1)))
+                _raise_non_finite(block, row + skip, first)
+            self.ranks.append(np.asarray(series.rank, dtype=np.int8))
+            self.contact_kind = (series.m, series.frame, series.kind)
+        self.elapsed += time.perf_counter() - start
+        self.sink.add(part, series)
 
     def notes(self, warn: bool) -> list[str]:
         """The notes about the estimates: rows whose force is not (fully) determined."""

@@ -148,9 +148,11 @@ class ContactOptions:
     noise : "auto", float, (n,) values or None
         N m, the noise of tau_ext that damps the solve near singular poses (directions of
         J with a singular value under RMS(noise) / force_noise are scaled down, see
-        :func:`ndob.contact_force`). "auto" (default): :func:`ndob.contact.solve.robust_noise`
-        of the rows solved together (the whole log in memory; each block of ``chunk_rows``
-        when streamed); None: only the cond_max damping (the numbers before the noise
+        :func:`ndob.contact_force`). "auto" (default): 1.4826 x the MAD of tau_ext per joint
+        over
+        the first ``ndob.pipeline.engine.NOISE_ROWS`` (65,536) rows of the run, or of each
+        segment after a gap (:func:`ndob.contact.solve.robust_noise`; the same in memory
+        and streamed); None: only the cond_max damping (the numbers before the noise
         damping).
     force_noise : float
         N, the force noise the damping allows along any direction (10).
