@@ -13,7 +13,10 @@ a :class:`Contact`.
   gain from tau_e to w by cond_max / (2 sigma_max).
 * with ``noise`` (N m, the residual's noise): directions whose singular value s_i is under
   s_c = RMS(noise) / force_noise are damped to the noise level (gain s_i / s_c^2 instead
-  of 1 / s_i), so a force the joint torques cannot determine stays at about force_noise N.
+  of 1 / s_i), so a force the joint torques cannot determine stays at about force_noise N
+  (10 by default). These functions damp by noise only when given one; the replay pipeline
+  and the Estimator do by default (:func:`robust_noise` of the run, or the detector's
+  noise at rest; docs/detection.md, "Singular poses").
 * n < m (fewer joints than components, e.g. a planar arm): the joints feel only the
   components of w in the row space of J^T (the span of J's columns); the other components
   do no work on any joint and cannot be estimated. The minimum-norm solution
