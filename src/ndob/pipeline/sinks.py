@@ -48,7 +48,7 @@ class MemorySink:
         ----------
         part : ObserverRun
             The block's rows.
-        series : ContactSeries or None
+        series : Contact or None
             Its contact force or wrench.
 
         Returns
@@ -279,7 +279,7 @@ class FileSink:
         ----------
         part : ObserverRun
             The block's rows.
-        series : ContactSeries or None
+        series : Contact or None
             Its contact force or wrench.
 
         Returns
