@@ -17,7 +17,7 @@ from .engine import Gap, LogGapWarning, Replayed, find_gaps, run_replay
 from .options import ContactOptions, LogOptions, RunOptions, split_options
 from .sinks import FileSink, MemorySink, StreamedReplay
 from .source import LoadedLog, LogSource
-from .spec import ObserverSpec, observer_gains, resolve_model
+from .spec import ObserverSpec, observer_gains
 
 __all__ = [
     "ContactOptions",
@@ -34,7 +34,6 @@ __all__ = [
     "StreamedReplay",
     "find_gaps",
     "observer_gains",
-    "resolve_model",
     "run_replay",
     "split_options",
 ]

@@ -19,7 +19,7 @@ from ..errors import InputError
 from ..models.base import RobotModel, is_robot_model
 from ..observers import DisturbanceObserver, observer_class, parse_observer_name
 
-__all__ = ["PAPER_OBSERVERS", "ObserverSpec", "compact_gain", "observer_gains", "resolve_model"]
+__all__ = ["PAPER_OBSERVERS", "ObserverSpec", "compact_gain", "observer_gains"]
 
 #: the paper's observers, whose gains can also come from the tuning procedure
 PAPER_OBSERVERS = ("proposed", "mohammadi", "gmob")
@@ -81,7 +81,8 @@ class ObserverSpec:
         return parse_observer_name(self.observer, self.modified)[0]
 
     def resolve_model(self, model: Any) -> RobotModel:
-        """The model to replay with (see :func:`resolve_model`).
+        """The model to replay with: ``model`` loaded if it is a name or path, or the
+        observer object's model when ``model`` is None.
 
         Parameters
         ----------
@@ -98,7 +99,26 @@ class ObserverSpec:
         InputError
             For anything else, or a model other than the observer object's.
         """
-        return resolve_model(model, self.observer)
+        from ..models import load_model
+
+        if isinstance(self.observer, DisturbanceObserver):
+            if model is None:
+                model = self.observer.model
+            elif model is not self.observer.model:
+                raise InputError(
+                    "model: the observer object was built for another model object; pass its "
+                    "model (observer.model) or None"
+                )
+        if model is None:
+            raise InputError("model: expected a RobotModel, a built-in name or a URDF path")
+        if isinstance(model, (str, os.PathLike)):
+            model = load_model(os.fspath(model))
+        if not is_robot_model(model):
+            raise InputError(
+                "model: expected a RobotModel, a built-in name or a URDF path, got "
+                f"{type(model).__name__}"
+            )
+        return model
 
     def build(self, model: RobotModel, dt: float) -> tuple[DisturbanceObserver, dict[str, Any]]:
         """The observer for ``model`` at the sampling period ``dt``, and the record of
@@ -271,45 +291,3 @@ def observer_gains(
     res = tune(model, beta, alpha_v, qd_max=qd_max, qdd_max=qdd_max)
     check_gains(res)
     return {"y": res.y, "a_v": res.a_v, "source": "tuned", "beta": res.beta, "alpha_v": res.alpha_v}
-
-
-def resolve_model(model: Any, observer: Any) -> RobotModel:
-    """The model of a replay: ``model`` loaded if it is a name or path, or the observer
-    object's model when ``model`` is None.
-
-    Parameters
-    ----------
-    model : RobotModel, str, os.PathLike or None
-        A model, a built-in name, a URDF or CAL.json path.
-    observer : str or DisturbanceObserver
-        The observer (an object brings its own model).
-
-    Returns
-    -------
-    RobotModel
-
-    Raises
-    ------
-    InputError
-        For anything else, or a model other than the observer object's.
-    """
-    from ..models import load_model
-
-    if isinstance(observer, DisturbanceObserver):
-        if model is None:
-            model = observer.model
-        elif model is not observer.model:
-            raise InputError(
-                "model: the observer object was built for another model object; pass its "
-                "model (observer.model) or None"
-            )
-    if model is None:
-        raise InputError("model: expected a RobotModel, a built-in name or a URDF path")
-    if isinstance(model, (str, os.PathLike)):
-        model = load_model(os.fspath(model))
-    if not is_robot_model(model):
-        raise InputError(
-            "model: expected a RobotModel, a built-in name or a URDF path, got "
-            f"{type(model).__name__}"
-        )
-    return model
