@@ -65,6 +65,27 @@ def segment_slices(t: np.ndarray, factor: float = GAP_FACTOR) -> list[slice]:
     return [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
 
 
+def true_runs(mask: np.ndarray) -> list[slice]:
+    """The runs of consecutive True values of a boolean mask, as row slices.
+
+    Parameters
+    ----------
+    mask : (N,) bool array
+
+    Returns
+    -------
+    list of slice
+        One slice per run, in order (empty when no value is True).
+
+    Raises
+    ------
+    None
+    """
+    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
+    edges = np.flatnonzero(m[1:] != m[:-1])
+    return [slice(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
 def gap_text(t: np.ndarray, what: str, factor: float = GAP_FACTOR) -> str | None:
     """A one-line note naming the gaps of a log, or None without gaps.
 

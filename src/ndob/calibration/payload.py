@@ -17,6 +17,7 @@ from functools import partial
 
 import numpy as np
 
+from .._gaps import true_runs
 from ..errors import InputError, ModelError
 from ..models.calibrated import CalibratedModel, Payload
 from .identify import residuals
@@ -178,19 +179,8 @@ def static_windows(
     t = log.t
     dq = log.dq if log.dq is not None else np.gradient(log.q, t, axis=0)
     still = np.all(np.abs(dq) < speed, axis=1)
-    out = []
-    k = 0
-    while k < len(t):
-        if not still[k]:
-            k += 1
-            continue
-        e = k
-        while e + 1 < len(t) and still[e + 1]:
-            e += 1
-        if t[e] - t[k] >= min_duration:
-            out.append((float(t[k]), float(t[e])))
-        k = e + 1
-    return out
+    spans = [(float(t[r.start]), float(t[r.stop - 1])) for r in true_runs(still)]
+    return [(a, b) for a, b in spans if b - a >= min_duration]
 
 
 def identify_payload_static(

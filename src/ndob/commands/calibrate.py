@@ -217,6 +217,7 @@ def _parts(frame, args: argparse.Namespace, windows, path: str) -> list:
     the log's row numbers)."""
     import numpy as np
 
+    from .._gaps import true_runs
     from ..errors import InputError
 
     if args.start is None and args.end is None and not windows:
@@ -231,17 +232,7 @@ def _parts(frame, args: argparse.Namespace, windows, path: str) -> list:
     for a, b in windows:
         cut |= (rel >= a) & (rel <= b)
     keep &= ~cut
-    parts, k = [], 0
-    while k < len(rel):
-        if not keep[k]:
-            k += 1
-            continue
-        e = k
-        while e + 1 < len(rel) and keep[e + 1]:
-            e += 1
-        if e - k + 1 >= 20:
-            parts.append(frame.iloc[k : e + 1])
-        k = e + 1
+    parts = [frame.iloc[r] for r in true_runs(keep) if r.stop - r.start >= 20]
     if not parts:
         raise InputError(
             f"{path}: no stretch of at least 20 rows left after --start/--end/--exclude "
