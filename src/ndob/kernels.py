@@ -867,15 +867,8 @@ def contact_solve(jac, tau_e, cond_max, zero_jacobian, w):  # pragma: no cover -
 
 @_compile(_f8(_in2, _in1, _f8, _f8, _f8, _out1))
 def contact_solve_floor(jac, tau_e, cond_max, zero_jacobian, floor, w):  # pragma: no cover
-    """J^T w = tau_e for J (m, n), m <= n, by the normal equations; returns cond(J).
-
-    J J^T = U diag(s^2) U^T (one symmetric eigendecomposition) gives cond(J) = s_max/s_min
-    and w = U (U^T J tau_e / max(s^2 + lambda^2, floor^2)), lambda = s_max/cond_max if
-    cond(J) > cond_max (damped least squares), else 0; ``floor`` the noise floor s_c of
-    :func:`ndob.contact.solve.noise_floor` (0: none). J with s_max <= ``zero_jacobian``
-    gives w = 0 and cond = inf. Writes ``w`` (m,); returns NaN (``w`` not written) for
-    a non-finite J J^T.
-    """
+    """The wrench solve of :func:`_solve_floor` (damped above cond_max and to the noise
+    floor ``floor``), compiled for its one signature; returns cond(J)."""
     return _solve_floor(jac, tau_e, cond_max, zero_jacobian, floor, w)
 
 
