@@ -236,3 +236,132 @@ def test_cli_chooses_the_stream_for_large_logs_and_says_why_not(long_log, tmp_pa
     assert main([*base, "--stream", "--plot", str(tmp_path / "p2.png")]) == 2
     assert "--stream and --plot" in capsys.readouterr().err
     assert not (tmp_path / "p2.png").exists()
+
+
+# -- the contact stage streamed: tare, noise, thresholds, frame contact -----------------------
+
+
+def _compare_files(mem, path, tol=1e-12):
+    """Every column of the in-memory run (with its extra columns) against the file's."""
+    import pandas as pd
+
+    done, columns = mem
+    frame = done.to_frame()
+    for name, values in columns.items():
+        frame[name] = values
+    got = pd.read_csv(path) if str(path).endswith(".csv") else pd.read_parquet(path)
+    assert list(got.columns) == list(frame.columns)
+    for c in frame.columns:
+        a, b = got[c].to_numpy(), frame[c].to_numpy()
+        if b.dtype == object or b.dtype == bool:
+            assert [str(x) if x == x and x is not None else "" for x in a] == [
+                "" if x is None or x != x else str(x) for x in b
+            ], c
+            continue
+        a, b = a.astype(float), b.astype(float)
+        assert np.array_equal(np.isnan(a), np.isnan(b)), c
+        ok = ~np.isnan(b)
+        assert np.max(np.abs(a[ok] - b[ok]) / np.maximum(1.0, np.abs(b[ok])), initial=0) <= tol, c
+
+
+def _both(log, model, observer, tmp_path, chunk_rows, name, **options):
+    """(in memory: (run, extra columns), summary entries) and (streamed file, summary)."""
+    from ndob.pipeline import MemorySink, ObserverSpec, run_replay, split_options
+
+    spec_kw, log_o, contact, run_o = split_options({**options, "warn": False})
+    spec = ObserverSpec(observer, **spec_kw)
+    mem = run_replay(log, model, spec, log_o, contact, run_o, MemorySink(), events=True)
+    out = tmp_path / f"{name}.csv"
+    from ndob.pipeline import FileSink
+
+    streamed = run_replay(log, model, spec, log_o, contact, run_o, FileSink(out),
+                          chunk_rows=chunk_rows, events=True)  # fmt: skip
+    assert streamed.result.chunks > 1
+    return (mem.result, mem.columns), mem.extra, out, streamed.extra
+
+
+def _same_summary(a, b, tol=1e-12) -> None:
+    """Equal summaries: numbers to ``tol`` (relative to max(1, |x|)), the rest exactly."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys(), (a, b)
+        for k in a:
+            _same_summary(a[k], b[k], tol)
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b)
+        for x, y in zip(a, b, strict=True):
+            _same_summary(x, y, tol)
+    elif isinstance(a, float) and not isinstance(a, bool):
+        assert (a != a and b != b) or abs(a - b) <= tol * max(1.0, abs(b)), (a, b)
+    else:
+        assert a == b, (a, b)
+
+
+@pytest.fixture(scope="module")
+def held_panda(tmp_path_factory):
+    """A Panda held still, pushed twice at its hand (15 N), 500 Hz, with a gap between the
+    pushes (the observer restarts): a log whose events the chunks below split."""
+    from ndob.contact.localize import link_surfaces
+    from ndob.io import make_log
+    from test_localize import _point_force
+
+    panda = ndob.load_model("panda")
+    q0 = np.array([0.3, -0.5, 0.4, -2.1, 0.2, 1.7, 0.6])
+    surf = link_surfaces(panda)["panda_hand"]
+    _, _, tau_c = _point_force(panda, q0, "panda_hand", surf, np.random.default_rng(5))
+    t = np.arange(2500) * 0.002
+    t[1400:] += 0.4  # a gap: a log start
+    ramp = sum(np.clip(np.minimum((t - a) / 0.05, (b - t) / 0.05), 0.0, 1.0)
+               for a, b in ((1.0, 1.8), (3.6, 4.4)))  # fmt: skip
+    q = np.tile(q0, (len(t), 1))
+    tau = panda.gravity(q0) + 1.5 * ramp[:, None] * tau_c + 0.4 * (t > 2.0)[:, None]
+    tau = tau + 0.005 * np.random.default_rng(1).standard_normal(tau.shape)
+    path = tmp_path_factory.mktemp("held") / "held.csv"
+    make_log(t, q, tau, dq=np.zeros_like(q)).to_csv(path, index=False)
+    th = ndob.DetectionThresholds.constant(0.3, 7, min_duration=0.004)
+    th = ndob.DetectionThresholds(th.high, th.low, min_duration=0.004, rest_high=(0.05,) * 7)
+    return path, panda, th
+
+
+@pytest.mark.parametrize(
+    ("name", "options"),
+    [
+        ("auto", {"tare": "auto", "wrench": True, "frame": "panda_link7"}),
+        ("window", {"tare": (0.2, 0.9), "frame": "panda_link4"}),
+        ("contact", {"tare": "auto", "wrench": True, "frame": "contact"}),
+        ("thresholds", {}),
+    ],
+)
+def test_streamed_contact_stage_equals_in_memory_on_a_simulation(held_panda, tmp_path, name,
+                                                                 options):  # fmt: skip
+    """Tare (auto, window), the thresholds' noise, the upstream flags and the wrench at the
+    localized contact: the streamed replay, in chunks that split the events, writes the
+    numbers of the replay in memory."""
+    path, panda, th = held_panda
+    for chunk_rows, chunk in ((97, 16), (1000, 256)):
+        mem, extra, out, s_extra = _both(path, panda, "gmob", tmp_path, chunk_rows, name,
+                                         gain=50.0, thresholds=th, chunk=chunk, **options)  # fmt: skip
+        _compare_files(mem, out)
+        _same_summary(extra, s_extra)
+    assert extra["events"] >= 2
+    if name == "contact":
+        assert "contact_link" in mem[1] and len(extra["contact_frame"]) == extra["events"]
+        assert np.isfinite(mem[0].force[:, :3]).any(axis=1).sum() > 100
+    if name in ("auto", "window"):
+        assert extra["tare"]["mode"] == name
+    if name == "window":
+        assert "upstream" in mem[1] and not mem[1]["upstream"].any()  # the hand: beyond
+    np.testing.assert_allclose(extra["noise_N_m"], th.high[0] / 6.0)
+
+
+def test_streamed_learned_noise_per_segment_equals_in_memory(held_panda, tmp_path, monkeypatch):
+    """The noise learned from the first NOISE_ROWS rows of each segment (no thresholds):
+    the same in chunks as whole, with the prefix shorter than a segment."""
+    import ndob.pipeline.stage as stage
+
+    monkeypatch.setattr(stage, "NOISE_ROWS", 300)
+    path, panda, _ = held_panda
+    mem, extra, out, s_extra = _both(path, panda, "gmob", tmp_path, 97, "noise", gain=50.0,
+                                     chunk=16, tare=(0.2, 0.9))  # fmt: skip
+    _compare_files(mem, out)
+    _same_summary(extra, s_extra)
+    assert extra["events"] is None and mem[0].segment is not None

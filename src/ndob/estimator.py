@@ -95,12 +95,19 @@ class Estimator:
         ``self.noise`` (None or (n,)); no cost per tick beyond the solve's own.
     force_noise : float
         N, the force noise the noise damping allows along any direction (10).
+    tare : None or "auto"
+        "auto": re-zero tau_ext (and the wrench) every tick while the arm stands still and
+        the detector flags no contact, the online ``ndob replay --tare auto``
+        (:class:`ndob.detection.tare.AutoTare`, the same code and numbers as the replay
+        pipeline's, sample for sample); needs a ``detector`` with a rule at rest. The
+        detector then tests tau_ext before the tare, as it always does. None (default):
+        only :meth:`tare` re-zeroes.
 
     Raises
     ------
     InputError
-        If ``observer`` is not an observer, ``frame`` is not a name, or a bad noise or
-        force_noise.
+        If ``observer`` is not an observer, ``frame`` is not a name, a bad noise,
+        force_noise or tare, or ``tare="auto"`` without a detector with a rule at rest.
     UnknownNameError
         If the model has no frame ``frame``.
     ShapeError
@@ -117,6 +124,7 @@ class Estimator:
         cond_max: float = DEFAULT_COND_MAX,
         noise: object = "auto",
         force_noise: float = DEFAULT_FORCE_NOISE,
+        tare: str | None = None,
     ) -> None:
         if not isinstance(observer, DisturbanceObserver):
             raise InputError(
@@ -154,6 +162,7 @@ class Estimator:
             self._fast_wrench = make_kernel(frame).jacobian6
             self._solve = unchecked_solver(6, n, self.cond_max, self._floor)
         self.detector = detector
+        self._auto = self._auto_tare(tare, detector)
         # every observer through its own fast step (the hook of the observer contract)
         self._fast_step = observer._fast_step
         self._dyn = observer.dynamics
@@ -162,9 +171,26 @@ class Estimator:
         self._detector_dq = detector is not None and detector.needs_velocity
         self._started = False
 
+    @staticmethod
+    def _auto_tare(tare: object, detector: CollisionDetector | None):
+        """The automatic tare driving ``detector`` (``tare="auto"``), or None."""
+        if tare is None:
+            return None
+        if not (isinstance(tare, str) and tare.strip().lower() == "auto"):
+            raise InputError(f"tare: expected None or 'auto', got {tare!r}")
+        if detector is None:
+            raise InputError(
+                "tare='auto': needs a detector with a rule at rest (detector=thresholds "
+                "learned by `ndob calibrate` or `ndob detect --learn-from`)"
+            )
+        from .detection.tare import AutoTare
+
+        return AutoTare(detector)
+
     def _noise(self, noise: object, detector: CollisionDetector | None) -> np.ndarray | None:
         """The noise of the wrench's damping, (n,) N m or None (see the class docstring)."""
         from .contact.solve import check_noise
+        from .detection.tare import noise_at_rest
 
         noise = check_noise(noise)
         if noise is None:
@@ -172,9 +198,7 @@ class Estimator:
         if noise == "auto":
             if detector is None:
                 return None
-            th = detector.thresholds
-            sigma = th.info.get("rest_sigma") if isinstance(th.info, dict) else None
-            values = np.array(sigma if sigma else np.asarray(th.high) / 6.0, dtype=float)
+            values = noise_at_rest(detector.thresholds)
         else:
             values = np.broadcast_to(np.asarray(noise, dtype=float), (self.n,)).copy()
         if values.shape != (self.n,) or not (np.isfinite(values).all() and (values >= 0).all()):
@@ -225,7 +249,9 @@ class Estimator:
         v0 = np.zeros(self.n) if dq0 is None else np.array(vector(dq0, self.n, "dq0"))
         self._t = 0.0
         self._offset = self._raw = None  # the tare (see tare())
-        if self.detector is not None:
+        if self._auto is not None:
+            self._auto.reset()  # (and the detector it drives)
+        elif self.detector is not None:
             self.detector.reset()
         first = self.observer.reset(q0, v0)
         self._x, self._v = first.tau_d, first.velocity
@@ -297,6 +323,14 @@ class Estimator:
         else:
             tau_ext = -x - self._dyn.friction(v)
         self._raw = raw = tau_ext  # the detector tests the estimate before the tare
+        contact, link = False, 0
+        if self._auto is not None:  # its offset from this sample on (as in the replay)
+            st = self._auto.update(t, raw, v)
+            contact, link = st.contact, st.link
+            self._offset = self._auto.offset
+        elif self.detector is not None:
+            st = self.detector.update_fast(t, raw, v if self._detector_dq else None)
+            contact, link = st.contact, st.link
         if self._offset is not None:
             tau_ext = tau_ext - self._offset
         wrench = None
@@ -312,10 +346,6 @@ class Estimator:
             else:
                 wrench = contact_force(self._force_model, q, tau_ext, cond_max=self.cond_max,
                                        noise=self.noise, force_noise=self.force_noise).force  # fmt: skip
-        contact, link = False, 0
-        if self.detector is not None:
-            st = self.detector.update_fast(t, raw, v if self._detector_dq else None)
-            contact, link = st.contact, st.link
         return Tick(t, tau_ext, x.copy(), v.copy(), wrench, contact, link)
 
     def tare(self, offset: object = None) -> np.ndarray:
@@ -337,8 +367,14 @@ class Estimator:
         Raises
         ------
         InputError
-            Before :meth:`reset`, or an offset of the wrong size or not finite.
+            Before :meth:`reset`, an offset of the wrong size or not finite, or with
+            ``tare="auto"`` (which sets the offset every tick).
         """
+        if self._auto is not None:
+            raise InputError(
+                "Estimator.tare: tare='auto' re-zeroes every tick; build the Estimator "
+                "without tare='auto' to set the offset by hand"
+            )
         if offset is None:
             if not self._started or self._raw is None:
                 raise InputError("Estimator.tare: call reset(q0) (and tick) before tare()")

@@ -103,14 +103,16 @@ def replay_options(args: argparse.Namespace):
         expressed_in=getattr(args, "expressed_in", None) or "world",
         noise=noise,
         force_noise=getattr(args, "force_noise", None) or DEFAULT_FORCE_NOISE,
+        tare=getattr(args, "tare", None) or None,
+        thresholds=getattr(args, "thresholds", None),
     )  # fmt: skip
     return spec, log_options(args), contact, RunOptions()
 
 
 def _solve_noise(spec: object):
-    """The ContactOptions noise of --noise: the default and 'auto' -> "auto" (the run's
-    MAD-based noise; `ndob replay --noise auto` re-solves with the RMS outside events after the
-    run), 'none' -> None (cond_max only), N m values as given."""
+    """The ContactOptions noise of --noise: the default and 'auto' -> "auto" (the thresholds'
+    noise at rest, else the run's MAD-based noise), 'none' -> None (cond_max only), N m
+    values as given."""
     import argparse
 
     from ..errors import InputError

@@ -12,13 +12,7 @@ from ..errors import InputError
 from ..observers import observer_names
 from ._common import floats, load_cli_model
 from ._logopts import add_log_arguments, is_bag_input, replay_options
-from .contact_options import (
-    add_contact_arguments,
-    apply_contact_options,
-    solve_frame,
-    wants_memory,
-    write_run,
-)
+from .contact_options import add_contact_arguments, write_run
 
 #: ``ndob replay`` streams a log with more rows than this (unless it plots)
 STREAM_ROWS = 1_000_000
@@ -177,16 +171,17 @@ def run(args: argparse.Namespace) -> int:
     at_frame = args.wrench or args.frame is not None or args.expressed_in is not None
     if args.no_force and at_frame:
         raise InputError("--no-force contradicts --wrench/--frame/--expressed-in: give one")
-    # --tare, --noise and --frame contact work on the whole run: held in memory
-    streamed = not wants_memory(args) and _streamed(args)
+    streamed = _streamed(args)
     spec, log_opts, contact, run_opts = replay_options(args)
-    if contact.frame != solve_frame(args):
-        contact = dataclasses.replace(contact, frame=solve_frame(args))
+    # the thresholds: --thresholds, or the 'detection' entry of --model CAL.json
+    th = contact.load_thresholds(args.model, args.observer, int(model.n))
+    contact = dataclasses.replace(contact, thresholds=th)
     sink = FileSink(args.out) if streamed else MemorySink()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", LogGapWarning)
         done = run_replay(args.log, model, spec, log_opts, contact, run_opts, sink,
-                          chunk_rows=args.chunk_rows if streamed else None)  # fmt: skip
+                          chunk_rows=args.chunk_rows if streamed else None,
+                          events=th is not None)  # fmt: skip
     res = done.result
     for w in caught:
         if issubclass(w.category, LogGapWarning):  # the gap note of res.notes says more
@@ -195,14 +190,12 @@ def run(args: argparse.Namespace) -> int:
             continue
         else:  # pragma: no cover - passed through
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    extra: dict = {}
-    if not streamed:
-        res, extra = apply_contact_options(args, res, done.rows.loaded.frame, model)
+    extra = dict(done.extra)
     for note in res.notes:
         print(f"ndob replay: note: {note}", file=sys.stderr)
     if not streamed:
         with atomic_outputs(outputs) as staged:  # both files or neither
-            write_run(res, extra, staged[args.out])
+            write_run(res, {"columns": done.columns}, staged[args.out])
             if args.plot:
                 res.plot(staged[args.plot])
     return _report(args, {**res.summary(), **extra}, done.timing(), res.gaps, done.log_notes)

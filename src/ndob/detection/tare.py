@@ -25,7 +25,7 @@ from .events import DetectionResult
 from .inputs import check_rows, check_time
 from .thresholds import DetectionThresholds
 
-__all__ = ["Tare", "parse_tare", "tare_offsets"]
+__all__ = ["AutoTare", "Tare", "noise_at_rest", "parse_tare", "tare_offsets"]
 
 
 @dataclass(frozen=True)
@@ -142,29 +142,152 @@ def tare_offsets(
             )
         offset = np.broadcast_to(tau[inside].mean(axis=0), tau.shape).copy()
         return Tare(offset, "window", (t0, t1), None, int(inside.sum()))
-    det = CollisionDetector(thresholds)
-    if not det.thresholds.uses_rest:
-        raise InputError(
-            "tare auto: the thresholds have no rule at rest (learn them with samples at rest: "
-            "`ndob calibrate` or `ndob detect --learn-from` on logs where the arm stands still "
-            "for a while), or give a contact-free window T0:T1"
-        )
+    auto = AutoTare(thresholds)
     if dq is None:
         raise InputError("tare auto: needs the joint velocity dq (the arm at rest)")
+    det = auto.detector
     dq_a = series(dq, det.n, "dq")
     check_rows(t_a, dq_a, "dq")
     if tau.shape[1] != det.n:
         raise InputError(f"tau_ext: expected {det.n} columns (the thresholds'), got {tau.shape[1]}")
-    offset = np.zeros_like(tau)
-    last = np.zeros(det.n)
-    zeroed = 0
-    det.reset()
-    for k in range(len(t_a)):
-        st = det.update_fast(float(t_a[k]), tau[k], dq_a[k])
-        b = det.baseline
-        if b is not None and not st.contact:
-            last = b
-            zeroed += 1
-        offset[k] = last
+    offset = auto.run(t_a, tau, dq_a)
+    zeroed = auto.zeroed
     found = det.detect(t_a, tau, dq=dq_a)
     return Tare(offset, "auto", None, found, zeroed)
+
+
+class AutoTare:
+    """The automatic tare, causal, one sample (:meth:`update`) or one block of samples
+    (:meth:`run`) at a time: the offset of each sample is known when the sample is, so
+    the replay pipeline runs it block by block over a streamed log and
+    :class:`ndob.Estimator` (``tare="auto"``) once per tick, with the same numbers as
+    :func:`tare_offsets` over the whole run.
+
+    Per sample the collision detector is updated with tau_ext (before the tare); while it
+    holds a baseline at rest and flags no contact, the offset becomes that baseline (it
+    follows a slow drift and settles on the level friction keeps after a release), else
+    the last offset is held (0 before the arm first stands still).
+
+    Parameters
+    ----------
+    thresholds : DetectionThresholds, mapping or CollisionDetector
+        Thresholds with a rule at rest (or a detector built on them, which this tare
+        then drives: it is reset with the tare).
+
+    Raises
+    ------
+    InputError
+        Thresholds without a rule at rest.
+    """
+
+    def __init__(self, thresholds: DetectionThresholds | Mapping[str, Any] | CollisionDetector):
+        det = (
+            thresholds if isinstance(thresholds, CollisionDetector) else CollisionDetector(thresholds)
+        )
+        if not det.thresholds.uses_rest:
+            raise InputError(
+                "tare auto: the thresholds have no rule at rest (learn them with samples at rest: "
+                "`ndob calibrate` or `ndob detect --learn-from` on logs where the arm stands still "
+                "for a while), or give a contact-free window T0:T1"
+            )
+        self.detector = det
+        self.n = det.n
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every sample: offset 0, no sample re-zeroed, the detector reset.
+
+        Returns
+        -------
+        None
+
+        Raises
+        ------
+        None
+        """
+        self.detector.reset()
+        #: (n,) N m, the offset after the last sample
+        self.offset = np.zeros(self.n)
+        #: samples whose offset was re-zeroed (at rest, no contact)
+        self.zeroed = 0
+
+    def update(self, t: float, tau: np.ndarray, dq: np.ndarray):
+        """One sample (inputs not checked: finite float64, t increasing).
+
+        Parameters
+        ----------
+        t : float
+            s.
+        tau : (n,) array
+            N m, tau_ext before the tare.
+        dq : (n,) array
+            rad/s, the joint velocity.
+
+        Returns
+        -------
+        DetectorState
+            The detector's state after the sample; :attr:`offset` is this sample's offset.
+
+        Raises
+        ------
+        None
+        """
+        det = self.detector
+        st = det.update_fast(t, tau, dq)
+        b = det.baseline
+        if b is not None and not st.contact:
+            self.offset = b
+            self.zeroed += 1
+        return st
+
+    def run(self, t: np.ndarray, tau: np.ndarray, dq: np.ndarray):
+        """The next samples, in order (as :meth:`update` on each).
+
+        Parameters
+        ----------
+        t : (K,) array
+            s, increasing, after the last sample's.
+        tau : (K, n) array
+            N m, tau_ext before the tare.
+        dq : (K, n) array
+            rad/s.
+
+        Returns
+        -------
+        (K, n) array
+            N m, the offset of every sample.
+
+        Raises
+        ------
+        None
+        """
+        offset = np.empty((len(t), self.n))
+        for k in range(len(t)):
+            self.update(float(t[k]), tau[k], dq[k])
+            offset[k] = self.offset
+        return offset
+
+
+def noise_at_rest(thresholds: DetectionThresholds) -> np.ndarray:
+    """The noise of tau_ext at rest per joint that detection thresholds carry: their info
+    ``rest_sigma`` (learned thresholds), else ``high`` / 6, N m. The one rule for the
+    noise damping of a force solved with thresholds at hand (the replay pipeline, the
+    fleet, :class:`ndob.Estimator`).
+
+    Parameters
+    ----------
+    thresholds : DetectionThresholds
+        The thresholds.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        N m.
+
+    Raises
+    ------
+    None
+    """
+    info = thresholds.info
+    sigma = info.get("rest_sigma") if isinstance(info, dict) else None
+    return np.array(sigma if sigma else np.asarray(thresholds.high) / 6.0, dtype=float)

@@ -37,11 +37,19 @@ import numpy as np
 
 from ..errors import NonFiniteError
 from ..io.logs import LogData
-from ..results import ObserverRun
 from .options import ContactOptions, LogOptions, RunOptions
 from .spec import ObserverSpec, compact_gain
+from .stage import NOISE_ROWS
 
-__all__ = ["Gap", "LogGapWarning", "Replayed", "contact_series", "find_gaps", "run_replay"]
+__all__ = [
+    "NOISE_ROWS",
+    "Gap",
+    "LogGapWarning",
+    "Replayed",
+    "contact_series",
+    "find_gaps",
+    "run_replay",
+]
 
 
 class LogGapWarning(UserWarning):
@@ -126,6 +134,12 @@ class Replayed:
         What was done to the log (units, repeated rows dropped, resampling).
     rows : Any
         The source's rows (for their timing report, :meth:`timing`).
+    extra : dict
+        The contact stage's summary entries (tare, RMS of tau_ext outside events, events,
+        noise, contact points: :meth:`ndob.pipeline.stage.ContactStage.summary`).
+    columns : dict
+        Per-row columns beyond the run's own (``upstream``, ``contact_link``) that a
+        :class:`MemorySink` holds (written after the run's columns); empty for a file.
 
     Raises
     ------
@@ -135,6 +149,8 @@ class Replayed:
     result: Any
     log_notes: list[str]
     rows: Any = field(repr=False)
+    extra: dict[str, Any] = field(default_factory=dict)
+    columns: dict[str, Any] = field(default_factory=dict, repr=False)
 
     def timing(self):
         """The timing report of the replayed rows.
@@ -160,6 +176,7 @@ def run_replay(
     sink: Any,
     *,
     chunk_rows: int | None = None,
+    events: bool = False,
 ) -> Replayed:
     """Replay ``log`` through the observer of ``spec`` into ``sink``.
 
@@ -172,11 +189,17 @@ def run_replay(
     spec : ObserverSpec
     log_options : LogOptions
     contact : ContactOptions
+        The force, its noise, the tare and the detection thresholds
+        (:class:`ndob.pipeline.stage.ContactStage` applies them block by block).
     run : RunOptions
     sink : MemorySink or FileSink
         Where the estimates go.
     chunk_rows : int, optional
         Read a CSV/Parquet file this many rows at a time (None: hold the log whole).
+    events : bool
+        Run the collision detector (given thresholds) for the summary's events, the RMS of
+        tau_ext outside them and the ``upstream`` column (``ndob replay``); tare auto and
+        ``frame="contact"`` run it anyway.
 
     Returns
     -------
@@ -187,42 +210,40 @@ def run_replay(
     LogFormatError
         For a log that cannot be replayed (naming the row).
     InputError, GainError, UnknownNameError
-        For bad options or gains.
+        For bad options or gains, thresholds that cannot be read, tare auto or
+        ``frame="contact"`` without thresholds, a tare window with no rows.
     NonFiniteError
         When the estimate is not finite (values outside the robot's range).
     """
     from .source import LogSource
+    from .stage import ContactStage
 
+    given = model
     model = spec.resolve_model(model)
     source = LogSource(log, log_options, n=int(model.n), model=model,
                        need_velocity=spec.needs_velocity, observer=spec.kind)  # fmt: skip
     rows = source.whole() if chunk_rows is None else source.chunked(chunk_rows)
     gaps, dt_median = find_gaps(rows.t, run.gap_factor, run.warn)
     obs, record = spec.build(model, dt_median)
+    thresholds = contact.load_thresholds(given, obs.name, int(model.n))
     with_force, expressed_in = contact.plan(model, rows.q0)
     solve = None
-    if with_force:
+    if with_force and not contact.at_contact:
 
         def solve(q: np.ndarray, tau_ext: np.ndarray, noise: Any):
             return contact_series(model, q, tau_ext, contact.cond_max, run.chunk,
                                 contact.wrench, contact.frame, expressed_in,
                                 noise=noise, force_noise=contact.force_noise)  # fmt: skip
 
-    engine = _Engine(
-        obs,
-        run,
-        solve,
-        sink,
-        [g.row for g in gaps],
-        dt_median,
-        getattr(model, "torque_scale", None),
-        contact.noise,
-    )
+    stage = ContactStage(obs, model, contact, thresholds, solve, sink, rows.q0, events=events,
+                         expressed_in=expressed_in)  # fmt: skip
+    engine = _Engine(obs, run, stage, [g.row for g in gaps], dt_median,
+                     getattr(model, "torque_scale", None))  # fmt: skip
     with sink:
         for block in rows.blocks():
             engine.feed(block, whole=rows.whole)
         engine.finish()
-        notes = [*_gap_notes(gaps, run.gap_factor, dt_median), *engine.notes(run.warn)]
+        notes = [*_gap_notes(gaps, run.gap_factor, dt_median), *stage.notes(run.warn)]
         if engine.scale is not None:
             notes.insert(
                 0,
@@ -233,26 +254,20 @@ def run_replay(
         used = dict(record) | {k: compact_gain(v) for k, v in obs.gains.items()}
         result = sink.result(obs=obs, model=model, gains=used, gaps=gaps, dt_median=dt_median,
                              notes=notes, log_notes=rows.notes, method=engine.method,
-                             elapsed=engine.elapsed, timing=rows.timing)  # fmt: skip
-    return Replayed(result=result, log_notes=list(rows.notes), rows=rows)
-
-
-#: rows of tau_ext the default ("auto") noise of the force solve is learned from: the first
-#: rows of the run, or of each segment after a gap (all of a shorter one), the same however
-#: the log is read in blocks.
-NOISE_ROWS = 65_536
+                             elapsed=engine.elapsed + stage.elapsed,
+                             timing=rows.timing)  # fmt: skip
+    return Replayed(result=result, log_notes=list(rows.notes), rows=rows,
+                    extra=stage.summary(), columns=sink.columns_extra())  # fmt: skip
 
 
 class _Engine:
     """The observer over the replayed rows, block by block, carrying the last row; reset
-    at the first row after every gap (``cuts``: those rows)."""
+    at the first row after every gap (``cuts``: those rows); its rows go on to the contact
+    stage."""
 
-    def __init__(
-        self, obs, run: RunOptions, solve, sink, cuts: list[int], dt: float, scale=None,
-        noise: Any = None,
-    ) -> None:  # fmt: skip
-        self.obs, self.method, self.chunk, self.solve, self.sink = (
-            obs, run.method, run.chunk, solve, sink)  # fmt: skip
+    def __init__(self, obs, run: RunOptions, stage, cuts: list[int], dt: float,
+                 scale=None) -> None:  # fmt: skip
+        self.obs, self.method, self.chunk, self.stage = obs, run.method, run.chunk, stage
         self.cuts, self.dt = list(cuts), dt
         #: a calibration's per-joint drive-gain correction of the torque as read (or None)
         self.scale = None if scale is None else np.asarray(scale, dtype=float)
@@ -264,13 +279,6 @@ class _Engine:
         self.segment = 0  # index of the current segment; it starts at row self.seg_start
         self.seg_start = 0
         self.elapsed = 0.0
-        self.ranks: list[np.ndarray] = []
-        self.contact_kind: tuple[int, str | None, str] | None = None
-        #: the force solve's noise (None, values, or "auto": learned from the first
-        #: NOISE_ROWS rows of each segment, whose blocks wait in self.pending until then)
-        self.noise = self.noise_spec = noise
-        self.pending: list[tuple] = []
-        self.pending_rows = 0
 
     def feed(self, data: LogData, whole: bool = False) -> None:
         """Take the next rows; replay each segment ended by a gap in them, then up to the
@@ -285,8 +293,7 @@ class _Engine:
 
     def finish(self) -> None:
         self._drain(final=True)
-        if self.pending:
-            self._learn_noise()
+        self.stage.finish()
         if not self.started:  # pragma: no cover - the sources refuse logs of < 2 rows
             from ..errors import LogFormatError
 
@@ -298,9 +305,6 @@ class _Engine:
             if cut is not None and cut <= self.seen:  # the segment ends in the buffer
                 self._take(cut - self.rows)
                 self.carry, self.segment, self.seg_start = None, self.segment + 1, cut
-                if self.pending:  # each segment (a restart) learns its own "auto" noise
-                    self._learn_noise()
-                self.noise = self.noise_spec
                 continue
             if final:
                 self._take(len(self.buffer.t))
@@ -327,6 +331,8 @@ class _Engine:
         self.carry = block.row(-1)
 
     def _replay(self, block: LogData, resume: bool) -> None:
+        from .stage import Rows, raise_non_finite
+
         start = time.perf_counter()
         skip = 1 if resume else 0
         first = self.rows - skip  # the log row of the block's first row
@@ -334,74 +340,29 @@ class _Engine:
         if single:  # row 0 of a run is its reset, whatever follows: run it on a copy
             block = block.then(block)
             block.t[1] = block.t[0] + self.dt
+        tau = block.tau if self.scale is None else block.tau * self.scale
         try:
-            tau = block.tau if self.scale is None else block.tau * self.scale
             run = self.obs.run(block.t, block.q, tau, block.dq, method=self.method,
                                chunk=self.chunk, resume=resume)  # fmt: skip
         except NonFiniteError as exc:
             if exc.row is None:
                 raise
-            _raise_non_finite(block, exc.row, first)
+            raise_non_finite(block.t, block.q, block.dq, block.tau, exc.row, first)
         stop = 1 if single else len(block.t)
-        t = block.t[skip:stop]
-        tau_ext = run.tau_ext[skip:stop]
         self.elapsed += time.perf_counter() - start
         self.method = run.method
+        if not self.started:
+            self.stage.names = (run.observer, run.model)
         self.started = True
-        segment = np.full(len(t), self.segment, dtype=np.int64) if self.cuts else None
-        part = run if not (skip or single or self.cuts) else ObserverRun(
-            observer=run.observer, model=run.model, t=t, tau_d=run.tau_d[skip:stop],
-            tau_ext=tau_ext, velocity=run.velocity[skip:stop], segment=segment,
-        )  # fmt: skip
-        self.rows += len(t)
-        item = (part, block.q[skip:stop], tau_ext, block, skip, first)
-        if self.solve is None or not isinstance(self.noise, str):
-            self._emit(*item)
-            return
-        self.pending.append(item)  # "auto": wait for the rows the noise is learned from
-        self.pending_rows += len(t)
-        if self.pending_rows >= NOISE_ROWS:
-            self._learn_noise()
-
-    def _learn_noise(self) -> None:
-        """Fix the "auto" noise from the first NOISE_ROWS rows and emit the waiting blocks."""
-        from ..contact.solve import robust_noise
-
-        if not isinstance(self.noise, str):
-            return
-        tau = np.concatenate([item[2] for item in self.pending])[:NOISE_ROWS]
-        self.noise = robust_noise(tau)
-        pending, self.pending, self.pending_rows = self.pending, [], 0
-        for item in pending:
-            self._emit(*item)
-
-    def _emit(self, part, q, tau_ext, block, skip, first) -> None:
-        start = time.perf_counter()
-        series = None
-        if self.solve is not None:
-            series = self.solve(q, tau_ext, self.noise)
-            if not np.isfinite(series.values).all():
-                row = int(np.argmax(~np.isfinite(series.values).all(axis=1)))
-                _raise_non_finite(block, row + skip, first)
-            self.ranks.append(np.asarray(series.rank, dtype=np.int8))
-            self.contact_kind = (series.m, series.frame, series.kind)
-        self.elapsed += time.perf_counter() - start
-        self.sink.add(part, series)
-
-    def notes(self, warn: bool) -> list[str]:
-        """The notes about the estimates: rows whose force is not (fully) determined."""
-        from ..contact import Contact
-
-        if not self.ranks:
-            return []
-        m, frame, kind = self.contact_kind  # type: ignore[misc]
-        rank = np.concatenate(self.ranks) if len(self.ranks) > 1 else self.ranks[0]
-        note = Contact.rank_note(rank, m, frame, kind)
-        if note is None:
-            return []
-        if warn and 2 * int(np.count_nonzero(rank == 0)) > len(rank):
-            warnings.warn(note, UserWarning, stacklevel=4)
-        return [note]
+        n_rows = stop - skip
+        segment = np.full(n_rows, self.segment, dtype=np.int64) if self.cuts else None
+        part = Rows(t=block.t[skip:stop], q=block.q[skip:stop], tau_d=run.tau_d[skip:stop],
+                    tau_ext=run.tau_ext[skip:stop], velocity=run.velocity[skip:stop],
+                    segment=segment, seg=self.segment, first=self.rows,
+                    tau_in=tau[skip:stop],
+                    dq_in=None if block.dq is None else block.dq[skip:stop])  # fmt: skip
+        self.rows += n_rows
+        self.stage.add(part)
 
 
 def _gap_notes(gaps: list[Gap], factor: float, dt_median: float) -> list[str]:
@@ -416,21 +377,6 @@ def _gap_notes(gaps: list[Gap], factor: float, dt_median: float) -> list[str]:
         "at row 0, column 'segment'), so the estimate there carries no transient of a step "
         "across the gap, and the observer's start transient follows each restart"
     ]
-
-
-def _raise_non_finite(block: LogData, row: int, first_row: int) -> None:
-    """The NonFiniteError for an estimate that is not finite from ``row`` of ``block`` on
-    (the log's values there are finite, as the source checked, but too large for the
-    model)."""
-    parts = [f"|q| {np.abs(block.q[: row + 1]).max():.3g}"]
-    if block.dq is not None:
-        parts.append(f"|dq| {np.abs(block.dq[: row + 1]).max():.3g}")
-    parts.append(f"|tau| {np.abs(block.tau[: row + 1]).max():.3g}")
-    raise NonFiniteError(
-        f"log row {first_row + row} (t = {block.t[row]:.9g} s): the estimate is not finite "
-        f"(largest {', '.join(parts)} up to there: outside the robot's range, or not in SI "
-        "units and radians?); nothing written"
-    )
 
 
 def contact_series(

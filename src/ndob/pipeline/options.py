@@ -25,6 +25,7 @@ from ..errors import InputError
 from ..io.torque import TORQUE_CONVENTIONS
 
 __all__ = [
+    "CONTACT_FRAME",
     "OPTION_DOCS",
     "ContactOptions",
     "LogOptions",
@@ -129,6 +130,10 @@ class LogOptions:
 _TABLE_UNITS = ("angle_unit", "time_unit", "torque_scale", "torque_offset", "header")
 
 
+#: ``frame`` value for the wrench at each detected event's localized contact point
+CONTACT_FRAME = "contact"
+
+
 @dataclass(frozen=True, eq=False)
 class ContactOptions:
     """The contact force or wrench solved from the external-torque estimate.
@@ -142,25 +147,40 @@ class ContactOptions:
     wrench : bool
         The 6-D wrench (fx fy fz in N, mx my mz in N m) instead of the force.
     frame : str or None
-        A frame of the model instead of its end-effector point.
+        A frame of the model instead of its end-effector point, or ``"contact"``
+        (:data:`CONTACT_FRAME`, with ``wrench`` and ``thresholds``): the wrench at each
+        detected event's localized contact point (:func:`ndob.contact.localize.localize_events`),
+        NaN outside events, with a ``contact_link`` column.
     expressed_in : {"world", "local"}
         Axes of the force/wrench: the base frame's or the frame's own.
     noise : "auto", float, (n,) values or None
         N m, the noise of tau_ext that damps the solve near singular poses (directions of
         J with a singular value under RMS(noise) / force_noise are scaled down, see
-        :func:`ndob.contact_force`). "auto" (default): 1.4826 x the MAD of tau_ext per joint
-        over
-        the first ``ndob.pipeline.engine.NOISE_ROWS`` (65,536) rows of the run, or of each
-        segment after a gap (:func:`ndob.contact.solve.robust_noise`; the same in memory
-        and streamed); None: only the cond_max damping (the numbers before the noise
-        damping).
+        :func:`ndob.contact_force`). "auto" (default): with ``thresholds``, their noise at
+        rest (:func:`ndob.detection.tare.noise_at_rest`: ``rest_sigma``, else high / 6);
+        without, 1.4826 x the MAD of the (tared) tau_ext per joint over the first
+        ``ndob.pipeline.engine.NOISE_ROWS`` (65,536) rows of the run, or of each segment
+        after a gap (:func:`ndob.contact.solve.robust_noise`; those rows wait in memory
+        until it is known, the same in memory and streamed); None: only the cond_max
+        damping (the numbers before the noise damping).
     force_noise : float
-        N, the force noise the damping allows along any direction (10).
+        N, the force noise the noise damping allows along any direction (10).
+    tare : None, "auto", "T0:T1" or (t0, t1)
+        Re-zero tau_ext (and the force from it, :mod:`ndob.detection.tare`): "auto" while
+        the arm stands still and no contact is detected (needs ``thresholds`` with a rule
+        at rest; causal, block by block), or the mean over a contact-free window t0..t1 s
+        (the rows up to t1 wait in memory until it is known).
+    thresholds : DetectionThresholds, mapping, path or None
+        Detection thresholds (:func:`ndob.detection.load_thresholds`: a thresholds or
+        CAL.json mapping or JSON file, with the observer's entry picked from a CAL.json's
+        'detection'); default: a CAL.json model path's 'detection' entry, if any. They give
+        the noise (above), the automatic tare and the replay's detected events.
 
     Raises
     ------
     InputError
-        For a cond_max that is not a finite number > 0, a bad noise or force_noise.
+        For a cond_max that is not a finite number > 0, a bad noise, force_noise or tare,
+        or ``frame="contact"`` without ``wrench``.
     """
 
     contact: bool = True
@@ -170,6 +190,8 @@ class ContactOptions:
     expressed_in: str = "world"
     noise: Any = "auto"
     force_noise: float = DEFAULT_FORCE_NOISE
+    tare: Any = None
+    thresholds: Any = None
 
     def __post_init__(self) -> None:
         from .._checks import positive
@@ -177,6 +199,81 @@ class ContactOptions:
         object.__setattr__(self, "cond_max", check_cond_max(self.cond_max))
         object.__setattr__(self, "noise", check_noise(self.noise))
         object.__setattr__(self, "force_noise", positive(self.force_noise, "force_noise"))
+        if self.tare is not None:
+            from ..detection.tare import parse_tare
+
+            spec = self.tare
+            if isinstance(spec, tuple | list) and len(spec) == 2:
+                spec = f"{spec[0]}:{spec[1]}"
+            object.__setattr__(self, "tare", parse_tare(spec))
+        if self.frame == CONTACT_FRAME and not self.wrench:
+            raise InputError(
+                "frame 'contact': needs the wrench (wrench=True, --wrench): the wrench is "
+                "solved at each event's localized contact point"
+            )
+
+    @property
+    def at_contact(self) -> bool:
+        """Whether the wrench is solved at each event's contact point (``frame="contact"``)."""
+        return self.frame == CONTACT_FRAME
+
+    def load_thresholds(self, model: Any, observer: str, n: int) -> Any:
+        """The detection thresholds of the run: ``thresholds``, or those of a CAL.json
+        ``model`` path for ``observer`` (None if it holds none).
+
+        Parameters
+        ----------
+        model : RobotModel, str or path
+            The replay's model as given (a CAL.json path may hold thresholds).
+        observer : str
+            The observer's registry name (picks a CAL.json's entry).
+        n : int
+            The model's joints.
+
+        Returns
+        -------
+        DetectionThresholds or None
+
+        Raises
+        ------
+        InputError
+            For thresholds that cannot be read or are not for ``n`` joints.
+        """
+        import json
+        import os
+        from pathlib import Path
+
+        from ..detection import DetectionThresholds, load_thresholds
+
+        th = self.thresholds
+        implicit = th is None
+        if implicit:
+            if not (isinstance(model, str | os.PathLike) and str(model).lower().endswith(".json")):
+                return None
+            th = model
+        if isinstance(th, str | os.PathLike):
+            try:
+                th = json.loads(Path(th).read_text(encoding="utf-8"))
+            except FileNotFoundError:
+                raise InputError(f"thresholds: {os.fspath(th)!r} does not exist") from None
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+                raise InputError(f"thresholds: could not read {th!r} as JSON ({exc})") from None
+        if implicit:  # a calibration's own: only if it holds this observer's
+            if not (isinstance(th, dict) and "detection" in th):
+                return None
+            try:
+                th = load_thresholds(th, observer)
+            except InputError:
+                return None
+        elif isinstance(th, Mapping):
+            th = load_thresholds(th, observer)
+        if not isinstance(th, DetectionThresholds):
+            raise InputError(
+                f"thresholds: expected DetectionThresholds, a mapping or a JSON file, got {th!r}"
+            )
+        if th.n != n:
+            raise InputError(f"thresholds: {th.n} joints, the model has {n}")
+        return th
 
     def plan(self, model: Any, q0: Any) -> tuple[bool, str]:
         """(whether a force or wrench is solved, the checked ``expressed_in``), with the
@@ -203,14 +300,15 @@ class ContactOptions:
         from ..models.base import check_expressed_in, frame_jacobian
 
         expressed_in = check_expressed_in(self.expressed_in)
-        at_frame = bool(self.wrench) or self.frame is not None or expressed_in != "world"
+        frame = None if self.at_contact else self.frame
+        at_frame = bool(self.wrench) or frame is not None or expressed_in != "world"
         with_force = bool(self.contact) and (at_frame or hasattr(model, "jacobian"))
         if with_force and at_frame:
-            jac = frame_jacobian(model, q0, self.frame, expressed_in)
-            if self.wrench and self.frame is not None and not np.any(jac):
+            jac = frame_jacobian(model, q0, frame, expressed_in)
+            if self.wrench and frame is not None and not np.any(jac):
                 # (a force at such a frame is noted by the force path instead)
                 raise InputError(
-                    f"frame {self.frame!r}: no joint moves it (its Jacobian is zero at the "
+                    f"frame {frame!r}: no joint moves it (its Jacobian is zero at the "
                     "first sample), so a wrench there is always zero; choose a frame on a "
                     "moving link"
                 )
@@ -330,11 +428,17 @@ OPTION_DOCS: dict[str, tuple[str, str]] = {
     "contact": ("bool", "Also estimate the contact force (default True)."),
     "cond_max": ("float", "Damp the force solve above this cond(J)."),
     "noise": ("str, float or sequence, optional", "N m, the noise of tau_ext that damps the "
-              "force solve near singular poses: 'auto' (default, 1.4826 x the MAD of the "
-              "run's tau_ext), values, or None (cond_max only)."),
+              "force solve near singular poses: 'auto' (default: the thresholds' noise at "
+              "rest, else 1.4826 x the MAD of the run's first 65,536 rows of tau_ext), "
+              "values, or None (cond_max only)."),
     "force_noise": ("float", "N, the force noise the noise damping allows (10)."),
+    "tare": ("str or tuple, optional", "Re-zero tau_ext: 'auto' (at rest with no contact, "
+             "needs thresholds with a rule at rest) or a contact-free window 'T0:T1' s."),
+    "thresholds": ("DetectionThresholds, mapping or path, optional", "Detection thresholds "
+                   "(default: a CAL.json model's): the noise, tare auto, detected events."),
     "wrench": ("bool", "The 6-D wrench (N, N m) instead of the force."),
-    "frame": ("str, optional", "The frame of the force/wrench (default: the end effector)."),
+    "frame": ("str, optional", "The frame of the force/wrench (default: the end effector; "
+              "'contact': each event's contact point, with wrench and thresholds)."),
     "expressed_in": ("str", "'world' (base axes, default) or 'local' (the frame's axes)."),
     "columns": ("str, mapping or path, optional", "Column mapping of the log "
                 "(:mod:`ndob.io.schema`), e.g. ``'t=0,q=1:7,dq=7:13,tau=13:19'``."),

@@ -34,6 +34,7 @@ class MemorySink:
     def __init__(self) -> None:
         self.parts: list[ObserverRun] = []
         self.series: list[Any] = []
+        self.columns: dict[str, list[np.ndarray]] = {}
 
     def __enter__(self) -> MemorySink:
         return self
@@ -41,7 +42,7 @@ class MemorySink:
     def __exit__(self, *exc: object) -> None:
         return None
 
-    def add(self, part: ObserverRun, series: Any) -> None:
+    def add(self, part: ObserverRun, series: Any, columns: dict | None = None) -> None:
         """Keep a block's estimates.
 
         Parameters
@@ -49,7 +50,9 @@ class MemorySink:
         part : ObserverRun
             The block's rows.
         series : Contact or None
-            Its contact force or wrench.
+            Its contact force or wrench (values, cond, damped).
+        columns : dict of str to array, optional
+            Per-row columns beyond the run's (``upstream``, ``contact_link``).
 
         Returns
         -------
@@ -62,6 +65,21 @@ class MemorySink:
         self.parts.append(part)
         if series is not None:
             self.series.append(series)
+        for name, values in (columns or {}).items():
+            self.columns.setdefault(name, []).append(np.asarray(values))
+
+    def columns_extra(self) -> dict[str, np.ndarray]:
+        """The per-row columns beyond the run's, every row.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+
+        Raises
+        ------
+        None
+        """
+        return {k: np.concatenate(v) if len(v) > 1 else v[0] for k, v in self.columns.items()}
 
     def result(self, *, obs, model, gains, gaps, dt_median, notes, log_notes, method, elapsed,
                timing) -> ObserverRun:  # fmt: skip
@@ -272,7 +290,21 @@ class FileSink:
         stack, self._stack = self._stack, None
         stack.__exit__(*exc)
 
-    def add(self, part: ObserverRun, series: Any) -> None:
+    def columns_extra(self) -> dict[str, np.ndarray]:
+        """None held: the extra columns are in the file.
+
+        Returns
+        -------
+        dict
+            Empty.
+
+        Raises
+        ------
+        None
+        """
+        return {}
+
+    def add(self, part: ObserverRun, series: Any, columns: dict | None = None) -> None:
         """Append a block's rows to the file and count them into the summary.
 
         Parameters
@@ -280,7 +312,9 @@ class FileSink:
         part : ObserverRun
             The block's rows.
         series : Contact or None
-            Its contact force or wrench.
+            Its contact force or wrench (values, cond, damped).
+        columns : dict of str to array, optional
+            Per-row columns written after the run's (``upstream``, ``contact_link``).
 
         Returns
         -------
@@ -296,11 +330,15 @@ class FileSink:
         if series is not None:
             part = dataclasses.replace(part, force=series.values, cond=series.cond)
             norm = np.linalg.norm(series.values[:, :3], axis=1)
-            self.max_force = max(self.max_force, float(norm.max()))
-            self.max_cond = max(self.max_cond, float(np.max(series.cond)))
+            if not np.isnan(norm).all():  # (NaN: no force there, e.g. outside contacts)
+                self.max_force = max(self.max_force, float(np.nanmax(norm)))
+            if not np.isnan(series.cond).all():
+                self.max_cond = max(self.max_cond, float(np.nanmax(series.cond)))
             self.damped += int(np.count_nonzero(series.damped))
             self.forces = True
         frame = part.to_frame()
+        for name, values in (columns or {}).items():
+            frame[name] = values
         self._writer.write(frame)
         self.columns = tuple(str(c) for c in frame.columns)
         peak = np.abs(part.tau_d).max(axis=0)
