@@ -147,3 +147,54 @@ def test_a_table_in_memory_takes_the_mapping_options():
     np.testing.assert_allclose(mapped.tau_d, ref.tau_d, rtol=1e-9, atol=1e-9)
     with pytest.raises(ndob.InputError, match="header: applies to CSV files"):
         ndob.replay(log, arm, "proposed", y=20.0, a_v=50.0, header=False)
+
+
+@pytest.mark.parametrize(
+    ("name", "flags"),
+    [
+        ("auto", ["--tare", "auto", "--wrench", "--frame", "tool0"]),
+        ("window", ["--tare", "334:336"]),
+        ("thresholds", []),
+        ("learned", ["--no-thresholds"]),
+    ],
+)
+def test_tare_and_noise_streamed_equal_in_memory_on_the_real_ur10e(tmp_path, capsys, name,
+                                                                   flags):  # fmt: skip
+    """The UR10e held still and pushed (ur-static.csv): with --tare auto / T0:T1, the
+    thresholds' noise or the noise learned from the run, `ndob replay` in memory,
+    `ndob replay --stream`, ndob.replay and ndob.replay_to_file (in chunks that split the
+    pushes) give the same rows and summary to 1e-12."""
+    from test_stream import _same_summary
+
+    log = DATA / "ur-static.csv"
+    th = ndob.DetectionThresholds.constant(40.0, 6, min_duration=0.03)
+    th = ndob.DetectionThresholds(th.high, th.low, min_duration=0.03, rest_high=(3.0,) * 6)
+    (tmp_path / "th.json").write_text(json.dumps({"detection": th.to_dict()}))
+    use = [] if "--no-thresholds" in flags else ["--thresholds", str(tmp_path / "th.json")]
+    flags = [f for f in flags if f != "--no-thresholds"] + use
+    mem = _cli(capsys, log, tmp_path / "mem.csv", *flags)
+    streamed = _cli(capsys, log, tmp_path / "s.csv", *flags, "--stream", "--chunk-rows", "300")
+    written = pd.read_csv(tmp_path / "mem.csv")
+    got = pd.read_csv(tmp_path / "s.csv")
+    assert list(got.columns) == list(written.columns)
+    _close(got.to_numpy(dtype=float), written.to_numpy(dtype=float))
+    keys = ("tare", "events", "rms_tau_ext_outside_events", "noise_N_m", "upstream_events")
+    _same_summary({k: mem.get(k) for k in keys}, {k: streamed.get(k) for k in keys})
+    if use:
+        assert mem["events"] >= 3 and mem["noise_N_m"] == pytest.approx([40.0 / 6.0] * 6)
+    else:
+        assert mem["events"] is None and 0.0 < min(mem["noise_N_m"]) < max(mem["noise_N_m"]) < 20.0
+    if name == "auto":
+        assert mem["tare"]["rows_re_zeroed"] > 1000 and written["upstream"].any()
+
+    # the API, in memory and into a file in chunks of 97 rows and batch segments of 32
+    kw = {"tare": {"auto": "auto", "window": "334:336"}.get(name),
+          "thresholds": str(tmp_path / "th.json") if use else None,
+          "wrench": name == "auto", "frame": "tool0" if name == "auto" else None}  # fmt: skip
+    api = ndob.replay(log, DATA / "ur10e.urdf", "proposed", **GAINS, **LOG_KW, warn=False, **kw)
+    frame = api.to_frame()
+    _close(frame.to_numpy(dtype=float), written[list(frame.columns)].to_numpy(dtype=float))
+    ndob.replay_to_file(log, DATA / "ur10e.urdf", "proposed", tmp_path / "api.csv", chunk_rows=97,
+                        chunk=32, warn=False, **GAINS, **LOG_KW, **kw)  # fmt: skip
+    in_chunks = pd.read_csv(tmp_path / "api.csv")
+    _close(in_chunks.to_numpy(dtype=float), written.to_numpy(dtype=float))

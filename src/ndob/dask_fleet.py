@@ -423,9 +423,10 @@ _LOG_KEYS = ("columns", "angle_unit", "time_unit", "torque_scale", "torque_offse
 _SPEC_KEYS = ("modified", "gains", "y", "a_v", "gain", "beta", "alpha_v")
 
 
-def _replayed(task: LogTask, opts: dict[str, Any], model):
+def _replayed(task: LogTask, opts: dict[str, Any], model, thresholds=None):
     """The replay of `ndob detect` (and `ndob replay`) on the log with the row's options:
-    :func:`ndob.pipeline.run_replay` into memory. Returns (ObserverRun, notes)."""
+    :func:`ndob.pipeline.run_replay` into memory, the force damped with the thresholds'
+    noise at rest as `ndob replay` damps it. Returns (ObserverRun, notes)."""
     from .pipeline import (
         ContactOptions,
         MemorySink,
@@ -440,11 +441,11 @@ def _replayed(task: LogTask, opts: dict[str, Any], model):
         keywords["header"] = False
     spec_kw, log_opts, _, _ = split_options(keywords, where="manifest")
     spec = ObserverSpec(task.observer, **spec_kw)
-    contact = ContactOptions(contact=hasattr(model, "jacobian"))
+    contact = ContactOptions(contact=hasattr(model, "jacobian"), thresholds=thresholds)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         done = run_replay(task.path, model, spec, log_opts, contact, RunOptions(warn=False),
-                          MemorySink())  # fmt: skip
+                          MemorySink(), events=False)  # fmt: skip
     res = done.result
     return res, [*done.log_notes, *res.notes]
 
@@ -493,7 +494,7 @@ def _replay_and_detect(
         raise InputError(
             f"thresholds: {thresholds.n} joints, the model {model.name!r} has {model.n}"
         )
-    res, notes = _replayed(task, opts, model)
+    res, notes = _replayed(task, opts, model, thresholds)
     if "min_duration" in opts:
         thresholds = dataclasses.replace(thresholds, min_duration=opts["min_duration"])
     elif source == "given" and len(res.t) > 1:

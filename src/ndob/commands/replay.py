@@ -180,8 +180,7 @@ def run(args: argparse.Namespace) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", LogGapWarning)
         done = run_replay(args.log, model, spec, log_opts, contact, run_opts, sink,
-                          chunk_rows=args.chunk_rows if streamed else None,
-                          events=th is not None)  # fmt: skip
+                          chunk_rows=args.chunk_rows if streamed else None)  # fmt: skip
     res = done.result
     for w in caught:
         if issubclass(w.category, LogGapWarning):  # the gap note of res.notes says more

@@ -176,7 +176,7 @@ def run_replay(
     sink: Any,
     *,
     chunk_rows: int | None = None,
-    events: bool = False,
+    events: bool | None = None,
 ) -> Replayed:
     """Replay ``log`` through the observer of ``spec`` into ``sink``.
 
@@ -196,10 +196,11 @@ def run_replay(
         Where the estimates go.
     chunk_rows : int, optional
         Read a CSV/Parquet file this many rows at a time (None: hold the log whole).
-    events : bool
+    events : bool, optional
         Run the collision detector (given thresholds) for the summary's events, the RMS of
-        tau_ext outside them and the ``upstream`` column (``ndob replay``); tare auto and
-        ``frame="contact"`` run it anyway.
+        tau_ext outside them and the ``upstream`` column; default: whenever there are
+        thresholds (False: only for the noise, e.g. the fleet, which detects on its own;
+        tare auto and ``frame="contact"`` run it anyway).
 
     Returns
     -------
@@ -235,6 +236,7 @@ def run_replay(
                                 contact.wrench, contact.frame, expressed_in,
                                 noise=noise, force_noise=contact.force_noise)  # fmt: skip
 
+    events = thresholds is not None if events is None else bool(events)
     stage = ContactStage(obs, model, contact, thresholds, solve, sink, rows.q0, events=events,
                          expressed_in=expressed_in)  # fmt: skip
     engine = _Engine(obs, run, stage, [g.row for g in gaps], dt_median,
