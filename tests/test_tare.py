@@ -92,8 +92,10 @@ def test_estimator_tare_online():
         est.tare([1.0, 2.0])
 
 
-def test_replay_tare_auto_and_window(tmp_path, capsys):
-    """A held UR5 pushed once; afterwards friction keeps 4 N m on joint 1."""
+def _static_ur5(path, drift: float = 0.0):
+    """A held UR5 pushed once at 3-4.6 s; afterwards friction keeps 4 N m on joint 1 (and
+    ``drift`` N m/s on joint 2); the log (t, q, tau, dq = 0) at ``path`` and thresholds
+    with a rule at rest."""
     base = ndob.load_model("ur5")
     dt = 0.01
     t = np.arange(800) * dt
@@ -103,10 +105,50 @@ def test_replay_tare_auto_and_window(tmp_path, capsys):
     push = np.clip(np.minimum((t - 3.0) / 0.15, (4.6 - t) / 0.1), 0.0, 1.0)
     held = np.where(t >= 4.5, 4.0, 0.0)
     tau[:, 0] += 10.0 * push + held
-    tau[:, 1] += 6.0 * push
-    make_log(t, q, tau, dq=np.zeros_like(q)).to_csv(tmp_path / "static.csv", index=False)
+    tau[:, 1] += 6.0 * push + drift * t
+    make_log(t, q, tau, dq=np.zeros_like(q)).to_csv(path, index=False)
     th = ndob.DetectionThresholds.constant(20.0, 6)
-    th = ndob.DetectionThresholds(th.high, th.low, rest_high=(0.6,) * 6)
+    return t, q, tau, ndob.DetectionThresholds(th.high, th.low, rest_high=(0.6,) * 6)
+
+
+def test_estimator_auto_tare_equals_the_replays(tmp_path):
+    """Estimator(..., tare="auto") online, one tick per row, gives the tared tau_ext,
+    wrench and contact flags of `ndob.replay(..., tare="auto")`, sample for sample."""
+    t, q, tau, th = _static_ur5(tmp_path / "static.csv", drift=0.2)
+    ur5 = ndob.load_model("ur5")
+    obs = ndob.GMOB(ur5, 30.0, 0.01)
+    run = ndob.replay(tmp_path / "static.csv", None, obs, tare="auto", thresholds=th,
+                      wrench=True, frame="tool0", method="step", warn=False)  # fmt: skip
+    assert any("tare auto" in n for n in run.notes)
+    est = ndob.Estimator(obs, frame="tool0", detector=th, tare="auto")
+    ticks = [est.reset(q[0], np.zeros(6))]
+    for k in range(1, len(t)):
+        ticks.append(est.tick(q[k], tau[k - 1], np.zeros(6), dt=t[k] - t[k - 1]))
+    online = np.array([x.tau_ext for x in ticks])
+    scale = np.max(np.abs(run.tau_ext))
+    np.testing.assert_allclose(online, run.tau_ext, rtol=0, atol=1e-12 * scale)
+    wrench = np.array([x.wrench for x in ticks])
+    np.testing.assert_allclose(wrench, run.force, rtol=0, atol=1e-9 * np.max(np.abs(run.force)))
+    # the tare did something: the load friction keeps after the push is taken out
+    raw = ndob.replay(tmp_path / "static.csv", None, obs, method="step", contact=False,
+                      warn=False)  # fmt: skip
+    quiet = t > 6.2
+    assert np.abs(online[quiet, 0]).max() < 0.5 and np.abs(raw.tau_ext[quiet, 0] - 4.0).max() < 0.5
+    # the detector tests tau_ext before the tare, online as in the replay
+    flags = np.array([x.contact for x in ticks])
+    ref = ndob.CollisionDetector(th).detect(raw.t, raw.tau_ext, dq=raw.velocity).contact
+    assert flags.any() and np.array_equal(flags, ref)
+    with pytest.raises(InputError, match="tare='auto' re-zeroes every tick"):
+        est.tare()
+    with pytest.raises(InputError, match="needs a detector"):
+        ndob.Estimator(obs, tare="auto")
+    with pytest.raises(InputError, match="no rule at rest"):
+        ndob.Estimator(obs, detector=ndob.DetectionThresholds.constant(1.0, 6), tare="auto")
+
+
+def test_replay_tare_auto_and_window(tmp_path, capsys):
+    """A held UR5 pushed once; afterwards friction keeps 4 N m on joint 1."""
+    t, q, tau, th = _static_ur5(tmp_path / "static.csv")
     (tmp_path / "th.json").write_text(json.dumps({"detection": th.to_dict()}))
     base_args = ["replay", str(tmp_path / "static.csv"), "--model", "ur5", "--observer", "gmob",
                  "--gain", "30", "--wrench", "--frame", "tool0", "--json"]  # fmt: skip

@@ -494,7 +494,8 @@ def _replay_and_detect(
         raise InputError(
             f"thresholds: {thresholds.n} joints, the model {model.name!r} has {model.n}"
         )
-    res, notes = _replayed(task, opts, model, thresholds)
+    # a calibration's thresholds give the force's noise, as `ndob replay --model CAL.json`
+    res, notes = _replayed(task, opts, model, thresholds if source == "calibration" else None)
     if "min_duration" in opts:
         thresholds = dataclasses.replace(thresholds, min_duration=opts["min_duration"])
     elif source == "given" and len(res.t) > 1:
