@@ -7,7 +7,11 @@
   (:attr:`ndob.CollisionDetector.baseline`: it follows a slow drift, a few N m over
   seconds, and settles on the level friction holds after a push is released); during a
   contact and in motion the last offset is held. Before the arm first stands still the
-  offset is 0.
+  offset is 0. It is causal (:class:`AutoTare`, one sample at a time): the replay pipeline
+  runs it block by block over a streamed log, :class:`ndob.Estimator` once per tick.
+
+:func:`noise_at_rest` is the one rule for the noise that detection thresholds give the
+force solve.
 """
 
 from __future__ import annotations
@@ -182,7 +186,9 @@ class AutoTare:
 
     def __init__(self, thresholds: DetectionThresholds | Mapping[str, Any] | CollisionDetector):
         det = (
-            thresholds if isinstance(thresholds, CollisionDetector) else CollisionDetector(thresholds)
+            thresholds
+            if isinstance(thresholds, CollisionDetector)
+            else CollisionDetector(thresholds)
         )
         if not det.thresholds.uses_rest:
             raise InputError(

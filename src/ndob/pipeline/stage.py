@@ -437,8 +437,10 @@ class ContactStage:
         if hold is None:
             return
         end = hold.first + len(hold)  # the log row after the last held row
-        while self.pending and self.pending[0]["end"] is not None and (
-            self.pending[0]["end"] <= end or final
+        while (
+            self.pending
+            and self.pending[0]["end"] is not None
+            and (self.pending[0]["end"] <= end or final)
         ):
             self._resolve(self.pending.pop(0))
         if final:
@@ -622,9 +624,7 @@ class ContactStage:
                 tare["offset_last"] = self.auto.offset.tolist()
                 tare["events"] = len(self.events)
             out["tare"] = tare
-        rms = (
-            np.sqrt(self.rms_sum / self.rms_rows) if self.rms_rows else np.full(self.n, np.nan)
-        )
+        rms = np.sqrt(self.rms_sum / self.rms_rows) if self.rms_rows else np.full(self.n, np.nan)
         out["rms_tau_ext_outside_events"] = rms.tolist()
         out["events"] = None if self.det is None else len(self.events)
         noise = self.seg_noise.get(0) if self.learn else self.noise
