@@ -150,23 +150,24 @@ def test_a_table_in_memory_takes_the_mapping_options():
 
 
 @pytest.mark.parametrize(
-    ("name", "flags"),
+    ("file", "name", "flags"),
     [
-        ("auto", ["--tare", "auto", "--wrench", "--frame", "tool0"]),
-        ("window", ["--tare", "334:336"]),
-        ("thresholds", []),
-        ("learned", ["--no-thresholds"]),
+        ("ur-static.csv", "auto", ["--tare", "auto", "--wrench", "--frame", "tool0"]),
+        ("ur-static.csv", "window", ["--tare", "334:336"]),
+        ("ur-static.csv", "thresholds", []),
+        ("ur-static.csv", "learned", ["--no-thresholds"]),
+        ("link4.csv", "auto", ["--tare", "auto", "--wrench", "--frame", "tool0"]),
     ],
 )
-def test_tare_and_noise_streamed_equal_in_memory_on_the_real_ur10e(tmp_path, capsys, name,
-                                                                   flags):  # fmt: skip
+def test_tare_and_noise_streamed_equal_in_memory_on_the_real_ur10e(tmp_path, capsys, file,
+                                                                   name, flags):  # fmt: skip
     """The UR10e held still and pushed (ur-static.csv): with --tare auto / T0:T1, the
     thresholds' noise or the noise learned from the run, `ndob replay` in memory,
     `ndob replay --stream`, ndob.replay and ndob.replay_to_file (in chunks that split the
     pushes) give the same rows and summary to 1e-12."""
     from test_stream import _same_summary
 
-    log = DATA / "ur-static.csv"
+    log = DATA / file
     th = ndob.DetectionThresholds.constant(40.0, 6, min_duration=0.03)
     th = ndob.DetectionThresholds(th.high, th.low, min_duration=0.03, rest_high=(3.0,) * 6)
     (tmp_path / "th.json").write_text(json.dumps({"detection": th.to_dict()}))
@@ -181,10 +182,11 @@ def test_tare_and_noise_streamed_equal_in_memory_on_the_real_ur10e(tmp_path, cap
     keys = ("tare", "events", "rms_tau_ext_outside_events", "noise_N_m", "upstream_events")
     _same_summary({k: mem.get(k) for k in keys}, {k: streamed.get(k) for k in keys})
     if use:
-        assert mem["events"] >= 3 and mem["noise_N_m"] == pytest.approx([40.0 / 6.0] * 6)
+        assert mem["noise_N_m"] == pytest.approx([40.0 / 6.0] * 6)
+        assert mem["events"] >= 3 or file != "ur-static.csv"  # the four pushes
     else:
         assert mem["events"] is None and 0.0 < min(mem["noise_N_m"]) < max(mem["noise_N_m"]) < 20.0
-    if name == "auto":
+    if name == "auto" and file == "ur-static.csv":
         assert mem["tare"]["rows_re_zeroed"] > 1000 and written["upstream"].any()
 
     # the API, in memory and into a file in chunks of 97 rows and batch segments of 32
