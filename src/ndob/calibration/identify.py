@@ -132,6 +132,10 @@ class Identification:
     #: kg, the payload's mass: the known one, or identified with the robot (None: no payload)
     payload_mass: float | None = None
     drive_rounds: int = 0
+    #: (n,) N m, per joint the residual RMS of every held-out block of the cross-validation
+    #: under the fit without it (None: fewer than two blocks): the model's error on data it
+    #: was not fitted on, which weights the joints of a payload identification
+    heldout_sigma: np.ndarray | None = None
 
     def fold_model(self, i: int) -> CalibratedModel:
         """The model fitted without held-out block ``i`` (see :attr:`folds`).
@@ -173,6 +177,9 @@ class Identification:
             ),
             "known_payload_com": None if self.payload_com is None else self.payload_com.tolist(),
             "payload_log_mass": self.payload_mass,
+            "heldout_residual_rms": (
+                None if self.heldout_sigma is None else self.heldout_sigma.tolist()
+            ),
         }
 
 
@@ -549,8 +556,9 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name, extra
         step = float(np.max(np.abs(g_new - g)))
         g = g_new
     linear = _solve(ne, w, prior, scale, ridge)[0]
-    folds = _fold_fits([_reduce(x.subset(core), g, extra) for x in parts], layout, logs, w,
-                       prior, scale, ridge, ep)  # fmt: skip
+    reduced = [_reduce(x.subset(core), g, extra) for x in parts]
+    folds = _fold_fits(reduced, layout, logs, w, prior, scale, ridge, ep)
+    heldout = _heldout_sigma(reduced, layout, folds)
     # a Stribeck term is kept when, after the consistency step, it lowers the weighted residual
     cost = float(w @ ne.rms(theta) ** 2)
     vs_best = None
@@ -617,6 +625,7 @@ def _identify(logs, base, ridge, sharpness, rotor_inertia, stribeck, name, extra
         payload_com=com,
         payload_mass=mass,
         drive_rounds=rounds,
+        heldout_sigma=heldout,
     )
 
 
@@ -666,6 +675,19 @@ def _fold_fits(parts, layout, logs, w, prior, scale, ridge, free=0):
         t = logs[log].t
         out.append((log, float(t[start]), float(t[stop - 1]), theta))
     return tuple(out)
+
+
+def _heldout_sigma(parts, layout, folds) -> np.ndarray | None:
+    """Per-joint residual RMS (N m) of every held-out block under the fit without it, pooled
+    over the blocks (None: fewer than two blocks)."""
+    if not folds:
+        return None
+    sq = np.zeros(parts[0].g.shape[0])
+    count = 0
+    for (test, _), fold in zip(layout.folds, folds, strict=True):
+        sq += parts[test].rms(fold[3]) ** 2 * parts[test].count
+        count += parts[test].count
+    return np.sqrt(sq / max(count, 1))
 
 
 def _cross_validated(

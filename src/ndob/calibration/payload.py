@@ -21,6 +21,7 @@ from .._gaps import true_runs
 from ..errors import InputError, ModelError
 from ..models.calibrated import CalibratedModel, Payload
 from .identify import residuals
+from .ridge import NormalEquations
 from .signals import CleanLog, Prepared
 
 __all__ = ["identify_payload", "identify_payload_static", "static_windows"]
@@ -36,15 +37,61 @@ def _body_columns(model: CalibratedModel, p: Prepared, joint: int) -> np.ndarray
     )
 
 
+#: the friction terms re-estimated per joint on the loaded logs (a payload loads the gears):
+#: Coulomb tanh(k dq), viscous dq and offset changes, each with a prior 0 +- this (N m,
+#: N m s/rad, N m)
+FRICTION_PRIOR = 5.0
+#: a loaded sample matches an unloaded one when every joint is within this angle (rad) and
+#: speed (rad/s) of it
+MATCH_Q = 0.02
+MATCH_DQ = 0.05
+#: contiguous blocks of the loaded logs for the jackknife standard deviations, at most
+JACKNIFE_BLOCKS = 8
+#: above this condition number of the payload's (column-normalized) information, after the
+#: friction terms, the payload is reported as not identifiable from the logs
+COND_MAX = 1e3
+#: a mass whose standard deviation exceeds this share of it is reported as not identifiable
+REL_STD_MAX = 0.25
+
+
 def identify_payload(
     logs: Sequence[Prepared],
     model: CalibratedModel,
     frame: str,
     *,
     inertia: bool = False,
-    weighted: bool = False,
+    unloaded: Sequence[Prepared] = (),
+    joint_sigma: Sequence[float] | np.ndarray | None = None,
+    friction: bool = True,
 ) -> tuple[Payload, dict]:
-    """A :class:`Payload` at ``frame`` and a small report (residual RMS before/after).
+    """A :class:`Payload` at ``frame`` from the change in joint torque it makes.
+
+    Only the payload's parameters (m, m c; with ``inertia`` its rotational inertia too) and,
+    with ``friction``, a change of every joint's Coulomb, viscous and offset friction (a
+    load changes the gears' friction; prior 0 +- :data:`FRICTION_PRIOR`) are fitted: the
+    calibrated robot stays as it is. The torque change is
+
+    * **differential** where the loaded logs pass where the ``unloaded`` ones went (every
+      joint within :data:`MATCH_Q` rad and :data:`MATCH_DQ` rad/s, e.g. the same excitation
+      run with and without the payload): the loaded residual less the unloaded residual at
+      the nearest such sample, so that the calibrated model's error there cancels;
+    * elsewhere, the residual of the calibrated model, whose error at poses it was not
+      fitted on is as large as a few kilograms' torque on the upper arm.
+
+    The joints are weighted by the inverse of their error variance (generalized least
+    squares): on unmatched samples ``joint_sigma`` (the calibrated model's held-out residual
+    RMS, ``identification.heldout_residual_rms`` of the CAL.json report), or the larger of
+    it and the residual after a first fit; on matched samples the residual after a first
+    fit. The wrist joints, which the payload loads and the upper arm's model error barely
+    touches, then carry the estimate. Every weight is divided by the filter window (the
+    filtered residual is correlated over about one window).
+
+    The standard deviations are delete-one-block jackknife estimates over up to
+    :data:`JACKNIFE_BLOCKS` contiguous blocks of the loaded logs (a block holds poses the
+    others do not, so the model error's share shows). Identifiability: the condition number
+    of the payload's column-normalized information after the friction terms (refused when
+    rank deficient; reported as not identifiable above :data:`COND_MAX`, or when the mass's
+    standard deviation exceeds :data:`REL_STD_MAX` of it).
 
     Parameters
     ----------
@@ -55,26 +102,32 @@ def identify_payload(
     frame
         The frame the payload is fixed to.
     inertia
-        Also identify its rotational inertia (else a point mass).
-    weighted
-        Weight every joint by 1 / its residual variance after an unweighted first fit.
-        Off by default: on the real UR10e with a virtual 2.805 kg payload added to a
-        held-out part of its log (docs/calibration.md) the weighted fit gave 2.33 kg against
-        2.91 kg unweighted: the wrist joints' model error on poses the calibration did not
-        see is as large, relative to the payload's torque there, as the shoulder's.
+        Also identify its rotational inertia (else a point mass, whose inertia about the
+        joint origin, m S(c)^T S(c), is accounted for by a few fixed-point rounds).
+    unloaded
+        Prepared logs of the same robot without the payload (the calibration's training
+        logs): the differential reference.
+    joint_sigma
+        N m, per joint: the calibrated model's residual RMS on data it was not fitted on.
+        None: estimated from the loaded logs' residual after a first fit.
+    friction
+        Re-estimate every joint's Coulomb, viscous and offset friction change.
 
     Returns
     -------
     (Payload, dict)
-        The payload and a report: frame, mass (kg), com (m, in the frame), residual RMS
-        before and after (N m), the joint weights.
+        The payload and a report: frame, mass (kg) and mass_std, com and com_std (m, in the
+        frame), matched share of the samples, the joint sigmas used (N m), the friction
+        change per joint, the condition number, ``identifiable`` and its ``reasons``, the
+        residual RMS before and after (N m).
 
     Raises
     ------
     ModelError
         If ``model`` is not calibrated, or the logs give a mass <= 0.
     InputError
-        On a payload already on the model or an unknown frame.
+        On a payload already on the model, an unknown frame, a bad ``joint_sigma``, or
+        logs that leave the payload's parameters rank deficient.
     """
     if not isinstance(model, CalibratedModel):
         raise ModelError(
@@ -83,42 +136,103 @@ def identify_payload(
         )
     if model.payload is not None:
         raise InputError(f"model already carries a payload at {model.payload.frame!r}")
-    pm = model.pin_model
-    if not isinstance(frame, str) or not pm.existFrame(frame):
-        raise InputError(f"frame: {frame!r} is not a frame of {model.name!r}")
-    fid = int(pm.getFrameId(frame))
-    joint = int(pm.frames[fid].parentJoint)
-    if joint == 0:
-        raise InputError(f"frame {frame!r} is fixed to the base: a payload there has no effect")
-    ys, rs = [], []
+    fid, joint = _frame_body(model, frame)
+    n = model.n
+    sig = _joint_sigma(joint_sigma, n)
+    logs = list(logs)
+    unloaded = list(unloaded)
+    if not logs:
+        raise InputError("payload: expected at least one log with the payload")
+    pp = 10 if inertia else 4
+    nf = 3 * n if friction else 0
+    window = max(p.window for p in logs)
+    match = _Matcher(model, unloaded) if unloaded else None
+    k_total = sum(p.n_samples for p in logs)
+    b_count = int(min(JACKNIFE_BLOCKS, max(1, k_total // (5 * window))))
+    edges = np.linspace(0, k_total, b_count + 1).astype(int)
+    # normal equations per (block, group): group 0 unmatched, 1 matched
+    parts = [[NormalEquations(n, 10 + nf) for _ in range(2)] for _ in range(b_count)]
+    first = 0
+    rms_raw = np.zeros(n)
+    matched = 0
     for p in logs:
-        ys.append(_body_columns(model, p, joint))
-        rs.append(residuals(model, p))
-    y3 = np.concatenate(ys)  # (K, n, 10)
-    r2 = np.concatenate(rs)  # (K, n)
-    n = r2.shape[1]
-    before = float(np.sqrt(np.mean(r2**2)))
-    weights = used = np.ones(n)
-    for _ in range(2 if weighted else 1):
-        used = weights
-        root = np.sqrt(weights)
-        y = (y3 * root[None, :, None]).reshape(-1, 10)
-        r = (r2 * root[None, :]).reshape(-1)
-        phi = _fit(y, r, inertia)
-        res = r2 - np.einsum("kjp,p->kj", y3, phi)
-        sigma = np.sqrt(np.mean(res**2, axis=0))
-        weights = 1.0 / np.maximum(sigma, 1e-3 * max(float(sigma.max()), 1e-12)) ** 2
-        weights /= weights.mean()
-    m = float(phi[0])
+        y = np.concatenate([_body_columns(model, p, joint), _friction_columns(model, p, nf)],
+                           axis=2)  # fmt: skip
+        r = residuals(model, p)
+        is_m = np.zeros(p.n_samples, bool)
+        if match is not None:
+            is_m, r_ref = match.reference(p)
+            r = np.where(is_m[:, None], r - r_ref, r)
+        matched += int(is_m.sum())
+        rms_raw += np.sum(r**2, axis=0)
+        k = np.arange(first, first + p.n_samples)
+        block = np.searchsorted(edges, k, side="right") - 1
+        for b in np.unique(block):
+            for g in (0, 1):
+                sel = (block == b) & (is_m == bool(g))
+                if sel.any():
+                    parts[b][g].add(y[sel], r[sel])
+        first += p.n_samples
+    total = [_sum([pt[g] for pt in parts]) for g in (0, 1)]
+    prior = np.zeros(10 + nf)
+    prior[10:] = 1.0 / FRICTION_PRIOR**2
+    # generalized least squares: a first fit, then the per-joint error variance of each group
+    w = np.ones((2, n)) if sig is None else np.tile(1.0 / sig**2, (2, 1))
+    for _ in range(3):
+        theta = _solve(total, w / window, prior, pp)
+        post = np.array([ne.rms(theta) if ne.count else np.zeros(n) for ne in total])
+        s = post.copy()
+        if sig is not None:
+            s[0] = np.maximum(sig, post[0])
+        s = np.maximum(s, 1e-3 * max(float(s.max()), 1e-9))
+        w = 1.0 / s**2
+    theta = _solve(total, w / window, prior, pp)
+    m = float(theta[0])
     if not m > 0:
         raise ModelError(
             f"payload: the log gives a mass of {m:.4g} kg at {frame!r}; expected a log recorded "
             "with the payload on the calibrated robot"
         )
-    c_joint = phi[1:4] / m
-    place = pm.frames[fid].placement
+    place = model.pin_model.frames[fid].placement
     rot_f = np.array(place.rotation)
-    com = rot_f.T @ (c_joint - np.array(place.translation))
+    trans = np.array(place.translation)
+
+    def com_of(th: np.ndarray) -> np.ndarray:
+        return rot_f.T @ (th[1:4] / th[0] - trans)
+
+    com = com_of(theta)
+    # jackknife over the blocks, with the weights of the whole fit
+    reps = []
+    for b in range(b_count):
+        rest = [_sub(total[g], parts[b][g]) for g in (0, 1)]
+        if sum(x.count for x in rest) == 0:
+            continue
+        th = _solve(rest, w / window, prior, pp)
+        if th[0] > 0:
+            reps.append(np.r_[th[0], com_of(th)])
+    info_pp = _payload_information(total, w / window, prior, pp)
+    rank, cond = _rank_cond(info_pp)
+    if rank < 4:
+        raise InputError(
+            f"payload: the logs fix only {rank} of mass and centre of mass (4) at {frame!r}: "
+            "record motion (or static poses) that turns the frame differently against gravity"
+        )
+    if len(reps) >= 3:
+        a = np.array(reps)
+        std = np.sqrt((len(a) - 1) / len(a) * np.sum((a - a.mean(axis=0)) ** 2, axis=0))
+        std_how = f"jackknife over {len(a)} blocks"
+    else:
+        cov = np.linalg.inv(info_pp[:4, :4])
+        d_com = np.linalg.norm(np.sqrt(np.diag(cov)[1:4])) / m
+        std = np.r_[np.sqrt(cov[0, 0]), np.full(3, d_com)]
+        std_how = "from the residual (too few samples for blocks)"
+    reasons = []
+    if cond > COND_MAX:
+        reasons.append(f"condition number {cond:.3g} above {COND_MAX:g}")
+    if std[0] > REL_STD_MAX * m:
+        reasons.append(f"mass standard deviation {std[0]:.3g} kg above {REL_STD_MAX:g} x the mass")
+    phi = theta[:10]
+    c_joint = phi[1:4] / m
     i_origin = np.array(
         [[phi[4], phi[5], phi[7]], [phi[5], phi[6], phi[8]], [phi[7], phi[8], phi[9]]]
     )
@@ -128,30 +242,174 @@ def identify_payload(
         m, tuple(com), frame,
         (i_f[0, 0], i_f[0, 1], i_f[1, 1], i_f[0, 2], i_f[1, 2], i_f[2, 2]),
     )  # fmt: skip
-    after = float(np.sqrt(np.mean((r2 - np.einsum("kjp,p->kj", y3, phi)) ** 2)))
-    return payload, {"frame": frame, "mass": m, "com": list(payload.com),
-                     "residual_rms_before": before, "residual_rms_after": after,
-                     "joint_weights": used.tolist()}  # fmt: skip
+    count = max(k_total, 1)
+    after = np.sqrt(sum(ne.rms(theta) ** 2 * ne.count for ne in total) / count)
+    fr = theta[10:].reshape(3, n) if friction else np.zeros((3, n))
+    info = {
+        "frame": frame,
+        "mass": m,
+        "mass_std": float(std[0]),
+        "com": list(payload.com),
+        "com_std": [float(x) for x in std[1:4]],
+        "std_from": std_how,
+        "method": "differential" if matched else "calibrated model's residual",
+        "matched_share": matched / count,
+        "joint_sigma": {"unmatched": (1.0 / np.sqrt(w[0])).tolist(),
+                        "matched": (1.0 / np.sqrt(w[1])).tolist()},
+        "joint_sigma_from": "given (held-out)" if sig is not None else "the loaded logs",
+        "friction_change": {"coulomb": fr[0].tolist(), "viscous": fr[1].tolist(),
+                            "offset": fr[2].tolist()} if friction else None,
+        "condition_number": cond,
+        "identifiable": not reasons,
+        "reasons": reasons,
+        "residual_rms_before": float(np.sqrt(rms_raw.sum() / (count * n))),
+        "residual_rms_after": float(np.sqrt(np.mean(after**2))),
+        "residual_rms_after_per_joint": after.tolist(),
+    }  # fmt: skip
+    return payload, info
 
 
-def _fit(y: np.ndarray, r: np.ndarray, inertia: bool) -> np.ndarray:
-    """Least squares of r on the body columns y (practically unregularized); a point mass:
-    m and m c, with the inertia about the joint origin that they imply (fixed point)."""
-    g = y.T @ y
-    lam = 1e-6 * np.trace(g) / 10
-    if inertia:
-        return np.linalg.solve(g + lam * np.eye(10), y.T @ r)
-    phi = np.zeros(10)
+def _frame_body(model: CalibratedModel, frame: object) -> tuple[int, int]:
+    """(frame id, 1-based joint of the body carrying it), or an InputError."""
+    pm = model.pin_model
+    if not isinstance(frame, str) or not pm.existFrame(frame):
+        raise InputError(f"frame: {frame!r} is not a frame of {model.name!r}")
+    fid = int(pm.getFrameId(frame))
+    joint = int(pm.frames[fid].parentJoint)
+    if joint == 0:
+        raise InputError(f"frame {frame!r} is fixed to the base: a payload there has no effect")
+    return fid, joint
+
+
+def _joint_sigma(value: object, n: int) -> np.ndarray | None:
+    if value is None:
+        return None
+    try:
+        s = np.asarray(value, float)
+    except (TypeError, ValueError):
+        s = np.array([np.nan])
+    if s.shape != (n,) or not np.all(np.isfinite(s)) or not np.all(s > 0):
+        raise InputError(
+            f"joint_sigma: expected {n} finite residual RMS values > 0 (N m), got {value!r}"
+        )
+    return s
+
+
+def _friction_columns(model: CalibratedModel, p: Prepared, nf: int) -> np.ndarray:
+    """(K, n, nf) columns of the friction change: tanh(k dq_j), dq_j and 1 on joint j."""
+    k, n = p.dq.shape
+    out = np.zeros((k, n, nf))
+    if not nf:
+        return out
+    sharp = float(getattr(model.friction_params, "sharpness", 100.0))
+    idx = np.arange(n)
+    out[:, idx, idx] = np.tanh(sharp * p.dq)
+    out[:, idx, n + idx] = p.dq
+    out[:, idx, 2 * n + idx] = 1.0
+    return out
+
+
+class _Matcher:
+    """The unloaded logs' residual at the sample nearest a loaded one (within the match
+    tolerances on every joint)."""
+
+    def __init__(self, model: CalibratedModel, unloaded: Sequence[Prepared]) -> None:
+        from scipy.spatial import cKDTree
+
+        self.model = model
+        states = np.concatenate([self._state(p) for p in unloaded])
+        self.res = np.concatenate([residuals(model, p) for p in unloaded])
+        self.dq = np.concatenate([p.dq for p in unloaded])
+        self.tree = cKDTree(states)
+
+    @staticmethod
+    def _state(p: Prepared) -> np.ndarray:
+        return np.concatenate([p.q / MATCH_Q, p.dq / MATCH_DQ], axis=1)
+
+    def reference(self, p: Prepared) -> tuple[np.ndarray, np.ndarray]:
+        """(matched mask, unloaded residual at the match) for every sample of ``p``."""
+        dist, idx = self.tree.query(self._state(p), p=np.inf, distance_upper_bound=1.0)
+        ok = np.isfinite(dist)
+        # a joint slower than MATCH_DQ sticks: the torque its static friction holds depends on
+        # the motion's history, which the nearest state does not see
+        ok &= np.all(np.abs(p.dq) >= MATCH_DQ, axis=1)
+        ok[ok] &= np.all(np.abs(self.dq[idx[ok]]) >= MATCH_DQ, axis=1)
+        ref = np.zeros((p.n_samples, self.res.shape[1]))
+        ref[ok] = self.res[idx[ok]]
+        return ok, ref
+
+
+def _sum(parts: Sequence[NormalEquations]) -> NormalEquations:
+    out = parts[0]
+    for x in parts[1:]:
+        out = out + x
+    return out
+
+
+def _sub(a: NormalEquations, b: NormalEquations) -> NormalEquations:
+    out = NormalEquations(*a.b.shape)
+    out.g, out.b, out.c, out.count = a.g - b.g, a.b - b.b, a.c - b.c, a.count - b.count
+    return out
+
+
+def _weighted(groups: Sequence[NormalEquations], w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sum over groups and joints of w_gj G_gj and w_gj b_gj."""
+    h = sum(np.einsum("j,jpq->pq", w[g], ne.g) for g, ne in enumerate(groups))
+    b = sum(np.einsum("j,jp->p", w[g], ne.b) for g, ne in enumerate(groups))
+    return h, b
+
+
+def _solve(groups: Sequence[NormalEquations], w: np.ndarray, prior: np.ndarray, pp: int
+           ) -> np.ndarray:  # fmt: skip
+    """The weighted least-squares payload (+ friction change) parameters. The payload's
+    columns are practically unregularized (1e-9 of the data: it only keeps unexcited inertia
+    terms finite); a point mass (``pp`` = 4) carries the inertia about the joint origin that
+    m and m c imply (fixed point)."""
+    h, b = _weighted(groups, w)
+    h = h + np.diag(prior)
+    lam = 1e-9 * max(float(np.trace(h[:10, :10])) / 10, 1e-300)
+    h[:10, :10] += lam * np.eye(10)
+    if pp == 10:
+        return np.linalg.solve(h, b)
+    free = np.r_[np.arange(4), np.arange(10, len(b))]
+    rot = np.arange(4, 10)
+    theta = np.zeros(len(b))
     for _ in range(5):
-        rot = y[:, 4:] @ phi[4:]
-        sol = np.linalg.solve(g[:4, :4] + lam * np.eye(4), y[:, :4].T @ (r - rot))
-        m, h = sol[0], sol[1:]
-        phi[:4] = sol
+        rhs = b[free] - h[np.ix_(free, rot)] @ theta[rot]
+        theta[free] = np.linalg.solve(h[np.ix_(free, free)], rhs)
+        m, c = theta[0], theta[1:4]
         if m > 0:
-            s = np.outer(h, h) / m
+            s = np.outer(c, c) / m
             i = np.trace(s) * np.eye(3) - s
-            phi[4:] = (i[0, 0], i[0, 1], i[1, 1], i[0, 2], i[1, 2], i[2, 2])
-    return phi
+            theta[rot] = (i[0, 0], i[0, 1], i[1, 1], i[0, 2], i[1, 2], i[2, 2])
+    return theta
+
+
+def _payload_information(groups, w, prior, pp) -> np.ndarray:
+    """Information on the payload's parameters after the friction change (Schur
+    complement)."""
+    h, _ = _weighted(groups, w)
+    h = h + np.diag(prior)
+    keep = np.arange(pp)
+    rest = np.arange(10, h.shape[0])
+    a = h[np.ix_(keep, keep)]
+    if rest.size:
+        a = a - h[np.ix_(keep, rest)] @ np.linalg.solve(
+            h[np.ix_(rest, rest)], h[np.ix_(rest, keep)]
+        )
+    return a
+
+
+def _rank_cond(info: np.ndarray) -> tuple[int, float]:
+    """Rank and condition number of the column-normalized information's square root (the
+    regressor's), over the point mass's four parameters."""
+    a = info[:4, :4]
+    d = np.sqrt(np.maximum(np.diag(a), 1e-300))
+    ev = np.linalg.eigvalsh(a / np.outer(d, d))
+    ev = np.maximum(ev, 0.0)
+    rank = int(np.sum(ev > 1e-12 * ev[-1])) if ev[-1] > 0 else 0
+    cond = float(np.sqrt(ev[-1] / ev[0])) if ev[0] > 0 else float("inf")
+    return rank, cond
 
 
 def static_windows(
