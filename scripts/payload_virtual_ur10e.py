@@ -8,7 +8,8 @@ through the URDF along the log's filtered motion) is added to a part of the real
 calibrated on is the real one. For several masses (1-5 kg) and centres of mass at tool0, and
 three splits, prints the mass and CoM errors of
 
-* ``plain``: :func:`identify_payload` with its defaults on the calibrated model alone;
+* ``defaults``: :func:`identify_payload` with its defaults on the calibrated model alone
+  (joint weights from the loaded log's own residual, no unloaded reference);
 * ``gls``: with the calibration's held-out joint residuals and its training log as the
   unloaded reference (what ``ndob calibrate --payload --unloaded TRAIN`` does);
 * ``robot``: the payload fitted together with the robot's parameters;
@@ -69,11 +70,11 @@ def _err(pl_mass, pl_com, mass, com, std=None):
     return f"{e:+5.1f}{s} % / {dc:4.1f} cm"
 
 
-def _wrench(model, p, sigma, frame="tool0"):
+def _wrench(model, p, frame="tool0"):
     """Median force (N, base axes) at ``frame`` that the residual of ``model`` on ``p``
-    reads through ndob's contact solver (damped by the joints' held-out residual)."""
+    reads through ndob's contact solver."""
     r = residuals(model, p)
-    c = ndob.contact_forces(model, p.q, -r, frame=frame, noise=NOISE)
+    c = ndob.contact_forces(model, p.q, -r, frame=frame, noise=None)
     return np.median(c.values, axis=0), float(np.median(c.cond))
 
 
@@ -96,7 +97,7 @@ def main() -> None:
         "repeat": (log.iloc[:half], log),
     }
     cases = CASES[1:2] if args.quick else CASES
-    print("| payload | split | plain | gls (± 1 sd) | robot |")
+    print("| payload | split | defaults | gls (± 1 sd) | robot |")
     print("|---|---|---|---|---|")
     fits = {}
     for name, (train, loaded) in splits.items():
@@ -127,7 +128,7 @@ def main() -> None:
                                             joint_sigma=ident.heldout_sigma)  # fmt: skip
                 flag = "" if info["identifiable"] else " (not identifiable)"
                 cells.append(_err(pl.mass, pl.com, mass, com, info["mass_std"]) + flag)
-                fits[(name, mass, com)] = (model, pl, loaded, ident.heldout_sigma)
+                fits[(name, mass, com)] = (model, pl, loaded)
             except NdobError as exc:
                 cells.append(f"refused ({type(exc).__name__})")
             except TypeError:
@@ -140,7 +141,7 @@ def main() -> None:
         f"wrench of a known {LOAD.mass:g} kg load ({LOAD.mass * 9.81:.1f} N) on top of the "
         "2.805 kg payload, median over the log (Jacobian's median condition number):"
     )
-    for (name, mass, com), (model, pl, loaded, sigma) in fits.items():
+    for (name, mass, com), (model, pl, loaded) in fits.items():
         if mass != 2.805 or com != (0.0, 0.0, 0.05):
             continue
         both = prepare(_with(base, loaded, [Payload(mass, com, "tool0"), LOAD]), 6,
@@ -150,7 +151,7 @@ def main() -> None:
             ("identified payload", model.copy(payload=pl)),
             ("true payload", model.copy(payload=Payload(mass, com, "tool0"))),
         ):
-            f, cond = _wrench(m, both, sigma)
+            f, cond = _wrench(m, both)
             cells.append(
                 f"{what}: F {np.round(f, 1).tolist()} N "
                 f"({100 * (abs(f[2]) / (LOAD.mass * 9.81) - 1):+.0f} %)"

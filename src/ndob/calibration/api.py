@@ -156,11 +156,7 @@ class CalibrationResult:
             a = np.round(res["after"], 3).tolist()
             lines.append(f"  residual RMS per joint, {split}: before {b} after {a} N m")
         if "payload" in r:
-            pl = r["payload"]
-            lines.append(
-                f"  payload at {pl['frame']}: {pl['mass']:.4g} kg, CoM {np.round(pl['com'], 4).tolist()} m"
-                + (f" ({pl['method']}, {len(pl['poses'])} poses)" if "method" in pl else "")
-            )
+            lines.extend(_payload_text(r["payload"]))
         for name, g in r.get("gains", {}).items():
             paper = g["paper"]
             verdict = "ok" if paper.get("ok") else paper.get("failed", "n/a")
@@ -225,6 +221,28 @@ class CalibrationResult:
 
         check_figure_path(path)
         return save_figure(calibration_figure(self), path)
+
+
+def _payload_text(pl: dict) -> list[str]:
+    std = pl.get("mass_std")
+    cstd = pl.get("com_std")
+    how = pl.get("method", "")
+    if "poses" in pl:
+        how += f", {len(pl['poses'])} poses"
+    elif "matched_share" in pl:
+        how += f", {100 * pl['matched_share']:.0f} % of the samples matched to unloaded ones"
+    out = [
+        f"  payload at {pl['frame']}: {pl['mass']:.4g}"
+        + ("" if std is None else f" +- {std:.2g}")
+        + f" kg, CoM {np.round(pl['com'], 4).tolist()}"
+        + ("" if cstd is None else f" +- {np.round(cstd, 3).tolist()}")
+        + f" m ({how}; condition number {pl.get('condition_number', float('nan')):.3g})"
+    ]
+    if pl.get("identifiable") is False:
+        out.append("  note: the payload is not identifiable from these logs ("
+                   + "; ".join(pl["reasons"]) + "): record motion or static poses that turn "
+                   "the frame against gravity, with and without the payload")  # fmt: skip
+    return out
 
 
 def _ridge_text(ident: dict) -> str:
@@ -294,6 +312,34 @@ def _base_model(model: Any) -> tuple[UrdfModel, CalibratedModel | None]:
             f"a .urdf path or a calibration .json, got {type(m).__name__} {getattr(m, 'name', '')!r}"
         )
     return m, None
+
+
+def stored_joint_sigma(model: Any) -> list[float] | None:
+    """The held-out joint residual RMS stored in a CAL.json's report.
+
+    Parameters
+    ----------
+    model
+        A CAL.json path (anything else gives None).
+
+    Returns
+    -------
+    list of float or None
+        N m per joint (``identification.heldout_residual_rms``); None when ``model`` is not
+        a CAL.json path or its calibration has none.
+
+    Raises
+    ------
+    InputError, LogFormatError
+        From :func:`ndob.models.calibrated.read_calibration`, on a missing or bad file.
+    """
+    if not isinstance(model, str | os.PathLike) or not os.fspath(model).lower().endswith(".json"):
+        return None
+    from ..models.calibrated import read_calibration
+
+    ident = read_calibration(model).report.get("identification") or {}
+    value = ident.get("heldout_residual_rms")
+    return None if value is None else list(value)
 
 
 def _logs(logs: Any, what: str) -> list[Any]:
@@ -381,6 +427,8 @@ def calibrate(
     payload_logs: Any = None,
     known_payload: float | None = None,
     payload_method: str = "dynamic",
+    unloaded: Any = None,
+    joint_sigma: Any = None,
 ) -> CalibrationResult:
     """Calibrate ``model`` to the robot that recorded the free-motion ``logs``.
 
@@ -422,6 +470,16 @@ def calibrate(
         With ``payload=True``: ``"dynamic"`` (the payload's regressor columns over the
         whole logs) or ``"static"`` (a quick estimate from the poses the logs hold still,
         gravity only: :func:`~ndob.calibration.payload.identify_payload_static`).
+    unloaded
+        With ``payload=True``: logs of the same robot without the payload (e.g. the
+        calibration's training logs, or the same trajectory run unloaded): where the loaded
+        logs pass the same states, the payload is identified from the difference
+        (:func:`~ndob.calibration.payload.identify_payload`).
+    joint_sigma
+        With ``payload=True``: N m per joint, the calibrated model's held-out residual RMS
+        that weights the joints; None: read from the CAL.json's report
+        (``identification.heldout_residual_rms``) when ``model`` is a CAL.json path, else
+        estimated from the loaded logs.
     stability
         ``"paper"`` (default): the velocity-free observer's (y, a_v) and Mohammadi's y are
         chosen within the paper's stability conditions (Sec. 3.3,
@@ -452,13 +510,13 @@ def calibrate(
         return _calibrate(logs, model, validate, torque, response_time, payload, frame,
                           observers, ridge, window, gain_samples, smoothing,
                           stability, torque_scale, payload_logs, known_payload,
-                          payload_method)  # fmt: skip
+                          payload_method, unloaded, joint_sigma)  # fmt: skip
 
 
 def _calibrate(logs, model, validate, torque, response_time, payload, frame, observers,
                ridge, window, gain_samples, smoothing, stability, torque_scale=False,
-               payload_logs=None, known_payload=None,
-               payload_method="dynamic") -> CalibrationResult:  # fmt: skip
+               payload_logs=None, known_payload=None, payload_method="dynamic",
+               unloaded=None, joint_sigma=None) -> CalibrationResult:  # fmt: skip
     start = time.perf_counter()
     ridge = check_ridge(ridge)
     if stability not in ("paper", "data"):
@@ -500,18 +558,26 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
             raise ModelError("payload=True needs a calibrated model (a CAL.json from a first run)")
         if frame is None:
             raise InputError("payload=True needs frame= (the frame the payload is fixed to)")
-        if payload_method == "static":
-            pl, info = identify_payload_static(clean, calibrated, frame)
-        elif payload_method == "dynamic":
-            pl, info = identify_payload(prep, calibrated, frame)
-        else:
+        if payload_method not in ("dynamic", "static"):
             raise InputError(
                 f'payload_method: expected "dynamic" or "static", got {payload_method!r}'
             )
+        if joint_sigma is None:
+            joint_sigma = stored_joint_sigma(model)
+        uclean = [clean_log(x, n) for x in _logs(unloaded, "unloaded")]
+        if payload_method == "static":
+            pl, info = identify_payload_static(clean, calibrated, frame, unloaded=uclean,
+                                               joint_sigma=joint_sigma)  # fmt: skip
+        else:
+            uprep = [prepare(c, n, torque=torque, window=window) for c in uclean]
+            pl, info = identify_payload(prep, calibrated, frame, unloaded=uprep,
+                                        joint_sigma=joint_sigma)  # fmt: skip
         new = calibrated.copy(payload=pl)
         before = calibrated
         report["payload"] = info
     else:
+        if unloaded is not None or joint_sigma is not None:
+            raise InputError("unloaded= and joint_sigma= apply to payload=True only")
         if frame is not None and not loaded:
             raise InputError("frame= applies to payload=True or a known_payload only")
         ident = identify(prep, base, ridge=ridge, torque_scale=torque_scale,

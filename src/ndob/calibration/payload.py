@@ -2,12 +2,15 @@
 
 Given a calibrated robot, the torque a payload adds is linear in the 10 dynamic parameters
 of the payload expressed in the joint frame of the body that carries it: the regressor
-columns of that body only. The residual tau - (calibrated model) of a log with the payload is
-fitted by ridge least squares toward "no payload" (weight 1e-6 of the data: practically
-unregularized, it only keeps unexcited inertia terms finite). Mass and centre of mass come
-from the first four parameters; without ``inertia=True`` the payload is a point mass (its
-inertia about the joint origin, m S(c)^T S(c), is accounted for by a few fixed-point
-rounds), else the rotational inertia is identified too and moved to the CoM.
+columns of that body only. :func:`identify_payload` fits those parameters (and a change of
+every joint's friction, which a load changes) to the change in joint torque that the payload
+makes: against the same robot's unloaded logs where the loaded ones pass the same states
+(differential), against the calibrated model elsewhere, with every joint weighted by the
+inverse of the model's held-out error variance (generalized least squares), so that the
+wrist joints, which the payload loads and the upper arm's model error barely touches, carry
+the estimate. It reports jackknife standard deviations and says when the logs do not
+identify the payload. :func:`identify_payload_static` is the quick estimate from a few
+static poses (gravity only), the way vendors' load identification works.
 """
 
 from __future__ import annotations
@@ -448,15 +451,22 @@ def identify_payload_static(
     *,
     speed: float = 0.02,
     min_duration: float = 0.3,
+    unloaded: Sequence[CleanLog] = (),
+    joint_sigma: Sequence[float] | np.ndarray | None = None,
 ) -> tuple[Payload, dict]:
     """A quick payload estimate (point mass: mass and CoM) from static poses, gravity only.
 
     Each stretch where the arm is held still (:func:`static_windows`) gives one pose: its
     mean joint torque less the calibrated model's gravity and friction offset is the
-    payload's gravity torque, linear in (m, m c). Two or more poses that turn the frame
-    differently against gravity fix all four; the static friction (stiction) of each pose
-    is the error, so a few poses that load the wrist joints differently do best (the way a
-    vendor's load identification turns the wrist).
+    payload's gravity torque, linear in (m, m c). Where an ``unloaded`` log holds the same
+    pose (every joint within :data:`MATCH_Q` rad), the pose's torque less the unloaded
+    one's is used instead (differential: the model's gravity error cancels). Two or more
+    poses that turn the frame differently against gravity fix all four; the static friction
+    (stiction) of each pose is the error, so a few poses that load the wrist joints
+    differently do best (the way a vendor's load identification turns the wrist). The
+    joints are weighted by the inverse of their residual variance over the poses after a
+    first fit (from three poses on; before it, by ``joint_sigma``); the standard deviations
+    are leave-one-pose-out jackknife estimates from four poses on, else from the residual.
 
     Parameters
     ----------
@@ -468,77 +478,144 @@ def identify_payload_static(
         The frame the payload is fixed to.
     speed, min_duration
         rad/s and s: what counts as a static pose (see :func:`static_windows`).
+    unloaded
+        Cleaned logs of the same robot without the payload holding some of the same poses.
+    joint_sigma
+        N m, per joint: the initial weights' error RMS (None: equal weights).
 
     Returns
     -------
     (Payload, dict)
-        The payload and a report: poses, the rank and condition number of the gravity
-        regressor, the residual RMS before and after (N m).
+        The payload and a report: poses (and which were differential), the rank and
+        condition number of the gravity regressor, mass_std and com_std, ``identifiable``
+        and its ``reasons``, the residual RMS before and after (N m).
 
     Raises
     ------
     ModelError
         If ``model`` is not calibrated, or the poses give a mass <= 0.
     InputError
-        On an unknown frame, or fewer than two static poses / a rank below 4.
+        On an unknown frame, a bad ``joint_sigma``, or fewer than two static poses / a rank
+        below 4.
     """
-    import pinocchio as pin
-
     if not isinstance(model, CalibratedModel):
         raise ModelError(
             f"payload identification needs a calibrated robot, got {type(model).__name__}"
         )
-    pm = model.pin_model
-    if not isinstance(frame, str) or not pm.existFrame(frame):
-        raise InputError(f"frame: {frame!r} is not a frame of {model.name!r}")
-    fid = int(pm.getFrameId(frame))
-    joint = int(pm.frames[fid].parentJoint)
-    if joint == 0:
-        raise InputError(f"frame {frame!r} is fixed to the base: a payload there has no effect")
+    fid, joint = _frame_body(model, frame)
     n = model.n
-    zero = np.zeros(n)
-    scale = getattr(model, "torque_scale", None)
-    offset = np.asarray(model.friction_params.offset, float)
+    sig = _joint_sigma(joint_sigma, n)
+    ref = [p for c in unloaded for p in _static_poses(model, c, joint, speed, min_duration)]
     ys, rs, poses = [], [], []
     for c in logs:
-        for t0, t1 in static_windows(c, speed, min_duration):
-            sel = (c.t >= t0) & (c.t <= t1)
-            q = c.q[sel].mean(axis=0)
-            tau = c.tau[sel].mean(axis=0) * (1.0 if scale is None else scale)
-            y = np.array(pin.computeJointTorqueRegressor(pm, model.pin_data, q, zero, zero))
-            ys.append(y[:, 10 * (joint - 1) : 10 * (joint - 1) + 4])
-            rs.append(tau - model.gravity(q) - offset)
-            poses.append({"t_start": t0, "t_end": t1})
+        for pose in _static_poses(model, c, joint, speed, min_duration):
+            r = pose["r"]
+            near = [u for u in ref if np.all(np.abs(u["q"] - pose["q"]) <= MATCH_Q)]
+            if near:
+                best = min(near, key=lambda u: float(np.max(np.abs(u["q"] - pose["q"]))))
+                r = r - best["r"]
+            ys.append(pose["y"])
+            rs.append(r)
+            poses.append({"t_start": pose["t0"], "t_end": pose["t1"],
+                          "differential": bool(near)})  # fmt: skip
     if len(poses) < 2:
         raise InputError(
             f"static payload estimate: expected at least 2 poses held still (every joint "
             f"slower than {speed:g} rad/s for {min_duration:g} s), found {len(poses)}"
         )
-    y = np.concatenate(ys)
-    r = np.concatenate(rs)
-    sv = np.linalg.svd(y, compute_uv=False)
+    y3 = np.array(ys)  # (P, n, 4)
+    r2 = np.array(rs)  # (P, n)
+    sv = np.linalg.svd(y3.reshape(-1, 4), compute_uv=False)
     rank = int(np.sum(sv > 1e-8 * sv[0]))
     if rank < 4:
         raise InputError(
             f"static payload estimate: the {len(poses)} poses fix only {rank} of mass and "
             "centre of mass (4): hold poses that turn the frame differently against gravity"
         )
-    sol = np.linalg.lstsq(y, r, rcond=None)[0]
+    w = np.ones(n) if sig is None else 1.0 / sig**2
+
+    def fit(sel: np.ndarray, w: np.ndarray) -> np.ndarray:
+        root = np.sqrt(w)[None, :, None]
+        a = (y3[sel] * root).reshape(-1, 4)
+        return np.linalg.lstsq(a, (r2[sel] * root[..., 0]).reshape(-1), rcond=None)[0]
+
+    every = np.ones(len(poses), bool)
+    sol = fit(every, w)
+    if len(poses) >= 3:
+        s = np.sqrt(np.mean((r2 - y3 @ sol) ** 2, axis=0))
+        s = np.maximum(s, 0.02 * max(float(s.max()), 1e-9))
+        w = 1.0 / s**2
+        sol = fit(every, w)
     m = float(sol[0])
     if not m > 0:
         raise ModelError(f"payload: the static poses give a mass of {m:.4g} kg at {frame!r}")
-    place = pm.frames[fid].placement
-    com = np.array(place.rotation).T @ (sol[1:4] / m - np.array(place.translation))
+    place = model.pin_model.frames[fid].placement
+    rot_f, trans = np.array(place.rotation), np.array(place.translation)
+    com = rot_f.T @ (sol[1:4] / m - trans)
+    res = r2 - y3 @ sol
+    if len(poses) >= 4:
+        reps = []
+        for i in range(len(poses)):
+            keep = every.copy()
+            keep[i] = False
+            th = fit(keep, w)
+            if th[0] > 0:
+                reps.append(np.r_[th[0], rot_f.T @ (th[1:4] / th[0] - trans)])
+        a = np.array(reps)
+        std = np.sqrt((len(a) - 1) / len(a) * np.sum((a - a.mean(axis=0)) ** 2, axis=0))
+        std_how = f"jackknife over {len(poses)} poses"
+    else:
+        dof = max(res.size - 4, 1)
+        root = np.sqrt(w)[None, :, None]
+        a = (y3 * root).reshape(-1, 4)
+        s2 = float(np.sum(res**2 * w[None, :])) / dof
+        cov = s2 * np.linalg.inv(a.T @ a)
+        std = np.r_[np.sqrt(cov[0, 0]), np.full(3, np.linalg.norm(np.sqrt(np.diag(cov)[1:])) / m)]
+        std_how = "from the residual"
+    _, cond = _rank_cond((y3 * np.sqrt(w)[None, :, None]).reshape(-1, 4).T
+                         @ (y3 * np.sqrt(w)[None, :, None]).reshape(-1, 4))  # fmt: skip
+    reasons = []
+    if cond > COND_MAX:
+        reasons.append(f"condition number {cond:.3g} above {COND_MAX:g}")
+    if std[0] > REL_STD_MAX * m:
+        reasons.append(f"mass standard deviation {std[0]:.3g} kg above {REL_STD_MAX:g} x the mass")
     payload = Payload(m, tuple(com), frame)
     info = {
         "frame": frame,
         "mass": m,
+        "mass_std": float(std[0]),
         "com": list(payload.com),
+        "com_std": [float(x) for x in std[1:4]],
+        "std_from": std_how,
         "method": "static poses, gravity only",
         "poses": poses,
         "rank": rank,
-        "condition_number": float(sv[0] / sv[rank - 1]),
-        "residual_rms_before": float(np.sqrt(np.mean(r**2))),
-        "residual_rms_after": float(np.sqrt(np.mean((r - y @ sol) ** 2))),
+        "condition_number": cond,
+        "identifiable": not reasons,
+        "reasons": reasons,
+        "joint_sigma": (1.0 / np.sqrt(w)).tolist(),
+        "residual_rms_before": float(np.sqrt(np.mean(r2**2))),
+        "residual_rms_after": float(np.sqrt(np.mean(res**2))),
     }
     return payload, info
+
+
+def _static_poses(model: CalibratedModel, c: CleanLog, joint: int, speed: float,
+                  min_duration: float) -> list[dict]:  # fmt: skip
+    """Per static pose of ``c``: t0, t1, the mean q, the payload's gravity columns y (n, 4)
+    and the torque less the calibrated gravity and friction offset r (n,)."""
+    import pinocchio as pin
+
+    pm = model.pin_model
+    zero = np.zeros(model.n)
+    scale = getattr(model, "torque_scale", None)
+    offset = np.asarray(model.friction_params.offset, float)
+    out = []
+    for t0, t1 in static_windows(c, speed, min_duration):
+        sel = (c.t >= t0) & (c.t <= t1)
+        q = c.q[sel].mean(axis=0)
+        tau = c.tau[sel].mean(axis=0) * (1.0 if scale is None else scale)
+        y = np.array(pin.computeJointTorqueRegressor(pm, model.pin_data, q, zero, zero))
+        out.append({"t0": t0, "t1": t1, "q": q, "y": y[:, 10 * (joint - 1) : 10 * joint - 6],
+                    "r": tau - model.gravity(q) - offset})  # fmt: skip
+    return out

@@ -51,6 +51,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "mass too, unless --known-payload gives it)",
     )
     p.add_argument(
+        "--unloaded",
+        nargs="+",
+        metavar="LOG",
+        help="with --payload: logs of the same robot without the payload (the calibration's "
+        "training logs, or the same trajectory run unloaded): the payload is identified from "
+        "the difference where the logs pass the same states",
+    )
+    p.add_argument(
         "--static",
         action="store_true",
         help="with --payload: a quick estimate from the poses the logs hold still (gravity only)",
@@ -158,13 +166,15 @@ def _run(args: argparse.Namespace) -> int:
 
     check_distinct(
         {"--out": args.out, "--plot": args.plot},
-        {"LOG": args.logs, **file_inputs(args, "validate", "model", "columns")},
+        {"LOG": args.logs, **file_inputs(args, "validate", "model", "columns", "unloaded")},
     )
     ridge = check_ridge(args.ridge)
     if args.plot and not args.plot.lower().endswith((".png", ".pdf", ".svg")):
         raise InputError(f"--plot: expected a .png, .pdf or .svg path, got {args.plot!r}")
     if args.static and not args.payload:
         raise InputError("--static applies to --payload (a payload on a calibrated model)")
+    if args.unloaded and not args.payload:
+        raise InputError("--unloaded applies to --payload (a payload on a calibrated model)")
     if args.known_payload is not None and not args.payload_log:
         raise InputError("--known-payload KG needs --payload-log LOG (and --frame)")
     windows = _windows(args)
@@ -179,6 +189,11 @@ def _run(args: argparse.Namespace) -> int:
                 for p in _parts(_read(args, path, model), args, windows, path)]  # fmt: skip
     loaded = [p for path in args.payload_log or ()
               for p in _parts(_read(args, path, model), args, windows, path)]  # fmt: skip
+    unloaded = [p for path in args.unloaded or ()
+                for p in _parts(_read(args, path, model), args, windows, path)]  # fmt: skip
+    from ..calibration.api import stored_joint_sigma
+
+    sigma = stored_joint_sigma(args.model) if args.payload else None
     res = calibrate(
         logs,
         model,
@@ -194,6 +209,8 @@ def _run(args: argparse.Namespace) -> int:
         payload_logs=loaded or None,
         known_payload=args.known_payload,
         payload_method="static" if args.static else "dynamic",
+        unloaded=unloaded or None,
+        joint_sigma=sigma,
     )
     with atomic_outputs(outputs) as staged:  # all or none, also on Ctrl-C during the plot
         res.save(staged[args.out], location=args.out)
