@@ -169,3 +169,59 @@ def test_static_payload_differential_poses(calibrated):
     assert info["std_from"].startswith("jackknife") and 0 < info["mass_std"] < 0.1
     # against the URDF's gravity alone, its error at every pose is read as payload
     assert abs(alone.mass - PAYLOAD.mass) > 0.1 * PAYLOAD.mass, alone
+
+
+def test_calibrate_payload_reads_the_heldout_residual_from_cal_json(calibrated, tmp_path):
+    """``calibrate`` stores the held-out joint residual in CAL.json; a payload run on that
+    file weights the joints by it, matches the unloaded log, and prints the estimate with
+    its standard deviation."""
+    from ndob.calibration import calibrate
+
+    base, truth, _, _ = calibrated
+    train = _log(truth, 3, duration=4.0)
+    res = calibrate(train, "ur5", torque="sampled", observers=("gmob",), gain_samples=400)
+    sigma = res.report["identification"]["heldout_residual_rms"]
+    assert len(sigma) == 6 and min(sigma) > 0
+    path = res.save(tmp_path / "cal.json")
+    loaded = _log(truth.copy(payload=PAYLOAD), 3, duration=4.0, amplitude=1.005, noise_seed=4)
+    out = calibrate(loaded, path, torque="sampled", payload=True, frame="tool0",
+                    unloaded=train, observers=("gmob",), gain_samples=400)  # fmt: skip
+    info = out.report["payload"]
+    assert info["joint_sigma_from"] == "given (held-out)" and info["matched_share"] > 0.4
+    assert abs(out.model.payload.mass - PAYLOAD.mass) < 0.05 * PAYLOAD.mass, info
+    assert f"{info['mass']:.4g} +- " in out.summary()
+    with pytest.raises(InputError, match="payload=True only"):
+        calibrate(train, "ur5", torque="sampled", unloaded=train, observers=("gmob",))
+
+
+def test_known_load_reads_its_weight_once_the_payload_is_in_the_model(calibrated):
+    """With the identified payload in the calibrated model, a known 2 kg load added at the
+    tool and held at three poses reads m g at tool0 (ndob's contact solver) within 10 %,
+    pointing down; without the payload in the model the reading is off by the payload."""
+    base, truth, _, ident = calibrated
+    unloaded = prepare(_log(truth, 3), 6, torque="sampled")
+    loaded = prepare(_log(truth.copy(payload=PAYLOAD), 3, amplitude=1.005, noise_seed=9), 6,
+                     torque="sampled")  # fmt: skip
+    pl, _ = identify_payload([loaded], ident.model, "tool0", unloaded=[unloaded],
+                             joint_sigma=ident.heldout_sigma)  # fmt: skip
+    load = Payload(2.0, (0.0, 0.0, 0.03), "tool0")
+    both = Payload(PAYLOAD.mass + load.mass,
+                   tuple((PAYLOAD.mass * np.array(PAYLOAD.com) + load.mass * np.array(load.com))
+                         / (PAYLOAD.mass + load.mass)), "tool0")  # fmt: skip
+    poses = Q0 + np.array(
+        [[0, 0, 0, 0, 0, 0], [0.4, 0.3, -0.4, 0.5, 0.3, 0], [0, -0.2, 0.3, -0.4, 0.6, 0.5]]
+    )
+    weight = load.mass * 9.81
+    for model, want in ((ident.model.copy(payload=pl), weight),
+                        (ident.model, weight + PAYLOAD.mass * 9.81)):  # fmt: skip
+        for q in poses:
+            qs = np.tile(q, (200, 1))
+            z = np.zeros_like(qs)
+            t = np.arange(200) * 0.01
+            frame = simulate_free_motion(truth.copy(payload=both), t, qs, z, z,
+                                         torque_noise=NOISE, seed=6)  # fmt: skip
+            p = prepare(frame, 6, torque="sampled")
+            r = residuals(model, p)
+            f = np.median(ndob.contact_forces(model, p.q, -r, frame="tool0").values, axis=0)
+            assert abs(np.linalg.norm(f) - want) < 0.1 * weight, (f, want)
+            assert -f[2] > 0.95 * np.linalg.norm(f), f  # the load pulls the tool down
