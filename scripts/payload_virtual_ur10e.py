@@ -125,7 +125,7 @@ def main() -> None:
                 cells.append(f"refused ({type(exc).__name__})")
             try:
                 pl, info = identify_payload([ppl], model, "tool0", unloaded=[ref],
-                                            joint_sigma=ident.heldout_sigma)  # fmt: skip
+                                            joint_sigma=getattr(ident, "heldout_sigma", None))  # fmt: skip
                 flag = "" if info["identifiable"] else " (not identifiable)"
                 cells.append(_err(pl.mass, pl.com, mass, com, info["mass_std"]) + flag)
                 fits[(name, mass, com)] = (model, pl, loaded)
