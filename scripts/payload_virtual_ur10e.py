@@ -66,7 +66,7 @@ def _with(base, loaded, payloads):
 def _err(pl_mass, pl_com, mass, com, std=None):
     e = 100 * (pl_mass - mass) / mass
     dc = 100 * np.linalg.norm(np.asarray(pl_com) - com)
-    s = "" if std is None else f"±{100 * std / mass:.0f}"
+    s = "" if std is None else f"±{100 * std / mass:.1f}"
     return f"{e:+5.1f}{s} % / {dc:4.1f} cm"
 
 
