@@ -30,16 +30,18 @@ from .signals import CleanLog, Prepared
 __all__ = ["identify_payload", "identify_payload_static", "static_windows"]
 
 
-def _body_columns(model: CalibratedModel, p: Prepared, joint: int) -> np.ndarray:
+def _body_columns(model: CalibratedModel, p: Prepared, joint: int, sl: slice) -> np.ndarray:
+    """(k, n, 10) regressor columns of the body of ``joint`` over the samples ``sl``."""
     import pinocchio as pin
 
     reg = partial(pin.computeJointTorqueRegressor, model.pin_model, model.pin_data)
     cols = slice(10 * (joint - 1), 10 * joint)
-    return np.array(
-        [np.array(reg(a, b, c))[:, cols] for a, b, c in zip(p.q, p.dq, p.ddq, strict=True)]
-    )
+    return np.array([np.array(reg(a, b, c))[:, cols]
+                     for a, b, c in zip(p.q[sl], p.dq[sl], p.ddq[sl], strict=True)])  # fmt: skip
 
 
+#: samples per chunk of the regressor
+_CHUNK = 4096
 #: the friction terms re-estimated per joint on the loaded logs (a payload loads the gears):
 #: Coulomb tanh(k dq), viscous dq and offset changes, each with a prior 0 +- this (N m,
 #: N m s/rad, N m)
@@ -159,8 +161,6 @@ def identify_payload(
     rms_raw = np.zeros(n)
     matched = 0
     for p in logs:
-        y = np.concatenate([_body_columns(model, p, joint), _friction_columns(model, p, nf)],
-                           axis=2)  # fmt: skip
         r = residuals(model, p)
         is_m = np.zeros(p.n_samples, bool)
         if match is not None:
@@ -168,13 +168,16 @@ def identify_payload(
             r = np.where(is_m[:, None], r - r_ref, r)
         matched += int(is_m.sum())
         rms_raw += np.sum(r**2, axis=0)
-        k = np.arange(first, first + p.n_samples)
-        block = np.searchsorted(edges, k, side="right") - 1
-        for b in np.unique(block):
-            for g in (0, 1):
-                sel = (block == b) & (is_m == bool(g))
-                if sel.any():
-                    parts[b][g].add(y[sel], r[sel])
+        block = np.searchsorted(edges, np.arange(first, first + p.n_samples), side="right") - 1
+        for s0 in range(0, p.n_samples, _CHUNK):  # the regressor of a long log, in chunks
+            sl = slice(s0, min(s0 + _CHUNK, p.n_samples))
+            y = np.concatenate([_body_columns(model, p, joint, sl),
+                                _friction_columns(model, p, nf, sl)], axis=2)  # fmt: skip
+            for b in np.unique(block[sl]):
+                for g in (0, 1):
+                    sel = (block[sl] == b) & (is_m[sl] == bool(g))
+                    if sel.any():
+                        parts[b][g].add(y[sel], r[sl][sel])
         first += p.n_samples
     total = [_sum([pt[g] for pt in parts]) for g in (0, 1)]
     prior = np.zeros(10 + nf)
@@ -298,16 +301,18 @@ def _joint_sigma(value: object, n: int) -> np.ndarray | None:
     return s
 
 
-def _friction_columns(model: CalibratedModel, p: Prepared, nf: int) -> np.ndarray:
-    """(K, n, nf) columns of the friction change: tanh(k dq_j), dq_j and 1 on joint j."""
-    k, n = p.dq.shape
+def _friction_columns(model: CalibratedModel, p: Prepared, nf: int, sl: slice) -> np.ndarray:
+    """(k, n, nf) columns of the friction change over the samples ``sl``: tanh(s dq_j),
+    dq_j and 1 on joint j."""
+    dq = p.dq[sl]
+    k, n = dq.shape
     out = np.zeros((k, n, nf))
     if not nf:
         return out
     sharp = float(getattr(model.friction_params, "sharpness", 100.0))
     idx = np.arange(n)
-    out[:, idx, idx] = np.tanh(sharp * p.dq)
-    out[:, idx, n + idx] = p.dq
+    out[:, idx, idx] = np.tanh(sharp * dq)
+    out[:, idx, n + idx] = dq
     out[:, idx, 2 * n + idx] = 1.0
     return out
 
