@@ -50,6 +50,8 @@ FRICTION_PRIOR = 5.0
 #: speed (rad/s) of it
 MATCH_Q = 0.02
 MATCH_DQ = 0.05
+#: fewer matched samples than this many filter windows are not used as matched
+MIN_MATCHED_WINDOWS = 10
 #: contiguous blocks of the loaded logs for the jackknife standard deviations, at most
 JACKNIFE_BLOCKS = 8
 #: above this condition number of the payload's (column-normalized) information, after the
@@ -78,8 +80,10 @@ def identify_payload(
 
     * **differential** where the loaded logs pass where the ``unloaded`` ones went (every
       joint within :data:`MATCH_Q` rad and :data:`MATCH_DQ` rad/s, e.g. the same excitation
-      run with and without the payload): the loaded residual less the unloaded residual at
-      the nearest such sample, so that the calibrated model's error there cancels;
+      run with and without the payload; both moving: a joint in stiction holds a torque
+      that depends on the motion's history): the loaded residual less the unloaded
+      residual at the nearest such sample, so that the calibrated model's error there
+      cancels (used from :data:`MIN_MATCHED_WINDOWS` filter windows of matched samples on);
     * elsewhere, the residual of the calibrated model, whose error at poses it was not
       fitted on is as large as a few kilograms' torque on the upper arm.
 
@@ -160,12 +164,17 @@ def identify_payload(
     first = 0
     rms_raw = np.zeros(n)
     matched = 0
+    res, mask = [], []
     for p in logs:
         r = residuals(model, p)
-        is_m = np.zeros(p.n_samples, bool)
-        if match is not None:
-            is_m, r_ref = match.reference(p)
-            r = np.where(is_m[:, None], r - r_ref, r)
+        is_m, r_ref = (np.zeros(p.n_samples, bool), 0.0) if match is None else match.reference(p)
+        res.append((r, r_ref))
+        mask.append(is_m)
+    if sum(int(x.sum()) for x in mask) < MIN_MATCHED_WINDOWS * window:
+        # too few matched samples to measure their own error: the model's residual everywhere
+        mask = [np.zeros_like(x) for x in mask]
+    res = [np.where(x[:, None], r - ref, r) for (r, ref), x in zip(res, mask, strict=True)]
+    for p, r, is_m in zip(logs, res, mask, strict=True):
         matched += int(is_m.sum())
         rms_raw += np.sum(r**2, axis=0)
         block = np.searchsorted(edges, np.arange(first, first + p.n_samples), side="right") - 1
