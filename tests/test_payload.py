@@ -88,7 +88,8 @@ def test_heldout_sigma_is_the_fold_models_residual_on_their_blocks(calibrated):
 def test_payload_with_load_dependent_friction_on_an_imperfect_calibration(calibrated):
     """A 2.5 kg payload on a new trajectory, the Coulomb friction of joints 2-4 up 30 % with
     the load: the held-out-weighted fit with the friction change is within 10 % (CoM within
-    3 cm) and within 3 standard deviations, and the Coulomb change within 0.4 N m."""
+    3 cm) and within 3 standard deviations, and the Coulomb change within 0.4 N m; with the
+    mass known, the CoM within 1.5 cm."""
     base, _, _, ident = calibrated
     loaded = _truth(base, coulomb_gain=1.3).copy(payload=PAYLOAD)
     ppl = prepare(_log(loaded, 2), 6, torque="sampled")
@@ -100,6 +101,13 @@ def test_payload_with_load_dependent_friction_on_an_imperfect_calibration(calibr
     assert info["identifiable"] and info["joint_sigma_from"] == "given (held-out)"
     fc = np.array(info["friction_change"]["coulomb"])
     np.testing.assert_allclose(fc[1:4], 0.3 * np.array([4.0, 3.0, 1.5]), atol=0.4)
+    # a known mass: the CoM alone, within 1.5 cm
+    known, kinfo = identify_payload([ppl], ident.model, "tool0", joint_sigma=ident.heldout_sigma,
+                                    known_mass=PAYLOAD.mass)  # fmt: skip
+    assert known.mass == PAYLOAD.mass and kinfo["mass_std"] == 0.0 and kinfo["identifiable"]
+    np.testing.assert_allclose(known.com, PAYLOAD.com, atol=0.015)
+    with pytest.raises(InputError, match="known_mass"):
+        identify_payload([ppl], ident.model, "tool0", known_mass=-1.0)
 
 
 def test_payload_differential_on_the_same_trajectory(calibrated):

@@ -465,7 +465,8 @@ def calibrate(
         Logs of the robot carrying a payload at ``frame``, identified with the robot: with
         ``known_payload`` (kg; CoM unknown) they fix the drive gains' scale, without it the
         payload's mass and CoM are identified with the robot's parameters (report
-        ``identification.payload_log_mass``).
+        ``identification.payload_log_mass``). With ``payload=True``, ``known_payload`` is
+        the payload's mass and only its CoM is identified.
     payload_method
         With ``payload=True``: ``"dynamic"`` (the payload's regressor columns over the
         whole logs) or ``"static"`` (a quick estimate from the poses the logs hold still,
@@ -538,8 +539,10 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
         )
     prep = [prepare(c, n, torque=torque, window=window) for c in clean]
     loaded = _logs(payload_logs, "payload_logs")
-    if known_payload is not None and not loaded:
-        raise InputError("known_payload (kg): needs payload_logs (the logs with the payload)")
+    if known_payload is not None and not loaded and not payload:
+        raise InputError(
+            "known_payload (kg): needs payload_logs (the logs with the payload), or payload=True"
+        )
     if loaded and (payload or frame is None):
         raise InputError("known_payload: needs frame= (where the payload is) and payload=False")
     lclean = [clean_log(x, n) for x in loaded]
@@ -566,12 +569,15 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
             joint_sigma = stored_joint_sigma(model)
         uclean = [clean_log(x, n) for x in _logs(unloaded, "unloaded")]
         if payload_method == "static":
+            if known_payload is not None:
+                raise InputError("known_payload applies to the dynamic payload fit, not static")
             pl, info = identify_payload_static(clean, calibrated, frame, unloaded=uclean,
                                                joint_sigma=joint_sigma)  # fmt: skip
         else:
             uprep = [prepare(c, n, torque=torque, window=window) for c in uclean]
             pl, info = identify_payload(prep, calibrated, frame, unloaded=uprep,
-                                        joint_sigma=joint_sigma)  # fmt: skip
+                                        joint_sigma=joint_sigma,
+                                        known_mass=known_payload)  # fmt: skip
         new = calibrated.copy(payload=pl)
         before = calibrated
         report["payload"] = info

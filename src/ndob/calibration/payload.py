@@ -59,6 +59,8 @@ JACKNIFE_BLOCKS = 8
 COND_MAX = 1e3
 #: a mass whose standard deviation exceeds this share of it is reported as not identifiable
 REL_STD_MAX = 0.25
+#: with a known mass: a CoM whose standard deviation exceeds this (m) is not identifiable
+COM_STD_MAX = 0.05
 
 
 def identify_payload(
@@ -70,6 +72,7 @@ def identify_payload(
     unloaded: Sequence[Prepared] = (),
     joint_sigma: Sequence[float] | np.ndarray | None = None,
     friction: bool = True,
+    known_mass: float | None = None,
 ) -> tuple[Payload, dict]:
     """A :class:`Payload` at ``frame`` from the change in joint torque it makes.
 
@@ -100,7 +103,9 @@ def identify_payload(
     others do not, so the model error's share shows). Identifiability: the condition number
     of the payload's column-normalized information after the friction terms (refused when
     rank deficient; reported as not identifiable above :data:`COND_MAX`, or when the mass's
-    standard deviation exceeds :data:`REL_STD_MAX` of it).
+    standard deviation exceeds :data:`REL_STD_MAX` of it). With a ``known_mass`` only the
+    centre of mass is fitted (not identifiable when its standard deviation exceeds
+    :data:`COM_STD_MAX`).
 
     Parameters
     ----------
@@ -121,6 +126,8 @@ def identify_payload(
         None: estimated from the loaded logs' residual after a first fit.
     friction
         Re-estimate every joint's Coulomb, viscous and offset friction change.
+    known_mass
+        kg, the payload's mass when known (None: identified).
 
     Returns
     -------
@@ -135,8 +142,8 @@ def identify_payload(
     ModelError
         If ``model`` is not calibrated, or the logs give a mass <= 0.
     InputError
-        On a payload already on the model, an unknown frame, a bad ``joint_sigma``, or
-        logs that leave the payload's parameters rank deficient.
+        On a payload already on the model, an unknown frame, a bad ``joint_sigma`` or
+        ``known_mass``, or logs that leave the payload's parameters rank deficient.
     """
     if not isinstance(model, CalibratedModel):
         raise ModelError(
@@ -152,6 +159,8 @@ def identify_payload(
     unloaded = list(unloaded)
     if not logs:
         raise InputError("payload: expected at least one log with the payload")
+    if known_mass is not None:
+        known_mass = _positive(known_mass, "known_mass")
     pp = 10 if inertia else 4
     nf = 3 * n if friction else 0
     window = max(p.window for p in logs)
@@ -194,14 +203,14 @@ def identify_payload(
     # generalized least squares: a first fit, then the per-joint error variance of each group
     w = np.ones((2, n)) if sig is None else np.tile(1.0 / sig**2, (2, 1))
     for _ in range(3):
-        theta = _solve(total, w / window, prior, pp)
+        theta = _solve(total, w / window, prior, pp, known_mass)
         post = np.array([ne.rms(theta) if ne.count else np.zeros(n) for ne in total])
         s = post.copy()
         if sig is not None:
             s[0] = np.maximum(sig, post[0])
         s = np.maximum(s, 1e-3 * max(float(s.max()), 1e-9))
         w = 1.0 / s**2
-    theta = _solve(total, w / window, prior, pp)
+    theta = _solve(total, w / window, prior, pp, known_mass)
     m = float(theta[0])
     if not m > 0:
         raise ModelError(
@@ -222,14 +231,16 @@ def identify_payload(
         rest = [_sub(total[g], parts[b][g]) for g in (0, 1)]
         if sum(x.count for x in rest) == 0:
             continue
-        th = _solve(rest, w / window, prior, pp)
+        th = _solve(rest, w / window, prior, pp, known_mass)
         if th[0] > 0:
             reps.append(np.r_[th[0], com_of(th)])
-    info_pp = _payload_information(total, w / window, prior, pp)
-    rank, cond = _rank_cond(info_pp)
-    if rank < 4:
+    lo = 0 if known_mass is None else 1
+    info_pp = _payload_information(total, w / window, prior, np.arange(lo, pp))
+    rank, cond = _rank_cond(info_pp[: 4 - lo, : 4 - lo])
+    if rank < 4 - lo:
+        what = "mass and centre of mass (4)" if known_mass is None else "centre of mass (3)"
         raise InputError(
-            f"payload: the logs fix only {rank} of mass and centre of mass (4) at {frame!r}: "
+            f"payload: the logs fix only {rank} of {what} at {frame!r}: "
             "record motion (or static poses) that turns the frame differently against gravity"
         )
     if len(reps) >= 3:
@@ -237,15 +248,18 @@ def identify_payload(
         std = np.sqrt((len(a) - 1) / len(a) * np.sum((a - a.mean(axis=0)) ** 2, axis=0))
         std_how = f"jackknife over {len(a)} blocks"
     else:
-        cov = np.linalg.inv(info_pp[:4, :4])
-        d_com = np.linalg.norm(np.sqrt(np.diag(cov)[1:4])) / m
-        std = np.r_[np.sqrt(cov[0, 0]), np.full(3, d_com)]
+        cov = np.linalg.inv(info_pp[: 4 - lo, : 4 - lo])
+        d = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        std = np.r_[0.0 if lo else d[0], np.full(3, np.linalg.norm(d[1 - lo :]) / m)]
         std_how = "from the residual (too few samples for blocks)"
     reasons = []
     if cond > COND_MAX:
         reasons.append(f"condition number {cond:.3g} above {COND_MAX:g}")
     if std[0] > REL_STD_MAX * m:
         reasons.append(f"mass standard deviation {std[0]:.3g} kg above {REL_STD_MAX:g} x the mass")
+    if known_mass is not None and np.linalg.norm(std[1:4]) > COM_STD_MAX:
+        reasons.append(f"CoM standard deviation {100 * np.linalg.norm(std[1:4]):.3g} cm above "
+                       f"{100 * COM_STD_MAX:g} cm")  # fmt: skip
     phi = theta[:10]
     c_joint = phi[1:4] / m
     i_origin = np.array(
@@ -280,8 +294,19 @@ def identify_payload(
         "residual_rms_before": float(np.sqrt(rms_raw.sum() / (count * n))),
         "residual_rms_after": float(np.sqrt(np.mean(after**2))),
         "residual_rms_after_per_joint": after.tolist(),
+        "known_mass": known_mass,
     }  # fmt: skip
     return payload, info
+
+
+def _positive(value: object, what: str) -> float:
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        v = float("nan")
+    if isinstance(value, bool) or not (np.isfinite(v) and v > 0):
+        raise InputError(f"{what}: expected a mass > 0 kg, got {value!r}")
+    return v
 
 
 def _frame_body(model: CalibratedModel, frame: object) -> tuple[int, int]:
@@ -376,38 +401,39 @@ def _weighted(groups: Sequence[NormalEquations], w: np.ndarray) -> tuple[np.ndar
     return h, b
 
 
-def _solve(groups: Sequence[NormalEquations], w: np.ndarray, prior: np.ndarray, pp: int
-           ) -> np.ndarray:  # fmt: skip
-    """The weighted least-squares payload (+ friction change) parameters. The payload's
-    columns are practically unregularized (1e-9 of the data: it only keeps unexcited inertia
-    terms finite); a point mass (``pp`` = 4) carries the inertia about the joint origin that
-    m and m c imply (fixed point)."""
+def _solve(groups: Sequence[NormalEquations], w: np.ndarray, prior: np.ndarray, pp: int,
+           mass: float | None = None) -> np.ndarray:  # fmt: skip
+    """The weighted least-squares payload (+ friction change) parameters. The
+    payload's columns are practically unregularized (1e-9 of the data: it only keeps
+    unexcited inertia terms finite); ``mass`` (kg) holds the mass at a known value; a point
+    mass (``pp`` = 4) carries the inertia about the joint origin that m and m c imply
+    (fixed point)."""
     h, b = _weighted(groups, w)
     h = h + np.diag(prior)
     lam = 1e-9 * max(float(np.trace(h[:10, :10])) / 10, 1e-300)
     h[:10, :10] += lam * np.eye(10)
-    if pp == 10:
-        return np.linalg.solve(h, b)
-    free = np.r_[np.arange(4), np.arange(10, len(b))]
-    rot = np.arange(4, 10)
+    lo = 0 if mass is None else 1
+    free = np.r_[np.arange(lo, pp), np.arange(10, len(b))]
+    held = np.setdiff1d(np.arange(len(b)), free)
     theta = np.zeros(len(b))
-    for _ in range(5):
-        rhs = b[free] - h[np.ix_(free, rot)] @ theta[rot]
+    if mass is not None:
+        theta[0] = mass
+    for _ in range(5 if pp < 10 else 1):
+        rhs = b[free] - h[np.ix_(free, held)] @ theta[held]
         theta[free] = np.linalg.solve(h[np.ix_(free, free)], rhs)
         m, c = theta[0], theta[1:4]
-        if m > 0:
+        if pp < 10 and m > 0:
             s = np.outer(c, c) / m
             i = np.trace(s) * np.eye(3) - s
-            theta[rot] = (i[0, 0], i[0, 1], i[1, 1], i[0, 2], i[1, 2], i[2, 2])
+            theta[4:10] = (i[0, 0], i[0, 1], i[1, 1], i[0, 2], i[1, 2], i[2, 2])
     return theta
 
 
-def _payload_information(groups, w, prior, pp) -> np.ndarray:
-    """Information on the payload's parameters after the friction change (Schur
+def _payload_information(groups, w, prior, keep: np.ndarray) -> np.ndarray:
+    """Information on the payload's parameters ``keep`` after the friction change (Schur
     complement)."""
     h, _ = _weighted(groups, w)
     h = h + np.diag(prior)
-    keep = np.arange(pp)
     rest = np.arange(10, h.shape[0])
     a = h[np.ix_(keep, keep)]
     if rest.size:
@@ -419,11 +445,9 @@ def _payload_information(groups, w, prior, pp) -> np.ndarray:
 
 def _rank_cond(info: np.ndarray) -> tuple[int, float]:
     """Rank and condition number of the column-normalized information's square root (the
-    regressor's), over the point mass's four parameters."""
-    a = info[:4, :4]
-    d = np.sqrt(np.maximum(np.diag(a), 1e-300))
-    ev = np.linalg.eigvalsh(a / np.outer(d, d))
-    ev = np.maximum(ev, 0.0)
+    regressor's)."""
+    d = np.sqrt(np.maximum(np.diag(info), 1e-300))
+    ev = np.maximum(np.linalg.eigvalsh(info / np.outer(d, d)), 0.0)
     rank = int(np.sum(ev > 1e-12 * ev[-1])) if ev[-1] > 0 else 0
     cond = float(np.sqrt(ev[-1] / ev[0])) if ev[0] > 0 else float("inf")
     return rank, cond

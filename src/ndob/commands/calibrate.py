@@ -41,7 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=float,
         metavar="KG",
         help="mass of a payload at --frame carried in the --payload-log logs (CoM unknown): "
-        "fixes the drive gains' scale",
+        "fixes the drive gains' scale; with --payload: the payload's mass (its CoM identified)",
     )
     p.add_argument(
         "--payload-log",
@@ -175,8 +175,8 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError("--static applies to --payload (a payload on a calibrated model)")
     if args.unloaded and not args.payload:
         raise InputError("--unloaded applies to --payload (a payload on a calibrated model)")
-    if args.known_payload is not None and not args.payload_log:
-        raise InputError("--known-payload KG needs --payload-log LOG (and --frame)")
+    if args.known_payload is not None and not (args.payload_log or args.payload):
+        raise InputError("--known-payload KG needs --payload-log LOG or --payload (and --frame)")
     windows = _windows(args)
     from ..io.atomic import atomic_outputs, check_outputs
 
