@@ -17,7 +17,8 @@ three splits, prints the mass and CoM errors of
   is added to the same log re-run (its joint angles 0.5 % larger, 0.1 N m noise): the
   differential case of a trajectory run with and without the payload;
 
-then the force at tool0 of a known 2 kg load added on top of the payload, read through the
+with ``--drive-gains``, the drive-gain corrections that a known payload fixes with the
+robot's parameters on each split; then the force at tool0 of a known 2 kg load added on top of the payload, read through the
 calibrated model with the identified payload (``gls``) and with the true one: its vertical
 force against m g.
 """
@@ -78,12 +79,37 @@ def _wrench(model, p, frame="tool0"):
     return np.median(c.values, axis=0), float(np.median(c.cond))
 
 
+def _drive_gains(base, log, splits) -> None:
+    """The corrections of the data's drive gains fixed by the known 2.805 kg payload: the
+    virtual payload's torque is exact, so 1 where the README's gains are right."""
+    print()
+    print("drive-gain corrections with a known 2.805 kg payload log (± 1 sd):")
+    pl = Payload(2.805, (0.0, 0.0, 0.05), "tool0")
+    whole = identify([prepare(log, 6, torque="sampled")], base, torque_scale=True)
+    rows = {"no payload log (whole log)": whole}
+    for name, (train, loaded) in splits.items():
+        ptr = prepare(train.reset_index(drop=True), 6, torque="sampled")
+        ppl = prepare(_with(base, loaded.reset_index(drop=True), [pl]), 6, torque="sampled")
+        rows[name] = identify([ptr], base, torque_scale=True, payload_logs=[ppl],
+                              payload_mass=pl.mass, payload_frame="tool0")  # fmt: skip
+    for name, r in rows.items():
+        cells = ", ".join(f"{a:.2f}±{b:.2f}" for a, b in
+                          zip(r.torque_scale, r.torque_scale_std, strict=True))  # fmt: skip
+        print(f"  {name}: {cells}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
         "--data", default=str(Path(__file__).resolve().parents[3] / "shared/data/ur10e")
     )
     ap.add_argument("--quick", action="store_true", help="the 2.805 kg case only")
+    ap.add_argument(
+        "--drive-gains",
+        action="store_true",
+        help="also the drive-gain corrections that the known 2.805 kg payload "
+        "fixes with the robot (--payload-log --known-payload --drive-gains)",
+    )
     args = ap.parse_args()
     data = Path(args.data)
     log = ndob.read_log(data / "no_torque.csv", columns="t=0,q=1:7,dq=7:13,tau=13:19",
@@ -136,6 +162,8 @@ def main() -> None:
             joint = identify([ptr], base, payload_logs=[ppl], payload_frame="tool0")
             cells.append(_err(joint.payload_mass, joint.payload_com, mass, com))
             print(f"| {mass:g} kg at {com} | {name} | " + " | ".join(cells) + " |")
+    if args.drive_gains:
+        _drive_gains(base, log, splits)
     print()
     print(
         f"wrench of a known {LOAD.mass:g} kg load ({LOAD.mass * 9.81:.1f} N) on top of the "
