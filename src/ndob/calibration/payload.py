@@ -53,7 +53,7 @@ MATCH_DQ = 0.05
 #: fewer matched samples than this many filter windows are not used as matched
 MIN_MATCHED_WINDOWS = 10
 #: contiguous blocks of the loaded logs for the jackknife standard deviations, at most
-JACKNIFE_BLOCKS = 8
+JACKKNIFE_BLOCKS = 8
 #: above this condition number of the payload's (column-normalized) information, after the
 #: friction terms, the payload is reported as not identifiable from the logs
 COND_MAX = 1e3
@@ -99,7 +99,7 @@ def identify_payload(
     filtered residual is correlated over about one window).
 
     The standard deviations are delete-one-block jackknife estimates over up to
-    :data:`JACKNIFE_BLOCKS` contiguous blocks of the loaded logs (a block holds poses the
+    :data:`JACKKNIFE_BLOCKS` contiguous blocks of the loaded logs (a block holds poses the
     others do not, so the model error's share shows). Identifiability: the condition number
     of the payload's column-normalized information after the friction terms (refused when
     rank deficient; reported as not identifiable above :data:`COND_MAX`, or when the mass's
@@ -166,7 +166,7 @@ def identify_payload(
     window = max(p.window for p in logs)
     match = _Matcher(model, unloaded) if unloaded else None
     k_total = sum(p.n_samples for p in logs)
-    b_count = int(min(JACKNIFE_BLOCKS, max(1, k_total // (5 * window))))
+    b_count = int(min(JACKKNIFE_BLOCKS, max(1, k_total // (5 * window))))
     edges = np.linspace(0, k_total, b_count + 1).astype(int)
     # normal equations per (block, group): group 0 unmatched, 1 matched
     parts = [[NormalEquations(n, 10 + nf) for _ in range(2)] for _ in range(b_count)]
