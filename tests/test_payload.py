@@ -233,3 +233,17 @@ def test_known_load_reads_its_weight_once_the_payload_is_in_the_model(calibrated
             f = np.median(ndob.contact_forces(model, p.q, -r, frame="tool0").values, axis=0)
             assert abs(np.linalg.norm(f) - want) < 0.1 * weight, (f, want)
             assert -f[2] > 0.95 * np.linalg.norm(f), f  # the load pulls the tool down
+
+
+def test_calibrate_cli_payload_options_checked_first(tmp_path, capsys):
+    """--unloaded and --static apply to --payload, --known-payload needs a payload run:
+    refused before any log is read."""
+    from ndob.cli import main
+
+    log = tmp_path / "free.csv"
+    log.write_text("t,q1\n")  # never read: the options are checked first
+    args = ["calibrate", str(log), "--model", "ur5", "--out", str(tmp_path / "c.json")]
+    assert main([*args, "--unloaded", str(log)]) == 2
+    assert "--unloaded applies to --payload" in capsys.readouterr().err
+    assert main([*args, "--known-payload", "2.0"]) == 2
+    assert "--payload-log LOG or --payload" in capsys.readouterr().err
