@@ -238,6 +238,10 @@ def _payload_text(pl: dict) -> list[str]:
         + ("" if cstd is None else f" +- {np.round(cstd, 3).tolist()}")
         + f" m ({how}; condition number {pl.get('condition_number', float('nan')):.3g})"
     ]
+    if pl.get("joint_sigma_from") == "the loaded logs":
+        out.append("  note: no held-out joint residual of the calibration (a CAL.json from "
+                   "`ndob calibrate` stores it): the joints are weighted by the loaded logs' "
+                   "own residual, which held-out tests found less reliable")  # fmt: skip
     if pl.get("identifiable") is False:
         out.append("  note: the payload is not identifiable from these logs ("
                    + "; ".join(pl["reasons"]) + "): record motion or static poses that turn "
