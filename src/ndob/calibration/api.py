@@ -136,6 +136,12 @@ class CalibrationResult:
             lines.append(f"  left at the prior ({len(left)}): {', '.join(left[:8])}"
                          + (" ..." if len(left) > 8 else ""))  # fmt: skip
             lines.append(_ridge_text(ident))
+            if ident.get("heldout_residual_rms") is not None:
+                lines.append(
+                    "  held-out residual RMS per joint (each cross-validation block under the "
+                    f"fit without it; weights a payload run): "
+                    f"{np.round(ident['heldout_residual_rms'], 3).tolist()} N m"
+                )
             if ident.get("torque_scale") is not None:
                 ts, sd = ident["torque_scale"], ident["torque_scale_std"]
                 lines.append(
