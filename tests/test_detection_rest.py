@@ -16,16 +16,17 @@ BAND = np.array([15.0, 15.0, 8.0])  # N m, the joints' breakaway friction
 NOISE = np.array([0.3, 0.3, 0.15])  # N m, the residual's noise at rest
 
 
-def _residual(rate, seed, pushes=(), moves=(), drift=0.0, duration=20.0):
+def _residual(rate, seed, pushes=(), moves=(), drift=0.0, duration=20.0, noise=1.0):
     """(t, tau_ext, dq) of a 3-joint arm at rest except during ``moves`` ((t0, t1): joint
     sinusoids up to 0.8 rad/s), pushed by ``pushes`` ((t0, t1, load (3,) N m, held
     fraction): ramped in over 0.15 s, out over 0.1 s; afterwards friction keeps
     ``held`` x the load, relaxing by 20 % over 1.5 s, until the next motion). After every motion the joints stick
     at a new level in +-BAND/2; in motion the residual grows with the speed; ``drift`` N m/s
-    at rest. The arm creeps (|dq| <= 0.01 rad/s) while a push ramps in or out."""
+    at rest; ``noise`` x NOISE the residual's noise. The arm creeps (|dq| <= 0.01 rad/s)
+    while a push ramps in or out."""
     rng = np.random.default_rng(seed)
     t = np.arange(0.0, duration, 1.0 / rate)
-    tau = NOISE * rng.standard_normal((len(t), 3))
+    tau = noise * NOISE * rng.standard_normal((len(t), 3))
     dq = np.zeros((len(t), 3))
     level = np.zeros(3)
     stuck = np.zeros((len(t), 3))
@@ -92,6 +93,22 @@ def test_every_push_at_rest_is_found_and_ends_at_its_release(rate, delay):
     stays = dataclasses.replace(th, rest_release=1e-6)
     late = CollisionDetector(stays).detect(t, tau, dq=dq)
     assert np.mean(late.contact[~inside]) > 0.1
+
+
+def test_at_1khz_pushes_are_found_at_rest_when_the_run_is_noisier_than_the_learning():
+    """The thresholds at rest follow the noise measured at rest in the run itself: learned
+    where the residual at rest is 2.5 x quieter than in the run tested (a real robot's short
+    stop in its free-motion log), every push is still found by the rule at rest within
+    0.2 s, also one that starts 1.2 s after a release that left friction loaded, and
+    nothing else is flagged."""
+    th = _learned(1000.0)
+    pushes = ((3.5, 4.5, [10.0, -7.0, 4.0], 0.5), (5.8, 7.0, [-6.0, 8.0, 5.0], 0.4))
+    t, tau, dq = _residual(1000.0, 7, pushes, ((1.0, 2.0),), duration=9.0, noise=2.5)
+    found = CollisionDetector(th).detect(t, tau, dq=dq).events
+    assert len(found) == len(pushes), [(e.t_start, e.t_end) for e in found]
+    for e, (t0, t1, _, _) in zip(found, pushes, strict=True):
+        assert e.at_rest and t0 - 0.05 <= e.t_detect <= t0 + 0.2, (e.t_detect, t0)
+        assert t1 <= e.t_end <= t1 + 1.0
 
 
 def test_without_the_rule_at_rest_the_friction_band_hides_the_pushes():

@@ -16,11 +16,19 @@ from .events import CollisionEvent, DetectionResult
 from .inputs import check_rows, check_time, column_count
 from .thresholds import DetectionThresholds, load_thresholds
 
-__all__ = ["RELEASE_SPEED", "CollisionDetector", "DetectorState", "run_batch"]
+__all__ = ["CREEP_CONFIRM", "CREEP_SPEED", "RELEASE_SPEED", "CollisionDetector", "DetectorState",
+           "run_batch"]  # fmt: skip
 
 #: For ``rest_settle`` s after a release at rest the envelope is not tested while every
 #: |dq_i| stays under this many times ``rest_velocity``.
 RELEASE_SPEED = 4.0
+#: At rest, while some |dq_i| is at least this fraction of ``rest_velocity`` (a joint
+#: creeping: a commanded motion breaking its friction away, or a push the arm yields to),
+#: a joint is active only after CREEP_CONFIRM s above its threshold instead of
+#: ``rest_confirm`` (a motion accelerating faster than rest_velocity / CREEP_CONFIRM leaves
+#: the still band first).
+CREEP_SPEED = 0.25
+CREEP_CONFIRM = 0.1
 
 
 @dataclass(frozen=True)
@@ -95,7 +103,9 @@ class CollisionDetector:
             self._par_rest[kernels.LOW] = th.rest_low
             self._cfg_rest = cfg.copy()
             self._cfg_rest[[kernels.USE_SPEED, kernels.USE_ACCEL, kernels.USE_STICTION]] = 0.0
-            self._cfg_rest[kernels.MIN_DURATION] = max(th.min_duration, th.rest_confirm)
+            self._confirm = max(th.min_duration, th.rest_confirm)
+            self._confirm_creep = max(self._confirm, CREEP_CONFIRM)
+            self._cfg_rest[kernels.MIN_DURATION] = self._confirm
             # against noise-level thresholds every joint a push loads a little is active:
             # the link is decided by the margins (isolation_ratio), rest_confirm after the
             # detection at the latest
@@ -107,6 +117,7 @@ class CollisionDetector:
             )  # fmt: skip
             self._rcfg[rest.SETTLE_FILTER] = th.rest_settle_filter
             self._rcfg[rest.RELEASE] = th.rest_release
+            self._rcfg[rest.NOISE_MARGIN] = th.rest_noise_margin
             self._zeros = np.zeros(self.n)
         self.reset()
 
@@ -140,7 +151,8 @@ class CollisionDetector:
         if self._rest is not None:
             self._baseline = np.zeros(n)
             self._rs = np.zeros(self._rest.N_REST_STATE)
-            self._rest.rest_reset(self._rs)
+            self._ns = np.zeros((self._rest.N_NOISE_ROWS, n))
+            self._rest.rest_reset(self._rs, self._ns, self._rpar, self._rcfg)
 
     @property
     def at_rest(self) -> bool:
@@ -260,7 +272,7 @@ class CollisionDetector:
     def _update_rest(self, t, tau, dq, ddq, mode) -> int:
         rest, k, rs = self._rest, self._k, self._rs
         now = rest.rest_before(t, tau, dq, self._rpar, self._rcfg, self._baseline, rs,
-                               self._sc[k.CONTACT])  # fmt: skip
+                               self._ns, self._sc[k.CONTACT])  # fmt: skip
         if now != rs[rest.APPLIED]:
             if not now and self._sc[k.CONTACT]:  # a push at rest ends as the arm moves
                 self._active[:] = False  # (a release springing it back, or a motion)
@@ -281,9 +293,14 @@ class CollisionDetector:
             return self._update(t, tau, dq, ddq, mode, self._par, self._cfg, self._rows,
                                 self._active, self._sc)  # fmt: skip
         self._par_rest[k.OFFSET] = self._baseline
-        hit = self._update(t, tau, tau, tau, 0, self._par_rest, self._cfg_rest, self._rows,
-                           self._active, self._sc)  # fmt: skip
-        if hit and rest.rest_after(t, tau, self._rpar, self._rcfg, self._baseline, rs,
+        self._par_rest[k.HIGH] = self._ns[rest.HIGH]  # the thresholds in force at rest
+        self._par_rest[k.LOW] = self._ns[rest.LOW]
+        creeps = float(np.max(np.abs(dq))) >= CREEP_SPEED * self.thresholds.rest_velocity
+        self._cfg_rest[k.MIN_DURATION] = self._confirm_creep if creeps else self._confirm
+        tested = self._ns[rest.TESTED]  # the deviations tested together (rest.py)
+        hit = self._update(t, tested, tested, tested, 0, self._par_rest, self._cfg_rest,
+                           self._rows, self._active, self._sc)  # fmt: skip
+        if hit and rest.rest_after(t, tau, self._rcfg, self._baseline, rs, self._ns,
                                    self._active, self._sc, self._rows):  # fmt: skip
             hit = 0
         return hit

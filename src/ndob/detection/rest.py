@@ -3,25 +3,35 @@ residual tested against it with thresholds from its noise at rest, and the relea
 
 Per sample, :func:`rest_before` runs before the detector's per-joint rule and says whether
 the rule at rest applies (the arm still and the baseline armed); the detector then tests
-|tau_ext - b| against ``rest_high`` / ``rest_low`` instead of its envelope in motion, and
-:func:`rest_after` ends an event at rest once the push is released. The states (see
-:mod:`ndob.detection` for the rule in words):
+the deviation from the baseline against the thresholds in force instead of its envelope in
+motion, and :func:`rest_after` ends an event at rest once the push is released. The states
+(see :mod:`ndob.detection` for the rule in words):
 
 * moving: some |dq_i| >= ``rest_velocity``. The baseline is dropped.
 * settling: the arm still, the baseline b follows tau_ext through a low-pass of time
-  constant ``settle_filter``; once |tau_ext - b| < rest_low on every joint has held for
+  constant ``settle_filter``; once the residual's level (tau_ext through a NOISE_LEVEL
+  low-pass: its noise averaged out) has stayed within rest_low of b on every joint for
   ``settle`` s with no contact, the baseline is *armed*.
 * armed: tau_ext is tested against b. Without contact b follows slow drift (the same
   low-pass with time constant ``follow``, each step limited to rest_high x dt /
   ``drift_time``: a drift slower than one threshold per ``drift_time`` is followed, a push
   rising faster is not); while some joint is past rest_high, and during a contact, b is
-  held. A contact ends when every joint is
-  back under rest_low (the baseline's level), or when the deviation's norm
-  ||(tau_ext - b) / rest_high|| falls below ``release`` x its peak in the event (the push
-  let go and friction holds the rest): the detector returns to settling and the level
+  held. The joints are tested together: every deviation is scaled by
+  ||x|| / max_i |x_i| (x = (tau_ext - b) / rest_high), so a push that loads several joints
+  enters when the norm of their margins reaches 1, and the margins' ratios, which isolate
+  the link, are kept. A contact ends when every joint is back under rest_low (the
+  baseline's level), or when ||x|| falls below ``release`` x its peak in the event (the
+  push let go and friction holds the rest): the detector returns to settling and the level
   friction holds becomes the new baseline once flat. For ``settle`` s after a release,
   while the arm stays still, the envelope is not tested either (the release's own
   transient is not a new contact).
+* the noise at rest, measured: while still with no contact (settling and flat, or armed
+  with every deviation under rest_low), the variance of tau_ext about its trend-following
+  level (2 x level1 - level2 of two NOISE_LEVEL low-passes: a ramp has no lag) is followed
+  with memory NOISE_MEMORY, each deviation clipped at NOISE_CLIP sigmas; the thresholds in
+  force are max(the given rest_high, ``noise_margin`` x that sigma), rest_low in the given
+  ratio. It starts from the given sigma (rest_high / noise_margin), so the thresholds never
+  fall under those learned and rise to the noise of the run itself.
 
 Imported by the detector only when its thresholds have a rule at rest (numba loads here).
 """
@@ -36,6 +46,7 @@ import numpy as np
 from ..kernels import ACC, CONTACT, DECIDED, HAS_LAST_DQ, ISO, LINK, PENDING, SINCE
 
 __all__ = [
+    "N_NOISE_ROWS",
     "N_REST_CFG",
     "N_REST_STATE",
     "rest_after",
@@ -44,13 +55,25 @@ __all__ = [
 ]
 
 #: entries of the rule's configuration ``rcfg``
-VELOCITY, SETTLE, DRIFT_TIME, FOLLOW, SETTLE_FILTER, RELEASE = range(6)
-N_REST_CFG = 6
+VELOCITY, SETTLE, DRIFT_TIME, FOLLOW, SETTLE_FILTER, RELEASE, NOISE_MARGIN = range(7)
+N_REST_CFG = 7
 #: entries of its state ``rs``: armed, a baseline is held, the time the residual was last
 #: not flat (settling), the peak normalized deviation of the current event, last t, the
 #: rule applied at the last sample, the time of the last release (-inf: none)
 ARMED, HAS_B, NOT_FLAT, PEAK, LAST, APPLIED, RELEASED = range(7)
 N_REST_STATE = 7
+#: rows of the per-joint state ``ns`` (N_NOISE_ROWS, n): the residual through one and two
+#: low-passes of time constant NOISE_LEVEL (N m), the variance of its deviation from their
+#: trend-following level (N m^2), the thresholds in force, high and low (N m), and the
+#: residual the per-joint rule tests (N m)
+LEVEL1, LEVEL2, VAR, HIGH, LOW, TESTED = range(6)
+N_NOISE_ROWS = 6
+#: s, the time constant of the level the noise at rest is measured about (the learning's
+#: +-0.1 s local trend), and the memory of the measured variance
+NOISE_LEVEL = 0.1
+NOISE_MEMORY = 1.0
+#: a deviation past this many measured sigmas is clipped in the variance (spikes, slips)
+NOISE_CLIP = 3.0
 
 
 def _jit(signature):
@@ -68,22 +91,29 @@ _out2 = numba.types.Array(_f8, 2, "A")
 _bool1 = numba.types.Array(numba.types.boolean, 1, "A")
 
 
-def rest_reset(rs: np.ndarray) -> None:
-    """The rule's state at the start of a run (moving, no baseline)."""
+def rest_reset(rs: np.ndarray, ns: np.ndarray, rpar: np.ndarray, rcfg: np.ndarray) -> None:
+    """The rule's state at the start of a run: moving, no baseline, the noise at rest the
+    given one (rest_high / noise margin) and the thresholds in force those of ``rpar``."""
     rs[:] = 0.0
     rs[LAST] = -math.inf
     rs[NOT_FLAT] = math.nan
     rs[RELEASED] = -math.inf
+    ns[:] = 0.0
+    margin = rcfg[NOISE_MARGIN]
+    ns[VAR] = (rpar[0] / margin) ** 2 if margin > 0.0 else 0.0
+    ns[HIGH] = rpar[0]
+    ns[LOW] = rpar[1]
 
 
-@_jit(numba.types.int64(_f8, _in1, _in1, _in2, _in1, _out1, _out1, _f8))
-def rest_before(t, tau, dq, rpar, rcfg, b, rs, contact):  # pragma: no cover - compiled
+@_jit(numba.types.int64(_f8, _in1, _in1, _in2, _in1, _out1, _out1, _out2, _f8))
+def rest_before(t, tau, dq, rpar, rcfg, b, rs, ns, contact):  # pragma: no cover - compiled
     """Update the state before the per-joint rule; 1 if the rule at rest applies now.
 
-    ``rpar`` (2, n): rest_high, rest_low (N m); ``rcfg``: rest velocity (rad/s), settle,
-    drift time, follow, settle filter (s), release ratio; ``b`` (n,) the baseline (N m);
-    ``rs`` the state; ``contact``: 1.0 if the detector holds a contact from the sample
-    before. Updated in place.
+    ``rpar`` (2, n): rest_high, rest_low as learned (N m); ``rcfg``: rest velocity (rad/s),
+    settle, drift time, follow, settle filter (s), release ratio, noise margin; ``b`` (n,)
+    the baseline (N m); ``rs`` the state; ``ns`` the per-joint state, whose rows HIGH and
+    LOW are the thresholds in force (written here); ``contact``: 1.0 if the detector holds
+    a contact from the sample before. Updated in place.
     """
     n = tau.shape[0]
     dt = t - rs[LAST] if rs[LAST] > -math.inf else 0.0
@@ -99,38 +129,73 @@ def rest_before(t, tau, dq, rpar, rcfg, b, rs, contact):  # pragma: no cover - c
     if rs[HAS_B] == 0.0:
         for i in range(n):
             b[i] = tau[i]
+            ns[LEVEL1, i] = tau[i]
+            ns[LEVEL2, i] = tau[i]
         rs[HAS_B] = 1.0
         rs[ARMED] = 0.0
         rs[NOT_FLAT] = t
         return 0
+    g1 = 1.0 - math.exp(-dt / NOISE_LEVEL)
+    for i in range(n):  # the residual's level, trend-following: 2 x level1 - level2
+        ns[LEVEL1, i] += g1 * (tau[i] - ns[LEVEL1, i])
+        ns[LEVEL2, i] += g1 * (ns[LEVEL1, i] - ns[LEVEL2, i])
+    quiet = contact == 0.0
     if rs[ARMED] == 0.0:
         g = 1.0 - math.exp(-dt / rcfg[SETTLE_FILTER])
-        flat = contact == 0.0
         for i in range(n):
             b[i] = b[i] + g * (tau[i] - b[i])
-            if not abs(tau[i] - b[i]) < rpar[1, i]:
-                flat = False
-        if not flat:
+            # flat: the residual's level (its noise averaged over NOISE_LEVEL) at the baseline
+            if not abs(ns[LEVEL1, i] - b[i]) < ns[LOW, i]:
+                quiet = False
+        if not quiet:
             rs[NOT_FLAT] = t
         elif t - rs[NOT_FLAT] >= rcfg[SETTLE] - 1e-12:
             rs[ARMED] = 1.0
             rs[PEAK] = 0.0
-        return 1 if rs[ARMED] != 0.0 else 0
-    above = False  # a joint past its entry threshold: a push may be starting, hold b
-    for i in range(n):
-        if abs(tau[i] - b[i]) > rpar[0, i]:
-            above = True
-    if contact == 0.0 and not above:
-        g = 1.0 - math.exp(-dt / rcfg[FOLLOW])
+    else:
+        above = False  # a joint past its entry threshold: a push may be starting
         for i in range(n):
-            step = g * (tau[i] - b[i])
-            cap = rpar[0, i] * dt / rcfg[DRIFT_TIME]
-            b[i] = b[i] + min(max(step, -cap), cap)
+            dev = abs(tau[i] - b[i])
+            if dev > ns[HIGH, i]:
+                above = True
+            if not dev < ns[LOW, i]:  # not measured as noise
+                quiet = False
+        if contact == 0.0 and not above:  # b follows slow drift; held otherwise
+            g = 1.0 - math.exp(-dt / rcfg[FOLLOW])
+            for i in range(n):
+                step = g * (tau[i] - b[i])
+                cap = ns[HIGH, i] * dt / rcfg[DRIFT_TIME]
+                b[i] = b[i] + min(max(step, -cap), cap)
+    margin = rcfg[NOISE_MARGIN]
+    if quiet and margin > 0.0:  # the noise at rest, measured: thresholds never under margin x it
+        gv = 1.0 - math.exp(-dt / NOISE_MEMORY)
+        for i in range(n):
+            d = tau[i] - (2.0 * ns[LEVEL1, i] - ns[LEVEL2, i])
+            d2 = min(d * d, NOISE_CLIP * NOISE_CLIP * ns[VAR, i])
+            ns[VAR, i] += gv * (d2 - ns[VAR, i])
+            high = max(rpar[0, i], margin * math.sqrt(ns[VAR, i]))
+            ns[LOW, i] = high * (rpar[1, i] / rpar[0, i])
+            ns[HIGH, i] = high
+    if rs[ARMED] == 0.0:
+        return 0
+    # the joints tested together: every deviation scaled by ||x|| / max |x_i|, x the
+    # deviations over the thresholds in force, so a push loading several joints enters
+    # when the norm of their margins reaches 1 (and the margins' ratios, which isolate the
+    # link, are kept)
+    m2 = 0.0
+    mx = 0.0
+    for i in range(n):
+        x = abs(tau[i] - b[i]) / ns[HIGH, i]
+        m2 += x * x
+        mx = max(mx, x)
+    f = math.sqrt(m2) / mx if mx > 0.0 else 1.0
+    for i in range(n):
+        ns[TESTED, i] = b[i] + f * (tau[i] - b[i])
     return 1
 
 
-@_jit(numba.types.int64(_f8, _in1, _in2, _in1, _out1, _out1, _bool1, _out1, _out2))
-def rest_after(t, tau, rpar, rcfg, b, rs, active, sc, rows):  # pragma: no cover - compiled
+@_jit(numba.types.int64(_f8, _in1, _in1, _out1, _out1, _out2, _bool1, _out1, _out2))
+def rest_after(t, tau, rcfg, b, rs, ns, active, sc, rows):  # pragma: no cover - compiled
     """After the per-joint rule, with the rule at rest applied: track the event's peak and
     end the event at the release; 1 if the event was ended here, else 0."""
     n = tau.shape[0]
@@ -139,7 +204,7 @@ def rest_after(t, tau, rpar, rcfg, b, rs, active, sc, rows):  # pragma: no cover
         return 0
     m = 0.0
     for i in range(n):
-        x = (tau[i] - b[i]) / rpar[0, i]
+        x = (tau[i] - b[i]) / ns[HIGH, i]
         m += x * x
     m = math.sqrt(m)
     if m > rs[PEAK]:
@@ -151,6 +216,8 @@ def rest_after(t, tau, rpar, rcfg, b, rs, active, sc, rows):  # pragma: no cover
         active[i] = False
         rows[SINCE, i] = math.nan
         b[i] = tau[i]
+        ns[LEVEL1, i] = tau[i]
+        ns[LEVEL2, i] = tau[i]
     sc[CONTACT] = 0.0
     sc[LINK] = 0.0
     sc[ISO] = 0.0

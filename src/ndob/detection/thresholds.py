@@ -105,7 +105,14 @@ class DetectionThresholds:
         The rule at rest's minimum duration, s (at least ``min_duration``): a commanded
         motion releases the joints' stuck friction while the arm is still slow, and leaves
         the still band within this time for accelerations above
-        rest_velocity / rest_confirm.
+        rest_velocity / rest_confirm. While a joint creeps (some |dq_i| >= CREEP_SPEED x
+        rest_velocity, :mod:`ndob.detection.detector`) the minimum duration is
+        CREEP_CONFIRM (0.1 s) instead.
+    rest_noise_margin : float
+        >= 0: while the arm stands still with no contact, the detector measures the
+        residual's noise about its local trend (:mod:`ndob.detection.rest`) and raises
+        rest_high (and rest_low with it) to at least this many times it, never under the
+        values given; 0: the thresholds at rest stay as given.
     info : mapping
         How the thresholds were obtained (plain JSON values), e.g. the learning quantile.
 
@@ -137,7 +144,8 @@ class DetectionThresholds:
     rest_follow: float = 0.5
     rest_settle_filter: float = 0.25
     rest_release: float = 0.5
-    rest_confirm: float = 0.1
+    rest_confirm: float = 0.03
+    rest_noise_margin: float = 10.0
     info: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -206,7 +214,7 @@ class DetectionThresholds:
             object.__setattr__(self, "rest_low", low)
         for name in ("rest_velocity", "rest_drift_time", "rest_follow", "rest_settle_filter"):
             object.__setattr__(self, name, check_number(getattr(self, name), name, 0.0, True))
-        for name in ("rest_settle", "rest_confirm"):
+        for name in ("rest_settle", "rest_confirm", "rest_noise_margin"):
             object.__setattr__(self, name, check_number(getattr(self, name), name, 0.0))
         release = check_number(self.rest_release, "rest_release", 0.0, lo_open=True)
         if release >= 1.0:
@@ -463,6 +471,7 @@ class DetectionThresholds:
                     "rest_high": tuple(rh),
                     "rest_low": tuple(ratio * rh),
                     "rest_velocity": v_rest,
+                    "rest_noise_margin": r_margin,
                 }
         return cls(
             tuple(high),
@@ -515,6 +524,7 @@ class DetectionThresholds:
             "rest_settle_filter": self.rest_settle_filter,
             "rest_release": self.rest_release,
             "rest_confirm": self.rest_confirm,
+            "rest_noise_margin": self.rest_noise_margin,
             "info": dict(self.info),
         }
 
