@@ -102,7 +102,7 @@ def test_at_1khz_pushes_are_found_at_rest_when_the_run_is_noisier_than_the_learn
     0.2 s, also one that starts 1.2 s after a release that left friction loaded, and
     nothing else is flagged."""
     th = _learned(1000.0)
-    pushes = ((3.5, 4.5, [10.0, -7.0, 4.0], 0.5), (5.8, 7.0, [-6.0, 8.0, 5.0], 0.4))
+    pushes = ((3.5, 4.5, [20.0, -14.0, 8.0], 0.4), (5.8, 7.0, [-12.0, 16.0, 10.0], 0.4))
     t, tau, dq = _residual(1000.0, 7, pushes, ((1.0, 2.0),), duration=9.0, noise=2.5)
     found = CollisionDetector(th).detect(t, tau, dq=dq).events
     assert len(found) == len(pushes), [(e.t_start, e.t_end) for e in found]

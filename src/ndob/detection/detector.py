@@ -297,9 +297,8 @@ class CollisionDetector:
         self._par_rest[k.LOW] = self._ns[rest.LOW]
         creeps = float(np.max(np.abs(dq))) >= CREEP_SPEED * self.thresholds.rest_velocity
         self._cfg_rest[k.MIN_DURATION] = self._confirm_creep if creeps else self._confirm
-        tested = self._ns[rest.TESTED]  # the deviations tested together (rest.py)
-        hit = self._update(t, tested, tested, tested, 0, self._par_rest, self._cfg_rest,
-                           self._rows, self._active, self._sc)  # fmt: skip
+        hit = self._update(t, tau, tau, tau, 0, self._par_rest, self._cfg_rest, self._rows,
+                           self._active, self._sc)  # fmt: skip
         if hit and rest.rest_after(t, tau, self._rcfg, self._baseline, rs, self._ns,
                                    self._active, self._sc, self._rows):  # fmt: skip
             hit = 0

@@ -16,12 +16,9 @@ motion, and :func:`rest_after` ends an event at rest once the push is released. 
   low-pass with time constant ``follow``, each step limited to rest_high x dt /
   ``drift_time``: a drift slower than one threshold per ``drift_time`` is followed, a push
   rising faster is not); while some joint is past rest_high, and during a contact, b is
-  held. The joints are tested together: every deviation is scaled by
-  ||x|| / max_i |x_i| (x = (tau_ext - b) / rest_high), so a push that loads several joints
-  enters when the norm of their margins reaches 1, and the margins' ratios, which isolate
-  the link, are kept. A contact ends when every joint is back under rest_low (the
-  baseline's level), or when ||x|| falls below ``release`` x its peak in the event (the
-  push let go and friction holds the rest): the detector returns to settling and the level
+  held. A contact ends when every joint is back under rest_low (the baseline's level), or
+  when the deviation's norm ||(tau_ext - b) / rest_high|| falls below ``release`` x its
+  peak in the event (the push let go and friction holds the rest): the detector returns to settling and the level
   friction holds becomes the new baseline once flat. For ``settle`` s after a release,
   while the arm stays still, the envelope is not tested either (the release's own
   transient is not a new contact).
@@ -64,10 +61,9 @@ ARMED, HAS_B, NOT_FLAT, PEAK, LAST, APPLIED, RELEASED = range(7)
 N_REST_STATE = 7
 #: rows of the per-joint state ``ns`` (N_NOISE_ROWS, n): the residual through one and two
 #: low-passes of time constant NOISE_LEVEL (N m), the variance of its deviation from their
-#: trend-following level (N m^2), the thresholds in force, high and low (N m), and the
-#: residual the per-joint rule tests (N m)
-LEVEL1, LEVEL2, VAR, HIGH, LOW, TESTED = range(6)
-N_NOISE_ROWS = 6
+#: trend-following level (N m^2), and the thresholds in force, high and low (N m)
+LEVEL1, LEVEL2, VAR, HIGH, LOW = range(5)
+N_NOISE_ROWS = 5
 #: s, the time constant of the level the noise at rest is measured about (the learning's
 #: +-0.1 s local trend), and the memory of the measured variance
 NOISE_LEVEL = 0.1
@@ -176,22 +172,7 @@ def rest_before(t, tau, dq, rpar, rcfg, b, rs, ns, contact):  # pragma: no cover
             high = max(rpar[0, i], margin * math.sqrt(ns[VAR, i]))
             ns[LOW, i] = high * (rpar[1, i] / rpar[0, i])
             ns[HIGH, i] = high
-    if rs[ARMED] == 0.0:
-        return 0
-    # the joints tested together: every deviation scaled by ||x|| / max |x_i|, x the
-    # deviations over the thresholds in force, so a push loading several joints enters
-    # when the norm of their margins reaches 1 (and the margins' ratios, which isolate the
-    # link, are kept)
-    m2 = 0.0
-    mx = 0.0
-    for i in range(n):
-        x = abs(tau[i] - b[i]) / ns[HIGH, i]
-        m2 += x * x
-        mx = max(mx, x)
-    f = math.sqrt(m2) / mx if mx > 0.0 else 1.0
-    for i in range(n):
-        ns[TESTED, i] = b[i] + f * (tau[i] - b[i])
-    return 1
+    return 1 if rs[ARMED] != 0.0 else 0
 
 
 @_jit(numba.types.int64(_f8, _in1, _in1, _out1, _out1, _out2, _bool1, _out1, _out2))
