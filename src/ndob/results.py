@@ -167,6 +167,27 @@ class ObserverRun:
         """
         import pandas as pd
 
+        return pd.DataFrame(self.columns(tau_ext=tau_ext, velocity=velocity))
+
+    def columns(self, *, tau_ext: bool = True, velocity: bool | None = None) -> dict:
+        """The columns of :meth:`to_frame` as numpy arrays, without pandas.
+
+        Parameters
+        ----------
+        tau_ext : bool
+            Include the ``tau_ext1..n`` columns.
+        velocity : bool, optional
+            Include the ``v1..n`` columns (default: for the proposed observer only).
+
+        Returns
+        -------
+        dict of str to ndarray (N,)
+            The columns of :meth:`to_frame`, in its order.
+
+        Raises
+        ------
+        None
+        """
         n = self.n
         cols: dict[str, np.ndarray] = {"t": self.t}
         cols.update({c: self.tau_d[:, i] for i, c in enumerate(log_columns(n, "tau_d"))})
@@ -180,7 +201,7 @@ class ObserverRun:
             cols["cond"] = self.cond
         if self.segment is not None:
             cols["segment"] = self.segment
-        return pd.DataFrame(cols)
+        return cols
 
     def write(self, path: str | os.PathLike[str]) -> Path:
         """Write :meth:`to_frame` as CSV or Parquet (by extension), atomically.
@@ -195,7 +216,7 @@ class ObserverRun:
         pathlib.Path
             The path written.
         """
-        return write_log(self.to_frame(), path)
+        return write_log(self.columns(), path)
 
     def summary(self) -> dict[str, Any]:
         """Plain numbers for printing or JSON.

@@ -68,10 +68,10 @@ def write_run(res, extra: dict, path) -> None:
     """
     from ..io.logs import write_log
 
-    frame = res.to_frame()
+    table = res.columns()  # written without pandas
     for name, values in extra.pop("columns", {}).items():
-        frame[name] = values
-    write_log(frame, path)
+        table[name] = values
+    write_log(table, path)
 
 
 def add_contact_arguments(p: argparse.ArgumentParser) -> None:
@@ -185,7 +185,7 @@ def apply_contact_options(args: argparse.Namespace, res, log_frame, model):
         The parsed replay arguments.
     res : ndob.ObserverRun
         The replay's run.
-    log_frame : pandas.DataFrame
+    log_frame : pandas.DataFrame or ndob.io.tables.Columns
         The log as read (t, q1..qn, ...), for the joint positions of the run's rows.
     model : RobotModel
         The replay's model.
@@ -261,11 +261,16 @@ def apply_contact_options(args: argparse.Namespace, res, log_frame, model):
 
 
 def _joint_q(res, log_frame, n: int) -> np.ndarray:
-    t_log = log_frame["t"].to_numpy(dtype=float)
+    t_log = np.asarray(log_frame["t"], dtype=float)
     rows = np.minimum(np.searchsorted(t_log, res.t), len(t_log) - 1)
     if not np.array_equal(t_log[rows], res.t):
         raise InputError("the replay's rows could not be matched to the log's")
-    return log_frame[[f"q{i + 1}" for i in range(n)]].to_numpy(dtype=float)[rows]
+    return _log_q(log_frame, n)[rows]
+
+
+def _log_q(log_frame, n: int) -> np.ndarray:
+    """q1..qn of the log (a DataFrame or numpy columns), (N, n)."""
+    return np.column_stack([np.asarray(log_frame[f"q{i + 1}"], dtype=float) for i in range(n)])
 
 
 def _event_rows(t: np.ndarray, e) -> slice:
@@ -405,12 +410,12 @@ def _resolve_force(args: argparse.Namespace, res, log_frame, model, noise):
     floor when ``noise`` is given."""
     from ..contact import DEFAULT_COND_MAX, Contact, contact_forces
 
-    t_log = log_frame["t"].to_numpy(dtype=float)
+    t_log = np.asarray(log_frame["t"], dtype=float)
     rows = np.searchsorted(t_log, res.t)
     rows = np.minimum(rows, len(t_log) - 1)
     if not np.array_equal(t_log[rows], res.t):
         raise InputError("--tare: the replay's rows could not be matched to the log's")
-    q = log_frame[[f"q{i + 1}" for i in range(res.n)]].to_numpy(dtype=float)[rows]
+    q = _log_q(log_frame, res.n)[rows]
     cond_max = DEFAULT_COND_MAX if args.cond_max is None else args.cond_max
     axes = args.expressed_in or "world"
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):

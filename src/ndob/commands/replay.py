@@ -197,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     extra: dict = {}
     if not streamed:
-        res, extra = apply_contact_options(args, res, done.rows.loaded.frame, model)
+        res, extra = apply_contact_options(args, res, done.rows.loaded.table, model)
     for note in res.notes:
         print(f"ndob replay: note: {note}", file=sys.stderr)
     if not streamed:

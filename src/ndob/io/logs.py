@@ -30,7 +30,7 @@ import numpy as np
 from ..errors import InputError, LogFormatError, MissingDependencyError, ShapeError
 from .formats import csv_compression, log_format
 from .schema import read_mapped
-from .tables import read_table, write_table
+from .tables import Columns, arrow_table, read_table, write_table
 
 __all__ = [
     "LogData",
@@ -202,15 +202,17 @@ def read_log(
 
 
 def write_log(frame, path: str | os.PathLike[str]) -> Path:
-    """Write a DataFrame as CSV or Parquet (by extension), atomically.
+    """Write a table as CSV or Parquet (by extension), atomically.
 
     CSV keeps every float exactly (shortest round-trip representation), so a log written
     and read back gives bit-identical arrays in both formats.
 
     Parameters
     ----------
-    frame : pandas.DataFrame
-        The table to write (e.g. a canonical log or :meth:`ndob.ObserverRun.to_frame`).
+    frame : pandas.DataFrame or mapping
+        The table to write (e.g. a canonical log or :meth:`ndob.ObserverRun.to_frame`), or
+        a mapping of column names to 1-D arrays (e.g. :meth:`ndob.ObserverRun.columns`),
+        written without pandas.
     path : str or path
         The output, ``.csv`` (optionally ``.gz``, ``.bz2``, ``.xz``, ``.zst``) or
         ``.parquet``; written to a temporary file and renamed, never half-written.
@@ -232,6 +234,10 @@ def write_log(frame, path: str | os.PathLike[str]) -> Path:
     with atomic_path(p) as tmp:
         if fmt == "csv":
             write_table(frame, tmp, csv_compression(p))
+        elif isinstance(frame, Mapping):
+            import pyarrow.parquet as pq
+
+            pq.write_table(arrow_table(frame), tmp)
         else:
             frame.to_parquet(tmp, index=False)
     return p
@@ -428,6 +434,8 @@ def log_frame(frame):
     InputError
         For anything that is not a table.
     """
+    if isinstance(frame, Columns):  # read without pandas (distinct string names)
+        return frame
     if isinstance(frame, Mapping):
         import pandas as pd
 

@@ -27,6 +27,7 @@ import io
 import lzma
 import os
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -35,10 +36,13 @@ from ..errors import LogFormatError
 from .formats import csv_compression, log_format
 
 __all__ = [
+    "arrow_table",
+    "Columns",
     "LogNoteWarning",
     "csv_layout",
     "detect_separator",
     "note",
+    "read_columns",
     "read_table",
     "time_to_seconds",
     "write_table",
@@ -119,29 +123,45 @@ def read_table(
     """Read a CSV or Parquet file into a pandas DataFrame with the checks listed in the
     module docstring. Without a header, columns are named ``"0", "1", ...`` (their
     zero-based positions)."""
-    p = Path(path)
-    fmt = log_format(p)
-    try:
-        if fmt == "parquet":
-            frame, names = _read_parquet(p)
-        else:
-            frame, names = _read_csv(p, header, notes)
-    except LogFormatError:
-        raise
-    except (ValueError, OSError, UnicodeDecodeError, EOFError) as exc:
-        raise LogFormatError(f"{os.fspath(path)!r}: could not read the {fmt} file: {exc}") from exc
-    except Exception as exc:  # pandas/pyarrow parser errors have no common base class
-        if type(exc).__module__.split(".")[0] in {"pandas", "pyarrow"}:
-            raise LogFormatError(
-                f"{os.fspath(path)!r}: could not read the {fmt} file: {exc}"
-            ) from exc
-        raise
-    dup = sorted({c for c in names if names.count(c) > 1})
-    if dup:
-        raise LogFormatError(
-            f"{os.fspath(path)!r}: duplicate column names {dup} (each column name must appear "
-            "once; which one holds the data is ambiguous)"
-        )
+    table, _ = _read(Path(path), header, notes)
+    return _frame_of(table, path, notes)
+
+
+def read_columns(
+    path: str | os.PathLike[str], *, header: bool = True, notes: list[str] | None = None
+):
+    """:func:`read_table` without pandas where it is not needed: the columns as numpy arrays.
+
+    Parameters
+    ----------
+    path : str or path
+        A CSV (optionally compressed, as :func:`read_table`) or Parquet file.
+    header : bool
+        Whether a CSV file has a header line.
+    notes : list of str, optional
+        Collects what the reader changed or noticed (as :func:`read_table`).
+
+    Returns
+    -------
+    Columns or pandas.DataFrame
+        The columns, or the DataFrame of :func:`read_table` where the file needs pandas (a
+        compression pyarrow lacks; a column of another type than numbers, booleans or
+        text, e.g. a datetime ``t``, converted there; a Parquet file with a pandas index).
+
+    Raises
+    ------
+    LogFormatError
+        As :func:`read_table`.
+    """
+    table, names = _read(Path(path), header, notes)
+    if not hasattr(table, "schema") or not _plain_columns(table):
+        return _frame_of(table, path, notes)
+    return Columns(names, [_column_array(c) for c in table.columns])
+
+
+def _frame_of(table, path, notes: list[str] | None):
+    """The DataFrame of what :func:`_read` gave, its datetime ``t`` converted to seconds."""
+    frame = table.to_pandas() if hasattr(table, "schema") else table
     if "t" in frame.columns:
         t, message = time_to_seconds(frame["t"])
         if message:
@@ -150,14 +170,189 @@ def read_table(
     return frame
 
 
+def _read(p: Path, header: bool, notes: list[str] | None):
+    """(a pyarrow Table, or a DataFrame from the pandas fallback; the column names), with
+    the errors of :func:`read_table`."""
+    fmt = log_format(p)
+    try:
+        if fmt == "parquet":
+            table, names = _read_parquet(p)
+        else:
+            table, names = _read_csv(p, header, notes)
+    except LogFormatError:
+        raise
+    except (ValueError, OSError, UnicodeDecodeError, EOFError) as exc:
+        raise LogFormatError(f"{os.fspath(p)!r}: could not read the {fmt} file: {exc}") from exc
+    except Exception as exc:  # pandas/pyarrow parser errors have no common base class
+        if type(exc).__module__.split(".")[0] in {"pandas", "pyarrow"}:
+            raise LogFormatError(f"{os.fspath(p)!r}: could not read the {fmt} file: {exc}") from exc
+        raise
+    dup = sorted({c for c in names if names.count(c) > 1})
+    if dup:
+        raise LogFormatError(
+            f"{os.fspath(p)!r}: duplicate column names {dup} (each column name must appear "
+            "once; which one holds the data is ambiguous)"
+        )
+    return table, names
+
+
+def _plain_columns(table) -> bool:
+    """Whether every column of a pyarrow Table is numbers (or booleans without missing
+    cells), which numpy holds as pandas would, and a Parquet file's pandas metadata names
+    no stored index."""
+    meta = table.schema.metadata or {}
+    if b"pandas" in meta:
+        import json
+
+        index = json.loads(meta[b"pandas"]).get("index_columns", [])
+        if any(not isinstance(c, dict) for c in index):
+            return False
+    for col in table.columns:
+        if _NUMPY.get(str(col.type)) is None:
+            if str(col.type) != "bool" or col.null_count:
+                return False
+    return True
+
+
+#: numpy dtypes of the pyarrow types read or written through their buffers
+_NUMPY = {
+    **{f"int{b}": f"int{b}" for b in (8, 16, 32, 64)},
+    **{f"uint{b}": f"uint{b}" for b in (8, 16, 32, 64)},
+    "float": "float32",
+    "double": "float64",
+}
+
+
+def _column_array(col) -> np.ndarray:
+    """A pyarrow column of numbers or booleans (see :func:`_plain_columns`) as a writable
+    numpy array, missing numbers as NaN (as pandas reads them).
+
+    Read from the Arrow buffers: pyarrow's own ``to_numpy`` imports pandas (~0.3 s)."""
+    parts = []
+    for chunk in col.chunks:
+        validity, data = chunk.buffers()[:2]
+        k, off = len(chunk), chunk.offset
+        if str(chunk.type) == "bool":
+            bits = np.unpackbits(np.frombuffer(data, np.uint8), bitorder="little")
+            parts.append(bits[off : off + k].astype(bool))
+            continue
+        a = np.frombuffer(data, _NUMPY[str(chunk.type)], count=off + k)[off:]
+        if chunk.null_count:
+            bits = np.unpackbits(np.frombuffer(validity, np.uint8), bitorder="little")
+            a = np.where(bits[off : off + k].astype(bool), a, np.nan)
+        parts.append(a)
+    if not parts:
+        return np.zeros(0)
+    if any(p.dtype.kind == "f" for p in parts) and any(p.dtype.kind != "f" for p in parts):
+        parts = [p.astype(float) for p in parts]  # some chunks had missing integers
+    out = np.concatenate(parts) if len(parts) > 1 else parts[0]
+    return out if out.flags.writeable else out.copy()
+
+
+def _arrow_array(values):
+    """A 1-D numpy array of numbers or booleans as a pyarrow Array, NaN as a missing value
+    (as pandas writes it), through its buffers (``pyarrow.array`` imports pandas); None for
+    other arrays."""
+    import pyarrow as pa
+
+    a = np.ascontiguousarray(values)
+    if a.ndim != 1:
+        return None
+    if a.dtype == bool:
+        data = pa.py_buffer(np.packbits(a, bitorder="little"))
+        return pa.Array.from_buffers(pa.bool_(), len(a), [None, data])
+    kind = {v: k for k, v in _NUMPY.items()}.get(a.dtype.name)
+    if kind is None or a.dtype.byteorder == ">":
+        return None
+    valid = None
+    if a.dtype.kind == "f":
+        missing = np.isnan(a)
+        if missing.any():
+            valid = pa.py_buffer(np.packbits(~missing, bitorder="little"))
+    return pa.Array.from_buffers(pa.type_for_alias(kind), len(a), [valid, pa.py_buffer(a)])
+
+
+class Columns:
+    """A table read without pandas: named 1-D numpy arrays of one length.
+
+    Enough of a DataFrame for the log checks (``columns``, ``table[name]``, ``len``);
+    :meth:`to_frame` gives the pandas DataFrame where one is asked for.
+
+    Parameters
+    ----------
+    names : list of str
+        The column names, distinct, in the file's order.
+    arrays : list of ndarray
+        One array per name, all of one length.
+
+    Raises
+    ------
+    ValueError
+        For names and arrays that do not match.
+    """
+
+    def __init__(self, names: list[str], arrays: list[np.ndarray]) -> None:
+        if len(names) != len(arrays) or len({len(a) for a in arrays}) > 1:
+            raise ValueError("Columns: expected one array per name, all of one length")
+        self._cols = dict(zip([str(c) for c in names], arrays, strict=True))
+        self._rows = len(arrays[0]) if arrays else 0
+
+    @property
+    def columns(self) -> list[str]:
+        """The column names."""
+        return list(self._cols)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self._cols[name]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._cols
+
+    def __len__(self) -> int:
+        return self._rows
+
+    def take(self, keep: np.ndarray) -> Columns:
+        """The rows where the boolean mask ``keep`` is True.
+
+        Parameters
+        ----------
+        keep : (N,) bool array
+
+        Returns
+        -------
+        Columns
+            New arrays.
+
+        Raises
+        ------
+        None
+        """
+        return Columns(self.columns, [a[keep] for a in self._cols.values()])
+
+    def to_frame(self):
+        """The table as a pandas DataFrame (index 0..N-1), as :func:`read_table` gives it.
+
+        Returns
+        -------
+        pandas.DataFrame
+
+        Raises
+        ------
+        None
+        """
+        import pandas as pd
+
+        return pd.DataFrame(self._cols)
+
+
 def _read_parquet(p: Path):
     import pyarrow.parquet as pq
 
-    table = pq.read_table(p)
+    # ParquetFile, not pq.read_table: that goes through pyarrow.dataset, which imports pandas
+    with pq.ParquetFile(p) as fh:
+        table = fh.read()
     names = [str(c) for c in table.column_names]
-    if len(set(names)) != len(names):
-        return None, names
-    return table.to_pandas(), names
+    return table, names
 
 
 def _read_csv(p: Path, header: bool, notes: list[str] | None):
@@ -208,9 +403,7 @@ def _csv_pyarrow(p: Path, header: bool, sep: str, names: list[str]):
     convert_opts = pacsv.ConvertOptions(strings_can_be_null=False)
     with pa.input_stream(str(p), compression=codec) as stream:
         table = pacsv.read_csv(stream, read_opts, parse_opts, convert_opts)
-    if len(set(names)) != len(names):
-        return table  # refused by the caller before any conversion
-    return table.to_pandas()
+    return table
 
 
 def _csv_pandas(p: Path, header: bool, sep: str, names: list[str]):
@@ -259,18 +452,19 @@ def _datetime_ns(values) -> np.ndarray:
 def write_table(frame, path: Path, compression: str | None) -> None:
     """Write ``frame`` as CSV at ``path`` (a temporary file of :func:`atomic_path`): pyarrow's
     writer for plain and gzip files (shortest round-trip floats, a plain header line),
-    pandas otherwise."""
+    pandas otherwise. ``frame``: a DataFrame, or a mapping of column names to 1-D arrays
+    (written without pandas)."""
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
-    names = [str(c) for c in frame.columns]
+    names = [str(c) for c in (frame if isinstance(frame, Mapping) else frame.columns)]
     if compression not in (None, "gzip") or len(set(names)) != len(names):
-        frame.to_csv(path, index=False, compression=compression)
+        _pandas_frame(frame).to_csv(path, index=False, compression=compression)
         return
     try:
-        table = pa.Table.from_pandas(frame, preserve_index=False)
+        table = arrow_table(frame)
     except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed-type object columns
-        frame.to_csv(path, index=False, compression=compression)
+        _pandas_frame(frame).to_csv(path, index=False, compression=compression)
         return
     head = io.StringIO()
     csv.writer(head, lineterminator="\n").writerow(names)
@@ -278,3 +472,38 @@ def write_table(frame, path: Path, compression: str | None) -> None:
     with pa.output_stream(str(path), compression=compression) as out:
         out.write(head.getvalue().encode("utf-8"))
         pacsv.write_csv(table, out, opts)
+
+
+def arrow_table(frame):
+    """A pyarrow Table of a DataFrame (without its index) or of a mapping of column names
+    to 1-D arrays (no pandas involved).
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame or mapping
+
+    Returns
+    -------
+    pyarrow.Table
+
+    Raises
+    ------
+    pyarrow.ArrowInvalid, pyarrow.ArrowTypeError
+        For columns pyarrow cannot type (mixed-type object columns).
+    """
+    import pyarrow as pa
+
+    if isinstance(frame, Mapping):
+        # from_pandas: NaN is written as a missing value, as pandas writes it
+        return pa.table(
+            {str(k): pa.array(np.asarray(v), from_pandas=True) for k, v in frame.items()}
+        )
+    return pa.Table.from_pandas(frame, preserve_index=False)
+
+
+def _pandas_frame(frame):
+    if isinstance(frame, Mapping):
+        import pandas as pd
+
+        return pd.DataFrame(dict(frame))
+    return frame

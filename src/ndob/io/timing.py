@@ -31,7 +31,7 @@ import numpy as np
 from .._gaps import GAP_FACTOR
 from ..errors import InputError, ShapeError
 from .logs import LogData
-from .tables import note
+from .tables import Columns, note
 
 __all__ = [
     "ChunkedTiming",
@@ -306,9 +306,14 @@ def _frame_arrays(frame):
 
     def block(prefix: str):
         cols = [f"{prefix}{i}" for i in range(1, n + 1)]
-        return frame[cols].to_numpy(dtype=float) if all(c in names for c in cols) else None
+        if not all(c in names for c in cols):
+            return None
+        if isinstance(frame, Columns):
+            return np.column_stack([np.asarray(frame[c], dtype=float) for c in cols])
+        return frame[cols].to_numpy(dtype=float)
 
-    return frame, frame["t"].to_numpy(dtype=float), block("q"), block("dq"), block("tau")
+    t = np.asarray(frame["t"], dtype=float)
+    return frame, t, block("q"), block("dq"), block("tau")
 
 
 def drop_repeated_rows(frame, *, stale: bool = True, notes: list[str] | None = None):
@@ -321,7 +326,7 @@ def drop_repeated_rows(frame, *, stale: bool = True, notes: list[str] | None = N
 
     Parameters
     ----------
-    frame : pandas.DataFrame or mapping
+    frame : pandas.DataFrame, Columns or mapping
         Columns ``t`` (s), ``q1..qn`` (rad), optional ``dq1..dqn`` (rad/s) and ``tau1..taun``
         (N m); other columns are kept.
     stale : bool
@@ -331,8 +336,8 @@ def drop_repeated_rows(frame, *, stale: bool = True, notes: list[str] | None = N
 
     Returns
     -------
-    pandas.DataFrame
-        The kept rows, re-indexed from 0.
+    pandas.DataFrame or Columns
+        The kept rows, re-indexed from 0 (a :class:`ndob.io.tables.Columns` for one).
 
     Raises
     ------
@@ -349,6 +354,8 @@ def drop_repeated_rows(frame, *, stale: bool = True, notes: list[str] | None = N
         back = out_of_order_note(t)
         if back:
             note(back, notes)
+    if isinstance(frame, Columns):
+        return frame.take(~drop) if drop.any() else frame
     return frame.loc[~drop].reset_index(drop=True)
 
 

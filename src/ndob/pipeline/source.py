@@ -25,6 +25,7 @@ import os
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -32,8 +33,8 @@ import numpy as np
 
 from ..errors import InputError, LogFormatError
 from ..io.checks import check_joint_range
-from ..io.logs import LogData, log_arrays
-from ..io.tables import LogNoteWarning
+from ..io.logs import LogData, check_log_path, log_arrays
+from ..io.tables import Columns, LogNoteWarning, read_columns
 from ..io.timing import (
     ChunkedTiming,
     TimingReport,
@@ -56,29 +57,49 @@ class LoadedLog:
 
     Parameters
     ----------
-    frame : pandas.DataFrame
-        The canonical frame (t, q1..qn, dq1..dqn when logged, tau1..taun; SI units, the
+    table : pandas.DataFrame or ndob.io.tables.Columns
+        The canonical table (t, q1..qn, dq1..dqn when logged, tau1..taun; SI units, the
         torque held over each step), or the table as written when no mapping was asked for
-        (its extra columns kept).
+        (its extra columns kept). A CSV/Parquet file read as written is held as numpy
+        columns (no pandas); :attr:`frame` is the DataFrame either way.
     notes : tuple of str
         What was done to the log (units, repeated rows dropped, resampling).
     data : LogData
-        The checked arrays of ``frame`` (dq when logged or needed).
+        The checked arrays of ``table`` (dq when logged or needed).
 
     Raises
     ------
     None
     """
 
-    frame: Any
+    table: Any
     notes: tuple[str, ...]
     data: LogData
+
+    @cached_property
+    def frame(self):
+        """The table as a pandas DataFrame (built on first use from numpy columns).
+
+        Returns
+        -------
+        pandas.DataFrame
+
+        Raises
+        ------
+        None
+        """
+        return _as_frame(self.table)
 
     @property
     def timing(self) -> TimingReport:
         """The timing report of the rows (:func:`ndob.io.timing_report`)."""
         d = self.data
         return timing_report(d.t, d.q, d.dq, tau=d.tau)
+
+
+def _as_frame(table):
+    """A DataFrame of a table read as numpy columns (other tables as they are)."""
+    return table.to_frame() if isinstance(table, Columns) else table
 
 
 class LogSource:
@@ -153,23 +174,24 @@ class LogSource:
                 if opts.mapped:
                     frame = read_log(self.path, opts.columns, n=self.n, notes=notes,
                                      **opts.table_options)  # fmt: skip
-                else:
-                    frame = read_log(self.path, notes=notes)
+                else:  # numpy columns: no pandas on the replay path
+                    frame = read_columns(check_log_path(self.path, for_writing=False),
+                                         notes=notes)  # fmt: skip
             else:
                 frame = self._mapped_frame(notes)
             if self.model is not None:
                 _check_range_as_read(frame, self.model)  # rows counted as read, before drops
             frame, data = self._cleaned(frame, notes)
             if opts.torque != "held":
-                frame = to_held(frame, opts.torque)
+                frame = to_held(_as_frame(frame), opts.torque)
                 data = self._checked(frame)
             if opts.resample is not None:
-                frame = resample(frame, opts.resample, torque="held", notes=notes)
+                frame = resample(_as_frame(frame), opts.resample, torque="held", notes=notes)
                 data = self._checked(frame)
         hint = _time_unit_hint(data.t, opts.time_unit)
         if hint:
             notes.append(hint)
-        return LoadedLog(frame=frame, notes=tuple(notes), data=data)
+        return LoadedLog(table=frame, notes=tuple(notes), data=data)
 
     def _mapped_frame(self, notes: list[str]):
         from ..io.logs import log_frame
@@ -485,8 +507,8 @@ def _check_range_as_read(frame, model: Any) -> None:
     if "t" not in frame.columns or not all(c in frame.columns for c in cols):
         return  # replay names what is missing
     try:
-        q = frame[cols].to_numpy(dtype=float)
-        t = frame["t"].to_numpy(dtype=float)
+        q = np.column_stack([np.asarray(frame[c], dtype=float) for c in cols])
+        t = np.asarray(frame["t"], dtype=float)
     except (TypeError, ValueError):
         return  # not numbers: the log checks say which cell
     with np.errstate(invalid="ignore"):
