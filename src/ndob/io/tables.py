@@ -494,10 +494,11 @@ def arrow_table(frame):
     import pyarrow as pa
 
     if isinstance(frame, Mapping):
-        # from_pandas: NaN is written as a missing value, as pandas writes it
-        return pa.table(
-            {str(k): pa.array(np.asarray(v), from_pandas=True) for k, v in frame.items()}
-        )
+        arrays = {str(k): _arrow_array(v) for k, v in frame.items()}
+        for k, v in frame.items():  # NaN is written as a missing value, as pandas writes it
+            if arrays[str(k)] is None:
+                arrays[str(k)] = pa.array(np.asarray(v), from_pandas=True)
+        return pa.Table.from_arrays(list(arrays.values()), names=list(arrays))
     return pa.Table.from_pandas(frame, preserve_index=False)
 
 
