@@ -286,10 +286,11 @@ laps, c0 = [], [time.process_time()]
 def lap(name):
     c = time.process_time(); laps.append((name, c - c0[0])); c0[0] = c
 import ndob, ndob.cli; lap("import ndob and its CLI")
-import pandas, pyarrow.csv; lap("import pandas, pyarrow")
+import pyarrow.csv; lap("import pyarrow (no pandas)")
 ndob.cli.build_parser("replay"); lap("the replay command's parser")
 from ndob.pipeline import LogOptions, LogSource, ObserverSpec
 from ndob.pipeline.engine import contact_series
+from ndob.commands.contact_options import write_run
 log, out, y, a_v = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
 model = ndob.load_model("panda"); lap("load the model (Pinocchio)")
 rows = LogSource(log, LogOptions(), n=model.n, model=model, observer="proposed").whole()
@@ -302,7 +303,9 @@ from ndob.kernels import ndob_scan, velocity_filter_scan; lap("load the observer
 run = obs.run(d.t, d.q, d.tau); lap("observer (its batch form)")
 f = contact_series(model, d.q, run.tau_ext, 1e3, 2048, False, None, "world"); lap("contact force")
 import dataclasses
-dataclasses.replace(run, force=f.values, cond=f.cond).write(out); lap("write the estimates")
+write_run(dataclasses.replace(run, force=f.values, cond=f.cond), {}, out)
+lap("write the estimates")
+laps.append(("(pandas imported)", float("pandas" in sys.modules)))
 print(repr(laps))
 """
 
@@ -327,11 +330,13 @@ def phases(duration: float, rate: float) -> int:
         subprocess.run(cmd, check=True, capture_output=True, env=env)  # warm caches
         r = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
     laps = ast.literal_eval(r.stdout.strip().splitlines()[-1])
+    pandas = laps.pop()[1]
     total = sum(v for _, v in laps)
     print(f"ndob replay's phases, panda, {len(log)} rows, CSV in and out (CPU time, one process):")
     for name, v in laps:
         print(f"  {name:34s} {v:6.3f} s  {100 * v / total:5.1f} %")
     print(f"  {'total':34s} {total:6.3f} s  ({len(log) / total:,.0f} rows/s)")
+    print(f"  pandas imported: {'yes' if pandas else 'no'}")
     return 0
 
 

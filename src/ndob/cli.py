@@ -47,6 +47,16 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     ImportError
         A subcommand's module fails to import (a missing module of its own is skipped).
     """
+    parser = _top_parser()
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMANDS if only not in COMMANDS else (only,):
+        module = optional_module(f"ndob.commands.{name}")
+        if module is not None:
+            module.register(sub)
+    return parser
+
+
+def _top_parser() -> argparse.ArgumentParser:
     from . import __version__
 
     parser = _Parser(
@@ -55,11 +65,6 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         "for robot arms with joint encoders only.",
     )
     parser.add_argument("--version", action="version", version=f"ndob {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in COMMANDS if only not in COMMANDS else (only,):
-        module = optional_module(f"ndob.commands.{name}")
-        if module is not None:
-            module.register(sub)
     return parser
 
 
@@ -85,9 +90,76 @@ def _sigterm_as_exception():
         signal.signal(signal.SIGTERM, previous)
 
 
+def summary_parser() -> argparse.ArgumentParser:
+    """The ``ndob`` parser for a command line without a command (``ndob``, ``ndob --help``,
+    ``ndob --version``, a misspelt command): every command by name and one-line help,
+    read from its module's source, so that no command is imported.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        A parser whose subcommands print their help line only (a command whose help
+        cannot be read from its source is imported and registered as by
+        :func:`build_parser`).
+
+    Raises
+    ------
+    ImportError
+        A subcommand's module fails to import (only where its help had to be imported).
+    """
+    parser = _top_parser()
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMANDS:
+        help_text = _command_help(name)
+        if help_text is not None:
+            sub.add_parser(name, help=help_text)
+            continue
+        module = optional_module(f"ndob.commands.{name}")
+        if module is not None:
+            module.register(sub)
+    return parser
+
+
+def _command_help(name: str) -> str | None:
+    """The literal ``help=`` of ``sub.add_parser(name, ...)`` in ``ndob.commands.<name>``'s
+    source (None where there is none: the caller imports the module)."""
+    import ast
+    import importlib.util
+
+    try:
+        spec = importlib.util.find_spec(f"ndob.commands.{name}")
+        with open(spec.origin, encoding="utf-8") as fh:  # type: ignore[union-attr]
+            tree = ast.parse(fh.read())
+    except (ImportError, AttributeError, TypeError, OSError, SyntaxError, ValueError):
+        return None
+    for node in ast.walk(tree):
+        if (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Attribute)
+            and node.func.attr == "add_parser"
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+            and node.args[0].value == name
+        ):
+            for kw in node.keywords:
+                if kw.arg == "help":
+                    try:
+                        value = ast.literal_eval(kw.value)
+                    except ValueError:
+                        return None
+                    return value if isinstance(value, str) else None
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser(argv[0] if argv else None)
+    command = next((a for a in argv if not a.startswith("-")), None)
+    if command in COMMANDS and argv and argv[0] == command:
+        parser = build_parser(command)  # that command only
+    elif not argv or (argv[0].startswith("-") and command is None) or command not in COMMANDS:
+        parser = summary_parser()  # no command: no command imported
+    else:
+        parser = build_parser()
     args = parser.parse_args(argv)
     with _sigterm_as_exception():
         return _run(args)
