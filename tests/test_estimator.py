@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -256,11 +258,15 @@ def test_step_tick_batch_and_the_old_update_agree(panda, scara, which, kind, mod
     np.testing.assert_allclose(tau_d, old, rtol=0, atol=1e-10 * scale)
     rows = np.concatenate([tau, tau[-1:]])
     batch = make().run(t, q, rows, dq, method="batch", chunk=97)
-    # the batch form runs the step's compiled arithmetic on the same model terms: the same
-    # numbers, bit for bit
-    np.testing.assert_array_equal(batch.tau_d, tau_d)
-    np.testing.assert_array_equal(batch.velocity, [s.velocity for s in steps])
-    np.testing.assert_array_equal(batch.tau_ext, [s.tau_ext for s in steps])
+    # the momentum observers' batch form runs the step's compiled arithmetic on the same
+    # model terms: the same numbers, bit for bit; the NDOBs' runs it in numpy (eigh of the
+    # stack, a blocked scan): the same numbers to 1e-12 of the estimate's size
+    same = np.testing.assert_array_equal
+    if kind in ("proposed", "mohammadi"):
+        same = functools.partial(np.testing.assert_allclose, rtol=0, atol=1e-12 * scale)
+    same(batch.tau_d, tau_d)
+    same(batch.velocity, [s.velocity for s in steps])
+    same(batch.tau_ext, [s.tau_ext for s in steps])
     # the observer driven by the Estimator reports the Estimator's state
     np.testing.assert_array_equal(est.observer.last.tau_d, ticks[-1].tau_d)
 

@@ -852,10 +852,11 @@ class NdobStep(_RowState):
 
     def _run_batch(self, t, q, tau, dq, chunk):
         """The batch form: the model terms of a segment's steps at once (at the points the
-        step evaluates them), then the step's compiled arithmetic row by row
-        (:func:`ndob.kernels.velocity_filter_scan`, :func:`ndob.kernels.ndob_scan`)."""
-        from ..kernels import ndob_scan, velocity_filter_scan
-        from .batch import BatchDynamics
+        step evaluates them), then the step's arithmetic over the segment in numpy
+        (:func:`ndob.observers.batch.velocity_filter_rows`,
+        :func:`ndob.observers.batch.ndob_rows`: the numbers of the compiled step to
+        rounding, without numba's start-up, about 0.45 s of CPU in a fresh process)."""
+        from .batch import BatchDynamics, ndob_rows, velocity_filter_rows
 
         dyn = BatchDynamics(self.model)
         n, free = self.n, self.velocity_free
@@ -869,17 +870,17 @@ class NdobStep(_RowState):
             dtk = t[s:e] - t[s - 1 : e - 1]
             if free:
                 ek = np.exp(-a_v * dtk[:, None])
-                velocity_filter_scan(q[s - 1 : e], ek, (1.0 - ek) / dtk[:, None], vel[s - 1 : e])
+                velocity_filter_rows(q[s - 1 : e], ek, (1.0 - ek) / dtk[:, None], vel[s - 1 : e])
             qm = 0.5 * (q[s - 1 : e - 1] + q[s:e])
             vm = 0.5 * (vel[s - 1 : e - 1] + vel[s:e])
             m = dyn.mass(qm)
             h = dyn.bias(qm, vm)
             if self.modified:
                 h = h + dyn.friction(vm)
-            failed = ndob_scan(m, h, tau[s - 1 : e - 1], vel[s - 1 : e], dtk, isy, x[s - 1],
+            failed = ndob_rows(m, h, tau[s - 1 : e - 1], vel[s - 1 : e], dtk, isy, x[s - 1],
                                x[s:e])  # fmt: skip
             if failed >= 0:
-                raise_not_pd(m[failed // 8], qm[failed // 8], self.model.name)
+                raise_not_pd(m[failed], qm[failed], self.model.name)
         return x, vel
 
     def _finish_batch(self, q, tau_d, vel, dq) -> None:

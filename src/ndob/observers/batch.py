@@ -6,9 +6,12 @@ recorded log every input is known in advance, so the batch forms split the work 
 1. the model terms at every step's evaluation points at once (:class:`BatchDynamics`, by
    the model's batch evaluation: for Pinocchio models one call per sample through ``map``,
    no Python loop body; for other models a loop over the model's own methods);
-2. the observer's own update row by row in compiled code: the same arithmetic its step
-   runs (:func:`ndob.kernels.ndob_scan` and :func:`ndob.kernels.velocity_filter_scan`
-   for the NDOBs, :func:`ndob.kernels.momentum_scan` for the momentum observers).
+2. the observer's own update over the segment: for the NDOBs in numpy
+   (:func:`ndob_rows`, :func:`velocity_filter_rows`: one eigendecomposition of the stack of
+   M's, then the linear recursion of the estimate as a blocked scan; the numbers of the
+   compiled step to rounding, without numba's start-up of ~0.45 s of CPU per process), for
+   the momentum observers row by row in compiled code, the arithmetic their step runs
+   (:func:`ndob.kernels.momentum_scan`).
 
 The batch forms work on segments of the log and carry the state from one to the next, so
 memory stays bounded for long logs; their numbers are those of stepping
@@ -28,7 +31,7 @@ from ..models.batch import (
     mass_batch,
 )
 
-__all__ = ["BatchDynamics"]
+__all__ = ["BatchDynamics", "ndob_rows", "velocity_filter_rows"]
 
 
 # --------------------------------------------------------------------------------------
@@ -138,3 +141,160 @@ class BatchDynamics:
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """The model's end-effector Jacobian at each sample, shape (K, m, n)."""
         return jacobian_batch(self.model, q)
+
+
+# --------------------------------------------------------------------------------------
+# The NDOB arithmetic over a segment, vectorized (numpy)
+# --------------------------------------------------------------------------------------
+
+
+def velocity_filter_rows(q: np.ndarray, e: np.ndarray, c: np.ndarray, v: np.ndarray) -> None:
+    """The proposed observer's velocity filter (20) over a segment, in numpy:
+    v[k + 1] = e[k] v[k] + c[k] (q[k + 1] - q[k]) (the recursion of the step's
+    :func:`ndob.kernels.ndob_midpoint`, to rounding).
+
+    Parameters
+    ----------
+    q : (K + 1, n) rad
+        The positions.
+    e, c : (K, n)
+        exp(-a_v dt_k) and (1 - e)/dt_k (1/s) per step.
+    v : (K + 1, n) rad/s
+        v[0] the velocity carried in; the rest is written.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    None
+    """
+    v[1:] = _diagonal_scan(e, c * (q[1:] - q[:-1]), v[0])
+
+
+def ndob_rows(
+    m: np.ndarray,
+    h: np.ndarray,
+    tau: np.ndarray,
+    v: np.ndarray,
+    dt: np.ndarray,
+    isy: np.ndarray,
+    x0: np.ndarray,
+    xs: np.ndarray,
+) -> int:
+    """The NDOB step's exact zero-order-hold blend over K steps, vectorized in numpy (the
+    arithmetic of :func:`ndob.kernels.ndob_scan`, to rounding, without compiled code).
+
+    Residual r_k = M_k (v_{k+1} - v_k)/dt_k + h_k - tau_k; with B_k = Y^-1/2 M_k Y^-1/2 =
+    U diag(mu) U^T (numpy's eigh of the stack, upper triangle as the step reads it) and
+    P_k = U diag(exp(-dt_k/mu)) U^T, the estimate in the coordinates z = Y^-1/2 x obeys
+    z_k = P_k z_{k-1} + (I - P_k) Y^-1/2 r_k (x_new = r + Phi (x - r), Phi = expm(-Y M^-1
+    dt), eq. 13-15), a linear recursion evaluated by :func:`_matrix_scan`.
+
+    Parameters
+    ----------
+    m : (K, n, n) kg m^2
+        M at the step midpoints.
+    h : (K, n) N m
+        The known bias there.
+    tau : (K, n) N m
+        The torque held over each step.
+    v : (K + 1, n) rad/s
+        The velocities at the samples (the first carried in).
+    dt : (K,) s
+        The steps.
+    isy : (n,)
+        Y^-1/2.
+    x0 : (n,) N m
+        The estimate carried in.
+    xs : (K, n) N m
+        The estimates (written); NaN from a step with a non-finite M on.
+
+    Returns
+    -------
+    int
+        -1, or the first step k whose M is not positive definite (nothing usable written).
+
+    Raises
+    ------
+    None
+    """
+    k_steps, n = h.shape
+    finite = np.isfinite(m).all(axis=(1, 2))
+    stop = k_steps if finite.all() else int(np.argmin(finite))
+    m = m[:stop]
+    b = m * isy[None, :, None] * isy[None, None, :]
+    mu, u = np.linalg.eigh(b, UPLO="U")
+    bad = np.flatnonzero(~(mu[:, 0] > 0.0))
+    if bad.size:
+        return int(bad[0])
+    rate = (v[1 : stop + 1] - v[:stop]) / dt[:stop, None]
+    r = np.matmul(m, rate[:, :, None])[:, :, 0] + h[:stop] - tau[:stop]
+    p = np.matmul(u * np.exp(-dt[:stop, None] / mu)[:, None, :], u.transpose(0, 2, 1))
+    s = r * isy
+    c = s - np.matmul(p, s[:, :, None])[:, :, 0]
+    xs[:stop] = _matrix_scan(p, c, x0 * isy) / isy
+    xs[stop:] = np.nan
+    return -1
+
+
+def _block(k_steps: int) -> int:
+    """Rows per block of the blocked scans: about sqrt(K), so that the sequential parts (K
+    / block blocks, block rows) are both short."""
+    return max(1, int(np.sqrt(k_steps)))
+
+
+def _diagonal_scan(a: np.ndarray, b: np.ndarray, x0: np.ndarray) -> np.ndarray:
+    """x_k = a_k x_{k-1} + b_k (elementwise, rows k = 0..K-1, x_{-1} = x0), blocked: each
+    block's recursion from zero and its products of a, all blocks at once, then the blocks
+    chained."""
+    k_steps, n = b.shape
+    if k_steps == 0:
+        return np.zeros((0, n))
+    size = _block(k_steps)
+    nb = -(-k_steps // size)
+    pad = nb * size - k_steps
+    if pad:
+        a = np.concatenate([a, np.ones((pad, n))])
+        b = np.concatenate([b, np.zeros((pad, n))])
+    a, b = a.reshape(nb, size, n), b.reshape(nb, size, n)
+    gain, local = np.empty_like(a), np.empty_like(b)
+    gain[:, 0], local[:, 0] = a[:, 0], b[:, 0]
+    for j in range(1, size):
+        gain[:, j] = a[:, j] * gain[:, j - 1]
+        local[:, j] = a[:, j] * local[:, j - 1] + b[:, j]
+    starts = np.empty((nb, n))
+    x = np.array(x0, dtype=float)
+    for i in range(nb):
+        starts[i] = x
+        x = gain[i, -1] * x + local[i, -1]
+    return (gain * starts[:, None, :] + local).reshape(-1, n)[:k_steps]
+
+
+def _matrix_scan(p: np.ndarray, c: np.ndarray, z0: np.ndarray) -> np.ndarray:
+    """z_k = P_k z_{k-1} + c_k (rows k = 0..K-1, z_{-1} = z0), blocked as
+    :func:`_diagonal_scan` with the products of the P_k."""
+    k_steps, n = c.shape
+    if k_steps == 0:
+        return np.zeros((0, n))
+    size = _block(k_steps)
+    nb = -(-k_steps // size)
+    pad = nb * size - k_steps
+    if pad:
+        p = np.concatenate([p, np.broadcast_to(np.eye(n), (pad, n, n))])
+        c = np.concatenate([c, np.zeros((pad, n))])
+    p, c = p.reshape(nb, size, n, n), c.reshape(nb, size, n, 1)
+    gain, local = np.empty_like(p), np.empty_like(c)
+    gain[:, 0], local[:, 0] = p[:, 0], c[:, 0]
+    for j in range(1, size):
+        np.matmul(p[:, j], gain[:, j - 1], out=gain[:, j])
+        np.matmul(p[:, j], local[:, j - 1], out=local[:, j])
+        local[:, j] += c[:, j]
+    starts = np.empty((nb, n, 1))
+    z = np.array(z0, dtype=float).reshape(n, 1)
+    for i in range(nb):
+        starts[i] = z
+        z = gain[i, -1] @ z + local[i, -1]
+    out = np.matmul(gain, starts[:, None]) + local
+    return out.reshape(-1, n)[:k_steps]

@@ -1,0 +1,165 @@
+"""What `ndob replay` and `ndob --help` load: the start-up of the command line.
+
+The replay path reads and writes CSV/Parquet through pyarrow's buffers and runs the NDOBs'
+batch form in numpy, so a replay of a log file imports neither pandas (~0.3 s of CPU) nor
+numba (~0.45 s with its first cache load); ``ndob --help`` imports no command. Each check
+runs in a fresh interpreter.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import ndob
+from ndob.io.tables import Columns, read_columns, read_table
+
+_HEAVY = ("pandas", "numba", "matplotlib", "scipy", "dask", "distributed", "mujoco")
+
+
+def _loaded(code: str) -> dict:
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def panda_log(tmp_path_factory):
+    model = ndob.load_model("panda")
+    rng = np.random.default_rng(4)
+    t = np.arange(400) * 1e-3
+    q = 0.5 * (model.q_min + model.q_max) + 0.1 * np.sin(t[:, None] * rng.uniform(1, 3, 7))
+    tau = np.array([model.gravity(qk) for qk in q])
+    dq = np.gradient(q, t, axis=0)
+    tmp = tmp_path_factory.mktemp("startup")
+    log = ndob.io.make_log(t, q, tau, dq=dq)
+    return {ext: ndob.write_log(log, tmp / f"log.{ext}") for ext in ("csv", "parquet")}
+
+
+@pytest.mark.parametrize("ext", ["csv", "parquet"])
+@pytest.mark.parametrize("observer", ["proposed", "mohammadi"])
+def test_replay_of_a_file_imports_neither_pandas_nor_numba(panda_log, tmp_path, ext, observer):
+    src, out = panda_log[ext], tmp_path / f"est.{ext}"
+    gains = {"y": 40.0, "a_v": 60.0} if observer == "proposed" else {"y": 40.0}
+    flags = [a for k, v in gains.items() for a in (f"--{k.replace('_', '-')}", str(v))]
+    code = (
+        "import json, sys\n"
+        "from ndob.cli import main\n"
+        f"code = main(['replay', {str(src)!r}, '--model', 'panda', '--observer', {observer!r},"
+        f" *{flags!r}, '--out', {str(out)!r}])\n"
+        f"print(json.dumps([code, sorted(m for m in {_HEAVY!r} if m in sys.modules)]))\n"
+    )
+    code, heavy = _loaded(code)
+    assert code == 0 and heavy == []
+    # and the file is the one the library's DataFrame path writes
+    res = ndob.replay(src, ndob.load_model("panda"), observer, **gains)
+    got = pd.read_csv(out) if ext == "csv" else pd.read_parquet(out)
+    pd.testing.assert_frame_equal(got, res.to_frame(), check_exact=True)
+
+
+def test_help_imports_no_command():
+    code = (
+        "import json, sys, contextlib, io\n"
+        "from ndob.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()) as text:\n"
+        "    try:\n"
+        "        main(['--help'])\n"
+        "    except SystemExit:\n"
+        "        pass\n"
+        "mods = sorted(m for m in sys.modules if m.startswith('ndob.commands.'))\n"
+        "print(json.dumps([mods, text.getvalue()]))\n"
+    )
+    mods, text = _loaded(code)
+    assert mods == []
+    from ndob.cli import COMMANDS
+
+    for name in COMMANDS:  # every command listed with its help line
+        assert f"    {name}" in text
+
+
+def test_summary_parser_lists_every_command_as_the_full_parser_does():
+    from ndob.cli import build_parser, summary_parser
+
+    assert summary_parser().format_help() == build_parser().format_help()
+
+
+def test_columns_read_equal_the_dataframe_read(tmp_path):
+    """Numbers, missing cells (NaN) and integers read as numpy columns equal pandas' read;
+    a text cell or a datetime t goes to the DataFrame path, with its checks."""
+    path = tmp_path / "log.csv"
+    path.write_text("t,q1,tau1,k\n0,0.5,,1\n0.001,0.25,2.5,2\n0.002,1e-300,-0.0,3\n")
+    cols = read_columns(path)
+    assert isinstance(cols, Columns)
+    frame = read_table(path)
+    pd.testing.assert_frame_equal(cols.to_frame(), frame, check_exact=True)
+    for ext in ("parquet",):
+        pq_path = ndob.write_log(frame, tmp_path / f"log.{ext}")
+        pd.testing.assert_frame_equal(read_columns(pq_path).to_frame(), frame, check_exact=True)
+    text = tmp_path / "text.csv"
+    text.write_text("t,q1,tau1\n0,0.5,1\n0.001,oops,2\n")
+    assert not isinstance(read_columns(text), Columns)
+    stamped = tmp_path / "stamped.parquet"
+    pd.DataFrame({"t": pd.to_datetime([0, 10**6], unit="ns"), "q1": [0.0, 1.0]}).to_parquet(stamped)
+    notes: list[str] = []
+    back = read_columns(stamped, notes=notes)
+    assert not isinstance(back, Columns) and back["t"].tolist() == [0.0, 1e-3] and notes
+
+
+def test_mapping_written_equals_the_dataframe_written(tmp_path):
+    """A mapping of columns is written without pandas to the bytes (CSV) and values
+    (Parquet) of its DataFrame: NaN as a missing cell, booleans and integers kept."""
+    cols = {
+        "t": np.array([0.0, 0.1, 0.2]),
+        "x": np.array([1.5, np.nan, -np.inf]),
+        "flag": np.array([True, False, True]),
+        "k": np.array([1, 2, 3]),
+    }
+    a = ndob.write_log(cols, tmp_path / "a.csv")
+    b = ndob.write_log(pd.DataFrame(cols), tmp_path / "b.csv")
+    assert a.read_bytes() == b.read_bytes()
+    c = ndob.write_log(cols, tmp_path / "c.parquet")
+    pd.testing.assert_frame_equal(pd.read_parquet(c), pd.read_parquet(
+        ndob.write_log(pd.DataFrame(cols), tmp_path / "d.parquet")), check_exact=True)  # fmt: skip
+
+
+def test_numpy_ndob_rows_equal_the_compiled_scan():
+    """The NDOBs' numpy batch arithmetic equals the compiled step's scan to 1e-12 over
+    irregular steps, stops at the same not-positive-definite step, and gives NaN from a
+    non-finite M on."""
+    from ndob.kernels import ndob_scan, velocity_filter_scan
+    from ndob.observers.batch import ndob_rows, velocity_filter_rows
+
+    rng = np.random.default_rng(7)
+    k, n = 700, 5
+    a = rng.normal(size=(k, n, n))
+    m = a @ a.transpose(0, 2, 1) / n + 0.05 * np.eye(n)
+    h, tau = rng.normal(size=(k, n)), rng.normal(size=(k, n))
+    q = np.cumsum(rng.normal(scale=1e-3, size=(k + 1, n)), axis=0)
+    dt = rng.uniform(0.5e-3, 2e-3, k)
+    e = np.exp(-rng.uniform(10, 300, n) * dt[:, None])
+    v_ref, v = np.zeros((k + 1, n)), np.zeros((k + 1, n))
+    v_ref[0] = v[0] = rng.normal(size=n)
+    velocity_filter_scan(q, e, (1 - e) / dt[:, None], v_ref)
+    velocity_filter_rows(q, e, (1 - e) / dt[:, None], v)
+    np.testing.assert_allclose(v, v_ref, rtol=0, atol=1e-12 * np.abs(v_ref).max())
+    isy, x0 = 1 / np.sqrt(rng.uniform(20, 200, n)), rng.normal(size=n)
+    ref, got = np.zeros((k, n)), np.zeros((k, n))
+    assert ndob_scan(m, h, tau, v_ref, dt, isy, x0, ref) == -1
+    assert ndob_rows(m, h, tau, v_ref, dt, isy, x0, got) == -1
+    scale = np.abs(ref).max()
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * scale)
+    bad = m.copy()
+    bad[300] = -np.eye(n)
+    assert ndob_scan(bad, h, tau, v_ref, dt, isy, x0, ref) == 8 * 300 + 1
+    assert ndob_rows(bad, h, tau, v_ref, dt, isy, x0, got) == 300
+    bad[300] = np.nan
+    bad[500] = -np.eye(n)  # after the non-finite M: never reached
+    ndob_scan(bad, h, tau, v_ref, dt, isy, x0, ref)
+    assert ndob_rows(bad, h, tau, v_ref, dt, isy, x0, got) == -1
+    assert np.isnan(got[300:]).all() and np.isfinite(got[:300]).all()
+    np.testing.assert_allclose(got[:300], ref[:300], rtol=0, atol=1e-12 * scale)
+    assert np.isnan(ref[300:]).all()
