@@ -3,6 +3,7 @@
     python benchmarks/bench_replay.py [--duration 60] [--rate 1000] [--observer proposed]
                                       [--repeat 3] [--all] [--step-seconds 2] [--json]
     python benchmarks/bench_replay.py --end-to-end [--duration 60] [--repeat 3] [--json]
+                                      [--compare-src OTHER/src]
     python benchmarks/bench_replay.py --phases [--duration 60]
     python benchmarks/bench_replay.py --memory [--rows 3600000] [--stream | --in-memory] [--json]
 
@@ -23,11 +24,14 @@ observer, the force, writing the estimates) on the ``--duration`` s log written 
 Parquet, beside the in-process :func:`ndob.replay` of the same file with the same options in
 the same run, and prints rows/s of both and their ratio (best of ``--repeat``), with the CPU
 rows/s of the bare Pinocchio M, C, g calls for the same samples and the command's CPU time over
-theirs.
+theirs, the start-up of a bare ``python -c "import numpy"`` (the least any command pays), and
+the issue's target (50,000 rows/s). ``--compare-src DIR`` also runs the command with
+``PYTHONPATH=DIR`` (e.g. a checkout of main: ``git worktree add /tmp/main main``, then
+``--compare-src /tmp/main/src``), in turns with this tree, and prints the speed-up.
 
 ``--phases`` prints the CPU time of each phase of that command in a fresh process (imports,
-the model, reading and cleaning the log, the timing report, numba and the compiled kernels'
-first load, the observer, the force, writing).
+the model, reading and cleaning the log, the timing report, the observer, the force,
+writing), and whether pandas or numba was imported (neither is, on the replay path).
 
 ``--memory`` instead writes a ``--rows``-row Parquet log of the Panda at 1 kHz (default
 3.6 million rows: one hour; a 60 s motion of periods dividing 60 s, repeated) and replays it
@@ -207,10 +211,28 @@ def child_env() -> dict[str, str]:
     return env
 
 
-def end_to_end(duration: float, rate: float, repeat: int, as_json: bool) -> int:
-    """rows/s of `ndob replay` end to end (a child process) beside ndob.replay in process."""
+def _timed(cmd: list[str], env: dict[str, str]) -> tuple[float, float]:
+    """(wall s, CPU s of the child) of one run of ``cmd``."""
     import resource
     import subprocess
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True, env=env)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+
+
+#: the issue's target for the whole command on the 60 s log, rows/s
+TARGET_ROWS_PER_S = 50_000
+
+
+def end_to_end(duration: float, rate: float, repeat: int, as_json: bool,
+               compare_src: str | None = None) -> int:  # fmt: skip
+    """rows/s of `ndob replay` end to end (a child process) beside ndob.replay in process,
+    a bare `python -c "import numpy"` and, with ``compare_src``, the same command run with
+    another source tree (e.g. a checkout of main's src/) in turns with this one."""
     import tempfile
     from pathlib import Path
 
@@ -227,7 +249,16 @@ def end_to_end(duration: float, rate: float, repeat: int, as_json: bool) -> int:
         cpu = time.process_time()
         bare_pinocchio(model, q, v)
         bare_cpu.append(time.process_time() - cpu)
-    bare = {"bare_pinocchio_MCg_cpu_rows_per_s": rows / min(bare_cpu)}
+    env = child_env()
+    numpy_runs = [
+        _timed([sys.executable, "-c", "import numpy"], env) for _ in range(max(3, repeat))
+    ]
+    bare = {"bare_pinocchio_MCg_cpu_rows_per_s": rows / min(bare_cpu),
+            "import_numpy_s": min(w for w, _ in numpy_runs),
+            "import_numpy_cpu_s": min(c for _, c in numpy_runs)}  # fmt: skip
+    envs = {"this tree": env}
+    if compare_src is not None:
+        envs["compared"] = {**env, "PYTHONPATH": str(Path(compare_src).resolve())}
     results = []
     with tempfile.TemporaryDirectory(prefix="ndob-bench-") as tmp:
         for ext in ("csv", "parquet"):
@@ -236,16 +267,12 @@ def end_to_end(duration: float, rate: float, repeat: int, as_json: bool) -> int:
             cmd = [sys.executable, "-m", "ndob", "replay", str(src), "--model", "panda",
                    "--observer", "proposed", "--y", str(gains["y"]), "--a-v", str(gains["a_v"]),
                    "--out", str(out)]  # fmt: skip
-            env = child_env()
-            subprocess.run(cmd, check=True, capture_output=True, env=env)  # warm caches
-            cli, cli_cpu = [], []
-            for _ in range(max(1, repeat)):
-                before = resource.getrusage(resource.RUSAGE_CHILDREN)
-                start = time.perf_counter()
-                subprocess.run(cmd, check=True, capture_output=True, env=env)
-                cli.append(time.perf_counter() - start)
-                after = resource.getrusage(resource.RUSAGE_CHILDREN)
-                cli_cpu.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+            for e in envs.values():
+                _timed(cmd, e)  # warm caches (and a first numba compilation, if any)
+            runs: dict[str, list[tuple[float, float]]] = {k: [] for k in envs}
+            for _ in range(max(1, repeat)):  # in turns, so that both see the same load
+                for name, e in envs.items():
+                    runs[name].append(_timed(cmd, e))
             replay(src, model, "proposed", **gains)  # warm-up
             api, api_cpu = [], []
             for _ in range(max(1, repeat)):
@@ -253,30 +280,53 @@ def end_to_end(duration: float, rate: float, repeat: int, as_json: bool) -> int:
                 replay(src, model, "proposed", **gains).write(out)
                 api.append(time.perf_counter() - start)
                 api_cpu.append(time.process_time() - cpu)
-            results.append({"format": ext, "rows": rows, "command_s": min(cli),
-                            "command_rows_per_s": rows / min(cli),
-                            "command_cpu_rows_per_s": rows / min(cli_cpu),
-                            "in_process_s": min(api), "in_process_rows_per_s": rows / min(api),
-                            "in_process_cpu_rows_per_s": rows / min(api_cpu),
-                            "ratio": min(api) / min(cli),
-                            "cpu_ratio": min(api_cpu) / min(cli_cpu),
-                            "command_cpu_over_bare": min(cli_cpu) / min(bare_cpu)})  # fmt: skip
+            cli = min(w for w, _ in runs["this tree"])
+            cli_cpu = min(c for _, c in runs["this tree"])
+            r = {"format": ext, "rows": rows, "command_s": cli, "command_cpu_s": cli_cpu,
+                 "command_rows_per_s": rows / cli, "command_cpu_rows_per_s": rows / cli_cpu,
+                 "in_process_s": min(api), "in_process_rows_per_s": rows / min(api),
+                 "in_process_cpu_rows_per_s": rows / min(api_cpu),
+                 "ratio": min(api) / cli, "cpu_ratio": min(api_cpu) / cli_cpu,
+                 "command_cpu_over_bare": cli_cpu / min(bare_cpu),
+                 "command_cpu_over_import_numpy": cli_cpu / bare["import_numpy_cpu_s"]}  # fmt: skip
+            if "compared" in runs:
+                w0 = min(w for w, _ in runs["compared"])
+                c0 = min(c for _, c in runs["compared"])
+                r.update({"compared_rows_per_s": rows / w0, "compared_cpu_rows_per_s": rows / c0,
+                          "speedup_vs_compared": w0 / cli,
+                          "cpu_speedup_vs_compared": c0 / cli_cpu})  # fmt: skip
+            results.append(r)
     if as_json:
-        print(json.dumps({"model": "panda", "observer": "proposed", **bare, "runs": results}))
+        print(json.dumps({"model": "panda", "observer": "proposed", **bare,
+                          "compared_src": compare_src, "runs": results}))  # fmt: skip
         return 0
     print(f"ndob replay end to end, panda (7 joints), {rows} rows ({duration:g} s at {rate:g} Hz), "
           f"proposed observer with the force, best of {repeat}:")  # fmt: skip
     print("  (wall clock; CPU time of the process in brackets, steadier on a shared machine)")
     print(f"  bare Pinocchio M, C, g per sample (CPU): {bare['bare_pinocchio_MCg_cpu_rows_per_s']:,.0f}"
           " rows/s")  # fmt: skip
+    print(f"  baseline start-up, python -c 'import numpy': {bare['import_numpy_s']:.3f} s "
+          f"({bare['import_numpy_cpu_s']:.3f} s CPU)")  # fmt: skip
     for r in results:
         print(
             f"  {r['format']:8s} command {r['command_rows_per_s']:8,.0f} rows/s "
-            f"({r['command_cpu_rows_per_s']:,.0f}) | in process, ndob.replay(path) + write "
+            f"({r['command_cpu_rows_per_s']:,.0f}), {r['command_s']:.3f} s "
+            f"({r['command_cpu_s']:.3f} s CPU, {r['command_cpu_over_import_numpy']:.1f} x the "
+            f"numpy start-up) | in process, ndob.replay(path) + write "
             f"{r['in_process_rows_per_s']:8,.0f} rows/s ({r['in_process_cpu_rows_per_s']:,.0f}) "
             f"| command / in process {r['ratio']:.2f} ({r['cpu_ratio']:.2f}) "
             f"| command CPU / bare calls {r['command_cpu_over_bare']:.2f}"
         )
+        if "compared_rows_per_s" in r:
+            print(
+                f"  {'':8s} the same command with {compare_src}: "
+                f"{r['compared_rows_per_s']:8,.0f} rows/s ({r['compared_cpu_rows_per_s']:,.0f}) "
+                f"| this tree / that: {r['speedup_vs_compared']:.2f}x "
+                f"({r['cpu_speedup_vs_compared']:.2f}x)"
+            )
+    best = max(r["command_cpu_rows_per_s"] for r in results)
+    print(f"  target {TARGET_ROWS_PER_S:,} rows/s of the whole command: "
+          f"{'met' if best >= TARGET_ROWS_PER_S else 'not met'} (best {best:,.0f} of CPU)")  # fmt: skip
     return 0
 
 
@@ -298,14 +348,12 @@ lap("read the log, checks, cleaning")
 rows.timing(); lap("timing report")
 obs, _ = ObserverSpec("proposed", y=y, a_v=a_v).build(model, 1e-3)
 d = rows.loaded.data
-import numba; lap("import numba")
-from ndob.kernels import ndob_scan, velocity_filter_scan; lap("load the observer's kernels")
 run = obs.run(d.t, d.q, d.tau); lap("observer (its batch form)")
 f = contact_series(model, d.q, run.tau_ext, 1e3, 2048, False, None, "world"); lap("contact force")
 import dataclasses
 write_run(dataclasses.replace(run, force=f.values, cond=f.cond), {}, out)
 lap("write the estimates")
-laps.append(("(pandas imported)", float("pandas" in sys.modules)))
+laps.append(("(loaded)", [m for m in ("pandas", "numba") if m in sys.modules]))
 print(repr(laps))
 """
 
@@ -330,13 +378,13 @@ def phases(duration: float, rate: float) -> int:
         subprocess.run(cmd, check=True, capture_output=True, env=env)  # warm caches
         r = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
     laps = ast.literal_eval(r.stdout.strip().splitlines()[-1])
-    pandas = laps.pop()[1]
+    loaded = laps.pop()[1]
     total = sum(v for _, v in laps)
     print(f"ndob replay's phases, panda, {len(log)} rows, CSV in and out (CPU time, one process):")
     for name, v in laps:
         print(f"  {name:34s} {v:6.3f} s  {100 * v / total:5.1f} %")
     print(f"  {'total':34s} {total:6.3f} s  ({len(log) / total:,.0f} rows/s)")
-    print(f"  pandas imported: {'yes' if pandas else 'no'}")
+    print(f"  pandas or numba imported: {', '.join(loaded) or 'neither'}")
     return 0
 
 
@@ -383,13 +431,16 @@ def main(argv: list[str] | None = None) -> int:
                    help="with --memory: replay in memory even above 10^6 rows")  # fmt: skip
     p.add_argument("--end-to-end", action="store_true",
                    help="the whole `ndob replay` command beside the in-process replay")  # fmt: skip
+    p.add_argument("--compare-src", metavar="DIR",
+                   help="with --end-to-end: also time the command with PYTHONPATH=DIR (another "
+                        "source tree, e.g. main's src/), in turns with this one")  # fmt: skip
     p.add_argument("--phases", action="store_true",
                    help="CPU time per phase of the command (imports, read, observer, ...)")  # fmt: skip
     args = p.parse_args(argv)
     if args.phases:
         return phases(args.duration, args.rate)
     if args.end_to_end:
-        return end_to_end(args.duration, args.rate, args.repeat, args.json)
+        return end_to_end(args.duration, args.rate, args.repeat, args.json, args.compare_src)
     if args.memory:
         mode = True if args.stream else (False if args.in_memory else None)
         return memory_benchmark(args.rows, args.json, mode)
