@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 
 import ndob
-from ndob.io.tables import Columns, read_columns, read_table
+from ndob.io.tables import Columns, LogNoteWarning, read_columns, read_table
 
 _HEAVY = ("pandas", "numba", "matplotlib", "scipy", "dask", "distributed", "mujoco")
 
@@ -105,7 +105,8 @@ def test_columns_read_equal_the_dataframe_read(tmp_path):
     stamped = tmp_path / "stamped.parquet"
     pd.DataFrame({"t": pd.to_datetime([0, 10**6], unit="ns"), "q1": [0.0, 1.0]}).to_parquet(stamped)
     notes: list[str] = []
-    back = read_columns(stamped, notes=notes)
+    with pytest.warns(LogNoteWarning, match="datetimes"):
+        back = read_columns(stamped, notes=notes)
     assert not isinstance(back, Columns) and back["t"].tolist() == [0.0, 1e-3] and notes
 
 
@@ -163,3 +164,38 @@ def test_numpy_ndob_rows_equal_the_compiled_scan():
     assert np.isnan(got[300:]).all() and np.isfinite(got[:300]).all()
     np.testing.assert_allclose(got[:300], ref[:300], rtol=0, atol=1e-12 * scale)
     assert np.isnan(ref[300:]).all()
+
+
+@pytest.mark.parametrize("name", ["proposed", "mohammadi"])
+def test_long_or_resumed_runs_use_the_compiled_scan_with_the_same_numbers(monkeypatch, name):
+    """Above NUMPY_BATCH_ROWS (here lowered to 100) and when resumed, an NDOB's batch form
+    is numba's scan; below, numpy's: the same estimates to 1e-12 either way."""
+    import ndob.kernels as kernels
+    import ndob.observers.base as base
+
+    model = ndob.paper_arm3()
+    rng = np.random.default_rng(2)
+    t = np.cumsum(rng.uniform(0.8e-3, 1.2e-3, 300))
+    q = 0.3 * np.sin(t[:, None] * np.array([3.0, 5.0, 7.0]))
+    dq = np.gradient(q, t, axis=0)
+    tau = np.array([model.gravity(qk) for qk in q]) + rng.normal(scale=0.1, size=q.shape)
+    gains = {"y": 40.0, "a_v": 200.0} if name == "proposed" else {"y": 40.0}
+    make = lambda: ndob.make_observer(name, model, gains, 1e-3)  # noqa: E731
+    calls = []
+    scan = kernels.ndob_scan
+    monkeypatch.setattr(kernels, "ndob_scan", lambda *a: calls.append(1) or scan(*a))
+    short = make().run(t, q, tau, dq)
+    assert calls == []  # 300 rows <= 125,000: numpy
+    monkeypatch.setattr(base, "NUMPY_BATCH_ROWS", 100)
+    long = make().run(t, q, tau, dq, chunk=97)
+    assert len(calls) == 4  # 299 steps in segments of 97: compiled
+    scale = np.abs(short.tau_d).max()
+    np.testing.assert_allclose(long.tau_d, short.tau_d, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(long.velocity, short.velocity, rtol=0, atol=1e-12)
+    monkeypatch.setattr(base, "NUMPY_BATCH_ROWS", 10**9)
+    obs, calls[:] = make(), []
+    head = obs.run(t[:150], q[:150], tau[:150], dq[:150])
+    tail = obs.run(t[149:], q[149:], tau[149:], dq[149:], resume=True)
+    assert len(calls) == 1  # the continued run only
+    both = np.vstack([head.tau_d, tail.tau_d[1:]])
+    np.testing.assert_allclose(both, short.tau_d, rtol=0, atol=1e-12 * scale)

@@ -523,6 +523,9 @@ class DisturbanceObserver(ABC):
         t_before = self._resume_time(q, dq) if resume else 0.0
         if not resume:
             self.reset(q[0], None if dq is None else dq[0])
+        # the NDOBs' batch arithmetic: numpy for a run of a short log, compiled (numba) for a
+        # long one or a continued one (a log streamed in chunks), see NUMPY_BATCH_ROWS
+        self._compiled_batch = resume or len(t) > NUMPY_BATCH_ROWS
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             if has_batch and method != "step":
                 tau_d, vel = self._run_batch(t, q, tau, dq, int(chunk))
@@ -810,6 +813,8 @@ class NdobStep(_RowState):
     """
 
     velocity_free = False
+    #: the batch form's arithmetic: compiled (numba) or numpy; set by ``run``
+    _compiled_batch = True
 
     def _bind_ndob(self) -> None:
         n = self.n
@@ -852,12 +857,18 @@ class NdobStep(_RowState):
 
     def _run_batch(self, t, q, tau, dq, chunk):
         """The batch form: the model terms of a segment's steps at once (at the points the
-        step evaluates them), then the step's arithmetic over the segment in numpy
+        step evaluates them), then the step's arithmetic over the segment: compiled
+        (:func:`ndob.kernels.velocity_filter_scan`, :func:`ndob.kernels.ndob_scan`), or for
+        a run of at most :data:`NUMPY_BATCH_ROWS` rows in numpy
         (:func:`ndob.observers.batch.velocity_filter_rows`,
-        :func:`ndob.observers.batch.ndob_rows`: the numbers of the compiled step to
-        rounding, without numba's start-up, about 0.45 s of CPU in a fresh process)."""
+        :func:`ndob.observers.batch.ndob_rows`: the same numbers to 1e-12, without numba's
+        start-up)."""
         from .batch import BatchDynamics, ndob_rows, velocity_filter_rows
 
+        if self._compiled_batch:
+            from ..kernels import velocity_filter_scan as velocity_filter_rows  # noqa: F811
+
+            ndob_rows = _compiled_ndob_rows  # noqa: F811
         dyn = BatchDynamics(self.model)
         n, free = self.n, self.velocity_free
         isy = 1.0 / np.sqrt(np.asarray(self.y, dtype=float))
@@ -982,6 +993,25 @@ class MomentumStep(_RowState):
         self._batch_state = None
         state[0] = self._x
         self._bind(state)
+
+
+#: rows up to which a (new, not resumed) run of an NDOB evaluates its batch form in numpy
+#: instead of numba's compiled scan: numpy costs about 3.5 us more per row (the stacked
+#: eigendecomposition), numba's import and first cache load about 0.45 s of CPU per process
+#: (docs/results.md), so they break even at about 125,000 rows. Both give the same numbers
+#: to 1e-12; the choice depends on the log only, so that a log gives the same numbers in
+#: every process.
+NUMPY_BATCH_ROWS = 125_000
+
+
+def _compiled_ndob_rows(m, h, tau, v, dt, isy, x0, xs) -> int:
+    """:func:`ndob.kernels.ndob_scan` with the return of
+    :func:`ndob.observers.batch.ndob_rows` (-1, or the step whose M is not positive
+    definite)."""
+    from ..kernels import ndob_scan
+
+    failed = ndob_scan(m, h, tau, v, dt, isy, x0, xs)
+    return failed if failed < 0 else failed // 8
 
 
 def segments(nrow: int, chunk: int):
