@@ -167,9 +167,10 @@ def test_numpy_ndob_rows_equal_the_compiled_scan():
 
 
 @pytest.mark.parametrize("name", ["proposed", "mohammadi"])
-def test_long_or_resumed_runs_use_the_compiled_scan_with_the_same_numbers(monkeypatch, name):
-    """Above NUMPY_BATCH_ROWS (here lowered to 100) and when resumed, an NDOB's batch form
-    is numba's scan; below, numpy's: the same estimates to 1e-12 either way."""
+def test_long_runs_use_the_compiled_scan_with_the_same_numbers(monkeypatch, name):
+    """Above NUMPY_BATCH_ROWS (here lowered) or with compiled=True, an NDOB's batch form is
+    numba's scan, below it numpy's, and a resumed run keeps its run's: the same estimates to
+    1e-12 either way."""
     import ndob.kernels as kernels
     import ndob.observers.base as base
 
@@ -192,10 +193,13 @@ def test_long_or_resumed_runs_use_the_compiled_scan_with_the_same_numbers(monkey
     scale = np.abs(short.tau_d).max()
     np.testing.assert_allclose(long.tau_d, short.tau_d, rtol=0, atol=1e-12 * scale)
     np.testing.assert_allclose(long.velocity, short.velocity, rtol=0, atol=1e-12)
-    monkeypatch.setattr(base, "NUMPY_BATCH_ROWS", 10**9)
+    monkeypatch.setattr(base, "NUMPY_BATCH_ROWS", 200)
     obs, calls[:] = make(), []
-    head = obs.run(t[:150], q[:150], tau[:150], dq[:150])
-    tail = obs.run(t[149:], q[149:], tau[149:], dq[149:], resume=True)
-    assert len(calls) == 1  # the continued run only
+    head = obs.run(t[:150], q[:150], tau[:150], dq[:150], chunk=97)
+    tail = obs.run(t[149:], q[149:], tau[149:], dq[149:], chunk=97, resume=True)
+    assert calls == []  # a resumed run keeps the arithmetic of the run it continues
     both = np.vstack([head.tau_d, tail.tau_d[1:]])
     np.testing.assert_allclose(both, short.tau_d, rtol=0, atol=1e-12 * scale)
+    forced = make().run(t, q, tau, dq, chunk=97, compiled=True)
+    assert len(calls) == 4
+    np.testing.assert_array_equal(forced.tau_d, long.tau_d)

@@ -468,6 +468,7 @@ class DisturbanceObserver(ABC):
         method: str = "auto",
         chunk: int = 2048,
         resume: bool = False,
+        compiled: bool | None = None,
     ):
         """Evaluate a whole log: reset at row 0, then step row k with ``tau[k - 1]`` and
         ``dt = t[k] - t[k - 1]``.
@@ -496,6 +497,12 @@ class DisturbanceObserver(ABC):
             where used), its estimate is the current one, and the observer's time keeps
             accumulating. A log evaluated in chunks that overlap by that one row gives the
             numbers of one whole run (to rounding), in bounded memory.
+        compiled : bool, optional
+            The NDOBs' batch arithmetic: numba's compiled scan (True) or numpy (False), the
+            same numbers to 1e-12 (numpy costs more per row, numba ~0.45 s of CPU to load
+            in a fresh process). Default: numpy for a new run of at most
+            ``NUMPY_BATCH_ROWS`` (125,000) rows, else compiled; a resumed run keeps the
+            arithmetic of the run it continues. Other observers ignore it.
 
         Returns
         -------
@@ -523,9 +530,11 @@ class DisturbanceObserver(ABC):
         t_before = self._resume_time(q, dq) if resume else 0.0
         if not resume:
             self.reset(q[0], None if dq is None else dq[0])
-        # the NDOBs' batch arithmetic: numpy for a run of a short log, compiled (numba) for a
-        # long one or a continued one (a log streamed in chunks), see NUMPY_BATCH_ROWS
-        self._compiled_batch = resume or len(t) > NUMPY_BATCH_ROWS
+        # the NDOBs' batch arithmetic (NUMPY_BATCH_ROWS): a resumed run keeps its run's
+        if compiled is not None:
+            self._compiled_batch = bool(compiled)
+        elif not resume:
+            self._compiled_batch = len(t) > NUMPY_BATCH_ROWS
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             if has_batch and method != "step":
                 tau_d, vel = self._run_batch(t, q, tau, dq, int(chunk))

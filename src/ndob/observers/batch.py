@@ -170,7 +170,17 @@ def velocity_filter_rows(q: np.ndarray, e: np.ndarray, c: np.ndarray, v: np.ndar
     ------
     None
     """
-    v[1:] = _diagonal_scan(e, c * (q[1:] - q[:-1]), v[0])
+    # row by row on Python floats, the step's operations in its order (IEEE doubles): the
+    # same bits as the compiled filter. A blocked scan would differ in the last bit, which
+    # the residual's (v1 - v0)/dt amplifies by 1/dt into the estimate (~1e-12).
+    drive = (c * (q[1:] - q[:-1])).T.tolist()
+    for i, (gains, inputs) in enumerate(zip(e.T.tolist(), drive, strict=True)):
+        x = float(v[0, i])
+        out = []
+        for ek, uk in zip(gains, inputs, strict=True):
+            x = ek * x + uk
+            out.append(x)
+        v[1:, i] = out
 
 
 def ndob_rows(
@@ -229,8 +239,12 @@ def ndob_rows(
     bad = np.flatnonzero(~(mu[:, 0] > 0.0))
     if bad.size:
         return int(bad[0])
-    rate = (v[1 : stop + 1] - v[:stop]) / dt[:stop, None]
-    r = np.matmul(m, rate[:, :, None])[:, :, 0] + h[:stop] - tau[:stop]
+    # r in the step's order of operations (the same bits): its terms are far larger than r
+    rate = (v[1 : stop + 1] - v[:stop]) * (1.0 / dt[:stop])[:, None]
+    acc = m[:, :, 0] * rate[:, None, 0]
+    for j in range(1, n):
+        acc += m[:, :, j] * rate[:, None, j]
+    r = acc + h[:stop] - tau[:stop]
     p = np.matmul(u * np.exp(-dt[:stop, None] / mu)[:, None, :], u.transpose(0, 2, 1))
     s = r * isy
     c = s - np.matmul(p, s[:, :, None])[:, :, 0]
@@ -245,36 +259,10 @@ def _block(k_steps: int) -> int:
     return max(1, int(np.sqrt(k_steps)))
 
 
-def _diagonal_scan(a: np.ndarray, b: np.ndarray, x0: np.ndarray) -> np.ndarray:
-    """x_k = a_k x_{k-1} + b_k (elementwise, rows k = 0..K-1, x_{-1} = x0), blocked: each
-    block's recursion from zero and its products of a, all blocks at once, then the blocks
-    chained."""
-    k_steps, n = b.shape
-    if k_steps == 0:
-        return np.zeros((0, n))
-    size = _block(k_steps)
-    nb = -(-k_steps // size)
-    pad = nb * size - k_steps
-    if pad:
-        a = np.concatenate([a, np.ones((pad, n))])
-        b = np.concatenate([b, np.zeros((pad, n))])
-    a, b = a.reshape(nb, size, n), b.reshape(nb, size, n)
-    gain, local = np.empty_like(a), np.empty_like(b)
-    gain[:, 0], local[:, 0] = a[:, 0], b[:, 0]
-    for j in range(1, size):
-        gain[:, j] = a[:, j] * gain[:, j - 1]
-        local[:, j] = a[:, j] * local[:, j - 1] + b[:, j]
-    starts = np.empty((nb, n))
-    x = np.array(x0, dtype=float)
-    for i in range(nb):
-        starts[i] = x
-        x = gain[i, -1] * x + local[i, -1]
-    return (gain * starts[:, None, :] + local).reshape(-1, n)[:k_steps]
-
-
 def _matrix_scan(p: np.ndarray, c: np.ndarray, z0: np.ndarray) -> np.ndarray:
-    """z_k = P_k z_{k-1} + c_k (rows k = 0..K-1, z_{-1} = z0), blocked as
-    :func:`_diagonal_scan` with the products of the P_k."""
+    """z_k = P_k z_{k-1} + c_k (rows k = 0..K-1, z_{-1} = z0), blocked: each block's
+    recursion from zero and the products of its P_k, all blocks at once, then the blocks
+    chained, about sqrt(K) sequential steps of each kind."""
     k_steps, n = c.shape
     if k_steps == 0:
         return np.zeros((0, n))

@@ -37,6 +37,7 @@ import numpy as np
 
 from ..errors import NonFiniteError
 from ..io.logs import LogData
+from ..observers.base import NUMPY_BATCH_ROWS
 from ..results import ObserverRun
 from .options import ContactOptions, LogOptions, RunOptions
 from .spec import ObserverSpec, compact_gain
@@ -218,6 +219,8 @@ def run_replay(
         getattr(model, "torque_scale", None),
         contact.noise,
     )
+    # every block of a log with one batch arithmetic, chosen by the log's rows (as one run)
+    engine.compiled = len(rows.t) > NUMPY_BATCH_ROWS
     with sink:
         for block in rows.blocks():
             engine.feed(block, whole=rows.whole)
@@ -246,6 +249,10 @@ NOISE_ROWS = 65_536
 class _Engine:
     """The observer over the replayed rows, block by block, carrying the last row; reset
     at the first row after every gap (``cuts``: those rows)."""
+
+    #: the NDOBs' batch arithmetic for every block (``DisturbanceObserver.run``'s
+    #: ``compiled``; None: the observer's default)
+    compiled: bool | None = None
 
     def __init__(
         self, obs, run: RunOptions, solve, sink, cuts: list[int], dt: float, scale=None,
@@ -337,7 +344,8 @@ class _Engine:
         try:
             tau = block.tau if self.scale is None else block.tau * self.scale
             run = self.obs.run(block.t, block.q, tau, block.dq, method=self.method,
-                               chunk=self.chunk, resume=resume)  # fmt: skip
+                               chunk=self.chunk, resume=resume,
+                               compiled=self.compiled)  # fmt: skip
         except NonFiniteError as exc:
             if exc.row is None:
                 raise
