@@ -2,7 +2,9 @@
 
 CSV goes through pyarrow's multithreaded CSV reader and writer (pyarrow is a dependency;
 it is imported only when a file is read or written, so ``ndob --help`` stays quick), with
-pandas as the fallback for compressions pyarrow lacks. Both keep every float exactly
+pandas as the fallback for compressions pyarrow lacks. :func:`read_columns` and the writers
+of a mapping of columns move the numbers through the Arrow buffers, so that the replay path
+never imports pandas (~0.3 s of CPU); :func:`read_table` gives the DataFrame. Both keep every float exactly
 (shortest round-trip text), so a log written and read back gives bit-identical arrays.
 
 What the readers check or fix, beyond parsing:
@@ -145,8 +147,9 @@ def read_columns(
     -------
     Columns or pandas.DataFrame
         The columns, or the DataFrame of :func:`read_table` where the file needs pandas (a
-        compression pyarrow lacks; a column of another type than numbers, booleans or
-        text, e.g. a datetime ``t``, converted there; a Parquet file with a pandas index).
+        compression pyarrow lacks; a column of another type than numbers or booleans
+        without missing cells, e.g. text, which the log checks name, or a datetime ``t``,
+        converted there; a Parquet file with a pandas index).
 
     Raises
     ------
