@@ -33,10 +33,10 @@ def write_run(res, extra: dict, path) -> None:
     """
     from ..io.logs import write_log
 
-    frame = res.to_frame()
+    table = res.columns()  # written without pandas
     for name, values in extra.pop("columns", {}).items():
-        frame[name] = values
-    write_log(frame, path)
+        table[name] = values
+    write_log(table, path)
 
 
 def add_contact_arguments(p: argparse.ArgumentParser) -> None:

@@ -468,6 +468,7 @@ class DisturbanceObserver(ABC):
         method: str = "auto",
         chunk: int = 2048,
         resume: bool = False,
+        compiled: bool | None = None,
     ):
         """Evaluate a whole log: reset at row 0, then step row k with ``tau[k - 1]`` and
         ``dt = t[k] - t[k - 1]``.
@@ -496,6 +497,12 @@ class DisturbanceObserver(ABC):
             where used), its estimate is the current one, and the observer's time keeps
             accumulating. A log evaluated in chunks that overlap by that one row gives the
             numbers of one whole run (to rounding), in bounded memory.
+        compiled : bool, optional
+            The NDOBs' batch arithmetic: numba's compiled scan (True) or numpy (False), the
+            same numbers to 1e-12 (numpy costs more per row, numba ~0.45 s of CPU to load
+            in a fresh process). Default: numpy for a new run of at most
+            ``NUMPY_BATCH_ROWS`` (125,000) rows, else compiled; a resumed run keeps the
+            arithmetic of the run it continues. Other observers ignore it.
 
         Returns
         -------
@@ -523,6 +530,11 @@ class DisturbanceObserver(ABC):
         t_before = self._resume_time(q, dq) if resume else 0.0
         if not resume:
             self.reset(q[0], None if dq is None else dq[0])
+        # the NDOBs' batch arithmetic (NUMPY_BATCH_ROWS): a resumed run keeps its run's
+        if compiled is not None:
+            self._compiled_batch = bool(compiled)
+        elif not resume:
+            self._compiled_batch = len(t) > NUMPY_BATCH_ROWS
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             if has_batch and method != "step":
                 tau_d, vel = self._run_batch(t, q, tau, dq, int(chunk))
@@ -810,6 +822,8 @@ class NdobStep(_RowState):
     """
 
     velocity_free = False
+    #: the batch form's arithmetic: compiled (numba) or numpy; set by ``run``
+    _compiled_batch = True
 
     def _bind_ndob(self) -> None:
         n = self.n
@@ -852,11 +866,18 @@ class NdobStep(_RowState):
 
     def _run_batch(self, t, q, tau, dq, chunk):
         """The batch form: the model terms of a segment's steps at once (at the points the
-        step evaluates them), then the step's compiled arithmetic row by row
-        (:func:`ndob.kernels.velocity_filter_scan`, :func:`ndob.kernels.ndob_scan`)."""
-        from ..kernels import ndob_scan, velocity_filter_scan
-        from .batch import BatchDynamics
+        step evaluates them), then the step's arithmetic over the segment: compiled
+        (:func:`ndob.kernels.velocity_filter_scan`, :func:`ndob.kernels.ndob_scan`), or for
+        a run of at most :data:`NUMPY_BATCH_ROWS` rows in numpy
+        (:func:`ndob.observers.batch.velocity_filter_rows`,
+        :func:`ndob.observers.batch.ndob_rows`: the same numbers to 1e-12, without numba's
+        start-up)."""
+        from .batch import BatchDynamics, ndob_rows, velocity_filter_rows
 
+        if self._compiled_batch:
+            from ..kernels import velocity_filter_scan as velocity_filter_rows  # noqa: F811
+
+            ndob_rows = _compiled_ndob_rows  # noqa: F811
         dyn = BatchDynamics(self.model)
         n, free = self.n, self.velocity_free
         isy = 1.0 / np.sqrt(np.asarray(self.y, dtype=float))
@@ -869,17 +890,17 @@ class NdobStep(_RowState):
             dtk = t[s:e] - t[s - 1 : e - 1]
             if free:
                 ek = np.exp(-a_v * dtk[:, None])
-                velocity_filter_scan(q[s - 1 : e], ek, (1.0 - ek) / dtk[:, None], vel[s - 1 : e])
+                velocity_filter_rows(q[s - 1 : e], ek, (1.0 - ek) / dtk[:, None], vel[s - 1 : e])
             qm = 0.5 * (q[s - 1 : e - 1] + q[s:e])
             vm = 0.5 * (vel[s - 1 : e - 1] + vel[s:e])
             m = dyn.mass(qm)
             h = dyn.bias(qm, vm)
             if self.modified:
                 h = h + dyn.friction(vm)
-            failed = ndob_scan(m, h, tau[s - 1 : e - 1], vel[s - 1 : e], dtk, isy, x[s - 1],
+            failed = ndob_rows(m, h, tau[s - 1 : e - 1], vel[s - 1 : e], dtk, isy, x[s - 1],
                                x[s:e])  # fmt: skip
             if failed >= 0:
-                raise_not_pd(m[failed // 8], qm[failed // 8], self.model.name)
+                raise_not_pd(m[failed], qm[failed], self.model.name)
         return x, vel
 
     def _finish_batch(self, q, tau_d, vel, dq) -> None:
@@ -981,6 +1002,25 @@ class MomentumStep(_RowState):
         self._batch_state = None
         state[0] = self._x
         self._bind(state)
+
+
+#: rows up to which a (new, not resumed) run of an NDOB evaluates its batch form in numpy
+#: instead of numba's compiled scan: numpy costs about 3.5 us more per row (the stacked
+#: eigendecomposition), numba's import and first cache load about 0.45 s of CPU per process
+#: (docs/results.md), so they break even at about 125,000 rows. Both give the same numbers
+#: to 1e-12; the choice depends on the log only, so that a log gives the same numbers in
+#: every process.
+NUMPY_BATCH_ROWS = 125_000
+
+
+def _compiled_ndob_rows(m, h, tau, v, dt, isy, x0, xs) -> int:
+    """:func:`ndob.kernels.ndob_scan` with the return of
+    :func:`ndob.observers.batch.ndob_rows` (-1, or the step whose M is not positive
+    definite)."""
+    from ..kernels import ndob_scan
+
+    failed = ndob_scan(m, h, tau, v, dt, isy, x0, xs)
+    return failed if failed < 0 else failed // 8
 
 
 def segments(nrow: int, chunk: int):

@@ -37,6 +37,7 @@ import numpy as np
 
 from ..errors import NonFiniteError
 from ..io.logs import LogData
+from ..observers.base import NUMPY_BATCH_ROWS
 from .options import ContactOptions, LogOptions, RunOptions
 from .spec import ObserverSpec, compact_gain
 from .stage import NOISE_ROWS
@@ -241,6 +242,8 @@ def run_replay(
                          expressed_in=expressed_in)  # fmt: skip
     engine = _Engine(obs, run, stage, [g.row for g in gaps], dt_median,
                      getattr(model, "torque_scale", None))  # fmt: skip
+    # every block of a log with one batch arithmetic, chosen by the log's rows (as one run)
+    engine.compiled = len(rows.t) > NUMPY_BATCH_ROWS
     with sink:
         for block in rows.blocks():
             engine.feed(block, whole=rows.whole)
@@ -266,6 +269,10 @@ class _Engine:
     """The observer over the replayed rows, block by block, carrying the last row; reset
     at the first row after every gap (``cuts``: those rows); its rows go on to the contact
     stage."""
+
+    #: the NDOBs' batch arithmetic for every block (``DisturbanceObserver.run``'s
+    #: ``compiled``; None: the observer's default)
+    compiled: bool | None = None
 
     def __init__(self, obs, run: RunOptions, stage, cuts: list[int], dt: float,
                  scale=None) -> None:  # fmt: skip
@@ -345,7 +352,8 @@ class _Engine:
         tau = block.tau if self.scale is None else block.tau * self.scale
         try:
             run = self.obs.run(block.t, block.q, tau, block.dq, method=self.method,
-                               chunk=self.chunk, resume=resume)  # fmt: skip
+                               chunk=self.chunk, resume=resume,
+                               compiled=self.compiled)  # fmt: skip
         except NonFiniteError as exc:
             if exc.row is None:
                 raise
