@@ -50,9 +50,7 @@ def track(plant, nominal, traj, duration: float, dt: float = 1e-3):
     data.qpos[:n] = qd[0]
     mujoco.mj_forward(model, data)
     enc = Encoder(2**17, rounding="round")
-    m = nominal.mass(Q_READY)
-    w = 30.0
-    kp, kd = w * w * np.diag(m), 2 * w * np.diag(m)
+    w = 30.0  # rad/s, the tracking bandwidth of every mode
     e = math.exp(-300.0 * dt)
     v = np.zeros(n)
     q_prev = None
@@ -62,7 +60,11 @@ def track(plant, nominal, traj, duration: float, dt: float = 1e-3):
         if q_prev is not None:
             v = e * v + (1 - e) * (q - q_prev) / dt
         q_prev = q
-        tau = nominal.inverse_dynamics(qd[k], vd[k], ad[k]) + kp * (qd[k] - q) + kd * (vd[k] - v)
+        # the PD acts through M(q): a diagonal PD (gains from M's diagonal at one pose) is
+        # unstable at 1 kHz on the low-inertia mode of joints 1 and 3 near q2 = 0, where
+        # their axes line up (smallest eigenvalue of M 0.019 kg m^2: kd dt / 0.019 > 2)
+        fb = w * w * (qd[k] - q) + 2 * w * (vd[k] - v)
+        tau = nominal.inverse_dynamics(qd[k], vd[k], ad[k]) + nominal.mass(q) @ fb
         q_log[k], v_log[k], tau_log[k] = q, v, tau
         data.qfrc_applied[:n] = tau
         for _ in range(sub):

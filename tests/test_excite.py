@@ -62,3 +62,40 @@ def test_excite_cli_writes_the_trajectory(tmp_path, capsys):
     assert main([*args[:-2], "--plot", str(tmp_path / "x.txt")]) == 2
     with pytest.raises(InputError, match="position limits"):
         optimize_excitation(ndob.load_model("panda"), 2.0, pose=[0, 0, 0, 0, 0, 0, 0])
+
+
+def test_excitation_keeps_clear_of_a_floor_it_would_hit():
+    from ndob.calibration.clearance import clearance_model
+
+    model = ndob.load_model("ur5")
+    opts = dict(pose=POSE, harmonics=2, qdd_max=5.0, amplitude=1.2, max_iter=2)
+    t = np.arange(0.0, 4.0, 1e-3)
+    free = optimize_excitation(model, 4.0, collisions=False, **opts)
+    base = clearance_model(model, floor=0.0)
+    low_pose = base.check(np.array([POSE])).floor_distance
+    low_free = base.check(free.sample(t)[0]).floor_distance
+    assert low_pose - low_free > 0.1  # the plain motion dips well below its start
+    floor = 0.5 * (low_pose + low_free)  # a table between the two
+    ex = optimize_excitation(model, 4.0, floor=floor, clearance=0.01, **opts)
+    col = ex.limits["collisions"]
+    assert col["floor"] == pytest.approx(floor) and col["optimized"]["ok"]
+    check = clearance_model(model, floor=floor).check(ex.sample(t)[0])
+    assert check.floor_distance >= 0.01 - 2e-3  # kept on a 1 ms grid too (checked at 5 ms)
+    assert check.self_distance >= 0.01 - 2e-3 or check.self_pair in map(tuple, col["ignored_pairs"])
+    # dq, ddq stay those of the (shrunk) series: the limits still hold
+    assert np.all(np.abs(ex.sample(t)[1]) <= np.array(ex.limits["qd_max"]) * (1 + 1e-9))
+    with pytest.raises(InputError, match="start pose is in collision"):
+        optimize_excitation(model, 4.0, floor=low_pose + 0.05, **opts)
+
+
+def test_capsule_distance_matches_sampled_points():
+    from ndob.calibration.clearance import _segment_distance
+
+    rng = np.random.default_rng(1)
+    p1, q1, p2, q2 = (rng.normal(size=(40, 3)) for _ in range(4))
+    s = np.linspace(0.0, 1.0, 401)
+    a = p1[:, None] + s[None, :, None] * (q1 - p1)[:, None]
+    b = p2[:, None] + s[None, :, None] * (q2 - p2)[:, None]
+    brute = np.linalg.norm(a[:, :, None] - b[:, None, :], axis=-1).min(axis=(1, 2))
+    d = _segment_distance(p1, q1, p2, q2)
+    assert np.all(d <= brute + 1e-12) and np.all(brute - d < 5e-3)

@@ -181,6 +181,35 @@ def _series(t, q0, a, b, wf):
     return q, dq, ddq
 
 
+#: weight of the squared clearance lost (in units of the clearance) against log(cond)
+COLLISION_WEIGHT = 10.0
+#: Hz, the grid the final trajectory's clearance is checked on
+CHECK_RATE = 200.0
+
+
+def _clear(space, grid, q0, coef, wf, clearance) -> dict:
+    """Shrink the coefficients ``coef`` in place about the pose until the trajectory keeps
+    the clearance on ``grid``; returns the check (distances in m, the scale applied)."""
+    q = _series(grid, q0, *coef, wf)[0]
+    c = space.check(q, clearance)
+    scale = 1.0
+    if not c.ok:
+        lo, hi = 0.0, 1.0  # the pose itself is clear (for_pose): bisection on the scale
+        for _ in range(14):
+            mid = 0.5 * (lo + hi)
+            if space.check(q0 + mid * (q - q0), clearance).ok:
+                lo = mid
+            else:
+                hi = mid
+        scale = lo
+        coef[0][...] *= scale
+        coef[1][...] *= scale
+        c = space.check(_series(grid, q0, *coef, wf)[0], clearance)
+    return {"self_distance": c.self_distance, "self_pair": list(c.self_pair),
+            "floor_distance": c.floor_distance, "floor_link": c.floor_link,
+            "scaled_by": scale, "ok": c.ok, "text": c.text()}  # fmt: skip
+
+
 def _basis(harmonics: int) -> tuple[np.ndarray, np.ndarray]:
     """Null-space bases of sum_l a_l = 0 and sum_l l b_l = 0 (columns orthonormal)."""
     from scipy.linalg import null_space
@@ -264,6 +293,9 @@ def optimize_excitation(
     seed: int = 0,
     max_iter: int = 60,
     amplitude: object = None,
+    floor: float | None = None,
+    clearance: float = 0.02,
+    collisions: bool = True,
 ) -> Excitation:
     """A Fourier-series excitation optimized for the condition number of the base-parameter
     regressor (Swevers et al.), inside the position, velocity and acceleration limits.
@@ -297,6 +329,16 @@ def optimize_excitation(
         Iterations of the optimizer (L-BFGS-B over the shape of the coefficients; every
         shape is scaled to the largest amplitude the sampled limits allow, which are
         linear in the coefficients).
+    floor
+        m, the floor or table plane z = floor in the base frame (None: the lowest point of
+        the base's collision geometry; ``-inf``: none); see
+        :mod:`ndob.calibration.clearance`.
+    clearance
+        m, the distance kept between non-adjacent links and above the floor: a penalty in
+        the optimization, checked on the final trajectory (200 Hz), which is shrunk about
+        the pose until it holds.
+    collisions
+        False: no collision check (limits only).
 
     Returns
     -------
@@ -305,7 +347,8 @@ def optimize_excitation(
     Raises
     ------
     InputError
-        On a bad duration, harmonics, margin or pose, or missing limits.
+        On a bad duration, harmonics, margin, clearance or pose (also a start pose in
+        collision or within the clearance), or missing limits.
     ModelError
         If the model is not a URDF model.
     """
@@ -314,11 +357,11 @@ def optimize_excitation(
     # small matrices: threaded BLAS only adds contention (an SVD took 0.6 s under load)
     with threadpool_limits(limits=1, user_api="blas"):
         return _optimize(model, duration, pose, harmonics, qd_max, qdd_max, margin, samples,
-                         seed, max_iter, amplitude)  # fmt: skip
+                         seed, max_iter, amplitude, floor, clearance, collisions)  # fmt: skip
 
 
 def _optimize(model, duration, pose, harmonics, qd_max, qdd_max, margin, samples, seed,
-              max_iter, amplitude) -> Excitation:  # fmt: skip
+              max_iter, amplitude, floor, clearance, collisions) -> Excitation:  # fmt: skip
     from scipy.optimize import minimize
 
     from ..errors import ModelError
@@ -348,6 +391,13 @@ def _optimize(model, duration, pose, harmonics, qd_max, qdd_max, margin, samples
         if amp is None or not np.all(np.isfinite(amp) & (amp > 0)):
             raise InputError(f"amplitude: expected 1 or {n} values > 0 rad, got {amplitude!r}")
         lo_m, hi_m = np.maximum(lo_m, q0 - amp), np.minimum(hi_m, q0 + amp)
+    if not (isinstance(clearance, int | float) and np.isfinite(clearance) and clearance >= 0):
+        raise InputError(f"clearance: expected a distance >= 0 m, got {clearance!r}")
+    space = None
+    if collisions:
+        from .clearance import clearance_model
+
+        space = clearance_model(model, floor=floor).for_pose(q0, float(clearance))
     wf = 2 * np.pi / float(duration)
     na, nb = _basis(harmonics)
     ka, kb = na.shape[1], nb.shape[1]
@@ -412,7 +462,12 @@ def _optimize(model, duration, pose, harmonics, qd_max, qdd_max, margin, samples
     def cost(x):
         # the shape x, scaled into the limits: no constraints for the optimizer
         q, dq, ddq = _series(t, q0, *coeffs(soft_fit(x)), wf)
-        return float(np.log(base_condition(model, q, dq, ddq, cols)[0]))
+        out = float(np.log(base_condition(model, q, dq, ddq, cols)[0]))
+        if space is not None:  # collisions: a smooth penalty on the clearance lost
+            short = [np.maximum(clearance - d, 0.0) for d in space.distances(q)]
+            scale = max(float(clearance), 0.01)
+            out += COLLISION_WEIGHT * sum(float(np.sum((v / scale) ** 2)) for v in short)
+        return out
 
     def _cond_of(x):
         q, dq, ddq = _series(t, q0, *coeffs(x), wf)
@@ -436,6 +491,11 @@ def _optimize(model, duration, pose, harmonics, qd_max, qdd_max, margin, samples
         if ratio > 1.0:
             coef[0][...] /= ratio
             coef[1][...] /= ratio
+    checked = {}
+    if space is not None:
+        grid = np.arange(0.0, float(duration), 1.0 / CHECK_RATE)
+        for key, coef in (("optimized", (a, b)), ("multisine", ms)):
+            checked[key] = _clear(space, grid, q0, coef, wf, float(clearance))
     qe, dqe, ddqe = _series(t, q0, a, b, wf)
     cond = base_condition(model, qe, dqe, ddqe, cols)[0]
     qm, dqm, ddqm = _series(t, q0, *ms, wf)
@@ -443,5 +503,11 @@ def _optimize(model, duration, pose, harmonics, qd_max, qdd_max, margin, samples
     limits = {"q_min": lo_m.tolist(), "q_max": hi_m.tolist(), "qd_max": qd_l.tolist(),
               "qdd_max": qdd_l.tolist(), "margin": float(margin),
               "iterations": int(res.nit), "base_columns": len(cols)}  # fmt: skip
+    if space is not None:
+        limits["collisions"] = {
+            "source": space.source, "floor": space.floor, "floor_rule": space.info["floor_rule"],
+            "clearance": float(clearance), "ignored_pairs": [list(p) for p in space.ignored],
+            **{k: v for k, v in checked.items()},
+        }  # fmt: skip
     return Excitation(q0, a, b, float(duration), cond, cond0, ms, limits,
                       tuple(int(c) for c in cols))  # fmt: skip

@@ -30,6 +30,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--margin", type=float, default=0.1, help="fraction kept off the limits (0.1)")
     p.add_argument("--iterations", type=int, default=40, help="optimizer iterations (40)")
     p.add_argument("--seed", type=int, default=0, help="phases of the starting multi-sine (0)")
+    p.add_argument("--floor", type=float, help="floor or table plane z in the base frame, m "
+                   "(default: the lowest point of the base's collision geometry)")  # fmt: skip
+    p.add_argument("--clearance", type=float, default=0.02,
+                   help="distance kept between non-adjacent links and above the floor, m (0.02)")  # fmt: skip
+    p.add_argument("--no-collisions", action="store_true",
+                   help="no self-/floor-collision check (limits only)")  # fmt: skip
     p.add_argument("--plot", help="also write a figure (.png, .pdf or .svg)")
     p.set_defaults(handler=run)
 
@@ -58,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
     ex = optimize_excitation(
         model, args.duration, pose=args.pose, harmonics=args.harmonics, qd_max=args.qd_max,
         qdd_max=args.qdd_max, margin=args.margin, seed=args.seed, max_iter=args.iterations,
-        amplitude=args.amplitude,
+        amplitude=args.amplitude, floor=args.floor, clearance=args.clearance,
+        collisions=not args.no_collisions,
     )  # fmt: skip
     n = model.n
     t = np.arange(0.0, args.duration + 0.5 / args.rate, 1.0 / args.rate)
@@ -81,6 +88,20 @@ def run(args: argparse.Namespace) -> int:
         f"{np.round(np.abs(dq).max(axis=0) / lim['qd_max'], 2).tolist()}, |ddq| "
         f"{np.round(np.abs(ddq).max(axis=0) / lim['qdd_max'], 2).tolist()}"
     )
+    col = lim.get("collisions")
+    if col:
+        opt = col["optimized"]
+        print(
+            f"  collisions (capsules from the URDF's {'collision geometry' if col['source'] == 'urdf' else 'link frames'}"
+            f", floor z = {col['floor']:.3g} m, {col['floor_rule']}): {opt['text']}"
+            + (f"; motion shrunk to {opt['scaled_by']:.2f} of the optimized to keep it"
+               if opt["scaled_by"] < 1 else "")
+        )  # fmt: skip
+        if col["ignored_pairs"]:
+            print("  not checked (capsules within the clearance already at the pose, two joints "
+                  "apart): " + ", ".join(" - ".join(p) for p in col["ignored_pairs"]))  # fmt: skip
+    else:
+        print("  no collision check (--no-collisions): joint limits only")
     if args.plot:
         _plot(ex, t, q, dq, ddq, args.plot)
     print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
