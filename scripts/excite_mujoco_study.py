@@ -1,20 +1,22 @@
 """The excitation of `ndob excite` against a plain multi-sine, on a MuJoCo Panda.
 
-    python scripts/excite_mujoco_study.py [--duration 10] [--seed 3] [--iterations 30]
+    python scripts/excite_mujoco_study.py [--durations 10,20] [--seeds 0,1,2] [--iterations 30]
 
-The plant is the MuJoCo Panda of :mod:`ndob.validation.mujoco_panda` (table far below, its
-joint friction: viscous damping and dry frictionloss, 0.1 ms physics); the model given to the
-calibration is the Panda URDF with every link's mass and inertia 10-20 % off and its CoM moved
-(:func:`ndob.validation.mujoco_collisions.perturbed_urdf`, error 0.2), no friction; contacts
-are switched off (the excitation keeps joint limits, not clear of the links' geometry). The arm
-tracks each trajectory with computed torque on that perturbed model plus a joint PD (1 kHz,
-2^17-count encoders, velocity from filtered differences), and the commanded torque is logged.
-Both trajectories have the same length, harmonics, start pose and limits (the multi-sine is the
-one the optimization starts from). Each log is identified (ndob.calibration.identify) and the
-calibrated model's inverse-dynamics residual is measured on a held-out run of a third
-trajectory (another multi-sine, another seed). Prints the condition numbers (of the planned
-trajectory's base regressor and of the identification's regressor) and the held-out residual
-RMS per joint.
+The plant is the MuJoCo Panda of :mod:`ndob.validation.mujoco_panda` (its joint friction:
+viscous damping and dry frictionloss, 0.1 ms physics, joint limits active); the model given to
+the calibration is the Panda URDF with every link's mass and inertia 10-20 % off and its CoM
+moved (:func:`ndob.validation.mujoco_collisions.perturbed_urdf`, error 0.2, one draw per
+seed), no friction. Contacts are off in MuJoCo; instead every trajectory is planned clear of
+self-collision and of the floor (`ndob excite`'s capsule check, 2 cm) and the run is checked
+afterwards (joint-limit constraints of MuJoCo, tracking error, the true model's residual). The
+arm tracks each trajectory with computed torque on the perturbed model, the PD acting through
+M(q) (30 rad/s on every mode; 1 kHz, 2^17-count encoders, velocity from filtered differences),
+and the commanded torque is logged.
+
+Per duration and seed: the optimized excitation and the plain multi-sine it starts from (same
+length, harmonics, start pose, limits) are tracked and identified (ndob.calibration.identify);
+each calibrated model's inverse-dynamics residual is measured on a held-out run of another
+multi-sine (another seed). Prints one row per case and the mean and spread over the seeds.
 """
 
 from __future__ import annotations
@@ -30,14 +32,19 @@ import numpy as np
 
 import ndob
 from ndob.calibration import identify, prepare, residuals
-from ndob.calibration.excitation import optimize_excitation
+from ndob.calibration.excitation import base_condition, optimize_excitation
 from ndob.validation.mujoco_collisions import Q_READY, perturbed_urdf
-from ndob.validation.mujoco_panda import ValidationConfig, build_mujoco_model
+from ndob.validation.mujoco_panda import (
+    ValidationConfig,
+    build_mujoco_model,
+    build_observer_model,
+)
 
 
 def track(plant, nominal, traj, duration: float, dt: float = 1e-3):
     """Run the MuJoCo plant along (q, dq, ddq)(t) with computed torque on ``nominal`` + PD;
-    returns a log (t, q, dq, tau commanded)."""
+    returns a log (t, q, dq, tau commanded) and the run's checks: the largest tracking error
+    (rad) and the ticks with a joint-limit constraint active in MuJoCo."""
     import mujoco
 
     from ndob.sim.sensors import Encoder
@@ -54,6 +61,7 @@ def track(plant, nominal, traj, duration: float, dt: float = 1e-3):
     e = math.exp(-300.0 * dt)
     v = np.zeros(n)
     q_prev = None
+    err, limit_ticks, limit = 0.0, 0, int(mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT)
     q_log, v_log, tau_log = (np.empty((len(t), n)) for _ in range(3))
     for k in range(len(t)):
         q = enc.measure(data.qpos[:n].copy())
@@ -69,57 +77,92 @@ def track(plant, nominal, traj, duration: float, dt: float = 1e-3):
         data.qfrc_applied[:n] = tau
         for _ in range(sub):
             mujoco.mj_step(model, data)
-    return ndob.io.make_log(t, q_log, tau_log, dq=v_log)
+            limit_ticks += bool(np.any(data.efc_type[: data.nefc] == limit))
+        err = max(err, float(np.abs(data.qpos[:n] - qd[k]).max()))
+    checks = {"tracking_error": err, "limit_ticks": limit_ticks}
+    return ndob.io.make_log(t, q_log, tau_log, dq=v_log), checks
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--durations", default="10,20", help="s, comma-separated")
+    ap.add_argument("--seeds", default="0,1,2", help="comma-separated")
     ap.add_argument("--harmonics", type=int, default=5)
     ap.add_argument("--iterations", type=int, default=30)
-    ap.add_argument("--seed", type=int, default=3)
     args = ap.parse_args()
     cfg = ValidationConfig(table_height=-1.0)
     mj_model, _ = build_mujoco_model(cfg)
-    # free motion only: the excitation knows joint limits, not the links' geometry (a run
-    # of the default multi-sine folds the hand into the upper arm for 1 s otherwise)
-    mj_model.geom_contype[:] = 0
+    mj_model.geom_contype[:] = 0  # no contacts: the trajectories are planned clear of them
     mj_model.geom_conaffinity[:] = 0
     plant = (mj_model, round(cfg.control_dt / cfg.sim_dt))
-    rng = np.random.default_rng(args.seed)
-    with tempfile.TemporaryDirectory() as tmp:  # the URDF must stay while it is used
-        nominal = perturbed_urdf(0.2, rng, os.path.join(tmp, "panda.urdf"))
-        study(args, plant, nominal)
+    truth = build_observer_model(cfg)
+    rows = []
+    for duration in (float(x) for x in args.durations.split(",")):
+        for seed in (int(x) for x in args.seeds.split(",")):
+            with tempfile.TemporaryDirectory() as tmp:  # the URDF must stay while it is used
+                nominal = perturbed_urdf(
+                    0.2, np.random.default_rng(seed), os.path.join(tmp, "p.urdf")
+                )
+                rows.append(case(args, plant, nominal, truth, duration, seed))
+    summary(rows)
 
 
-def study(args, plant, nominal) -> None:
+def case(args, plant, nominal, truth, duration: float, seed: int) -> dict:
     qdd = ndob.load_model("panda").qdd_max  # the published limits (the URDF has none)
+    opts = dict(pose=Q_READY, harmonics=args.harmonics, qdd_max=qdd)
     start = time.perf_counter()
-    ex = optimize_excitation(nominal, args.duration, pose=Q_READY, harmonics=args.harmonics,
-                             max_iter=args.iterations, seed=args.seed, qdd_max=qdd)  # fmt: skip
-    print(f"optimized in {time.perf_counter() - start:.1f} s ({ex.limits['iterations']} "
-          f"iterations): condition number {ex.cond:.4g}, multi-sine {ex.cond_multisine:.4g}")  # fmt: skip
-    other = optimize_excitation(nominal, args.duration, pose=Q_READY, harmonics=args.harmonics,
-                                max_iter=0, seed=args.seed + 100, qdd_max=qdd)  # fmt: skip
-    held = track(plant, nominal, lambda t: other.sample(t, multisine=True), args.duration)
+    ex = optimize_excitation(nominal, duration, max_iter=args.iterations, seed=seed, **opts)
+    took = time.perf_counter() - start
+    other = optimize_excitation(nominal, duration, max_iter=0, seed=seed + 100, **opts)
+    held, hchk = track(plant, nominal, lambda t: other.sample(t, multisine=True), duration)
     ph = prepare(held, 7, torque="held")
-    rows = {}
+    rt = residuals(truth, ph)
+    row = {"duration": duration, "seed": seed, "optimize_s": took, "cond": ex.cond,
+           "cond_multisine": ex.cond_multisine, "held_check": hchk,
+           "held_clear": other.limits["collisions"]["multisine"]["text"],
+           "held_truth_max": float(np.abs(rt).max()),
+           "held_urdf": float(np.sqrt(np.mean(residuals(nominal, ph) ** 2)))}  # fmt: skip
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for name, multi in (("optimized", False), ("multi-sine", True)):
-            log = track(plant, nominal, lambda t, m=multi: ex.sample(t, multisine=m),
-                        args.duration)  # fmt: skip
-            ident = identify([prepare(log, 7, torque="held")], nominal)
+            log, chk = track(plant, nominal, lambda t, m=multi: ex.sample(t, multisine=m), duration)
+            p = prepare(log, 7, torque="held")
+            ident = identify([p], nominal)
             r = residuals(ident.model, ph)
-            rows[name] = (ident.condition_number, np.sqrt(np.mean(r**2, axis=0)))
-        r0 = residuals(nominal, ph)
-    print(f"held-out run: {args.duration:g} s of another multi-sine (seed {args.seed + 100})")
-    print(f"  perturbed URDF: residual RMS {np.round(np.sqrt(np.mean(r0**2, axis=0)), 3).tolist()}"
-          f" N m, all joints {np.sqrt(np.mean(r0**2)):.4g}")  # fmt: skip
-    for name, (cond, rms) in rows.items():
-        print(f"  trained on the {name}: identification condition number {cond:.3g}, held-out "
-              f"residual RMS {np.round(rms, 3).tolist()} N m, all joints "
-              f"{np.sqrt(np.mean(rms**2)):.4g}")  # fmt: skip
+            tracked = base_condition(
+                nominal, p.q[::10], p.dq[::10], p.ddq[::10], np.array(ex.columns)
+            )[0]
+            row[name] = {"held_out": float(np.sqrt(np.mean(r**2))),
+                         "per_joint": np.sqrt(np.mean(r**2, axis=0)).round(3).tolist(),
+                         "cond_tracked": tracked, "check": chk,
+                         "truth_max": float(np.abs(residuals(truth, p)).max())}  # fmt: skip
+    o, m = row["optimized"], row["multi-sine"]
+    print(f"{duration:g} s seed {seed}: optimized in {took:.0f} s, condition number {ex.cond:.3g} "
+          f"(tracked {o['cond_tracked']:.3g}) vs multi-sine {ex.cond_multisine:.3g} (tracked "
+          f"{m['cond_tracked']:.3g}); held-out RMS N m: optimized {o['held_out']:.4g}, multi-sine "
+          f"{m['held_out']:.4g}, perturbed URDF {row['held_urdf']:.4g}", flush=True)  # fmt: skip
+    print(f"    checks: held-out run tracking error {hchk['tracking_error']:.3g} rad, joint-limit "
+          f"ticks {hchk['limit_ticks']}, true model's residual max {row['held_truth_max']:.3g} N m; "
+          f"{row['held_clear']}; training runs: tracking error "
+          f"{o['check']['tracking_error']:.3g} / {m['check']['tracking_error']:.3g} rad, limit ticks "
+          f"{o['check']['limit_ticks']} / {m['check']['limit_ticks']}, true residual max "
+          f"{o['truth_max']:.3g} / {m['truth_max']:.3g} N m", flush=True)  # fmt: skip
+    return row
+
+
+def summary(rows: list[dict]) -> None:
+    print("\nmean +- standard deviation over the seeds (held-out residual RMS, all joints, N m)")
+    for duration in sorted({r["duration"] for r in rows}):
+        rs = [r for r in rows if r["duration"] == duration]
+        o = np.array([r["optimized"]["held_out"] for r in rs])
+        m = np.array([r["multi-sine"]["held_out"] for r in rs])
+        ratio = o / m
+        c = np.array([[r["cond"], r["cond_multisine"]] for r in rs])
+        print(f"  {duration:g} s ({len(rs)} seeds): optimized {o.mean():.4g} +- {o.std(ddof=1) if len(rs) > 1 else 0:.2g}, "
+              f"multi-sine {m.mean():.4g} +- {m.std(ddof=1) if len(rs) > 1 else 0:.2g}, ratio "
+              f"{ratio.mean():.3f} +- {ratio.std(ddof=1) if len(rs) > 1 else 0:.2g} (optimized better in "
+              f"{int(np.sum(ratio < 1))}/{len(rs)}); condition number {c[:, 0].mean():.3g} vs "
+              f"{c[:, 1].mean():.3g}")  # fmt: skip
 
 
 if __name__ == "__main__":

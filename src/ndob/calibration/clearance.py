@@ -357,7 +357,16 @@ def _urdf_capsules(model):
     path = getattr(model, "urdf_path", None)
     if path is None:
         return None
+    # package:// paths: looked up above the URDF, on ROS_PACKAGE_PATH and in the robots
+    # ndob ships (a URDF derived from a built-in one keeps its mesh references)
     dirs = [os.fspath(p) for p in Path(path).resolve().parents]
+    dirs += [d for d in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if d]
+    try:
+        from ..models.robots import robots_dir
+
+        dirs += [os.fspath(p) for p in Path(robots_dir()).resolve().parents]
+    except Exception:  # noqa: BLE001 - example-robot-data missing: the other places only
+        pass
     try:
         gm = pin.buildGeomFromUrdf(
             model.pin_model, os.fspath(path), pin.COLLISION, package_dirs=dirs
@@ -412,7 +421,16 @@ def _urdf_capsules(model):
     path = getattr(model, "urdf_path", None)
     if path is None:
         return None
+    # package:// paths: looked up above the URDF, on ROS_PACKAGE_PATH and in the robots
+    # ndob ships (a URDF derived from a built-in one keeps its mesh references)
     dirs = [os.fspath(p) for p in Path(path).resolve().parents]
+    dirs += [d for d in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if d]
+    try:
+        from ..models.robots import robots_dir
+
+        dirs += [os.fspath(p) for p in Path(robots_dir()).resolve().parents]
+    except Exception:  # noqa: BLE001 - example-robot-data missing: the other places only
+        pass
     try:
         gm = pin.buildGeomFromUrdf(
             model.pin_model, os.fspath(path), pin.COLLISION, package_dirs=dirs
