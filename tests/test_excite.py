@@ -99,3 +99,24 @@ def test_capsule_distance_matches_sampled_points():
     brute = np.linalg.norm(a[:, :, None] - b[:, None, :], axis=-1).min(axis=(1, 2))
     d = _segment_distance(p1, q1, p2, q2)
     assert np.all(d <= brute + 1e-12) and np.all(brute - d < 5e-3)
+
+
+def test_advice_breaks_ties_on_jitter_and_flags_extrapolation():
+    from ndob.calibration.advice import advise
+
+    timing = {"dt_s": 0.01, "rate_hz": 100.0, "jitter": 0.117, "jitter_max": 0.2,
+              "velocity_logged": True}  # fmt: skip
+    gains = {"proposed": {"gains": {"y": 750.0, "a_v": 50.0}}, "mohammadi": {"gains": {"y": 750.0}},
+             "gmob": {"gains": {"gain": 50.0}}}  # fmt: skip
+    val = {"proposed": 16.7, "mohammadi": 16.8, "gmob": 16.8}
+    ft = {"train": {k: {"calibrated": v} for k, v in {"proposed": 2.56, "mohammadi": 2.39,
+                                                      "gmob": 1.82}.items()},
+          "validate": {k: {"calibrated": v} for k, v in val.items()}}  # fmt: skip
+    adv = advise(timing, ft, gains)
+    assert adv["observer"] in ("gmob", "mohammadi")  # a tie within 5 %; jitter decides
+    assert any("extrapolates" in w for w in adv["why"])
+    # regular time stamps: the lowest of the tie; a clear winner is kept whatever the jitter
+    assert advise({**timing, "jitter": 0.01}, ft, gains)["observer"] == "proposed"
+    ft["validate"]["proposed"] = {"calibrated": 10.0}
+    adv = advise(timing, ft, gains)
+    assert adv["observer"] == "proposed" and not any("extrapolates" in w for w in adv["why"][:1])

@@ -31,6 +31,11 @@ __all__ = ["advise", "log_timing"]
 
 #: a step deviation above this fraction of the median step counts as jitter worth naming
 JITTER_NOTE = 0.05
+#: false torques within this fraction of the lowest count as a tie (the held-out error is
+#: then the model's, not the observer's): the log's other properties decide
+TIE = 0.05
+#: held-out false torque above this multiple of the training one: the model extrapolates
+EXTRAPOLATION = 2.0
 
 
 def log_timing(logs: Sequence[CleanLog]) -> dict[str, Any]:
@@ -102,18 +107,41 @@ def advise(
             "the others would need a velocity differentiated online"
         )
     else:
-        pick = min(names, key=ft.get)
-        why.append(
-            f"joint velocity logged: the lowest {split} false torque is {pick}'s "
-            f"({ft[pick]:.3g} N m; "
-            + ", ".join(f"{k} {v:.3g}" for k, v in sorted(ft.items(), key=lambda kv: kv[1]))
-            + ")"
-        )
+        best = min(names, key=ft.get)
+        tied = [k for k in names if ft[k] <= (1 + TIE) * ft[best]]
+        jittery = float(timing["jitter"]) > JITTER_NOTE
+        pick = best
+        listed = ", ".join(f"{k} {v:.3g}" for k, v in sorted(ft.items(), key=lambda kv: kv[1]))
+        if len(tied) > 1:
+            # a tie: time-stamp jitter counts against the observer that filters positions
+            momentum = [k for k in tied if k != "proposed"]
+            if jittery and momentum:
+                pick = min(momentum, key=ft.get)
+            why.append(
+                f"joint velocity logged: the {split} false torques of {', '.join(sorted(tied))} "
+                f"are within {100 * TIE:g} % of each other ({listed} N m), so the false torque "
+                "does not decide"
+                + (f"; with the time-stamp jitter below, {pick}, which uses the logged velocity"
+                   if pick != best else f"; {pick} has the lowest")
+            )  # fmt: skip
+        else:
+            why.append(
+                f"joint velocity logged: the lowest {split} false torque is {pick}'s "
+                f"({ft[pick]:.3g} N m; {listed})"
+            )
         if pick != "proposed" and "proposed" in ft:
             why.append(
                 "the velocity-free observer discards the logged velocity and filters the "
                 "positions instead; it is the one for a robot that logs no velocity"
             )
+    train = {k: float(v["calibrated"]) for k, v in false_torque.get("train", {}).items()}
+    if split == "validate" and pick in train and ft[pick] > EXTRAPOLATION * train[pick]:
+        why.append(
+            f"the held-out false torque is {ft[pick] / train[pick]:.1f} x the training one "
+            f"({ft[pick]:.3g} vs {train[pick]:.3g} N m): the calibrated model extrapolates "
+            "badly to the held-out motion (poses or speeds the training logs do not cover); "
+            "calibrate on logs that cover it (`ndob excite`) before trusting the thresholds there"
+        )
     jit = float(timing["jitter"])
     if jit > JITTER_NOTE:
         why.append(
