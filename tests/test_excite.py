@@ -112,9 +112,19 @@ def test_advice_breaks_ties_on_jitter_and_flags_extrapolation():
     ft = {"train": {k: {"calibrated": v} for k, v in {"proposed": 2.56, "mohammadi": 2.39,
                                                       "gmob": 1.82}.items()},
           "validate": {k: {"calibrated": v} for k, v in val.items()}}  # fmt: skip
-    adv = advise(timing, ft, gains)
+    from ndob.calibration.advice import coverage
+    from ndob.calibration.signals import CleanLog
+
+    t = np.arange(0.0, 1.0, 0.01)
+    q = np.column_stack([np.sin(t), 0.5 * t])
+    train = CleanLog(t, q, np.zeros_like(q), None, len(t), 0)
+    val = CleanLog(t, q + [0.0, 0.3], np.zeros_like(q), None, len(t), 0)
+    cover = coverage([train], [val])
+    np.testing.assert_allclose(cover["outside"], [0.0, 0.3], atol=1e-12)
+    assert cover["outside_share"] == pytest.approx(0.6, abs=0.011)  # 0.5 t + 0.3 > 0.495
+    adv = advise(timing, ft, gains, cover)
     assert adv["observer"] in ("gmob", "mohammadi")  # a tie within 5 %; jitter decides
-    assert any("extrapolates" in w for w in adv["why"])
+    assert any("extrapolates" in w and "joint 2 by 0.30 rad" in w for w in adv["why"])
     # regular time stamps: the lowest of the tie; a clear winner is kept whatever the jitter
     assert advise({**timing, "jitter": 0.01}, ft, gains)["observer"] == "proposed"
     ft["validate"]["proposed"] = {"calibrated": 10.0}

@@ -27,7 +27,7 @@ import numpy as np
 
 from .signals import CleanLog
 
-__all__ = ["advise", "log_timing"]
+__all__ = ["advise", "coverage", "log_timing"]
 
 #: a step deviation above this fraction of the median step counts as jitter worth naming
 JITTER_NOTE = 0.05
@@ -69,8 +69,57 @@ def log_timing(logs: Sequence[CleanLog]) -> dict[str, Any]:
     }
 
 
+def coverage(train: Sequence[CleanLog], validate: Sequence[CleanLog] = ()) -> dict[str, Any]:
+    """The joint range the training logs cover and how far the validation logs leave it.
+
+    A calibrated model is fitted on the training poses; away from them (a pose no training
+    log reached) its error is not what the training residual says, and detection
+    thresholds learned on that residual raise events on model error.
+
+    Parameters
+    ----------
+    train
+        Cleaned training logs.
+    validate
+        Cleaned validation logs (may be empty).
+
+    Returns
+    -------
+    dict
+        ``q_min``, ``q_max`` (rad per joint) of the training logs, ``dq_max`` (rad/s, the
+        largest logged or differenced |dq|); with validation logs, ``outside`` (rad per
+        joint, how far their positions go beyond the training range) and
+        ``outside_share`` (fraction of their samples outside it on some joint).
+
+    Raises
+    ------
+    None
+    """
+    q = np.concatenate([c.q for c in train])
+    lo, hi = q.min(axis=0), q.max(axis=0)
+
+    def speed(c):
+        return (
+            np.abs(c.dq)
+            if c.dq is not None
+            else np.abs(np.diff(c.q, axis=0) / np.diff(c.t)[:, None])
+        )
+
+    out: dict[str, Any] = {"q_min": lo.tolist(), "q_max": hi.tolist(),
+                           "dq_max": np.max(np.concatenate([speed(c) for c in train]), axis=0).tolist()}  # fmt: skip
+    if validate:
+        qv = np.concatenate([c.q for c in validate])
+        beyond = np.maximum(np.maximum(qv - hi, lo - qv), 0.0)
+        out["outside"] = beyond.max(axis=0).tolist()
+        out["outside_share"] = float(np.mean(np.any(beyond > 0.0, axis=1)))
+    return out
+
+
 def advise(
-    timing: dict[str, Any], false_torque: dict[str, Any], gains: dict[str, Any]
+    timing: dict[str, Any],
+    false_torque: dict[str, Any],
+    gains: dict[str, Any],
+    cover: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The observer to use on this robot and log, with the reasons.
 
@@ -83,6 +132,9 @@ def advise(
         "validate": ...}).
     gains
         The report's ``gains`` per observer (``gains``, ``stability``).
+    cover
+        :func:`coverage` of the logs (names the joints a validation log leaves the
+        training range on), or None.
 
     Returns
     -------
@@ -139,8 +191,10 @@ def advise(
         why.append(
             f"the held-out false torque is {ft[pick] / train[pick]:.1f} x the training one "
             f"({ft[pick]:.3g} vs {train[pick]:.3g} N m): the calibrated model extrapolates "
-            "badly to the held-out motion (poses or speeds the training logs do not cover); "
-            "calibrate on logs that cover it (`ndob excite`) before trusting the thresholds there"
+            "badly to the held-out motion"
+            + _beyond_text(cover)
+            + "; calibrate on logs that cover it (`ndob excite`) before trusting the thresholds "
+            "there (events on it are model error as much as contact)"
         )
     jit = float(timing["jitter"])
     if jit > JITTER_NOTE:
@@ -164,3 +218,14 @@ def advise(
     elif st:
         why.append(f"{pick}'s gains meet the paper's stability conditions")
     return {"observer": pick, "on": split, "false_torque": ft, "why": why}
+
+
+def _beyond_text(cover: dict[str, Any] | None) -> str:
+    """The joints a validation log leaves the training range on, or the generic reason."""
+    out = np.asarray((cover or {}).get("outside", []), float)
+    if not out.size or not np.any(out > 0.01):
+        return " (poses or speeds the training logs do not cover)"
+    worst = np.argsort(-out)[: min(3, int(np.sum(out > 0.01)))]
+    return (" (its positions leave the training range: "
+            + ", ".join(f"joint {j + 1} by {out[j]:.2f} rad" for j in worst)
+            + f"; {100 * cover['outside_share']:.0f} % of its samples)")  # fmt: skip

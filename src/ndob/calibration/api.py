@@ -16,7 +16,7 @@ from ..detection.inputs import check_number
 from ..errors import GainError, InputError, ModelError
 from ..models.calibrated import FORMAT, VERSION, CalibratedModel
 from ..models.urdf import UrdfModel
-from .advice import advise, log_timing
+from .advice import advise, coverage, log_timing
 from .gains import LN10, GainChoice, StabilityLimits, choose_gains, false_torque_rms
 from .identify import Identification, check_ridge, identify, residuals
 from .payload import identify_payload, identify_payload_static
@@ -557,7 +557,9 @@ def _calibrate(logs, model, validate, torque, response_time, payload, frame, obs
     )
     stages["evaluation"] = time.perf_counter() - start - sum(stages.values())
     report["timing"] = log_timing(clean)
-    report["advice"] = advise(report["timing"], report["false_torque_rms"], report["gains"])
+    report["coverage"] = coverage(clean, vclean)
+    report["advice"] = advise(report["timing"], report["false_torque_rms"], report["gains"],
+                              report["coverage"])  # fmt: skip
     suspects: list[str] = []
     # the held-out blocks of the cross-validation index the logs as given: with gaps the
     # logs were split into segments, and the margin comes from blocks cut from the runs

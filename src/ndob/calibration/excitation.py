@@ -183,6 +183,8 @@ def _series(t, q0, a, b, wf):
 
 #: weight of the squared clearance lost (in units of the clearance) against log(cond)
 COLLISION_WEIGHT = 10.0
+#: restarts of the optimizer after an early stop (None: while it improves)
+RESTARTS = None
 #: Hz, the grid the final trajectory's clearance is checked on
 CHECK_RATE = 200.0
 
@@ -473,8 +475,20 @@ def _optimize(model, duration, pose, harmonics, qd_max, qdd_max, margin, samples
         q, dq, ddq = _series(t, q0, *coeffs(x), wf)
         return base_condition(model, q, dq, ddq, cols)[0]
 
-    res = minimize(cost, x0, method="L-BFGS-B", options={"maxiter": int(max_iter), "eps": 1e-5})
-    x = fit_in(res.x) if res.fun < cost(x0) else x0
+    # L-BFGS-B, restarted from where it stopped (a fresh curvature memory) while it stops
+    # early (a line search that finds no descent) and still improves
+    xb, fb, nit, messages = x0, cost(x0), 0, []
+    while nit < int(max_iter):
+        res = minimize(cost, xb, method="L-BFGS-B",
+                       options={"maxiter": int(max_iter) - nit, "eps": 1e-5})  # fmt: skip
+        nit += max(int(res.nit), 1)
+        messages.append(str(res.message))
+        if not res.fun < fb - 1e-4 * abs(fb):
+            break
+        xb, fb = fit_in(res.x), float(res.fun)
+        if RESTARTS is not None and len(messages) > RESTARTS:
+            break
+    x = xb
     x = x if _cond_of(x) < _cond_of(x0) else x0
     a, b = coeffs(x)
     ms = coeffs(x0)
@@ -502,7 +516,8 @@ def _optimize(model, duration, pose, harmonics, qd_max, qdd_max, margin, samples
     cond0 = base_condition(model, qm, dqm, ddqm, cols)[0]
     limits = {"q_min": lo_m.tolist(), "q_max": hi_m.tolist(), "qd_max": qd_l.tolist(),
               "qdd_max": qdd_l.tolist(), "margin": float(margin),
-              "iterations": int(res.nit), "base_columns": len(cols)}  # fmt: skip
+              "iterations": nit, "base_columns": len(cols),
+              "optimizer": messages}  # fmt: skip
     if space is not None:
         limits["collisions"] = {
             "source": space.source, "floor": space.floor, "floor_rule": space.info["floor_rule"],
