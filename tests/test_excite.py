@@ -130,3 +130,12 @@ def test_advice_breaks_ties_on_jitter_and_flags_extrapolation():
     ft["validate"]["proposed"] = {"calibrated": 10.0}
     adv = advise(timing, ft, gains)
     assert adv["observer"] == "proposed" and not any("extrapolates" in w for w in adv["why"][:1])
+    # at detection: a log outside the training range is noted, with the events there
+    from types import SimpleNamespace
+
+    from ndob.calibration.advice import outside_note
+
+    assert outside_note(cover, t, q) is None
+    ev = [SimpleNamespace(t_start=0.1, t_end=0.2), SimpleNamespace(t_start=0.7, t_end=0.8)]
+    note = outside_note(cover, t, q + [0.0, 0.3], ev)
+    assert "joint 2 by 0.30 rad" in note and "event 2 lies" in note

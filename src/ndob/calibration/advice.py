@@ -27,7 +27,7 @@ import numpy as np
 
 from .signals import CleanLog
 
-__all__ = ["advise", "coverage", "log_timing"]
+__all__ = ["advise", "coverage", "log_timing", "outside_note"]
 
 #: a step deviation above this fraction of the median step counts as jitter worth naming
 JITTER_NOTE = 0.05
@@ -36,6 +36,8 @@ JITTER_NOTE = 0.05
 TIE = 0.05
 #: held-out false torque above this multiple of the training one: the model extrapolates
 EXTRAPOLATION = 2.0
+#: rad, positions further than this outside the training range count as outside it
+OUTSIDE_TOL = 0.01
 
 
 def log_timing(logs: Sequence[CleanLog]) -> dict[str, Any]:
@@ -113,6 +115,63 @@ def coverage(train: Sequence[CleanLog], validate: Sequence[CleanLog] = ()) -> di
         out["outside"] = beyond.max(axis=0).tolist()
         out["outside_share"] = float(np.mean(np.any(beyond > 0.0, axis=1)))
     return out
+
+
+def outside_note(
+    cover: dict[str, Any] | None, t: np.ndarray, q: np.ndarray, events: Sequence[Any] = ()
+) -> str | None:
+    """A note when a log's positions leave the range a calibration was trained on.
+
+    Parameters
+    ----------
+    cover
+        :func:`coverage` of the calibration's training logs (the report's ``coverage``),
+        or None.
+    t
+        (K,) s, the log's times.
+    q
+        (K, n) rad, its positions.
+    events
+        Detected events (``t_start``, ``t_end`` in s): those overlapping a stretch outside
+        the range are named.
+
+    Returns
+    -------
+    str or None
+        None when every position lies within the range (to 0.01 rad) or ``cover`` is None.
+
+    Raises
+    ------
+    None
+    """
+    if not cover or "q_min" not in cover:
+        return None
+    q = np.asarray(q, float)
+    lo, hi = np.asarray(cover["q_min"], float), np.asarray(cover["q_max"], float)
+    if q.ndim != 2 or q.shape[1] != lo.size:
+        return None
+    beyond = np.maximum(np.maximum(q - hi, lo - q), 0.0)
+    out = beyond > OUTSIDE_TOL
+    if not out.any():
+        return None
+    far = beyond.max(axis=0)
+    joints = [j for j in np.argsort(-far) if far[j] > OUTSIDE_TOL][:3]
+    rows = np.any(out, axis=1)
+    t = np.asarray(t, float)
+    hit = [i for i, e in enumerate(events, start=1)
+           if np.any(rows & (t >= e.t_start) & (t <= e.t_end))]  # fmt: skip
+    return (
+        "the log leaves the joint range the calibration was trained on ("
+        + ", ".join(f"joint {j + 1} by {far[j]:.2f} rad" for j in joints)
+        + f"; {100 * rows.mean():.0f} % of its samples): the calibrated model extrapolates "
+        "there and its error is not the training residual the thresholds were learned on"
+        + (
+            f"; event{'s' if len(hit) > 1 else ''} {', '.join(map(str, hit))} "
+            f"li{'e' if len(hit) > 1 else 'es'} (partly) there"
+            if hit
+            else ""
+        )  # fmt: skip
+    )
 
 
 def advise(

@@ -202,7 +202,8 @@ def _calibration(spec: str) -> tuple[Any, dict | None]:
     if "format" in cal:  # a calibration file of `ndob calibrate`: the model loader reads it
         detection = cal.get("detection")
         if isinstance(detection, dict):  # learned for this variant of the observers
-            detection = {**detection, "_variant": cal.get("observer_variant")}
+            detection = {**detection, "_variant": cal.get("observer_variant"),
+                         "_coverage": (cal.get("report") or {}).get("coverage")}  # fmt: skip
         return load_cli_model(spec), detection
     inner = cal.get("model")  # else a plain mapping {"model": NAME_OR_URDF, "detection": ...}
     if not isinstance(inner, str):
@@ -349,6 +350,9 @@ def run(args: argparse.Namespace) -> int:
 
     _check_paths(args)
     model, stored = _calibration(args.model)
+    # the joint range of the calibration's training logs
+    cover = stored.get("_coverage") if stored else None
+    stored = {k: v for k, v in stored.items() if k != "_coverage"} if stored else stored
     notes: list[str] = []
     thresholds, source = _thresholds(args, model, stored, notes)
     if thresholds.n != model.n:
@@ -383,6 +387,15 @@ def run(args: argparse.Namespace) -> int:
             + (" and each of its segments between gaps" if len(runs) > 1 else "")
         )
     found = _joined(parts)
+    if cover and source.startswith("calibration"):
+        from ..calibration.advice import outside_note
+        from ..io.logs import log_columns
+
+        q_cols = log_columns(model.n, "q")
+        if all(c in log_frame for c in q_cols):
+            text = outside_note(cover, log_frame["t"].to_numpy(float),
+                                log_frame[q_cols].to_numpy(float), found.events)  # fmt: skip
+            notes += [text] if text else []
     res = runs[0]
     n_gaps = len(runs) - 1
     table = found.to_frame()
