@@ -35,7 +35,7 @@ JITTER_NOTE = 0.05
 #: then the model's, not the observer's): the log's other properties decide
 TIE = 0.05
 #: held-out false torque above this multiple of the training one: the model extrapolates
-EXTRAPOLATION = 2.0
+EXTRAPOLATION = 3.0
 #: rad, positions further than this outside the training range count as outside it
 OUTSIDE_TOL = 0.01
 

@@ -185,6 +185,8 @@ def _series(t, q0, a, b, wf):
 COLLISION_WEIGHT = 10.0
 #: restarts of the optimizer after an early stop (None: while it improves)
 RESTARTS = None
+#: p of the smooth bound of log cond the optimizer minimizes (None: log cond itself)
+SMOOTH = None
 #: Hz, the grid the final trajectory's clearance is checked on
 CHECK_RATE = 200.0
 
@@ -241,7 +243,7 @@ def _limits(model, q0, qd_max, qdd_max, margin):
     return lo_m, hi_m, (1 - margin) * qd, (1 - margin) * qdd
 
 
-def base_condition(model, q, dq, ddq, cols=None, sharpness: float = 100.0):
+def base_condition(model, q, dq, ddq, cols=None, sharpness: float = 100.0, spectrum=False):
     """Condition number of the column-normalized regressor (inertial parameters, rotor
     inertia, viscous, Coulomb and offset friction) on the samples, over the base columns
     ``cols`` (found by QR with column pivoting when None); returns (cond, cols).
@@ -256,10 +258,13 @@ def base_condition(model, q, dq, ddq, cols=None, sharpness: float = 100.0):
         Base column indices, or None.
     sharpness
         s/rad, of the Coulomb law tanh(sharpness v).
+    spectrum
+        Return the squared singular values (ascending) instead of the condition number.
 
     Returns
     -------
     (float, numpy.ndarray)
+        The condition number (or the spectrum) and the base columns.
 
     Raises
     ------
@@ -279,7 +284,20 @@ def base_condition(model, q, dq, ddq, cols=None, sharpness: float = 100.0):
         cols = np.sort(piv[: int(np.sum(diag > 1e-8 * diag[0]))])
     yc = yn[:, cols]
     ev = np.linalg.eigvalsh(yc.T @ yc)  # squared singular values (faster than an SVD)
+    if spectrum:
+        return ev, cols
     return (float(np.sqrt(ev[-1] / ev[0])) if ev[0] > 0 else float("inf")), cols
+
+
+def _soft_log_cond(ev: np.ndarray, p: float) -> float:
+    """A smooth upper bound of log cond from the squared singular values ``ev``: the
+    p-norms of ev and 1 / ev in place of their largest entries."""
+    from scipy.special import logsumexp
+
+    if not ev[0] > 0:
+        return float("inf")
+    le = np.log(ev)
+    return float(0.5 * (logsumexp(p * le) + logsumexp(-p * le)) / p)
 
 
 def optimize_excitation(
@@ -464,16 +482,15 @@ def _optimize(model, duration, pose, harmonics, qd_max, qdd_max, margin, samples
     def cost(x):
         # the shape x, scaled into the limits: no constraints for the optimizer
         q, dq, ddq = _series(t, q0, *coeffs(soft_fit(x)), wf)
-        out = float(np.log(base_condition(model, q, dq, ddq, cols)[0]))
+        if SMOOTH is None:
+            out = float(np.log(base_condition(model, q, dq, ddq, cols)[0]))
+        else:
+            out = _soft_log_cond(base_condition(model, q, dq, ddq, cols, spectrum=True)[0], SMOOTH)
         if space is not None:  # collisions: a smooth penalty on the clearance lost
             short = [np.maximum(clearance - d, 0.0) for d in space.distances(q)]
             scale = max(float(clearance), 0.01)
             out += COLLISION_WEIGHT * sum(float(np.sum((v / scale) ** 2)) for v in short)
         return out
-
-    def _cond_of(x):
-        q, dq, ddq = _series(t, q0, *coeffs(x), wf)
-        return base_condition(model, q, dq, ddq, cols)[0]
 
     # L-BFGS-B, restarted from where it stopped (a fresh curvature memory) while it stops
     # early (a line search that finds no descent) and still improves
@@ -488,9 +505,7 @@ def _optimize(model, duration, pose, harmonics, qd_max, qdd_max, margin, samples
         xb, fb = fit_in(res.x), float(res.fun)
         if RESTARTS is not None and len(messages) > RESTARTS:
             break
-    x = xb
-    x = x if _cond_of(x) < _cond_of(x0) else x0
-    a, b = coeffs(x)
+    a, b = coeffs(xb)
     ms = coeffs(x0)
     # the limits hold at the samples; on a 1 ms grid the motion is shrunk about the pose
     # until they hold there too (every quantity scales with the coefficients)
@@ -514,6 +529,12 @@ def _optimize(model, duration, pose, harmonics, qd_max, qdd_max, margin, samples
     cond = base_condition(model, qe, dqe, ddqe, cols)[0]
     qm, dqm, ddqm = _series(t, q0, *ms, wf)
     cond0 = base_condition(model, qm, dqm, ddqm, cols)[0]
+    if not cond < cond0:  # within the same limits and clearance, the multi-sine is better
+        a, b, cond = ms[0].copy(), ms[1].copy(), cond0
+        if checked:
+            checked["optimized"] = dict(checked["multisine"])
+        messages.append("kept the multi-sine (the optimized trajectory, once fitted into the "
+                        "limits and the clearance, was not better)")  # fmt: skip
     limits = {"q_min": lo_m.tolist(), "q_max": hi_m.tolist(), "qd_max": qd_l.tolist(),
               "qdd_max": qdd_l.tolist(), "margin": float(margin),
               "iterations": nit, "base_columns": len(cols),
