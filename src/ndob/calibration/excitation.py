@@ -183,10 +183,6 @@ def _series(t, q0, a, b, wf):
 
 #: weight of the squared clearance lost (in units of the clearance) against log(cond)
 COLLISION_WEIGHT = 10.0
-#: restarts of the optimizer after an early stop (None: while it improves)
-RESTARTS = None
-#: p of the smooth bound of log cond the optimizer minimizes (None: log cond itself)
-SMOOTH = None
 #: Hz, the grid the final trajectory's clearance is checked on
 CHECK_RATE = 200.0
 
@@ -243,7 +239,7 @@ def _limits(model, q0, qd_max, qdd_max, margin):
     return lo_m, hi_m, (1 - margin) * qd, (1 - margin) * qdd
 
 
-def base_condition(model, q, dq, ddq, cols=None, sharpness: float = 100.0, spectrum=False):
+def base_condition(model, q, dq, ddq, cols=None, sharpness: float = 100.0):
     """Condition number of the column-normalized regressor (inertial parameters, rotor
     inertia, viscous, Coulomb and offset friction) on the samples, over the base columns
     ``cols`` (found by QR with column pivoting when None); returns (cond, cols).
@@ -258,13 +254,11 @@ def base_condition(model, q, dq, ddq, cols=None, sharpness: float = 100.0, spect
         Base column indices, or None.
     sharpness
         s/rad, of the Coulomb law tanh(sharpness v).
-    spectrum
-        Return the squared singular values (ascending) instead of the condition number.
 
     Returns
     -------
     (float, numpy.ndarray)
-        The condition number (or the spectrum) and the base columns.
+        The condition number and the base columns.
 
     Raises
     ------
@@ -284,20 +278,7 @@ def base_condition(model, q, dq, ddq, cols=None, sharpness: float = 100.0, spect
         cols = np.sort(piv[: int(np.sum(diag > 1e-8 * diag[0]))])
     yc = yn[:, cols]
     ev = np.linalg.eigvalsh(yc.T @ yc)  # squared singular values (faster than an SVD)
-    if spectrum:
-        return ev, cols
     return (float(np.sqrt(ev[-1] / ev[0])) if ev[0] > 0 else float("inf")), cols
-
-
-def _soft_log_cond(ev: np.ndarray, p: float) -> float:
-    """A smooth upper bound of log cond from the squared singular values ``ev``: the
-    p-norms of ev and 1 / ev in place of their largest entries."""
-    from scipy.special import logsumexp
-
-    if not ev[0] > 0:
-        return float("inf")
-    le = np.log(ev)
-    return float(0.5 * (logsumexp(p * le) + logsumexp(-p * le)) / p)
 
 
 def optimize_excitation(
@@ -348,7 +329,8 @@ def optimize_excitation(
     max_iter
         Iterations of the optimizer (L-BFGS-B over the shape of the coefficients; every
         shape is scaled to the largest amplitude the sampled limits allow, which are
-        linear in the coefficients).
+        linear in the coefficients); after an early stop it is restarted from where it
+        stopped while that improves, max_iter in all.
     floor
         m, the floor or table plane z = floor in the base frame (None: the lowest point of
         the base's collision geometry; ``-inf``: none); see
@@ -482,10 +464,7 @@ def _optimize(model, duration, pose, harmonics, qd_max, qdd_max, margin, samples
     def cost(x):
         # the shape x, scaled into the limits: no constraints for the optimizer
         q, dq, ddq = _series(t, q0, *coeffs(soft_fit(x)), wf)
-        if SMOOTH is None:
-            out = float(np.log(base_condition(model, q, dq, ddq, cols)[0]))
-        else:
-            out = _soft_log_cond(base_condition(model, q, dq, ddq, cols, spectrum=True)[0], SMOOTH)
+        out = float(np.log(base_condition(model, q, dq, ddq, cols)[0]))
         if space is not None:  # collisions: a smooth penalty on the clearance lost
             short = [np.maximum(clearance - d, 0.0) for d in space.distances(q)]
             scale = max(float(clearance), 0.01)
@@ -503,8 +482,6 @@ def _optimize(model, duration, pose, harmonics, qd_max, qdd_max, margin, samples
         if not res.fun < fb - 1e-4 * abs(fb):
             break
         xb, fb = fit_in(res.x), float(res.fun)
-        if RESTARTS is not None and len(messages) > RESTARTS:
-            break
     a, b = coeffs(xb)
     ms = coeffs(x0)
     # the limits hold at the samples; on a 1 ms grid the motion is shrunk about the pose
