@@ -18,8 +18,9 @@ POSE = [0.0, -1.2, 1.0, -1.4, -1.5, 0.0]
 @pytest.fixture(scope="module")
 def excitation():
     model = ndob.load_model("ur5")
+    # limits only here (the clearance has its own test below; it costs 20x the time)
     ex = optimize_excitation(model, 6.0, pose=POSE, harmonics=3, qdd_max=5.0, amplitude=1.0,
-                             max_iter=8)  # fmt: skip
+                             max_iter=8, collisions=False)  # fmt: skip
     return model, ex
 
 

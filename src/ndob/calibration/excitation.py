@@ -181,8 +181,9 @@ def _series(t, q0, a, b, wf):
     return q, dq, ddq
 
 
-#: weight of the squared clearance lost (in units of the clearance) against log(cond)
-COLLISION_WEIGHT = 10.0
+#: weight of log(1 + the sum of the squared clearance lost, in units of the clearance)
+#: against log(cond): steep enough to keep clear, gentle enough for the line search
+COLLISION_WEIGHT = 3.0
 #: Hz, the grid the final trajectory's clearance is checked on
 CHECK_RATE = 200.0
 
@@ -468,7 +469,7 @@ def _optimize(model, duration, pose, harmonics, qd_max, qdd_max, margin, samples
         if space is not None:  # collisions: a smooth penalty on the clearance lost
             short = [np.maximum(clearance - d, 0.0) for d in space.distances(q)]
             scale = max(float(clearance), 0.01)
-            out += COLLISION_WEIGHT * sum(float(np.sum((v / scale) ** 2)) for v in short)
+            out += COLLISION_WEIGHT * float(np.log1p(sum(np.sum((v / scale) ** 2) for v in short)))
         return out
 
     # L-BFGS-B, restarted from where it stopped (a fresh curvature memory) while it stops
