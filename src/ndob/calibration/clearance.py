@@ -588,7 +588,8 @@ def clearance_model(
             fn.extend([c[4]] * len(c[5]))
     if floor is None:
         floor = min(base_low) if base_low else 0.0
-        floor_rule = "the lowest point of the base's geometry" if base_low else "z = 0"
+        floor_rule = ("the lowest point of the base's geometry" if base_low
+                      else "no base geometry: the base frame's origin")  # fmt: skip
     else:
         floor_rule = "given"
     return ClearanceModel(model, joint, p0, p1, radius, names, pairs, np.array(fj, int),
