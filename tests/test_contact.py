@@ -173,7 +173,7 @@ def test_series_plot_and_moment_of_a_force_series(panda, tmp_path):
     fig = res.plot(np.arange(30) * 1e-3, tmp_path / "wrench.png")
     assert len(fig.axes) == 2 and (tmp_path / "wrench.png").stat().st_size > 0
     forces = contact_forces(None, None, tau, jacobian=panda.frame_jacobians(q)[:, :3])
-    assert forces.kind == "force" and forces.to_frame().shape == (30, 6)
+    assert forces.kind == "force" and forces.to_frame().shape == (30, 7)
     with pytest.raises(InputError, match="forces only"):
         _ = forces.moment
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from ._checks import positive, vector
 from .contact import DEFAULT_COND_MAX, contact_force
-from .contact.solve import DEFAULT_FORCE_NOISE, check_cond_max, noise_floor, unchecked_solver
+from .contact.solve import DEFAULT_FORCE_NOISE, check_cond_max, unchecked_solver
 from .detection import CollisionDetector, DetectionThresholds
 from .errors import InputError, NdobError, ShapeError
 from .observers.base import DisturbanceObserver
@@ -87,9 +87,8 @@ class Estimator:
     cond_max : float
         Condition number above which the wrench solve is damped.
     noise : "auto", float, (n,) values or None
-        N m, the noise of tau_ext that damps the wrench near singular poses (directions of
-        J with a singular value under RMS(noise) / force_noise are scaled to the noise
-        level, :func:`ndob.contact_force`). "auto" (default): the detector's noise at rest
+        N m, the noise of tau_ext that damps the wrench near singular poses (each direction
+        of J by its own signal-to-noise, :func:`ndob.contact_force`). "auto" (default): the detector's noise at rest
         (its thresholds' info ``rest_sigma`` when learned, else ``high`` / 6), or none
         without a detector; None: damped above ``cond_max`` only. The value used is
         ``self.noise`` (None or (n,)); no cost per tick beyond the solve's own.
@@ -145,14 +144,13 @@ class Estimator:
             )
         self.noise = self._noise(noise, detector)
         self.force_noise = positive(force_noise, "force_noise")
-        self._floor = noise_floor(self.noise, self.force_noise, n)
         # the wrench of a Pinocchio model in world axes: the model's kernel Jacobian and the
         # per-sample solver of ndob.contact (the numbers of contact_force); else contact_force
         self._fast_wrench = None
         make_kernel = getattr(self.model, "kernel", None)
         if frame is not None and self._six and expressed_in == "world" and callable(make_kernel):
             self._fast_wrench = make_kernel(frame).jacobian6
-            self._solve = unchecked_solver(6, n, self.cond_max, self._floor)
+            self._solve = unchecked_solver(6, n, self.cond_max, self.noise, self.force_noise)
         self.detector = detector
         # every observer through its own fast step (the hook of the observer contract)
         self._fast_step = observer._fast_step

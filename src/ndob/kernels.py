@@ -7,7 +7,7 @@ does not load numba; the first use of a step does):
   step midpoint) and :func:`ndob_blend` (residual, eigendecomposition, exact zero-order
   hold blend), used by :class:`ndob.observers.base.NdobStep` (the observers' ``step``)
   and by :class:`ndob.Estimator`;
-* the wrench solve of :func:`ndob.contact.solve.unchecked_solver`: :func:`contact_solve`;
+* the wrench solve of :func:`ndob.contact.solve.unchecked_solver`: :func:`contact_solve_noise`;
 * the collision detector's per-sample rule of
   :meth:`ndob.CollisionDetector.update_fast`: :func:`detector_update`.
 
@@ -78,7 +78,7 @@ _load_numba_numpy_support()
 
 __all__ = [
     "contact_solve",
-    "contact_solve_floor",
+    "contact_solve_noise",
     "detector_update",
     "momentum_scan",
     "momentum_step",
@@ -805,19 +805,22 @@ def momentum_scan(kind, m1, c, g, f, tau, v, dt, gains, state, xs):  # pragma: n
 
 
 @_compile()
-def _solve_floor(jac, tau_e, cond_max, zero_jacobian, floor, w):  # pragma: no cover
+def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w):  # pragma: no cover
     """J^T w = tau_e for J (m, n), m <= n, by the normal equations; returns cond(J).
 
-    J J^T = U diag(s^2) U^T (one symmetric eigendecomposition) gives cond(J) = s_max/s_min
-    and w = U (U^T J tau_e / max(s^2 + lambda^2, floor^2)), lambda = s_max/cond_max if
-    cond(J) > cond_max (damped least squares), else 0; ``floor`` the noise floor s_c of
-    :func:`ndob.contact.solve.noise_floor` (0: none). J with s_max <= ``zero_jacobian``
-    gives w = 0 and cond = inf. Writes ``w`` (m,); returns NaN (``w`` not written) for
-    a non-finite J J^T.
+    J J^T = V diag(s^2) V^T (one symmetric eigendecomposition) gives cond(J) = s_max/s_min
+    and w = V (phi c / (s^2 + lambda^2)), c = V^T J tau_e, lambda = s_max/cond_max if
+    cond(J) > cond_max (damped least squares), else 0; phi the per-direction noise damping
+    of :func:`ndob.contact.solve.noise_factors` from the noise variances ``sig2`` (n,),
+    N^2 m^2 (zeros: none) and ``par`` = [force_noise (N), SNR_KEEP, NOISE_LIFT,
+    DAMPING_ORDER] (the constants of ndob.contact.solve), with the force noise of direction i
+    sqrt(v_i^T J diag(sig2) J^T v_i) / s_i^2 and its signal-to-noise |c_i| over that
+    numerator. J with s_max <= ``zero_jacobian`` gives w = 0 and cond = inf. Writes ``w``
+    (m,); returns NaN (``w`` not written) for a non-finite J J^T.
     """
     m, n = jac.shape
-    if tau_e.shape[0] != n or w.shape[0] != m:
-        raise ValueError("contact_solve: tau_e (n,) and w (m,) must match J (m, n)")
+    if tau_e.shape[0] != n or w.shape[0] != m or sig2.shape[0] != n:
+        raise ValueError("contact_solve: tau_e (n,), sig2 (n,) and w (m,) must match J (m, n)")
     g = np.empty((m, m))
     for i in range(m):
         for j in range(i, m):
@@ -845,12 +848,32 @@ def _solve_floor(jac, tau_e, cond_max, zero_jacobian, floor, w):  # pragma: no c
         for k in range(n):
             acc += jac[i, k] * tau_e[k]
         b[i] = acc
+    force_noise, snr_keep, noise_lift, order = par[0], par[1], par[2], par[3]
+    noisy = False
+    for k in range(n):
+        noisy = noisy or sig2[k] > 0.0
     c = np.empty(m)
     for j in range(m):
         acc = 0.0
         for i in range(m):
             acc += u[i, j] * b[i]
-        c[j] = acc / max(lam2[j] + damp2, floor * floor)
+        s2 = max(lam2[j], 0.0)
+        denom = s2 + damp2
+        phi = 1.0
+        if noisy:
+            eta2 = 0.0  # (v_j^T J) diag(sig2) (J^T v_j)
+            for k in range(n):
+                acc2 = 0.0
+                for i in range(m):
+                    acc2 += u[i, j] * jac[i, k]
+                eta2 += acc2 * acc2 * sig2[k]
+            eta = math.sqrt(eta2)
+            if eta > 0.0:
+                sigma = eta / s2 if s2 > 0.0 else math.inf
+                lift = min(max(noise_lift * abs(acc) / eta / snr_keep, 1.0), noise_lift)
+                x = force_noise * lift / sigma
+                phi = 1.0 if x >= 1.0 else x**order
+        c[j] = phi * acc / denom if denom > 0.0 else 0.0
     for i in range(m):
         acc = 0.0
         for j in range(m):
@@ -861,15 +884,16 @@ def _solve_floor(jac, tau_e, cond_max, zero_jacobian, floor, w):  # pragma: no c
 
 @_compile(_f8(_in2, _in1, _f8, _f8, _out1))
 def contact_solve(jac, tau_e, cond_max, zero_jacobian, w):  # pragma: no cover - compiled
-    """:func:`contact_solve_floor` without a noise floor (damped above cond_max only)."""
-    return _solve_floor(jac, tau_e, cond_max, zero_jacobian, 0.0, w)
+    """:func:`contact_solve_noise` without noise (damped above cond_max only)."""
+    par = np.array([1.0, 1.0, 1.0, 1.0])
+    return _solve_noise(jac, tau_e, cond_max, zero_jacobian, np.zeros(jac.shape[1]), par, w)
 
 
-@_compile(_f8(_in2, _in1, _f8, _f8, _f8, _out1))
-def contact_solve_floor(jac, tau_e, cond_max, zero_jacobian, floor, w):  # pragma: no cover
-    """The wrench solve of :func:`_solve_floor` (damped above cond_max and to the noise
-    floor ``floor``), compiled for its one signature; returns cond(J)."""
-    return _solve_floor(jac, tau_e, cond_max, zero_jacobian, floor, w)
+@_compile(_f8(_in2, _in1, _f8, _f8, _in1, _in1, _out1))
+def contact_solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w):  # pragma: no cover
+    """The wrench solve of :func:`_solve_noise` (damped above cond_max and by the
+    per-direction noise damping), compiled for its one signature; returns cond(J)."""
+    return _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w)
 
 
 # ----------------------------------------------------------------------------------------

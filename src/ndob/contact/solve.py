@@ -11,12 +11,18 @@ a :class:`Contact`.
 * cond(J) > cond_max (near a singularity): damped least squares,
   w = (J J^T + lambda^2 I)^-1 J tau_e with lambda = sigma_max / cond_max, which bounds the
   gain from tau_e to w by cond_max / (2 sigma_max).
-* with ``noise`` (N m, the residual's noise): directions whose singular value s_i is under
-  s_c = RMS(noise) / force_noise are damped to the noise level (gain s_i / s_c^2 instead
-  of 1 / s_i), so a force the joint torques cannot determine stays at about force_noise N
+* with ``noise`` (N m, the residual's noise per joint, a diagonal covariance Sigma): each
+  singular direction is damped by its own signal-to-noise (:func:`noise_factors`,
+  docs/detection.md, "Singular poses"): a direction whose torque stands well above its noise,
+  or whose force noise is under ``force_noise``, is solved exactly; the others are scaled
+  down so that a force the joint torques cannot determine stays at about ``force_noise`` N
   (10 by default). These functions damp by noise only when given one; the replay pipeline
   and the Estimator do by default (:func:`robust_noise` of the run, or the detector's
-  noise at rest; docs/detection.md, "Singular poses").
+  noise at rest).
+* ``flag`` says per row why the value is not (fully) determined by the torques
+  (``FLAG_NAMES``: "singular", a direction damped to under half its value; "rank", J
+  loses rank, e.g. fewer joints than components); ``undetermined="nan"`` writes the
+  components such directions reach as NaN instead of the damped value.
 * n < m (fewer joints than components, e.g. a planar arm): the joints feel only the
   components of w in the row space of J^T (the span of J's columns); the other components
   do no work on any joint and cannot be estimated. The minimum-norm solution
@@ -60,6 +66,24 @@ RANK_RTOL = 1.0e-6
 ZERO_JACOBIAN = 1.0e-12
 #: Default ``force_noise`` of the noise damping, N.
 DEFAULT_FORCE_NOISE = 10.0
+#: The noise damping (:func:`noise_factors`): a direction whose torque stands this many times
+#: above its noise is "well above" it ...
+SNR_KEEP = 3.0
+#: ... and may then carry this many times ``force_noise`` of force noise undamped.
+NOISE_LIFT = 1.5
+#: The order of the damping past the allowed force noise: the factor (F_i / sigma_i)^4.
+DAMPING_ORDER = 4
+#: A direction damped to under this fraction of its value is not determined by the torques
+#: (``flag`` "singular"; NaN with ``undetermined="nan"``).
+DETERMINED_GAIN = 0.5
+#: With ``undetermined="nan"``, a component is NaN where the undetermined directions hold more
+#: than this share of its axis (|v_i . e_j|^2 summed; 0.01: an error of at most 10 % of the
+#: undetermined force along it).
+UNDETERMINED_SHARE = 0.01
+#: ``Contact.flag`` codes: 0 determined, 1 "singular", 2 "rank".
+FLAG_NAMES = ("", "singular", "rank")
+#: ``undetermined=`` values: the damped value, or NaN.
+UNDETERMINED_MODES = ("damp", "nan")
 
 
 #: MAD -> standard deviation of a normal distribution.
@@ -161,42 +185,108 @@ def check_noise(noise: object) -> object:
     return float(a) if a.ndim == 0 else tuple(float(x) for x in a)
 
 
-def noise_floor(noise: object, force_noise: object, n: int) -> float:
-    """s_c = sigma / force_noise, the singular value under which J's directions are damped
-    to the noise level: sigma the RMS over joints of ``noise`` (N m, a scalar or (n,)); 0
-    without noise. Along a direction of singular value s_i the solution's gain is 1 / s_i
-    for s_i >= s_c and s_i / s_c^2 below (the eigenvalues s_i^2 of the normal equations
-    raised to s_c^2), at most 1 / s_c: noise of sigma per joint gives at most about
-    ``force_noise`` N on any component however singular J is, and the directions the joints
-    feel well are solved exactly.
+def noise_variance(noise: object, n: int) -> np.ndarray | None:
+    """The diagonal of the noise covariance Sigma of tau_e, (n,) N^2 m^2, from ``noise``
+    (N m: one value for every joint or one per joint); None without noise.
 
     Parameters
     ----------
     noise : float or (n,) array or None
-        N m, the residual's noise.
-    force_noise : float
-        N, > 0.
+        N m, the residual's noise (a standard deviation per joint).
     n : int
         Joints.
 
     Returns
     -------
-    float
-        s_c (units of J), 0 without noise.
+    numpy.ndarray, shape (n,), or None
+        sigma_j^2, N^2 m^2.
 
     Raises
     ------
     InputError
-        Negative or non-finite noise, a bad force_noise.
+        Negative or non-finite noise, or the wrong number of values.
     """
     if noise is None:
-        return 0.0
+        return None
     a = np.asarray(noise, dtype=float)
     a = np.full(n, float(a)) if a.ndim == 0 else vector(a, n, "noise")
     if not (np.isfinite(a).all() and (a >= 0).all()):
         raise InputError(f"noise: expected finite values >= 0 N m, got {a.tolist()}")
-    f = positive(force_noise, "force_noise")
-    return float(np.sqrt(np.mean(a * a))) / f
+    return a * a
+
+
+def check_undetermined(undetermined: object) -> str:
+    """``undetermined`` checked: "damp" (the damped value) or "nan".
+
+    Parameters
+    ----------
+    undetermined : object
+        The value to check.
+
+    Returns
+    -------
+    str
+        "damp" or "nan".
+
+    Raises
+    ------
+    InputError
+        For anything else.
+    """
+    value = str(undetermined).strip().lower() if isinstance(undetermined, str) else None
+    if value not in UNDETERMINED_MODES:
+        raise InputError(f"undetermined: expected 'damp' or 'nan', got {undetermined!r}")
+    return value
+
+
+def noise_factors(
+    sigma: np.ndarray, snr: np.ndarray, force_noise: float = DEFAULT_FORCE_NOISE
+) -> np.ndarray:
+    """The per-direction noise damping: the filter factor phi_i in [0, 1] applied to the
+    force f_i = (u_i . tau_e) / s_i along each singular direction of J^T = U S V^T.
+
+    Along u_i the torque is t_i = s_i (v_i . w) + u_i . e for noise e of covariance Sigma,
+    so f_i estimates the force along v_i with the standard deviation
+    sigma_i = sqrt(u_i^T Sigma u_i) / s_i (N; N m along moment directions) and the
+    signal-to-noise z_i = |t_i| / sqrt(u_i^T Sigma u_i) = |f_i| / sigma_i. The force noise
+    allowed along the direction, F_i = force_noise * clip(NOISE_LIFT * z_i / SNR_KEEP, 1,
+    NOISE_LIFT), is ``force_noise`` for a torque at the noise level and NOISE_LIFT (1.5)
+    times that once the torque stands SNR_KEEP (3) times above its noise. Then
+
+        phi_i = min(1, (F_i / sigma_i)^DAMPING_ORDER),  DAMPING_ORDER = 4:
+
+    exact (phi = 1) where sigma_i <= F_i, else the square of the Tikhonov floor's factor
+    (F_i / sigma_i)^2 = s_i^2 / s_c^2 (s_c = sqrt(u_i^T Sigma u_i) / F_i). Along a damped
+    direction the force is f_i phi_i = z_i F_i (F_i / sigma_i)^3: noise (z <= 2) gives at
+    most 2 x force_noise however singular J is, and a residual excursion that is not noise
+    (friction at a velocity reversal, model error; z of 10-20 in free motion) is cut by
+    (F_i / sigma_i)^3, 8x at twice the allowed noise. Cost: nothing beyond the
+    eigenvectors of the solve's m x m (n x n for n < m) normal matrix and the projection of
+    Sigma on them, O(m^2 n) per row.
+
+    Parameters
+    ----------
+    sigma : array
+        sigma_i, N (inf where s_i = 0; 0 without noise: phi = 1).
+    snr : array, the same shape
+        z_i, the torque along u_i over its noise (>= 0).
+    force_noise : float
+        N, > 0, the force noise allowed along a direction at the noise level.
+
+    Returns
+    -------
+    numpy.ndarray
+        phi_i, the same shape.
+
+    Raises
+    ------
+    None
+    """
+    lift = np.clip(NOISE_LIFT * np.asarray(snr, dtype=float) / SNR_KEEP, 1.0, NOISE_LIFT)
+    sigma = np.asarray(sigma, dtype=float)
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        x = np.where(sigma > 0, force_noise * lift / np.where(sigma > 0, sigma, 1.0), np.inf)
+        return np.where(x >= 1.0, 1.0, x**DAMPING_ORDER)
 
 
 _FORCE_COLUMNS = ("fx", "fy", "fz")
@@ -216,8 +306,8 @@ class Contact:
     cond : float or numpy.ndarray, shape (K,)
         Condition number of J per sample (inf where J is zero or loses rank exactly).
     damped : bool or numpy.ndarray, shape (K,)
-        Damped least squares used (cond > cond_max), or with ``noise`` a singular value
-        under the noise floor.
+        Damped least squares used (cond > cond_max), or with ``noise`` a direction scaled
+        down by the noise damping (:func:`noise_factors`).
     rank : int or numpy.ndarray, shape (K,)
         Numerical rank of J (see ``RANK_RTOL``); m when every component is determined.
     residual : float or numpy.ndarray, shape (K,)
@@ -234,6 +324,14 @@ class Contact:
         The damping threshold used (a condition number).
     joints : int
         n, the number of joints.
+    flag : int or numpy.ndarray of int8, shape (K,)
+        Why the value is not (fully) determined by the torques, a code of ``FLAG_NAMES``:
+        0 determined; 1 "singular" (a direction of J damped to under half its value: near a
+        singular pose, its force noise above what ``force_noise`` allows); 2 "rank" (J loses
+        rank: fewer joints than components, an exact singularity, or a frame no joint moves).
+    undetermined : str
+        "damp" (the damped value is reported) or "nan" (the components the undetermined
+        directions reach are NaN).
     """
 
     values: np.ndarray
@@ -247,6 +345,8 @@ class Contact:
     expressed_in: str = "world"
     cond_max: float = DEFAULT_COND_MAX
     joints: int = 0
+    flag: np.ndarray | int = 0
+    undetermined: str = "damp"
 
     @property
     def single(self) -> bool:
@@ -298,6 +398,14 @@ class Contact:
         """Rows where J is zero (rank 0): nothing is determined, the value is reported as 0."""
         return int(np.count_nonzero(np.asarray(self.rank) == 0))
 
+    @property
+    def reason(self) -> str | np.ndarray:
+        """``flag`` as text ("" where determined, "singular", "rank"), per sample."""
+        names = np.array(FLAG_NAMES, dtype=object)
+        flags = np.broadcast_to(np.asarray(self.flag, dtype=np.int64), np.shape(self.cond))
+        out = names[flags]
+        return str(out) if self.single else out
+
     def note(self) -> str | None:
         """A one-line message about undetermined or underdetermined rows.
 
@@ -347,6 +455,61 @@ class Contact:
             )
         return None
 
+    @staticmethod
+    def flag_counts(flag: np.ndarray) -> dict[str, int]:
+        """Rows per reason of ``flag`` (the nonzero codes of ``FLAG_NAMES``).
+
+        Parameters
+        ----------
+        flag : (K,) array of int
+            ``Contact.flag`` codes.
+
+        Returns
+        -------
+        dict
+            {"singular": rows, "rank": rows}.
+
+        Raises
+        ------
+        None
+        """
+        counts = np.bincount(np.asarray(flag, dtype=np.int64).ravel(), minlength=len(FLAG_NAMES))
+        return {name: int(counts[i]) for i, name in enumerate(FLAG_NAMES) if i}
+
+    @staticmethod
+    def flag_note(flag: np.ndarray, kind: str = "force", undetermined: str = "damp") -> str | None:
+        """A one-line message on the rows whose force/wrench the torques do not determine.
+
+        Parameters
+        ----------
+        flag : (K,) array of int
+            ``Contact.flag`` codes.
+        kind : str
+            "force" or "wrench", for the message.
+        undetermined : str
+            "damp" or "nan", what was written in those rows.
+
+        Returns
+        -------
+        str or None
+            None when no row is flagged.
+
+        Raises
+        ------
+        None
+        """
+        counts = Contact.flag_counts(flag)
+        total = sum(counts.values())
+        if not total:
+            return None
+        parts = ", ".join(f"{v} {k!r}" for k, v in counts.items() if v)
+        done = ("undetermined components written as NaN" if undetermined == "nan" else
+                "damped values (--undetermined nan writes NaN)")  # fmt: skip
+        return (
+            f"{kind} not determined by the joint torques in {total} of {len(flag)} rows "
+            f"({parts}; column 'force_flag'): {done}"
+        )
+
     def summary(self) -> dict:
         """Counts for a run summary.
 
@@ -354,8 +517,9 @@ class Contact:
         -------
         dict
             kind, frame, expressed_in, rows, damped_rows, underdetermined_rows,
-            undetermined_rows, min_rank and max_cond (plain Python values; max_cond may be
-            inf: write JSON through :func:`ndob._json.json_safe`).
+            undetermined_rows, flagged_rows (rows per reason of ``flag``), min_rank and
+            max_cond (plain Python values; max_cond may be inf: write JSON through
+            :func:`ndob._json.json_safe`).
         """
         cond = np.atleast_1d(self.cond)
         rank = np.atleast_1d(self.rank)
@@ -368,6 +532,7 @@ class Contact:
             "damped_rows": int(np.count_nonzero(self.damped)),
             "underdetermined_rows": int(np.count_nonzero(rank < self.m)),
             "undetermined_rows": self.undetermined_rows,
+            "flagged_rows": self.flag_counts(np.atleast_1d(self.flag)),
             "min_rank": int(rank.min()) if k else self.m,
             "max_cond": float(cond.max()) if k else float("nan"),
         }
@@ -379,7 +544,7 @@ class Contact:
         -------
         pandas.DataFrame
             One row per sample: fx fy fz (N; and mx my mz, N m, for wrenches), cond,
-            damped, rank.
+            damped, rank, force_flag ("" where determined, else the reason).
         """
         import pandas as pd
 
@@ -391,6 +556,7 @@ class Contact:
                 "cond": np.atleast_1d(self.cond),
                 "damped": np.atleast_1d(self.damped),
                 "rank": np.atleast_1d(self.rank),
+                "force_flag": np.atleast_1d(self.reason),
             }
         )
         return pd.DataFrame(cols)
@@ -455,6 +621,9 @@ class Contact:
         return cls(
             values, cat("cond"), cat("damped"), cat("rank"), cat("residual"), cat("damping"),
             first.kind, first.frame, first.expressed_in, first.cond_max, first.joints,
+            np.concatenate([np.broadcast_to(np.asarray(p.flag, dtype=np.int8),
+                                            np.shape(np.atleast_1d(p.cond))) for p in parts]),
+            first.undetermined,
         )  # fmt: skip
 
 
@@ -478,41 +647,93 @@ def check_force_dimension(jac_shape: tuple[int, ...]) -> None:
         )
 
 
-def _solve_one(jt: np.ndarray, tau_e: np.ndarray, cond_max: float, floor: float = 0.0) -> tuple:
-    """(w, cond, damped, rank, residual, damping) of J^T w = tau_e, jt = J^T (n, m), by SVD."""
+def _direction_gains(s2, lam2, c, eta2, force_noise):
+    """(gain per direction on c = s_i t_i, the filter factor phi) from the squared singular
+    values s2, the cond_max damping lam2, c_i = s_i (u_i . tau_e) and
+    eta2_i = s_i^2 u_i^T Sigma u_i (None without noise)."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        denom = s2 + lam2[..., None] if np.ndim(lam2) else s2 + lam2
+        inv = np.where(denom > 0, 1.0 / np.where(denom > 0, denom, 1.0), 0.0)
+        if eta2 is None:
+            return inv, np.ones_like(s2)
+        eta = np.sqrt(np.maximum(eta2, 0.0))
+        sigma = np.where(s2 > 0, eta / np.where(s2 > 0, s2, 1.0), np.inf)  # N
+        snr = np.where(eta > 0, np.abs(c) / np.where(eta > 0, eta, 1.0), np.inf)
+        sigma = np.where(eta > 0, sigma, 0.0)  # noise-free direction: exact
+        phi = noise_factors(sigma, snr, force_noise)
+    return inv * phi, phi
+
+
+def _flags(s2, lam2, phi, rank, m):
+    """Per row: the FLAG_NAMES code, and which directions are undetermined (damped to under
+    DETERMINED_GAIN of their value, or not felt)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = s2 + lam2[..., None] if np.ndim(lam2) else s2 + lam2
+        keep = np.where(denom > 0, s2 / np.where(denom > 0, denom, 1.0), 0.0) * phi
+    smax2 = s2.max(axis=-1, keepdims=True) if s2.size else s2
+    unfelt = s2 <= (RANK_RTOL**2) * smax2
+    undet = (keep < DETERMINED_GAIN) | unfelt
+    flag = np.where(np.asarray(rank) < m, 2, np.where(undet.any(axis=-1), 1, 0))
+    return flag.astype(np.int8), undet
+
+
+def _blank(w, v, undet, m):
+    """w with NaN in the components the undetermined directions (columns of v, force space,
+    orthonormal) or the force space v does not span hold more than UNDETERMINED_SHARE of."""
+    det = np.where(undet[..., None, :], 0.0, v * v).sum(axis=-1)  # share spanned, per axis
+    w = np.array(w, dtype=float, copy=True)
+    w[1.0 - det > UNDETERMINED_SHARE] = np.nan
+    return w
+
+
+def _solve_one(jt, tau_e, cond_max, sig2=None, force_noise=DEFAULT_FORCE_NOISE,
+               undetermined="damp") -> tuple:  # fmt: skip
+    """(w, cond, damped, rank, residual, damping, flag) of J^T w = tau_e, jt = J^T (n, m),
+    by SVD."""
     n, m = jt.shape
     u, s, vt = np.linalg.svd(jt, full_matrices=False)
     smax = float(s[0]) if s.size else 0.0
     smin = float(s[-1]) if s.size else 0.0
     cond = smax / smin if smin > 0 else float("inf")
     if smax <= ZERO_JACOBIAN:
-        return np.zeros(m), float("inf"), True, 0, float(np.linalg.norm(tau_e)), 0.0
+        w = np.zeros(m) if undetermined == "damp" else np.full(m, np.nan)
+        return w, float("inf"), True, 0, float(np.linalg.norm(tau_e)), 0.0, 2
     rank = int(np.count_nonzero(s > RANK_RTOL * smax))
     ut = u.T @ tau_e
     lam = smax / cond_max if not cond <= cond_max else 0.0
-    damped = lam > 0.0 or smin < floor
-    if damped:  # gain s / max(s^2 + lambda^2, floor^2) per direction
-        w = vt.T @ (ut * s / np.maximum(s * s + lam * lam, floor * floor))
-    else:
-        w = vt.T @ (ut / s)
+    s2 = s * s
+    eta2 = None if sig2 is None else s2 * ((u * u).T @ sig2)
+    gain, phi = _direction_gains(s2, lam * lam, s * ut, eta2, force_noise)
+    w = vt.T @ (gain * s * ut)
+    damped = lam > 0.0 or bool((phi < 1.0).any())
+    flag, undet = _flags(s2, lam * lam, phi, rank, m)
     res = float(np.linalg.norm(jt @ w - tau_e))
-    return w, cond, damped, rank, res, lam
+    if undetermined == "nan" and flag:
+        w = _blank(w, vt.T, undet, m)
+    return w, cond, damped, rank, res, lam, int(flag)
 
 
-def _solve_stack(jac: np.ndarray, tau_e: np.ndarray, cond_max: float, floor: float = 0.0) -> tuple:
-    """(w (K, m), cond, damped, rank, residual, damping (K,)) of J_k^T w_k = tau_e,k.
+def _solve_stack(jac, tau_e, cond_max, sig2=None, force_noise=DEFAULT_FORCE_NOISE,
+                 undetermined="damp") -> tuple:  # fmt: skip
+    """(w (K, m), cond, damped, rank, residual, damping, flag (K,)) of J_k^T w_k = tau_e,k.
 
     Through the normal equations of the smaller side, whose eigenvalues give sigma(J)^2:
     (J J^T + lambda^2 I) w = J tau_e for m <= n, w = J (J^T J + lambda^2 I)^-1 tau_e for
     m > n (the minimum-norm solution). For cond(J) <= 10^3 this loses at most ~10^-10
-    relative against the SVD of the one-sample solve.
+    relative against the SVD of the one-sample solve. Without noise and NaN output, one
+    eigvalsh and one solve per row; with them one eigh per row (the directions).
     """
     k, m, n = jac.shape
     p = min(m, n)
     jt = jac.transpose(0, 2, 1)
     gram = jac @ jt if m <= n else jt @ jac
-    lam2 = np.linalg.eigvalsh(gram)
-    sig = np.sqrt(np.maximum(lam2, 0.0))
+    vectors = sig2 is not None or undetermined == "nan"
+    if vectors:
+        lam2, vec = np.linalg.eigh(gram)
+    else:
+        lam2 = np.linalg.eigvalsh(gram)
+    s2 = np.maximum(lam2, 0.0)
+    sig = np.sqrt(s2)
     smax = sig[:, -1]
     smin = sig[:, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -521,24 +742,50 @@ def _solve_stack(jac: np.ndarray, tau_e: np.ndarray, cond_max: float, floor: flo
     cond[zero] = np.inf
     rank = np.count_nonzero(sig > RANK_RTOL * smax[:, None], axis=1)
     rank[zero] = 0
-    damped = ~(cond <= cond_max) | (smin < floor)
     damp = np.where(~(cond <= cond_max) & ~zero, smax / cond_max, 0.0)
-    system = gram + (damp * damp)[:, None, None] * np.eye(p)
-    limited = (smin < floor) & ~zero
-    if limited.any():  # the noise floor: eigenvalues of the system raised to floor^2
-        ev, vec = np.linalg.eigh(system[limited])
-        ev = np.maximum(ev, floor * floor)
-        system[limited] = np.einsum("kij,kj,klj->kil", vec, ev, vec)
-    system[zero] = np.eye(p)
-    if m <= n:
-        rhs = np.einsum("kij,kj->ki", jac, tau_e)
-        w = np.linalg.solve(system, rhs[:, :, None])[:, :, 0]
+    if not vectors:
+        system = gram + (damp * damp)[:, None, None] * np.eye(p)
+        system[zero] = np.eye(p)
+        if m <= n:
+            rhs = np.einsum("kij,kj->ki", jac, tau_e)
+            w = np.linalg.solve(system, rhs[:, :, None])[:, :, 0]
+        else:
+            y = np.linalg.solve(system, tau_e[:, :, None])[:, :, 0]
+            w = np.einsum("kij,kj->ki", jac, y)
+        phi = np.ones_like(s2)
+        damped = ~(cond <= cond_max)
     else:
-        y = np.linalg.solve(system, tau_e[:, :, None])[:, :, 0]
-        w = np.einsum("kij,kj->ki", jac, y)
+        if m <= n:  # vec: V (force space); c = V^T J tau_e, eta^2 = diag(V^T J Sigma J^T V)
+            c = np.einsum("kji,kj->ki", vec, np.einsum("kij,kj->ki", jac, tau_e))
+            jv = np.einsum("kji,kjl->kil", vec, jac)  # rows V^T J (K, m, n)
+            eta2 = None if sig2 is None else np.einsum("kil,l->ki", jv * jv, sig2)
+        else:  # vec: U (joint space); c = s (U^T tau_e), eta^2 = s^2 u^T Sigma u
+            t = np.einsum("kji,kj->ki", vec, tau_e)
+            c = sig * t
+            eta2 = None if sig2 is None else s2 * np.einsum("kji,j->ki", vec * vec, sig2)
+        gain, phi = _direction_gains(s2, damp * damp, c, eta2, force_noise)
+        coef = gain * c  # the force along each direction (times 1/s for m > n)
+        if m <= n:
+            w = np.einsum("kij,kj->ki", vec, coef)
+        else:
+            w = np.einsum("kij,kj->ki", jac, np.einsum("kij,kj->ki", vec, coef / np.where(
+                sig > 0, sig, 1.0)))  # fmt: skip
+        damped = ~(cond <= cond_max) | (phi < 1.0).any(axis=1)
+    damped = damped | zero
     w[zero] = 0.0
+    flag, undet = _flags(s2, damp * damp, phi, rank, m)
+    flag[zero] = 2
     res = np.linalg.norm(np.einsum("kji,kj->ki", jac, w) - tau_e, axis=1)
-    return w, cond, damped, rank, res, damp
+    if undetermined == "nan" and flag.any():
+        bad = flag > 0
+        if m <= n:
+            v = vec[bad]
+        else:  # force-space directions J u_i / s_i of the felt ones
+            with np.errstate(divide="ignore", invalid="ignore"):
+                v = np.einsum("kij,kjl->kil", jac[bad], vec[bad]) / np.where(
+                    sig[bad] > 0, sig[bad], np.inf)[:, None, :]  # fmt: skip
+        w[bad] = _blank(w[bad], v, undet[bad], m)
+    return w, cond, damped, rank, res, damp, flag
 
 
 def _strict(rank: int, m: int, allow_underdetermined: bool) -> None:
@@ -568,6 +815,7 @@ def contact_force(
     allow_underdetermined: bool = True,
     noise: object = None,
     force_noise: float = DEFAULT_FORCE_NOISE,
+    undetermined: str = "damp",
 ) -> Contact:
     """Solve J(q)^T w = tau_ext for the contact force (or wrench) at one sample.
 
@@ -593,24 +841,28 @@ def contact_force(
     allow_underdetermined : bool
         False: raise when rank(J) < m instead of returning the minimum-norm solution.
     noise : float or (n,) array, optional
-        N m, the residual's noise (e.g. the RMS of tau_ext in free motion, outside
-        contacts): directions of J with a singular value under RMS(noise) / force_noise
-        are damped to the noise level (:func:`noise_floor`), so near a singular pose a
-        force the joint torques cannot determine stays at about ``force_noise``.
+        N m, the residual's noise per joint (e.g. the RMS of tau_ext in free motion,
+        outside contacts; a diagonal covariance): each singular direction of J is damped by
+        its own signal-to-noise (:func:`noise_factors`), so near a singular pose a force
+        the joint torques cannot determine stays at about ``force_noise`` while one they
+        do (a torque well above its noise) is kept.
     force_noise : float
-        N, the force noise the damping allows along any direction (with ``noise``).
+        N, the force noise the damping allows along a direction (with ``noise``).
+    undetermined : {"damp", "nan"}
+        What to report for the components the torques do not determine (``flag`` nonzero):
+        the damped value, or NaN.
 
     Returns
     -------
     Contact
-        ``values`` (m,), ``cond``, ``damped``, ``rank``, ``residual`` and ``damping`` as
-        scalars, ``method`` saying which case applied.
+        ``values`` (m,), ``cond``, ``damped``, ``rank``, ``residual``, ``damping`` and
+        ``flag`` as scalars, ``method`` saying which case applied.
 
     Raises
     ------
     InputError
-        Bad cond_max, expressed_in or wrench, q or tau_ext of the wrong size, or an
-        underdetermined solve with ``allow_underdetermined=False``.
+        Bad cond_max, expressed_in, wrench, noise, force_noise or undetermined, q or tau_ext
+        of the wrong size, or an underdetermined solve with ``allow_underdetermined=False``.
     ModelError
         A wrench or frame asked of a model without frame Jacobians.
     """
@@ -627,13 +879,15 @@ def contact_force(
         jac = jac if kind == "wrench" else jac[:3]
         name = frame if frame is not None else getattr(model, "ee_frame", None)
     check_force_dimension(jac.shape)
-    floor = noise_floor(noise, force_noise, int(model.n))
-    w, cond, damped, rank, res, lam = _solve_one(jac.T, tau_ext, cond_max, floor)
+    sig2 = noise_variance(noise, int(model.n))
+    force_noise = positive(force_noise, "force_noise")
+    undetermined = check_undetermined(undetermined)
+    w, cond, damped, rank, res, lam, flag = _solve_one(jac.T, tau_ext, cond_max, sig2,
+                                                       force_noise, undetermined)  # fmt: skip
     m = jac.shape[0]
     _strict(rank, m, allow_underdetermined)
-    return Contact(
-        w, cond, damped, rank, res, lam, kind, name, expressed_in, cond_max, int(model.n)
-    )
+    return Contact(w, cond, damped, rank, res, lam, kind, name, expressed_in, cond_max,
+                   int(model.n), flag, undetermined)  # fmt: skip
 
 
 #: Rows per segment in :func:`contact_forces` (bounds the temporary arrays).
@@ -652,6 +906,7 @@ def contact_forces(
     jacobian: np.ndarray | None = None,
     noise: object = None,
     force_noise: float = DEFAULT_FORCE_NOISE,
+    undetermined: str = "damp",
 ) -> Contact:
     """Solve J(q_k)^T w_k = tau_ext,k for every row of a stack (the batch form of
     :func:`contact_force`: the same cases and damping, to ~1e-10).
@@ -678,13 +933,15 @@ def contact_forces(
     noise : float or (n,) array, optional
         N m, the residual's noise: damping from it as in :func:`contact_force`.
     force_noise : float
-        N, the force noise the damping allows along any direction (with ``noise``).
+        N, the force noise the damping allows along a direction (with ``noise``).
+    undetermined : {"damp", "nan"}
+        As in :func:`contact_force`.
 
     Returns
     -------
     Contact
-        ``values`` (K, m), and ``cond``, ``damped``, ``rank``, ``residual``, ``damping``
-        as (K,) arrays.
+        ``values`` (K, m), and ``cond``, ``damped``, ``rank``, ``residual``, ``damping``,
+        ``flag`` as (K,) arrays.
 
     Raises
     ------
@@ -696,18 +953,22 @@ def contact_forces(
     cond_max = check_cond_max(cond_max)
     kind = _kind(wrench)
     expressed_in = check_expressed_in(expressed_in)
+    force_noise = positive(force_noise, "force_noise")
+    undetermined = check_undetermined(undetermined)
     if jacobian is not None:
         jac, tau = _check_stack(jacobian, tau_ext)
         kind = "wrench" if jac.shape[1] == 6 else "force"
+        sig2 = noise_variance(noise, jac.shape[2])
         if len(jac) == 0:
             m = jac.shape[1]
             z = np.zeros(0)
             return Contact(np.zeros((0, m)), z, z.astype(bool), z.astype(int), z, z, kind,
-                           frame, expressed_in, cond_max, jac.shape[2])  # fmt: skip
-        floor = noise_floor(noise, force_noise, jac.shape[2])
-        w, cond, damped, rank, res, lam = _solve_stack(jac, tau, cond_max, floor)
+                           frame, expressed_in, cond_max, jac.shape[2], z.astype(np.int8),
+                           undetermined)  # fmt: skip
+        w, cond, damped, rank, res, lam, flag = _solve_stack(jac, tau, cond_max, sig2,
+                                                             force_noise, undetermined)  # fmt: skip
         return Contact(w, cond, damped, rank, res, lam, kind, frame, expressed_in, cond_max,
-                       jac.shape[2])  # fmt: skip
+                       jac.shape[2], flag, undetermined)  # fmt: skip
     if model is None or q is None:
         raise InputError("contact_forces: expected a model and q, or jacobian=(K, m, n)")
     q = series(q, model.n, "q")
@@ -730,7 +991,8 @@ def contact_forces(
                 raise ShapeError(f"frame_jacobians: expected (K, 6, {model.n}), got {jac.shape}")
             jac = jac if kind == "wrench" else jac[:, :3]
         part = contact_forces(None, None, tau[s : s + _CHUNK], name, expressed_in, cond_max,
-                              jacobian=jac, noise=noise, force_noise=force_noise)  # fmt: skip
+                              jacobian=jac, noise=noise, force_noise=force_noise,
+                              undetermined=undetermined)  # fmt: skip
         parts.append(part)
     return Contact.concat(parts)
 
@@ -747,10 +1009,16 @@ def _check_stack(jac: object, tau_e: object) -> tuple[np.ndarray, np.ndarray]:
     return jac, tau_e
 
 
-def unchecked_solver(m: int, n: int, cond_max: float = DEFAULT_COND_MAX, floor: float = 0.0):
+def unchecked_solver(
+    m: int,
+    n: int,
+    cond_max: float = DEFAULT_COND_MAX,
+    noise: object = None,
+    force_noise: float = DEFAULT_FORCE_NOISE,
+):
     """A per-sample J^T w = tau_e solver for control loops, with the numbers of
-    :func:`contact_forces` (normal equations, damped above ``cond_max`` and below the noise
-    floor ``floor``) and no input checks.
+    :func:`contact_forces` (normal equations, damped above ``cond_max`` and by the
+    per-direction noise damping of :func:`noise_factors`) and no input checks.
 
     Parameters
     ----------
@@ -760,40 +1028,44 @@ def unchecked_solver(m: int, n: int, cond_max: float = DEFAULT_COND_MAX, floor: 
         Joints.
     cond_max : float
         The damping threshold.
-    floor : float
-        The noise floor s_c of :func:`noise_floor` (units of J; 0: none).
+    noise : float or (n,) array, optional
+        N m, the residual's noise per joint (None: only the cond_max damping).
+    force_noise : float
+        N, the force noise the damping allows along a direction.
 
     Returns
     -------
     callable
         ``solve(jac (m, n), tau_e (n,)) -> (w (m,), cond)``. For m <= n one compiled
         symmetric eigendecomposition of J J^T gives cond(J) and the (damped) solve at once
-        (:func:`ndob.kernels.contact_solve_floor`, ~5 us per call for a 6 x 7 J); for m > n
+        (:func:`ndob.kernels.contact_solve_noise`, ~5 us per call for a 6 x 7 J); for m > n
         the stack solver. Inputs must be finite float64 arrays (validated once by the caller).
 
     Raises
     ------
     InputError
-        A bad ``cond_max`` or ``floor``.
+        A bad ``cond_max``, ``noise`` or ``force_noise``.
     """
     cond_max = check_cond_max(cond_max)
-    floor = float(floor)
-    if not (np.isfinite(floor) and floor >= 0.0):
-        raise InputError(f"floor: expected a finite value >= 0, got {floor!r}")
+    sig2 = noise_variance(noise, n)
+    force_noise = positive(force_noise, "force_noise")
     if m > n:
 
         def solve_stack(jac: np.ndarray, tau_e: np.ndarray) -> tuple[np.ndarray, float]:
-            w, cond, *_ = _solve_stack(jac[None], tau_e[None], cond_max, floor)
+            w, cond, *_ = _solve_stack(jac[None], tau_e[None], cond_max, sig2, force_noise)
             return w[0], float(cond[0])
 
         return solve_stack
-    from ..kernels import contact_solve_floor
+    from ..kernels import contact_solve_noise
+
+    var = np.zeros(n) if sig2 is None else np.ascontiguousarray(sig2)
+    par = np.array([force_noise, SNR_KEEP, NOISE_LIFT, DAMPING_ORDER], dtype=float)
 
     def solve(jac: np.ndarray, tau_e: np.ndarray) -> tuple[np.ndarray, float]:
         w = np.empty(m)
-        cond = contact_solve_floor(jac, tau_e, cond_max, ZERO_JACOBIAN, floor, w)
+        cond = contact_solve_noise(jac, tau_e, cond_max, ZERO_JACOBIAN, var, par, w)
         if cond != cond:  # NaN: a non-finite J, through the stack solver's handling
-            w, cond_a, *_ = _solve_stack(jac[None], tau_e[None], cond_max, floor)
+            w, cond_a, *_ = _solve_stack(jac[None], tau_e[None], cond_max, sig2, force_noise)
             return w[0], float(cond_a[0])
         return w, cond
 
