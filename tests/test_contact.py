@@ -439,10 +439,11 @@ def test_unchecked_solver_gives_the_numbers_of_the_stack_solver():
 # --------------------------------------------------------------------------------------
 
 
-def test_noise_floor_bounds_the_force_through_a_singular_pose():
+def test_noise_damping_bounds_the_force_through_a_singular_pose():
     """The 3-DOF arm moving through its stretched-elbow singularity with 0.4 N m of
-    residual noise: cond_max lets hundreds of N through, the noise floor keeps the force
-    under 60 N (20 N at the 99th percentile); single samples give the batch numbers."""
+    residual noise: cond_max lets hundreds of N through, the per-direction noise damping
+    keeps the force under 60 N (20 N at the 99th percentile) and flags the rows; single
+    samples give the batch numbers."""
     arm = ndob.paper_arm3()
     rng = np.random.default_rng(0)
     t = np.arange(4000) * 0.002
@@ -453,18 +454,18 @@ def test_noise_floor_bounds_the_force_through_a_singular_pose():
     res = contact_forces(arm, q, tau, noise=0.4)
     force = np.linalg.norm(res.force, axis=1)
     assert force.max() <= 60.0 and np.percentile(force, 99) <= 20.0
-    assert res.damped.mean() > 0.5
+    assert res.damped.mean() > 0.5 and (res.flag > 0).mean() > 0.5
     for k in (0, 777, 3999):
         one = contact_force(arm, q[k], tau[k], noise=0.4)
         np.testing.assert_allclose(one.force, res.values[k], rtol=1e-8, atol=1e-9)
-        assert one.damped == res.damped[k]
+        assert one.damped == res.damped[k] and one.flag == res.flag[k]
 
 
-def test_noise_floor_leaves_well_determined_forces_exact(panda):
+def test_noise_damping_leaves_well_determined_forces_exact(panda):
     f_true = np.array([10.0, -5.0, 3.0, 0.5, -0.2, 0.3])
     jac = panda.frame_jacobian(Q_PANDA, "panda_link8")
     one = contact_force(panda, Q_PANDA, jac.T @ f_true, "panda_link8", wrench=True, noise=0.05)
-    assert not one.damped
+    assert not one.damped and one.flag == 0 and one.reason == ""
     np.testing.assert_allclose(one.wrench, f_true, atol=1e-9)
     with pytest.raises(InputError, match="noise"):
         contact_force(panda, Q_PANDA, jac.T @ f_true, noise=[-1.0] * 7)
@@ -520,3 +521,82 @@ def test_default_noise_damping_leaves_a_well_determined_push_unbiased(panda):
         res = replay(log, panda, "mohammadi", gains={"y": 200.0}, noise=noise)
         mean = res.force[1500:2000].mean(axis=0)
         assert np.linalg.norm(mean - f_true) <= 0.01 * np.linalg.norm(f_true)
+
+
+def _scalar_floor(jac, tau, noise, force_noise=10.0):
+    """The noise damping before it was per direction (one floor s_c = RMS(noise) /
+    force_noise for every direction, gain s / max(s^2, s_c^2)): the reference the push
+    near singularity is lost by."""
+    u, s, vt = np.linalg.svd(jac.transpose(0, 2, 1), full_matrices=False)
+    sc = np.sqrt(np.mean(np.square(noise))) / force_noise
+    t = np.einsum("kji,kj->ki", u, tau)
+    return np.einsum("kij,ki->kj", vt, t * s / np.maximum(s * s, sc * sc))
+
+
+def test_push_near_a_singular_pose_is_kept_where_its_torque_stands_above_the_noise():
+    """The 3-DOF arm held 0.16 rad from its stretched elbow, 0.4 N m of noise: the weak
+    direction's force noise is 12.9 N, over the 10 N allowed. An 80 N push along it (its
+    torque ~6 x its noise) comes back within 1 % and unflagged, where one floor for every
+    direction lost 40 % of it; without the push the same rows stay at the noise level,
+    flagged "singular", and NaN with undetermined="nan"."""
+    arm = ndob.paper_arm3()
+    q = np.array([0.0, 0.6, 0.16])
+    jac1 = arm.jacobian(q)
+    _, s, vt = np.linalg.svd(jac1)
+    assert 11.5 < 0.4 / s[-1] < 14.5  # sigma of the weak direction, N: damped at 10 N
+    f_true = 80.0 * vt[-1] + np.array([5.0, -3.0, 2.0])
+    rng = np.random.default_rng(3)
+    k = 2000
+    jac = np.broadcast_to(jac1, (k, 3, 3))
+    noise = 0.4 * rng.standard_normal((k, 3))
+    push = contact_forces(None, None, jac1.T @ f_true + noise, jacobian=jac, noise=0.4)
+    mean = push.values.mean(axis=0)
+    assert np.linalg.norm(mean - f_true) <= 0.01 * np.linalg.norm(f_true)
+    assert (push.flag == 0).mean() > 0.99
+    old = _scalar_floor(jac, jac1.T @ f_true + noise, [0.4] * 3).mean(axis=0)
+    assert np.linalg.norm(old - f_true) > 0.3 * np.linalg.norm(f_true)
+    rest = contact_forces(None, None, noise, jacobian=jac, noise=0.4)
+    f = np.linalg.norm(rest.values, axis=1)
+    assert f.max() <= 60.0 and np.percentile(f, 99) <= 20.0 and np.median(f) <= 10.0
+    assert (rest.reason == "singular").mean() > 0.9
+    blank = contact_forces(None, None, noise, jacobian=jac, noise=0.4, undetermined="nan")
+    assert np.array_equal(blank.flag, rest.flag)
+    assert np.isnan(blank.values[blank.flag > 0]).any(axis=1).all()
+    assert np.isfinite(blank.values[blank.flag == 0]).all()
+
+
+def test_undetermined_components_of_a_planar_arm_are_nan_and_the_felt_ones_exact():
+    """Two joints, a 3-D force: the component no joint feels is flagged "rank" and NaN with
+    undetermined="nan"; the two it feels are solved exactly either way, one row or many."""
+    jac1 = np.array([[0.3, 0.1], [0.0, 0.0], [0.2, 0.4]])  # y does no work on any joint
+    f_true = np.array([7.0, 0.0, -4.0])
+    jac = np.broadcast_to(jac1, (5, 3, 2))
+    tau = np.tile(jac1.T @ f_true, (5, 1))
+    damp = contact_forces(None, None, tau, jacobian=jac, noise=0.01)
+    nan = contact_forces(None, None, tau, jacobian=jac, noise=0.01, undetermined="nan")
+    assert (damp.flag == 2).all() and (damp.reason == "rank").all()
+    np.testing.assert_allclose(damp.values, np.tile(f_true, (5, 1)), atol=1e-9)
+    assert np.isnan(nan.values[:, 1]).all()
+    np.testing.assert_allclose(nan.values[:, [0, 2]], np.tile(f_true[[0, 2]], (5, 1)), atol=1e-9)
+    assert damp.summary()["flagged_rows"] == {"singular": 0, "rank": 5}
+    assert Contact.flag_note(damp.flag).startswith("force not determined")
+    with pytest.raises(InputError, match="undetermined"):
+        contact_forces(None, None, tau, jacobian=jac, undetermined="zero")
+
+
+def test_compiled_solve_matches_the_stack_with_noise(panda):
+    """The control-loop solver (compiled, per direction) gives the stack solver's numbers
+    with noise, near-singular Jacobians included."""
+    from ndob.contact.solve import unchecked_solver
+
+    rng = np.random.default_rng(4)
+    noise = np.array([0.3, 0.5, 0.2, 0.4, 0.1, 0.1, 0.05])
+    solve = unchecked_solver(6, 7, 1e3, noise, 10.0)
+    for _ in range(20):
+        jac = rng.standard_normal((6, 7))
+        jac[rng.integers(6)] *= rng.choice([1.0, 1e-2, 1e-4])
+        tau = jac.T @ rng.normal(scale=20.0, size=6) + noise * rng.standard_normal(7)
+        w, cond = solve(jac, tau)
+        ref = contact_forces(None, None, tau[None], jacobian=jac[None], noise=noise)
+        scale = max(1.0, float(np.abs(ref.values).max()))
+        np.testing.assert_allclose(w, ref.values[0], rtol=0, atol=1e-8 * scale)

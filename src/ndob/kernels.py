@@ -870,7 +870,7 @@ def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w):  # pragma: 
             eta = math.sqrt(eta2)
             if eta > 0.0:
                 sigma = eta / s2 if s2 > 0.0 else math.inf
-                lift = min(max(noise_lift * abs(acc) / eta / snr_keep, 1.0), noise_lift)
+                lift = min(max(abs(acc) / eta / snr_keep, 1.0), noise_lift)
                 x = force_noise * lift / sigma
                 phi = 1.0 if x >= 1.0 else x**order
         c[j] = phi * acc / denom if denom > 0.0 else 0.0

@@ -64,6 +64,10 @@ class ObserverRun:
         the gap, as at row 0), so every segment is an observer run of its own and its first
         ``settle`` seconds hold the observer's start transient (:meth:`segments`). None:
         one segment (no gap).
+    force_flag : ndarray of str, shape (N,), or None
+        Why the row's force is not (fully) determined by the joint torques: "" where it
+        is, "singular" or "rank" (:attr:`ndob.Contact.reason`); None without contact
+        output.
     """
 
     observer: str
@@ -82,6 +86,7 @@ class ObserverRun:
     elapsed_s: float = float("nan")
     notes: list[str] = field(default_factory=list)
     segment: np.ndarray | None = None
+    force_flag: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -142,7 +147,7 @@ class ObserverRun:
             return dataclasses.replace(
                 self, t=self.t[a:b], tau_d=self.tau_d[a:b], tau_ext=self.tau_ext[a:b],
                 velocity=self.velocity[a:b], force=cut(self.force), cond=cut(self.cond),
-                damped=cut(self.damped), segment=None,
+                damped=cut(self.damped), segment=None, force_flag=cut(self.force_flag),
             )  # fmt: skip
 
         return [part(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
@@ -161,7 +166,8 @@ class ObserverRun:
         -------
         pandas.DataFrame
             ``t``, ``tau_d1..n``, ``v1..n``, ``tau_ext1..n``, and with contact output
-            ``fx, fy, fz`` (N; with a wrench also ``mx, my, mz``, N m) and ``cond``; for a
+            ``fx, fy, fz`` (N; with a wrench also ``mx, my, mz``, N m), ``cond`` and
+            ``force_flag`` ("" where the torques determine the force); for a
             log with gaps last ``segment`` (:attr:`segment`: the observer restarted where
             it changes).
         """
@@ -178,6 +184,8 @@ class ObserverRun:
             for i, c in enumerate(_force_columns(self.force.shape[1])):
                 cols[c] = self.force[:, i]
             cols["cond"] = self.cond
+            if self.force_flag is not None:
+                cols["force_flag"] = self.force_flag
         if self.segment is not None:
             cols["segment"] = self.segment
         return pd.DataFrame(cols)
@@ -224,9 +232,13 @@ class ObserverRun:
         }
         if self.force is not None:
             norm = np.linalg.norm(self.force[:, :3], axis=1)  # a wrench's force part
-            out["max_force_N"] = float(norm.max())
+            out["max_force_N"] = float(np.nanmax(norm, initial=0.0))  # NaN: undetermined
             out["max_cond"] = float(np.max(self.cond))
             out["damped_rows"] = int(np.count_nonzero(self.damped))
+            if self.force_flag is not None:
+                reasons, counts = np.unique(self.force_flag.astype(str), return_counts=True)
+                out["flagged_rows"] = {str(r): int(c) for r, c in zip(reasons, counts, strict=True)
+                                       if r}  # fmt: skip
         return out
 
     def plot(

@@ -103,6 +103,7 @@ def replay_options(args: argparse.Namespace):
         expressed_in=getattr(args, "expressed_in", None) or "world",
         noise=noise,
         force_noise=getattr(args, "force_noise", None) or DEFAULT_FORCE_NOISE,
+        undetermined=getattr(args, "undetermined", None) or "damp",
     )  # fmt: skip
     return spec, log_options(args), contact, RunOptions()
 

@@ -116,6 +116,15 @@ def add_contact_arguments(p: argparse.ArgumentParser) -> None:
         help="N, the force noise the noise damping allows along any direction (10)",
     )
     c.add_argument(
+        "--undetermined",
+        choices=("damp", "nan"),
+        default="damp",
+        help="rows whose force/wrench the joint torques do not determine (a direction of J "
+        "damped to under half its value near a singular pose, or J losing rank; column "
+        "force_flag says which): 'damp' writes the damped value (default), 'nan' writes NaN "
+        "in the components those directions reach",
+    )
+    c.add_argument(
         "--thresholds",
         help="detection thresholds (JSON: `ndob detect --save-thresholds`, or a CAL.json) for "
         "--tare auto and the summary's RMS of tau_ext outside contact events (default: the "
@@ -255,6 +264,9 @@ def apply_contact_options(args: argparse.Namespace, res, log_frame, model):
         flags, note = _upstream(args, res, model, detection, log_frame)
         if flags is not None:
             extra["columns"] = {"upstream": flags}
+            if res.force_flag is not None:  # the reason column says it too
+                why = np.where(res.force_flag == "", "upstream", res.force_flag + "+upstream")
+                res = dataclasses.replace(res, force_flag=np.where(flags, why, res.force_flag))
             extra["upstream_events"] = note
             res = dataclasses.replace(res, notes=[*res.notes, note])
     return res, extra
@@ -313,6 +325,7 @@ def _at_contacts(args, res, log_frame, model, detection, th, noise):
     cond = np.full(len(res.t), np.nan)
     damped = np.zeros(len(res.t), dtype=bool)
     link = np.full(len(res.t), "", dtype=object)
+    flag = np.full(len(res.t), "", dtype=object)
     cond_max = DEFAULT_COND_MAX if args.cond_max is None else args.cond_max
     for e, loc in zip(detection.events, located, strict=True):
         rows = _event_rows(res.t, e)
@@ -329,10 +342,12 @@ def _at_contacts(args, res, log_frame, model, detection, th, noise):
         if not jac:
             continue
         sol = contact_forces(None, None, res.tau_ext[rows], cond_max=cond_max,
-                             jacobian=np.array(jac), noise=noise)  # fmt: skip
+                             jacobian=np.array(jac), noise=noise,
+                             undetermined=getattr(args, "undetermined", "damp"))  # fmt: skip
         values[rows], cond[rows], damped[rows] = sol.values, sol.cond, sol.damped
+        flag[rows] = sol.reason
         link[rows] = loc["contact_link"]
-    res = dataclasses.replace(res, force=values, cond=cond, damped=damped)
+    res = dataclasses.replace(res, force=values, cond=cond, damped=damped, force_flag=flag)
     summary = [{k: loc[k] for k in ("contact_link", "t_peak", "px", "py", "pz", "localized")}
                for loc in located]  # fmt: skip
     return res, {"contact_link": link}, summary
@@ -426,8 +441,18 @@ def _resolve_force(args: argparse.Namespace, res, log_frame, model, noise):
                     wrench=bool(args.wrench),
                     noise=noise,
                     force_noise=args.force_noise,
+                    undetermined=getattr(args, "undetermined", "damp"),
                 )  # fmt: skip
                 for s in range(0, max(len(q), 1), 4096)
             ]
         )
-    return dataclasses.replace(res, force=sol.values, cond=sol.cond, damped=sol.damped)
+    note = Contact.flag_note(sol.flag, sol.kind, sol.undetermined)
+    notes = [n for n in res.notes if not n.startswith(f"{sol.kind} not determined by")]
+    return dataclasses.replace(
+        res,
+        force=sol.values,
+        cond=sol.cond,
+        damped=sol.damped,
+        force_flag=sol.reason,
+        notes=notes + ([note] if note else []),
+    )

@@ -66,10 +66,10 @@ RANK_RTOL = 1.0e-6
 ZERO_JACOBIAN = 1.0e-12
 #: Default ``force_noise`` of the noise damping, N.
 DEFAULT_FORCE_NOISE = 10.0
-#: The noise damping (:func:`noise_factors`): a direction whose torque stands this many times
-#: above its noise is "well above" it ...
+#: The noise damping (:func:`noise_factors`): past this signal-to-noise of the torque along a
+#: direction, the force noise it may carry undamped grows from ``force_noise`` with it ...
 SNR_KEEP = 3.0
-#: ... and may then carry this many times ``force_noise`` of force noise undamped.
+#: ... up to this many times ``force_noise`` (at 1.5 x SNR_KEEP).
 NOISE_LIFT = 1.5
 #: The order of the damping past the allowed force noise: the factor (F_i / sigma_i)^4.
 DAMPING_ORDER = 4
@@ -249,16 +249,16 @@ def noise_factors(
     so f_i estimates the force along v_i with the standard deviation
     sigma_i = sqrt(u_i^T Sigma u_i) / s_i (N; N m along moment directions) and the
     signal-to-noise z_i = |t_i| / sqrt(u_i^T Sigma u_i) = |f_i| / sigma_i. The force noise
-    allowed along the direction, F_i = force_noise * clip(NOISE_LIFT * z_i / SNR_KEEP, 1,
-    NOISE_LIFT), is ``force_noise`` for a torque at the noise level and NOISE_LIFT (1.5)
-    times that once the torque stands SNR_KEEP (3) times above its noise. Then
+    allowed along the direction, F_i = force_noise * clip(z_i / SNR_KEEP, 1, NOISE_LIFT), is
+    ``force_noise`` for a torque up to SNR_KEEP (3) times its noise, and grows with z_i to
+    NOISE_LIFT (1.5) times that (at z_i = 4.5) for a torque well above its noise. Then
 
         phi_i = min(1, (F_i / sigma_i)^DAMPING_ORDER),  DAMPING_ORDER = 4:
 
     exact (phi = 1) where sigma_i <= F_i, else the square of the Tikhonov floor's factor
     (F_i / sigma_i)^2 = s_i^2 / s_c^2 (s_c = sqrt(u_i^T Sigma u_i) / F_i). Along a damped
-    direction the force is f_i phi_i = z_i F_i (F_i / sigma_i)^3: noise (z <= 2) gives at
-    most 2 x force_noise however singular J is, and a residual excursion that is not noise
+    direction the force is f_i phi_i = z_i F_i (F_i / sigma_i)^3: noise (z <= 3) gives at
+    most 3 x force_noise however singular J is, and a residual excursion that is not noise
     (friction at a velocity reversal, model error; z of 10-20 in free motion) is cut by
     (F_i / sigma_i)^3, 8x at twice the allowed noise. Cost: nothing beyond the
     eigenvectors of the solve's m x m (n x n for n < m) normal matrix and the projection of
@@ -282,7 +282,7 @@ def noise_factors(
     ------
     None
     """
-    lift = np.clip(NOISE_LIFT * np.asarray(snr, dtype=float) / SNR_KEEP, 1.0, NOISE_LIFT)
+    lift = np.clip(np.asarray(snr, dtype=float) / SNR_KEEP, 1.0, NOISE_LIFT)
     sigma = np.asarray(sigma, dtype=float)
     with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
         x = np.where(sigma > 0, force_noise * lift / np.where(sigma > 0, sigma, 1.0), np.inf)

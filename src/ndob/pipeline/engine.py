@@ -206,7 +206,8 @@ def run_replay(
         def solve(q: np.ndarray, tau_ext: np.ndarray, noise: Any):
             return contact_series(model, q, tau_ext, contact.cond_max, run.chunk,
                                 contact.wrench, contact.frame, expressed_in,
-                                noise=noise, force_noise=contact.force_noise)  # fmt: skip
+                                noise=noise, force_noise=contact.force_noise,
+                                undetermined=contact.undetermined)  # fmt: skip
 
     engine = _Engine(
         obs,
@@ -265,7 +266,8 @@ class _Engine:
         self.seg_start = 0
         self.elapsed = 0.0
         self.ranks: list[np.ndarray] = []
-        self.contact_kind: tuple[int, str | None, str] | None = None
+        self.flags: list[np.ndarray] = []
+        self.contact_kind: tuple[int, str | None, str, str] | None = None
         #: the force solve's noise (None, values, or "auto": learned from the first
         #: NOISE_ROWS rows of each segment, whose blocks wait in self.pending until then)
         self.noise = self.noise_spec = noise
@@ -380,11 +382,13 @@ class _Engine:
         series = None
         if self.solve is not None:
             series = self.solve(q, tau_ext, self.noise)
-            if not np.isfinite(series.values).all():
-                row = int(np.argmax(~np.isfinite(series.values).all(axis=1)))
+            bad = ~np.isfinite(series.values).all(axis=1) & (series.flag == 0)
+            if bad.any():  # (NaN where flagged: undetermined="nan")
+                row = int(np.argmax(bad))
                 _raise_non_finite(block, row + skip, first)
             self.ranks.append(np.asarray(series.rank, dtype=np.int8))
-            self.contact_kind = (series.m, series.frame, series.kind)
+            self.flags.append(np.asarray(series.flag, dtype=np.int8))
+            self.contact_kind = (series.m, series.frame, series.kind, series.undetermined)
         self.elapsed += time.perf_counter() - start
         self.sink.add(part, series)
 
@@ -394,14 +398,15 @@ class _Engine:
 
         if not self.ranks:
             return []
-        m, frame, kind = self.contact_kind  # type: ignore[misc]
+        m, frame, kind, undetermined = self.contact_kind  # type: ignore[misc]
         rank = np.concatenate(self.ranks) if len(self.ranks) > 1 else self.ranks[0]
+        flagged = Contact.flag_note(np.concatenate(self.flags), kind, undetermined)
         note = Contact.rank_note(rank, m, frame, kind)
         if note is None:
-            return []
+            return [flagged] if flagged else []
         if warn and 2 * int(np.count_nonzero(rank == 0)) > len(rank):
             warnings.warn(note, UserWarning, stacklevel=4)
-        return [note]
+        return [note, flagged] if flagged else [note]
 
 
 def _gap_notes(gaps: list[Gap], factor: float, dt_median: float) -> list[str]:
@@ -436,7 +441,7 @@ def _raise_non_finite(block: LogData, row: int, first_row: int) -> None:
 def contact_series(
     model: Any, q: np.ndarray, tau_ext: np.ndarray, cond_max: float, chunk: int,
     wrench: bool, frame: str | None, expressed_in: str, *, noise: Any = None,
-    force_noise: float = 5.0,
+    force_noise: float = 5.0, undetermined: str = "damp",
 ) -> Any:  # fmt: skip
     """The contact force (or wrench) with cond(J), damped and rank for every row.
 
@@ -462,6 +467,8 @@ def contact_series(
         tau_ext (:func:`ndob.contact.solve.robust_noise`), one value for all of them.
     force_noise : float
         N, the force noise the noise damping allows.
+    undetermined : {"damp", "nan"}
+        The damped value or NaN where the torques do not determine the force.
 
     Returns
     -------
@@ -489,6 +496,7 @@ def contact_series(
                     wrench=wrench,
                     noise=noise,
                     force_noise=force_noise,
+                    undetermined=undetermined,
                 )  # fmt: skip
                 for s in range(0, max(len(q), 1), chunk)
             ]

@@ -156,11 +156,15 @@ class ContactOptions:
         damping).
     force_noise : float
         N, the force noise the damping allows along any direction (10).
+    undetermined : {"damp", "nan"}
+        What rows whose force the torques do not determine report (column ``force_flag``
+        says why): the damped value (default) or NaN in the components concerned.
 
     Raises
     ------
     InputError
-        For a cond_max that is not a finite number > 0, a bad noise or force_noise.
+        For a cond_max that is not a finite number > 0, a bad noise, force_noise or
+        undetermined.
     """
 
     contact: bool = True
@@ -170,10 +174,13 @@ class ContactOptions:
     expressed_in: str = "world"
     noise: Any = "auto"
     force_noise: float = DEFAULT_FORCE_NOISE
+    undetermined: str = "damp"
 
     def __post_init__(self) -> None:
         from .._checks import positive
+        from ..contact.solve import check_undetermined
 
+        object.__setattr__(self, "undetermined", check_undetermined(self.undetermined))
         object.__setattr__(self, "cond_max", check_cond_max(self.cond_max))
         object.__setattr__(self, "noise", check_noise(self.noise))
         object.__setattr__(self, "force_noise", positive(self.force_noise, "force_noise"))
@@ -333,6 +340,8 @@ OPTION_DOCS: dict[str, tuple[str, str]] = {
               "force solve near singular poses: 'auto' (default, 1.4826 x the MAD of the "
               "run's tau_ext), values, or None (cond_max only)."),
     "force_noise": ("float", "N, the force noise the noise damping allows (10)."),
+    "undetermined": ("str", "'damp' (default) or 'nan': what rows whose force the joint "
+                     "torques do not determine report (column ``force_flag`` says why)."),
     "wrench": ("bool", "The 6-D wrench (N, N m) instead of the force."),
     "frame": ("str, optional", "The frame of the force/wrench (default: the end effector)."),
     "expressed_in": ("str", "'world' (base axes, default) or 'local' (the frame's axes)."),

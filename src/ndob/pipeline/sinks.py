@@ -98,7 +98,7 @@ class MemorySink:
             arrays = [getattr(x, name) for x in p]
             return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
 
-        force = cond = damped = None
+        force = cond = damped = flag = None
         if self.series:
             s = self.series
 
@@ -107,12 +107,13 @@ class MemorySink:
                 return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
 
             force, cond, damped = cat_s("values"), cat_s("cond"), cat_s("damped")
+            flag = cat_s("reason")
         segment = cat("segment") if p[0].segment is not None else None
         return ObserverRun(
             observer=p[0].observer, model=p[0].model, t=cat("t"), tau_d=cat("tau_d"),
             tau_ext=cat("tau_ext"), velocity=cat("velocity"), force=force, cond=cond,
             damped=damped, gains=gains, gaps=list(gaps), dt_median=dt_median, method=method,
-            elapsed_s=elapsed, notes=list(notes), segment=segment,
+            elapsed_s=elapsed, notes=list(notes), segment=segment, force_flag=flag,
         )  # fmt: skip
 
 
@@ -294,9 +295,10 @@ class FileSink:
         import dataclasses
 
         if series is not None:
-            part = dataclasses.replace(part, force=series.values, cond=series.cond)
+            part = dataclasses.replace(part, force=series.values, cond=series.cond,
+                                       force_flag=series.reason)  # fmt: skip
             norm = np.linalg.norm(series.values[:, :3], axis=1)
-            self.max_force = max(self.max_force, float(norm.max()))
+            self.max_force = max(self.max_force, float(np.nanmax(norm, initial=0.0)))
             self.max_cond = max(self.max_cond, float(np.max(series.cond)))
             self.damped += int(np.count_nonzero(series.damped))
             self.forces = True
