@@ -1,6 +1,7 @@
 """Batch contact wrench against the batch contact force, 7-DOF Panda (run by hand).
 
     python benchmarks/bench_wrench.py [--rows 60000] [--repeat 5] [--frame panda_link8]
+                                      [--noise 0.3]
 
 For ``--rows`` random configurations inside the joint limits and random external torques,
 prints the best-of-``--repeat`` time (the cases interleaved) and rows/s of
@@ -9,6 +10,9 @@ prints the best-of-``--repeat`` time (the cases interleaved) and rows/s of
   ``BatchDynamics.jacobian``, then ``contact_forces(..., jacobian=J)``), in 2048-row chunks;
 * wrench: ``ndob.contact_forces(..., wrench=True)`` (frame Jacobians through the model's batch
   path, the 6 x 6 solve), world axes and local axes;
+* both again with ``noise=`` (``--noise`` N m per joint: the per-direction noise damping the
+  replay pipeline applies by default, one eigendecomposition per row instead of eigvalsh
+  and a solve);
 
 and the ratio wrench / force, by wall-clock and by CPU time (steadier on a shared machine;
 with several BLAS threads CPU time adds theirs). Both include computing the Jacobians.
@@ -39,6 +43,7 @@ def main() -> None:
     p.add_argument("--rows", type=int, default=60_000)
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--frame", default="panda_link8")
+    p.add_argument("--noise", type=float, default=0.3, help="N m per joint, the noise cases")
     args = p.parse_args()
 
     import ndob
@@ -52,15 +57,20 @@ def main() -> None:
     dyn = BatchDynamics(model)
     chunk = 2048
 
-    def force():
+    def force(noise=None):
         for s in range(0, args.rows, chunk):
-            contact_forces(None, None, tau[s : s + chunk], jacobian=dyn.jacobian(q[s : s + chunk]))
+            jac = dyn.jacobian(q[s : s + chunk])
+            contact_forces(None, None, tau[s : s + chunk], jacobian=jac, noise=noise)
 
     cases = {"force (replay path)": force}
     for axes in ("world", "local"):
         cases[f"wrench ({axes})"] = lambda a=axes: contact_forces(
             model, q, tau, args.frame, a, wrench=True
         )
+    cases["force, noise"] = lambda: force(args.noise)
+    cases["wrench (world), noise"] = lambda: contact_forces(
+        model, q, tau, args.frame, "world", wrench=True, noise=args.noise
+    )
     wall = best_of(args.repeat, cases)
     cpu = best_of(args.repeat, cases, time.process_time)
     w0, c0 = wall["force (replay path)"], cpu["force (replay path)"]
@@ -68,7 +78,7 @@ def main() -> None:
     for name in cases:
         w, c = wall[name], cpu[name]
         print(
-            f"  {name:20s} {w * 1e3:7.1f} ms {args.rows / w:8.0f} rows/s x{w / w0:.2f};"
+            f"  {name:22s} {w * 1e3:7.1f} ms {args.rows / w:8.0f} rows/s x{w / w0:.2f};"
             f"  CPU {c * 1e3:7.1f} ms x{c / c0:.2f}"
         )
 

@@ -79,6 +79,7 @@ _load_numba_numpy_support()
 __all__ = [
     "contact_solve",
     "contact_solve_noise",
+    "contact_solve_stack",
     "detector_update",
     "momentum_scan",
     "momentum_step",
@@ -805,7 +806,7 @@ def momentum_scan(kind, m1, c, g, f, tau, v, dt, gains, state, xs):  # pragma: n
 
 
 @_compile()
-def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w):  # pragma: no cover
+def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta):  # pragma: no cover
     """J^T w = tau_e for J (m, n), m <= n, by the normal equations; returns cond(J).
 
     J J^T = V diag(s^2) V^T (one symmetric eigendecomposition) gives cond(J) = s_max/s_min
@@ -813,10 +814,12 @@ def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w):  # pragma: 
     cond(J) > cond_max (damped least squares), else 0; phi the per-direction noise damping
     of :func:`ndob.contact.solve.noise_factors` from the noise variances ``sig2`` (n,),
     N^2 m^2 (zeros: none) and ``par`` = [force_noise (N), SNR_KEEP, NOISE_LIFT,
-    DAMPING_ORDER] (the constants of ndob.contact.solve), with the force noise of direction i
-    sqrt(v_i^T J diag(sig2) J^T v_i) / s_i^2 and its signal-to-noise |c_i| over that
-    numerator. J with s_max <= ``zero_jacobian`` gives w = 0 and cond = inf. Writes ``w``
-    (m,); returns NaN (``w`` not written) for a non-finite J J^T.
+    DAMPING_ORDER, RANK_RTOL, DETERMINED_GAIN] (the constants of ndob.contact.solve), with
+    the force noise of direction i sqrt(v_i^T J diag(sig2) J^T v_i) / s_i^2 and its
+    signal-to-noise |c_i| over that numerator. Writes ``w`` (m,) and ``meta`` (4,) = [rank,
+    flag (0, 1 "singular", 2 "rank"), damped (0/1), lambda]. J with s_max <=
+    ``zero_jacobian`` gives w = 0, cond = inf, meta [0, 2, 1, 0]. Returns NaN (nothing
+    written) for a non-finite J J^T.
     """
     m, n = jac.shape
     if tau_e.shape[0] != n or w.shape[0] != m or sig2.shape[0] != n:
@@ -839,7 +842,10 @@ def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w):  # pragma: 
     if smax <= zero_jacobian:
         for i in range(m):
             w[i] = 0.0
+        meta[0], meta[1], meta[2], meta[3] = 0.0, 2.0, 1.0, 0.0
         return math.inf
+    force_noise, snr_keep, noise_lift, order = par[0], par[1], par[2], par[3]
+    rank_rtol, determined = par[4], par[5]
     cond = smax / smin if smin > 0.0 else math.inf
     damp2 = 0.0 if cond <= cond_max else (smax / cond_max) ** 2
     b = np.empty(m)
@@ -848,16 +854,20 @@ def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w):  # pragma: 
         for k in range(n):
             acc += jac[i, k] * tau_e[k]
         b[i] = acc
-    force_noise, snr_keep, noise_lift, order = par[0], par[1], par[2], par[3]
     noisy = False
     for k in range(n):
         noisy = noisy or sig2[k] > 0.0
+    rank = 0
+    loose = False  # a direction kept at under ``determined`` of its value
+    damped = damp2 > 0.0
     c = np.empty(m)
     for j in range(m):
         acc = 0.0
         for i in range(m):
             acc += u[i, j] * b[i]
         s2 = max(lam2[j], 0.0)
+        if math.sqrt(s2) > rank_rtol * smax:
+            rank += 1
         denom = s2 + damp2
         phi = 1.0
         if noisy:
@@ -873,27 +883,52 @@ def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w):  # pragma: 
                 lift = min(max(abs(acc) / eta / snr_keep, 1.0), noise_lift)
                 x = force_noise * lift / sigma
                 phi = 1.0 if x >= 1.0 else x**order
+        damped = damped or phi < 1.0
+        keep = phi * s2 / denom if denom > 0.0 else 0.0
+        loose = loose or keep < determined or s2 <= (rank_rtol * smax) ** 2
         c[j] = phi * acc / denom if denom > 0.0 else 0.0
     for i in range(m):
         acc = 0.0
         for j in range(m):
             acc += u[i, j] * c[j]
         w[i] = acc
+    meta[0] = rank
+    meta[1] = 2.0 if rank < m else (1.0 if loose else 0.0)
+    meta[2] = 1.0 if damped else 0.0
+    meta[3] = math.sqrt(damp2)
     return cond
 
 
 @_compile(_f8(_in2, _in1, _f8, _f8, _out1))
 def contact_solve(jac, tau_e, cond_max, zero_jacobian, w):  # pragma: no cover - compiled
     """:func:`contact_solve_noise` without noise (damped above cond_max only)."""
-    par = np.array([1.0, 1.0, 1.0, 1.0])
-    return _solve_noise(jac, tau_e, cond_max, zero_jacobian, np.zeros(jac.shape[1]), par, w)
+    par = np.array([1.0, 1.0, 1.0, 1.0, 1e-6, 0.5])
+    meta = np.empty(4)
+    return _solve_noise(jac, tau_e, cond_max, zero_jacobian, np.zeros(jac.shape[1]), par, w, meta)
 
 
-@_compile(_f8(_in2, _in1, _f8, _f8, _in1, _in1, _out1))
-def contact_solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w):  # pragma: no cover
+@_compile(_f8(_in2, _in1, _f8, _f8, _in1, _in1, _out1, _out1))
+def contact_solve_noise(
+    jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta
+):  # pragma: no cover
     """The wrench solve of :func:`_solve_noise` (damped above cond_max and by the
     per-direction noise damping), compiled for its one signature; returns cond(J)."""
-    return _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w)
+    return _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta)
+
+
+@_compile(numba.types.boolean(_in3, _in2, _f8, _f8, _in1, _in1, _out2, _out1, _out2))
+def contact_solve_stack(
+    jac, tau_e, cond_max, zero_jacobian, sig2, par, w, cond, meta
+):  # pragma: no cover
+    """:func:`_solve_noise` for every row of a stack J (K, m, n), m <= n, tau_e (K, n):
+    writes w (K, m), cond (K,) and meta (K, 4); False (stopped) at a row whose J J^T is
+    not finite."""
+    for k in range(jac.shape[0]):
+        cond[k] = _solve_noise(jac[k], tau_e[k], cond_max, zero_jacobian, sig2, par, w[k],
+                               meta[k])  # fmt: skip
+        if cond[k] != cond[k]:
+            return False
+    return True
 
 
 # ----------------------------------------------------------------------------------------

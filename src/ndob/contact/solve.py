@@ -713,6 +713,35 @@ def _solve_one(jt, tau_e, cond_max, sig2=None, force_noise=DEFAULT_FORCE_NOISE,
     return w, cond, damped, rank, res, lam, int(flag)
 
 
+def _kernel_parameters(force_noise: float) -> np.ndarray:
+    """``par`` of :func:`ndob.kernels.contact_solve_noise`: the noise damping's constants."""
+    return np.array([force_noise, SNR_KEEP, NOISE_LIFT, DAMPING_ORDER, RANK_RTOL,
+                     DETERMINED_GAIN], dtype=float)  # fmt: skip
+
+
+#: Rows from which :func:`_solve_stack` solves through the compiled kernel (m <= n, damped
+#: values): one compiled eigendecomposition per row, ~2.5 us for a 6 x 7 J, against numpy's
+#: ~4 us for eigvalsh and a solve (the kernel compiles once per install on first use).
+_COMPILED_ROWS = 64
+
+
+def _solve_compiled(jac, tau_e, cond_max, sig2, force_noise):
+    """(w, cond, damped, rank, damping, flag) of the stack through the compiled kernel; None where a
+    row's J J^T is not finite (the numpy path handles those)."""
+    from ..kernels import contact_solve_stack
+
+    k, m, n = jac.shape
+    w = np.empty((k, m))
+    cond = np.empty(k)
+    meta = np.empty((k, 4))
+    var = np.zeros(n) if sig2 is None else np.ascontiguousarray(sig2, dtype=float)
+    if not contact_solve_stack(jac, tau_e, cond_max, ZERO_JACOBIAN, var,
+                               _kernel_parameters(force_noise), w, cond, meta):  # fmt: skip
+        return None
+    rank = meta[:, 0].astype(np.int64)
+    return w, cond, meta[:, 2] > 0, rank, meta[:, 3].copy(), meta[:, 1].astype(np.int8)
+
+
 def _solve_stack(jac, tau_e, cond_max, sig2=None, force_noise=DEFAULT_FORCE_NOISE,
                  undetermined="damp") -> tuple:  # fmt: skip
     """(w (K, m), cond, damped, rank, residual, damping, flag (K,)) of J_k^T w_k = tau_e,k.
@@ -724,6 +753,12 @@ def _solve_stack(jac, tau_e, cond_max, sig2=None, force_noise=DEFAULT_FORCE_NOIS
     eigvalsh and one solve per row; with them one eigh per row (the directions).
     """
     k, m, n = jac.shape
+    if m <= n and undetermined == "damp" and k >= _COMPILED_ROWS:
+        done = _solve_compiled(jac, tau_e, cond_max, sig2, force_noise)
+        if done is not None:
+            w, cond, damped, rank, damp, flag = done
+            res = np.linalg.norm(np.einsum("kji,kj->ki", jac, w) - tau_e, axis=1)
+            return w, cond, damped, rank, res, damp, flag
     p = min(m, n)
     jt = jac.transpose(0, 2, 1)
     gram = jac @ jt if m <= n else jt @ jac
@@ -1059,11 +1094,12 @@ def unchecked_solver(
     from ..kernels import contact_solve_noise
 
     var = np.zeros(n) if sig2 is None else np.ascontiguousarray(sig2)
-    par = np.array([force_noise, SNR_KEEP, NOISE_LIFT, DAMPING_ORDER], dtype=float)
+    par = _kernel_parameters(force_noise)
+    meta = np.empty(4)
 
     def solve(jac: np.ndarray, tau_e: np.ndarray) -> tuple[np.ndarray, float]:
         w = np.empty(m)
-        cond = contact_solve_noise(jac, tau_e, cond_max, ZERO_JACOBIAN, var, par, w)
+        cond = contact_solve_noise(jac, tau_e, cond_max, ZERO_JACOBIAN, var, par, w, meta)
         if cond != cond:  # NaN: a non-finite J, through the stack solver's handling
             w, cond_a, *_ = _solve_stack(jac[None], tau_e[None], cond_max, sig2, force_noise)
             return w[0], float(cond_a[0])
