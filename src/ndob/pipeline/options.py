@@ -146,8 +146,8 @@ class ContactOptions:
     expressed_in : {"world", "local"}
         Axes of the force/wrench: the base frame's or the frame's own.
     noise : "auto", float, (n,) values or None
-        N m, the noise of tau_ext that damps the solve near singular poses (directions of
-        J with a singular value under RMS(noise) / force_noise are scaled down, see
+        N m, the noise of tau_ext per joint that damps the solve near singular poses (each
+        direction of J by its own force noise and signal-to-noise, see
         :func:`ndob.contact_force`). "auto" (default): 1.4826 x the MAD of tau_ext per joint
         over
         the first ``ndob.pipeline.engine.NOISE_ROWS`` (65,536) rows of the run, or of each
