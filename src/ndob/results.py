@@ -64,9 +64,10 @@ class ObserverRun:
         the gap, as at row 0), so every segment is an observer run of its own and its first
         ``settle`` seconds hold the observer's start transient (:meth:`segments`). None:
         one segment (no gap).
-    force_flag : ndarray of str, shape (N,), or None
-        Why the row's force is not (fully) determined by the joint torques: "" where it
-        is, "singular" or "rank" (:attr:`ndob.Contact.reason`); None without contact
+    force_flag : ndarray of int8, shape (N,), or None
+        Why the row's force is not (fully) determined by the joint torques: 0 where it is,
+        1 "singular", 2 "rank" (:attr:`ndob.Contact.flag`), plus 4 on the rows of an event
+        upstream of the frame (``ndob replay`` with thresholds); None without contact
         output.
     """
 
@@ -167,7 +168,7 @@ class ObserverRun:
         pandas.DataFrame
             ``t``, ``tau_d1..n``, ``v1..n``, ``tau_ext1..n``, and with contact output
             ``fx, fy, fz`` (N; with a wrench also ``mx, my, mz``, N m), ``cond`` and
-            ``force_flag`` ("" where the torques determine the force); for a
+            ``force_flag`` (0 where the torques determine the force); for a
             log with gaps last ``segment`` (:attr:`segment`: the observer restarted where
             it changes).
         """
@@ -236,9 +237,9 @@ class ObserverRun:
             out["max_cond"] = float(np.max(self.cond))
             out["damped_rows"] = int(np.count_nonzero(self.damped))
             if self.force_flag is not None:
-                reasons, counts = np.unique(self.force_flag.astype(str), return_counts=True)
-                out["flagged_rows"] = {str(r): int(c) for r, c in zip(reasons, counts, strict=True)
-                                       if r}  # fmt: skip
+                from .contact import Contact
+
+                out["flagged_rows"] = Contact.flag_counts(self.force_flag)
         return out
 
     def plot(

@@ -121,7 +121,7 @@ def add_contact_arguments(p: argparse.ArgumentParser) -> None:
         default="damp",
         help="rows whose force/wrench the joint torques do not determine (a direction of J "
         "damped to under half its value near a singular pose, or J losing rank; column "
-        "force_flag says which): 'damp' writes the damped value (default), 'nan' writes NaN "
+        "force_flag gives 1 or 2): 'damp' writes the damped value (default), 'nan' writes NaN "
         "in the components those directions reach",
     )
     c.add_argument(
@@ -264,9 +264,11 @@ def apply_contact_options(args: argparse.Namespace, res, log_frame, model):
         flags, note = _upstream(args, res, model, detection, log_frame)
         if flags is not None:
             extra["columns"] = {"upstream": flags}
-            if res.force_flag is not None:  # the reason column says it too
-                why = np.where(res.force_flag == "", "upstream", res.force_flag + "+upstream")
-                res = dataclasses.replace(res, force_flag=np.where(flags, why, res.force_flag))
+            if res.force_flag is not None:  # the flag column says it too
+                from ..contact.solve import UPSTREAM_FLAG
+
+                flag = np.where(flags, res.force_flag | UPSTREAM_FLAG, res.force_flag)
+                res = dataclasses.replace(res, force_flag=flag.astype(np.int8))
             extra["upstream_events"] = note
             res = dataclasses.replace(res, notes=[*res.notes, note])
     return res, extra
@@ -325,7 +327,7 @@ def _at_contacts(args, res, log_frame, model, detection, th, noise):
     cond = np.full(len(res.t), np.nan)
     damped = np.zeros(len(res.t), dtype=bool)
     link = np.full(len(res.t), "", dtype=object)
-    flag = np.full(len(res.t), "", dtype=object)
+    flag = np.zeros(len(res.t), dtype=np.int8)
     cond_max = DEFAULT_COND_MAX if args.cond_max is None else args.cond_max
     for e, loc in zip(detection.events, located, strict=True):
         rows = _event_rows(res.t, e)
@@ -345,7 +347,7 @@ def _at_contacts(args, res, log_frame, model, detection, th, noise):
                              jacobian=np.array(jac), noise=noise,
                              undetermined=getattr(args, "undetermined", "damp"))  # fmt: skip
         values[rows], cond[rows], damped[rows] = sol.values, sol.cond, sol.damped
-        flag[rows] = sol.reason
+        flag[rows] = sol.flag
         link[rows] = loc["contact_link"]
     res = dataclasses.replace(res, force=values, cond=cond, damped=damped, force_flag=flag)
     summary = [{k: loc[k] for k in ("contact_link", "t_peak", "px", "py", "pz", "localized")}
@@ -453,6 +455,6 @@ def _resolve_force(args: argparse.Namespace, res, log_frame, model, noise):
         force=sol.values,
         cond=sol.cond,
         damped=sol.damped,
-        force_flag=sol.reason,
+        force_flag=sol.flag,
         notes=notes + ([note] if note else []),
     )

@@ -82,6 +82,9 @@ DETERMINED_GAIN = 0.5
 UNDETERMINED_SHARE = 0.01
 #: ``Contact.flag`` codes: 0 determined, 1 "singular", 2 "rank".
 FLAG_NAMES = ("", "singular", "rank")
+#: Added (bitwise or) to the ``force_flag`` column of ``ndob replay`` on the rows of a contact
+#: event upstream of the force's frame (with detection thresholds).
+UPSTREAM_FLAG = 4
 #: ``undetermined=`` values: the damped value, or NaN.
 UNDETERMINED_MODES = ("damp", "nan")
 
@@ -462,19 +465,24 @@ class Contact:
         Parameters
         ----------
         flag : (K,) array of int
-            ``Contact.flag`` codes.
+            ``Contact.flag`` codes (with ``UPSTREAM_FLAG`` possibly or-ed in).
 
         Returns
         -------
         dict
-            {"singular": rows, "rank": rows}.
+            {"singular": rows, "rank": rows} (and "upstream": rows where flagged).
 
         Raises
         ------
         None
         """
-        counts = np.bincount(np.asarray(flag, dtype=np.int64).ravel(), minlength=len(FLAG_NAMES))
-        return {name: int(counts[i]) for i, name in enumerate(FLAG_NAMES) if i}
+        flag = np.asarray(flag, dtype=np.int64).ravel()
+        out = {
+            name: int(np.count_nonzero((flag & 3) == i)) for i, name in enumerate(FLAG_NAMES) if i
+        }
+        if (flag & UPSTREAM_FLAG).any():
+            out["upstream"] = int(np.count_nonzero(flag & UPSTREAM_FLAG))
+        return out
 
     @staticmethod
     def flag_note(flag: np.ndarray, kind: str = "force", undetermined: str = "damp") -> str | None:
@@ -499,7 +507,7 @@ class Contact:
         None
         """
         counts = Contact.flag_counts(flag)
-        total = sum(counts.values())
+        total = int(np.count_nonzero(np.asarray(flag) & 3))
         if not total:
             return None
         parts = ", ".join(f"{v} {k!r}" for k, v in counts.items() if v)
@@ -544,7 +552,7 @@ class Contact:
         -------
         pandas.DataFrame
             One row per sample: fx fy fz (N; and mx my mz, N m, for wrenches), cond,
-            damped, rank, force_flag ("" where determined, else the reason).
+            damped, rank, force_flag (the ``flag`` code: 0 where determined).
         """
         import pandas as pd
 
@@ -556,7 +564,9 @@ class Contact:
                 "cond": np.atleast_1d(self.cond),
                 "damped": np.atleast_1d(self.damped),
                 "rank": np.atleast_1d(self.rank),
-                "force_flag": np.atleast_1d(self.reason),
+                "force_flag": np.broadcast_to(
+                    np.asarray(self.flag, dtype=np.int8), np.shape(np.atleast_1d(self.cond))
+                ),
             }
         )
         return pd.DataFrame(cols)

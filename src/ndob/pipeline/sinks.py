@@ -107,7 +107,7 @@ class MemorySink:
                 return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
 
             force, cond, damped = cat_s("values"), cat_s("cond"), cat_s("damped")
-            flag = cat_s("reason")
+            flag = cat_s("flag")
         segment = cat("segment") if p[0].segment is not None else None
         return ObserverRun(
             observer=p[0].observer, model=p[0].model, t=cat("t"), tau_d=cat("tau_d"),
@@ -296,7 +296,7 @@ class FileSink:
 
         if series is not None:
             part = dataclasses.replace(part, force=series.values, cond=series.cond,
-                                       force_flag=series.reason)  # fmt: skip
+                                       force_flag=series.flag)  # fmt: skip
             norm = np.linalg.norm(series.values[:, :3], axis=1)
             self.max_force = max(self.max_force, float(np.nanmax(norm, initial=0.0)))
             self.max_cond = max(self.max_cond, float(np.max(series.cond)))

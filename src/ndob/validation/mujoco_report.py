@@ -164,7 +164,10 @@ def evaluate(log: SimulationLog, cfg: ValidationConfig, model=None) -> Validatio
     estimates: dict[str, np.ndarray] = {}
     gains = observer_gains(cfg)
     for kind, mod in OBSERVER_RUNS:
-        res = replay(frame, model, kind, gains=gains[kind], modified=mod, keep_repeated=True)
+        # noise=None: the press covers two thirds of the run, so the default noise (the MAD
+        # of tau_ext, valid for contact under half the rows) would measure the push itself
+        res = replay(frame, model, kind, gains=gains[kind], modified=mod, keep_repeated=True,
+                     noise=None)  # fmt: skip
         estimates[res.observer] = res.force
     norm = np.linalg.norm(log.f_true, axis=1)
     peak = float(norm.max())
