@@ -600,3 +600,29 @@ def test_compiled_solve_matches_the_stack_with_noise(panda):
         ref = contact_forces(None, None, tau[None], jacobian=jac[None], noise=noise)
         scale = max(1.0, float(np.abs(ref.values).max()))
         np.testing.assert_allclose(w, ref.values[0], rtol=0, atol=1e-8 * scale)
+
+
+def test_replay_flags_and_blanks_the_undetermined_rows_in_memory_and_streamed(tmp_path):
+    """Through the pipeline (the one solver): the free motion through the singular pose gets
+    the same flags with undetermined="nan", NaN exactly where flagged, the note counting
+    them; the file written in blocks holds the same table."""
+    arm, log, _ = _arm3_through_singularity()
+    gains = {"y": 20.0}
+    damp = replay(log, arm, "mohammadi", gains=gains)
+    nan = replay(log, arm, "mohammadi", gains=gains, undetermined="nan")
+    assert np.array_equal(damp.force_flag, nan.force_flag) and (nan.force_flag > 0).any()
+    blank = np.isnan(nan.force).any(axis=1)
+    assert np.array_equal(blank, nan.force_flag > 0)
+    np.testing.assert_allclose(nan.force[~blank], damp.force[~blank], rtol=0, atol=1e-12)
+    flagged = int(np.count_nonzero(nan.force_flag))
+    assert any(f"in {flagged} of {len(blank)} rows" in n for n in nan.notes)
+    assert nan.summary()["flagged_rows"]["singular"] == np.count_nonzero(nan.force_flag == 1)
+    out = tmp_path / "streamed.csv"
+    ndob.replay_to_file(log, arm, "mohammadi", out, gains=gains, undetermined="nan",
+                        chunk_rows=500)  # fmt: skip
+    import pandas as pd
+
+    got = pd.read_csv(out)
+    np.testing.assert_array_equal(got["force_flag"].to_numpy(), nan.force_flag)
+    np.testing.assert_allclose(got[["fx", "fy", "fz"]].to_numpy(), nan.force, rtol=1e-12,
+                               atol=1e-12, equal_nan=True)  # fmt: skip

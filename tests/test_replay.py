@@ -276,7 +276,7 @@ def test_frame_columns_and_write(tmp_path, arm, arm_log):
     res = replay(log.iloc[:100], arm, "proposed", **GAINS_ARM["proposed"])
     frame = res.to_frame()
     expected = ["t", "tau_d1", "tau_d2", "tau_d3", "v1", "v2", "v3"]
-    expected += ["tau_ext1", "tau_ext2", "tau_ext3", "fx", "fy", "fz", "cond"]
+    expected += ["tau_ext1", "tau_ext2", "tau_ext3", "fx", "fy", "fz", "cond", "force_flag"]
     assert list(frame.columns) == expected
     res_g = replay(log.iloc[:100], arm, "gmob", contact=False, **GAINS_ARM["gmob"])
     assert "v1" not in res_g.to_frame() and "fx" not in res_g.to_frame()

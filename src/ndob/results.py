@@ -233,7 +233,8 @@ class ObserverRun:
         }
         if self.force is not None:
             norm = np.linalg.norm(self.force[:, :3], axis=1)  # a wrench's force part
-            out["max_force_N"] = float(np.nanmax(norm, initial=0.0))  # NaN: undetermined
+            finite = np.isfinite(norm)  # NaN rows: undetermined="nan"
+            out["max_force_N"] = float(norm[finite].max()) if finite.any() else float("nan")
             out["max_cond"] = float(np.max(self.cond))
             out["damped_rows"] = int(np.count_nonzero(self.damped))
             if self.force_flag is not None:

@@ -251,6 +251,7 @@ class FileSink:
         self.max_force = self.max_cond = 0.0
         self.damped = 0
         self.forces = False
+        self.finite_force = False
         self.columns: tuple[str, ...] = ()
         self._stack: Any = None
         self._writer: Any = None
@@ -298,7 +299,9 @@ class FileSink:
             part = dataclasses.replace(part, force=series.values, cond=series.cond,
                                        force_flag=series.flag)  # fmt: skip
             norm = np.linalg.norm(series.values[:, :3], axis=1)
-            self.max_force = max(self.max_force, float(np.nanmax(norm, initial=0.0)))
+            if np.isfinite(norm).any():  # NaN rows: undetermined="nan"
+                self.max_force = max(self.max_force, float(np.nanmax(norm)))
+                self.finite_force = True
             self.max_cond = max(self.max_cond, float(np.max(series.cond)))
             self.damped += int(np.count_nonzero(series.damped))
             self.forces = True
@@ -342,12 +345,13 @@ class FileSink:
         import time
 
         f = self.forces
+        peak = self.max_force if self.finite_force else float("nan")  # all NaN: undetermined
         return StreamedReplay(
             observer=obs.name, model=str(model.name), out=os.fspath(self.out),
             n_samples=self.rows, t_first=self.t_first, t_last=self.t_last, dt_median=dt_median,
             gains=gains, method=method, max_abs_tau_d=tuple(float(x) for x in self.max_tau_d),
             timing=timing(), gaps=tuple(gaps), notes=tuple(notes), log_notes=tuple(log_notes),
-            max_force_N=self.max_force if f else None, max_cond=self.max_cond if f else None,
+            max_force_N=peak if f else None, max_cond=self.max_cond if f else None,
             damped_rows=self.damped if f else None, elapsed_s=elapsed,
             wall_s=time.perf_counter() - self.start, chunks=self.blocks, columns=self.columns,
         )  # fmt: skip
