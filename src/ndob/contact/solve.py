@@ -54,6 +54,7 @@ __all__ = [
     "Contact",
     "contact_force",
     "contact_forces",
+    "noise_factors",
     "robust_noise",
 ]
 
@@ -687,7 +688,7 @@ def _flags(s2, lam2, phi, rank, m):
     return flag.astype(np.int8), undet
 
 
-def _blank(w, v, undet, m):
+def _blank(w, v, undet):
     """w with NaN in the components the undetermined directions (columns of v, force space,
     orthonormal) or the force space v does not span hold more than UNDETERMINED_SHARE of."""
     det = np.where(undet[..., None, :], 0.0, v * v).sum(axis=-1)  # share spanned, per axis
@@ -719,7 +720,7 @@ def _solve_one(jt, tau_e, cond_max, sig2=None, force_noise=DEFAULT_FORCE_NOISE,
     flag, undet = _flags(s2, lam * lam, phi, rank, m)
     res = float(np.linalg.norm(jt @ w - tau_e))
     if undetermined == "nan" and flag:
-        w = _blank(w, vt.T, undet, m)
+        w = _blank(w, vt.T, undet)
     return w, cond, damped, rank, res, lam, int(flag)
 
 
@@ -829,7 +830,7 @@ def _solve_stack(jac, tau_e, cond_max, sig2=None, force_noise=DEFAULT_FORCE_NOIS
             with np.errstate(divide="ignore", invalid="ignore"):
                 v = np.einsum("kij,kjl->kil", jac[bad], vec[bad]) / np.where(
                     sig[bad] > 0, sig[bad], np.inf)[:, None, :]  # fmt: skip
-        w[bad] = _blank(w[bad], v, undet[bad], m)
+        w[bad] = _blank(w[bad], v, undet[bad])
     return w, cond, damped, rank, res, damp, flag
 
 
