@@ -235,7 +235,8 @@ class ObserverRun:
             norm = np.linalg.norm(self.force[:, :3], axis=1)  # a wrench's force part
             finite = np.isfinite(norm)  # NaN rows: undetermined="nan"
             out["max_force_N"] = float(norm[finite].max()) if finite.any() else float("nan")
-            out["max_cond"] = float(np.max(self.cond))
+            cond = np.asarray(self.cond, dtype=float)  # NaN rows: --frame contact, no event
+            out["max_cond"] = float(np.nanmax(cond)) if not np.isnan(cond).all() else float("nan")
             out["damped_rows"] = int(np.count_nonzero(self.damped))
             if self.force_flag is not None:
                 from .contact import Contact

@@ -34,6 +34,7 @@ class MemorySink:
     def __init__(self) -> None:
         self.parts: list[ObserverRun] = []
         self.series: list[Any] = []
+        self.columns: dict[str, list[np.ndarray]] = {}
 
     def __enter__(self) -> MemorySink:
         return self
@@ -41,7 +42,7 @@ class MemorySink:
     def __exit__(self, *exc: object) -> None:
         return None
 
-    def add(self, part: ObserverRun, series: Any) -> None:
+    def add(self, part: ObserverRun, series: Any, columns: dict | None = None) -> None:
         """Keep a block's estimates.
 
         Parameters
@@ -49,7 +50,9 @@ class MemorySink:
         part : ObserverRun
             The block's rows.
         series : Contact or None
-            Its contact force or wrench.
+            Its contact force or wrench (values, cond, damped).
+        columns : dict of str to array, optional
+            Per-row columns beyond the run's (``upstream``, ``contact_link``).
 
         Returns
         -------
@@ -62,6 +65,21 @@ class MemorySink:
         self.parts.append(part)
         if series is not None:
             self.series.append(series)
+        for name, values in (columns or {}).items():
+            self.columns.setdefault(name, []).append(np.asarray(values))
+
+    def columns_extra(self) -> dict[str, np.ndarray]:
+        """The per-row columns beyond the run's, every row.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+
+        Raises
+        ------
+        None
+        """
+        return {k: np.concatenate(v) if len(v) > 1 else v[0] for k, v in self.columns.items()}
 
     def result(self, *, obs, model, gains, gaps, dt_median, notes, log_notes, method, elapsed,
                timing) -> ObserverRun:  # fmt: skip
@@ -151,6 +169,9 @@ class StreamedReplay:
         Of the contact force (None without it).
     damped_rows : int or None
         Rows whose force solve was damped.
+    flagged_rows : dict or None
+        Rows per reason of the ``force_flag`` column ("singular", "rank", and "upstream"
+        where any), as :meth:`ndob.ObserverRun.summary` gives them (None without a force).
     elapsed_s : float
         s in the observer and the force solve.
     wall_s : float
@@ -182,6 +203,7 @@ class StreamedReplay:
     max_force_N: float | None = None
     max_cond: float | None = None
     damped_rows: int | None = None
+    flagged_rows: dict[str, int] | None = None
     elapsed_s: float = float("nan")
     wall_s: float = float("nan")
     chunks: int = 0
@@ -222,6 +244,8 @@ class StreamedReplay:
             out["max_force_N"] = self.max_force_N
             out["max_cond"] = self.max_cond
             out["damped_rows"] = self.damped_rows
+            if self.flagged_rows is not None:
+                out["flagged_rows"] = dict(self.flagged_rows)
         out["wall_s"] = self.wall_s
         out["streamed_chunks"] = self.chunks
         return out
@@ -252,6 +276,7 @@ class FileSink:
         self.damped = 0
         self.forces = False
         self.finite_force = False
+        self.flagged: dict[str, int] = {}
         self.columns: tuple[str, ...] = ()
         self._stack: Any = None
         self._writer: Any = None
@@ -274,7 +299,21 @@ class FileSink:
         stack, self._stack = self._stack, None
         stack.__exit__(*exc)
 
-    def add(self, part: ObserverRun, series: Any) -> None:
+    def columns_extra(self) -> dict[str, np.ndarray]:
+        """None held: the extra columns are in the file.
+
+        Returns
+        -------
+        dict
+            Empty.
+
+        Raises
+        ------
+        None
+        """
+        return {}
+
+    def add(self, part: ObserverRun, series: Any, columns: dict | None = None) -> None:
         """Append a block's rows to the file and count them into the summary.
 
         Parameters
@@ -282,7 +321,9 @@ class FileSink:
         part : ObserverRun
             The block's rows.
         series : Contact or None
-            Its contact force or wrench.
+            Its contact force or wrench (values, cond, damped).
+        columns : dict of str to array, optional
+            Per-row columns written after the run's (``upstream``, ``contact_link``).
 
         Returns
         -------
@@ -295,17 +336,24 @@ class FileSink:
         """
         import dataclasses
 
+        from ..contact import Contact
+
         if series is not None:
             part = dataclasses.replace(part, force=series.values, cond=series.cond,
                                        force_flag=series.flag)  # fmt: skip
             norm = np.linalg.norm(series.values[:, :3], axis=1)
-            if np.isfinite(norm).any():  # NaN rows: undetermined="nan"
+            if not np.isnan(norm).all():  # (NaN: undetermined="nan", outside contacts)
                 self.max_force = max(self.max_force, float(np.nanmax(norm)))
                 self.finite_force = True
-            self.max_cond = max(self.max_cond, float(np.max(series.cond)))
+            if not np.isnan(series.cond).all():
+                self.max_cond = max(self.max_cond, float(np.nanmax(series.cond)))
             self.damped += int(np.count_nonzero(series.damped))
+            for reason, rows in Contact.flag_counts(series.flag).items():
+                self.flagged[reason] = self.flagged.get(reason, 0) + rows
             self.forces = True
         frame = part.to_frame()
+        for name, values in (columns or {}).items():
+            frame[name] = values
         self._writer.write(frame)
         self.columns = tuple(str(c) for c in frame.columns)
         peak = np.abs(part.tau_d).max(axis=0)
@@ -352,6 +400,7 @@ class FileSink:
             gains=gains, method=method, max_abs_tau_d=tuple(float(x) for x in self.max_tau_d),
             timing=timing(), gaps=tuple(gaps), notes=tuple(notes), log_notes=tuple(log_notes),
             max_force_N=peak if f else None, max_cond=self.max_cond if f else None,
-            damped_rows=self.damped if f else None, elapsed_s=elapsed,
+            damped_rows=self.damped if f else None,
+            flagged_rows=dict(self.flagged) if f else None, elapsed_s=elapsed,
             wall_s=time.perf_counter() - self.start, chunks=self.blocks, columns=self.columns,
         )  # fmt: skip
