@@ -179,7 +179,15 @@ def test_tare_and_noise_streamed_equal_in_memory_on_the_real_ur10e(tmp_path, cap
     got = pd.read_csv(tmp_path / "s.csv")
     assert list(got.columns) == list(written.columns)
     _close(got.to_numpy(dtype=float), written.to_numpy(dtype=float))
-    keys = ("tare", "events", "rms_tau_ext_outside_events", "noise_N_m", "upstream_events")
+    keys = (
+        "tare",
+        "events",
+        "rms_tau_ext_outside_events",
+        "noise_N_m",
+        "upstream_events",
+        "flagged_rows",
+        "notes",
+    )
     _same_summary({k: mem.get(k) for k in keys}, {k: streamed.get(k) for k in keys})
     if use:
         assert mem["noise_N_m"] == pytest.approx([40.0 / 6.0] * 6)
@@ -188,6 +196,10 @@ def test_tare_and_noise_streamed_equal_in_memory_on_the_real_ur10e(tmp_path, cap
         assert mem["events"] is None and 0.0 < min(mem["noise_N_m"]) < max(mem["noise_N_m"]) < 20.0
     if name == "auto" and file == "ur-static.csv":
         assert mem["tare"]["rows_re_zeroed"] > 1000 and written["upstream"].any()
+    if "upstream" in written:  # force_flag's +4 is the upstream column, row for row
+        up = (written["force_flag"].to_numpy() & 4) > 0
+        assert np.array_equal(up, written["upstream"].to_numpy(dtype=bool))
+        assert mem["flagged_rows"].get("upstream", 0) == int(up.sum())
 
     # the API, in memory and into a file in chunks of 97 rows and batch segments of 32
     kw = {"tare": {"auto": "auto", "window": "334:336"}.get(name),

@@ -260,7 +260,9 @@ def _compare_files(mem, path, tol=1e-12):
             continue
         a, b = a.astype(float), b.astype(float)
         assert np.array_equal(np.isnan(a), np.isnan(b)), c
-        ok = ~np.isnan(b)
+        inf = np.isinf(b)  # cond where J loses rank exactly
+        assert np.array_equal(np.isinf(a), inf) and np.array_equal(a[inf], b[inf]), c
+        ok = np.isfinite(b)
         assert np.max(np.abs(a[ok] - b[ok]) / np.maximum(1.0, np.abs(b[ok])), initial=0) <= tol, c
 
 

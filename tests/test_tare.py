@@ -177,5 +177,6 @@ def test_replay_tare_auto_and_window(tmp_path, capsys):
     # the push loads joints 1-2: upstream of tool0 (moved by joint 6), the rows say so
     assert auto["upstream"][(t > 3.2) & (t < 4.5)].all() and not auto["upstream"][quiet].any()
     assert "upstream of 'tool0'" in summary["upstream_events"]
+    assert np.array_equal((auto["force_flag"].to_numpy() & 4) > 0, auto["upstream"].to_numpy())
     rc = main([*base_args, "--tare", "auto", "--out", str(tmp_path / "x.csv")])
     assert rc == 2 and "needs detection thresholds" in capsys.readouterr().err

@@ -7,7 +7,7 @@ does not load numba; the first use of a step does):
   step midpoint) and :func:`ndob_blend` (residual, eigendecomposition, exact zero-order
   hold blend), used by :class:`ndob.observers.base.NdobStep` (the observers' ``step``)
   and by :class:`ndob.Estimator`;
-* the wrench solve of :func:`ndob.contact.solve.unchecked_solver`: :func:`contact_solve`;
+* the wrench solve of :func:`ndob.contact.solve.unchecked_solver`: :func:`contact_solve_noise`;
 * the collision detector's per-sample rule of
   :meth:`ndob.CollisionDetector.update_fast`: :func:`detector_update`.
 
@@ -78,7 +78,8 @@ _load_numba_numpy_support()
 
 __all__ = [
     "contact_solve",
-    "contact_solve_floor",
+    "contact_solve_noise",
+    "contact_solve_stack",
     "detector_update",
     "momentum_scan",
     "momentum_step",
@@ -805,19 +806,24 @@ def momentum_scan(kind, m1, c, g, f, tau, v, dt, gains, state, xs):  # pragma: n
 
 
 @_compile()
-def _solve_floor(jac, tau_e, cond_max, zero_jacobian, floor, w):  # pragma: no cover
+def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta):  # pragma: no cover
     """J^T w = tau_e for J (m, n), m <= n, by the normal equations; returns cond(J).
 
-    J J^T = U diag(s^2) U^T (one symmetric eigendecomposition) gives cond(J) = s_max/s_min
-    and w = U (U^T J tau_e / max(s^2 + lambda^2, floor^2)), lambda = s_max/cond_max if
-    cond(J) > cond_max (damped least squares), else 0; ``floor`` the noise floor s_c of
-    :func:`ndob.contact.solve.noise_floor` (0: none). J with s_max <= ``zero_jacobian``
-    gives w = 0 and cond = inf. Writes ``w`` (m,); returns NaN (``w`` not written) for
-    a non-finite J J^T.
+    J J^T = V diag(s^2) V^T (one symmetric eigendecomposition) gives cond(J) = s_max/s_min
+    and w = V (phi c / (s^2 + lambda^2)), c = V^T J tau_e, lambda = s_max/cond_max if
+    cond(J) > cond_max (damped least squares), else 0; phi the per-direction noise damping
+    of :func:`ndob.contact.solve.noise_factors` from the noise variances ``sig2`` (n,),
+    N^2 m^2 (zeros: none) and ``par`` = [force_noise (N), SNR_KEEP, NOISE_LIFT,
+    DAMPING_ORDER, RANK_RTOL, DETERMINED_GAIN] (the constants of ndob.contact.solve), with
+    the force noise of direction i sqrt(v_i^T J diag(sig2) J^T v_i) / s_i^2 and its
+    signal-to-noise |c_i| over that numerator. Writes ``w`` (m,) and ``meta`` (4,) = [rank,
+    flag (0, 1 "singular", 2 "rank"), damped (0/1), lambda]. J with s_max <=
+    ``zero_jacobian`` gives w = 0, cond = inf, meta [0, 2, 1, 0]. Returns NaN (nothing
+    written) for a non-finite J J^T.
     """
     m, n = jac.shape
-    if tau_e.shape[0] != n or w.shape[0] != m:
-        raise ValueError("contact_solve: tau_e (n,) and w (m,) must match J (m, n)")
+    if tau_e.shape[0] != n or w.shape[0] != m or sig2.shape[0] != n:
+        raise ValueError("contact_solve: tau_e (n,), sig2 (n,) and w (m,) must match J (m, n)")
     g = np.empty((m, m))
     for i in range(m):
         for j in range(i, m):
@@ -836,7 +842,10 @@ def _solve_floor(jac, tau_e, cond_max, zero_jacobian, floor, w):  # pragma: no c
     if smax <= zero_jacobian:
         for i in range(m):
             w[i] = 0.0
+        meta[0], meta[1], meta[2], meta[3] = 0.0, 2.0, 1.0, 0.0
         return math.inf
+    force_noise, snr_keep, noise_lift, order = par[0], par[1], par[2], par[3]
+    rank_rtol, determined = par[4], par[5]
     cond = smax / smin if smin > 0.0 else math.inf
     damp2 = 0.0 if cond <= cond_max else (smax / cond_max) ** 2
     b = np.empty(m)
@@ -845,31 +854,81 @@ def _solve_floor(jac, tau_e, cond_max, zero_jacobian, floor, w):  # pragma: no c
         for k in range(n):
             acc += jac[i, k] * tau_e[k]
         b[i] = acc
+    noisy = False
+    for k in range(n):
+        noisy = noisy or sig2[k] > 0.0
+    rank = 0
+    loose = False  # a direction kept at under ``determined`` of its value
+    damped = damp2 > 0.0
     c = np.empty(m)
     for j in range(m):
         acc = 0.0
         for i in range(m):
             acc += u[i, j] * b[i]
-        c[j] = acc / max(lam2[j] + damp2, floor * floor)
+        s2 = max(lam2[j], 0.0)
+        if math.sqrt(s2) > rank_rtol * smax:
+            rank += 1
+        denom = s2 + damp2
+        phi = 1.0
+        if noisy:
+            eta2 = 0.0  # (v_j^T J) diag(sig2) (J^T v_j)
+            for k in range(n):
+                acc2 = 0.0
+                for i in range(m):
+                    acc2 += u[i, j] * jac[i, k]
+                eta2 += acc2 * acc2 * sig2[k]
+            eta = math.sqrt(eta2)
+            if eta > 0.0:
+                sigma = eta / s2 if s2 > 0.0 else math.inf
+                lift = min(max(abs(acc) / eta / snr_keep, 1.0), noise_lift)
+                x = force_noise * lift / sigma
+                phi = 1.0 if x >= 1.0 else x**order
+        damped = damped or phi < 1.0
+        keep = phi * s2 / denom if denom > 0.0 else 0.0
+        loose = loose or keep < determined or s2 <= (rank_rtol * smax) ** 2
+        c[j] = phi * acc / denom if denom > 0.0 else 0.0
     for i in range(m):
         acc = 0.0
         for j in range(m):
             acc += u[i, j] * c[j]
         w[i] = acc
+    meta[0] = rank
+    meta[1] = 2.0 if rank < m else (1.0 if loose else 0.0)
+    meta[2] = 1.0 if damped else 0.0
+    meta[3] = math.sqrt(damp2)
     return cond
 
 
 @_compile(_f8(_in2, _in1, _f8, _f8, _out1))
 def contact_solve(jac, tau_e, cond_max, zero_jacobian, w):  # pragma: no cover - compiled
-    """:func:`contact_solve_floor` without a noise floor (damped above cond_max only)."""
-    return _solve_floor(jac, tau_e, cond_max, zero_jacobian, 0.0, w)
+    """:func:`contact_solve_noise` without noise (damped above cond_max only)."""
+    par = np.array([1.0, 1.0, 1.0, 1.0, 1e-6, 0.5])
+    meta = np.empty(4)
+    return _solve_noise(jac, tau_e, cond_max, zero_jacobian, np.zeros(jac.shape[1]), par, w, meta)
 
 
-@_compile(_f8(_in2, _in1, _f8, _f8, _f8, _out1))
-def contact_solve_floor(jac, tau_e, cond_max, zero_jacobian, floor, w):  # pragma: no cover
-    """The wrench solve of :func:`_solve_floor` (damped above cond_max and to the noise
-    floor ``floor``), compiled for its one signature; returns cond(J)."""
-    return _solve_floor(jac, tau_e, cond_max, zero_jacobian, floor, w)
+@_compile(_f8(_in2, _in1, _f8, _f8, _in1, _in1, _out1, _out1))
+def contact_solve_noise(
+    jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta
+):  # pragma: no cover
+    """The wrench solve of :func:`_solve_noise` (damped above cond_max and by the
+    per-direction noise damping), compiled for its one signature; returns cond(J)."""
+    return _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta)
+
+
+@_compile(numba.types.boolean(_in3, _in2, _f8, _f8, _in1, _in1, _out2, _out1, _out2))
+def contact_solve_stack(
+    jac, tau_e, cond_max, zero_jacobian, sig2, par, w, cond, meta
+):  # pragma: no cover
+    """:func:`_solve_noise` for every row of a stack J (K, m, n), m <= n, tau_e (K, n):
+    writes w (K, m), cond (K,) and meta (K, 4); False (stopped) at a row whose J J^T is
+    not finite."""
+    for k in range(jac.shape[0]):
+        cond[k] = _solve_noise(jac[k], tau_e[k], cond_max, zero_jacobian, sig2, par, w[k],
+                               meta[k])  # fmt: skip
+        if cond[k] != cond[k]:
+            return False
+    return True
 
 
 # ----------------------------------------------------------------------------------------

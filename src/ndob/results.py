@@ -64,6 +64,11 @@ class ObserverRun:
         the gap, as at row 0), so every segment is an observer run of its own and its first
         ``settle`` seconds hold the observer's start transient (:meth:`segments`). None:
         one segment (no gap).
+    force_flag : ndarray of int8, shape (N,), or None
+        Why the row's force is not (fully) determined by the joint torques: 0 where it is,
+        1 "singular", 2 "rank" (:attr:`ndob.Contact.flag`), plus 4 on the rows of an event
+        upstream of the frame (``ndob replay`` with thresholds); None without contact
+        output.
     """
 
     observer: str
@@ -82,6 +87,7 @@ class ObserverRun:
     elapsed_s: float = float("nan")
     notes: list[str] = field(default_factory=list)
     segment: np.ndarray | None = None
+    force_flag: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -142,7 +148,7 @@ class ObserverRun:
             return dataclasses.replace(
                 self, t=self.t[a:b], tau_d=self.tau_d[a:b], tau_ext=self.tau_ext[a:b],
                 velocity=self.velocity[a:b], force=cut(self.force), cond=cut(self.cond),
-                damped=cut(self.damped), segment=None,
+                damped=cut(self.damped), segment=None, force_flag=cut(self.force_flag),
             )  # fmt: skip
 
         return [part(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
@@ -161,7 +167,8 @@ class ObserverRun:
         -------
         pandas.DataFrame
             ``t``, ``tau_d1..n``, ``v1..n``, ``tau_ext1..n``, and with contact output
-            ``fx, fy, fz`` (N; with a wrench also ``mx, my, mz``, N m) and ``cond``; for a
+            ``fx, fy, fz`` (N; with a wrench also ``mx, my, mz``, N m), ``cond`` and
+            ``force_flag`` (0 where the torques determine the force); for a
             log with gaps last ``segment`` (:attr:`segment`: the observer restarted where
             it changes).
         """
@@ -199,6 +206,8 @@ class ObserverRun:
             for i, c in enumerate(_force_columns(self.force.shape[1])):
                 cols[c] = self.force[:, i]
             cols["cond"] = self.cond
+            if self.force_flag is not None:
+                cols["force_flag"] = self.force_flag
         if self.segment is not None:
             cols["segment"] = self.segment
         return cols
@@ -245,9 +254,15 @@ class ObserverRun:
         }
         if self.force is not None:
             norm = np.linalg.norm(self.force[:, :3], axis=1)  # a wrench's force part
-            out["max_force_N"] = float(norm.max())
-            out["max_cond"] = float(np.max(self.cond))
+            finite = np.isfinite(norm)  # NaN rows: undetermined="nan"
+            out["max_force_N"] = float(norm[finite].max()) if finite.any() else float("nan")
+            cond = np.asarray(self.cond, dtype=float)  # NaN rows: --frame contact, no event
+            out["max_cond"] = float(np.nanmax(cond)) if not np.isnan(cond).all() else float("nan")
             out["damped_rows"] = int(np.count_nonzero(self.damped))
+            if self.force_flag is not None:
+                from .contact import Contact
+
+                out["flagged_rows"] = Contact.flag_counts(self.force_flag)
         return out
 
     def plot(

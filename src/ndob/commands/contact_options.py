@@ -1,6 +1,6 @@
-"""`ndob replay` options on contact: --tare, --noise, --force-noise and --thresholds (applied
-by the replay pipeline itself, :class:`ndob.pipeline.stage.ContactStage`, in memory and
-streamed alike), and the output file with the pipeline's extra columns."""
+"""`ndob replay` options on contact: --tare, --noise, --force-noise, --undetermined and
+--thresholds (applied by the replay pipeline itself, :class:`ndob.pipeline.stage.ContactStage`,
+in memory and streamed alike), and the output file with the pipeline's extra columns."""
 
 from __future__ import annotations
 
@@ -40,7 +40,7 @@ def write_run(res, extra: dict, path) -> None:
 
 
 def add_contact_arguments(p: argparse.ArgumentParser) -> None:
-    """Register --tare and --thresholds on ``p``.
+    """Register --tare, --noise, --force-noise, --undetermined and --thresholds on ``p``.
 
     Parameters
     ----------
@@ -67,9 +67,9 @@ def add_contact_arguments(p: argparse.ArgumentParser) -> None:
     c.add_argument(
         "--noise",
         metavar="auto|none|N_M",
-        help="damp the force/wrench solve to the noise level near singular poses: directions "
-        "of J with a singular value under NOISE / --force-noise are scaled down (N m, one value "
-        "or one per joint; 'auto', the default: the detection thresholds' noise at rest when "
+        help="damp the force/wrench solve to the noise level near singular poses: each "
+        "direction of J whose force noise from NOISE is above --force-noise is scaled down, "
+        "by its own signal-to-noise (N m, one value or one per joint; 'auto', the default: the detection thresholds' noise at rest when "
         "there are thresholds (--model CAL.json, --thresholds), else 1.4826 x the MAD of the "
         "run's first 65,536 rows of tau_ext per joint; 'none': damp only above --cond-max, "
         "the numbers without noise damping)",
@@ -79,6 +79,15 @@ def add_contact_arguments(p: argparse.ArgumentParser) -> None:
         type=float,
         default=10.0,
         help="N, the force noise the noise damping allows along any direction (10)",
+    )
+    c.add_argument(
+        "--undetermined",
+        choices=("damp", "nan"),
+        default="damp",
+        help="rows whose force/wrench the joint torques do not determine (a direction of J "
+        "damped to under half its value near a singular pose, or J losing rank; column "
+        "force_flag gives 1 or 2): 'damp' writes the damped value (default), 'nan' writes NaN "
+        "in the components those directions reach",
     )
     c.add_argument(
         "--thresholds",

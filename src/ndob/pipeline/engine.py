@@ -235,7 +235,8 @@ def run_replay(
         def solve(q: np.ndarray, tau_ext: np.ndarray, noise: Any):
             return contact_series(model, q, tau_ext, contact.cond_max, run.chunk,
                                 contact.wrench, contact.frame, expressed_in,
-                                noise=noise, force_noise=contact.force_noise)  # fmt: skip
+                                noise=noise, force_noise=contact.force_noise,
+                                undetermined=contact.undetermined)  # fmt: skip
 
     events = thresholds is not None if events is None else bool(events)
     stage = ContactStage(obs, model, contact, thresholds, solve, sink, rows.q0, events=events,
@@ -392,7 +393,7 @@ def _gap_notes(gaps: list[Gap], factor: float, dt_median: float) -> list[str]:
 def contact_series(
     model: Any, q: np.ndarray, tau_ext: np.ndarray, cond_max: float, chunk: int,
     wrench: bool, frame: str | None, expressed_in: str, *, noise: Any = None,
-    force_noise: float = 5.0,
+    force_noise: float = 5.0, undetermined: str = "damp",
 ) -> Any:  # fmt: skip
     """The contact force (or wrench) with cond(J), damped and rank for every row.
 
@@ -418,6 +419,8 @@ def contact_series(
         tau_ext (:func:`ndob.contact.solve.robust_noise`), one value for all of them.
     force_noise : float
         N, the force noise the noise damping allows.
+    undetermined : {"damp", "nan"}
+        The damped value or NaN where the torques do not determine the force.
 
     Returns
     -------
@@ -445,6 +448,7 @@ def contact_series(
                     wrench=wrench,
                     noise=noise,
                     force_noise=force_noise,
+                    undetermined=undetermined,
                 )  # fmt: skip
                 for s in range(0, max(len(q), 1), chunk)
             ]

@@ -154,8 +154,8 @@ class ContactOptions:
     expressed_in : {"world", "local"}
         Axes of the force/wrench: the base frame's or the frame's own.
     noise : "auto", float, (n,) values or None
-        N m, the noise of tau_ext that damps the solve near singular poses (directions of
-        J with a singular value under RMS(noise) / force_noise are scaled down, see
+        N m, the noise of tau_ext per joint that damps the solve near singular poses (each
+        direction of J by its own force noise and signal-to-noise, see
         :func:`ndob.contact_force`). "auto" (default): with ``thresholds``, their noise at
         rest (:func:`ndob.detection.tare.noise_at_rest`: ``rest_sigma``, else high / 6);
         without, 1.4826 x the MAD of the (tared) tau_ext per joint over the first
@@ -165,6 +165,9 @@ class ContactOptions:
         damping (the numbers before the noise damping).
     force_noise : float
         N, the force noise the noise damping allows along any direction (10).
+    undetermined : {"damp", "nan"}
+        What rows whose force the torques do not determine report (column ``force_flag``
+        says why): the damped value (default) or NaN in the components concerned.
     tare : None, "auto", "T0:T1" or (t0, t1)
         Re-zero tau_ext (and the force from it, :mod:`ndob.detection.tare`): "auto" while
         the arm stands still and no contact is detected (needs ``thresholds`` with a rule
@@ -179,8 +182,8 @@ class ContactOptions:
     Raises
     ------
     InputError
-        For a cond_max that is not a finite number > 0, a bad noise, force_noise or tare,
-        or ``frame="contact"`` without ``wrench``.
+        For a cond_max that is not a finite number > 0, a bad noise, force_noise,
+        undetermined or tare, or ``frame="contact"`` without ``wrench``.
     """
 
     contact: bool = True
@@ -190,12 +193,15 @@ class ContactOptions:
     expressed_in: str = "world"
     noise: Any = "auto"
     force_noise: float = DEFAULT_FORCE_NOISE
+    undetermined: str = "damp"
     tare: Any = None
     thresholds: Any = None
 
     def __post_init__(self) -> None:
         from .._checks import positive
+        from ..contact.solve import check_undetermined
 
+        object.__setattr__(self, "undetermined", check_undetermined(self.undetermined))
         object.__setattr__(self, "cond_max", check_cond_max(self.cond_max))
         object.__setattr__(self, "noise", check_noise(self.noise))
         object.__setattr__(self, "force_noise", positive(self.force_noise, "force_noise"))
@@ -432,6 +438,8 @@ OPTION_DOCS: dict[str, tuple[str, str]] = {
               "rest, else 1.4826 x the MAD of the run's first 65,536 rows of tau_ext), "
               "values, or None (cond_max only)."),
     "force_noise": ("float", "N, the force noise the noise damping allows (10)."),
+    "undetermined": ("str", "'damp' (default) or 'nan': what rows whose force the joint "
+                     "torques do not determine report (column ``force_flag`` says why)."),
     "tare": ("str or tuple, optional", "Re-zero tau_ext: 'auto' (at rest with no contact, "
              "needs thresholds with a rule at rest) or a contact-free window 'T0:T1' s."),
     "thresholds": ("DetectionThresholds, mapping or path, optional", "Detection thresholds "

@@ -116,7 +116,7 @@ class MemorySink:
             arrays = [getattr(x, name) for x in p]
             return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
 
-        force = cond = damped = None
+        force = cond = damped = flag = None
         if self.series:
             s = self.series
 
@@ -125,12 +125,13 @@ class MemorySink:
                 return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
 
             force, cond, damped = cat_s("values"), cat_s("cond"), cat_s("damped")
+            flag = cat_s("flag")
         segment = cat("segment") if p[0].segment is not None else None
         return ObserverRun(
             observer=p[0].observer, model=p[0].model, t=cat("t"), tau_d=cat("tau_d"),
             tau_ext=cat("tau_ext"), velocity=cat("velocity"), force=force, cond=cond,
             damped=damped, gains=gains, gaps=list(gaps), dt_median=dt_median, method=method,
-            elapsed_s=elapsed, notes=list(notes), segment=segment,
+            elapsed_s=elapsed, notes=list(notes), segment=segment, force_flag=flag,
         )  # fmt: skip
 
 
@@ -168,6 +169,9 @@ class StreamedReplay:
         Of the contact force (None without it).
     damped_rows : int or None
         Rows whose force solve was damped.
+    flagged_rows : dict or None
+        Rows per reason of the ``force_flag`` column ("singular", "rank", and "upstream"
+        where any), as :meth:`ndob.ObserverRun.summary` gives them (None without a force).
     elapsed_s : float
         s in the observer and the force solve.
     wall_s : float
@@ -199,6 +203,7 @@ class StreamedReplay:
     max_force_N: float | None = None
     max_cond: float | None = None
     damped_rows: int | None = None
+    flagged_rows: dict[str, int] | None = None
     elapsed_s: float = float("nan")
     wall_s: float = float("nan")
     chunks: int = 0
@@ -239,6 +244,8 @@ class StreamedReplay:
             out["max_force_N"] = self.max_force_N
             out["max_cond"] = self.max_cond
             out["damped_rows"] = self.damped_rows
+            if self.flagged_rows is not None:
+                out["flagged_rows"] = dict(self.flagged_rows)
         out["wall_s"] = self.wall_s
         out["streamed_chunks"] = self.chunks
         return out
@@ -268,6 +275,8 @@ class FileSink:
         self.max_force = self.max_cond = 0.0
         self.damped = 0
         self.forces = False
+        self.finite_force = False
+        self.flagged: dict[str, int] = {}
         self.columns: tuple[str, ...] = ()
         self._stack: Any = None
         self._writer: Any = None
@@ -327,14 +336,20 @@ class FileSink:
         """
         import dataclasses
 
+        from ..contact import Contact
+
         if series is not None:
-            part = dataclasses.replace(part, force=series.values, cond=series.cond)
+            part = dataclasses.replace(part, force=series.values, cond=series.cond,
+                                       force_flag=series.flag)  # fmt: skip
             norm = np.linalg.norm(series.values[:, :3], axis=1)
-            if not np.isnan(norm).all():  # (NaN: no force there, e.g. outside contacts)
+            if not np.isnan(norm).all():  # (NaN: undetermined="nan", outside contacts)
                 self.max_force = max(self.max_force, float(np.nanmax(norm)))
+                self.finite_force = True
             if not np.isnan(series.cond).all():
                 self.max_cond = max(self.max_cond, float(np.nanmax(series.cond)))
             self.damped += int(np.count_nonzero(series.damped))
+            for reason, rows in Contact.flag_counts(series.flag).items():
+                self.flagged[reason] = self.flagged.get(reason, 0) + rows
             self.forces = True
         frame = part.to_frame()
         for name, values in (columns or {}).items():
@@ -378,12 +393,14 @@ class FileSink:
         import time
 
         f = self.forces
+        peak = self.max_force if self.finite_force else float("nan")  # all NaN: undetermined
         return StreamedReplay(
             observer=obs.name, model=str(model.name), out=os.fspath(self.out),
             n_samples=self.rows, t_first=self.t_first, t_last=self.t_last, dt_median=dt_median,
             gains=gains, method=method, max_abs_tau_d=tuple(float(x) for x in self.max_tau_d),
             timing=timing(), gaps=tuple(gaps), notes=tuple(notes), log_notes=tuple(log_notes),
-            max_force_N=self.max_force if f else None, max_cond=self.max_cond if f else None,
-            damped_rows=self.damped if f else None, elapsed_s=elapsed,
+            max_force_N=peak if f else None, max_cond=self.max_cond if f else None,
+            damped_rows=self.damped if f else None,
+            flagged_rows=dict(self.flagged) if f else None, elapsed_s=elapsed,
             wall_s=time.perf_counter() - self.start, chunks=self.blocks, columns=self.columns,
         )  # fmt: skip

@@ -92,12 +92,13 @@ class Rows:
     #: (K, n) N m, the tare's offset per row (None: no tare)
     offset: np.ndarray | None = None
     #: per-row outputs filled while held: upstream flag, wrench at the contact (values,
-    #: cond, damped) and its link
+    #: cond, damped, force_flag) and its link
     upstream: np.ndarray | None = None
     values: np.ndarray | None = None
     cond: np.ndarray | None = None
     damped: np.ndarray | None = None
     link: np.ndarray | None = None
+    flag: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)
@@ -273,6 +274,8 @@ class ContactStage:
         self.located: list[dict] = []
         self.upstream_events: list[dict] = []
         self.ranks: list[np.ndarray] = []
+        #: the solve's force_flag codes of the rows written (before the upstream bit)
+        self.force_flags: list[np.ndarray] = []
         self.contact_kind: tuple[int, str | None, str] | None = None
         self.elapsed = 0.0
         #: (observer, model) names of the rows (the engine's first run sets them)
@@ -427,6 +430,7 @@ class ContactStage:
             rows.cond = np.full(k_rows, np.nan)
             rows.damped = np.zeros(k_rows, dtype=bool)
             rows.link = np.full(k_rows, "", dtype=object)
+            rows.flag = np.zeros(k_rows, dtype=np.int8)
         self.hold = rows if self.hold is None else Rows.join([self.hold, rows])
         self._release(final=False)
 
@@ -503,8 +507,11 @@ class ContactStage:
             jac.append(np.vstack([j6[:3] - skew @ j6[3:], j6[3:]]))
         seg = hold.seg if hold.segment is None else int(hold.segment[i0])
         sol = contact_forces(None, None, tau[i0:i1], cond_max=self.contact.cond_max,
-                             jacobian=np.array(jac), noise=self._noise_of(seg))  # fmt: skip
+                             jacobian=np.array(jac), noise=self._noise_of(seg),
+                             force_noise=self.contact.force_noise,
+                             undetermined=self.contact.undetermined)  # fmt: skip
         hold.values[i0:i1], hold.cond[i0:i1], hold.damped[i0:i1] = sol.values, sol.cond, sol.damped
+        hold.flag[i0:i1] = sol.flag
         hold.link[i0:i1] = link
 
     # -- out ----------------------------------------------------------------------------
@@ -523,19 +530,27 @@ class ContactStage:
         series = None
         columns: dict[str, np.ndarray] = {}
         if self.contact.at_contact:
-            series = _Solved(rows.values, rows.cond, rows.damped)
+            series = _Solved(rows.values, rows.cond, rows.damped, rows.flag)
+            self.force_flags.append(rows.flag)
             columns["contact_link"] = rows.link
         elif self.solve is not None:
+            from ..contact.solve import UPSTREAM_FLAG
+
             series = self.solve(rows.q, tared, self._noise_of(rows.seg))
-            if not np.isfinite(series.values).all():
-                row = int(np.argmax(~np.isfinite(series.values).all(axis=1)))
+            flag = np.asarray(series.flag, dtype=np.int8)
+            bad = ~np.isfinite(series.values).all(axis=1) & (flag == 0)
+            if bad.any():  # (NaN where flagged: undetermined="nan")
+                row = int(np.argmax(bad))
                 raise_non_finite(rows.t, rows.q, rows.dq_in, rows.tau_in, row, rows.first)
             self.ranks.append(np.asarray(series.rank, dtype=np.int8))
+            self.force_flags.append(flag)
             self.contact_kind = (series.m, series.frame, series.kind)
             if self.flags:
-                columns["upstream"] = (
-                    rows.upstream if rows.upstream is not None else np.zeros(len(rows), bool)
-                )
+                up = rows.upstream if rows.upstream is not None else np.zeros(len(rows), bool)
+                columns["upstream"] = up
+                if up.any():  # force_flag says it too (+4), from the same rows
+                    flag = np.where(up, flag | UPSTREAM_FLAG, flag).astype(np.int8)
+                    series = dataclasses.replace(series, flag=flag)
         part = ObserverRun(
             observer=self.names[0], model=self.names[1], t=rows.t, tau_d=rows.tau_d,
             tau_ext=tared, velocity=rows.velocity, segment=rows.segment,
@@ -546,7 +561,7 @@ class ContactStage:
     # -- the summary ---------------------------------------------------------------------
     def notes(self, warn: bool) -> list[str]:
         """The notes about the estimates: the tare, rows whose force is not (fully)
-        determined, events upstream of the frame.
+        determined (rank, then the ``force_flag`` reasons), events upstream of the frame.
 
         Parameters
         ----------
@@ -576,6 +591,12 @@ class ContactStage:
                 if warn and 2 * int(np.count_nonzero(rank == 0)) > len(rank):
                     warnings.warn(note, UserWarning, stacklevel=5)
                 out.append(note)
+        if self.force_flags:
+            kind = "wrench" if self.contact.wrench else "force"
+            flagged = Contact.flag_note(np.concatenate(self.force_flags), kind,
+                                        self.contact.undetermined)  # fmt: skip
+            if flagged is not None:
+                out.append(flagged)
         if self.upstream_events:
             out.append(self._upstream_note())
         return out
@@ -640,11 +661,13 @@ class ContactStage:
 
 @dataclass(frozen=True)
 class _Solved:
-    """The wrench at the contact points, as the sinks take a force (values, cond, damped)."""
+    """The wrench at the contact points, as the sinks take a force (values, cond, damped,
+    flag: the ``force_flag`` codes, 0 outside events)."""
 
     values: np.ndarray
     cond: np.ndarray
     damped: np.ndarray
+    flag: np.ndarray
 
 
 def raise_non_finite(t, q, dq, tau, row: int, first_row: int) -> None:
