@@ -58,7 +58,10 @@ def test_replay_of_a_file_imports_neither_pandas_nor_numba(panda_log, tmp_path, 
     # and the file is the one the library's DataFrame path writes
     res = ndob.replay(src, ndob.load_model("panda"), observer, **gains)
     got = pd.read_csv(out) if ext == "csv" else pd.read_parquet(out)
-    pd.testing.assert_frame_equal(got, res.to_frame(), check_exact=True)
+    want = res.to_frame()
+    if ext == "csv":  # a CSV reads its integer flag back as int64
+        want["force_flag"] = want["force_flag"].astype(got["force_flag"].dtype)
+    pd.testing.assert_frame_equal(got, want, check_exact=True)
 
 
 def test_help_imports_no_command():

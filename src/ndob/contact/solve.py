@@ -754,7 +754,7 @@ def _solve_compiled(jac, tau_e, cond_max, sig2, force_noise):
 
 
 def _solve_stack(jac, tau_e, cond_max, sig2=None, force_noise=DEFAULT_FORCE_NOISE,
-                 undetermined="damp") -> tuple:  # fmt: skip
+                 undetermined="damp", compiled=None) -> tuple:  # fmt: skip
     """(w (K, m), cond, damped, rank, residual, damping, flag (K,)) of J_k^T w_k = tau_e,k.
 
     Through the normal equations of the smaller side, whose eigenvalues give sigma(J)^2:
@@ -764,7 +764,8 @@ def _solve_stack(jac, tau_e, cond_max, sig2=None, force_noise=DEFAULT_FORCE_NOIS
     eigvalsh and one solve per row; with them one eigh per row (the directions).
     """
     k, m, n = jac.shape
-    if m <= n and undetermined == "damp" and k >= _COMPILED_ROWS:
+    use = k >= _COMPILED_ROWS if compiled is None else bool(compiled)
+    if m <= n and undetermined == "damp" and use:
         done = _solve_compiled(jac, tau_e, cond_max, sig2, force_noise)
         if done is not None:
             w, cond, damped, rank, damp, flag = done
@@ -953,6 +954,7 @@ def contact_forces(
     noise: object = None,
     force_noise: float = DEFAULT_FORCE_NOISE,
     undetermined: str = "damp",
+    compiled: bool | None = None,
 ) -> Contact:
     """Solve J(q_k)^T w_k = tau_ext,k for every row of a stack (the batch form of
     :func:`contact_force`: the same cases and damping, to ~1e-10).
@@ -982,6 +984,11 @@ def contact_forces(
         N, the force noise the damping allows along a direction (with ``noise``).
     undetermined : {"damp", "nan"}
         As in :func:`contact_force`.
+    compiled : bool or None
+        Which arithmetic solves the stack (m <= n, damped values): None, the compiled kernel
+        from 64 rows on (numpy below); True, the compiled kernel; False, numpy only (no
+        numba loaded). The two agree to ~1e-12; a run that wants one arithmetic for all its
+        blocks passes one value.
 
     Returns
     -------
@@ -1011,8 +1018,8 @@ def contact_forces(
             return Contact(np.zeros((0, m)), z, z.astype(bool), z.astype(int), z, z, kind,
                            frame, expressed_in, cond_max, jac.shape[2], z.astype(np.int8),
                            undetermined)  # fmt: skip
-        w, cond, damped, rank, res, lam, flag = _solve_stack(jac, tau, cond_max, sig2,
-                                                             force_noise, undetermined)  # fmt: skip
+        w, cond, damped, rank, res, lam, flag = _solve_stack(
+            jac, tau, cond_max, sig2, force_noise, undetermined, compiled)  # fmt: skip
         return Contact(w, cond, damped, rank, res, lam, kind, frame, expressed_in, cond_max,
                        jac.shape[2], flag, undetermined)  # fmt: skip
     if model is None or q is None:
@@ -1038,7 +1045,7 @@ def contact_forces(
             jac = jac if kind == "wrench" else jac[:, :3]
         part = contact_forces(None, None, tau[s : s + _CHUNK], name, expressed_in, cond_max,
                               jacobian=jac, noise=noise, force_noise=force_noise,
-                              undetermined=undetermined)  # fmt: skip
+                              undetermined=undetermined, compiled=compiled)  # fmt: skip
         parts.append(part)
     return Contact.concat(parts)
 

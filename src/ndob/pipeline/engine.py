@@ -230,21 +230,23 @@ def run_replay(
     thresholds = contact.load_thresholds(given, obs.name, int(model.n))
     with_force, expressed_in = contact.plan(model, rows.q0)
     solve = None
+    # every block of a log with one batch arithmetic, chosen by the log's rows (as one run)
+    compiled = len(rows.t) > NUMPY_BATCH_ROWS
     if with_force and not contact.at_contact:
 
         def solve(q: np.ndarray, tau_ext: np.ndarray, noise: Any):
             return contact_series(model, q, tau_ext, contact.cond_max, run.chunk,
                                 contact.wrench, contact.frame, expressed_in,
                                 noise=noise, force_noise=contact.force_noise,
-                                undetermined=contact.undetermined)  # fmt: skip
+                                undetermined=contact.undetermined,
+                                compiled=compiled)  # fmt: skip
 
     events = thresholds is not None if events is None else bool(events)
     stage = ContactStage(obs, model, contact, thresholds, solve, sink, rows.q0, events=events,
                          expressed_in=expressed_in)  # fmt: skip
     engine = _Engine(obs, run, stage, [g.row for g in gaps], dt_median,
                      getattr(model, "torque_scale", None))  # fmt: skip
-    # every block of a log with one batch arithmetic, chosen by the log's rows (as one run)
-    engine.compiled = len(rows.t) > NUMPY_BATCH_ROWS
+    engine.compiled = compiled
     with sink:
         for block in rows.blocks():
             engine.feed(block, whole=rows.whole)
@@ -393,7 +395,7 @@ def _gap_notes(gaps: list[Gap], factor: float, dt_median: float) -> list[str]:
 def contact_series(
     model: Any, q: np.ndarray, tau_ext: np.ndarray, cond_max: float, chunk: int,
     wrench: bool, frame: str | None, expressed_in: str, *, noise: Any = None,
-    force_noise: float = 5.0, undetermined: str = "damp",
+    force_noise: float = 5.0, undetermined: str = "damp", compiled: bool | None = None,
 ) -> Any:  # fmt: skip
     """The contact force (or wrench) with cond(J), damped and rank for every row.
 
@@ -421,6 +423,9 @@ def contact_series(
         N, the force noise the noise damping allows.
     undetermined : {"damp", "nan"}
         The damped value or NaN where the torques do not determine the force.
+    compiled : bool or None
+        The compiled solve (True), numpy's (False) or the solver's choice by rows (None), as
+        :func:`ndob.contact.contact_forces`.
 
     Returns
     -------
@@ -449,6 +454,7 @@ def contact_series(
                     noise=noise,
                     force_noise=force_noise,
                     undetermined=undetermined,
+                    compiled=compiled,
                 )  # fmt: skip
                 for s in range(0, max(len(q), 1), chunk)
             ]
