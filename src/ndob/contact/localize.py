@@ -37,6 +37,7 @@ from ..models.base import RobotModel
 __all__ = [
     "ContactLocation",
     "LinkSurface",
+    "contact_window",
     "event_columns",
     "link_surfaces",
     "localize_contact",
@@ -53,6 +54,13 @@ AMBIGUOUS = 0.05
 NO_COLLISION = "no <collision> element"
 #: Unknowns of a point contact on a surface: 3 force components, 2 surface coordinates.
 UNKNOWNS = 5
+#: s, the baseline before an event: its length, and how long before the event it ends.
+BASELINE_WINDOW = 0.05
+BASELINE_GAP = 0.02
+#: The plateau around an event's peak that is averaged: rows at least this fraction of the
+#: peak's norm, within PLATEAU_SPAN s of it.
+PLATEAU = 0.9
+PLATEAU_SPAN = 0.1
 
 
 @dataclass(frozen=True)
@@ -90,7 +98,8 @@ class ContactLocation:
     force : numpy.ndarray, shape (3,)
         The force the robot exerts on the environment at the point, N, world axes.
     residual : float
-        ||J_p^T f - tau_ext||, N m.
+        ||W (J_p^T f - tau_ext)||, N m, with W the joints' weights (1 / noise, normalized
+        to RMS 1; the identity without noise).
     determined : bool
         Whether the torques fix one point (at least 5 joints upstream, geometry, and every
         consistent point within ``AMBIGUOUS`` of the best fit).
@@ -141,13 +150,17 @@ def _origin(el) -> tuple[np.ndarray, np.ndarray]:
     return _rpy(*rpy), xyz
 
 
-def _resolve(filename: str, urdf: Path) -> Path | None:
-    """A mesh file name of the URDF (relative, file:// or package://PKG/...) as a path."""
+def _resolve(filename: str, urdf: Path, package_dirs: tuple[Path, ...] = ()) -> Path | None:
+    """A mesh file name of the URDF (relative, file:// or package://PKG/...) as a path:
+    package:// names are looked up in ``package_dirs``, ROS_PACKAGE_PATH, the URDF's
+    directory and those above it, and the installed robot descriptions, each as DIR/PKG/...
+    (DIR holds the package) or DIR/... (DIR is the package)."""
     if filename.startswith("file://"):
         filename = filename[len("file://") :]
     if filename.startswith("package://"):
         pkg, _, rest = filename[len("package://") :].partition("/")
-        roots = [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
+        roots = list(package_dirs)
+        roots += [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
         roots += list(urdf.resolve().parents) + _share_dirs()
         for root in roots:
             for cand in (root / pkg / rest, root / rest):
@@ -182,7 +195,7 @@ def _share_dirs() -> list[Path]:
     return [p for p in out if p.is_dir()]
 
 
-def _geometry_mesh(geom, urdf: Path):
+def _geometry_mesh(geom, urdf: Path, package_dirs: tuple[Path, ...] = ()):
     """(trimesh.Trimesh or None, reason) for a URDF <geometry>."""
     trimesh = _trimesh()
 
@@ -199,9 +212,14 @@ def _geometry_mesh(geom, urdf: Path):
         return trimesh.creation.icosphere(radius=float(child.get("radius"))), None
     if tag == "mesh":
         name = child.get("filename", "")
-        path = _resolve(name, urdf)
+        path = _resolve(name, urdf, package_dirs)
         if path is None:
-            return None, f"collision mesh {name!r} not found"
+            where = ""
+            if name.startswith("package://"):
+                pkg = name[len("package://") :].partition("/")[0]
+                where = (f" (give the directory holding the ROS package {pkg!r} with "
+                         "--package-dir / package_dirs, or in ROS_PACKAGE_PATH)")  # fmt: skip
+            return None, f"collision mesh {name!r} not found{where}"
         try:
             mesh = trimesh.load(path, force="mesh")
         except Exception as exc:  # noqa: BLE001 - any reader error: say which file
@@ -216,7 +234,9 @@ def _geometry_mesh(geom, urdf: Path):
 _CACHE: dict[tuple, dict[str, LinkSurface]] = {}
 
 
-def link_surfaces(model: RobotModel, samples: int = DEFAULT_SAMPLES) -> dict[str, LinkSurface]:
+def link_surfaces(
+    model: RobotModel, samples: int = DEFAULT_SAMPLES, package_dirs=()
+) -> dict[str, LinkSurface]:
     """The collision surfaces of the model's links, sampled (cached per URDF and count).
 
     Parameters
@@ -225,6 +245,11 @@ def link_surfaces(model: RobotModel, samples: int = DEFAULT_SAMPLES) -> dict[str
         A URDF model (``urdf_path``, ``joint_names``, ``frame_pose``, ``frame_jacobian``).
     samples : int
         Points per link (spread evenly over its collision surface).
+    package_dirs : sequence of path
+        Directories to look in first for the ROS packages of ``package://`` mesh names
+        (each holding the package, DIR/PKG/..., or being it); then ROS_PACKAGE_PATH, the
+        URDF's directory and those above it, and the installed robot descriptions. A mesh
+        not found leaves its link without a surface, with the reason.
 
     Returns
     -------
@@ -240,7 +265,9 @@ def link_surfaces(model: RobotModel, samples: int = DEFAULT_SAMPLES) -> dict[str
     if urdf is None:
         raise ModelError(f"localize_contact: model {model.name!r} has no URDF to take links from")
     urdf = Path(urdf)
-    key = (str(urdf.resolve()), int(samples), tuple(model.joint_names))
+    dirs = tuple(Path(d).expanduser() for d in package_dirs)
+    key = (str(urdf.resolve()), int(samples), tuple(model.joint_names), dirs,
+           os.environ.get("ROS_PACKAGE_PATH", ""))  # fmt: skip
     if key in _CACHE:
         return _CACHE[key]
     root = ET.parse(urdf).getroot()
@@ -271,7 +298,9 @@ def link_surfaces(model: RobotModel, samples: int = DEFAULT_SAMPLES) -> dict[str
         meshes, reasons = [], []
         for col in link.findall("collision"):
             geom = col.find("geometry")
-            mesh, why = (None, "no <geometry>") if geom is None else _geometry_mesh(geom, urdf)
+            mesh, why = (
+                (None, "no <geometry>") if geom is None else _geometry_mesh(geom, urdf, dirs)
+            )
             if mesh is None:
                 reasons.append(why)
                 continue
@@ -323,6 +352,7 @@ def localize_contact(
     noise: object = None,
     samples: int = DEFAULT_SAMPLES,
     surfaces: dict[str, LinkSurface] | None = None,
+    package_dirs=(),
 ) -> ContactLocation:
     """Locate a single contact from the external joint torque (module docstring).
 
@@ -343,13 +373,18 @@ def localize_contact(
         it moves and the more distal ones are the candidates (instead of the joints that
         stand out of ``noise``).
     noise : float or (n,) array, optional
-        N m, the residual's noise: which joints stand out, and how close to the best fit a
-        point must be to count as consistent.
+        N m, the residual's noise: which joints stand out, how close to the best fit a
+        point must be to count as consistent, and each joint's weight in the fit (1 /
+        noise: a joint whose estimate is poor, e.g. one carrying the model's gravity error,
+        counts less).
     samples : int
         Points sampled per link surface.
     surfaces : dict, optional
         :func:`link_surfaces` of a model with the same links (e.g. the URDF a calibrated
         or perturbed copy was made from); default: the model's own.
+    package_dirs : sequence of path
+        Where to look for the ROS packages of ``package://`` mesh names
+        (:func:`link_surfaces`).
 
     Returns
     -------
@@ -368,7 +403,8 @@ def localize_contact(
     sig = np.zeros(n) if noise is None else np.broadcast_to(np.asarray(noise, dtype=float), (n,))
     if not (np.isfinite(sig).all() and (sig >= 0).all()):
         raise InputError(f"noise: expected finite values >= 0 N m, got {sig.tolist()}")
-    surfaces = link_surfaces(model, samples) if surfaces is None else surfaces
+    if surfaces is None:
+        surfaces = link_surfaces(model, samples, package_dirs)
     nan3 = np.full(3, np.nan)
     if link is not None:
         if link not in surfaces:
@@ -393,8 +429,12 @@ def localize_contact(
         bodies = [s for s in surfaces.values() if s.joint >= joint]
     else:
         bodies = [surfaces[link]]
+    # each joint's equation weighted by 1 / its noise (normalized to RMS 1, so residuals
+    # stay in N m): a point is judged by the joints that measure it well
+    w = _weights(sig)
+    tau = w * tau
     tol = max(3.0 * float(np.linalg.norm(sig)), 1e-3 * float(np.linalg.norm(tau)))
-    fits = [_fit_body(model, q, tau, body) for body in bodies]
+    fits = [_fit_body(model, q, tau, body, w) for body in bodies]
     with_pts = [f for f in fits if f["pts"] is not None]
     # the bodies of the reference joint (given, or the highest joint standing out of the
     # noise) count; any other only where it explains the torques within the noise, and
@@ -415,7 +455,7 @@ def localize_contact(
     margin = max(float(np.linalg.norm(sig)), 1e-6 * float(np.linalg.norm(tau)))
     fit = min((f for f in with_pts if f["best"] <= low + margin), key=lambda f: f["best"])
     if fit["body"].joint >= 6:  # the line of action is fixed: its first surface on it
-        ray = _ray_contact(model, q, tau, [f for f in with_pts if f["body"].joint >= 6])
+        ray = _ray_contact(model, q, tau, [f for f in with_pts if f["body"].joint >= 6], w)
         if ray is not None and ray["best"] <= fit["best"] + tol:
             fit = ray
     body, pts, score, i = fit["body"], fit["pts"], fit["score"], fit["i"]
@@ -446,7 +486,7 @@ def localize_contact(
                            consistent, fit["line"], reason)  # fmt: skip
 
 
-def _ray_contact(model, q, tau, fits: list[dict]) -> dict | None:
+def _ray_contact(model, q, tau, fits: list[dict], w: np.ndarray) -> dict | None:
     """Where the 6-D wrench fixes the force's line of action (bodies with 6 or more joints
     upstream): the contact is the first surface point of the candidate bodies that the line
     meets coming from the side the force points to (the environment's side of the contact),
@@ -472,7 +512,7 @@ def _ray_contact(model, q, tau, fits: list[dict]) -> dict | None:
     if best is None:
         return None
     _, f, point, normal = best
-    j6 = np.asarray(model.frame_jacobian(q, f["body"].link, "world"))
+    j6 = np.asarray(model.frame_jacobian(q, f["body"].link, "world")) * w
     force, res = _fit_points(j6, f["origin"], point[None], tau)
     push = float(force[0] @ normal) >= PUSH_COS * float(np.linalg.norm(force[0]))
     score = np.array([res[0] if push else np.inf])
@@ -480,12 +520,12 @@ def _ray_contact(model, q, tau, fits: list[dict]) -> dict | None:
             "best": float(score[0]) if push else math.inf}  # fmt: skip
 
 
-def _fit_body(model, q, tau, body: LinkSurface) -> dict:
+def _fit_body(model, q, tau, body: LinkSurface, w: np.ndarray) -> dict:
     """The fit of a force at every sampled point of ``body``: points, forces, residuals,
     the score (residual where the force pushes into the surface, else inf), the best."""
     pose = np.asarray(model.frame_pose(q, body.link))
     rot, origin = pose[:3, :3], pose[:3, 3]
-    j6 = np.asarray(model.frame_jacobian(q, body.link, "world"))
+    j6 = np.asarray(model.frame_jacobian(q, body.link, "world")) * w
     out = {"body": body, "rot": rot, "origin": origin, "line": _line(j6, origin, tau)}
     if len(body.points) == 0:
         out.update(pts=None, best=math.inf)
@@ -499,6 +539,15 @@ def _fit_body(model, q, tau, body: LinkSurface) -> dict:
     best = float(score[i]) if push.any() else float(res[i]) + 1e9
     out.update(pts=pts, f=f, res=res, score=score, i=i, best=best)
     return out
+
+
+def _weights(sig: np.ndarray) -> np.ndarray:
+    """Per-joint weights 1 / noise normalized to RMS 1 (ones without noise)."""
+    if not (sig > 0).any():
+        return np.ones(len(sig))
+    floor = np.maximum(sig, 1e-3 * float(sig.max()))
+    w = 1.0 / floor
+    return w / math.sqrt(float(np.mean(w * w)))
 
 
 def _line(j6: np.ndarray, origin: np.ndarray, tau: np.ndarray):
@@ -539,12 +588,75 @@ def event_columns() -> tuple[str, ...]:
     return EVENT_COLUMNS
 
 
-def localize_events(model, t, q, tau_ext, events, *, noise=None, samples=DEFAULT_SAMPLES):
+def contact_window(
+    t: np.ndarray, q: np.ndarray, tau_ext: np.ndarray, t_start: float, t_end: float
+) -> tuple[int, np.ndarray, np.ndarray]:
+    """The contact's joint torque over an event, as one sample to localize.
+
+    The baseline (the level a joint stuck at, or the model error there) is the mean of
+    tau_ext over ``BASELINE_WINDOW`` s ending ``BASELINE_GAP`` s before ``t_start`` (a push
+    rises before it crosses the threshold; the rows before ``t_start`` if the log starts
+    later). The contact's torque is tau_ext minus that baseline; its peak is the row where
+    its norm is largest, and the fit uses the mean of it and of q over the plateau: the
+    rows within ``PLATEAU_SPAN`` s of the peak whose norm is at least ``PLATEAU`` x the
+    peak's. Averaging removes most of the residual's noise, and the plateau leaves out the
+    rise, where the observer still lags the force.
+
+    Parameters
+    ----------
+    t : (N,) array
+        s, increasing.
+    q : (N, n) array
+        rad, joint positions per row.
+    tau_ext : (N, n) array
+        N m, the estimate per row.
+    t_start, t_end : float
+        s, the event (its first row above the threshold, the first row after it).
+
+    Returns
+    -------
+    k : int
+        The peak's row.
+    q_fit : (n,) array
+        rad, mean q over the plateau.
+    tau_fit : (n,) array
+        N m, the contact's mean torque over the plateau.
+
+    Raises
+    ------
+    InputError
+        Rows that do not match, or an event outside the rows.
+    """
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    tau = np.asarray(tau_ext, dtype=float)
+    if not (len(t) == len(q) == len(tau)) or tau.ndim != 2:
+        raise InputError("contact_window: t (N,), q (N, n) and tau_ext (N, n) need the same rows")
+    i0 = int(np.searchsorted(t, t_start))
+    i1 = max(int(np.searchsorted(t, t_end)), i0 + 1)
+    if i0 >= len(t):
+        raise InputError(f"contact_window: the event at {t_start} s starts after the last row")
+    b1 = int(np.searchsorted(t, t_start - BASELINE_GAP))
+    b0 = int(np.searchsorted(t, t_start - BASELINE_GAP - BASELINE_WINDOW))
+    if b1 <= b0:  # a log starting with the event: the rows before it, or the first
+        b0, b1 = max(i0 - 3, 0), max(i0, 1)
+    contact = tau[i0:i1] - tau[b0:b1].mean(axis=0)
+    norm = np.linalg.norm(contact, axis=1)
+    k = int(np.argmax(norm))
+    near = np.abs(t[i0:i1] - t[i0 + k]) <= PLATEAU_SPAN
+    plateau = near & (norm >= PLATEAU * norm[k])
+    return i0 + k, q[i0:i1][plateau].mean(axis=0), contact[plateau].mean(axis=0)
+
+
+def localize_events(
+    model, t, q, tau_ext, events, *, noise=None, samples=DEFAULT_SAMPLES, package_dirs=()
+):
     """One row of localization per detected event, at its peak (for :func:`event_columns`).
 
-    The contact's torque is tau_ext minus its level just before the event (the baseline a
-    joint stuck at, or the model error there), t_peak the sample where its norm is largest,
-    and the candidate bodies those of the event's isolated joint and the more distal ones.
+    The contact's torque is :func:`contact_window`'s (tau_ext minus its level before the
+    event, averaged over the plateau around its peak), t_peak the row where its norm is
+    largest, and the candidate bodies those of the event's isolated joint and the more
+    distal ones.
 
     Parameters
     ----------
@@ -562,6 +674,9 @@ def localize_events(model, t, q, tau_ext, events, *, noise=None, samples=DEFAULT
         N m, the residual's noise (see :func:`localize_contact`).
     samples : int
         Points per link surface.
+    package_dirs : sequence of path
+        Directories holding the ROS packages the URDF's ``package://`` mesh names refer to
+        (see :func:`link_surfaces`).
 
     Returns
     -------
@@ -581,19 +696,16 @@ def localize_events(model, t, q, tau_ext, events, *, noise=None, samples=DEFAULT
     n = tau.shape[1]
     rows = []
     for e in events:
-        i0 = int(np.searchsorted(t, e.t_start))
-        i1 = max(int(np.searchsorted(t, e.t_end)), i0 + 1)
-        before = tau[max(i0 - 3, 0) : i0] if i0 > 0 else tau[:1]
-        contact = tau[i0:i1] - before.mean(axis=0)
-        k = int(np.argmax(np.linalg.norm(contact, axis=1)))
+        k, q_fit, tau_fit = contact_window(t, q, tau, e.t_start, e.t_end)
         hint = int(e.link) if 1 <= int(e.link) <= n else None
         loc = localize_contact(
-            model, q[i0 + k], contact[k], joint=hint, noise=noise, samples=samples
-        )
+            model, q_fit, tau_fit, joint=hint, noise=noise, samples=samples,
+            package_dirs=package_dirs,
+        )  # fmt: skip
         rows.append(
             {
                 "contact_link": loc.link,
-                "t_peak": float(t[i0 + k]),
+                "t_peak": float(t[k]),
                 **dict(zip(("px", "py", "pz"), loc.point.tolist(), strict=True)),
                 **dict(zip(("lx", "ly", "lz"), loc.point_local.tolist(), strict=True)),
                 **dict(zip(("fx", "fy", "fz"), loc.force.tolist(), strict=True)),

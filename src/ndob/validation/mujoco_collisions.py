@@ -190,8 +190,9 @@ class _Plant:
         self.y = cfg.observer_bandwidth * np.diag(m)
         self.est_model = self.obs_model  # the observers' model (replaced when calibrated)
 
-    def run(self, duration: float, rng, speed: float, contact: dict | None = None):
-        """(t, q measured, tau commanded, applied force norm) of one closed-loop run."""
+    def run(self, duration: float, rng, speed: float, contact: dict | None = None, center=None):
+        """(t, q measured, tau commanded, applied force norm) of one closed-loop run about
+        ``center`` (rad, default the ready pose; speed 0: held still there)."""
         from ..sim.sensors import Encoder
 
         mj, model, cfg, om = self.mujoco, self.model, self.cfg, self.obs_model
@@ -199,6 +200,7 @@ class _Plant:
         phase = rng.uniform(0, 2 * np.pi, 7)
         freq = cfg.base_frequency * speed * (1.0 + 0.3 * np.arange(7))
         amp = cfg.amplitude
+        q0 = Q_READY if center is None else np.asarray(center, dtype=float)
 
         def desired(t: float):
             # amplitude faded in by a quintic over the settling time: smooth (C2) from rest
@@ -209,9 +211,9 @@ class _Plant:
             s = amp * (np.sin(freq * t + phase) - np.sin(phase))
             ds = amp * freq * np.cos(freq * t + phase)
             dds = -amp * freq**2 * np.sin(freq * t + phase)
-            return Q_READY + g * s, g * ds + dg * s, g * dds + 2.0 * dg * ds + ddg * s
+            return q0 + g * s, g * ds + dg * s, g * dds + 2.0 * dg * ds + ddg * s
 
-        data.qpos[:] = Q_READY
+        data.qpos[:] = q0
         mj.mj_forward(model, data)
         enc = Encoder(self.vcfg.encoder_counts, rounding="round")
         n_ticks = int(round(duration / cfg.control_dt)) + 1
