@@ -453,7 +453,11 @@ def localize_contact(
                                line=line, reason=why)  # fmt: skip
     low = min(f["best"] for f in with_pts)
     margin = max(float(np.linalg.norm(sig)), 1e-6 * float(np.linalg.norm(tau)))
-    fit = min((f for f in with_pts if f["best"] <= low + margin), key=lambda f: f["best"])
+    # within the noise of the best fit, the bodies of the reference joint first: a distal
+    # body fits as well only where the force's line passes through the distal joints' axes
+    close = [f for f in with_pts if f["best"] <= low + margin]
+    own = [f for f in close if f["body"].joint == ref]
+    fit = min(own or close, key=lambda f: f["best"])
     if fit["body"].joint >= 6:  # the line of action is fixed: its first surface on it
         ray = _ray_contact(model, q, tau, [f for f in with_pts if f["body"].joint >= 6], w)
         if ray is not None and ray["best"] <= fit["best"] + tol:

@@ -55,6 +55,16 @@ from .mujoco_panda import ValidationConfig, build_mujoco_model, build_observer_m
 __all__ = ["CollisionConfig", "CollisionValidation", "run_collision_validation"]
 
 Q_READY = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+#: bodies pushed in the localization trials (the hand is fixed to link 7)
+LOC_BODIES = ("panda_link3", "panda_link4", "panda_link5", "panda_link6", "panda_link7",
+              "panda_hand")  # fmt: skip
+#: the localization target: on bodies with at least this many joints upstream, median point
+#: error (m) and relative force error per body and condition
+LOC_MIN_JOINTS = 5
+TARGET_POINT_M = 0.03
+TARGET_FORCE = 0.20
+#: m, a set of consistent points holds the true point when one is this close to it
+SET_HOLDS_M = 0.02
 
 
 @dataclass(frozen=True)
@@ -66,10 +76,14 @@ class CollisionConfig:
     kinds: tuple[str, ...] = ("strike", "push")
     force: float = 10.0  # N
     arm: float = 0.10  # m, contact point's distance from the joint axis
-    # True: the point is the collision-surface point nearest to the one ``arm`` off the
-    # axis and the force pushes into the surface (within 27 degrees of the inward normal),
-    # as localization assumes; False: the point in free space of the detection validation
-    surface_points: bool = False
+    # localization trials (module docstring): the bodies pushed, held still and/or moving,
+    # pushes per body and condition, the largest angle between the force and the inward
+    # normal (rad), the held-still poses' spread about the ready pose (rad per joint)
+    loc_bodies: tuple[str, ...] = LOC_BODIES
+    loc_conditions: tuple[str, ...] = ("held", "moving")
+    loc_pushes: int = 4
+    loc_tilt: float = math.radians(40.0)
+    loc_spread: float = 0.4
     hold: float = 0.15  # s
     trial_duration: float = 1.6  # s, contact at 1.0 s
     contact_time: float = 1.0
@@ -139,22 +153,74 @@ class CollisionValidation:
     info: dict[str, Any] = field(default_factory=dict)
 
     @property
+    def detection_trials(self) -> list[dict[str, Any]]:
+        """The detection trials (the strikes and pushes of ``links``)."""
+        return [t for t in self.trials if t.get("trial", "detection") == "detection"]
+
+    @property
+    def localization_trials(self) -> list[dict[str, Any]]:
+        """The localization trials (pushes at known surface points, held still or moving)."""
+        return [t for t in self.trials if t.get("trial") == "localization"]
+
+    @property
     def delays(self) -> np.ndarray:
-        return np.array([t["delay_s"] for t in self.trials if t["detected"]])
+        return np.array([t["delay_s"] for t in self.detection_trials if t["detected"]])
+
+    def localization_table(self) -> list[dict[str, Any]]:
+        """Per body and condition (held / moving): pushes, joints upstream, median point
+        error (m) and relative force error (of the pushes with a point), how many found
+        the right link (the body or one fixed to it), a single point, a set holding the
+        true point (within ``SET_HOLDS_M``), the detector's events, and whether the target
+        applies (``LOC_MIN_JOINTS`` joints upstream) and is met."""
+        rows = []
+        groups: dict[tuple[str, str], list[dict]] = {}
+        for t in self.localization_trials:
+            groups.setdefault((t["body"], t["condition"]), []).append(t)
+        for (body, cond), ts in groups.items():
+            pe = np.array([t["loc_point_error_m"] for t in ts], dtype=float)
+            fe = np.array([t["loc_force_error"] for t in ts], dtype=float)
+            point = float(np.median(pe[np.isfinite(pe)])) if np.isfinite(pe).any() else math.nan
+            force = float(np.median(fe[np.isfinite(fe)])) if np.isfinite(fe).any() else math.nan
+            applies = ts[0]["link"] >= LOC_MIN_JOINTS
+            rows.append(
+                {
+                    "body": body,
+                    "condition": cond,
+                    "joints": int(ts[0]["link"]),
+                    "pushes": len(ts),
+                    "point_error_median_m": point,
+                    "force_error_median": force,
+                    "link_ok": int(sum(bool(t["loc_link_ok"]) for t in ts)),
+                    "one_point": int(sum(bool(t["loc_determined"]) for t in ts)),
+                    "set_holds": int(sum(bool(t["loc_set_holds"]) for t in ts)),
+                    "detected": int(sum(bool(t["detected"]) for t in ts)),
+                    "target_applies": applies,
+                    # a point on at least half the pushes, within the target in median
+                    "target_met": (not applies)
+                    or (
+                        2 * int(np.isfinite(pe).sum()) >= len(ts)
+                        and point <= TARGET_POINT_M
+                        and force <= TARGET_FORCE
+                    ),
+                }
+            )
+        return rows
 
     def summary(self) -> dict[str, Any]:
         d = self.delays
-        right = sum(t["link_found"] == t["link"] for t in self.trials)
-        d10 = np.array([t["delay_10N_s"] for t in self.trials if t["detected"]])
-        vis = np.array([t["delay_visible_s"] for t in self.trials if t["detected"]])
+        det = self.detection_trials
+        right = sum(t["link_found"] == t["link"] for t in det)
+        d10 = np.array([t["delay_10N_s"] for t in det if t["detected"]])
+        vis = np.array([t["delay_visible_s"] for t in det if t["detected"]])
 
         def stat(a: np.ndarray, p: float) -> float:
             a = a[np.isfinite(a)]
             return float(np.percentile(a, p) * 1e3) if a.size else math.nan
 
+        table = self.localization_table()
         return {
-            "trials": len(self.trials),
-            "detected": int(sum(t["detected"] for t in self.trials)),
+            "trials": len(det),
+            "detected": int(sum(t["detected"] for t in det)),
             "delay_median_ms": stat(d, 50),
             "delay_p95_ms": stat(d, 95),
             "delay_from_10N_median_ms": stat(d10, 50),
@@ -166,6 +232,8 @@ class CollisionValidation:
             "false_alarms_free_motion": self.free_motion_events,
             "free_motion_s": self.free_motion_s,
             "false_alarms_before_contact": self.pre_contact_events,
+            "localization": table,
+            "localization_met": all(r["target_met"] for r in table),
         }
 
     def to_frame(self):
@@ -270,10 +338,9 @@ class _Plant:
         a = contact["angle"]
         f = contact["force"] * level * (math.cos(a) * tangent + math.sin(a) * radial)
         if "surface" in contact:  # a collision-surface point, pushed into the surface
-            p_local, n_local = contact["surface"]
+            p_local, d_local = contact["surface"]
             point = origin + rot @ p_local
-            d = -(rot @ n_local) + 0.5 * math.sin(a) * tangent
-            f = contact["force"] * level * d / np.linalg.norm(d)
+            f = contact["force"] * level * (rot @ d_local)
         self.mujoco.mj_applyFT(self.model, data, f, np.zeros(3), point, body, qfrc)
         return float(np.linalg.norm(f))
 
@@ -399,8 +466,6 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
                     "ramp": 0.002 if kind == "strike" else 0.02,
                     "angle": float(rng.uniform(-math.pi / 4, math.pi / 4)),
                 }
-                if cfg.surface_points:
-                    contact["surface"] = _surface_point(link, cfg.arm)
                 t, q, tau, f = plant.run(cfg.trial_duration, rng, speed, contact)
                 # the force reaches min(10 N, force) on the ramp
                 t10 = cfg.contact_time + contact["ramp"] * min(1.0, 10.0 / cfg.force)
@@ -413,6 +478,7 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
                 hit = after[0] if after else None
                 trials.append(
                     {
+                        "trial": "detection",
                         "link": link,
                         "speed": speed,
                         "kind": kind,
@@ -427,9 +493,9 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
                         "false_alarm_link": before[0].link if before else 0,
                     }
                 )
-                trials[-1].update(_localized(plant, cfg, contact, link, t, q, te, tau_ext))
                 if progress:
                     progress(trials[-1])
+    trials += _localization_trials(plant, cfg, det, rng, progress)
     info["wall_s"] = time.perf_counter() - start
     return CollisionValidation(
         trials,
@@ -441,59 +507,102 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
     )
 
 
-def _surface_point(link: int, arm: float) -> tuple[np.ndarray, np.ndarray]:
-    """(point, outward normal) in panda_link<link>'s frame: the sampled collision-surface
-    point nearest to the one ``arm`` m along the link's x axis."""
+def _push_point(surf, tilt: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(point, unit force direction) in the body's frame: a random point of its collision
+    surface (not one of the localizer's samples) and a force into the surface, tilted from
+    the inward normal by up to ``tilt`` rad in a random direction."""
+    import trimesh
+
+    pts, faces = trimesh.sample.sample_surface(surf.mesh, 1, seed=int(rng.integers(1 << 30)))
+    normal = np.asarray(surf.mesh.face_normals[faces[0]], dtype=float)
+    u = rng.standard_normal(3)
+    u -= (u @ normal) * normal
+    b = float(rng.uniform(0.0, tilt))
+    return np.asarray(pts[0], dtype=float), -math.cos(b) * normal + math.sin(
+        b
+    ) * u / np.linalg.norm(u)
+
+
+def _localization_trials(plant: _Plant, cfg: CollisionConfig, det, rng, progress) -> list[dict]:
+    """Pushes at known collision-surface points of ``cfg.loc_bodies``, the arm held still
+    (speed 0 at a random pose: stiction in the joints) or moving (the detection trials'
+    motion about the same random pose), localized by :func:`ndob.localize_contact` from the
+    observer's estimate (module docstring): one row per push."""
     import ndob
-    from ndob.contact.localize import link_surfaces
+    from ndob.contact.localize import contact_window, link_surfaces
 
-    surf = link_surfaces(ndob.load_model("panda"))[f"panda_link{link}"]
-    i = int(np.argmin(np.linalg.norm(surf.points - np.array([arm, 0.0, 0.0]), axis=1)))
-    return surf.points[i], surf.normals[i]
-
-
-def _localized(plant, cfg: CollisionConfig, contact: dict, link: int, t, q, te, tau_ext) -> dict:
-    """ndob.localize_contact at the middle of the hold against the applied point and force
-    (the force the robot exerts is minus the one applied to it): link, point error (m),
-    relative force error, and the applied point's distance from the collision surface."""
-    import ndob
-    from ndob.contact.localize import link_surfaces
-
-    model = plant.est_model
-    mid = cfg.contact_time + contact["ramp"] + 0.5 * cfg.hold
-    k = int(np.argmin(np.abs(te - mid)))
-    qk = q[int(np.argmin(np.abs(t - te[k])))]
-    name = f"panda_link{link}"
-    pose = np.asarray(model.frame_pose(qk, name))
-    rot, origin = pose[:3, :3], pose[:3, 3]
-    axis, radial = rot[:, 2], rot[:, 0]
-    a = contact["angle"]
-    f_true = -contact["force"] * (math.cos(a) * np.cross(axis, radial) + math.sin(a) * radial)
-    p_true = origin + cfg.arm * radial
-    if "surface" in contact:
-        p_local, n_local = contact["surface"]
-        p_true = origin + rot @ p_local
-        d = -(rot @ n_local) + 0.5 * math.sin(a) * np.cross(axis, radial)
-        f_true = -contact["force"] * d / np.linalg.norm(d)
-    before = tau_ext[max(int(np.searchsorted(te, cfg.contact_time)) - 3, 0)]
+    bad = [c for c in cfg.loc_conditions if c not in ("held", "moving")]
     surfaces = link_surfaces(ndob.load_model("panda"))  # the plant's URDF: the same links
-    loc = ndob.localize_contact(
-        model, qk, tau_ext[k] - before, joint=link, noise=0.02, surfaces=surfaces
-    )
-    surf = surfaces[name]
-    off = np.min(np.linalg.norm(surf.points @ rot.T + origin - p_true, axis=1)) if len(
-        surf.points
-    ) else math.nan  # fmt: skip
-    found = np.isfinite(loc.point).all()
-    return {
-        "loc_link": loc.link or "",
-        "loc_point_error_m": float(np.linalg.norm(loc.point - p_true)) if found else math.nan,
-        "loc_force_error": float(np.linalg.norm(loc.force - f_true) / np.linalg.norm(f_true))
-        if found
-        else math.nan,
-        "loc_determined": bool(loc.determined),
-        "point_off_surface_m": float(off),
-    }
+    unknown = [b for b in cfg.loc_bodies if b not in surfaces or surfaces[b].mesh is None]
+    if bad or unknown:
+        raise InputError(
+            f"loc_conditions {list(cfg.loc_conditions)} / loc_bodies {list(cfg.loc_bodies)}: "
+            f"expected conditions in ('held', 'moving') and bodies with collision meshes, "
+            f"one of {sorted(k for k, v in surfaces.items() if v.mesh is not None)}"
+        )
+    model, th = plant.est_model, det.thresholds
+    # the noise `ndob detect --localize` takes: the noise at rest, else the entry thresholds / 6
+    sigma = th.info.get("rest_sigma") if isinstance(th.info, dict) else None
+    noise = np.array(sigma) if sigma else np.array(th.high) / 6.0
+    lo, hi = plant.obs_model.q_min + 0.1, plant.obs_model.q_max - 0.1
+    out: list[dict] = []
+    for name in cfg.loc_bodies:
+        surf = surfaces[name]
+        body = int(plant.model.body(name).id)
+        for cond in cfg.loc_conditions:
+            for j in range(cfg.loc_pushes):
+                p_local, d_local = _push_point(surf, cfg.loc_tilt, rng)
+                contact = {"body": body, "force": cfg.force, "ramp": 0.02, "angle": 0.0,
+                           "surface": (p_local, d_local)}  # fmt: skip
+                center = np.clip(Q_READY + rng.uniform(-cfg.loc_spread, cfg.loc_spread, 7), lo, hi)
+                speed = 0.0 if cond == "held" else cfg.speeds[j % len(cfg.speeds)]
+                t, q, tau, _ = plant.run(cfg.trial_duration, rng, speed, contact, center=center)
+                te, tau_ext, vel = _estimate(plant, t, q, tau)
+                qe = q[np.searchsorted(t, te)]
+                events = det.detect(te, tau_ext, dq=vel).events
+                hit = next((e for e in events if e.t_detect >= cfg.contact_time), None)
+                early = sum(e.t_detect < cfg.contact_time for e in events)
+                t_end = cfg.contact_time + 2 * contact["ramp"] + cfg.hold
+                _, q_fit, tau_fit = contact_window(te, qe, tau_ext, cfg.contact_time, t_end)
+                loc = ndob.localize_contact(model, q_fit, tau_fit, noise=noise, surfaces=surfaces,
+                                            joint=None if hit is None else hit.link)  # fmt: skip
+                pose = np.asarray(model.frame_pose(q_fit, name))
+                p_true = pose[:3, 3] + pose[:3, :3] @ p_local
+                f_true = -cfg.force * (pose[:3, :3] @ d_local)  # the force the robot exerts
+                found = bool(np.isfinite(loc.point).all())
+                near = (np.linalg.norm(loc.consistent - p_true, axis=1) if len(loc.consistent)
+                        else np.array([np.inf]))  # fmt: skip
+                out.append(
+                    {
+                        "trial": "localization",
+                        "link": surf.joint,
+                        "body": name,
+                        "condition": cond,
+                        "speed": speed,
+                        "kind": "push",
+                        "force_N": cfg.force,
+                        "detected": hit is not None,
+                        "delay_s": math.nan if hit is None else hit.t_detect - cfg.contact_time,
+                        "link_found": 0 if hit is None else hit.link,
+                        "events_before_contact": int(early),
+                        "loc_link": loc.link or "",
+                        "loc_link_ok": loc.link is not None
+                        and surfaces[loc.link].joint == surf.joint,
+                        "loc_point_error_m": float(np.linalg.norm(loc.point - p_true))
+                        if found
+                        else math.nan,
+                        "loc_force_error": float(np.linalg.norm(loc.force - f_true) / cfg.force)
+                        if found
+                        else math.nan,
+                        "loc_determined": bool(loc.determined),
+                        "loc_set_points": len(loc.consistent),
+                        "loc_set_holds": bool(near.min() <= SET_HOLDS_M),
+                        "loc_residual_N_m": loc.residual,
+                    }
+                )
+                if progress:
+                    progress(out[-1])
+    return out
 
 
 def _visible(det, t, tau_true, vel, cfg: CollisionConfig) -> float:
@@ -554,6 +663,8 @@ def collision_command(
         and s["false_alarms_free_motion"] == 0
         and s["false_alarms_before_contact"] == 0
     )
+    s["detection_met"] = ok
+    ok = ok and s["localization_met"]
     s["targets_met"] = ok
     if out is not None:
         from ..io.logs import atomic_path, write_log
@@ -597,7 +708,7 @@ def collision_command(
         f"  {'link':>4s} {'speed':>5s} {'kind':>6s} {'from onset':>10s} {'from 10 N':>9s} "
         f"{'visible':>9s} {'link found':>10s}"
     )
-    for t in res.trials:
+    for t in res.detection_trials:
         cells = [
             f"{t[k] * 1e3:6.1f} ms" if t["detected"] else "missed"
             for k in ("delay_s", "delay_10N_s", "delay_visible_s")
@@ -617,32 +728,44 @@ def collision_command(
         f"motion, {s['false_alarms_before_contact']} before the contacts"
     )
     print(
-        f"  targets (p95 delay from 10 N <= 10 ms, isolation right, no false alarm): "
-        f"{'met' if ok else 'NOT met'}"
+        f"  detection targets (p95 delay from 10 N <= 10 ms, isolation right, no false "
+        f"alarm): {'met' if s['detection_met'] else 'NOT met'}"
     )
-    _print_localization(res)
+    _print_localization(res, cfg, s)
     return 0 if ok else 1
 
 
-def _print_localization(res: CollisionValidation) -> None:
-    """Per link: ndob.localize_contact's median point and force errors at mid-hold."""
-    print("  localization at mid-hold (ndob.localize_contact, the observer's model):")
+def _print_localization(res: CollisionValidation, cfg: CollisionConfig, s: dict) -> None:
+    """Per body and condition: ndob.localize_contact's median point and force errors."""
+    table = s["localization"]
+    if not table:
+        return
     print(
-        f"  {'link':>4s} {'joints':>6s} {'point err':>10s} {'force err':>9s} {'link ok':>7s} "
-        f"{'one point':>9s} {'applied point off the surface':>30s}"
+        f"  localization: {cfg.loc_pushes} pushes of {cfg.force:g} N per body and condition at "
+        f"random collision-surface points, up to {math.degrees(cfg.loc_tilt):.0f} deg off the "
+        "inward normal, each at a random pose (held still: stiction in the joints); "
+        "ndob.localize_contact on the observer's model, over the push's plateau, with the "
+        "detector's link"
     )
-    for link in sorted({t["link"] for t in res.trials}):
-        rows = [t for t in res.trials if t["link"] == link and "loc_link" in t]
-        if not rows:
-            continue
-        pe = np.array([r["loc_point_error_m"] for r in rows])
-        fe = np.array([r["loc_force_error"] for r in rows])
-        ok = sum(r["loc_link"] == f"panda_link{link}" for r in rows)
-        one = sum(r["loc_determined"] for r in rows)
-        off = np.nanmedian([r["point_off_surface_m"] for r in rows])
-        pe_s = f"{100 * np.nanmedian(pe):.1f} cm" if np.isfinite(pe).any() else "set"
-        fe_s = f"{100 * np.nanmedian(fe):.0f} %" if np.isfinite(fe).any() else "-"
+    print(
+        f"  {'body':<12s} {'joints':>6s} {'condition':>9s} {'point err':>10s} {'force err':>9s} "
+        f"{'link ok':>7s} {'one point':>9s} {'set holds':>9s} {'detected':>8s}"
+    )
+    for r in table:
+        n = r["pushes"]
+        pe = r["point_error_median_m"]
+        fe = r["force_error_median"]
+        pe_s = f"{100 * pe:.1f} cm" if math.isfinite(pe) else "set"
+        fe_s = f"{100 * fe:.0f} %" if math.isfinite(fe) else "-"
+        hold = f"{r['set_holds']}/{n}" if r["joints"] < LOC_MIN_JOINTS else "-"
         print(
-            f"  {link:4d} {link:6d} {pe_s:>10s} {fe_s:>9s} {ok:4d}/{len(rows)} "
-            f"{one:6d}/{len(rows)} {100 * off:27.1f} cm"
+            f"  {r['body']:<12s} {r['joints']:6d} {r['condition']:>9s} {pe_s:>10s} {fe_s:>9s} "
+            f"{r['link_ok']:>3d}/{n:<3d} {r['one_point']:>5d}/{n:<3d} {hold:>9s} "
+            f"{r['detected']:>4d}/{n:<3d}"
         )
+    print(
+        f"  localization target (bodies with >= {LOC_MIN_JOINTS} joints upstream: median point "
+        f"error <= {100 * TARGET_POINT_M:g} cm, force error <= {100 * TARGET_FORCE:g} %; fewer: "
+        f"a set of consistent points, holding the true one within {100 * SET_HOLDS_M:g} cm): "
+        f"{'met' if s['localization_met'] else 'NOT met'}"
+    )
