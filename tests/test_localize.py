@@ -150,3 +150,76 @@ def test_detect_localize_writes_the_point_and_force(panda, tmp_path, capsys):
     np.testing.assert_allclose(w.loc[hold, ["fx", "fy", "fz"]].median(), f, atol=0.2 * 15)
     assert np.abs(w.loc[hold, ["mx", "my", "mz"]].to_numpy()).max() < 0.5
     assert w.loc[w["t"] < 0.9, "fx"].isna().all() and set(w.loc[hold, "contact_link"]) <= JOINT7
+
+
+def test_joints_weighted_by_their_noise(panda):
+    """Joints 1-4 carry 0.3 N m of error, 5-7 0.01 N m: weighting each joint by 1 / its
+    noise puts the points on links 6 and 7 closer than an even weighting of the same
+    torques."""
+    surfaces = link_surfaces(panda)
+    rng = np.random.default_rng(0)
+    sig = np.array([0.3, 0.3, 0.3, 0.3, 0.01, 0.01, 0.01])
+    even, weighted = [], []
+    for link in ("panda_link6", "panda_link7"):
+        for _ in range(20):
+            q = np.array([0.3, -0.5, 0.4, -2.1, 0.2, 1.7, 0.6]) + 0.25 * rng.standard_normal(7)
+            p, _, tau = _point_force(panda, q, link, surfaces[link], rng)
+            tau = tau + sig * rng.standard_normal(7)
+            rms = float(np.sqrt(np.mean(sig**2)))
+            for noise, out in ((rms, even), (sig, weighted)):
+                loc = ndob.localize_contact(panda, q, tau, noise=noise, link=link)
+                out.append(np.linalg.norm(loc.point - p))
+    assert np.median(weighted) < 0.02, weighted
+    assert np.mean(weighted) < 0.8 * np.mean(even), (np.mean(weighted), np.mean(even))
+
+
+def test_contact_window_averages_the_plateau_after_the_observer_lag():
+    """A push seen through a 30 ms observer lag, over an offset and 0.05 N m of noise: the
+    window's torque is the plateau's within 3 %, its pose the plateau's mean."""
+    from ndob.contact.localize import contact_window
+
+    rng = np.random.default_rng(2)
+    t = np.arange(1200) * 1e-3
+    push = np.array([1.5, -2.0, 0.8, 1.2, 0.3, 0.1, -0.05])
+    on = (t >= 0.5) & (t < 0.85)
+    rise = np.where(on, 1.0 - np.exp(-(t - 0.5) / 0.03), 0.0)
+    offset = np.array([0.4, -0.3, 0.2, 0.1, 0.0, 0.05, 0.0])
+    tau = offset + rise[:, None] * push + 0.05 * rng.standard_normal((len(t), 7))
+    q = np.tile(np.linspace(0.0, 0.6, 7), (len(t), 1)) + 1e-3 * t[:, None]
+    k, q_fit, tau_fit = contact_window(t, q, tau, 0.51, 0.85)
+    assert 0.5 <= t[k] < 0.85
+    assert np.linalg.norm(tau_fit - push) < 0.03 * np.linalg.norm(push)
+    assert np.all(np.abs(q_fit - q[k]) < 2e-4)
+    with pytest.raises(InputError, match="after the last row"):
+        contact_window(t, q, tau, 5.0, 6.0)
+
+
+def test_package_dir_finds_package_meshes(panda, tmp_path):
+    """A URDF naming its meshes package://PKG/...: not found, with a note naming the package
+    and --package-dir; found with package_dirs, in ROS_PACKAGE_PATH, or in a directory of
+    that name above the URDF."""
+    import shutil
+
+    from ndob.contact.localize import _resolve
+
+    urdf = tmp_path / "robot" / "urdf" / "panda.urdf"
+    urdf.parent.mkdir(parents=True)
+    text = open(panda.urdf_path, encoding="utf-8").read()
+    share = tmp_path / "share"
+    for name in sorted(set(re.findall(r'<collision>.*?filename="([^"]*)"', text, re.S))):
+        src = _resolve(name, panda.urdf_path)
+        dst = share / "fake_description" / "meshes" / src.name
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(src, dst)
+        text = text.replace(f'"{name}"', f'"package://fake_description/meshes/{src.name}"')
+    urdf.write_text(text, encoding="utf-8")
+    model = from_urdf(urdf, ee_frame="panda_link8", **panda.load_options)
+    missing = link_surfaces(model, 50)["panda_link5"]
+    assert len(missing.points) == 0
+    assert "'fake_description'" in missing.reason and "--package-dir" in missing.reason
+    found = link_surfaces(model, 50, package_dirs=[share])["panda_link5"]
+    assert found.reason is None and len(found.points) > 0
+    own = link_surfaces(panda, 50)["panda_link5"]
+    np.testing.assert_allclose(found.mesh.bounds, own.mesh.bounds, atol=1e-9)
+    shutil.move(share / "fake_description", tmp_path / "fake_description")  # above the URDF
+    assert link_surfaces(model, 51)["panda_link5"].reason is None  # 51: not the cached 50

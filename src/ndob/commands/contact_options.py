@@ -15,6 +15,7 @@ from ..errors import InputError
 
 __all__ = [
     "add_contact_arguments",
+    "add_package_dir_argument",
     "apply_contact_options",
     "solve_frame",
     "wants_memory",
@@ -115,11 +116,41 @@ def add_contact_arguments(p: argparse.ArgumentParser) -> None:
         default=10.0,
         help="N, the force noise the noise damping allows along any direction (10)",
     )
+    add_package_dir_argument(c)
     c.add_argument(
         "--thresholds",
         help="detection thresholds (JSON: `ndob detect --save-thresholds`, or a CAL.json) for "
         "--tare auto and the summary's RMS of tau_ext outside contact events (default: the "
         "'detection' entry of --model CAL.json, if any)",
+    )
+
+
+def add_package_dir_argument(group) -> None:
+    """Register --package-dir (repeatable) on ``group``: where the URDF's ``package://``
+    collision meshes are, for localizing contacts.
+
+    Parameters
+    ----------
+    group : argparse.ArgumentParser or argument group
+        Where to add the option.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    None
+    """
+    group.add_argument(
+        "--package-dir",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="a directory holding the ROS package(s) the URDF's package:// collision meshes "
+        "name (DIR/PKG/meshes/..., or DIR is the package), for localizing contacts; "
+        "repeatable, looked in before ROS_PACKAGE_PATH and the URDF's own directory tree. "
+        "Without the meshes, localization gives the link and the force's line of action",
     )
 
 
@@ -308,6 +339,7 @@ def _at_contacts(args, res, log_frame, model, detection, th, noise):
     located = localize_events(
         model, res.t, q, res.tau_ext, detection.events,
         noise=np.array(sigma) if sigma else np.array(th.high) / 6.0,
+        package_dirs=getattr(args, "package_dir", None) or (),
     )  # fmt: skip
     values = np.full((len(res.t), 6), np.nan)
     cond = np.full(len(res.t), np.nan)

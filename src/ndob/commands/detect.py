@@ -17,6 +17,7 @@ from ..errors import InputError
 from ..observers import observer_names
 from ._common import floats, load_cli_model, one_or_many
 from ._logopts import add_log_arguments, is_bag_input, load_log, replay_options
+from .contact_options import add_package_dir_argument
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -133,6 +134,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "surface (URDF collision meshes), force there and the fit's residual (columns "
         "contact_link t_peak px py pz lx ly lz fx fy fz residual localized)",
     )
+    add_package_dir_argument(o)
     p.set_defaults(handler=run)
 
 
@@ -324,7 +326,7 @@ def _thresholds(args: argparse.Namespace, model, stored: dict | None, notes: lis
     )
 
 
-def _localized(table, found, res, log_frame, model, thresholds, keep):
+def _localized(table, found, res, log_frame, model, thresholds, keep, package_dirs=()):
     """The events table with the localization columns (ndob.contact.localize)."""
     import pandas as pd
 
@@ -337,7 +339,8 @@ def _localized(table, found, res, log_frame, model, thresholds, keep):
     q = log_frame[[f"q{i + 1}" for i in range(model.n)]].to_numpy(dtype=float)[rows][keep]
     sigma = thresholds.info.get("rest_sigma") if isinstance(thresholds.info, dict) else None
     noise = np.array(sigma) if sigma else np.array(thresholds.high) / 6.0
-    located = localize_events(model, res.t[keep], q, res.tau_ext[keep], found.events, noise=noise)
+    located = localize_events(model, res.t[keep], q, res.tau_ext[keep], found.events, noise=noise,
+                              package_dirs=package_dirs)  # fmt: skip
     extra = pd.DataFrame(located, columns=list(event_columns()))
     return pd.concat([table.reset_index(drop=True), extra], axis=1)
 
@@ -390,7 +393,11 @@ def run(args: argparse.Namespace) -> int:
         t_tested = np.concatenate([x[0] for x in tested])
         tested_run = SimpleNamespace(t=t_tested, tau_ext=np.concatenate([x[1] for x in tested]))
         every = np.ones(len(t_tested), dtype=bool)
-        table = _localized(table, found, tested_run, log_frame, model, thresholds, every)
+        table = _localized(table, found, tested_run, log_frame, model, thresholds, every,
+                           args.package_dir)  # fmt: skip
+        missing = sorted({str(r) for r in table["localized"] if "not found" in str(r)})
+        if missing:  # meshes the URDF names but are not here: say once how to give them
+            notes.append(f"--localize: {missing[0]}: the link and the line of action only")
     outputs = [x for x in (args.out, args.plot, args.save_thresholds) if x]
     with atomic_outputs(outputs) as staged:  # all or none, also on Ctrl-C during the plot
         write_log(table, staged[args.out])
