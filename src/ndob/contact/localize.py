@@ -371,8 +371,7 @@ def localize_contact(
     joint : int, optional
         1-based, the joint isolated by a detector (:attr:`CollisionEvent.link`): the bodies
         it moves and the more distal ones are the candidates (instead of the joints that
-        stand out of ``noise``), its own bodies first among those that fit within the
-        noise of the best.
+        stand out of ``noise``).
     noise : float or (n,) array, optional
         N m, the residual's noise: which joints stand out, how close to the best fit a
         point must be to count as consistent, and each joint's weight in the fit (1 /
@@ -407,7 +406,6 @@ def localize_contact(
     if surfaces is None:
         surfaces = link_surfaces(model, samples, package_dirs)
     nan3 = np.full(3, np.nan)
-    hinted = link is not None or joint is not None
     if link is not None:
         if link not in surfaces:
             raise InputError(
@@ -455,12 +453,7 @@ def localize_contact(
                                line=line, reason=why)  # fmt: skip
     low = min(f["best"] for f in with_pts)
     margin = max(float(np.linalg.norm(sig)), 1e-6 * float(np.linalg.norm(tau)))
-    # within the noise of the best fit, the bodies of a given joint (a detector's isolated
-    # link) first: a distal body fits as well only where the force's line passes through
-    # the distal joints' axes
-    close = [f for f in with_pts if f["best"] <= low + margin]
-    own = [f for f in close if f["body"].joint == ref] if hinted else []
-    fit = min(own or close, key=lambda f: f["best"])
+    fit = min((f for f in with_pts if f["best"] <= low + margin), key=lambda f: f["best"])
     if fit["body"].joint >= 6:  # the line of action is fixed: its first surface on it
         ray = _ray_contact(model, q, tau, [f for f in with_pts if f["body"].joint >= 6], w)
         if ray is not None and ray["best"] <= fit["best"] + tol:

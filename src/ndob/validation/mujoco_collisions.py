@@ -1,4 +1,5 @@
-"""Collision detection in MuJoCo: the Panda moving, pushed on links 3 to 7.
+"""Collision detection and localization in MuJoCo: the Panda moving or held still, pushed
+on links 3 to 7 and the hand.
 
 The plant
     The MuJoCo Panda of :mod:`ndob.validation.mujoco_panda` (same URDF as the observers'
@@ -29,6 +30,22 @@ The estimator
     over the sampled log, and a :class:`ndob.CollisionDetector` whose thresholds are learned
     from free-motion runs (``learn_duration`` split over the ``speeds``, each its own random
     trajectory) and then checked on another (``free_duration``, the false-alarm run).
+
+The localization trials
+    Pushes of ``force`` N (20 ms ramps, ``hold`` s) at random points of the collision
+    surfaces of ``loc_bodies`` (links 3-7 and the hand; drawn on the mesh, not among the
+    localizer's samples), into the surface within ``loc_tilt`` of the inward normal, with
+    the arm at a random pose within ``loc_spread`` of the ready pose: held still there
+    (speed 0: the PD loop holds it and the joints' dry friction sticks, so part of the push
+    goes into stiction, as on a real arm held by its controller) or moving about it (the
+    detection trials' motion). Points a pusher could not reach (the line of action meets
+    the arm before the point, REACH m out) are redrawn at the pose, and counted and left out
+    when the motion brings them behind the arm. :func:`ndob.localize_contact` runs on the
+    observers' model with the noise ``ndob detect --localize`` takes and the detector's
+    isolated link, on :func:`ndob.contact.localize.contact_window` of the push (the
+    plateau's mean less the level before the onset). Reported per body and condition:
+    median point and force errors, the link, single points, and on links with fewer than 5
+    joints upstream whether the set of consistent points holds the true point.
 
 Reported: detection delay (median and 95th percentile over the trials) measured three ways:
 from the force onset; from the instant the force reaches 10 N (the issue's "contacts of 10 N
@@ -65,6 +82,8 @@ TARGET_POINT_M = 0.03
 TARGET_FORCE = 0.20
 #: m, a set of consistent points holds the true point when one is this close to it
 SET_HOLDS_M = 0.02
+#: m, how far out on its side a pusher comes from (pushes it cannot reach are left out)
+REACH = 0.3
 
 
 @dataclass(frozen=True)
@@ -167,7 +186,9 @@ class CollisionValidation:
         return np.array([t["delay_s"] for t in self.detection_trials if t["detected"]])
 
     def localization_table(self) -> list[dict[str, Any]]:
-        """Per body and condition (held / moving): pushes, joints upstream, median point
+        """Per body and condition (held / moving), over the pushes a pusher could reach
+        (``occluded``: how many were left out, their line of action meeting the arm before
+        the point): pushes, joints upstream, median point
         error (m) and relative force error (of the pushes with a point), how many found
         the right link (the body or one fixed to it), a single point, a set holding the
         true point (within ``SET_HOLDS_M``), the detector's events, and whether the target
@@ -176,18 +197,20 @@ class CollisionValidation:
         groups: dict[tuple[str, str], list[dict]] = {}
         for t in self.localization_trials:
             groups.setdefault((t["body"], t["condition"]), []).append(t)
-        for (body, cond), ts in groups.items():
+        for (body, cond), every in groups.items():
+            ts = [t for t in every if not t.get("occluded")] or every[:0]
             pe = np.array([t["loc_point_error_m"] for t in ts], dtype=float)
             fe = np.array([t["loc_force_error"] for t in ts], dtype=float)
             point = float(np.median(pe[np.isfinite(pe)])) if np.isfinite(pe).any() else math.nan
             force = float(np.median(fe[np.isfinite(fe)])) if np.isfinite(fe).any() else math.nan
-            applies = ts[0]["link"] >= LOC_MIN_JOINTS
+            applies = every[0]["link"] >= LOC_MIN_JOINTS
             rows.append(
                 {
                     "body": body,
                     "condition": cond,
-                    "joints": int(ts[0]["link"]),
+                    "joints": int(every[0]["link"]),
                     "pushes": len(ts),
+                    "occluded": len(every) - len(ts),
                     "point_error_median_m": point,
                     "force_error_median": force,
                     "link_ok": int(sum(bool(t["loc_link_ok"]) for t in ts)),
@@ -198,7 +221,8 @@ class CollisionValidation:
                     # a point on at least half the pushes, within the target in median
                     "target_met": (not applies)
                     or (
-                        2 * int(np.isfinite(pe).sum()) >= len(ts)
+                        len(ts) > 0
+                        and 2 * int(np.isfinite(pe).sum()) >= len(ts)
                         and point <= TARGET_POINT_M
                         and force <= TARGET_FORCE
                     ),
@@ -428,6 +452,7 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
         )
     if cfg.model not in ("calibrated", "exact"):
         raise InputError(f"model: expected 'calibrated' or 'exact', got {cfg.model!r}")
+    _loc_surfaces(cfg)
     start = time.perf_counter()
     plant = _Plant(cfg)
     rng = np.random.default_rng(cfg.seed)
@@ -523,23 +548,54 @@ def _push_point(surf, tilt: float, rng: np.random.Generator) -> tuple[np.ndarray
     ) * u / np.linalg.norm(u)
 
 
+def _occluded(model, q: np.ndarray, surfaces: dict, point: np.ndarray, d: np.ndarray) -> bool:
+    """Whether a push at world ``point`` along ``d`` (the force on the robot, into its
+    surface) could not be reached: the line from ``REACH`` m out on the pusher's side meets
+    a collision surface of the arm (another body, or the same body elsewhere) before the
+    point. The joint torques give the force's line, so such a push looks like one at the
+    first surface the line meets."""
+    start = point - REACH * d
+    for name, surf in surfaces.items():
+        if surf.mesh is None:
+            continue
+        pose = np.asarray(model.frame_pose(q, name))
+        rot, origin = pose[:3, :3], pose[:3, 3]
+        hits, _, _ = surf.mesh.ray.intersects_location([rot.T @ (start - origin)], [rot.T @ d])
+        if len(hits) and float(np.min((np.asarray(hits) @ rot.T + origin - start) @ d)) < (
+            REACH - 2e-3
+        ):
+            return True
+    return False
+
+
+def _loc_surfaces(cfg: CollisionConfig) -> dict:
+    """The Panda's link surfaces (the plant's URDF: the same links as the observers'), after
+    checking the localization trials' bodies and conditions."""
+    import ndob
+    from ndob.contact.localize import link_surfaces
+
+    bad = [c for c in cfg.loc_conditions if c not in ("held", "moving")]
+    surfaces = link_surfaces(ndob.load_model("panda"))
+    unknown = [b for b in cfg.loc_bodies if b not in surfaces or surfaces[b].mesh is None]
+    if bad or unknown or int(cfg.loc_pushes) < 0:
+        raise InputError(
+            f"loc_conditions {list(cfg.loc_conditions)} / loc_bodies {list(cfg.loc_bodies)} / "
+            f"loc_pushes {cfg.loc_pushes}: expected conditions in ('held', 'moving'), bodies "
+            f"with collision meshes, one of "
+            f"{sorted(k for k, v in surfaces.items() if v.mesh is not None)}, pushes >= 0"
+        )
+    return surfaces
+
+
 def _localization_trials(plant: _Plant, cfg: CollisionConfig, det, rng, progress) -> list[dict]:
     """Pushes at known collision-surface points of ``cfg.loc_bodies``, the arm held still
     (speed 0 at a random pose: stiction in the joints) or moving (the detection trials'
     motion about the same random pose), localized by :func:`ndob.localize_contact` from the
     observer's estimate (module docstring): one row per push."""
     import ndob
-    from ndob.contact.localize import contact_window, link_surfaces
+    from ndob.contact.localize import contact_window
 
-    bad = [c for c in cfg.loc_conditions if c not in ("held", "moving")]
-    surfaces = link_surfaces(ndob.load_model("panda"))  # the plant's URDF: the same links
-    unknown = [b for b in cfg.loc_bodies if b not in surfaces or surfaces[b].mesh is None]
-    if bad or unknown:
-        raise InputError(
-            f"loc_conditions {list(cfg.loc_conditions)} / loc_bodies {list(cfg.loc_bodies)}: "
-            f"expected conditions in ('held', 'moving') and bodies with collision meshes, "
-            f"one of {sorted(k for k, v in surfaces.items() if v.mesh is not None)}"
-        )
+    surfaces = _loc_surfaces(cfg)
     model, th = plant.est_model, det.thresholds
     # the noise `ndob detect --localize` takes: the noise at rest, else the entry thresholds / 6
     sigma = th.info.get("rest_sigma") if isinstance(th.info, dict) else None
@@ -551,10 +607,15 @@ def _localization_trials(plant: _Plant, cfg: CollisionConfig, det, rng, progress
         body = int(plant.model.body(name).id)
         for cond in cfg.loc_conditions:
             for j in range(cfg.loc_pushes):
-                p_local, d_local = _push_point(surf, cfg.loc_tilt, rng)
+                center = np.clip(Q_READY + rng.uniform(-cfg.loc_spread, cfg.loc_spread, 7), lo, hi)
+                pose = np.asarray(model.frame_pose(center, name))
+                for _ in range(50):  # a point a pusher reaches at the pose (moving: about)
+                    p_local, d_local = _push_point(surf, cfg.loc_tilt, rng)
+                    p_w, d_w = pose[:3, 3] + pose[:3, :3] @ p_local, pose[:3, :3] @ d_local
+                    if not _occluded(model, center, surfaces, p_w, d_w):
+                        break
                 contact = {"body": body, "force": cfg.force, "ramp": 0.02, "angle": 0.0,
                            "surface": (p_local, d_local)}  # fmt: skip
-                center = np.clip(Q_READY + rng.uniform(-cfg.loc_spread, cfg.loc_spread, 7), lo, hi)
                 speed = 0.0 if cond == "held" else cfg.speeds[j % len(cfg.speeds)]
                 t, q, tau, _ = plant.run(cfg.trial_duration, rng, speed, contact, center=center)
                 te, tau_ext, vel = _estimate(plant, t, q, tau)
@@ -570,6 +631,7 @@ def _localization_trials(plant: _Plant, cfg: CollisionConfig, det, rng, progress
                 p_true = pose[:3, 3] + pose[:3, :3] @ p_local
                 f_true = -cfg.force * (pose[:3, :3] @ d_local)  # the force the robot exerts
                 found = bool(np.isfinite(loc.point).all())
+                hidden = _occluded(model, q_fit, surfaces, p_true, -f_true / cfg.force)
                 near = (np.linalg.norm(loc.consistent - p_true, axis=1) if len(loc.consistent)
                         else np.array([np.inf]))  # fmt: skip
                 out.append(
@@ -598,6 +660,7 @@ def _localization_trials(plant: _Plant, cfg: CollisionConfig, det, rng, progress
                         "loc_set_points": len(loc.consistent),
                         "loc_set_holds": bool(near.min() <= SET_HOLDS_M),
                         "loc_residual_N_m": loc.residual,
+                        "occluded": hidden,
                     }
                 )
                 if progress:
@@ -749,7 +812,7 @@ def _print_localization(res: CollisionValidation, cfg: CollisionConfig, s: dict)
     )
     print(
         f"  {'body':<12s} {'joints':>6s} {'condition':>9s} {'point err':>10s} {'force err':>9s} "
-        f"{'link ok':>7s} {'one point':>9s} {'set holds':>9s} {'detected':>8s}"
+        f"{'link ok':>7s} {'one point':>9s} {'set holds':>9s} {'detected':>8s} {'occluded':>8s}"
     )
     for r in table:
         n = r["pushes"]
@@ -761,7 +824,7 @@ def _print_localization(res: CollisionValidation, cfg: CollisionConfig, s: dict)
         print(
             f"  {r['body']:<12s} {r['joints']:6d} {r['condition']:>9s} {pe_s:>10s} {fe_s:>9s} "
             f"{r['link_ok']:>3d}/{n:<3d} {r['one_point']:>5d}/{n:<3d} {hold:>9s} "
-            f"{r['detected']:>4d}/{n:<3d}"
+            f"{r['detected']:>4d}/{n:<3d} {r['occluded']:>8d}"
         )
     print(
         f"  localization target (bodies with >= {LOC_MIN_JOINTS} joints upstream: median point "
