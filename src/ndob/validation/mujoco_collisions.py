@@ -191,8 +191,11 @@ class CollisionValidation:
         the point): pushes, joints upstream, median point
         error (m) and relative force error (of the pushes with a point), how many found
         the right link (the body or one fixed to it), a single point, a set holding the
-        true point (within ``SET_HOLDS_M``), the detector's events, and whether the target
-        applies (``LOC_MIN_JOINTS`` joints upstream) and is met."""
+        true point (within ``SET_HOLDS_M``), the detector's events, whether the point
+        target applies (``LOC_MIN_JOINTS`` joints upstream), and whether the body's target
+        is met (the medians within ``TARGET_POINT_M`` and ``TARGET_FORCE`` with a point on
+        at least half the pushes; with fewer joints, no determined point and the set
+        holding the true point on at least half)."""
         rows = []
         groups: dict[tuple[str, str], list[dict]] = {}
         for t in self.localization_trials:
@@ -204,6 +207,8 @@ class CollisionValidation:
             point = float(np.median(pe[np.isfinite(pe)])) if np.isfinite(pe).any() else math.nan
             force = float(np.median(fe[np.isfinite(fe)])) if np.isfinite(fe).any() else math.nan
             applies = every[0]["link"] >= LOC_MIN_JOINTS
+            one = int(sum(bool(t["loc_determined"]) for t in ts))
+            holds = int(sum(bool(t["loc_set_holds"]) for t in ts))
             rows.append(
                 {
                     "body": body,
@@ -214,14 +219,17 @@ class CollisionValidation:
                     "point_error_median_m": point,
                     "force_error_median": force,
                     "link_ok": int(sum(bool(t["loc_link_ok"]) for t in ts)),
-                    "one_point": int(sum(bool(t["loc_determined"]) for t in ts)),
-                    "set_holds": int(sum(bool(t["loc_set_holds"]) for t in ts)),
+                    "one_point": one,
+                    "set_holds": holds,
                     "detected": int(sum(bool(t["detected"]) for t in ts)),
                     "target_applies": applies,
                     # a point on at least half the pushes, within the target in median
-                    "target_met": (not applies)
-                    or (
-                        len(ts) > 0
+                    # fewer joints: never one determined point, the set holding the true
+                    # point on at least half the pushes
+                    "target_met": (
+                        one == 0 and 2 * holds >= len(ts)
+                        if not applies
+                        else len(ts) > 0
                         and 2 * int(np.isfinite(pe).sum()) >= len(ts)
                         and point <= TARGET_POINT_M
                         and force <= TARGET_FORCE
@@ -804,7 +812,9 @@ def _print_localization(res: CollisionValidation, cfg: CollisionConfig, s: dict)
     if not table:
         return
     print(
-        f"  localization: {cfg.loc_pushes} pushes of {cfg.force:g} N per body and condition at "
+        f"  localization: {cfg.loc_pushes} pushes of {cfg.force:g} N per body and condition"
+        + (f" and seed ({len(res.info['seeds'])} seeds)" if "seeds" in res.info else "")
+        + " at "
         f"random collision-surface points, up to {math.degrees(cfg.loc_tilt):.0f} deg off the "
         "inward normal, each at a random pose (held still: stiction in the joints); "
         "ndob.localize_contact on the observer's model, over the push's plateau, with the "
@@ -829,6 +839,7 @@ def _print_localization(res: CollisionValidation, cfg: CollisionConfig, s: dict)
     print(
         f"  localization target (bodies with >= {LOC_MIN_JOINTS} joints upstream: median point "
         f"error <= {100 * TARGET_POINT_M:g} cm, force error <= {100 * TARGET_FORCE:g} %; fewer: "
-        f"a set of consistent points, holding the true one within {100 * SET_HOLDS_M:g} cm): "
+        f"no single point, and a set of consistent points holding the true one within "
+        f"{100 * SET_HOLDS_M:g} cm on at least half the pushes): "
         f"{'met' if s['localization_met'] else 'NOT met'}"
     )
