@@ -397,7 +397,7 @@ def run(args: argparse.Namespace) -> int:
                            args.package_dir)  # fmt: skip
         missing = sorted({str(r) for r in table["localized"] if "not found" in str(r)})
         if missing:  # meshes the URDF names but are not here: say once how to give them
-            notes.append(f"--localize: {missing[0]}: the link and the line of action only")
+            notes.append(f"--localize: {missing[0]}")
     outputs = [x for x in (args.out, args.plot, args.save_thresholds) if x]
     with atomic_outputs(outputs) as staged:  # all or none, also on Ctrl-C during the plot
         write_log(table, staged[args.out])
