@@ -173,12 +173,13 @@ class CollisionValidation:
 
     @property
     def detection_trials(self) -> list[dict[str, Any]]:
-        """The detection trials (the strikes and pushes of ``links``)."""
+        """The detection trials (the strikes and pushes of ``links``), one dict each."""
         return [t for t in self.trials if t.get("trial", "detection") == "detection"]
 
     @property
     def localization_trials(self) -> list[dict[str, Any]]:
-        """The localization trials (pushes at known surface points, held still or moving)."""
+        """The localization trials (pushes at known surface points, held still or moving),
+        one dict each."""
         return [t for t in self.trials if t.get("trial") == "localization"]
 
     @property
@@ -195,7 +196,23 @@ class CollisionValidation:
         target applies (``LOC_MIN_JOINTS`` joints upstream), and whether the body's target
         is met (the medians within ``TARGET_POINT_M`` and ``TARGET_FORCE`` with a point on
         at least half the pushes; with fewer joints, no determined point and the set
-        holding the true point on at least half)."""
+        holding the true point on at least half).
+
+        Parameters
+        ----------
+        None
+
+        Returns
+        -------
+        list of dict
+            One row per body and condition: body, condition, joints, pushes, occluded,
+            point_error_median_m (m), force_error_median (fraction of the force), link_ok,
+            one_point, set_holds, detected (counts of pushes), target_applies, target_met.
+
+        Raises
+        ------
+        None
+        """
         rows = []
         groups: dict[tuple[str, str], list[dict]] = {}
         for t in self.localization_trials:
