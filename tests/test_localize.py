@@ -125,7 +125,7 @@ def test_detect_localize_writes_the_point_and_force(panda, tmp_path, capsys):
     out = tmp_path / "ev.csv"
     rc = main(["detect", str(tmp_path / "held.csv"), "--model", "panda", "--observer", "gmob",
                "--gain", "50", "--threshold", "0.3", "--settle", "0.2", "--localize",
-               "--out", str(out)])  # fmt: skip
+               "--package-dir", str(tmp_path), "--out", str(out)])  # fmt: skip
     assert rc == 0, capsys.readouterr().err
     ev = pd.read_csv(out)
     assert len(ev) == 1 and ev["contact_link"][0] in JOINT7
