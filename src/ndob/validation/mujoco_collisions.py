@@ -42,8 +42,8 @@ The localization trials
     the arm before the point, REACH m out) are redrawn at the pose, and counted and left out
     when the motion brings them behind the arm. :func:`ndob.localize_contact` runs on the
     observers' model with the noise ``ndob detect --localize`` takes and the detector's
-    isolated link, on :func:`ndob.contact.localize.contact_window` of the push (the
-    plateau's mean less the level before the onset). Reported per body and condition:
+    isolated link, on :func:`ndob.contact.localize.contact_window` of the detected event
+    (the plateau's mean less the level before it; the applied force's window if no event). Reported per body and condition:
     median point and force errors, the link, single points, and on links with fewer than 5
     joints upstream whether the set of consistent points holds the true point.
 
@@ -648,8 +648,10 @@ def _localization_trials(plant: _Plant, cfg: CollisionConfig, det, rng, progress
                 events = det.detect(te, tau_ext, dq=vel).events
                 hit = next((e for e in events if e.t_detect >= cfg.contact_time), None)
                 early = sum(e.t_detect < cfg.contact_time for e in events)
-                t_end = cfg.contact_time + 2 * contact["ramp"] + cfg.hold
-                _, q_fit, tau_fit = contact_window(te, qe, tau_ext, cfg.contact_time, t_end)
+                # the detected event, as `ndob detect --localize` takes it; else the force's
+                window = (hit.t_start, hit.t_end) if hit is not None else (
+                    cfg.contact_time, cfg.contact_time + 2 * contact["ramp"] + cfg.hold)  # fmt: skip
+                _, q_fit, tau_fit = contact_window(te, qe, tau_ext, *window)
                 loc = ndob.localize_contact(model, q_fit, tau_fit, noise=noise, surfaces=surfaces,
                                             joint=None if hit is None else hit.link)  # fmt: skip
                 pose = np.asarray(model.frame_pose(q_fit, name))
