@@ -847,8 +847,10 @@ def _print_localization(res: CollisionValidation, cfg: CollisionConfig, s: dict)
         n = r["pushes"]
         pe = r["point_error_median_m"]
         fe = r["force_error_median"]
-        pe_s = f"{100 * pe:.1f} cm" if math.isfinite(pe) else "set"
-        fe_s = f"{100 * fe:.0f} %" if math.isfinite(fe) else "-"
+        # fewer joints than unknowns: a set (a best fit named on a distal body is no answer)
+        few = r["joints"] < LOC_MIN_JOINTS
+        pe_s = f"{100 * pe:.1f} cm" if math.isfinite(pe) and not few else "set"
+        fe_s = f"{100 * fe:.0f} %" if math.isfinite(fe) and not few else "-"
         hold = f"{r['set_holds']}/{n}" if r["joints"] < LOC_MIN_JOINTS else "-"
         print(
             f"  {r['body']:<12s} {r['joints']:6d} {r['condition']:>9s} {pe_s:>10s} {fe_s:>9s} "
