@@ -98,7 +98,9 @@ class CollisionConfig:
     # localization trials (module docstring): the bodies pushed, held still and/or moving,
     # pushes per body and condition, the largest angle between the force and the inward
     # normal (rad), the held-still poses' spread about the ready pose (rad per joint)
-    loc_bodies: tuple[str, ...] = LOC_BODIES
+    # (empty by default, as the detection validation was; `ndob validate mujoco --collisions`
+    # runs LOC_BODIES)
+    loc_bodies: tuple[str, ...] = ()
     loc_conditions: tuple[str, ...] = ("held", "moving")
     loc_pushes: int = 4
     loc_tilt: float = math.radians(40.0)
@@ -720,7 +722,8 @@ def collision_command(
     as_json : bool
         Print one JSON object instead of the table.
     cfg : CollisionConfig or None
-        The validation (None: the default one).
+        The validation (None: the default one with the localization trials on
+        ``LOC_BODIES``).
     seeds : range or None
         Run these seeds on a local Dask cluster and pool their trials
         (:func:`ndob.dask_fleet.collision_seeds`); None: the one run of ``cfg.seed``.
@@ -738,7 +741,7 @@ def collision_command(
     import json
     import os
 
-    cfg = cfg or CollisionConfig()
+    cfg = cfg or CollisionConfig(loc_bodies=LOC_BODIES)
     if seeds is None:
         res = run_collision_validation(cfg)
     else:
