@@ -33,7 +33,8 @@ The estimator
 
 The localization trials
     Pushes of ``force`` N (20 ms ramps, ``hold`` s) at random points of the collision
-    surfaces of ``loc_bodies`` (links 3-7 and the hand; drawn on the mesh, not among the
+    surfaces of ``loc_bodies`` (``LOC_BODIES``, links 3-7 and the hand, in the command;
+    none by default in :class:`CollisionConfig`; drawn on the mesh, not among the
     localizer's samples), into the surface within ``loc_tilt`` of the inward normal, with
     the arm at a random pose within ``loc_spread`` of the ready pose: held still there
     (speed 0: the PD loop holds it and the joints' dry friction sticks, so part of the push
