@@ -106,6 +106,7 @@ def replay_options(args: argparse.Namespace):
         undetermined=getattr(args, "undetermined", None) or "damp",
         tare=getattr(args, "tare", None) or None,
         thresholds=getattr(args, "thresholds", None),
+        package_dirs=tuple(getattr(args, "package_dir", None) or ()),
     )  # fmt: skip
     return spec, log_options(args), contact, RunOptions()
 

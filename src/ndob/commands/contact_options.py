@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["add_contact_arguments", "write_run"]
+__all__ = ["add_contact_arguments", "add_package_dir_argument", "write_run"]
 
 
 def write_run(res, extra: dict, path) -> None:
@@ -80,6 +80,7 @@ def add_contact_arguments(p: argparse.ArgumentParser) -> None:
         default=10.0,
         help="N, the force noise the noise damping allows along any direction (10)",
     )
+    add_package_dir_argument(c)
     c.add_argument(
         "--undetermined",
         choices=("damp", "nan"),
@@ -94,4 +95,33 @@ def add_contact_arguments(p: argparse.ArgumentParser) -> None:
         help="detection thresholds (JSON: `ndob detect --save-thresholds`, or a CAL.json) for "
         "--tare auto and the summary's RMS of tau_ext outside contact events (default: the "
         "'detection' entry of --model CAL.json, if any)",
+    )
+
+
+def add_package_dir_argument(group) -> None:
+    """Register --package-dir (repeatable) on ``group``: where the URDF's ``package://``
+    collision meshes are, for localizing contacts.
+
+    Parameters
+    ----------
+    group : argparse.ArgumentParser or argument group
+        Where to add the option.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    None
+    """
+    group.add_argument(
+        "--package-dir",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="a directory holding the ROS package(s) the URDF's package:// collision meshes "
+        "name (DIR/PKG/meshes/..., or DIR is the package), for localizing contacts; "
+        "repeatable, looked in before ROS_PACKAGE_PATH and the URDF's own directory tree. "
+        "Without the meshes, localization gives the link and the force's line of action",
     )

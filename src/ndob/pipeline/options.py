@@ -178,6 +178,10 @@ class ContactOptions:
         CAL.json mapping or JSON file, with the observer's entry picked from a CAL.json's
         'detection'); default: a CAL.json model path's 'detection' entry, if any. They give
         the noise (above), the automatic tare and the replay's detected events.
+    package_dirs : sequence of str
+        Directories holding the ROS packages a URDF's ``package://`` collision meshes name,
+        for localizing contacts with ``frame="contact"`` (looked in before
+        ``ROS_PACKAGE_PATH`` and the URDF's own directory tree).
 
     Raises
     ------
@@ -196,12 +200,15 @@ class ContactOptions:
     undetermined: str = "damp"
     tare: Any = None
     thresholds: Any = None
+    package_dirs: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         from .._checks import positive
         from ..contact.solve import check_undetermined
 
         object.__setattr__(self, "undetermined", check_undetermined(self.undetermined))
+        dirs = (self.package_dirs,) if isinstance(self.package_dirs, str) else self.package_dirs
+        object.__setattr__(self, "package_dirs", tuple(str(d) for d in dirs or ()))
         object.__setattr__(self, "cond_max", check_cond_max(self.cond_max))
         object.__setattr__(self, "noise", check_noise(self.noise))
         object.__setattr__(self, "force_noise", positive(self.force_noise, "force_noise"))
@@ -440,6 +447,8 @@ OPTION_DOCS: dict[str, tuple[str, str]] = {
     "force_noise": ("float", "N, the force noise the noise damping allows (10)."),
     "undetermined": ("str", "'damp' (default) or 'nan': what rows whose force the joint "
                      "torques do not determine report (column ``force_flag`` says why)."),
+    "package_dirs": ("sequence of str", "Directories holding the ROS packages of the URDF's "
+                     "``package://`` collision meshes, for ``frame='contact'``."),
     "tare": ("str or tuple, optional", "Re-zero tau_ext: 'auto' (at rest with no contact, "
              "needs thresholds with a rule at rest) or a contact-free window 'T0:T1' s."),
     "thresholds": ("DetectionThresholds, mapping or path, optional", "Detection thresholds "

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from ..contact.localize import BASELINE_GAP, BASELINE_WINDOW
 from ..errors import InputError, NonFiniteError
 from ..results import ObserverRun
 
@@ -46,8 +47,9 @@ NOISE_ROWS = 65_536
 #: event's onset may reach back to (a margin for the per-sample tolerance).
 LOOKBACK_MARGIN = 0.05
 
-#: rows before an event's onset its localization takes the contact's baseline from
-#: (:func:`ndob.contact.localize.localize_events`).
+#: rows, at least, before an event's onset kept for its localization's baseline
+#: (:func:`ndob.contact.localize.contact_window`: the mean over BASELINE_WINDOW s ending
+#: BASELINE_GAP s before the event's start; :meth:`ContactStage.before` in seconds).
 BEFORE_ROWS = 3
 
 
@@ -250,6 +252,8 @@ class ContactStage:
         self.flags = self.det is not None and solve is not None and not contact.at_contact
         th = thresholds
         self.lookback = 0.0
+        #: s before an onset the localization's baseline reaches back to
+        self.before = BASELINE_WINDOW + BASELINE_GAP + LOOKBACK_MARGIN
         if th is not None:
             md = max(th.min_duration, th.rest_confirm if th.uses_rest else 0.0)
             self.lookback = md + LOOKBACK_MARGIN
@@ -453,7 +457,11 @@ class ContactStage:
             keep = int(np.searchsorted(hold.t, self.t_seen - self.lookback))
             if self.pending:
                 keep = min(keep, int(np.searchsorted(hold.t, self.pending[0]["onset"])))
-            keep = max(keep - BEFORE_ROWS, 0)  # and the rows before an onset
+            # and the rows before an onset that its localization's baseline takes
+            keep = min(keep - BEFORE_ROWS,
+                       int(np.searchsorted(hold.t, hold.t[min(keep, len(hold) - 1)]
+                                           - self.before)))  # fmt: skip
+            keep = max(keep, 0)
         if keep:
             out = hold.rows(0, keep)
             self.hold = hold.rows(keep, len(hold)) if keep < len(hold) else None
@@ -487,12 +495,19 @@ class ContactStage:
         from ..detection.tare import noise_at_rest
 
         tau = hold.tared
-        lo = max(i0 - BEFORE_ROWS, 0)
+        lo = max(
+            min(
+                i0 - BEFORE_ROWS,
+                int(np.searchsorted(hold.t, hold.t[min(i0, len(hold) - 1)] - self.before)),
+            ),
+            0,
+        )
         event = CollisionEvent(float(e["onset"]), float(e["t_detect"]), float(e["t_end"]),
                                int(e["link"]), tuple(float(x) for x in tau[i0]),
                                open=bool(e["open"]), at_rest=bool(e["at_rest"]))  # fmt: skip
         loc = localize_events(self.model, hold.t[lo:i1 + 1], hold.q[lo:i1 + 1],
-                              tau[lo:i1 + 1], [event], noise=noise_at_rest(self.th))[0]  # fmt: skip
+                              tau[lo:i1 + 1], [event], noise=noise_at_rest(self.th),
+                              package_dirs=self.contact.package_dirs)[0]  # fmt: skip
         self.located.append(loc)
         local = np.array([loc["lx"], loc["ly"], loc["lz"]])
         if loc["contact_link"] is None or not np.isfinite(local).all() or i1 <= i0:

@@ -1,4 +1,5 @@
-"""Collision detection in MuJoCo: the Panda moving, pushed on links 3 to 7.
+"""Collision detection and localization in MuJoCo: the Panda moving or held still, pushed
+on links 3 to 7 and the hand.
 
 The plant
     The MuJoCo Panda of :mod:`ndob.validation.mujoco_panda` (same URDF as the observers'
@@ -30,6 +31,23 @@ The estimator
     from free-motion runs (``learn_duration`` split over the ``speeds``, each its own random
     trajectory) and then checked on another (``free_duration``, the false-alarm run).
 
+The localization trials
+    Pushes of ``force`` N (20 ms ramps, ``hold`` s) at random points of the collision
+    surfaces of ``loc_bodies`` (``LOC_BODIES``, links 3-7 and the hand, in the command;
+    none by default in :class:`CollisionConfig`; drawn on the mesh, not among the
+    localizer's samples), into the surface within ``loc_tilt`` of the inward normal, with
+    the arm at a random pose within ``loc_spread`` of the ready pose: held still there
+    (speed 0: the PD loop holds it and the joints' dry friction sticks, so part of the push
+    goes into stiction, as on a real arm held by its controller) or moving about it (the
+    detection trials' motion). Points a pusher could not reach (the line of action meets
+    the arm before the point, REACH m out) are redrawn at the pose, and counted and left out
+    when the motion brings them behind the arm. :func:`ndob.localize_contact` runs on the
+    observers' model with the noise ``ndob detect --localize`` takes and the detector's
+    isolated link, on :func:`ndob.contact.localize.contact_window` of the detected event
+    (the plateau's mean less the level before it; the applied force's window if no event). Reported per body and condition:
+    median point and force errors, the link, single points, and on links with fewer than 5
+    joints upstream whether the set of consistent points holds the true point.
+
 Reported: detection delay (median and 95th percentile over the trials) measured three ways:
 from the force onset; from the instant the force reaches 10 N (the issue's "contacts of 10 N
 or more": a 20 ms ramp is not a 10 N contact before its end); and from the instant the
@@ -55,6 +73,18 @@ from .mujoco_panda import ValidationConfig, build_mujoco_model, build_observer_m
 __all__ = ["CollisionConfig", "CollisionValidation", "run_collision_validation"]
 
 Q_READY = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+#: bodies pushed in the localization trials (the hand is fixed to link 7)
+LOC_BODIES = ("panda_link3", "panda_link4", "panda_link5", "panda_link6", "panda_link7",
+              "panda_hand")  # fmt: skip
+#: the localization target: on bodies with at least this many joints upstream, median point
+#: error (m) and relative force error per body and condition
+LOC_MIN_JOINTS = 5
+TARGET_POINT_M = 0.03
+TARGET_FORCE = 0.20
+#: m, a set of consistent points holds the true point when one is this close to it
+SET_HOLDS_M = 0.02
+#: m, how far out on its side a pusher comes from (pushes it cannot reach are left out)
+REACH = 0.3
 
 
 @dataclass(frozen=True)
@@ -66,10 +96,16 @@ class CollisionConfig:
     kinds: tuple[str, ...] = ("strike", "push")
     force: float = 10.0  # N
     arm: float = 0.10  # m, contact point's distance from the joint axis
-    # True: the point is the collision-surface point nearest to the one ``arm`` off the
-    # axis and the force pushes into the surface (within 27 degrees of the inward normal),
-    # as localization assumes; False: the point in free space of the detection validation
-    surface_points: bool = False
+    # localization trials (module docstring): the bodies pushed, held still and/or moving,
+    # pushes per body and condition, the largest angle between the force and the inward
+    # normal (rad), the held-still poses' spread about the ready pose (rad per joint)
+    # (empty by default, as the detection validation was; `ndob validate mujoco --collisions`
+    # runs LOC_BODIES)
+    loc_bodies: tuple[str, ...] = ()
+    loc_conditions: tuple[str, ...] = ("held", "moving")
+    loc_pushes: int = 4
+    loc_tilt: float = math.radians(40.0)
+    loc_spread: float = 0.4
     hold: float = 0.15  # s
     trial_duration: float = 1.6  # s, contact at 1.0 s
     contact_time: float = 1.0
@@ -139,22 +175,104 @@ class CollisionValidation:
     info: dict[str, Any] = field(default_factory=dict)
 
     @property
+    def detection_trials(self) -> list[dict[str, Any]]:
+        """The detection trials (the strikes and pushes of ``links``), one dict each."""
+        return [t for t in self.trials if t.get("trial", "detection") == "detection"]
+
+    @property
+    def localization_trials(self) -> list[dict[str, Any]]:
+        """The localization trials (pushes at known surface points, held still or moving),
+        one dict each."""
+        return [t for t in self.trials if t.get("trial") == "localization"]
+
+    @property
     def delays(self) -> np.ndarray:
-        return np.array([t["delay_s"] for t in self.trials if t["detected"]])
+        return np.array([t["delay_s"] for t in self.detection_trials if t["detected"]])
+
+    def localization_table(self) -> list[dict[str, Any]]:
+        """Per body and condition (held / moving), over the pushes a pusher could reach
+        (``occluded``: how many were left out, their line of action meeting the arm before
+        the point): pushes, joints upstream, median point
+        error (m) and relative force error (of the pushes with a point), how many found
+        the right link (the body or one fixed to it), a single point, a set holding the
+        true point (within ``SET_HOLDS_M``), the detector's events, whether the point
+        target applies (``LOC_MIN_JOINTS`` joints upstream), and whether the body's target
+        is met (the medians within ``TARGET_POINT_M`` and ``TARGET_FORCE`` with a point on
+        at least half the pushes; with fewer joints, no determined point and the set
+        holding the true point on at least half).
+
+        Parameters
+        ----------
+        None
+
+        Returns
+        -------
+        list of dict
+            One row per body and condition: body, condition, joints, pushes, occluded,
+            point_error_median_m (m), force_error_median (fraction of the force), link_ok,
+            one_point, set_holds, detected (counts of pushes), target_applies, target_met.
+
+        Raises
+        ------
+        None
+        """
+        rows = []
+        groups: dict[tuple[str, str], list[dict]] = {}
+        for t in self.localization_trials:
+            groups.setdefault((t["body"], t["condition"]), []).append(t)
+        for (body, cond), every in groups.items():
+            ts = [t for t in every if not t.get("occluded")] or every[:0]
+            pe = np.array([t["loc_point_error_m"] for t in ts], dtype=float)
+            fe = np.array([t["loc_force_error"] for t in ts], dtype=float)
+            point = float(np.median(pe[np.isfinite(pe)])) if np.isfinite(pe).any() else math.nan
+            force = float(np.median(fe[np.isfinite(fe)])) if np.isfinite(fe).any() else math.nan
+            applies = every[0]["link"] >= LOC_MIN_JOINTS
+            one = int(sum(bool(t["loc_determined"]) for t in ts))
+            holds = int(sum(bool(t["loc_set_holds"]) for t in ts))
+            rows.append(
+                {
+                    "body": body,
+                    "condition": cond,
+                    "joints": int(every[0]["link"]),
+                    "pushes": len(ts),
+                    "occluded": len(every) - len(ts),
+                    "point_error_median_m": point,
+                    "force_error_median": force,
+                    "link_ok": int(sum(bool(t["loc_link_ok"]) for t in ts)),
+                    "one_point": one,
+                    "set_holds": holds,
+                    "detected": int(sum(bool(t["detected"]) for t in ts)),
+                    "target_applies": applies,
+                    # a point on at least half the pushes, within the target in median
+                    # fewer joints: never one determined point, the set holding the true
+                    # point on at least half the pushes
+                    "target_met": (
+                        one == 0 and 2 * holds >= len(ts)
+                        if not applies
+                        else len(ts) > 0
+                        and 2 * int(np.isfinite(pe).sum()) >= len(ts)
+                        and point <= TARGET_POINT_M
+                        and force <= TARGET_FORCE
+                    ),
+                }
+            )
+        return rows
 
     def summary(self) -> dict[str, Any]:
         d = self.delays
-        right = sum(t["link_found"] == t["link"] for t in self.trials)
-        d10 = np.array([t["delay_10N_s"] for t in self.trials if t["detected"]])
-        vis = np.array([t["delay_visible_s"] for t in self.trials if t["detected"]])
+        det = self.detection_trials
+        right = sum(t["link_found"] == t["link"] for t in det)
+        d10 = np.array([t["delay_10N_s"] for t in det if t["detected"]])
+        vis = np.array([t["delay_visible_s"] for t in det if t["detected"]])
 
         def stat(a: np.ndarray, p: float) -> float:
             a = a[np.isfinite(a)]
             return float(np.percentile(a, p) * 1e3) if a.size else math.nan
 
+        table = self.localization_table()
         return {
-            "trials": len(self.trials),
-            "detected": int(sum(t["detected"] for t in self.trials)),
+            "trials": len(det),
+            "detected": int(sum(t["detected"] for t in det)),
             "delay_median_ms": stat(d, 50),
             "delay_p95_ms": stat(d, 95),
             "delay_from_10N_median_ms": stat(d10, 50),
@@ -166,6 +284,8 @@ class CollisionValidation:
             "false_alarms_free_motion": self.free_motion_events,
             "free_motion_s": self.free_motion_s,
             "false_alarms_before_contact": self.pre_contact_events,
+            "localization": table,
+            "localization_met": all(r["target_met"] for r in table),
         }
 
     def to_frame(self):
@@ -190,8 +310,9 @@ class _Plant:
         self.y = cfg.observer_bandwidth * np.diag(m)
         self.est_model = self.obs_model  # the observers' model (replaced when calibrated)
 
-    def run(self, duration: float, rng, speed: float, contact: dict | None = None):
-        """(t, q measured, tau commanded, applied force norm) of one closed-loop run."""
+    def run(self, duration: float, rng, speed: float, contact: dict | None = None, center=None):
+        """(t, q measured, tau commanded, applied force norm) of one closed-loop run about
+        ``center`` (rad, default the ready pose; speed 0: held still there)."""
         from ..sim.sensors import Encoder
 
         mj, model, cfg, om = self.mujoco, self.model, self.cfg, self.obs_model
@@ -199,6 +320,7 @@ class _Plant:
         phase = rng.uniform(0, 2 * np.pi, 7)
         freq = cfg.base_frequency * speed * (1.0 + 0.3 * np.arange(7))
         amp = cfg.amplitude
+        q0 = Q_READY if center is None else np.asarray(center, dtype=float)
 
         def desired(t: float):
             # amplitude faded in by a quintic over the settling time: smooth (C2) from rest
@@ -209,9 +331,9 @@ class _Plant:
             s = amp * (np.sin(freq * t + phase) - np.sin(phase))
             ds = amp * freq * np.cos(freq * t + phase)
             dds = -amp * freq**2 * np.sin(freq * t + phase)
-            return Q_READY + g * s, g * ds + dg * s, g * dds + 2.0 * dg * ds + ddg * s
+            return q0 + g * s, g * ds + dg * s, g * dds + 2.0 * dg * ds + ddg * s
 
-        data.qpos[:] = Q_READY
+        data.qpos[:] = q0
         mj.mj_forward(model, data)
         enc = Encoder(self.vcfg.encoder_counts, rounding="round")
         n_ticks = int(round(duration / cfg.control_dt)) + 1
@@ -268,10 +390,9 @@ class _Plant:
         a = contact["angle"]
         f = contact["force"] * level * (math.cos(a) * tangent + math.sin(a) * radial)
         if "surface" in contact:  # a collision-surface point, pushed into the surface
-            p_local, n_local = contact["surface"]
+            p_local, d_local = contact["surface"]
             point = origin + rot @ p_local
-            d = -(rot @ n_local) + 0.5 * math.sin(a) * tangent
-            f = contact["force"] * level * d / np.linalg.norm(d)
+            f = contact["force"] * level * (rot @ d_local)
         self.mujoco.mj_applyFT(self.model, data, f, np.zeros(3), point, body, qfrc)
         return float(np.linalg.norm(f))
 
@@ -359,6 +480,7 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
         )
     if cfg.model not in ("calibrated", "exact"):
         raise InputError(f"model: expected 'calibrated' or 'exact', got {cfg.model!r}")
+    _loc_surfaces(cfg)
     start = time.perf_counter()
     plant = _Plant(cfg)
     rng = np.random.default_rng(cfg.seed)
@@ -397,8 +519,6 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
                     "ramp": 0.002 if kind == "strike" else 0.02,
                     "angle": float(rng.uniform(-math.pi / 4, math.pi / 4)),
                 }
-                if cfg.surface_points:
-                    contact["surface"] = _surface_point(link, cfg.arm)
                 t, q, tau, f = plant.run(cfg.trial_duration, rng, speed, contact)
                 # the force reaches min(10 N, force) on the ramp
                 t10 = cfg.contact_time + contact["ramp"] * min(1.0, 10.0 / cfg.force)
@@ -411,6 +531,7 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
                 hit = after[0] if after else None
                 trials.append(
                     {
+                        "trial": "detection",
                         "link": link,
                         "speed": speed,
                         "kind": kind,
@@ -425,9 +546,9 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
                         "false_alarm_link": before[0].link if before else 0,
                     }
                 )
-                trials[-1].update(_localized(plant, cfg, contact, link, t, q, te, tau_ext))
                 if progress:
                     progress(trials[-1])
+    trials += _localization_trials(plant, cfg, det, rng, progress)
     info["wall_s"] = time.perf_counter() - start
     return CollisionValidation(
         trials,
@@ -439,59 +560,142 @@ def run_collision_validation(cfg: CollisionConfig | None = None, progress=None):
     )
 
 
-def _surface_point(link: int, arm: float) -> tuple[np.ndarray, np.ndarray]:
-    """(point, outward normal) in panda_link<link>'s frame: the sampled collision-surface
-    point nearest to the one ``arm`` m along the link's x axis."""
+def _push_point(surf, tilt: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(point, unit force direction) in the body's frame: a random point of its collision
+    surface (not one of the localizer's samples) and a force into the surface, tilted from
+    the inward normal by up to ``tilt`` rad in a random direction."""
+    import trimesh
+
+    pts, faces = trimesh.sample.sample_surface(surf.mesh, 1, seed=int(rng.integers(1 << 30)))
+    normal = np.asarray(surf.mesh.face_normals[faces[0]], dtype=float)
+    u = rng.standard_normal(3)
+    u -= (u @ normal) * normal
+    b = float(rng.uniform(0.0, tilt))
+    return np.asarray(pts[0], dtype=float), -math.cos(b) * normal + math.sin(
+        b
+    ) * u / np.linalg.norm(u)
+
+
+def _occluded(model, q: np.ndarray, surfaces: dict, point: np.ndarray, d: np.ndarray) -> bool:
+    """Whether a push at world ``point`` along ``d`` (the force on the robot, into its
+    surface) could not be reached: the line from ``REACH`` m out on the pusher's side meets
+    a collision surface of the arm (another body, or the same body elsewhere) before the
+    point. The joint torques give the force's line, so such a push looks like one at the
+    first surface the line meets."""
+    start = point - REACH * d
+    for name, surf in surfaces.items():
+        if surf.mesh is None:
+            continue
+        pose = np.asarray(model.frame_pose(q, name))
+        rot, origin = pose[:3, :3], pose[:3, 3]
+        hits, _, _ = surf.mesh.ray.intersects_location([rot.T @ (start - origin)], [rot.T @ d])
+        if len(hits) and float(np.min((np.asarray(hits) @ rot.T + origin - start) @ d)) < (
+            REACH - 2e-3
+        ):
+            return True
+    return False
+
+
+def _loc_surfaces(cfg: CollisionConfig) -> dict:
+    """The Panda's link surfaces (the plant's URDF: the same links as the observers'), after
+    checking the localization trials' bodies and conditions."""
     import ndob
     from ndob.contact.localize import link_surfaces
 
-    surf = link_surfaces(ndob.load_model("panda"))[f"panda_link{link}"]
-    i = int(np.argmin(np.linalg.norm(surf.points - np.array([arm, 0.0, 0.0]), axis=1)))
-    return surf.points[i], surf.normals[i]
+    bad = [c for c in cfg.loc_conditions if c not in ("held", "moving")]
+    surfaces = link_surfaces(ndob.load_model("panda"))
+    unknown = [b for b in cfg.loc_bodies if b not in surfaces or surfaces[b].mesh is None]
+    if bad or unknown or int(cfg.loc_pushes) < 0:
+        raise InputError(
+            f"loc_conditions {list(cfg.loc_conditions)} / loc_bodies {list(cfg.loc_bodies)} / "
+            f"loc_pushes {cfg.loc_pushes}: expected conditions in ('held', 'moving'), bodies "
+            f"with collision meshes, one of "
+            f"{sorted(k for k, v in surfaces.items() if v.mesh is not None)}, pushes >= 0"
+        )
+    return surfaces
 
 
-def _localized(plant, cfg: CollisionConfig, contact: dict, link: int, t, q, te, tau_ext) -> dict:
-    """ndob.localize_contact at the middle of the hold against the applied point and force
-    (the force the robot exerts is minus the one applied to it): link, point error (m),
-    relative force error, and the applied point's distance from the collision surface."""
+def _localization_trials(plant: _Plant, cfg: CollisionConfig, det, rng, progress) -> list[dict]:
+    """Pushes at known collision-surface points of ``cfg.loc_bodies``, the arm held still
+    (speed 0 at a random pose: stiction in the joints) or moving (the detection trials'
+    motion about the same random pose), localized by :func:`ndob.localize_contact` from the
+    observer's estimate (module docstring): one row per push."""
     import ndob
-    from ndob.contact.localize import link_surfaces
+    from ndob.contact.localize import contact_window
 
-    model = plant.est_model
-    mid = cfg.contact_time + contact["ramp"] + 0.5 * cfg.hold
-    k = int(np.argmin(np.abs(te - mid)))
-    qk = q[int(np.argmin(np.abs(t - te[k])))]
-    name = f"panda_link{link}"
-    pose = np.asarray(model.frame_pose(qk, name))
-    rot, origin = pose[:3, :3], pose[:3, 3]
-    axis, radial = rot[:, 2], rot[:, 0]
-    a = contact["angle"]
-    f_true = -contact["force"] * (math.cos(a) * np.cross(axis, radial) + math.sin(a) * radial)
-    p_true = origin + cfg.arm * radial
-    if "surface" in contact:
-        p_local, n_local = contact["surface"]
-        p_true = origin + rot @ p_local
-        d = -(rot @ n_local) + 0.5 * math.sin(a) * np.cross(axis, radial)
-        f_true = -contact["force"] * d / np.linalg.norm(d)
-    before = tau_ext[max(int(np.searchsorted(te, cfg.contact_time)) - 3, 0)]
-    surfaces = link_surfaces(ndob.load_model("panda"))  # the plant's URDF: the same links
-    loc = ndob.localize_contact(
-        model, qk, tau_ext[k] - before, joint=link, noise=0.02, surfaces=surfaces
-    )
-    surf = surfaces[name]
-    off = np.min(np.linalg.norm(surf.points @ rot.T + origin - p_true, axis=1)) if len(
-        surf.points
-    ) else math.nan  # fmt: skip
-    found = np.isfinite(loc.point).all()
-    return {
-        "loc_link": loc.link or "",
-        "loc_point_error_m": float(np.linalg.norm(loc.point - p_true)) if found else math.nan,
-        "loc_force_error": float(np.linalg.norm(loc.force - f_true) / np.linalg.norm(f_true))
-        if found
-        else math.nan,
-        "loc_determined": bool(loc.determined),
-        "point_off_surface_m": float(off),
-    }
+    surfaces = _loc_surfaces(cfg)
+    model, th = plant.est_model, det.thresholds
+    # the noise `ndob detect --localize` takes: the noise at rest, else the entry thresholds / 6
+    sigma = th.info.get("rest_sigma") if isinstance(th.info, dict) else None
+    noise = np.array(sigma) if sigma else np.array(th.high) / 6.0
+    lo, hi = plant.obs_model.q_min + 0.1, plant.obs_model.q_max - 0.1
+    out: list[dict] = []
+    for name in cfg.loc_bodies:
+        surf = surfaces[name]
+        body = int(plant.model.body(name).id)
+        for cond in cfg.loc_conditions:
+            for j in range(cfg.loc_pushes):
+                center = np.clip(Q_READY + rng.uniform(-cfg.loc_spread, cfg.loc_spread, 7), lo, hi)
+                pose = np.asarray(model.frame_pose(center, name))
+                for _ in range(50):  # a point a pusher reaches at the pose (moving: about)
+                    p_local, d_local = _push_point(surf, cfg.loc_tilt, rng)
+                    p_w, d_w = pose[:3, 3] + pose[:3, :3] @ p_local, pose[:3, :3] @ d_local
+                    if not _occluded(model, center, surfaces, p_w, d_w):
+                        break
+                contact = {"body": body, "force": cfg.force, "ramp": 0.02, "angle": 0.0,
+                           "surface": (p_local, d_local)}  # fmt: skip
+                speed = 0.0 if cond == "held" else cfg.speeds[j % len(cfg.speeds)]
+                t, q, tau, _ = plant.run(cfg.trial_duration, rng, speed, contact, center=center)
+                te, tau_ext, vel = _estimate(plant, t, q, tau)
+                qe = q[np.searchsorted(t, te)]
+                events = det.detect(te, tau_ext, dq=vel).events
+                hit = next((e for e in events if e.t_detect >= cfg.contact_time), None)
+                early = sum(e.t_detect < cfg.contact_time for e in events)
+                # the detected event, as `ndob detect --localize` takes it; else the force's
+                window = (hit.t_start, hit.t_end) if hit is not None else (
+                    cfg.contact_time, cfg.contact_time + 2 * contact["ramp"] + cfg.hold)  # fmt: skip
+                _, q_fit, tau_fit = contact_window(te, qe, tau_ext, *window)
+                loc = ndob.localize_contact(model, q_fit, tau_fit, noise=noise, surfaces=surfaces,
+                                            joint=None if hit is None else hit.link)  # fmt: skip
+                pose = np.asarray(model.frame_pose(q_fit, name))
+                p_true = pose[:3, 3] + pose[:3, :3] @ p_local
+                f_true = -cfg.force * (pose[:3, :3] @ d_local)  # the force the robot exerts
+                found = bool(np.isfinite(loc.point).all())
+                hidden = _occluded(model, q_fit, surfaces, p_true, -f_true / cfg.force)
+                near = (np.linalg.norm(loc.consistent - p_true, axis=1) if len(loc.consistent)
+                        else np.array([np.inf]))  # fmt: skip
+                out.append(
+                    {
+                        "trial": "localization",
+                        "link": surf.joint,
+                        "body": name,
+                        "condition": cond,
+                        "speed": speed,
+                        "kind": "push",
+                        "force_N": cfg.force,
+                        "detected": hit is not None,
+                        "delay_s": math.nan if hit is None else hit.t_detect - cfg.contact_time,
+                        "link_found": 0 if hit is None else hit.link,
+                        "events_before_contact": int(early),
+                        "loc_link": loc.link or "",
+                        "loc_link_ok": loc.link is not None
+                        and surfaces[loc.link].joint == surf.joint,
+                        "loc_point_error_m": float(np.linalg.norm(loc.point - p_true))
+                        if found
+                        else math.nan,
+                        "loc_force_error": float(np.linalg.norm(loc.force - f_true) / cfg.force)
+                        if found
+                        else math.nan,
+                        "loc_determined": bool(loc.determined),
+                        "loc_set_points": len(loc.consistent),
+                        "loc_set_holds": bool(near.min() <= SET_HOLDS_M),
+                        "loc_residual_N_m": loc.residual,
+                        "occluded": hidden,
+                    }
+                )
+                if progress:
+                    progress(out[-1])
+    return out
 
 
 def _visible(det, t, tau_true, vel, cfg: CollisionConfig) -> float:
@@ -519,7 +723,8 @@ def collision_command(
     as_json : bool
         Print one JSON object instead of the table.
     cfg : CollisionConfig or None
-        The validation (None: the default one).
+        The validation (None: the default one with the localization trials on
+        ``LOC_BODIES``).
     seeds : range or None
         Run these seeds on a local Dask cluster and pool their trials
         (:func:`ndob.dask_fleet.collision_seeds`); None: the one run of ``cfg.seed``.
@@ -537,7 +742,7 @@ def collision_command(
     import json
     import os
 
-    cfg = cfg or CollisionConfig()
+    cfg = cfg or CollisionConfig(loc_bodies=LOC_BODIES)
     if seeds is None:
         res = run_collision_validation(cfg)
     else:
@@ -552,6 +757,8 @@ def collision_command(
         and s["false_alarms_free_motion"] == 0
         and s["false_alarms_before_contact"] == 0
     )
+    s["detection_met"] = ok
+    ok = ok and s["localization_met"]
     s["targets_met"] = ok
     if out is not None:
         from ..io.logs import atomic_path, write_log
@@ -595,7 +802,7 @@ def collision_command(
         f"  {'link':>4s} {'speed':>5s} {'kind':>6s} {'from onset':>10s} {'from 10 N':>9s} "
         f"{'visible':>9s} {'link found':>10s}"
     )
-    for t in res.trials:
+    for t in res.detection_trials:
         cells = [
             f"{t[k] * 1e3:6.1f} ms" if t["detected"] else "missed"
             for k in ("delay_s", "delay_10N_s", "delay_visible_s")
@@ -615,32 +822,49 @@ def collision_command(
         f"motion, {s['false_alarms_before_contact']} before the contacts"
     )
     print(
-        f"  targets (p95 delay from 10 N <= 10 ms, isolation right, no false alarm): "
-        f"{'met' if ok else 'NOT met'}"
+        f"  detection targets (p95 delay from 10 N <= 10 ms, isolation right, no false "
+        f"alarm): {'met' if s['detection_met'] else 'NOT met'}"
     )
-    _print_localization(res)
+    _print_localization(res, cfg, s)
     return 0 if ok else 1
 
 
-def _print_localization(res: CollisionValidation) -> None:
-    """Per link: ndob.localize_contact's median point and force errors at mid-hold."""
-    print("  localization at mid-hold (ndob.localize_contact, the observer's model):")
+def _print_localization(res: CollisionValidation, cfg: CollisionConfig, s: dict) -> None:
+    """Per body and condition: ndob.localize_contact's median point and force errors."""
+    table = s["localization"]
+    if not table:
+        return
     print(
-        f"  {'link':>4s} {'joints':>6s} {'point err':>10s} {'force err':>9s} {'link ok':>7s} "
-        f"{'one point':>9s} {'applied point off the surface':>30s}"
+        f"  localization: {cfg.loc_pushes} pushes of {cfg.force:g} N per body and condition"
+        + (f" and seed ({len(res.info['seeds'])} seeds)" if "seeds" in res.info else "")
+        + " at "
+        f"random collision-surface points, up to {math.degrees(cfg.loc_tilt):.0f} deg off the "
+        "inward normal, each at a random pose (held still: stiction in the joints); "
+        "ndob.localize_contact on the observer's model, over the push's plateau, with the "
+        "detector's link"
     )
-    for link in sorted({t["link"] for t in res.trials}):
-        rows = [t for t in res.trials if t["link"] == link and "loc_link" in t]
-        if not rows:
-            continue
-        pe = np.array([r["loc_point_error_m"] for r in rows])
-        fe = np.array([r["loc_force_error"] for r in rows])
-        ok = sum(r["loc_link"] == f"panda_link{link}" for r in rows)
-        one = sum(r["loc_determined"] for r in rows)
-        off = np.nanmedian([r["point_off_surface_m"] for r in rows])
-        pe_s = f"{100 * np.nanmedian(pe):.1f} cm" if np.isfinite(pe).any() else "set"
-        fe_s = f"{100 * np.nanmedian(fe):.0f} %" if np.isfinite(fe).any() else "-"
+    print(
+        f"  {'body':<12s} {'joints':>6s} {'condition':>9s} {'point err':>10s} {'force err':>9s} "
+        f"{'link ok':>7s} {'one point':>9s} {'set holds':>9s} {'detected':>8s} {'occluded':>8s}"
+    )
+    for r in table:
+        n = r["pushes"]
+        pe = r["point_error_median_m"]
+        fe = r["force_error_median"]
+        # fewer joints than unknowns: a set (a best fit named on a distal body is no answer)
+        few = r["joints"] < LOC_MIN_JOINTS
+        pe_s = f"{100 * pe:.1f} cm" if math.isfinite(pe) and not few else "set"
+        fe_s = f"{100 * fe:.0f} %" if math.isfinite(fe) and not few else "-"
+        hold = f"{r['set_holds']}/{n}" if r["joints"] < LOC_MIN_JOINTS else "-"
         print(
-            f"  {link:4d} {link:6d} {pe_s:>10s} {fe_s:>9s} {ok:4d}/{len(rows)} "
-            f"{one:6d}/{len(rows)} {100 * off:27.1f} cm"
+            f"  {r['body']:<12s} {r['joints']:6d} {r['condition']:>9s} {pe_s:>10s} {fe_s:>9s} "
+            f"{r['link_ok']:>3d}/{n:<3d} {r['one_point']:>5d}/{n:<3d} {hold:>9s} "
+            f"{r['detected']:>4d}/{n:<3d} {r['occluded']:>8d}"
         )
+    print(
+        f"  localization target (bodies with >= {LOC_MIN_JOINTS} joints upstream: median point "
+        f"error <= {100 * TARGET_POINT_M:g} cm, force error <= {100 * TARGET_FORCE:g} %; fewer: "
+        f"no single point, and a set of consistent points holding the true one within "
+        f"{100 * SET_HOLDS_M:g} cm on at least half the pushes): "
+        f"{'met' if s['localization_met'] else 'NOT met'}"
+    )
