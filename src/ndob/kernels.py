@@ -9,7 +9,8 @@ does not load numba; the first use of a step does):
   and by :class:`ndob.Estimator`;
 * the wrench solve of :func:`ndob.contact.solve.unchecked_solver`: :func:`contact_solve`;
 * the collision detector's per-sample rule of
-  :meth:`ndob.CollisionDetector.update_fast`: :func:`detector_update`.
+  :meth:`ndob.CollisionDetector.update_fast`: :func:`detector_update` (and over a whole
+  run, :func:`detector_scan`).
 
 Why compiled: each of these is a dozen operations on 7-vectors plus one 7x7 symmetric
 eigendecomposition. From Python every numpy call costs more in dispatch than its
@@ -79,6 +80,7 @@ _load_numba_numpy_support()
 __all__ = [
     "contact_solve",
     "contact_solve_floor",
+    "detector_scan",
     "detector_update",
     "momentum_scan",
     "momentum_step",
@@ -145,6 +147,9 @@ def __getattr__(name: str):
     if entry is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     disp, signature = entry
+    for dep in disp.py_func.__code__.co_names:  # the signed kernels it calls, bound first
+        if dep in _SIGNED and dep != name and dep not in globals():
+            __getattr__(dep)
     with _SIGNED_LOCK:
         if name not in globals():
             disp.compile(signature)
@@ -1064,6 +1069,41 @@ def detector_update(t, tau, dq, ddq, mode, par, cfg, rows, active, sc):  # pragm
         return 0
     _detector_transition(t, cfg, rows, active, sc)
     return 1 if sc[CONTACT] != 0.0 else 0
+
+
+_int1 = numba.types.Array(numba.types.int64, 1, "A")
+_i8 = numba.types.int64
+
+
+@_compile(numba.void(_in1, _in2, _in2, _in2, _i8, _in2, _in1, _out2, _bool1, _out1, _bool1, _int1,
+                     _out2, _out1))  # fmt: skip
+def detector_scan(
+    t, tau, dq, ddq, mode, par, cfg, rows, active, sc, contact, link, margin, onset
+):  # pragma: no cover - compiled
+    """:func:`detector_update` on every row of a run, in one call (the batch detection
+    without a rule at rest): the same kernel sample by sample, so a run scanned here equals
+    the streamed one, bit for bit.
+
+    ``t`` (N,), ``tau``, ``dq``, ``ddq`` (N, n) (``dq``/``ddq`` not read for ``mode`` 0 / < 2:
+    pass ``tau``); ``mode``, ``par``, ``cfg``, ``rows``, ``active``, ``sc`` as for
+    :func:`detector_update` (the state, updated in place, is the last row's at the end).
+    Per row k into ``contact`` (N,) bool, ``link`` (N,) int (0 without contact), ``margin``
+    (N, n) (|r| / thr_high) and ``onset`` (N,) (the current event's t_start, NaN without
+    contact)."""
+    n_rows, n = tau.shape
+    if t.shape[0] != n_rows or dq.shape[0] != n_rows or ddq.shape[0] != n_rows:
+        raise ValueError("detector_scan: t (N,), tau, dq and ddq (N, n) expected")
+    if contact.shape[0] != n_rows or link.shape[0] != n_rows or onset.shape[0] != n_rows:
+        raise ValueError("detector_scan: contact, link and onset (N,) expected")
+    if margin.shape[0] != n_rows or margin.shape[1] != n:
+        raise ValueError("detector_scan: margin (N, n) expected")
+    for k in range(n_rows):
+        hit = detector_update(t[k], tau[k], dq[k], ddq[k], mode, par, cfg, rows, active, sc)
+        contact[k] = hit != 0
+        link[k] = int(sc[LINK]) if hit != 0 else 0
+        onset[k] = sc[ONSET] if hit != 0 else math.nan
+        for i in range(n):
+            margin[k, i] = rows[R, i] / rows[HI, i]
 
 
 # the signed kernels are bound on first use (__getattr__), not at import

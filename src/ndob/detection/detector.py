@@ -363,7 +363,9 @@ def run_batch(
     link = np.zeros(n_rows, dtype=int)
     margin = np.empty((n_rows, det.n))
     spans: list[list] = []  # [onset, detect row, end row, link, at rest]
-    for k in range(n_rows):
+    if det._rest is None:  # no rule at rest: every row in one call of the same kernel
+        spans = _scan(det, t, tau, dq, ddq, contact, link, margin)
+    for k in range(n_rows if det._rest is not None else 0):
         st = det.update_fast(
             float(t[k]), tau[k], None if dq is None else dq[k], None if ddq is None else ddq[k]
         )
@@ -389,3 +391,25 @@ def run_batch(
             CollisionEvent(float(onset), float(t[k0]), t_end, lk, peak, pf, is_open, rest)
         )
     return DetectionResult(t, contact, link, margin, tuple(events), det.thresholds)
+
+
+def _scan(det, t, tau, dq, ddq, contact, link, margin) -> list[list]:
+    """The rows of :func:`run_batch` through :func:`ndob.kernels.detector_scan` (a detector
+    without a rule at rest): fills ``contact``, ``link``, ``margin``; returns the spans."""
+    k = det._k
+    if not det._needs_dq:
+        mode, dq, ddq = 0, tau, tau  # not read
+    elif ddq is None:
+        mode, ddq = 1, tau
+    else:
+        mode = 2
+    onset = np.empty(len(t))
+    k.detector_scan(t, tau, dq, ddq, mode, det._par, det._cfg, det._rows, det._active, det._sc,
+                    contact, link, margin, onset)  # fmt: skip
+    if len(t) and contact[-1]:
+        det._state = DetectorState(True, int(link[-1]), tuple(det._active.tolist()))
+    starts = np.flatnonzero(contact & ~np.r_[False, contact[:-1]])
+    ends = np.flatnonzero(~contact & np.r_[False, contact[:-1]])
+    ends = np.r_[ends, len(t)] if len(ends) < len(starts) else ends
+    return [[float(onset[a]), int(a), int(b), int(link[b - 1]), False]
+            for a, b in zip(starts, ends, strict=True)]  # fmt: skip

@@ -69,10 +69,6 @@ def sticking(speed: np.ndarray, v_s: float) -> np.ndarray:
     return 1.0 - np.tanh(np.abs(speed) / v_s)
 
 
-def _accel_gain(dt: float, tc: float) -> float:
-    return 1.0 - math.exp(-dt / tc)
-
-
 def joint_features(
     t: np.ndarray, n: int, dq: object, ddq: object, tc: float
 ) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -90,9 +86,12 @@ def joint_features(
         tc = check_number(tc, "accel_filter", 0.0, lo_open=True)
         raw = np.zeros_like(dq_a)
         raw[1:] = np.diff(dq_a, axis=0) / np.diff(t)[:, None]
-        filt = np.zeros_like(raw)
-        for k in range(1, len(t)):
-            g = _accel_gain(t[k] - t[k - 1], tc)
-            filt[k] = filt[k - 1] + g * (raw[k] - filt[k - 1])
+        # the detector's acceleration filter (ndob.kernels.detector_update), compiled: f_k =
+        # f_(k-1) + (1 - exp(-(t_k - t_(k-1)) / tc)) (raw_k - f_(k-1)), f_0 = raw_0 = 0, the
+        # first-order step of ndob.kernels.smooth_series
+        from .. import kernels
+
+        filt = np.empty(raw.shape)
+        kernels.smooth_series(np.ascontiguousarray(t, dtype=float), raw, float(tc), filt)
         acc = np.abs(filt)
     return speed, acc
