@@ -1,11 +1,17 @@
 """Calibration speed: ``ndob.calibrate`` on 60 s of a 1 kHz 7-DOF log (target < 30 s).
 
     python benchmarks/bench_calibrate.py [--duration 60] [--rate 1000] [--json]
+        [--baseline-src DIR [--repeat 1]]
 
 The log is simulated: the Panda URDF with masses, CoMs and inertias 10-30 % off, friction
 with offsets, rotor inertia, 0.1 N m torque noise, encoder quantization (2^20 counts/turn)
 and jittered timestamps; the torque comes from the inverse dynamics along an excitation
 trajectory. Prints the wall time of each stage and the total.
+
+With ``--baseline-src DIR`` (the ``src`` directory of another checkout, e.g. ``git worktree
+add /tmp/base main``), the same benchmark runs in child processes on this checkout and on
+that one, alternating ``--repeat`` times, and prints the two times and their ratio (the
+speed-up of this checkout): a comparison in the same run, on the same machine load.
 """
 
 from __future__ import annotations
@@ -13,7 +19,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -58,7 +68,16 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--rate", type=float, default=1000.0)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument(
+        "--baseline-src", metavar="DIR", help="the src directory of a checkout to compare with"
+    )
+    ap.add_argument(
+        "--repeat", type=int, default=1, help="runs per checkout with --baseline-src (1)"
+    )
     args = ap.parse_args()
+    if args.baseline_src:
+        compare(args)
+        return
     import ndob
 
     t0 = time.perf_counter()
@@ -83,6 +102,48 @@ def main() -> None:
     print(f"ndob.calibrate: {t_cal:.1f} s (target < 30 s); stages: {out['stages_s']} s")
     print(f"train residual RMS after: {out['residual_rms_after']} N m")
     print(f"gains: {out['gains']}")
+
+
+def compare(args: argparse.Namespace) -> None:
+    """This checkout against ``--baseline-src``, alternating, each run in a child process."""
+    here = str(Path(__file__).resolve().parents[1] / "src")
+    base = str(Path(args.baseline_src).resolve())
+    if not (Path(base) / "ndob" / "__init__.py").is_file():
+        raise SystemExit(f"--baseline-src {base}: expected a directory holding ndob/")
+    cmd = [sys.executable, __file__, "--json", "--duration", str(args.duration),
+           "--rate", str(args.rate)]  # fmt: skip
+    runs: dict[str, list[dict]] = {"this": [], "baseline": []}
+    loads = []
+    for r in range(args.repeat):
+        order = ("baseline", "this") if r % 2 == 0 else ("this", "baseline")
+        for which in order:
+            env = {**os.environ, "PYTHONPATH": here if which == "this" else base}
+            loads.append(os.getloadavg()[0])
+            out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+            if out.returncode != 0:
+                raise SystemExit(f"{which} run failed: {out.stderr[-2000:]}")
+            runs[which].append(json.loads(out.stdout.strip().splitlines()[-1]))
+    best = {k: min(x["calibrate_s"] for x in v) for k, v in runs.items()}
+    summary = {
+        "this_s": [x["calibrate_s"] for x in runs["this"]],
+        "baseline_s": [x["calibrate_s"] for x in runs["baseline"]],
+        "this_stages_s": runs["this"][-1]["stages_s"],
+        "baseline_stages_s": runs["baseline"][-1]["stages_s"],
+        "speedup": best["baseline"] / best["this"],
+        "load_average": loads,
+    }
+    if args.json:
+        print(json.dumps(summary))
+        return
+    rows = runs["this"][0]["rows"]
+    print(f"ndob.calibrate on {rows} rows, best of {args.repeat}, alternating, same run:")
+    for k, label in (("baseline", f"baseline ({base})"), ("this", f"this checkout ({here})")):
+        times = ", ".join(f"{x:.1f}" for x in summary[f"{k}_s"])
+        print(f"  {label}: {best[k]:.1f} s (runs {times}); stages {summary[f'{k}_stages_s']} s")
+    print(
+        f"  speed-up baseline / this: {summary['speedup']:.2f}x; load average "
+        f"{min(loads):.1f}-{max(loads):.1f} on {os.cpu_count()} cores (target < 30 s)"
+    )
 
 
 if __name__ == "__main__":

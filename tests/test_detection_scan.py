@@ -1,7 +1,8 @@
-"""The compiled batch paths of the detection module against plain per-sample references:
-the whole-run detector scan (``CollisionDetector.detect`` without a rule at rest) against
-the streamed ``update`` row by row, and the filtered acceleration of the learning
-features against its Python recursion, on random data and on the real UR10e logs."""
+"""The fast batch paths of the detection module against plain references: the whole-run
+detector scan (``CollisionDetector.detect`` without a rule at rest) against the streamed
+``update`` row by row, the filtered acceleration of the learning features against its
+Python recursion, and the envelope's quantile regression (solved as its dual) against the
+primal linear program, on random data and on the real UR10e logs."""
 
 from __future__ import annotations
 
@@ -140,3 +141,53 @@ def test_batch_scan_equals_streaming_on_real_ur10e_logs():
         batch = _check(CollisionDetector(th), t, tau, dq=dq)
         assert batch.n_events >= 1
         assert 0 < batch.contact.mean() < 1  # both states occur
+
+
+def _primal_quantile_regression(x, y, q):
+    """The envelope's quantile regression as its primal LP (2 m + p variables, m rows)."""
+    from scipy.optimize import linprog
+    from scipy.sparse import eye, hstack
+
+    m, p = x.shape
+    scale = np.maximum(x.mean(axis=0), 1e-12)
+    cost = np.concatenate(
+        [1e-9 * scale * float(np.mean(y) + 1e-12), np.full(m, q), np.full(m, 1 - q)]
+    )
+    a_eq = hstack([x, eye(m), -eye(m)], format="csc")
+    res = linprog(cost, A_eq=a_eq, b_eq=y, bounds=(0, None), method="highs")
+    assert res.success
+    return np.asarray(res.x[:p])
+
+
+def _envelope_cases():
+    rng = np.random.default_rng(5)
+    n_rows = 2000
+    t = np.cumsum(rng.uniform(0.8e-3, 1.2e-3, n_rows))
+    speed = np.abs(np.sin(np.outer(t, [2.0, 5.0, 0.5]))) + 0.01
+    acc = np.abs(np.cos(np.outer(t, [3.0, 1.0, 4.0])))
+    # the error grows with speed on joint 1, with acceleration on joint 2, not on joint 3
+    res = np.abs(rng.standard_normal((n_rows, 3))) * np.column_stack(
+        [0.2 + 0.5 * speed[:, 0], 0.2 + 0.3 * acc[:, 1], 0.3 + 0 * t]
+    )
+    yield "random", res, speed, acc, t
+    raw = np.loadtxt(DATA / "link4.csv", delimiter=",")
+    t = raw[:, 0]
+    speed, acc = joint_features(t, 6, raw[:, 7:13], None, 0.02)
+    tau = raw[:, 13:19] * GAINS
+    yield "ur10e link4", np.abs(tau - np.median(tau, axis=0)), speed, acc, t
+
+
+@pytest.mark.parametrize("max_fit", [600, 1500])
+def test_envelope_fit_equals_the_primal_linear_program(monkeypatch, max_fit):
+    from ndob.detection import learning
+
+    for name, res, speed, acc, t in _envelope_cases():
+        run = np.zeros(len(t), dtype=int)
+        args = (res, speed, acc, 0.999, max_fit, t, run, 0.005)
+        fast = learning.fit_envelope(*args)
+        with monkeypatch.context() as m:
+            m.setattr(learning, "_quantile_regression", _primal_quantile_regression)
+            ref = learning.fit_envelope(*args)
+        for got, want in zip(fast, ref, strict=True):
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15, err_msg=name)
+        assert np.any(fast[1] > 0) or np.any(fast[2] > 0), name  # some shape was fitted

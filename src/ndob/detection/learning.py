@@ -35,25 +35,24 @@ MIN_GAIN = 0.05
 
 
 def _quantile_regression(x: np.ndarray, y: np.ndarray, q: float) -> np.ndarray:
-    """Coefficients b >= 0 minimizing the pinball loss of y - x b at quantile q (an LP)."""
+    """Coefficients b >= 0 minimizing the pinball loss of y - x b at quantile q (an LP).
+
+    The primal, min c'b + q 1'u + (1 - q) 1'v over b, u, v >= 0 with x b + u - v = y, has
+    2 m + p variables and m equality rows; it is solved through its dual, max y'l over
+    l in [q - 1, q]^m with x'l <= c (p rows), whose constraint marginals are -b: the same
+    optimum from an LP of p rows instead of m. Where the
+    optimum is not unique (an intercept-only fit with q m an integer: any value between
+    two order statistics) the two forms may return different optimal b; fit_envelope
+    discards an intercept-only shape (it cannot lower the mean envelope)."""
     from scipy.optimize import linprog
 
-    m, p = x.shape
     scale = np.maximum(x.mean(axis=0), 1e-12)
-    # variables [b (p), u (m), v (m)], x b + u - v = y; a tiny cost on the slopes picks
-    # the flattest of equally good envelopes
-    cost = np.concatenate(
-        [1e-9 * scale * float(np.mean(y) + 1e-12), np.full(m, q), np.full(m, 1 - q)]
-    )
-    a_eq = np.hstack([x, np.eye(m), -np.eye(m)]) if m <= 600 else None
-    if a_eq is None:
-        from scipy.sparse import eye, hstack
-
-        a_eq = hstack([x, eye(m), -eye(m)], format="csc")
-    res = linprog(cost, A_eq=a_eq, b_eq=y, bounds=(0, None), method="highs")
+    # a tiny cost on the slopes picks the flattest of equally good envelopes
+    cost = 1e-9 * scale * float(np.mean(y) + 1e-12)
+    res = linprog(-y, A_ub=x.T, b_ub=cost, bounds=(q - 1.0, q), method="highs")
     if not res.success:  # pragma: no cover - a bounded feasible LP
-        return np.concatenate([[np.quantile(y, q)], np.zeros(p - 1)])
-    return np.asarray(res.x[:p])
+        return np.concatenate([[np.quantile(y, q)], np.zeros(x.shape[1] - 1)])
+    return np.maximum(-np.asarray(res.ineqlin.marginals, dtype=float), 0.0)
 
 
 def sustained(ratio: np.ndarray, t: np.ndarray, run: np.ndarray, min_duration: float) -> np.ndarray:
