@@ -29,6 +29,7 @@ import contextlib
 import dataclasses
 import json
 import math
+import multiprocessing
 import os
 import sys
 import time
@@ -648,17 +649,63 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
     n = (os.cpu_count() or 1) if workers is None else workers
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise InputError(f"workers: expected an integer >= 1, got {workers!r}")
-    cluster = distributed.LocalCluster(
-        n_workers=n,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=":0",  # a free port: never a clash with another cluster
-        silence_logs=40,  # logging.ERROR
-        env={"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"},
-    )
+    import dask
+
+    one_thread = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    # the worker processes are forked from one fork server that has imported the fleet
+    # task's modules and loaded its kernels (ndob._fleet_preload): one import for the
+    # cluster instead of one per worker, and a worker's exit skips the interpreter's
+    # teardown. The statistical profiler of the workers is off (nothing reads it here).
+    config: dict[str, Any] = {"distributed.worker.profile.enabled": False}
+    forkserver = "forkserver" in multiprocessing.get_all_start_methods()
+    if forkserver:
+        config["distributed.worker.multiprocessing-method"] = "forkserver"
+    with dask.config.set(config), _environ(one_thread if forkserver else {}):
+        if forkserver:
+            from distributed.utils import get_mp_context
+
+            # a no-op if this process's fork server already runs (then the workers
+            # import what they need themselves, through WarmWorker or their first log)
+            get_mp_context().set_forkserver_preload(_PRELOAD)
+        cluster = distributed.LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",  # a free port: never a clash with another cluster
+            silence_logs=40,  # logging.ERROR
+            env=one_thread,
+        )
     client = distributed.Client(cluster)
     client._ndob_owns_cluster = cluster  # closed with the client by fleet()
     return client
+
+
+#: the fork server's preloaded modules: distributed's own, then the fleet task's
+_PRELOAD = ["distributed", "numpy", "pandas", "pyarrow.parquet", "ndob._fleet_preload"]
+
+
+@contextlib.contextmanager
+def _environ(values: Mapping[str, str]):
+    """``os.environ`` with ``values`` set inside (for a process started there: BLAS reads
+    its thread count when first loaded), restored after."""
+    old = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _warm(client) -> None:
+    """Register :class:`ndob._fleet_worker.WarmWorker` on ``client``'s cluster: every
+    worker, now and later, pins BLAS and loads the task's modules and kernels once."""
+    from ._fleet_worker import WarmWorker
+
+    client.register_plugin(WarmWorker())
 
 
 def fleet(
@@ -733,6 +780,7 @@ def fleet(
         try:
             from distributed import as_completed
 
+            _warm(client)
             n_workers = len(client.scheduler_info().get("workers", {}))
             futures = client.map(run_log, [tasks[i] for i in todo], pure=False)
             index = {f.key: i for f, i in zip(futures, todo, strict=True)}
