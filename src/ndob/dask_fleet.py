@@ -613,6 +613,10 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
     """A Dask client: connected to ``scheduler`` (``tcp://host:port``), or to a new local
     cluster of ``workers`` processes (default: the cores) with one thread each.
 
+    The local cluster's workers are forked from a fork server that has imported the fleet
+    task's modules and loaded its kernels once (where the platform has one; else spawned),
+    with BLAS on one thread.
+
     Parameters
     ----------
     scheduler : str or None
