@@ -659,8 +659,17 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
     # the worker processes are forked from one fork server that has imported the fleet
     # task's modules and loaded its kernels (ndob._fleet_preload): one import for the
     # cluster instead of one per worker, and a worker's exit skips the interpreter's
-    # teardown. The statistical profiler of the workers is off (nothing reads it here).
-    config: dict[str, Any] = {"distributed.worker.profile.enabled": False}
+    # teardown. The statistical profiler of the workers is off (nothing reads it here), and
+    # the periodic checks of every process (the event loop's health, the system and memory
+    # monitors) run every second or two instead of every 20-500 ms: their CPU, which a
+    # long run on a busy machine pays for its whole wall time, drops several-fold.
+    config: dict[str, Any] = {
+        "distributed.worker.profile.enabled": False,
+        "distributed.admin.tick.interval": "1s",
+        "distributed.admin.system-monitor.interval": "2s",
+        "distributed.worker.memory.monitor-interval": "1s",
+        "distributed.deploy.cluster-repr-interval": "10s",
+    }
     forkserver = "forkserver" in multiprocessing.get_all_start_methods()
     if forkserver:
         config["distributed.worker.multiprocessing-method"] = "forkserver"
@@ -679,7 +688,7 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
             silence_logs=40,  # logging.ERROR
             env=one_thread,
         )
-    client = distributed.Client(cluster)
+        client = distributed.Client(cluster)
     client._ndob_owns_cluster = cluster  # closed with the client by fleet()
     return client
 
