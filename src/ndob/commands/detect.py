@@ -332,14 +332,14 @@ def _localized(table, found, res, log_frame, model, thresholds, keep, package_di
     import pandas as pd
 
     from ..contact.localize import event_columns, localize_events
+    from ..detection.tare import noise_at_rest
 
     t_log = log_frame["t"].to_numpy(dtype=float)
     rows = np.minimum(np.searchsorted(t_log, res.t), len(t_log) - 1)
     if not np.array_equal(t_log[rows], res.t):
         raise InputError("--localize: the replay's rows could not be matched to the log's")
     q = log_frame[[f"q{i + 1}" for i in range(model.n)]].to_numpy(dtype=float)[rows][keep]
-    sigma = thresholds.info.get("rest_sigma") if isinstance(thresholds.info, dict) else None
-    noise = np.array(sigma) if sigma else np.array(thresholds.high) / 6.0
+    noise = noise_at_rest(thresholds)
     located = localize_events(model, res.t[keep], q, res.tau_ext[keep], found.events, noise=noise,
                               package_dirs=package_dirs)  # fmt: skip
     extra = pd.DataFrame(located, columns=list(event_columns()))

@@ -67,6 +67,7 @@ from typing import Any
 
 import numpy as np
 
+from ..detection.tare import noise_at_rest
 from ..errors import InputError, SimulationError
 from .mujoco_panda import ValidationConfig, build_mujoco_model, build_observer_model
 
@@ -625,9 +626,7 @@ def _localization_trials(plant: _Plant, cfg: CollisionConfig, det, rng, progress
 
     surfaces = _loc_surfaces(cfg)
     model, th = plant.est_model, det.thresholds
-    # the noise `ndob detect --localize` takes: the noise at rest, else the entry thresholds / 6
-    sigma = th.info.get("rest_sigma") if isinstance(th.info, dict) else None
-    noise = np.array(sigma) if sigma else np.array(th.high) / 6.0
+    noise = noise_at_rest(th)  # the noise `ndob detect --localize` takes
     lo, hi = plant.obs_model.q_min + 0.1, plant.obs_model.q_max - 0.1
     out: list[dict] = []
     for name in cfg.loc_bodies:
