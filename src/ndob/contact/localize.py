@@ -61,6 +61,9 @@ BASELINE_GAP = 0.02
 #: peak's norm, within PLATEAU_SPAN s of it.
 PLATEAU = 0.9
 PLATEAU_SPAN = 0.1
+#: m, how far from a body's frames (its origin, those fixed to it, the next joint's) a
+#: force's point is searched when the body has no collision geometry.
+FREE_PAD = 0.1
 
 
 @dataclass(frozen=True)
@@ -482,8 +485,76 @@ def localize_contact(
                   "from the best fit (a force through a joint's axis leaves its torque in the "
                   "noise); the point given is the best fit")  # fmt: skip
     determined = single and reason is None
+    # the bodies without collision geometry compete on equal terms, with their best free
+    # point: a point on a surface counts only where it beats each of them by more than
+    # the noise
+    free = [_fit_free(model, q, tau, f, surfaces, w) for f in fits if _blind(f["body"], fits)]
+    if free and res_i > min(g["best"] for g in free) - margin:
+        return _unresolved(fit, res_i, free, ref, margin, tol)
     return ContactLocation(body.link, joint, point, local, force, res_i, determined,
                            consistent, fit["line"], reason)  # fmt: skip
+
+
+def _blind(body: LinkSurface, fits: list[dict]) -> bool:
+    """Whether ``body`` has no collision geometry to search and stands for itself: its
+    meshes are missing (or unreadable), or no body moved by the same joint has geometry (a
+    frame without a <collision> element, like a flange, is covered by its link's)."""
+    if len(body.points):
+        return False
+    if body.reason != NO_COLLISION:
+        return True
+    return not any(len(f["body"].points) for f in fits if f["body"].joint == body.joint)
+
+
+def _fit_free(model, q, tau, fit: dict, surfaces: dict[str, LinkSurface], w) -> dict:
+    """The best fit of a force at any point near a body without geometry: points within
+    ``FREE_PAD`` of the segments from its origin to the origins of the bodies fixed to it
+    and of the next joint's nearest body (where its surface would be), no push condition."""
+    body, origin = fit["body"], fit["origin"]
+    here = [s for s in surfaces.values() if s.joint == body.joint and s.link != body.link]
+    nxt = [s for s in surfaces.values() if s.joint == body.joint + 1]
+    ends = [np.asarray(model.frame_pose(q, s.link))[:3, 3] for s in here]
+    if nxt:
+        o1 = [np.asarray(model.frame_pose(q, s.link))[:3, 3] for s in nxt]
+        ends.append(min(o1, key=lambda e: float(np.linalg.norm(e - origin))))
+    seg = [origin[None]] + [origin + np.linspace(0, 1, 9)[:, None] * (e - origin) for e in ends]
+    g = np.linspace(-FREE_PAD, FREE_PAD, 5)
+    off = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    pts = (np.concatenate(seg)[:, None] + off[None]).reshape(-1, 3)
+    j6 = np.asarray(model.frame_jacobian(q, body.link, "world")) * w
+    f, res = _fit_points(j6, origin, pts, tau)
+    i = int(np.argmin(res))
+    return {**fit, "free": pts, "f": f, "res": res, "i": i, "best": float(res[i])}
+
+
+def _unresolved(fit, res_i, free, ref, margin, tol) -> ContactLocation:
+    """No point: the best point on a surface does not beat a body without geometry by more
+    than the noise. The body given is the detector's (``ref``) where it fits within the
+    noise (``tol``) of the best, else the best; ``consistent`` the free points of every
+    body without geometry that fit within ``tol`` of the best."""
+    low = min(res_i, min(g["best"] for g in free))
+    near = sorted((g for g in free if g["best"] <= low + tol), key=lambda g: g["best"])
+    pick = next((g for g in near if g["body"].joint == ref), None)
+    if pick is None and not (fit["body"].joint == ref and res_i <= low + tol):
+        pick = near[0] if near else min(free, key=lambda g: g["best"])
+    nan3 = np.full(3, np.nan)
+    rival = pick if pick is not None else min(free, key=lambda g: g["best"])
+    line = (pick or fit)["line"]
+    line_why = ("the link and the force's line of action only" if line is not None
+                else "fewer than 6 joints upstream: no line of action either")  # fmt: skip
+    names = ", ".join(g["body"].link for g in near) or rival["body"].link
+    why = (f"{rival['body'].link}: {rival['body'].reason}; the best point on a surface "
+           f"({fit['body'].link!r}, residual {res_i:.3g} N m) does not fit better than a force "
+           f"near {rival['body'].link!r} ({rival['best']:.3g} N m) by more than the noise "
+           f"({margin:.3g} N m); consistent bodies without geometry: {names}: no point, "
+           f"{line_why}")  # fmt: skip
+    sel = [g["free"][g["res"] <= low + tol] for g in near]
+    if pick is None:  # the surface's body is the detector's: keep it, without a point
+        sel.append(fit["pts"][np.isfinite(fit["score"]) & (fit["score"] <= low + tol)])
+    sel = np.concatenate(sel) if sel else np.zeros((0, 3))
+    body, res = (fit["body"], res_i) if pick is None else (pick["body"], pick["best"])
+    return ContactLocation(body.link, body.joint, nan3, nan3, nan3, res, False, sel, line,
+                           why)  # fmt: skip
 
 
 def _ray_contact(model, q, tau, fits: list[dict], w: np.ndarray) -> dict | None:
