@@ -223,3 +223,35 @@ def test_package_dir_finds_package_meshes(panda, tmp_path):
     np.testing.assert_allclose(found.mesh.bounds, own.mesh.bounds, atol=1e-9)
     shutil.move(share / "fake_description", tmp_path / "fake_description")  # above the URDF
     assert link_surfaces(model, 51)["panda_link5"].reason is None  # 51: not the cached 50
+
+
+def test_no_confident_point_on_the_only_body_with_geometry(panda, tmp_path):
+    """Meshes of links 1-7 missing, the hand's present (as on a URDF whose package is not
+    installed but whose tool is): a push on link 4, 5 or 6 must not come out as a point on
+    the hand, which only wins because the links without geometry cannot be searched."""
+    text = open(panda.urdf_path, encoding="utf-8").read()
+    text = re.sub(r'filename="[^"]*collision/(link\d)\.stl"', r'filename="package://nowhere/\1.stl"',
+                  text)  # fmt: skip
+    urdf = tmp_path / "panda_hand_only.urdf"
+    urdf.write_text(text, encoding="utf-8")
+    model = from_urdf(urdf, ee_frame="panda_link8", **panda.load_options)
+    surf = link_surfaces(model)
+    assert len(surf["panda_hand"].points) and not len(surf["panda_link5"].points)
+    truth = link_surfaces(panda)
+    rng = np.random.default_rng(7)
+    wrong, named, total, reasons = 0, 0, 0, []
+    for _ in range(4):
+        q = np.array([0.3, -0.5, 0.4, -2.1, 0.2, 1.7, 0.6]) + 0.25 * rng.standard_normal(7)
+        q = np.clip(q, panda.q_min + 0.05, panda.q_max - 0.05)
+        for link in ("panda_link4", "panda_link5", "panda_link6"):
+            p, f, tau = _point_force(panda, q, link, truth[link], rng)
+            tau = 3.0 * tau + 0.3 * rng.standard_normal(7)
+            joint = truth[link].joint
+            loc = ndob.localize_contact(model, q, tau, joint=joint, noise=0.3)
+            total += 1
+            wrong += bool(loc.determined or np.isfinite(loc.point).any())
+            named += loc.link == link
+            reasons.append(loc.reason or "")
+    assert wrong == 0, (wrong, total)
+    assert all("not found" in r for r in reasons), reasons
+    assert named >= 0.75 * total, (named, total)
