@@ -18,6 +18,14 @@ of consistent points (residual within the noise of the best) and no single point
 the force's line of action is determined from the wrench at the link's origin; without
 collision geometry (a URDF whose meshes are missing) only the link and that line are given,
 with the reason.
+
+Bodies without geometry compete on equal terms: such a body (its meshes missing, or no body
+of its joint with a <collision>) gets its best free fit, the least-squares force at points
+within ``FREE_PAD`` of its frames (no surface, no push condition). A point on a surface is
+given only where its residual beats every such body by more than ||noise||; otherwise no
+point: the detector's body where it fits within 3 x ||noise|| of the best (else the best),
+the reason, the consistent free points and the line of action where it is fixed. Without
+this the only body with geometry (e.g. a tool's small box) would win every contact.
 """
 
 from __future__ import annotations
