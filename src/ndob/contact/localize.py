@@ -552,7 +552,7 @@ def _unresolved(fit, res_i, free, ref, margin, tol) -> ContactLocation:
                 else "fewer than 6 joints upstream: no line of action either")  # fmt: skip
     names = ", ".join(g["body"].link for g in near) or rival["body"].link
     why = (f"{rival['body'].link}: {rival['body'].reason}; the best point on a surface "
-           f"({fit['body'].link!r}, residual {res_i:.3g} N m) does not fit better than a force "
+           f"({fit['body'].link!r}, residual {res_i:.3g} N m) does not beat a force "
            f"near {rival['body'].link!r} ({rival['best']:.3g} N m) by more than the noise "
            f"({margin:.3g} N m); consistent bodies without geometry: {names}: no point, "
            f"{line_why}")  # fmt: skip
