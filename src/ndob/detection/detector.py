@@ -118,6 +118,10 @@ class CollisionDetector:
             self._rcfg[rest.SETTLE_FILTER] = th.rest_settle_filter
             self._rcfg[rest.RELEASE] = th.rest_release
             self._rcfg[rest.NOISE_MARGIN] = th.rest_noise_margin
+            self._rcfg[rest.RELEASE_LIMIT] = RELEASE_SPEED * th.rest_velocity
+            self._rcfg[rest.CREEP_LIMIT] = CREEP_SPEED * th.rest_velocity
+            self._rcfg[rest.CONFIRM] = self._confirm
+            self._rcfg[rest.CONFIRM_CREEP] = self._confirm_creep
             self._zeros = np.zeros(self.n)
         self.reset()
 
@@ -270,39 +274,14 @@ class CollisionDetector:
         return self._state
 
     def _update_rest(self, t, tau, dq, ddq, mode) -> int:
-        rest, k, rs = self._rest, self._k, self._rs
-        now = rest.rest_before(t, tau, dq, self._rpar, self._rcfg, self._baseline, rs,
-                               self._ns, self._sc[k.CONTACT])  # fmt: skip
-        if now != rs[rest.APPLIED]:
-            if not now and self._sc[k.CONTACT]:  # a push at rest ends as the arm moves
-                self._active[:] = False  # (a release springing it back, or a motion)
-                self._sc[[k.CONTACT, k.LINK, k.ISO, k.DECIDED, k.PENDING]] = 0.0
-                rs[rest.RELEASED] = t
-            rest.switch_rule(self._rows, self._sc, bool(now))
-            rs[rest.APPLIED] = float(now)
-        if not now:
-            th = self.thresholds
-            if t - rs[rest.RELEASED] < th.rest_settle and not self._sc[k.CONTACT]:
-                # a release's own transient (the joints spring back at up to a few times the
-                # still band's speed) is not a new contact; a commanded motion is tested
-                if float(np.max(np.abs(dq))) < RELEASE_SPEED * th.rest_velocity:
-                    self._sc[k.LAST_T] = t
-                    return 0
-            if rs[rest.HAS_B] != 0.0:  # still, settling: the joints stick, whatever they creep
-                dq = ddq = self._zeros
-            return self._update(t, tau, dq, ddq, mode, self._par, self._cfg, self._rows,
-                                self._active, self._sc)  # fmt: skip
-        self._par_rest[k.OFFSET] = self._baseline
-        self._par_rest[k.HIGH] = self._ns[rest.HIGH]  # the thresholds in force at rest
-        self._par_rest[k.LOW] = self._ns[rest.LOW]
-        creeps = float(np.max(np.abs(dq))) >= CREEP_SPEED * self.thresholds.rest_velocity
-        self._cfg_rest[k.MIN_DURATION] = self._confirm_creep if creeps else self._confirm
-        hit = self._update(t, tau, tau, tau, 0, self._par_rest, self._cfg_rest, self._rows,
-                           self._active, self._sc)  # fmt: skip
-        if hit and rest.rest_after(t, tau, self._rcfg, self._baseline, rs, self._ns,
-                                   self._active, self._sc, self._rows):  # fmt: skip
-            hit = 0
-        return hit
+        return self._rest.rest_step(t, tau, dq, ddq, mode, *self._rest_args())
+
+    def _rest_args(self) -> tuple:
+        """The state and constants of :func:`ndob.detection.rest.rest_step`, after the
+        sample's inputs and mode."""
+        return (self._par, self._cfg, self._par_rest, self._cfg_rest, self._rows, self._active,
+                self._sc, self._rpar, self._rcfg, self._baseline, self._rs, self._ns,
+                self._zeros)  # fmt: skip
 
     @property
     def onset(self) -> float:
@@ -379,21 +358,8 @@ def run_batch(
     link = np.zeros(n_rows, dtype=int)
     margin = np.empty((n_rows, det.n))
     spans: list[list] = []  # [onset, detect row, end row, link, at rest]
-    if det._rest is None:  # no rule at rest: every row in one call of the same kernel
-        spans = _scan(det, t, tau, dq, ddq, contact, link, margin)
-    for k in range(n_rows if det._rest is not None else 0):
-        st = det.update_fast(
-            float(t[k]), tau[k], None if dq is None else dq[k], None if ddq is None else ddq[k]
-        )
-        contact[k] = st.contact
-        link[k] = st.link
-        margin[k] = det.margin
-        if st.contact and (k == 0 or not contact[k - 1]):
-            spans.append([det.onset, k, n_rows, 0, det.at_rest])
-        if st.contact:
-            spans[-1][3] = st.link
-        elif k > 0 and contact[k - 1]:
-            spans[-1][2] = k
+    # every row in one call of the compiled per-sample step (that of update_fast)
+    spans = _scan(det, t, tau, dq, ddq, contact, link, margin)
     events = []
     for onset, k0, k1, lk, rest in spans:
         i0 = int(np.searchsorted(t, onset))
@@ -411,7 +377,8 @@ def run_batch(
 
 def _scan(det, t, tau, dq, ddq, contact, link, margin) -> list[list]:
     """The rows of :func:`run_batch` through :func:`ndob.kernels.detector_scan` (a detector
-    without a rule at rest): fills ``contact``, ``link``, ``margin``; returns the spans."""
+    without a rule at rest) or :func:`ndob.detection.rest.rest_scan` (with one): fills
+    ``contact``, ``link``, ``margin``; returns the spans."""
     k = det._k
     if not det._needs_dq:
         mode, dq, ddq = 0, tau, tau  # not read
@@ -420,12 +387,17 @@ def _scan(det, t, tau, dq, ddq, contact, link, margin) -> list[list]:
     else:
         mode = 2
     onset = np.empty(len(t))
-    k.detector_scan(t, tau, dq, ddq, mode, det._par, det._cfg, det._rows, det._active, det._sc,
-                    contact, link, margin, onset)  # fmt: skip
+    applied = np.zeros(len(t), dtype=bool)
+    if det._rest is None:
+        k.detector_scan(t, tau, dq, ddq, mode, det._par, det._cfg, det._rows, det._active,
+                        det._sc, contact, link, margin, onset)  # fmt: skip
+    else:
+        det._rest.rest_scan(t, tau, dq, ddq, mode, *det._rest_args(), contact, link, margin,
+                            onset, applied)  # fmt: skip
     if len(t) and contact[-1]:
         det._state = DetectorState(True, int(link[-1]), tuple(det._active.tolist()))
     starts = np.flatnonzero(contact & ~np.r_[False, contact[:-1]])
     ends = np.flatnonzero(~contact & np.r_[False, contact[:-1]])
     ends = np.r_[ends, len(t)] if len(ends) < len(starts) else ends
-    return [[float(onset[a]), int(a), int(b), int(link[b - 1]), False]
+    return [[float(onset[a]), int(a), int(b), int(link[b - 1]), bool(applied[a])]
             for a, b in zip(starts, ends, strict=True)]  # fmt: skip

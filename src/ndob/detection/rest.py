@@ -40,7 +40,25 @@ import math
 import numba
 import numpy as np
 
-from ..kernels import ACC, CONTACT, DECIDED, HAS_LAST_DQ, ISO, LINK, PENDING, SINCE
+from ..kernels import (
+    ACC,
+    CONTACT,
+    DECIDED,
+    HAS_LAST_DQ,
+    HI,
+    ISO,
+    LAST_T,
+    LINK,
+    MIN_DURATION,
+    OFFSET,
+    ONSET,
+    PENDING,
+    SINCE,
+    R,
+    detector_update,
+)  # fmt: skip
+from ..kernels import HIGH as K_HIGH
+from ..kernels import LOW as K_LOW
 
 __all__ = [
     "N_NOISE_ROWS",
@@ -49,11 +67,17 @@ __all__ = [
     "rest_after",
     "rest_before",
     "rest_reset",
+    "rest_scan",
+    "rest_step",
 ]
 
-#: entries of the rule's configuration ``rcfg``
+#: entries of the rule's configuration ``rcfg``: rest velocity (rad/s), settle, drift time,
+#: follow, settle filter (s), release ratio, noise margin, then the detector's constants of
+#: :func:`rest_step`: the speed under which a release's transient is not tested (rad/s), the
+#: creep speed (rad/s), the confirmation at rest, still and creeping (s)
 VELOCITY, SETTLE, DRIFT_TIME, FOLLOW, SETTLE_FILTER, RELEASE, NOISE_MARGIN = range(7)
-N_REST_CFG = 7
+RELEASE_LIMIT, CREEP_LIMIT, CONFIRM, CONFIRM_CREEP = range(7, 11)
+N_REST_CFG = 11
 #: entries of its state ``rs``: armed, a baseline is held, the time the residual was last
 #: not flat (settling), the peak normalized deviation of the current event, last t, the
 #: rule applied at the last sample, the time of the last release (-inf: none)
@@ -85,6 +109,8 @@ _in2 = numba.types.Array(_f8, 2, "A", readonly=True)
 _out1 = numba.types.Array(_f8, 1, "A")
 _out2 = numba.types.Array(_f8, 2, "A")
 _bool1 = numba.types.Array(numba.types.boolean, 1, "A")
+_int1 = numba.types.Array(numba.types.int64, 1, "A")
+_i8 = numba.types.int64
 
 
 def rest_reset(rs: np.ndarray, ns: np.ndarray, rpar: np.ndarray, rcfg: np.ndarray) -> None:
@@ -211,11 +237,142 @@ def rest_after(t, tau, rcfg, b, rs, ns, active, sc, rows):  # pragma: no cover -
     return 1
 
 
-def switch_rule(rows: np.ndarray, sc: np.ndarray, to_rest: bool) -> None:
+@_jit(numba.void(_out2, _out1, numba.types.boolean))
+def _switch_rule(rows, sc, to_rest):  # pragma: no cover - compiled
     """Between the rule in motion and the rule at rest: runs above a threshold restart
     (they were measured against another reference), and the acceleration filter restarts
     when returning to motion."""
-    rows[SINCE] = np.nan
+    for i in range(rows.shape[1]):
+        rows[SINCE, i] = math.nan
+        if not to_rest:
+            rows[ACC, i] = 0.0
     if not to_rest:
-        rows[ACC] = 0.0
         sc[HAS_LAST_DQ] = 0.0
+
+
+@_jit(_i8(_f8, _in1, _in1, _in1, _i8, _in2, _in1, _out2, _out1, _out2, _bool1, _out1, _in2,
+          _in1, _out1, _out1, _out2, _in1))  # fmt: skip
+def rest_step(
+    t,
+    tau,
+    dq,
+    ddq,
+    mode,
+    par,
+    cfg,
+    par_rest,
+    cfg_rest,
+    rows,
+    active,
+    sc,
+    rpar,
+    rcfg,
+    b,
+    rs,
+    ns,
+    zeros,
+):  # pragma: no cover - compiled
+    """One sample of the detector with a rule at rest (:meth:`ndob.CollisionDetector.update_fast`
+    and, row by row, :func:`rest_scan`); 1 with contact, else 0.
+
+    :func:`rest_before`, then the per-joint rule :func:`ndob.kernels.detector_update`: in
+    motion (or settling, the joints taken as sticking: ``zeros`` for dq) with ``par``,
+    ``cfg``; at rest with ``par_rest``, ``cfg_rest`` (the baseline as offset, the thresholds
+    in force, the confirmation of ``rcfg``, written here), then :func:`rest_after`. For
+    ``rcfg[SETTLE]`` s after a release, while every |dq_i| < ``rcfg[RELEASE_LIMIT]``, nothing
+    is tested. Arguments as for those kernels; ``zeros`` (n,) zeros. Updated in place.
+    """
+    n = tau.shape[0]
+    now = rest_before(t, tau, dq, rpar, rcfg, b, rs, ns, sc[CONTACT])
+    if now != rs[APPLIED]:
+        if now == 0 and sc[CONTACT] != 0.0:  # a push at rest ends as the arm moves
+            for i in range(n):  # (a release springing it back, or a motion)
+                active[i] = False
+            sc[CONTACT] = 0.0
+            sc[LINK] = 0.0
+            sc[ISO] = 0.0
+            sc[DECIDED] = 0.0
+            sc[PENDING] = 0.0
+            rs[RELEASED] = t
+        _switch_rule(rows, sc, now != 0)
+        rs[APPLIED] = float(now)
+    if now == 0:
+        if t - rs[RELEASED] < rcfg[SETTLE] and sc[CONTACT] == 0.0:
+            # a release's own transient (the joints spring back at up to a few times the
+            # still band's speed) is not a new contact; a commanded motion is tested
+            slow = True
+            for i in range(n):
+                if not abs(dq[i]) < rcfg[RELEASE_LIMIT]:
+                    slow = False
+            if slow:
+                sc[LAST_T] = t
+                return 0
+        if rs[HAS_B] != 0.0:  # still, settling: the joints stick, whatever they creep
+            return detector_update(t, tau, zeros, zeros, mode, par, cfg, rows, active, sc)
+        return detector_update(t, tau, dq, ddq, mode, par, cfg, rows, active, sc)
+    creeps = False
+    for i in range(n):
+        par_rest[OFFSET, i] = b[i]
+        par_rest[K_HIGH, i] = ns[HIGH, i]  # the thresholds in force at rest
+        par_rest[K_LOW, i] = ns[LOW, i]
+        if abs(dq[i]) >= rcfg[CREEP_LIMIT]:
+            creeps = True
+    cfg_rest[MIN_DURATION] = rcfg[CONFIRM_CREEP] if creeps else rcfg[CONFIRM]
+    hit = detector_update(t, tau, tau, tau, 0, par_rest, cfg_rest, rows, active, sc)
+    if hit != 0 and rest_after(t, tau, rcfg, b, rs, ns, active, sc, rows) != 0:
+        hit = 0
+    return hit
+
+
+@_jit(numba.void(_in1, _in2, _in2, _in2, _i8, _in2, _in1, _out2, _out1, _out2, _bool1, _out1,
+                 _in2, _in1, _out1, _out1, _out2, _in1, _bool1, _int1, _out2, _out1, _bool1))  # fmt: skip
+def rest_scan(
+    t,
+    tau,
+    dq,
+    ddq,
+    mode,
+    par,
+    cfg,
+    par_rest,
+    cfg_rest,
+    rows,
+    active,
+    sc,
+    rpar,
+    rcfg,
+    b,
+    rs,
+    ns,
+    zeros,
+    contact,
+    link,
+    margin,
+    onset,
+    applied,
+):  # pragma: no cover - compiled
+    """:func:`rest_step` on every row of a run, in one call (the batch detection with a rule
+    at rest, as :func:`ndob.kernels.detector_scan` without): the same step sample by sample,
+    so a run scanned here equals the streamed one, bit for bit.
+
+    ``t`` (N,), ``tau``, ``dq``, ``ddq`` (N, n) (``ddq`` not read for ``mode`` < 2: pass
+    ``tau``); the rest as for :func:`rest_step` (the state is the last row's at the end).
+    Per row k into ``contact`` (N,) bool, ``link`` (N,) int, ``margin`` (N, n) (|r| /
+    thr_high), ``onset`` (N,) (the event's t_start, NaN without contact) and ``applied``
+    (N,) bool (the rule at rest applied)."""
+    n_rows, n = tau.shape
+    if t.shape[0] != n_rows or dq.shape[0] != n_rows or ddq.shape[0] != n_rows:
+        raise ValueError("rest_scan: t (N,), tau, dq and ddq (N, n) expected")
+    if contact.shape[0] != n_rows or link.shape[0] != n_rows or onset.shape[0] != n_rows:
+        raise ValueError("rest_scan: contact, link and onset (N,) expected")
+    if applied.shape[0] != n_rows or margin.shape[0] != n_rows or margin.shape[1] != n:
+        raise ValueError("rest_scan: applied (N,) and margin (N, n) expected")
+    for k in range(n_rows):
+        hit = rest_step(t[k], tau[k], dq[k], ddq[k], mode, par, cfg, par_rest, cfg_rest, rows,
+                        active, sc, rpar, rcfg, b, rs, ns, zeros)  # fmt: skip
+        contact[k] = hit != 0
+        link[k] = int(sc[LINK]) if hit != 0 else 0
+        onset[k] = sc[ONSET] if hit != 0 else math.nan
+        applied[k] = rs[APPLIED] != 0.0
+        for i in range(n):
+            margin[k, i] = rows[R, i] / rows[HI, i]
