@@ -239,7 +239,7 @@ def _rest_run(seed, n_rows=6000, n=3):
     tau = 0.05 * rng.standard_normal((n_rows, n))
     k = 0
     while k < n_rows:
-        move = int(rng.integers(300, 900))
+        move = min(int(rng.integers(300, 900)), n_rows - k)
         dq[k : k + move] = np.sin(np.linspace(0, np.pi, move))[:, None] * rng.uniform(-1, 1, n)
         k += move
         tau[k:] += rng.uniform(-1, 1, n)  # a new friction level after the motion
@@ -249,7 +249,8 @@ def _rest_run(seed, n_rows=6000, n=3):
         k1 = k0 + int(rng.integers(20, 400))
         tau[k0:k1, rng.integers(0, n)] += rng.uniform(1.0, 4.0)
         tau[k1 : k1 + 200] += 0.3 * rng.standard_normal(n)  # friction keeps some
-        dq[k0 : k0 + 30] += 0.01 * rng.standard_normal((30, n))  # the arm creeps
+        creep = np.sin(np.linspace(0.0, 20.0, 150))[:, None] * rng.uniform(0.01, 0.03, n)
+        dq[k0 : k0 + 150] += creep  # the arm creeps as the push rises (under rest_velocity)
         k = k1 + int(rng.integers(200, 800))
     tau += 2.0 * np.abs(dq) * rng.standard_normal((n_rows, n))
     return t, tau, dq
