@@ -10,7 +10,8 @@ does not load numba; the first use of a step does):
 * the wrench solve of :func:`ndob.contact.solve.unchecked_solver`: :func:`contact_solve_noise`;
 * the collision detector's per-sample rule of
   :meth:`ndob.CollisionDetector.update_fast`: :func:`detector_update` (and over a whole
-  run, :func:`detector_scan`).
+  run, :func:`detector_scan`; with a rule at rest, ``ndob.detection.rest.rest_step`` and
+  ``rest_scan`` around it).
 
 Why compiled: each of these is a dozen operations on 7-vectors plus one 7x7 symmetric
 eigendecomposition. From Python every numpy call costs more in dispatch than its

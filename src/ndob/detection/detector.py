@@ -351,15 +351,15 @@ def run_batch(
     ddq: np.ndarray | None,
     f_norm: np.ndarray | None,
 ) -> DetectionResult:
-    """Reset ``det`` and feed it every row (the streaming path itself, so batch == streaming)."""
+    """Reset ``det`` and run it over every row in one compiled call of the per-sample step
+    :meth:`CollisionDetector.update_fast` runs (:func:`ndob.kernels.detector_scan`, or with
+    a rule at rest :func:`ndob.detection.rest.rest_scan`), so batch == streaming."""
     det.reset()
     n_rows = len(t)
     contact = np.zeros(n_rows, dtype=bool)
     link = np.zeros(n_rows, dtype=int)
     margin = np.empty((n_rows, det.n))
-    spans: list[list] = []  # [onset, detect row, end row, link, at rest]
-    # every row in one call of the compiled per-sample step (that of update_fast)
-    spans = _scan(det, t, tau, dq, ddq, contact, link, margin)
+    spans = _scan(det, t, tau, dq, ddq, contact, link, margin)  # [onset, k0, k1, link, at rest]
     events = []
     for onset, k0, k1, lk, rest in spans:
         i0 = int(np.searchsorted(t, onset))

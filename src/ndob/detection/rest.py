@@ -30,7 +30,10 @@ motion, and :func:`rest_after` ends an event at rest once the push is released. 
   ratio. It starts from the given sigma (rest_high / noise_margin), so the thresholds never
   fall under those learned and rise to the noise of the run itself.
 
-Imported by the detector only when its thresholds have a rule at rest (numba loads here).
+The detector's whole per-sample step with the rule at rest is :func:`rest_step` (the one
+:meth:`ndob.CollisionDetector.update_fast` calls), and over a whole run :func:`rest_scan`
+(that step row by row, in one call: the batch detection). Imported by the detector only
+when its thresholds have a rule at rest (numba loads here).
 """
 
 from __future__ import annotations
