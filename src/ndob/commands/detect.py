@@ -220,26 +220,19 @@ def _calibration(spec: str) -> tuple[Any, dict | None]:
 
 
 def _replay(
-    log: str, model, args: argparse.Namespace, notes: list[str] | None = None, thresholds=None
+    log: str, model, args: argparse.Namespace, notes: list[str] | None = None
 ) -> tuple[list, Any]:
     """The observer over one log, read with the log options (--columns, --torque, ...):
     the replay of `ndob replay` with these options (:func:`ndob.pipeline.run_replay`),
     which restarts the observer after every gap (a log start); (one run per segment between
     gaps, :meth:`ndob.ObserverRun.segments`, those of fewer than 3 rows left out; the log's
-    frame as read). With ``thresholds`` the force is damped with their noise at rest
-    (:func:`ndob.detection.tare.noise_at_rest`), as `ndob replay --model CAL.json` does."""
+    frame as read)."""
     from .._gaps import gap_text
     from ..pipeline import ContactOptions, LogOptions, MemorySink, RunOptions, run_replay
 
     spec, _, _, _ = replay_options(args)
     frame = load_log(argparse.Namespace(**{**vars(args), "log": log}), model, n=model.n).frame
-    if thresholds is None:
-        contact = ContactOptions(contact=hasattr(model, "jacobian"))
-    else:
-        from ..detection.tare import noise_at_rest
-
-        contact = ContactOptions(contact=hasattr(model, "jacobian"),
-                                 noise=noise_at_rest(thresholds))  # fmt: skip
+    contact = ContactOptions(contact=hasattr(model, "jacobian"))
     # the log is read, mapped and cleaned already: replayed as it is
     as_read = LogOptions(keep_repeated=True)
     with warnings.catch_warnings():
@@ -372,7 +365,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.settle >= 0.0:
         raise InputError(f"--settle: expected a number of seconds >= 0, got {args.settle}")
     log_notes: list[str] = []
-    runs, log_frame = _replay(args.log, model, args, log_notes, thresholds)
+    runs, log_frame = _replay(args.log, model, args, log_notes)
     notes += log_notes
     t_all = np.concatenate([r.t for r in runs])
     if args.min_duration is not None:
