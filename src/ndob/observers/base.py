@@ -501,7 +501,7 @@ class DisturbanceObserver(ABC):
             The NDOBs' batch arithmetic: numba's compiled scan (True) or numpy (False), the
             same numbers to 1e-12 (numpy costs more per row, numba ~0.45 s of CPU to load
             in a fresh process). Default: numpy for a new run of at most
-            ``NUMPY_BATCH_ROWS`` (125,000) rows, else compiled; a resumed run keeps the
+            ``NUMPY_BATCH_ROWS`` (50,000) rows, else compiled; a resumed run keeps the
             arithmetic of the run it continues. Other observers ignore it.
 
         Returns
@@ -1004,13 +1004,16 @@ class MomentumStep(_RowState):
         self._bind(state)
 
 
-#: rows up to which a (new, not resumed) run of an NDOB evaluates its batch form in numpy
-#: instead of numba's compiled scan: numpy costs about 3.5 us more per row (the stacked
-#: eigendecomposition), numba's import and first cache load about 0.45 s of CPU per process
-#: (docs/results.md), so they break even at about 125,000 rows. Both give the same numbers
-#: to 1e-12; the choice depends on the log only, so that a log gives the same numbers in
-#: every process.
-NUMPY_BATCH_ROWS = 125_000
+#: rows up to which a (new, not resumed) run of an NDOB (and the replay's force solve,
+#: ``contact_forces(compiled=)``) evaluates its batch form in numpy instead of numba's
+#: compiled code: numba's import and first cache load cost about 0.45 s of CPU per process,
+#: numpy about 8.5 us more per row with the force (the stacked eigendecompositions), so a
+#: process that loads numba anyway (a fleet worker: the detector) pays 1.6x the CPU per
+#: 60,000-row log in numpy, while `ndob replay` of that log gains 1.1x (docs/results.md).
+#: 50,000 rows (50 s at 1 kHz) keeps short logs free of numba and long ones compiled. Both
+#: give the same numbers to 1e-12; the choice depends on the log only, so that a log gives
+#: the same numbers in every process.
+NUMPY_BATCH_ROWS = 50_000
 
 
 def _compiled_ndob_rows(m, h, tau, v, dt, isy, x0, xs) -> int:
