@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from .._checks import series, vector
+from .._gaps import true_runs
 from ..errors import InputError, NonFiniteError
 from .events import CollisionEvent, DetectionResult
 from .inputs import check_rows, check_time, column_count
@@ -396,8 +397,5 @@ def _scan(det, t, tau, dq, ddq, contact, link, margin) -> list[list]:
                             onset, applied)  # fmt: skip
     if len(t) and contact[-1]:
         det._state = DetectorState(True, int(link[-1]), tuple(det._active.tolist()))
-    starts = np.flatnonzero(contact & ~np.r_[False, contact[:-1]])
-    ends = np.flatnonzero(~contact & np.r_[False, contact[:-1]])
-    ends = np.r_[ends, len(t)] if len(ends) < len(starts) else ends
-    return [[float(onset[a]), int(a), int(b), int(link[b - 1]), bool(applied[a])]
-            for a, b in zip(starts, ends, strict=True)]  # fmt: skip
+    return [[float(onset[r.start]), r.start, r.stop, int(link[r.stop - 1]), bool(applied[r.start])]
+            for r in true_runs(contact)]  # fmt: skip
