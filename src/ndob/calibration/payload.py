@@ -252,14 +252,7 @@ def identify_payload(
         d = np.sqrt(np.maximum(np.diag(cov), 0.0))
         std = np.r_[0.0 if lo else d[0], np.full(3, np.linalg.norm(d[1 - lo :]) / m)]
         std_how = "from the residual (too few samples for blocks)"
-    reasons = []
-    if cond > COND_MAX:
-        reasons.append(f"condition number {cond:.3g} above {COND_MAX:g}")
-    if std[0] > REL_STD_MAX * m:
-        reasons.append(f"mass standard deviation {std[0]:.3g} kg above {REL_STD_MAX:g} x the mass")
-    if known_mass is not None and np.linalg.norm(std[1:4]) > COM_STD_MAX:
-        reasons.append(f"CoM standard deviation {100 * np.linalg.norm(std[1:4]):.3g} cm above "
-                       f"{100 * COM_STD_MAX:g} cm")  # fmt: skip
+    reasons = _unidentifiable(cond, std, m, com=known_mass is not None)
     phi = theta[:10]
     c_joint = phi[1:4] / m
     i_origin = np.array(
@@ -443,6 +436,21 @@ def _payload_information(groups, w, prior, keep: np.ndarray) -> np.ndarray:
     return a
 
 
+def _unidentifiable(cond: float, std: np.ndarray, m: float, com: bool = False) -> list[str]:
+    """Why a payload fit is not identifiable (empty when it is): the condition number above
+    :data:`COND_MAX`, the mass's standard deviation above :data:`REL_STD_MAX` of it, and with
+    ``com`` (a known mass: the CoM alone) the CoM's above :data:`COM_STD_MAX`."""
+    reasons = []
+    if cond > COND_MAX:
+        reasons.append(f"condition number {cond:.3g} above {COND_MAX:g}")
+    if std[0] > REL_STD_MAX * m:
+        reasons.append(f"mass standard deviation {std[0]:.3g} kg above {REL_STD_MAX:g} x the mass")
+    if com and np.linalg.norm(std[1:4]) > COM_STD_MAX:
+        reasons.append(f"CoM standard deviation {100 * np.linalg.norm(std[1:4]):.3g} cm above "
+                       f"{100 * COM_STD_MAX:g} cm")  # fmt: skip
+    return reasons
+
+
 def _rank_cond(info: np.ndarray) -> tuple[int, float]:
     """Rank and condition number of the column-normalized information's square root (the
     regressor's)."""
@@ -591,6 +599,8 @@ def identify_payload_static(
     rot_f, trans = np.array(place.rotation), np.array(place.translation)
     com = rot_f.T @ (sol[1:4] / m - trans)
     res = r2 - y3 @ sol
+    weighted = (y3 * np.sqrt(w)[None, :, None]).reshape(-1, 4)
+    gram = weighted.T @ weighted
     if len(poses) >= 4:
         reps = []
         for i in range(len(poses)):
@@ -604,19 +614,12 @@ def identify_payload_static(
         std_how = f"jackknife over {len(poses)} poses"
     else:
         dof = max(res.size - 4, 1)
-        root = np.sqrt(w)[None, :, None]
-        a = (y3 * root).reshape(-1, 4)
         s2 = float(np.sum(res**2 * w[None, :])) / dof
-        cov = s2 * np.linalg.inv(a.T @ a)
+        cov = s2 * np.linalg.inv(gram)
         std = np.r_[np.sqrt(cov[0, 0]), np.full(3, np.linalg.norm(np.sqrt(np.diag(cov)[1:])) / m)]
         std_how = "from the residual"
-    _, cond = _rank_cond((y3 * np.sqrt(w)[None, :, None]).reshape(-1, 4).T
-                         @ (y3 * np.sqrt(w)[None, :, None]).reshape(-1, 4))  # fmt: skip
-    reasons = []
-    if cond > COND_MAX:
-        reasons.append(f"condition number {cond:.3g} above {COND_MAX:g}")
-    if std[0] > REL_STD_MAX * m:
-        reasons.append(f"mass standard deviation {std[0]:.3g} kg above {REL_STD_MAX:g} x the mass")
+    _, cond = _rank_cond(gram)
+    reasons = _unidentifiable(cond, std, m)
     payload = Payload(m, tuple(com), frame)
     info = {
         "frame": frame,
