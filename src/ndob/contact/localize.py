@@ -343,9 +343,33 @@ def _skew_batch(r: np.ndarray) -> np.ndarray:
     return out
 
 
+def point_jacobian(j6: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The linear Jacobian of points fixed to a frame: J_v - [r]x J_w.
+
+    Parameters
+    ----------
+    j6 : (6, n) array
+        The frame's Jacobian in world axes (linear rows first, m/rad, then angular).
+    r : (3,) or (P, 3) array
+        m, the points' offsets from the frame's origin, world axes.
+
+    Returns
+    -------
+    (3, n) or (P, 3, n) array
+        m/rad, the points' linear Jacobians.
+
+    Raises
+    ------
+    None
+    """
+    r = np.asarray(r, dtype=float)
+    jp = j6[None, :3] - _skew_batch(np.atleast_2d(r)) @ j6[None, 3:]
+    return jp[0] if r.ndim == 1 else jp
+
+
 def _fit_points(j6: np.ndarray, origin: np.ndarray, pts: np.ndarray, tau: np.ndarray):
     """(forces (P, 3), residuals (P,)) of J_p^T f = tau at world points ``pts``."""
-    jp = j6[None, :3] - _skew_batch(pts - origin) @ j6[None, 3:]  # (P, 3, n)
+    jp = point_jacobian(j6, pts - origin)  # (P, 3, n)
     a = jp @ jp.transpose(0, 2, 1)
     a += 1e-12 * (np.trace(a, axis1=1, axis2=2)[:, None, None] + 1e-12) * np.eye(3)
     f = np.linalg.solve(a, (jp @ tau)[:, :, None])[:, :, 0]

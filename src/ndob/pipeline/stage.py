@@ -490,7 +490,7 @@ class ContactStage:
         """The wrench at the event's localized point over its rows (NaN where the point is
         not determined)."""
         from ..contact import contact_forces
-        from ..contact.localize import localize_events
+        from ..contact.localize import localize_events, point_jacobian
         from ..detection.events import CollisionEvent
         from ..detection.tare import noise_at_rest
 
@@ -517,9 +517,7 @@ class ContactStage:
         for qk in hold.q[i0:i1]:
             pose = np.asarray(model.frame_pose(qk, link))
             j6 = np.asarray(model.frame_jacobian(qk, link, "world"))
-            r = pose[:3, :3] @ local
-            skew = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
-            jac.append(np.vstack([j6[:3] - skew @ j6[3:], j6[3:]]))
+            jac.append(np.vstack([point_jacobian(j6, pose[:3, :3] @ local), j6[3:]]))
         seg = hold.seg if hold.segment is None else int(hold.segment[i0])
         sol = contact_forces(None, None, tau[i0:i1], cond_max=self.contact.cond_max,
                              jacobian=np.array(jac), noise=self._noise_of(seg),
