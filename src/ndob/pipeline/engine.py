@@ -245,8 +245,7 @@ def run_replay(
     stage = ContactStage(obs, model, contact, thresholds, solve, sink, rows.q0, events=events,
                          expressed_in=expressed_in)  # fmt: skip
     engine = _Engine(obs, run, stage, [g.row for g in gaps], dt_median,
-                     getattr(model, "torque_scale", None))  # fmt: skip
-    engine.compiled = compiled
+                     getattr(model, "torque_scale", None), compiled)  # fmt: skip
     with sink:
         for block in rows.blocks():
             engine.feed(block, whole=rows.whole)
@@ -273,13 +272,12 @@ class _Engine:
     at the first row after every gap (``cuts``: those rows); its rows go on to the contact
     stage."""
 
-    #: the NDOBs' batch arithmetic for every block (``DisturbanceObserver.run``'s
-    #: ``compiled``; None: the observer's default)
-    compiled: bool | None = None
-
     def __init__(self, obs, run: RunOptions, stage, cuts: list[int], dt: float,
-                 scale=None) -> None:  # fmt: skip
+                 scale=None, compiled: bool | None = None) -> None:  # fmt: skip
         self.obs, self.method, self.chunk, self.stage = obs, run.method, run.chunk, stage
+        #: the NDOBs' batch arithmetic for every block (``DisturbanceObserver.run``'s
+        #: ``compiled``; None: the observer's default)
+        self.compiled = compiled
         self.cuts, self.dt = list(cuts), dt
         #: a calibration's per-joint drive-gain correction of the torque as read (or None)
         self.scale = None if scale is None else np.asarray(scale, dtype=float)
