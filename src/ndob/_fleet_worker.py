@@ -26,6 +26,7 @@ KERNELS = (
     "detector_scan",
     "detector_update",
     "smooth_series",
+    "contact_solve_stack",
 )
 
 
@@ -48,7 +49,7 @@ def warm() -> bool:
 
         from . import kernels
         from .commands import _common  # noqa: F401
-        from .detection import CollisionDetector  # noqa: F401
+        from .detection import CollisionDetector, rest  # noqa: F401  (rest: its kernels)
         from .io import atomic, logs  # noqa: F401
         from .observers import batch, dynamics  # noqa: F401
         from .pipeline import run_replay  # noqa: F401
