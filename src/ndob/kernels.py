@@ -37,7 +37,9 @@ import numpy as np
 from .errors import MissingDependencyError
 
 try:
+    import llvmlite.binding as llvm
     import numba
+    from numba.core.runtime import rtsys
 except ImportError as exc:  # a declared dependency: a broken install
     raise MissingDependencyError(
         "ndob's control-loop kernels need numba (a dependency of ndob): pip install numba"
@@ -76,9 +78,8 @@ def _load_numba_numpy_support() -> None:
         sys.meta_path.remove(finder)
 
 
-_load_numba_numpy_support()
-
 __all__ = [
+    "cached_jit",
     "contact_solve",
     "contact_solve_noise",
     "contact_solve_stack",
@@ -111,6 +112,38 @@ def _compile(signature=None):
         _tolerate_corrupt_cache(disp)
         if signature is not None:  # compiled (or loaded) on first use: module __getattr__
             _SIGNED[fn.__name__] = (disp, signature)
+        return disp
+
+    return decorate
+
+
+def cached_jit(signature):
+    """``numba.njit(signature, cache=True, nogil=True)`` with this module's cache handling,
+    for compiled code of other modules (``ndob.detection.rest``): compiled or loaded from
+    the cache at decoration, a corrupt cache entry recompiled, a cached one loaded without
+    numba's context refresh (:func:`_load_cached`); in memory where no cache directory can
+    be written.
+
+    Parameters
+    ----------
+    signature : numba signature
+        The one version compiled (other argument types are a TypeError).
+
+    Returns
+    -------
+    callable
+        The decorator: function -> numba dispatcher.
+
+    Raises
+    ------
+    numba.core.errors.TypingError
+        From the decorator, for a function that does not compile for ``signature``.
+    """
+
+    def decorate(fn):
+        disp = _compile()(fn)
+        disp.compile(signature)
+        disp.disable_compile()
         return disp
 
     return decorate
@@ -163,13 +196,21 @@ def __getattr__(name: str):
 def _tolerate_corrupt_cache(disp) -> None:
     """A cache file that cannot be read (truncated, overwritten, from another numba) means
     "not cached": the kernel is compiled again and the file rewritten, never an
-    UnpicklingError in every later run."""
+    UnpicklingError in every later run. A readable entry is loaded without numba's
+    context refresh where that is safe (:func:`_load_cached`)."""
     cache = getattr(disp, "_cache", None)
     if cache is None or not hasattr(cache, "load_overload"):
         return
     load, save = cache.load_overload, cache.save_overload
 
     def load_or_none(sig, target_context):
+        try:
+            cres = _load_cached(cache, sig, target_context)
+        except Exception:  # noqa: BLE001 - anything unexpected: numba's own load below
+            cres = None
+        if cres is not None:
+            return cres
+        _load_numba_numpy_support()  # a miss compiles (and refreshes the context)
         try:
             return load(sig, target_context)
         except Exception:  # noqa: BLE001 - any unreadable cache entry: recompile
@@ -186,6 +227,55 @@ def _tolerate_corrupt_cache(disp) -> None:
                 pass
 
     cache.load_overload, cache.save_overload = load_or_none, save_fresh
+
+
+#: the numba internals :func:`_load_cached` uses (checked on the cache object, so a numba
+#: without them takes its own load)
+_CACHE_INTERNALS = ("_enabled", "_index_key", "_cache_file", "_impl")
+
+
+def _load_cached(cache, sig, target_context):
+    """A cached compile result loaded without ``target_context.refresh()``, or None (then
+    numba's own ``Cache.load_overload`` runs: a miss, other numba internals, or a cached
+    kernel that refers to a symbol not registered yet).
+
+    numba's ``load_overload`` refreshes the context before loading: it imports and installs
+    every typing and lowering registry of numba (~0.27 s of CPU), which compiling needs and
+    loading machine code does not. What loading does need is every symbol the object code
+    refers to registered with LLVM before it is linked (an unresolved one aborts the
+    process): numba's C helpers, Python's C API and the exception classes are registered
+    when the context is built; the refresh adds NRT's (``rtsys.initialize``, done here)
+    and those of modules it imports (e.g. ``numba.cpython.hashing``'s
+    ``_numba_hashsecret_*``). So every external symbol the entry declares (its bitcode
+    for linking lists them) is looked up first, and the entry is loaded here only if all
+    resolve (LLVM's intrinsics aside, which the object code already lowered).
+    """
+    if not all(hasattr(cache, attr) for attr in _CACHE_INTERNALS) or not cache._enabled:
+        return None
+    key = cache._index_key(sig, target_context.codegen())
+    data = cache._cache_file.load(key)
+    if data is None:
+        return None
+    _, kind, payload = data[0]
+    if kind != "object":
+        return None
+    rtsys.initialize(target_context)  # NRT's symbols (once per process; numba's refresh does it)
+    if not _symbols_resolve(payload[1]):
+        return None
+    return cache._impl.rebuild(target_context, data)
+
+
+def _symbols_resolve(bitcode: bytes) -> bool:
+    """Whether every external function and global the module ``bitcode`` declares has an
+    address registered with LLVM in this process (LLVM intrinsics, ``llvm.*``, excepted)."""
+    module = llvm.parse_bitcode(bitcode)
+    for value in (*module.functions, *module.global_variables):
+        name = value.name
+        if not value.is_declaration or name.startswith("llvm."):
+            continue
+        if llvm.address_of_symbol(name) is None:
+            return False
+    return True
 
 
 _f8 = numba.types.float64

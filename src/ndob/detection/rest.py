@@ -58,6 +58,7 @@ from ..kernels import (
     PENDING,
     SINCE,
     R,
+    cached_jit,
     detector_update,
 )  # fmt: skip
 from ..kernels import HIGH as K_HIGH
@@ -99,13 +100,6 @@ NOISE_MEMORY = 1.0
 NOISE_CLIP = 3.0
 
 
-def _jit(signature):
-    try:
-        return numba.njit(signature, cache=True, nogil=True)
-    except RuntimeError:  # pragma: no cover - no cache directory can be written
-        return numba.njit(signature, nogil=True)
-
-
 _f8 = numba.types.float64
 _in1 = numba.types.Array(_f8, 1, "A", readonly=True)
 _in2 = numba.types.Array(_f8, 2, "A", readonly=True)
@@ -130,7 +124,7 @@ def rest_reset(rs: np.ndarray, ns: np.ndarray, rpar: np.ndarray, rcfg: np.ndarra
     ns[LOW] = rpar[1]
 
 
-@_jit(numba.types.int64(_f8, _in1, _in1, _in2, _in1, _out1, _out1, _out2, _f8))
+@cached_jit(numba.types.int64(_f8, _in1, _in1, _in2, _in1, _out1, _out1, _out2, _f8))
 def rest_before(t, tau, dq, rpar, rcfg, b, rs, ns, contact):  # pragma: no cover - compiled
     """Update the state before the per-joint rule; 1 if the rule at rest applies now.
 
@@ -204,7 +198,7 @@ def rest_before(t, tau, dq, rpar, rcfg, b, rs, ns, contact):  # pragma: no cover
     return 1 if rs[ARMED] != 0.0 else 0
 
 
-@_jit(numba.types.int64(_f8, _in1, _in1, _out1, _out1, _out2, _bool1, _out1, _out2))
+@cached_jit(numba.types.int64(_f8, _in1, _in1, _out1, _out1, _out2, _bool1, _out1, _out2))
 def rest_after(t, tau, rcfg, b, rs, ns, active, sc, rows):  # pragma: no cover - compiled
     """After the per-joint rule, with the rule at rest applied: track the event's peak and
     end the event at the release; 1 if the event was ended here, else 0."""
@@ -240,7 +234,7 @@ def rest_after(t, tau, rcfg, b, rs, ns, active, sc, rows):  # pragma: no cover -
     return 1
 
 
-@_jit(numba.void(_out2, _out1, numba.types.boolean))
+@cached_jit(numba.void(_out2, _out1, numba.types.boolean))
 def _switch_rule(rows, sc, to_rest):  # pragma: no cover - compiled
     """Between the rule in motion and the rule at rest: runs above a threshold restart
     (they were measured against another reference), and the acceleration filter restarts
@@ -253,7 +247,7 @@ def _switch_rule(rows, sc, to_rest):  # pragma: no cover - compiled
         sc[HAS_LAST_DQ] = 0.0
 
 
-@_jit(_i8(_f8, _in1, _in1, _in1, _i8, _in2, _in1, _out2, _out1, _out2, _bool1, _out1, _in2,
+@cached_jit(_i8(_f8, _in1, _in1, _in1, _i8, _in2, _in1, _out2, _out1, _out2, _bool1, _out1, _in2,
           _in1, _out1, _out1, _out2, _in1))  # fmt: skip
 def rest_step(
     t,
@@ -327,7 +321,7 @@ def rest_step(
     return hit
 
 
-@_jit(numba.void(_in1, _in2, _in2, _in2, _i8, _in2, _in1, _out2, _out1, _out2, _bool1, _out1,
+@cached_jit(numba.void(_in1, _in2, _in2, _in2, _i8, _in2, _in1, _out2, _out1, _out2, _bool1, _out1,
                  _in2, _in1, _out1, _out1, _out2, _in1, _bool1, _int1, _out2, _out1, _bool1))  # fmt: skip
 def rest_scan(
     t,
