@@ -107,6 +107,65 @@ def test_sym_eig_decomposes_symmetric_matrices(n, seed, kind):
     np.testing.assert_allclose(u.T @ u, np.eye(n), rtol=0, atol=1e-13)
 
 
+def _spd_sequence(kind, n, rows, rng):
+    """M_k (rows, n, n), SPD, of one of the shapes the scan's warm start must handle."""
+    q0, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    skew = rng.normal(size=(n, n))
+    skew = 1e-3 * (skew - skew.T)  # a slow rotation of the eigenvectors
+    lam = {
+        "random": rng.uniform(0.05, 3.0, n),
+        "repeated": np.resize([0.5, 0.5, 0.5, 2.0, 2.0, 7.0], n),
+        "stiff": 10.0 ** rng.uniform(-7.0, 1.0, n),  # dt/mu up to ~1e6
+        "constant": rng.uniform(0.05, 3.0, n),
+        "jumping": rng.uniform(0.05, 3.0, n),
+    }[kind]
+    out = np.empty((rows, n, n))
+    for k in range(rows):
+        if kind == "jumping":  # unrelated rows: the warm start must fall back
+            qk, _ = np.linalg.qr(rng.normal(size=(n, n)))
+            lk = rng.uniform(0.05, 3.0, n)
+        else:
+            qk = scipy.linalg.expm(k * skew if kind != "constant" else 0 * skew) @ q0
+            drift = 1.0 + (0.0 if kind in ("repeated", "constant") else 1e-3 * k)
+            lk = lam * drift
+        mk = (qk * lk) @ qk.T
+        out[k] = 0.5 * (mk + mk.T)
+    return out
+
+
+@pytest.mark.parametrize("kind", ["random", "repeated", "stiff", "constant", "jumping"])
+def test_scan_transition_is_the_matrix_exponential(kind):
+    """Each step of the compiled scan (its eigendecomposition warm-started from the
+    previous row's) applies P = expm(-dt B^-1), B = Y^-1/2 M Y^-1/2, to machine precision:
+    with v = 0 and h = 0 the residual is r = -tau and Y^-1/2 (x_k - r) = P Y^-1/2 (x_k-1 - r)."""
+    rng = np.random.default_rng(1)
+    n, rows, dt = 7, 120, 1e-3
+    m = _spd_sequence(kind, n, rows, rng)
+    y = rng.uniform(10.0, 200.0, n)
+    isy = 1.0 / np.sqrt(y)
+    tau = rng.normal(0.0, 5.0, (rows, n))
+    x0 = rng.normal(0.0, 5.0, n)
+    xs = np.empty((rows, n))
+    assert kernels.ndob_scan(m, np.zeros((rows, n)), tau, np.zeros((rows + 1, n)),
+                             np.full(rows, dt), isy, x0, xs) == -1  # fmt: skip
+    prev = np.vstack([x0, xs[:-1]])
+    worst = 0.0
+    for k in range(rows):
+        b = m[k] * np.outer(isy, isy)
+        w, u = np.linalg.eigh(b)
+        if w.max() / w.min() < 1e5:
+            p = scipy.linalg.expm(-dt * np.linalg.inv(b))
+        else:  # expm of B^-1 itself loses eps cond(B) (1e-11 at cond 2e7): LAPACK's eigh
+            p = (u * np.exp(-dt / w)) @ u.T
+        d = (prev[k] + tau[k]) * isy
+        got = (xs[k] + tau[k]) * isy
+        worst = max(worst, np.abs(got - p @ d).max() / np.abs(d).max())
+    assert worst < 1e-13
+    if kind == "stiff":
+        mu = np.linalg.eigvalsh(m[0] * np.outer(isy, isy))
+        assert dt / mu.min() > 1e3 and dt / mu.max() < 0.1  # stiff and slow directions
+
+
 def test_sym_eig_of_zero_and_huge_matrices():
     w, u = kernels.sym_eig(np.zeros((3, 3)))
     assert np.array_equal(w, np.zeros(3)) and np.array_equal(u, np.eye(3))

@@ -23,6 +23,23 @@ Compiled code is cached beside this file (``__pycache__``), so it compiles once 
 install), numba falls back to its user cache directory (``NUMBA_CACHE_DIR`` or
 ``~/.cache/numba``); where none can be written, the kernels are compiled in memory on
 each process's first use instead (never an error).
+
+Loading from the cache (:func:`_load_cached`): numba's own ``Cache.load_overload`` first
+calls ``target_context.refresh()``, which imports and installs every typing and lowering
+registry of numba (``numba.np.arraymath``, ``numba.typed``, the random generators ...;
+~0.27 s of CPU per process) that compiling needs and loading machine code does not. The
+cached load here skips it; what linking machine code does need is every external symbol
+it refers to registered with LLVM (an unresolved one aborts the process): numba's C
+helpers (``_helperlib``, ``_dynfunc``), Python's C API and the exception classes are
+registered when the CPU target context is built, NRT's by ``rtsys.initialize`` (called
+before the load), and a symbol only a registry module adds (``numba.cpython.hashing``'s
+``_numba_hashsecret_*``; no kernel of ndob uses them) is caught by a check: every
+function and global the entry declares must resolve, else numba's own load (with the
+refresh) runs. So does every cache miss (compiling refreshes the context itself) and a
+numba without the internals used (``Cache._index_key``, ``_cache_file``, ``_impl``).
+``numba.np.arraymath`` is now imported, without scipy.linalg, only before a compilation
+or numba's own load (:func:`_load_numba_numpy_support`). Checked with numba 0.60.0
+(sources) and 0.68.1 (installed, tests/test_kernel_cache.py).
 """
 
 from __future__ import annotations
@@ -296,13 +313,13 @@ OK, NOT_PD, NONFINITE_M, NONFINITE_X, ASYMMETRIC_M = range(5)
 
 
 @_compile()
-def _tridiagonalize(t, z, d, e):  # pragma: no cover - compiled
-    """Householder reduction of the symmetric ``t`` (overwritten) to tridiagonal form
-    Z^T A Z = tridiag(e, d, e): ``z`` (identity on entry) accumulates the reflections,
-    ``d`` gets the diagonal, ``e[i]`` the entry coupling i and i + 1 (e[n - 1] = 0)."""
+def _tridiagonalize(t, zt, d, e, v, p, w):  # pragma: no cover - compiled
+    """Householder reduction of the symmetric ``t`` (n, n; overwritten) to tridiagonal form
+    Z^T A Z = tridiag(e, d, e): ``zt`` (identity on entry) accumulates Z^T (its rows are the
+    basis vectors, so each update runs along contiguous rows), ``d`` gets the diagonal,
+    ``e[i]`` the entry coupling i and i + 1 (e[n - 1] = 0); ``v``, ``p``, ``w`` (n,) are
+    work space."""
     n = t.shape[0]
-    v = np.empty(n)
-    p = np.empty(n)
     for k in range(n - 2):
         norm2 = 0.0
         for i in range(k + 1, n):
@@ -333,23 +350,26 @@ def _tridiagonalize(t, z, d, e):  # pragma: no cover - compiled
             for j in range(k + 1, n):
                 t[i, j] -= v[i] * p[j] + p[i] * v[j]
         t[k + 1, k] = alpha
-        for i in range(n):  # Z <- Z H
-            acc = 0.0
-            for j in range(k + 1, n):
-                acc += z[i, j] * v[j]
-            acc *= beta
-            for j in range(k + 1, n):
-                z[i, j] -= acc * v[j]
+        # Z <- Z H, i.e. Z^T <- H Z^T = Z^T - beta v (v^T Z^T)
+        for i in range(n):
+            w[i] = 0.0
+        for j in range(k + 1, n):
+            for i in range(n):
+                w[i] += v[j] * zt[j, i]
+        for j in range(k + 1, n):
+            bv = beta * v[j]
+            for i in range(n):
+                zt[j, i] -= bv * w[i]
     for i in range(n):
         d[i] = t[i, i]
         e[i] = t[i + 1, i] if i < n - 1 else 0.0
 
 
 @_compile()
-def _tridiagonal_ql(d, e, z):  # pragma: no cover - compiled
+def _tridiagonal_ql(d, e, zt):  # pragma: no cover - compiled
     """Eigenvalues of tridiag(e, d, e) into ``d`` by the implicit QL method with
-    Wilkinson-type shifts, the plane rotations accumulated into ``z``'s columns; False if
-    some eigenvalue took more than 60 iterations (then nothing is usable)."""
+    Wilkinson-type shifts, the plane rotations accumulated into the rows of ``zt``; False
+    if some eigenvalue took more than 60 iterations (then nothing is usable)."""
     n = d.shape[0]
     eps = 2.220446049250313e-16
     for lo in range(n):
@@ -390,9 +410,9 @@ def _tridiagonal_ql(d, e, z):  # pragma: no cover - compiled
                 d[i + 1] = g + shift
                 g = c * r - b
                 for k in range(n):
-                    f = z[k, i + 1]
-                    z[k, i + 1] = s * z[k, i] + c * f
-                    z[k, i] = c * z[k, i] - s * f
+                    f = zt[i + 1, k]
+                    zt[i + 1, k] = s * zt[i, k] + c * f
+                    zt[i, k] = c * zt[i, k] - s * f
                 i -= 1
             if not split:
                 d[lo] -= shift
@@ -401,32 +421,60 @@ def _tridiagonal_ql(d, e, z):  # pragma: no cover - compiled
     return True
 
 
-@_compile()
-def sym_eig(a):  # pragma: no cover - compiled
-    """(w ascending, U) with a = U diag(w) U^T for a finite symmetric ``a`` (n, n).
+#: rows of the work array of :func:`_eig_into` for an (n, n) matrix: t (n rows), then the
+#: vectors e, v, p, w
+EIG_WORK_ROWS = 4
 
-    Householder tridiagonalization and implicit QL (the classical dense symmetric
-    eigensolver): at 7 x 7 faster than LAPACK through numba's np.linalg.eigh, whose
-    per-call setup dominates at this size (docs/results.md). ``a`` is scaled by a power of two to
-    max |a_ij| in [0.5, 1) (exact), so no square can overflow; LAPACK (numpy.linalg.eigh)
-    takes over in the (never observed) case that QL does not converge.
-    """
+
+@_compile()
+def _eig_into(a, zt, d, work):  # pragma: no cover - compiled
+    """a = Z diag(d) Z^T for a finite symmetric ``a`` (n, n), unsorted, into ``zt`` = Z^T
+    (n, n; row k the eigenvector of d[k]) and ``d`` (n,), with ``work`` (n + 4, n) as
+    scratch: nothing allocated. Householder tridiagonalization and implicit QL; ``a`` is
+    scaled by a power of two to max |a_ij| in [0.5, 1) (exact), so no square can overflow.
+    False if QL did not converge (never observed; nothing usable then)."""
     n = a.shape[0]
     amax = 0.0
     for i in range(n):
         for j in range(n):
             amax = max(amax, abs(a[i, j]))
-    if amax == 0.0:
-        return np.zeros(n), np.eye(n)
-    scale = math.ldexp(1.0, math.frexp(amax)[1])
-    t = a / scale
-    z = np.eye(n)
+    scale = math.ldexp(1.0, math.frexp(amax)[1]) if amax > 0.0 else 1.0
+    t = work[:n]
+    for i in range(n):
+        for j in range(n):
+            t[i, j] = a[i, j] / scale
+            zt[i, j] = 1.0 if i == j else 0.0
+    _tridiagonalize(t, zt, d, work[n], work[n + 1], work[n + 2], work[n + 3])
+    if not _tridiagonal_ql(d, work[n], zt):
+        return False
+    for i in range(n):
+        d[i] *= scale
+    return True
+
+
+@_compile()
+def sym_eig(a):  # pragma: no cover - compiled
+    """(w ascending, U) with a = U diag(w) U^T for a finite symmetric ``a`` (n, n).
+
+    Householder tridiagonalization and implicit QL (the classical dense symmetric
+    eigensolver, :func:`_eig_into`): at 7 x 7 faster than LAPACK through numba's
+    np.linalg.eigh, whose per-call setup dominates at this size (docs/results.md); LAPACK
+    (numpy.linalg.eigh) takes over in the (never observed) case that QL does not converge.
+    """
+    n = a.shape[0]
+    zt = np.empty((n, n))
     d = np.empty(n)
-    e = np.empty(n)
-    _tridiagonalize(t, z, d, e)
-    if not _tridiagonal_ql(d, e, z):
+    if not _eig_into(a, zt, d, np.empty((n + EIG_WORK_ROWS, n))):
         return np.linalg.eigh(a)
-    for i in range(n - 1):  # ascending order
+    _sort_eig(d, zt)
+    return d, zt.T.copy()
+
+
+@_compile()
+def _sort_eig(d, zt):  # pragma: no cover - compiled
+    """Eigenpairs (d, rows of zt) in ascending order of d, in place."""
+    n = d.shape[0]
+    for i in range(n - 1):
         k = i
         for j in range(i + 1, n):
             if d[j] < d[k]:
@@ -434,10 +482,90 @@ def sym_eig(a):  # pragma: no cover - compiled
         if k != i:
             d[i], d[k] = d[k], d[i]
             for r in range(n):
-                z[r, i], z[r, k] = z[r, k], z[r, i]
-    for i in range(n):
-        d[i] *= scale
-    return d, z
+                zt[i, r], zt[k, r] = zt[k, r], zt[i, r]
+
+
+#: the NDOB scan's eigendecomposition: warm-started from the previous row's (:func:`_eig_warm`,
+#: up to WARM_SWEEPS Jacobi sweeps), cold (:func:`_eig_into`) every COLD_EVERY rows, which
+#: bounds the loss of orthogonality accumulated rotation by rotation
+COLD_EVERY = 32
+WARM_SWEEPS = 6
+#: the warm start's range of max |b_ij|: outside it the squares of its test could under- or
+#: overflow, so the (scaled) cold solve runs instead
+_WARM_MIN, _WARM_MAX = 1e-100, 1e100
+
+
+@_compile()
+def _eig_warm(b, zt, d, c, w, max_sweeps):  # pragma: no cover - compiled
+    """b = Z diag(d) Z^T from the eigenvectors of a nearby matrix in ``zt``'s rows (updated
+    in place), by cyclic Jacobi: C = Z^T b Z is nearly diagonal (consecutive rows of a log
+    change M by little), and plane rotations zero its off-diagonal entries until each is
+    below machine precision of its diagonal pair, |c_pq| <= eps sqrt(|c_pp c_qq|) (the
+    relative-accuracy stopping rule of Demmel and Veselic). ``c``, ``w`` (n, n) are
+    scratch. Returns the number of sweeps, or -1 if ``max_sweeps`` did not converge (then
+    ``zt`` is spoilt: a cold solve must follow)."""
+    n = b.shape[0]
+    for k in range(n):  # w = Z^T b, row by row
+        for j in range(n):
+            w[k, j] = 0.0
+        for i in range(n):
+            zki = zt[k, i]
+            for j in range(n):
+                w[k, j] += zki * b[i, j]
+    for k in range(n):  # c = w Z
+        for j in range(k, n):
+            acc = 0.0
+            for i in range(n):
+                acc += w[k, i] * zt[j, i]
+            c[k, j] = acc
+            c[j, k] = acc
+    eps2 = 2.220446049250313e-16**2
+    for sweep in range(max_sweeps):
+        rotated = False
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                apq = c[p, q]
+                app = c[p, p]
+                aqq = c[q, q]
+                if apq * apq <= eps2 * abs(app * aqq):
+                    continue
+                rotated = True
+                diff = aqq - app
+                # the rotation t = tan(phi) of the 2x2 block, the smaller root of
+                # t^2 + 2 theta t - 1 = 0, theta = diff / (2 apq), cos = 1/sqrt(1 + t^2)
+                if abs(apq) < 1e-4 * abs(diff):  # the series in x = apq/diff to x^5
+                    x = apq / diff
+                    x2 = x * x
+                    t = x * (1.0 - x2 * (1.0 - 2.0 * x2))
+                    t2 = t * t
+                    cs = 1.0 - t2 * (0.5 - 0.375 * t2)
+                else:
+                    theta = diff / (2.0 * apq)
+                    t = math.copysign(1.0, theta) / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                    cs = 1.0 / math.sqrt(t * t + 1.0)
+                sn = t * cs
+                for r in range(n):  # rows p, q of C, then the columns by symmetry
+                    crp = c[p, r]
+                    crq = c[q, r]
+                    c[p, r] = cs * crp - sn * crq
+                    c[q, r] = sn * crp + cs * crq
+                for r in range(n):
+                    c[r, p] = c[p, r]
+                    c[r, q] = c[q, r]
+                c[p, p] = app - t * apq
+                c[q, q] = aqq + t * apq
+                c[p, q] = 0.0
+                c[q, p] = 0.0
+                for r in range(n):
+                    zp = zt[p, r]
+                    zq = zt[q, r]
+                    zt[p, r] = cs * zp - sn * zq
+                    zt[q, r] = sn * zp + cs * zq
+        if not rotated:
+            for i in range(n):
+                d[i] = c[i, i]
+            return sweep
+    return -1
 
 
 # ----------------------------------------------------------------------------------------
@@ -480,11 +608,13 @@ def ndob_midpoint(s0, q, dq, e, c, velocity_free, s1, mid):  # pragma: no cover 
 
 
 @_compile()
-def _ndob_blend_core(m, h, tau, v0, v1, x, dt, isy, out):  # pragma: no cover - compiled
-    """:func:`ndob_blend` with the velocities v0, v1 (n,) given."""
-    n = x.shape[0]
-    b = np.empty((n, n))
+def _ndob_residual(m, h, tau, v0, v1, dt, isy, r, b):  # pragma: no cover - compiled
+    """The step's residual r = M (v1 - v0)/dt + h - tau and B = Y^-1/2 M Y^-1/2 (from M's
+    upper triangle) into ``r`` (n,) and ``b`` (n, n); returns max |b_ij|, or NaN for a
+    non-finite M (then ``r`` and ``b`` are incomplete)."""
+    n = r.shape[0]
     inv_dt = 1.0 / dt
+    bmax = 0.0
     for i in range(n):
         acc = 0.0
         for j in range(n):
@@ -494,26 +624,65 @@ def _ndob_blend_core(m, h, tau, v0, v1, x, dt, isy, out):  # pragma: no cover - 
             if j >= i:
                 b[i, j] = m[i, j] * isy[i] * isy[j]
                 b[j, i] = b[i, j]
-        out[1, i] = acc + h[i] - tau[i]
-    mu, u = sym_eig(b)
-    r = out[1]
-    # y = exp(-dt/mu) * (U^T d), d = (x - r) Y^-1/2; x_new = r + (U y) / Y^-1/2
-    y = np.empty(n)
-    for k in range(n):
+                bmax = max(bmax, abs(b[i, j]))
+        r[i] = acc + h[i] - tau[i]
+    return bmax
+
+
+@_compile()
+def _zoh_blend(x, r, isy, dt, zt, mu, y, x_new):  # pragma: no cover - compiled
+    """The exact zero-order hold x_new = r + Y^1/2 U diag(exp(-dt/mu)) U^T Y^-1/2 (x - r)
+    from B = U diag(mu) U^T (``zt`` = U^T); ``y`` (n,) scratch; ``x_new`` may be ``x``.
+    Returns whether x_new is finite."""
+    n = x.shape[0]
+    for k in range(n):  # y = exp(-dt/mu) * (U^T d), d = (x - r) Y^-1/2
         acc = 0.0
         for j in range(n):
-            acc += (x[j] - r[j]) * isy[j] * u[j, k]
+            acc += (x[j] - r[j]) * isy[j] * zt[k, j]
         y[k] = math.exp(-dt / mu[k]) * acc
     finite = True
-    for i in range(n):
+    for i in range(n):  # x_new = r + (U y) / Y^-1/2
         acc = 0.0
         for k in range(n):
-            acc += u[i, k] * y[k]
-        out[0, i] = r[i] + acc / isy[i]
-        finite = finite and math.isfinite(out[0, i])
+            acc += zt[k, i] * y[k]
+        x_new[i] = r[i] + acc / isy[i]
+        finite = finite and math.isfinite(x_new[i])
+    return finite
+
+
+@_compile()
+def _ndob_eig(b, zt, mu, work, n):  # pragma: no cover - compiled
+    """The cold eigendecomposition B = U diag(mu) U^T into ``zt`` = U^T and ``mu``
+    (unsorted); LAPACK in the (never observed) case that QL does not converge.
+
+    ``work`` is the NDOB kernels' work array, (5 n + EIG_WORK_ROWS + 2, n): rows [0, n) B,
+    [n, 2n) U^T, [2n, 4n) the warm start's two matrices, then the eigensolver's scratch
+    (n + EIG_WORK_ROWS rows), mu and y."""
+    if not _eig_into(b, zt, mu, work[4 * n : 5 * n + EIG_WORK_ROWS]):
+        w, u = np.linalg.eigh(b)
+        for i in range(n):
+            mu[i] = w[i]
+            for j in range(n):
+                zt[i, j] = u[j, i]
+
+
+@_compile()
+def _ndob_blend_core(m, h, tau, v0, v1, x, dt, isy, out):  # pragma: no cover - compiled
+    """:func:`ndob_blend` with the velocities v0, v1 (n,) given."""
+    n = x.shape[0]
+    work = np.empty((5 * n + EIG_WORK_ROWS + 2, n))  # see _ndob_eig
+    b, zt = work[:n], work[n : 2 * n]
+    mu, y = work[5 * n + EIG_WORK_ROWS], work[5 * n + EIG_WORK_ROWS + 1]
+    r = out[1]
+    if not _ndob_residual(m, h, tau, v0, v1, dt, isy, r, b) >= 0.0:
+        return math.nan
+    _ndob_eig(b, zt, mu, work, n)
+    _sort_eig(mu, zt)
+    finite = _zoh_blend(x, r, isy, dt, zt, mu, y, out[0])
+    for i in range(n):
         out[2, i] = mu[i]
         for k in range(n):
-            out[3 + i, k] = u[i, k]
+            out[3 + i, k] = zt[k, i]
     if mu[0] <= 0.0 or finite:
         return mu[0]
     return math.nan
@@ -578,6 +747,13 @@ def velocity_filter_scan(q, e, c, v):  # pragma: no cover - compiled
 def ndob_scan(m, h, tau, v, dt, isy, x0, xs):  # pragma: no cover - compiled
     """The batch form of :func:`ndob_blend`: its arithmetic over K steps, row by row.
 
+    The same discretization (the exact zero-order hold from B = U diag(mu) U^T), with B's
+    eigendecomposition started from the previous row's eigenvectors (cyclic Jacobi to
+    machine precision, :func:`_eig_warm`; a cold Householder + QL solve at the first row,
+    every ``COLD_EVERY`` rows and where Jacobi does not converge) and no allocation per
+    row; the step sorts the eigenpairs, so the two agree to rounding (~1e-15), not bit
+    for bit.
+
     Parameters
     ----------
     m : (K, n, n) kg m^2
@@ -612,18 +788,33 @@ def ndob_scan(m, h, tau, v, dt, isy, x0, xs):  # pragma: no cover - compiled
         raise ValueError("ndob_scan: m (K, n, n), h, tau and xs (K, n) expected")
     if v.shape != (k_steps + 1, n) or dt.shape[0] != k_steps or x0.shape[0] != n:
         raise ValueError("ndob_scan: v (K + 1, n), dt (K,) and x0 (n,) expected")
-    out = np.empty((n + 3, n))
+    work = np.empty((5 * n + EIG_WORK_ROWS + 2, n))  # see _ndob_eig
+    b, zt, c, w = work[:n], work[n : 2 * n], work[2 * n : 3 * n], work[3 * n : 4 * n]
+    mu, y = work[5 * n + EIG_WORK_ROWS], work[5 * n + EIG_WORK_ROWS + 1]
+    r = np.empty(n)
     x = x0.copy()
     for k in range(k_steps):
-        mu0 = _ndob_blend_core(m[k], h[k], tau[k], v[k], v[k + 1], x, dt[k], isy, out)
-        if mu0 <= 0.0:
+        bmax = _ndob_residual(m[k], h[k], tau[k], v[k], v[k + 1], dt[k], isy, r, b)
+        if not bmax >= 0.0:  # a non-finite M
+            xs[k:, :] = math.nan
+            break
+        # the previous row's eigenvectors as the start (a cold solve at the first row,
+        # every COLD_EVERY rows and where the warm start does not converge)
+        sweeps = -1
+        if k % COLD_EVERY != 0 and _WARM_MIN < bmax < _WARM_MAX:
+            sweeps = _eig_warm(b, zt, mu, c, w, WARM_SWEEPS)
+        if sweeps < 0:
+            _ndob_eig(b, zt, mu, work, n)
+        mu_min = mu[0]
+        for i in range(n):
+            mu_min = min(mu_min, mu[i])
+        if mu_min <= 0.0:
             return 8 * k + NOT_PD
-        if not mu0 > 0.0:
+        if not _zoh_blend(x, r, isy, dt[k], zt, mu, y, x):
             xs[k:, :] = math.nan
             break
         for i in range(n):
-            x[i] = out[0, i]
-            xs[k, i] = out[0, i]
+            xs[k, i] = x[i]
     return -1
 
 
