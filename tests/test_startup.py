@@ -189,7 +189,7 @@ def test_long_runs_use_the_compiled_scan_with_the_same_numbers(monkeypatch, name
     scan = kernels.ndob_scan
     monkeypatch.setattr(kernels, "ndob_scan", lambda *a: calls.append(1) or scan(*a))
     short = make().run(t, q, tau, dq)
-    assert calls == []  # 300 rows <= 50,000: numpy
+    assert calls == []  # 300 rows <= NUMPY_BATCH_ROWS: numpy
     monkeypatch.setattr(base, "NUMPY_BATCH_ROWS", 100)
     long = make().run(t, q, tau, dq, chunk=97)
     assert len(calls) == 4  # 299 steps in segments of 97: compiled

@@ -499,9 +499,9 @@ class DisturbanceObserver(ABC):
             numbers of one whole run (to rounding), in bounded memory.
         compiled : bool, optional
             The NDOBs' batch arithmetic: numba's compiled scan (True) or numpy (False), the
-            same numbers to 1e-12 (numpy costs more per row, numba ~0.45 s of CPU to load
+            same numbers to 1e-12 (numpy costs more per row, numba ~0.3 s of CPU to load
             in a fresh process). Default: numpy for a new run of at most
-            ``NUMPY_BATCH_ROWS`` (50,000) rows, else compiled; a resumed run keeps the
+            ``NUMPY_BATCH_ROWS`` (45,000) rows, else compiled; a resumed run keeps the
             arithmetic of the run it continues. Other observers ignore it.
 
         Returns
@@ -1006,14 +1006,16 @@ class MomentumStep(_RowState):
 
 #: rows up to which a (new, not resumed) run of an NDOB (and the replay's force solve,
 #: ``contact_forces(compiled=)``) evaluates its batch form in numpy instead of numba's
-#: compiled code: numba's import and first cache load cost about 0.45 s of CPU per process,
-#: numpy about 8.5 us more per row with the force (the stacked eigendecompositions), so a
-#: process that loads numba anyway (a fleet worker: the detector) pays 1.6x the CPU per
-#: 60,000-row log in numpy, while `ndob replay` of that log gains 1.1x (docs/results.md).
-#: 50,000 rows (50 s at 1 kHz) keeps short logs free of numba and long ones compiled. Both
-#: give the same numbers to 1e-12; the choice depends on the log only, so that a log gives
-#: the same numbers in every process.
-NUMPY_BATCH_ROWS = 50_000
+#: compiled code: where the CPU time of the whole `ndob replay` in a fresh process is the
+#: same either way. Measured (benchmarks/bench_batch_threshold.py, docs/results.md): numba's
+#: import and cache loads cost ~0.26-0.27 s more per process, numpy ~5.6-5.8 us more per
+#: row (the stacked eigendecompositions of the observer and the force), so the lines cross
+#: at 45,000-48,600 rows (two runs; the two paths differ by ~1 % in between). The lower end
+#: is taken: a process that has numba loaded anyway (a fleet worker: its detector) is
+#: cheaper compiled at every length (5.8 us per row). The choice depends on the log only,
+#: so that a log gives the same numbers (both agree to 1e-12) in every process. Redo it
+#: with that benchmark when the kernels, the model terms or numba change.
+NUMPY_BATCH_ROWS = 45_000
 
 
 def _compiled_ndob_rows(m, h, tau, v, dt, isy, x0, xs) -> int:

@@ -9,7 +9,7 @@ recorded log every input is known in advance, so the batch forms split the work 
 2. the observer's own update over the segment: for the NDOBs in numpy
    (:func:`ndob_rows`, :func:`velocity_filter_rows`: one eigendecomposition of the stack of
    M's, then the linear recursion of the estimate as a blocked scan; the numbers of the
-   compiled step to rounding, without numba's start-up of ~0.45 s of CPU per process), for
+   compiled step to rounding, without numba's start-up of ~0.3 s of CPU per process), for
    the momentum observers row by row in compiled code, the arithmetic their step runs
    (:func:`ndob.kernels.momentum_scan`).
 
