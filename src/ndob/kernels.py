@@ -116,6 +116,11 @@ def _compile(signature=None):
     return decorate
 
 
+#: the same decorator for the compiled kernels of other modules (ndob.models.rigid_body): one
+#: cache and loading rule for all of them; a signed kernel is bound on first use as here
+compiled_kernel = _compile
+
+
 #: public kernels with an explicit signature: name -> (dispatcher, signature), bound as a
 #: module attribute on first use (:func:`__getattr__`)
 _SIGNED: dict[str, tuple[object, object]] = {}

@@ -1,0 +1,652 @@
+"""Compiled rigid-body dynamics of a kinematic tree, for many samples per call.
+
+The batch forms of the observers and of the contact force evaluate M(q), the bias
+C(q, v) v + g(q) and a frame Jacobian at every row of a log. Called once per row from
+Python, Pinocchio costs 1.5-2 us a call, far more than its arithmetic; these kernels run the
+same algorithms over all K rows in one call:
+
+* :func:`rigid_body_rnea`: M(q) by the composite rigid body algorithm (CRBA) and
+  tau = M(q) a + C(q, v) v + g(q) by the recursive Newton-Euler algorithm (RNEA), either or
+  both per call (the bias with a = 0, the gravity torque with v = a = 0);
+* :func:`rigid_body_jacobian`: the 6 x n Jacobian of a frame, rows [linear; angular], in
+  world axes at the frame origin (Pinocchio's LOCAL_WORLD_ALIGNED) or in the frame's axes
+  (LOCAL).
+
+The tree's parameters come from a Pinocchio model once (:meth:`RigidBodyTree.from_pinocchio`,
+used by :class:`ndob.models.urdf.UrdfModel`): 1-DOF revolute and prismatic joints about any
+axis (Pinocchio's RX, RY, RZ, RevoluteUnaligned, PX, PY, PZ, PrismaticUnaligned), parents,
+joint placements, link inertias, rotor inertia (``armature``, on the diagonal of M and in
+RNEA's M a) and gravity. Any other joint makes :meth:`~RigidBodyTree.from_pinocchio` return
+None (the model keeps Pinocchio).
+
+Conventions (Featherstone, *Rigid Body Dynamics Algorithms*, ch. 2-6). Every spatial
+quantity is expressed in the world frame at the world origin, [linear; angular]: a motion
+(v_O, w) is the angular velocity w and the velocity v_O of the body point at the origin; a
+force (f, n) is the force and the moment about the origin. With this single frame no
+coordinate transform is needed between bodies, only the forward kinematics. A body of mass
+m, centre of mass c (world) and rotational inertia I_c about it has the spatial inertia
+(m, h = m c, I_O = I_c + m (|c|^2 1 - c c^T)), which maps a motion to its momentum
+(m v_O - h x w, h x v_O + I_O w) and sums over bodies as it is (composite inertias). The
+motion cross product is (v, w) x (u, s) = (w x u + v x s, w x s), its dual on forces
+(v, w) x* (f, n) = (w x f, w x n + v x f). A revolute joint of world axis a through the
+point p moves its body by S = (p x a, a) per rad/s, a prismatic one by S = (a, 0).
+
+* CRBA: I^c_i = I_i + sum of I^c over the children of i; M_ij = S_j . (I^c_i S_i) for j
+  an ancestor of i or i itself (symmetric), plus the rotor inertia on the diagonal.
+* RNEA: V_i = V_parent + S_i qd_i, A_i = A_parent + S_i qdd_i + V_i x (S_i qd_i), with
+  A_0 = (-gravity, 0); f_i = I_i A_i + V_i x* (I_i V_i); then from the leaves,
+  tau_i = S_i . f_i (+ rotor inertia qdd_i) and f_parent += f_i.
+* Frame Jacobian: the column of joint j (an ancestor of the frame's joint, or itself) is
+  S_j moved to the frame origin o: (v + w x o, w) for S_j = (v, w); LOCAL rotates both
+  halves into the frame's axes; the other columns are 0.
+
+numba compiles the kernels once per install (cached like :mod:`ndob.kernels`, through its
+decorator); this module loads numba, so import it only where the compiled path is used.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numba
+import numpy as np
+
+from ..kernels import compiled_kernel
+
+__all__ = [
+    "RigidBodyTree",
+    "rigid_body_jacobian",
+    "rigid_body_rnea",
+]
+
+# columns of the tree's parameter array (one row per body = joint, in Pinocchio's order,
+# parents first): parent body (-1 for the world), joint kind, unit joint axis (joint frame),
+# joint placement in the parent joint's frame (rotation, row-major, then translation),
+# mass, centre of mass (joint frame), rotational inertia about the centre of mass (joint
+# frame, row-major), rotor inertia
+PARENT, KIND, AXIS, ROT, POS, MASS, COM, INERTIA, ARMATURE = 0, 1, 2, 5, 14, 17, 18, 21, 30
+N_COLUMNS = 31
+REVOLUTE, PRISMATIC = 0.0, 1.0
+#: Pinocchio joint -> (kind, axis in the joint frame or None: the joint's own ``axis``)
+_JOINTS = {
+    "JointModelRX": (REVOLUTE, (1.0, 0.0, 0.0)),
+    "JointModelRY": (REVOLUTE, (0.0, 1.0, 0.0)),
+    "JointModelRZ": (REVOLUTE, (0.0, 0.0, 1.0)),
+    "JointModelRevoluteUnaligned": (REVOLUTE, None),
+    "JointModelPX": (PRISMATIC, (1.0, 0.0, 0.0)),
+    "JointModelPY": (PRISMATIC, (0.0, 1.0, 0.0)),
+    "JointModelPZ": (PRISMATIC, (0.0, 0.0, 1.0)),
+    "JointModelPrismaticUnaligned": (PRISMATIC, None),
+}
+
+_f8 = numba.types.float64
+_in1 = numba.types.Array(_f8, 1, "A", readonly=True)
+_in2 = numba.types.Array(_f8, 2, "A", readonly=True)
+_out2 = numba.types.Array(_f8, 2, "A")
+_out3 = numba.types.Array(_f8, 3, "A")
+
+
+def _signed(name: str) -> Any:
+    """The signed kernel ``name`` of this module, compiled (or loaded from the cache) for its
+    one signature on first use: :mod:`ndob.kernels` binds the kernels of its decorator."""
+    from .. import kernels
+
+    return getattr(kernels, name)
+
+
+class RigidBodyTree:
+    """The parameters of a kinematic tree of 1-DOF joints and the compiled batch terms.
+
+    Build it with :meth:`from_pinocchio`. Inputs of the methods are float64 arrays of shape
+    (K, n) that were validated (finite, n columns); each method returns fresh arrays.
+
+    Parameters
+    ----------
+    params : ndarray (n, N_COLUMNS)
+        One row per body (see the module's column constants).
+    gravity : ndarray (3,)
+        Gravitational acceleration in the world frame, m/s^2.
+    frames : dict
+        Frame id -> (13,) array: parent body (-1: the world), the frame's placement in its
+        joint's frame (rotation row-major, translation, m).
+
+    Raises
+    ------
+    ValueError
+        For arrays of other shapes.
+    """
+
+    def __init__(self, params: np.ndarray, gravity: np.ndarray, frames: dict) -> None:
+        params = np.ascontiguousarray(params, dtype=float)
+        if params.ndim != 2 or params.shape[1] != N_COLUMNS:
+            raise ValueError(f"params: expected (n, {N_COLUMNS}), got {params.shape}")
+        self.params = params
+        self.n = len(params)
+        self.gravity = np.ascontiguousarray(gravity, dtype=float).reshape(3)
+        self.frames = dict(frames)
+        self._none = np.zeros((0, self.n))
+
+    @classmethod
+    def from_pinocchio(cls, pin_model: Any) -> RigidBodyTree | None:
+        """The tree of a Pinocchio model, or None if it has a joint the kernels do not
+        implement (continuous joints with nq = 2, free-flyers, spherical, helical, mimic...).
+
+        Parameters
+        ----------
+        pin_model : pinocchio.Model
+            The model (its current inertias, armature and gravity are read; later changes
+            to it are not seen).
+
+        Returns
+        -------
+        RigidBodyTree or None
+            The tree, or None where the model keeps Pinocchio.
+
+        Raises
+        ------
+        None
+        """
+        nb = int(pin_model.njoints) - 1
+        if nb < 1 or int(pin_model.nv) != nb or int(pin_model.nq) != nb:
+            return None
+        params = np.zeros((nb, N_COLUMNS))
+        armature = np.asarray(pin_model.armature, dtype=float).reshape(-1)
+        if armature.shape != (nb,):
+            return None
+        for b in range(nb):
+            joint = pin_model.joints[b + 1]
+            kind = _JOINTS.get(joint.shortname())
+            if kind is None or joint.idx_v != b or joint.idx_q != b:
+                return None
+            axis = kind[1]
+            if axis is None:
+                axis = np.asarray(joint.axis, dtype=float).reshape(3)
+                if not abs(np.linalg.norm(axis) - 1.0) <= 1e-12:
+                    return None
+            parent = int(pin_model.parents[b + 1]) - 1
+            if parent >= b:  # not in topological order
+                return None
+            placement = pin_model.jointPlacements[b + 1]
+            inertia = pin_model.inertias[b + 1]
+            params[b, PARENT] = parent
+            params[b, KIND] = kind[0]
+            params[b, AXIS : AXIS + 3] = axis
+            params[b, ROT : ROT + 9] = np.asarray(placement.rotation).reshape(9)
+            params[b, POS : POS + 3] = np.asarray(placement.translation).reshape(3)
+            params[b, MASS] = float(inertia.mass)
+            params[b, COM : COM + 3] = np.asarray(inertia.lever).reshape(3)
+            params[b, INERTIA : INERTIA + 9] = np.asarray(inertia.inertia).reshape(9)
+            params[b, ARMATURE] = armature[b]
+        if not np.all(np.isfinite(params)):
+            return None
+        frames = {}
+        for fid, frame in enumerate(pin_model.frames):
+            row = np.empty(13)
+            row[0] = int(frame.parentJoint) - 1
+            row[1:10] = np.asarray(frame.placement.rotation).reshape(9)
+            row[10:13] = np.asarray(frame.placement.translation).reshape(3)
+            frames[fid] = row
+        return cls(params, np.asarray(pin_model.gravity.linear, dtype=float), frames)
+
+    def rnea(
+        self, q: np.ndarray, v: np.ndarray | None, a: np.ndarray | None, mass: bool = False
+    ) -> tuple[np.ndarray | None, np.ndarray]:
+        """tau = M(q_k) a_k + C(q_k, v_k) v_k + g(q_k) per row (v, a None: zero), and
+        M(q_k) with ``mass``.
+
+        Parameters
+        ----------
+        q : (K, n) rad or m
+            Positions.
+        v : (K, n) rad/s or None
+            Velocities (None: zero).
+        a : (K, n) rad/s^2 or None
+            Accelerations (None: zero).
+        mass : bool
+            Also M(q_k) (CRBA, same kinematics).
+
+        Returns
+        -------
+        (ndarray (K, n, n) or None, ndarray (K, n))
+            M (kg m^2; None unless ``mass``) and tau (N m).
+
+        Raises
+        ------
+        None
+        """
+        k, n = len(q), self.n
+        m = np.empty((k, n, n)) if mass else np.empty((0, n, n))
+        tau = np.empty((k, n))
+        _signed("rigid_body_rnea")(self.params, self.gravity, q, self._none if v is None else v,
+                        self._none if a is None else a, m, tau)  # fmt: skip
+        return (m if mass else None), tau
+
+    def mass(self, q: np.ndarray) -> np.ndarray:
+        """M(q_k), shape (K, n, n), kg m^2 (CRBA; symmetric by construction).
+
+        Parameters
+        ----------
+        q : (K, n) rad or m
+            Positions.
+
+        Returns
+        -------
+        ndarray (K, n, n)
+            The inertia matrices.
+
+        Raises
+        ------
+        None
+        """
+        m = np.empty((len(q), self.n, self.n))
+        _signed("rigid_body_rnea")(self.params, self.gravity, q, self._none, self._none, m,
+                        np.empty((0, self.n)))  # fmt: skip
+        return m
+
+    def jacobian(self, q: np.ndarray, frame_id: int, local: bool = False) -> np.ndarray:
+        """The Jacobian of a frame per row, shape (K, 6, n), rows [linear; angular].
+
+        Parameters
+        ----------
+        q : (K, n) rad or m
+            Positions.
+        frame_id : int
+            The Pinocchio frame.
+        local : bool
+            The frame's own axes (Pinocchio's LOCAL) instead of world axes at the frame
+            origin (LOCAL_WORLD_ALIGNED).
+
+        Returns
+        -------
+        ndarray (K, 6, n)
+            d(origin velocity, angular velocity)/d qd, m/rad (or 1) and 1 (or 1/m).
+
+        Raises
+        ------
+        KeyError
+            For a frame id the model does not have.
+        """
+        out = np.empty((len(q), 6, self.n))
+        _signed("rigid_body_jacobian")(self.params, self.frames[int(frame_id)], q, bool(local), out)
+        return out
+
+
+# ----------------------------------------------------------------------------------------
+# kernels
+# ----------------------------------------------------------------------------------------
+
+
+@compiled_kernel()
+def _kinematics(tree, qk, last, rot, pos, sub, work):  # pragma: no cover - compiled
+    """Forward kinematics of bodies 0..last at one configuration: world rotation ``rot``
+    (nb, 3, 3), joint origin ``pos`` (nb, 3) and motion subspace ``sub`` (nb, 6), all
+    written; ``work`` (3, 4) scratch."""
+    for b in range(last + 1):
+        x = tree[b, AXIS]
+        y = tree[b, AXIS + 1]
+        z = tree[b, AXIS + 2]
+        qb = qk[b]
+        # the joint's own transform (rotation rj, translation tj) in its frame
+        if tree[b, KIND] == REVOLUTE:
+            c = math.cos(qb)
+            s = math.sin(qb)
+            t = 1.0 - c
+            rj00 = c + t * x * x
+            rj01 = t * x * y - s * z
+            rj02 = t * x * z + s * y
+            rj10 = t * x * y + s * z
+            rj11 = c + t * y * y
+            rj12 = t * y * z - s * x
+            rj20 = t * x * z - s * y
+            rj21 = t * y * z + s * x
+            rj22 = c + t * z * z
+            tj0 = 0.0
+            tj1 = 0.0
+            tj2 = 0.0
+        else:
+            rj00 = 1.0
+            rj01 = 0.0
+            rj02 = 0.0
+            rj10 = 0.0
+            rj11 = 1.0
+            rj12 = 0.0
+            rj20 = 0.0
+            rj21 = 0.0
+            rj22 = 1.0
+            tj0 = x * qb
+            tj1 = y * qb
+            tj2 = z * qb
+        # the placement in the parent's frame times the joint's transform
+        lr = work[:, :3]
+        lp = work[:, 3]
+        for i in range(3):
+            p0 = tree[b, ROT + 3 * i]
+            p1 = tree[b, ROT + 3 * i + 1]
+            p2 = tree[b, ROT + 3 * i + 2]
+            lr[i, 0] = p0 * rj00 + p1 * rj10 + p2 * rj20
+            lr[i, 1] = p0 * rj01 + p1 * rj11 + p2 * rj21
+            lr[i, 2] = p0 * rj02 + p1 * rj12 + p2 * rj22
+            lp[i] = tree[b, POS + i] + p0 * tj0 + p1 * tj1 + p2 * tj2
+        parent = int(tree[b, PARENT])
+        if parent < 0:
+            for i in range(3):
+                pos[b, i] = lp[i]
+                for j in range(3):
+                    rot[b, i, j] = lr[i, j]
+        else:
+            for i in range(3):
+                acc = pos[parent, i]
+                for j in range(3):
+                    acc += rot[parent, i, j] * lp[j]
+                    rot[b, i, j] = (
+                        rot[parent, i, 0] * lr[0, j]
+                        + rot[parent, i, 1] * lr[1, j]
+                        + rot[parent, i, 2] * lr[2, j]
+                    )
+                pos[b, i] = acc
+        # the joint axis in the world and the motion subspace at the origin
+        wx = rot[b, 0, 0] * x + rot[b, 0, 1] * y + rot[b, 0, 2] * z
+        wy = rot[b, 1, 0] * x + rot[b, 1, 1] * y + rot[b, 1, 2] * z
+        wz = rot[b, 2, 0] * x + rot[b, 2, 1] * y + rot[b, 2, 2] * z
+        if tree[b, KIND] == REVOLUTE:
+            px = pos[b, 0]
+            py = pos[b, 1]
+            pz = pos[b, 2]
+            sub[b, 0] = py * wz - pz * wy
+            sub[b, 1] = pz * wx - px * wz
+            sub[b, 2] = px * wy - py * wx
+            sub[b, 3] = wx
+            sub[b, 4] = wy
+            sub[b, 5] = wz
+        else:
+            sub[b, 0] = wx
+            sub[b, 1] = wy
+            sub[b, 2] = wz
+            sub[b, 3] = 0.0
+            sub[b, 4] = 0.0
+            sub[b, 5] = 0.0
+
+
+@compiled_kernel()
+def _world_inertia(tree, b, rot, pos, out, work):  # pragma: no cover - compiled
+    """The spatial inertia of body b at the world origin: out[b] = (m, h (3), I_O (9,
+    row-major)); ``work`` (3, 4) scratch."""
+    m = tree[b, MASS]
+    c = work[:, 3]
+    for i in range(3):
+        c[i] = pos[b, i] + (
+            rot[b, i, 0] * tree[b, COM] + rot[b, i, 1] * tree[b, COM + 1]
+            + rot[b, i, 2] * tree[b, COM + 2]
+        )  # fmt: skip
+    # R I_c: then (R I_c) R^T
+    ri = work[:, :3]
+    for i in range(3):
+        for j in range(3):
+            ri[i, j] = (
+                rot[b, i, 0] * tree[b, INERTIA + j] + rot[b, i, 1] * tree[b, INERTIA + 3 + j]
+                + rot[b, i, 2] * tree[b, INERTIA + 6 + j]
+            )  # fmt: skip
+    cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+    out[b, 0] = m
+    for i in range(3):
+        out[b, 1 + i] = m * c[i]
+        for j in range(3):
+            val = ri[i, 0] * rot[b, j, 0] + ri[i, 1] * rot[b, j, 1] + ri[i, 2] * rot[b, j, 2]
+            val -= m * c[i] * c[j]
+            if i == j:
+                val += m * cc
+            out[b, 4 + 3 * i + j] = val
+
+
+@compiled_kernel()
+def _apply_inertia(ins, b, mot, out):  # pragma: no cover - compiled
+    """out = I_b mot for the spatial inertia ins[b] (m, h, I_O) and a motion (v, w)."""
+    m = ins[b, 0]
+    hx = ins[b, 1]
+    hy = ins[b, 2]
+    hz = ins[b, 3]
+    vx = mot[0]
+    vy = mot[1]
+    vz = mot[2]
+    wx = mot[3]
+    wy = mot[4]
+    wz = mot[5]
+    out[0] = m * vx - (hy * wz - hz * wy)
+    out[1] = m * vy - (hz * wx - hx * wz)
+    out[2] = m * vz - (hx * wy - hy * wx)
+    out[3] = (hy * vz - hz * vy) + ins[b, 4] * wx + ins[b, 5] * wy + ins[b, 6] * wz
+    out[4] = (hz * vx - hx * vz) + ins[b, 7] * wx + ins[b, 8] * wy + ins[b, 9] * wz
+    out[5] = (hx * vy - hy * vx) + ins[b, 10] * wx + ins[b, 11] * wy + ins[b, 12] * wz
+
+
+@compiled_kernel(numba.void(_in2, _in1, _in2, _in2, _in2, _out3, _out2))
+def rigid_body_rnea(tree, gravity, q, v, a, m, tau):  # pragma: no cover - compiled
+    """M(q_k) (CRBA) and tau_k = M(q_k) a_k + C(q_k, v_k) v_k + g(q_k) (RNEA) per row.
+
+    Parameters
+    ----------
+    tree : (n, N_COLUMNS)
+        The tree's parameters (:class:`RigidBodyTree`).
+    gravity : (3,) m/s^2
+        Gravitational acceleration in the world frame.
+    q : (K, n) rad or m
+        Positions.
+    v : (K, n) rad/s, or (0, n) for zero
+        Velocities.
+    a : (K, n) rad/s^2, or (0, n) for zero
+        Accelerations.
+    m : (K, n, n) kg m^2, or (0, n, n) not to compute M
+        The inertia matrices (written).
+    tau : (K, n) N m, or (0, n) not to compute RNEA
+        The torques (written).
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    ValueError
+        For arrays of other shapes.
+    """
+    k_rows = q.shape[0]
+    nb = tree.shape[0]
+    want_m = m.shape[0] > 0
+    want_tau = tau.shape[0] > 0
+    has_v = v.shape[0] > 0
+    has_a = a.shape[0] > 0
+    if q.shape[1] != nb or (want_m and m.shape != (k_rows, nb, nb)):
+        raise ValueError("rigid_body_rnea: q (K, n) and m (K, n, n) or (0, n, n) expected")
+    if want_tau and tau.shape != (k_rows, nb):
+        raise ValueError("rigid_body_rnea: tau (K, n) or (0, n) expected")
+    if (has_v and v.shape != (k_rows, nb)) or (has_a and a.shape != (k_rows, nb)):
+        raise ValueError("rigid_body_rnea: v and a (K, n) or (0, n) expected")
+    rot = np.empty((nb, 3, 3))
+    pos = np.empty((nb, 3))
+    sub = np.empty((nb, 6))
+    ins = np.empty((nb, 13))
+    comp = np.empty((nb, 13))
+    vel = np.empty((nb, 6))
+    acc = np.empty((nb, 6))
+    frc = np.empty((nb, 6))
+    mom = np.empty(6)
+    tmp = np.empty(6)
+    work = np.empty((3, 4))
+    for k in range(k_rows):
+        _kinematics(tree, q[k], nb - 1, rot, pos, sub, work)
+        for b in range(nb):
+            _world_inertia(tree, b, rot, pos, ins, work)
+        if want_m:
+            for i in range(nb):  # joints off each other's path to the root do not couple
+                for j in range(nb):
+                    m[k, i, j] = 0.0
+            for b in range(nb):
+                for j in range(13):
+                    comp[b, j] = ins[b, j]
+            for b in range(nb - 1, 0, -1):
+                parent = int(tree[b, PARENT])
+                if parent >= 0:
+                    for j in range(13):
+                        comp[parent, j] += comp[b, j]
+            for b in range(nb - 1, -1, -1):
+                _apply_inertia(comp, b, sub[b], tmp)
+                diag = tree[b, ARMATURE]
+                for j in range(6):
+                    diag += sub[b, j] * tmp[j]
+                m[k, b, b] = diag
+                other = int(tree[b, PARENT])
+                while other >= 0:
+                    val = 0.0
+                    for j in range(6):
+                        val += sub[other, j] * tmp[j]
+                    m[k, b, other] = val
+                    m[k, other, b] = val
+                    other = int(tree[other, PARENT])
+        if not want_tau:
+            continue
+        for b in range(nb):
+            parent = int(tree[b, PARENT])
+            qd = v[k, b] if has_v else 0.0
+            qdd = a[k, b] if has_a else 0.0
+            for j in range(6):
+                if parent >= 0:
+                    vel[b, j] = vel[parent, j] + sub[b, j] * qd
+                    acc[b, j] = acc[parent, j] + sub[b, j] * qdd
+                else:
+                    vel[b, j] = sub[b, j] * qd
+                    acc[b, j] = sub[b, j] * qdd
+            if parent < 0:
+                acc[b, 0] -= gravity[0]
+                acc[b, 1] -= gravity[1]
+                acc[b, 2] -= gravity[2]
+            if has_v:
+                # V_b x (S_b qd): the joint's motion subspace carried by the body
+                ux = sub[b, 0] * qd
+                uy = sub[b, 1] * qd
+                uz = sub[b, 2] * qd
+                sx = sub[b, 3] * qd
+                sy = sub[b, 4] * qd
+                sz = sub[b, 5] * qd
+                vx = vel[b, 0]
+                vy = vel[b, 1]
+                vz = vel[b, 2]
+                wx = vel[b, 3]
+                wy = vel[b, 4]
+                wz = vel[b, 5]
+                acc[b, 0] += (wy * uz - wz * uy) + (vy * sz - vz * sy)
+                acc[b, 1] += (wz * ux - wx * uz) + (vz * sx - vx * sz)
+                acc[b, 2] += (wx * uy - wy * ux) + (vx * sy - vy * sx)
+                acc[b, 3] += wy * sz - wz * sy
+                acc[b, 4] += wz * sx - wx * sz
+                acc[b, 5] += wx * sy - wy * sx
+            # f_b = I_b A_b + V_b x* (I_b V_b)
+            _apply_inertia(ins, b, acc[b], tmp)
+            _apply_inertia(ins, b, vel[b], mom)
+            vx = vel[b, 0]
+            vy = vel[b, 1]
+            vz = vel[b, 2]
+            wx = vel[b, 3]
+            wy = vel[b, 4]
+            wz = vel[b, 5]
+            fx = mom[0]
+            fy = mom[1]
+            fz = mom[2]
+            nx = mom[3]
+            ny = mom[4]
+            nz = mom[5]
+            frc[b, 0] = tmp[0] + (wy * fz - wz * fy)
+            frc[b, 1] = tmp[1] + (wz * fx - wx * fz)
+            frc[b, 2] = tmp[2] + (wx * fy - wy * fx)
+            frc[b, 3] = tmp[3] + (wy * nz - wz * ny) + (vy * fz - vz * fy)
+            frc[b, 4] = tmp[4] + (wz * nx - wx * nz) + (vz * fx - vx * fz)
+            frc[b, 5] = tmp[5] + (wx * ny - wy * nx) + (vx * fy - vy * fx)
+        for b in range(nb - 1, -1, -1):
+            val = tree[b, ARMATURE] * (a[k, b] if has_a else 0.0)
+            for j in range(6):
+                val += sub[b, j] * frc[b, j]
+            tau[k, b] = val
+            parent = int(tree[b, PARENT])
+            if parent >= 0:
+                for j in range(6):
+                    frc[parent, j] += frc[b, j]
+
+
+@compiled_kernel(numba.void(_in2, _in1, _in2, numba.types.boolean, _out3))
+def rigid_body_jacobian(tree, frame, q, local, out):  # pragma: no cover - compiled
+    """The 6 x n Jacobian of a frame per row, rows [linear; angular].
+
+    Parameters
+    ----------
+    tree : (n, N_COLUMNS)
+        The tree's parameters (:class:`RigidBodyTree`).
+    frame : (13,)
+        Parent body (-1: the world), the frame's rotation (row-major) and translation (m)
+        in its joint's frame.
+    q : (K, n) rad or m
+        Positions.
+    local : bool
+        The frame's axes (LOCAL) instead of world axes at its origin (LOCAL_WORLD_ALIGNED).
+    out : (K, 6, n)
+        The Jacobians (written).
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    ValueError
+        For arrays of other shapes.
+    """
+    k_rows = q.shape[0]
+    nb = tree.shape[0]
+    if q.shape[1] != nb or out.shape != (k_rows, 6, nb) or frame.shape[0] != 13:
+        raise ValueError("rigid_body_jacobian: q (K, n), frame (13,), out (K, 6, n) expected")
+    body = int(frame[0])
+    rot = np.empty((nb, 3, 3))
+    pos = np.empty((nb, 3))
+    sub = np.empty((nb, 6))
+    on_path = np.zeros(nb, dtype=np.bool_)
+    other = body
+    while other >= 0:
+        on_path[other] = True
+        other = int(tree[other, PARENT])
+    fr = np.empty((3, 3))
+    org = np.empty(3)
+    work = np.empty((3, 4))
+    for k in range(k_rows):
+        for i in range(6):
+            for j in range(nb):
+                out[k, i, j] = 0.0
+        if body < 0:
+            continue
+        _kinematics(tree, q[k], body, rot, pos, sub, work)
+        for i in range(3):
+            org[i] = pos[body, i]
+            for j in range(3):
+                org[i] += rot[body, i, j] * frame[10 + j]
+                fr[i, j] = (
+                    rot[body, i, 0] * frame[1 + j] + rot[body, i, 1] * frame[4 + j]
+                    + rot[body, i, 2] * frame[7 + j]
+                )  # fmt: skip
+        for j in range(body + 1):
+            if not on_path[j]:
+                continue
+            wx = sub[j, 3]
+            wy = sub[j, 4]
+            wz = sub[j, 5]
+            lx = sub[j, 0] + (wy * org[2] - wz * org[1])
+            ly = sub[j, 1] + (wz * org[0] - wx * org[2])
+            lz = sub[j, 2] + (wx * org[1] - wy * org[0])
+            if local:
+                for i in range(3):
+                    out[k, i, j] = fr[0, i] * lx + fr[1, i] * ly + fr[2, i] * lz
+                    out[k, 3 + i, j] = fr[0, i] * wx + fr[1, i] * wy + fr[2, i] * wz
+            else:
+                out[k, 0, j] = lx
+                out[k, 1, j] = ly
+                out[k, 2, j] = lz
+                out[k, 3, j] = wx
+                out[k, 4, j] = wy
+                out[k, 5, j] = wz
