@@ -988,7 +988,8 @@ def contact_forces(
         Which arithmetic solves the stack (m <= n, damped values): None, the compiled kernel
         from 64 rows on (numpy below); True, the compiled kernel; False, numpy only (no
         numba loaded). The two agree to ~1e-12; a run that wants one arithmetic for all its
-        blocks passes one value.
+        blocks passes one value. True also takes the model's Jacobians from its compiled
+        batch form where it has one (:mod:`ndob.models.batch`).
 
     Returns
     -------
@@ -1035,11 +1036,12 @@ def contact_forces(
     parts = []
     for s in range(0, max(len(q), 1), _CHUNK):
         if point:
-            jac = jacobian_batch(model, q[s : s + _CHUNK])
+            jac = jacobian_batch(model, q[s : s + _CHUNK], compiled=compiled is True)
             if len(jac) == 0:
                 jac = np.zeros((0, 3, model.n))
         else:
-            jac = frame_jacobians(model, q[s : s + _CHUNK], frame, expressed_in)
+            jac = frame_jacobians(model, q[s : s + _CHUNK], frame, expressed_in,
+                                  compiled=compiled is True)  # fmt: skip
             if jac.shape[1:] != (6, model.n):
                 raise ShapeError(f"frame_jacobians: expected (K, 6, {model.n}), got {jac.shape}")
             jac = jac if kind == "wrench" else jac[:, :3]

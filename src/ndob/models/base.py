@@ -216,16 +216,25 @@ def frame_jacobian(
 
 
 def frame_jacobians(
-    model: RobotModel, q: np.ndarray, frame: str | None = None, expressed_in: str = "world"
+    model: RobotModel,
+    q: np.ndarray,
+    frame: str | None = None,
+    expressed_in: str = "world",
+    *,
+    compiled: bool = False,
 ) -> np.ndarray:
     """Frame Jacobians for many configurations q (K, n), shape (K, 6, n).
 
     Uses the model's own ``frame_jacobians`` (its fast path) when it has one, else calls
-    :func:`frame_jacobian` per row.
+    :func:`frame_jacobian` per row; ``compiled``: the model's compiled form where it has
+    one (a ``compiled_batch`` model, :mod:`ndob.models.batch`).
     """
     batch = getattr(model, "frame_jacobians", None)
     if batch is not None:
-        return np.asarray(batch(q, frame, check_expressed_in(expressed_in)), dtype=float)
+        expressed_in = check_expressed_in(expressed_in)
+        if compiled and getattr(model, "compiled_batch", False) is True:
+            return np.asarray(batch(q, frame, expressed_in, compiled=True), dtype=float)
+        return np.asarray(batch(q, frame, expressed_in), dtype=float)
     n = int(model.n)
     out = np.empty((len(q), 6, n))
     for k, qk in enumerate(q):

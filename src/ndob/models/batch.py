@@ -3,11 +3,18 @@ functions that use it when a model has it and loop over the per-sample methods o
 
 Inputs are (K, n) arrays, one row per sample (checked: finite floats, n columns); results
 equal the per-sample :class:`~ndob.models.base.RobotModel` methods' to rounding.
+
+``compiled=True`` asks a model whose batch methods take that keyword (it says so with a
+``compiled_batch = True`` attribute, e.g. :class:`ndob.models.urdf.UrdfModel`) for its
+compiled evaluation (numba: :mod:`ndob.models.rigid_body`): the same numbers to ~1e-15
+relative, for callers that run compiled code anyway (the observers' and the force's batch
+forms above ``NUMPY_BATCH_ROWS`` rows). Other models ignore it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -18,6 +25,7 @@ from .base import RobotModel
 
 __all__ = [
     "BatchModel",
+    "bias_batch",
     "coriolis_batch",
     "friction_batch",
     "gravity_batch",
@@ -65,9 +73,13 @@ class BatchModel(Protocol):
         ...
 
 
-def _own(model: object, method: str) -> Callable[..., np.ndarray] | None:
+def _own(model: object, method: str, compiled: bool = False) -> Callable[..., np.ndarray] | None:
     fn = getattr(model, method, None)
-    return fn if callable(fn) else None
+    if not callable(fn):
+        return None
+    if compiled and getattr(model, "compiled_batch", False) is True:
+        return partial(fn, compiled=True)
+    return fn
 
 
 def _rows(fn: Callable[..., np.ndarray], k: int, shape: tuple[int, ...], *args: np.ndarray):
@@ -78,28 +90,34 @@ def _rows(fn: Callable[..., np.ndarray], k: int, shape: tuple[int, ...], *args: 
     return out
 
 
-def mass_batch(model: RobotModel, q: object) -> np.ndarray:
+def mass_batch(model: RobotModel, q: object, *, compiled: bool = False) -> np.ndarray:
     """M(q_k) for every row of q, shape (K, n, n): the model's ``mass_batch`` if it has
-    one, else a loop over ``mass``."""
+    one (``compiled``: its compiled form, where it has one), else a loop over ``mass``."""
     n = int(model.n)
     q = series(q, n, "q")
-    own = _own(model, "mass_batch")
+    own = _own(model, "mass_batch", compiled)
     return own(q) if own else _rows(model.mass, len(q), (n, n), q)
 
 
 def rnea_batch(
-    model: RobotModel, q: object, v: object, a: object, mass: np.ndarray | None = None
+    model: RobotModel,
+    q: object,
+    v: object,
+    a: object,
+    mass: np.ndarray | None = None,
+    *,
+    compiled: bool = False,
 ) -> np.ndarray:
     """M(q_k) a_k + C(q_k, v_k) v_k + g(q_k) per row, shape (K, n) (friction not included).
 
     The model's ``rnea_batch`` if it has one, else a loop over ``mass``, ``coriolis`` and
     ``gravity``; ``mass``: M(q_k) of :func:`mass_batch` if already evaluated (the loop
-    then does not evaluate it again).
+    then does not evaluate it again); ``compiled`` as for :func:`mass_batch`.
     """
     n = int(model.n)
     q, v, a = series(q, n, "q"), series(v, n, "v"), series(a, n, "a")
     _same_length(q, v, a)
-    own = _own(model, "rnea_batch")
+    own = _own(model, "rnea_batch", compiled)
     if own:
         return own(q, v, a)
     m = mass_batch(model, q) if mass is None else mass
@@ -110,20 +128,36 @@ def rnea_batch(
     return out
 
 
-def coriolis_batch(model: RobotModel, q: object, v: object) -> np.ndarray:
-    """C(q_k, v_k) per row, shape (K, n, n)."""
+def bias_batch(model: RobotModel, q: object, v: object, *, compiled: bool = False) -> np.ndarray:
+    """C(q_k, v_k) v_k + g(q_k) per row, shape (K, n), N m: the model's ``bias_batch`` if it
+    has one (``compiled`` as for :func:`mass_batch`), else a loop over ``coriolis`` and
+    ``gravity``."""
     n = int(model.n)
     q, v = series(q, n, "q"), series(v, n, "v")
     _same_length(q, v)
-    own = _own(model, "coriolis_batch")
+    own = _own(model, "bias_batch", compiled)
+    if own:
+        return own(q, v)
+    cor, grav = model.coriolis, model.gravity
+    return _rows(lambda qk, vk: cor(qk, vk) @ vk + grav(qk), len(q), (n,), q, v)
+
+
+def coriolis_batch(
+    model: RobotModel, q: object, v: object, *, compiled: bool = False
+) -> np.ndarray:
+    """C(q_k, v_k) per row, shape (K, n, n); ``compiled`` as for :func:`mass_batch`."""
+    n = int(model.n)
+    q, v = series(q, n, "q"), series(v, n, "v")
+    _same_length(q, v)
+    own = _own(model, "coriolis_batch", compiled)
     return own(q, v) if own else _rows(model.coriolis, len(q), (n, n), q, v)
 
 
-def gravity_batch(model: RobotModel, q: object) -> np.ndarray:
-    """g(q_k) per row, shape (K, n)."""
+def gravity_batch(model: RobotModel, q: object, *, compiled: bool = False) -> np.ndarray:
+    """g(q_k) per row, shape (K, n); ``compiled`` as for :func:`mass_batch`."""
     n = int(model.n)
     q = series(q, n, "q")
-    own = _own(model, "gravity_batch")
+    own = _own(model, "gravity_batch", compiled)
     return own(q) if own else _rows(model.gravity, len(q), (n,), q)
 
 
@@ -135,11 +169,12 @@ def friction_batch(model: RobotModel, v: object) -> np.ndarray:
     return own(v) if own else _rows(model.friction, len(v), (n,), v)
 
 
-def jacobian_batch(model: RobotModel, q: object) -> np.ndarray:
-    """The end-effector Jacobian J(q_k) per row, shape (K, m, n)."""
+def jacobian_batch(model: RobotModel, q: object, *, compiled: bool = False) -> np.ndarray:
+    """The end-effector Jacobian J(q_k) per row, shape (K, m, n); ``compiled`` as for
+    :func:`mass_batch`."""
     n = int(model.n)
     q = series(q, n, "q")
-    own = _own(model, "jacobian_batch")
+    own = _own(model, "jacobian_batch", compiled)
     if own:
         return own(q)
     out = [np.asarray(model.jacobian(qk), dtype=float) for qk in q]

@@ -462,6 +462,7 @@ def rigid_body_rnea(tree, gravity, q, v, a, m, tau):  # pragma: no cover - compi
         raise ValueError("rigid_body_rnea: tau (K, n) or (0, n) expected")
     if (has_v and v.shape != (k_rows, nb)) or (has_a and a.shape != (k_rows, nb)):
         raise ValueError("rigid_body_rnea: v and a (K, n) or (0, n) expected")
+    tree = np.ascontiguousarray(tree)  # C layout: plain indexing in the loops below
     rot = np.empty((nb, 3, 3))
     pos = np.empty((nb, 3))
     sub = np.empty((nb, 6))

@@ -202,6 +202,7 @@ class UrdfModel:
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         del state["_data"], state["_pin"]
+        state.pop("_rigid_body_tree", None)  # read again on use (numba only where it is used)
         return state
 
     def __setstate__(self, state: dict) -> None:
@@ -285,21 +286,61 @@ class UrdfModel:
         return self.friction_params.slope(vector(v, self.n, "v"))
 
     # --- many samples at once (ndob.models.batch.BatchModel) -----------------------------
-    # One Pinocchio call per sample through ``map`` (no Python loop body). Inputs are float
-    # arrays of shape (K, n); use the checked ndob.models.batch.mass_batch(model, q), ... A
-    # subclass that overrides a per-sample method gets that method looped instead.
+    # One Pinocchio call per sample through ``map`` (no Python loop body), or with
+    # ``compiled=True`` all samples in one compiled call (ndob.models.rigid_body; numba loads
+    # on the first such call) where the joints allow it. Inputs are float arrays of shape
+    # (K, n); use the checked ndob.models.batch.mass_batch(model, q), ... A subclass that
+    # overrides a per-sample method gets that method looped instead.
+
+    #: the batch methods take ``compiled=`` (ndob.models.batch passes it through)
+    compiled_batch = True
+
     def _overridden(self, *names: str) -> bool:
         return any(getattr(type(self), m) is not getattr(UrdfModel, m) for m in names)
+
+    def compiled_tree(self) -> Any:
+        """The compiled batch dynamics of this model's kinematic tree
+        (:class:`ndob.models.rigid_body.RigidBodyTree`, read once from the Pinocchio model and
+        kept), or None when a joint is not a 1-DOF revolute or prismatic one (the batch
+        methods then call Pinocchio whatever ``compiled`` says).
+
+        Loads numba (the kernels compile once per install, then load from the cache).
+
+        Returns
+        -------
+        RigidBodyTree or None
+            The tree, or None.
+
+        Raises
+        ------
+        None
+        """
+        tree = self.__dict__.get("_rigid_body_tree", False)
+        if tree is False:
+            from .rigid_body import RigidBodyTree
+
+            tree = RigidBodyTree.from_pinocchio(self._model)
+            self._rigid_body_tree = tree
+        return tree
+
+    def _tree_for(self, compiled: bool, *terms: str) -> Any:
+        """The compiled tree when asked for and none of ``terms`` is overridden, else None."""
+        if not compiled or self._overridden(*terms):
+            return None
+        return self.compiled_tree()
 
     @property
     def mass_batch_symmetric(self) -> bool:
         """True: :meth:`mass_batch` returns exactly symmetric matrices (by construction)."""
         return not self._overridden("mass")
 
-    def mass_batch(self, q: np.ndarray) -> np.ndarray:
-        """M(q_k), shape (K, n, n) (CRBA, symmetric)."""
+    def mass_batch(self, q: np.ndarray, *, compiled: bool = False) -> np.ndarray:
+        """M(q_k), shape (K, n, n) (CRBA, symmetric); ``compiled``: in one compiled call."""
         if self._overridden("mass"):
             return _per_sample(self.mass, q).reshape(len(q), self.n, self.n)
+        tree = self._tree_for(compiled, "mass")
+        if tree is not None:
+            return tree.mass(q)
         m = np.array(list(map(partial(self._pin.crba, self._model, self._data), list(q))))
         m = m.reshape(len(q), self.n, self.n)
         if not self._crba_full:  # this Pinocchio's CRBA fills the upper triangle only
@@ -307,27 +348,58 @@ class UrdfModel:
             m[:, rows, cols] = m[:, cols, rows]
         return m
 
-    def rnea_batch(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+    def rnea_batch(
+        self, q: np.ndarray, v: np.ndarray, a: np.ndarray, *, compiled: bool = False
+    ) -> np.ndarray:
         """M(q_k) a_k + C(q_k, v_k) v_k + g(q_k) by RNEA, shape (K, n); no friction."""
         if self._overridden("mass", "coriolis", "gravity"):
             return _per_sample(
                 lambda qk, vk, ak: self.mass(qk) @ ak + self.coriolis(qk, vk) @ vk
                 + self.gravity(qk), q, v, a
             ).reshape(len(q), self.n)  # fmt: skip
+        tree = self._tree_for(compiled)
+        if tree is not None:
+            return tree.rnea(q, v, a)[1]
         rnea = partial(self._pin.rnea, self._model, self._data)
         return np.array(list(map(rnea, list(q), list(v), list(a)))).reshape(len(q), self.n)
 
-    def coriolis_batch(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """C(q_k, v_k), shape (K, n, n)."""
+    def bias_batch(self, q: np.ndarray, v: np.ndarray, *, compiled: bool = False) -> np.ndarray:
+        """C(q_k, v_k) v_k + g(q_k), shape (K, n), N m (Pinocchio's nonLinearEffects per
+        row, or RNEA with zero acceleration in one compiled call)."""
+        if self._overridden("coriolis", "gravity"):
+            return _per_sample(
+                lambda qk, vk: self.coriolis(qk, vk) @ vk + self.gravity(qk), q, v
+            ).reshape(len(q), self.n)
+        tree = self._tree_for(compiled)
+        if tree is not None:
+            return tree.rnea(q, v, None)[1]
+        nle = partial(self._pin.nonLinearEffects, self._model, self._data)
+        return np.array(list(map(nle, list(q), list(v)))).reshape(len(q), self.n)
+
+    def mass_bias_batch(
+        self, q: np.ndarray, v: np.ndarray, *, compiled: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(:meth:`mass_batch`, :meth:`bias_batch`) at the same rows; compiled, both in one
+        call (one forward kinematics per row)."""
+        tree = self._tree_for(compiled, "mass", "coriolis", "gravity")
+        if tree is not None:
+            return tree.rnea(q, v, None, mass=True)
+        return self.mass_batch(q, compiled=compiled), self.bias_batch(q, v, compiled=compiled)
+
+    def coriolis_batch(self, q: np.ndarray, v: np.ndarray, *, compiled: bool = False) -> np.ndarray:
+        """C(q_k, v_k), shape (K, n, n) (``compiled``: accepted; Pinocchio either way)."""
         if self._overridden("coriolis"):
             return _per_sample(self.coriolis, q, v).reshape(len(q), self.n, self.n)
         cor = partial(self._pin.computeCoriolisMatrix, self._model, self._data)
         return np.array(list(map(cor, list(q), list(v)))).reshape(len(q), self.n, self.n)
 
-    def gravity_batch(self, q: np.ndarray) -> np.ndarray:
-        """g(q_k), shape (K, n)."""
+    def gravity_batch(self, q: np.ndarray, *, compiled: bool = False) -> np.ndarray:
+        """g(q_k), shape (K, n); ``compiled``: RNEA at rest in one compiled call."""
         if self._overridden("gravity"):
             return _per_sample(self.gravity, q).reshape(len(q), self.n)
+        tree = self._tree_for(compiled)
+        if tree is not None:
+            return tree.rnea(q, None, None)[1]
         grav = partial(self._pin.computeGeneralizedGravity, self._model, self._data)
         return np.array(list(map(grav, list(q)))).reshape(len(q), self.n)
 
@@ -337,10 +409,13 @@ class UrdfModel:
             return _per_sample(self.friction, v).reshape(len(v), self.n)
         return self.friction_params.torque(v)
 
-    def jacobian_batch(self, q: np.ndarray) -> np.ndarray:
-        """d fk/dq at each sample, shape (K, 3, n)."""
+    def jacobian_batch(self, q: np.ndarray, *, compiled: bool = False) -> np.ndarray:
+        """d fk/dq at each sample, shape (K, 3, n); ``compiled``: in one compiled call."""
         if self._overridden("jacobian", "jacobian6"):
             return _per_sample(self.jacobian, q).reshape(len(q), -1, self.n)
+        tree = self._tree_for(compiled)
+        if tree is not None:
+            return tree.jacobian(q, self._fid)[:, :3, :]
         pin = self._pin
         jac = partial(pin.computeFrameJacobian, self._model, self._data)
         frame, axes = repeat(self._fid), repeat(pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
@@ -418,13 +493,22 @@ class UrdfModel:
         return np.array(self._pin.computeFrameJacobian(self._model, self._data, q, fid, ref))
 
     def frame_jacobians(
-        self, q: np.ndarray, frame: str | None = None, expressed_in: str = "world"
+        self,
+        q: np.ndarray,
+        frame: str | None = None,
+        expressed_in: str = "world",
+        *,
+        compiled: bool = False,
     ) -> np.ndarray:
         """:meth:`frame_jacobian` for every row of q (K, n), shape (K, 6, n), one Pinocchio
-        call per row without a Python loop body."""
+        call per row without a Python loop body (``compiled``: all rows in one compiled
+        call)."""
         fid = self._frame(frame)
         ref = self._reference(expressed_in)
         q = series(q, self.n, "q")
+        tree = self._tree_for(compiled, "frame_jacobian")
+        if tree is not None:
+            return tree.jacobian(q, fid, local=ref == self._pin.ReferenceFrame.LOCAL)
         call = partial(self._pin.computeFrameJacobian, self._model, self._data)
         out = np.array(list(map(call, list(q), repeat(fid), repeat(ref))))
         return out.reshape(len(q), 6, self.n)

@@ -878,7 +878,7 @@ class NdobStep(_RowState):
             from ..kernels import velocity_filter_scan as velocity_filter_rows  # noqa: F811
 
             ndob_rows = _compiled_ndob_rows  # noqa: F811
-        dyn = BatchDynamics(self.model)
+        dyn = BatchDynamics(self.model, compiled=self._compiled_batch)
         n, free = self.n, self.velocity_free
         isy = 1.0 / np.sqrt(np.asarray(self.y, dtype=float))
         a_v = np.asarray(getattr(self, "a_v", np.ones(n)), dtype=float)
@@ -893,8 +893,7 @@ class NdobStep(_RowState):
                 velocity_filter_rows(q[s - 1 : e], ek, (1.0 - ek) / dtk[:, None], vel[s - 1 : e])
             qm = 0.5 * (q[s - 1 : e - 1] + q[s:e])
             vm = 0.5 * (vel[s - 1 : e - 1] + vel[s:e])
-            m = dyn.mass(qm)
-            h = dyn.bias(qm, vm)
+            m, h = dyn.mass_bias(qm, vm)
             if self.modified:
                 h = h + dyn.friction(vm)
             failed = ndob_rows(m, h, tau[s - 1 : e - 1], vel[s - 1 : e], dtk, isy, x[s - 1],

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..models.base import RobotModel
 from ..models.batch import (
+    bias_batch,
     coriolis_batch,
     friction_batch,
     gravity_batch,
@@ -48,25 +49,39 @@ class BatchDynamics:
     call, any other :class:`RobotModel` is looped over its per-sample methods, with the
     results of stepping the observer classes (to rounding).
 
-    ``symmetric`` (also ``pinocchio``): whether M(q) comes out symmetric by construction
-    (the model declares it with ``mass_batch_symmetric``), so its symmetry need not be
-    checked again.
+    Parameters
+    ----------
+    model : RobotModel
+        The observer's model.
+    compiled : bool
+        The model's compiled batch terms where it has them (:mod:`ndob.models.rigid_body`
+        for Pinocchio models: M, the bias, g and the Jacobian of all samples in one numba
+        call, the numbers of Pinocchio to ~1e-15 relative); for batch forms that run
+        compiled code anyway, so that one log gives the same numbers in every process.
+
+    Attributes
+    ----------
+    symmetric, pinocchio : bool
+        Whether M(q) comes out symmetric by construction (the model declares it with
+        ``mass_batch_symmetric``), so its symmetry need not be checked again.
     """
 
-    def __init__(self, model: RobotModel) -> None:
+    def __init__(self, model: RobotModel, compiled: bool = False) -> None:
         self.model = model
         self.n = int(model.n)
+        self.compiled = bool(compiled)
         self.symmetric = bool(getattr(model, "mass_batch_symmetric", False))
         self.pinocchio = self.symmetric
         self._kernel = None
 
     def mass(self, q: np.ndarray) -> np.ndarray:
         """M(q_k), shape (K, n, n)."""
-        return mass_batch(self.model, q)
+        return mass_batch(self.model, q, compiled=self.compiled)
 
     def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """C(q_k, v_k) v_k + g(q_k) per sample by the call an observer's step makes
-        (:attr:`ndob.observers.base.DisturbanceObserver.dynamics`), so the numbers are its.
+        (:attr:`ndob.observers.base.DisturbanceObserver.dynamics`), so the numbers are its;
+        compiled, by the model's compiled RNEA where it has one (to ~1e-15 relative).
 
         Parameters
         ----------
@@ -85,12 +100,40 @@ class BatchDynamics:
         ModelError
             If the model lacks a term the observers need.
         """
+        if self.compiled and getattr(self.model, "compiled_batch", False) is True:
+            return bias_batch(self.model, q, v, compiled=True)
         if self._kernel is None:
             from .dynamics import dynamics_kernel
 
             self._kernel = dynamics_kernel(self.model)
         out = np.array(list(map(self._kernel.bias, q, v)), dtype=float)
         return out.reshape(len(q), self.n)
+
+    def mass_bias(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(:meth:`mass`, :meth:`bias`) at the same samples; compiled, in one call of the
+        model's ``mass_bias_batch`` where it has one (one forward kinematics per row).
+
+        Parameters
+        ----------
+        q : (K, n) rad
+            Validated positions.
+        v : (K, n) rad/s
+            Validated velocities.
+
+        Returns
+        -------
+        (ndarray (K, n, n), ndarray (K, n))
+            M (kg m^2) and the bias torques (N m).
+
+        Raises
+        ------
+        ModelError
+            If the model lacks a term the observers need.
+        """
+        both = getattr(self.model, "mass_bias_batch", None)
+        if self.compiled and callable(both) and getattr(self.model, "compiled_batch", False):
+            return both(q, v, compiled=True)
+        return self.mass(q), self.bias(q, v)
 
     def coriolis(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """C(q_k, v_k) per sample.
@@ -112,7 +155,7 @@ class BatchDynamics:
         InputError
             For inputs that are not finite (K, n) arrays.
         """
-        return coriolis_batch(self.model, q, v)
+        return coriolis_batch(self.model, q, v, compiled=self.compiled)
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """g(q_k) per sample.
@@ -132,7 +175,7 @@ class BatchDynamics:
         InputError
             For inputs that are not finite (K, n) arrays.
         """
-        return gravity_batch(self.model, q)
+        return gravity_batch(self.model, q, compiled=self.compiled)
 
     def friction(self, v: np.ndarray) -> np.ndarray:
         """f(v_k), shape (K, n)."""
@@ -140,7 +183,7 @@ class BatchDynamics:
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """The model's end-effector Jacobian at each sample, shape (K, m, n)."""
-        return jacobian_batch(self.model, q)
+        return jacobian_batch(self.model, q, compiled=self.compiled)
 
 
 # --------------------------------------------------------------------------------------
