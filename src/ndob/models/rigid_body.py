@@ -161,7 +161,7 @@ class RigidBodyTree:
                 return None
             axis = kind[1]
             if axis is None:
-                axis = np.asarray(joint.axis, dtype=float).reshape(3)
+                axis = np.asarray(joint.extract().axis, dtype=float).reshape(3)
                 if not abs(np.linalg.norm(axis) - 1.0) <= 1e-12:
                     return None
             parent = int(pin_model.parents[b + 1]) - 1
