@@ -61,12 +61,13 @@ __all__ = [
 ]
 
 # columns of the tree's parameter array (one row per body = joint, in Pinocchio's order,
-# parents first): parent body (-1 for the world), joint kind, unit joint axis (joint frame),
-# joint placement in the parent joint's frame (rotation, row-major, then translation),
-# mass, centre of mass (joint frame), rotational inertia about the centre of mass (joint
-# frame, row-major), rotor inertia
+# parents first): parent body (-1 for the world), joint kind, unit joint axis a (joint
+# frame), joint placement in the parent joint's frame (rotation P, row-major, then
+# translation), mass, centre of mass (joint frame), rotational inertia about the centre of
+# mass (joint frame, row-major), rotor inertia, and the constants P [a]x (row-major) and P a
 PARENT, KIND, AXIS, ROT, POS, MASS, COM, INERTIA, ARMATURE = 0, 1, 2, 5, 14, 17, 18, 21, 30
-N_COLUMNS = 31
+CROSS, PAXIS = 31, 40
+N_COLUMNS = 43
 REVOLUTE, PRISMATIC = 0.0, 1.0
 #: Pinocchio joint -> (kind, axis in the joint frame or None: the joint's own ``axis``)
 _JOINTS = {
@@ -178,6 +179,11 @@ class RigidBodyTree:
             params[b, COM : COM + 3] = np.asarray(inertia.lever).reshape(3)
             params[b, INERTIA : INERTIA + 9] = np.asarray(inertia.inertia).reshape(9)
             params[b, ARMATURE] = armature[b]
+            rot = params[b, ROT : ROT + 9].reshape(3, 3)
+            skew = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]],
+                             [-axis[1], axis[0], 0.0]])  # fmt: skip
+            params[b, CROSS : CROSS + 9] = (rot @ skew).reshape(9)
+            params[b, PAXIS : PAXIS + 3] = rot @ axis
         if not np.all(np.isfinite(params)):
             return None
         frames = {}
@@ -278,78 +284,73 @@ class RigidBodyTree:
 
 
 @compiled_kernel()
-def _kinematics(tree, qk, last, rot, pos, sub, work):  # pragma: no cover - compiled
-    """Forward kinematics of bodies 0..last at one configuration: world rotation ``rot``
-    (nb, 3, 3), joint origin ``pos`` (nb, 3) and motion subspace ``sub`` (nb, 6), all
-    written; ``work`` (3, 4) scratch."""
+def _kinematics(tree, q, k, last, rot, pos, sub):  # pragma: no cover - compiled
+    """Forward kinematics of bodies 0..last at q[k]: world rotation ``rot`` (nb, 3, 3),
+    joint origin ``pos`` (nb, 3) and motion subspace ``sub`` (nb, 6), all written.
+
+    The joint's placement P times its own rotation about the axis a by q is, by Rodrigues,
+    c P + s P [a]x + (1 - c) (P a) a^T (c, s: cos q, sin q), with P, P [a]x and P a
+    constants of the tree; a prismatic joint moves its frame by P a q."""
     for b in range(last + 1):
-        x = tree[b, AXIS]
-        y = tree[b, AXIS + 1]
-        z = tree[b, AXIS + 2]
-        qb = qk[b]
-        # the joint's own transform (rotation rj, translation tj) in its frame
-        if tree[b, KIND] == REVOLUTE:
+        qb = q[k, b]
+        revolute = tree[b, KIND] == REVOLUTE
+        if revolute:
             c = math.cos(qb)
             s = math.sin(qb)
             t = 1.0 - c
-            rj00 = c + t * x * x
-            rj01 = t * x * y - s * z
-            rj02 = t * x * z + s * y
-            rj10 = t * x * y + s * z
-            rj11 = c + t * y * y
-            rj12 = t * y * z - s * x
-            rj20 = t * x * z - s * y
-            rj21 = t * y * z + s * x
-            rj22 = c + t * z * z
-            tj0 = 0.0
-            tj1 = 0.0
-            tj2 = 0.0
         else:
-            rj00 = 1.0
-            rj01 = 0.0
-            rj02 = 0.0
-            rj10 = 0.0
-            rj11 = 1.0
-            rj12 = 0.0
-            rj20 = 0.0
-            rj21 = 0.0
-            rj22 = 1.0
-            tj0 = x * qb
-            tj1 = y * qb
-            tj2 = z * qb
-        # the placement in the parent's frame times the joint's transform
-        lr = work[:, :3]
-        lp = work[:, 3]
-        for i in range(3):
-            p0 = tree[b, ROT + 3 * i]
-            p1 = tree[b, ROT + 3 * i + 1]
-            p2 = tree[b, ROT + 3 * i + 2]
-            lr[i, 0] = p0 * rj00 + p1 * rj10 + p2 * rj20
-            lr[i, 1] = p0 * rj01 + p1 * rj11 + p2 * rj21
-            lr[i, 2] = p0 * rj02 + p1 * rj12 + p2 * rj22
-            lp[i] = tree[b, POS + i] + p0 * tj0 + p1 * tj1 + p2 * tj2
+            c = 1.0
+            s = 0.0
+            t = 0.0
+        x = tree[b, AXIS]
+        y = tree[b, AXIS + 1]
+        z = tree[b, AXIS + 2]
         parent = int(tree[b, PARENT])
+        # the joint's frame in its parent's: rotation l.., translation t0, t1, t2
+        l00 = c * tree[b, ROT] + s * tree[b, CROSS] + t * tree[b, PAXIS] * x
+        l01 = c * tree[b, ROT + 1] + s * tree[b, CROSS + 1] + t * tree[b, PAXIS] * y
+        l02 = c * tree[b, ROT + 2] + s * tree[b, CROSS + 2] + t * tree[b, PAXIS] * z
+        l10 = c * tree[b, ROT + 3] + s * tree[b, CROSS + 3] + t * tree[b, PAXIS + 1] * x
+        l11 = c * tree[b, ROT + 4] + s * tree[b, CROSS + 4] + t * tree[b, PAXIS + 1] * y
+        l12 = c * tree[b, ROT + 5] + s * tree[b, CROSS + 5] + t * tree[b, PAXIS + 1] * z
+        l20 = c * tree[b, ROT + 6] + s * tree[b, CROSS + 6] + t * tree[b, PAXIS + 2] * x
+        l21 = c * tree[b, ROT + 7] + s * tree[b, CROSS + 7] + t * tree[b, PAXIS + 2] * y
+        l22 = c * tree[b, ROT + 8] + s * tree[b, CROSS + 8] + t * tree[b, PAXIS + 2] * z
+        if revolute:
+            t0 = tree[b, POS]
+            t1 = tree[b, POS + 1]
+            t2 = tree[b, POS + 2]
+        else:
+            t0 = tree[b, POS] + tree[b, PAXIS] * qb
+            t1 = tree[b, POS + 1] + tree[b, PAXIS + 1] * qb
+            t2 = tree[b, POS + 2] + tree[b, PAXIS + 2] * qb
         if parent < 0:
-            for i in range(3):
-                pos[b, i] = lp[i]
-                for j in range(3):
-                    rot[b, i, j] = lr[i, j]
+            rot[b, 0, 0] = l00
+            rot[b, 0, 1] = l01
+            rot[b, 0, 2] = l02
+            rot[b, 1, 0] = l10
+            rot[b, 1, 1] = l11
+            rot[b, 1, 2] = l12
+            rot[b, 2, 0] = l20
+            rot[b, 2, 1] = l21
+            rot[b, 2, 2] = l22
+            pos[b, 0] = t0
+            pos[b, 1] = t1
+            pos[b, 2] = t2
         else:
             for i in range(3):
-                acc = pos[parent, i]
-                for j in range(3):
-                    acc += rot[parent, i, j] * lp[j]
-                    rot[b, i, j] = (
-                        rot[parent, i, 0] * lr[0, j]
-                        + rot[parent, i, 1] * lr[1, j]
-                        + rot[parent, i, 2] * lr[2, j]
-                    )
-                pos[b, i] = acc
+                r0 = rot[parent, i, 0]
+                r1 = rot[parent, i, 1]
+                r2 = rot[parent, i, 2]
+                rot[b, i, 0] = r0 * l00 + r1 * l10 + r2 * l20
+                rot[b, i, 1] = r0 * l01 + r1 * l11 + r2 * l21
+                rot[b, i, 2] = r0 * l02 + r1 * l12 + r2 * l22
+                pos[b, i] = pos[parent, i] + r0 * t0 + r1 * t1 + r2 * t2
         # the joint axis in the world and the motion subspace at the origin
         wx = rot[b, 0, 0] * x + rot[b, 0, 1] * y + rot[b, 0, 2] * z
         wy = rot[b, 1, 0] * x + rot[b, 1, 1] * y + rot[b, 1, 2] * z
         wz = rot[b, 2, 0] * x + rot[b, 2, 1] * y + rot[b, 2, 2] * z
-        if tree[b, KIND] == REVOLUTE:
+        if revolute:
             px = pos[b, 0]
             py = pos[b, 1]
             pz = pos[b, 2]
@@ -369,49 +370,55 @@ def _kinematics(tree, qk, last, rot, pos, sub, work):  # pragma: no cover - comp
 
 
 @compiled_kernel()
-def _world_inertia(tree, b, rot, pos, out, work):  # pragma: no cover - compiled
+def _world_inertia(tree, b, rot, pos, out):  # pragma: no cover - compiled
     """The spatial inertia of body b at the world origin: out[b] = (m, h (3), I_O (9,
-    row-major)); ``work`` (3, 4) scratch."""
+    row-major)), I_O = R I_c R^T + m (|c|^2 1 - c c^T), c = p + R com."""
     m = tree[b, MASS]
-    c = work[:, 3]
-    for i in range(3):
-        c[i] = pos[b, i] + (
-            rot[b, i, 0] * tree[b, COM] + rot[b, i, 1] * tree[b, COM + 1]
-            + rot[b, i, 2] * tree[b, COM + 2]
-        )  # fmt: skip
-    # R I_c: then (R I_c) R^T
-    ri = work[:, :3]
-    for i in range(3):
-        for j in range(3):
-            ri[i, j] = (
-                rot[b, i, 0] * tree[b, INERTIA + j] + rot[b, i, 1] * tree[b, INERTIA + 3 + j]
-                + rot[b, i, 2] * tree[b, INERTIA + 6 + j]
-            )  # fmt: skip
-    cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+    lx = tree[b, COM]
+    ly = tree[b, COM + 1]
+    lz = tree[b, COM + 2]
+    c0 = pos[b, 0] + rot[b, 0, 0] * lx + rot[b, 0, 1] * ly + rot[b, 0, 2] * lz
+    c1 = pos[b, 1] + rot[b, 1, 0] * lx + rot[b, 1, 1] * ly + rot[b, 1, 2] * lz
+    c2 = pos[b, 2] + rot[b, 2, 0] * lx + rot[b, 2, 1] * ly + rot[b, 2, 2] * lz
+    cc = c0 * c0 + c1 * c1 + c2 * c2
     out[b, 0] = m
+    out[b, 1] = m * c0
+    out[b, 2] = m * c1
+    out[b, 3] = m * c2
+    # (R I_c) R^T, upper triangle then mirrored
     for i in range(3):
-        out[b, 1 + i] = m * c[i]
-        for j in range(3):
-            val = ri[i, 0] * rot[b, j, 0] + ri[i, 1] * rot[b, j, 1] + ri[i, 2] * rot[b, j, 2]
-            val -= m * c[i] * c[j]
-            if i == j:
-                val += m * cc
-            out[b, 4 + 3 * i + j] = val
+        a0 = (rot[b, i, 0] * tree[b, INERTIA] + rot[b, i, 1] * tree[b, INERTIA + 3]
+              + rot[b, i, 2] * tree[b, INERTIA + 6])  # fmt: skip
+        a1 = (rot[b, i, 0] * tree[b, INERTIA + 1] + rot[b, i, 1] * tree[b, INERTIA + 4]
+              + rot[b, i, 2] * tree[b, INERTIA + 7])  # fmt: skip
+        a2 = (rot[b, i, 0] * tree[b, INERTIA + 2] + rot[b, i, 1] * tree[b, INERTIA + 5]
+              + rot[b, i, 2] * tree[b, INERTIA + 8])  # fmt: skip
+        for j in range(i, 3):
+            out[b, 4 + 3 * i + j] = a0 * rot[b, j, 0] + a1 * rot[b, j, 1] + a2 * rot[b, j, 2]
+    out[b, 4] += m * (cc - c0 * c0)
+    out[b, 5] -= m * c0 * c1
+    out[b, 6] -= m * c0 * c2
+    out[b, 8] += m * (cc - c1 * c1)
+    out[b, 9] -= m * c1 * c2
+    out[b, 12] += m * (cc - c2 * c2)
+    out[b, 7] = out[b, 5]
+    out[b, 10] = out[b, 6]
+    out[b, 11] = out[b, 9]
 
 
 @compiled_kernel()
-def _apply_inertia(ins, b, mot, out):  # pragma: no cover - compiled
-    """out = I_b mot for the spatial inertia ins[b] (m, h, I_O) and a motion (v, w)."""
+def _apply_inertia(ins, b, mot, row, out):  # pragma: no cover - compiled
+    """out = I_b mot[row] for the spatial inertia ins[b] (m, h, I_O) and a motion (v, w)."""
     m = ins[b, 0]
     hx = ins[b, 1]
     hy = ins[b, 2]
     hz = ins[b, 3]
-    vx = mot[0]
-    vy = mot[1]
-    vz = mot[2]
-    wx = mot[3]
-    wy = mot[4]
-    wz = mot[5]
+    vx = mot[row, 0]
+    vy = mot[row, 1]
+    vz = mot[row, 2]
+    wx = mot[row, 3]
+    wy = mot[row, 4]
+    wz = mot[row, 5]
     out[0] = m * vx - (hy * wz - hz * wy)
     out[1] = m * vy - (hz * wx - hx * wz)
     out[2] = m * vz - (hx * wy - hy * wx)
@@ -473,11 +480,10 @@ def rigid_body_rnea(tree, gravity, q, v, a, m, tau):  # pragma: no cover - compi
     frc = np.empty((nb, 6))
     mom = np.empty(6)
     tmp = np.empty(6)
-    work = np.empty((3, 4))
     for k in range(k_rows):
-        _kinematics(tree, q[k], nb - 1, rot, pos, sub, work)
+        _kinematics(tree, q, k, nb - 1, rot, pos, sub)
         for b in range(nb):
-            _world_inertia(tree, b, rot, pos, ins, work)
+            _world_inertia(tree, b, rot, pos, ins)
         if want_m:
             for i in range(nb):  # joints off each other's path to the root do not couple
                 for j in range(nb):
@@ -491,7 +497,7 @@ def rigid_body_rnea(tree, gravity, q, v, a, m, tau):  # pragma: no cover - compi
                     for j in range(13):
                         comp[parent, j] += comp[b, j]
             for b in range(nb - 1, -1, -1):
-                _apply_inertia(comp, b, sub[b], tmp)
+                _apply_inertia(comp, b, sub, b, tmp)
                 diag = tree[b, ARMATURE]
                 for j in range(6):
                     diag += sub[b, j] * tmp[j]
@@ -542,8 +548,8 @@ def rigid_body_rnea(tree, gravity, q, v, a, m, tau):  # pragma: no cover - compi
                 acc[b, 4] += wz * sx - wx * sz
                 acc[b, 5] += wx * sy - wy * sx
             # f_b = I_b A_b + V_b x* (I_b V_b)
-            _apply_inertia(ins, b, acc[b], tmp)
-            _apply_inertia(ins, b, vel[b], mom)
+            _apply_inertia(ins, b, acc, b, tmp)
+            _apply_inertia(ins, b, vel, b, mom)
             vx = vel[b, 0]
             vy = vel[b, 1]
             vz = vel[b, 2]
@@ -615,14 +621,13 @@ def rigid_body_jacobian(tree, frame, q, local, out):  # pragma: no cover - compi
         other = int(tree[other, PARENT])
     fr = np.empty((3, 3))
     org = np.empty(3)
-    work = np.empty((3, 4))
     for k in range(k_rows):
         for i in range(6):
             for j in range(nb):
                 out[k, i, j] = 0.0
         if body < 0:
             continue
-        _kinematics(tree, q[k], body, rot, pos, sub, work)
+        _kinematics(tree, q, k, body, rot, pos, sub)
         for i in range(3):
             org[i] = pos[body, i]
             for j in range(3):
