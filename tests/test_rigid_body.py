@@ -14,7 +14,14 @@ import ndob.observers.base as obs_base
 import ndob.pipeline.engine as engine
 from ndob.contact import contact_forces
 from ndob.io import make_log
-from ndob.models.batch import bias_batch, gravity_batch, jacobian_batch, mass_batch, rnea_batch
+from ndob.models.batch import (
+    bias_batch,
+    coriolis_batch,
+    gravity_batch,
+    jacobian_batch,
+    mass_batch,
+    rnea_batch,
+)
 from ndob.models.calibrated import CalibratedModel, Payload, inertial_parameters
 from ndob.models.rigid_body import RigidBodyTree
 from ndob.models.urdf import UrdfModel
@@ -28,7 +35,8 @@ def rel(a: np.ndarray, b: np.ndarray) -> float:
     row's own norm can vanish, e.g. g(q) where gravity is along no joint's axis)."""
     k = len(b)
     d = np.linalg.norm((a - b).reshape(k, -1), axis=1)
-    return float(d.max() / np.linalg.norm(b.reshape(k, -1), axis=1).max())
+    scale = np.linalg.norm(b.reshape(k, -1), axis=1).max()
+    return float(d.max() / max(scale, np.finfo(float).tiny))  # C of one joint: 0 / 0
 
 
 def samples(model, k: int, seed: int = 0):
@@ -54,6 +62,11 @@ def check_against_pinocchio(model: UrdfModel, k: int = 40, seed: int = 0) -> Non
     assert rel(rnea_batch(model, q, v, a, compiled=True), tau_ref) < RTOL
     g_ref = np.array([pin.computeGeneralizedGravity(pm, data, x) for x in q])
     assert rel(gravity_batch(model, q, compiled=True), g_ref) < RTOL
+    c_ref = np.array([pin.computeCoriolisMatrix(pm, data, x, y) for x, y in zip(q, v, strict=True)])
+    c = coriolis_batch(model, q, v, compiled=True)
+    # C's own scale is M |v| (C of a single joint is 0, computed as rounding noise)
+    scale = max(np.abs(c_ref).max(), np.abs(m_ref).max() * np.abs(v).max())
+    assert np.abs(c - c_ref.reshape(c.shape)).max() <= RTOL * scale
     fid = model.pin_model.getFrameId(model.ee_frame)
     j_ref = np.array([pin.computeFrameJacobian(pm, data, x, fid, LWA) for x in q])
     j_ref = j_ref.reshape(k, 6, model.n)
@@ -147,14 +160,25 @@ def test_random_trees_equal_pinocchio(seed, n, branched):
 
 
 def test_dynamics_identities():
-    """M symmetric positive definite; RNEA = M a + bias; the bias at rest is g; the point
-    Jacobian is d fk/dq (central differences)."""
+    """M symmetric positive definite; Mdot = C + C^T (central differences of M along v);
+    C v + g = bias; RNEA = M a + bias; the bias at rest is g; the point Jacobian is
+    d fk/dq (central differences)."""
     model = random_tree(11, 7, branched=True)
     q, v, a = samples(model, 20, 5)
     tree = model.compiled_tree()
     m, h = tree.rnea(q, v, None, mass=True)
     np.testing.assert_array_equal(m, np.transpose(m, (0, 2, 1)))
     assert np.linalg.eigvalsh(m).min() > 0
+    c = tree.coriolis(q, v)
+    step = 1e-5
+    mdot = (tree.mass(q + step * v) - tree.mass(q - step * v)) / (2 * step)
+    np.testing.assert_allclose(
+        c + np.transpose(c, (0, 2, 1)), mdot, rtol=0, atol=1e-7 * np.abs(mdot).max()
+    )
+    g = tree.rnea(q, None, None)[1]
+    np.testing.assert_allclose(
+        np.einsum("kij,kj->ki", c, v) + g, h, rtol=0, atol=1e-12 * np.abs(h).max()
+    )
     tau = tree.rnea(q, v, a)[1]
     np.testing.assert_allclose(
         tau, np.einsum("kij,kj->ki", m, a) + h, rtol=0, atol=1e-12 * np.abs(tau).max()
@@ -162,7 +186,6 @@ def test_dynamics_identities():
     np.testing.assert_allclose(
         tree.rnea(q, None, None)[1], tree.rnea(q, 0 * v, None)[1], rtol=0, atol=0
     )
-    step = 1e-6
     jac = jacobian_batch(model, q[:3], compiled=True)
     for k in range(3):
         fd = np.array([(model.fk(q[k] + step * e) - model.fk(q[k] - step * e)) / (2 * step)
@@ -246,3 +269,27 @@ def test_contact_forces_compiled_uses_the_compiled_jacobian():
             mp.setattr(UrdfModel, "compiled_tree", lambda self: None)
             slow = contact_forces(model, q, tau, compiled=True, **kw).values
         assert np.abs(fast - slow).max() <= 1e-10 * np.abs(slow).max()
+
+
+@pytest.mark.parametrize("name", ["gmob", "kalman"])
+def test_momentum_observers_above_the_numpy_limit_equal_the_pinocchio_path(monkeypatch, name):
+    """The momentum observers' batch form takes M, C and g compiled by the same row rule:
+    the estimates of the Pinocchio path to 1e-10."""
+    model, log = panda_log(700)
+    t = log["t"].to_numpy()
+    q = log[[f"q{i}" for i in range(1, model.n + 1)]].to_numpy()
+    tau = log[[f"tau{i}" for i in range(1, model.n + 1)]].to_numpy()
+    dq = np.gradient(q, t, axis=0)
+    gains = (
+        {"gain": 30.0} if name == "gmob" else {"q_momentum": 1.0, "q_disturbance": 1e4, "r": 1e-4}
+    )
+    make = lambda: ndob.make_observer(name, model, gains, 1e-3)  # noqa: E731
+    calls = []
+    fn = RigidBodyTree.coriolis
+    monkeypatch.setattr(RigidBodyTree, "coriolis", lambda self, *a: calls.append(1) or fn(self, *a))
+    monkeypatch.setattr(obs_base, "NUMPY_BATCH_ROWS", 300)
+    fast = make().run(t, q, tau, dq)
+    assert calls
+    monkeypatch.setattr(UrdfModel, "compiled_tree", lambda self: None)
+    slow = make().run(t, q, tau, dq)
+    assert np.abs(fast.tau_d - slow.tau_d).max() <= 1e-10 * np.abs(slow.tau_d).max()

@@ -56,6 +56,7 @@ from ..kernels import compiled_kernel
 
 __all__ = [
     "RigidBodyTree",
+    "rigid_body_coriolis",
     "rigid_body_jacobian",
     "rigid_body_rnea",
 ]
@@ -249,6 +250,30 @@ class RigidBodyTree:
         _signed("rigid_body_rnea")(self.params, self.gravity, q, self._none, self._none, m,
                         np.empty((0, self.n)))  # fmt: skip
         return m
+
+    def coriolis(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """C(q_k, v_k) per row, shape (K, n, n), kg m^2/s, with Mdot = C + C^T.
+
+        Parameters
+        ----------
+        q : (K, n) rad or m
+            Positions.
+        v : (K, n) rad/s or m/s
+            Velocities.
+
+        Returns
+        -------
+        ndarray (K, n, n)
+            The Coriolis matrices (Christoffel symbols of the first kind, as Pinocchio's
+            ``computeCoriolisMatrix``).
+
+        Raises
+        ------
+        None
+        """
+        out = np.empty((len(q), self.n, self.n))
+        _signed("rigid_body_coriolis")(self.params, q, v, out)
+        return out
 
     def jacobian(self, q: np.ndarray, frame_id: int, local: bool = False) -> np.ndarray:
         """The Jacobian of a frame per row, shape (K, 6, n), rows [linear; angular].
@@ -577,6 +602,179 @@ def rigid_body_rnea(tree, gravity, q, v, a, m, tau):  # pragma: no cover - compi
             if parent >= 0:
                 for j in range(6):
                     frc[parent, j] += frc[b, j]
+
+
+@compiled_kernel(numba.void(_in2, _in2, _in2, _out3))
+def rigid_body_coriolis(tree, q, v, c):  # pragma: no cover - compiled
+    """The Coriolis matrix C(q_k, v_k) per row, with Mdot = C + C^T and C v the Coriolis
+    and centrifugal torques (the factorization by Christoffel symbols).
+
+    C = sum over bodies b of J_b^T (I_b Jdot_b + B_b J_b), with J_b the columns S_j of the
+    joints j from the root to b, Jdot_b their rates Sdot_j = V_j x S_j and
+    B_b = 1/2 (Idot_b + (I_b V_b) bar), where Idot_b = V_b x* I_b - I_b V_b x is the rate of
+    I_b and (f bar) U = U x* f; B_b V_b = V_b x* I_b V_b, and B_b + B_b^T = Idot_b gives
+    Mdot = C + C^T. Over subtrees (composites Ic, Idot^c and the momentum h^c = sum I_b V_b)
+    this is, for body i and each joint j on its path to the root,
+    C_ij = (Ic_i S_i) . Sdot_j + E_i . S_j with E_i = 1/2 (Idot^c_i S_i - S_i x* h^c_i), and
+    C_ji = S_j . D_i with D_i = Ic_i Sdot_i + 1/2 (Idot^c_i S_i + S_i x* h^c_i) (C_ii = S_i . D_i).
+    Idot of (m, h, I_O) is (0, m v + w x h, [w]x I_O - I_O [w]x + 2 (v . h) 1 - h v^T - v h^T).
+
+    Parameters
+    ----------
+    tree : (n, N_COLUMNS)
+        The tree's parameters (:class:`RigidBodyTree`).
+    q : (K, n) rad or m
+        Positions.
+    v : (K, n) rad/s
+        Velocities.
+    c : (K, n, n) kg m^2/s
+        The Coriolis matrices (written).
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    ValueError
+        For arrays of other shapes.
+    """
+    k_rows = q.shape[0]
+    nb = tree.shape[0]
+    if q.shape[1] != nb or v.shape != q.shape or c.shape != (k_rows, nb, nb):
+        raise ValueError("rigid_body_coriolis: q, v (K, n) and c (K, n, n) expected")
+    tree = np.ascontiguousarray(tree)
+    rot = np.empty((nb, 3, 3))
+    pos = np.empty((nb, 3))
+    sub = np.empty((nb, 6))
+    ins = np.empty((nb, 13))
+    comp = np.empty((nb, 13))
+    rate = np.empty((nb, 13))  # composite Idot: (0, hdot, Idot_O)
+    mom = np.empty((nb, 6))  # composite momentum
+    vel = np.empty((nb, 6))
+    sdot = np.empty((nb, 6))
+    f = np.empty((nb, 6))  # Ic_i S_i
+    d = np.empty((nb, 6))
+    e = np.empty((nb, 6))
+    tmp = np.empty(6)
+    tmp2 = np.empty(6)
+    xw = np.empty((3, 3))
+    for k in range(k_rows):
+        _kinematics(tree, q, k, nb - 1, rot, pos, sub)
+        for b in range(nb):
+            _world_inertia(tree, b, rot, pos, ins)
+            parent = int(tree[b, PARENT])
+            qd = v[k, b]
+            for j in range(6):
+                vel[b, j] = (vel[parent, j] if parent >= 0 else 0.0) + sub[b, j] * qd
+            vx = vel[b, 0]
+            vy = vel[b, 1]
+            vz = vel[b, 2]
+            wx = vel[b, 3]
+            wy = vel[b, 4]
+            wz = vel[b, 5]
+            # Sdot_b = V_b x S_b
+            ux = sub[b, 0]
+            uy = sub[b, 1]
+            uz = sub[b, 2]
+            sx = sub[b, 3]
+            sy = sub[b, 4]
+            sz = sub[b, 5]
+            sdot[b, 0] = (wy * uz - wz * uy) + (vy * sz - vz * sy)
+            sdot[b, 1] = (wz * ux - wx * uz) + (vz * sx - vx * sz)
+            sdot[b, 2] = (wx * uy - wy * ux) + (vx * sy - vy * sx)
+            sdot[b, 3] = wy * sz - wz * sy
+            sdot[b, 4] = wz * sx - wx * sz
+            sdot[b, 5] = wx * sy - wy * sx
+            _apply_inertia(ins, b, vel, b, tmp)
+            for j in range(6):
+                mom[b, j] = tmp[j]
+            for j in range(13):
+                comp[b, j] = ins[b, j]
+            m = ins[b, 0]
+            hx = ins[b, 1]
+            hy = ins[b, 2]
+            hz = ins[b, 3]
+            rate[b, 0] = 0.0
+            rate[b, 1] = m * vx + (wy * hz - wz * hy)
+            rate[b, 2] = m * vy + (wz * hx - wx * hz)
+            rate[b, 3] = m * vz + (wx * hy - wy * hx)
+            vh = vx * hx + vy * hy + vz * hz
+            for j in range(3):  # X = [w]x I_O
+                xw[0, j] = wy * ins[b, 10 + j] - wz * ins[b, 7 + j]
+                xw[1, j] = wz * ins[b, 4 + j] - wx * ins[b, 10 + j]
+                xw[2, j] = wx * ins[b, 7 + j] - wy * ins[b, 4 + j]
+            for i in range(3):  # Idot_O = X + X^T + 2 (v . h) 1 - h v^T - v h^T
+                for j in range(3):
+                    val = (
+                        xw[i, j] + xw[j, i] - ins[b, 1 + i] * vel[b, j] - vel[b, i] * ins[b, 1 + j]
+                    )
+                    if i == j:
+                        val += 2.0 * vh
+                    rate[b, 4 + 3 * i + j] = val
+        for b in range(nb - 1, 0, -1):
+            parent = int(tree[b, PARENT])
+            if parent >= 0:
+                for j in range(13):
+                    comp[parent, j] += comp[b, j]
+                    rate[parent, j] += rate[b, j]
+                for j in range(6):
+                    mom[parent, j] += mom[b, j]
+        for b in range(nb):
+            _apply_inertia(comp, b, sub, b, tmp)
+            for j in range(6):
+                f[b, j] = tmp[j]
+            _apply_inertia(rate, b, sub, b, tmp)
+            _apply_inertia(comp, b, sdot, b, tmp2)
+            # S_b x* h^c_b
+            ux = sub[b, 0]
+            uy = sub[b, 1]
+            uz = sub[b, 2]
+            sx = sub[b, 3]
+            sy = sub[b, 4]
+            sz = sub[b, 5]
+            fx = mom[b, 0]
+            fy = mom[b, 1]
+            fz = mom[b, 2]
+            nx = mom[b, 3]
+            ny = mom[b, 4]
+            nz = mom[b, 5]
+            cr0 = sy * fz - sz * fy
+            cr1 = sz * fx - sx * fz
+            cr2 = sx * fy - sy * fx
+            cr3 = (sy * nz - sz * ny) + (uy * fz - uz * fy)
+            cr4 = (sz * nx - sx * nz) + (uz * fx - ux * fz)
+            cr5 = (sx * ny - sy * nx) + (ux * fy - uy * fx)
+            d[b, 0] = tmp2[0] + 0.5 * (tmp[0] + cr0)
+            d[b, 1] = tmp2[1] + 0.5 * (tmp[1] + cr1)
+            d[b, 2] = tmp2[2] + 0.5 * (tmp[2] + cr2)
+            d[b, 3] = tmp2[3] + 0.5 * (tmp[3] + cr3)
+            d[b, 4] = tmp2[4] + 0.5 * (tmp[4] + cr4)
+            d[b, 5] = tmp2[5] + 0.5 * (tmp[5] + cr5)
+            e[b, 0] = 0.5 * (tmp[0] - cr0)
+            e[b, 1] = 0.5 * (tmp[1] - cr1)
+            e[b, 2] = 0.5 * (tmp[2] - cr2)
+            e[b, 3] = 0.5 * (tmp[3] - cr3)
+            e[b, 4] = 0.5 * (tmp[4] - cr4)
+            e[b, 5] = 0.5 * (tmp[5] - cr5)
+        for i in range(nb):
+            for j in range(nb):
+                c[k, i, j] = 0.0
+        for b in range(nb):
+            val = 0.0
+            for j in range(6):
+                val += sub[b, j] * d[b, j]
+            c[k, b, b] = val
+            a = int(tree[b, PARENT])
+            while a >= 0:
+                low = 0.0
+                up = 0.0
+                for j in range(6):
+                    low += f[b, j] * sdot[a, j] + e[b, j] * sub[a, j]
+                    up += sub[a, j] * d[b, j]
+                c[k, b, a] = low
+                c[k, a, b] = up
+                a = int(tree[a, PARENT])
 
 
 @compiled_kernel(numba.void(_in2, _in1, _in2, numba.types.boolean, _out3))

@@ -387,9 +387,12 @@ class UrdfModel:
         return self.mass_batch(q, compiled=compiled), self.bias_batch(q, v, compiled=compiled)
 
     def coriolis_batch(self, q: np.ndarray, v: np.ndarray, *, compiled: bool = False) -> np.ndarray:
-        """C(q_k, v_k), shape (K, n, n) (``compiled``: accepted; Pinocchio either way)."""
+        """C(q_k, v_k), shape (K, n, n), Mdot = C + C^T; ``compiled``: in one compiled call."""
         if self._overridden("coriolis"):
             return _per_sample(self.coriolis, q, v).reshape(len(q), self.n, self.n)
+        tree = self._tree_for(compiled)
+        if tree is not None:
+            return tree.coriolis(q, v)
         cor = partial(self._pin.computeCoriolisMatrix, self._model, self._data)
         return np.array(list(map(cor, list(q), list(v)))).reshape(len(q), self.n, self.n)
 

@@ -502,7 +502,9 @@ class DisturbanceObserver(ABC):
             same numbers to 1e-12 (numpy costs more per row, numba ~0.45 s of CPU to load
             in a fresh process). Default: numpy for a new run of at most
             ``NUMPY_BATCH_ROWS`` (50,000) rows, else compiled; a resumed run keeps the
-            arithmetic of the run it continues. Other observers ignore it.
+            arithmetic of the run it continues. The momentum observers (compiled scan
+            either way) and the NDOBs take their model terms (M, C, g, bias) from the
+            model's compiled batch form by the same choice, where it has one.
 
         Returns
         -------
@@ -971,7 +973,7 @@ class MomentumStep(_RowState):
         from ..kernels import momentum_scan
         from .batch import BatchDynamics
 
-        dyn = BatchDynamics(self.model)
+        dyn = BatchDynamics(self.model, compiled=getattr(self, "_compiled_batch", False))
         gains = np.ascontiguousarray(self._kernel_gains(), dtype=float)
         x = np.zeros((len(t), self.n))
         x[0] = self._x
