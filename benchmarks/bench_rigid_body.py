@@ -11,6 +11,8 @@ segments of 2048 rows as the NDOB batch form evaluates them, prints the CPU time
   for both (``mass_bias_batch(compiled=True)``, the path above it);
 * the end-effector Jacobian of the force: ``computeFrameJacobian`` per row against
   ``jacobian_batch(compiled=True)``;
+* the momentum observers' terms, M at the samples and C, g at the midpoints: ``crba``,
+  ``computeCoriolisMatrix``, ``computeGeneralizedGravity`` per row against the compiled ones;
 
 each best of ``--repeat`` after a warm-up, their ratio and the largest relative difference.
 It also prints, in fresh child processes, the extra CPU time of the kernels' first use
@@ -41,9 +43,11 @@ q = np.full((2, m.n), 0.3)
 t0 = time.process_time()
 m.mass_bias_batch(q, q, compiled=True)
 m.jacobian_batch(q, compiled=True)
+m.coriolis_batch(q, q, compiled=True)
 t1 = time.process_time()
 m.mass_bias_batch(q, q, compiled=True)
 m.jacobian_batch(q, compiled=True)
+m.coriolis_batch(q, q, compiled=True)
 t2 = time.process_time()
 print(f"{t1 - t0 - (t2 - t1):.4f}")
 """
@@ -93,7 +97,11 @@ def main() -> None:
     def jac(compiled):
         return [model.jacobian_batch(q[s:e], compiled=compiled) for s, e in parts]
 
-    terms(fast), jac(True)  # warm-up: the kernels load (or compile) here
+    def momentum(dyn):  # what the momentum observers' batch form evaluates
+        return [(dyn.mass(q[s + 1 : e + 1]), dyn.coriolis(qm[s:e], vm[s:e]), dyn.gravity(qm[s:e]))
+                for s, e in parts]  # fmt: skip
+
+    terms(fast), jac(True), momentum(fast)  # warm-up: the kernels load (or compile) here
     rows = len(qm)
     t_slow, t_fast = (
         _best(lambda: terms(slow), args.repeat),
@@ -117,6 +125,13 @@ def main() -> None:
     )
     print(f"  all three  Pinocchio per row {t_slow + j_slow:.4f}  compiled {t_fast + j_fast:.4f}  "
           f"saved {t_slow + j_slow - t_fast - j_fast:.4f} s")  # fmt: skip
+    p_slow = _best(lambda: momentum(slow), args.repeat)
+    p_fast = _best(lambda: momentum(fast), args.repeat)
+    a, b = momentum(fast), momentum(slow)
+    errs = [max(_rel(x[i], y[i]) for x, y in zip(a, b, strict=True)) for i in range(3)]
+    print(f"  M, C, g    Pinocchio per row {p_slow:.4f}  compiled {p_fast:.4f}  "
+          f"ratio {p_slow / p_fast:.2f}x  (max rel diff M {errs[0]:.1e}, C {errs[1]:.1e}, "
+          f"g {errs[2]:.1e}; the momentum observers' terms)")  # fmt: skip
     env = dict(os.environ)
     print(f"  first use in a fresh process, numba loaded (cache load): {_first_use(env):.3f} s CPU")
     if args.cold:

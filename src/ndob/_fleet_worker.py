@@ -27,6 +27,9 @@ KERNELS = (
     "detector_update",
     "smooth_series",
     "contact_solve_stack",
+    "rigid_body_rnea",  # ndob.models.rigid_body: a long log's M, bias, C, g and Jacobian
+    "rigid_body_coriolis",
+    "rigid_body_jacobian",
 )
 
 
@@ -51,6 +54,7 @@ def warm() -> bool:
         from .commands import _common  # noqa: F401
         from .detection import CollisionDetector, rest  # noqa: F401  (rest: its kernels)
         from .io import atomic, logs  # noqa: F401
+        from .models import rigid_body  # noqa: F401  (its kernels, bound through kernels)
         from .observers import batch, dynamics  # noqa: F401
         from .pipeline import run_replay  # noqa: F401
 
