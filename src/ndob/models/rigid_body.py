@@ -52,6 +52,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from ..errors import ShapeError
 from ..kernels import compiled_kernel
 
 __all__ = [
@@ -115,14 +116,14 @@ class RigidBodyTree:
 
     Raises
     ------
-    ValueError
+    ShapeError
         For arrays of other shapes.
     """
 
     def __init__(self, params: np.ndarray, gravity: np.ndarray, frames: dict) -> None:
         params = np.ascontiguousarray(params, dtype=float)
         if params.ndim != 2 or params.shape[1] != N_COLUMNS:
-            raise ValueError(f"params: expected (n, {N_COLUMNS}), got {params.shape}")
+            raise ShapeError(f"params: expected (n, {N_COLUMNS}), got {params.shape}")
         self.params = params
         self.n = len(params)
         self.gravity = np.ascontiguousarray(gravity, dtype=float).reshape(3)
