@@ -349,7 +349,9 @@ rows.timing(); lap("timing report")
 obs, _ = ObserverSpec("proposed", y=y, a_v=a_v).build(model, 1e-3)
 d = rows.loaded.data
 run = obs.run(d.t, d.q, d.tau); lap("observer (its batch form)")
-f = contact_series(model, d.q, run.tau_ext, 1e3, 2048, False, None, "world"); lap("contact force")
+from ndob.observers.base import NUMPY_BATCH_ROWS
+f = contact_series(model, d.q, run.tau_ext, 1e3, 2048, False, None, "world",
+                   compiled=len(d.t) > NUMPY_BATCH_ROWS); lap("contact force")
 import dataclasses
 write_run(dataclasses.replace(run, force=f.values, cond=f.cond), {}, out)
 lap("write the estimates")
