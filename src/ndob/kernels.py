@@ -134,6 +134,11 @@ def _compile(signature=None):
     return decorate
 
 
+#: the same decorator for the compiled kernels of other modules (ndob.models.rigid_body): one
+#: cache and loading rule for all of them; a signed kernel is bound on first use as here
+compiled_kernel = _compile
+
+
 def cached_jit(signature):
     """``numba.njit(signature, cache=True, nogil=True)`` with this module's cache handling,
     for compiled code of other modules (``ndob.detection.rest``): compiled or loaded from
