@@ -84,6 +84,17 @@ res = ndob.CollisionDetector(th_rest).detect(t, push, dq=dq)  # rest_scan
 det = ndob.CollisionDetector(th_rest)
 hits = [det.update_fast(tk, push[k], dq[k]).contact for k, tk in enumerate(t)]  # rest_step
 put("rest", res.contact, res.link, hits)
+try:  # the compiled rigid-body terms (their signed kernels go through ndob.kernels)
+    from ndob.models.rigid_body import RigidBodyTree
+except ImportError:
+    RigidBodyTree = None
+if RigidBodyTree is not None:
+    model = ndob.load_model("panda")
+    tree = RigidBodyTree.from_pinocchio(model.pin_model)
+    qs = rng.uniform(-1.0, 1.0, (4, model.n)); vs = rng.normal(size=(4, model.n))
+    mm, tt = tree.rnea(qs, vs, vs, mass=True)
+    frame = model.pin_model.getFrameId("panda_link8")
+    put("rigid_body", mm, tt, tree.coriolis(qs, vs), tree.jacobian(qs, frame))
 loaded = sorted(k for k in K._SIGNED if k in vars(K))
 hit = {k: sum(getattr(K, k).stats.cache_hits.values()) for k in K._SIGNED}
 for name in ("rest_before", "rest_after", "rest_step", "rest_scan", "_switch_rule"):
