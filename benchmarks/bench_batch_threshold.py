@@ -44,8 +44,16 @@ import sys, time
 preload = sys.argv[2] == "1"
 if preload:  # a fleet worker's state: numba and the replay's kernels already loaded
     from ndob import kernels
-    for name in ("ndob_scan", "velocity_filter_scan", "contact_solve_stack"):
-        getattr(kernels, name)
+    try:
+        import ndob.models.rigid_body  # the compiled model terms, where the tree has them
+    except ImportError:
+        pass
+    for name in ("ndob_scan", "velocity_filter_scan", "contact_solve_stack",
+                 "rigid_body_rnea", "rigid_body_jacobian"):
+        try:
+            getattr(kernels, name)
+        except AttributeError:  # a tree without that kernel
+            pass
 start = time.process_time() if preload else 0.0
 import ndob.observers.base as base
 import ndob.pipeline.engine as engine

@@ -501,7 +501,7 @@ class DisturbanceObserver(ABC):
             The NDOBs' batch arithmetic: numba's compiled scan (True) or numpy (False), the
             same numbers to 1e-12 (numpy costs more per row, numba ~0.3 s of CPU to load
             in a fresh process). Default: numpy for a new run of at most
-            ``NUMPY_BATCH_ROWS`` (45,000) rows, else compiled; a resumed run keeps the
+            ``NUMPY_BATCH_ROWS`` (30,000) rows, else compiled; a resumed run keeps the
             arithmetic of the run it continues. The momentum observers (compiled scan
             either way) and the NDOBs take their model terms (M, C, g, bias) from the
             model's compiled batch form by the same choice, where it has one.
@@ -1009,14 +1009,14 @@ class MomentumStep(_RowState):
 #: ``contact_forces(compiled=)``) evaluates its batch form in numpy instead of numba's
 #: compiled code: where the CPU time of the whole `ndob replay` in a fresh process is the
 #: same either way. Measured (benchmarks/bench_batch_threshold.py, docs/results.md): numba's
-#: import and cache loads cost ~0.26-0.27 s more per process, numpy ~5.6-5.8 us more per
-#: row (the stacked eigendecompositions of the observer and the force), so the lines cross
-#: at 45,000-48,600 rows (two runs; the two paths differ by ~1 % in between). The lower end
-#: is taken: a process that has numba loaded anyway (a fleet worker: its detector) is
-#: cheaper compiled at every length (5.8 us per row). The choice depends on the log only,
-#: so that a log gives the same numbers (both agree to 1e-12) in every process. Redo it
-#: with that benchmark when the kernels, the model terms or numba change.
-NUMPY_BATCH_ROWS = 45_000
+#: import and cache loads cost ~0.3 s more per process, numpy ~10-10.5 us more per row (the
+#: stacked eigendecompositions of the observer and the force, and the model terms, which
+#: are compiled on the compiled path), so the lines cross at 30,000 rows (two runs: 29,994
+#: and 30,006; 30 s at 1 kHz). A process that has numba loaded anyway (a fleet worker: its
+#: detector) is cheaper compiled at every length (~10 us per row). The choice depends on
+#: the log only, so that a log gives the same numbers (both agree to 1e-12) in every
+#: process. Redo it with that benchmark when the kernels, the model terms or numba change.
+NUMPY_BATCH_ROWS = 30_000
 
 
 def _compiled_ndob_rows(m, h, tau, v, dt, isy, x0, xs) -> int:
