@@ -188,13 +188,23 @@ def _describe(cycle: list[Import]) -> str:
 
 
 def test_import_ndob_loads_neither_the_apparatus_nor_heavy_optional_packages():
-    code = "import json, sys, ndob; print(json.dumps(sorted(sys.modules)))"
+    """Neither ``import ndob`` (which loads only ndob.errors: the other names are loaded on
+    first use) nor every name of ``ndob.__all__`` once used loads the apparatus or a heavy
+    optional package."""
+    code = (
+        "import json, sys, ndob\n"
+        "bare = sorted(sys.modules)\n"
+        "for name in ndob.__all__:\n"
+        "    getattr(ndob, name)\n"
+        "print(json.dumps([bare, sorted(sys.modules)]))"
+    )
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
     ).stdout
-    loaded = json.loads(out.splitlines()[-1])
+    bare, loaded = json.loads(out.splitlines()[-1])
+    assert [m for m in bare if m.startswith("ndob")] == ["ndob", "ndob.errors"]
     bad = [m for m in loaded if any(m == p or m.startswith(p + ".") for p in NOT_LOADED_BY_IMPORT)]
-    assert not bad, f"`import ndob` loaded {bad}"
+    assert not bad, f"`import ndob` and its names loaded {bad}"
     assert "ndob.models" in loaded and "ndob.observers" in loaded  # the check sees ndob's modules
 
 

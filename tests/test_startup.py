@@ -206,3 +206,48 @@ def test_long_runs_use_the_compiled_scan_with_the_same_numbers(monkeypatch, name
     forced = make().run(t, q, tau, dq, chunk=97, compiled=True)
     assert len(calls) == 4
     np.testing.assert_array_equal(forced.tau_d, long.tau_d)
+
+
+def test_lazy_names_are_the_modules_objects():
+    """``import ndob`` loads only ndob.errors; each name of ``ndob.__all__`` is its module's
+    object once used (``ndob.replay`` the function, even after ``import ndob.replay``), a
+    subpackage is reached as an attribute, and an unknown name is an AttributeError."""
+    code = (
+        "import json, sys\n"
+        "import ndob\n"
+        "bare = sorted(m for m in sys.modules if m.startswith('ndob'))\n"
+        "import ndob.replay, ndob.pipeline.engine\n"
+        "from ndob import replay, load_model\n"
+        "import ndob.models.registry as reg\n"
+        "ok = [replay is ndob.replay, callable(ndob.replay), load_model is reg.load_model,\n"
+        "      ndob.io.write_log is ndob.write_log, set(ndob.__all__) <= set(dir(ndob)),\n"
+        "      sys.modules['ndob.replay'].replay is ndob.replay]\n"
+        "try:\n"
+        "    ndob.no_such_name\n"
+        "except AttributeError as exc:\n"
+        "    ok.append('no_such_name' in str(exc))\n"
+        "print(json.dumps([bare, ok]))\n"
+    )
+    bare, ok = _loaded(code)
+    assert bare == ["ndob", "ndob.errors"]
+    assert ok == [True] * 7
+
+
+def test_the_executable_freezes_the_collector_before_exiting(panda_log, tmp_path):
+    """``python -m ndob`` exits without the interpreter's last collections over every object
+    of the run (gc.freeze), with the command's exit code and output."""
+    out = tmp_path / "est.csv"
+    code = (
+        "import atexit, gc, runpy, sys\n"
+        "atexit.register(lambda: sys.stderr.write(f'frozen {gc.get_freeze_count()}\\n'))\n"
+        f"sys.argv = ['ndob', 'replay', {str(panda_log['csv'])!r}, '--model', 'panda',"
+        f" '--observer', 'proposed', '--y', '40', '--a-v', '60', '--out', {str(out)!r}]\n"
+        "runpy.run_module('ndob', run_name='__main__')\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "wrote" in r.stdout and out.is_file()
+    assert int(r.stderr.split("frozen")[1]) > 10_000  # the run's objects, frozen
+    bad = subprocess.run([sys.executable, "-m", "ndob", "replay", "nothing.csv"],
+                         capture_output=True, text=True)  # fmt: skip
+    assert bad.returncode == 2 and "required" in bad.stderr

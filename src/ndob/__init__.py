@@ -21,14 +21,20 @@ They import the core, never the other way round; only their command-line drivers
 ``mujoco``, ``matplotlib`` (loaded by the ``plot()`` methods) or ``numba`` (loaded by the
 compiled kernels on first use). ``tests/test_layout.py`` checks this, and that ndob's modules
 import each other without cycles.
+
+The names of ``ndob.__all__`` are loaded on first use (a module ``__getattr__``): ``import
+ndob`` itself loads only :mod:`ndob.errors`, so that a command (``ndob replay``) imports the
+modules it runs and not, say, the calibration or the fleet. ``ndob.X`` and ``from ndob import
+X`` work as for names bound at import; so does ``ndob.<subpackage>`` (e.g. ``ndob.io``).
 """
 
 from __future__ import annotations
 
-from .calibration import CalibrationResult, calibrate
-from .contact import Contact, ContactLocation, contact_force, contact_forces, localize_contact
-from .dask_fleet import FleetResult, fleet
-from .detection import CollisionDetector, DetectionResult, DetectionThresholds, load_thresholds
+import importlib
+import sys
+import types
+from typing import TYPE_CHECKING, Any
+
 from .errors import (
     GainError,
     InputError,
@@ -42,26 +48,117 @@ from .errors import (
     TimeStepError,
     UnknownNameError,
 )
-from .estimator import Estimator, Tick
-from .io import read_bag, read_log, write_log
-from .models import RobotModel, load_model, paper_arm3, paper_scara2
-from .observers import (
-    GMOB,
-    DisturbanceObserver,
-    KalmanObserver,
-    MohammadiNDOB,
-    ProposedNDOB,
-    SlidingModeObserver,
-    StepResult,
-    make_observer,
-    observer_names,
-    register_observer,
-)
-from .replay import LogGapWarning, StreamedReplay, replay, replay_to_file
-from .results import ObserverRun
-from .tuning import TuningResult, check_gains, model_bounds, tune
+
+if TYPE_CHECKING:  # what the lazy names below are, for type checkers and IDEs
+    from .calibration import CalibrationResult, calibrate
+    from .contact import Contact, ContactLocation, contact_force, contact_forces, localize_contact
+    from .dask_fleet import FleetResult, fleet
+    from .detection import CollisionDetector, DetectionResult, DetectionThresholds, load_thresholds
+    from .estimator import Estimator, Tick
+    from .io import read_bag, read_log, write_log
+    from .models import RobotModel, load_model, paper_arm3, paper_scara2
+    from .observers import (
+        GMOB,
+        DisturbanceObserver,
+        KalmanObserver,
+        MohammadiNDOB,
+        ProposedNDOB,
+        SlidingModeObserver,
+        StepResult,
+        make_observer,
+        observer_names,
+        register_observer,
+    )
+    from .replay import LogGapWarning, StreamedReplay, replay, replay_to_file
+    from .results import ObserverRun
+    from .tuning import TuningResult, check_gains, model_bounds, tune
 
 __version__ = "0.1.0"
+
+#: public name -> the module (relative to ndob) that defines it, imported on first use
+_LAZY = {
+    **dict.fromkeys(("CalibrationResult", "calibrate"), "calibration"),
+    **dict.fromkeys(
+        ("Contact", "ContactLocation", "contact_force", "contact_forces", "localize_contact"),
+        "contact",
+    ),
+    **dict.fromkeys(("FleetResult", "fleet"), "dask_fleet"),
+    **dict.fromkeys(
+        ("CollisionDetector", "DetectionResult", "DetectionThresholds", "load_thresholds"),
+        "detection",
+    ),
+    **dict.fromkeys(("Estimator", "Tick"), "estimator"),
+    **dict.fromkeys(("read_bag", "read_log", "write_log"), "io"),
+    **dict.fromkeys(("RobotModel", "load_model", "paper_arm3", "paper_scara2"), "models"),
+    **dict.fromkeys(
+        (
+            "GMOB",
+            "DisturbanceObserver",
+            "KalmanObserver",
+            "MohammadiNDOB",
+            "ProposedNDOB",
+            "SlidingModeObserver",
+            "StepResult",
+            "make_observer",
+            "observer_names",
+            "register_observer",
+        ),
+        "observers",
+    ),
+    **dict.fromkeys(("LogGapWarning", "StreamedReplay", "replay", "replay_to_file"), "replay"),
+    "ObserverRun": "results",
+    **dict.fromkeys(("TuningResult", "check_gains", "model_bounds", "tune"), "tuning"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    """A public name of ``ndob.__all__`` (imported from its module on first use) or a
+    subpackage or module of ndob (e.g. ``ndob.io``)."""
+    module = _LAZY.get(name)
+    if module is not None:
+        value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+        if name != "replay":  # ndob.replay is the property of _Package
+            globals()[name] = value
+        return value
+    if not name.startswith("__"):
+        try:
+            return importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{__name__}.{name}":
+                raise
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
+
+
+class _Package(types.ModuleType):
+    """The type of the ``ndob`` module: ``ndob.replay`` is the function :func:`replay` even
+    once its module ``ndob.replay`` is imported (the import system then binds the module's
+    name in its package: ignored here, as the eager ``from .replay import replay`` did)."""
+
+    @property
+    def replay(self) -> Any:
+        override = self.__dict__.get("_replay_override")
+        if override is not None:
+            return override
+        from .replay import replay
+
+        return replay
+
+    @replay.setter
+    def replay(self, value: Any) -> None:
+        if isinstance(value, types.ModuleType) and value.__name__ == f"{__name__}.replay":
+            return  # the submodule's binding
+        self.__dict__["_replay_override"] = value  # e.g. a test's monkeypatch
+
+    @replay.deleter
+    def replay(self) -> None:
+        self.__dict__.pop("_replay_override", None)
+
+
+sys.modules[__name__].__class__ = _Package
 
 __all__ = [
     "GMOB",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import signal
 import sys
 import threading
@@ -165,6 +166,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _run(args)
 
 
+def console() -> None:
+    """The ``ndob`` executable (``python -m ndob`` and the installed script): :func:`main`
+    on ``sys.argv``, then exit with its code.
+
+    Before the interpreter exits, every object of the run is moved out of the garbage
+    collector's reach (:func:`gc.freeze`): its exit would otherwise traverse them all in
+    its last collections, and once numba's compiled kernels are loaded (its typing tables:
+    hundreds of thousands of objects) that costs ~0.2 s of CPU, a tenth of a replay. The
+    process ends anyway, so nothing is lost; files are closed and atexit handlers run as
+    before. :func:`main` itself does not do this (it also runs inside other programs).
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    SystemExit
+        Always, with the command's exit code.
+    """
+    code = main()
+    gc.freeze()
+    sys.exit(code)
+
+
 def _run(args: argparse.Namespace) -> int:
     try:
         return int(args.handler(args) or 0)
@@ -190,4 +216,4 @@ def _run(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console()
