@@ -28,7 +28,7 @@ from ..errors import LogFormatError
 from .formats import csv_compression, log_format
 from .logs import LogData, log_arrays, log_columns
 from .schema import make_schema
-from .tables import LogNoteWarning, csv_layout, time_to_seconds
+from .tables import LogNoteWarning, csv_layout, parquet_options, time_to_seconds
 
 __all__ = ["ChunkWriter", "LogChunks", "estimate_rows"]
 
@@ -273,7 +273,8 @@ class ChunkWriter:
             if self._writer is None:
                 import pyarrow.parquet as pq
 
-                self._writer = pq.ParquetWriter(str(self.path), table.schema)
+                self._writer = pq.ParquetWriter(str(self.path), table.schema,
+                                                **parquet_options(table.schema))  # fmt: skip
             self._writer.write_table(table)
             return
         kind = csv_compression(self.path)

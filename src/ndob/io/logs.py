@@ -30,7 +30,7 @@ import numpy as np
 from ..errors import InputError, LogFormatError, MissingDependencyError, ShapeError
 from .formats import csv_compression, log_format
 from .schema import read_mapped
-from .tables import Columns, arrow_table, read_table, write_table
+from .tables import Columns, arrow_table, parquet_options, read_table, write_table
 
 __all__ = [
     "LogData",
@@ -237,9 +237,13 @@ def write_log(frame, path: str | os.PathLike[str]) -> Path:
         elif isinstance(frame, Mapping):
             import pyarrow.parquet as pq
 
-            pq.write_table(arrow_table(frame), tmp)
+            table = arrow_table(frame)
+            pq.write_table(table, tmp, **parquet_options(table.schema))
         else:
-            frame.to_parquet(tmp, index=False)
+            import pyarrow as pa
+
+            schema = pa.Schema.from_pandas(frame, preserve_index=False)
+            frame.to_parquet(tmp, index=False, **parquet_options(schema))
     return p
 
 
