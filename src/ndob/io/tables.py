@@ -1,6 +1,6 @@
 """Reading and writing log tables quickly and strictly.
 
-CSV goes through pyarrow's multithreaded CSV reader and writer (pyarrow is a dependency;
+CSV goes through pyarrow's CSV reader (one thread) and writer (pyarrow is a dependency;
 it is imported only when a file is read or written, so ``ndob --help`` stays quick), with
 pandas as the fallback for compressions pyarrow lacks. :func:`read_columns` and the writers
 of a mapping of columns move the numbers through the Arrow buffers, so that the replay path
@@ -231,26 +231,22 @@ def _column_array(col) -> np.ndarray:
     """A pyarrow column of numbers or booleans (see :func:`_plain_columns`) as a writable
     numpy array, missing numbers as NaN (as pandas reads them).
 
-    Read from the Arrow buffers: pyarrow's own ``to_numpy`` imports pandas (~0.3 s)."""
-    parts = []
-    for chunk in col.chunks:
-        validity, data = chunk.buffers()[:2]
-        k, off = len(chunk), chunk.offset
-        if str(chunk.type) == "bool":
-            bits = np.unpackbits(np.frombuffer(data, np.uint8), bitorder="little")
-            parts.append(bits[off : off + k].astype(bool))
-            continue
-        a = np.frombuffer(data, _NUMPY[str(chunk.type)], count=off + k)[off:]
-        if chunk.null_count:
-            bits = np.unpackbits(np.frombuffer(validity, np.uint8), bitorder="little")
-            a = np.where(bits[off : off + k].astype(bool), a, np.nan)
-        parts.append(a)
-    if not parts:
+    Read from the Arrow buffers: pyarrow's own ``to_numpy`` imports pandas (~0.3 s). The
+    chunks of the column (one per MB of CSV) are joined by pyarrow first, so that numpy
+    sees one buffer."""
+    if col.num_chunks == 0:
         return np.zeros(0)
-    if any(p.dtype.kind == "f" for p in parts) and any(p.dtype.kind != "f" for p in parts):
-        parts = [p.astype(float) for p in parts]  # some chunks had missing integers
-    out = np.concatenate(parts) if len(parts) > 1 else parts[0]
-    return out if out.flags.writeable else out.copy()
+    chunk = col.chunk(0) if col.num_chunks == 1 else col.combine_chunks()
+    validity, data = chunk.buffers()[:2]
+    k, off = len(chunk), chunk.offset
+    if str(chunk.type) == "bool":
+        bits = np.unpackbits(np.frombuffer(data, np.uint8), bitorder="little")
+        return bits[off : off + k].astype(bool)
+    a = np.frombuffer(data, _NUMPY[str(chunk.type)], count=off + k)[off:]
+    if chunk.null_count:
+        bits = np.unpackbits(np.frombuffer(validity, np.uint8), bitorder="little")
+        return np.where(bits[off : off + k].astype(bool), a, np.nan)
+    return a if a.flags.writeable else a.copy()
 
 
 def _arrow_array(values):
@@ -402,7 +398,10 @@ def _csv_pyarrow(p: Path, header: bool, sep: str, names: list[str]):
     codec = {"gzip": "gzip", "bz2": "bz2", "zstd": "zstd"}.get(kind or "", None)
     if kind is not None and (codec is None or not pa.Codec.is_available(codec)):
         return None  # e.g. .xz: pandas reads it
-    read_opts = pacsv.ReadOptions(column_names=names, skip_rows=1 if header else 0)
+    # one thread: pyarrow's pool parses a 25 MB log in about the same wall time on a
+    # shared machine, and its threads cost ~0.03 s more CPU (a third of the read)
+    read_opts = pacsv.ReadOptions(column_names=names, skip_rows=1 if header else 0,
+                                  use_threads=False)  # fmt: skip
     parse_opts = pacsv.ParseOptions(delimiter=sep)
     convert_opts = pacsv.ConvertOptions(strings_can_be_null=False)
     with pa.input_stream(str(p), compression=codec) as stream:

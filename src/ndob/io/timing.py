@@ -42,9 +42,11 @@ __all__ = [
     "out_of_order_note",
     "encoder_counts",
     "positive_median",
+    "repeated_drop",
     "repeated_rows",
     "resample",
     "step_statistics",
+    "take_rows",
     "timing_report",
 ]
 
@@ -178,7 +180,9 @@ def encoder_counts(q: np.ndarray) -> np.ndarray:
     joint that never moves): the estimated encoder count of :func:`repeated_rows`."""
     with np.errstate(over="ignore", invalid="ignore"):
         step = np.abs(np.diff(q, axis=0))
-        return np.array([np.min(s[s > 0]) if (s > 0).any() else np.inf for s in step.T])
+        if not len(step):
+            return np.full(step.shape[1], np.inf)
+        return np.where(step > 0, step, np.inf).min(axis=0)
 
 
 def repeated_rows(
@@ -214,8 +218,9 @@ def repeated_rows(
             counts = encoder_counts(q)
         expected = np.zeros_like(q)
         if dq is not None:
-            speed = np.minimum(np.abs(dq[1:]), np.abs(dq[:-1]))  # both ends of the step move
-            expected[1:] = speed * np.maximum(dt, 0)[:, None]
+            speed = np.abs(dq)
+            np.minimum(speed[1:], speed[:-1], out=expected[1:])  # both ends of the step move
+            expected[1:] *= np.maximum(dt, 0)[:, None]
         else:
             expected[1:-1] = 0.5 * np.abs(q[2:] - q[:-2])
         stale = same_q & ~tie & (expected > 2 * counts).any(axis=1)
@@ -223,12 +228,44 @@ def repeated_rows(
 
 
 def timing_report(
-    t: object, q: object, dq: object = None, *, tau: object = None, max_gaps: int = 20
+    t: object,
+    q: object,
+    dq: object = None,
+    *,
+    tau: object = None,
+    max_gaps: int = 20,
+    masks: dict | None = None,
 ) -> TimingReport:
-    """Measure the timing of a log: t (N,) s, q (N, n) rad, optional dq (N, n) rad/s and
-    tau (N, n) (used only to tell exact duplicates). See :class:`TimingReport`."""
+    """Measure the timing of a log. See :class:`TimingReport`.
+
+    Parameters
+    ----------
+    t : (N,) array
+        s.
+    q : (N, n) array
+        rad.
+    dq : (N, n) array, optional
+        rad/s, the logged velocity (for the finite-difference check).
+    tau : (N, n) array, optional
+        N m, used only to tell exact duplicates.
+    max_gaps : int
+        The gaps listed (all are counted).
+    masks : dict, optional
+        :func:`repeated_rows` of these rows (t, q, dq, tau), when the caller has measured
+        them (the log's cleaning does): not measured again.
+
+    Returns
+    -------
+    TimingReport
+
+    Raises
+    ------
+    ShapeError, InputError
+        For arrays of the wrong shapes, fewer than 2 rows or non-finite values.
+    """
     t, q, dq = _arrays(t, q, dq)
-    masks = repeated_rows(t, q, dq, tau)
+    if masks is None:
+        masks = repeated_rows(t, q, dq, tau)
     dt = np.diff(t)
     stats, big = step_statistics(dt)
     with np.errstate(over="ignore", invalid="ignore"):  # absurd values give inf, not warnings
@@ -282,8 +319,14 @@ def dq_mismatch_terms(q: np.ndarray, dq: np.ndarray, dt: np.ndarray, median: flo
     (q[k+1] - q[k]) / dt_k - (dq[k] + dq[k+1]) / 2, the terms of
     :attr:`TimingReport.dq_rms_error`."""
     keep = dt > _TIE * median
-    fd = np.diff(q, axis=0)[keep] / dt[keep, None]
-    return fd - 0.5 * (dq[1:] + dq[:-1])[keep]
+    dq = np.asarray(dq, dtype=float)
+    fd = np.diff(np.asarray(q, dtype=float), axis=0)
+    mean = dq[1:] + dq[:-1]
+    if not keep.all():
+        fd, mean, dt = fd[keep], mean[keep], dt[keep]
+    fd /= dt[:, None]
+    mean *= 0.5
+    return np.subtract(fd, mean, out=fd)
 
 
 def _finite_or_none(values):
@@ -345,18 +388,84 @@ def drop_repeated_rows(frame, *, stale: bool = True, notes: list[str] | None = N
         Without a ``t`` or ``q1`` column, or with non-finite values.
     """
     frame, t, q, dq, tau = _frame_arrays(frame)
+    drop, _ = repeated_drop(t, q, dq, tau, stale=stale, notes=notes)
+    return take_rows(frame, ~drop)
+
+
+def repeated_drop(
+    t: np.ndarray,
+    q: np.ndarray,
+    dq: np.ndarray | None = None,
+    tau: np.ndarray | None = None,
+    *,
+    stale: bool = True,
+    notes: list[str] | None = None,
+) -> tuple[np.ndarray, dict]:
+    """The rows :func:`drop_repeated_rows` drops, from the log's arrays, with its notes.
+
+    Parameters
+    ----------
+    t : (N,) array
+        s.
+    q : (N, n) array
+        rad.
+    dq : (N, n) array, optional
+        rad/s.
+    tau : (N, n) array, optional
+        N m.
+    stale : bool
+        Also drop the stale rows.
+    notes : list of str, optional
+        Collects the notes (also issued as :class:`~ndob.io.LogNoteWarning`).
+
+    Returns
+    -------
+    tuple of ((N,) bool array, dict)
+        The rows to drop, and the masks of :func:`repeated_rows` they come from.
+
+    Raises
+    ------
+    LogFormatError
+        For a time column that runs backwards on most steps.
+    InputError
+        For non-finite values.
+    """
     check_not_reversed(t)
     masks = repeated_rows(t, q, dq, tau)
-    drop = masks["repeated_t"] | (masks["stale"] if stale else False)
+    drop = masks["repeated_t"] | masks["stale"] if stale else masks["repeated_t"].copy()
     if drop.any():
         counts = int(masks["repeated_t"].sum()), int(masks["stale"].sum()) if stale else None
         note(dropped_note(int(drop.sum()), len(t), *counts), notes)
-        back = out_of_order_note(t)
+        back = out_of_order_note(np.asarray(t, dtype=float))
         if back:
             note(back, notes)
+    return drop, masks
+
+
+def take_rows(frame, keep: np.ndarray):
+    """The rows of a log table where ``keep`` is True, re-indexed from 0 (the table itself
+    when every row is kept).
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame or Columns
+        The table.
+    keep : (N,) bool array
+        The rows kept.
+
+    Returns
+    -------
+    pandas.DataFrame or Columns
+
+    Raises
+    ------
+    None
+    """
+    if keep.all():
+        return frame if isinstance(frame, Columns) else frame.reset_index(drop=True)
     if isinstance(frame, Columns):
-        return frame.take(~drop) if drop.any() else frame
-    return frame.loc[~drop].reset_index(drop=True)
+        return frame.take(keep)
+    return frame.loc[keep].reset_index(drop=True)
 
 
 def check_not_reversed(t: np.ndarray) -> None:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -75,6 +75,9 @@ class LoadedLog:
     table: Any
     notes: tuple[str, ...]
     data: LogData
+    #: the masks of :func:`ndob.io.timing.repeated_rows` of ``data``'s rows where the
+    #: cleaning measured them (the timing report takes them; None: measured there)
+    repeated: dict | None = field(default=None, repr=False, compare=False)
 
     @cached_property
     def frame(self):
@@ -94,7 +97,7 @@ class LoadedLog:
     def timing(self) -> TimingReport:
         """The timing report of the rows (:func:`ndob.io.timing_report`)."""
         d = self.data
-        return timing_report(d.t, d.q, d.dq, tau=d.tau)
+        return timing_report(d.t, d.q, d.dq, tau=d.tau, masks=self.repeated)
 
 
 def _as_frame(table):
@@ -181,17 +184,17 @@ class LogSource:
                 frame = self._mapped_frame(notes)
             if self.model is not None:
                 _check_range_as_read(frame, self.model)  # rows counted as read, before drops
-            frame, data = self._cleaned(frame, notes)
+            frame, data, repeated = self._cleaned(frame, notes)
             if opts.torque != "held":
                 frame = to_held(_as_frame(frame), opts.torque)
-                data = self._checked(frame)
+                data, repeated = self._checked(frame), None
             if opts.resample is not None:
                 frame = resample(_as_frame(frame), opts.resample, torque="held", notes=notes)
-                data = self._checked(frame)
+                data, repeated = self._checked(frame), None
         hint = _time_unit_hint(data.t, opts.time_unit)
         if hint:
             notes.append(hint)
-        return LoadedLog(table=frame, notes=tuple(notes), data=data)
+        return LoadedLog(table=frame, notes=tuple(notes), data=data, repeated=repeated)
 
     def _mapped_frame(self, notes: list[str]):
         from ..io.logs import log_frame
@@ -202,8 +205,11 @@ class LogSource:
         return frame if schema is None else schema.apply(frame, n=self.n, notes=notes)
 
     def _cleaned(self, frame, notes: list[str]):
-        """Drop repeated rows (unless kept) and return the frame and its checked arrays."""
-        from ..io.timing import drop_repeated_rows
+        """Drop repeated rows (unless kept): the frame, its checked arrays and, when no row
+        was dropped, the masks of :func:`ndob.io.timing.repeated_rows` of those rows (else
+        None). The repeated rows are found from the checked arrays where the log passes
+        the checks as read (else from the frame, as :func:`ndob.io.drop_repeated_rows`)."""
+        from ..io.timing import drop_repeated_rows, repeated_drop, take_rows
 
         keep = self.options.keep_repeated
         try:
@@ -213,11 +219,15 @@ class LogSource:
                 raise
             data = None
         if keep:
-            return frame, data
-        cleaned = drop_repeated_rows(frame, notes=notes)
-        if data is None or len(cleaned) != len(frame):
-            data = self._checked(cleaned)
-        return cleaned, data
+            return frame, data, None
+        if data is None:
+            cleaned = drop_repeated_rows(frame, notes=notes)
+            return cleaned, self._checked(cleaned), None
+        drop, masks = repeated_drop(data.t, data.q, data.dq, data.tau, notes=notes)
+        if not drop.any():
+            return take_rows(frame, ~drop), data, masks
+        cleaned = take_rows(frame, ~drop)
+        return cleaned, self._checked(cleaned), None
 
     def _checked(self, frame) -> LogData:
         """The arrays of a frame with the checks of a replay (non-finite cells, time order,
