@@ -43,30 +43,34 @@ _ROBOTS_SUBDIR = ("share", "example-robot-data", "robots")
 
 def robots_dir() -> Path:
     """The ``robots`` directory of the installed ``example-robot-data`` package."""
-    candidates: list[Path] = []
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        dist = None
-    if dist is not None:
-        candidates.append(Path(str(dist.locate_file(Path("cmeel.prefix", *_ROBOTS_SUBDIR)))))
-        marker = "/".join(_ROBOTS_SUBDIR[1:]) + "/"
-        for f in dist.files or ():
-            text = Path(str(f)).as_posix()
-            i = text.find(marker)
-            if i >= 0:  # another install layout: take the directory from the file list
-                candidates.append(Path(str(dist.locate_file(text[: i + len(marker) - 1]))))
-                break
-    for prefix in dict.fromkeys((sys.prefix, sys.base_prefix)):
-        candidates.append(Path(prefix, "cmeel.prefix", *_ROBOTS_SUBDIR))
-        candidates.append(Path(prefix, *_ROBOTS_SUBDIR))  # conda / system installs
-    for c in candidates:
+    for c in _robots_dir_candidates():
         if c.is_dir():
             return c
     raise MissingDependencyError(
         "built-in robots need the example-robot-data URDFs, which were not found: "
         "pip install example-robot-data"
     )
+
+
+def _robots_dir_candidates():
+    """Where the robots directory may be, in order (generated as tried: the package's file
+    list, 1,000 entries, is read only when its usual place is not a directory)."""
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        dist = None
+    if dist is not None:
+        yield Path(str(dist.locate_file(Path("cmeel.prefix", *_ROBOTS_SUBDIR))))
+        marker = "/".join(_ROBOTS_SUBDIR[1:]) + "/"
+        for f in dist.files or ():
+            text = Path(str(f)).as_posix()
+            i = text.find(marker)
+            if i >= 0:  # another install layout: take the directory from the file list
+                yield Path(str(dist.locate_file(text[: i + len(marker) - 1])))
+                break
+    for prefix in dict.fromkeys((sys.prefix, sys.base_prefix)):
+        yield Path(prefix, "cmeel.prefix", *_ROBOTS_SUBDIR)
+        yield Path(prefix, *_ROBOTS_SUBDIR)  # conda / system installs
 
 
 def builtin_urdf_path(relative: str) -> Path:

@@ -256,14 +256,14 @@ class ContactOptions:
         import os
         from pathlib import Path
 
-        from ..detection import DetectionThresholds, load_thresholds
-
         th = self.thresholds
         implicit = th is None
         if implicit:
             if not (isinstance(model, str | os.PathLike) and str(model).lower().endswith(".json")):
                 return None
             th = model
+        from ..detection import DetectionThresholds, load_thresholds  # (only with thresholds)
+
         if isinstance(th, str | os.PathLike):
             try:
                 th = json.loads(Path(th).read_text(encoding="utf-8"))

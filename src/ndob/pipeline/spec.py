@@ -237,8 +237,6 @@ def observer_gains(
         For gains that do not apply to ``kind``, are missing, or fail the paper's
         stability conditions.
     """
-    from ..tuning import check_gains, tune
-
     direct = {"y": y, "a_v": a_v, "gain": gain}
     tuned = {"beta": beta, "alpha_v": alpha_v}
     given = {k for k, v in {**direct, **tuned}.items() if v is not None}
@@ -271,6 +269,8 @@ def observer_gains(
             raise InputError(f"mohammadi observer: no gains; {hint}")
         # Y_optimal (53) depends on beta, qd_max and the inertia bounds only; alpha_v and
         # qdd_max enter a_v, which Mohammadi's observer does not use.
+        from ..tuning import check_gains, tune
+
         qdd = qdd_max if qdd_max is not None else model.qdd_max
         res = tune(
             model,
@@ -288,6 +288,8 @@ def observer_gains(
         return {"y": y, "a_v": a_v, "source": "given"}
     if beta is None or alpha_v is None:
         raise InputError(f"proposed observer: no gains; {hint}")
+    from ..tuning import check_gains, tune
+
     res = tune(model, beta, alpha_v, qd_max=qd_max, qdd_max=qdd_max)
     check_gains(res)
     return {"y": res.y, "a_v": res.a_v, "source": "tuned", "beta": res.beta, "alpha_v": res.alpha_v}

@@ -201,9 +201,6 @@ class ContactStage:
 
     def __init__(self, obs, model, contact, thresholds, solve, sink, q0, *, events: bool,
                  expressed_in: str = "world") -> None:  # fmt: skip
-        from ..detection import CollisionDetector
-        from ..detection.tare import AutoTare, noise_at_rest
-
         self.obs, self.model, self.contact, self.th = obs, model, contact, thresholds
         self.solve, self.sink, self.expressed_in = solve, sink, expressed_in
         self.n = int(model.n)
@@ -217,6 +214,8 @@ class ContactStage:
                     "CAL.json (`ndob calibrate`) or --thresholds FILE (`ndob detect "
                     "--save-thresholds`); or give a contact-free window --tare T0:T1"
                 )
+            from ..detection.tare import AutoTare
+
             self.auto = AutoTare(thresholds)
         if contact.at_contact and thresholds is None:
             raise InputError(
@@ -227,12 +226,16 @@ class ContactStage:
         if self.auto is not None:
             self.det = self.auto.detector
         elif thresholds is not None and (events or contact.at_contact):
+            from ..detection import CollisionDetector
+
             self.det = CollisionDetector(thresholds)
         # the noise: given, the thresholds' at rest, or learned from each segment's rows
         self.learn = False
         noise = contact.noise
         if isinstance(noise, str):  # "auto"
             if thresholds is not None:
+                from ..detection.tare import noise_at_rest
+
                 noise = noise_at_rest(thresholds)
             else:
                 noise, self.learn = None, True
