@@ -21,6 +21,15 @@ from ndob.io.tables import Columns, LogNoteWarning, read_columns, read_table
 
 _HEAVY = ("pandas", "numba", "matplotlib", "scipy", "dask", "distributed", "mujoco")
 
+#: what a replay (without thresholds, tuning or a calibration) has no use for: ndob's other
+#: parts, and what only they import (multiprocessing for the fleet; importlib.metadata and
+#: the email package it imports were only for finding the built-in robots' URDFs)
+_UNUSED = (
+    "ndob.calibration", "ndob.dask_fleet", "ndob.estimator", "ndob.tuning", "ndob.detection",
+    "ndob.replay", "ndob.sim", "ndob.studies", "ndob.validation", "multiprocessing",
+    "importlib.metadata", "email",
+)  # fmt: skip
+
 
 def _loaded(code: str) -> dict:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -51,10 +60,11 @@ def test_replay_of_a_file_imports_neither_pandas_nor_numba(panda_log, tmp_path, 
         "from ndob.cli import main\n"
         f"code = main(['replay', {str(src)!r}, '--model', 'panda', '--observer', {observer!r},"
         f" *{flags!r}, '--out', {str(out)!r}])\n"
-        f"print(json.dumps([code, sorted(m for m in {_HEAVY!r} if m in sys.modules)]))\n"
+        f"print(json.dumps([code, sorted(m for m in {_HEAVY!r} if m in sys.modules),\n"
+        f"                  sorted(m for m in sys.modules if m.startswith({_UNUSED!r}))]))\n"
     )
-    code, heavy = _loaded(code)
-    assert code == 0 and heavy == []
+    code, heavy, unused = _loaded(code)
+    assert code == 0 and heavy == [] and unused == []
     # and the file is the one the library's DataFrame path writes
     res = ndob.replay(src, ndob.load_model("panda"), observer, **gains)
     got = pd.read_csv(out) if ext == "csv" else pd.read_parquet(out)

@@ -16,7 +16,8 @@ their gripper as joint 6, as LeRobot records them (Pinocchio cannot lock the SO-
 
 from __future__ import annotations
 
-import importlib.metadata
+import os
+import re
 import sys
 from collections.abc import Callable
 from functools import partial
@@ -53,8 +54,14 @@ def robots_dir() -> Path:
 
 
 def _robots_dir_candidates():
-    """Where the robots directory may be, in order (generated as tried: the package's file
-    list, 1,000 entries, is read only when its usual place is not a directory)."""
+    """Where the robots directory may be, in order (generated as tried: importlib.metadata,
+    ~0.02 s of CPU to import, and the package's file list, 1,000 entries, are read only when
+    the usual place is not a directory)."""
+    site = _distribution_dir("example_robot_data")
+    if site is not None:  # the first place importlib.metadata gives, found without it
+        yield Path(site, "cmeel.prefix", *_ROBOTS_SUBDIR)
+    import importlib.metadata
+
     try:
         dist = importlib.metadata.distribution("example-robot-data")
     except importlib.metadata.PackageNotFoundError:
@@ -71,6 +78,35 @@ def _robots_dir_candidates():
     for prefix in dict.fromkeys((sys.prefix, sys.base_prefix)):
         yield Path(prefix, "cmeel.prefix", *_ROBOTS_SUBDIR)
         yield Path(prefix, *_ROBOTS_SUBDIR)  # conda / system installs
+
+
+def _distribution_dir(normalized: str) -> str | None:
+    """The directory of ``sys.path`` holding the installed metadata (``*.dist-info`` or
+    ``*.egg-info``) of the distribution ``normalized`` (lower case, ``_`` for runs of
+    ``-_.``), searched in the order importlib.metadata searches it (so the directory its
+    ``distribution(name).locate_file`` is relative to); None where a zip file comes first
+    on the path or another finder of distributions is installed (importlib.metadata decides
+    then), or nothing is found."""
+    import importlib.machinery
+
+    finders = [f for f in sys.meta_path if hasattr(f, "find_distributions")]
+    if finders != [importlib.machinery.PathFinder]:
+        return None
+    for entry in sys.path:
+        where = entry or "."
+        try:
+            names = os.listdir(where)
+        except NotADirectoryError:
+            return None  # a zip archive on the path
+        except OSError:
+            continue
+        for name in names:
+            low = name.lower()
+            if low.endswith((".dist-info", ".egg-info")):
+                project = low.rpartition(".")[0].partition("-")[0]
+                if re.sub(r"[-_.]+", "_", project) == normalized:
+                    return where
+    return None
 
 
 def builtin_urdf_path(relative: str) -> Path:
