@@ -257,7 +257,8 @@ class LogSource:
             As :meth:`load`, and for positions outside the model's range.
         """
         loaded = self.load()
-        if self.model is not None:
+        if self.model is not None and self.options.resample is not None:
+            # (the rows as read passed it in load(): without resampling these are some of them)
             check_joint_range(loaded.data.q, self.model, t=loaded.data.t)
         return WholeLog(loaded)
 

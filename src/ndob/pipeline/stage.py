@@ -393,7 +393,7 @@ class ContactStage:
                 rows.offset = offset
             self.t_seen = float(rows.t[-1])
         tared = rows.tared
-        outside = tared[~contact]
+        outside = tared[~contact] if contact.any() else tared
         self.rms_sum += np.einsum("ij,ij->j", outside, outside)
         self.rms_rows += len(outside)
         self._noise(rows)
@@ -416,7 +416,8 @@ class ContactStage:
         from ..contact.solve import robust_noise
 
         waiting, self.learn_wait, self.learn_rows = self.learn_wait, [], 0
-        tau = np.concatenate([r.tared for r in waiting])[:NOISE_ROWS]
+        parts = [r.tared for r in waiting]
+        tau = (parts[0] if len(parts) == 1 else np.concatenate(parts))[:NOISE_ROWS]
         self.seg_noise[waiting[0].seg] = robust_noise(tau)
         for rows in waiting:
             self._held(rows)
