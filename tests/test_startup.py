@@ -244,12 +244,14 @@ def test_lazy_names_are_the_modules_objects():
 
 
 def test_the_executable_freezes_the_collector_before_exiting(panda_log, tmp_path):
-    """``python -m ndob`` exits without the interpreter's last collections over every object
-    of the run (gc.freeze), with the command's exit code and output."""
+    """``python -m ndob`` runs with fewer collections (GC_THRESHOLDS) and exits without the
+    interpreter's last collections over every object of the run (gc.freeze), with the
+    command's exit code and output."""
     out = tmp_path / "est.csv"
     code = (
         "import atexit, gc, runpy, sys\n"
-        "atexit.register(lambda: sys.stderr.write(f'frozen {gc.get_freeze_count()}\\n'))\n"
+        "atexit.register(lambda: sys.stderr.write(f'frozen {gc.get_freeze_count()} '\n"
+        "                                         f'{list(gc.get_threshold())}\\n'))\n"
         f"sys.argv = ['ndob', 'replay', {str(panda_log['csv'])!r}, '--model', 'panda',"
         f" '--observer', 'proposed', '--y', '40', '--a-v', '60', '--out', {str(out)!r}]\n"
         "runpy.run_module('ndob', run_name='__main__')\n"
@@ -257,7 +259,11 @@ def test_the_executable_freezes_the_collector_before_exiting(panda_log, tmp_path
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert "wrote" in r.stdout and out.is_file()
-    assert int(r.stderr.split("frozen")[1]) > 10_000  # the run's objects, frozen
+    frozen, thresholds = r.stderr.split("frozen")[1].split(" ", 2)[1:]
+    assert int(frozen) > 10_000  # the run's objects, frozen
+    from ndob.cli import GC_THRESHOLDS
+
+    assert json.loads(thresholds) == list(GC_THRESHOLDS)  # fewer collections meanwhile
     bad = subprocess.run([sys.executable, "-m", "ndob", "replay", "nothing.csv"],
                          capture_output=True, text=True)  # fmt: skip
     assert bad.returncode == 2 and "required" in bad.stderr
