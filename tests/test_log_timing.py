@@ -182,3 +182,65 @@ def test_clean_log_says_when_a_row_is_out_of_order():
     with pytest.warns(LogNoteWarning):
         drop_repeated_rows(make_log(t_tie, q, tau), notes=quiet)
     assert not any("earlier than the previous" in n for n in quiet)
+
+
+def _repeated_rows_by_row(t, q, dq, tau):
+    """The rules of repeated_rows (module docstring), row by row: the reference."""
+    n_rows, n = q.shape
+    dt = np.diff(t)
+    pos = dt[dt > 0]
+    median = float(np.median(pos)) if pos.size else 0.0
+    counts = []
+    for j in range(n):
+        steps = [abs(q[k + 1, j] - q[k, j]) for k in range(n_rows - 1)]
+        steps = [s for s in steps if s > 0]
+        counts.append(min(steps) if steps else np.inf)
+    tie, same, stale = (np.zeros(n_rows, bool) for _ in range(3))
+    for k in range(1, n_rows):
+        tie[k] = dt[k - 1] <= 1e-6 * median
+        same_q = bool(np.all(q[k] == q[k - 1]))
+        same[k] = tie[k] and same_q
+        for e in (dq, tau):
+            if e is not None:
+                same[k] = same[k] and bool(np.all(e[k] == e[k - 1]))
+        if dq is not None:
+            moved = [min(abs(dq[k, j]), abs(dq[k - 1, j])) * max(dt[k - 1], 0) for j in range(n)]
+        elif k < n_rows - 1:
+            moved = [0.5 * abs(q[k + 1, j] - q[k - 1, j]) for j in range(n)]
+        else:
+            moved = [0.0] * n
+        stale[k] = (
+            same_q and not tie[k] and any(m > 2 * c for m, c in zip(moved, counts, strict=True))
+        )
+    return {"repeated_t": tie, "duplicates": same, "stale": stale}
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_repeated_rows_follow_the_rules_row_by_row(seed):
+    """repeated_rows (and encoder_counts) equal a row-by-row reading of the rules on logs
+    with repeated timestamps, exact duplicates, stale rows, a joint that never moves and an
+    absurd velocity, with and without dq."""
+    from ndob.io.timing import encoder_counts
+
+    rng = np.random.default_rng(seed)
+    k, n = 60, 3
+    t = np.cumsum(rng.choice([0.0, 1e-3, 1e-3, 2e-3], size=k))
+    q = np.round(np.cumsum(rng.normal(scale=1e-2, size=(k, n)), axis=0), 3)
+    q[:, 2] = 0.25  # never moves
+    dq = rng.normal(scale=5.0, size=(k, n))
+    tau = rng.normal(size=(k, n))
+    for r in rng.choice(np.arange(1, k), size=12, replace=False):  # copies of the row before
+        q[r] = q[r - 1]
+        if r % 2:
+            t[r], dq[r], tau[r] = t[r - 1], dq[r - 1], tau[r - 1]
+    dq[5, 1] = 1e308  # absurd, but finite
+    seen = set()
+    for v in (dq, None):
+        got, want = repeated_rows(t, q, v, tau), _repeated_rows_by_row(t, q, v, tau)
+        for key in want:
+            np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+            seen |= {key} if want[key].any() else set()
+    assert seen == {"stale", "duplicates", "repeated_t"}  # the log has each kind
+    counts = encoder_counts(q)
+    assert counts[2] == np.inf and np.all(counts[:2] > 0) and np.all(np.isfinite(counts[:2]))
+    np.testing.assert_array_equal(encoder_counts(q[:1]), np.full(n, np.inf))

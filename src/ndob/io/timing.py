@@ -179,10 +179,17 @@ def encoder_counts(q: np.ndarray) -> np.ndarray:
     """Per joint, the smallest non-zero step of q between consecutive rows (inf for a
     joint that never moves): the estimated encoder count of :func:`repeated_rows`."""
     with np.errstate(over="ignore", invalid="ignore"):
-        step = np.abs(np.diff(q, axis=0))
-        if not len(step):
-            return np.full(step.shape[1], np.inf)
-        return np.where(step > 0, step, np.inf).min(axis=0)
+        return _smallest_steps(np.diff(np.asarray(q, dtype=float), axis=0))
+
+
+def _smallest_steps(step: np.ndarray) -> np.ndarray:
+    """Per column, the smallest |step| > 0 (inf for none; NaN steps do not count), found in
+    ``step``'s own buffer, which is overwritten (a big temporary costs its page faults)."""
+    if not len(step):
+        return np.full(step.shape[1], np.inf)
+    np.abs(step, out=step)
+    np.copyto(step, np.inf, where=~(step > 0))
+    return step.min(axis=0)
 
 
 def repeated_rows(
@@ -214,16 +221,22 @@ def repeated_rows(
             e = np.asarray(extra, dtype=float).reshape(len(t), -1)
             same[1:] &= (e[1:] == e[:-1]).all(axis=1)
     with np.errstate(over="ignore", invalid="ignore"):  # absurd values: inf, no warning
+        # expected[k - 1]: the least motion of step k - 1 -> k (row k's), in one buffer with
+        # the encoder counts' steps
+        expected = np.diff(q, axis=0)
         if counts is None:
-            counts = encoder_counts(q)
-        expected = np.zeros_like(q)
+            counts = _smallest_steps(expected)
         if dq is not None:
             speed = np.abs(dq)
-            np.minimum(speed[1:], speed[:-1], out=expected[1:])  # both ends of the step move
-            expected[1:] *= np.maximum(dt, 0)[:, None]
-        else:
-            expected[1:-1] = 0.5 * np.abs(q[2:] - q[:-2])
-        stale = same_q & ~tie & (expected > 2 * counts).any(axis=1)
+            np.minimum(speed[1:], speed[:-1], out=expected)  # both ends of the step move
+            expected *= np.maximum(dt, 0)[:, None]
+        elif len(expected):
+            np.subtract(q[2:], q[:-2], out=expected[:-1])
+            np.abs(expected[:-1], out=expected[:-1])
+            expected[:-1] *= 0.5
+            expected[-1] = 0.0
+        stale = np.zeros(len(t), dtype=bool)
+        stale[1:] = same_q[1:] & ~tie[1:] & (expected > 2 * counts).any(axis=1)
     return {"repeated_t": tie, "duplicates": same, "stale": stale}
 
 
