@@ -502,7 +502,9 @@ class DisturbanceObserver(ABC):
             same numbers to 1e-12 (numpy costs more per row, numba ~0.45 s of CPU to load
             in a fresh process). Default: numpy for a new run of at most
             ``NUMPY_BATCH_ROWS`` (50,000) rows, else compiled; a resumed run keeps the
-            arithmetic of the run it continues. Other observers ignore it.
+            arithmetic of the run it continues. The momentum observers (compiled scan
+            either way) and the NDOBs take their model terms (M, C, g, bias) from the
+            model's compiled batch form by the same choice, where it has one.
 
         Returns
         -------
@@ -878,7 +880,7 @@ class NdobStep(_RowState):
             from ..kernels import velocity_filter_scan as velocity_filter_rows  # noqa: F811
 
             ndob_rows = _compiled_ndob_rows  # noqa: F811
-        dyn = BatchDynamics(self.model)
+        dyn = BatchDynamics(self.model, compiled=self._compiled_batch)
         n, free = self.n, self.velocity_free
         isy = 1.0 / np.sqrt(np.asarray(self.y, dtype=float))
         a_v = np.asarray(getattr(self, "a_v", np.ones(n)), dtype=float)
@@ -893,8 +895,7 @@ class NdobStep(_RowState):
                 velocity_filter_rows(q[s - 1 : e], ek, (1.0 - ek) / dtk[:, None], vel[s - 1 : e])
             qm = 0.5 * (q[s - 1 : e - 1] + q[s:e])
             vm = 0.5 * (vel[s - 1 : e - 1] + vel[s:e])
-            m = dyn.mass(qm)
-            h = dyn.bias(qm, vm)
+            m, h = dyn.mass_bias(qm, vm)
             if self.modified:
                 h = h + dyn.friction(vm)
             failed = ndob_rows(m, h, tau[s - 1 : e - 1], vel[s - 1 : e], dtk, isy, x[s - 1],
@@ -972,7 +973,7 @@ class MomentumStep(_RowState):
         from ..kernels import momentum_scan
         from .batch import BatchDynamics
 
-        dyn = BatchDynamics(self.model)
+        dyn = BatchDynamics(self.model, compiled=getattr(self, "_compiled_batch", False))
         gains = np.ascontiguousarray(self._kernel_gains(), dtype=float)
         x = np.zeros((len(t), self.n))
         x[0] = self._x
