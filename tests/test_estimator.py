@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import zlib
 
 import numpy as np
 import pytest
@@ -235,10 +236,11 @@ def _jittered(model, steps, seed):
 def test_step_tick_batch_and_the_old_update_agree(panda, scara, which, kind, modified):
     """300 jittered steps of every observer: step(), Estimator.tick and the batch form run
     the same arithmetic (equal bit for bit); the old numpy update (validated model calls,
-    numpy's eigh) agrees to 1e-10 of the estimate's size."""
+    numpy's eigh) agrees to 1e-10 of the estimate's size (1e-8 for the sliding-mode
+    observer). The seed is fixed per case (not Python's per-process string hash)."""
     friction = ndob.models.JointFriction((0.5,) * 7, (0.8,) * 7, 100.0)
     model = panda.copy(friction=friction) if which == "panda" else scara
-    t, q, dq, tau = _jittered(model, 300, seed=hash((which, kind)) % 1000)
+    t, q, dq, tau = _jittered(model, 300, seed=zlib.crc32(f"{which}/{kind}".encode()) % 1000)
     gains = ALL_GAINS[kind]
     make = lambda: ndob.make_observer(kind, model, gains, DT, modified=modified)  # noqa: E731
     obs, est = make(), Estimator(make())
@@ -255,7 +257,10 @@ def test_step_tick_batch_and_the_old_update_agree(panda, scara, which, kind, mod
     tau_d = np.array([s.tau_d for s in steps])
     scale = max(1.0, np.abs(tau_d).max())
     old = _reference_run(kind, model, gains, modified, t, q, dq, tau, DT)
-    np.testing.assert_allclose(tau_d, old, rtol=0, atol=1e-10 * scale)
+    # the sliding-mode observer's switching term amplifies the rounding differences of the
+    # two evaluations (up to 1.3e-9 of the estimate over seeds 0-950; the others 1.4e-13)
+    tol = 1e-8 if kind == "sliding-mode" else 1e-10
+    np.testing.assert_allclose(tau_d, old, rtol=0, atol=tol * scale)
     rows = np.concatenate([tau, tau[-1:]])
     batch = make().run(t, q, rows, dq, method="batch", chunk=97)
     # the momentum observers' batch form runs the step's compiled arithmetic on the same
