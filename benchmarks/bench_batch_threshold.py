@@ -6,18 +6,19 @@ with each arithmetic, on logs of several lengths, and the row count where they c
 
 For each ``--durations`` s Panda log at ``--rate`` Hz (the synthetic motion of
 benchmarks/bench_replay.py, written as CSV) runs the whole command ``ndob replay LOG --model
-panda --observer proposed --y 138.86 --a-v 223.0 --out OUT.csv`` in a fresh child process,
+panda --observer proposed --y 138.86 --a-v 223.0 --out OUT.csv`` in a fresh child process
+(as the ``ndob`` executable runs it),
 once with every batch in numpy and once compiled (``ndob.observers.base.NUMPY_BATCH_ROWS``,
 which decides both the observer's and the force solve's arithmetic, set above or below the
 log's rows in the child), in turns, ``--repeat`` times, and prints the best CPU time of
-each (the child's own ``time.process_time()`` at its exit: start-up, imports, numba's
-import and cache loads, reading, the observer, the force, writing). A straight line
+each (the whole child's, from getrusage: start-up, imports, numba's import and cache loads,
+reading, the observer, the force, writing, the exit). A straight line
 a + b rows is fitted to each arithmetic; the rows where the two lines cross is the
 threshold that keeps every log on its cheaper path (``NUMPY_BATCH_ROWS``).
 
 ``--numba-loaded`` times a process that has numba and the replay's kernels loaded before
 the command (a fleet worker: its detector loads numba anyway), counting only the command's
-CPU: there the compiled path is cheaper per row from the first row on, and the printed
+CPU (a worker does not exit after a log): there the compiled path is cheaper per row from the first row on, and the printed
 crossing says how far the choice by row count costs such a process.
 
 To redo the threshold (after a change of the kernels, the model terms or numba): run this
@@ -38,9 +39,12 @@ import numpy as np
 
 from bench_replay import GAINS, child_env, synthetic_panda_log
 
-#: the child: the threshold set, then the CLI; prints its CPU time at the exit
+#: the child: the threshold set, then the CLI as the ``ndob`` executable runs it
+#: (``ndob.cli.console``: its collector settings and exit included); reports its CPU time
+#: from inside (``--numba-loaded``: the command only) or, for a fresh process, the whole
+#: process's is read by the parent (start-up and exit included)
 _CHILD = """
-import sys, time
+import atexit, sys, time
 preload = sys.argv[2] == "1"
 if preload:  # a fleet worker's state: numba and the replay's kernels already loaded
     from ndob import kernels
@@ -54,23 +58,32 @@ if preload:  # a fleet worker's state: numba and the replay's kernels already lo
             getattr(kernels, name)
         except AttributeError:  # a tree without that kernel
             pass
-start = time.process_time() if preload else 0.0
+start = time.process_time()
 import ndob.observers.base as base
 import ndob.pipeline.engine as engine
 base.NUMPY_BATCH_ROWS = engine.NUMPY_BATCH_ROWS = int(sys.argv[1])
-from ndob.cli import main
-code = main(sys.argv[3:])
-print(repr((code, time.process_time() - start, "numba" in sys.modules)))
+atexit.register(lambda: print(repr((time.process_time() - start, "numba" in sys.modules))))
+sys.argv = ["ndob", *sys.argv[3:]]
+import ndob.cli
+if preload or not hasattr(ndob.cli, "console"):
+    code = ndob.cli.main()
+    sys.exit(code)
+ndob.cli.console()
 """
 
 
 def _run(threshold: int, preload: bool, args: list[str], env: dict[str, str]) -> tuple:
+    import resource
+
     cmd = [sys.executable, "-c", _CHILD, str(threshold), "1" if preload else "0", *args]
-    r = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
-    code, cpu, numba_loaded = eval(r.stdout.strip().splitlines()[-1])  # noqa: S307 - our own repr
-    if code != 0:
-        raise RuntimeError(f"ndob replay exited with {code}: {r.stderr[-2000:]}")
-    return cpu, numba_loaded
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if r.returncode != 0:
+        raise RuntimeError(f"ndob replay exited with {r.returncode}: {r.stderr[-2000:]}")
+    inside, numba_loaded = eval(r.stdout.strip().splitlines()[-1])  # noqa: S307 - our own repr
+    whole = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+    return (inside if preload else whole), numba_loaded
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1009,13 +1009,13 @@ class MomentumStep(_RowState):
 #: ``contact_forces(compiled=)``) evaluates its batch form in numpy instead of numba's
 #: compiled code: where the CPU time of the whole `ndob replay` in a fresh process is the
 #: same either way. Measured (benchmarks/bench_batch_threshold.py, docs/results.md): numba's
-#: import and cache loads cost ~0.3 s more per process, numpy ~10-10.5 us more per row (the
+#: import and cache loads cost ~0.32 s more per process, numpy ~10.5 us more per row (the
 #: stacked eigendecompositions of the observer and the force, and the model terms, which
-#: are compiled on the compiled path), so the lines cross at 30,000 rows (two runs: 29,994
-#: and 30,006; 30 s at 1 kHz). A process that has numba loaded anyway (a fleet worker: its
-#: detector) is cheaper compiled at every length (~10 us per row). The choice depends on
-#: the log only, so that a log gives the same numbers (both agree to 1e-12) in every
-#: process. Redo it with that benchmark when the kernels, the model terms or numba change.
+#: are compiled on the compiled path), so the lines cross at 30,000-30,700 rows (four runs;
+#: 30 s at 1 kHz). A process that has numba loaded anyway (a fleet worker: its detector) is
+#: cheaper compiled at every length (~10 us per row). The choice depends on the log only,
+#: so that a log gives the same numbers (both agree to 1e-12) in every process. Redo it
+#: with that benchmark when the kernels, the model terms or numba change.
 NUMPY_BATCH_ROWS = 30_000
 
 
