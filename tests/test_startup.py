@@ -9,6 +9,7 @@ runs in a fresh interpreter.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -267,3 +268,23 @@ def test_the_executable_freezes_the_collector_before_exiting(panda_log, tmp_path
     bad = subprocess.run([sys.executable, "-m", "ndob", "replay", "nothing.csv"],
                          capture_output=True, text=True)  # fmt: skip
     assert bad.returncode == 2 and "required" in bad.stderr
+
+
+@pytest.mark.parametrize("given", [None, "2"])
+def test_the_executable_runs_blas_on_one_thread_unless_told(given):
+    """``python -m ndob`` sets OPENBLAS_NUM_THREADS=1 (BLAS_THREADS) before numpy is first
+    imported, and keeps a value the user set."""
+    code = (
+        "import atexit, os, runpy, sys\n"
+        "atexit.register(lambda: sys.stderr.write('blas ' + os.environ['OPENBLAS_NUM_THREADS']"
+        " + ' numpy-before ' + str(NUMPY) + '\\n'))\n"
+        "NUMPY = 'numpy' in sys.modules\n"
+        "sys.argv = ['ndob', '--version']\n"
+        "runpy.run_module('ndob', run_name='__main__')\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if given is not None:
+        env["OPENBLAS_NUM_THREADS"] = given
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    assert f"blas {given or '1'} numpy-before False" in r.stderr

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import gc
+import os
 import signal
 import sys
 import threading
@@ -169,6 +170,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 #: the garbage collector's thresholds of the ``ndob`` executable (Python's: 700, 10, 10)
 GC_THRESHOLDS = (50_000, 20, 20)
 
+#: BLAS thread counts the ``ndob`` executable sets where the user has not (one thread)
+BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
 
 def console() -> None:
     """The ``ndob`` executable (``python -m ndob`` and the installed script): :func:`main`
@@ -183,7 +187,15 @@ def console() -> None:
     (:func:`gc.freeze`): its exit would otherwise traverse them all in its last
     collections, 0.2-0.28 s of CPU once numba's kernels are loaded (its typing tables).
     The process ends anyway, so nothing is lost; files are closed and atexit handlers run
-    as before. :func:`main` itself does neither (it also runs inside other programs).
+    as before.
+
+    BLAS runs on one thread (:data:`BLAS_THREADS`, set before numpy is first imported,
+    unless the variables are already set): ndob's linear algebra is per row on 7 x 7 to
+    70-column matrices, too small for BLAS threads to gain, while their start and their
+    waiting cost CPU: 0.09-0.11 s of a 1.4 s replay of the 60 s Panda log, and
+    `ndob calibrate` of the UR10e log is no slower in wall time (docs/results.md). Set
+    ``OPENBLAS_NUM_THREADS`` to choose otherwise. :func:`main` itself does none of this (it
+    also runs inside other programs).
 
     Returns
     -------
@@ -194,6 +206,8 @@ def console() -> None:
     SystemExit
         Always, with the command's exit code.
     """
+    for name, value in BLAS_THREADS.items():
+        os.environ.setdefault(name, value)
     gc.set_threshold(*GC_THRESHOLDS)
     code = main()
     gc.freeze()
