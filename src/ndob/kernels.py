@@ -96,7 +96,6 @@ def _load_numba_numpy_support() -> None:
 
 
 __all__ = [
-    "cached_jit",
     "contact_solve",
     "contact_solve_noise",
     "contact_solve_stack",
@@ -134,22 +133,23 @@ def _compile(signature=None):
     return decorate
 
 
-#: the same decorator for the compiled kernels of other modules (ndob.models.rigid_body): one
-#: cache and loading rule for all of them; a signed kernel is bound on first use as here
-compiled_kernel = _compile
-
-
-def cached_jit(signature):
-    """``numba.njit(signature, cache=True, nogil=True)`` with this module's cache handling,
-    for compiled code of other modules (``ndob.detection.rest``): compiled or loaded from
-    the cache at decoration, a corrupt cache entry recompiled, a cached one loaded without
-    numba's context refresh (:func:`_load_cached`); in memory where no cache directory can
-    be written.
+def compiled_kernel(signature=None, *, eager: bool = False):
+    """The decorator of every compiled kernel of the package (this module's, and those of
+    ``ndob.models.rigid_body`` and ``ndob.detection.rest``): ``numba.njit(cache=True,
+    nogil=True)`` with this module's cache handling (a corrupt cache entry recompiled, a
+    cached one loaded without numba's context refresh, :func:`_load_cached`; in memory
+    where no cache directory can be written).
 
     Parameters
     ----------
-    signature : numba signature
-        The one version compiled (other argument types are a TypeError).
+    signature : numba signature or None
+        The one version compiled (other argument types are then a TypeError); None: a
+        helper compiled for the types it is called with from other kernels.
+    eager : bool
+        False (default): a signed kernel is compiled or loaded on its first use, through
+        this module's ``__getattr__`` by its name (``ndob.kernels.<name>``; names are
+        unique across modules). True: compiled or loaded at decoration, for kernels that
+        their own module calls by name (``ndob.detection.rest``).
 
     Returns
     -------
@@ -159,8 +159,11 @@ def cached_jit(signature):
     Raises
     ------
     numba.core.errors.TypingError
-        From the decorator, for a function that does not compile for ``signature``.
+        With ``eager``, from the decorator, for a function that does not compile for
+        ``signature``.
     """
+    if not eager:
+        return _compile(signature)
 
     def decorate(fn):
         disp = _compile()(fn)

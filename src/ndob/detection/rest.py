@@ -58,7 +58,7 @@ from ..kernels import (
     PENDING,
     SINCE,
     R,
-    cached_jit,
+    compiled_kernel,
     detector_update,
 )  # fmt: skip
 from ..kernels import HIGH as K_HIGH
@@ -124,7 +124,9 @@ def rest_reset(rs: np.ndarray, ns: np.ndarray, rpar: np.ndarray, rcfg: np.ndarra
     ns[LOW] = rpar[1]
 
 
-@cached_jit(numba.types.int64(_f8, _in1, _in1, _in2, _in1, _out1, _out1, _out2, _f8))
+@compiled_kernel(
+    eager=True, signature=numba.types.int64(_f8, _in1, _in1, _in2, _in1, _out1, _out1, _out2, _f8)
+)
 def rest_before(t, tau, dq, rpar, rcfg, b, rs, ns, contact):  # pragma: no cover - compiled
     """Update the state before the per-joint rule; 1 if the rule at rest applies now.
 
@@ -198,7 +200,10 @@ def rest_before(t, tau, dq, rpar, rcfg, b, rs, ns, contact):  # pragma: no cover
     return 1 if rs[ARMED] != 0.0 else 0
 
 
-@cached_jit(numba.types.int64(_f8, _in1, _in1, _out1, _out1, _out2, _bool1, _out1, _out2))
+@compiled_kernel(
+    eager=True,
+    signature=numba.types.int64(_f8, _in1, _in1, _out1, _out1, _out2, _bool1, _out1, _out2),
+)
 def rest_after(t, tau, rcfg, b, rs, ns, active, sc, rows):  # pragma: no cover - compiled
     """After the per-joint rule, with the rule at rest applied: track the event's peak and
     end the event at the release; 1 if the event was ended here, else 0."""
@@ -234,7 +239,7 @@ def rest_after(t, tau, rcfg, b, rs, ns, active, sc, rows):  # pragma: no cover -
     return 1
 
 
-@cached_jit(numba.void(_out2, _out1, numba.types.boolean))
+@compiled_kernel(eager=True, signature=numba.void(_out2, _out1, numba.types.boolean))
 def _switch_rule(rows, sc, to_rest):  # pragma: no cover - compiled
     """Between the rule in motion and the rule at rest: runs above a threshold restart
     (they were measured against another reference), and the acceleration filter restarts
@@ -247,7 +252,7 @@ def _switch_rule(rows, sc, to_rest):  # pragma: no cover - compiled
         sc[HAS_LAST_DQ] = 0.0
 
 
-@cached_jit(_i8(_f8, _in1, _in1, _in1, _i8, _in2, _in1, _out2, _out1, _out2, _bool1, _out1, _in2,
+@compiled_kernel(eager=True, signature=_i8(_f8, _in1, _in1, _in1, _i8, _in2, _in1, _out2, _out1, _out2, _bool1, _out1, _in2,
           _in1, _out1, _out1, _out2, _in1))  # fmt: skip
 def rest_step(
     t,
@@ -321,7 +326,7 @@ def rest_step(
     return hit
 
 
-@cached_jit(numba.void(_in1, _in2, _in2, _in2, _i8, _in2, _in1, _out2, _out1, _out2, _bool1, _out1,
+@compiled_kernel(eager=True, signature=numba.void(_in1, _in2, _in2, _in2, _i8, _in2, _in1, _out2, _out1, _out2, _bool1, _out1,
                  _in2, _in1, _out1, _out1, _out2, _in1, _bool1, _int1, _out2, _out1, _bool1))  # fmt: skip
 def rest_scan(
     t,
