@@ -168,7 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 #: the garbage collector's thresholds of the ``ndob`` executable (Python's: 700, 10, 10)
-GC_THRESHOLDS = (50_000, 20, 20)
+GC_THRESHOLDS = (200_000, 20, 20)
 
 #: BLAS thread counts the ``ndob`` executable sets where the user has not (one thread)
 BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -182,7 +182,10 @@ def console() -> None:
     when their last reference goes), so the garbage collector runs less often
     (:data:`GC_THRESHOLDS`): with Python's thresholds it made 259 collections in a replay
     of the 60 s Panda log, ~0.09-0.13 s of CPU, most of them traversing the objects of
-    the imports and of numba's loaded kernels; 3 collections, ~0.03 s, with these. Before
+    the imports and of numba's loaded kernels; with a first threshold of 50,000, 2-3
+    collections, ~0.02-0.03 s (during numba's import); with these, none (the command
+    ends with ~128,000 tracked objects; a collection traverses the young ones, so fewer
+    and larger ones would cost as much). Before
     the interpreter exits, every object of the run is moved out of the collector's reach
     (:func:`gc.freeze`): its exit would otherwise traverse them all in its last
     collections, 0.2-0.28 s of CPU once numba's kernels are loaded (its typing tables).
