@@ -168,3 +168,31 @@ def test_an_entry_declaring_an_unregistered_symbol_is_left_to_numbas_load():
 
     assert kernels._symbols_resolve(bitcode("numba_gil_ensure", "PyErr_Clear", "llvm.trap"))
     assert not kernels._symbols_resolve(bitcode("numba_gil_ensure", "ndob_no_such_symbol"))
+
+
+_IMPORT_KERNELS = """
+import json, sys
+from ndob import kernels
+import numba
+print(json.dumps({"scipy": "scipy" in sys.modules, "yaml": "yaml" in sys.modules,
+                  "perf_warnings_off": numba.config.DISABLE_PERFORMANCE_WARNINGS,
+                  "finders": [type(f).__name__ for f in sys.meta_path]}))
+"""
+
+
+def test_numba_is_imported_without_scipy_or_yaml_unless_a_numba_config_file_needs_yaml(tmp_path):
+    """``import numba`` tries scipy (a version check) and PyYAML (for a config file): both
+    refused while ndob.kernels imports numba, yaml only where no config file is there."""
+    pytest.importorskip("yaml")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    bare = subprocess.run([sys.executable, "-c", _IMPORT_KERNELS], capture_output=True,
+                          text=True, env=env, cwd=tmp_path, check=True)  # fmt: skip
+    out = json.loads(bare.stdout.strip().splitlines()[-1])
+    assert not out["scipy"] and not out["yaml"], out
+    assert "_Refuse" not in out["finders"]  # removed after the import
+    (tmp_path / ".numba_config.yaml").write_text("disable_performance_warnings: 1\n")
+    configured = subprocess.run([sys.executable, "-c", _IMPORT_KERNELS], capture_output=True,
+                                text=True, env=env, cwd=tmp_path, check=True)  # fmt: skip
+    out = json.loads(configured.stdout.strip().splitlines()[-1])
+    assert out["yaml"] and out["perf_warnings_off"] == 1, out  # numba read the file
+    assert not out["scipy"], out

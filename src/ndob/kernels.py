@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import importlib.abc
 import math
+import os
 import sys
 import threading
 
@@ -53,6 +54,31 @@ import numpy as np
 
 from .errors import MissingDependencyError
 
+
+class _Refuse(importlib.abc.MetaPathFinder):
+    """Refuses to import the modules ``names`` while it is on ``sys.meta_path`` (an import
+    of numba's that it tries and does without, see below)."""
+
+    def __init__(self, names: tuple[str, ...], why: str):
+        self.names, self.why = names, why
+
+    def find_spec(self, name, path=None, target=None):  # noqa: ARG002 - the finder protocol
+        if name in self.names:
+            raise ImportError(f"{name} {self.why}")
+        return None
+
+
+def _numba_imports_refused() -> tuple[str, ...]:
+    """What ``import numba`` may do without here: scipy, imported only to check that it
+    is 1.0 or newer (ndob requires 1.11; ~0.01 s of CPU), and PyYAML, imported only to
+    read a ``.numba_config.yaml`` in the working directory (~0.01 s), refused only where
+    there is no such file (numba looks once, at its import). Either is imported as usual
+    later, where something needs it."""
+    return ("scipy",) if os.path.isfile(".numba_config.yaml") else ("scipy", "yaml")
+
+
+_NUMBA_IMPORT = _Refuse(_numba_imports_refused(), "is not needed to import numba")
+sys.meta_path.insert(0, _NUMBA_IMPORT)
 try:
     import llvmlite.binding as llvm
     import numba
@@ -61,16 +87,8 @@ except ImportError as exc:  # a declared dependency: a broken install
     raise MissingDependencyError(
         "ndob's control-loop kernels need numba (a dependency of ndob): pip install numba"
     ) from exc
-
-
-class _DeferScipyLinalg(importlib.abc.MetaPathFinder):
-    """Refuses ``scipy.linalg`` while numba's numpy support is first imported (see
-    :func:`_load_numba_numpy_support`)."""
-
-    def find_spec(self, name, path=None, target=None):  # noqa: ARG002 - the finder protocol
-        if name == "scipy.linalg":
-            raise ImportError("scipy.linalg is imported when a kernel needs BLAS")
-        return None
+finally:
+    sys.meta_path.remove(_NUMBA_IMPORT)
 
 
 def _load_numba_numpy_support() -> None:
@@ -87,7 +105,7 @@ def _load_numba_numpy_support() -> None:
     """
     if "numba.np.arraymath" in sys.modules or "scipy.linalg" in sys.modules:
         return
-    finder = _DeferScipyLinalg()
+    finder = _Refuse(("scipy.linalg",), "is imported when a kernel needs BLAS")
     sys.meta_path.insert(0, finder)
     try:
         import numba.np.arraymath  # noqa: F401
