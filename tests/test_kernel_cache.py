@@ -170,6 +170,48 @@ def test_an_entry_declaring_an_unregistered_symbol_is_left_to_numbas_load():
     assert not kernels._symbols_resolve(bitcode("numba_gil_ensure", "ndob_no_such_symbol"))
 
 
+def _probe_bitcode(*names):
+    import llvmlite.binding as llvm
+    import llvmlite.ir as ir
+
+    module = ir.Module("probe")
+    fnty = ir.FunctionType(ir.VoidType(), [])
+    for name in names:
+        ir.Function(module, fnty, name)
+    return llvm.parse_assembly(str(module)).as_bitcode()
+
+
+def test_the_declared_symbols_are_kept_beside_the_cache_entry(tmp_path, monkeypatch):
+    """The list of an entry's declared symbols is parsed once and kept in the cache
+    directory under a hash of the bitcode; later loads read it (no parse), a damaged file
+    is parsed again and rewritten, an unwritable directory only costs the parse."""
+    from ndob import kernels
+
+    code = _probe_bitcode("PyErr_Clear", "llvm.trap", "ndob_no_such_symbol")
+    names = kernels._declared_symbols(code, str(tmp_path))
+    assert sorted(names) == ["PyErr_Clear", "ndob_no_such_symbol"]
+    (memo,) = tmp_path.glob("ndob-symbols-*.txt")
+    assert memo.read_text().splitlines() == [kernels._SYMBOLS_HEADER, *names]
+    other = _probe_bitcode("PyErr_Clear")
+    assert kernels._declared_symbols(other, str(tmp_path)) == ["PyErr_Clear"]
+    assert len(list(tmp_path.glob("ndob-symbols-*.txt"))) == 2  # one per code
+
+    def no_parse(_bitcode):
+        raise AssertionError("parsed although its list is kept")
+
+    with monkeypatch.context() as m:
+        m.setattr(kernels.llvm, "parse_bitcode", no_parse)
+        assert kernels._declared_symbols(code, str(tmp_path)) == names
+        assert not kernels._symbols_resolve(code, str(tmp_path))  # from the kept list
+        assert kernels._symbols_resolve(other, str(tmp_path))
+    memo.write_text("PyErr_Clear\n")  # no header (e.g. another program's file): parsed again
+    assert sorted(kernels._declared_symbols(code, str(tmp_path))) == sorted(names)
+    assert memo.read_text().splitlines()[0] == kernels._SYMBOLS_HEADER
+    missing = tmp_path / "no" / "such" / "dir"
+    assert sorted(kernels._declared_symbols(code, str(missing))) == sorted(names)
+    assert not missing.exists() and not list(tmp_path.glob("*.tmp"))
+
+
 _IMPORT_KERNELS = """
 import json, sys
 from ndob import kernels

@@ -44,6 +44,8 @@ or numba's own load (:func:`_load_numba_numpy_support`). Checked with numba 0.60
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import importlib.abc
 import math
 import os
@@ -303,22 +305,60 @@ def _load_cached(cache, sig, target_context):
     if kind != "object":
         return None
     rtsys.initialize(target_context)  # NRT's symbols (once per process; numba's refresh does it)
-    if not _symbols_resolve(payload[1]):
+    if not _symbols_resolve(payload[1], getattr(cache, "_cache_path", None)):
         return None
     return cache._impl.rebuild(target_context, data)
 
 
-def _symbols_resolve(bitcode: bytes) -> bool:
+def _symbols_resolve(bitcode: bytes, cache_dir: str | None = None) -> bool:
     """Whether every external function and global the module ``bitcode`` declares has an
-    address registered with LLVM in this process (LLVM intrinsics, ``llvm.*``, excepted)."""
+    address registered with LLVM in this process (LLVM intrinsics, ``llvm.*``, excepted).
+
+    The declared names come from :func:`_declared_symbols` (memoized beside the cache entry
+    in ``cache_dir``, where one is given)."""
+    return all(llvm.address_of_symbol(name) is not None
+               for name in _declared_symbols(bitcode, cache_dir))  # fmt: skip
+
+
+#: first line of a memo of a cache entry's declared symbols (:func:`_declared_symbols`)
+_SYMBOLS_HEADER = "ndob declared symbols 1"
+
+
+def _declared_symbols(bitcode: bytes, cache_dir: str | None = None) -> list[str]:
+    """The external functions and globals the module ``bitcode`` declares (``llvm.*``
+    intrinsics left out).
+
+    Parsing the bitcode costs ~6 ms of CPU per kernel, about 0.035 s of a replay's start
+    (docs/results.md): the list is kept in ``cache_dir`` (numba's cache directory of the
+    kernel) in a file named by a hash of the bitcode itself (BLAKE2b, 128 bits), so it
+    always describes exactly that code; written whole (``os.replace``), read only if its
+    header is there, parsed again otherwise; where the directory cannot be written it is
+    parsed each time. Never an error.
+    """
+    path = None
+    if cache_dir:
+        digest = hashlib.blake2b(bitcode, digest_size=16).hexdigest()
+        path = os.path.join(cache_dir, f"ndob-symbols-{digest}.txt")
+        try:
+            with open(path, encoding="utf-8") as fh:
+                lines = fh.read().split("\n")
+        except (OSError, UnicodeDecodeError):
+            lines = []
+        if len(lines) >= 2 and lines[0] == _SYMBOLS_HEADER and lines[-1] == "":
+            return lines[1:-1]
     module = llvm.parse_bitcode(bitcode)
-    for value in (*module.functions, *module.global_variables):
-        name = value.name
-        if not value.is_declaration or name.startswith("llvm."):
-            continue
-        if llvm.address_of_symbol(name) is None:
-            return False
-    return True
+    names = [value.name for value in (*module.functions, *module.global_variables)
+             if value.is_declaration and not value.name.startswith("llvm.")]  # fmt: skip
+    if path is not None and not any("\n" in name for name in names):
+        tmp = f"{path}.{os.getpid()}.{threading.get_ident()}.tmp"
+        try:
+            with open(tmp, "w", encoding="utf-8") as fh:
+                fh.write("\n".join([_SYMBOLS_HEADER, *names, ""]))
+            os.replace(tmp, path)
+        except OSError:  # a read-only cache: parsed again next time
+            with contextlib.suppress(OSError):
+                os.remove(tmp)
+    return names
 
 
 _f8 = numba.types.float64
