@@ -43,7 +43,8 @@ K.velocity_filter_scan(q, e, c, v)
 put("velocity_filter_scan", v)
 isy = 1.0 / np.sqrt(np.array([30.0, 80.0, 200.0]))
 xs = np.empty((steps, n))
-put("ndob_scan", K.ndob_scan(m, h, tau, v, dt, isy, np.ones(n), xs), xs)
+put("ndob_scan", K.ndob_scan(m, h, tau, v, dt, isy, np.ones(n), xs,
+                             np.empty((5 * n + K.NDOB_WORK_ROWS, n))), xs)
 s0 = np.array([q[0], v[0]]); s1 = np.empty((2, n)); mid = np.empty((2, n))
 K.ndob_midpoint(s0, q[1], v[1], e[0], c[0], True, s1, mid)
 put("ndob_midpoint", s1, mid)
@@ -61,7 +62,8 @@ put("momentum_scan", status, state, xs)
 jac = rng.normal(size=(steps, 2, n)); w = np.empty((steps, 2))
 cond = np.empty(steps); meta = np.empty((steps, 4))
 par = np.array([0.5, 3.0, 4.0, 2.0, 1e-6, 0.5]); sig2 = np.full(n, 0.01)
-put("contact_solve_stack", K.contact_solve_stack(jac, tau, 1e3, 1e-9, sig2, par, w, cond, meta),
+put("contact_solve_stack", K.contact_solve_stack(jac, tau, 1e3, 1e-9, sig2, par, w, cond, meta,
+                                                 np.empty((6 + K.SOLVE_WORK_ROWS, 2))),
     w, cond, meta)
 w1 = np.empty(2); meta1 = np.empty(4)
 put("contact_solve_noise", K.contact_solve_noise(jac[0], tau[0], 1e3, 1e-9, sig2, par, w1, meta1),
@@ -238,3 +240,26 @@ def test_numba_is_imported_without_scipy_or_yaml_unless_a_numba_config_file_need
     out = json.loads(configured.stdout.strip().splitlines()[-1])
     assert out["yaml"] and out["perf_warnings_off"] == 1, out  # numba read the file
     assert not out["scipy"], out
+
+
+#: loads the kernels of a CSV replay (observer scan, velocity filter, wrench solve, the
+#: compiled rigid-body terms) from the cache and tells whether numba's array-object
+#: implementations (imported by a cached kernel that allocates) came with them
+_LOAD_REPLAY_KERNELS = """
+import json, sys
+import numba
+from ndob import kernels
+from ndob.models import rigid_body
+for name in ("velocity_filter_scan", "ndob_scan", "contact_solve_stack"):
+    getattr(kernels, name)
+for name in ("rigid_body_rnea", "rigid_body_jacobian"):
+    rigid_body._signed(name)
+print(json.dumps({"arrayobj": "numba.np.arrayobj" in sys.modules}))
+"""
+
+
+def test_the_replay_kernels_load_without_numbas_array_allocation_support():
+    """The kernels a replay loads allocate nothing (their callers pass the scratch), so
+    their cached versions load without numba.np.arrayobj and what it imports."""
+    _run(_LOAD_REPLAY_KERNELS)  # compiles into the cache where it is empty
+    assert _run(_LOAD_REPLAY_KERNELS) == {"arrayobj": False}

@@ -147,7 +147,8 @@ def test_scan_transition_is_the_matrix_exponential(kind):
     x0 = rng.normal(0.0, 5.0, n)
     xs = np.empty((rows, n))
     assert kernels.ndob_scan(m, np.zeros((rows, n)), tau, np.zeros((rows + 1, n)),
-                             np.full(rows, dt), isy, x0, xs) == -1  # fmt: skip
+                             np.full(rows, dt), isy, x0, xs,
+                             np.empty((5 * n + kernels.NDOB_WORK_ROWS, n))) == -1  # fmt: skip
     prev = np.vstack([x0, xs[:-1]])
     worst = 0.0
     for k in range(rows):
@@ -172,6 +173,20 @@ def test_sym_eig_of_zero_and_huge_matrices():
     a = np.diag([1e300, 2e300, 3e300]) + 1e299
     w, _ = kernels.sym_eig(a)  # scaled, so no square overflows
     np.testing.assert_allclose(w, np.linalg.eigvalsh(a), rtol=1e-13)
+
+
+def test_the_cold_solves_jacobi_fallback_decomposes_symmetric_matrices():
+    """The fallback of the cold eigensolver where QL does not converge (never observed):
+    cyclic Jacobi from the identity gives a = Z^T diag(d) Z with orthonormal rows of Z."""
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 7):
+        a = rng.normal(size=(n, n))
+        a = (a + a.T) / 4.0  # entries of order one, as the cold solve's scaled copy
+        c, zt, d = a.copy(), np.eye(n), np.empty(n)
+        assert 0 <= kernels._jacobi_sweeps(c, zt, d, kernels.COLD_SWEEPS) < kernels.COLD_SWEEPS
+        np.testing.assert_allclose(np.sort(d), np.linalg.eigvalsh(a), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(zt.T @ np.diag(d) @ zt, a, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(zt @ zt.T, np.eye(n), rtol=0, atol=1e-14)
 
 
 def test_contact_solve_equals_the_stack_solver():

@@ -145,7 +145,7 @@ def test_numpy_ndob_rows_equal_the_compiled_scan():
     """The NDOBs' numpy batch arithmetic equals the compiled step's scan to 1e-12 over
     irregular steps, stops at the same not-positive-definite step, and gives NaN from a
     non-finite M on."""
-    from ndob.kernels import ndob_scan, velocity_filter_scan
+    from ndob.kernels import NDOB_WORK_ROWS, ndob_scan, velocity_filter_scan
     from ndob.observers.batch import ndob_rows, velocity_filter_rows
 
     rng = np.random.default_rng(7)
@@ -163,17 +163,18 @@ def test_numpy_ndob_rows_equal_the_compiled_scan():
     np.testing.assert_allclose(v, v_ref, rtol=0, atol=1e-12 * np.abs(v_ref).max())
     isy, x0 = 1 / np.sqrt(rng.uniform(20, 200, n)), rng.normal(size=n)
     ref, got = np.zeros((k, n)), np.zeros((k, n))
-    assert ndob_scan(m, h, tau, v_ref, dt, isy, x0, ref) == -1
+    work = np.empty((5 * n + NDOB_WORK_ROWS, n))
+    assert ndob_scan(m, h, tau, v_ref, dt, isy, x0, ref, work) == -1
     assert ndob_rows(m, h, tau, v_ref, dt, isy, x0, got) == -1
     scale = np.abs(ref).max()
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * scale)
     bad = m.copy()
     bad[300] = -np.eye(n)
-    assert ndob_scan(bad, h, tau, v_ref, dt, isy, x0, ref) == 8 * 300 + 1
+    assert ndob_scan(bad, h, tau, v_ref, dt, isy, x0, ref, work) == 8 * 300 + 1
     assert ndob_rows(bad, h, tau, v_ref, dt, isy, x0, got) == 300
     bad[300] = np.nan
     bad[500] = -np.eye(n)  # after the non-finite M: never reached
-    ndob_scan(bad, h, tau, v_ref, dt, isy, x0, ref)
+    ndob_scan(bad, h, tau, v_ref, dt, isy, x0, ref, work)
     assert ndob_rows(bad, h, tau, v_ref, dt, isy, x0, got) == -1
     assert np.isnan(got[300:]).all() and np.isfinite(got[:300]).all()
     np.testing.assert_allclose(got[:300], ref[:300], rtol=0, atol=1e-12 * scale)

@@ -367,6 +367,8 @@ _in2 = numba.types.Array(_f8, 2, "A", readonly=True)
 _in3 = numba.types.Array(_f8, 3, "A", readonly=True)
 _out1 = numba.types.Array(_f8, 1, "A")
 _out2 = numba.types.Array(_f8, 2, "A")
+#: a work array the caller allocates (C layout: plain indexing in the kernels)
+_work2 = numba.types.Array(_f8, 2, "C")
 _bool1 = numba.types.Array(numba.types.boolean, 1, "A")
 
 #: status codes of the observers' step and scan kernels
@@ -498,7 +500,10 @@ def _eig_into(a, zt, d, work):  # pragma: no cover - compiled
     (n, n; row k the eigenvector of d[k]) and ``d`` (n,), with ``work`` (n + 4, n) as
     scratch: nothing allocated. Householder tridiagonalization and implicit QL; ``a`` is
     scaled by a power of two to max |a_ij| in [0.5, 1) (exact), so no square can overflow.
-    False if QL did not converge (never observed; nothing usable then)."""
+    Where QL does not converge in its 60 iterations (never observed), cyclic Jacobi from
+    the identity takes over on the same scratch (:func:`_jacobi_sweeps`, up to
+    COLD_SWEEPS sweeps); False only if that does not converge either (nothing usable
+    then)."""
     n = a.shape[0]
     amax = 0.0
     for i in range(n):
@@ -512,7 +517,12 @@ def _eig_into(a, zt, d, work):  # pragma: no cover - compiled
             zt[i, j] = 1.0 if i == j else 0.0
     _tridiagonalize(t, zt, d, work[n], work[n + 1], work[n + 2], work[n + 3])
     if not _tridiagonal_ql(d, work[n], zt):
-        return False
+        for i in range(n):
+            for j in range(n):
+                t[i, j] = a[i, j] / scale
+                zt[i, j] = 1.0 if i == j else 0.0
+        if _jacobi_sweeps(t, zt, d, COLD_SWEEPS) < 0:
+            return False
     for i in range(n):
         d[i] *= scale
     return True
@@ -524,14 +534,15 @@ def sym_eig(a):  # pragma: no cover - compiled
 
     Householder tridiagonalization and implicit QL (the classical dense symmetric
     eigensolver, :func:`_eig_into`): at 7 x 7 faster than LAPACK through numba's
-    np.linalg.eigh, whose per-call setup dominates at this size (docs/results.md); LAPACK
-    (numpy.linalg.eigh) takes over in the (never observed) case that QL does not converge.
+    np.linalg.eigh, whose per-call setup dominates at this size (docs/results.md); cyclic
+    Jacobi takes over in the (never observed) case that QL does not converge, and the
+    eigenvalues are NaN if that does not converge either.
     """
     n = a.shape[0]
     zt = np.empty((n, n))
     d = np.empty(n)
     if not _eig_into(a, zt, d, np.empty((n + EIG_WORK_ROWS, n))):
-        return np.linalg.eigh(a)
+        d[:] = math.nan
     _sort_eig(d, zt)
     return d, zt.T.copy()
 
@@ -559,6 +570,9 @@ WARM_SWEEPS = 6
 #: the warm start's range of max |b_ij|: outside it the squares of its test could under- or
 #: overflow, so the (scaled) cold solve runs instead
 _WARM_MIN, _WARM_MAX = 1e-100, 1e100
+#: the sweeps of the cold solve's Jacobi fallback from the identity (cyclic Jacobi converges
+#: quadratically: a 7 x 7 matrix takes ~6-10)
+COLD_SWEEPS = 100
 
 
 @_compile()
@@ -585,6 +599,16 @@ def _eig_warm(b, zt, d, c, w, max_sweeps):  # pragma: no cover - compiled
                 acc += w[k, i] * zt[j, i]
             c[k, j] = acc
             c[j, k] = acc
+    return _jacobi_sweeps(c, zt, d, max_sweeps)
+
+
+@_compile()
+def _jacobi_sweeps(c, zt, d, max_sweeps):  # pragma: no cover - compiled
+    """Cyclic Jacobi on the symmetric ``c`` (n, n; overwritten), the rotations accumulated
+    into the rows of ``zt``, until each off-diagonal entry is below machine precision of its
+    diagonal pair (see :func:`_eig_warm`); the eigenvalues into ``d``. Returns the number
+    of sweeps, or -1 if ``max_sweeps`` did not converge."""
+    n = c.shape[0]
     eps2 = 2.220446049250313e-16**2
     for sweep in range(max_sweeps):
         rotated = False
@@ -716,27 +740,31 @@ def _zoh_blend(x, r, isy, dt, zt, mu, y, x_new):  # pragma: no cover - compiled
     return finite
 
 
+#: rows of the NDOB kernels' work array (5 n + NDOB_WORK_ROWS, n) beyond 5 n: the
+#: eigensolver's vectors, mu, y, and the scan's residual r and estimate x
+NDOB_WORK_ROWS = EIG_WORK_ROWS + 4
+
+
 @_compile()
 def _ndob_eig(b, zt, mu, work, n):  # pragma: no cover - compiled
     """The cold eigendecomposition B = U diag(mu) U^T into ``zt`` = U^T and ``mu``
-    (unsorted); LAPACK in the (never observed) case that QL does not converge.
+    (unsorted; NaN in the never observed case that neither QL nor the Jacobi fallback of
+    :func:`_eig_into` converges).
 
     ``work`` is the NDOB kernels' work array, (5 n + EIG_WORK_ROWS + 2, n): rows [0, n) B,
     [n, 2n) U^T, [2n, 4n) the warm start's two matrices, then the eigensolver's scratch
-    (n + EIG_WORK_ROWS rows), mu and y."""
+    (n + EIG_WORK_ROWS rows), mu and y (and the scan's residual and estimate: the rows
+    NDOB_WORK_ROWS counts)."""
     if not _eig_into(b, zt, mu, work[4 * n : 5 * n + EIG_WORK_ROWS]):
-        w, u = np.linalg.eigh(b)
         for i in range(n):
-            mu[i] = w[i]
-            for j in range(n):
-                zt[i, j] = u[j, i]
+            mu[i] = math.nan
 
 
 @_compile()
 def _ndob_blend_core(m, h, tau, v0, v1, x, dt, isy, out):  # pragma: no cover - compiled
     """:func:`ndob_blend` with the velocities v0, v1 (n,) given."""
     n = x.shape[0]
-    work = np.empty((5 * n + EIG_WORK_ROWS + 2, n))  # see _ndob_eig
+    work = np.empty((5 * n + NDOB_WORK_ROWS, n))  # see _ndob_eig
     b, zt = work[:n], work[n : 2 * n]
     mu, y = work[5 * n + EIG_WORK_ROWS], work[5 * n + EIG_WORK_ROWS + 1]
     r = out[1]
@@ -809,8 +837,8 @@ def velocity_filter_scan(q, e, c, v):  # pragma: no cover - compiled
             v[k + 1, i] = _filter_step(e[k, i], c[k, i], v[k, i], q[k + 1, i], q[k, i])
 
 
-@_compile(numba.types.int64(_in3, _in2, _in2, _in2, _in1, _in1, _in1, _out2))
-def ndob_scan(m, h, tau, v, dt, isy, x0, xs):  # pragma: no cover - compiled
+@_compile(numba.types.int64(_in3, _in2, _in2, _in2, _in1, _in1, _in1, _out2, _work2))
+def ndob_scan(m, h, tau, v, dt, isy, x0, xs, work):  # pragma: no cover - compiled
     """The batch form of :func:`ndob_blend`: its arithmetic over K steps, row by row.
 
     The same discretization (the exact zero-order hold from B = U diag(mu) U^T), with B's
@@ -838,6 +866,9 @@ def ndob_scan(m, h, tau, v, dt, isy, x0, xs):  # pragma: no cover - compiled
         The estimate carried in.
     xs : (K, n) N m
         The estimates (written); NaN from a step with a non-finite M or estimate on.
+    work : (5 n + NDOB_WORK_ROWS, n)
+        Scratch (overwritten): the kernel allocates nothing, so its cached version loads
+        without numba's array-allocation support.
 
     Returns
     -------
@@ -854,11 +885,13 @@ def ndob_scan(m, h, tau, v, dt, isy, x0, xs):  # pragma: no cover - compiled
         raise ValueError("ndob_scan: m (K, n, n), h, tau and xs (K, n) expected")
     if v.shape != (k_steps + 1, n) or dt.shape[0] != k_steps or x0.shape[0] != n:
         raise ValueError("ndob_scan: v (K + 1, n), dt (K,) and x0 (n,) expected")
-    work = np.empty((5 * n + EIG_WORK_ROWS + 2, n))  # see _ndob_eig
+    if work.shape != (5 * n + NDOB_WORK_ROWS, n):
+        raise ValueError("ndob_scan: work (5 n + NDOB_WORK_ROWS, n) expected")
     b, zt, c, w = work[:n], work[n : 2 * n], work[2 * n : 3 * n], work[3 * n : 4 * n]
     mu, y = work[5 * n + EIG_WORK_ROWS], work[5 * n + EIG_WORK_ROWS + 1]
-    r = np.empty(n)
-    x = x0.copy()
+    r, x = work[5 * n + EIG_WORK_ROWS + 2], work[5 * n + EIG_WORK_ROWS + 3]
+    for i in range(n):
+        x[i] = x0[i]
     for k in range(k_steps):
         bmax = _ndob_residual(m[k], h[k], tau[k], v[k], v[k + 1], dt[k], isy, r, b)
         if not bmax >= 0.0:  # a non-finite M
@@ -1158,8 +1191,14 @@ def momentum_scan(kind, m1, c, g, f, tau, v, dt, gains, state, xs):  # pragma: n
 # ----------------------------------------------------------------------------------------
 
 
+#: rows of the wrench solve's work array (SOLVE_WORK_ROWS + 3 m, m) for J (m, n): J J^T (m
+#: rows), its eigenvectors (m rows), the eigensolver's scratch (m + EIG_WORK_ROWS rows),
+#: then the eigenvalues, J tau_e and the solution's coordinates
+SOLVE_WORK_ROWS = EIG_WORK_ROWS + 3
+
+
 @_compile()
-def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta):  # pragma: no cover
+def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta, work):  # pragma: no cover
     """J^T w = tau_e for J (m, n), m <= n, by the normal equations; returns cond(J).
 
     J J^T = V diag(s^2) V^T (one symmetric eigendecomposition) gives cond(J) = s_max/s_min
@@ -1169,7 +1208,8 @@ def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta):  # pr
     N^2 m^2 (zeros: none) and ``par`` = [force_noise (N), SNR_KEEP, NOISE_LIFT,
     DAMPING_ORDER, RANK_RTOL, DETERMINED_GAIN] (the constants of ndob.contact.solve), with
     the force noise of direction i sqrt(v_i^T J diag(sig2) J^T v_i) / s_i^2 and its
-    signal-to-noise |c_i| over that numerator. Writes ``w`` (m,) and ``meta`` (4,) = [rank,
+    signal-to-noise |c_i| over that numerator. ``work`` (3 m + SOLVE_WORK_ROWS, m) is
+    scratch (nothing allocated). Writes ``w`` (m,) and ``meta`` (4,) = [rank,
     flag (0, 1 "singular", 2 "rank"), damped (0/1), lambda]. J with s_max <=
     ``zero_jacobian`` gives w = 0, cond = inf, meta [0, 2, 1, 0]. Returns NaN (nothing
     written) for a non-finite J J^T.
@@ -1177,7 +1217,11 @@ def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta):  # pr
     m, n = jac.shape
     if tau_e.shape[0] != n or w.shape[0] != m or sig2.shape[0] != n:
         raise ValueError("contact_solve: tau_e (n,), sig2 (n,) and w (m,) must match J (m, n)")
-    g = np.empty((m, m))
+    if work.shape[0] != 3 * m + SOLVE_WORK_ROWS or work.shape[1] != m:
+        raise ValueError("contact_solve: work (3 m + SOLVE_WORK_ROWS, m) expected")
+    g, zt = work[:m], work[m : 2 * m]
+    lam2 = work[3 * m + EIG_WORK_ROWS]
+    b, c = work[3 * m + EIG_WORK_ROWS + 1], work[3 * m + EIG_WORK_ROWS + 2]
     for i in range(m):
         for j in range(i, m):
             acc = 0.0
@@ -1189,7 +1233,11 @@ def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta):  # pr
         for j in range(m):
             if not math.isfinite(g[i, j]):
                 return math.nan
-    lam2, u = sym_eig(g)
+    # g = Z diag(lam2) Z^T, ascending; u[i, j] = zt[j, i] (:func:`sym_eig` without allocation)
+    if not _eig_into(g, zt, lam2, work[2 * m : 3 * m + EIG_WORK_ROWS]):
+        for i in range(m):
+            lam2[i] = math.nan
+    _sort_eig(lam2, zt)
     smax = math.sqrt(max(lam2[m - 1], 0.0))
     smin = math.sqrt(max(lam2[0], 0.0))
     if smax <= zero_jacobian:
@@ -1201,7 +1249,6 @@ def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta):  # pr
     rank_rtol, determined = par[4], par[5]
     cond = smax / smin if smin > 0.0 else math.inf
     damp2 = 0.0 if cond <= cond_max else (smax / cond_max) ** 2
-    b = np.empty(m)
     for i in range(m):
         acc = 0.0
         for k in range(n):
@@ -1213,11 +1260,10 @@ def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta):  # pr
     rank = 0
     loose = False  # a direction kept at under ``determined`` of its value
     damped = damp2 > 0.0
-    c = np.empty(m)
     for j in range(m):
         acc = 0.0
         for i in range(m):
-            acc += u[i, j] * b[i]
+            acc += zt[j, i] * b[i]
         s2 = max(lam2[j], 0.0)
         if math.sqrt(s2) > rank_rtol * smax:
             rank += 1
@@ -1228,7 +1274,7 @@ def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta):  # pr
             for k in range(n):
                 acc2 = 0.0
                 for i in range(m):
-                    acc2 += u[i, j] * jac[i, k]
+                    acc2 += zt[j, i] * jac[i, k]
                 eta2 += acc2 * acc2 * sig2[k]
             eta = math.sqrt(eta2)
             if eta > 0.0:
@@ -1243,7 +1289,7 @@ def _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta):  # pr
     for i in range(m):
         acc = 0.0
         for j in range(m):
-            acc += u[i, j] * c[j]
+            acc += zt[j, i] * c[j]
         w[i] = acc
     meta[0] = rank
     meta[1] = 2.0 if rank < m else (1.0 if loose else 0.0)
@@ -1257,7 +1303,10 @@ def contact_solve(jac, tau_e, cond_max, zero_jacobian, w):  # pragma: no cover -
     """:func:`contact_solve_noise` without noise (damped above cond_max only)."""
     par = np.array([1.0, 1.0, 1.0, 1.0, 1e-6, 0.5])
     meta = np.empty(4)
-    return _solve_noise(jac, tau_e, cond_max, zero_jacobian, np.zeros(jac.shape[1]), par, w, meta)
+    m = jac.shape[0]
+    work = np.empty((3 * m + SOLVE_WORK_ROWS, m))
+    return _solve_noise(jac, tau_e, cond_max, zero_jacobian, np.zeros(jac.shape[1]), par, w, meta,
+                        work)  # fmt: skip
 
 
 @_compile(_f8(_in2, _in1, _f8, _f8, _in1, _in1, _out1, _out1))
@@ -1266,19 +1315,21 @@ def contact_solve_noise(
 ):  # pragma: no cover
     """The wrench solve of :func:`_solve_noise` (damped above cond_max and by the
     per-direction noise damping), compiled for its one signature; returns cond(J)."""
-    return _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta)
+    m = jac.shape[0]
+    work = np.empty((3 * m + SOLVE_WORK_ROWS, m))
+    return _solve_noise(jac, tau_e, cond_max, zero_jacobian, sig2, par, w, meta, work)
 
 
-@_compile(numba.types.boolean(_in3, _in2, _f8, _f8, _in1, _in1, _out2, _out1, _out2))
+@_compile(numba.types.boolean(_in3, _in2, _f8, _f8, _in1, _in1, _out2, _out1, _out2, _work2))
 def contact_solve_stack(
-    jac, tau_e, cond_max, zero_jacobian, sig2, par, w, cond, meta
+    jac, tau_e, cond_max, zero_jacobian, sig2, par, w, cond, meta, work
 ):  # pragma: no cover
     """:func:`_solve_noise` for every row of a stack J (K, m, n), m <= n, tau_e (K, n):
-    writes w (K, m), cond (K,) and meta (K, 4); False (stopped) at a row whose J J^T is
-    not finite."""
+    writes w (K, m), cond (K,) and meta (K, 4), with ``work`` (3 m + SOLVE_WORK_ROWS, m)
+    as scratch (nothing allocated); False (stopped) at a row whose J J^T is not finite."""
     for k in range(jac.shape[0]):
         cond[k] = _solve_noise(jac[k], tau_e[k], cond_max, zero_jacobian, sig2, par, w[k],
-                               meta[k])  # fmt: skip
+                               meta[k], work)  # fmt: skip
         if cond[k] != cond[k]:
             return False
     return True

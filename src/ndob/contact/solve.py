@@ -739,7 +739,7 @@ _COMPILED_ROWS = 64
 def _solve_compiled(jac, tau_e, cond_max, sig2, force_noise):
     """(w, cond, damped, rank, damping, flag) of the stack through the compiled kernel; None where a
     row's J J^T is not finite (the numpy path handles those)."""
-    from ..kernels import contact_solve_stack
+    from ..kernels import SOLVE_WORK_ROWS, contact_solve_stack
 
     k, m, n = jac.shape
     w = np.empty((k, m))
@@ -747,7 +747,8 @@ def _solve_compiled(jac, tau_e, cond_max, sig2, force_noise):
     meta = np.empty((k, 4))
     var = np.zeros(n) if sig2 is None else np.ascontiguousarray(sig2, dtype=float)
     if not contact_solve_stack(jac, tau_e, cond_max, ZERO_JACOBIAN, var,
-                               _kernel_parameters(force_noise), w, cond, meta):  # fmt: skip
+                               _kernel_parameters(force_noise), w, cond, meta,
+                               np.empty((3 * m + SOLVE_WORK_ROWS, m))):  # fmt: skip
         return None
     rank = meta[:, 0].astype(np.int64)
     return w, cond, meta[:, 2] > 0, rank, meta[:, 3].copy(), meta[:, 1].astype(np.int8)

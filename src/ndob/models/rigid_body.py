@@ -88,6 +88,16 @@ _in1 = numba.types.Array(_f8, 1, "A", readonly=True)
 _in2 = numba.types.Array(_f8, 2, "A", readonly=True)
 _out2 = numba.types.Array(_f8, 2, "A")
 _out3 = numba.types.Array(_f8, 3, "A")
+#: the tree (C layout, as :class:`RigidBodyTree` keeps it: plain indexing in the loops) and
+#: the scratch arrays the callers allocate (C layout), so that the kernels on a replay's path
+#: allocate nothing and their cached versions load without numba's array-allocation support
+_tree = numba.types.Array(_f8, 2, "C", readonly=True)
+_work1 = numba.types.Array(_f8, 1, "C")
+_work2 = numba.types.Array(_f8, 2, "C")
+_work3 = numba.types.Array(_f8, 3, "C")
+_bool1 = numba.types.Array(numba.types.boolean, 1, "C")
+#: the (nb, 13) rows of :func:`rigid_body_rnea`'s work array (N_RNEA_WORK, nb, 13)
+N_RNEA_WORK = 7
 
 
 def _signed(name: str) -> Any:
@@ -227,7 +237,7 @@ class RigidBodyTree:
         m = np.empty((k, n, n)) if mass else np.empty((0, n, n))
         tau = np.empty((k, n))
         _signed("rigid_body_rnea")(self.params, self.gravity, q, self._none if v is None else v,
-                        self._none if a is None else a, m, tau)  # fmt: skip
+                        self._none if a is None else a, m, tau, *self._rnea_work())  # fmt: skip
         return (m if mass else None), tau
 
     def mass(self, q: np.ndarray) -> np.ndarray:
@@ -249,7 +259,7 @@ class RigidBodyTree:
         """
         m = np.empty((len(q), self.n, self.n))
         _signed("rigid_body_rnea")(self.params, self.gravity, q, self._none, self._none, m,
-                        np.empty((0, self.n)))  # fmt: skip
+                        np.empty((0, self.n)), *self._rnea_work())  # fmt: skip
         return m
 
     def coriolis(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -300,8 +310,17 @@ class RigidBodyTree:
             For a frame id the model does not have.
         """
         out = np.empty((len(q), 6, self.n))
-        _signed("rigid_body_jacobian")(self.params, self.frames[int(frame_id)], q, bool(local), out)
+        nb = self.n
+        _signed("rigid_body_jacobian")(self.params, self.frames[int(frame_id)], q, bool(local), out,
+                        np.empty((nb, 3, 3)), np.empty((2, nb, 6)), np.empty(nb, dtype=np.bool_),
+                        np.empty((3, 3)), np.empty(3))  # fmt: skip
         return out
+
+    def _rnea_work(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The scratch arrays of one :func:`rigid_body_rnea` call: rotations (n, 3, 3),
+        per-body rows (N_RNEA_WORK, n, 13) and two 6-vectors (2, 6)."""
+        nb = self.n
+        return np.empty((nb, 3, 3)), np.empty((N_RNEA_WORK, nb, 13)), np.empty((2, 6))
 
 
 # ----------------------------------------------------------------------------------------
@@ -453,8 +472,8 @@ def _apply_inertia(ins, b, mot, row, out):  # pragma: no cover - compiled
     out[5] = (hx * vy - hy * vx) + ins[b, 10] * wx + ins[b, 11] * wy + ins[b, 12] * wz
 
 
-@compiled_kernel(numba.void(_in2, _in1, _in2, _in2, _in2, _out3, _out2))
-def rigid_body_rnea(tree, gravity, q, v, a, m, tau):  # pragma: no cover - compiled
+@compiled_kernel(numba.void(_tree, _in1, _in2, _in2, _in2, _out3, _out2, _work3, _work3, _work2))
+def rigid_body_rnea(tree, gravity, q, v, a, m, tau, rot, work, vec):  # pragma: no cover - compiled
     """M(q_k) (CRBA) and tau_k = M(q_k) a_k + C(q_k, v_k) v_k + g(q_k) (RNEA) per row.
 
     Parameters
@@ -473,6 +492,10 @@ def rigid_body_rnea(tree, gravity, q, v, a, m, tau):  # pragma: no cover - compi
         The inertia matrices (written).
     tau : (K, n) N m, or (0, n) not to compute RNEA
         The torques (written).
+    rot, work, vec : (n, 3, 3), (N_RNEA_WORK, n, 13), (2, 6)
+        Scratch (overwritten; nothing is allocated here): the world rotations, the
+        per-body rows (joint origins, motion subspaces, spatial inertias, composite
+        inertias, velocities, accelerations, forces) and two spatial vectors.
 
     Returns
     -------
@@ -495,17 +518,11 @@ def rigid_body_rnea(tree, gravity, q, v, a, m, tau):  # pragma: no cover - compi
         raise ValueError("rigid_body_rnea: tau (K, n) or (0, n) expected")
     if (has_v and v.shape != (k_rows, nb)) or (has_a and a.shape != (k_rows, nb)):
         raise ValueError("rigid_body_rnea: v and a (K, n) or (0, n) expected")
-    tree = np.ascontiguousarray(tree)  # C layout: plain indexing in the loops below
-    rot = np.empty((nb, 3, 3))
-    pos = np.empty((nb, 3))
-    sub = np.empty((nb, 6))
-    ins = np.empty((nb, 13))
-    comp = np.empty((nb, 13))
-    vel = np.empty((nb, 6))
-    acc = np.empty((nb, 6))
-    frc = np.empty((nb, 6))
-    mom = np.empty(6)
-    tmp = np.empty(6)
+    if rot.shape != (nb, 3, 3) or work.shape != (N_RNEA_WORK, nb, 13) or vec.shape != (2, 6):
+        raise ValueError("rigid_body_rnea: rot (n, 3, 3), work (7, n, 13), vec (2, 6) expected")
+    pos, sub, ins, comp = work[0], work[1], work[2], work[3]  # (n, 3), (n, 6), (n, 13) used
+    vel, acc, frc = work[4], work[5], work[6]  # (n, 6) used
+    mom, tmp = vec[0], vec[1]
     for k in range(k_rows):
         _kinematics(tree, q, k, nb - 1, rot, pos, sub)
         for b in range(nb):
@@ -778,8 +795,14 @@ def rigid_body_coriolis(tree, q, v, c):  # pragma: no cover - compiled
                 a = int(tree[a, PARENT])
 
 
-@compiled_kernel(numba.void(_in2, _in1, _in2, numba.types.boolean, _out3))
-def rigid_body_jacobian(tree, frame, q, local, out):  # pragma: no cover - compiled
+@compiled_kernel(
+    numba.void(
+        _tree, _in1, _in2, numba.types.boolean, _out3, _work3, _work3, _bool1, _work2, _work1
+    )  # fmt: skip
+)
+def rigid_body_jacobian(
+    tree, frame, q, local, out, rot, work, on_path, fr, org
+):  # pragma: no cover - compiled
     """The 6 x n Jacobian of a frame per row, rows [linear; angular].
 
     Parameters
@@ -795,6 +818,10 @@ def rigid_body_jacobian(tree, frame, q, local, out):  # pragma: no cover - compi
         The frame's axes (LOCAL) instead of world axes at its origin (LOCAL_WORLD_ALIGNED).
     out : (K, 6, n)
         The Jacobians (written).
+    rot, work, on_path, fr, org : (n, 3, 3), (2, n, 6), bool (n,), (3, 3), (3,)
+        Scratch (overwritten; nothing is allocated here): the world rotations, the joint
+        origins and motion subspaces, the bodies on the frame's path to the root, and the
+        frame's rotation and origin.
 
     Returns
     -------
@@ -809,17 +836,20 @@ def rigid_body_jacobian(tree, frame, q, local, out):  # pragma: no cover - compi
     nb = tree.shape[0]
     if q.shape[1] != nb or out.shape != (k_rows, 6, nb) or frame.shape[0] != 13:
         raise ValueError("rigid_body_jacobian: q (K, n), frame (13,), out (K, 6, n) expected")
+    if rot.shape != (nb, 3, 3) or work.shape != (2, nb, 6) or on_path.shape[0] != nb:
+        raise ValueError(
+            "rigid_body_jacobian: rot (n, 3, 3), work (2, n, 6), on_path (n,) expected"
+        )
+    if fr.shape != (3, 3) or org.shape[0] != 3:
+        raise ValueError("rigid_body_jacobian: fr (3, 3) and org (3,) expected")
     body = int(frame[0])
-    rot = np.empty((nb, 3, 3))
-    pos = np.empty((nb, 3))
-    sub = np.empty((nb, 6))
-    on_path = np.zeros(nb, dtype=np.bool_)
+    pos, sub = work[0], work[1]  # (n, 3), (n, 6) used
+    for j in range(nb):
+        on_path[j] = False
     other = body
     while other >= 0:
         on_path[other] = True
         other = int(tree[other, PARENT])
-    fr = np.empty((3, 3))
-    org = np.empty(3)
     for k in range(k_rows):
         for i in range(6):
             for j in range(nb):

@@ -1023,9 +1023,10 @@ def _compiled_ndob_rows(m, h, tau, v, dt, isy, x0, xs) -> int:
     """:func:`ndob.kernels.ndob_scan` with the return of
     :func:`ndob.observers.batch.ndob_rows` (-1, or the step whose M is not positive
     definite)."""
-    from ..kernels import ndob_scan
+    from ..kernels import NDOB_WORK_ROWS, ndob_scan
 
-    failed = ndob_scan(m, h, tau, v, dt, isy, x0, xs)
+    n = xs.shape[1]
+    failed = ndob_scan(m, h, tau, v, dt, isy, x0, xs, np.empty((5 * n + NDOB_WORK_ROWS, n)))
     return failed if failed < 0 else failed // 8
 
 
