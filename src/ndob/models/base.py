@@ -215,6 +215,28 @@ def frame_jacobian(
     return jac
 
 
+def takes_compiled(model: object) -> bool:
+    """Whether ``model``'s batch methods take ``compiled=`` (it declares so with a
+    ``compiled_batch = True`` attribute, e.g. :class:`ndob.models.urdf.UrdfModel`; see
+    :mod:`ndob.models.batch`).
+
+    Parameters
+    ----------
+    model : object
+        A robot model.
+
+    Returns
+    -------
+    bool
+        True only for a ``compiled_batch`` attribute that is True.
+
+    Raises
+    ------
+    None
+    """
+    return getattr(model, "compiled_batch", False) is True
+
+
 def frame_jacobians(
     model: RobotModel,
     q: np.ndarray,
@@ -232,7 +254,7 @@ def frame_jacobians(
     batch = getattr(model, "frame_jacobians", None)
     if batch is not None:
         expressed_in = check_expressed_in(expressed_in)
-        if compiled and getattr(model, "compiled_batch", False) is True:
+        if compiled and takes_compiled(model):
             return np.asarray(batch(q, frame, expressed_in, compiled=True), dtype=float)
         return np.asarray(batch(q, frame, expressed_in), dtype=float)
     n = int(model.n)

@@ -21,7 +21,7 @@ import numpy as np
 
 from .._checks import series
 from ..errors import ShapeError
-from .base import RobotModel
+from .base import RobotModel, takes_compiled
 
 __all__ = [
     "BatchModel",
@@ -77,7 +77,7 @@ def _own(model: object, method: str, compiled: bool = False) -> Callable[..., np
     fn = getattr(model, method, None)
     if not callable(fn):
         return None
-    if compiled and getattr(model, "compiled_batch", False) is True:
+    if compiled and takes_compiled(model):
         return partial(fn, compiled=True)
     return fn
 

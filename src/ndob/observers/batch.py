@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..models.base import RobotModel
+from ..models.base import RobotModel, takes_compiled
 from ..models.batch import (
     bias_batch,
     coriolis_batch,
@@ -100,7 +100,7 @@ class BatchDynamics:
         ModelError
             If the model lacks a term the observers need.
         """
-        if self.compiled and getattr(self.model, "compiled_batch", False) is True:
+        if self.compiled and takes_compiled(self.model):
             return bias_batch(self.model, q, v, compiled=True)
         if self._kernel is None:
             from .dynamics import dynamics_kernel
@@ -131,7 +131,7 @@ class BatchDynamics:
             If the model lacks a term the observers need.
         """
         both = getattr(self.model, "mass_bias_batch", None)
-        if self.compiled and callable(both) and getattr(self.model, "compiled_batch", False):
+        if self.compiled and callable(both) and takes_compiled(self.model):
             return both(q, v, compiled=True)
         return self.mass(q), self.bias(q, v)
 
