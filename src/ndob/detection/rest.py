@@ -252,8 +252,9 @@ def _switch_rule(rows, sc, to_rest):  # pragma: no cover - compiled
         sc[HAS_LAST_DQ] = 0.0
 
 
-@compiled_kernel(eager=True, signature=_i8(_f8, _in1, _in1, _in1, _i8, _in2, _in1, _out2, _out1, _out2, _bool1, _out1, _in2,
-          _in1, _out1, _out1, _out2, _in1))  # fmt: skip
+@compiled_kernel(eager=True,
+                 signature=_i8(_f8, _in1, _in1, _in1, _i8, _in2, _in1, _out2, _out1, _out2, _bool1,
+                               _out1, _in2, _in1, _out1, _out1, _out2, _in1))  # fmt: skip
 def rest_step(
     t,
     tau,
@@ -326,8 +327,10 @@ def rest_step(
     return hit
 
 
-@compiled_kernel(eager=True, signature=numba.void(_in1, _in2, _in2, _in2, _i8, _in2, _in1, _out2, _out1, _out2, _bool1, _out1,
-                 _in2, _in1, _out1, _out1, _out2, _in1, _bool1, _int1, _out2, _out1, _bool1))  # fmt: skip
+@compiled_kernel(eager=True,
+                 signature=numba.void(_in1, _in2, _in2, _in2, _i8, _in2, _in1, _out2, _out1, _out2,
+                                      _bool1, _out1, _in2, _in1, _out1, _out1, _out2, _in1, _bool1,
+                                      _int1, _out2, _out1, _bool1))  # fmt: skip
 def rest_scan(
     t,
     tau,
