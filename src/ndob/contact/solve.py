@@ -189,20 +189,24 @@ def check_noise(noise: object) -> object:
     return float(a) if a.ndim == 0 else tuple(float(x) for x in a)
 
 
-def noise_variance(noise: object, n: int) -> np.ndarray | None:
+def noise_variance(noise: object, n: int, rows: int | None = None) -> np.ndarray | None:
     """The diagonal of the noise covariance Sigma of tau_e, (n,) N^2 m^2, from ``noise``
-    (N m: one value for every joint or one per joint); None without noise.
+    (N m: one value for every joint, one per joint, or with ``rows`` one per row and
+    joint); None without noise.
 
     Parameters
     ----------
-    noise : float or (n,) array or None
-        N m, the residual's noise (a standard deviation per joint).
+    noise : float, (n,) array, (rows, n) array or None
+        N m, the residual's noise (a standard deviation per joint; per row and joint when
+        the residual's spread changes along the run, e.g. at rest and in motion).
     n : int
         Joints.
+    rows : int, optional
+        The rows of the stack the noise is for; None: one sample (no per-row noise).
 
     Returns
     -------
-    numpy.ndarray, shape (n,), or None
+    numpy.ndarray, shape (n,) or (rows, n), or None
         sigma_j^2, N^2 m^2.
 
     Raises
@@ -213,7 +217,14 @@ def noise_variance(noise: object, n: int) -> np.ndarray | None:
     if noise is None:
         return None
     a = np.asarray(noise, dtype=float)
-    a = np.full(n, float(a)) if a.ndim == 0 else vector(a, n, "noise")
+    if a.ndim == 2 and rows is not None:
+        if a.shape != (rows, n):
+            raise InputError(
+                f"noise: expected one value, {n} per joint or ({rows}, {n}) per row, got "
+                f"shape {a.shape}"
+            )
+    else:
+        a = np.full(n, float(a)) if a.ndim == 0 else vector(a, n, "noise")
     if not (np.isfinite(a).all() and (a >= 0).all()):
         raise InputError(f"noise: expected finite values >= 0 N m, got {a.tolist()}")
     return a * a
@@ -736,6 +747,16 @@ def _kernel_parameters(force_noise: float) -> np.ndarray:
 _COMPILED_ROWS = 64
 
 
+#: Noise levels per stack up to which per-row noise (K, n) is solved by the compiled kernel
+#: level by level (e.g. at rest / in motion); more go through numpy's per-row projection.
+_COMPILED_LEVELS = 4
+
+
+def _rows_of(sig2: np.ndarray, spec: str) -> str:
+    """The einsum ``spec`` projecting a (n,) variance, for (K, n) per-row variances."""
+    return spec if sig2.ndim == 1 else spec.replace(",l->", ",kl->").replace(",j->", ",kj->")
+
+
 def _solve_compiled(jac, tau_e, cond_max, sig2, force_noise):
     """(w, cond, damped, rank, damping, flag) of the stack through the compiled kernel; None where a
     row's J J^T is not finite (the numpy path handles those)."""
@@ -766,6 +787,23 @@ def _solve_stack(jac, tau_e, cond_max, sig2=None, force_noise=DEFAULT_FORCE_NOIS
     """
     k, m, n = jac.shape
     use = k >= _COMPILED_ROWS if compiled is None else bool(compiled)
+    if sig2 is not None and sig2.ndim == 2 and m <= n and undetermined == "damp" and use:
+        levels, which = np.unique(sig2, axis=0, return_inverse=True)
+        if len(levels) <= _COMPILED_LEVELS:  # a few noise levels: the kernel per level
+            which = which.reshape(-1)
+            out = None
+            for i, var in enumerate(levels):
+                sel = np.flatnonzero(which == i)
+                part = _solve_stack(jac[sel], tau_e[sel], cond_max, var, force_noise,
+                                    undetermined, True)  # fmt: skip
+                if out is None:
+                    out = [np.empty((k,) + np.shape(a)[1:], dtype=np.asarray(a).dtype)
+                           for a in part]  # fmt: skip
+                for a, b in zip(out, part, strict=True):
+                    a[sel] = b
+            return tuple(out)
+    if sig2 is not None and sig2.ndim == 2:
+        use = False  # one noise per row: numpy's per-row projection
     if m <= n and undetermined == "damp" and use:
         done = _solve_compiled(jac, tau_e, cond_max, sig2, force_noise)
         if done is not None:
@@ -806,11 +844,12 @@ def _solve_stack(jac, tau_e, cond_max, sig2=None, force_noise=DEFAULT_FORCE_NOIS
         if m <= n:  # vec: V (force space); c = V^T J tau_e, eta^2 = diag(V^T J Sigma J^T V)
             c = np.einsum("kji,kj->ki", vec, np.einsum("kij,kj->ki", jac, tau_e))
             jv = np.einsum("kji,kjl->kil", vec, jac)  # rows V^T J (K, m, n)
-            eta2 = None if sig2 is None else np.einsum("kil,l->ki", jv * jv, sig2)
+            eta2 = None if sig2 is None else np.einsum(_rows_of(sig2, "kil,l->ki"), jv * jv, sig2)
         else:  # vec: U (joint space); c = s (U^T tau_e), eta^2 = s^2 u^T Sigma u
             t = np.einsum("kji,kj->ki", vec, tau_e)
             c = sig * t
-            eta2 = None if sig2 is None else s2 * np.einsum("kji,j->ki", vec * vec, sig2)
+            eta2 = None if sig2 is None else s2 * np.einsum(_rows_of(sig2, "kji,j->ki"), vec * vec,
+                                                            sig2)  # fmt: skip
         gain, phi = _direction_gains(s2, damp * damp, c, eta2, force_noise)
         coef = gain * c  # the force along each direction (times 1/s for m > n)
         if m <= n:
@@ -979,8 +1018,11 @@ def contact_forces(
         wrench).
     jacobian : (K, m, n) array, optional
         Any stack of Jacobians to solve with instead of the model's (1 <= m <= 6).
-    noise : float or (n,) array, optional
-        N m, the residual's noise: damping from it as in :func:`contact_force`.
+    noise : float, (n,) or (K, n) array, optional
+        N m, the residual's noise: damping from it as in :func:`contact_force`; (K, n): one
+        per row and joint (e.g. the noise at rest on the rows at rest and the residual's
+        spread in motion on the others, :func:`ndob.detection.tare.noise_of_rows`). A few
+        distinct rows of noise are solved level by level with the same arithmetic.
     force_noise : float
         N, the force noise the damping allows along a direction (with ``noise``).
     undetermined : {"damp", "nan"}
@@ -1013,7 +1055,7 @@ def contact_forces(
     if jacobian is not None:
         jac, tau = _check_stack(jacobian, tau_ext)
         kind = "wrench" if jac.shape[1] == 6 else "force"
-        sig2 = noise_variance(noise, jac.shape[2])
+        sig2 = noise_variance(noise, jac.shape[2], len(jac))
         if len(jac) == 0:
             m = jac.shape[1]
             z = np.zeros(0)
@@ -1034,6 +1076,8 @@ def contact_forces(
         )
     point = kind == "force" and frame is None and expressed_in == "world"
     name = frame if frame is not None else getattr(model, "ee_frame", None)
+    per_row = noise_variance(noise, model.n, len(q))
+    per_row = per_row is not None and per_row.ndim == 2
     parts = []
     for s in range(0, max(len(q), 1), _CHUNK):
         if point:
@@ -1047,7 +1091,9 @@ def contact_forces(
                 raise ShapeError(f"frame_jacobians: expected (K, 6, {model.n}), got {jac.shape}")
             jac = jac if kind == "wrench" else jac[:, :3]
         part = contact_forces(None, None, tau[s : s + _CHUNK], name, expressed_in, cond_max,
-                              jacobian=jac, noise=noise, force_noise=force_noise,
+                              jacobian=jac,
+                              noise=np.asarray(noise)[s : s + _CHUNK] if per_row else noise,
+                              force_noise=force_noise,
                               undetermined=undetermined, compiled=compiled)  # fmt: skip
         parts.append(part)
     return Contact.concat(parts)

@@ -254,6 +254,16 @@ REST_SKIP = 0.2
 REST_HALF_WIDTH = 0.1
 
 
+def motion_spread(r: np.ndarray, speed: np.ndarray | None, velocity: float) -> np.ndarray:
+    """(n,) N m, the RMS of the residual about its offset ``r`` (N, n) over the samples
+    with some |dq_i| >= ``velocity`` (every sample without dq, or when none moves): the
+    spread of tau_ext in free motion, its slow model error included (the force solve's
+    noise in motion, :func:`ndob.detection.tare.noise_in_motion`)."""
+    moving = np.ones(len(r), dtype=bool) if speed is None else speed.max(axis=1) >= velocity
+    use = r[moving] if moving.any() else r
+    return np.sqrt(np.mean(use * use, axis=0))
+
+
 def rest_noise(pool: Pooled, velocity: float) -> tuple[np.ndarray | None, int]:
     """(sigma (n,) N m or None, samples used): the noise of tau_ext at rest in the pooled
     runs (see :meth:`DetectionThresholds.learn_runs`); None with fewer than

@@ -10,8 +10,9 @@
   offset is 0. It is causal (:class:`AutoTare`, one sample at a time): the replay pipeline
   runs it block by block over a streamed log, :class:`ndob.Estimator` once per tick.
 
-:func:`noise_at_rest` is the one rule for the noise that detection thresholds give the
-force solve.
+:func:`noise_at_rest` and :func:`noise_in_motion` are the one rule for the noise that
+detection thresholds give the force solve; :func:`noise_of_rows` picks one of the two per row
+(the replay pipeline's force).
 """
 
 from __future__ import annotations
@@ -27,9 +28,18 @@ from ..errors import InputError
 from .detector import CollisionDetector
 from .events import DetectionResult
 from .inputs import check_rows, check_time
+from .learning import REST_SKIP
 from .thresholds import DetectionThresholds
 
-__all__ = ["AutoTare", "Tare", "noise_at_rest", "parse_tare", "tare_offsets"]
+__all__ = [
+    "AutoTare",
+    "Tare",
+    "noise_at_rest",
+    "noise_in_motion",
+    "noise_of_rows",
+    "parse_tare",
+    "tare_offsets",
+]
 
 
 @dataclass(frozen=True)
@@ -297,3 +307,73 @@ def noise_at_rest(thresholds: DetectionThresholds) -> np.ndarray:
     info = thresholds.info
     sigma = info.get("rest_sigma") if isinstance(info, dict) else None
     return np.array(sigma if sigma else np.asarray(thresholds.high) / 6.0, dtype=float)
+
+
+def noise_in_motion(thresholds: DetectionThresholds) -> np.ndarray:
+    """The spread of tau_ext in free motion per joint that detection thresholds carry: their
+    info ``motion_sigma`` (thresholds learned by this version: the RMS about the offset of
+    the contact-free residual over the samples with the arm moving, model error correlated
+    with the motion included, not only its sensor noise), else ``high`` / 6, N m; never
+    below :func:`noise_at_rest`.
+
+    Parameters
+    ----------
+    thresholds : DetectionThresholds
+        The thresholds.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        N m.
+
+    Raises
+    ------
+    None
+    """
+    info = thresholds.info
+    sigma = info.get("motion_sigma") if isinstance(info, dict) else None
+    moving = np.array(sigma if sigma else np.asarray(thresholds.high) / 6.0, dtype=float)
+    return np.maximum(moving, noise_at_rest(thresholds))
+
+
+def noise_of_rows(
+    thresholds: DetectionThresholds,
+    t: np.ndarray,
+    velocity: np.ndarray,
+    last_motion: float = -np.inf,
+) -> tuple[np.ndarray, float]:
+    """The noise of tau_ext per row for the force solve: :func:`noise_at_rest` on the rows
+    where every |velocity_i| has stayed below the thresholds' ``rest_velocity`` for
+    ``REST_SKIP`` (0.2 s: where the noise at rest was learned), :func:`noise_in_motion` on
+    the others (moving, or just stopped: the observer's residual of the motion still
+    decays). Causal: ``last_motion`` carries the state from one block of rows to the next.
+
+    Parameters
+    ----------
+    thresholds : DetectionThresholds
+        The thresholds.
+    t : (K,) array
+        s, the rows' times (increasing).
+    velocity : (K, n) array
+        rad/s, the joint velocity the observer used.
+    last_motion : float
+        s, the time of the last row in motion before these rows (-inf: none).
+
+    Returns
+    -------
+    noise : numpy.ndarray, shape (K, n)
+        N m, one of the two noise levels per row.
+    last_motion : float
+        s, the time of the last row in motion up to these rows (for the next block).
+
+    Raises
+    ------
+    None
+    """
+    t = np.asarray(t, dtype=float)
+    v = np.abs(np.asarray(velocity, dtype=float))
+    moving = ~(v.max(axis=1, initial=0.0) < float(thresholds.rest_velocity))
+    seen = np.maximum(np.maximum.accumulate(np.where(moving, t, -np.inf)), float(last_motion))
+    still = t >= seen + REST_SKIP - 1e-12
+    noise = np.where(still[:, None], noise_at_rest(thresholds), noise_in_motion(thresholds))
+    return noise, float(seen[-1]) if len(t) else float(last_motion)

@@ -14,6 +14,7 @@ from .inputs import as_tuple, check_number, sticking
 from .learning import (
     MIN_REST_SAMPLES,
     fit_envelope,
+    motion_spread,
     observer_mapping,
     pool_runs,
     rest_noise,
@@ -447,6 +448,7 @@ class DetectionThresholds:
             "margin": margin_v,
             "low_ratio": ratio,
             "max_abs_residual": res.max(axis=0).tolist(),
+            "motion_sigma": motion_spread(tau - off, pool.speed, rest_velocity).tolist(),
             "smoothing_s": smooth,
             "median_step_s": pool.step,
         }

@@ -414,9 +414,10 @@ def contact_series(
         A frame of the model instead of its end-effector point.
     expressed_in : {"world", "local"}
         Axes of the result.
-    noise : None, "auto", float or (n,) array
-        N m, the noise damping of the solve; "auto": 1.4826 x the MAD of these rows'
-        tau_ext (:func:`ndob.contact.solve.robust_noise`), one value for all of them.
+    noise : None, "auto", float, (n,) or (K, n) array
+        N m, the noise damping of the solve ((K, n): per row); "auto": 1.4826 x the MAD of
+        these rows' tau_ext (:func:`ndob.contact.solve.robust_noise`), one value for all of
+        them.
     force_noise : float
         N, the force noise the noise damping allows.
     undetermined : {"damp", "nan"}
@@ -438,6 +439,7 @@ def contact_series(
     from ..contact.solve import resolve_noise
 
     noise = resolve_noise(noise, tau_ext, int(model.n))
+    rows = noise is not None and np.ndim(noise) == 2  # (K, n): one per row
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         return Contact.concat(
             [
@@ -449,7 +451,7 @@ def contact_series(
                     expressed_in,
                     cond_max,
                     wrench=wrench,
-                    noise=noise,
+                    noise=np.asarray(noise)[s : s + chunk] if rows else noise,
                     force_noise=force_noise,
                     undetermined=undetermined,
                     compiled=compiled,
