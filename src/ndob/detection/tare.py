@@ -313,8 +313,10 @@ def noise_in_motion(thresholds: DetectionThresholds) -> np.ndarray:
     """The spread of tau_ext in free motion per joint that detection thresholds carry: their
     info ``motion_sigma`` (thresholds learned by this version: the RMS about the offset of
     the contact-free residual over the samples with the arm moving, model error correlated
-    with the motion included, not only its sensor noise), else ``high`` / 6, N m; never
-    below :func:`noise_at_rest`.
+    with the motion included, not only its sensor noise); for thresholds saved without it,
+    the larger of ``high`` / 6 and a third of their info ``max_abs_residual`` (a residual
+    whose largest excursion is three standard deviations); N m, never below
+    :func:`noise_at_rest`.
 
     Parameters
     ----------
@@ -330,9 +332,14 @@ def noise_in_motion(thresholds: DetectionThresholds) -> np.ndarray:
     ------
     None
     """
-    info = thresholds.info
-    sigma = info.get("motion_sigma") if isinstance(info, dict) else None
-    moving = np.array(sigma if sigma else np.asarray(thresholds.high) / 6.0, dtype=float)
+    info = thresholds.info if isinstance(thresholds.info, dict) else {}
+    sigma = info.get("motion_sigma")
+    if sigma:
+        moving = np.array(sigma, dtype=float)
+    else:  # saved before motion_sigma: a third of the largest residual if known
+        moving = np.asarray(thresholds.high, dtype=float) / 6.0
+        if info.get("max_abs_residual"):
+            moving = np.maximum(moving, np.asarray(info["max_abs_residual"], dtype=float) / 3.0)
     return np.maximum(moving, noise_at_rest(thresholds))
 
 
