@@ -18,7 +18,7 @@ import ndob
 from ndob.contact import contact_forces
 from ndob.contact.solve import DEFAULT_FORCE_NOISE, NOISE_LIFT
 from ndob.detection import DetectionThresholds
-from ndob.detection.tare import noise_at_rest, noise_in_motion, noise_of_rows
+from ndob.detection.tare import MotionNoise, noise_at_rest, noise_in_motion
 from ndob.replay import replay
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -192,7 +192,7 @@ def test_thresholds_carry_the_residuals_spread_in_motion(arm3):
 
 
 def test_rows_take_the_noise_at_rest_only_once_the_arm_has_stood_still(arm3):
-    """noise_of_rows: the noise in motion while moving and for 0.2 s after the arm stops
+    """MotionNoise: the noise in motion while moving and for 0.2 s after the arm stops
     (the residual of the motion still decays), the noise at rest after; causal, so blocks
     of any size give the rows of one call."""
     th = DetectionThresholds(high=(6.0, 6.0, 6.0), low=(3.0, 3.0, 3.0),
@@ -201,15 +201,15 @@ def test_rows_take_the_noise_at_rest_only_once_the_arm_has_stood_still(arm3):
     t = np.arange(1000) * 0.01
     v = np.zeros((1000, 3))
     v[200:400, 1] = 0.5  # moving from 2 s to 4 s
-    noise, last = noise_of_rows(th, t, v)
-    assert last == pytest.approx(3.99)
+    noise = MotionNoise(th).rows(t, v)
     still = (t < 2.0) | (t >= 3.99 + 0.2 - 1e-9)
     np.testing.assert_allclose(noise[still], np.tile([0.1, 0.2, 0.3], (still.sum(), 1)))
     np.testing.assert_allclose(noise[~still], np.tile([2.0, 3.0, 1.0], ((~still).sum(), 1)))
-    parts, state = [], -np.inf
-    for a in range(0, 1000, 137):
-        part, state = noise_of_rows(th, t[a : a + 137], v[a : a + 137], state)
-        parts.append(part)
+    blocks, ticks = MotionNoise(th), MotionNoise(th)
+    parts = [blocks.rows(t[a : a + 137], v[a : a + 137]) for a in range(0, 1000, 137)]
+    assert blocks.last_motion == pytest.approx(3.99)
+    tick = np.array([ticks.at_rest(tk, vk) for tk, vk in zip(t, v, strict=True)])
+    np.testing.assert_array_equal(tick, still)
     np.testing.assert_array_equal(np.concatenate(parts), noise)
 
 
@@ -263,3 +263,54 @@ def test_real_ur10e_free_motion_force_stays_at_the_noise_level_with_thresholds()
     f = np.linalg.norm(res.force, axis=1)
     assert f.max() <= 25.0 and np.percentile(f, 99) <= 20.0
     assert (np.asarray(res.force_flag) > 0).mean() > 0.5
+
+
+def _ur5_log(ur5, seed, still):
+    """The UR5 through its stretched elbow (q3 from 0.03 through 0), as :func:`_free_motion`
+    (1 s at 100 Hz held still, or 6 s of motion), with 0.05 N m of sensor noise."""
+    from ndob.calibration.excitation import simulate_free_motion
+
+    t = np.arange(100 if still else 600) * 0.01
+    w = np.array([0.7, 1.0, 1.3, 0.9, 1.1, 0.8])
+    a = np.array([0.4, 0.3, 0.03, 0.3, 0.3, 0.3]) * (0.0 if still else 1.0)
+    s, c = np.sin(w * t[:, None]), np.cos(w * t[:, None])
+    q = np.array([0.0, -1.2, 0.03, -1.5, 1.5, 0.0]) - a * s
+    dq, ddq = -a * w * c, a * w * w * s
+    err = 1.5 * np.tanh(dq / 0.05) + 2.0 * dq
+    return simulate_free_motion(ur5, t, q, dq, ddq, tau_ext=err, torque_noise=0.05, seed=seed)
+
+
+def test_estimator_takes_the_replays_noise_at_rest_and_in_motion():
+    """Estimator(..., detector=thresholds) online, one tick per row, gives the replay's wrench
+    at tool0 on a UR5 log that rests 1 s, moves through the stretched elbow and rests
+    again: the same ticks take the noise at rest (the numbers of a fixed noise at rest) and
+    in motion (there the wrench differs by more than 10 N)."""
+    ur5 = ndob.load_model("ur5")
+    obs = ndob.GMOB(ur5, 30.0, 0.01)
+    runs = []
+    for still, seed in ((True, 10), (False, 11)):
+        run = replay(_ur5_log(ur5, seed, still), None, obs, noise=None, warn=False)
+        runs.append((run.t, run.tau_ext, run.velocity))
+    th = DetectionThresholds.learn_runs(runs, skip=0.2)
+    still = _ur5_log(ur5, 3, True)
+    log = pd.concat([still, _ur5_log(ur5, 4, False).iloc[:300], still], ignore_index=True)
+    log["t"] = np.arange(len(log)) * 0.01
+    run = replay(log, None, obs, thresholds=th, method="step", warn=False, wrench=True,
+                 frame="tool0")  # fmt: skip
+    cols = [[f"{x}{j}" for j in range(1, 7)] for x in ("q", "dq", "tau")]
+    q, dq, tau = (log[c].to_numpy() for c in cols)
+
+    def online(est):
+        ticks = [est.reset(q[0], dq[0])]
+        for k in range(1, len(log)):
+            ticks.append(est.tick(q[k], tau[k - 1], dq[k], dt=0.01))
+        return np.array([x.wrench for x in ticks])
+
+    est = ndob.Estimator(obs, frame="tool0", detector=th)
+    np.testing.assert_allclose(est.noise_in_motion, noise_in_motion(th))
+    moving = online(est)
+    np.testing.assert_allclose(moving, run.force, rtol=0, atol=1e-9 * np.abs(run.force).max())
+    fixed = ndob.Estimator(obs, frame="tool0", detector=th, noise=noise_at_rest(th))
+    assert fixed.noise_in_motion is None
+    gap = np.linalg.norm(online(fixed)[:, :3] - moving[:, :3], axis=1)
+    assert gap[:100].max() < 1e-9 and gap[100:400].max() > 10.0

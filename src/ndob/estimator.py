@@ -26,7 +26,7 @@ import numpy as np
 
 from ._checks import positive, vector
 from .contact import DEFAULT_COND_MAX, contact_force
-from .contact.solve import DEFAULT_FORCE_NOISE, check_cond_max, unchecked_solver
+from .contact.solve import DEFAULT_FORCE_NOISE, check_cond_max, check_noise, unchecked_solver
 from .detection import CollisionDetector, DetectionThresholds
 from .errors import InputError, NdobError, ShapeError
 from .observers.base import DisturbanceObserver
@@ -88,10 +88,14 @@ class Estimator:
         Condition number above which the wrench solve is damped.
     noise : "auto", float, (n,) values or None
         N m, the noise of tau_ext that damps the wrench near singular poses (each direction
-        of J by its own signal-to-noise, :func:`ndob.contact_force`). "auto" (default): the detector's noise at rest
-        (its thresholds' info ``rest_sigma`` when learned, else ``high`` / 6), or none
-        without a detector; None: damped above ``cond_max`` only. The value used is
-        ``self.noise`` (None or (n,)); no cost per tick beyond the solve's own.
+        of J by its own signal-to-noise, :func:`ndob.contact_force`). "auto" (default): with
+        a detector, its noise at rest (its thresholds' info ``rest_sigma`` when learned, else
+        ``high`` / 6) on the ticks where the arm has stood still for 0.2 s and its spread in
+        motion (:func:`ndob.detection.tare.noise_in_motion`) on the others
+        (:class:`ndob.detection.tare.MotionNoise`, the replay's rule); none without a
+        detector; None: damped above ``cond_max`` only. The values used are ``self.noise``
+        (None or (n,), at rest) and ``self.noise_in_motion`` (None, or (n,) with "auto" and
+        a detector); no cost per tick beyond the solve's own.
     force_noise : float
         N, the force noise the noise damping allows along any direction (10).
     tare : None or "auto"
@@ -152,6 +156,14 @@ class Estimator:
             )
         self.noise = self._noise(noise, detector)
         self.force_noise = positive(force_noise, "force_noise")
+        #: the noise at rest / in motion per tick ("auto" with a detector), or None
+        self._motion = None
+        self.noise_in_motion = None
+        if detector is not None and self.noise is not None and check_noise(noise) == "auto":
+            from .detection.tare import MotionNoise
+
+            self._motion = MotionNoise(detector.thresholds)
+            self.noise_in_motion = self._motion.motion
         # the wrench of a Pinocchio model in world axes: the model's kernel Jacobian and the
         # per-sample solver of ndob.contact (the numbers of contact_force); else contact_force
         self._fast_wrench = None
@@ -159,6 +171,9 @@ class Estimator:
         if frame is not None and self._six and expressed_in == "world" and callable(make_kernel):
             self._fast_wrench = make_kernel(frame).jacobian6
             self._solve = unchecked_solver(6, n, self.cond_max, self.noise, self.force_noise)
+            if self._motion is not None:
+                self._solve_moving = unchecked_solver(6, n, self.cond_max, self._motion.motion,
+                                                      self.force_noise)  # fmt: skip
         self.detector = detector
         self._auto = self._auto_tare(tare, detector)
         # every observer through its own fast step (the hook of the observer contract)
@@ -251,6 +266,8 @@ class Estimator:
             self._auto.reset()  # (and the detector it drives)
         elif self.detector is not None:
             self.detector.reset()
+        if self._motion is not None:
+            self._motion.last_motion = -np.inf
         first = self.observer.reset(q0, v0)
         self._x, self._v = first.tau_d, first.velocity
         self._started = True
@@ -332,18 +349,21 @@ class Estimator:
         if self._offset is not None:
             tau_ext = tau_ext - self._offset
         wrench = None
+        moving = self._motion is not None and not self._motion.at_rest(t, v)
         if self._fast_wrench is not None:
-            wrench = self._solve(self._fast_wrench(q), tau_ext)[0]
+            solve = self._solve_moving if moving else self._solve
+            wrench = solve(self._fast_wrench(q), tau_ext)[0]
         elif self._force_model is not None:
+            noise = self.noise_in_motion if moving else self.noise
             if self._six:
                 force_model, frame, axes = self._force_model, self.frame, self.expressed_in
                 wrench = contact_force(
                     force_model, q, tau_ext, frame, axes, self.cond_max, wrench=True,
-                    noise=self.noise, force_noise=self.force_noise,
+                    noise=noise, force_noise=self.force_noise,
                 ).wrench  # fmt: skip
             else:
                 wrench = contact_force(self._force_model, q, tau_ext, cond_max=self.cond_max,
-                                       noise=self.noise, force_noise=self.force_noise).force  # fmt: skip
+                                       noise=noise, force_noise=self.force_noise).force  # fmt: skip
         return Tick(t, tau_ext, x.copy(), v.copy(), wrench, contact, link)
 
     def tare(self, offset: object = None) -> np.ndarray:

@@ -232,13 +232,13 @@ class ContactStage:
         # the noise: given, the thresholds' at rest, or learned from each segment's rows
         self.learn = False
         noise = contact.noise
-        self.by_motion = False  # "auto" with thresholds: at rest / in motion per row
-        self.last_motion = -np.inf
+        self.by_motion = None  # "auto" with thresholds: at rest / in motion per row
         if isinstance(noise, str):  # "auto"
             if thresholds is not None:
-                from ..detection.tare import noise_at_rest
+                from ..detection.tare import MotionNoise
 
-                noise, self.by_motion = noise_at_rest(thresholds), True
+                self.by_motion = MotionNoise(thresholds)
+                noise = self.by_motion.rest
             else:
                 noise, self.learn = None, True
         elif noise is not None and np.ndim(noise):
@@ -556,11 +556,8 @@ class ContactStage:
             from ..contact.solve import UPSTREAM_FLAG
 
             noise = self._noise_of(rows.seg)
-            if self.by_motion:  # rows are written in log order
-                from ..detection.tare import noise_of_rows
-
-                noise, self.last_motion = noise_of_rows(self.th, rows.t, rows.velocity,
-                                                        self.last_motion)  # fmt: skip
+            if self.by_motion is not None:  # rows are written in log order
+                noise = self.by_motion.rows(rows.t, rows.velocity)
             series = self.solve(rows.q, tared, noise)
             flag = np.asarray(series.flag, dtype=np.int8)
             bad = ~np.isfinite(series.values).all(axis=1) & (flag == 0)
@@ -676,10 +673,8 @@ class ContactStage:
         noise = self.seg_noise.get(0) if self.learn else self.noise
         if noise is not None:
             out["noise_N_m"] = np.broadcast_to(noise, (self.n,)).tolist()
-        if self.by_motion:  # the force's noise in motion (noise_N_m: at rest)
-            from ..detection.tare import noise_in_motion
-
-            out["noise_in_motion_N_m"] = noise_in_motion(self.th).tolist()
+        if self.by_motion is not None:  # the force's noise in motion (noise_N_m: at rest)
+            out["noise_in_motion_N_m"] = self.by_motion.motion.tolist()
         if self.contact.at_contact:
             keys = ("contact_link", "t_peak", "px", "py", "pz", "localized")
             out["contact_frame"] = [{k: loc[k] for k in keys} for loc in self.located]
