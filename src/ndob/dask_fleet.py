@@ -427,7 +427,7 @@ _SPEC_KEYS = ("modified", "gains", "y", "a_v", "gain", "beta", "alpha_v")
 def _replayed(task: LogTask, opts: dict[str, Any], model, thresholds=None):
     """The replay of `ndob detect` (and `ndob replay`) on the log with the row's options:
     :func:`ndob.pipeline.run_replay` into memory, the force damped with the thresholds'
-    noise at rest as `ndob replay` damps it. Returns (ObserverRun, notes)."""
+    noise at rest / in motion as `ndob replay` damps it. Returns (ObserverRun, notes)."""
     from .pipeline import (
         ContactOptions,
         MemorySink,

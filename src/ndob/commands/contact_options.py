@@ -69,7 +69,7 @@ def add_contact_arguments(p: argparse.ArgumentParser) -> None:
         metavar="auto|none|N_M",
         help="damp the force/wrench solve to the noise level near singular poses: each "
         "direction of J whose force noise from NOISE is above --force-noise is scaled down, "
-        "by its own signal-to-noise (N m, one value or one per joint; 'auto', the default: the detection thresholds' noise at rest when "
+        "by its own signal-to-noise (N m, one value or one per joint; 'auto', the default: the detection thresholds' noise at rest / in motion per row when "
         "there are thresholds (--model CAL.json, --thresholds), else 1.4826 x the MAD of the "
         "run's first 65,536 rows of tau_ext per joint; 'none': damp only above --cond-max, "
         "the numbers without noise damping)",

@@ -11,14 +11,20 @@ a :class:`Contact`.
 * cond(J) > cond_max (near a singularity): damped least squares,
   w = (J J^T + lambda^2 I)^-1 J tau_e with lambda = sigma_max / cond_max, which bounds the
   gain from tau_e to w by cond_max / (2 sigma_max).
-* with ``noise`` (N m, the residual's noise per joint, a diagonal covariance Sigma): each
+* with ``noise`` (N m, the residual's noise per joint, a diagonal covariance Sigma; for a
+  stack, one per row and joint where the residual's spread changes along the run): each
   singular direction is damped by its own signal-to-noise (:func:`noise_factors`,
   docs/detection.md, "Singular poses"): a direction whose torque stands well above its noise,
   or whose force noise is under ``force_noise``, is solved exactly; the others are scaled
   down so that a force the joint torques cannot determine stays at about ``force_noise`` N
   (10 by default). These functions damp by noise only when given one; the replay pipeline
-  and the Estimator do by default (:func:`robust_noise` of the run, or the detector's
-  noise at rest).
+  and the Estimator do by default (:func:`robust_noise` of the run; with detection
+  thresholds their noise at rest on the rows where the arm stands still and their spread in
+  motion on the others, :class:`ndob.detection.tare.MotionNoise`). The noise must be that
+  of the residual the solve sees: in free motion a calibrated model's residual is model
+  error that moves with the arm, 10-40x its sensor noise at rest, and a direction damped by
+  the noise at rest lets that error through as force (hundreds of N near a singular pose
+  on the real UR10e; docs/detection.md, "Singular poses").
 * ``flag`` says per row why the value is not (fully) determined by the torques
   (``FLAG_NAMES``: "singular", a direction damped to under half its value; "rank", J
   loses rank, e.g. fewer joints than components); ``undetermined="nan"`` writes the

@@ -156,9 +156,9 @@ class ContactOptions:
     noise : "auto", float, (n,) values or None
         N m, the noise of tau_ext per joint that damps the solve near singular poses (each
         direction of J by its own force noise and signal-to-noise, see
-        :func:`ndob.contact_force`). "auto" (default): with ``thresholds``, their noise at
-        rest (:func:`ndob.detection.tare.noise_at_rest`: ``rest_sigma``, else high / 6);
-        without, 1.4826 x the MAD of the (tared) tau_ext per joint over the first
+        :func:`ndob.contact_force`). "auto" (default): with ``thresholds``, per row their
+        noise at rest where the arm has stood still for 0.2 s and their spread in motion on
+        the other rows (:class:`ndob.detection.tare.MotionNoise`); without, 1.4826 x the MAD of the (tared) tau_ext per joint over the first
         ``ndob.pipeline.engine.NOISE_ROWS`` (65,536) rows of the run, or of each segment
         after a gap (:func:`ndob.contact.solve.robust_noise`; those rows wait in memory
         until it is known, the same in memory and streamed); None: only the cond_max
@@ -442,7 +442,7 @@ OPTION_DOCS: dict[str, tuple[str, str]] = {
     "cond_max": ("float", "Damp the force solve above this cond(J)."),
     "noise": ("str, float or sequence, optional", "N m, the noise of tau_ext that damps the "
               "force solve near singular poses: 'auto' (default: the thresholds' noise at "
-              "rest, else 1.4826 x the MAD of the run's first 65,536 rows of tau_ext), "
+              "rest / in motion per row, else 1.4826 x the MAD of the run's first 65,536 rows of tau_ext), "
               "values, or None (cond_max only)."),
     "force_noise": ("float", "N, the force noise the noise damping allows (10)."),
     "undetermined": ("str", "'damp' (default) or 'nan': what rows whose force the joint "
