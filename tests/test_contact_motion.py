@@ -16,9 +16,10 @@ from hypothesis import strategies as st
 
 import ndob
 from ndob.contact import contact_forces
+from ndob.contact.noise import REST_SKIP, REST_VELOCITY, MotionNoise
 from ndob.contact.solve import DEFAULT_FORCE_NOISE, NOISE_LIFT
 from ndob.detection import DetectionThresholds
-from ndob.detection.tare import MotionNoise, noise_at_rest, noise_in_motion
+from ndob.detection.tare import noise_at_rest, noise_in_motion
 from ndob.replay import replay
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -201,16 +202,21 @@ def test_rows_take_the_noise_at_rest_only_once_the_arm_has_stood_still(arm3):
     t = np.arange(1000) * 0.01
     v = np.zeros((1000, 3))
     v[200:400, 1] = 0.5  # moving from 2 s to 4 s
-    noise = MotionNoise(th).rows(t, v)
+    noise = MotionNoise.of_thresholds(th).rows(t, v)
     still = (t < 2.0) | (t >= 3.99 + 0.2 - 1e-9)
     np.testing.assert_allclose(noise[still], np.tile([0.1, 0.2, 0.3], (still.sum(), 1)))
     np.testing.assert_allclose(noise[~still], np.tile([2.0, 3.0, 1.0], ((~still).sum(), 1)))
-    blocks, ticks = MotionNoise(th), MotionNoise(th)
+    blocks, ticks = MotionNoise.of_thresholds(th), MotionNoise.of_thresholds(th)
     parts = [blocks.rows(t[a : a + 137], v[a : a + 137]) for a in range(0, 1000, 137)]
     assert blocks.last_motion == pytest.approx(3.99)
     tick = np.array([ticks.at_rest(tk, vk) for tk, vk in zip(t, v, strict=True)])
     np.testing.assert_array_equal(tick, still)
     np.testing.assert_array_equal(np.concatenate(parts), noise)
+    from ndob.detection.learning import REST_SKIP as LEARNED_AFTER
+
+    assert REST_SKIP == LEARNED_AFTER and REST_VELOCITY == th.rest_velocity  # one rule
+    with pytest.raises(ndob.errors.InputError, match="MotionNoise"):
+        MotionNoise([0.1, 0.2], [1.0, np.nan])
 
 
 def test_replay_with_thresholds_keeps_free_motion_near_a_singular_pose_at_the_noise_level(
@@ -314,3 +320,30 @@ def test_estimator_takes_the_replays_noise_at_rest_and_in_motion():
     assert fixed.noise_in_motion is None
     gap = np.linalg.norm(online(fixed)[:, :3] - moving[:, :3], axis=1)
     assert gap[:100].max() < 1e-9 and gap[100:400].max() > 10.0
+
+
+@pytest.mark.skipif(DATA is None, reason="the UR10e example logs are not here")
+def test_learned_noise_takes_the_rows_in_motion_of_a_run_mostly_at_rest(tmp_path):
+    """No thresholds: the noise learned from the run's first rows is per level, the MAD of its
+    rows at rest and of its rows in motion. The real UR10e free motion after 20 s held
+    still (the plain URDF): one MAD over all the rows is the noise at rest, and the motion
+    through the elbow singularity read 361 N at tool0 (p99 303 N); with the two levels,
+    under 25 N (p99 under 20 N), and the rows at rest keep their numbers."""
+    raw = np.loadtxt(DATA / "no_torque.csv", delimiter=",")
+    quiet = np.flatnonzero(np.abs(raw[:, 7:13]).max(axis=1) < 0.01)[:40]
+    rest = raw[np.tile(quiet, 50)].copy()
+    rest[:, 0] = raw[0, 0] + 0.01 * np.arange(len(rest))
+    moving = raw.copy()
+    moving[:, 0] += rest[-1, 0] + 0.01 - raw[0, 0]
+    path = tmp_path / "mixed.csv"
+    np.savetxt(path, np.vstack([rest, moving]), delimiter=",", fmt="%.6f")
+    model = ndob.load_model(str(DATA / "ur10e.urdf"))
+    res = replay(str(path), model, "gmob", gain=50.0, **UR_LOG)
+    f = np.linalg.norm(res.force, axis=1)
+    assert f[2000:].max() <= 25.0 and np.percentile(f[2000:], 99) <= 20.0
+    free = replay(str(path), model, "gmob", gain=50.0, noise=None, **UR_LOG)
+    levels = MotionNoise.learned(free.t, free.tau_ext, free.velocity)
+    assert (levels.motion > 5.0 * levels.rest).sum() >= 3
+    one = replay(str(path), model, "gmob", gain=50.0, noise=levels.rest, **UR_LOG)
+    np.testing.assert_allclose(res.force[:2000], one.force[:2000], rtol=1e-12, atol=1e-12)
+    assert np.linalg.norm(one.force[2000:], axis=1).max() > 100.0

@@ -92,7 +92,7 @@ class Estimator:
         a detector, its noise at rest (its thresholds' info ``rest_sigma`` when learned, else
         ``high`` / 6) on the ticks where the arm has stood still for 0.2 s and its spread in
         motion (:func:`ndob.detection.tare.noise_in_motion`) on the others
-        (:class:`ndob.detection.tare.MotionNoise`, the replay's rule); none without a
+        (:class:`ndob.contact.noise.MotionNoise`, the replay's rule); none without a
         detector; None: damped above ``cond_max`` only. The values used are ``self.noise``
         (None or (n,), at rest) and ``self.noise_in_motion`` (None, or (n,) with "auto" and
         a detector); no cost per tick beyond the solve's own.
@@ -160,9 +160,9 @@ class Estimator:
         self._motion = None
         self.noise_in_motion = None
         if detector is not None and self.noise is not None and check_noise(noise) == "auto":
-            from .detection.tare import MotionNoise
+            from .contact.noise import MotionNoise
 
-            self._motion = MotionNoise(detector.thresholds)
+            self._motion = MotionNoise.of_thresholds(detector.thresholds)
             self.noise_in_motion = self._motion.motion
         # the wrench of a Pinocchio model in world axes: the model's kernel Jacobian and the
         # per-sample solver of ndob.contact (the numbers of contact_force); else contact_force

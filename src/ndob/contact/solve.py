@@ -18,9 +18,9 @@ a :class:`Contact`.
   or whose force noise is under ``force_noise``, is solved exactly; the others are scaled
   down so that a force the joint torques cannot determine stays at about ``force_noise`` N
   (10 by default). These functions damp by noise only when given one; the replay pipeline
-  and the Estimator do by default (:func:`robust_noise` of the run; with detection
-  thresholds their noise at rest on the rows where the arm stands still and their spread in
-  motion on the others, :class:`ndob.detection.tare.MotionNoise`). The noise must be that
+  and the Estimator do by default: a noise at rest on the rows where the arm stands still
+  and a spread in motion on the others (:class:`ndob.contact.noise.MotionNoise`), those of
+  detection thresholds, or :func:`robust_noise` of the run's rows at rest and in motion. The noise must be that
   of the residual the solve sees: in free motion a calibrated model's residual is model
   error that moves with the arm, 10-40x its sensor noise at rest, and a direction damped by
   the noise at rest lets that error through as force (hundreds of N near a singular pose

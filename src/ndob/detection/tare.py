@@ -11,8 +11,8 @@
   runs it block by block over a streamed log, :class:`ndob.Estimator` once per tick.
 
 :func:`noise_at_rest` and :func:`noise_in_motion` are the one rule for the noise that
-detection thresholds give the force solve; :class:`MotionNoise` picks one of the two per row
-(the replay pipeline's force) or tick (:class:`ndob.Estimator`).
+detection thresholds give the force solve; :class:`ndob.contact.noise.MotionNoise` picks one
+of the two per row (the replay pipeline's force) or tick (:class:`ndob.Estimator`).
 """
 
 from __future__ import annotations
@@ -28,12 +28,10 @@ from ..errors import InputError
 from .detector import CollisionDetector
 from .events import DetectionResult
 from .inputs import check_rows, check_time
-from .learning import REST_SKIP
 from .thresholds import DetectionThresholds
 
 __all__ = [
     "AutoTare",
-    "MotionNoise",
     "Tare",
     "noise_at_rest",
     "noise_in_motion",
@@ -341,82 +339,3 @@ def noise_in_motion(thresholds: DetectionThresholds) -> np.ndarray:
         if info.get("max_abs_residual"):
             moving = np.maximum(moving, np.asarray(info["max_abs_residual"], dtype=float) / 3.0)
     return np.maximum(moving, noise_at_rest(thresholds))
-
-
-class MotionNoise:
-    """The noise of tau_ext per row for the force solve from detection thresholds:
-    :func:`noise_at_rest` on the rows where every |velocity_i| has stayed below the
-    thresholds' ``rest_velocity`` for ``REST_SKIP`` (0.2 s: where the noise at rest was
-    learned), :func:`noise_in_motion` on the others (moving, or just stopped: the observer's
-    residual of the motion still decays). Causal: it keeps the time of the last row in
-    motion from one block of rows (:meth:`rows`) or tick (:meth:`at_rest`) to the next.
-
-    Parameters
-    ----------
-    thresholds : DetectionThresholds
-        The thresholds.
-
-    Raises
-    ------
-    None
-    """
-
-    def __init__(self, thresholds: DetectionThresholds) -> None:
-        #: (n,) N m, the noise at rest and in motion
-        self.rest = noise_at_rest(thresholds)
-        self.motion = noise_in_motion(thresholds)
-        self.velocity = float(thresholds.rest_velocity)
-        #: s, the time of the last row in motion seen (-inf: none)
-        self.last_motion = -np.inf
-
-    def rows(self, t: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-        """The noise of the next rows (log order).
-
-        Parameters
-        ----------
-        t : (K,) array
-            s, the rows' times (increasing).
-        velocity : (K, n) array
-            rad/s, the joint velocity the observer used.
-
-        Returns
-        -------
-        numpy.ndarray, shape (K, n)
-            N m, ``rest`` or ``motion`` per row.
-
-        Raises
-        ------
-        None
-        """
-        t = np.asarray(t, dtype=float)
-        if not len(t):
-            return np.zeros((0, len(self.rest)))
-        v = np.abs(np.asarray(velocity, dtype=float))
-        moving = ~(v.max(axis=1) < self.velocity)
-        seen = np.maximum(np.maximum.accumulate(np.where(moving, t, -np.inf)), self.last_motion)
-        self.last_motion = float(seen[-1])
-        still = t >= seen + REST_SKIP - 1e-12
-        return np.where(still[:, None], self.rest, self.motion)
-
-    def at_rest(self, t: float, velocity: np.ndarray) -> bool:
-        """Whether the next tick takes the noise at rest (:meth:`rows` for one row).
-
-        Parameters
-        ----------
-        t : float
-            s, the tick's time.
-        velocity : (n,) array
-            rad/s, the joint velocity the observer used.
-
-        Returns
-        -------
-        bool
-            True: ``rest``; False: ``motion``.
-
-        Raises
-        ------
-        None
-        """
-        if not float(np.max(np.abs(velocity))) < self.velocity:
-            self.last_motion = max(self.last_motion, float(t))
-        return float(t) >= self.last_motion + REST_SKIP - 1e-12

@@ -156,13 +156,14 @@ class ContactOptions:
     noise : "auto", float, (n,) values or None
         N m, the noise of tau_ext per joint that damps the solve near singular poses (each
         direction of J by its own force noise and signal-to-noise, see
-        :func:`ndob.contact_force`). "auto" (default): with ``thresholds``, per row their
-        noise at rest where the arm has stood still for 0.2 s and their spread in motion on
-        the other rows (:class:`ndob.detection.tare.MotionNoise`); without, 1.4826 x the MAD of the (tared) tau_ext per joint over the first
-        ``ndob.pipeline.engine.NOISE_ROWS`` (65,536) rows of the run, or of each segment
-        after a gap (:func:`ndob.contact.solve.robust_noise`; those rows wait in memory
-        until it is known, the same in memory and streamed); None: only the cond_max
-        damping (the numbers before the noise damping).
+        :func:`ndob.contact_force`). "auto" (default): per row, a noise at rest where the
+        arm has stood still for 0.2 s and a spread in motion on the other rows
+        (:class:`ndob.contact.noise.MotionNoise`): with ``thresholds`` theirs; without,
+        1.4826 x the MAD of the (tared) tau_ext per joint over the rows at rest and over
+        the rows in motion among the first ``ndob.pipeline.engine.NOISE_ROWS`` (65,536) of
+        the run, or of each segment after a gap (:func:`ndob.contact.solve.robust_noise`;
+        those rows wait in memory until it is known, the same in memory and streamed); None:
+        only the cond_max damping (the numbers before the noise damping).
     force_noise : float
         N, the force noise the noise damping allows along any direction (10).
     undetermined : {"damp", "nan"}
@@ -441,8 +442,8 @@ OPTION_DOCS: dict[str, tuple[str, str]] = {
     "contact": ("bool", "Also estimate the contact force (default True)."),
     "cond_max": ("float", "Damp the force solve above this cond(J)."),
     "noise": ("str, float or sequence, optional", "N m, the noise of tau_ext that damps the "
-              "force solve near singular poses: 'auto' (default: the thresholds' noise at "
-              "rest / in motion per row, else 1.4826 x the MAD of the run's first 65,536 rows of tau_ext), "
+              "force solve near singular poses: 'auto' (default: at rest / in motion per row, the "
+              "thresholds', else 1.4826 x the MAD of the run's first 65,536 rows of tau_ext), "
               "values, or None (cond_max only)."),
     "force_noise": ("float", "N, the force noise the noise damping allows (10)."),
     "undetermined": ("str", "'damp' (default) or 'nan': what rows whose force the joint "

@@ -235,9 +235,9 @@ class ContactStage:
         self.by_motion = None  # "auto" with thresholds: at rest / in motion per row
         if isinstance(noise, str):  # "auto"
             if thresholds is not None:
-                from ..detection.tare import MotionNoise
+                from ..contact.noise import MotionNoise
 
-                self.by_motion = MotionNoise(thresholds)
+                self.by_motion = MotionNoise.of_thresholds(thresholds)
                 noise = self.by_motion.rest
             else:
                 noise, self.learn = None, True
@@ -245,6 +245,7 @@ class ContactStage:
             noise = np.broadcast_to(np.asarray(noise, dtype=float), (self.n,)).copy()
         self.noise = noise
         self.seg_noise: dict[int, np.ndarray] = {}  # the learned noise of each segment
+        self.seg_motion: dict[int, Any] = {}  # ... at rest / in motion (MotionNoise)
         # which rows must wait for the events that may hold them
         self.frame_joint = 0
         if self.det is not None and solve is not None and not contact.at_contact:
@@ -415,12 +416,13 @@ class ContactStage:
 
     def _learn(self) -> None:
         """Fix the segment's noise from its first NOISE_ROWS rows and pass its rows on."""
-        from ..contact.solve import robust_noise
+        from ..contact.noise import MotionNoise
 
         waiting, self.learn_wait, self.learn_rows = self.learn_wait, [], 0
-        parts = [r.tared for r in waiting]
-        tau = (parts[0] if len(parts) == 1 else np.concatenate(parts))[:NOISE_ROWS]
-        self.seg_noise[waiting[0].seg] = robust_noise(tau)
+        cols = [[getattr(r, c) for r in waiting] for c in ("t", "tared", "velocity")]
+        t, tau, v = ((p[0] if len(p) == 1 else np.concatenate(p))[:NOISE_ROWS] for p in cols)
+        motion = self.seg_motion[waiting[0].seg] = MotionNoise.learned(t, tau, v)
+        self.seg_noise[waiting[0].seg] = motion.rest
         for rows in waiting:
             self._held(rows)
 
@@ -556,8 +558,9 @@ class ContactStage:
             from ..contact.solve import UPSTREAM_FLAG
 
             noise = self._noise_of(rows.seg)
-            if self.by_motion is not None:  # rows are written in log order
-                noise = self.by_motion.rows(rows.t, rows.velocity)
+            motion = self.seg_motion[rows.seg] if self.learn else self.by_motion
+            if motion is not None:  # at rest / in motion per row (rows come in log order)
+                noise = motion.rows(rows.t, rows.velocity)
             series = self.solve(rows.q, tared, noise)
             flag = np.asarray(series.flag, dtype=np.int8)
             bad = ~np.isfinite(series.values).all(axis=1) & (flag == 0)
@@ -673,8 +676,9 @@ class ContactStage:
         noise = self.seg_noise.get(0) if self.learn else self.noise
         if noise is not None:
             out["noise_N_m"] = np.broadcast_to(noise, (self.n,)).tolist()
-        if self.by_motion is not None:  # the force's noise in motion (noise_N_m: at rest)
-            out["noise_in_motion_N_m"] = self.by_motion.motion.tolist()
+        motion = self.seg_motion.get(0) if self.learn else self.by_motion
+        if motion is not None:  # the force's noise in motion (noise_N_m: at rest)
+            out["noise_in_motion_N_m"] = motion.motion.tolist()
         if self.contact.at_contact:
             keys = ("contact_link", "t_peak", "px", "py", "pz", "localized")
             out["contact_frame"] = [{k: loc[k] for k in keys} for loc in self.located]
