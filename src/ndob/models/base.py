@@ -215,6 +215,34 @@ def frame_jacobian(
     return jac
 
 
+def jacobian_shape(model: RobotModel, q: np.ndarray) -> tuple[int, ...]:
+    """The shape of ``model.jacobian(q)``: the model's ``jacobian_shape`` where it declares
+    one (:class:`ndob.models.urdf.UrdfModel`: (3, n), known without evaluating the Jacobian,
+    so without Pinocchio for a cached model), else that of the Jacobian at ``q``.
+
+    Parameters
+    ----------
+    model : RobotModel
+        A model with ``jacobian``.
+    q : ndarray (n,)
+        Joint positions, rad (used only for models that do not declare the shape).
+
+    Returns
+    -------
+    tuple of int
+        The shape, e.g. (3, n).
+
+    Raises
+    ------
+    None
+        The model's own errors for ``q``.
+    """
+    shape = getattr(model, "jacobian_shape", None)
+    if shape is not None and not callable(shape):
+        return tuple(int(k) for k in shape)
+    return tuple(np.shape(model.jacobian(q)))
+
+
 def takes_compiled(model: object) -> bool:
     """Whether ``model``'s batch methods take ``compiled=`` (it declares so with a
     ``compiled_batch = True`` attribute, e.g. :class:`ndob.models.urdf.UrdfModel`; see

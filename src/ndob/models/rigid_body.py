@@ -54,6 +54,22 @@ import numpy as np
 
 from ..errors import ShapeError
 from ..kernels import compiled_kernel
+from .tree_layout import (
+    ARMATURE,
+    AXIS,
+    COM,
+    CROSS,
+    INERTIA,
+    KIND,
+    MASS,
+    N_COLUMNS,
+    PARENT,
+    PAXIS,
+    POS,
+    REVOLUTE,
+    ROT,
+    tree_parameters,
+)
 
 __all__ = [
     "RigidBodyTree",
@@ -61,27 +77,6 @@ __all__ = [
     "rigid_body_jacobian",
     "rigid_body_rnea",
 ]
-
-# columns of the tree's parameter array (one row per body = joint, in Pinocchio's order,
-# parents first): parent body (-1 for the world), joint kind, unit joint axis a (joint
-# frame), joint placement in the parent joint's frame (rotation P, row-major, then
-# translation), mass, centre of mass (joint frame), rotational inertia about the centre of
-# mass (joint frame, row-major), rotor inertia, and the constants P [a]x (row-major) and P a
-PARENT, KIND, AXIS, ROT, POS, MASS, COM, INERTIA, ARMATURE = 0, 1, 2, 5, 14, 17, 18, 21, 30
-CROSS, PAXIS = 31, 40
-N_COLUMNS = 43
-REVOLUTE, PRISMATIC = 0.0, 1.0
-#: Pinocchio joint -> (kind, axis in the joint frame or None: the joint's own ``axis``)
-_JOINTS = {
-    "JointModelRX": (REVOLUTE, (1.0, 0.0, 0.0)),
-    "JointModelRY": (REVOLUTE, (0.0, 1.0, 0.0)),
-    "JointModelRZ": (REVOLUTE, (0.0, 0.0, 1.0)),
-    "JointModelRevoluteUnaligned": (REVOLUTE, None),
-    "JointModelPX": (PRISMATIC, (1.0, 0.0, 0.0)),
-    "JointModelPY": (PRISMATIC, (0.0, 1.0, 0.0)),
-    "JointModelPZ": (PRISMATIC, (0.0, 0.0, 1.0)),
-    "JointModelPrismaticUnaligned": (PRISMATIC, None),
-}
 
 _f8 = numba.types.float64
 _in1 = numba.types.Array(_f8, 1, "A", readonly=True)
@@ -160,52 +155,11 @@ class RigidBodyTree:
         ------
         None
         """
-        nb = int(pin_model.njoints) - 1
-        if nb < 1 or int(pin_model.nv) != nb or int(pin_model.nq) != nb:
+        found = tree_parameters(pin_model)
+        if found is None:
             return None
-        params = np.zeros((nb, N_COLUMNS))
-        armature = np.asarray(pin_model.armature, dtype=float).reshape(-1)
-        if armature.shape != (nb,):
-            return None
-        for b in range(nb):
-            joint = pin_model.joints[b + 1]
-            kind = _JOINTS.get(joint.shortname())
-            if kind is None or joint.idx_v != b or joint.idx_q != b:
-                return None
-            axis = kind[1]
-            if axis is None:
-                axis = np.asarray(joint.extract().axis, dtype=float).reshape(3)
-                if not abs(np.linalg.norm(axis) - 1.0) <= 1e-12:
-                    return None
-            parent = int(pin_model.parents[b + 1]) - 1
-            if parent >= b:  # not in topological order
-                return None
-            placement = pin_model.jointPlacements[b + 1]
-            inertia = pin_model.inertias[b + 1]
-            params[b, PARENT] = parent
-            params[b, KIND] = kind[0]
-            params[b, AXIS : AXIS + 3] = axis
-            params[b, ROT : ROT + 9] = np.asarray(placement.rotation).reshape(9)
-            params[b, POS : POS + 3] = np.asarray(placement.translation).reshape(3)
-            params[b, MASS] = float(inertia.mass)
-            params[b, COM : COM + 3] = np.asarray(inertia.lever).reshape(3)
-            params[b, INERTIA : INERTIA + 9] = np.asarray(inertia.inertia).reshape(9)
-            params[b, ARMATURE] = armature[b]
-            rot = params[b, ROT : ROT + 9].reshape(3, 3)
-            skew = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]],
-                             [-axis[1], axis[0], 0.0]])  # fmt: skip
-            params[b, CROSS : CROSS + 9] = (rot @ skew).reshape(9)
-            params[b, PAXIS : PAXIS + 3] = rot @ axis
-        if not np.all(np.isfinite(params)):
-            return None
-        frames = {}
-        for fid, frame in enumerate(pin_model.frames):
-            row = np.empty(13)
-            row[0] = int(frame.parentJoint) - 1
-            row[1:10] = np.asarray(frame.placement.rotation).reshape(9)
-            row[10:13] = np.asarray(frame.placement.translation).reshape(3)
-            frames[fid] = row
-        return cls(params, np.asarray(pin_model.gravity.linear, dtype=float), frames)
+        params, gravity, frames = found
+        return cls(params, gravity, dict(enumerate(frames)))
 
     def rnea(
         self, q: np.ndarray, v: np.ndarray | None, a: np.ndarray | None, mass: bool = False

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import hashlib
 from collections.abc import Callable, Iterable, Mapping
 from functools import partial
 from itertools import repeat
@@ -33,16 +34,18 @@ from typing import Any
 import numpy as np
 
 from .._checks import series, vector
-from ..errors import InputError, MissingDependencyError, UnknownNameError
+from ..errors import InputError, MissingDependencyError, ModelError, UnknownNameError
+from . import model_cache
 from .base import check_expressed_in
 from .friction import Friction, JointFriction
+from .model_cache import ModelDescription, describe
 from .urdf_checks import check_urdf_joints, urdf_file
 from .urdf_loading import (
     check_inertia,
     check_joints,
     dynamics_friction,
-    limit_array,
     lock_joints,
+    native_stderr,
     override_limits,
     parse_urdf,
     position_limits,
@@ -53,7 +56,7 @@ from .urdf_loading import (
 #: m/s^2, the default of :func:`from_urdf` (z up)
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 
-__all__ = ["PinocchioKernel", "UrdfModel", "from_urdf"]
+__all__ = ["ModelRecord", "PinocchioKernel", "UrdfModel", "UrdfSource", "from_urdf"]
 
 
 def _pinocchio() -> Any:
@@ -71,6 +74,113 @@ def _pinocchio() -> Any:
 # --------------------------------------------------------------------------------------
 
 
+#: the attributes of a model's Pinocchio objects, created on first use for a model built from
+#: its cached description (:class:`ModelRecord`)
+_PINOCCHIO_STATE = ("_pin", "_model", "_data")
+
+
+class UrdfSource:
+    """How :func:`from_urdf` builds a Pinocchio model: the URDF's text and the shaping
+    options (the lazy Pinocchio model of a cached :class:`UrdfModel` is built from exactly
+    the bytes its cache key was made of).
+
+    Parameters
+    ----------
+    text : str
+        The URDF file's contents.
+    path : str
+        Where it was read (for messages).
+    locked_joints : tuple of str
+        Joints locked (:func:`from_urdf`'s ``locked_joints``).
+    lock_q : dict
+        Their angles, rad or m.
+    gravity : tuple of float
+        m/s^2, world frame.
+
+    Raises
+    ------
+    None
+    """
+
+    def __init__(self, text: str, path: str, locked_joints: tuple[str, ...],
+                 lock_q: dict[str, float], gravity: tuple[float, ...]) -> None:  # fmt: skip
+        self.text, self.path = text, path
+        self.locked_joints, self.lock_q, self.gravity = locked_joints, dict(lock_q), gravity
+
+    def unchanged(self, path: Path) -> bool:
+        """Whether the file at ``path`` still holds :attr:`text` (read again).
+
+        Parameters
+        ----------
+        path : pathlib.Path
+            The URDF file.
+
+        Returns
+        -------
+        bool
+            False if it changed or cannot be read.
+
+        Raises
+        ------
+        None
+        """
+        try:
+            return path.read_bytes() == self.text.encode("utf-8")
+        except OSError:
+            return False
+
+    def __call__(self, pin: Any) -> Any:
+        """The Pinocchio model.
+
+        Parameters
+        ----------
+        pin : module
+            The ``pinocchio`` module.
+
+        Returns
+        -------
+        pinocchio.Model
+            Parsed from the text, joints locked, gravity set.
+
+        Raises
+        ------
+        ModelError
+            If the text no longer parses (another Pinocchio than the one of the cache key).
+        """
+        with native_stderr():
+            try:
+                model = pin.buildModelFromXML(self.text)
+            except (ValueError, RuntimeError) as exc:
+                raise ModelError(f"{self.path}: could not parse the URDF: {exc}") from None
+        model = lock_joints(pin, model, self.locked_joints, self.lock_q or None)
+        model.gravity = pin.Motion(np.array(self.gravity, dtype=float), np.zeros(3))
+        return model
+
+
+class ModelRecord:
+    """A model's :class:`~ndob.models.model_cache.ModelDescription` read from the cache, and
+    how to build its Pinocchio model when a call needs it; :class:`UrdfModel` takes one in
+    place of a Pinocchio model.
+
+    Parameters
+    ----------
+    description : ModelDescription
+        What the model reads from its Pinocchio model (checked when that is built).
+    build : callable
+        ``build(pinocchio)`` returns the Pinocchio model (a new one per call).
+    key : str
+        The cache key of ``description``.
+
+    Raises
+    ------
+    None
+    """
+
+    def __init__(self, description: ModelDescription, build: Callable[[Any], Any],
+                 key: str) -> None:  # fmt: skip
+        self.description, self.build, self.key = description, build, key
+
+
 class UrdfModel:
     """A :class:`~ndob.models.base.RobotModel` evaluated by Pinocchio.
 
@@ -78,6 +188,18 @@ class UrdfModel:
     from one ``Data`` object (the scratch space every call writes into). Because of that
     shared ``Data``, one instance must not be used from several threads at once; give each
     thread its own :meth:`copy`. Every method returns fresh arrays that the caller owns.
+
+    A model that :func:`from_urdf` built from the model cache (:mod:`ndob.models.model_cache`)
+    imports Pinocchio and creates its Pinocchio model on the first call that needs one (the
+    compiled batch methods, friction, frame names and limits need none); the numbers are the
+    same either way.
+
+    Parameters
+    ----------
+    pin_model : pinocchio.Model or ModelRecord
+        The model (1-DOF joints; treat as read-only), or a cached description of one.
+    ee_frame, friction, name, qd_max, qdd_max, tau_max, urdf_path, load_options
+        As the attributes below (:func:`from_urdf` documents them).
 
     Attributes
     ----------
@@ -94,6 +216,12 @@ class UrdfModel:
         The :func:`from_urdf` options that shaped the model from its URDF (``locked_joints``,
         ``lock_q``, ``gravity``; only those given), so that a calibration file can load the
         same model again.
+
+    Raises
+    ------
+    ModelError, InputError, UnknownNameError
+        For a model ndob cannot use (joints other than 1-DOF ones, no inertia), an unknown
+        ``ee_frame`` or bad options.
     """
 
     def __init__(
@@ -109,22 +237,27 @@ class UrdfModel:
         urdf_path: Path | None = None,
         load_options: Mapping[str, Any] | None = None,
     ) -> None:
-        pin = _pinocchio()
-        self._pin = pin
-        check_joints(pin_model)
-        self._model = pin_model
-        self._data = pin_model.createData()
-        self.n = int(pin_model.nv)
+        if isinstance(pin_model, ModelRecord):
+            self._record = pin_model
+            desc = pin_model.description
+            self._key: str | None = pin_model.key
+        else:
+            pin = _pinocchio()
+            check_joints(pin_model)
+            self._pin, self._model, self._data = pin, pin_model, pin_model.createData()
+            desc = describe(pin, pin_model)
+            self._key = None
+        self._description = desc
+        self.n = n = desc.n
         if name is not None and not isinstance(name, str):
             raise InputError(f"name: expected a string, got {name!r}")
-        self.name = name or pin_model.name or (urdf_path.stem if urdf_path else "urdf")
+        self.name = name or desc.name or (urdf_path.stem if urdf_path else "urdf")
         self.urdf_path = urdf_path
         self.load_options: dict[str, Any] = dict(load_options or {})
-        self.joint_names = tuple(pin_model.names[1:])
+        self.joint_names = desc.joint_names
 
-        self.ee_frame, self._fid = resolve_frame(pin_model, ee_frame)
+        self.ee_frame, self._fid = resolve_frame(desc, ee_frame)
 
-        n = self.n
         if friction is None:
             friction = JointFriction.zeros(n)
         if not isinstance(friction, JointFriction | Friction):
@@ -138,23 +271,40 @@ class UrdfModel:
             )
         self.friction_params = friction
 
-        urdf_qd = positive_or_none(limit_array(pin_model, "upperVelocityLimit", "velocityLimit"))
-        urdf_tau = positive_or_none(limit_array(pin_model, "upperEffortLimit", "effortLimit"))
+        urdf_qd = positive_or_none(desc.velocity_limit.copy())
+        urdf_tau = positive_or_none(desc.effort_limit.copy())
         self.qd_max = urdf_qd if qd_max is None else override_limits(qd_max, n, "qd_max")
         self.qdd_max = None if qdd_max is None else override_limits(qdd_max, n, "qdd_max")
         self.tau_max = urdf_tau if tau_max is None else override_limits(tau_max, n, "tau_max")
-        self.q_min, self.q_max = position_limits(pin_model)
+        self.q_min, self.q_max = position_limits(desc.lower_limit, desc.upper_limit)
 
-        # CRBA computes the upper triangle; the Python binding of current Pinocchio versions
-        # copies it to the lower one. Check that once (on a configuration with couplings) so
-        # that versions returning the upper triangle only still give a symmetric M.
         self._tril = np.tril_indices(n, -1)
-        q_probe = np.linspace(0.1, 0.7, n)
-        m_probe = np.array(pin.crba(pin_model, self._data, q_probe))
-        lower = m_probe[self._tril]
-        self._crba_full = n == 1 or bool(np.any(lower != 0) and np.array_equal(m_probe, m_probe.T))
+        self._crba_full = desc.crba_full
         self._eye = np.eye(n)
-        check_inertia(pin_model, self.mass(q_probe), q_probe, str(self.urdf_path or self.name))
+        if "_record" not in self.__dict__:  # a cached description passed this check
+            q_probe = np.linspace(0.1, 0.7, n)
+            where = str(self.urdf_path or self.name)
+            check_inertia(self._model, self.mass(q_probe), q_probe, where)
+
+    def __getattr__(self, name: str) -> Any:
+        # only called for attributes not set: the Pinocchio objects of a cached model
+        if name in _PINOCCHIO_STATE and "_record" in self.__dict__:
+            self._build_pinocchio()
+            return self.__dict__[name]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def _build_pinocchio(self) -> None:
+        """Create the Pinocchio model of a cached model, the same as its description."""
+        pin = _pinocchio()
+        pm = self._record.build(pin)
+        check_joints(pm)
+        if not describe(pin, pm).same(self._description):
+            raise ModelError(
+                f"{self.urdf_path or self.name}: the model cache entry {self._key} does not "
+                "describe the Pinocchio model built from the same file (was Pinocchio "
+                f"changed without reinstalling?); delete {model_cache.cache_directory()}"
+            )
+        self.__dict__.update(_pin=pin, _model=pm, _data=pm.createData())
 
     # --- Pinocchio objects ---------------------------------------------------------------
     @property
@@ -168,14 +318,31 @@ class UrdfModel:
         return self._data
 
     @property
+    def cache_key(self) -> str | None:
+        """The key of this model's entry in :mod:`ndob.models.model_cache` (everything that
+        shaped its Pinocchio model), or None for a model not loaded through the cache."""
+        return self._key
+
+    @property
+    def kinematics_fingerprint(self) -> str:
+        """sha256 of the kinematic tree (joint types, parents, placements to 1e-9 m/rad):
+        equal for two models of the same robot's kinematics, whatever their inertias."""
+        return self._description.fingerprint
+
+    @property
     def frame_names(self) -> tuple[str, ...]:
         """Every frame of the model (links, joints, fixed frames such as tools), in order."""
-        return tuple(f.name for f in self._model.frames)
+        return self._description.frame_names
 
     @property
     def gravity_vector(self) -> np.ndarray:
         """Gravitational acceleration in the world frame, m/s^2, shape (3,)."""
-        return np.array(self._model.gravity.linear)
+        return self._description.gravity.copy()
+
+    @property
+    def jacobian_shape(self) -> tuple[int, int]:
+        """The shape of :meth:`jacobian`'s result, (3, n)."""
+        return (3, self.n)
 
     def copy(self, **changes: object) -> UrdfModel:
         """An independent instance (own Pinocchio model and data), optionally with
@@ -195,20 +362,24 @@ class UrdfModel:
             "tau_max": self.tau_max,
         }
         kwargs.update(changes)
-        return UrdfModel(
-            self._model.copy(), urdf_path=self.urdf_path, load_options=self.load_options, **kwargs
-        )
+        # a cached model not built yet: the copy builds its own Pinocchio model when needed
+        source = self._model.copy() if "_model" in self.__dict__ else self._record
+        out = UrdfModel(source, urdf_path=self.urdf_path, load_options=self.load_options, **kwargs)
+        out._key = self._key
+        return out
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        del state["_data"], state["_pin"]
+        state.pop("_data", None)
+        state.pop("_pin", None)
         state.pop("_rigid_body_tree", None)  # read again on use (numba only where it is used)
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        self._pin = _pinocchio()
-        self._data = self._model.createData()
+        if "_model" in state:  # else a cached model that builds it on first use
+            self._pin = _pinocchio()
+            self._data = self._model.createData()
 
     def __repr__(self) -> str:
         return f"<UrdfModel {self.name!r} n={self.n} ee_frame={self.ee_frame!r}>"
@@ -319,7 +490,10 @@ class UrdfModel:
         if tree is False:
             from .rigid_body import RigidBodyTree
 
-            tree = RigidBodyTree.from_pinocchio(self._model)
+            desc = self._description  # read from the Pinocchio model at construction
+            tree = None
+            if desc.tree is not None:
+                tree = RigidBodyTree(desc.tree, desc.gravity, dict(enumerate(desc.frames)))
             self._rigid_body_tree = tree
         return tree
 
@@ -463,9 +637,9 @@ class UrdfModel:
     def _frame(self, frame: str | None) -> int:
         if frame is None:
             return self._fid
-        if isinstance(frame, str) and self._model.existFrame(frame):
-            return int(self._model.getFrameId(frame))
         names = self.frame_names
+        if isinstance(frame, str) and frame in names:
+            return names.index(frame)  # the first frame of that name, as Pinocchio's getFrameId
         close = difflib.get_close_matches(str(frame), names, n=5, cutoff=0.5)
         hint = f"close matches: {close}" if close else f"its frames: {list(names)}"
         raise UnknownNameError(
@@ -507,11 +681,12 @@ class UrdfModel:
         call per row without a Python loop body (``compiled``: all rows in one compiled
         call)."""
         fid = self._frame(frame)
-        ref = self._reference(expressed_in)
+        local = check_expressed_in(expressed_in) == "local"
         q = series(q, self.n, "q")
         tree = self._tree_for(compiled, "frame_jacobian")
         if tree is not None:
-            return tree.jacobian(q, fid, local=ref == self._pin.ReferenceFrame.LOCAL)
+            return tree.jacobian(q, fid, local=local)
+        ref = self._reference(expressed_in)
         call = partial(self._pin.computeFrameJacobian, self._model, self._data)
         out = np.array(list(map(call, list(q), repeat(fid), repeat(ref))))
         return out.reshape(len(q), 6, self.n)
@@ -619,25 +794,35 @@ def from_urdf(
         Override the URDF velocity and effort limits (URDF has no acceleration limits, so
         ``qdd_max`` is None unless given). A scalar applies to every joint.
     """
-    pin = _pinocchio()
     p = urdf_file(path)
     if isinstance(locked_joints, str):
         locked_joints = (locked_joints,)
     with contextlib.suppress(TypeError):  # not iterable: lock_joints says so
         locked_joints = tuple(locked_joints)
-    check_urdf_joints(p, locked_joints if isinstance(locked_joints, tuple) else ())  # axes, <mimic>
-    model = parse_urdf(pin, p)
-    model = lock_joints(pin, model, locked_joints, lock_q)
-    g = vector(gravity, 3, "gravity")
-    model.gravity = pin.Motion(g, np.zeros(3))
+    source = _urdf_source(p, locked_joints, lock_q, gravity)
+    key = None if source is None else source[1]
+    desc = model_cache.load(key)
+    if source is not None and desc is not None:  # this file and these options passed before
+        model: Any = ModelRecord(desc, source[0], source[1])
+        g = np.array(source[0].gravity, dtype=float)
+        damping, coulomb, dofs = desc.damping, desc.coulomb, desc.joint_names
+    else:
+        pin = _pinocchio()
+        check_urdf_joints(p, locked_joints if isinstance(locked_joints, tuple) else ())
+        model = parse_urdf(pin, p)
+        model = lock_joints(pin, model, locked_joints, lock_q)
+        g = vector(gravity, 3, "gravity")
+        model.gravity = pin.Motion(g, np.zeros(3))
+        damping, coulomb = model.damping, model.friction
+        dofs = [name for joint, name in zip(model.joints[1:], model.names[1:], strict=True)
+                for _ in range(joint.nv)]  # fmt: skip
     if isinstance(friction, str):
         if friction != "urdf":
             raise InputError(
                 f"friction: expected a JointFriction, 'urdf' or None, got {friction!r}"
             )
-        damping, coulomb = dynamics_friction(model, p)
-        friction = JointFriction(damping, coulomb)
-    return UrdfModel(
+        friction = JointFriction(*dynamics_friction(damping, coulomb, dofs, p))
+    out = UrdfModel(
         model,
         ee_frame=ee_frame,
         friction=friction,
@@ -648,6 +833,38 @@ def from_urdf(
         urdf_path=p,
         load_options=_load_options(locked_joints, lock_q, g),
     )
+    if source is not None and desc is None and source[0].unchanged(p):
+        # every check passed for exactly these bytes and options: the next load skips them
+        model_cache.store(key, out._description)
+        out._key = key
+    return out
+
+
+def _urdf_source(
+    path: Path, locked_joints: Any, lock_q: Any, gravity: object
+) -> tuple[UrdfSource, str] | None:
+    """The source and cache key of a URDF model, or None when it cannot be cached (no cache,
+    options of other types than the checked loader accepts alike, a file that is not UTF-8)."""
+    if not isinstance(locked_joints, tuple) or not all(isinstance(j, str) for j in locked_joints):
+        return None
+    if lock_q is not None and not isinstance(lock_q, Mapping):
+        return None
+    angles = dict(lock_q or {})
+    if not all(isinstance(k, str) and type(v) in (int, float) for k, v in angles.items()):
+        return None
+    try:
+        g = vector(gravity, 3, "gravity")
+        data = path.read_bytes()
+        text = data.decode("utf-8")
+    except (InputError, OSError, UnicodeDecodeError):
+        return None
+    angles = {k: float(v) for k, v in angles.items()}
+    gravity_values = tuple(float(x) for x in g)
+    key = model_cache.model_key("urdf", hashlib.sha256(data).hexdigest(), list(locked_joints),
+                                sorted(angles.items()), list(gravity_values))  # fmt: skip
+    if key is None:
+        return None
+    return UrdfSource(text, str(path), locked_joints, angles, gravity_values), key
 
 
 def _load_options(locked_joints: Any, lock_q: Any, gravity: np.ndarray) -> dict[str, Any]:

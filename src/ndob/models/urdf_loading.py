@@ -27,7 +27,6 @@ __all__ = [
     "check_inertia",
     "check_joints",
     "dynamics_friction",
-    "limit_array",
     "lock_joints",
     "native_stderr",
     "override_limits",
@@ -110,27 +109,24 @@ def check_inertia(model: Any, m: np.ndarray, q: np.ndarray, where: str) -> None:
         ) from None
 
 
-def resolve_frame(model: Any, ee_frame: str | None) -> tuple[str, int]:
+def resolve_frame(desc: Any, ee_frame: str | None) -> tuple[str, int]:
+    """(name, id) of the end-effector frame ``ee_frame`` of a model description
+    (:class:`ndob.models.model_cache.ModelDescription`); None: the last frame. The id is the
+    first frame of that name, as Pinocchio's ``getFrameId``."""
+    names = desc.frame_names
     if ee_frame is None:
-        fid = model.nframes - 1
-        return model.frames[fid].name, fid
-    if not isinstance(ee_frame, str) or not model.existFrame(ee_frame):
-        frames = list(model.frames)
-        links = [f.name for f in frames if str(f.type).endswith("BODY")] or [f.name for f in frames]
+        fid = len(names) - 1
+        return names[fid], fid
+    if not isinstance(ee_frame, str) or ee_frame not in names:
+        body = [n for n, t in zip(names, desc.frame_types, strict=True) if t.endswith("BODY")]
+        links = body or list(names)
         shown = links[-15:]
         more = f" (last {len(shown)} of {len(links)})" if len(links) > len(shown) else ""
         raise UnknownNameError(
-            f"ee_frame: expected the name of a frame of {model.name or 'the model'!r}, got "
+            f"ee_frame: expected the name of a frame of {desc.name or 'the model'!r}, got "
             f"{ee_frame!r}; link frames{more}: {shown} (joint frames are accepted too)"
         )
-    return ee_frame, int(model.getFrameId(ee_frame))
-
-
-def limit_array(model: Any, attr: str, fallback: str) -> np.ndarray:
-    value = getattr(model, attr, None)
-    if value is None:
-        value = getattr(model, fallback)
-    return np.array(value, dtype=float)
+    return ee_frame, names.index(ee_frame)
 
 
 def positive_or_none(a: np.ndarray) -> np.ndarray | None:
@@ -154,9 +150,11 @@ def override_limits(values: object, n: int, name: str) -> np.ndarray:
     return out
 
 
-def position_limits(model: Any) -> tuple[np.ndarray, np.ndarray]:
-    lo = np.array(model.lowerPositionLimit, dtype=float)
-    hi = np.array(model.upperPositionLimit, dtype=float)
+def position_limits(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(q_min, q_max) from the position limits Pinocchio holds: [-pi, pi] for joints
+    without limits (missing, huge or an empty range)."""
+    lo = np.array(lower, dtype=float)
+    hi = np.array(upper, dtype=float)
     unlimited = (
         ~np.isfinite(lo) | ~np.isfinite(hi) | (np.abs(lo) > NO_LIMIT) | (np.abs(hi) > NO_LIMIT)
     )
@@ -233,16 +231,15 @@ def parse_urdf(pin: Any, path: Path) -> Any:
     return model
 
 
-def dynamics_friction(model: Any, path: Path) -> tuple[tuple[float, ...], tuple[float, ...]]:
+def dynamics_friction(
+    damping: np.ndarray, coulomb: np.ndarray, dofs: Iterable[str], path: Path
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """(viscous, coulomb) per joint from the URDF ``<dynamics damping=... friction=...>``
-    values of a parsed model; :class:`ModelError` for negative values."""
-    damping = np.array(model.damping, dtype=float)
-    coulomb = np.array(model.friction, dtype=float)
-    dofs = [
-        name
-        for joint, name in zip(model.joints[1:], model.names[1:], strict=True)
-        for _ in range(joint.nv)
-    ]
+    values of a parsed model (``dofs``: the name of each entry's joint); :class:`ModelError`
+    for negative values."""
+    damping = np.array(damping, dtype=float)
+    coulomb = np.array(coulomb, dtype=float)
+    dofs = list(dofs)
     for label, vals in (("damping", damping), ("friction", coulomb)):
         bad = [f"{dofs[i]}={vals[i]:g}" for i in np.flatnonzero(~(vals >= 0.0))]
         if bad:

@@ -310,7 +310,7 @@ class ContactOptions:
         import numpy as np
 
         from ..contact.solve import check_force_dimension
-        from ..models.base import check_expressed_in, frame_jacobian
+        from ..models.base import check_expressed_in, frame_jacobian, jacobian_shape
 
         expressed_in = check_expressed_in(self.expressed_in)
         frame = None if self.at_contact else self.frame
@@ -326,7 +326,7 @@ class ContactOptions:
                     "moving link"
                 )
         elif with_force:
-            check_force_dimension(np.shape(model.jacobian(q0)))
+            check_force_dimension(jacobian_shape(model, q0))
         return with_force, expressed_in
 
 
