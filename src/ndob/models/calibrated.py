@@ -32,9 +32,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError, LogFormatError, ModelError, NdobError
+from . import model_cache
 from .friction import Friction
 from .registry import available_models, load_model
-from .urdf import UrdfModel
+from .urdf import ModelRecord, UrdfModel
 
 __all__ = [
     "CalibratedModel",
@@ -202,8 +203,6 @@ class CalibratedModel(UrdfModel):
         gains: dict[str, dict[str, float]] | None = None,
         torque_scale: object = None,
     ) -> None:
-        import pinocchio as pin
-
         if not isinstance(base, UrdfModel):
             raise ModelError(
                 f"calibration needs a Pinocchio (URDF) model as its base, got "
@@ -230,15 +229,19 @@ class CalibratedModel(UrdfModel):
             raise InputError(f"friction: expected a Friction, got {friction!r}")
         if payload is not None and not isinstance(payload, Payload):
             raise InputError(f"payload: expected a Payload or None, got {payload!r}")
-        pm = base.pin_model.copy()
-        for j in range(n):
-            pm.inertias[j + 1] = pin.Inertia.FromDynamicParameters(phi[j])
-        pm.armature = rotor.copy()
-        if payload is not None:
-            fid, joint = _frame_joint(pm, payload.frame)
-            pm.inertias[joint] = pm.inertias[joint] + pm.frames[fid].placement.act(
-                _payload_inertia(pin, payload)
-            )
+        source = CalibratedSource(base, phi, rotor, payload)
+        key = None
+        if base.cache_key is not None:  # the base, these inertias, rotor inertia and payload
+            key = model_cache.model_key("calibrated", base.cache_key, phi.tolist(),
+                                        rotor.tolist(), payload and payload.to_dict())  # fmt: skip
+        desc = model_cache.load(key)
+        target: Any = None if desc is None else ModelRecord(desc, source, key)  # built on use
+        if target is None:
+            import pinocchio as pin
+
+            target = source(pin)
+            if key is not None:  # stored once the model passed its checks
+                target = ModelRecord(None, source, key, target)
         self.base_name = base.name
         self.base_spec = dict(base_spec or _default_spec(base))
         self.inertial = phi.copy()
@@ -254,7 +257,7 @@ class CalibratedModel(UrdfModel):
             torque_scale = ts.copy()
         self.torque_scale = torque_scale
         super().__init__(
-            pm,
+            target,
             ee_frame=base.ee_frame,
             friction=friction,
             name=name or f"{base.name}-calibrated",
@@ -369,6 +372,61 @@ class CalibratedModel(UrdfModel):
             raise LogFormatError(f"{where}: not a valid calibration model: {exc}") from None
 
 
+class CalibratedSource:
+    """How a :class:`CalibratedModel` builds its Pinocchio model: a copy of its base's with
+    the identified inertias, the rotor inertia and the payload written in.
+
+    Parameters
+    ----------
+    base : UrdfModel
+        The uncalibrated model.
+    inertial : ndarray (n, 10)
+        Dynamic parameters of the moving bodies (checked).
+    rotor_inertia : ndarray (n,)
+        kg m^2 (checked).
+    payload : Payload or None
+        The payload.
+
+    Raises
+    ------
+    None
+    """
+
+    def __init__(self, base: UrdfModel, inertial: np.ndarray, rotor_inertia: np.ndarray,
+                 payload: Payload | None) -> None:  # fmt: skip
+        self.base, self.payload = base, payload
+        self.inertial, self.rotor_inertia = inertial.copy(), rotor_inertia.copy()
+
+    def __call__(self, pin: Any) -> Any:
+        """The Pinocchio model.
+
+        Parameters
+        ----------
+        pin : module
+            The ``pinocchio`` module.
+
+        Returns
+        -------
+        pinocchio.Model
+            The calibrated copy of the base's model.
+
+        Raises
+        ------
+        ModelError
+            For a payload frame the model does not have or that is fixed to the base.
+        """
+        pm = self.base.pin_model.copy()
+        for j in range(len(self.inertial)):
+            pm.inertias[j + 1] = pin.Inertia.FromDynamicParameters(self.inertial[j])
+        pm.armature = self.rotor_inertia.copy()
+        if self.payload is not None:
+            fid, joint = _frame_joint(pm, self.payload.frame)
+            pm.inertias[joint] = pm.inertias[joint] + pm.frames[fid].placement.act(
+                _payload_inertia(pin, self.payload)
+            )
+        return pm
+
+
 def _short(value: object, limit: int = 80) -> str:
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
@@ -403,19 +461,13 @@ def kinematics_fingerprint(model: UrdfModel) -> str:
     Returns
     -------
     str
-        64 hex digits.
+        64 hex digits (:attr:`UrdfModel.kinematics_fingerprint`).
 
     Raises
     ------
     None
     """
-    pm = model.pin_model
-    rows = []
-    for j in range(1, pm.njoints):
-        m = pm.jointPlacements[j]
-        place = np.round(np.r_[m.translation, m.rotation.reshape(-1)], 9) + 0.0
-        rows.append([pm.joints[j].shortname(), int(pm.parents[j]), place.tolist()])
-    return hashlib.sha256(json.dumps(rows).encode()).hexdigest()
+    return model.kinematics_fingerprint
 
 
 def _check_kinematics(base: UrdfModel, want: object, where: str) -> None:

@@ -88,32 +88,29 @@ class UrdfSource:
     ----------
     text : str
         The URDF file's contents.
-    path : str
-        Where it was read (for messages).
+    path : pathlib.Path
+        Where it was read.
     locked_joints : tuple of str
         Joints locked (:func:`from_urdf`'s ``locked_joints``).
     lock_q : dict
         Their angles, rad or m.
     gravity : tuple of float
         m/s^2, world frame.
+    key : str
+        The cache key of all of the above.
 
     Raises
     ------
     None
     """
 
-    def __init__(self, text: str, path: str, locked_joints: tuple[str, ...],
-                 lock_q: dict[str, float], gravity: tuple[float, ...]) -> None:  # fmt: skip
-        self.text, self.path = text, path
+    def __init__(self, text: str, path: Path, locked_joints: tuple[str, ...],
+                 lock_q: dict[str, float], gravity: tuple[float, ...], key: str) -> None:  # fmt: skip
+        self.text, self.path, self.key = text, path, key
         self.locked_joints, self.lock_q, self.gravity = locked_joints, dict(lock_q), gravity
 
-    def unchanged(self, path: Path) -> bool:
-        """Whether the file at ``path`` still holds :attr:`text` (read again).
-
-        Parameters
-        ----------
-        path : pathlib.Path
-            The URDF file.
+    def unchanged(self) -> bool:
+        """Whether the file still holds :attr:`text` (read again).
 
         Returns
         -------
@@ -125,7 +122,7 @@ class UrdfSource:
         None
         """
         try:
-            return path.read_bytes() == self.text.encode("utf-8")
+            return self.path.read_bytes() == self.text.encode("utf-8")
         except OSError:
             return False
 
@@ -158,27 +155,36 @@ class UrdfSource:
 
 
 class ModelRecord:
-    """A model's :class:`~ndob.models.model_cache.ModelDescription` read from the cache, and
-    how to build its Pinocchio model when a call needs it; :class:`UrdfModel` takes one in
-    place of a Pinocchio model.
+    """A model's entry in :mod:`ndob.models.model_cache` and how to build its Pinocchio model;
+    :class:`UrdfModel` takes one in place of a Pinocchio model.
+
+    With a ``description`` (a cache hit), the model is built from it and creates its
+    Pinocchio model with ``build`` on the first call that needs one. Without (a miss), the
+    Pinocchio model (``model``, or ``build``'s) is checked as any other and, once the model
+    passed every check, its description is stored under ``key``.
 
     Parameters
     ----------
-    description : ModelDescription
-        What the model reads from its Pinocchio model (checked when that is built).
+    description : ModelDescription or None
+        What the model reads from its Pinocchio model (compared with it when that is
+        built), or None.
     build : callable
-        ``build(pinocchio)`` returns the Pinocchio model (a new one per call).
+        ``build(pinocchio)`` returns the Pinocchio model (a new one per call); its
+        ``unchanged()``, if it has one, says whether what it reads still holds the bytes of
+        the key (checked before storing).
     key : str
-        The cache key of ``description``.
+        The cache key.
+    model : pinocchio.Model or None
+        The Pinocchio model, already built (a miss), or None.
 
     Raises
     ------
     None
     """
 
-    def __init__(self, description: ModelDescription, build: Callable[[Any], Any],
-                 key: str) -> None:  # fmt: skip
-        self.description, self.build, self.key = description, build, key
+    def __init__(self, description: ModelDescription | None, build: Callable[[Any], Any],
+                 key: str, model: Any = None) -> None:  # fmt: skip
+        self.description, self.build, self.key, self.model = description, build, key, model
 
 
 class UrdfModel:
@@ -237,16 +243,19 @@ class UrdfModel:
         urdf_path: Path | None = None,
         load_options: Mapping[str, Any] | None = None,
     ) -> None:
-        if isinstance(pin_model, ModelRecord):
-            self._record = pin_model
-            desc = pin_model.description
-            self._key: str | None = pin_model.key
+        record = pin_model if isinstance(pin_model, ModelRecord) else None
+        cached = record is not None and record.description is not None
+        if cached:
+            self._record = record
+            desc = record.description
         else:
             pin = _pinocchio()
+            if record is not None:
+                pin_model = record.build(pin) if record.model is None else record.model
             check_joints(pin_model)
             self._pin, self._model, self._data = pin, pin_model, pin_model.createData()
             desc = describe(pin, pin_model)
-            self._key = None
+        self._key: str | None = record.key if cached else None
         self._description = desc
         self.n = n = desc.n
         if name is not None and not isinstance(name, str):
@@ -281,10 +290,14 @@ class UrdfModel:
         self._tril = np.tril_indices(n, -1)
         self._crba_full = desc.crba_full
         self._eye = np.eye(n)
-        if "_record" not in self.__dict__:  # a cached description passed this check
+        if not cached:  # (a cached description passed this check)
             q_probe = np.linspace(0.1, 0.7, n)
             where = str(self.urdf_path or self.name)
             check_inertia(self._model, self.mass(q_probe), q_probe, where)
+            if record is not None and getattr(record.build, "unchanged", lambda: True)():
+                # every check passed for exactly what the key was made of
+                model_cache.store(record.key, desc)
+                self._key = record.key
 
     def __getattr__(self, name: str) -> Any:
         # only called for attributes not set: the Pinocchio objects of a cached model
@@ -362,11 +375,10 @@ class UrdfModel:
             "tau_max": self.tau_max,
         }
         kwargs.update(changes)
-        # a cached model not built yet: the copy builds its own Pinocchio model when needed
+        # a cached model whose Pinocchio model is not built yet: so is the copy's (a built one
+        # may have been edited, so its copy has no cache key)
         source = self._model.copy() if "_model" in self.__dict__ else self._record
-        out = UrdfModel(source, urdf_path=self.urdf_path, load_options=self.load_options, **kwargs)
-        out._key = self._key
-        return out
+        return UrdfModel(source, urdf_path=self.urdf_path, load_options=self.load_options, **kwargs)
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -800,11 +812,10 @@ def from_urdf(
     with contextlib.suppress(TypeError):  # not iterable: lock_joints says so
         locked_joints = tuple(locked_joints)
     source = _urdf_source(p, locked_joints, lock_q, gravity)
-    key = None if source is None else source[1]
-    desc = model_cache.load(key)
+    desc = None if source is None else model_cache.load(source.key)
     if source is not None and desc is not None:  # this file and these options passed before
-        model: Any = ModelRecord(desc, source[0], source[1])
-        g = np.array(source[0].gravity, dtype=float)
+        model: Any = ModelRecord(desc, source, source.key)
+        g = np.array(source.gravity, dtype=float)
         damping, coulomb, dofs = desc.damping, desc.coulomb, desc.joint_names
     else:
         pin = _pinocchio()
@@ -816,13 +827,15 @@ def from_urdf(
         damping, coulomb = model.damping, model.friction
         dofs = [name for joint, name in zip(model.joints[1:], model.names[1:], strict=True)
                 for _ in range(joint.nv)]  # fmt: skip
+        if source is not None:  # stored once the model passed its checks
+            model = ModelRecord(None, source, source.key, model)
     if isinstance(friction, str):
         if friction != "urdf":
             raise InputError(
                 f"friction: expected a JointFriction, 'urdf' or None, got {friction!r}"
             )
         friction = JointFriction(*dynamics_friction(damping, coulomb, dofs, p))
-    out = UrdfModel(
+    return UrdfModel(
         model,
         ee_frame=ee_frame,
         friction=friction,
@@ -833,18 +846,11 @@ def from_urdf(
         urdf_path=p,
         load_options=_load_options(locked_joints, lock_q, g),
     )
-    if source is not None and desc is None and source[0].unchanged(p):
-        # every check passed for exactly these bytes and options: the next load skips them
-        model_cache.store(key, out._description)
-        out._key = key
-    return out
 
 
-def _urdf_source(
-    path: Path, locked_joints: Any, lock_q: Any, gravity: object
-) -> tuple[UrdfSource, str] | None:
-    """The source and cache key of a URDF model, or None when it cannot be cached (no cache,
-    options of other types than the checked loader accepts alike, a file that is not UTF-8)."""
+def _urdf_source(path: Path, locked_joints: Any, lock_q: Any, gravity: object) -> UrdfSource | None:
+    """The source (with its cache key) of a URDF model, or None when it cannot be cached (no
+    cache, options of other types than those the loader takes alike, a file not in UTF-8)."""
     if not isinstance(locked_joints, tuple) or not all(isinstance(j, str) for j in locked_joints):
         return None
     if lock_q is not None and not isinstance(lock_q, Mapping):
@@ -864,7 +870,7 @@ def _urdf_source(
                                 sorted(angles.items()), list(gravity_values))  # fmt: skip
     if key is None:
         return None
-    return UrdfSource(text, str(path), locked_joints, angles, gravity_values), key
+    return UrdfSource(text, path, locked_joints, angles, gravity_values, key)
 
 
 def _load_options(locked_joints: Any, lock_q: Any, gravity: np.ndarray) -> dict[str, Any]:
