@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
+import tempfile
 from collections.abc import Callable
 
 import numpy as np
@@ -10,6 +13,12 @@ import pytest
 from hypothesis import settings
 
 from ndob.models import paper_arm3, paper_scara2
+
+# the model cache (ndob.models.model_cache) of this test process: a fresh directory, not the
+# user's (the subprocesses the tests start inherit it)
+if "NDOB_MODEL_CACHE" not in os.environ:
+    os.environ["NDOB_MODEL_CACHE"] = tempfile.mkdtemp(prefix="ndob-test-model-cache-")
+    atexit.register(shutil.rmtree, os.environ["NDOB_MODEL_CACHE"], ignore_errors=True)
 
 # Property tests explore new random examples on every local run; CI (HYPOTHESIS_PROFILE=ci,
 # set by .ci/run) replays a fixed sequence so that a landing never depends on the draw.
