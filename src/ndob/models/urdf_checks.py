@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import math
 import os
-import xml.etree.ElementTree as ET
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 from ..errors import InputError, ModelError, UnknownNameError
 
@@ -49,7 +49,7 @@ def check_joint_count(n: int, where: str) -> None:
         )
 
 
-def _axis(joint: ET.Element) -> tuple[str, list[float] | None]:
+def _axis(joint: Any) -> tuple[str, list[float] | None]:
     tag = joint.find("axis")
     text = "1 0 0" if tag is None else tag.get("xyz", "1 0 0")  # the URDF default
     try:
@@ -62,6 +62,8 @@ def _axis(joint: ET.Element) -> tuple[str, list[float] | None]:
 def check_urdf_joints(path: Path, locked: Iterable[str] = ()) -> None:
     """Refuse a moving, unlocked joint with a zero (or unreadable) axis or a ``<mimic>``
     tag, naming the joint. A file that does not parse as XML is left to Pinocchio."""
+    import xml.etree.ElementTree as ET  # (only where a URDF is read, not on a cache hit)
+
     try:
         root = ET.parse(path).getroot()
     except (ET.ParseError, OSError):
