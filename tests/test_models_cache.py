@@ -82,7 +82,8 @@ def check_equal(hit, ref, q, v):
             hit.jacobian_batch(q, compiled=compiled), ref.jacobian_batch(q, compiled=compiled)
         )
         for where in ("world", "local"):
-            for frame in (None, hit.frame_names[3], hit.frame_names[-2]):
+            unique = [f for f in hit.frame_names if hit.frame_names.count(f) == 1]
+            for frame in (None, unique[3], unique[-2]):
                 assert same(hit.frame_jacobians(q, frame, where, compiled=compiled),
                             ref.frame_jacobians(q, frame, where, compiled=compiled))  # fmt: skip
 
@@ -120,6 +121,19 @@ def test_other_builtin_models_from_the_cache(cache, monkeypatch, name):
     q, v = rng.uniform(-2, 2, (4, hit.n)), rng.normal(size=(4, hit.n))
     check_equal(hit, ref, q, v)
     assert hit.pin_model == ref.pin_model
+    import pinocchio as pin
+
+    pm, data = ref.pin_model, ref.pin_model.createData()
+    pin.forwardKinematics(pm, data, q[0])
+    for name in set(hit.frame_names):
+        if hit.frame_names.count(name) > 1:  # so100's "gripper" (a link and a joint)
+            with pytest.raises(ValueError, match=f"{name!r} is the name of 2 frames"):
+                hit.frame_pose(q[0], name)
+            with pytest.raises(ValueError, match="Several frames match"):  # as Pinocchio
+                pm.getFrameId(name)
+            continue
+        want = pin.updateFramePlacement(pm, data, pm.getFrameId(name)).homogeneous
+        assert same(hit.frame_pose(q[0], name), want), name
 
 
 state = st.lists(st.floats(-3.0, 3.0, allow_nan=False), min_size=14, max_size=14)

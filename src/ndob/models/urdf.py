@@ -44,6 +44,7 @@ from .urdf_loading import (
     check_inertia,
     check_joints,
     dynamics_friction,
+    frame_id,
     lock_joints,
     native_stderr,
     override_limits,
@@ -651,7 +652,7 @@ class UrdfModel:
             return self._fid
         names = self.frame_names
         if isinstance(frame, str) and frame in names:
-            return names.index(frame)  # the first frame of that name, as Pinocchio's getFrameId
+            return frame_id(self._description, frame, "frame")
         close = difflib.get_close_matches(str(frame), names, n=5, cutoff=0.5)
         hint = f"close matches: {close}" if close else f"its frames: {list(names)}"
         raise UnknownNameError(

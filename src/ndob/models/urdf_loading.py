@@ -27,6 +27,7 @@ __all__ = [
     "check_inertia",
     "check_joints",
     "dynamics_friction",
+    "frame_id",
     "lock_joints",
     "native_stderr",
     "override_limits",
@@ -110,9 +111,25 @@ def check_inertia(model: Any, m: np.ndarray, q: np.ndarray, where: str) -> None:
 
 
 def resolve_frame(desc: Any, ee_frame: str | None) -> tuple[str, int]:
-    """(name, id) of the end-effector frame ``ee_frame`` of a model description
-    (:class:`ndob.models.model_cache.ModelDescription`); None: the last frame. The id is the
-    first frame of that name, as Pinocchio's ``getFrameId``."""
+    """(name, id) of the end-effector frame of a model.
+
+    Parameters
+    ----------
+    desc : ModelDescription
+        The model's description (:class:`ndob.models.model_cache.ModelDescription`).
+    ee_frame : str or None
+        A frame name; None: the last frame.
+
+    Returns
+    -------
+    (str, int)
+        The name and the id: the first frame of that name, as Pinocchio's ``getFrameId``.
+
+    Raises
+    ------
+    UnknownNameError
+        For a name that is no frame of the model (the link frames are listed).
+    """
     names = desc.frame_names
     if ee_frame is None:
         fid = len(names) - 1
@@ -126,7 +143,42 @@ def resolve_frame(desc: Any, ee_frame: str | None) -> tuple[str, int]:
             f"ee_frame: expected the name of a frame of {desc.name or 'the model'!r}, got "
             f"{ee_frame!r}; link frames{more}: {shown} (joint frames are accepted too)"
         )
-    return ee_frame, names.index(ee_frame)
+    return ee_frame, frame_id(desc, ee_frame, "ee_frame")
+
+
+def frame_id(desc: Any, frame: str, what: str) -> int:
+    """The id of the frame named ``frame`` (one of the model's frame names).
+
+    Parameters
+    ----------
+    desc : ModelDescription
+        The model's description.
+    frame : str
+        A name of :attr:`~ndob.models.model_cache.ModelDescription.frame_names`.
+    what : str
+        The argument's name, for the message.
+
+    Returns
+    -------
+    int
+        Its index in the frames, as Pinocchio's ``getFrameId``.
+
+    Raises
+    ------
+    UnknownNameError
+        For a name several frames have (a link and a joint of the same name), which
+        Pinocchio refuses too.
+    """
+    names = desc.frame_names
+    fid = names.index(frame)
+    if frame in names[fid + 1 :]:
+        kinds = [t for n, t in zip(names, desc.frame_types, strict=True) if n == frame]
+        raise UnknownNameError(
+            f"{what}: {frame!r} is the name of {len(kinds)} frames of "
+            f"{desc.name or 'the model'!r} ({', '.join(kinds)}), which ndob cannot tell apart; "
+            "choose another frame (e.g. a fixed frame on the same link)"
+        )
+    return fid
 
 
 def positive_or_none(a: np.ndarray) -> np.ndarray | None:
@@ -151,8 +203,22 @@ def override_limits(values: object, n: int, name: str) -> np.ndarray:
 
 
 def position_limits(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(q_min, q_max) from the position limits Pinocchio holds: [-pi, pi] for joints
-    without limits (missing, huge or an empty range)."""
+    """(q_min, q_max) from the position limits Pinocchio holds.
+
+    Parameters
+    ----------
+    lower, upper : ndarray (n,)
+        Pinocchio's ``lowerPositionLimit`` and ``upperPositionLimit``, rad or m.
+
+    Returns
+    -------
+    (ndarray (n,), ndarray (n,))
+        The limits, [-pi, pi] for joints without any (missing, huge or an empty range).
+
+    Raises
+    ------
+    None
+    """
     lo = np.array(lower, dtype=float)
     hi = np.array(upper, dtype=float)
     unlimited = (
@@ -235,8 +301,27 @@ def dynamics_friction(
     damping: np.ndarray, coulomb: np.ndarray, dofs: Iterable[str], path: Path
 ) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """(viscous, coulomb) per joint from the URDF ``<dynamics damping=... friction=...>``
-    values of a parsed model (``dofs``: the name of each entry's joint); :class:`ModelError`
-    for negative values."""
+    values of a parsed model.
+
+    Parameters
+    ----------
+    damping, coulomb : ndarray (n,)
+        Pinocchio's ``damping`` and ``friction`` of the model, N m s/rad and N m.
+    dofs : iterable of str
+        The name of each entry's joint (for messages).
+    path : pathlib.Path
+        The URDF file (for messages).
+
+    Returns
+    -------
+    (tuple of float, tuple of float)
+        The viscous and Coulomb coefficients.
+
+    Raises
+    ------
+    ModelError
+        For negative values, naming the joints.
+    """
     damping = np.array(damping, dtype=float)
     coulomb = np.array(coulomb, dtype=float)
     dofs = list(dofs)
