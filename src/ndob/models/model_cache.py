@@ -388,8 +388,8 @@ def model_key(*parts: object) -> str | None:
     ------
     None
     """
-    env = _environment()
-    if env is None or cache_directory() is None:
+    env = None if cache_directory() is None else _environment()
+    if env is None:
         return None
     try:
         text = json.dumps([env, *parts], sort_keys=True, allow_nan=True)
