@@ -243,3 +243,26 @@ def test_parameters_must_be_finite_real_numbers():
     with pytest.raises(InputError, match="Arm3Params.rho: expected finite real numbers"):
         Arm3Params(rho=tuple(rho))
     assert type(Scara2Params(rho1=1).rho1) is float
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    v=st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=1, max_size=12),
+    zero=st.sampled_from([0.0, -0.0]),
+)
+def test_a_zero_friction_law_is_the_sum_of_its_terms_bit_for_bit(v, zero):
+    """The zero law's short cut gives what the general sum gives (+0 for finite v, NaN
+    otherwise, the same sign bits); a -0.0 coefficient keeps the general sum."""
+    from ndob.models.friction import Friction
+
+    v = np.array([v])
+    n = v.shape[1]
+    law = Friction((zero,) * n, (0.0,) * n, offset=(zero,) * n)
+    with np.errstate(invalid="ignore"):
+        got = law.torque(v)
+        want = (
+            law.offset
+            + np.multiply(law.viscous, v)
+            + np.multiply(law.coulomb, np.tanh(law.sharpness * v))
+        )
+    assert got.shape == want.shape and got.tobytes() == want.tobytes()

@@ -129,7 +129,12 @@ class Friction:
             )
         sharp = sharpness_value(self.sharpness, owner)
         object.__setattr__(self, "sharpness", sharp)
-        object.__setattr__(self, "_arrays", {f: np.array(getattr(self, f)) for f in _FIELDS})
+        arrays = {f: np.array(getattr(self, f)) for f in _FIELDS}
+        object.__setattr__(self, "_arrays", arrays)
+        # every term exactly +0 (no -0.0): f(v) is +0 for finite v and NaN otherwise
+        terms = ("viscous", "coulomb", "offset", "stribeck", "phi1")
+        plain_zero = all(not np.any(arrays[f]) and not np.any(np.signbit(arrays[f])) for f in terms)
+        object.__setattr__(self, "_plain_zero", plain_zero)
 
     # --- construction ---------------------------------------------------------------------
     @classmethod
@@ -216,6 +221,12 @@ class Friction:
 
     def evaluate(self, v: np.ndarray) -> np.ndarray:
         """f(v) without input checks (for hot loops whose ``v`` is already valid)."""
+        if self._plain_zero:  # type: ignore[attr-defined]
+            # what the sum below gives for zero terms (+0, NaN where v is not finite), in
+            # two passes over v instead of a tanh and three products
+            out = np.multiply(v, 0.0)
+            out += 0.0
+            return out
         a = self._arrays  # type: ignore[attr-defined]
         s = np.tanh(self.sharpness * v)
         out = a["offset"] + a["viscous"] * v + a["coulomb"] * s
