@@ -806,6 +806,24 @@ def from_urdf(
     qd_max, qdd_max, tau_max
         Override the URDF velocity and effort limits (URDF has no acceleration limits, so
         ``qdd_max`` is None unless given). A scalar applies to every joint.
+
+    Returns
+    -------
+    UrdfModel
+        The model. A file and shaping options (``locked_joints``, ``lock_q``, ``gravity``)
+        that passed every check before are read from the model cache
+        (:mod:`ndob.models.model_cache`): the model then imports Pinocchio on the first call
+        that needs it, with the same numbers.
+
+    Raises
+    ------
+    UnknownNameError, InputError
+        A path that is no file, unknown joints or frames, bad options.
+    ModelError
+        A URDF that does not parse, joints ndob does not support, no usable inertia,
+        negative URDF friction.
+    MissingDependencyError
+        Pinocchio is not installed.
     """
     p = urdf_file(path)
     if isinstance(locked_joints, str):
