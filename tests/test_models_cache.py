@@ -334,3 +334,26 @@ def test_a_long_replay_with_a_warm_cache_imports_no_pinocchio(tmp_path):
     assert run("warm.csv") == ["0", "False"]
     assert run("off.csv", NDOB_MODEL_CACHE="off") == ["0", "True"]
     assert (tmp_path / "warm.csv").read_bytes() == (tmp_path / "off.csv").read_bytes()
+
+
+def test_writers_at_once_never_leave_a_partial_entry(cache):
+    """Two processes writing the same entry over and over while this one reads it: every
+    read is the whole description (a rename replaces the file), never a part."""
+    model = ndob.load_model("panda")
+    want = model_cache.load(model.cache_key)
+    code = (
+        "import ndob\n"
+        "from ndob.models import model_cache\n"
+        "m = ndob.load_model('panda')\n"
+        "d = model_cache.load(m.cache_key)\n"
+        "for _ in range(200):\n"
+        "    model_cache.store(m.cache_key, d)\n"
+    )
+    writers = [subprocess.Popen([sys.executable, "-c", code]) for _ in range(2)]
+    reads = 0
+    while any(w.poll() is None for w in writers):
+        got = model_cache.load(model.cache_key)
+        assert got is not None and got.same(want)
+        reads += 1
+    assert all(w.returncode == 0 for w in writers) and reads > 0
+    assert entries(cache) == [f"{model.cache_key}.json"]
