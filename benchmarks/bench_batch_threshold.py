@@ -49,7 +49,7 @@ preload = sys.argv[2] == "1"
 if preload:  # a fleet worker's state: numba and the replay's kernels already loaded
     from ndob import kernels
     try:
-        import ndob.models.rigid_body  # the compiled model terms, where the tree has them
+        import ndob.models.rigid_body_kernels  # the compiled model terms, where the tree has them
     except ImportError:
         pass
     for name in ("ndob_scan", "velocity_filter_scan", "contact_solve_stack",

@@ -186,7 +186,7 @@ def test_long_runs_use_the_compiled_scan_with_the_same_numbers(monkeypatch, name
     """Above NUMPY_BATCH_ROWS (here lowered) or with compiled=True, an NDOB's batch form is
     numba's scan, below it numpy's, and a resumed run keeps its run's: the same estimates to
     1e-12 either way."""
-    import ndob.kernels as kernels
+    import ndob.native as native
     import ndob.observers.base as base
 
     model = ndob.paper_arm3()
@@ -198,8 +198,13 @@ def test_long_runs_use_the_compiled_scan_with_the_same_numbers(monkeypatch, name
     gains = {"y": 40.0, "a_v": 200.0} if name == "proposed" else {"y": 40.0}
     make = lambda: ndob.make_observer(name, model, gains, 1e-3)  # noqa: E731
     calls = []
-    scan = kernels.ndob_scan
-    monkeypatch.setattr(kernels, "ndob_scan", lambda *a: calls.append(1) or scan(*a))
+    real = native.kernel
+
+    def spy(kernel_name):  # counts the compiled scan's calls (native entry or numba's)
+        scan = real(kernel_name)
+        return (lambda *a: calls.append(1) or scan(*a)) if kernel_name == "ndob_scan" else scan
+
+    monkeypatch.setattr(native, "kernel", spy)
     short = make().run(t, q, tau, dq)
     assert calls == []  # 300 rows <= NUMPY_BATCH_ROWS: numpy
     monkeypatch.setattr(base, "NUMPY_BATCH_ROWS", 100)

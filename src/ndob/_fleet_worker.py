@@ -54,7 +54,7 @@ def warm() -> bool:
         from .commands import _common  # noqa: F401
         from .detection import CollisionDetector, rest  # noqa: F401  (rest: its kernels)
         from .io import atomic, logs  # noqa: F401
-        from .models import rigid_body  # noqa: F401  (its kernels, bound through kernels)
+        from .models import rigid_body_kernels  # noqa: F401  (its kernels, bound through kernels)
         from .observers import batch, dynamics  # noqa: F401
         from .pipeline import run_replay  # noqa: F401
 

@@ -55,6 +55,7 @@ import threading
 import numpy as np
 
 from .errors import MissingDependencyError
+from .kernel_layout import EIG_WORK_ROWS, NDOB_WORK_ROWS, SOLVE_WORK_ROWS
 
 
 class _Refuse(importlib.abc.MetaPathFinder):
@@ -491,7 +492,23 @@ def _tridiagonal_ql(d, e, zt):  # pragma: no cover - compiled
 
 #: rows of the work array of :func:`_eig_into` for an (n, n) matrix: t (n rows), then the
 #: vectors e, v, p, w
-EIG_WORK_ROWS = 4
+
+
+@_compile()
+def _pow2_above(x):  # pragma: no cover - compiled
+    """The least power of two above ``x`` (``math.ldexp(1.0, math.frexp(x)[1])``) for a
+    finite ``x`` > 0, else 1.0; by halving and doubling (exact), not through numba's
+    ``frexp``/``ldexp`` helpers, so the kernels that use it refer to no numba C helper (their
+    machine code runs without numba, :mod:`ndob.native`)."""
+    scale = 1.0
+    if not 0.0 < x < math.inf:
+        return scale
+    while scale <= x:
+        scale *= 2.0
+    if x < 0.5:
+        while scale * 0.5 > x:
+            scale *= 0.5
+    return scale
 
 
 @_compile()
@@ -509,7 +526,7 @@ def _eig_into(a, zt, d, work):  # pragma: no cover - compiled
     for i in range(n):
         for j in range(n):
             amax = max(amax, abs(a[i, j]))
-    scale = math.ldexp(1.0, math.frexp(amax)[1]) if amax > 0.0 else 1.0
+    scale = _pow2_above(amax)
     t = work[:n]
     for i in range(n):
         for j in range(n):
@@ -738,11 +755,6 @@ def _zoh_blend(x, r, isy, dt, zt, mu, y, x_new):  # pragma: no cover - compiled
         x_new[i] = r[i] + acc / isy[i]
         finite = finite and math.isfinite(x_new[i])
     return finite
-
-
-#: rows of the NDOB kernels' work array (5 n + NDOB_WORK_ROWS, n) beyond 5 n: the
-#: eigensolver's vectors, mu, y, and the scan's residual r and estimate x
-NDOB_WORK_ROWS = EIG_WORK_ROWS + 4
 
 
 @_compile()
@@ -1189,12 +1201,6 @@ def momentum_scan(kind, m1, c, g, f, tau, v, dt, gains, state, xs):  # pragma: n
 # ----------------------------------------------------------------------------------------
 # wrench solve (see ndob.contact.solve.unchecked_solver)
 # ----------------------------------------------------------------------------------------
-
-
-#: rows of the wrench solve's work array (SOLVE_WORK_ROWS + 3 m, m) for J (m, n): J J^T (m
-#: rows), its eigenvectors (m rows), the eigensolver's scratch (m + EIG_WORK_ROWS rows),
-#: then the eigenvalues, J tau_e and the solution's coordinates
-SOLVE_WORK_ROWS = EIG_WORK_ROWS + 3
 
 
 @_compile()

@@ -739,7 +739,10 @@ _COMPILED_ROWS = 64
 def _solve_compiled(jac, tau_e, cond_max, sig2, force_noise):
     """(w, cond, damped, rank, damping, flag) of the stack through the compiled kernel; None where a
     row's J J^T is not finite (the numpy path handles those)."""
-    from ..kernels import SOLVE_WORK_ROWS, contact_solve_stack
+    from ..kernel_layout import SOLVE_WORK_ROWS
+    from ..native import kernel
+
+    contact_solve_stack = kernel("contact_solve_stack")
 
     k, m, n = jac.shape
     w = np.empty((k, m))

@@ -877,8 +877,9 @@ class NdobStep(_RowState):
         from .batch import BatchDynamics, ndob_rows, velocity_filter_rows
 
         if self._compiled_batch:
-            from ..kernels import velocity_filter_scan as velocity_filter_rows  # noqa: F811
+            from ..native import kernel
 
+            velocity_filter_rows = kernel("velocity_filter_scan")  # noqa: F811
             ndob_rows = _compiled_ndob_rows  # noqa: F811
         dyn = BatchDynamics(self.model, compiled=self._compiled_batch)
         n, free = self.n, self.velocity_free
@@ -1023,10 +1024,12 @@ def _compiled_ndob_rows(m, h, tau, v, dt, isy, x0, xs) -> int:
     """:func:`ndob.kernels.ndob_scan` with the return of
     :func:`ndob.observers.batch.ndob_rows` (-1, or the step whose M is not positive
     definite)."""
-    from ..kernels import NDOB_WORK_ROWS, ndob_scan
+    from ..kernel_layout import NDOB_WORK_ROWS
+    from ..native import kernel
 
     n = xs.shape[1]
-    failed = ndob_scan(m, h, tau, v, dt, isy, x0, xs, np.empty((5 * n + NDOB_WORK_ROWS, n)))
+    work = np.empty((5 * n + NDOB_WORK_ROWS, n))
+    failed = kernel("ndob_scan")(m, h, tau, v, dt, isy, x0, xs, work)
     return failed if failed < 0 else failed // 8
 
 
