@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 #: runs every compiled kernel of the package once on small inputs and prints the outputs
@@ -22,7 +23,11 @@ if sys.argv[1] == "refresh":  # numba's normal state: the context refreshed firs
 import numpy as np
 import ndob
 from ndob import kernels as K
+from ndob import native
 from ndob.detection import rest
+# numba's dispatchers for the kernels that ndob.native could run from their native entries
+native._LOADED.update({name: native._dispatcher(name, module)
+                       for name, module in native.NATIVE_KERNELS.items()})
 
 rng = np.random.default_rng(5)
 n, steps, rows = 3, 6, 40
@@ -249,11 +254,10 @@ _LOAD_REPLAY_KERNELS = """
 import json, sys
 import numba
 from ndob import kernels
-from ndob.models import rigid_body
-for name in ("velocity_filter_scan", "ndob_scan", "contact_solve_stack"):
+from ndob.models import rigid_body_kernels
+for name in ("velocity_filter_scan", "ndob_scan", "contact_solve_stack", "rigid_body_rnea",
+             "rigid_body_jacobian"):
     getattr(kernels, name)
-for name in ("rigid_body_rnea", "rigid_body_jacobian"):
-    rigid_body._signed(name)
 print(json.dumps({"arrayobj": "numba.np.arrayobj" in sys.modules}))
 """
 
@@ -263,3 +267,254 @@ def test_the_replay_kernels_load_without_numbas_array_allocation_support():
     their cached versions load without numba.np.arrayobj and what it imports."""
     _run(_LOAD_REPLAY_KERNELS)  # compiles into the cache where it is empty
     assert _run(_LOAD_REPLAY_KERNELS) == {"arrayobj": False}
+
+
+# ----------------------------------------------------------------------------------------
+# the native entries (ndob.native): the replay's kernels from their machine code, no numba
+# ----------------------------------------------------------------------------------------
+
+
+def _replay_kernel_inputs(rng):
+    """name -> (arguments, indices of the arguments the kernel writes) for each kernel of
+    ndob.native.NATIVE_KERNELS that has an entry; strided (non-contiguous) inputs and a
+    non-finite row included."""
+    import ndob
+    from ndob.kernel_layout import NDOB_WORK_ROWS, SOLVE_WORK_ROWS
+    from ndob.models.rigid_body import N_RNEA_WORK, RigidBodyTree
+
+    n, steps = 7, 50
+    a = rng.normal(size=(steps, n, n))
+    m = np.einsum("kij,klj->kil", a, a) + 2.0 * np.eye(n)
+    h, tau = rng.normal(size=(2, steps, n))
+    qf = np.cumsum(rng.normal(0, 1e-3, (2 * steps + 2, n)), axis=0)
+    q = qf[::2]  # strided rows: an "A"-layout argument
+    dt = np.full(steps, 1e-3)
+    e = np.exp(-200.0 * dt)[:, None] * np.ones(n)
+    c = (1.0 - e) / dt[:, None]
+    v = rng.normal(size=(steps + 1, n))
+    isy = 1.0 / np.sqrt(rng.uniform(20.0, 200.0, n))
+    jac = rng.normal(size=(steps, 6, n))
+    jac[3, 2] = 0.0
+    jac[7] *= 1e-8  # near-singular rows: the damped branch
+    par = np.array([0.5, 3.0, 4.0, 2.0, 1e-6, 0.5])
+    model = ndob.load_model("panda")
+    tree = RigidBodyTree.from_pinocchio(model.pin_model)
+    qs, vs, accs = rng.uniform(-1.0, 1.0, (3, steps, model.n))
+    nb = model.n
+    frame = tree.frames[int(model.pin_model.getFrameId("panda_link8"))]
+    return {
+        "velocity_filter_scan": ((q[: steps + 1], e, c, np.zeros((steps + 1, n))), (3,)),
+        "ndob_scan": ((m, h, tau, v, dt, isy, np.ones(n), np.empty((steps, n)),
+                       np.empty((5 * n + NDOB_WORK_ROWS, n))), (7, 8)),
+        "contact_solve_stack": ((jac, tau, 1e3, 1e-9, np.full(n, 0.01), par,
+                                 np.empty((steps, 6)), np.empty(steps), np.empty((steps, 4)),
+                                 np.empty((3 * 6 + SOLVE_WORK_ROWS, 6))), (6, 7, 8)),
+        "rigid_body_rnea": ((tree.params, tree.gravity, qs, vs, accs, np.empty((steps, nb, nb)),
+                             np.empty((steps, nb)), np.empty((nb, 3, 3)),
+                             np.empty((N_RNEA_WORK, nb, 13)), np.empty((2, 6))), (5, 6)),
+        "rigid_body_jacobian": ((tree.params, frame, qs, True, np.empty((steps, 6, nb)),
+                                 np.empty((nb, 3, 3)), np.empty((2, nb, 6)),
+                                 np.empty(nb, dtype=np.bool_), np.empty((3, 3)), np.empty(3)),
+                                (4,)),
+    }  # fmt: skip
+
+
+def _copy_args(args):
+    return [np.copy(x) if isinstance(x, np.ndarray) and x.base is None else x for x in args]
+
+
+def test_the_native_entries_compute_numbas_numbers_bit_for_bit():
+    """Each replay kernel's native entry (built from numba's compiled code on a miss, then
+    loaded with llvmlite only) returns and writes exactly what numba's dispatcher does on
+    the same inputs (strided, read-only and non-finite ones included)."""
+    from ndob import native
+
+    rng = np.random.default_rng(11)
+    for name, (args, written) in _replay_kernel_inputs(rng).items():
+        native.kernel(name)  # builds the entry where it is missing
+        entry = native._load_entry(name)
+        assert isinstance(entry, native.NativeKernel), name
+        disp = native._dispatcher(name, native.NATIVE_KERNELS[name])
+        for trial in range(2):
+            base = list(args)
+            if trial:  # read-only inputs and a non-finite sample
+                for i, x in enumerate(base):
+                    if isinstance(x, np.ndarray) and i not in written and x.dtype == float:
+                        x = base[i] = np.array(x)
+                        if x.ndim >= 2 and x.shape[0] > 5:
+                            x[5] = np.nan
+                        x.flags.writeable = False
+            a1, a2 = _copy_args(base), _copy_args(base)
+            r1, r2 = entry(*a1), disp(*a2)
+            assert type(r1) is type(r2) and repr(r1) == repr(r2), name
+            for i in written:
+                assert a1[i].tobytes() == a2[i].tobytes(), (name, i, trial)
+
+
+def test_arguments_the_entry_does_not_take_and_kernel_errors_are_numbas():
+    """An argument the entry does not take as it is (a read-only output, a list, a wrong
+    dtype) and a kernel that raises (wrong shapes) give numba's own result or exception."""
+    from ndob import native
+
+    name = "velocity_filter_scan"
+    native.kernel(name)
+    entry = native._load_entry(name)
+    assert isinstance(entry, native.NativeKernel)
+    q = np.linspace(0.0, 1.0, 12).reshape(4, 3)
+    e, c = np.full((3, 3), 0.9), np.full((3, 3), 50.0)
+    out = np.zeros((4, 3))
+    out.flags.writeable = False
+    with pytest.raises(TypeError):  # numba: no matching definition
+        entry(q, e, c, out)
+    with pytest.raises(TypeError):
+        entry(q.tolist(), e, c, np.zeros((4, 3)))
+    with pytest.raises(TypeError):
+        entry(q.astype(np.float32), e, c, np.zeros((4, 3)))
+    with pytest.raises(ValueError):  # the kernel's own shape check (status 1 -> numba)
+        entry(q, e, c, np.zeros((5, 3)))
+    v = np.zeros((4, 3))
+    assert entry(q, e, c, v) is None
+    assert v[1, 0] == pytest.approx(50.0 * 3.0 / 11.0, rel=1e-12)
+
+
+def test_damaged_missing_or_unresolvable_entries_fall_back_to_numba(tmp_path, monkeypatch):
+    """A miss builds the entry (atomically, nothing else left in the folder); a damaged
+    file is rebuilt; an entry whose code refers to a symbol that does not resolve, or to
+    numba's helpers, is not linked (numba's dispatcher runs); a kernel that allocates gets
+    a refusal recorded, never an entry."""
+    from ndob import native
+
+    monkeypatch.setattr(native, "_cache_dirs", lambda: [str(tmp_path)])
+    monkeypatch.setattr(native, "_LOADED", {})
+    name = "velocity_filter_scan"
+    disp = native._dispatcher(name, native.NATIVE_KERNELS[name])
+
+    def fresh():
+        native._LOADED.clear()
+        return native.kernel(name)
+
+    assert fresh() is disp  # a miss: numba's, and the entry written
+    (path,) = tmp_path.iterdir()
+    assert path.name.endswith(native._SUFFIX)
+    assert isinstance(fresh(), native.NativeKernel)
+    blob = path.read_bytes()
+    path.write_bytes(blob[: len(blob) // 2])  # truncated (a crash mid-write elsewhere)
+    assert fresh() is disp
+    assert path.read_bytes() == blob  # rebuilt, the same bytes
+    header, obj = blob.split(b"\n", 1)
+    for extra in ("ndob_no_such_symbol", "numba_frexp"):
+        meta = json.loads(header)
+        meta["externals"] = [*meta["externals"], extra]
+        path.write_bytes(json.dumps(meta).encode() + b"\n" + obj)
+        assert fresh() is disp, extra
+    coriolis = native.kernel("rigid_body_coriolis")  # allocates: numba's, a refusal kept
+    assert coriolis is native._dispatcher("rigid_body_coriolis", "ndob.models.rigid_body_kernels")
+    refused = native._read_entry("rigid_body_coriolis")
+    assert refused is not None and "NRT_MemInfo_alloc" in refused[0]["refused"]
+    assert sorted(p.suffix for p in tmp_path.iterdir()) == [native._SUFFIX] * 2
+
+
+_BUILD_AT_ONCE = """
+import sys, time
+from ndob import native
+native._cache_dirs = lambda: [sys.argv[1]]
+disp = native._dispatcher("ndob_scan", "ndob.kernels")
+while time.time() < float(sys.argv[2]):
+    time.sleep(0.001)
+for _ in range(3):
+    header, obj = native._build("ndob_scan", disp)
+    native._write_entry("ndob_scan", header, obj)
+print("{}")
+"""
+
+
+def test_processes_writing_the_same_entry_at_once_leave_it_whole(tmp_path):
+    """Fleet workers may build the same entry at the same moment: every write is a whole
+    file put in place at once, so the entry read afterwards is intact and loads."""
+    import time
+
+    from ndob import native
+
+    start = str(time.time() + 4.0)
+    procs = [subprocess.Popen([sys.executable, "-c", _BUILD_AT_ONCE, str(tmp_path), start],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(3)]  # fmt: skip
+    for proc in procs:
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err[-2000:]
+    (path,) = tmp_path.iterdir()  # no temporary file left
+    header, obj = path.read_bytes().split(b"\n", 1)
+    meta = json.loads(header)
+    assert meta["digest"] == native.hashlib.blake2b(obj, digest_size=16).hexdigest()
+
+
+_REPLAY = """
+import json, sys
+from ndob import native
+if sys.argv[1] == "numba":  # numba's dispatchers for every kernel
+    native._LOADED.update({name: native._dispatcher(name, module)
+                           for name, module in native.NATIVE_KERNELS.items()})
+elif sys.argv[1] == "warm":
+    for name in native.NATIVE_KERNELS:
+        native.kernel(name)
+    print("{}")
+    raise SystemExit(0)
+from ndob.cli import main
+rc = main(["replay", sys.argv[2], "--model", "panda", "--observer", "proposed",
+           "--y", "138.86", "--a-v", "223.0", "--out", sys.argv[3]])
+print(json.dumps({"rc": rc, "numba": sorted(m for m in sys.modules if m.split(".")[0] == "numba"),
+                  "native": sorted(k for k, v in native._LOADED.items()
+                                   if isinstance(v, native.NativeKernel))}))
+"""
+
+
+def test_a_long_replay_with_the_entries_cached_imports_no_numba_and_gives_numbas_output(tmp_path):
+    """The replay of a log above NUMPY_BATCH_ROWS runs its five compiled kernels from their
+    native entries without importing numba, and writes the same file byte for byte as the
+    same replay through numba's dispatchers."""
+    import ndob
+    from ndob.io import make_log, write_log
+    from ndob.observers.base import NUMPY_BATCH_ROWS
+
+    model = ndob.load_model("panda")
+    rows = NUMPY_BATCH_ROWS + 1_001
+    t = np.arange(rows) * 1e-3
+    w = np.linspace(0.5, 1.5, model.n)
+    q = 0.5 * (model.q_min + model.q_max) + 0.2 * np.sin(t[:, None] * w)
+    tau = 2.0 * np.cos(t[:, None] * w) + np.linspace(-5.0, 5.0, model.n)
+    log = str(tmp_path / "long.csv")
+    write_log(make_log(t, q, tau, dq=0.2 * w * np.cos(t[:, None] * w)), log)
+    _run(_REPLAY, "warm")
+    fast = _run(_REPLAY, "native", log, str(tmp_path / "native.csv"))
+    slow = _run(_REPLAY, "numba", log, str(tmp_path / "numba.csv"))
+    assert fast["rc"] == slow["rc"] == 0
+    assert fast["numba"] == [], fast["numba"][:5]
+    assert fast["native"] == ["contact_solve_stack", "ndob_scan", "rigid_body_jacobian",
+                              "rigid_body_rnea", "velocity_filter_scan"]  # fmt: skip
+    assert slow["numba"] and slow["native"] == []
+    assert (tmp_path / "native.csv").read_bytes() == (tmp_path / "numba.csv").read_bytes()
+
+
+def test_the_eigensolvers_power_of_two_scale_is_frexps():
+    """_pow2_above (the eigensolver's exact scaling, without numba's C helpers) is
+    ldexp(1, frexp(x)[1]) for every finite x > 0 (inf where that overflows), else 1."""
+    import math
+
+    from ndob import kernels
+
+    rng = np.random.default_rng(3)
+    xs = [*np.exp(rng.uniform(-745.0, 709.0, 2000)), 5e-324, 2.0**-1074, 0.5, 1.0, 3.0,
+          1.7976931348623157e308, 0.0, -2.0, math.inf, -math.inf, math.nan,
+          *(2.0**k for k in range(-1074, 1024, 7)),
+          *(math.nextafter(2.0**k, 0.0) for k in range(-1000, 1024, 7))]  # fmt: skip
+
+    def ref(x):
+        if not (x > 0.0 and math.isfinite(x)):
+            return 1.0
+        try:
+            return math.ldexp(1.0, math.frexp(x)[1])
+        except OverflowError:
+            return math.inf
+
+    for x in xs:
+        assert kernels._pow2_above(float(x)) == ref(float(x)), x
