@@ -418,12 +418,12 @@ _BUILD_AT_ONCE = """
 import sys, time
 from ndob import native
 native._cache_dirs = lambda: [sys.argv[1]]
-disp = native._dispatcher("ndob_scan", "ndob.kernels")
+disp = native._dispatcher("velocity_filter_scan", "ndob.kernels")
+header, obj = native._build("velocity_filter_scan", disp)
 while time.time() < float(sys.argv[2]):
     time.sleep(0.001)
-for _ in range(3):
-    header, obj = native._build("ndob_scan", disp)
-    native._write_entry("ndob_scan", header, obj)
+for _ in range(20):
+    native._write_entry("velocity_filter_scan", header, obj)
 print("{}")
 """
 
@@ -435,7 +435,7 @@ def test_processes_writing_the_same_entry_at_once_leave_it_whole(tmp_path):
 
     from ndob import native
 
-    start = str(time.time() + 4.0)
+    start = str(time.time() + 3.0)
     procs = [subprocess.Popen([sys.executable, "-c", _BUILD_AT_ONCE, str(tmp_path), start],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for _ in range(3)]  # fmt: skip

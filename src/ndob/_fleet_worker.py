@@ -50,7 +50,7 @@ def warm() -> bool:
         import pyarrow.parquet  # noqa: F401
         import threadpoolctl  # noqa: F401
 
-        from . import kernels
+        from . import kernels, native
         from .commands import _common  # noqa: F401
         from .detection import CollisionDetector, rest  # noqa: F401  (rest: its kernels)
         from .io import atomic, logs  # noqa: F401
@@ -60,6 +60,8 @@ def warm() -> bool:
 
         for name in KERNELS:
             getattr(kernels, name)
+        for name in native.NATIVE_KERNELS:  # the replay's: their native entries where cached
+            native.kernel(name)
     except Exception:  # noqa: BLE001 - an optimization only: the task does the same
         return False
     return True

@@ -205,6 +205,7 @@ def _write_entry(name: str, header: dict, obj: bytes) -> None:
         try:
             with os.fdopen(fd, "wb") as fh:
                 fh.write(blob)
+            os.chmod(tmp, 0o644)  # mkstemp's 0600 would hide it from other users of the install
             os.replace(tmp, os.path.join(folder, f"{name}-{_key()}{_SUFFIX}"))
             return
         except OSError:
