@@ -83,6 +83,7 @@ _DTOR = "NRT_MemInfo_call_dtor"
 _LOCK = threading.RLock()
 _LOADED: dict[str, object] = {}
 _ENGINE: list = []  # [llvmlite MCJIT engine], created on first use
+_LINKED: dict[str, tuple[str, int]] = {}  # entry symbol -> (its object's digest, address)
 
 
 def kernel(name: str):
@@ -274,10 +275,14 @@ def _link(obj: bytes, symbol: str, externals: list[str]) -> int:
             if not address:
                 return 0  # an unresolved symbol would abort the process when linking
             llvm.add_symbol(ext, address)
+    digest = hashlib.blake2b(obj, digest_size=16).hexdigest()
+    if symbol in _LINKED:  # linked once per process; another object of that name: not at all
+        return _LINKED[symbol][1] if _LINKED[symbol][0] == digest else 0
     engine = _engine()
     engine.add_object_file(llvm.ObjectFileRef.from_data(obj))
     engine.finalize_object()
-    return engine.get_function_address(symbol)
+    _LINKED[symbol] = (digest, engine.get_function_address(symbol))
+    return _LINKED[symbol][1]
 
 
 _I64_MIN, _I64_MAX = -(2**63), 2**63 - 1
