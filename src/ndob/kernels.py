@@ -18,6 +18,10 @@ eigendecomposition. From Python every numpy call costs more in dispatch than its
 arithmetic; compiled, a whole step is one call. The kernels take preallocated output
 buffers (a freshly allocated array returned from compiled code costs several us).
 
+The replay's kernels (``ndob_scan``, ``velocity_filter_scan``, ``contact_solve_stack`` and
+the rigid-body terms) are called through :func:`ndob.native.kernel`, which runs their cached
+machine code without importing numba where it can and this module's dispatchers otherwise.
+
 Compiled code is cached beside this file (``__pycache__``), so it compiles once per install
 (a few seconds on first use). Where that directory cannot be written (a read-only
 install), numba falls back to its user cache directory (``NUMBA_CACHE_DIR`` or

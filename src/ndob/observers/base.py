@@ -499,9 +499,9 @@ class DisturbanceObserver(ABC):
             numbers of one whole run (to rounding), in bounded memory.
         compiled : bool, optional
             The NDOBs' batch arithmetic: numba's compiled scan (True) or numpy (False), the
-            same numbers to 1e-12 (numpy costs more per row, numba ~0.3 s of CPU to load
-            in a fresh process). Default: numpy for a new run of at most
-            ``NUMPY_BATCH_ROWS`` (30,000) rows, else compiled; a resumed run keeps the
+            same numbers to 1e-12 (numpy costs more per row, the compiled kernels a little
+            to load in a fresh process). Default: numpy for a new run of at most
+            ``NUMPY_BATCH_ROWS`` (5,000) rows, else compiled; a resumed run keeps the
             arithmetic of the run it continues. The momentum observers (compiled scan
             either way) and the NDOBs take their model terms (M, C, g, bias) from the
             model's compiled batch form by the same choice, where it has one.
@@ -1007,17 +1007,18 @@ class MomentumStep(_RowState):
 
 
 #: rows up to which a (new, not resumed) run of an NDOB (and the replay's force solve,
-#: ``contact_forces(compiled=)``) evaluates its batch form in numpy instead of numba's
-#: compiled code: where the CPU time of the whole `ndob replay` in a fresh process is the
-#: same either way. Measured (benchmarks/bench_batch_threshold.py, docs/results.md): numba's
-#: import and cache loads cost ~0.32 s more per process, numpy ~10.5 us more per row (the
-#: stacked eigendecompositions of the observer and the force, and the model terms, which
-#: are compiled on the compiled path), so the lines cross at 30,000-30,700 rows (four runs;
-#: 30 s at 1 kHz). A process that has numba loaded anyway (a fleet worker: its detector) is
-#: cheaper compiled at every length (~10 us per row). The choice depends on the log only,
-#: so that a log gives the same numbers (both agree to 1e-12) in every process. Redo it
-#: with that benchmark when the kernels, the model terms or numba change.
-NUMPY_BATCH_ROWS = 30_000
+#: ``contact_forces(compiled=)``) evaluates its batch form in numpy instead of compiled
+#: code: where the CPU time of the whole `ndob replay` in a fresh process is the same either
+#: way. Measured (benchmarks/bench_batch_threshold.py, docs/results.md): with the replay's
+#: kernels run from their cached machine code (:mod:`ndob.native`, no numba imported) the
+#: compiled path costs ~0.04 s more per process to start and numpy ~12 us more per row, so
+#: the lines cross at ~3,500 rows (30,000 while the compiled path imported numba, ~0.32 s);
+#: 5,000 rows (5 s at 1 kHz) keeps short logs, the UR10e example logs among them, free of
+#: compiled code. A process that has the kernels loaded anyway (a fleet worker) is cheaper
+#: compiled at every length (~10 us per row). The choice depends on the log only, so that a
+#: log gives the same numbers (both agree to 1e-12) in every process. Redo it with that
+#: benchmark when the kernels, the model terms or numba change.
+NUMPY_BATCH_ROWS = 5_000
 
 
 def _compiled_ndob_rows(m, h, tau, v, dt, isy, x0, xs) -> int:
