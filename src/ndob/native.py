@@ -21,7 +21,11 @@ that builds numba's array structures from ``words`` (per array: data pointer, sh
 strides in bytes; per int or bool argument: its value), float arguments from ``reals``,
 calls the kernel's own optimized LLVM code (numba's, linked in unchanged: the same code
 numba runs, so the same numbers bit for bit) and returns 0, or 1 where the kernel raised.
-Where: ``__pycache__`` beside this file, else ``$NUMBA_CACHE_DIR/ndob``, else
+The external symbols listed are the object's own (its ELF symbol table: LLVM intrinsics
+become C library calls such as ``exp``, ``sincos``, ``memset`` only there); the one numba
+runtime function the kernels' reference counting declares, ``NRT_MemInfo_call_dtor``, is
+defined in the entry as a no-op (unreachable: every array the entry builds has no meminfo,
+and a kernel that allocates is refused, below). Where: ``__pycache__`` beside this file, else ``$NUMBA_CACHE_DIR/ndob``, else
 ``~/.cache/ndob`` (the first writable one; every one of them is read). Keyed by (BLAKE2b
 over) the sources of the modules that define the kernels and of this one, numba's
 ``_version.py`` and llvmlite's version, the host CPU's name and features as LLVM reports
@@ -32,13 +36,16 @@ change gives another file; old ones are left). Written whole into a temporary fi
 When it falls back to the numba dispatcher (never a wrong number or an error of its own):
 the entry file is missing, unreadable, of another format or its digest does not match
 (rebuilt); llvmlite cannot be imported or loads nothing; an external symbol of the code
-does not resolve in this process; an argument is not what the numba signature would take
-as is (not a numpy array of that dtype and number of dimensions, a read-only array where
-one is written, a non-contiguous one for a C-layout parameter, a scalar of another kind);
+does not resolve in this process (checked before linking: an unresolved one would abort
+the process); another object under the entry's symbol was linked in this process already;
+an argument is not what the numba signature would take as is (not a numpy array of that
+dtype and number of dimensions, unaligned, read-only where the kernel writes it,
+non-contiguous for a C-layout parameter, a scalar of another kind, an argument by name);
 the kernel raised (status 1: the dispatcher runs again on the same arguments and raises
-its exception). A kernel is built without an entry (recorded, so not retried) where its
-code refers to anything but the C library: numba's C helpers, its runtime's allocation,
-Python's C API or a numba environment (such code needs numba loaded).
+its exception). A kernel gets a refusal recorded instead of an entry (so it is not built
+again) where its code refers to anything but the C library (numba's C helpers, its
+runtime's allocation, Python's C API, a numba environment: such code needs numba loaded)
+or the object is not ELF64 little-endian.
 """
 
 from __future__ import annotations
@@ -69,7 +76,8 @@ NATIVE_KERNELS = {
 }
 
 #: the sources the kernels' code depends on (relative to the package), hashed into the key
-_SOURCES = ("kernels.py", "models/rigid_body.py", "models/rigid_body_kernels.py", "native.py")
+_SOURCES = ("kernels.py", "kernel_layout.py", "models/rigid_body.py",
+            "models/rigid_body_kernels.py", "native.py")  # fmt: skip
 _FORMAT = "ndob native entry 1"
 _SUFFIX = ".ndob-native"
 #: external symbols an entry may refer to: the C library's (resolved in the process);
@@ -358,13 +366,15 @@ class NativeKernel:
                 words.append(int(x))
         return words, reals
 
-    def __call__(self, *values):
+    def __call__(self, *values, **named):
         """Run the kernel on ``values`` (its arguments).
 
         Parameters
         ----------
         *values
             The kernel's arguments.
+        **named
+            Arguments by name: passed to numba's dispatcher (the entry takes positions only).
 
         Returns
         -------
@@ -376,9 +386,9 @@ class NativeKernel:
         Exception
             What the kernel (its numba dispatcher) raises for these arguments.
         """
-        packed = self._pack(values)
+        packed = None if named else self._pack(values)
         if packed is None:
-            return self._numba(*values)
+            return self._numba(*values, **named)
         words = (ctypes.c_int64 * max(1, self._n_words))(*packed[0])
         reals = (ctypes.c_double * max(1, self._n_reals))(*packed[1])
         ret = (ctypes.c_int64 * 1)()
@@ -390,9 +400,9 @@ class NativeKernel:
             return ctypes.cast(ret, ctypes.POINTER(ctypes.c_double))[0]
         return bool(ret[0]) if self.ret == "bool" else int(ret[0])
 
-    def _numba(self, *values):
+    def _numba(self, *values, **named):
         """The kernel through numba's dispatcher (numba imported now)."""
-        return _dispatcher(self.name, NATIVE_KERNELS[self.name])(*values)
+        return _dispatcher(self.name, NATIVE_KERNELS[self.name])(*values, **named)
 
 
 # ----------------------------------------------------------------------------------------
