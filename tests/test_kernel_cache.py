@@ -412,6 +412,15 @@ def test_damaged_missing_or_unresolvable_entries_fall_back_to_numba(tmp_path, mo
     refused = native._read_entry("rigid_body_coriolis")
     assert refused is not None and "NRT_MemInfo_alloc" in refused[0]["refused"]
     assert sorted(p.suffix for p in tmp_path.iterdir()) == [native._SUFFIX] * 2
+    nowhere = tmp_path / "file"
+    nowhere.write_text("")  # a "folder" that cannot be made: nothing is built
+    monkeypatch.setattr(native, "_cache_dirs", lambda: [str(nowhere / "ndob")])
+
+    def no_build(*_args):
+        raise AssertionError("built although it cannot be stored")
+
+    monkeypatch.setattr(native, "_build", no_build)
+    assert fresh() is disp
 
 
 _BUILD_AT_ONCE = """

@@ -198,6 +198,16 @@ def _read_entry(name: str) -> tuple[dict, bytes] | None:
     return None
 
 
+def _can_write() -> bool:
+    """Whether some cache folder takes new files (made where missing)."""
+    for folder in _cache_dirs():
+        with contextlib.suppress(OSError):
+            os.makedirs(folder, exist_ok=True)
+        if os.access(folder, os.W_OK | os.X_OK):
+            return True
+    return False
+
+
 def _write_entry(name: str, header: dict, obj: bytes) -> None:
     """Store an entry atomically (a temporary file in the same folder, ``os.replace``d) in
     the first writable cache folder; nowhere, silently, where none is."""
@@ -413,8 +423,8 @@ class NativeKernel:
 def _store_entry(name: str, disp) -> None:
     """Build the entry of the numba dispatcher ``disp`` (one signature) and store it, unless
     an intact one is there; a kernel that does not qualify gets a refusal stored instead."""
-    if _read_entry(name) is not None:
-        return
+    if _read_entry(name) is not None or not _can_write():
+        return  # (a read-only install: not built in every process for nothing)
     try:
         header, obj = _build(name, disp)
     except _Refused as exc:
