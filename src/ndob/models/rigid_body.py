@@ -5,12 +5,13 @@ C(q, v) v + g(q) and a frame Jacobian at every row of a log. Called once per row
 Python, Pinocchio costs 1.5-2 us a call, far more than its arithmetic; these kernels run the
 same algorithms over all K rows in one call:
 
-* :func:`rigid_body_rnea`: M(q) by the composite rigid body algorithm (CRBA) and
-  tau = M(q) a + C(q, v) v + g(q) by the recursive Newton-Euler algorithm (RNEA), either or
-  both per call (the bias with a = 0, the gravity torque with v = a = 0);
-* :func:`rigid_body_jacobian`: the 6 x n Jacobian of a frame, rows [linear; angular], in
-  world axes at the frame origin (Pinocchio's LOCAL_WORLD_ALIGNED) or in the frame's axes
-  (LOCAL).
+* :func:`~ndob.models.rigid_body_kernels.rigid_body_rnea`: M(q) by the composite rigid
+  body algorithm (CRBA) and tau = M(q) a + C(q, v) v + g(q) by the recursive Newton-Euler
+  algorithm (RNEA), either or both per call (the bias with a = 0, the gravity torque with
+  v = a = 0);
+* :func:`~ndob.models.rigid_body_kernels.rigid_body_jacobian`: the 6 x n Jacobian of a
+  frame, rows [linear; angular], in world axes at the frame origin (Pinocchio's
+  LOCAL_WORLD_ALIGNED) or in the frame's axes (LOCAL).
 
 The tree's parameters come from a Pinocchio model once (:meth:`RigidBodyTree.from_pinocchio`,
 used by :class:`ndob.models.urdf.UrdfModel`): 1-DOF revolute and prismatic joints about any
@@ -77,7 +78,7 @@ _JOINTS = {
     "JointModelPrismaticUnaligned": (PRISMATIC, None),
 }
 
-#: the (nb, 13) rows of :func:`rigid_body_rnea`'s work array (N_RNEA_WORK, nb, 13)
+#: the (nb, 13) rows of :func:`~ndob.models.rigid_body_kernels.rigid_body_rnea`'s work array (N_RNEA_WORK, nb, 13)
 N_RNEA_WORK = 7
 
 
@@ -298,7 +299,7 @@ class RigidBodyTree:
         return out
 
     def _rnea_work(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The scratch arrays of one :func:`rigid_body_rnea` call: rotations (n, 3, 3),
+        """The scratch arrays of one :func:`~ndob.models.rigid_body_kernels.rigid_body_rnea` call: rotations (n, 3, 3),
         per-body rows (N_RNEA_WORK, n, 13) and two 6-vectors (2, 6)."""
         nb = self.n
         return np.empty((nb, 3, 3)), np.empty((N_RNEA_WORK, nb, 13)), np.empty((2, 6))
