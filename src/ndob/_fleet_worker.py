@@ -27,7 +27,7 @@ KERNELS = (
     "detector_update",
     "smooth_series",
     "contact_solve_stack",
-    "rigid_body_rnea",  # ndob.models.rigid_body: a long log's M, bias, C, g and Jacobian
+    "rigid_body_rnea",  # ndob.models.rigid_body_kernels: a long log's M, bias, C, g and Jacobian
     "rigid_body_coriolis",
     "rigid_body_jacobian",
 )

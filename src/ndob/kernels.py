@@ -160,7 +160,7 @@ def _compile(signature=None):
 
 def compiled_kernel(signature=None, *, eager: bool = False):
     """The decorator of every compiled kernel of the package (this module's, and those of
-    ``ndob.models.rigid_body`` and ``ndob.detection.rest``): ``numba.njit(cache=True,
+    ``ndob.models.rigid_body_kernels`` and ``ndob.detection.rest``): ``numba.njit(cache=True,
     nogil=True)`` with this module's cache handling (a corrupt cache entry recompiled, a
     cached one loaded without numba's context refresh, :func:`_load_cached`; in memory
     where no cache directory can be written).
