@@ -412,6 +412,16 @@ def test_damaged_missing_or_unresolvable_entries_fall_back_to_numba(tmp_path, mo
     refused = native._read_entry("rigid_body_coriolis")
     assert refused is not None and "NRT_MemInfo_alloc" in refused[0]["refused"]
     assert sorted(p.suffix for p in tmp_path.iterdir()) == [native._SUFFIX] * 2
+
+    def failing_build(*_args):
+        raise RuntimeError("numba internals not as expected")
+
+    with monkeypatch.context() as m:  # a build that fails: numba's path, a refusal kept
+        m.setattr(native, "_build", failing_build)
+        assert native.kernel("ndob_scan") is native._dispatcher("ndob_scan", "ndob.kernels")
+    assert native._read_entry("ndob_scan")[0]["refused"].startswith("RuntimeError")
+    native._LOADED.pop("ndob_scan")
+    assert not isinstance(native.kernel("ndob_scan"), native.NativeKernel)  # not retried
     nowhere = tmp_path / "file"
     nowhere.write_text("")  # a "folder" that cannot be made: nothing is built
     monkeypatch.setattr(native, "_cache_dirs", lambda: [str(nowhere / "ndob")])

@@ -422,13 +422,15 @@ class NativeKernel:
 
 def _store_entry(name: str, disp) -> None:
     """Build the entry of the numba dispatcher ``disp`` (one signature) and store it, unless
-    an intact one is there; a kernel that does not qualify gets a refusal stored instead."""
+    an intact one is there; a kernel that does not qualify, or whose build fails (e.g. a
+    numba whose internals differ), gets a refusal stored instead (under this key: another
+    numba or llvmlite version is tried again)."""
     if _read_entry(name) is not None or not _can_write():
         return  # (a read-only install: not built in every process for nothing)
     try:
         header, obj = _build(name, disp)
-    except _Refused as exc:
-        header, obj = {"refused": str(exc)}, b""
+    except Exception as exc:  # noqa: BLE001 - _Refused, or numba/llvmlite internals that differ
+        header, obj = {"refused": f"{type(exc).__name__}: {exc}"}, b""  # not retried here
     _write_entry(name, header, obj)
 
 
