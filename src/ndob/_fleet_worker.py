@@ -27,7 +27,7 @@ KERNELS = (
     "detector_update",
     "smooth_series",
     "contact_solve_stack",
-    "rigid_body_rnea",  # ndob.models.rigid_body: a long log's M, bias, C, g and Jacobian
+    "rigid_body_rnea",  # ndob.models.rigid_body_kernels: a long log's M, bias, C, g and Jacobian
     "rigid_body_coriolis",
     "rigid_body_jacobian",
 )
@@ -50,16 +50,18 @@ def warm() -> bool:
         import pyarrow.parquet  # noqa: F401
         import threadpoolctl  # noqa: F401
 
-        from . import kernels
+        from . import kernels, native
         from .commands import _common  # noqa: F401
         from .detection import CollisionDetector, rest  # noqa: F401  (rest: its kernels)
         from .io import atomic, logs  # noqa: F401
-        from .models import rigid_body  # noqa: F401  (its kernels, bound through kernels)
+        from .models import rigid_body_kernels  # noqa: F401  (its kernels, bound through kernels)
         from .observers import batch, dynamics  # noqa: F401
         from .pipeline import run_replay  # noqa: F401
 
         for name in KERNELS:
             getattr(kernels, name)
+        for name in native.NATIVE_KERNELS:  # the replay's: their native entries where cached
+            native.kernel(name)
     except Exception:  # noqa: BLE001 - an optimization only: the task does the same
         return False
     return True

@@ -18,6 +18,10 @@ eigendecomposition. From Python every numpy call costs more in dispatch than its
 arithmetic; compiled, a whole step is one call. The kernels take preallocated output
 buffers (a freshly allocated array returned from compiled code costs several us).
 
+The replay's kernels (``ndob_scan``, ``velocity_filter_scan``, ``contact_solve_stack`` and
+the rigid-body terms) are called through :func:`ndob.native.kernel`, which runs their cached
+machine code without importing numba where it can and this module's dispatchers otherwise.
+
 Compiled code is cached beside this file (``__pycache__``), so it compiles once per install
 (a few seconds on first use). Where that directory cannot be written (a read-only
 install), numba falls back to its user cache directory (``NUMBA_CACHE_DIR`` or
@@ -55,6 +59,7 @@ import threading
 import numpy as np
 
 from .errors import MissingDependencyError
+from .kernel_layout import EIG_WORK_ROWS, NDOB_WORK_ROWS, SOLVE_WORK_ROWS
 
 
 class _Refuse(importlib.abc.MetaPathFinder):
@@ -155,7 +160,7 @@ def _compile(signature=None):
 
 def compiled_kernel(signature=None, *, eager: bool = False):
     """The decorator of every compiled kernel of the package (this module's, and those of
-    ``ndob.models.rigid_body`` and ``ndob.detection.rest``): ``numba.njit(cache=True,
+    ``ndob.models.rigid_body_kernels`` and ``ndob.detection.rest``): ``numba.njit(cache=True,
     nogil=True)`` with this module's cache handling (a corrupt cache entry recompiled, a
     cached one loaded without numba's context refresh, :func:`_load_cached`; in memory
     where no cache directory can be written).
@@ -491,7 +496,23 @@ def _tridiagonal_ql(d, e, zt):  # pragma: no cover - compiled
 
 #: rows of the work array of :func:`_eig_into` for an (n, n) matrix: t (n rows), then the
 #: vectors e, v, p, w
-EIG_WORK_ROWS = 4
+
+
+@_compile()
+def _pow2_above(x):  # pragma: no cover - compiled
+    """The least power of two above ``x`` (``math.ldexp(1.0, math.frexp(x)[1])``) for a
+    finite ``x`` > 0, else 1.0; by halving and doubling (exact), not through numba's
+    ``frexp``/``ldexp`` helpers, so the kernels that use it refer to no numba C helper (their
+    machine code runs without numba, :mod:`ndob.native`)."""
+    scale = 1.0
+    if not 0.0 < x < math.inf:
+        return scale
+    while scale <= x:
+        scale *= 2.0
+    if x < 0.5:
+        while scale * 0.5 > x:
+            scale *= 0.5
+    return scale
 
 
 @_compile()
@@ -509,7 +530,7 @@ def _eig_into(a, zt, d, work):  # pragma: no cover - compiled
     for i in range(n):
         for j in range(n):
             amax = max(amax, abs(a[i, j]))
-    scale = math.ldexp(1.0, math.frexp(amax)[1]) if amax > 0.0 else 1.0
+    scale = _pow2_above(amax)
     t = work[:n]
     for i in range(n):
         for j in range(n):
@@ -738,11 +759,6 @@ def _zoh_blend(x, r, isy, dt, zt, mu, y, x_new):  # pragma: no cover - compiled
         x_new[i] = r[i] + acc / isy[i]
         finite = finite and math.isfinite(x_new[i])
     return finite
-
-
-#: rows of the NDOB kernels' work array (5 n + NDOB_WORK_ROWS, n) beyond 5 n: the
-#: eigensolver's vectors, mu, y, and the scan's residual r and estimate x
-NDOB_WORK_ROWS = EIG_WORK_ROWS + 4
 
 
 @_compile()
@@ -1189,12 +1205,6 @@ def momentum_scan(kind, m1, c, g, f, tau, v, dt, gains, state, xs):  # pragma: n
 # ----------------------------------------------------------------------------------------
 # wrench solve (see ndob.contact.solve.unchecked_solver)
 # ----------------------------------------------------------------------------------------
-
-
-#: rows of the wrench solve's work array (SOLVE_WORK_ROWS + 3 m, m) for J (m, n): J J^T (m
-#: rows), its eigenvectors (m rows), the eigensolver's scratch (m + EIG_WORK_ROWS rows),
-#: then the eigenvalues, J tau_e and the solution's coordinates
-SOLVE_WORK_ROWS = EIG_WORK_ROWS + 3
 
 
 @_compile()
