@@ -132,7 +132,7 @@ def _add_output_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..io.atomic import atomic_outputs, check_outputs
     from ..io.logs import check_log_path
-    from ..pipeline import FileSink, LogGapWarning, MemorySink, run_replay
+    from ..pipeline import LogGapWarning
     from ..plots import check_figure_path
 
     # check every path before any work, so that a bad argument writes nothing
@@ -150,6 +150,32 @@ def run(args: argparse.Namespace) -> int:
     )
     outputs = [args.out, args.plot] if args.plot else [args.out]
     check_outputs(outputs)  # an existing output that cannot be replaced: say so now
+    streamed = _streamed(args)
+    with _read_ahead(args, streamed):  # the CSV parsed while the model loads
+        done, caught = _replay(args, streamed)
+    res = done.result
+    for w in caught:
+        if issubclass(w.category, LogGapWarning):  # the gap note of res.notes says more
+            continue
+        elif str(w.message) in res.notes:  # printed with the notes below
+            continue
+        else:  # pragma: no cover - passed through
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    extra = dict(done.extra)
+    for note in res.notes:
+        print(f"ndob replay: note: {note}", file=sys.stderr)
+    if not streamed:
+        with atomic_outputs(outputs) as staged:  # both files or neither
+            write_run(res, {"columns": done.columns}, staged[args.out])
+            if args.plot:
+                res.plot(staged[args.plot])
+    return _report(args, {**res.summary(), **extra}, done.timing(), res.gaps, done.log_notes)
+
+
+def _replay(args: argparse.Namespace, streamed: bool):
+    """(the :class:`ndob.pipeline.Replayed` of the command's model, options and log, the
+    warnings caught meanwhile)."""
+    from ..pipeline import FileSink, LogGapWarning, MemorySink, run_replay
 
     kwargs: dict[str, object] = {}
     if args.ee_frame:
@@ -171,7 +197,6 @@ def run(args: argparse.Namespace) -> int:
     at_frame = args.wrench or args.frame is not None or args.expressed_in is not None
     if args.no_force and at_frame:
         raise InputError("--no-force contradicts --wrench/--frame/--expressed-in: give one")
-    streamed = _streamed(args)
     spec, log_opts, contact, run_opts = replay_options(args)
     # the thresholds: --thresholds, or the 'detection' entry of --model CAL.json
     th = contact.load_thresholds(args.model, args.observer, int(model.n))
@@ -181,23 +206,20 @@ def run(args: argparse.Namespace) -> int:
         warnings.simplefilter("always", LogGapWarning)
         done = run_replay(args.log, model, spec, log_opts, contact, run_opts, sink,
                           chunk_rows=args.chunk_rows if streamed else None)  # fmt: skip
-    res = done.result
-    for w in caught:
-        if issubclass(w.category, LogGapWarning):  # the gap note of res.notes says more
-            continue
-        elif str(w.message) in res.notes:  # printed with the notes below
-            continue
-        else:  # pragma: no cover - passed through
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    extra = dict(done.extra)
-    for note in res.notes:
-        print(f"ndob replay: note: {note}", file=sys.stderr)
-    if not streamed:
-        with atomic_outputs(outputs) as staged:  # both files or neither
-            write_run(res, {"columns": done.columns}, staged[args.out])
-            if args.plot:
-                res.plot(staged[args.plot])
-    return _report(args, {**res.summary(), **extra}, done.timing(), res.gaps, done.log_notes)
+    return done, caught
+
+
+def _read_ahead(args: argparse.Namespace, streamed: bool):
+    """The log's CSV parse on a helper thread (:func:`ndob.io.tables.csv_read_ahead`)
+    where the replay reads it whole with a header known from the flags (none with
+    --no-header, one without --columns); else nothing."""
+    import contextlib
+
+    if streamed or is_bag_input(args.log) or not (args.no_header or args.columns is None):
+        return contextlib.nullcontext()
+    from ..io.tables import csv_read_ahead
+
+    return csv_read_ahead(args.log, header=not args.no_header)
 
 
 def _report(args: argparse.Namespace, summary: dict, timing, gaps, log_notes) -> int:

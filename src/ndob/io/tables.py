@@ -23,13 +23,14 @@ What the readers check or fix, beyond parsing:
 from __future__ import annotations
 
 import bz2
+import contextlib
 import csv
 import gzip
 import io
 import lzma
 import os
 import warnings
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -39,15 +40,18 @@ from .formats import csv_compression, log_format
 
 __all__ = [
     "arrow_table",
+    "csv_threads",
     "Columns",
     "LogNoteWarning",
     "csv_layout",
+    "csv_read_ahead",
     "detect_separator",
     "note",
     "parquet_options",
     "read_columns",
     "read_table",
     "time_to_seconds",
+    "write_csv_rows",
     "write_table",
 ]
 
@@ -357,7 +361,8 @@ def _read_parquet(p: Path):
 
 def _read_csv(p: Path, header: bool, notes: list[str] | None):
     sep, names = csv_layout(p, header, notes)
-    frame = _csv_pyarrow(p, header, sep, names)
+    ahead = _READ_AHEAD.pop(_read_key(p, header, sep, names), None)
+    frame = ahead.result() if ahead is not None else _csv_pyarrow(p, header, sep, names)
     if frame is None:
         frame = _csv_pandas(p, header, sep, names)
     return frame, names
@@ -407,6 +412,100 @@ def _csv_pyarrow(p: Path, header: bool, sep: str, names: list[str]):
     with pa.input_stream(str(p), compression=codec) as stream:
         table = pacsv.read_csv(stream, read_opts, parse_opts, convert_opts)
     return table
+
+
+class _ReadAhead:
+    """:func:`_csv_pyarrow` of one file run on a helper thread; :meth:`result` waits for
+    it and gives its table (or raises what it raised)."""
+
+    def __init__(self, p: Path, header: bool, sep: str, names: list[str]) -> None:
+        import threading
+
+        self._args = (p, header, sep, names)
+        self._table = self._error = None
+        self._thread = threading.Thread(target=self._run, name="ndob-read", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            self._table = _csv_pyarrow(*self._args)
+        except BaseException as exc:  # noqa: BLE001 - raised again where it is read
+            self._error = exc
+
+    def result(self):
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._table
+
+
+#: the CSV files being read ahead (:func:`csv_read_ahead`), by :func:`_read_key`
+_READ_AHEAD: dict[tuple, _ReadAhead] = {}
+
+
+def _read_key(p: Path, header: bool, sep: str, names: list[str]) -> tuple | None:
+    """What a read ahead must match to stand for a read of ``p``: the file (its real path,
+    size and modification time) and the reader's arguments."""
+    try:
+        st = os.stat(p)
+    except OSError:
+        return None
+    return (os.path.realpath(p), st.st_size, st.st_mtime_ns, header, sep, tuple(names))
+
+
+@contextlib.contextmanager
+def csv_read_ahead(path: str | os.PathLike[str], *, header: bool = True) -> Iterator[None]:
+    """Parse a CSV file on a helper thread while the block runs; a read of it inside the
+    block (:func:`read_columns`, :func:`read_table`, with the same ``header``) takes that
+    table instead of parsing the file again.
+
+    pyarrow's CSV reader releases the GIL while it parses, so the parse runs beside
+    whatever this thread does meanwhile (e.g. `ndob replay` loading its model and
+    importing Pinocchio): the same CPU time, less wall time where a second core is free.
+    The read inside the block is the read it would have been, with the same checks,
+    notes and errors (an error of the parse is raised there, not here). A read ahead is
+    used once and only if the file has not changed (its size and modification time); one
+    not used by the end of the block is dropped. Files other than CSV, and files that
+    cannot be opened, are not read ahead (their read inside the block says why).
+
+    Parameters
+    ----------
+    path : str or path
+        The CSV file (optionally compressed, as :func:`read_table`).
+    header : bool
+        Whether it has a header line (the read inside the block must agree).
+
+    Returns
+    -------
+    context manager
+        Yields None.
+
+    Raises
+    ------
+    None
+        (The read inside the block raises what a read raises.)
+    """
+    p = Path(path)
+    key = None
+    try:
+        if log_format(p) == "csv" and p.is_file():
+            import pyarrow.csv  # noqa: F401 - imported here: the helper thread only parses
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the read inside the block issues its notes
+                sep, names = csv_layout(p, header)
+            key = _read_key(p, header, sep, names)
+    except (LogFormatError, OSError, ValueError):
+        key = None  # the read inside the block raises it
+    if key is not None and key not in _READ_AHEAD:
+        _READ_AHEAD[key] = _ReadAhead(p, header, sep, names)
+    else:
+        key = None
+    try:
+        yield
+    finally:
+        if key is not None:
+            _READ_AHEAD.pop(key, None)
 
 
 def _csv_pandas(p: Path, header: bool, sep: str, names: list[str]):
@@ -474,7 +573,127 @@ def write_table(frame, path: Path, compression: str | None) -> None:
     opts = pacsv.WriteOptions(include_header=False, quoting_style="needed")
     with pa.output_stream(str(path), compression=compression) as out:
         out.write(head.getvalue().encode("utf-8"))
-        pacsv.write_csv(table, out, opts)
+        write_csv_rows(table, out, opts)
+
+
+#: a table of fewer rows is formatted on one thread (:func:`write_csv_rows`)
+PARALLEL_CSV_ROWS = 20_000
+
+#: rows of one slice of :func:`write_csv_rows` at most (its text, ~0.5 kB per row of 27
+#: doubles, is held in memory until written: two slices at a time)
+CSV_SLICE_ROWS = 32_768
+
+
+def csv_threads() -> int:
+    """Threads :func:`write_csv_rows` formats on: two where the process may run on two
+    CPUs or more, else one.
+
+    Returns
+    -------
+    int
+        1 or 2.
+
+    Raises
+    ------
+    None
+    """
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    return 2 if cpus >= 2 else 1
+
+
+def write_csv_rows(table, out, options, *, threads: int | None = None) -> None:
+    """Write the rows of a pyarrow Table as CSV text to ``out``, the bytes of
+    ``pyarrow.csv.write_csv(table, out, options)``, formatted on up to two threads.
+
+    Formatting the numbers is nearly all the cost of writing a table of doubles (shortest
+    round-trip text, ~90 ns per value in pyarrow, which releases the GIL meanwhile), and a
+    row's text does not depend on the other rows: so the rows are cut into slices, pairs
+    of slices are formatted at the same time (this thread and a helper) and their texts
+    written in order. The CPU time is that of one thread (a slice's call costs ~0.1 ms);
+    the wall time about halves where a second core is free. Memory: the text of two
+    slices (:data:`CSV_SLICE_ROWS` rows each at most).
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+        The rows.
+    out : pyarrow.NativeFile
+        A writable stream (a file, a compressed stream...).
+    options : pyarrow.csv.WriteOptions
+        The writer's options; without a header line (``include_header=False``: a slice's
+        text must be its rows only).
+    threads : int, optional
+        1 or 2 (default :func:`csv_threads`); a table of fewer than
+        :data:`PARALLEL_CSV_ROWS` rows is written on one thread.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    ValueError
+        For options with a header line.
+    pyarrow.ArrowInvalid
+        As ``pyarrow.csv.write_csv`` (e.g. a column type it cannot write).
+    """
+    import pyarrow.csv as pacsv
+
+    if options.include_header:
+        raise ValueError("write_csv_rows: expected options without a header line")
+    rows = table.num_rows
+    threads = csv_threads() if threads is None else threads
+    if threads < 2 or rows < PARALLEL_CSV_ROWS:
+        pacsv.write_csv(table, out, options)
+        return
+    pieces = 2 * -(-rows // (2 * CSV_SLICE_ROWS))  # even, each at most CSV_SLICE_ROWS rows
+    size = -(-rows // pieces)
+    starts = list(range(0, rows, size))
+    for k in range(0, len(starts), 2):
+        first = table.slice(starts[k], size)
+        if k + 1 == len(starts):
+            pacsv.write_csv(first, out, options)
+            break
+        helper = _Formatted(table.slice(starts[k + 1], size), options)
+        helper.start()
+        pacsv.write_csv(first, out, options)
+        out.write(helper.text())
+
+
+class _Formatted:
+    """The CSV text of a table (``pyarrow.csv.write_csv`` into memory) made on a helper
+    thread; :meth:`text` waits for it (and raises what the writer raised)."""
+
+    def __init__(self, table, options) -> None:
+        import threading
+
+        self._table, self._options = table, options
+        self._text = self._error = None
+        # a daemon: an interrupted write does not wait for the helper at exit
+        self._thread = threading.Thread(target=self._run, name="ndob-csv", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _run(self) -> None:
+        import pyarrow as pa
+        import pyarrow.csv as pacsv
+
+        try:
+            sink = pa.BufferOutputStream()
+            pacsv.write_csv(self._table, sink, self._options)
+            self._text = sink.getvalue()
+        except BaseException as exc:  # noqa: BLE001 - raised again in the caller's thread
+            self._error = exc
+
+    def text(self):
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._text
 
 
 def arrow_table(frame):
