@@ -183,6 +183,7 @@ def test_replay_command_writes_the_same_file_with_or_without_its_helpers(
     used = []
     real = tables._ReadAhead.result
     monkeypatch.setattr(tables._ReadAhead, "result", lambda self: used.append(1) or real(self))
+    monkeypatch.setattr(tables, "csv_threads", lambda: 2)  # however busy the machine is
     assert main([*args, str(tmp_path / "fast.csv")]) == 0
     assert used == [1]  # the log's parse came from the helper thread
     monkeypatch.setattr(replay, "_read_ahead", lambda args, streamed: contextlib.nullcontext())
@@ -190,3 +191,20 @@ def test_replay_command_writes_the_same_file_with_or_without_its_helpers(
     assert main([*args, str(tmp_path / "plain.csv")]) == 0
     assert (tmp_path / "fast.csv").read_bytes() == (tmp_path / "plain.csv").read_bytes()
     assert used == [1]
+
+
+@pytest.mark.parametrize(
+    ("cpus", "running", "threads"),
+    [(1, 1, 1), (2, 1, 2), (2, 2, 1), (2, 3, 1), (4, 3, 2), (4, 4, 1), (2, None, 2)],
+)
+def test_second_thread_only_where_a_cpu_is_idle(monkeypatch, cpus, running, threads):
+    monkeypatch.setattr(tables.os, "sched_getaffinity", lambda pid: set(range(cpus)), raising=False)
+    monkeypatch.setattr(tables, "runnable_tasks", lambda: running)
+    assert tables.csv_threads() == threads
+
+
+def test_runnable_tasks_counts_this_one():
+    running = tables.runnable_tasks()
+    if running is None:
+        pytest.skip("no /proc/loadavg here")
+    assert running >= 1

@@ -50,6 +50,7 @@ __all__ = [
     "parquet_options",
     "read_columns",
     "read_table",
+    "runnable_tasks",
     "time_to_seconds",
     "write_csv_rows",
     "write_table",
@@ -586,7 +587,13 @@ CSV_SLICE_ROWS = 32_768
 
 def csv_threads() -> int:
     """Threads :func:`write_csv_rows` formats on: two where the process may run on two
-    CPUs or more, else one.
+    CPUs or more and one of them is idle now, else one.
+
+    Idle: fewer tasks ready to run than CPUs less one, counting this thread (the
+    kernel's count of runnable tasks, ``/proc/loadavg``; where it cannot be read, the
+    CPUs are taken as idle). A helper thread on a CPU that another process keeps busy
+    does not shorten the write (the two share that CPU) and costs a little more CPU
+    time in switches; e.g. ``ndob fleet`` runs one replay per core.
 
     Returns
     -------
@@ -601,7 +608,30 @@ def csv_threads() -> int:
         cpus = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):  # pragma: no cover - not Linux
         cpus = os.cpu_count() or 1
-    return 2 if cpus >= 2 else 1
+    if cpus < 2:
+        return 1
+    running = runnable_tasks()
+    return 1 if running is not None and running > cpus - 1 else 2
+
+
+def runnable_tasks() -> int | None:
+    """Tasks (threads of every process) ready to run now on this machine, this one
+    included: the kernel's count in ``/proc/loadavg``.
+
+    Returns
+    -------
+    int or None
+        The count, or None where it cannot be read (not Linux).
+
+    Raises
+    ------
+    None
+    """
+    try:
+        with open("/proc/loadavg", encoding="ascii") as fh:
+            return int(fh.read().split()[3].split("/")[0])
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def write_csv_rows(table, out, options, *, threads: int | None = None) -> None:
