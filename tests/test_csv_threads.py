@@ -208,3 +208,20 @@ def test_runnable_tasks_counts_this_one():
     if running is None:
         pytest.skip("no /proc/loadavg here")
     assert running >= 1
+
+
+def test_reading_a_log_imports_no_cloudpickle(tmp_path):
+    import subprocess
+    import sys
+
+    pytest.importorskip("cloudpickle")
+    path = tmp_path / "log.csv"
+    _log(path, rows=20)
+    code = (
+        "import sys; from ndob.io.tables import read_columns; "
+        f"c = read_columns({str(path)!r}); import pyarrow.lib, pickle; "
+        "print('cloudpickle' in sys.modules, pyarrow.lib.pickle is pickle, len(c)); "
+        "import cloudpickle; print(cloudpickle.dumps(lambda x: x + 1) != b'')"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "True", "20", "True"]

@@ -28,7 +28,7 @@ from ..errors import LogFormatError
 from .formats import csv_compression, log_format
 from .logs import LogData, log_arrays, log_columns
 from .schema import make_schema
-from .tables import LogNoteWarning, csv_layout, parquet_options, time_to_seconds
+from .tables import LogNoteWarning, csv_layout, load_pyarrow, parquet_options, time_to_seconds
 
 __all__ = ["ChunkWriter", "LogChunks", "estimate_rows"]
 
@@ -40,6 +40,7 @@ def estimate_rows(path: str | os.PathLike[str]) -> int:
     the file size over the mean length of the first 1,000 lines (x 5 when compressed)."""
     p = Path(path)
     if log_format(p) == "parquet":
+        load_pyarrow()
         import pyarrow.parquet as pq
 
         try:

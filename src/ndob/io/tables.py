@@ -29,6 +29,7 @@ import gzip
 import io
 import lzma
 import os
+import sys
 import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -49,6 +50,7 @@ __all__ = [
     "note",
     "parquet_options",
     "read_columns",
+    "load_pyarrow",
     "read_table",
     "runnable_tasks",
     "time_to_seconds",
@@ -57,6 +59,38 @@ __all__ = [
 ]
 
 SEPARATORS = (",", ";", "\t", "|")
+
+
+def load_pyarrow() -> None:
+    """Import pyarrow (once), without importing cloudpickle for it.
+
+    pyarrow's core module imports cloudpickle when it is installed (dask brings it), only to
+    bind a name that its own later ``import pickle`` replaces: ~0.015-0.02 s of a
+    command's CPU (cloudpickle imports logging, among others) for nothing. While pyarrow
+    imports, cloudpickle is made to look absent; a cloudpickle already imported, or
+    pyarrow already imported, is left as it is, and cloudpickle imports as usual after.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    ImportError
+        pyarrow is not installed.
+    """
+    if "pyarrow.lib" in sys.modules:
+        return
+    if "cloudpickle" in sys.modules:
+        import pyarrow  # noqa: F401
+
+        return
+    sys.modules["cloudpickle"] = None  # type: ignore[assignment] - an import of it fails
+    try:
+        import pyarrow  # noqa: F401
+    finally:
+        if "cloudpickle" in sys.modules and sys.modules["cloudpickle"] is None:
+            del sys.modules["cloudpickle"]
 
 
 class LogNoteWarning(UserWarning):
@@ -183,6 +217,7 @@ def _read(p: Path, header: bool, notes: list[str] | None):
     """(a pyarrow Table, or a DataFrame from the pandas fallback; the column names), with
     the errors of :func:`read_table`."""
     fmt = log_format(p)
+    load_pyarrow()
     try:
         if fmt == "parquet":
             table, names = _read_parquet(p)
@@ -490,7 +525,8 @@ def csv_read_ahead(path: str | os.PathLike[str], *, header: bool = True) -> Iter
     key = None
     try:
         if log_format(p) == "csv" and p.is_file():
-            import pyarrow.csv  # noqa: F401 - imported here: the helper thread only parses
+            load_pyarrow()  # here: the helper thread only parses
+            import pyarrow.csv  # noqa: F401
 
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # the read inside the block issues its notes
@@ -557,6 +593,7 @@ def write_table(frame, path: Path, compression: str | None) -> None:
     writer for plain and gzip files (shortest round-trip floats, a plain header line),
     pandas otherwise. ``frame``: a DataFrame, or a mapping of column names to 1-D arrays
     (written without pandas)."""
+    load_pyarrow()
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
@@ -743,6 +780,7 @@ def arrow_table(frame):
     pyarrow.ArrowInvalid, pyarrow.ArrowTypeError
         For columns pyarrow cannot type (mixed-type object columns).
     """
+    load_pyarrow()
     import pyarrow as pa
 
     if isinstance(frame, Mapping):
