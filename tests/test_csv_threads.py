@@ -98,6 +98,24 @@ def test_failure_on_the_helper_thread_leaves_no_file(small_slices, tmp_path, mon
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.csv"]
 
 
+def test_failure_on_this_thread_waits_for_the_helper(small_slices, monkeypatch):
+    import threading
+    import time
+
+    real = pacsv.write_csv
+
+    def slow_helper_failing_caller(table, out, options):
+        if threading.current_thread().name == "ndob-csv":
+            time.sleep(0.2)
+            return real(table, out, options)
+        raise pa.ArrowInvalid("caller's slice")
+
+    monkeypatch.setattr(pacsv, "write_csv", slow_helper_failing_caller)
+    with pytest.raises(pa.ArrowInvalid, match="caller's slice"):
+        write_csv_rows(_table(5_000), pa.BufferOutputStream(), OPTS, threads=2)
+    assert not [t for t in threading.enumerate() if t.name == "ndob-csv"]
+
+
 def _log(path, rows: int = 500, sep: str = ",") -> None:
     t = np.arange(rows) * 1e-3
     lines = [sep.join(["t", "q1", "tau1"])]
@@ -152,6 +170,17 @@ def test_read_ahead_error_is_the_reads_error(tmp_path):
         read_columns(path)
     assert str(ahead.value) == str(plain.value)
     assert "could not read the csv file" in str(plain.value)
+
+
+def test_read_ahead_unused_is_waited_for(tmp_path):
+    import threading
+
+    path = tmp_path / "log.csv"
+    _log(path, rows=5_000)
+    with pytest.raises(RuntimeError, match="model"), csv_read_ahead(path):
+        raise RuntimeError("no such model")  # before the read
+    assert not tables._READ_AHEAD
+    assert not [t for t in threading.enumerate() if t.name == "ndob-read"]
 
 
 def test_read_ahead_of_a_missing_or_other_file_does_nothing(tmp_path):

@@ -459,7 +459,8 @@ class _ReadAhead:
 
         self._args = (p, header, sep, names)
         self._table = self._error = None
-        self._thread = threading.Thread(target=self._run, name="ndob-read", daemon=True)
+        # not a daemon: the process never exits while pyarrow still parses on it
+        self._thread = threading.Thread(target=self._run, name="ndob-read")
         self._thread.start()
 
     def _run(self) -> None:
@@ -468,8 +469,11 @@ class _ReadAhead:
         except BaseException as exc:  # noqa: BLE001 - raised again where it is read
             self._error = exc
 
-    def result(self):
+    def wait(self) -> None:
         self._thread.join()
+
+    def result(self):
+        self.wait()
         if self._error is not None:
             raise self._error
         return self._table
@@ -501,7 +505,8 @@ def csv_read_ahead(path: str | os.PathLike[str], *, header: bool = True) -> Iter
     The read inside the block is the read it would have been, with the same checks,
     notes and errors (an error of the parse is raised there, not here). A read ahead is
     used once and only if the file has not changed (its size and modification time); one
-    not used by the end of the block is dropped. Files other than CSV, and files that
+    not used by the end of the block (an error before the read) is waited for and dropped,
+    so that no parse outlives the block. Files other than CSV, and files that
     cannot be opened, are not read ahead (their read inside the block says why).
 
     Parameters
@@ -542,7 +547,9 @@ def csv_read_ahead(path: str | os.PathLike[str], *, header: bool = True) -> Iter
         yield
     finally:
         if key is not None:
-            _READ_AHEAD.pop(key, None)
+            unused = _READ_AHEAD.pop(key, None)
+            if unused is not None:  # (an error before the read) wait for the helper
+                unused.wait()
 
 
 def _csv_pandas(p: Path, header: bool, sep: str, names: list[str]):
@@ -726,7 +733,11 @@ def write_csv_rows(table, out, options, *, threads: int | None = None) -> None:
             break
         helper = _Formatted(table.slice(starts[k + 1], size), options)
         helper.start()
-        pacsv.write_csv(first, out, options)
+        try:
+            pacsv.write_csv(first, out, options)
+        except BaseException:
+            helper.wait()  # its text is not needed, but no thread outlives the write
+            raise
         out.write(helper.text())
 
 
@@ -739,8 +750,7 @@ class _Formatted:
 
         self._table, self._options = table, options
         self._text = self._error = None
-        # a daemon: an interrupted write does not wait for the helper at exit
-        self._thread = threading.Thread(target=self._run, name="ndob-csv", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="ndob-csv")
 
     def start(self) -> None:
         self._thread.start()
@@ -756,8 +766,11 @@ class _Formatted:
         except BaseException as exc:  # noqa: BLE001 - raised again in the caller's thread
             self._error = exc
 
-    def text(self):
+    def wait(self) -> None:
         self._thread.join()
+
+    def text(self):
+        self.wait()
         if self._error is not None:
             raise self._error
         return self._text
