@@ -70,7 +70,8 @@ def check_joint_range(
     The error names the column, the row (counted from 0 at the first data row) and the
     value, and asks "degrees?" when that column looks like degrees: its largest |q| is
     above 2 pi but at most 360 and the column in radians would be within the range.
-    Non-finite values are not this function's concern (:func:`ndob.io.log_arrays`).
+    Non-finite values are not this function's concern (:func:`ndob.io.log_arrays` names
+    them): they are never out of range here.
     """
     n = int(model.n)  # type: ignore[attr-defined]
     q = np.asarray(q, dtype=float)
@@ -85,7 +86,10 @@ def check_joint_range(
         return
     lo, hi = joint_range(model, margin)
     with np.errstate(invalid="ignore"):
-        bad = (q < lo) | (q > hi)
+        bad = (q < lo) | (q > hi)  # NaN never; +-inf would: taken out below
+    if not bad.any():
+        return
+    bad &= np.isfinite(q)
     if not bad.any():
         return
     cols = np.flatnonzero(bad.any(axis=0))
@@ -102,7 +106,8 @@ def check_joint_range(
         f"{margin:.4g}"
     )
     col = q[:, j]
-    peak = float(np.nanmax(np.abs(col)))
+    col = col[np.isfinite(col)]
+    peak = float(np.max(np.abs(col)))
     as_rad = col / _DEG
     if 2.0 * math.pi < peak <= 360.0 and bool(np.all((as_rad >= lo[j]) & (as_rad <= hi[j]))):
         msg += (

@@ -522,8 +522,7 @@ def _check_range_as_read(frame, model: Any) -> None:
         t = np.asarray(frame["t"], dtype=float)
     except (TypeError, ValueError):
         return  # not numbers: the log checks say which cell
-    with np.errstate(invalid="ignore"):
-        check_joint_range(np.where(np.isfinite(q), q, 0.0), model, t=t)
+    check_joint_range(q, model, t=t)  # (non-finite cells pass: the log checks name them)
 
 
 def _time_unit_hint(t: np.ndarray, time_unit: str | None) -> str | None:
