@@ -244,3 +244,23 @@ def test_repeated_rows_follow_the_rules_row_by_row(seed):
     counts = encoder_counts(q)
     assert counts[2] == np.inf and np.all(counts[:2] > 0) and np.all(np.isfinite(counts[:2]))
     np.testing.assert_array_equal(encoder_counts(q[:1]), np.full(n, np.inf))
+
+
+@pytest.mark.parametrize(("n", "ties"), [(1, False), (7, False), (1, True), (7, True)])
+def test_repeated_rows_one_joint_or_seven_with_or_without_ties(n, ties):
+    """The column-by-column comparisons (and the stale test on candidate rows only) give
+    the row-by-row rules for one joint and seven, with and without repeated timestamps."""
+    rng = np.random.default_rng(n + 10 * ties)
+    k = 80
+    t = np.cumsum(rng.choice([1e-3, 2e-3], size=k))
+    q = np.round(np.cumsum(rng.normal(scale=1e-2, size=(k, n)), axis=0), 3)
+    dq, tau = rng.normal(scale=5.0, size=(k, n)), rng.normal(size=(k, n))
+    for r in rng.choice(np.arange(1, k), size=10, replace=False):
+        q[r] = q[r - 1]  # stale, or (ties) a duplicate
+        if ties and r % 2:
+            t[r], dq[r], tau[r] = t[r - 1], dq[r - 1], tau[r - 1]
+    for v in (dq, None):
+        got, want = repeated_rows(t, q, v, tau), _repeated_rows_by_row(t, q, v, tau)
+        for key in want:
+            np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+    assert want["stale"].any() and want["duplicates"].any() == ties

@@ -514,7 +514,10 @@ def _check_cells(t, q, tau, dq, n: int, first_row: int, ordered: bool) -> None:
         blocks.append((dq, vel_cols))
     bad_row = None  # (row, column, value) of the first non-finite cell
     for arr, cols in blocks:
-        finite = np.isfinite(arr).all(axis=1)
+        cells = np.isfinite(arr)
+        if cells.all():  # the usual case: one reduction over the buffer, not one per row
+            continue
+        finite = cells.all(axis=1)
         if not finite.all():
             row = int(np.argmin(finite))
             if bad_row is None or row < bad_row[0]:

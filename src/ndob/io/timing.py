@@ -214,12 +214,12 @@ def repeated_rows(
     tie = np.zeros(len(t), dtype=bool)
     tie[1:] = dt <= _TIE * median
     same_q = np.zeros(len(t), dtype=bool)
-    same_q[1:] = (q[1:] == q[:-1]).all(axis=1)
+    same_q[1:] = _same_as_previous(q)
     same = tie & same_q
     for extra in (dq, tau):
-        if extra is not None:
+        if extra is not None and same.any():  # (none repeats t and q: no duplicate)
             e = np.asarray(extra, dtype=float).reshape(len(t), -1)
-            same[1:] &= (e[1:] == e[:-1]).all(axis=1)
+            same[1:] &= _same_as_previous(e)
     with np.errstate(over="ignore", invalid="ignore"):  # absurd values: inf, no warning
         # expected[k - 1]: the least motion of step k - 1 -> k (row k's), in one buffer with
         # the encoder counts' steps
@@ -236,8 +236,21 @@ def repeated_rows(
             expected[:-1] *= 0.5
             expected[-1] = 0.0
         stale = np.zeros(len(t), dtype=bool)
-        stale[1:] = same_q[1:] & ~tie[1:] & (expected > 2 * counts).any(axis=1)
+        candidates = np.flatnonzero(same_q[1:] & ~tie[1:])  # q repeated at a new time
+        if candidates.size:
+            stale[candidates + 1] = (expected[candidates] > 2 * counts).any(axis=1)
     return {"repeated_t": tie, "duplicates": same, "stale": stale}
+
+
+def _same_as_previous(a: np.ndarray) -> np.ndarray:
+    """(N - 1,) bool: row k + 1 of the (N, n) ``a`` equals row k in every column (one
+    comparison per column: a per-row reduction over n = 6-7 columns costs ~3 x more)."""
+    if a.shape[1] == 0:
+        return np.ones(max(len(a) - 1, 0), dtype=bool)
+    same = a[1:, 0] == a[:-1, 0]
+    for j in range(1, a.shape[1]):
+        same &= a[1:, j] == a[:-1, j]
+    return same
 
 
 def timing_report(
