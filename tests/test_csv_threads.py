@@ -254,3 +254,27 @@ def test_reading_a_log_imports_no_cloudpickle(tmp_path):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "True", "20", "True"]
+
+
+def test_streamed_chunks_write_the_bytes_of_one_thread(small_slices, tmp_path, monkeypatch):
+    import pandas as pd
+
+    from ndob.io.chunks import ChunkWriter
+
+    frames = [_table(rows, seed=rows).to_pandas() for rows in (4_100, 1_200, 3_333)]
+    out = {}
+    for threads in (2, 1):
+        monkeypatch.setattr(tables, "csv_threads", lambda threads=threads: threads)
+        path = tmp_path / f"{threads}.csv"
+        with ChunkWriter(path, "csv") as w:
+            for f in frames:
+                w.write(f)
+        out[threads] = path.read_bytes()
+    assert out[2] == out[1]
+    whole = pd.concat(frames, ignore_index=True)
+    assert out[1] == b"t,x0,x1,x2,x3,flag,seen\n" + _serial(arrow_table(whole))
+    other = frames[0].astype({"flag": float})
+    with ChunkWriter(tmp_path / "bad.csv", "csv") as w:
+        w.write(frames[0])
+        with pytest.raises(pa.ArrowInvalid, match="differ from the first chunk"):
+            w.write(other)

@@ -28,7 +28,14 @@ from ..errors import LogFormatError
 from .formats import csv_compression, log_format
 from .logs import LogData, log_arrays, log_columns
 from .schema import make_schema
-from .tables import LogNoteWarning, csv_layout, load_pyarrow, parquet_options, time_to_seconds
+from .tables import (
+    LogNoteWarning,
+    csv_layout,
+    load_pyarrow,
+    parquet_options,
+    time_to_seconds,
+    write_csv_rows,
+)
 
 __all__ = ["ChunkWriter", "LogChunks", "estimate_rows"]
 
@@ -259,6 +266,7 @@ class ChunkWriter:
         self._writer = None
         self._stream = None
         self._text = None
+        self._schema = self._options = None  # of the CSV rows (after the first chunk)
 
     def __enter__(self) -> ChunkWriter:
         return self
@@ -288,15 +296,20 @@ class ChunkWriter:
         import pyarrow as pa
         import pyarrow.csv as pacsv
 
-        table = pa.Table.from_pandas(frame, preserve_index=False)
-        if self._writer is None:
+        table = pa.Table.from_pandas(frame, preserve_index=False).replace_schema_metadata()
+        if self._stream is None:
             self._stream = pa.output_stream(str(self.path), compression=kind)
             head = io.StringIO()
             csv.writer(head, lineterminator="\n").writerow([str(c) for c in frame.columns])
             self._stream.write(head.getvalue().encode("utf-8"))
-            opts = pacsv.WriteOptions(include_header=False, quoting_style="needed")
-            self._writer = pacsv.CSVWriter(self._stream, table.schema, write_options=opts)
-        self._writer.write_table(table)
+            self._schema = table.schema
+            self._options = pacsv.WriteOptions(include_header=False, quoting_style="needed")
+        elif not table.schema.equals(self._schema):
+            raise pa.ArrowInvalid(
+                f"{os.fspath(self.path)!r}: a chunk's columns {table.schema} differ from the "
+                f"first chunk's {self._schema}"
+            )
+        write_csv_rows(table, self._stream, self._options)  # on two threads where one is idle
 
     def _write_pandas_csv(self, frame, kind: str) -> None:
         first = self._text is None
