@@ -16,6 +16,14 @@ float exactly; the script checks that the arrays read back are bit-identical.
 With ``--replay`` it also times ``ndob replay`` end to end on a synthetic Panda log of the
 same length (proposed observer, forces at panda_link8; a subprocess, so start-up, reading the
 CSV and writing the estimates count) beside the in-process ``ndob.replay`` rate.
+
+With ``--threads`` it times instead, in turns (wall and CPU time, best of ``--repeat``): the
+CSV write of a table of 27 columns of doubles (the replay's estimates) with its rows formatted
+on one thread and on two (:func:`ndob.io.tables.write_csv_rows`, forced, however busy the
+machine is), and the read of the log while this thread runs 0.15 s of Python (as `ndob replay`
+loads its model) one after the other and with the parse read ahead on a helper thread
+(:func:`ndob.io.tables.csv_read_ahead`). The bytes written and the arrays read are checked
+to be the same either way.
 """
 
 from __future__ import annotations
@@ -82,6 +90,78 @@ def end_to_end(duration: float, rate: float, repeat: int) -> dict[str, float]:
     }
 
 
+def _timed(fn) -> tuple[float, float]:
+    """(wall s, CPU s of this process) of one call of ``fn``."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - wall, time.process_time() - cpu
+
+
+def _busy(seconds: float) -> None:
+    """Hold the GIL for about ``seconds`` of this thread's CPU (pure Python), as module
+    imports do."""
+    end = time.thread_time() + seconds
+    while time.thread_time() < end:
+        sum(range(1000))
+
+
+def threads(duration: float, rate: float, repeat: int, as_json: bool) -> None:
+    """The CSV write on one thread and two, and the read with and without its read ahead
+    (see the module docstring); prints wall and CPU time and the ratios."""
+    from ndob.io import tables, write_log
+    from ndob.io.tables import csv_read_ahead, read_columns
+
+    rng = np.random.default_rng(1)
+    rows = int(round(duration * rate)) + 1
+    cols = {"t": np.arange(rows) / rate}
+    cols.update({f"x{i}": rng.normal(size=rows) * 10.0 ** rng.integers(-3, 3) for i in range(26)})
+    frame = make_frame(duration, rate, 7)
+    real_threads = tables.csv_threads
+    runs: dict[str, list[tuple[float, float]]] = {k: [] for k in ("w1", "w2", "r1", "r2")}
+    with tempfile.TemporaryDirectory() as tmp:
+        out, log = Path(tmp, "est.csv"), write_log(frame, Path(tmp, "log.csv"))
+        texts = {}
+        for _ in range(max(1, repeat)):
+            for k in (1, 2):
+                tables.csv_threads = lambda k=k: k
+                runs[f"w{k}"].append(_timed(lambda: write_log(cols, out)))
+                texts[k] = out.read_bytes()
+            runs["r1"].append(_timed(lambda: (_busy(0.15), read_columns(log))))
+
+            def ahead():
+                with csv_read_ahead(log):
+                    _busy(0.15)
+                    return read_columns(log)
+
+            runs["r2"].append(_timed(ahead))
+        tables.csv_threads = real_threads
+        assert texts[1] == texts[2], "two threads wrote other bytes"
+        a, b = read_columns(log), ahead()
+        for c in a.columns:
+            np.testing.assert_array_equal(a[c], b[c])
+    best_of = {k: (min(w for w, _ in v), min(c for _, c in v)) for k, v in runs.items()}
+    res = {
+        "rows": rows,
+        **{f"{k}_wall_s": v[0] for k, v in best_of.items()},
+        **{f"{k}_cpu_s": v[1] for k, v in best_of.items()},
+        "write_wall_ratio": best_of["w1"][0] / best_of["w2"][0],
+        "write_cpu_ratio": best_of["w1"][1] / best_of["w2"][1],
+        "read_wall_ratio": best_of["r1"][0] / best_of["r2"][0],
+        "read_cpu_ratio": best_of["r1"][1] / best_of["r2"][1],
+    }
+    if as_json:
+        print(json.dumps(res))
+        return
+    print(f"{rows} rows, best of {repeat}, in turns (wall s, CPU s in brackets):")
+    w1, w2, r1, r2 = (best_of[k] for k in ("w1", "w2", "r1", "r2"))
+    print(f"  write 27 columns of doubles: one thread {w1[0]:.3f} ({w1[1]:.3f}), two threads "
+          f"{w2[0]:.3f} ({w2[1]:.3f}): {res['write_wall_ratio']:.2f}x wall "
+          f"({res['write_cpu_ratio']:.2f}x CPU)")  # fmt: skip
+    print(f"  0.15 s of Python + read the log: in turn {r1[0]:.3f} ({r1[1]:.3f}), read ahead "
+          f"{r2[0]:.3f} ({r2[1]:.3f}): {res['read_wall_ratio']:.2f}x wall "
+          f"({res['read_cpu_ratio']:.2f}x CPU)")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=60.0)
@@ -90,7 +170,15 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--replay", action="store_true", help="also time `ndob replay` end to end")
+    ap.add_argument(
+        "--threads",
+        action="store_true",
+        help="time the CSV write on one thread and two, and the read read ahead",
+    )
     args = ap.parse_args()
+    if args.threads:
+        threads(args.duration, args.rate, args.repeat, args.json)
+        return
 
     import pandas as pd
 
