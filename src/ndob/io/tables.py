@@ -624,8 +624,9 @@ def write_table(frame, path: Path, compression: str | None) -> None:
 #: a table of fewer rows is formatted on one thread (:func:`write_csv_rows`)
 PARALLEL_CSV_ROWS = 20_000
 
-#: rows of one slice of :func:`write_csv_rows` at most (its text, ~0.5 kB per row of 27
-#: doubles, is held in memory until written: two slices at a time)
+#: rows of one slice of :func:`write_csv_rows` at most (the helper's text, ~0.5 kB per row
+#: of 27 doubles, is held in one buffer reused from slice to slice; slices of 8,192 rows
+#: cost ~0.003 s more CPU on the 60,001 rows of a 60 s replay than two halves)
 CSV_SLICE_ROWS = 32_768
 
 
@@ -687,8 +688,8 @@ def write_csv_rows(table, out, options, *, threads: int | None = None) -> None:
     row's text does not depend on the other rows: so the rows are cut into slices, pairs
     of slices are formatted at the same time (this thread and a helper) and their texts
     written in order. The CPU time is that of one thread (a slice's call costs ~0.1 ms);
-    the wall time about halves where a second core is free. Memory: the text of two
-    slices (:data:`CSV_SLICE_ROWS` rows each at most).
+    the wall time about halves where a second core is free. Memory: the helper's text of
+    one slice (:data:`CSV_SLICE_ROWS` rows at most), in one buffer for every slice.
 
     Parameters
     ----------
@@ -726,12 +727,14 @@ def write_csv_rows(table, out, options, *, threads: int | None = None) -> None:
     pieces = 2 * -(-rows // (2 * CSV_SLICE_ROWS))  # even, each at most CSV_SLICE_ROWS rows
     size = -(-rows // pieces)
     starts = list(range(0, rows, size))
+    bound = _text_bound(table.slice(0, size))
+    scratch = None if bound is None else _scratch(bound)  # the helper's, for every slice
     for k in range(0, len(starts), 2):
         first = table.slice(starts[k], size)
         if k + 1 == len(starts):
             pacsv.write_csv(first, out, options)
             break
-        helper = _Formatted(table.slice(starts[k + 1], size), options)
+        helper = _Formatted(table.slice(starts[k + 1], size), options, scratch)
         helper.start()
         try:
             pacsv.write_csv(first, out, options)
@@ -741,14 +744,40 @@ def write_csv_rows(table, out, options, *, threads: int | None = None) -> None:
         out.write(helper.text())
 
 
+#: the longest CSV text of one value of these pyarrow types (a shortest round-trip double:
+#: a sign, 17 digits, the point and an exponent such as e-308)
+_TEXT_WIDTH = {"double": 24, "float": 15, "bool": 5, "int64": 20, "uint64": 20, "int32": 11,
+               "uint32": 10, "int16": 6, "uint16": 5, "int8": 4, "uint8": 3}  # fmt: skip
+
+
+def _text_bound(table) -> int | None:
+    """An upper bound of the bytes of a table's CSV rows (values, separators, newlines);
+    None for a column of another type (text...)."""
+    widths = [_TEXT_WIDTH.get(str(f.type)) for f in table.schema]
+    if not widths or None in widths:
+        return None
+    return table.num_rows * (sum(widths) + len(widths))  # type: ignore[arg-type]
+
+
+def _scratch(size: int):
+    """A writable pyarrow buffer of ``size`` bytes (its pages are touched only as written)."""
+    import pyarrow as pa
+
+    return pa.allocate_buffer(size)
+
+
 class _Formatted:
     """The CSV text of a table (``pyarrow.csv.write_csv`` into memory) made on a helper
-    thread; :meth:`text` waits for it (and raises what the writer raised)."""
+    thread; :meth:`text` waits for it (and raises what the writer raised).
 
-    def __init__(self, table, options) -> None:
+    The text goes into ``scratch`` (a buffer of at least :func:`_text_bound` bytes, reused
+    from slice to slice once its text is written: no new memory, no copies as a buffer
+    grows), else into a growing buffer."""
+
+    def __init__(self, table, options, scratch=None) -> None:
         import threading
 
-        self._table, self._options = table, options
+        self._table, self._options, self._scratch = table, options, scratch
         self._text = self._error = None
         self._thread = threading.Thread(target=self._run, name="ndob-csv")
 
@@ -760,6 +789,15 @@ class _Formatted:
         import pyarrow.csv as pacsv
 
         try:
+            buf, bound = self._scratch, _text_bound(self._table)
+            if buf is not None and bound is not None and bound <= buf.size:
+                sink = pa.FixedSizeBufferWriter(buf)
+                try:
+                    pacsv.write_csv(self._table, sink, self._options)
+                    self._text = buf.slice(0, sink.tell())
+                    return
+                except OSError:  # pragma: no cover - the bound is an upper bound
+                    pass
             sink = pa.BufferOutputStream()
             pacsv.write_csv(self._table, sink, self._options)
             self._text = sink.getvalue()
