@@ -278,3 +278,33 @@ def test_streamed_chunks_write_the_bytes_of_one_thread(small_slices, tmp_path, m
         w.write(frames[0])
         with pytest.raises(pa.ArrowInvalid, match="differ from the first chunk"):
             w.write(other)
+
+
+def test_text_columns_take_the_growing_buffer_and_the_same_bytes(small_slices):
+    rows = 4_500
+    table = _table(rows).append_column(
+        "label", pa.array([f'say "{k}", then {k % 3}' if k % 5 else None for k in range(rows)])
+    )
+    assert tables._text_bound(table) is None  # no bound for text: a growing buffer
+    assert tables._text_bound(_table(10)) == 10 * (25 * 5 + 20 + 5 + 7)
+    sink = pa.BufferOutputStream()
+    write_csv_rows(table, sink, OPTS, threads=2)
+    assert sink.getvalue().to_pybytes() == _serial(table)
+
+
+def test_text_bound_holds_the_longest_values():
+    longest = {
+        "double": [-1.2345678901234567e-6, -2.2250738585072014e-308, -1.7976931348623157e308,
+                   -1.2345678901234567e20, -9.999999999999999e-6, -np.inf],
+        "float": [-1.2345679e-6, -3.4028235e38, -1.1754944e-38],
+        "int64": [np.iinfo(np.int64).min], "uint64": [np.iinfo(np.uint64).max],
+        "int32": [np.iinfo(np.int32).min], "uint32": [np.iinfo(np.uint32).max],
+        "int16": [np.iinfo(np.int16).min], "uint16": [np.iinfo(np.uint16).max],
+        "int8": [np.iinfo(np.int8).min], "uint8": [np.iinfo(np.uint8).max],
+        "bool": [False],
+    }  # fmt: skip
+    assert set(longest) == set(tables._TEXT_WIDTH)
+    for kind, values in longest.items():
+        for v in values:
+            table = pa.table({"x": pa.array([v] * 3, type=pa.type_for_alias(kind))})
+            assert len(_serial(table)) <= tables._text_bound(table), (kind, v)

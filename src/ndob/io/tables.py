@@ -744,9 +744,10 @@ def write_csv_rows(table, out, options, *, threads: int | None = None) -> None:
         out.write(helper.text())
 
 
-#: the longest CSV text of one value of these pyarrow types (a shortest round-trip double:
-#: a sign, 17 digits, the point and an exponent such as e-308)
-_TEXT_WIDTH = {"double": 24, "float": 15, "bool": 5, "int64": 20, "uint64": 20, "int32": 11,
+#: the longest CSV text of one value of these pyarrow types: a shortest round-trip double
+#: is at most 25 characters (-0.0000012345678901234567: below 1e-5 pyarrow writes 17
+#: digits after 5 zeros; -1.2345678901234567e-100 is 24), a float 17 (9 digits)
+_TEXT_WIDTH = {"double": 25, "float": 17, "bool": 5, "int64": 20, "uint64": 20, "int32": 11,
                "uint32": 10, "int16": 6, "uint16": 5, "int8": 4, "uint8": 3}  # fmt: skip
 
 
