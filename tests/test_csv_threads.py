@@ -220,6 +220,13 @@ def test_replay_command_writes_the_same_file_with_or_without_its_helpers(
     assert main([*args, str(tmp_path / "plain.csv")]) == 0
     assert (tmp_path / "fast.csv").read_bytes() == (tmp_path / "plain.csv").read_bytes()
     assert used == [1]
+    monkeypatch.undo()
+    monkeypatch.setattr(tables._ReadAhead, "result", lambda self: used.append(1) or real(self))
+    monkeypatch.setattr(tables, "csv_threads", lambda: 1)  # a busy machine: no read ahead
+    monkeypatch.setattr(tables, "PARALLEL_CSV_ROWS", 3_000)
+    assert main([*args, str(tmp_path / "busy.csv")]) == 0
+    assert used == [1]
+    assert (tmp_path / "busy.csv").read_bytes() == (tmp_path / "plain.csv").read_bytes()
 
 
 @pytest.mark.parametrize(

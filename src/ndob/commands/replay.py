@@ -212,13 +212,16 @@ def _replay(args: argparse.Namespace, streamed: bool):
 def _read_ahead(args: argparse.Namespace, streamed: bool):
     """The log's CSV parse on a helper thread (:func:`ndob.io.tables.csv_read_ahead`)
     where the replay reads it whole with a header known from the flags (none with
-    --no-header, one without --columns); else nothing."""
+    --no-header, one without --columns) and a CPU is idle for it
+    (:func:`ndob.io.tables.csv_threads`); else nothing."""
     import contextlib
 
     if streamed or is_bag_input(args.log) or not (args.no_header or args.columns is None):
         return contextlib.nullcontext()
-    from ..io.tables import csv_read_ahead
+    from ..io.tables import csv_read_ahead, csv_threads
 
+    if csv_threads() < 2:
+        return contextlib.nullcontext()
     return csv_read_ahead(args.log, header=not args.no_header)
 
 

@@ -631,8 +631,9 @@ CSV_SLICE_ROWS = 32_768
 
 
 def csv_threads() -> int:
-    """Threads :func:`write_csv_rows` formats on: two where the process may run on two
-    CPUs or more and one of them is idle now, else one.
+    """Threads :func:`write_csv_rows` formats on (and whether `ndob replay` reads its CSV
+    log ahead): two where the process may run on two CPUs or more and one of them is idle
+    now, else one.
 
     Idle: fewer tasks ready to run than CPUs less one, counting this thread (the
     kernel's count of runnable tasks, ``/proc/loadavg``; where it cannot be read, the
