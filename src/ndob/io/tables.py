@@ -41,16 +41,16 @@ from .formats import csv_compression, log_format
 
 __all__ = [
     "arrow_table",
-    "csv_threads",
     "Columns",
-    "LogNoteWarning",
     "csv_layout",
     "csv_read_ahead",
+    "csv_threads",
     "detect_separator",
+    "load_pyarrow",
+    "LogNoteWarning",
     "note",
     "parquet_options",
     "read_columns",
-    "load_pyarrow",
     "read_table",
     "runnable_tasks",
     "time_to_seconds",
@@ -688,8 +688,9 @@ def write_csv_rows(table, out, options, *, threads: int | None = None) -> None:
     round-trip text, ~90 ns per value in pyarrow, which releases the GIL meanwhile), and a
     row's text does not depend on the other rows: so the rows are cut into slices, pairs
     of slices are formatted at the same time (this thread and a helper) and their texts
-    written in order. The CPU time is that of one thread (a slice's call costs ~0.1 ms);
-    the wall time about halves where a second core is free. Memory: the helper's text of
+    written in order. The CPU time is about that of one thread (1-2 % more where the two
+    run at once, in measurements on a 2-core machine); the wall time is about two thirds
+    where a second core is free. Memory: the helper's text of
     one slice (:data:`CSV_SLICE_ROWS` rows at most), in one buffer for every slice.
 
     Parameters
