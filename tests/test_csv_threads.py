@@ -315,3 +315,11 @@ def test_text_bound_holds_the_longest_values():
         for v in values:
             table = pa.table({"x": pa.array([v] * 3, type=pa.type_for_alias(kind))})
             assert len(_serial(table)) <= tables._text_bound(table), (kind, v)
+
+
+def test_text_that_does_not_fit_the_buffer_is_written_again(small_slices, monkeypatch):
+    table = _table(5_000)
+    monkeypatch.setattr(tables, "_text_bound", lambda t: 64)  # far too small a buffer
+    sink = pa.BufferOutputStream()
+    write_csv_rows(table, sink, OPTS, threads=2)
+    assert sink.getvalue().to_pybytes() == _serial(table)

@@ -432,45 +432,68 @@ def csv_layout(p: Path, header: bool, notes: list[str] | None = None) -> tuple[s
 
 
 def _csv_pyarrow(p: Path, header: bool, sep: str, names: list[str]):
+    import pyarrow.csv as pacsv
+
+    opened = _csv_stream(p, header, sep, names)
+    if opened is None:
+        return None  # e.g. .xz: pandas reads it
+    stream, options = opened
+    with stream:
+        return pacsv.read_csv(stream, *options)
+
+
+def _csv_stream(p: Path, header: bool, sep: str, names: list[str]):
+    """(the opened input stream, pyarrow's read, parse and convert options) of a CSV file;
+    None where pyarrow lacks its compression."""
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
     kind = csv_compression(p)
     codec = {"gzip": "gzip", "bz2": "bz2", "zstd": "zstd"}.get(kind or "", None)
     if kind is not None and (codec is None or not pa.Codec.is_available(codec)):
-        return None  # e.g. .xz: pandas reads it
+        return None
     # one thread: pyarrow's pool parses a 25 MB log in about the same wall time on a
     # shared machine, and its threads cost ~0.03 s more CPU (a third of the read)
     read_opts = pacsv.ReadOptions(column_names=names, skip_rows=1 if header else 0,
                                   use_threads=False)  # fmt: skip
     parse_opts = pacsv.ParseOptions(delimiter=sep)
     convert_opts = pacsv.ConvertOptions(strings_can_be_null=False)
-    with pa.input_stream(str(p), compression=codec) as stream:
-        table = pacsv.read_csv(stream, read_opts, parse_opts, convert_opts)
-    return table
+    stream = pa.input_stream(str(p), compression=codec)
+    return stream, (read_opts, parse_opts, convert_opts)
 
 
 class _ReadAhead:
-    """:func:`_csv_pyarrow` of one file run on a helper thread; :meth:`result` waits for
-    it and gives its table (or raises what it raised)."""
+    """:func:`_csv_pyarrow` of one file with its parse on a helper thread; :meth:`result`
+    waits for it and gives its table (or raises what it raised).
+
+    The file is opened and the options made here: the helper only calls the parser, so
+    it holds the GIL as little as possible (a helper that a busy CPU deschedules while it
+    holds the GIL stalls this thread)."""
 
     def __init__(self, p: Path, header: bool, sep: str, names: list[str]) -> None:
         import threading
 
-        self._args = (p, header, sep, names)
         self._table = self._error = None
+        opened = _csv_stream(p, header, sep, names)  # None: no parse (pandas reads it)
         # not a daemon: the process never exits while pyarrow still parses on it
-        self._thread = threading.Thread(target=self._run, name="ndob-read")
-        self._thread.start()
+        self._thread = None if opened is None else threading.Thread(
+            target=self._parse, args=opened, name="ndob-read"
+        )  # fmt: skip
+        if self._thread is not None:
+            self._thread.start()
 
-    def _run(self) -> None:
+    def _parse(self, stream, options) -> None:
+        import pyarrow.csv as pacsv
+
         try:
-            self._table = _csv_pyarrow(*self._args)
+            with stream:
+                self._table = pacsv.read_csv(stream, *options)
         except BaseException as exc:  # noqa: BLE001 - raised again where it is read
             self._error = exc
 
     def wait(self) -> None:
-        self._thread.join()
+        if self._thread is not None:
+            self._thread.join()
 
     def result(self):
         self.wait()
@@ -537,12 +560,12 @@ def csv_read_ahead(path: str | os.PathLike[str], *, header: bool = True) -> Iter
                 warnings.simplefilter("ignore")  # the read inside the block issues its notes
                 sep, names = csv_layout(p, header)
             key = _read_key(p, header, sep, names)
+            if key is not None and key not in _READ_AHEAD:
+                _READ_AHEAD[key] = _ReadAhead(p, header, sep, names)
+            else:
+                key = None
     except (LogFormatError, OSError, ValueError):
         key = None  # the read inside the block raises it
-    if key is not None and key not in _READ_AHEAD:
-        _READ_AHEAD[key] = _ReadAhead(p, header, sep, names)
-    else:
-        key = None
     try:
         yield
     finally:
@@ -775,35 +798,31 @@ class _Formatted:
 
     The text goes into ``scratch`` (a buffer of at least :func:`_text_bound` bytes, reused
     from slice to slice once its text is written: no new memory, no copies as a buffer
-    grows), else into a growing buffer."""
+    grows), else into a growing buffer. The sink is made here and the helper only calls
+    the writer, so that it holds the GIL as little as possible (a helper that a busy CPU
+    deschedules while it holds the GIL stalls this thread)."""
 
     def __init__(self, table, options, scratch=None) -> None:
         import threading
 
-        self._table, self._options, self._scratch = table, options, scratch
-        self._text = self._error = None
-        self._thread = threading.Thread(target=self._run, name="ndob-csv")
+        import pyarrow as pa
+
+        bound = _text_bound(table)
+        self._fixed = scratch is not None and bound is not None and bound <= scratch.size
+        self._buffer = scratch
+        self._sink = pa.FixedSizeBufferWriter(scratch) if self._fixed else pa.BufferOutputStream()
+        self._table, self._options = table, options
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._write, name="ndob-csv")
 
     def start(self) -> None:
         self._thread.start()
 
-    def _run(self) -> None:
-        import pyarrow as pa
+    def _write(self) -> None:
         import pyarrow.csv as pacsv
 
         try:
-            buf, bound = self._scratch, _text_bound(self._table)
-            if buf is not None and bound is not None and bound <= buf.size:
-                sink = pa.FixedSizeBufferWriter(buf)
-                try:
-                    pacsv.write_csv(self._table, sink, self._options)
-                    self._text = buf.slice(0, sink.tell())
-                    return
-                except OSError:  # pragma: no cover - the bound is an upper bound
-                    pass
-            sink = pa.BufferOutputStream()
-            pacsv.write_csv(self._table, sink, self._options)
-            self._text = sink.getvalue()
+            pacsv.write_csv(self._table, self._sink, self._options)
         except BaseException as exc:  # noqa: BLE001 - raised again in the caller's thread
             self._error = exc
 
@@ -813,8 +832,17 @@ class _Formatted:
     def text(self):
         self.wait()
         if self._error is not None:
-            raise self._error
-        return self._text
+            if not (self._fixed and isinstance(self._error, OSError)):
+                raise self._error
+            # the text did not fit (the bound is an upper bound: never seen): again here
+            import pyarrow as pa
+            import pyarrow.csv as pacsv
+
+            self._sink, self._fixed = pa.BufferOutputStream(), False
+            pacsv.write_csv(self._table, self._sink, self._options)
+        if self._fixed:
+            return self._buffer.slice(0, self._sink.tell())
+        return self._sink.getvalue()
 
 
 def arrow_table(frame):
