@@ -23,13 +23,15 @@ What the readers check or fix, beyond parsing:
 from __future__ import annotations
 
 import bz2
+import contextlib
 import csv
 import gzip
 import io
 import lzma
 import os
+import sys
 import warnings
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -40,18 +42,55 @@ from .formats import csv_compression, log_format
 __all__ = [
     "arrow_table",
     "Columns",
-    "LogNoteWarning",
     "csv_layout",
+    "csv_read_ahead",
+    "csv_threads",
     "detect_separator",
+    "load_pyarrow",
+    "LogNoteWarning",
     "note",
     "parquet_options",
     "read_columns",
     "read_table",
+    "runnable_tasks",
     "time_to_seconds",
+    "write_csv_rows",
     "write_table",
 ]
 
 SEPARATORS = (",", ";", "\t", "|")
+
+
+def load_pyarrow() -> None:
+    """Import pyarrow (once), without importing cloudpickle for it.
+
+    pyarrow's core module imports cloudpickle when it is installed (dask brings it), only to
+    bind a name that its own later ``import pickle`` replaces: ~0.015-0.02 s of a
+    command's CPU (cloudpickle imports logging, among others) for nothing. While pyarrow
+    imports, cloudpickle is made to look absent; a cloudpickle already imported, or
+    pyarrow already imported, is left as it is, and cloudpickle imports as usual after.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    ImportError
+        pyarrow is not installed.
+    """
+    if "pyarrow.lib" in sys.modules:
+        return
+    if "cloudpickle" in sys.modules:
+        import pyarrow  # noqa: F401
+
+        return
+    sys.modules["cloudpickle"] = None  # type: ignore[assignment] - an import of it fails
+    try:
+        import pyarrow  # noqa: F401
+    finally:
+        if "cloudpickle" in sys.modules and sys.modules["cloudpickle"] is None:
+            del sys.modules["cloudpickle"]
 
 
 class LogNoteWarning(UserWarning):
@@ -178,6 +217,7 @@ def _read(p: Path, header: bool, notes: list[str] | None):
     """(a pyarrow Table, or a DataFrame from the pandas fallback; the column names), with
     the errors of :func:`read_table`."""
     fmt = log_format(p)
+    load_pyarrow()
     try:
         if fmt == "parquet":
             table, names = _read_parquet(p)
@@ -357,7 +397,8 @@ def _read_parquet(p: Path):
 
 def _read_csv(p: Path, header: bool, notes: list[str] | None):
     sep, names = csv_layout(p, header, notes)
-    frame = _csv_pyarrow(p, header, sep, names)
+    ahead = _READ_AHEAD.pop(_read_key(p, header, sep, names), None)
+    frame = ahead.result() if ahead is not None else _csv_pyarrow(p, header, sep, names)
     if frame is None:
         frame = _csv_pandas(p, header, sep, names)
     return frame, names
@@ -391,22 +432,147 @@ def csv_layout(p: Path, header: bool, notes: list[str] | None = None) -> tuple[s
 
 
 def _csv_pyarrow(p: Path, header: bool, sep: str, names: list[str]):
+    import pyarrow.csv as pacsv
+
+    opened = _csv_stream(p, header, sep, names)
+    if opened is None:
+        return None  # e.g. .xz: pandas reads it
+    stream, options = opened
+    with stream:
+        return pacsv.read_csv(stream, *options)
+
+
+def _csv_stream(p: Path, header: bool, sep: str, names: list[str]):
+    """(the opened input stream, pyarrow's read, parse and convert options) of a CSV file;
+    None where pyarrow lacks its compression."""
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
     kind = csv_compression(p)
     codec = {"gzip": "gzip", "bz2": "bz2", "zstd": "zstd"}.get(kind or "", None)
     if kind is not None and (codec is None or not pa.Codec.is_available(codec)):
-        return None  # e.g. .xz: pandas reads it
+        return None
     # one thread: pyarrow's pool parses a 25 MB log in about the same wall time on a
     # shared machine, and its threads cost ~0.03 s more CPU (a third of the read)
     read_opts = pacsv.ReadOptions(column_names=names, skip_rows=1 if header else 0,
                                   use_threads=False)  # fmt: skip
     parse_opts = pacsv.ParseOptions(delimiter=sep)
     convert_opts = pacsv.ConvertOptions(strings_can_be_null=False)
-    with pa.input_stream(str(p), compression=codec) as stream:
-        table = pacsv.read_csv(stream, read_opts, parse_opts, convert_opts)
-    return table
+    stream = pa.input_stream(str(p), compression=codec)
+    return stream, (read_opts, parse_opts, convert_opts)
+
+
+class _ReadAhead:
+    """:func:`_csv_pyarrow` of one file with its parse on a helper thread; :meth:`result`
+    waits for it and gives its table (or raises what it raised).
+
+    The file is opened and the options made here: the helper only calls the parser, so
+    it holds the GIL as little as possible (a helper that a busy CPU deschedules while it
+    holds the GIL stalls this thread)."""
+
+    def __init__(self, p: Path, header: bool, sep: str, names: list[str]) -> None:
+        import threading
+
+        self._table = self._error = None
+        opened = _csv_stream(p, header, sep, names)  # None: no parse (pandas reads it)
+        # not a daemon: the process never exits while pyarrow still parses on it
+        self._thread = None if opened is None else threading.Thread(
+            target=self._parse, args=opened, name="ndob-read"
+        )  # fmt: skip
+        if self._thread is not None:
+            self._thread.start()
+
+    def _parse(self, stream, options) -> None:
+        import pyarrow.csv as pacsv
+
+        try:
+            with stream:
+                self._table = pacsv.read_csv(stream, *options)
+        except BaseException as exc:  # noqa: BLE001 - raised again where it is read
+            self._error = exc
+
+    def wait(self) -> None:
+        if self._thread is not None:
+            self._thread.join()
+
+    def result(self):
+        self.wait()
+        if self._error is not None:
+            raise self._error
+        return self._table
+
+
+#: the CSV files being read ahead (:func:`csv_read_ahead`), by :func:`_read_key`
+_READ_AHEAD: dict[tuple, _ReadAhead] = {}
+
+
+def _read_key(p: Path, header: bool, sep: str, names: list[str]) -> tuple | None:
+    """What a read ahead must match to stand for a read of ``p``: the file (its real path,
+    size and modification time) and the reader's arguments."""
+    try:
+        st = os.stat(p)
+    except OSError:
+        return None
+    return (os.path.realpath(p), st.st_size, st.st_mtime_ns, header, sep, tuple(names))
+
+
+@contextlib.contextmanager
+def csv_read_ahead(path: str | os.PathLike[str], *, header: bool = True) -> Iterator[None]:
+    """Parse a CSV file on a helper thread while the block runs; a read of it inside the
+    block (:func:`read_columns`, :func:`read_table`, with the same ``header``) takes that
+    table instead of parsing the file again.
+
+    pyarrow's CSV reader releases the GIL while it parses, so the parse runs beside
+    whatever this thread does meanwhile (e.g. `ndob replay` loading its model and
+    importing Pinocchio): the same CPU time, less wall time where a second core is free.
+    The read inside the block is the read it would have been, with the same checks,
+    notes and errors (an error of the parse is raised there, not here). A read ahead is
+    used once and only if the file has not changed (its size and modification time); one
+    not used by the end of the block (an error before the read) is waited for and dropped,
+    so that no parse outlives the block. Files other than CSV, and files that
+    cannot be opened, are not read ahead (their read inside the block says why).
+
+    Parameters
+    ----------
+    path : str or path
+        The CSV file (optionally compressed, as :func:`read_table`).
+    header : bool
+        Whether it has a header line (the read inside the block must agree).
+
+    Returns
+    -------
+    context manager
+        Yields None.
+
+    Raises
+    ------
+    None
+        (The read inside the block raises what a read raises.)
+    """
+    p = Path(path)
+    key = None
+    try:
+        if log_format(p) == "csv" and p.is_file():
+            load_pyarrow()  # here: the helper thread only parses
+            import pyarrow.csv  # noqa: F401
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the read inside the block issues its notes
+                sep, names = csv_layout(p, header)
+            key = _read_key(p, header, sep, names)
+            if key is not None and key not in _READ_AHEAD:
+                _READ_AHEAD[key] = _ReadAhead(p, header, sep, names)
+            else:
+                key = None
+    except (LogFormatError, OSError, ValueError):
+        key = None  # the read inside the block raises it
+    try:
+        yield
+    finally:
+        if key is not None:
+            unused = _READ_AHEAD.pop(key, None)
+            if unused is not None:  # (an error before the read) wait for the helper
+                unused.wait()
 
 
 def _csv_pandas(p: Path, header: bool, sep: str, names: list[str]):
@@ -457,6 +623,7 @@ def write_table(frame, path: Path, compression: str | None) -> None:
     writer for plain and gzip files (shortest round-trip floats, a plain header line),
     pandas otherwise. ``frame``: a DataFrame, or a mapping of column names to 1-D arrays
     (written without pandas)."""
+    load_pyarrow()
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
@@ -474,7 +641,208 @@ def write_table(frame, path: Path, compression: str | None) -> None:
     opts = pacsv.WriteOptions(include_header=False, quoting_style="needed")
     with pa.output_stream(str(path), compression=compression) as out:
         out.write(head.getvalue().encode("utf-8"))
-        pacsv.write_csv(table, out, opts)
+        write_csv_rows(table, out, opts)
+
+
+#: a table of fewer rows is formatted on one thread (:func:`write_csv_rows`)
+PARALLEL_CSV_ROWS = 20_000
+
+#: rows of one slice of :func:`write_csv_rows` at most (the helper's text, ~0.5 kB per row
+#: of 27 doubles, is held in one buffer reused from slice to slice; slices of 8,192 rows
+#: cost ~0.003 s more CPU on the 60,001 rows of a 60 s replay than two halves)
+CSV_SLICE_ROWS = 32_768
+
+
+def csv_threads() -> int:
+    """Threads :func:`write_csv_rows` formats on (and whether `ndob replay` reads its CSV
+    log ahead): two where the process may run on two CPUs or more and one of them is idle
+    now, else one.
+
+    Idle: fewer tasks ready to run than CPUs less one, counting this thread (the
+    kernel's count of runnable tasks, ``/proc/loadavg``; where it cannot be read, the
+    CPUs are taken as idle). A helper thread on a CPU that another process keeps busy
+    does not shorten the write (the two share that CPU) and costs a little more CPU
+    time in switches; e.g. ``ndob fleet`` runs one replay per core.
+
+    Returns
+    -------
+    int
+        1 or 2.
+
+    Raises
+    ------
+    None
+    """
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    if cpus < 2:
+        return 1
+    running = runnable_tasks()
+    return 1 if running is not None and running > cpus - 1 else 2
+
+
+def runnable_tasks() -> int | None:
+    """Tasks (threads of every process) ready to run now on this machine, this one
+    included: the kernel's count in ``/proc/loadavg``.
+
+    Returns
+    -------
+    int or None
+        The count, or None where it cannot be read (not Linux).
+
+    Raises
+    ------
+    None
+    """
+    try:
+        with open("/proc/loadavg", encoding="ascii") as fh:
+            return int(fh.read().split()[3].split("/")[0])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def write_csv_rows(table, out, options, *, threads: int | None = None) -> None:
+    """Write the rows of a pyarrow Table as CSV text to ``out``, the bytes of
+    ``pyarrow.csv.write_csv(table, out, options)``, formatted on up to two threads.
+
+    Formatting the numbers is nearly all the cost of writing a table of doubles (shortest
+    round-trip text, ~90 ns per value in pyarrow, which releases the GIL meanwhile), and a
+    row's text does not depend on the other rows: so the rows are cut into slices, pairs
+    of slices are formatted at the same time (this thread and a helper) and their texts
+    written in order. The CPU time is about that of one thread (1-2 % more where the two
+    run at once, in measurements on a 2-core machine); the wall time is about two thirds
+    where a second core is free. Memory: the helper's text of
+    one slice (:data:`CSV_SLICE_ROWS` rows at most), in one buffer for every slice.
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+        The rows.
+    out : pyarrow.NativeFile
+        A writable stream (a file, a compressed stream...).
+    options : pyarrow.csv.WriteOptions
+        The writer's options; without a header line (``include_header=False``: a slice's
+        text must be its rows only).
+    threads : int, optional
+        1 or 2 (default :func:`csv_threads`); a table of fewer than
+        :data:`PARALLEL_CSV_ROWS` rows is written on one thread.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    ValueError
+        For options with a header line.
+    pyarrow.ArrowInvalid
+        As ``pyarrow.csv.write_csv`` (e.g. a column type it cannot write).
+    """
+    import pyarrow.csv as pacsv
+
+    if options.include_header:
+        raise ValueError("write_csv_rows: expected options without a header line")
+    rows = table.num_rows
+    threads = csv_threads() if threads is None else threads
+    if threads < 2 or rows < PARALLEL_CSV_ROWS:
+        pacsv.write_csv(table, out, options)
+        return
+    pieces = 2 * -(-rows // (2 * CSV_SLICE_ROWS))  # even, each at most CSV_SLICE_ROWS rows
+    size = -(-rows // pieces)
+    starts = list(range(0, rows, size))
+    bound = _text_bound(table.slice(0, size))
+    scratch = None if bound is None else _scratch(bound)  # the helper's, for every slice
+    for k in range(0, len(starts), 2):
+        first = table.slice(starts[k], size)
+        if k + 1 == len(starts):
+            pacsv.write_csv(first, out, options)
+            break
+        helper = _Formatted(table.slice(starts[k + 1], size), options, scratch)
+        helper.start()
+        try:
+            pacsv.write_csv(first, out, options)
+        except BaseException:
+            helper.wait()  # its text is not needed, but no thread outlives the write
+            raise
+        out.write(helper.text())
+
+
+#: the longest CSV text of one value of these pyarrow types: a shortest round-trip double
+#: is at most 25 characters (-0.0000012345678901234567: below 1e-5 pyarrow writes 17
+#: digits after 5 zeros; -1.2345678901234567e-100 is 24), a float 17 (9 digits)
+_TEXT_WIDTH = {"double": 25, "float": 17, "bool": 5, "int64": 20, "uint64": 20, "int32": 11,
+               "uint32": 10, "int16": 6, "uint16": 5, "int8": 4, "uint8": 3}  # fmt: skip
+
+
+def _text_bound(table) -> int | None:
+    """An upper bound of the bytes of a table's CSV rows (values, separators, newlines);
+    None for a column of another type (text...)."""
+    widths = [_TEXT_WIDTH.get(str(f.type)) for f in table.schema]
+    if not widths or None in widths:
+        return None
+    return table.num_rows * (sum(widths) + len(widths))  # type: ignore[arg-type]
+
+
+def _scratch(size: int):
+    """A writable pyarrow buffer of ``size`` bytes (its pages are touched only as written)."""
+    import pyarrow as pa
+
+    return pa.allocate_buffer(size)
+
+
+class _Formatted:
+    """The CSV text of a table (``pyarrow.csv.write_csv`` into memory) made on a helper
+    thread; :meth:`text` waits for it (and raises what the writer raised).
+
+    The text goes into ``scratch`` (a buffer of at least :func:`_text_bound` bytes, reused
+    from slice to slice once its text is written: no new memory, no copies as a buffer
+    grows), else into a growing buffer. The sink is made here and the helper only calls
+    the writer, so that it holds the GIL as little as possible (a helper that a busy CPU
+    deschedules while it holds the GIL stalls this thread)."""
+
+    def __init__(self, table, options, scratch=None) -> None:
+        import threading
+
+        import pyarrow as pa
+
+        bound = _text_bound(table)
+        self._fixed = scratch is not None and bound is not None and bound <= scratch.size
+        self._buffer = scratch
+        self._sink = pa.FixedSizeBufferWriter(scratch) if self._fixed else pa.BufferOutputStream()
+        self._table, self._options = table, options
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._write, name="ndob-csv")
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _write(self) -> None:
+        import pyarrow.csv as pacsv
+
+        try:
+            pacsv.write_csv(self._table, self._sink, self._options)
+        except BaseException as exc:  # noqa: BLE001 - raised again in the caller's thread
+            self._error = exc
+
+    def wait(self) -> None:
+        self._thread.join()
+
+    def text(self):
+        self.wait()
+        if self._error is not None:
+            if not (self._fixed and isinstance(self._error, OSError)):
+                raise self._error
+            # the text did not fit (the bound is an upper bound: never seen): again here
+            import pyarrow as pa
+            import pyarrow.csv as pacsv
+
+            self._sink, self._fixed = pa.BufferOutputStream(), False
+            pacsv.write_csv(self._table, self._sink, self._options)
+        if self._fixed:
+            return self._buffer.slice(0, self._sink.tell())
+        return self._sink.getvalue()
 
 
 def arrow_table(frame):
@@ -494,6 +862,7 @@ def arrow_table(frame):
     pyarrow.ArrowInvalid, pyarrow.ArrowTypeError
         For columns pyarrow cannot type (mixed-type object columns).
     """
+    load_pyarrow()
     import pyarrow as pa
 
     if isinstance(frame, Mapping):
