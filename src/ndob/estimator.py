@@ -267,7 +267,7 @@ class Estimator:
         elif self.detector is not None:
             self.detector.reset()
         if self._motion is not None:
-            self._motion.last_motion = -np.inf
+            self._motion.reset()
         first = self.observer.reset(q0, v0)
         self._x, self._v = first.tau_d, first.velocity
         self._started = True
@@ -349,12 +349,18 @@ class Estimator:
         if self._offset is not None:
             tau_ext = tau_ext - self._offset
         wrench = None
-        moving = self._motion is not None and not self._motion.at_rest(t, v)
+        row = None  # the tick's noise where it grows with speed and acceleration
+        if self._motion is not None and self._motion.growth is not None:
+            row = self._motion.rows(np.array([float(t)]), np.asarray(v, dtype=float)[None])[0]
+        moving = row is None and self._motion is not None and not self._motion.at_rest(t, v)
         if self._fast_wrench is not None:
-            solve = self._solve_moving if moving else self._solve
-            wrench = solve(self._fast_wrench(q), tau_ext)[0]
+            if row is not None:
+                wrench = self._solve(self._fast_wrench(q), tau_ext, row)[0]
+            else:
+                solve = self._solve_moving if moving else self._solve
+                wrench = solve(self._fast_wrench(q), tau_ext)[0]
         elif self._force_model is not None:
-            noise = self.noise_in_motion if moving else self.noise
+            noise = row if row is not None else self.noise_in_motion if moving else self.noise
             if self._six:
                 force_model, frame, axes = self._force_model, self.frame, self.expressed_in
                 wrench = contact_force(

@@ -773,8 +773,10 @@ def localize_events(
         N m, the estimate per row.
     events : sequence of CollisionEvent
         From :class:`ndob.CollisionDetector`.
-    noise : float or (n,) array, optional
-        N m, the residual's noise (see :func:`localize_contact`).
+    noise : float, (n,) or (N, n) array, optional
+        N m, the residual's noise (see :func:`localize_contact`); (N, n): one per row (the
+        force solve's rule at rest / in motion, :class:`ndob.contact.noise.MotionNoise`),
+        the fit of an event taking that of its peak's row.
     samples : int
         Points per link surface.
     package_dirs : sequence of path
@@ -797,12 +799,18 @@ def localize_events(
     if not (len(t) == len(q) == len(tau)):
         raise InputError("localize_events: t, q and tau_ext need the same rows")
     n = tau.shape[1]
+    per_row = noise is not None and np.ndim(noise) == 2
+    if per_row and np.shape(noise) != tau.shape:
+        raise InputError(
+            f"localize_events: noise per row expected of shape {tau.shape}, got {np.shape(noise)}"
+        )
     rows = []
     for e in events:
         k, q_fit, tau_fit = contact_window(t, q, tau, e.t_start, e.t_end)
         hint = int(e.link) if 1 <= int(e.link) <= n else None
         loc = localize_contact(
-            model, q_fit, tau_fit, joint=hint, noise=noise, samples=samples,
+            model, q_fit, tau_fit, joint=hint, noise=np.asarray(noise)[k] if per_row else noise,
+            samples=samples,
             package_dirs=package_dirs,
         )  # fmt: skip
         rows.append(

@@ -30,7 +30,7 @@ import numpy as np
 from ..errors import InputError
 from .solve import robust_noise
 
-__all__ = ["MIN_LEVEL_ROWS", "REST_VELOCITY", "MotionNoise"]
+__all__ = ["MIN_LEVEL_ROWS", "REST_VELOCITY", "Growth", "MotionNoise"]
 
 #: rad/s, the arm counts as still below this on every joint without thresholds (the default
 #: ``rest_velocity`` of :class:`ndob.DetectionThresholds`).
@@ -42,6 +42,158 @@ REST_SKIP = 0.2
 #: rows a learned level needs; with fewer in either state (a run that never rests, or
 #: never moves) both levels are the robust noise of all the rows.
 MIN_LEVEL_ROWS = 20
+
+
+class Growth:
+    """How the spread of tau_ext in motion grows on a row, per joint: the growth of the
+    detection thresholds' envelope over its value at zero speed and acceleration,
+
+        g_j = 1 + (speed_j |dq_j| + accel_j |ddq_j| + stiction_j (1 - tanh(|dq_j| / v_s))) / high_j
+
+    (:class:`ndob.DetectionThresholds`: the envelope is learned as a quantile of the
+    contact-free residual against |dq| and the filtered |ddq|, and widened by the friction
+    band of a joint that sticks, where a friction law smooth in v cannot know the torque
+    static friction holds). The noise in motion of a row is ``MotionNoise.motion`` x g:
+    where the detector allows a larger residual without a contact (a hard stop or a
+    reversal, a joint in its stiction band), the force solve takes it as noise too, so the
+    two agree on what the torques determine. ddq is the detector's: the differenced
+    velocity through its first-order low-pass of time constant ``accel_filter``, causal and
+    continued from one block of rows to the next.
+
+    Parameters
+    ----------
+    high : (n,) array
+        N m, > 0, the envelope at zero speed and acceleration.
+    speed : (n,) array
+        N m / (rad/s), >= 0.
+    accel : (n,) array
+        N m / (rad/s^2), >= 0.
+    stiction : (n,) array
+        N m, >= 0, the friction band of a sticking joint.
+    stiction_velocity : float
+        rad/s, > 0.
+    accel_filter : float
+        s, > 0.
+
+    Raises
+    ------
+    InputError
+        For values of the wrong size or sign.
+    """
+
+    def __init__(self, high, speed, accel, stiction, stiction_velocity: float,
+                 accel_filter: float) -> None:  # fmt: skip
+        arrays = [np.array(x, dtype=float).reshape(-1) for x in (high, speed, accel, stiction)]
+        n = len(arrays[0])
+        if any(a.shape != (n,) or not np.isfinite(a).all() or (a < 0).any() for a in arrays) or not (
+            (arrays[0] > 0).all() and stiction_velocity > 0 and accel_filter > 0
+        ):  # fmt: skip
+            raise InputError(
+                f"Growth: expected n values high > 0, speed, accel, stiction >= 0 and "
+                f"stiction_velocity, accel_filter > 0, got {[a.tolist() for a in arrays]}, "
+                f"{stiction_velocity!r}, {accel_filter!r}"
+            )
+        high_a, speed_a, accel_a, stiction_a = arrays
+        #: per joint, 1/(rad/s), s^2/rad and 1: the envelope's terms over high
+        self.speed = speed_a / high_a
+        self.accel = accel_a / high_a
+        self.stiction = stiction_a / high_a
+        self.stiction_velocity = float(stiction_velocity)
+        self.accel_filter = float(accel_filter)
+        self.n = n
+        self.reset()
+
+    @classmethod
+    def of_thresholds(cls, thresholds: Any) -> Growth | None:
+        """The growth of detection thresholds' envelope; None when it has no speed,
+        acceleration or stiction term (the envelope is flat).
+
+        Parameters
+        ----------
+        thresholds : DetectionThresholds
+            The thresholds.
+
+        Returns
+        -------
+        Growth or None
+
+        Raises
+        ------
+        None
+        """
+        th = thresholds
+        if not (th.uses_speed or th.uses_accel or th.uses_stiction):
+            return None
+        return cls(th.high, th.speed, th.accel, th.stiction, th.stiction_velocity,
+                   th.accel_filter)  # fmt: skip
+
+    def reset(self) -> None:
+        """Forget the rows seen (the filter starts again at 0).
+
+        Returns
+        -------
+        None
+
+        Raises
+        ------
+        None
+        """
+        #: the last row's time (s), velocity (rad/s) and filtered acceleration (rad/s^2)
+        self.last_t = None
+        self.last_dq = np.zeros(self.n)
+        self.acc = np.zeros(self.n)
+
+    def factors(self, t: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """g per row and joint for the next rows (log order); advances the filter.
+
+        Parameters
+        ----------
+        t : (K,) array
+            s, increasing.
+        velocity : (K, n) array
+            rad/s, the joint velocity the observer used.
+
+        Returns
+        -------
+        numpy.ndarray, shape (K, n)
+            >= 1.
+
+        Raises
+        ------
+        None
+        """
+        t = np.asarray(t, dtype=float).reshape(-1)
+        v = np.asarray(velocity, dtype=float).reshape(len(t), self.n)
+        if not len(t):
+            return np.ones((0, self.n))
+        speed = np.abs(v)
+        g = 1.0 + self.speed * speed
+        if self.stiction.any():
+            g += self.stiction * (1.0 - np.tanh(speed / self.stiction_velocity))
+        if self.accel.any():
+            from .. import kernels
+
+            # the detector's filter (ndob.detection.inputs.joint_features), from the state
+            first = self.last_t is None
+            t0 = t[0] if first else self.last_t
+            dq0 = v[0] if first else self.last_dq
+            tt = np.concatenate([[t0], t])
+            raw = np.zeros((len(t) + 1, self.n))
+            raw[0] = self.acc
+            with np.errstate(divide="ignore", invalid="ignore"):
+                raw[1:] = np.diff(np.vstack([dq0, v]), axis=0) / np.diff(tt)[:, None]
+            if first:
+                raw[1] = 0.0
+            raw = np.where(np.isfinite(raw), raw, 0.0)
+            out = np.empty_like(raw)
+            tt[0] = tt[1] if first else tt[0]
+            kernels.smooth_series(tt, raw, self.accel_filter, out)
+            acc = out[1:]
+            self.acc = acc[-1].copy()
+            g += self.accel * np.abs(acc)
+        self.last_t = float(t[-1])
+        self.last_dq = v[-1].copy()
+        return g
 
 
 class MotionNoise:
@@ -58,15 +210,25 @@ class MotionNoise:
         N m, the spread of tau_ext in motion per joint (raised to ``rest`` where below it).
     rest_velocity : float
         rad/s, > 0: the arm is still while every |dq_i| is below this.
+    growth : Growth, optional
+        How the noise in motion grows per row (the detection envelope's growth with
+        speed, acceleration and the stiction band); None: ``motion`` on every row in
+        motion.
 
     Raises
     ------
     InputError
-        For noise that is not finite and >= 0, levels of different sizes, or a bad
-        rest_velocity.
+        For noise that is not finite and >= 0, levels of different sizes, a bad
+        rest_velocity, or a growth for another number of joints.
     """
 
-    def __init__(self, rest: Any, motion: Any, rest_velocity: float = REST_VELOCITY) -> None:
+    def __init__(
+        self,
+        rest: Any,
+        motion: Any,
+        rest_velocity: float = REST_VELOCITY,
+        growth: Growth | None = None,
+    ) -> None:
         rest_a = np.array(rest, dtype=float).reshape(-1)
         motion_a = np.array(motion, dtype=float).reshape(-1)
         if rest_a.shape != motion_a.shape or not (
@@ -83,6 +245,10 @@ class MotionNoise:
         self.rest = rest_a
         self.motion = np.maximum(motion_a, rest_a)
         self.rest_velocity = float(rest_velocity)
+        if growth is not None and growth.n != len(rest_a):
+            raise InputError(f"growth: expected {len(rest_a)} joints, got {growth.n}")
+        #: how the noise in motion grows per row (None: one level in motion)
+        self.growth = growth
         #: s, the time of the last row in motion seen (-inf: none)
         self.last_motion = -np.inf
 
@@ -107,7 +273,7 @@ class MotionNoise:
         from ..detection.tare import noise_at_rest, noise_in_motion
 
         return cls(noise_at_rest(thresholds), noise_in_motion(thresholds),
-                   float(thresholds.rest_velocity))  # fmt: skip
+                   float(thresholds.rest_velocity), Growth.of_thresholds(thresholds))  # fmt: skip
 
     @classmethod
     def learned(
@@ -205,9 +371,27 @@ class MotionNoise:
         None
         """
         still = self.still(t, velocity)
+        if self.growth is not None:  # the spread in motion at each row's speed, acceleration
+            motion = self.motion * self.growth.factors(t, velocity)
+            return np.where(still[:, None], self.rest, motion)
         if np.array_equal(self.rest, self.motion):  # one level: (n,), the solve's fast path
             return self.rest.copy()
         return np.where(still[:, None], self.rest, self.motion)
+
+    def reset(self) -> None:
+        """Forget the rows seen (a new run, or a restart after a gap).
+
+        Returns
+        -------
+        None
+
+        Raises
+        ------
+        None
+        """
+        self.last_motion = -np.inf
+        if self.growth is not None:
+            self.growth.reset()
 
     def at_rest(self, t: float, velocity: np.ndarray) -> bool:
         """Whether the next tick takes the noise at rest (:meth:`still` for one row).

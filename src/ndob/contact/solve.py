@@ -1144,7 +1144,8 @@ def unchecked_solver(
     Returns
     -------
     callable
-        ``solve(jac (m, n), tau_e (n,)) -> (w (m,), cond)``. For m <= n one compiled
+        ``solve(jac (m, n), tau_e (n,)[, noise (n,)]) -> (w (m,), cond)`` (``noise``, N m:
+        this sample's noise instead of the one built in). For m <= n one compiled
         symmetric eigendecomposition of J J^T gives cond(J) and the (damped) solve at once
         (:func:`ndob.kernels.contact_solve_noise`, ~5 us per call for a 6 x 7 J); for m > n
         the stack solver. Inputs must be finite float64 arrays (validated once by the caller).
@@ -1159,8 +1160,10 @@ def unchecked_solver(
     force_noise = positive(force_noise, "force_noise")
     if m > n:
 
-        def solve_stack(jac: np.ndarray, tau_e: np.ndarray) -> tuple[np.ndarray, float]:
-            w, cond, *_ = _solve_stack(jac[None], tau_e[None], cond_max, sig2, force_noise)
+        def solve_stack(jac: np.ndarray, tau_e: np.ndarray, noise: np.ndarray | None = None
+                        ) -> tuple[np.ndarray, float]:  # fmt: skip
+            s2 = sig2 if noise is None else np.asarray(noise, dtype=float) ** 2
+            w, cond, *_ = _solve_stack(jac[None], tau_e[None], cond_max, s2, force_noise)
             return w[0], float(cond[0])
 
         return solve_stack
@@ -1170,11 +1173,14 @@ def unchecked_solver(
     par = _kernel_parameters(force_noise)
     meta = np.empty(4)
 
-    def solve(jac: np.ndarray, tau_e: np.ndarray) -> tuple[np.ndarray, float]:
+    def solve(jac: np.ndarray, tau_e: np.ndarray, noise: np.ndarray | None = None
+              ) -> tuple[np.ndarray, float]:  # fmt: skip
         w = np.empty(m)
-        cond = contact_solve_noise(jac, tau_e, cond_max, ZERO_JACOBIAN, var, par, w, meta)
+        v = var if noise is None else np.ascontiguousarray(noise * noise, dtype=float)
+        cond = contact_solve_noise(jac, tau_e, cond_max, ZERO_JACOBIAN, v, par, w, meta)
         if cond != cond:  # NaN: a non-finite J, through the stack solver's handling
-            w, cond_a, *_ = _solve_stack(jac[None], tau_e[None], cond_max, sig2, force_noise)
+            s2 = sig2 if noise is None else v
+            w, cond_a, *_ = _solve_stack(jac[None], tau_e[None], cond_max, s2, force_noise)
             return w[0], float(cond_a[0])
         return w, cond
 

@@ -206,6 +206,14 @@ class AutoTare:
             )
         self.detector = det
         self.n = det.n
+        th = det.thresholds
+        info = th.info if isinstance(th.info, dict) else {}
+        margin = float(info.get("margin") or 1.0) if info.get("source") == "learned" else 1.0
+        #: (n,) N m, the friction band a joint at rest sticks in (the thresholds' stiction
+        #: over their margin: the model's breakaway torque); 0 without one
+        self.band = np.asarray(th.stiction, dtype=float) / margin
+        #: rad/s, a joint faster than this slips (the thresholds' rest_velocity)
+        self.slip_velocity = float(th.rest_velocity)
         self.reset()
 
     def reset(self) -> None:
@@ -224,6 +232,8 @@ class AutoTare:
         self.offset = np.zeros(self.n)
         #: samples whose offset was re-zeroed (at rest, no contact)
         self.zeroed = 0
+        #: (n,) N m, the part of the offset static friction may hold (within +-band)
+        self.held = np.zeros(self.n)
 
     def update(self, t: float, tau: np.ndarray, dq: np.ndarray):
         """One sample (inputs not checked: finite float64, t increasing).
@@ -251,7 +261,14 @@ class AutoTare:
         b = det.baseline
         if b is not None and not st.contact:
             self.offset = b
+            self.held = np.clip(b, -self.band, self.band)
             self.zeroed += 1
+        elif dq is not None and self.held.any():  # a joint that slips releases what
+            # static friction held at rest (its kinetic friction is the model's)
+            slip = np.abs(dq) >= self.slip_velocity
+            if slip.any():
+                self.offset = self.offset - np.where(slip, self.held, 0.0)
+                self.held = np.where(slip, 0.0, self.held)
         return st
 
     def run(self, t: np.ndarray, tau: np.ndarray, dq: np.ndarray):

@@ -101,6 +101,9 @@ class Rows:
     damped: np.ndarray | None = None
     link: np.ndarray | None = None
     flag: np.ndarray | None = None
+    #: (K, n) N m, the force solve's noise per row (at rest / in motion), or None: the
+    #: segment's one value
+    noise: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)
@@ -431,7 +434,30 @@ class ContactStage:
         return self.seg_noise[seg] if self.learn else self.noise
 
     # -- rows held while an event may hold them ----------------------------------------------
+    def _row_noise(self, rows: Rows) -> np.ndarray | None:
+        """The noise of each row by the rule at rest / in motion (rows in log order, each
+        once: the rule's state advances), or None where one value holds."""
+        if rows.segment is not None and rows.segment[0] != rows.segment[-1]:
+            cuts = np.flatnonzero(np.diff(rows.segment)) + 1
+            parts = [self._row_noise(dataclasses.replace(rows.rows(int(a), int(b)),
+                                                         seg=int(rows.segment[a])))
+                     for a, b in zip([0, *cuts], [*cuts, len(rows)], strict=True)]  # fmt: skip
+            if all(p is None for p in parts):
+                return None
+            return np.concatenate([np.broadcast_to(p if p is not None else
+                                                   self._noise_of(int(rows.segment[a])),
+                                                   (b - a, self.n))
+                                   for p, a, b in zip(parts, [0, *cuts], [*cuts, len(rows)],
+                                                      strict=True)])  # fmt: skip
+        motion = self.seg_motion.get(rows.seg) if self.learn else self.by_motion
+        if motion is None:
+            return None
+        noise = motion.rows(rows.t, rows.velocity)
+        return None if noise.ndim == 1 else noise
+
     def _held(self, rows: Rows) -> None:
+        if self.solve is not None or self.contact.at_contact:
+            rows.noise = self._row_noise(rows)
         if not self.holding:
             self._emit(rows)
             return
@@ -500,7 +526,6 @@ class ContactStage:
         from ..contact import contact_forces
         from ..contact.localize import localize_events, point_jacobian
         from ..detection.events import CollisionEvent
-        from ..detection.tare import noise_at_rest
 
         tau = hold.tared
         lo = max(
@@ -513,8 +538,16 @@ class ContactStage:
         event = CollisionEvent(float(e["onset"]), float(e["t_detect"]), float(e["t_end"]),
                                int(e["link"]), tuple(float(x) for x in tau[i0]),
                                open=bool(e["open"]), at_rest=bool(e["at_rest"]))  # fmt: skip
+        seg = hold.seg if hold.segment is None else int(hold.segment[i0])
+        noise = self._noise_of(seg) if hold.noise is None else hold.noise
+        if noise is None:  # no damping asked: the localization keeps the noise at rest
+            from ..detection.tare import noise_at_rest
+
+            where = noise_at_rest(self.th)
+        else:
+            where = noise if hold.noise is None else noise[lo : i1 + 1]
         loc = localize_events(self.model, hold.t[lo:i1 + 1], hold.q[lo:i1 + 1],
-                              tau[lo:i1 + 1], [event], noise=noise_at_rest(self.th),
+                              tau[lo:i1 + 1], [event], noise=where,
                               package_dirs=self.contact.package_dirs)[0]  # fmt: skip
         self.located.append(loc)
         local = np.array([loc["lx"], loc["ly"], loc["lz"]])
@@ -526,9 +559,9 @@ class ContactStage:
             pose = np.asarray(model.frame_pose(qk, link))
             j6 = np.asarray(model.frame_jacobian(qk, link, "world"))
             jac.append(np.vstack([point_jacobian(j6, pose[:3, :3] @ local), j6[3:]]))
-        seg = hold.seg if hold.segment is None else int(hold.segment[i0])
         sol = contact_forces(None, None, tau[i0:i1], cond_max=self.contact.cond_max,
-                             jacobian=np.array(jac), noise=self._noise_of(seg),
+                             jacobian=np.array(jac),
+                             noise=noise if hold.noise is None else noise[i0:i1],
                              force_noise=self.contact.force_noise,
                              undetermined=self.contact.undetermined)  # fmt: skip
         hold.values[i0:i1], hold.cond[i0:i1], hold.damped[i0:i1] = sol.values, sol.cond, sol.damped
@@ -557,10 +590,7 @@ class ContactStage:
         elif self.solve is not None:
             from ..contact.solve import UPSTREAM_FLAG
 
-            noise = self._noise_of(rows.seg)
-            motion = self.seg_motion[rows.seg] if self.learn else self.by_motion
-            if motion is not None:  # at rest / in motion per row (rows come in log order)
-                noise = motion.rows(rows.t, rows.velocity)
+            noise = self._noise_of(rows.seg) if rows.noise is None else rows.noise
             series = self.solve(rows.q, tared, noise)
             flag = np.asarray(series.flag, dtype=np.int8)
             bad = ~np.isfinite(series.values).all(axis=1) & (flag == 0)
