@@ -45,68 +45,58 @@ MIN_LEVEL_ROWS = 20
 
 
 class Growth:
-    """How the spread of tau_ext in motion grows on a row, per joint: the growth of the
-    detection thresholds' envelope over its value at zero speed and acceleration,
+    """How the spread of tau_ext in motion grows past the accelerations it was learned on.
 
-        g_j = 1 + (speed_j |dq_j| + accel_j |ddq_j| + stiction_j (1 - tanh(|dq_j| / v_s))) / high_j
+    ``MotionNoise.motion`` is the residual's spread over the learning runs' motion; its
+    model error grows with the acceleration (an inertia error delta M ddq; the logged
+    velocity and torque samples' misalignment, which the observers turn into residual in
+    proportion to ddq), and a motion whose acceleration stays within that of the learning
+    runs is covered by it. Past it (a hard stop, a protective stop's braking, a
+    reversal much faster than any learned) the error is not: on those rows, and for
+    ``REST_SKIP`` s after (the residual of the burst decays over the settling time of the
+    rule at rest), the noise in motion is multiplied by
 
-    (:class:`ndob.DetectionThresholds`: the envelope is learned as a quantile of the
-    contact-free residual against |dq| and the filtered |ddq|, and widened by the friction
-    band of a joint that sticks, where a friction law smooth in v cannot know the torque
-    static friction holds). The noise in motion of a row is ``MotionNoise.motion`` x g:
-    where the detector allows a larger residual without a contact (a hard stop or a
-    reversal, a joint in its stiction band), the force solve takes it as noise too, so the
-    two agree on what the torques determine. ddq is the detector's: the differenced
-    velocity through its first-order low-pass of time constant ``accel_filter``, causal and
-    continued from one block of rows to the next.
+        g = max(1, max_i |ddq_i| / accel_max_i),
+
+    the largest ratio over the joints of the filtered acceleration to the largest one
+    learned (a linear extrapolation of delta M ddq; one factor for every joint, since M
+    couples them). ddq is the detector's: the differenced velocity through its first-order
+    low-pass of time constant ``accel_filter``, causal and continued from one block of rows
+    to the next.
 
     Parameters
     ----------
-    high : (n,) array
-        N m, > 0, the envelope at zero speed and acceleration.
-    speed : (n,) array
-        N m / (rad/s), >= 0.
-    accel : (n,) array
-        N m / (rad/s^2), >= 0.
-    stiction : (n,) array
-        N m, >= 0, the friction band of a sticking joint.
-    stiction_velocity : float
-        rad/s, > 0.
+    accel_max : (n,) array
+        rad/s^2, >= 0, the largest filtered |ddq_i| of the learning runs (the thresholds'
+        info ``accel_max``; 0: a joint that did not move, left out).
     accel_filter : float
-        s, > 0.
+        s, > 0, the time constant of the acceleration's low-pass.
 
     Raises
     ------
     InputError
-        For values of the wrong size or sign.
+        For values of the wrong sign or not finite.
     """
 
-    def __init__(self, high, speed, accel, stiction, stiction_velocity: float,
-                 accel_filter: float) -> None:  # fmt: skip
-        arrays = [np.array(x, dtype=float).reshape(-1) for x in (high, speed, accel, stiction)]
-        n = len(arrays[0])
-        if any(a.shape != (n,) or not np.isfinite(a).all() or (a < 0).any() for a in arrays) or not (
-            (arrays[0] > 0).all() and stiction_velocity > 0 and accel_filter > 0
+    def __init__(self, accel_max: Any, accel_filter: float) -> None:
+        a_max = np.array(accel_max, dtype=float).reshape(-1)
+        if not (np.isfinite(a_max).all() and (a_max >= 0).all() and len(a_max)) or not (
+            np.isfinite(accel_filter) and accel_filter > 0
         ):  # fmt: skip
             raise InputError(
-                f"Growth: expected n values high > 0, speed, accel, stiction >= 0 and "
-                f"stiction_velocity, accel_filter > 0, got {[a.tolist() for a in arrays]}, "
-                f"{stiction_velocity!r}, {accel_filter!r}"
+                f"Growth: expected accel_max >= 0 rad/s^2 per joint and accel_filter > 0 s, got "
+                f"{a_max.tolist()} and {accel_filter!r}"
             )
-        high_a, speed_a, accel_a, stiction_a = arrays
-        #: per joint, 1/(rad/s), s^2/rad and 1: the envelope's terms over high
-        self.speed = speed_a / high_a
-        self.accel = accel_a / high_a
-        self.stiction = stiction_a / high_a
-        self.stiction_velocity = float(stiction_velocity)
+        self.n = len(a_max)
+        #: (n,) rad/s^2, the largest filtered |ddq| learned (inf on a joint that did not move)
+        self.accel_max = np.where(a_max > 0, a_max, np.inf)
         self.accel_filter = float(accel_filter)
-        self.n = n
         self.reset()
 
     @classmethod
     def of_thresholds(cls, thresholds: Any) -> Growth | None:
-        """The growth of detection thresholds' envelope; None when it has no speed,
-        acceleration or stiction term (the envelope is flat).
+        """The growth of detection thresholds: their info ``accel_max`` and
+        ``accel_filter``; None for thresholds without it (given by hand, or saved before it).
 
         Parameters
         ----------
@@ -121,11 +111,11 @@ class Growth:
         ------
         None
         """
-        th = thresholds
-        if not (th.uses_speed or th.uses_accel or th.uses_stiction):
+        info = thresholds.info if isinstance(thresholds.info, dict) else {}
+        a_max = info.get("accel_max")
+        if not a_max or len(a_max) != thresholds.n:
             return None
-        return cls(th.high, th.speed, th.accel, th.stiction, th.stiction_velocity,
-                   th.accel_filter)  # fmt: skip
+        return cls(a_max, float(thresholds.accel_filter))
 
     def reset(self) -> None:
         """Forget the rows seen (the filter starts again at 0).
@@ -139,12 +129,15 @@ class Growth:
         None
         """
         #: the last row's time (s), velocity (rad/s) and filtered acceleration (rad/s^2)
-        self.last_t = None
+        self.last_t: float | None = None
         self.last_dq = np.zeros(self.n)
         self.acc = np.zeros(self.n)
+        #: the rows past accel_max within the last REST_SKIP s: times (s), the ratio
+        self.over_t = np.zeros(0)
+        self.over = np.zeros(0)
 
     def factors(self, t: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-        """g per row and joint for the next rows (log order); advances the filter.
+        """g per row for the next rows (log order); advances the filter.
 
         Parameters
         ----------
@@ -155,44 +148,50 @@ class Growth:
 
         Returns
         -------
-        numpy.ndarray, shape (K, n)
+        numpy.ndarray, shape (K,)
             >= 1.
 
         Raises
         ------
         None
         """
+        from .. import kernels
+
         t = np.asarray(t, dtype=float).reshape(-1)
         v = np.asarray(velocity, dtype=float).reshape(len(t), self.n)
         if not len(t):
-            return np.ones((0, self.n))
-        speed = np.abs(v)
-        g = 1.0 + self.speed * speed
-        if self.stiction.any():
-            g += self.stiction * (1.0 - np.tanh(speed / self.stiction_velocity))
-        if self.accel.any():
-            from .. import kernels
-
-            # the detector's filter (ndob.detection.inputs.joint_features), from the state
-            first = self.last_t is None
-            t0 = t[0] if first else self.last_t
-            dq0 = v[0] if first else self.last_dq
-            tt = np.concatenate([[t0], t])
-            raw = np.zeros((len(t) + 1, self.n))
-            raw[0] = self.acc
-            with np.errstate(divide="ignore", invalid="ignore"):
-                raw[1:] = np.diff(np.vstack([dq0, v]), axis=0) / np.diff(tt)[:, None]
-            if first:
-                raw[1] = 0.0
-            raw = np.where(np.isfinite(raw), raw, 0.0)
-            out = np.empty_like(raw)
-            tt[0] = tt[1] if first else tt[0]
-            kernels.smooth_series(tt, raw, self.accel_filter, out)
-            acc = out[1:]
-            self.acc = acc[-1].copy()
-            g += self.accel * np.abs(acc)
+            return np.ones(0)
+        # the detector's filter (ndob.detection.inputs.joint_features), from the state
+        first = self.last_t is None
+        tt = np.concatenate([[t[0] if first else self.last_t], t])
+        raw = np.zeros((len(t) + 1, self.n))
+        raw[0] = self.acc
+        with np.errstate(divide="ignore", invalid="ignore"):
+            raw[1:] = (
+                np.diff(np.vstack([v[0] if first else self.last_dq, v]), axis=0)
+                / np.diff(tt)[:, None]
+            )
+        if first:
+            raw[1] = 0.0
+        raw = np.where(np.isfinite(raw), raw, 0.0)
+        out = np.empty_like(raw)
+        kernels.smooth_series(tt, raw, self.accel_filter, out)
+        self.acc = out[-1].copy()
         self.last_t = float(t[-1])
         self.last_dq = v[-1].copy()
+        ratio = (np.abs(out[1:]) / self.accel_max).max(axis=1)
+        g = np.ones(len(t))
+        past = ratio > 1.0
+        times = np.concatenate([self.over_t, t[past]])
+        values = np.concatenate([self.over, ratio[past]])
+        if not len(times):
+            return g
+        lo = np.searchsorted(t, times)  # each one's row on, for REST_SKIP s
+        hi = np.searchsorted(t, times + REST_SKIP - 1e-12)
+        for a, b, r in zip(lo, hi, values, strict=True):
+            g[a:b] = np.maximum(g[a:b], r)
+        keep = times > t[-1] - REST_SKIP
+        self.over_t, self.over = times[keep], values[keep]
         return g
 
 
@@ -211,9 +210,8 @@ class MotionNoise:
     rest_velocity : float
         rad/s, > 0: the arm is still while every |dq_i| is below this.
     growth : Growth, optional
-        How the noise in motion grows per row (the detection envelope's growth with
-        speed, acceleration and the stiction band); None: ``motion`` on every row in
-        motion.
+        How the noise in motion grows past the accelerations it was learned on; None:
+        ``motion`` on every row in motion.
 
     Raises
     ------
@@ -371,8 +369,8 @@ class MotionNoise:
         None
         """
         still = self.still(t, velocity)
-        if self.growth is not None:  # the spread in motion at each row's speed, acceleration
-            motion = self.motion * self.growth.factors(t, velocity)
+        if self.growth is not None:  # past the learned accelerations the noise grows
+            motion = self.motion * self.growth.factors(t, velocity)[:, None]
             return np.where(still[:, None], self.rest, motion)
         if np.array_equal(self.rest, self.motion):  # one level: (n,), the solve's fast path
             return self.rest.copy()

@@ -449,6 +449,9 @@ class DetectionThresholds:
             "low_ratio": ratio,
             "max_abs_residual": res.max(axis=0).tolist(),
             "motion_sigma": motion_spread(tau - off, pool.speed, rest_velocity).tolist(),
+            # rad/s^2, the largest filtered |ddq| learned over (the force's noise in motion
+            # grows past it, ndob.contact.noise.Growth)
+            "accel_max": None if pool.acc is None else pool.acc.max(axis=0).tolist(),
             "smoothing_s": smooth,
             "median_step_s": pool.step,
         }
