@@ -194,3 +194,48 @@ def test_localization_takes_the_noise_of_the_events_peak_row(arm3):
     assert per_row == one
     with pytest.raises(ndob.errors.InputError, match="noise per row"):
         localize_events(panda, t, q, tau, [event], noise=noise[:10])
+
+
+def test_wrench_at_the_contact_takes_the_forces_noise_per_row(monkeypatch):
+    """``frame="contact"``: the wrench at the localized point and the localization are
+    solved with the force's noise of each row (here every row in motion: the thresholds'
+    noise in motion), not the noise at rest."""
+    import ndob.contact as contact_pkg
+    import ndob.contact.localize as localize_mod
+    from ndob.contact.localize import link_surfaces
+    from test_localize import _point_force
+
+    panda = ndob.load_model("panda")
+    t = np.arange(1000) * 0.002
+    q0 = np.array([0.3, -0.5, 0.4, -2.1, 0.2, 1.7, 0.6])
+    dq = np.zeros((1000, 7))
+    dq[:, 0] = 0.1  # joint 1 turning slowly: every row in motion
+    q = q0 + dq * t[:, None]
+    surf = link_surfaces(panda)["panda_hand"]
+    _, _, tau_c = _point_force(panda, q0, "panda_hand", surf, np.random.default_rng(5))
+    ramp = np.clip(np.minimum((t - 0.8) / 0.05, (1.5 - t) / 0.05), 0.0, 1.0)
+    log = simulate_free_motion(panda, t, q, dq, np.zeros_like(q), tau_ext=1.5 * ramp[:, None] *
+                               tau_c, torque_noise=0.005, seed=1)  # fmt: skip
+    rest, motion = [0.01] * 7, [0.1] * 7
+    th = DetectionThresholds(high=(0.3,) * 7, low=(0.15,) * 7, min_duration=0.004,
+                             rest_high=(0.05,) * 7,
+                             info={"rest_sigma": rest, "motion_sigma": motion})  # fmt: skip
+    seen = {"wrench": [], "localize": []}
+    solve, locate = contact_pkg.contact_forces, localize_mod.localize_events
+
+    def record_solve(*args, **kw):
+        seen["wrench"].append(np.asarray(kw["noise"]))
+        return solve(*args, **kw)
+
+    def record_locate(*args, **kw):
+        seen["localize"].append(np.asarray(kw["noise"]))
+        return locate(*args, **kw)
+
+    monkeypatch.setattr(contact_pkg, "contact_forces", record_solve)
+    monkeypatch.setattr(localize_mod, "localize_events", record_locate)
+    run = replay(log, panda, "gmob", gains={"gain": 50.0}, thresholds=th, wrench=True,
+                 frame="contact")  # fmt: skip
+    assert seen["wrench"] and seen["localize"]  # an event, localized and solved
+    for noise in seen["wrench"] + seen["localize"]:
+        np.testing.assert_allclose(np.broadcast_to(noise, (len(noise), 7)), 0.1)
+    assert np.isfinite(run.force[:, :3]).all(axis=1).sum() > 100
