@@ -332,14 +332,15 @@ def _localized(table, found, res, log_frame, model, thresholds, keep, package_di
     import pandas as pd
 
     from ..contact.localize import event_columns, localize_events
-    from ..detection.tare import noise_at_rest
+    from ..contact.noise import MotionNoise
 
     t_log = log_frame["t"].to_numpy(dtype=float)
     rows = np.minimum(np.searchsorted(t_log, res.t), len(t_log) - 1)
     if not np.array_equal(t_log[rows], res.t):
         raise InputError("--localize: the replay's rows could not be matched to the log's")
     q = log_frame[[f"q{i + 1}" for i in range(model.n)]].to_numpy(dtype=float)[rows][keep]
-    noise = noise_at_rest(thresholds)
+    # the force's noise per row (at rest / in motion, ndob.contact.noise.MotionNoise)
+    noise = MotionNoise.of_thresholds(thresholds).rows(res.t[keep], res.velocity[keep])
     located = localize_events(model, res.t[keep], q, res.tau_ext[keep], found.events, noise=noise,
                               package_dirs=package_dirs)  # fmt: skip
     extra = pd.DataFrame(located, columns=list(event_columns()))
@@ -383,7 +384,7 @@ def run(args: argparse.Namespace) -> int:
         dq = res.velocity[keep] if det.needs_velocity else None
         force = None if res.force is None else res.force[keep]
         parts.append(det.detect(res.t[keep], res.tau_ext[keep], dq=dq, force=force))
-        tested.append((res.t[keep], res.tau_ext[keep]))
+        tested.append((res.t[keep], res.tau_ext[keep], res.velocity[keep]))
     if not parts:
         raise InputError(
             f"--settle {args.settle} s: longer than the log ({t_all[-1] - t_all[0]:.6g} s)"
@@ -404,7 +405,11 @@ def run(args: argparse.Namespace) -> int:
     table = found.to_frame()
     if args.localize:
         t_tested = np.concatenate([x[0] for x in tested])
-        tested_run = SimpleNamespace(t=t_tested, tau_ext=np.concatenate([x[1] for x in tested]))
+        tested_run = SimpleNamespace(
+            t=t_tested,
+            tau_ext=np.concatenate([x[1] for x in tested]),
+            velocity=np.concatenate([x[2] for x in tested]),
+        )
         every = np.ones(len(t_tested), dtype=bool)
         table = _localized(table, found, tested_run, log_frame, model, thresholds, every,
                            args.package_dir)  # fmt: skip
