@@ -340,7 +340,8 @@ def _localized(table, found, res, log_frame, model, thresholds, keep, package_di
         raise InputError("--localize: the replay's rows could not be matched to the log's")
     q = log_frame[[f"q{i + 1}" for i in range(model.n)]].to_numpy(dtype=float)[rows][keep]
     # the force's noise per row (at rest / in motion, ndob.contact.noise.MotionNoise)
-    noise = MotionNoise.of_thresholds(thresholds).rows(res.t[keep], res.velocity[keep])
+    noise = MotionNoise.of_thresholds(thresholds).rows(res.t[keep], res.velocity[keep],
+                                                       found.contact[keep])  # fmt: skip
     located = localize_events(model, res.t[keep], q, res.tau_ext[keep], found.events, noise=noise,
                               package_dirs=package_dirs)  # fmt: skip
     extra = pd.DataFrame(located, columns=list(event_columns()))

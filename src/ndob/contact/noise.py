@@ -136,7 +136,9 @@ class Growth:
         self.over_t = np.zeros(0)
         self.over = np.zeros(0)
 
-    def factors(self, t: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    def factors(
+        self, t: np.ndarray, velocity: np.ndarray, contact: np.ndarray | None = None
+    ) -> np.ndarray:
         """g per row for the next rows (log order); advances the filter.
 
         Parameters
@@ -145,6 +147,10 @@ class Growth:
             s, increasing.
         velocity : (K, n) array
             rad/s, the joint velocity the observer used.
+        contact : (K,) bool array, optional
+            The rows a detector flags in contact: there g is 1 and an acceleration past
+            accel_max is not held on (a contact that stops the arm causes it; the model's
+            error is not the torque's cause); None: no such rows.
 
         Returns
         -------
@@ -180,6 +186,8 @@ class Growth:
         self.last_t = float(t[-1])
         self.last_dq = v[-1].copy()
         ratio = (np.abs(out[1:]) / self.accel_max).max(axis=1)
+        if contact is not None:
+            ratio[np.asarray(contact, dtype=bool)] = 0.0
         g = np.ones(len(t))
         past = ratio > 1.0
         times = np.concatenate([self.over_t, t[past]])
@@ -192,6 +200,8 @@ class Growth:
             g[a:b] = np.maximum(g[a:b], r)
         keep = times > t[-1] - REST_SKIP
         self.over_t, self.over = times[keep], values[keep]
+        if contact is not None:
+            g[np.asarray(contact, dtype=bool)] = 1.0
         return g
 
 
@@ -349,7 +359,9 @@ class MotionNoise:
         self.last_motion = float(seen[-1])
         return t >= seen + REST_SKIP - 1e-12
 
-    def rows(self, t: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    def rows(
+        self, t: np.ndarray, velocity: np.ndarray, contact: np.ndarray | None = None
+    ) -> np.ndarray:
         """The noise of the next rows (log order); advances the state.
 
         Parameters
@@ -358,6 +370,8 @@ class MotionNoise:
             s, the rows' times (increasing).
         velocity : (K, n) array
             rad/s, the joint velocity the observer used.
+        contact : (K,) bool array, optional
+            The rows a detector flags in contact (no growth there, :meth:`Growth.factors`).
 
         Returns
         -------
@@ -370,7 +384,7 @@ class MotionNoise:
         """
         still = self.still(t, velocity)
         if self.growth is not None:  # past the learned accelerations the noise grows
-            motion = self.motion * self.growth.factors(t, velocity)[:, None]
+            motion = self.motion * self.growth.factors(t, velocity, contact)[:, None]
             return np.where(still[:, None], self.rest, motion)
         if np.array_equal(self.rest, self.motion):  # one level: (n,), the solve's fast path
             return self.rest.copy()

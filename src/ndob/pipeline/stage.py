@@ -104,6 +104,8 @@ class Rows:
     #: (K, n) N m, the force solve's noise per row (at rest / in motion), or None: the
     #: segment's one value
     noise: np.ndarray | None = None
+    #: (K,) bool, the rows the detector flags in contact (None: no detector)
+    contact: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)
@@ -397,6 +399,7 @@ class ContactStage:
                 self.in_contact = st.contact
             if offset is not None:
                 rows.offset = offset
+            rows.contact = contact
             self.t_seen = float(rows.t[-1])
         tared = rows.tared
         outside = tared[~contact] if contact.any() else tared
@@ -452,7 +455,7 @@ class ContactStage:
         motion = self.seg_motion.get(rows.seg) if self.learn else self.by_motion
         if motion is None:
             return None
-        noise = motion.rows(rows.t, rows.velocity)
+        noise = motion.rows(rows.t, rows.velocity, rows.contact)
         return None if noise.ndim == 1 else noise
 
     def _held(self, rows: Rows) -> None:
