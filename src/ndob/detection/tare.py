@@ -6,8 +6,10 @@
   while the arm stands still with no contact, the offset is the detector's baseline at rest
   (:attr:`ndob.CollisionDetector.baseline`: it follows a slow drift, a few N m over
   seconds, and settles on the level friction holds after a push is released); during a
-  contact and in motion the last offset is held. Before the arm first stands still the
-  offset is 0. It is causal (:class:`AutoTare`, one sample at a time): the replay pipeline
+  contact and in motion the last offset is held, less, on a joint that slips (|dq_i| >=
+  ``rest_velocity``), the part within +-its friction band (the thresholds' ``stiction`` over
+  their margin: the torque static friction held at rest, gone once the joint moves). Before
+  the arm first stands still the offset is 0. It is causal (:class:`AutoTare`, one sample at a time): the replay pipeline
   runs it block by block over a streamed log, :class:`ndob.Estimator` once per tick.
 
 :func:`noise_at_rest` and :func:`noise_in_motion` are the one rule for the noise that
@@ -178,7 +180,8 @@ class AutoTare:
     Per sample the collision detector is updated with tau_ext (before the tare); while it
     holds a baseline at rest and flags no contact, the offset becomes that baseline (it
     follows a slow drift and settles on the level friction keeps after a release), else
-    the last offset is held (0 before the arm first stands still).
+    the last offset is held (0 before the arm first stands still), less the part within
+    +-the friction band on a joint that slips (module docstring).
 
     Parameters
     ----------
