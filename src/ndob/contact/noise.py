@@ -14,6 +14,10 @@ picks one per row (the replay pipeline) or per tick (:class:`ndob.Estimator`):
 * in motion on the other rows (moving, or stopped for under 0.2 s: the residual of the
   motion still decays).
 
+Past the accelerations the noise in motion was learned on (a hard stop, a braking), the
+model's error grows with the acceleration: :class:`Growth` scales the noise in motion there
+(thresholds' info ``accel_max``), not on rows a detector flags in contact.
+
 The levels come from detection thresholds (:meth:`MotionNoise.of_thresholds`: their noise at
 rest and their spread in motion, :func:`ndob.detection.tare.noise_at_rest` and
 :func:`ndob.detection.tare.noise_in_motion`) or from a run's own first rows
