@@ -139,6 +139,9 @@ def test_growth_is_causal_and_held_for_the_settling_time():
     m = MotionNoise([0.1, 0.1], [1.0, 2.0], growth=Growth([0.5, 0.5], 0.01))
     rows = m.rows(t, v)
     np.testing.assert_allclose(rows[burst], np.outer(whole[burst], [1.0, 2.0]))
+    ticks = MotionNoise([0.1, 0.1], [1.0, 2.0], growth=Growth([0.5, 0.5], 0.01))
+    per_tick = np.array([ticks.tick(tk, vk) for tk, vk in zip(t, v, strict=True)])
+    np.testing.assert_allclose(per_tick, rows, rtol=1e-12)  # the Estimator's form
     # the same burst in a detected contact (the contact stops the arm): no growth, none held
     touch = (t >= t[195]) & (t < t[230])
     in_contact = Growth([0.5, 0.5], 0.01).factors(t, v, touch)

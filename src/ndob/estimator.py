@@ -351,8 +351,7 @@ class Estimator:
         wrench = None
         row = None  # the tick's noise where it grows with speed and acceleration
         if self._motion is not None and self._motion.growth is not None:
-            row = self._motion.rows(np.array([float(t)]), np.asarray(v, dtype=float)[None],
-                                    np.array([contact]))[0]  # fmt: skip
+            row = self._motion.tick(t, v, contact)
         moving = row is None and self._motion is not None and not self._motion.at_rest(t, v)
         if self._fast_wrench is not None:
             if row is not None:

@@ -27,6 +27,7 @@ of its rows in motion).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -207,6 +208,51 @@ class Growth:
         if contact is not None:
             g[np.asarray(contact, dtype=bool)] = 1.0
         return g
+
+    def step(self, t: float, velocity: np.ndarray, contact: bool = False) -> float:
+        """g for one more row (:meth:`factors` for one row, with scalar arithmetic: the
+        per-tick form of :class:`ndob.Estimator`; equal to rounding).
+
+        Parameters
+        ----------
+        t : float
+            s, after the last row's.
+        velocity : (n,) array
+            rad/s.
+        contact : bool
+            The row is flagged in contact.
+
+        Returns
+        -------
+        float
+            >= 1.
+
+        Raises
+        ------
+        None
+        """
+        v = np.asarray(velocity, dtype=float)
+        t = float(t)
+        if self.last_t is not None:
+            dt = t - self.last_t
+            if dt > 0:
+                gain = 1.0 - math.exp(-dt / self.accel_filter)
+                self.acc = self.acc + gain * ((v - self.last_dq) / dt - self.acc)
+        self.last_t, self.last_dq = t, v.copy()
+        if not contact:
+            ratio = float((np.abs(self.acc) / self.accel_max).max())
+            if ratio > 1.0:
+                self.over_t = np.append(self.over_t, t)
+                self.over = np.append(self.over, ratio)
+        if not len(self.over_t):
+            return 1.0
+        live = self.over_t > t - REST_SKIP
+        if not live.all():
+            self.over_t, self.over = self.over_t[live], self.over[live]
+        if contact:
+            return 1.0
+        cover = (self.over_t <= t) & (t < self.over_t + REST_SKIP - 1e-12)
+        return max(1.0, float(self.over[cover].max())) if cover.any() else 1.0
 
 
 class MotionNoise:
@@ -408,6 +454,32 @@ class MotionNoise:
         self.last_motion = -np.inf
         if self.growth is not None:
             self.growth.reset()
+
+    def tick(self, t: float, velocity: np.ndarray, contact: bool = False) -> np.ndarray:
+        """The noise of one more row (:meth:`rows` for one row, the per-tick form of
+        :class:`ndob.Estimator`; equal to rounding); advances the state.
+
+        Parameters
+        ----------
+        t : float
+            s, after the last row's.
+        velocity : (n,) array
+            rad/s, the joint velocity the observer used.
+        contact : bool
+            The row is flagged in contact (no growth, :meth:`Growth.factors`).
+
+        Returns
+        -------
+        numpy.ndarray, shape (n,)
+            N m.
+
+        Raises
+        ------
+        None
+        """
+        still = self.at_rest(t, velocity)
+        g = 1.0 if self.growth is None else self.growth.step(t, velocity, contact)
+        return self.rest if still else self.motion * g
 
     def at_rest(self, t: float, velocity: np.ndarray) -> bool:
         """Whether the next tick takes the noise at rest (:meth:`still` for one row).
