@@ -82,7 +82,8 @@ def test_thresholds_keep_the_largest_acceleration_they_were_learned_on(learned):
     assert Growth.of_thresholds(bare) is None  # saved before accel_max: no growth
 
 
-def test_a_hard_stop_past_the_learned_accelerations_stays_at_the_noise_level(arm3, learned):
+def test_a_hard_stop_past_the_learned_accelerations_stays_at_the_noise_level(arm3, learned,
+                                                                            tmp_path):  # fmt: skip
     """A hard stop (|ddq| ~ 90x the learned largest) through an inertia error the model
     lacks: with the noise in motion of the learned motion (the rule before this one) the
     force outside any contact reaches over 2.5 x force_noise there; with the noise grown by
@@ -104,6 +105,14 @@ def test_a_hard_stop_past_the_learned_accelerations_stays_at_the_noise_level(arm
     assert f_after.max() <= DEFAULT_FORCE_NOISE
     moving = t < 3.0
     np.testing.assert_array_equal(after.force[moving], before.force[moving])
+    path, out = tmp_path / "stop.csv", tmp_path / "est.csv"  # streamed: the same numbers
+    log.to_csv(path, index=False, float_format="%.17g")
+    ndob.replay_to_file(str(path), arm3, "mohammadi", out, chunk_rows=211, gains=GAINS,
+                        thresholds=learned)  # fmt: skip
+    import pandas as pd
+
+    streamed = pd.read_csv(out)[["fx", "fy", "fz"]].to_numpy()
+    np.testing.assert_allclose(streamed, after.force, rtol=1e-9, atol=1e-9)
     # pushes in the gentle motion and after the stop, at rest: the motion's the same numbers
     # with and without the growth, the one at rest recovered within 5 %
     f_push = np.array([60.0, -30.0, 0.0])
