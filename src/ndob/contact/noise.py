@@ -14,6 +14,10 @@ picks one per row (the replay pipeline) or per tick (:class:`ndob.Estimator`):
 * in motion on the other rows (moving, or stopped for under 0.2 s: the residual of the
   motion still decays).
 
+Past the accelerations the noise in motion was learned on (a hard stop, a braking), the
+model's error grows with the acceleration: :class:`Growth` scales the noise in motion there
+(thresholds' info ``accel_max``), not on rows a detector flags in contact.
+
 The levels come from detection thresholds (:meth:`MotionNoise.of_thresholds`: their noise at
 rest and their spread in motion, :func:`ndob.detection.tare.noise_at_rest` and
 :func:`ndob.detection.tare.noise_in_motion`) or from a run's own first rows
@@ -23,6 +27,7 @@ of its rows in motion).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -30,7 +35,7 @@ import numpy as np
 from ..errors import InputError
 from .solve import robust_noise
 
-__all__ = ["MIN_LEVEL_ROWS", "REST_VELOCITY", "MotionNoise"]
+__all__ = ["MIN_LEVEL_ROWS", "REST_VELOCITY", "Growth", "MotionNoise"]
 
 #: rad/s, the arm counts as still below this on every joint without thresholds (the default
 #: ``rest_velocity`` of :class:`ndob.DetectionThresholds`).
@@ -42,6 +47,212 @@ REST_SKIP = 0.2
 #: rows a learned level needs; with fewer in either state (a run that never rests, or
 #: never moves) both levels are the robust noise of all the rows.
 MIN_LEVEL_ROWS = 20
+
+
+class Growth:
+    """How the spread of tau_ext in motion grows past the accelerations it was learned on.
+
+    ``MotionNoise.motion`` is the residual's spread over the learning runs' motion; its
+    model error grows with the acceleration (an inertia error delta M ddq; the logged
+    velocity and torque samples' misalignment, which the observers turn into residual in
+    proportion to ddq), and a motion whose acceleration stays within that of the learning
+    runs is covered by it. Past it (a hard stop, a protective stop's braking, a
+    reversal much faster than any learned) the error is not: on those rows, and for
+    ``REST_SKIP`` s after (the residual of the burst decays over the settling time of the
+    rule at rest), the noise in motion is multiplied by
+
+        g = max(1, max_i |ddq_i| / accel_max_i),
+
+    the largest ratio over the joints of the filtered acceleration to the largest one
+    learned (a linear extrapolation of delta M ddq; one factor for every joint, since M
+    couples them). ddq is the detector's: the differenced velocity through its first-order
+    low-pass of time constant ``accel_filter``, causal and continued from one block of rows
+    to the next.
+
+    Parameters
+    ----------
+    accel_max : (n,) array
+        rad/s^2, >= 0, the largest filtered |ddq_i| of the learning runs (the thresholds'
+        info ``accel_max``; 0: a joint that did not move, left out).
+    accel_filter : float
+        s, > 0, the time constant of the acceleration's low-pass.
+
+    Raises
+    ------
+    InputError
+        For values of the wrong sign or not finite.
+    """
+
+    def __init__(self, accel_max: Any, accel_filter: float) -> None:
+        a_max = np.array(accel_max, dtype=float).reshape(-1)
+        if not (np.isfinite(a_max).all() and (a_max >= 0).all() and len(a_max)) or not (
+            np.isfinite(accel_filter) and accel_filter > 0
+        ):  # fmt: skip
+            raise InputError(
+                f"Growth: expected accel_max >= 0 rad/s^2 per joint and accel_filter > 0 s, got "
+                f"{a_max.tolist()} and {accel_filter!r}"
+            )
+        self.n = len(a_max)
+        #: (n,) rad/s^2, the largest filtered |ddq| learned (inf on a joint that did not move)
+        self.accel_max = np.where(a_max > 0, a_max, np.inf)
+        self.accel_filter = float(accel_filter)
+        self.reset()
+
+    @classmethod
+    def of_thresholds(cls, thresholds: Any) -> Growth | None:
+        """The growth of detection thresholds: their info ``accel_max`` and
+        ``accel_filter``; None for thresholds without it (given by hand, or saved before it).
+
+        Parameters
+        ----------
+        thresholds : DetectionThresholds
+            The thresholds.
+
+        Returns
+        -------
+        Growth or None
+
+        Raises
+        ------
+        None
+        """
+        info = thresholds.info if isinstance(thresholds.info, dict) else {}
+        a_max = info.get("accel_max")
+        if not a_max or len(a_max) != thresholds.n:
+            return None
+        return cls(a_max, float(thresholds.accel_filter))
+
+    def reset(self) -> None:
+        """Forget the rows seen (the filter starts again at 0).
+
+        Returns
+        -------
+        None
+
+        Raises
+        ------
+        None
+        """
+        #: the last row's time (s), velocity (rad/s) and filtered acceleration (rad/s^2)
+        self.last_t: float | None = None
+        self.last_dq = np.zeros(self.n)
+        self.acc = np.zeros(self.n)
+        #: the rows past accel_max within the last REST_SKIP s: times (s), the ratio
+        self.over_t = np.zeros(0)
+        self.over = np.zeros(0)
+
+    def factors(
+        self, t: np.ndarray, velocity: np.ndarray, contact: np.ndarray | None = None
+    ) -> np.ndarray:
+        """g per row for the next rows (log order); advances the filter.
+
+        Parameters
+        ----------
+        t : (K,) array
+            s, increasing.
+        velocity : (K, n) array
+            rad/s, the joint velocity the observer used.
+        contact : (K,) bool array, optional
+            The rows a detector flags in contact: there g is 1 and an acceleration past
+            accel_max is not held on (a contact that stops the arm causes it; the model's
+            error is not the torque's cause); None: no such rows.
+
+        Returns
+        -------
+        numpy.ndarray, shape (K,)
+            >= 1.
+
+        Raises
+        ------
+        None
+        """
+        from .. import kernels
+
+        t = np.asarray(t, dtype=float).reshape(-1)
+        v = np.asarray(velocity, dtype=float).reshape(len(t), self.n)
+        if not len(t):
+            return np.ones(0)
+        # the detector's filter (ndob.detection.inputs.joint_features), from the state
+        first = self.last_t is None
+        tt = np.concatenate([[t[0] if first else self.last_t], t])
+        raw = np.zeros((len(t) + 1, self.n))
+        raw[0] = self.acc
+        with np.errstate(divide="ignore", invalid="ignore"):
+            raw[1:] = (
+                np.diff(np.vstack([v[0] if first else self.last_dq, v]), axis=0)
+                / np.diff(tt)[:, None]
+            )
+        if first:
+            raw[1] = 0.0
+        raw = np.where(np.isfinite(raw), raw, 0.0)
+        out = np.empty_like(raw)
+        kernels.smooth_series(tt, raw, self.accel_filter, out)
+        self.acc = out[-1].copy()
+        self.last_t = float(t[-1])
+        self.last_dq = v[-1].copy()
+        ratio = (np.abs(out[1:]) / self.accel_max).max(axis=1)
+        if contact is not None:
+            ratio[np.asarray(contact, dtype=bool)] = 0.0
+        g = np.ones(len(t))
+        past = ratio > 1.0
+        times = np.concatenate([self.over_t, t[past]])
+        values = np.concatenate([self.over, ratio[past]])
+        if not len(times):
+            return g
+        lo = np.searchsorted(t, times)  # each one's row on, for REST_SKIP s
+        hi = np.searchsorted(t, times + REST_SKIP - 1e-12)
+        for a, b, r in zip(lo, hi, values, strict=True):
+            g[a:b] = np.maximum(g[a:b], r)
+        keep = times > t[-1] - REST_SKIP
+        self.over_t, self.over = times[keep], values[keep]
+        if contact is not None:
+            g[np.asarray(contact, dtype=bool)] = 1.0
+        return g
+
+    def step(self, t: float, velocity: np.ndarray, contact: bool = False) -> float:
+        """g for one more row (:meth:`factors` for one row, with scalar arithmetic: the
+        per-tick form of :class:`ndob.Estimator`; equal to rounding).
+
+        Parameters
+        ----------
+        t : float
+            s, after the last row's.
+        velocity : (n,) array
+            rad/s.
+        contact : bool
+            The row is flagged in contact.
+
+        Returns
+        -------
+        float
+            >= 1.
+
+        Raises
+        ------
+        None
+        """
+        v = np.asarray(velocity, dtype=float)
+        t = float(t)
+        if self.last_t is not None:
+            dt = t - self.last_t
+            if dt > 0:
+                gain = 1.0 - math.exp(-dt / self.accel_filter)
+                self.acc = self.acc + gain * ((v - self.last_dq) / dt - self.acc)
+        self.last_t, self.last_dq = t, v.copy()
+        if not contact:
+            ratio = float((np.abs(self.acc) / self.accel_max).max())
+            if ratio > 1.0:
+                self.over_t = np.append(self.over_t, t)
+                self.over = np.append(self.over, ratio)
+        if not len(self.over_t):
+            return 1.0
+        live = self.over_t > t - REST_SKIP
+        if not live.all():
+            self.over_t, self.over = self.over_t[live], self.over[live]
+        if contact:
+            return 1.0
+        cover = (self.over_t <= t) & (t < self.over_t + REST_SKIP - 1e-12)
+        return max(1.0, float(self.over[cover].max())) if cover.any() else 1.0
 
 
 class MotionNoise:
@@ -58,15 +269,24 @@ class MotionNoise:
         N m, the spread of tau_ext in motion per joint (raised to ``rest`` where below it).
     rest_velocity : float
         rad/s, > 0: the arm is still while every |dq_i| is below this.
+    growth : Growth, optional
+        How the noise in motion grows past the accelerations it was learned on; None:
+        ``motion`` on every row in motion.
 
     Raises
     ------
     InputError
-        For noise that is not finite and >= 0, levels of different sizes, or a bad
-        rest_velocity.
+        For noise that is not finite and >= 0, levels of different sizes, a bad
+        rest_velocity, or a growth for another number of joints.
     """
 
-    def __init__(self, rest: Any, motion: Any, rest_velocity: float = REST_VELOCITY) -> None:
+    def __init__(
+        self,
+        rest: Any,
+        motion: Any,
+        rest_velocity: float = REST_VELOCITY,
+        growth: Growth | None = None,
+    ) -> None:
         rest_a = np.array(rest, dtype=float).reshape(-1)
         motion_a = np.array(motion, dtype=float).reshape(-1)
         if rest_a.shape != motion_a.shape or not (
@@ -83,6 +303,10 @@ class MotionNoise:
         self.rest = rest_a
         self.motion = np.maximum(motion_a, rest_a)
         self.rest_velocity = float(rest_velocity)
+        if growth is not None and growth.n != len(rest_a):
+            raise InputError(f"growth: expected {len(rest_a)} joints, got {growth.n}")
+        #: how the noise in motion grows per row (None: one level in motion)
+        self.growth = growth
         #: s, the time of the last row in motion seen (-inf: none)
         self.last_motion = -np.inf
 
@@ -107,7 +331,7 @@ class MotionNoise:
         from ..detection.tare import noise_at_rest, noise_in_motion
 
         return cls(noise_at_rest(thresholds), noise_in_motion(thresholds),
-                   float(thresholds.rest_velocity))  # fmt: skip
+                   float(thresholds.rest_velocity), Growth.of_thresholds(thresholds))  # fmt: skip
 
     @classmethod
     def learned(
@@ -185,7 +409,9 @@ class MotionNoise:
         self.last_motion = float(seen[-1])
         return t >= seen + REST_SKIP - 1e-12
 
-    def rows(self, t: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    def rows(
+        self, t: np.ndarray, velocity: np.ndarray, contact: np.ndarray | None = None
+    ) -> np.ndarray:
         """The noise of the next rows (log order); advances the state.
 
         Parameters
@@ -194,6 +420,8 @@ class MotionNoise:
             s, the rows' times (increasing).
         velocity : (K, n) array
             rad/s, the joint velocity the observer used.
+        contact : (K,) bool array, optional
+            The rows a detector flags in contact (no growth there, :meth:`Growth.factors`).
 
         Returns
         -------
@@ -205,9 +433,53 @@ class MotionNoise:
         None
         """
         still = self.still(t, velocity)
+        if self.growth is not None:  # past the learned accelerations the noise grows
+            motion = self.motion * self.growth.factors(t, velocity, contact)[:, None]
+            return np.where(still[:, None], self.rest, motion)
         if np.array_equal(self.rest, self.motion):  # one level: (n,), the solve's fast path
             return self.rest.copy()
         return np.where(still[:, None], self.rest, self.motion)
+
+    def reset(self) -> None:
+        """Forget the rows seen (a new run, or a restart after a gap).
+
+        Returns
+        -------
+        None
+
+        Raises
+        ------
+        None
+        """
+        self.last_motion = -np.inf
+        if self.growth is not None:
+            self.growth.reset()
+
+    def tick(self, t: float, velocity: np.ndarray, contact: bool = False) -> np.ndarray:
+        """The noise of one more row (:meth:`rows` for one row, the per-tick form of
+        :class:`ndob.Estimator`; equal to rounding); advances the state.
+
+        Parameters
+        ----------
+        t : float
+            s, after the last row's.
+        velocity : (n,) array
+            rad/s, the joint velocity the observer used.
+        contact : bool
+            The row is flagged in contact (no growth, :meth:`Growth.factors`).
+
+        Returns
+        -------
+        numpy.ndarray, shape (n,)
+            N m.
+
+        Raises
+        ------
+        None
+        """
+        still = self.at_rest(t, velocity)
+        g = 1.0 if self.growth is None else self.growth.step(t, velocity, contact)
+        return self.rest if still else self.motion * g
 
     def at_rest(self, t: float, velocity: np.ndarray) -> bool:
         """Whether the next tick takes the noise at rest (:meth:`still` for one row).

@@ -6,8 +6,10 @@
   while the arm stands still with no contact, the offset is the detector's baseline at rest
   (:attr:`ndob.CollisionDetector.baseline`: it follows a slow drift, a few N m over
   seconds, and settles on the level friction holds after a push is released); during a
-  contact and in motion the last offset is held. Before the arm first stands still the
-  offset is 0. It is causal (:class:`AutoTare`, one sample at a time): the replay pipeline
+  contact and in motion the last offset is held, less, on a joint that slips (|dq_i| >=
+  ``rest_velocity``), the part within +-its friction band (the thresholds' ``stiction`` over
+  their margin: the torque static friction held at rest, gone once the joint moves). Before
+  the arm first stands still the offset is 0. It is causal (:class:`AutoTare`, one sample at a time): the replay pipeline
   runs it block by block over a streamed log, :class:`ndob.Estimator` once per tick.
 
 :func:`noise_at_rest` and :func:`noise_in_motion` are the one rule for the noise that
@@ -178,7 +180,8 @@ class AutoTare:
     Per sample the collision detector is updated with tau_ext (before the tare); while it
     holds a baseline at rest and flags no contact, the offset becomes that baseline (it
     follows a slow drift and settles on the level friction keeps after a release), else
-    the last offset is held (0 before the arm first stands still).
+    the last offset is held (0 before the arm first stands still), less the part within
+    +-the friction band on a joint that slips (module docstring).
 
     Parameters
     ----------
@@ -206,6 +209,14 @@ class AutoTare:
             )
         self.detector = det
         self.n = det.n
+        th = det.thresholds
+        info = th.info if isinstance(th.info, dict) else {}
+        margin = float(info.get("margin") or 1.0) if info.get("source") == "learned" else 1.0
+        #: (n,) N m, the friction band a joint at rest sticks in (the thresholds' stiction
+        #: over their margin: the model's breakaway torque); 0 without one
+        self.band = np.asarray(th.stiction, dtype=float) / margin
+        #: rad/s, a joint faster than this slips (the thresholds' rest_velocity)
+        self.slip_velocity = float(th.rest_velocity)
         self.reset()
 
     def reset(self) -> None:
@@ -224,6 +235,8 @@ class AutoTare:
         self.offset = np.zeros(self.n)
         #: samples whose offset was re-zeroed (at rest, no contact)
         self.zeroed = 0
+        #: (n,) N m, the part of the offset static friction may hold (within +-band)
+        self.held = np.zeros(self.n)
 
     def update(self, t: float, tau: np.ndarray, dq: np.ndarray):
         """One sample (inputs not checked: finite float64, t increasing).
@@ -251,7 +264,14 @@ class AutoTare:
         b = det.baseline
         if b is not None and not st.contact:
             self.offset = b
+            self.held = np.clip(b, -self.band, self.band)
             self.zeroed += 1
+        elif dq is not None and self.held.any():  # a joint that slips releases what
+            # static friction held at rest (its kinetic friction is the model's)
+            slip = np.abs(dq) >= self.slip_velocity
+            if slip.any():
+                self.offset = self.offset - np.where(slip, self.held, 0.0)
+                self.held = np.where(slip, 0.0, self.held)
         return st
 
     def run(self, t: np.ndarray, tau: np.ndarray, dq: np.ndarray):
