@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import importlib.util
 import json
 import math
 import multiprocessing
@@ -639,25 +640,34 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
     InputError
         ``workers`` below 1 or given with ``scheduler``, or the scheduler cannot be reached.
     """
+    local = scheduler is None
+    n = (os.cpu_count() or 1) if workers is None else workers
+    if local and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+        raise InputError(f"workers: expected an integer >= 1, got {workers!r}")
+    one_thread = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    forkserver = "forkserver" in multiprocessing.get_all_start_methods()
+    if local and forkserver and importlib.util.find_spec("distributed") is not None:
+        # the fork server starts first and imports the fleet task's modules
+        # (ndob._fleet_preload, about 1.5 s) while this process imports distributed and
+        # starts the scheduler and the nannies: the two overlap instead of running one
+        # after the other (a no-op if this process's fork server already runs: then the
+        # workers import what they need themselves, through WarmWorker or their first log)
+        _start_forkserver(_PRELOAD, one_thread)
     try:
         import distributed
     except ImportError:
         raise MissingDependencyError(
             "ndob fleet needs dask.distributed: pip install 'ndob[fleet]'"
         ) from None
-    if scheduler is not None:
+    if not local:
         if workers is not None:
             raise InputError("workers: the cluster at the scheduler address has its own workers")
         try:
             return distributed.Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
             raise InputError(f"scheduler {scheduler!r}: cannot connect ({exc})") from None
-    n = (os.cpu_count() or 1) if workers is None else workers
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise InputError(f"workers: expected an integer >= 1, got {workers!r}")
     import dask
 
-    one_thread = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     # the worker processes are forked from one fork server that has imported the fleet
     # task's modules and loaded its kernels (ndob._fleet_preload): one import for the
     # cluster instead of one per worker, and a worker's exit skips the interpreter's
@@ -672,16 +682,9 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
         "distributed.worker.memory.monitor-interval": "1s",
         "distributed.deploy.cluster-repr-interval": "10s",
     }
-    forkserver = "forkserver" in multiprocessing.get_all_start_methods()
     if forkserver:
         config["distributed.worker.multiprocessing-method"] = "forkserver"
-    with dask.config.set(config), _environ(one_thread if forkserver else {}):
-        if forkserver:
-            from distributed.utils import get_mp_context
-
-            # a no-op if this process's fork server already runs (then the workers
-            # import what they need themselves, through WarmWorker or their first log)
-            get_mp_context().set_forkserver_preload(_PRELOAD)
+    with dask.config.set(config):
         cluster = distributed.LocalCluster(
             n_workers=n,
             threads_per_worker=1,
@@ -697,6 +700,17 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
 
 #: the fork server's preloaded modules: distributed's own, then the fleet task's
 _PRELOAD = ["distributed", "numpy", "pandas", "pyarrow.parquet", "ndob._fleet_preload"]
+
+
+def _start_forkserver(preload: list[str], env: Mapping[str, str]) -> None:
+    """Start this process's fork server (multiprocessing's) with ``preload`` imported in it
+    and ``env`` in its environment, without waiting for it: it imports while the caller
+    goes on. A no-op if it already runs."""
+    from multiprocessing import forkserver
+
+    with _environ(env):
+        forkserver.set_forkserver_preload(preload)
+        forkserver.ensure_running()
 
 
 @contextlib.contextmanager
