@@ -49,6 +49,7 @@ __all__ = [
     "LogTask",
     "collision_seeds",
     "fleet",
+    "prestart",
     "read_manifest",
     "run_log",
     "start_client",
@@ -642,17 +643,11 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
     """
     local = scheduler is None
     n = (os.cpu_count() or 1) if workers is None else workers
-    if local and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+    if local and not _valid_workers(n):
         raise InputError(f"workers: expected an integer >= 1, got {workers!r}")
-    one_thread = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     forkserver = "forkserver" in multiprocessing.get_all_start_methods()
-    if local and forkserver and importlib.util.find_spec("distributed") is not None:
-        # the fork server starts first and imports the fleet task's modules
-        # (ndob._fleet_preload, about 1.5 s) while this process imports distributed and
-        # starts the scheduler and the nannies: the two overlap instead of running one
-        # after the other (a no-op if this process's fork server already runs: then the
-        # workers import what they need themselves, through WarmWorker or their first log)
-        _start_forkserver(_PRELOAD, one_thread)
+    if local:
+        prestart(workers)
     try:
         import distributed
     except ImportError:
@@ -668,6 +663,7 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
             raise InputError(f"scheduler {scheduler!r}: cannot connect ({exc})") from None
     import dask
 
+    one_thread = dict(_ONE_THREAD)
     # the worker processes are forked from one fork server that has imported the fleet
     # task's modules and loaded its kernels (ndob._fleet_preload): one import for the
     # cluster instead of one per worker, and a worker's exit skips the interpreter's
@@ -702,15 +698,54 @@ def start_client(scheduler: str | None = None, workers: int | None = None):
 _PRELOAD = ["distributed", "numpy", "pandas", "pyarrow.parquet", "ndob._fleet_preload"]
 
 
-def _start_forkserver(preload: list[str], env: Mapping[str, str]) -> None:
-    """Start this process's fork server (multiprocessing's) with ``preload`` imported in it
-    and ``env`` in its environment, without waiting for it: it imports while the caller
-    goes on. A no-op if it already runs."""
+#: BLAS on one thread in the worker processes (the workers are the parallelism)
+_ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def _valid_workers(n: object) -> bool:
+    return isinstance(n, int) and not isinstance(n, bool) and n >= 1
+
+
+def prestart(workers: int | None = None) -> bool:
+    """Start, in the background, the fork server that a local cluster of
+    :func:`start_client` forks its workers from, so that its imports overlap this
+    process's own start-up work.
+
+    The server imports the fleet task's modules and loads its kernels
+    (``ndob._fleet_preload``: about 1.2-1.5 s, the longest step of a local cluster's
+    start) while the caller goes on (reading the manifest, importing distributed, starting
+    the scheduler and the nannies); :func:`start_client` calls this itself, ``ndob fleet``
+    calls it first thing. Nothing is started where the platform has no fork server,
+    dask.distributed is missing, ``workers`` is not an integer >= 1 (the error is then
+    :func:`start_client`'s), or this process's fork server already runs (its workers then
+    import what they need themselves, through the worker plugin or their first log).
+
+    Parameters
+    ----------
+    workers : int or None
+        The local cluster's worker count as given to :func:`start_client` (only checked).
+
+    Returns
+    -------
+    bool
+        True if a fork server was started (or already ran), False if nothing was started.
+
+    Raises
+    ------
+    Nothing.
+    """
+    if workers is not None and not _valid_workers(workers):
+        return False
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return False
+    if importlib.util.find_spec("distributed") is None:
+        return False
     from multiprocessing import forkserver
 
-    with _environ(env):
-        forkserver.set_forkserver_preload(preload)
+    with _environ(_ONE_THREAD):  # the server's environment, inherited by the workers
+        forkserver.set_forkserver_preload(_PRELOAD)
         forkserver.ensure_running()
+    return True
 
 
 @contextlib.contextmanager

@@ -60,6 +60,10 @@ def run(args: argparse.Namespace) -> int:
     MissingDependencyError
         dask.distributed is missing.
     """
+    from ..dask_fleet import prestart
+
+    if args.scheduler is None:  # the workers' fork server imports while this process does
+        prestart(args.workers)
     from .._json import dumps
     from ..dask_fleet import ProgressLine, fleet, read_manifest, start_client
 
