@@ -17,8 +17,9 @@ from distributed import WorkerPlugin
 
 __all__ = ["KERNELS", "WarmWorker", "warm"]
 
-#: the compiled kernels that a fleet log's replay and detection call (loaded from numba's
-#: cache by :func:`warm`)
+#: the compiled kernels that a fleet log's replay and detection call (loaded by
+#: :func:`warm`: those of :data:`ndob.native.NATIVE_KERNELS` through their native entries
+#: where cached, the others, and those without an entry, from numba's cache)
 KERNELS = (
     "ndob_scan",
     "velocity_filter_scan",
@@ -58,10 +59,11 @@ def warm() -> bool:
         from .observers import batch, dynamics  # noqa: F401
         from .pipeline import run_replay  # noqa: F401
 
-        for name in KERNELS:
-            getattr(kernels, name)
         for name in native.NATIVE_KERNELS:  # the replay's: their native entries where cached
-            native.kernel(name)
+            native.kernel(name)  # (else numba's dispatcher)
+        for name in KERNELS:  # the others from numba's cache
+            if name not in native.NATIVE_KERNELS:
+                getattr(kernels, name)
     except Exception:  # noqa: BLE001 - an optimization only: the task does the same
         return False
     return True

@@ -715,7 +715,13 @@ def prestart(workers: int | None = None) -> bool:
     (``ndob._fleet_preload``: about 1.2-1.5 s, the longest step of a local cluster's
     start) while the caller goes on (reading the manifest, importing distributed, starting
     the scheduler and the nannies); :func:`start_client` calls this itself, ``ndob fleet``
-    calls it first thing. Nothing is started where the platform has no fork server,
+    calls it first thing. Started before the nannies, the server and the workers forked
+    from it have this process's environment with BLAS on one thread, not the one the
+    nannies set for the processes they start (distributed's ``pre-spawn-environ``, whose
+    ``MALLOC_TRIM_THRESHOLD_`` fixes glibc's trim threshold and with it turns off its
+    adaptive mmap threshold: every large array is then a fresh mapping whose pages fault
+    in, and a 60,001-row Panda log cost its worker 0.48 CPU s instead of 0.37 for the
+    same resident memory, docs/results.md "Fleet"). Nothing is started where the platform has no fork server,
     dask.distributed is missing, ``workers`` is not an integer >= 1 (the error is then
     :func:`start_client`'s), or this process's fork server already runs (its workers then
     import what they need themselves, through the worker plugin or their first log).
