@@ -19,7 +19,11 @@ baselines around it (1.0: the fleet got all the speed-up that the free cores all
 Also printed: the CPU time of the whole command (its processes and worker processes, from
 getrusage), which unlike the wall time does not depend on what else the machine runs, and
 the fleet's own part of it (the whole command's CPU minus the logs' own, summary.csv's
-``cpu_s``: cluster start, imports, scheduling, the summary). With ``--baseline-src DIR``
+``cpu_s``: cluster start, imports, scheduling, the summary), and the fleet's fixed wall
+time: a one-log command on one worker, timed once per repeat, minus its log's ``wall_s``
+(what the command costs beyond its logs whatever their number: the interpreter's start,
+the fork server's imports, the cluster's start and close, the summary; a log's final
+write is in it too). With ``--baseline-src DIR``
 (the ``src`` directory of another checkout) that checkout is timed too, alternating with
 this one. The load average of the machine is printed with the figures.
 """
@@ -64,6 +68,7 @@ def write_inputs(d: Path, copies: int, duration: float) -> tuple[Path, int]:
         )  # fmt: skip
     manifest = d / "manifest.csv"
     pd.DataFrame(rows).to_csv(manifest, index=False)
+    pd.DataFrame(rows[:1]).to_csv(d / "one.csv", index=False)  # the fixed cost's run
     return manifest, copies * len(log)
 
 
@@ -136,11 +141,11 @@ def machine_speedup() -> float:
     return 2 * one / two
 
 
-def task_cpu(out: Path) -> list[float]:
-    """The CPU seconds of every log on its worker (summary.csv's cpu_s)."""
+def task_cpu(out: Path, column: str = "cpu_s") -> list[float]:
+    """The CPU seconds of every log on its worker (summary.csv's cpu_s, or ``column``)."""
     import pandas as pd
 
-    return pd.read_csv(out / "summary.csv")["cpu_s"].tolist()
+    return pd.read_csv(out / "summary.csv")[column].tolist()
 
 
 def main() -> int:
@@ -161,6 +166,7 @@ def main() -> int:
     walls = {t: {1: [], 2: []} for t in trees}
     cpus = {t: {1: [], 2: []} for t in trees}
     logs_cpu = {t: {1: [], 2: []} for t in trees}
+    fixed = {t: [] for t in trees}  # (wall of a one-log command, its log's wall_s)
     loads: list[float] = []
     machine: list[float] = []
     pairs: list[dict] = []  # per repeat and checkout: the fleet's and the machine's speed-up
@@ -182,6 +188,9 @@ def main() -> int:
                     cpus[tree][w].append(cpu)
                     logs_cpu[tree][w].append(float(sum(task_cpu(out))))
                     got[w] = wall
+                out = d / f"one-{tree}-{r}"
+                wall, _ = time_fleet(d / "one.csv", out, 1, src)
+                fixed[tree].append((wall, float(task_cpu(out, "wall_s")[0])))
                 machine.append(machine_speedup())  # after this pair, before the next
                 base_speedup = 0.5 * (machine[-2] + machine[-1])
                 fleet_speedup = got[1] / got[2]
@@ -208,6 +217,8 @@ def main() -> int:
             "log_cpu_s_mean": float(np.mean(per_log)),
             "log_rows_per_cpu_s": rows / args.copies / float(np.mean(per_log)),
             "speedup_over_machine": [q["ratio"] for q in pairs if q["checkout"] == tree],
+            "one_log_wall_s": [w for w, _ in fixed[tree]],
+            "fixed_wall_s": [w - x for w, x in fixed[tree]],
         }  # fmt: skip
     result["cpu_counts_orphans"] = SUBREAPER
     if args.json:
@@ -241,6 +252,13 @@ def main() -> int:
                 for q in pairs
                 if q["checkout"] == tree
             )  # fmt: skip
+        )
+        print(
+            "  fixed cost: a one-log command on 1 worker took "
+            + ", ".join(f"{w:.2f}" for w in res["one_log_wall_s"])
+            + " s of wall, the fleet's own (minus its log's wall_s) "
+            + ", ".join(f"{w:.2f}" for w in res["fixed_wall_s"])
+            + " s"
         )
         print(
             f"  cost per core: {res['rows_per_cpu_s']:,.0f} rows per CPU second of the whole "
