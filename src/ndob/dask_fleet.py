@@ -40,8 +40,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from .errors import InputError, MissingDependencyError, NdobError
 
 __all__ = [
@@ -486,6 +484,8 @@ def _thresholds(opts: dict[str, Any], model, stored: dict | None, task: LogTask)
 def _replay_and_detect(
     task: LogTask, start: float, cpu: float
 ) -> tuple[dict[str, Any], dict[str, Any]]:
+    import numpy as np
+
     from .detection import MIN_SAMPLES_STEPS, CollisionDetector
     from .io.atomic import atomic_outputs
     from .io.logs import write_log
@@ -1074,6 +1074,8 @@ def collision_seeds(
     }
     rms = [r.info["calibration_residual_rms"] for r in runs if "calibration_residual_rms" in r.info]
     if rms:
+        import numpy as np
+
         info["calibration_residual_rms"] = {
             k: [round(float(x), 4) for x in np.mean([r[k] for r in rms], axis=0)] for k in rms[0]
         }
