@@ -721,10 +721,11 @@ def prestart(workers: int | None = None) -> bool:
     ``MALLOC_TRIM_THRESHOLD_`` fixes glibc's trim threshold and with it turns off its
     adaptive mmap threshold: every large array is then a fresh mapping whose pages fault
     in, and a 60,001-row Panda log cost its worker 0.48 CPU s instead of 0.37 for the
-    same resident memory, docs/results.md "Fleet"). Nothing is started where the platform has no fork server,
-    dask.distributed is missing, ``workers`` is not an integer >= 1 (the error is then
-    :func:`start_client`'s), or this process's fork server already runs (its workers then
-    import what they need themselves, through the worker plugin or their first log).
+    same resident memory, docs/results.md "Fleet"; a variable set by the user is kept).
+    Nothing is started where the platform has no fork server, dask.distributed is
+    missing, ``workers`` is not an integer >= 1 (the error is then :func:`start_client`'s),
+    or this process's fork server already runs (its workers then import what they need
+    themselves, through the worker plugin or their first log).
 
     Parameters
     ----------
