@@ -55,7 +55,9 @@ def main() -> None:
             tau_ext = [obs.reset(q_meas[0]).tau_ext]
             for k in range(len(loop.t) - 1):
                 tau_ext.append(obs.step(q_meas[k + 1], loop.tau[k]).tau_ext)
-            f = contact_forces(None, None, np.array(tau_ext), cond_max=DEFAULT_COND_MAX, jacobian=jac).values
+            f = contact_forces(
+                None, None, np.array(tau_ext), cond_max=DEFAULT_COND_MAX, jacobian=jac
+            ).values
             forces.append(f)
         tool = np.einsum("kij,kj->ki", jac, delta)
         tool_rms = float(np.sqrt(np.mean(np.sum(tool**2, axis=1))))
