@@ -59,7 +59,48 @@ import threading
 import numpy as np
 
 from .errors import MissingDependencyError
-from .kernel_layout import EIG_WORK_ROWS, NDOB_WORK_ROWS, SOLVE_WORK_ROWS
+from .kernel_layout import (
+    ACC,
+    ACCEL,
+    ACCEL_FILTER,
+    CONTACT,
+    DECIDED,
+    DWELL,
+    EIG_WORK_ROWS,
+    FILT,
+    HAS_LAST_DQ,
+    HI,
+    HIGH,
+    ISO,
+    ISO_RATIO,
+    LAST_DQ,
+    LAST_T,
+    LINK,
+    LO,
+    LOW,
+    MIN_DURATION,
+    N_CFG,
+    N_ROWS,
+    N_SC,
+    NDOB_WORK_ROWS,
+    OFFSET,
+    ONSET,
+    PENDING,
+    SINCE,
+    SMOOTHING,
+    SOLVE_WORK_ROWS,
+    SPEED,
+    STICTION,
+    STICTION_VELOCITY,
+    T_DETECT,
+    T_FIRST,
+    USE_ACCEL,
+    USE_SPEED,
+    USE_STICTION,
+    WARMUP,
+    WINDOW,
+    R,
+)
 
 
 class _Refuse(importlib.abc.MetaPathFinder):
@@ -1349,21 +1390,7 @@ def contact_solve_stack(
 # collision detector (see ndob.detection for the rule)
 # ----------------------------------------------------------------------------------------
 
-#: rows of the detector's parameter array ``par`` (6, n)
-HIGH, LOW, OFFSET, SPEED, ACCEL, STICTION = range(6)
-#: entries of its configuration ``cfg`` (10,)
-MIN_DURATION, ACCEL_FILTER, DWELL, WINDOW, USE_SPEED, USE_ACCEL, USE_STICTION = range(7)
-STICTION_VELOCITY, ISO_RATIO, SMOOTHING = 7, 8, 9
-N_CFG = 10
-#: rows of its per-joint state ``rows`` (7, n)
-R, HI, LO, SINCE, ACC, LAST_DQ, FILT = range(7)
-N_ROWS = 7
-#: entries of its scalar state ``sc``
-LAST_T, LINK, ISO, T_DETECT, DECIDED, CONTACT, ONSET, PENDING, HAS_LAST_DQ, T_FIRST = range(10)
-N_SC = 10
-#: a smoothed detector tests |r| only from this many smoothing time constants after its first
-#: sample (the filter starts from one raw sample; its weight has decayed to e^-3 by then)
-WARMUP = 3.0
+# the layout of its arrays (par, cfg, rows, sc) is ndob.kernel_layout's (imported above)
 
 
 @_compile()

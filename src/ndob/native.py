@@ -1,4 +1,5 @@
-"""The replay's compiled kernels run from their cached machine code, without numba.
+"""The replay's and the batch detection's compiled kernels run from their cached machine
+code, without numba.
 
 ``import numba`` and loading its cached kernels cost ~0.3 s of CPU per process, a quarter
 of ``ndob replay`` on a one-minute log; the machine code of a kernel needs none of it. So
@@ -9,7 +10,8 @@ returns, per process and kernel, one of:
   ``llvmlite.binding`` only (an MCJIT engine, the object file added, its few C library
   symbols resolved in the process) and called through ``ctypes`` with the arrays' data
   pointers, shapes and strides; numba is not imported;
-* else the **numba dispatcher** (``ndob.kernels.<name>``, numba imported, compiled or
+* else the **numba dispatcher** (``ndob.kernels.<name>``, or the defining module's own
+  for an eagerly compiled one such as ``rest_scan``, numba imported, compiled or
   loaded from numba's cache as before), and, where the entry was missing, the entry is
   built from that dispatcher's compiled code and stored for the next process.
 
@@ -73,11 +75,15 @@ NATIVE_KERNELS = {
     "rigid_body_rnea": "ndob.models.rigid_body_kernels",
     "rigid_body_jacobian": "ndob.models.rigid_body_kernels",
     "rigid_body_coriolis": "ndob.models.rigid_body_kernels",  # allocates: numba's always
+    "detector_scan": "ndob.kernels",  # the batch detection (ndob.detection.detector.run_batch)
+    "rest_scan": "ndob.detection.rest_kernels",  # the same with a rule at rest
+    "smooth_series": "ndob.kernels",  # the detector's filters over a run (ndob.detection.inputs)
 }
 
 #: the sources the kernels' code depends on (relative to the package), hashed into the key
 _SOURCES = ("kernels.py", "kernel_layout.py", "models/rigid_body.py",
-            "models/rigid_body_kernels.py", "models/tree_layout.py", "native.py")  # fmt: skip
+            "models/rigid_body_kernels.py", "models/tree_layout.py", "detection/rest.py",
+            "detection/rest_kernels.py", "native.py")  # fmt: skip
 _FORMAT = "ndob native entry 1"
 _SUFFIX = ".ndob-native"
 #: external symbols an entry may refer to: the C library's (resolved in the process);
@@ -127,11 +133,15 @@ def kernel(name: str):
 
 
 def _dispatcher(name: str, module: str):
-    """numba's dispatcher of ``name`` (its module imported: it registers the kernel)."""
-    importlib.import_module(module)
+    """numba's dispatcher of ``name`` (its module imported: it registers the kernel; a
+    signed kernel is bound through ``ndob.kernels``, an eager one is the module's own)."""
+    defining = importlib.import_module(module)
     from . import kernels
 
-    return getattr(kernels, name)
+    try:
+        return getattr(kernels, name)
+    except AttributeError:  # not a signed kernel of ndob.kernels
+        return getattr(defining, name)
 
 
 # ----------------------------------------------------------------------------------------
@@ -304,7 +314,7 @@ def _link(obj: bytes, symbol: str, externals: list[str]) -> int:
 
 
 _I64_MIN, _I64_MAX = -(2**63), 2**63 - 1
-_DTYPES = {"f8": np.dtype(np.float64), "b1": np.dtype(np.bool_)}
+_DTYPES = {"f8": np.dtype(np.float64), "b1": np.dtype(np.bool_), "i8": np.dtype(np.int64)}
 _ENTRY_TYPE = ctypes.CFUNCTYPE(ctypes.c_int32, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
 
 
@@ -443,7 +453,7 @@ def _kind(ty) -> list:
     from numba.core import types
 
     if isinstance(ty, types.Array):
-        codes = {types.float64: "f8", types.boolean: "b1"}
+        codes = {types.float64: "f8", types.boolean: "b1", types.int64: "i8"}
         if ty.dtype not in codes or ty.layout not in ("C", "A") or not ty.aligned:
             raise _Refused(f"argument type {ty}")
         return ["array", codes[ty.dtype], ty.ndim, ty.layout, bool(ty.mutable)]

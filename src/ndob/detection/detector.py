@@ -72,10 +72,10 @@ class CollisionDetector:
         self.thresholds = thresholds
         self.n = thresholds.n
         th = thresholds
-        from .. import kernels
+        from .. import kernel_layout as kernels  # (numba is imported by a streamed sample)
 
         self._k = kernels
-        self._update = kernels.detector_update
+        self._update = None  # ndob.kernels.detector_update, bound on the first sample
         # the rule's constants, in the compiled kernel's layout (ndob.kernels.detector_update)
         self._par = np.array(
             [th.high, th.low, th.offset, th.speed, th.accel, th.stiction], dtype=float
@@ -265,14 +265,22 @@ class CollisionDetector:
         if self._rest is not None:
             hit = self._update_rest(t, tau, dq, ddq, mode)
         else:
-            hit = self._update(t, tau, dq, ddq, mode, self._par, self._cfg, self._rows,
-                               self._active, self._sc)  # fmt: skip
+            update = self._update or self._bind_update()
+            hit = update(t, tau, dq, ddq, mode, self._par, self._cfg, self._rows, self._active,
+                         self._sc)  # fmt: skip
         if hit:
             link = int(self._sc[self._k.LINK])
             self._state = DetectorState(True, link, tuple(self._active.tolist()))
         else:
             self._state = self._idle
         return self._state
+
+    def _bind_update(self):
+        """numba's dispatcher of the per-sample rule (compiled or loaded now)."""
+        from .. import kernels
+
+        self._update = kernels.detector_update
+        return self._update
 
     def _update_rest(self, t, tau, dq, ddq, mode) -> int:
         return self._rest.rest_step(t, tau, dq, ddq, mode, *self._rest_args())
@@ -380,20 +388,21 @@ def _scan(det, t, tau, dq, ddq, contact, link, margin) -> list[list]:
     """The rows of :func:`run_batch` through :func:`ndob.kernels.detector_scan` (a detector
     without a rule at rest) or :func:`ndob.detection.rest.rest_scan` (with one): fills
     ``contact``, ``link``, ``margin``; returns the spans."""
-    k = det._k
     if not det._needs_dq:
         mode, dq, ddq = 0, tau, tau  # not read
     elif ddq is None:
         mode, ddq = 1, tau
     else:
         mode = 2
+    from ..native import kernel  # their cached machine code where it can (numba otherwise)
+
     onset = np.empty(len(t))
     applied = np.zeros(len(t), dtype=bool)
     if det._rest is None:
-        k.detector_scan(t, tau, dq, ddq, mode, det._par, det._cfg, det._rows, det._active,
-                        det._sc, contact, link, margin, onset)  # fmt: skip
+        kernel("detector_scan")(t, tau, dq, ddq, mode, det._par, det._cfg, det._rows,
+                                det._active, det._sc, contact, link, margin, onset)  # fmt: skip
     else:
-        det._rest.rest_scan(t, tau, dq, ddq, mode, *det._rest_args(), contact, link, margin,
+        kernel("rest_scan")(t, tau, dq, ddq, mode, *det._rest_args(), contact, link, margin,
                             onset, applied)  # fmt: skip
     if len(t) and contact[-1]:
         det._state = DetectorState(True, int(link[-1]), tuple(det._active.tolist()))

@@ -89,9 +89,9 @@ def joint_features(
         # the detector's acceleration filter (ndob.kernels.detector_update), compiled: f_k =
         # f_(k-1) + (1 - exp(-(t_k - t_(k-1)) / tc)) (raw_k - f_(k-1)), f_0 = raw_0 = 0, the
         # first-order step of ndob.kernels.smooth_series
-        from .. import kernels
+        from ..native import kernel
 
         filt = np.empty(raw.shape)
-        kernels.smooth_series(np.ascontiguousarray(t, dtype=float), raw, float(tc), filt)
+        kernel("smooth_series")(np.ascontiguousarray(t, dtype=float), raw, float(tc), filt)
         acc = np.abs(filt)
     return speed, acc

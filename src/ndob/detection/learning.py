@@ -143,7 +143,7 @@ class Pooled:
 
 
 def _warmup(tc: float) -> float:
-    from ..kernels import WARMUP
+    from ..kernel_layout import WARMUP
 
     return WARMUP * tc - 1e-12
 
@@ -153,11 +153,11 @@ def smooth(t: np.ndarray, tau: np.ndarray, tc: float) -> np.ndarray:
     (:func:`ndob.kernels.smooth_series`, the detector's own arithmetic); tc = 0: tau."""
     if tc <= 0.0:
         return tau
-    from .. import kernels
+    from ..native import kernel
 
     out = np.empty(tau.shape)
-    kernels.smooth_series(np.ascontiguousarray(t, dtype=float), np.asarray(tau, dtype=float),
-                          float(tc), out)  # fmt: skip
+    kernel("smooth_series")(np.ascontiguousarray(t, dtype=float), np.asarray(tau, dtype=float),
+                            float(tc), out)  # fmt: skip
     return out
 
 
