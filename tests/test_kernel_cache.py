@@ -316,6 +316,50 @@ def _replay_kernel_inputs(rng):
                                  np.empty((nb, 3, 3)), np.empty((2, nb, 6)),
                                  np.empty(nb, dtype=np.bool_), np.empty((3, 3)), np.empty(3)),
                                 (4,)),
+        **_detector_kernel_inputs(rng),
+    }  # fmt: skip
+
+
+def _detector_kernel_inputs(rng):
+    """The same for the batch detection's kernels (a detector's state from a reset; a run
+    with motions, stops and pushes, so the rule at rest arms, detects and releases)."""
+    import ndob
+
+    n, rows = 7, 600
+    t = np.arange(rows) * 1e-3
+    tau = rng.normal(0.0, 0.05, (rows, n))
+    tau[150:260, 2] += 3.0  # a push while moving
+    tau[400:520, 5] += 1.5  # a push at rest
+    dq = np.zeros((rows, n))
+    dq[:100] = 0.2
+    dq[120:300] = rng.normal(0.3, 0.01, (180, n))
+    th = ndob.DetectionThresholds(
+        (1.0,) * n, (0.5,) * n, speed=(0.1,) * n, accel=(0.01,) * n, isolation_window=0.005
+    )
+    th_rest = ndob.DetectionThresholds(
+        (1.0,) * n,
+        (0.5,) * n,
+        speed=(0.1,) * n,
+        rest_high=(0.4,) * n,
+        rest_low=(0.2,) * n,
+        rest_settle=0.02,
+    )
+    det, det_rest = ndob.CollisionDetector(th), ndob.CollisionDetector(th_rest)
+
+    def outputs():
+        return (
+            np.zeros(rows, dtype=bool),
+            np.zeros(rows, dtype=np.int64),
+            np.empty((rows, n)),
+            np.empty(rows),
+        )
+
+    return {
+        "detector_scan": ((t, tau, dq, tau, 1, det._par, det._cfg, det._rows, det._active,
+                           det._sc, *outputs()), tuple(range(7, 14))),
+        "rest_scan": ((t, tau, dq, tau, 1, *det_rest._rest_args(), *outputs(),
+                       np.zeros(rows, dtype=bool)), (7, 8, 9, 10, 11, 14, 15, 16, *range(18, 23))),
+        "smooth_series": ((t, tau, 0.004, np.empty((rows, n))), (3,)),
     }  # fmt: skip
 
 
@@ -512,6 +556,77 @@ def test_a_long_replay_with_the_entries_cached_imports_no_numba_and_gives_numbas
                               "rigid_body_rnea", "velocity_filter_scan"]  # fmt: skip
     assert slow["numba"] and slow["native"] == []
     assert (tmp_path / "native.csv").read_bytes() == (tmp_path / "numba.csv").read_bytes()
+
+
+_DETECT = """
+import json, sys
+import numpy as np
+import ndob
+from ndob import native
+if sys.argv[1] == "numba":  # numba's dispatchers for every kernel
+    native._LOADED.update({name: native._dispatcher(name, module)
+                           for name, module in native.NATIVE_KERNELS.items()})
+elif sys.argv[1] == "warm":
+    for name in native.NATIVE_KERNELS:
+        native.kernel(name)
+    print("{}")
+    raise SystemExit(0)
+from ndob.cli import main
+rc = main(["detect", sys.argv[2], "--model", "panda", "--observer", "proposed", "--y", "138.86",
+           "--a-v", "223.0", "--threshold", "3", "--out", sys.argv[3]])
+rows = 6_001  # a run with a rule at rest: pushes on the still arm between motions
+t = np.arange(rows) * 1e-3
+tau = np.random.default_rng(2).normal(0.0, 0.05, (rows, 3))
+tau[1500:1800, 1] += 2.0
+tau[4000:4500, 0] += 1.0
+dq = np.zeros((rows, 3))
+dq[:500] = 0.2
+dq[2500:3000] = 0.3
+th = ndob.DetectionThresholds((1.0,) * 3, (0.5,) * 3, rest_high=(0.4,) * 3,
+                              rest_low=(0.2,) * 3, rest_settle=0.05)
+res = ndob.CollisionDetector(th).detect(t, tau, dq=dq)
+res.to_frame().to_csv(sys.argv[4])
+print(json.dumps({"rc": rc, "numba": sorted(m for m in sys.modules if m.split(".")[0] == "numba"),
+                  "native": sorted(k for k, v in native._LOADED.items()
+                                   if isinstance(v, native.NativeKernel)),
+                  "events": len(res.events), "at_rest": sum(e.at_rest for e in res.events)}))
+"""
+
+
+def test_a_long_detection_with_the_entries_cached_imports_no_numba_and_gives_numbas_output(
+    tmp_path,
+):
+    """``ndob detect`` of a log above NUMPY_BATCH_ROWS (the replay's kernels and
+    detector_scan) and a batch detection with a rule at rest (rest_scan) run from the
+    native entries without importing numba, and write the same files byte for byte as
+    through numba's dispatchers."""
+    import ndob
+    from ndob.io import make_log, write_log
+    from ndob.observers.base import NUMPY_BATCH_ROWS
+
+    model = ndob.load_model("panda")
+    rows = NUMPY_BATCH_ROWS + 1_001
+    t = np.arange(rows) * 1e-3
+    w = np.linspace(0.5, 1.5, model.n)
+    q = 0.5 * (model.q_min + model.q_max) + 0.2 * np.sin(t[:, None] * w)
+    tau = 2.0 * np.cos(t[:, None] * w) + np.linspace(-5.0, 5.0, model.n)
+    log = str(tmp_path / "long.csv")
+    write_log(make_log(t, q, tau, dq=0.2 * w * np.cos(t[:, None] * w)), log)
+    _run(_DETECT, "warm")
+    out = {mode: [str(tmp_path / f"{mode}-{kind}.csv") for kind in ("events", "rest")]
+           for mode in ("native", "numba")}  # fmt: skip
+    fast = _run(_DETECT, "native", log, *out["native"])
+    slow = _run(_DETECT, "numba", log, *out["numba"])
+    assert fast["rc"] == slow["rc"] == 0
+    assert fast["numba"] == [], fast["numba"][:5]
+    assert {"detector_scan", "ndob_scan", "rest_scan"} <= set(fast["native"]), fast["native"]
+    assert slow["numba"] and slow["native"] == []
+    assert fast["events"] == slow["events"] >= 2 and fast["at_rest"] == slow["at_rest"] >= 1
+    for native_file, numba_file in zip(out["native"], out["numba"], strict=True):
+        with open(native_file, "rb") as fa, open(numba_file, "rb") as fb:
+            assert fa.read() == fb.read(), native_file
+    with open(out["native"][0]) as fh:
+        assert len(fh.read().splitlines()) >= 2  # some event of the log detected
 
 
 def test_the_eigensolvers_power_of_two_scale_is_frexps():
