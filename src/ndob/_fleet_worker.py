@@ -26,6 +26,7 @@ KERNELS = (
     "momentum_scan",
     "detector_scan",
     "detector_update",
+    "rest_scan",  # ndob.detection.rest_kernels: a detection with a rule at rest
     "smooth_series",
     "contact_solve_stack",
     "rigid_body_rnea",  # ndob.models.rigid_body_kernels: a long log's M, bias, C, g and Jacobian
@@ -53,7 +54,7 @@ def warm() -> bool:
 
         from . import kernels, native
         from .commands import _common  # noqa: F401
-        from .detection import CollisionDetector, rest  # noqa: F401  (rest: its kernels)
+        from .detection import CollisionDetector, rest  # noqa: F401
         from .io import atomic, logs  # noqa: F401
         from .models import rigid_body_kernels  # noqa: F401  (its kernels, bound through kernels)
         from .observers import batch, dynamics  # noqa: F401

@@ -166,7 +166,7 @@ class Growth:
         ------
         None
         """
-        from .. import kernels
+        from ..native import kernel
 
         t = np.asarray(t, dtype=float).reshape(-1)
         v = np.asarray(velocity, dtype=float).reshape(len(t), self.n)
@@ -186,7 +186,7 @@ class Growth:
             raw[1] = 0.0
         raw = np.where(np.isfinite(raw), raw, 0.0)
         out = np.empty_like(raw)
-        kernels.smooth_series(tt, raw, self.accel_filter, out)
+        kernel("smooth_series")(tt, raw, self.accel_filter, out)
         self.acc = out[-1].copy()
         self.last_t = float(t[-1])
         self.last_dq = v[-1].copy()

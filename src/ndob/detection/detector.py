@@ -18,7 +18,7 @@ from .inputs import check_rows, check_time, column_count
 from .thresholds import DetectionThresholds, load_thresholds
 
 __all__ = ["CREEP_CONFIRM", "CREEP_SPEED", "RELEASE_SPEED", "CollisionDetector", "DetectorState",
-           "run_batch"]  # fmt: skip
+           "run_batch", "scan_rows"]  # fmt: skip
 
 #: For ``rest_settle`` s after a release at rest the envelope is not tested while every
 #: |dq_i| stays under this many times ``rest_velocity``.
@@ -388,16 +388,46 @@ def _scan(det, t, tau, dq, ddq, contact, link, margin) -> list[list]:
     """The rows of :func:`run_batch` through :func:`ndob.kernels.detector_scan` (a detector
     without a rule at rest) or :func:`ndob.detection.rest.rest_scan` (with one): fills
     ``contact``, ``link``, ``margin``; returns the spans."""
+    onset = np.empty(len(t))
+    applied = np.zeros(len(t), dtype=bool)
+    scan_rows(det, t, tau, dq, ddq, contact, link, margin, onset, applied)
+    return [[float(onset[r.start]), r.start, r.stop, int(link[r.stop - 1]), bool(applied[r.start])]
+            for r in true_runs(contact)]  # fmt: skip
+
+
+def scan_rows(det, t, tau, dq, ddq, contact, link, margin, onset, applied) -> None:
+    """The next rows of a run through ``det`` (its state continued, as
+    :meth:`CollisionDetector.update_fast` on each row in turn, bit for bit) in one call of
+    :func:`ndob.kernels.detector_scan` or, with a rule at rest,
+    :func:`ndob.detection.rest.rest_scan` (their cached machine code where it can,
+    :func:`ndob.native.kernel`).
+
+    Parameters
+    ----------
+    det : CollisionDetector
+        The detector, updated in place (its state after the last row).
+    t : (K,) array
+        s, increasing, after the last sample's (not checked).
+    tau : (K, n) array
+        N m, tau_ext (finite float64, not checked).
+    dq, ddq : (K, n) array or None
+        rad/s, rad/s^2, as for :meth:`CollisionDetector.update_fast`.
+    contact, link, margin, onset, applied : arrays
+        Written per row: (K,) bool, (K,) int64, (K, n) float, (K,) float, (K,) bool (the
+        contact, its link, |r| / thr_high, the event's onset, the rule at rest applied).
+
+    Returns
+    -------
+    None
+    """
+    from ..native import kernel  # their cached machine code where it can (numba otherwise)
+
     if not det._needs_dq:
         mode, dq, ddq = 0, tau, tau  # not read
     elif ddq is None:
         mode, ddq = 1, tau
     else:
         mode = 2
-    from ..native import kernel  # their cached machine code where it can (numba otherwise)
-
-    onset = np.empty(len(t))
-    applied = np.zeros(len(t), dtype=bool)
     if det._rest is None:
         kernel("detector_scan")(t, tau, dq, ddq, mode, det._par, det._cfg, det._rows,
                                 det._active, det._sc, contact, link, margin, onset)  # fmt: skip
@@ -406,5 +436,5 @@ def _scan(det, t, tau, dq, ddq, contact, link, margin) -> list[list]:
                             onset, applied)  # fmt: skip
     if len(t) and contact[-1]:
         det._state = DetectorState(True, int(link[-1]), tuple(det._active.tolist()))
-    return [[float(onset[r.start]), r.start, r.stop, int(link[r.stop - 1]), bool(applied[r.start])]
-            for r in true_runs(contact)]  # fmt: skip
+    elif len(t):
+        det._state = det._idle

@@ -379,7 +379,9 @@ class ContactStage:
             tau_in = rows.tared if self.auto is None else rows.tau_ext
             dq = rows.velocity if det.needs_velocity else None
             offset = np.empty_like(rows.tau_ext) if self.auto is not None else None
-            for k in range(k_rows):
+            if self.auto is None:  # the rows in one compiled scan, as update_fast on each
+                self._scan(rows, tau_in, dq, contact)
+            for k in range(k_rows if self.auto is not None else 0):
                 t = float(rows.t[k])
                 if self.auto is not None:
                     st = self.auto.update(t, tau_in[k], rows.velocity[k])
@@ -406,6 +408,33 @@ class ContactStage:
         self.rms_sum += np.einsum("ij,ij->j", outside, outside)
         self.rms_rows += len(outside)
         self._noise(rows)
+
+    def _scan(self, rows: Rows, tau_in: np.ndarray, dq: np.ndarray | None, contact) -> None:
+        """The detector over ``rows`` (no automatic tare) in one call of
+        :func:`ndob.detection.detector.scan_rows` (the same state machine as
+        :meth:`ndob.CollisionDetector.update_fast` row by row): ``contact`` filled, the
+        events opened, linked and closed as the row-by-row loop does."""
+        from ..detection.detector import scan_rows
+
+        det, k_rows = self.det, len(rows)
+        link = np.zeros(k_rows, dtype=np.int64)
+        onset, applied = np.empty(k_rows), np.zeros(k_rows, dtype=bool)
+        scan_rows(det, rows.t, tau_in, dq, None, contact, link, np.empty((k_rows, det.n)),
+                  onset, applied)  # fmt: skip
+        before = np.concatenate(([self.in_contact], contact[:-1]))
+        for k in np.flatnonzero(contact | before):  # rows in contact or just after one
+            t = float(rows.t[k])
+            if contact[k]:
+                if not before[k]:
+                    self.events.append({"onset": float(onset[k]), "t_detect": t, "link": 0,
+                                        "end": None, "t_end": None, "open": False,
+                                        "at_rest": bool(applied[k])})  # fmt: skip
+                    self.pending.append(self.events[-1])
+                self.events[-1]["link"] = int(link[k])
+            else:
+                self.events[-1]["end"], self.events[-1]["t_end"] = rows.first + int(k), t
+        if k_rows:
+            self.in_contact = bool(contact[-1])
 
     # -- the noise ---------------------------------------------------------------------
     def _noise(self, rows: Rows) -> None:
