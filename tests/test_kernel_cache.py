@@ -586,7 +586,13 @@ th = ndob.DetectionThresholds((1.0,) * 3, (0.5,) * 3, rest_high=(0.4,) * 3,
                               rest_low=(0.2,) * 3, rest_settle=0.05)
 res = ndob.CollisionDetector(th).detect(t, tau, dq=dq)
 res.to_frame().to_csv(sys.argv[4])
-print(json.dumps({"rc": rc, "numba": sorted(m for m in sys.modules if m.split(".")[0] == "numba"),
+th7 = ndob.DetectionThresholds((3.0,) * 7, (1.5,) * 7, rest_high=(1.0,) * 7, rest_low=(0.5,) * 7)
+with open(sys.argv[5] + ".json", "w") as fh:  # a replay with thresholds: scan_rows per block
+    json.dump(th7.to_dict(), fh)
+rc2 = main(["replay", sys.argv[2], "--model", "panda", "--observer", "proposed", "--y", "138.86",
+            "--a-v", "223.0", "--thresholds", sys.argv[5] + ".json", "--out", sys.argv[5]])
+print(json.dumps({"rc": rc + rc2,
+                  "numba": sorted(m for m in sys.modules if m.split(".")[0] == "numba"),
                   "native": sorted(k for k, v in native._LOADED.items()
                                    if isinstance(v, native.NativeKernel)),
                   "events": len(res.events), "at_rest": sum(e.at_rest for e in res.events)}))
@@ -597,9 +603,9 @@ def test_a_long_detection_with_the_entries_cached_imports_no_numba_and_gives_num
     tmp_path,
 ):
     """``ndob detect`` of a log above NUMPY_BATCH_ROWS (the replay's kernels and
-    detector_scan) and a batch detection with a rule at rest (rest_scan) run from the
-    native entries without importing numba, and write the same files byte for byte as
-    through numba's dispatchers."""
+    detector_scan), a batch detection with a rule at rest (rest_scan) and ``ndob replay``
+    with thresholds run from the native entries without importing numba, and write the
+    same files byte for byte as through numba's dispatchers."""
     import ndob
     from ndob.io import make_log, write_log
     from ndob.observers.base import NUMPY_BATCH_ROWS
@@ -613,7 +619,7 @@ def test_a_long_detection_with_the_entries_cached_imports_no_numba_and_gives_num
     log = str(tmp_path / "long.csv")
     write_log(make_log(t, q, tau, dq=0.2 * w * np.cos(t[:, None] * w)), log)
     _run(_DETECT, "warm")
-    out = {mode: [str(tmp_path / f"{mode}-{kind}.csv") for kind in ("events", "rest")]
+    out = {mode: [str(tmp_path / f"{mode}-{kind}.csv") for kind in ("events", "rest", "replay")]
            for mode in ("native", "numba")}  # fmt: skip
     fast = _run(_DETECT, "native", log, *out["native"])
     slow = _run(_DETECT, "numba", log, *out["numba"])
