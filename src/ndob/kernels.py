@@ -18,9 +18,11 @@ eigendecomposition. From Python every numpy call costs more in dispatch than its
 arithmetic; compiled, a whole step is one call. The kernels take preallocated output
 buffers (a freshly allocated array returned from compiled code costs several us).
 
-The replay's kernels (``ndob_scan``, ``velocity_filter_scan``, ``contact_solve_stack`` and
-the rigid-body terms) are called through :func:`ndob.native.kernel`, which runs their cached
-machine code without importing numba where it can and this module's dispatchers otherwise.
+The replay's and the batch detection's kernels (``ndob_scan``, ``velocity_filter_scan``,
+``contact_solve_stack``, the rigid-body terms, ``detector_scan``, ``smooth_series`` and
+``ndob.detection.rest_kernels.rest_scan``) are called through :func:`ndob.native.kernel`,
+which runs their cached machine code without importing numba where it can and this
+module's dispatchers otherwise.
 
 Compiled code is cached beside this file (``__pycache__``), so it compiles once per install
 (a few seconds on first use). Where that directory cannot be written (a read-only
