@@ -378,29 +378,23 @@ class ContactStage:
         if det is not None:
             tau_in = rows.tared if self.auto is None else rows.tau_ext
             dq = rows.velocity if det.needs_velocity else None
-            offset = np.empty_like(rows.tau_ext) if self.auto is not None else None
+            link = np.zeros(k_rows, dtype=np.int64)
+            onset, applied = np.empty(k_rows), np.zeros(k_rows, dtype=bool)
             if self.auto is None:  # the rows in one compiled scan, as update_fast on each
-                self._scan(rows, tau_in, dq, contact)
-            for k in range(k_rows if self.auto is not None else 0):
-                t = float(rows.t[k])
-                if self.auto is not None:
-                    st = self.auto.update(t, tau_in[k], rows.velocity[k])
+                from ..detection.detector import scan_rows
+
+                scan_rows(det, rows.t, tau_in, dq, None, contact, link,
+                          np.empty((k_rows, det.n)), onset, applied)  # fmt: skip
+            else:  # the tare's offset follows the detector sample by sample
+                offset = np.empty_like(rows.tau_ext)
+                for k in range(k_rows):
+                    st = self.auto.update(float(rows.t[k]), tau_in[k], rows.velocity[k])
                     offset[k] = self.auto.offset
-                else:
-                    st = det.update_fast(t, tau_in[k], None if dq is None else dq[k])
-                contact[k] = st.contact
-                if st.contact:
-                    if not self.in_contact:
-                        self.events.append({"onset": det.onset, "t_detect": t, "link": 0,
-                                            "end": None, "t_end": None, "open": False,
-                                            "at_rest": det.at_rest})  # fmt: skip
-                        self.pending.append(self.events[-1])
-                    self.events[-1]["link"] = st.link
-                elif self.in_contact:
-                    self.events[-1]["end"], self.events[-1]["t_end"] = rows.first + k, t
-                self.in_contact = st.contact
-            if offset is not None:
+                    if st.contact:
+                        contact[k], link[k] = True, st.link
+                        onset[k], applied[k] = det.onset, det.at_rest
                 rows.offset = offset
+            self._events(rows, contact, link, onset, applied)
             rows.contact = contact
             self.t_seen = float(rows.t[-1])
         tared = rows.tared
@@ -409,18 +403,11 @@ class ContactStage:
         self.rms_rows += len(outside)
         self._noise(rows)
 
-    def _scan(self, rows: Rows, tau_in: np.ndarray, dq: np.ndarray | None, contact) -> None:
-        """The detector over ``rows`` (no automatic tare) in one call of
-        :func:`ndob.detection.detector.scan_rows` (the same state machine as
-        :meth:`ndob.CollisionDetector.update_fast` row by row): ``contact`` filled, the
-        events opened, linked and closed as the row-by-row loop does."""
-        from ..detection.detector import scan_rows
-
-        det, k_rows = self.det, len(rows)
-        link = np.zeros(k_rows, dtype=np.int64)
-        onset, applied = np.empty(k_rows), np.zeros(k_rows, dtype=bool)
-        scan_rows(det, rows.t, tau_in, dq, None, contact, link, np.empty((k_rows, det.n)),
-                  onset, applied)  # fmt: skip
+    def _events(self, rows: Rows, contact, link, onset, applied) -> None:
+        """The events of ``rows`` from the detector's per-row output (the contact, its
+        link, the event's onset, the rule at rest applied): opened on a row in contact
+        after one without, linked on every row in contact, closed on the first row
+        without."""
         before = np.concatenate(([self.in_contact], contact[:-1]))
         for k in np.flatnonzero(contact | before):  # rows in contact or just after one
             t = float(rows.t[k])
@@ -433,7 +420,7 @@ class ContactStage:
                 self.events[-1]["link"] = int(link[k])
             else:
                 self.events[-1]["end"], self.events[-1]["t_end"] = rows.first + int(k), t
-        if k_rows:
+        if len(contact):
             self.in_contact = bool(contact[-1])
 
     # -- the noise ---------------------------------------------------------------------
