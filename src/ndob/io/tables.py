@@ -432,12 +432,14 @@ def csv_layout(p: Path, header: bool, notes: list[str] | None = None) -> tuple[s
 
 
 def _csv_pyarrow(p: Path, header: bool, sep: str, names: list[str]):
+    opened = _csv_stream(p, header, sep, names)
+    return None if opened is None else _parse_csv(*opened)  # None: e.g. .xz, pandas reads it
+
+
+def _parse_csv(stream, options):
+    """pyarrow's table of an opened CSV stream (:func:`_csv_stream`), the stream closed."""
     import pyarrow.csv as pacsv
 
-    opened = _csv_stream(p, header, sep, names)
-    if opened is None:
-        return None  # e.g. .xz: pandas reads it
-    stream, options = opened
     with stream:
         return pacsv.read_csv(stream, *options)
 
@@ -462,44 +464,53 @@ def _csv_stream(p: Path, header: bool, sep: str, names: list[str]):
     return stream, (read_opts, parse_opts, convert_opts)
 
 
-class _ReadAhead:
-    """:func:`_csv_pyarrow` of one file with its parse on a helper thread; :meth:`result`
-    waits for it and gives its table (or raises what it raised).
+class _OnThread:
+    """``fn(*args)`` on a helper thread, started here; :meth:`result` waits for it and
+    gives what it returned (or raises what it raised).
 
-    The file is opened and the options made here: the helper only calls the parser, so
-    it holds the GIL as little as possible (a helper that a busy CPU deschedules while it
-    holds the GIL stalls this thread)."""
+    The callers open the files and make the options and sinks before, so that the helper
+    only calls into pyarrow, which releases the GIL: it holds the GIL as little as
+    possible (a helper that a busy CPU deschedules while it holds the GIL stalls the
+    caller). Not a daemon: the process never exits while pyarrow still works on it."""
 
-    def __init__(self, p: Path, header: bool, sep: str, names: list[str]) -> None:
+    def __init__(self, name: str, fn, *args) -> None:
         import threading
 
-        self._table = self._error = None
-        opened = _csv_stream(p, header, sep, names)  # None: no parse (pandas reads it)
-        # not a daemon: the process never exits while pyarrow still parses on it
-        self._thread = None if opened is None else threading.Thread(
-            target=self._parse, args=opened, name="ndob-read"
-        )  # fmt: skip
-        if self._thread is not None:
-            self._thread.start()
+        self._value = self._error = None
+        self._thread = threading.Thread(target=self._run, args=(fn, args), name=name)
+        self._thread.start()
 
-    def _parse(self, stream, options) -> None:
-        import pyarrow.csv as pacsv
-
+    def _run(self, fn, args) -> None:
         try:
-            with stream:
-                self._table = pacsv.read_csv(stream, *options)
-        except BaseException as exc:  # noqa: BLE001 - raised again where it is read
+            self._value = fn(*args)
+        except BaseException as exc:  # noqa: BLE001 - raised again in the caller's thread
             self._error = exc
 
     def wait(self) -> None:
-        if self._thread is not None:
-            self._thread.join()
+        self._thread.join()
 
     def result(self):
         self.wait()
         if self._error is not None:
             raise self._error
-        return self._table
+        return self._value
+
+
+class _ReadAhead:
+    """:func:`_csv_pyarrow` of one file with its parse on a helper thread
+    (:class:`_OnThread`); :meth:`result` waits for it and gives its table (or raises what
+    it raised; None where pyarrow does not read the file: pandas does)."""
+
+    def __init__(self, p: Path, header: bool, sep: str, names: list[str]) -> None:
+        opened = _csv_stream(p, header, sep, names)  # None: no parse (pandas reads it)
+        self._job = None if opened is None else _OnThread("ndob-read", _parse_csv, *opened)
+
+    def wait(self) -> None:
+        if self._job is not None:
+            self._job.wait()
+
+    def result(self):
+        return None if self._job is None else self._job.result()
 
 
 #: the CSV files being read ahead (:func:`csv_read_ahead`), by :func:`_read_key`
@@ -760,7 +771,6 @@ def write_csv_rows(table, out, options, *, threads: int | None = None) -> None:
             pacsv.write_csv(first, out, options)
             break
         helper = _Formatted(table.slice(starts[k + 1], size), options, scratch)
-        helper.start()
         try:
             pacsv.write_csv(first, out, options)
         except BaseException:
@@ -794,46 +804,33 @@ def _scratch(size: int):
 
 class _Formatted:
     """The CSV text of a table (``pyarrow.csv.write_csv`` into memory) made on a helper
-    thread; :meth:`text` waits for it (and raises what the writer raised).
+    thread (:class:`_OnThread`, started here); :meth:`text` waits for it (and raises what
+    the writer raised).
 
     The text goes into ``scratch`` (a buffer of at least :func:`_text_bound` bytes, reused
     from slice to slice once its text is written: no new memory, no copies as a buffer
-    grows), else into a growing buffer. The sink is made here and the helper only calls
-    the writer, so that it holds the GIL as little as possible (a helper that a busy CPU
-    deschedules while it holds the GIL stalls this thread)."""
+    grows), else into a growing buffer."""
 
     def __init__(self, table, options, scratch=None) -> None:
-        import threading
-
         import pyarrow as pa
+        import pyarrow.csv as pacsv
 
         bound = _text_bound(table)
         self._fixed = scratch is not None and bound is not None and bound <= scratch.size
         self._buffer = scratch
         self._sink = pa.FixedSizeBufferWriter(scratch) if self._fixed else pa.BufferOutputStream()
         self._table, self._options = table, options
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._write, name="ndob-csv")
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def _write(self) -> None:
-        import pyarrow.csv as pacsv
-
-        try:
-            pacsv.write_csv(self._table, self._sink, self._options)
-        except BaseException as exc:  # noqa: BLE001 - raised again in the caller's thread
-            self._error = exc
+        self._job = _OnThread("ndob-csv", pacsv.write_csv, table, self._sink, options)
 
     def wait(self) -> None:
-        self._thread.join()
+        self._job.wait()
 
     def text(self):
-        self.wait()
-        if self._error is not None:
-            if not (self._fixed and isinstance(self._error, OSError)):
-                raise self._error
+        try:
+            self._job.result()
+        except OSError:
+            if not self._fixed:
+                raise
             # the text did not fit (the bound is an upper bound: never seen): again here
             import pyarrow as pa
             import pyarrow.csv as pacsv
