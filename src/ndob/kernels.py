@@ -50,7 +50,6 @@ or numba's own load (:func:`_load_numba_numpy_support`). Checked with numba 0.60
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import importlib.abc
 import math
@@ -60,6 +59,7 @@ import threading
 
 import numpy as np
 
+from ._cache_file import write_cache_file
 from .errors import MissingDependencyError
 from .kernel_layout import (
     ACC,
@@ -398,14 +398,9 @@ def _declared_symbols(bitcode: bytes, cache_dir: str | None = None) -> list[str]
     names = [value.name for value in (*module.functions, *module.global_variables)
              if value.is_declaration and not value.name.startswith("llvm.")]  # fmt: skip
     if path is not None and not any("\n" in name for name in names):
-        tmp = f"{path}.{os.getpid()}.{threading.get_ident()}.tmp"
-        try:
-            with open(tmp, "w", encoding="utf-8") as fh:
-                fh.write("\n".join([_SYMBOLS_HEADER, *names, ""]))
-            os.replace(tmp, path)
-        except OSError:  # a read-only cache: parsed again next time
-            with contextlib.suppress(OSError):
-                os.remove(tmp)
+        # a read-only cache: parsed again next time
+        text = "\n".join([_SYMBOLS_HEADER, *names, ""]).encode("utf-8")
+        write_cache_file(path, text, 0o644, make_folder=False)  # numba's folder: never made
     return names
 
 

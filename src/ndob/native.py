@@ -223,23 +223,12 @@ def _write_entry(name: str, header: dict, obj: bytes) -> None:
     the first writable cache folder; nowhere, silently, where none is."""
     header = dict(header, format=_FORMAT, digest=hashlib.blake2b(obj, digest_size=16).hexdigest())
     blob = json.dumps(header).encode() + b"\n" + obj
-    import tempfile
+    from ._cache_file import write_cache_file
 
     for folder in _cache_dirs():
-        try:
-            os.makedirs(folder, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{name}-", suffix=".tmp", dir=folder)
-        except OSError:
-            continue
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(blob)
-            os.chmod(tmp, 0o644)  # mkstemp's 0600 would hide it from other users of the install
-            os.replace(tmp, os.path.join(folder, f"{name}-{_key()}{_SUFFIX}"))
+        # readable by every user of the install (a temporary file's 0600 would hide it)
+        if write_cache_file(os.path.join(folder, f"{name}-{_key()}{_SUFFIX}"), blob, 0o644):
             return
-        except OSError:
-            with contextlib.suppress(OSError):
-                os.remove(tmp)
 
 
 # ----------------------------------------------------------------------------------------

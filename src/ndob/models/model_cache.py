@@ -29,20 +29,19 @@ no cache, never an error.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
 import hashlib
 import json
 import os
 import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._cache_file import write_cache_file
 from .tree_layout import FRAME_COLUMNS, N_COLUMNS, tree_parameters
 
 __all__ = [
@@ -469,17 +468,4 @@ def store(key: str | None, description: ModelDescription) -> None:
     body = description.to_json()
     text = json.dumps({"format": FORMAT, "key": key, "description": body,
                        "check": _check(key, body)}, allow_nan=True)  # fmt: skip
-    tmp = None
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{key[:16]}-", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-        tmp = None
-    except OSError:
-        pass
-    finally:
-        if tmp is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
+    write_cache_file(path, text.encode("utf-8"))  # private to the user (0600)
